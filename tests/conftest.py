@@ -1,0 +1,39 @@
+"""Shared fixtures: third-party data (skipped with a reason when absent), temp folders."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.datasets import dataset
+
+
+def _need(name: str):
+    p = dataset(name)
+    if p is None:
+        pytest.skip(f"third-party data '{name}' not found (set VISEME_STUDIO_DATA or place "
+                    f"../shared/data/{name} beside the checkout)")
+    return p
+
+
+@pytest.fixture
+def ict_dir():
+    """``../shared/data/ict-facekit`` or skip."""
+    return _need("ict-facekit")
+
+
+@pytest.fixture
+def mfa_dir():
+    """``../shared/data/mfa-aligned-speech`` or skip."""
+    return _need("mfa-aligned-speech")
+
+
+@pytest.fixture
+def espeak_mbrola_dir():
+    """``../shared/data/espeak-mbrola`` or skip."""
+    return _need("espeak-mbrola")
+
+
+@pytest.fixture
+def animface_dir():
+    """``../shared/data/animface-facial-mocap`` or skip."""
+    return _need("animface-facial-mocap")
