@@ -1,0 +1,416 @@
+"""The main window: 3D viewer on the left, the pipeline tabs on the right.
+
+File menu (new, open, save, save as, recent, quit with an unsaved-work prompt), Edit menu with
+undo/redo wired to a ``QUndoStack``, a View menu mirroring the viewer's toolbar, a status bar and
+the tabs Remesh, Track, Face Space, Viseme Space and Animate.
+
+The window follows the project document: it subscribes to ``project.changed`` and redraws from
+the model (napari style); edits go through undoable commands only.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from PySide6.QtCore import QSettings, Qt, QTimer
+from PySide6.QtGui import QAction, QKeySequence, QUndoStack
+from PySide6.QtWidgets import (
+    QApplication,
+    QFileDialog,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QSplitter,
+    QTabWidget,
+    QVBoxLayout,
+    QWidget,
+)
+
+from app import __version__
+from app.errors import UserError
+from app.io.project import Project, find_recovery
+from app.io.template_io import load_builtin_template, load_template
+from app.model.commands import SetValue
+from app.model.template import Template
+from app.views.undo import push
+from app.views.viewer import HeadViewer
+
+#: Tabs in pipeline order, with the one line shown while a stage is not built yet.
+TAB_TITLES = ("Remesh", "Track", "Face Space", "Viseme Space", "Animate")
+_NOT_BUILT = {
+    "Remesh": "Not built yet: fitting the template to a 3D scan (SPEC step 2) comes with the "
+              "Remesh stage.",
+    "Track": "Not built yet: tracking painted dots through recordings (SPEC step 4) comes with "
+             "the Track stage.",
+    "Face Space": "Not built yet: designing faces with PCA sliders (SPEC step 3) comes with the "
+                  "Face Space stage.",
+    "Viseme Space": "Not built yet: learning the 16-component ICA Viseme Space (SPEC step 5) "
+                    "comes with the Viseme Space stage.",
+    "Animate": "Not built yet: the timeline editor for visemes and emotions (SPEC steps 8-9) "
+               "comes with the Animate stage.",
+}
+AUTOSAVE_INTERVAL_MS = 120_000
+MAX_RECENT = 8
+PROJECT_SUFFIX = ".vsproj"
+
+
+def _not_built_tab(title: str) -> QWidget:
+    w = QWidget()
+    lay = QVBoxLayout(w)
+    label = QLabel(_NOT_BUILT[title])
+    label.setWordWrap(True)
+    label.setObjectName("notBuiltLabel")
+    lay.addWidget(label)
+    lay.addStretch(1)
+    return w
+
+
+class MainWindow(QMainWindow):
+    """Viseme Studio's main window.
+
+    ``template`` is shown when the project names none (the built-in generic head by default).
+    Dialogs that ask the user go through :meth:`ask_save_changes`, :meth:`ask_open_path` and
+    :meth:`show_error` so tests can answer them.
+    """
+
+    def __init__(self, template: Template | None = None, *, settings: QSettings | None = None):
+        super().__init__()
+        self.settings = settings or QSettings("Viseme Studio", "viseme-studio")
+        self.undo_stack = QUndoStack(self)
+        self.project: Project = Project.new("untitled")
+        self._default_template = template
+        self._template_cache: dict[str, Template] = {}
+
+        self.viewer = HeadViewer(self)
+        self.tabs = QTabWidget()
+        self.tabs.setObjectName("pipelineTabs")
+        self.tab_pages: dict[str, QWidget] = {}
+        for title in TAB_TITLES:
+            page = _not_built_tab(title)
+            self.tab_pages[title] = page
+            self.tabs.addTab(page, title)
+
+        splitter = QSplitter(Qt.Horizontal)
+        splitter.addWidget(self.viewer)
+        splitter.addWidget(self.tabs)
+        splitter.setStretchFactor(0, 3)
+        splitter.setStretchFactor(1, 2)
+        self.setCentralWidget(splitter)
+
+        self._template_label = QLabel()
+        self.statusBar().addPermanentWidget(self._template_label)
+        self._build_menus()
+
+        self.undo_stack.cleanChanged.connect(self._update_title)
+        self.undo_stack.indexChanged.connect(lambda _i: self._update_title())
+        self._autosave_timer = QTimer(self)
+        self._autosave_timer.setInterval(AUTOSAVE_INTERVAL_MS)
+        self._autosave_timer.timeout.connect(self.autosave)
+        self._autosave_timer.start()
+
+        self._attach_project(self.project)
+        self.resize(1280, 800)
+
+    # ------------------------------------------------------------------ menus
+    def _action(self, text: str, slot, shortcut=None, tip: str = "") -> QAction:
+        act = QAction(text, self)
+        if shortcut is not None:
+            act.setShortcut(QKeySequence(shortcut))
+        if tip:
+            act.setStatusTip(tip)
+            act.setToolTip(tip)
+        act.triggered.connect(slot)
+        return act
+
+    def _build_menus(self) -> None:
+        bar = self.menuBar()
+        file_menu = bar.addMenu("&File")
+        self.act_new = self._action("&New Project", self.new_project, QKeySequence.New,
+                                    "Start a new, empty project")
+        self.act_open = self._action("&Open Project...", self.open_project_dialog,
+                                     QKeySequence.Open, "Open a .vsproj project folder")
+        self.recent_menu = file_menu.addMenu("Open &Recent")
+        self.act_save = self._action("&Save", self.save, QKeySequence.Save,
+                                     "Save the project (atomic: a crash never breaks the file)")
+        self.act_save_as = self._action("Save &As...", self.save_as, QKeySequence.SaveAs,
+                                        "Save the project under a new name")
+        self.act_import_template = self._action(
+            "Use &Template...", self.use_template_dialog, "Ctrl+T",
+            "Show another head template (Viseme Studio .npz or ICT Face Model .npz); undoable")
+        self.act_builtin_template = self._action(
+            "Use &Built-in Template", lambda: self.set_template_path("builtin"), None,
+            "Go back to the built-in generic head template; undoable")
+        self.act_quit = self._action("&Quit", self.close, QKeySequence.Quit, "Quit Viseme Studio")
+        file_menu.insertAction(self.recent_menu.menuAction(), self.act_new)
+        file_menu.insertAction(self.recent_menu.menuAction(), self.act_open)
+        for act in (self.act_save, self.act_save_as):
+            file_menu.addAction(act)
+        file_menu.addSeparator()
+        file_menu.addAction(self.act_import_template)
+        file_menu.addAction(self.act_builtin_template)
+        file_menu.addSeparator()
+        file_menu.addAction(self.act_quit)
+        self._rebuild_recent_menu()
+
+        edit_menu = bar.addMenu("&Edit")
+        self.act_undo = self.undo_stack.createUndoAction(self, "&Undo")
+        self.act_undo.setShortcut(QKeySequence.Undo)
+        self.act_redo = self.undo_stack.createRedoAction(self, "&Redo")
+        self.act_redo.setShortcuts([QKeySequence.Redo, QKeySequence("Ctrl+Shift+Z")])
+        edit_menu.addAction(self.act_undo)
+        edit_menu.addAction(self.act_redo)
+
+        view_menu = bar.addMenu("&View")
+        for act in self.viewer.view_actions():
+            view_menu.addAction(act)
+        view_menu.addMenu(self.viewer.parts_menu)
+
+        help_menu = bar.addMenu("&Help")
+        help_menu.addAction(self._action("&About Viseme Studio", self._about))
+
+    def _about(self) -> None:
+        QMessageBox.about(self, "About Viseme Studio",
+                          f"Viseme Studio {__version__}\nRealistic 3D speech animation of faces.")
+
+    # ------------------------------------------------------------------ project
+    def _attach_project(self, project: Project) -> None:
+        old = getattr(self, "_attached", None)
+        if old is not None:
+            try:
+                old.changed.disconnect(self._on_project_change)
+            except (TypeError, ValueError, RuntimeError):
+                pass
+        self.project = project
+        self._attached = project
+        project.changed.connect(self._on_project_change)
+        self.undo_stack.clear()
+        self.undo_stack.setClean()
+        self._on_project_change()
+
+    def _on_project_change(self, *args) -> None:
+        self._refresh_template()
+        self._update_title()
+
+    def is_modified(self) -> bool:
+        return bool(self.project.dirty) or not self.undo_stack.isClean()
+
+    def _update_title(self, *args) -> None:
+        name = self.project.name or "untitled"
+        self.setWindowTitle(f"{name}[*] — Viseme Studio")
+        self.setWindowModified(self.is_modified())
+
+    def new_project(self) -> bool:
+        if not self.maybe_save():
+            return False
+        self._attach_project(Project.new("untitled"))
+        self.statusBar().showMessage("New project", 3000)
+        return True
+
+    def open_project_dialog(self) -> bool:
+        path = self.ask_open_path()
+        if not path:
+            return False
+        return self.open_project(Path(path))
+
+    def open_project(self, path: Path, *, check_recovery: bool = True) -> bool:
+        """Open ``path``; on error show it and keep the current project untouched."""
+        if not self.maybe_save():
+            return False
+        path = Path(path)
+        try:
+            recovery = find_recovery(path) if check_recovery and path.exists() else None
+            if recovery is not None and self.ask_recover(path, recovery):
+                project = Project.recover(path)
+            else:
+                project = Project.load(path)
+        except UserError as err:
+            self.show_error("Cannot open project", str(err))
+            return False
+        self._attach_project(project)
+        self._add_recent(path)
+        self.statusBar().showMessage(f"Opened {path}", 5000)
+        return True
+
+    def save(self) -> bool:
+        if self.project.path is None:
+            return self.save_as()
+        return self._save_to(None)
+
+    def save_as(self) -> bool:
+        path = self.ask_save_path()
+        if not path:
+            return False
+        path = Path(path)
+        if path.suffix != PROJECT_SUFFIX:
+            path = path.with_name(path.name + PROJECT_SUFFIX)
+        return self._save_to(path)
+
+    def _save_to(self, path: Path | None) -> bool:
+        try:
+            self.project.save(path)
+        except (UserError, OSError) as err:
+            self.show_error("Cannot save project", str(err))
+            return False
+        self.undo_stack.setClean()
+        self._add_recent(self.project.path)
+        self._update_title()
+        self.statusBar().showMessage(f"Saved {self.project.path}", 5000)
+        return True
+
+    def autosave(self) -> None:
+        """Write a recovery copy if there is unsaved work (never touches the real project)."""
+        if not self.is_modified():
+            return
+        try:
+            self.project.autosave()
+        except (UserError, OSError) as err:
+            self.statusBar().showMessage(f"Autosave failed: {err}", 10000)
+
+    def maybe_save(self) -> bool:
+        """Ask about unsaved work. Returns False if the user cancelled."""
+        if not self.is_modified():
+            return True
+        answer = self.ask_save_changes()
+        if answer == QMessageBox.Save:
+            return self.save()
+        return answer == QMessageBox.Discard
+
+    def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        if self.maybe_save():
+            self._autosave_timer.stop()
+            event.accept()
+        else:
+            event.ignore()
+
+    # ------------------------------------------------------------------ recent files
+    def recent_paths(self) -> list[str]:
+        value = self.settings.value("recent", [])
+        if isinstance(value, str):
+            value = [value]
+        return [str(v) for v in (value or [])]
+
+    def _add_recent(self, path: Path | None) -> None:
+        if path is None:
+            return
+        items = [str(Path(path))] + [p for p in self.recent_paths() if p != str(Path(path))]
+        self.settings.setValue("recent", items[:MAX_RECENT])
+        self._rebuild_recent_menu()
+
+    def _rebuild_recent_menu(self) -> None:
+        self.recent_menu.clear()
+        paths = self.recent_paths()
+        if not paths:
+            act = self.recent_menu.addAction("(no recent projects)")
+            act.setEnabled(False)
+            return
+        for i, p in enumerate(paths):
+            act = self.recent_menu.addAction(f"&{i + 1} {p}")
+            act.triggered.connect(lambda _checked=False, p=p: self.open_project(Path(p)))
+
+    # ------------------------------------------------------------------ template
+    def current_template_path(self) -> str:
+        return str(self.project.get_value("template", "builtin"))
+
+    def set_template_path(self, path: str) -> bool:
+        """Undoably make the project show the template at ``path`` ("builtin" for the built-in)."""
+        if path != "builtin":
+            try:
+                self._load_template(path)
+            except UserError as err:
+                self.show_error("Cannot use template", str(err))
+                return False
+        if path == self.current_template_path():
+            return True
+        label = "built-in template" if path == "builtin" else Path(path).name
+        push(self.undo_stack, SetValue(self.project, "template", path, text=f"Use {label}"))
+        return True
+
+    def use_template_dialog(self) -> bool:
+        path, _ = QFileDialog.getOpenFileName(
+            self, "Use template", "", "Templates (*.npz);;All files (*)")
+        return self.set_template_path(path) if path else False
+
+    def _load_template(self, key: str) -> Template:
+        if key in self._template_cache:
+            return self._template_cache[key]
+        if key == "builtin":
+            t = self._default_template or load_builtin_template()
+        else:
+            t = _load_any_template(Path(key))
+        self._template_cache[key] = t
+        return t
+
+    def _refresh_template(self) -> None:
+        key = self.current_template_path()
+        try:
+            template = self._load_template(key)
+        except UserError as err:
+            self.show_error("Cannot show template", str(err))
+            template = self._load_template("builtin")
+        if self.viewer.template is not template:
+            self.viewer.set_template(template)
+        n_parts = len(template.parts)
+        self._template_label.setText(
+            f"{template.name}: {template.n_vertices} skin vertices, {n_parts} parts, "
+            f"{len(template.feature_points)} feature points ({template.units})")
+
+    # ------------------------------------------------------------------ dialogs (tests answer these)
+    def ask_save_changes(self):
+        return QMessageBox.question(
+            self, "Unsaved changes",
+            f"Save the changes to '{self.project.name}' before closing it?",
+            QMessageBox.Save | QMessageBox.Discard | QMessageBox.Cancel, QMessageBox.Save)
+
+    def ask_recover(self, path: Path, recovery: Path) -> bool:
+        answer = QMessageBox.question(
+            self, "Recover unsaved work",
+            f"'{path}' has an autosave newer than the saved project (at {recovery}).\n"
+            "Recover the autosaved work?", QMessageBox.Yes | QMessageBox.No, QMessageBox.Yes)
+        return answer == QMessageBox.Yes
+
+    def ask_open_path(self) -> str:
+        return QFileDialog.getExistingDirectory(self, "Open project (.vsproj folder)")
+
+    def ask_save_path(self) -> str:
+        path, _ = QFileDialog.getSaveFileName(self, "Save project as", "",
+                                              "Viseme Studio project (*.vsproj)")
+        return path
+
+    def show_error(self, title: str, message: str) -> None:
+        self.statusBar().showMessage(message, 10000)
+        QMessageBox.critical(self, title, message)
+
+
+def _load_any_template(path: Path) -> Template:
+    """A Viseme Studio template file, or the ICT Face Model (recognised by its arrays)."""
+    if not path.exists():
+        raise UserError(f"{path}: no such file")
+    try:
+        return load_template(path)
+    except UserError as first:
+        try:
+            from app.io.ict import is_ict_file, load_ict_template
+        except ImportError:
+            raise first from None
+        if is_ict_file(path):
+            return load_ict_template(path)
+        raise
+
+
+def run_gui(project: Path | None = None, template: Path | None = None) -> int:
+    """Open the main window (the ``viseme-studio`` command without arguments)."""
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") \
+            and not os.environ.get("WAYLAND_DISPLAY") \
+            and os.environ.get("QT_QPA_PLATFORM", "") not in ("offscreen", "minimal"):
+        raise UserError("no display: run the GUI on a desktop, or headless under "
+                        "xvfb-run -a -s '-screen 0 1280x1024x24' viseme-studio")
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app.setApplicationName("Viseme Studio")
+    t = _load_any_template(Path(template)) if template else None
+    win = MainWindow(template=t)
+    if project:
+        win.open_project(Path(project))
+    win.show()
+    return app.exec()

@@ -1,0 +1,43 @@
+"""Bridge between the Qt-free command objects of :mod:`app.model.commands` and ``QUndoStack``.
+
+Every user edit is a :class:`app.model.commands.Command`; the views push it through
+:func:`push` so that Edit > Undo/Redo (and Ctrl+Z / Ctrl+Shift+Z) take one path. A live drag
+pushes many commands that merge (``Command.merge_with``) into one undo step.
+"""
+
+from __future__ import annotations
+
+from PySide6.QtGui import QUndoCommand, QUndoStack
+
+from app.model.commands import Command
+
+
+class QtCommand(QUndoCommand):
+    """A QUndoCommand that runs a model Command. The first ``redo`` is the command's ``do``."""
+
+    def __init__(self, command: Command):
+        super().__init__(command.text)
+        self.command = command
+
+    def redo(self) -> None:  # Qt calls redo() once when the command is pushed
+        self.command.do()
+
+    def undo(self) -> None:
+        self.command.undo()
+
+    def id(self) -> int:  # noqa: A003 - Qt API
+        merge_id = getattr(self.command, "merge_id", None)
+        return int(merge_id) if merge_id is not None else -1
+
+    def mergeWith(self, other: QUndoCommand) -> bool:  # noqa: N802 - Qt API
+        if not isinstance(other, QtCommand):
+            return False
+        if self.command.merge_with(other.command):
+            self.setText(self.command.text)
+            return True
+        return False
+
+
+def push(stack: QUndoStack, command: Command) -> None:
+    """Do ``command`` and record it on ``stack``."""
+    stack.push(QtCommand(command))

@@ -1,0 +1,38 @@
+"""GUI test set-up: a real X server is needed (the suite runs under xvfb-run).
+
+Widget tests are skipped with a reason when no display is available, so the model tests still run
+on a bare terminal. Screenshots go to ``test-artifacts/screenshots/`` (kept out of git).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "screenshots"
+
+
+def pytest_collection_modifyitems(config, items):
+    if os.environ.get("DISPLAY"):
+        return
+    skip = pytest.mark.skip(reason="no X display: run the GUI tests under xvfb-run "
+                                   "(bash scripts/test.sh)")
+    for item in items:
+        if "tests/gui" in str(item.fspath).replace(os.sep, "/"):
+            item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True)
+def _isolated_settings(tmp_path, monkeypatch):
+    """Keep QSettings, autosaves and recent files inside the test's tmp folder."""
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    monkeypatch.setenv("VISEME_STUDIO_AUTOSAVE_DIR", str(tmp_path / "autosave"))
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+
+
+@pytest.fixture
+def screenshot_dir() -> Path:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    return ARTIFACTS

@@ -1,0 +1,143 @@
+"""The main window driven as a user would: template shown, views, parts, undo, save/open, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QSettings
+from PySide6.QtWidgets import QMessageBox
+
+from app.io.template_io import load_builtin_template
+from app.views.main_window import TAB_TITLES, MainWindow
+
+
+def _non_blank(img: np.ndarray) -> float:
+    """Share of pixels that differ from the most common (background) colour."""
+    flat = img.reshape(-1, img.shape[-1])[:, :3].astype(int)
+    bg = np.median(flat, axis=0)
+    return float(np.mean(np.abs(flat - bg).sum(axis=1) > 30))
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
+    win = MainWindow(settings=settings)
+    errors: list[tuple[str, str]] = []
+    win.show_error = lambda title, msg: errors.append((title, msg))
+    win.errors = errors
+    win.ask_save_changes = lambda: QMessageBox.Discard
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    return win
+
+
+def test_window_shows_template_and_tabs(window, qtbot, screenshot_dir):
+    assert [window.tabs.tabText(i) for i in range(window.tabs.count())] == list(TAB_TITLES)
+    t = window.viewer.template
+    assert t is not None and t.n_vertices > 2000
+    assert "skin vertices" in window._template_label.text()
+    for view in ("front", "three_quarter", "side"):
+        window.viewer.set_view(view)
+        img = window.viewer.screenshot(screenshot_dir / f"main_window_{view}.png")
+        assert _non_blank(img) > 0.05, f"{view} view looks blank"
+    # whole window, menus and tabs included
+    window.grab().save(str(screenshot_dir / "main_window.png"))
+    assert (screenshot_dir / "main_window.png").stat().st_size > 10_000
+
+
+def test_toggles_change_the_picture(window):
+    v = window.viewer
+    v.set_view("front")
+    base = v.screenshot(None).astype(int)
+    v.act_wire.setChecked(True)
+    wire = v.screenshot(None).astype(int)
+    assert np.abs(wire - base).mean() > 0.5, "wireframe toggle changed nothing"
+    v.act_wire.setChecked(False)
+    v.act_fp.setChecked(True)
+    v.act_labels.setChecked(True)
+    fp = v.screenshot(None).astype(int)
+    assert np.abs(fp - base).mean() > 0.2, "feature points did not appear"
+    v.act_fp.setChecked(False)
+    v.act_labels.setChecked(False)
+    v.jaw_slider.setValue(200)  # 20 degrees
+    jaw = v.screenshot(None).astype(int)
+    assert np.abs(jaw - base).mean() > 0.2, "opening the jaw changed nothing"
+    v.jaw_slider.setValue(0)
+    again = v.screenshot(None).astype(int)
+    assert np.abs(again - base).mean() < 0.5
+
+
+def test_part_toggles(window):
+    v = window.viewer
+    names = list(v._part_actions)
+    assert {"eyeball_l", "eyeball_r"} <= set(names) or len(names) >= 5
+    v.set_view("front")
+    base = v.screenshot(None).astype(int)
+    for act in v._part_actions.values():
+        act.setChecked(False)
+    hidden = v.screenshot(None).astype(int)
+    assert np.abs(hidden - base).mean() > 0.05, "hiding all parts changed nothing"
+
+
+def test_template_change_is_undoable(window, ict_dir):
+    path = str(ict_dir / "ict_face_model_light.npz")
+    assert window.set_template_path(path)
+    assert window.viewer.template.n_vertices > 20000
+    assert window.isWindowModified()
+    img = window.viewer.screenshot(None)
+    assert _non_blank(img) > 0.05
+    window.undo_stack.undo()
+    assert window.current_template_path() == "builtin"
+    assert window.viewer.template.n_vertices < 5000
+    window.undo_stack.redo()
+    assert window.current_template_path() == path
+
+
+def test_save_and_reopen(window, tmp_path):
+    target = tmp_path / "demo.vsproj"
+    window.project.set_value("note", "hello")
+    window.ask_save_path = lambda: str(tmp_path / "demo")
+    assert window.save_as()
+    assert target.is_dir() and not window.isWindowModified()
+    assert window.recent_paths()[0] == str(target)
+    assert window.new_project()
+    assert window.project.get_value("note", None) is None
+    assert window.open_project(target)
+    assert window.project.get_value("note") == "hello"
+    assert window.errors == []
+
+
+@pytest.mark.parametrize("kind", ["missing", "foreign", "truncated"])
+def test_bad_project_keeps_current(window, tmp_path, kind):
+    window.project.set_value("keep", 42)
+    bad = tmp_path / "bad.vsproj"
+    if kind == "foreign":
+        bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 64)
+    elif kind == "truncated":
+        bad.mkdir()
+        (bad / "project.json").write_text('{"schema_version": 1, "values": {"a"')
+    assert not window.open_project(bad)
+    assert window.errors and str(bad) in window.errors[-1][1]
+    assert window.project.get_value("keep") == 42
+
+
+def test_quit_with_unsaved_work_asks(window, qtbot):
+    window.project.set_value("x", 1)
+    asked = []
+
+    def _cancel():
+        asked.append(True)
+        return QMessageBox.Cancel
+
+    window.ask_save_changes = _cancel
+    window.close()
+    assert asked and window.isVisible(), "cancel must keep the window open"
+    window.ask_save_changes = lambda: QMessageBox.Discard
+    window.close()
+    assert not window.isVisible()
+
+
+def test_builtin_template_loads_for_viewer():
+    t = load_builtin_template()
+    assert t.units == "mm"
