@@ -1,0 +1,337 @@
+"""The internal phoneme track: time-stamped ARPAbet phones (stress dropped), optionally with words.
+
+Every phoneme source (TextGrid, HTK/Festival labels, TSV, MBROLA ``.pho``, forced alignment,
+speech synthesis) ends up as one :class:`PhonemeTrack`. Its phone set is the 39 CMU ARPAbet
+phones without stress digits plus ``SIL`` for silence, pauses and noise. Foreign labels are
+mapped to it by the tables in ``resources/speech/`` (IPA, espeak-ng mnemonics, MBROLA names,
+extended ARPAbet aliases); :func:`to_arpabet` does the mapping.
+
+Times are seconds. A track is sorted and free of overlaps; gaps between phones are allowed and
+mean silence. Construction validates and raises :class:`TrackError`, which carries the index of
+the offending phone so that file readers can translate it to a line number.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from functools import cache, lru_cache
+from pathlib import Path
+
+from app.errors import UserError
+
+RESOURCES = Path(__file__).resolve().parents[2] / "resources" / "speech"
+
+#: The 39 CMU ARPAbet phones, without stress.
+ARPABET: tuple[str, ...] = (
+    "AA", "AE", "AH", "AO", "AW", "AY", "B", "CH", "D", "DH", "EH", "ER", "EY", "F", "G", "HH",
+    "IH", "IY", "JH", "K", "L", "M", "N", "NG", "OW", "OY", "P", "R", "S", "SH", "T", "TH",
+    "UH", "UW", "V", "W", "Y", "Z", "ZH",
+)
+SILENCE = "SIL"
+#: Every label a :class:`Phone` may carry.
+PHONE_SET: frozenset[str] = frozenset(ARPABET) | {SILENCE}
+
+#: Interval end points closer than this (s) count as touching.
+TIME_EPS = 1e-6
+
+
+class TrackError(UserError):
+    """A phoneme track that breaks the rules (unknown phone, unsorted, overlapping, empty).
+
+    ``index`` is the position of the offending phone (or word) in the list handed in, or None.
+    """
+
+    def __init__(self, problem: str, index: int | None = None):
+        self.problem = problem
+        self.index = index
+        super().__init__(problem)
+
+
+class UnknownPhone(UserError):
+    """A label that no table maps to the internal phone set."""
+
+    def __init__(self, label: str, alphabet: str):
+        self.label = label
+        self.alphabet = alphabet
+        self.index: int | None = None
+        super().__init__(f"unknown {alphabet} phone {label!r}")
+
+
+@dataclass(frozen=True)
+class Phone:
+    """One phone: ``label`` in :data:`PHONE_SET`, from ``start`` to ``end`` seconds."""
+
+    label: str
+    start: float
+    end: float
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+
+@dataclass(frozen=True)
+class Word:
+    """One word of the transcript, from ``start`` to ``end`` seconds."""
+
+    text: str
+    start: float
+    end: float
+
+
+def _check_intervals(items, what: str) -> None:
+    prev_end = None
+    for i, it in enumerate(items):
+        if not (isinstance(it.start, int | float) and isinstance(it.end, int | float)):
+            raise TrackError(f"{what} {i + 1}: times must be numbers", i)
+        if it.start != it.start or it.end != it.end or it.start < -TIME_EPS:
+            raise TrackError(f"{what} {i + 1} ({it.start}-{it.end} s): times must be finite and "
+                             f"not negative", i)
+        if it.end <= it.start + TIME_EPS:
+            raise TrackError(f"{what} {i + 1} ({it.start:.3f}-{it.end:.3f} s): ends before it "
+                             f"starts (or has no duration)", i)
+        if prev_end is not None and it.start < prev_end - TIME_EPS:
+            prev = items[i - 1]
+            if it.start < prev.start - TIME_EPS:
+                raise TrackError(f"{what} {i + 1} ({it.start:.3f} s) starts before {what} {i} "
+                                 f"({prev.start:.3f} s): intervals are not sorted", i)
+            raise TrackError(f"{what} {i + 1} ({it.start:.3f}-{it.end:.3f} s) overlaps {what} {i} "
+                             f"({prev.start:.3f}-{prev.end:.3f} s)", i)
+        prev_end = it.end
+
+
+@dataclass
+class PhonemeTrack:
+    """Time-stamped phones, sorted and not overlapping.
+
+    ``phones``: list of :class:`Phone`; ``words``: optional list of :class:`Word` (sorted, not
+    overlapping; their times need not coincide with phone boundaries); ``source``: free text
+    naming where the track came from (a file, "pocketsphinx", "espeak-ng").
+    """
+
+    phones: list[Phone]
+    words: list[Word] = field(default_factory=list)
+    source: str = ""
+
+    def __post_init__(self):
+        self.phones = list(self.phones)
+        self.words = list(self.words)
+        if not self.phones:
+            raise TrackError("the phoneme track is empty (no phones)")
+        for i, p in enumerate(self.phones):
+            if p.label not in PHONE_SET:
+                raise TrackError(f"phone {i + 1} ({p.start:.3f} s): {p.label!r} is not an internal "
+                                 f"phone (ARPAbet without stress, or SIL)", i)
+        _check_intervals(self.phones, "phone")
+        _check_intervals(self.words, "word")
+
+    @property
+    def start(self) -> float:
+        return self.phones[0].start
+
+    @property
+    def end(self) -> float:
+        return self.phones[-1].end
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+    def labels(self) -> list[str]:
+        return [p.label for p in self.phones]
+
+    def speech_phones(self) -> list[Phone]:
+        """The phones that are not silence."""
+        return [p for p in self.phones if p.label != SILENCE]
+
+    def to_json(self) -> dict:
+        return {
+            "source": self.source,
+            "phones": [[p.label, p.start, p.end] for p in self.phones],
+            "words": [[w.text, w.start, w.end] for w in self.words],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> PhonemeTrack:
+        try:
+            phones = [Phone(str(lab), float(s), float(e)) for lab, s, e in data["phones"]]
+            words = [Word(str(t), float(s), float(e)) for t, s, e in data.get("words", [])]
+        except (KeyError, TypeError, ValueError) as err:
+            raise TrackError(f"not a phoneme track: {err}") from err
+        return cls(phones, words=words, source=str(data.get("source", "")))
+
+
+# --------------------------------------------------------------------------------- label tables
+def _read_table(name: str) -> dict[str, tuple[str, ...]]:
+    """Read ``resources/speech/<name>``: symbol TAB phones (space separated, may be empty)."""
+    table: dict[str, tuple[str, ...]] = {}
+    for raw in (RESOURCES / name).read_text(encoding="utf-8").splitlines():
+        if not raw.strip() or raw.startswith("#") and "\t" not in raw:
+            continue
+        sym, _, rhs = raw.partition("\t")
+        phones = tuple(rhs.split())
+        bad = [p for p in phones if p not in PHONE_SET]
+        if bad:  # a broken resource is a programming error, not a user error
+            raise ValueError(f"{name}: {sym!r} maps to unknown phones {bad}")
+        table[sym] = phones
+    return table
+
+
+@cache
+def label_table(alphabet: str) -> dict[str, tuple[str, ...]]:
+    """The mapping table of one alphabet: ``"arpabet"`` (aliases), ``"ipa"``, ``"espeak"``,
+    ``"mbrola"``. Symbol -> tuple of internal phones (empty tuple: no phone of its own)."""
+    files = {"arpabet": "arpabet_aliases.tsv", "ipa": "ipa_arpabet.tsv",
+             "espeak": "espeak_arpabet.tsv", "mbrola": "mbrola_arpabet.tsv"}
+    if alphabet not in files:
+        raise ValueError(f"unknown alphabet {alphabet!r}; use one of {sorted(files)}")
+    return _read_table(files[alphabet])
+
+
+_STRESS = re.compile(r"^([A-Za-z]+)[012]$")
+# stress, length, tie bars, syllabic, palatalised, labialised, aspirated, nasalised, unreleased ...
+_IPA_DROP = dict.fromkeys(map(ord, "ˈˌːˑ\u0361\u035c\u0329\u030d\u0303\u031a\u02b2\u02b7\u02b0\u02e0\u02de\u0325\u032a\u0306.‿"))
+_ESPEAK_DROP = dict.fromkeys(map(ord, "',;%=_!:|"))
+
+
+def _longest_match(text: str, table: dict[str, tuple[str, ...]]) -> tuple[str, ...] | None:
+    keys = sorted((k for k in table if k), key=len, reverse=True)
+    out: list[str] = []
+    i = 0
+    while i < len(text):
+        for k in keys:
+            if text.startswith(k, i):
+                out.extend(table[k])
+                i += len(k)
+                break
+        else:
+            return None
+    return tuple(out)
+
+
+def arpabet_label(label: str) -> tuple[str, ...] | None:
+    """ARPAbet (stress digits allowed, any case, aliases such as AX or sp) -> internal phones."""
+    s = label.strip()
+    m = _STRESS.match(s)
+    if m:
+        s = m.group(1)
+    up = s.upper()
+    if up in PHONE_SET:
+        return (up,)
+    aliases = label_table("arpabet")
+    if up in aliases:
+        return aliases[up]
+    if s == "":
+        return (SILENCE,)
+    return None
+
+
+def ipa_label(label: str) -> tuple[str, ...] | None:
+    """An IPA phone or IPA string -> internal phones, or None if it cannot be read."""
+    table = label_table("ipa")
+    s = label.strip()
+    if s in table:
+        return table[s]
+    stripped = s.translate(_IPA_DROP)
+    if stripped in table:
+        return table[stripped]
+    if not stripped:
+        return None
+    return _longest_match(stripped, table)
+
+
+def espeak_label(label: str) -> tuple[str, ...] | None:
+    """An espeak-ng mnemonic (or an unseparated mnemonic string like ``"p'i:t#3"``) -> phones."""
+    table = label_table("espeak")
+    s = label.strip()
+    if s in table:
+        return table[s]
+    # keep ':' inside known symbols ("i:", "3:"); remove stress and pause marks
+    cleaned = re.sub(r"_[!:]*|[',;%=|]", "", s)
+    if cleaned in table:
+        return table[cleaned]
+    if not cleaned:
+        return ()
+    return _longest_match(cleaned, table)
+
+
+def mbrola_label(label: str) -> tuple[str, ...] | None:
+    """An MBROLA phoneme name (English voices) -> phones; falls back on espeak and ARPAbet."""
+    table = label_table("mbrola")
+    s = label.strip()
+    if s in table:
+        return table[s]
+    return espeak_label(s) if espeak_label(s) is not None else arpabet_label(s)
+
+
+@lru_cache(maxsize=1)
+def _silence_labels() -> frozenset[str]:
+    return frozenset([""] + [k for k, v in label_table("arpabet").items() if v == (SILENCE,)])
+
+
+_READERS = {"arpabet": arpabet_label, "ipa": ipa_label, "espeak": espeak_label,
+            "mbrola": mbrola_label}
+
+
+def to_arpabet(label: str, alphabet: str = "auto") -> tuple[str, ...]:
+    """Map one label to internal phones (a tuple; empty for sounds without a viseme of their own,
+    such as the glottal stop). ``alphabet``: ``"arpabet"``, ``"ipa"``, ``"espeak"``,
+    ``"mbrola"`` or ``"auto"`` (ARPAbet first, then IPA). Raises :class:`UnknownPhone`."""
+    if label.strip().upper() in _silence_labels():
+        return (SILENCE,)
+    if alphabet == "auto":
+        out = arpabet_label(label)
+        if out is None:
+            out = ipa_label(label)
+    else:
+        if alphabet not in _READERS:
+            raise ValueError(f"unknown alphabet {alphabet!r}")
+        out = _READERS[alphabet](label)
+    if out is None:
+        raise UnknownPhone(label, "ARPAbet/IPA" if alphabet == "auto" else alphabet)
+    return out
+
+
+def guess_alphabet(labels: list[str]) -> str:
+    """``"arpabet"`` if every label reads as ARPAbet (or silence), else ``"ipa"``."""
+    return "arpabet" if all(arpabet_label(lab) is not None for lab in labels) else "ipa"
+
+
+def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
+                  ) -> list[tuple[Phone, int]]:
+    """Map (label, start, end) items to internal phones.
+
+    A label that maps to several phones (``"EL"`` -> AH L) has its interval split evenly; one
+    that maps to none (the glottal stop) gives its time to the previous phone (the next one if it
+    is first). Consecutive silences merge. Returns (phone, index of the item it came from).
+    Raises :class:`UnknownPhone` with ``.index`` set to the offending item.
+    """
+    out: list[tuple[Phone, int]] = []
+    pending_start: float | None = None
+    for i, (label, start, end) in enumerate(items):
+        try:
+            phones = to_arpabet(label, alphabet)
+        except UnknownPhone as err:
+            err.index = i
+            raise
+        if pending_start is not None:
+            start = pending_start
+            pending_start = None
+        if not phones:
+            if out and abs(out[-1][0].end - start) <= TIME_EPS:
+                prev, j = out[-1]
+                out[-1] = (Phone(prev.label, prev.start, end), j)
+            else:
+                pending_start = start
+            continue
+        step = (end - start) / len(phones)
+        for k, lab in enumerate(phones):
+            s = start + k * step
+            e = end if k == len(phones) - 1 else start + (k + 1) * step
+            if (lab == SILENCE and out and out[-1][0].label == SILENCE
+                    and abs(out[-1][0].end - s) <= TIME_EPS):
+                out[-1] = (Phone(SILENCE, out[-1][0].start, e), out[-1][1])
+            else:
+                out.append((Phone(lab, s, e), i))
+    return out

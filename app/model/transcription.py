@@ -1,0 +1,283 @@
+"""The Transcription tool (SPEC step 7, paper section VI): time-stamped phonemes -> visemes.
+
+The viseme inventory and the phoneme -> class table are data (``resources/speech/visemes.json``
+and ``phoneme_classes.tsv``). The rules, in order:
+
+1. Each phone becomes one unit; a diphthong becomes two monophthong units that share its
+   interval in the proportions of the table (AY = AA 0.6 + IH 0.4). Silences and the gaps between
+   phones become ``neutral``; neighbouring neutral units merge.
+2. A vowel unit maps straight to its vowel viseme.
+3. A consonant takes the lip variant (``_rounded`` / ``_widened``) of its class from the vowel
+   context, inside its phrase (the run of units between two silences): the preceding unit if it
+   is a vowel; else the following unit if it is a vowel; else (a consonant between consonants)
+   the nearest preceding vowel; else the nearest following vowel; else the class's default lips.
+4. Bilabial anticipation: the lips close before the sound, so the viseme of ``P B M`` starts
+   ``bilabial_lead`` seconds earlier (its end stays at the acoustic release). The previous unit
+   ends there instead; it never loses more than half of its duration, and times never go below
+   the track start.
+5. The tongue track: the intervals of ``L N D T`` (the table's ``tongue`` column), touching
+   intervals merged, at their acoustic times.
+
+Pure Python; a one-hour track (~45 000 phones) transcribes in well under a second.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+from app.errors import UserError
+from app.model.phonemes import RESOURCES, SILENCE, TIME_EPS, PhonemeTrack, TrackError
+
+NEUTRAL = "neutral"
+LIPS = ("rounded", "widened")
+
+
+@dataclass(frozen=True)
+class VisemeInstance:
+    """One viseme on the time line. ``viseme``: one of :func:`viseme_inventory`; ``start`` and
+    ``end`` in seconds (after bilabial anticipation); ``phoneme``: the ARPAbet phone it came from
+    (a diphthong's two parts both name the diphthong; ``""`` for silence)."""
+
+    viseme: str
+    start: float
+    end: float
+    phoneme: str
+
+    @property
+    def time(self) -> float:
+        """The key time used by the animation tool: the centre of the interval (s)."""
+        return 0.5 * (self.start + self.end)
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+
+@dataclass(frozen=True)
+class PhoneRule:
+    """One row of ``phoneme_classes.tsv``."""
+
+    phone: str
+    kind: str                                  # consonant | vowel | diphthong | silence
+    cls: str                                   # consonant class or vowel viseme name
+    lips: str                                  # rounded | widened | neutral | ""
+    parts: tuple[tuple[str, float], ...] = ()  # diphthongs: (monophthong, share)
+    tongue: bool = False
+    bilabial: bool = False
+
+
+@lru_cache(maxsize=1)
+def _inventory_rows() -> tuple[dict, ...]:
+    data = json.loads((RESOURCES / "visemes.json").read_text(encoding="utf-8"))
+    rows = tuple(data["visemes"])
+    names = [r["name"] for r in rows]
+    if len(names) != 20 or len(set(names)) != 20 or NEUTRAL not in names:
+        raise ValueError("resources/speech/visemes.json must list 20 distinct visemes incl. neutral")
+    return rows
+
+
+def viseme_inventory() -> list[str]:
+    """The 20 viseme names in table order (12 consonant, 7 vowel, neutral)."""
+    return [r["name"] for r in _inventory_rows()]
+
+
+def viseme_table() -> list[dict]:
+    """The inventory rows: name, kind, class, lips, description."""
+    return [dict(r) for r in _inventory_rows()]
+
+
+@lru_cache(maxsize=1)
+def phone_rules() -> dict[str, PhoneRule]:
+    """The phoneme -> class table, validated against the inventory."""
+    inventory = set(viseme_inventory())
+    rules: dict[str, PhoneRule] = {}
+    header = None
+    for raw in (RESOURCES / "phoneme_classes.tsv").read_text(encoding="utf-8").splitlines():
+        if not raw.strip() or raw.startswith("#"):
+            continue
+        cells = raw.split("\t")
+        if header is None:
+            header = cells
+            continue
+        row = dict(zip(header, cells + [""] * (len(header) - len(cells))))
+        parts = tuple((p.split(":")[0], float(p.split(":")[1])) for p in row["parts"].split())
+        rules[row["phone"]] = PhoneRule(row["phone"], row["kind"], row["class"], row["lips"],
+                                        parts, row["tongue"] == "1", row["bilabial"] == "1")
+    for r in rules.values():
+        if r.kind == "consonant":
+            missing = {f"{r.cls}_{lip}" for lip in LIPS} - inventory
+            if missing or r.lips not in LIPS:
+                raise ValueError(f"phoneme_classes.tsv: {r.phone}: visemes {missing} not in inventory")
+        elif r.kind in ("vowel", "silence"):
+            if r.cls not in inventory:
+                raise ValueError(f"phoneme_classes.tsv: {r.phone}: {r.cls} not in inventory")
+        elif r.kind == "diphthong":
+            if abs(sum(s for _, s in r.parts) - 1) > 1e-6 or len(r.parts) != 2:
+                raise ValueError(f"phoneme_classes.tsv: {r.phone}: parts must be two and sum to 1")
+        else:
+            raise ValueError(f"phoneme_classes.tsv: {r.phone}: unknown kind {r.kind!r}")
+    for r in rules.values():
+        for p, _ in r.parts:
+            if rules.get(p) is None or rules[p].kind != "vowel":
+                raise ValueError(f"phoneme_classes.tsv: {r.phone}: part {p} is not a vowel")
+    return rules
+
+
+def tongue_phones() -> frozenset[str]:
+    """The phones that raise the tongue tip (the tongue cue set)."""
+    return frozenset(p for p, r in phone_rules().items() if r.tongue)
+
+
+@dataclass
+class Transcription:
+    """The time-stamped viseme list plus the tongue track, and the phonemes they came from.
+
+    ``visemes``: sorted, contiguous where the phones were; ``tongue``: (start, end) seconds where
+    the tongue tip rises."""
+
+    visemes: list[VisemeInstance]
+    tongue: list[tuple[float, float]]
+    phonemes: PhonemeTrack
+    bilabial_lead: float = 0.03
+    meta: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return {
+            "format": "viseme-studio.transcription",
+            "version": 1,
+            "bilabial_lead": self.bilabial_lead,
+            "visemes": [[v.viseme, v.start, v.end, v.phoneme]
+                        for v in self.visemes],
+            "tongue": [[s, e] for s, e in self.tongue],
+            "phonemes": self.phonemes.to_json(),
+            "meta": self.meta,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> Transcription:
+        if not isinstance(data, dict) or data.get("format") != "viseme-studio.transcription":
+            raise UserError("not a viseme-studio transcription (missing format tag)")
+        if int(data.get("version", 0)) != 1:
+            raise UserError(f"transcription version {data.get('version')} is not supported")
+        names = set(viseme_inventory())
+        visemes = []
+        try:
+            for i, (name, s, e, ph) in enumerate(data["visemes"]):
+                if name not in names:
+                    raise TrackError(f"viseme {i + 1}: unknown viseme {name!r}", i)
+                if not float(e) > float(s):
+                    raise TrackError(f"viseme {i + 1}: ends before it starts", i)
+                visemes.append(VisemeInstance(str(name), float(s), float(e), str(ph)))
+            tongue = [(float(s), float(e)) for s, e in data["tongue"]]
+        except (KeyError, TypeError, ValueError) as err:
+            raise UserError(f"broken transcription: {err}") from err
+        for a, b in zip(visemes, visemes[1:]):
+            if b.start < a.start - TIME_EPS:
+                raise UserError(f"visemes not sorted at {b.start:.3f} s")
+        return cls(visemes, tongue, PhonemeTrack.from_json(data["phonemes"]),
+                   float(data.get("bilabial_lead", 0.03)), dict(data.get("meta", {})))
+
+
+@dataclass
+class _Unit:
+    phone: str      # the monophthong, consonant or SIL that decides the viseme
+    origin: str     # the track's phone ("" for silence)
+    start: float
+    end: float
+
+
+def _units(track: PhonemeTrack, rules: dict[str, PhoneRule]) -> list[_Unit]:
+    units: list[_Unit] = []
+
+    def add(phone: str, origin: str, start: float, end: float) -> None:
+        if phone == SILENCE and units and units[-1].phone == SILENCE:
+            units[-1].end = end
+        else:
+            units.append(_Unit(phone, origin, start, end))
+
+    prev_end = None
+    for p in track.phones:
+        if prev_end is not None and p.start > prev_end + TIME_EPS:
+            add(SILENCE, "", prev_end, p.start)
+        rule = rules[p.label]
+        if rule.kind == "diphthong":
+            t = p.start
+            for k, (mono, share) in enumerate(rule.parts):
+                e = p.end if k == len(rule.parts) - 1 else t + share * p.duration
+                add(mono, p.label, t, e)
+                t = e
+        elif rule.kind == "silence":
+            add(SILENCE, "", p.start, p.end)
+        else:
+            add(p.label, p.label, p.start, p.end)
+        prev_end = p.end
+    return units
+
+
+def _consonant_lips(units: list[_Unit], i: int, rules: dict[str, PhoneRule]) -> str:
+    def kind(j):
+        return rules[units[j].phone].kind
+
+    def lips(j):
+        return rules[units[j].phone].lips
+
+    n = len(units)
+    if i > 0 and kind(i - 1) == "vowel":
+        return lips(i - 1)
+    if i + 1 < n and kind(i + 1) == "vowel":
+        return lips(i + 1)
+    for step in (-1, 1):  # nearest preceding vowel, then nearest following, inside the phrase
+        j = i + step
+        while 0 <= j < n and kind(j) != "silence":
+            if kind(j) == "vowel":
+                return lips(j)
+            j += step
+    return rules[units[i].phone].lips
+
+
+def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03) -> Transcription:
+    """Turn a phoneme track into time-stamped visemes and the tongue track.
+
+    ``bilabial_lead``: seconds by which P B M visemes start before their sound (0 disables).
+    """
+    if not bilabial_lead >= 0 or bilabial_lead > 0.5:
+        raise UserError(f"bilabial lead must be between 0 and 0.5 s, not {bilabial_lead}")
+    rules = phone_rules()
+    units = _units(track, rules)
+    names: list[str] = []
+    for i, u in enumerate(units):
+        rule = rules[u.phone]
+        if rule.kind == "silence":
+            names.append(NEUTRAL)
+        elif rule.kind == "vowel":
+            names.append(rule.cls)
+        else:
+            names.append(f"{rule.cls}_{_consonant_lips(units, i, rules)}")
+    starts = [u.start for u in units]
+    ends = [u.end for u in units]
+    if bilabial_lead > 0:
+        for i, u in enumerate(units):
+            if not rules[u.phone].bilabial:
+                continue
+            if i == 0:
+                lead = min(bilabial_lead, max(0.0, starts[0] - track.start))
+                starts[0] -= lead
+                continue
+            lead = min(bilabial_lead, 0.5 * (starts[i] - starts[i - 1]))
+            if abs(ends[i - 1] - starts[i]) <= TIME_EPS:   # contiguous: the previous one ends early
+                starts[i] -= lead
+                ends[i - 1] = starts[i]
+            else:                                          # a gap before: grow into it
+                starts[i] -= min(lead, starts[i] - ends[i - 1])
+    visemes = [VisemeInstance(n, s, e, u.origin) for n, s, e, u in zip(names, starts, ends, units)]
+    tongue: list[tuple[float, float]] = []
+    tset = tongue_phones()
+    for p in track.phones:
+        if p.label in tset:
+            if tongue and abs(tongue[-1][1] - p.start) <= TIME_EPS:
+                tongue[-1] = (tongue[-1][0], p.end)
+            else:
+                tongue.append((p.start, p.end))
+    return Transcription(visemes, tongue, track, bilabial_lead)
