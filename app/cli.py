@@ -55,6 +55,77 @@ def _cmd_gui(args: argparse.Namespace) -> int:
     return run_gui(project=args.project, template=args.template)
 
 
+# --------------------------------------------------------------------------------------- project
+@_register
+def _add_project(sub) -> None:
+    p = sub.add_parser("project", help="create, inspect and recover project folders (.vsproj)",
+                       description="Project documents: a folder name.vsproj holding project.json "
+                                   "and .npz arrays (see docs/project-format.md).")
+    psub = p.add_subparsers(title="actions", metavar="ACTION", required=True)
+    new = psub.add_parser("new", help="create an empty project folder")
+    new.add_argument("path", type=Path, help="NAME.vsproj to create (.vsproj is appended if missing)")
+    new.add_argument("--name", help="document name (default: the folder name without .vsproj)")
+    new.set_defaults(func=_cmd_project_new)
+    info = psub.add_parser("info", help="validate a project and print its contents")
+    info.add_argument("path", type=Path, help="project folder (or its project.json)")
+    info.set_defaults(func=_cmd_project_info)
+    rec = psub.add_parser("recover", help="save the autosave of a crashed session as the project",
+                          description="Load the autosave newer than PATH (PATH.autosave), or an "
+                                      "autosave folder given directly, and save it to --out "
+                                      "(default: PATH itself). With --list: show the autosaves "
+                                      "of never-saved projects.")
+    rec.add_argument("path", type=Path, nargs="?", help="project folder or autosave folder")
+    rec.add_argument("--out", type=Path, help="save the recovered project here instead")
+    rec.add_argument("--list", action="store_true",
+                     help="list autosaves of projects that were never saved")
+    rec.set_defaults(func=_cmd_project_recover)
+
+
+def _cmd_project_new(args: argparse.Namespace) -> int:
+    from app.io.project import PROJECT_SUFFIX, Project, with_suffix
+
+    path = with_suffix(args.path)
+    if path.exists():
+        raise UserError(f"{path}: already exists; choose another name")
+    project = Project.new(args.name or path.name.removesuffix(PROJECT_SUFFIX))
+    print(f"created {project.save(path)}")
+    return 0
+
+
+def _cmd_project_info(args: argparse.Namespace) -> int:
+    from app.io.project import Project, describe, find_recovery
+
+    project = Project.load(args.path, progress=_cli_progress("loading "))
+    for line in describe(project):
+        print(line)
+    recovery = find_recovery(project.path)
+    print(f"recovery: {recovery} (newer autosave; run 'viseme-studio project recover')"
+          if recovery else "recovery: none")
+    print("valid: yes")
+    return 0
+
+
+def _cmd_project_recover(args: argparse.Namespace) -> int:
+    from app.io.project import Project, list_autosaves
+
+    if args.list:
+        autosaves = list_autosaves()
+        for p in autosaves:
+            print(p)
+        if not autosaves:
+            print("no autosaves of unsaved projects")
+        return 0
+    if args.path is None:
+        raise UserError("project recover: give a project folder or an autosave folder (or --list)")
+    project = Project.recover(args.path, progress=_cli_progress("recovering "))
+    out = args.out or project.path
+    if out is None:
+        raise UserError(f"{args.path}: autosave of a project never saved: give --out NAME.vsproj")
+    saved = project.save(out)
+    print(f"recovered {len(project.keys())} entries into {saved}")
+    return 0
+
+
 # Each stage adds its commands above this line, in a section of its own:
 #   @_register
 #   def _add_<name>(sub): p = sub.add_parser(...); p.set_defaults(func=_cmd_<name>)

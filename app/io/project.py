@@ -792,11 +792,12 @@ class Project:
             return copy.deepcopy(self._values), dict(self._arrays)
 
     def same_content(self, other: Project) -> bool:
-        """True when name, values and arrays (dtype, shape, bytes) are identical."""
-        if self._name != other._name or list(self._arrays) != list(other._arrays):
+        """True when name, values and arrays (dtype, shape, bytes) are identical.
+
+        Key order is not compared (undoing a delete puts a key back at the end)."""
+        if self._name != other._name or self._arrays.keys() != other._arrays.keys():
             return False
-        if not _same_json(self._values, other._values) or list(self._values) != \
-                list(other._values):
+        if not _same_json(self._values, other._values):
             return False
         return all(_same_array(a, other._arrays[k]) for k, a in self._arrays.items())
 
