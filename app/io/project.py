@@ -435,8 +435,17 @@ def _check_manifest_fields(manifest: Path, doc: dict) -> tuple[str, dict, dict]:
 
 def _load_array(folder: Path, key: str, entry: dict) -> np.ndarray:
     path = folder / entry["file"]
+    key = f"arrays.{key}"
     if not path.is_file():
         raise InputFileError(path, "missing array file listed in project.json", field=key)
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(8)
+    except OSError as err:
+        raise InputFileError(path, f"cannot be read ({err.strerror or err})", field=key) from None
+    if not magic.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+        what = _sniff(magic)
+        raise InputFileError(path, f"not an .npz array file ({what})", field=key)
     try:
         with np.load(path, allow_pickle=False) as z:
             names = list(z.files)
@@ -455,11 +464,26 @@ def _load_array(folder: Path, key: str, entry: dict) -> np.ndarray:
     if array_digest(arr) != entry["sha1"]:
         raise InputFileError(path, "content does not match its checksum (damaged file)",
                              field=key)
-    problem = _array_schema_problem(key, arr)
+    problem = _array_schema_problem(key.removeprefix("arrays."), arr)
     if problem:
         raise InputFileError(path, problem, field=key)
     arr.flags.writeable = False
     return arr
+
+
+_MAGIC = [(b"\x89PNG", "a PNG image"), (b"\xff\xd8\xff", "a JPEG image"), (b"%PDF", "a PDF file"),
+          (b"\x93NUMPY", "a bare .npy file"), (b"RIFF", "a RIFF (WAV/AVI) file"),
+          (b"\x80", "a Python pickle"), (b"{", "JSON text"), (b"glTF", "a GLB model")]
+
+
+def _sniff(magic: bytes) -> str:
+    """A guess at what a foreign file is, from its first bytes."""
+    if not magic:
+        return "the file is empty"
+    for sig, what in _MAGIC:
+        if magic.startswith(sig):
+            return f"the file is {what}"
+    return "a foreign or damaged file"
 
 
 def find_recovery(path: str | Path) -> Path | None:
