@@ -1,0 +1,354 @@
+"""Articulatory actions -> skin deformation (the "rigs" of the reference-library simulator).
+
+An *action rig* turns the articulatory parameter curves of :mod:`app.model.articulation`
+(``(T, P)`` with ``P = len(PARAMETERS)``) into skin vertex positions ``(T, n, 3)`` mm for one
+person's neutral skin. Two rigs share one interface (:class:`ActionRig`):
+
+* :class:`TemplateRig` for the built-in template: one smooth per-vertex deformation field per lip
+  action (protrusion, rounding, spreading, compression, lower-lip tuck, upper-lip raise), built
+  from the template's lip regions and feature points; the jaw opens through the template's own
+  jaw model (``JawModel.transform`` blended by ``JawModel.weights``); lip closure is applied last
+  and is exact: at ``lip_close = 1`` the inner lip contours meet whatever the jaw does (the upper
+  lip travels ``UPPER_SHARE`` of the gap, the lower lip the rest).
+* :class:`ArkitRig` for the ICT Face Model: the same parameters drive ARKit-named expression
+  shapes (``jawOpen``, ``mouthClose``, ``mouthFunnel``, ``mouthPucker``, ``mouthPress_L/R``,
+  ``mouthStretch_L/R``, ``mouthRollLower``, ``mouthUpperUp_L/R`` ...) through a data table.
+
+The tongue parameters do not move the skin; :func:`posed_tongue` bends the tongue part.
+Coordinates: mm, x to the person's left, y up, z forward.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from app.errors import InputFileError
+from app.model.articulation import PARAMETERS
+
+_P = {p: i for i, p in enumerate(PARAMETERS)}
+UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
+CLOSURE_SATURATION = 0.9           # lip_close at or above this closes the lips completely
+_ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
+
+# Lip action fields of the built-in template, mm at activation 1 (see TemplateRig).
+LIP_ACTIONS = ("lip_press", "protrude", "round", "spread_l", "spread_r", "lip_tuck",
+               "upper_raise_l", "upper_raise_r")
+
+
+def _fp(template, names: tuple[str, ...]) -> np.ndarray | None:
+    fps = getattr(template, "feature_points", {}) or {}
+    for n in names:
+        if n in fps:
+            return np.asarray(template.vertices[int(fps[n])], dtype=float)
+    return None
+
+
+def _region(template, name: str) -> np.ndarray:
+    r = (getattr(template, "regions", {}) or {}).get(name)
+    return np.asarray(r if r is not None else [], dtype=np.int64)
+
+
+@dataclass
+class MouthFrame:
+    """Rest geometry of the mouth of one skin: centre (3,), half width (mm), inner contours."""
+
+    centre: np.ndarray
+    half_width: float
+    upper_inner: np.ndarray        # vertex indices, sorted by x
+    lower_inner: np.ndarray
+
+    @classmethod
+    def of(cls, template, skin: np.ndarray | None = None) -> MouthFrame:
+        v = np.asarray(template.vertices if skin is None else skin, dtype=float)
+        iu = _region(template, "inner_lip_upper")
+        il = _region(template, "inner_lip_lower")
+        if iu.size < 3 or il.size < 3:
+            raise ValueError(f"template {getattr(template, 'name', '?')!r} lacks the regions "
+                             "'inner_lip_upper' / 'inner_lip_lower' that lip closure needs")
+        iu = iu[np.argsort(v[iu, 0], kind="stable")]
+        il = il[np.argsort(v[il, 0], kind="stable")]
+        cl, cr = _fp(template, ("8.3",)), _fp(template, ("8.4",))
+        if cl is None or cr is None:
+            both = np.concatenate([iu, il])
+            cl, cr = v[both[np.argmax(v[both, 0])]], v[both[np.argmin(v[both, 0])]]
+        if skin is not None:
+            fps = template.feature_points
+            if "8.3" in fps and "8.4" in fps:
+                cl, cr = v[fps["8.3"]], v[fps["8.4"]]
+        centre = 0.5 * (cl + cr)
+        centre[1] = 0.5 * (v[iu, 1].mean() + v[il, 1].mean())
+        return cls(centre=centre, half_width=float(abs(cl[0] - cr[0]) / 2), upper_inner=iu,
+                   lower_inner=il)
+
+
+def mouth_measures(skin: np.ndarray, template, mouth: MouthFrame | None = None) -> dict[str, np.ndarray]:
+    """Lip aperture and mouth width of skin frames ``(T, n, 3)`` (or one ``(n, 3)``), mm.
+
+    ``aperture``: vertical distance of the inner lip contours at the middle of the mouth (the
+    mean over the central third of the mouth width, clipped at 0); ``width``: distance between
+    the mouth corners (FP 8.3 / 8.4, or the inner contour ends); ``protrusion``: forward position
+    of the outer lip midpoints (FP 8.1 / 8.2) relative to the rest skin of ``template``.
+    """
+    s = np.asarray(skin, dtype=float)
+    one = s.ndim == 2
+    if one:
+        s = s[None]
+    mouth = mouth or MouthFrame.of(template)
+    rest = np.asarray(template.vertices, dtype=float)
+    mx, hw = mouth.centre[0], mouth.half_width
+    cu = mouth.upper_inner[np.abs(rest[mouth.upper_inner, 0] - mx) <= hw / 3]
+    clo = mouth.lower_inner[np.abs(rest[mouth.lower_inner, 0] - mx) <= hw / 3]
+    if cu.size == 0 or clo.size == 0:
+        cu, clo = mouth.upper_inner, mouth.lower_inner
+    aperture = np.clip(s[:, cu, 1].mean(1) - s[:, clo, 1].mean(1), 0.0, None)
+    fps = template.feature_points
+    if "8.3" in fps and "8.4" in fps:
+        width = np.linalg.norm(s[:, fps["8.3"]] - s[:, fps["8.4"]], axis=1)
+    else:
+        ends = np.concatenate([mouth.upper_inner[[0, -1]]])
+        width = np.linalg.norm(s[:, ends[0]] - s[:, ends[1]], axis=1)
+    mids = [fps[k] for k in ("8.1", "8.2") if k in fps] or list(cu[:1]) + list(clo[:1])
+    protrusion = (s[:, mids, 2] - rest[mids, 2][None]).mean(1)
+    out = {"aperture": aperture, "width": width, "protrusion": protrusion}
+    return {k: (v[0] if one else v) for k, v in out.items()}
+
+
+class ActionRig:
+    """Interface: ``apply(neutral, params, asymmetry=0.0) -> (T, n, 3)`` skin in mm."""
+
+    name = "rig"
+
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+        raise NotImplementedError
+
+
+# ------------------------------------------------------------------------------ template rig
+@dataclass
+class TemplateRig(ActionRig):
+    """Deformation fields on a template with lip regions and a jaw model (the built-in head).
+
+    ``fields`` maps each name of ``LIP_ACTIONS`` to an ``(n, 3)`` displacement (mm) at activation
+    1, computed once from the rest template; for a person the fields are scaled by the ratio of
+    the person's mouth width to the template's.
+    """
+
+    template: object
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+    name: str = "template"
+
+    def __post_init__(self):
+        if not self.fields:
+            self.fields = lip_action_fields(self.template)
+        t = self.template
+        self._mouth = MouthFrame.of(t)
+        self._close_u, self._close_l = _closure_weights(t, self._mouth)
+        self._jaw_w = np.asarray(t.jaw.weights, dtype=float)
+
+    def _jaw_apply(self, skin: np.ndarray, angle: float) -> np.ndarray:
+        m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
+        moved = skin @ m[:3, :3].T + m[:3, 3]
+        return skin + self._jaw_w[:, None] * (moved - skin)
+
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+        """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``."""
+        neutral = np.asarray(neutral, dtype=float)
+        params = np.atleast_2d(np.asarray(params, dtype=float))
+        mouth = MouthFrame.of(self.template, neutral)
+        scale = mouth.half_width / max(self._mouth.half_width, 1e-6)
+        a = float(np.clip(asymmetry, -0.9, 0.9))
+        act = {
+            "lip_press": params[:, _P["lip_press"]],
+            "protrude": params[:, _P["protrude"]],
+            "round": params[:, _P["round"]],
+            "spread_l": params[:, _P["spread"]] * (1 + a),
+            "spread_r": params[:, _P["spread"]] * (1 - a),
+            "lip_tuck": params[:, _P["lip_tuck"]],
+            "upper_raise_l": params[:, _P["upper_raise"]] * (1 + a),
+            "upper_raise_r": params[:, _P["upper_raise"]] * (1 - a),
+        }
+        names = [n for n in LIP_ACTIONS if n in self.fields]
+        w = np.stack([act[n] for n in names], axis=1)                       # (T, k)
+        f = np.stack([self.fields[n] for n in names], axis=0) * scale       # (k, n, 3)
+        skin = neutral[None] + np.einsum("tk,knd->tnd", w, f)
+        out = np.empty_like(skin)
+        iu, il = self._mouth.upper_inner, self._mouth.lower_inner
+        xu, xl = neutral[iu, 0], neutral[il, 0]
+        x_all = neutral[:, 0]
+        close = np.clip(params[:, _P["lip_close"]] / CLOSURE_SATURATION, 0.0, 1.0)
+        for k in range(skin.shape[0]):
+            s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
+            if close[k] > 0:
+                # gap vector (lower - upper inner contour) as a function of rest x
+                lower_at_u = np.stack([np.interp(xu, xl, s[il, d]) for d in range(3)], axis=1)
+                g_u = lower_at_u - s[iu]                                       # (nu, 3)
+                g = np.stack([np.interp(x_all, xu, g_u[:, d]) for d in range(3)], axis=1)
+                s = s + close[k] * (UPPER_SHARE * self._close_u[:, None]
+                                    - (1 - UPPER_SHARE) * self._close_l[:, None]) * g
+            out[k] = s
+        return out
+
+
+def lip_action_fields(template) -> dict[str, np.ndarray]:
+    """Per-vertex displacement fields ``name -> (n, 3)`` mm of the lip actions on a template.
+
+    Each field is 1 on the lips and falls off smoothly (Gaussian in the distance from the lips,
+    s.d. 7 mm), so cheeks and chin follow a little and the rest of the head stays still:
+
+    lip_press   lips pressed: 1.5 mm back, 1 mm thinner each;  protrude  6 mm forward (centre);
+    round       corners 8 mm inwards, 2.5 mm forward, a small central opening (funnel);
+    spread_l/_r corners 5 mm outwards on that side, slightly back and up;
+    lip_tuck    lower lip 3.5 mm up and 4.5 mm back (under the upper teeth, for f/v);
+    upper_raise_l/_r  upper lip 3 mm up on that side.
+    """
+    v = np.asarray(template.vertices, dtype=float)
+    mouth = MouthFrame.of(template)
+    lips = _region(template, "lips")
+    if lips.size == 0:
+        lips = np.concatenate([mouth.upper_inner, mouth.lower_inner,
+                               _region(template, "upper_lip"), _region(template, "lower_lip")])
+    d, _ = cKDTree(v[lips]).query(v)
+    w = np.exp(-0.5 * (d / 7.0) ** 2)
+    w[lips] = 1.0
+    inner_mouth = _region(template, "inner_mouth")
+    if inner_mouth.size:
+        w[inner_mouth] *= 0.5
+    u = _side(template, mouth)                                   # +1 upper .. -1 lower
+    hw = mouth.half_width
+    dx = (v[:, 0] - mouth.centre[0]) / hw                        # -1 .. 1 across the mouth
+    central = np.clip(1.0 - dx ** 2, 0.0, 1.0)
+    side_l = 1.0 / (1.0 + np.exp(-(v[:, 0] - mouth.centre[0]) / 4.0))
+    side_r = 1.0 - side_l
+    up, low = 0.5 * (1 + u), 0.5 * (1 - u)
+    z = np.zeros_like(w)
+    f: dict[str, np.ndarray] = {}
+    f["lip_press"] = np.stack([z, -1.0 * u * w, -1.5 * w], axis=1)
+    f["protrude"] = np.stack([z, z, 6.0 * w * (0.6 + 0.4 * central)], axis=1)
+    dxc = np.clip(dx, -1.2, 1.2)
+    f["round"] = np.stack([-8.0 * dxc * w, 1.2 * u * central * w, 2.5 * w], axis=1)
+    spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w - 0.5 * u * w,
+                       -1.5 * dxc ** 2 * w], axis=1)
+    f["spread_l"] = spread * side_l[:, None]
+    f["spread_r"] = spread * side_r[:, None]
+    tuck_w = w * low * np.exp(-0.5 * (dx / 0.8) ** 2)
+    f["lip_tuck"] = np.stack([z, 3.5 * tuck_w, -4.5 * tuck_w], axis=1)
+    raise_w = w * up * np.exp(-0.5 * (dx / 0.7) ** 2)
+    raise_f = np.stack([z, 3.0 * raise_w, 0.5 * raise_w], axis=1)
+    f["upper_raise_l"] = raise_f * side_l[:, None]
+    f["upper_raise_r"] = raise_f * side_r[:, None]
+    return f
+
+
+def _side(template, mouth: MouthFrame) -> np.ndarray:
+    """(n,) +1 on the upper lip and above the mouth line, -1 on the lower lip and below, smooth."""
+    v = np.asarray(template.vertices, dtype=float)
+    u = np.tanh((v[:, 1] - mouth.centre[1]) / 3.0)
+    for name, sign in (("upper_lip", 1.0), ("inner_lip_upper", 1.0),
+                       ("lower_lip", -1.0), ("inner_lip_lower", -1.0)):
+        idx = _region(template, name)
+        if idx.size:
+            u[idx] = sign
+    return u
+
+
+def _closure_weights(template, mouth: MouthFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(n,), (n,) how much each vertex follows the upper / lower inner lip contour on closure
+    (exactly 1 on the contour, Gaussian fall-off: s.d. 7 mm above, 9 mm below)."""
+    v = np.asarray(template.vertices, dtype=float)
+    u = _side(template, mouth)
+    du, _ = cKDTree(v[mouth.upper_inner]).query(v)
+    dl, _ = cKDTree(v[mouth.lower_inner]).query(v)
+    wu = np.exp(-0.5 * (du / 7.0) ** 2) * 0.5 * (1 + u)
+    wl = np.exp(-0.5 * (dl / 9.0) ** 2) * 0.5 * (1 - u)
+    wu[mouth.upper_inner], wl[mouth.upper_inner] = 1.0, 0.0
+    wu[mouth.lower_inner], wl[mouth.lower_inner] = 0.0, 1.0
+    return wu, wl
+
+
+# ---------------------------------------------------------------------------------- ARKit rig
+def load_arkit_mapping(path: str | Path | None = None) -> dict[str, dict[str, float]]:
+    """``parameter -> {ARKit shape name: weight}`` from ``resources/library/arkit_mapping.json``."""
+    path = Path(path) if path is not None else _ARKIT_RESOURCE
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        mapping = {str(k): {str(n): float(w) for n, w in v.items()}
+                   for k, v in data["mapping"].items()}
+    except (OSError, json.JSONDecodeError, KeyError, AttributeError, TypeError, ValueError) as err:
+        raise InputFileError(path, f"cannot read the ARKit mapping: {err}", field="mapping") from err
+    unknown = set(mapping) - set(PARAMETERS)
+    if unknown:
+        raise InputFileError(path, f"unknown parameter(s) {sorted(unknown)}", field="mapping")
+    return mapping
+
+
+@dataclass
+class ArkitRig(ActionRig):
+    """Articulatory parameters -> ARKit-named expression shapes (the ICT Face Model).
+
+    ``shapes``: name -> ``(n, 3)`` mm offsets from neutral on the template's skin vertices.
+    ``jaw_full_rad``: the jaw angle that ``jawOpen = 1`` corresponds to; ``mouthClose`` is
+    weighted by the current ``jawOpen`` (ARKit convention: closing the lips over an open jaw).
+    Asymmetry shifts weight between the ``_L`` and ``_R`` shapes.
+    """
+
+    shapes: dict[str, np.ndarray]
+    jaw_full_rad: float
+    mapping: dict[str, dict[str, float]] = field(default_factory=load_arkit_mapping)
+    name: str = "arkit"
+
+    def weights(self, params: np.ndarray, *, asymmetry: float = 0.0) -> dict[str, np.ndarray]:
+        """ARKit shape weights ``name -> (T,)`` for ``params`` (T, P)."""
+        params = np.atleast_2d(np.asarray(params, dtype=float))
+        jaw_open = np.clip(params[:, _P["jaw"]] / self.jaw_full_rad, 0.0, 1.0)
+        close = np.clip(params[:, _P["lip_close"]] / CLOSURE_SATURATION, 0.0, 1.0)
+        out: dict[str, np.ndarray] = {}
+        for p, shapes in self.mapping.items():
+            if p == "jaw":
+                val = jaw_open
+            elif p == "lip_close":
+                val = close * jaw_open
+            else:
+                val = params[:, _P[p]]
+            for name, wt in shapes.items():
+                side = 1.0 + asymmetry if name.endswith("_L") else (
+                    1.0 - asymmetry if name.endswith("_R") else 1.0)
+                out[name] = out.get(name, 0.0) + wt * side * val
+        return {k: np.clip(v, 0.0, 1.5) for k, v in out.items() if k in self.shapes}
+
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+        wts = self.weights(params, asymmetry=asymmetry)
+        names = sorted(wts)
+        w = np.stack([wts[n] for n in names], axis=1)                       # (T, k)
+        d = np.stack([self.shapes[n] for n in names], axis=0)               # (k, n, 3)
+        return np.asarray(neutral, dtype=float)[None] + np.einsum("tk,knd->tnd", w, d)
+
+
+def jaw_full_angle(template, jaw_open_delta: np.ndarray) -> float:
+    """Jaw angle (rad) equivalent to a ``jawOpen`` shape ``(n, 3)`` mm: the rotation about the
+    template's jaw pivots that moves the chin (FP 2.10, else 2.1) by the same distance."""
+    chin_name = "2.10" if "2.10" in template.feature_points else "2.1"
+    i = template.feature_points[chin_name]
+    pivot = 0.5 * (np.asarray(template.jaw.pivot_left) + np.asarray(template.jaw.pivot_right))
+    r = float(np.linalg.norm(template.vertices[i] - pivot))
+    d = float(np.linalg.norm(jaw_open_delta[i]))
+    return float(2 * np.arcsin(min(0.99, d / (2 * max(r, 1e-6)))))
+
+
+# ------------------------------------------------------------------------------------- tongue
+def posed_tongue(tongue: np.ndarray, tip: float, back: float) -> np.ndarray:
+    """Tongue part vertices ``(m, 3)`` with the tip raised by ``tip`` (0..1, up to 8 mm, the
+    front third) and the back raised by ``back`` (0..1, up to 6 mm, the rear half); the tongue
+    is given in the rest pose (apply the jaw afterwards)."""
+    t = np.asarray(tongue, dtype=float)
+    z = t[:, 2]
+    span = max(float(z.max() - z.min()), 1e-6)
+    s = (z - z.min()) / span                                        # 0 back .. 1 tip
+    tip_w = np.clip((s - 0.6) / 0.4, 0.0, 1.0) ** 1.5
+    back_w = np.exp(-0.5 * ((s - 0.3) / 0.18) ** 2)
+    out = t.copy()
+    out[:, 1] += 8.0 * float(tip) * tip_w + 6.0 * float(back) * back_w
+    return out
