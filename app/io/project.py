@@ -261,10 +261,12 @@ def autosave_path_for(path: str | Path) -> Path:
 
 
 def _project_folder(path: str | Path) -> Path:
-    """The folder a user meant: accepts the folder itself or its ``project.json``."""
+    """The folder a user meant: the folder, its ``project.json``, or the name without .vsproj."""
     p = Path(path).expanduser()
     if p.name == MANIFEST_NAME and p.is_file():
         return p.parent
+    if not p.exists() and with_suffix(p).is_dir():
+        return with_suffix(p)
     return p
 
 
