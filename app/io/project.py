@@ -664,7 +664,7 @@ class Project:
         p = _project_folder(path)
         if p.name.endswith(AUTOSAVE_SUFFIX):
             auto, target = p, p.with_name(p.name.removesuffix(AUTOSAVE_SUFFIX))
-        elif _is_user_autosave(p):
+        elif _is_user_autosave(p) or _peek_field(p, "autosave") is True:
             auto, target = p, None
         else:
             auto = find_recovery(p)
@@ -901,13 +901,18 @@ class Project:
                 f"arrays={len(self._arrays)}, dirty={self._dirty})")
 
 
-def _peek_version(folder: Path) -> int | None:
+def _peek_field(folder: Path, field: str) -> Any:
+    """One top-level field of a folder's project.json without validation (None if unreadable)."""
     try:
         doc = json.loads((folder / MANIFEST_NAME).read_text(encoding="utf-8"))
-        v = doc.get("schema_version")
-        return v if type(v) is int else None
-    except (OSError, ValueError, AttributeError):
+        return doc.get(field) if isinstance(doc, dict) else None
+    except (OSError, ValueError):
         return None
+
+
+def _peek_version(folder: Path) -> int | None:
+    v = _peek_field(folder, "schema_version")
+    return v if type(v) is int else None
 
 
 def _same_json(a: Any, b: Any) -> bool:

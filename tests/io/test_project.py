@@ -615,6 +615,9 @@ def test_unsaved_project_autosaves_per_user(tmp_path, _autosave_dir):
     assert list_autosaves() == [auto]
     r = Project.recover(auto)
     assert r.path is None and r.dirty and r.same_content(p)
+    import shutil
+    moved = shutil.copytree(auto, tmp_path / "mailed-to-me.vsproj")  # recognised by its json
+    assert Project.recover(moved).path is None and Project.recover(moved).same_content(p)
     with pytest.raises(UserError):
         r.save()
     saved = r.save(tmp_path / "rescued")
