@@ -66,7 +66,7 @@ from psygnal import Signal
 
 from app import __version__
 from app.errors import InputFileError, UserError
-from app.io.atomic import atomic_open, default_mode, fsync_dir, remove_stale_temps
+from app.io.atomic import atomic_open, default_mode, fsync_dir, is_temp_name, remove_stale_temps
 from app.model.progress import ProgressFn, report
 
 FORMAT_ID = "viseme-studio-project"
@@ -517,7 +517,10 @@ def list_autosaves() -> list[Path]:
 
 # ----------------------------------------------------------------------------------- writing
 def _is_project_or_empty(folder: Path) -> bool:
-    return (folder / MANIFEST_NAME).is_file() or not any(folder.iterdir())
+    """True for a project folder (even a damaged one: only our own entries) or an empty one."""
+    if (folder / MANIFEST_NAME).is_file():
+        return True
+    return all(p.name == ARRAYS_DIR or is_temp_name(p.name) for p in folder.iterdir())
 
 
 def _write_folder(folder: Path, header: dict, arrays: dict[str, np.ndarray],
@@ -890,6 +893,8 @@ class Project:
             _write_folder(target, header, arrays, progress)
         except OSError as err:
             raise UserError(f"{target}: cannot autosave ({err.strerror or err})") from err
+        if self._path is None:
+            self._autosave_dir = target  # keep one folder even if the name changes later
         return target
 
     def discard_autosave(self) -> None:

@@ -223,6 +223,10 @@ def test_save_as_and_refusals(tmp_path):
     (tmp_path / "file.vsproj").write_text("x")
     with pytest.raises(UserError, match="is a file"):
         p.save(tmp_path / "file.vsproj")
+    damaged = tmp_path / "damaged.vsproj"  # our own folder whose project.json got lost
+    (damaged / "arrays").mkdir(parents=True)
+    p.save(damaged)
+    _assert_exact(p, Project.load(damaged))
     empty = tmp_path / "empty.vsproj"
     empty.mkdir()
     p.save(empty)
@@ -626,7 +630,9 @@ def test_unsaved_project_autosaves_per_user(tmp_path, _autosave_dir):
     p.discard_autosave()  # nothing there: fine
     q = Project.new("tmp")
     q.set_value("a", 1)
-    assert q.autosave().exists()
+    first = q.autosave()
+    q.set_name("renamed")
+    assert q.autosave() == first and list_autosaves() == [first]  # one folder per session
     q.discard_autosave()
     assert list_autosaves() == []
 
