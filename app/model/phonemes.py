@@ -335,3 +335,62 @@ def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
             else:
                 out.append((Phone(lab, s, e), i))
     return out
+
+
+# --------------------------------------------------------------------------------- comparison
+def match_phones(reference: list[Phone], hypothesis: list[Phone]) -> list[tuple[int, int]]:
+    """Pair the phones of two tracks by a minimum-edit alignment of their label sequences
+    (substitutions pair, insertions and deletions do not). Returns (ref index, hyp index)."""
+    a = [p.label for p in reference]
+    b = [p.label for p in hypothesis]
+    n, m = len(a), len(b)
+    cost = [[0] * (m + 1) for _ in range(n + 1)]
+    for i in range(n + 1):
+        cost[i][0] = i
+    for j in range(m + 1):
+        cost[0][j] = j
+    for i in range(1, n + 1):
+        ai, row, prev = a[i - 1], cost[i], cost[i - 1]
+        for j in range(1, m + 1):
+            row[j] = min(prev[j] + 1, row[j - 1] + 1, prev[j - 1] + (ai != b[j - 1]))
+    pairs = []
+    i, j = n, m
+    while i > 0 and j > 0:
+        if cost[i][j] == cost[i - 1][j - 1] + (a[i - 1] != b[j - 1]):
+            pairs.append((i - 1, j - 1))
+            i, j = i - 1, j - 1
+        elif cost[i][j] == cost[i - 1][j] + 1:
+            i -= 1
+        else:
+            j -= 1
+    return pairs[::-1]
+
+
+def boundary_differences(reference: PhonemeTrack, hypothesis: PhonemeTrack) -> dict:
+    """Compare the phone boundaries of two tracks of the same speech (silence ignored).
+
+    The speech phones are paired by :func:`match_phones`; every pair contributes the
+    difference of its start times and of its end times. Returns ``differences`` ((k,) signed s,
+    hypothesis minus reference, as a list), ``median_abs``, ``within_20ms``, ``within_50ms``
+    (shares in [0, 1]), ``matched`` (pairs), ``reference_phones``, ``same_label`` (share of
+    pairs with equal labels).
+    """
+    ref = reference.speech_phones()
+    hyp = hypothesis.speech_phones()
+    pairs = match_phones(ref, hyp)
+    diffs = []
+    for i, j in pairs:
+        diffs.append(hyp[j].start - ref[i].start)
+        diffs.append(hyp[j].end - ref[i].end)
+    absd = sorted(abs(d) for d in diffs)
+    k = len(absd)
+    median = (absd[k // 2] if k % 2 else 0.5 * (absd[k // 2 - 1] + absd[k // 2])) if k else float("nan")
+    return {
+        "differences": diffs,
+        "median_abs": median,
+        "within_20ms": sum(d <= 0.020 + 1e-9 for d in absd) / k if k else 0.0,
+        "within_50ms": sum(d <= 0.050 + 1e-9 for d in absd) / k if k else 0.0,
+        "matched": len(pairs),
+        "reference_phones": len(ref),
+        "same_label": sum(ref[i].label == hyp[j].label for i, j in pairs) / max(1, len(pairs)),
+    }

@@ -1,0 +1,527 @@
+"""Speech to a phoneme track: forced alignment with pocketsphinx, speech synthesis with espeak-ng.
+
+``align(audio, transcript)`` runs pocketsphinx (its bundled US English model) in a worker process,
+so that a crash in the native library cannot take the caller (the GUI with unsaved work) down.
+
+How an alignment runs (each step answers one of the known failure modes of pocketsphinx 5.1):
+
+1. The transcript is normalised (annotations such as ``[noise]`` or ``<laugh>`` dropped, case
+   folded) and checked: a transcript in another script is rejected with the offending word.
+2. Words missing from the pocketsphinx dictionary get pronunciations from espeak-ng's phonemiser
+   (``espeak-ng -x``, mnemonics mapped to ARPAbet by ``resources/speech/espeak_arpabet.tsv``);
+   they are reported to the user. A pronunciation is validated before ``add_word`` (an empty one
+   crashes the native library).
+3. Word pass, in windows: the audio is decoded window by window (``window`` s). Each window is
+   aligned against a grammar that starts at the next unaligned word and may end after any word;
+   only the words before the last *pause* in the window's first three quarters are kept (pauses
+   come from voice-activity detection on the audio, :func:`app.io.audio.find_pauses`), and the
+   next window starts in that pause. The last window must take all remaining words.
+4. Phone pass, per utterance: the words are grouped into utterances at the detected pauses that
+   fall between words, and each utterance is aligned again at phone level (``set_alignment``).
+   An utterance whose phone pass fails falls back on its word times with its phones spread
+   evenly, with a warning.
+
+``synthesize(text, wav)`` speaks a text with espeak-ng; :func:`text_to_track` aligns that WAV.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import re
+import shutil
+import subprocess
+import tempfile
+import time
+import unicodedata
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import Cancelled, InputFileError, UserError
+from app.io.audio import ALIGN_RATE, Audio, find_pauses, read_audio, resample, to_pcm16
+from app.model.phonemes import (
+    ARPABET,
+    SILENCE,
+    Phone,
+    PhonemeTrack,
+    UnknownPhone,
+    Word,
+    espeak_label,
+)
+from app.model.progress import ProgressFn, report
+
+FRAME_RATE = 100  # pocketsphinx frames per second
+#: Wide beams: the default ones lose the path on long utterances ("Final result does not match
+#: the grammar"); bestpath=False: the lattice pass yields segmentations the state aligner rejects.
+DECODER_OPTIONS = dict(loglevel="FATAL", bestpath=False, beam=1e-200, wbeam=1e-150, pbeam=1e-200,
+                       maxhmmpf=-1)
+
+
+class AlignmentError(UserError):
+    """The audio and the transcript could not be aligned (or the aligner crashed)."""
+
+
+@dataclass
+class AlignResult:
+    """``track``: the aligned phones and words; ``oov``: word -> ARPAbet phones that espeak-ng
+    supplied; ``warnings``: things the user should know; ``seconds``: wall time of the alignment;
+    ``utterances``: (start, end) s of the utterances of the phone pass."""
+
+    track: PhonemeTrack
+    oov: dict[str, list[str]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    utterances: list[tuple[float, float]] = field(default_factory=list)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.seconds / max(self.track.end, 1e-9)
+
+
+# ------------------------------------------------------------------------------ transcript
+_ANNOTATION = re.compile(r"\[[^\]]*\]|<[^>]*>|\{[^}]*\}|\([^)]*\)")
+
+
+def _script_of(ch: str) -> str:
+    try:
+        return unicodedata.name(ch).split()[0]
+    except ValueError:
+        return "UNKNOWN"
+
+
+def normalize_transcript(text: str, path: str | Path | None = None) -> list[str]:
+    """Words of a transcript, lower case, ready for the dictionary.
+
+    Drops annotations in brackets (``[noise]``, ``<laugh>``, ``{breath}``, ``(cough)``), splits
+    at spaces, hyphens and punctuation (apostrophes inside words stay). Raises
+    :class:`InputFileError` (or :class:`UserError` without ``path``) for an empty transcript
+    and for letters of another script than Latin, naming the word and the line.
+    """
+    words: list[str] = []
+    for lineno, line in enumerate(text.splitlines() or [""], start=1):
+        clean = _ANNOTATION.sub(" ", line)
+        for raw in re.split(r"[\s\-–—/]+", clean):
+            token = raw.strip(".,;:!?\"“”‘’'`()*_…").lower().replace("’", "'")
+            if not token:
+                continue
+            foreign = [ch for ch in token if ch.isalpha() and _script_of(ch) != "LATIN"]
+            if foreign:
+                script = _script_of(foreign[0]).title()
+                problem = (f"transcript word {raw!r} is in {script} script; the aligner's model "
+                           f"is English: give the transcript in English (Latin letters)")
+                if path is not None:
+                    raise InputFileError(path, problem, line=lineno)
+                raise UserError(problem)
+            token = re.sub(r"[^\w']", "", token)
+            if token.strip("'"):
+                words.append(token.strip("'"))
+    if not words:
+        where = f"{path}: " if path is not None else ""
+        raise UserError(f"{where}the transcript has no words")
+    return words
+
+
+# ------------------------------------------------------------------------------ pronunciations
+def espeak_available() -> bool:
+    return shutil.which("espeak-ng") is not None
+
+
+def _need_espeak() -> str:
+    exe = shutil.which("espeak-ng")
+    if exe is None:
+        raise UserError("espeak-ng is not installed (apt-get install espeak-ng); it is needed "
+                        "for words missing from the dictionary and for text input")
+    return exe
+
+
+def _model_dir() -> Path:
+    import pocketsphinx
+
+    return Path(pocketsphinx.get_model_path()) / "en-us"
+
+
+@lru_cache(maxsize=1)
+def dictionary_words() -> frozenset[str]:
+    """The words of pocketsphinx's bundled dictionary (alternates ``word(2)`` folded)."""
+    words = set()
+    with open(_model_dir() / "cmudict-en-us.dict", encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            head = line.split(" ", 1)[0]
+            words.add(re.sub(r"\(\d+\)$", "", head))
+    return frozenset(words)
+
+
+def phonemise(words: list[str], voice: str = "en-us") -> dict[str, list[str]]:
+    """ARPAbet pronunciations of ``words`` from espeak-ng's phonemiser (``-x`` mnemonics).
+
+    Raises :class:`UserError` for a word espeak-ng gives no phones for, or with mnemonics the
+    table does not know (never returns an empty pronunciation).
+    """
+    if not words:
+        return {}
+    exe = _need_espeak()
+    out = subprocess.run([exe, "-v", voice, "-q", "-x", "--sep= "], input="\n".join(words) + "\n",
+                         capture_output=True, text=True, timeout=60)
+    if out.returncode != 0:
+        raise UserError(f"espeak-ng failed: {out.stderr.strip()[:200]}")
+    lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
+    if len(lines) != len(words):  # keep the pairing certain: phonemise word by word
+        lines = []
+        for w in words:
+            one = subprocess.run([exe, "-v", voice, "-q", "-x", "--sep= ", w],
+                                 capture_output=True, text=True, timeout=60)
+            lines.append(one.stdout.strip())
+    prons: dict[str, list[str]] = {}
+    for w, line in zip(words, lines):
+        phones: list[str] = []
+        for tok in line.split():
+            mapped = espeak_label(tok)
+            if mapped is None:
+                raise UserError(f"espeak-ng pronounced {w!r} as {line.strip()!r}: mnemonic "
+                                f"{tok!r} is not in resources/speech/espeak_arpabet.tsv")
+            phones.extend(p for p in mapped if p != SILENCE)
+        if not phones:
+            raise UserError(f"no pronunciation for the word {w!r} (espeak-ng gave none); "
+                            f"spell it out in the transcript")
+        prons[w] = phones
+    return prons
+
+
+def _valid_pron(phones: list[str]) -> bool:
+    return bool(phones) and all(p in ARPABET for p in phones)
+
+
+# ------------------------------------------------------------------------------ the worker side
+def _decoder(extra: dict[str, list[str]], noise_dict: str):
+    from pocketsphinx import Decoder
+
+    d = Decoder(samprate=ALIGN_RATE, fdict=noise_dict, **DECODER_OPTIONS)
+    items = list(extra.items())
+    for i, (w, phones) in enumerate(items):
+        if not _valid_pron(phones) or not w.strip():  # an empty pronunciation segfaults
+            raise AlignmentError(f"invalid pronunciation for {w!r}: {phones}")
+        d.add_word(w, " ".join(phones), update=(i == len(items) - 1))
+    return d
+
+
+def _decode(d, pcm: np.ndarray) -> None:
+    d.start_utt()
+    d.process_raw(pcm.tobytes(), full_utt=True)
+    d.end_utt()
+
+
+def _segments(d) -> list[tuple[str, float, float]] | None:
+    """The current word segmentation: (word without alternate tag, start, end) in seconds."""
+    if d.hyp() is None:
+        return None
+    out = []
+    for s in d.seg():
+        w = re.sub(r"\(\d+\)$", "", s.word)
+        out.append((w, s.start_frame / FRAME_RATE, (s.end_frame + 1) / FRAME_RATE))
+    return out
+
+
+def _is_filler(w: str) -> bool:
+    return w.startswith("<") or w.startswith("[") or w.startswith("+")
+
+
+def _word_pass_window(d, pcm, words, first, last_window, name):
+    """Align ``pcm`` against words[first:...]; returns the segmentation or None."""
+    try:
+        if last_window:
+            d.set_align_text(" ".join(words[first:]))
+        else:
+            ws = words[first:first + max(8, int(len(pcm) / ALIGN_RATE * 7) + 8)]
+            final = len(ws) + 1
+            trans = []
+            for j, w in enumerate(ws):
+                trans.append((j, j + 1, 0.9, w))
+                if j > 0:
+                    trans.append((j, final, 0.1))
+            trans.append((len(ws), final, 1.0))
+            fsg = d.create_fsg(name, 0, final, trans)
+            d.add_fsg(name, fsg)
+            d.activate_search(name)
+        _decode(d, pcm)
+        return _segments(d)
+    except RuntimeError:
+        return None
+
+
+def _phone_pass(d, pcm, words):
+    """Two-pass alignment of one utterance: [(phone, start, end)] s relative to pcm, or None."""
+    try:
+        d.set_align_text(" ".join(words))
+        _decode(d, pcm)
+        if d.hyp() is None:
+            return None
+        d.set_alignment()
+        _decode(d, pcm)
+        al = d.get_alignment()
+    except RuntimeError:
+        return None
+    if al is None:
+        return None
+    out = []
+    for p in al.phones():
+        lab = p.name if p.name in ARPABET else SILENCE
+        out.append((lab, p.start / FRAME_RATE, (p.start + p.duration) / FRAME_RATE))
+    return out or None
+
+
+def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[str]],
+                      window: float, send) -> dict:
+    dur = len(pcm) / ALIGN_RATE
+    warnings: list[str] = []
+    with tempfile.NamedTemporaryFile("w", suffix=".dict", delete=False) as fh:
+        fh.write("<s> SIL\n</s> SIL\n<sil> SIL\n")
+        noise_dict = fh.name
+    try:
+        d = _decoder(extra, noise_dict)
+        floatpcm = pcm.astype(np.float32) / 32768.0
+        pauses = find_pauses(floatpcm, ALIGN_RATE, min_pause=0.2)
+        # ---- word pass
+        aligned: list[tuple[str, float, float]] = []   # (word, start, end) absolute seconds
+        t0, wi, k = 0.0, 0, 0
+        while wi < len(words):
+            last = t0 + window * 1.33 >= dur
+            t1 = dur if last else t0 + window
+            seg = _word_pass_window(d, pcm[int(t0 * ALIGN_RATE):int(t1 * ALIGN_RATE)], words, wi,
+                                    last, f"w{k}")
+            k += 1
+            if seg is None:
+                if last:
+                    raise AlignmentError(
+                        f"the audio does not match the transcript after {t0:.1f} s (word "
+                        f"{wi + 1} {words[wi]!r}): check that the transcript is complete, in "
+                        f"order and for this recording")
+                window *= 1.5  # a longer window: more context for the grammar
+                continue
+            seg = [(w, s + t0, e + t0) for w, s, e in seg]
+            spoken = [x for x in seg if not _is_filler(x[0])]
+            if last:
+                aligned.extend(spoken)
+                break
+            # keep words up to the last detected pause in the first 3/4 of the window that lies
+            # between two words of this window's answer
+            limit = t0 + 0.75 * (t1 - t0)
+            cut = None
+            for a, b in pauses:
+                mid = 0.5 * (a + b)
+                if not (t0 < mid < limit):
+                    continue
+                before = [x for x in spoken if x[2] <= mid + 0.02]
+                inside = [x for x in spoken if x[1] < mid - 0.02 and x[2] > mid + 0.02]
+                if before and not inside:
+                    cut = (mid, len(before))
+            if cut is None:  # no pause: cut after the last word ending before the limit
+                before = [x for x in spoken if x[2] <= limit]
+                if not before:
+                    window *= 1.5
+                    continue
+                cut = (before[-1][2], len(before))
+            aligned.extend(spoken[:cut[1]])
+            wi += cut[1]
+            t0 = cut[0]
+            send(("progress", 0.5 * min(1.0, t0 / dur), f"word pass {t0:.0f}/{dur:.0f} s"))
+        # ---- phone pass, per utterance
+        cuts = [0.0]
+        for a, b in pauses:
+            mid = 0.5 * (a + b)
+            if b - a >= 0.3 and not any(s < mid - 0.02 and e > mid + 0.02 for _, s, e in aligned):
+                cuts.append(mid)
+        cuts.append(dur)
+        groups: list[tuple[float, float, list[tuple[str, float, float]]]] = []
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            ws = [x for x in aligned if a <= 0.5 * (x[1] + x[2]) < b]
+            if ws:
+                groups.append((a, b, ws))
+        phones: list[tuple[str, float, float]] = []
+        utterances = []
+        for gi, (a, b, ws) in enumerate(groups):
+            ua = max(a, ws[0][1] - 0.15)
+            ub = min(b, ws[-1][2] + 0.15)
+            got = None
+            for lo, hi in ((ua, ub), (a, b)):
+                got = _phone_pass(d, pcm[int(lo * ALIGN_RATE):int(hi * ALIGN_RATE)],
+                                  [w for w, _, _ in ws])
+                if got is not None:
+                    got = [(lab, s + lo, e + lo) for lab, s, e in got]
+                    break
+            if got is None:
+                warnings.append(f"phone pass failed for {ws[0][1]:.2f}-{ws[-1][2]:.2f} s "
+                                f"({' '.join(w for w, _, _ in ws)[:60]}); phones spread evenly "
+                                f"within the word times")
+                got = []
+                for w, s, e in ws:
+                    pron = (d.lookup_word(w) or "").split() or ["AH"]
+                    step = (e - s) / len(pron)
+                    got += [(p, s + i * step, s + (i + 1) * step) for i, p in enumerate(pron)]
+            utterances.append((got[0][1], got[-1][2]))
+            phones.extend(got)
+            send(("progress", 0.5 + 0.5 * (gi + 1) / len(groups), f"phone pass {gi + 1}/"
+                  f"{len(groups)}"))
+        return {"phones": phones, "words": aligned, "warnings": warnings,
+                "utterances": utterances, "duration": dur}
+    finally:
+        Path(noise_dict).unlink(missing_ok=True)
+
+
+def _worker_main(conn, pcm, words, extra, window):
+    """Entry point of the worker process: sends ("progress", f, msg) ... then ("result", dict)
+    or ("error", message)."""
+    try:
+        res = _align_in_process(pcm, words, extra, window, conn.send)
+        conn.send(("result", res))
+    except UserError as err:
+        conn.send(("error", str(err)))
+    except Exception as err:  # noqa: BLE001 - everything must reach the parent as a message
+        conn.send(("error", f"aligner failed: {type(err).__name__}: {err}"))
+    finally:
+        conn.close()
+
+
+# ------------------------------------------------------------------------------ the caller side
+def _tidy(phones, words, dur, source) -> PhonemeTrack:
+    """Make the worker's phones a valid contiguous track from 0 to the end of the audio."""
+    out: list[Phone] = []
+    t = 0.0
+    for lab, s, e in sorted(phones, key=lambda x: x[1]):
+        s = max(s, t)
+        e = min(e, dur)
+        if e - s < 1e-4:
+            continue
+        if s > t + 1e-6:
+            out.append(Phone(SILENCE, t, s))
+        if lab == SILENCE and out and out[-1].label == SILENCE:
+            out[-1] = Phone(SILENCE, out[-1].start, e)
+        else:
+            out.append(Phone(lab, s, e))
+        t = e
+    if dur > t + 1e-3:
+        if out and out[-1].label == SILENCE:
+            out[-1] = Phone(SILENCE, out[-1].start, dur)
+        else:
+            out.append(Phone(SILENCE, t, dur))
+    ws, tw = [], 0.0
+    for w, s, e in words:
+        s = max(s, tw)
+        if e - s > 1e-4:
+            ws.append(Word(w, s, e))
+            tw = e
+    return PhonemeTrack(out, words=ws, source=source)
+
+
+def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None = None,
+          progress: ProgressFn | None = None, window: float = 30.0,
+          timeout: float | None = None) -> AlignResult:
+    """Force-align ``audio`` (any rate, resampled to 16 kHz) to ``transcript``.
+
+    Returns an :class:`AlignResult`. Raises :class:`AlignmentError` when the audio does not
+    match the transcript or the aligner crashed, :class:`InputFileError` for a bad transcript,
+    :class:`app.errors.Cancelled` when ``progress`` raises it (the worker is stopped).
+    """
+    t_start = time.perf_counter()
+    words = normalize_transcript(transcript, transcript_path)
+    samples = resample(audio.samples, audio.rate, ALIGN_RATE)
+    report(progress, 0.0, "pronunciations")
+    known = dictionary_words()
+    missing = sorted({w for w in words if w not in known})
+    oov = phonemise(missing) if missing else {}
+    warnings = list(audio.warnings)
+    if oov:
+        warnings.append("not in the dictionary, pronounced by espeak-ng: " + ", ".join(
+            f"{w} [{' '.join(p)}]" for w, p in oov.items()))
+    speech_s = len(samples) / ALIGN_RATE
+    if len(words) > speech_s * 8 + 5:
+        raise AlignmentError(f"the transcript has {len(words)} words for {speech_s:.1f} s of "
+                             f"audio: it does not belong to this recording")
+    pcm = to_pcm16(samples)
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_worker_main, args=(child, pcm, words, oov, window), daemon=True)
+    proc.start()
+    child.close()
+    result = None
+    try:
+        while True:
+            if parent.poll(0.05):
+                try:
+                    kind, *payload = parent.recv()
+                except EOFError:
+                    break
+                if kind == "progress":
+                    report(progress, 0.05 + 0.95 * payload[0], payload[1])
+                elif kind == "result":
+                    result = payload[0]
+                    break
+                else:
+                    raise AlignmentError(payload[0])
+            elif not proc.is_alive():
+                if parent.poll(0):
+                    continue
+                break
+            if timeout is not None and time.perf_counter() - t_start > timeout:
+                raise AlignmentError(f"alignment took longer than {timeout:.0f} s; stopped")
+    except (Cancelled, KeyboardInterrupt):
+        proc.terminate()
+        raise
+    finally:
+        if proc.is_alive() and result is None:
+            proc.terminate()
+        proc.join(5)
+        parent.close()
+    if result is None:
+        code = proc.exitcode
+        raise AlignmentError(f"the aligner process crashed (exit code {code}); your work is "
+                             f"safe: check the audio and the transcript and try again")
+    src = str(audio.path) if audio.path else "audio"
+    track = _tidy(result["phones"], result["words"], result["duration"], f"pocketsphinx:{src}")
+    warnings.extend(result["warnings"])
+    report(progress, 1.0, "aligned")
+    return AlignResult(track, oov, warnings, time.perf_counter() - t_start, result["utterances"])
+
+
+def align_files(wav: str | Path, transcript: str | Path, *, progress: ProgressFn | None = None
+                ) -> AlignResult:
+    """Read a sound file and a transcript file (UTF-8 text) and align them."""
+    audio = read_audio(wav)
+    tpath = Path(transcript)
+    try:
+        text = tpath.read_text(encoding="utf-8")
+    except FileNotFoundError as err:
+        raise InputFileError(tpath, "no such transcript file") from err
+    except UnicodeDecodeError as err:
+        raise InputFileError(tpath, f"transcript is not UTF-8 text ({err.reason} at byte "
+                                    f"{err.start})") from err
+    return align(audio, text, transcript_path=tpath, progress=progress)
+
+
+# ------------------------------------------------------------------------------ text input
+def synthesize(text: str, wav_path: str | Path, *, voice: str = "en-us", speed: int = 160
+               ) -> Path:
+    """Speak ``text`` with espeak-ng into ``wav_path`` (espeak's own rate, mono)."""
+    exe = _need_espeak()
+    normalize_transcript(text)  # reject empty or foreign-script text before speaking it
+    wav_path = Path(wav_path)
+    wav_path.parent.mkdir(parents=True, exist_ok=True)
+    out = subprocess.run([exe, "-v", voice, "-s", str(int(speed)), "-w", str(wav_path)],
+                         input=text, capture_output=True, text=True, timeout=300)
+    if out.returncode != 0 or not wav_path.is_file():
+        raise UserError(f"espeak-ng could not speak the text: {out.stderr.strip()[:200]}")
+    return wav_path
+
+
+def text_to_track(text: str, wav_path: str | Path, *, voice: str = "en-us",
+                  progress: ProgressFn | None = None) -> tuple[AlignResult, Audio]:
+    """Text -> espeak-ng speech (kept at ``wav_path`` as the performance's audio) -> alignment."""
+    synthesize(text, wav_path, voice=voice)
+    audio = read_audio(wav_path)
+    return align(audio, text, progress=progress), audio
+
+
+__all__ = ["AlignResult", "AlignmentError", "UnknownPhone", "align", "align_files",
+           "dictionary_words", "espeak_available", "normalize_transcript", "phonemise",
+           "synthesize", "text_to_track"]

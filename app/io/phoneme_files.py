@@ -1,0 +1,397 @@
+"""Phoneme files to and from :class:`~app.model.phonemes.PhonemeTrack`.
+
+Formats (reader / writer):
+
+* Praat TextGrid (Montreal Forced Aligner output: a ``words`` and a ``phones`` tier, ARPAbet with
+  stress digits or IPA) -- :func:`read_textgrid` / :func:`write_textgrid`, via praatio;
+* HTK label files (``start end label``, times in 100 ns units, or seconds) and Festival label
+  files (header, ``#``, then ``end colour label``) -- :func:`read_lab` / :func:`write_lab`;
+* TSV/CSV tables ``start, end, phone`` (seconds; optional header naming the columns) --
+  :func:`read_table` / :func:`write_table`;
+* espeak-ng / MBROLA ``.pho`` (one phoneme a line: name, duration in ms, pitch points) --
+  :func:`read_pho` / :func:`write_pho`.
+
+:func:`read_phonemes` picks the reader from the file name. Every problem is an
+:class:`~app.errors.InputFileError` naming the file, the line (or tier and interval) and what is
+wrong. Writers are atomic (temporary file in the same folder, then replace).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+
+from app.errors import InputFileError
+from app.model.phonemes import (
+    SILENCE,
+    PhonemeTrack,
+    TrackError,
+    UnknownPhone,
+    Word,
+    arpabet_label,
+    expand_labels,
+    guess_alphabet,
+)
+
+HTK_UNIT = 1e-7
+
+
+# ----------------------------------------------------------------------------------- helpers
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write UTF-8 text to ``path`` through a temporary file in the same folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _read_text(path: Path) -> str:
+    if not path.is_file():
+        raise InputFileError(path, "no such file")
+    raw = path.read_bytes()
+    for enc in ("utf-8-sig", "utf-16"):
+        try:
+            return raw.decode(enc)
+        except UnicodeDecodeError:
+            continue
+    raise InputFileError(path, "not a text file (neither UTF-8 nor UTF-16)")
+
+
+def _build(path: Path, items: list[tuple[str, float, float]], where: list[str],
+           alphabet: str, words: list[Word] | None = None,
+           source: str | None = None) -> PhonemeTrack:
+    """Items -> track; ``where[i]`` tells the user where item i is ("line 12", "interval 3")."""
+
+    def fail(i: int | None, problem: str):
+        if i is not None and where[i].startswith("line "):
+            raise InputFileError(path, problem, line=int(where[i][5:]))
+        raise InputFileError(path, f"{where[i]}: {problem}" if i is not None else problem)
+
+    if not items:
+        fail(None, "no phones in the file (empty tier or table)")
+    try:
+        phones = expand_labels(items, alphabet)
+    except UnknownPhone as err:
+        fail(err.index, f"unknown phone label {err.label!r} ({err.alphabet}); use ARPAbet, IPA, "
+                        f"or add it to resources/speech")
+    if not phones or all(p.label == SILENCE for p, _ in phones):
+        fail(None, "only silence: no speech phones in the file")
+    try:
+        return PhonemeTrack([p for p, _ in phones], words=words or [],
+                            source=source or str(path))
+    except TrackError as err:
+        idx = phones[err.index][1] if err.index is not None and err.index < len(phones) else None
+        problem = re.sub(r"^phone \d+ ", "", err.problem) if idx is not None else err.problem
+        fail(idx, problem)
+
+
+def _num(path: Path, text: str, line: int, what: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputFileError(path, f"{what} {text!r} is not a number", line=line) from None
+    if v != v or v in (float("inf"), float("-inf")):
+        raise InputFileError(path, f"{what} {text!r} is not finite", line=line)
+    return v
+
+
+# ----------------------------------------------------------------------------------- TextGrid
+def _pick_tier(path: Path, tg, tier: str | None):
+    names = list(tg.tierNames)
+    if tier is not None:
+        if tier not in names:
+            raise InputFileError(path, f"no tier {tier!r}; tiers: {', '.join(names)}")
+        return tier
+    cands = [n for n in names if "phone" in n.lower() or n.lower() in ("segments", "phonemes")]
+    if not cands:
+        interval = [n for n in names if type(tg.getTier(n)).__name__ == "IntervalTier"]
+        if len(interval) == 1:
+            return interval[0]
+        raise InputFileError(path, f"no phone tier (looked for a tier named 'phones'); tiers: "
+                                   f"{', '.join(names) or 'none'}")
+    return cands[0]
+
+
+def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = "auto"
+                  ) -> PhonemeTrack:
+    """Read the phone tier (and the words tier, if any) of a Praat TextGrid.
+
+    ``tier``: the phone tier's name (default: the first tier whose name contains "phone").
+    ``alphabet``: ``"arpabet"``, ``"ipa"`` or ``"auto"`` (ARPAbet if every label reads as
+    ARPAbet, else IPA). Empty intervals and ``sil``/``sp``/``spn`` are silence.
+    """
+    from praatio import textgrid
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "no such file")
+    try:
+        tg = textgrid.openTextgrid(str(path), includeEmptyIntervals=True)
+    except Exception as err:  # praatio raises many kinds; all mean "not a readable TextGrid"
+        msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise InputFileError(path, f"not a readable TextGrid (truncated or malformed): "
+                                   f"{msg[:160]}") from err
+    name = _pick_tier(path, tg, tier)
+    t = tg.getTier(name)
+    if type(t).__name__ != "IntervalTier":
+        raise InputFileError(path, f"tier {name!r} is a point tier; phones need an interval tier")
+    entries = list(t.entries)
+    items = [(e.label.strip(), float(e.start), float(e.end)) for e in entries]
+    where = [f"tier {name!r} interval {i + 1} ({e.start:.3f}-{e.end:.3f} s)"
+             for i, e in enumerate(entries)]
+    if not any(lab for lab, _, _ in items):
+        raise InputFileError(path, f"tier {name!r} is empty (no labelled intervals)")
+    if alphabet == "auto":
+        alphabet = guess_alphabet([lab for lab, _, _ in items])
+    words: list[Word] = []
+    wnames = [n for n in tg.tierNames if "word" in n.lower()]
+    if wnames:
+        wt = tg.getTier(wnames[0])
+        for e in getattr(wt, "entries", []):
+            lab = e.label.strip()
+            if lab and arpabet_label(lab) != (SILENCE,) and lab.lower() not in ("<eps>", "<unk>"):
+                words.append(Word(lab, float(e.start), float(e.end)))
+    return _build(path, items, where, alphabet, words)
+
+
+def write_textgrid(track: PhonemeTrack, path: str | Path) -> Path:
+    """Write a TextGrid with a ``words`` tier (if the track has words) and a ``phones`` tier."""
+    from praatio import textgrid
+
+    path = Path(path)
+    end = max(track.end, track.words[-1].end if track.words else 0.0)
+    tg = textgrid.Textgrid()
+    if track.words:
+        tg.addTier(textgrid.IntervalTier("words", [(w.start, w.end, w.text) for w in track.words],
+                                         0.0, end))
+    ph = [(p.start, p.end, p.label) for p in track.phones if p.label != SILENCE]
+    tg.addTier(textgrid.IntervalTier("phones", ph, 0.0, end))
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent or ".")
+    os.close(fd)
+    try:
+        tg.save(tmp, format="long_textgrid", includeBlankSpaces=True)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+# ----------------------------------------------------------------------------------- HTK / Festival
+def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
+    """Read an HTK (``start end label``) or Festival (``end colour label`` after ``#``) label
+    file. HTK times are integers in 100 ns units; decimal times are read as seconds."""
+    path = Path(path)
+    lines = _read_text(path).splitlines()
+    hash_line = next((i for i, ln in enumerate(lines) if ln.strip() == "#"), None)
+    items: list[tuple[str, float, float]] = []
+    where: list[str] = []
+    if hash_line is not None:  # Festival
+        t = 0.0
+        for i in range(hash_line + 1, len(lines)):
+            cells = lines[i].split()
+            if not cells:
+                continue
+            if len(cells) < 3:
+                raise InputFileError(path, f"expected 'end-time colour label', got "
+                                           f"{lines[i].strip()!r} (truncated line?)", line=i + 1)
+            end = _num(path, cells[0], i + 1, "end time")
+            items.append((cells[2], t, end))
+            where.append(f"line {i + 1}")
+            t = end
+        return _build(path, items, where, alphabet)
+    rows = []
+    for i, ln in enumerate(lines):
+        cells = ln.split()
+        if not cells or ln.lstrip().startswith(("#", "//")):
+            continue
+        if cells[0] == "///":  # HTK multiple-level separator: keep the first level
+            break
+        if len(cells) < 3:
+            raise InputFileError(path, f"expected 'start end label', got {ln.strip()!r}"
+                                       + (" (a transcript, not a label file?)"
+                                          if len(cells) >= 1 and not re.match(r"^[\d.]+$", cells[0])
+                                          else " (truncated line?)"), line=i + 1)
+        if not re.fullmatch(r"[-+]?[\d.]+(e[-+]?\d+)?", cells[0], re.I):
+            raise InputFileError(path, f"{cells[0]!r} is not a time: this looks like a "
+                                       f"transcript, not a label file (align it with its audio "
+                                       f"instead)", line=i + 1)
+        rows.append((i + 1, cells))
+    integer = all(re.fullmatch(r"\d+", c[0]) and re.fullmatch(r"\d+", c[1]) for _, c in rows)
+    scale = HTK_UNIT if integer and rows and max(int(c[1]) for _, c in rows) > 10000 else 1.0
+    for line, cells in rows:
+        s = _num(path, cells[0], line, "start time") * scale
+        e = _num(path, cells[1], line, "end time") * scale
+        items.append((cells[2], s, e))
+        where.append(f"line {line}")
+    return _build(path, items, where, alphabet)
+
+
+def write_lab(track: PhonemeTrack, path: str | Path, *, style: str = "htk") -> Path:
+    """Write an HTK (100 ns units) or Festival (``style="festival"``) label file."""
+    if style == "htk":
+        text = "".join(f"{round(p.start / HTK_UNIT)} {round(p.end / HTK_UNIT)} {p.label}\n"
+                       for p in track.phones)
+    elif style == "festival":
+        text = "separator ;\nnfields 1\n#\n" + "".join(
+            f"{p.end:.6f} 125 {'pau' if p.label == SILENCE else p.label.lower()}\n"
+            for p in track.phones)
+    else:
+        raise ValueError(f"unknown label style {style!r}")
+    return atomic_write_text(path, text)
+
+
+# ----------------------------------------------------------------------------------- TSV / CSV
+_START = ("start", "begin", "xmin", "tmin", "onset", "start_s", "start_time")
+_END = ("end", "stop", "xmax", "tmax", "offset", "end_s", "end_time")
+_LABEL = ("phone", "phoneme", "label", "text", "segment", "symbol")
+
+
+def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
+    """Read a TSV/CSV table of (start, end, phone) in seconds; a header row may name the
+    columns (start/begin/xmin, end/stop/xmax, phone/label/text) in any order."""
+    path = Path(path)
+    text = _read_text(path)
+    first = next((ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")), "")
+    delim = "\t" if "\t" in first else "," if "," in first else ";" if ";" in first else None
+    rows: list[tuple[int, list[str]]] = []
+    for i, ln in enumerate(text.splitlines()):
+        if not ln.strip() or ln.startswith("#"):
+            continue
+        cells = next(csv.reader(io.StringIO(ln), delimiter=delim)) if delim else ln.split()
+        rows.append((i + 1, [c.strip() for c in cells]))
+    if not rows:
+        raise InputFileError(path, "empty table: no rows")
+    cols = (0, 1, 2)
+    head = [c.lower() for c in rows[0][1]]
+    if not re.fullmatch(r"-?[\d.eE+-]+", head[0] if head else ""):
+        try:
+            cols = (next(i for i, c in enumerate(head) if c in _START),
+                    next(i for i, c in enumerate(head) if c in _END),
+                    next(i for i, c in enumerate(head) if c in _LABEL))
+        except StopIteration:
+            raise InputFileError(path, f"header {rows[0][1]} must name a start, an end and a "
+                                       f"phone column", line=rows[0][0]) from None
+        rows = rows[1:]
+    items, where = [], []
+    for line, cells in rows:
+        if len(cells) <= max(cols):
+            raise InputFileError(path, f"expected {max(cols) + 1} columns, got {len(cells)} "
+                                       f"(truncated row?)", line=line)
+        items.append((cells[cols[2]], _num(path, cells[cols[0]], line, "start time"),
+                      _num(path, cells[cols[1]], line, "end time")))
+        where.append(f"line {line}")
+    return _build(path, items, where, alphabet)
+
+
+def write_table(track: PhonemeTrack, path: str | Path) -> Path:
+    """Write ``start end phone`` (seconds) with a header; comma-separated for ``.csv``."""
+    path = Path(path)
+    sep = "," if path.suffix.lower() == ".csv" else "\t"
+    text = f"start{sep}end{sep}phone\n" + "".join(
+        f"{p.start:.6f}{sep}{p.end:.6f}{sep}{p.label}\n" for p in track.phones)
+    return atomic_write_text(path, text)
+
+
+# ----------------------------------------------------------------------------------- MBROLA .pho
+def read_pho(path: str | Path) -> PhonemeTrack:
+    """Read an MBROLA ``.pho`` file (espeak-ng ``--pho`` output): phoneme name, duration in ms,
+    then optional (position %, pitch Hz) pairs; ``;`` starts a comment. Names are MBROLA English
+    voice names (``resources/speech/mbrola_arpabet.tsv``), else espeak-ng mnemonics, else
+    ARPAbet."""
+    path = Path(path)
+    items, where = [], []
+    t = 0.0
+    for i, ln in enumerate(_read_text(path).splitlines()):
+        body = ln.split(";", 1)[0].strip()
+        if not body:
+            continue
+        cells = body.split()
+        if len(cells) < 2:
+            raise InputFileError(path, f"phoneme {cells[0]!r} has no duration (truncated "
+                                       f"line?)", line=i + 1)
+        dur = _num(path, cells[1], i + 1, "duration (ms)")
+        if dur < 0:
+            raise InputFileError(path, f"negative duration {dur} ms", line=i + 1)
+        if len(cells) > 2 and (len(cells) - 2) % 2:
+            raise InputFileError(path, "pitch points must come in (position, Hz) pairs",
+                                 line=i + 1)
+        if dur == 0:
+            continue
+        items.append((cells[0], t, t + dur / 1000.0))
+        where.append(f"line {i + 1}")
+        t += dur / 1000.0
+    return _build(path, items, where, "mbrola")
+
+
+def write_pho(track: PhonemeTrack, path: str | Path) -> Path:
+    """Write an MBROLA ``.pho`` with ARPAbet-mapped MBROLA us1 names (pitch points omitted)."""
+    from app.model.phonemes import label_table
+
+    reverse: dict[str, str] = {}
+    for name, phones in label_table("mbrola").items():
+        if len(phones) == 1 and phones[0] not in reverse:
+            reverse[phones[0]] = name
+    out, t = ["; written by viseme-studio\n"], 0.0
+    for p in track.phones:
+        if p.start > t + 1e-6:
+            out.append(f"_ {round((p.start - t) * 1000)}\n")
+        out.append(f"{reverse.get(p.label, '_')} {round(p.duration * 1000)}\n")
+        t = p.end
+    return atomic_write_text(path, "".join(out))
+
+
+# ----------------------------------------------------------------------------------- dispatch
+READERS = {".textgrid": read_textgrid, ".lab": read_lab, ".htk": read_lab, ".rec": read_lab,
+           ".tsv": read_table, ".csv": read_table, ".txt": read_table, ".pho": read_pho}
+
+
+def read_phonemes(path: str | Path, kind: str | None = None) -> PhonemeTrack:
+    """Read any supported phoneme file; ``kind`` overrides the extension
+    (``"textgrid"``, ``"lab"``, ``"tsv"``, ``"pho"``)."""
+    path = Path(path)
+    key = f".{kind.lower()}" if kind else path.suffix.lower()
+    if key not in READERS:
+        raise InputFileError(path, f"unknown phoneme file type {key!r}; use one of "
+                                   f"{', '.join(sorted(READERS))}")
+    return READERS[key](path)
+
+
+def write_visemes_tsv(transcription, path: str | Path) -> Path:
+    """``start end time viseme phoneme`` rows, then the tongue intervals as ``tongue`` rows."""
+    rows = ["start\tend\ttime\tviseme\tphoneme\n"]
+    rows += [f"{v.start:.6f}\t{v.end:.6f}\t{v.time:.6f}\t{v.viseme}\t{v.phoneme}\n"
+             for v in transcription.visemes]
+    rows += [f"{s:.6f}\t{e:.6f}\t{0.5 * (s + e):.6f}\ttongue\t\n" for s, e in transcription.tongue]
+    return atomic_write_text(path, "".join(rows))
+
+
+def write_transcription_json(transcription, path: str | Path) -> Path:
+    return atomic_write_text(path, json.dumps(transcription.to_json(), indent=1) + "\n")
+
+
+def read_transcription_json(path: str | Path):
+    from app.errors import UserError
+    from app.model.transcription import Transcription
+
+    path = Path(path)
+    try:
+        data = json.loads(_read_text(path))
+    except json.JSONDecodeError as err:
+        raise InputFileError(path, f"not JSON: {err.msg}", line=err.lineno) from err
+    try:
+        return Transcription.from_json(data)
+    except UserError as err:
+        raise InputFileError(path, str(err)) from err

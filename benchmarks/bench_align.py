@@ -1,0 +1,115 @@
+"""Alignment accuracy and speed of the speech input (issue 4).
+
+Run: ``python benchmarks/bench_align.py`` (needs ../shared/data or $VISEME_STUDIO_DATA).
+
+* pocketsphinx phone boundaries vs the Montreal Forced Aligner's TextGrids on the three real
+  recordings of ``mfa-aligned-speech``: median absolute boundary difference, share within 20 ms
+  and 50 ms, per recording;
+* the same against the exact ``.pho`` timings of ``espeak-mbrola`` (the WAVs were synthesised
+  from those files);
+* alignment real-time factor (wall time / audio duration, worker process start included);
+* transcription of a one-hour phoneme track, against the time of merely copying it (baseline).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from app.datasets import dataset  # noqa: E402
+from app.io.align import align  # noqa: E402
+from app.io.audio import read_audio  # noqa: E402
+from app.io.phoneme_files import read_pho, read_textgrid  # noqa: E402
+from app.model.phonemes import Phone, PhonemeTrack, boundary_differences  # noqa: E402
+from app.model.transcription import transcribe  # noqa: E402
+
+
+def _row(name, ref, res, audio_s):
+    m = boundary_differences(ref, res.track)
+    d = sorted(m["differences"])
+    bias = d[len(d) // 2] if d else float("nan")
+    print(f"  {name:<18} {audio_s:6.1f} s  median |d| {1000 * m['median_abs']:5.1f} ms  "
+          f"<=20 ms {100 * m['within_20ms']:5.1f}%  <=50 ms {100 * m['within_50ms']:5.1f}%  "
+          f"median signed {1000 * bias:+5.1f} ms  paired {m['matched']}/{m['reference_phones']}"
+          f"  RTF {res.seconds / audio_s:.3f}", flush=True)
+    return m, res.seconds, audio_s
+
+
+def _summary(rows):
+    diffs = [abs(x) for m, _, _ in rows for x in m["differences"]]
+    diffs.sort()
+    k = len(diffs)
+    med = diffs[k // 2] if k % 2 else 0.5 * (diffs[k // 2 - 1] + diffs[k // 2])
+    secs = sum(r[1] for r in rows)
+    dur = sum(r[2] for r in rows)
+    print(f"  {'all':<18} {dur:6.1f} s  median |d| {1000 * med:5.1f} ms  "
+          f"<=20 ms {100 * sum(d <= 0.02 + 1e-9 for d in diffs) / k:5.1f}%  "
+          f"<=50 ms {100 * sum(d <= 0.05 + 1e-9 for d in diffs) / k:5.1f}%  RTF {secs / dur:.3f}")
+
+
+def bench_mfa(root: Path):
+    print("pocketsphinx vs Montreal Forced Aligner (mfa-aligned-speech):")
+    rows = []
+    for name in ("acoustic_corpus", "cold_corpus", "cold_corpus3"):
+        audio = read_audio(root / f"{name}.wav")
+        text = (root / f"{name}.lab").read_text(encoding="utf-8")
+        res = align(audio, text)
+        rows.append(_row(name, read_textgrid(root / f"{name}.TextGrid"), res, audio.duration))
+        for w in res.warnings:
+            print(f"      note: {w[:110]}")
+    _summary(rows)
+
+
+def bench_mbrola(root: Path):
+    print("pocketsphinx vs exact MBROLA timings (espeak-mbrola):")
+    rows = []
+    for pho in sorted(root.glob("s*.pho")):
+        audio = read_audio(pho.with_suffix(".wav"))
+        text = pho.with_suffix(".txt").read_text(encoding="utf-8")
+        res = align(audio, text)
+        rows.append(_row(pho.stem, read_pho(pho), res, audio.duration))
+    _summary(rows)
+
+
+def bench_transcribe(hours: float = 1.0):
+    import random
+
+    rng = random.Random(0)
+    labels = ["SIL", "DH", "AH", "K", "W", "IH", "B", "R", "AW", "N", "F", "AA", "S", "JH", "M",
+              "P", "OW", "V", "ER", "L", "EY", "Z", "IY", "D", "AO", "G", "T", "UW", "AY", "SH"]
+    phones, t = [], 0.0
+    while t < hours * 3600:
+        d = rng.uniform(0.04, 0.16)
+        phones.append(Phone(rng.choice(labels), t, t + d))
+        t += d
+    t0 = time.perf_counter()
+    track = PhonemeTrack(phones)
+    t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tr = transcribe(track)
+    t_tr = time.perf_counter() - t0
+    print(f"transcription of a {hours:.0f}-hour track ({len(phones)} phones): {t_tr:.2f} s "
+          f"({len(tr.visemes)} visemes, {len(tr.tongue)} tongue intervals); baseline "
+          f"(validating the track): {t_build:.2f} s, ratio {t_tr / t_build:.1f}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--skip-align", action="store_true", help="only the transcription timing")
+    args = ap.parse_args(argv)
+    if not args.skip_align:
+        mfa, mb = dataset("mfa-aligned-speech"), dataset("espeak-mbrola")
+        if mfa is None or mb is None:
+            print("third-party data not found: set VISEME_STUDIO_DATA or place ../shared/data")
+        else:
+            bench_mfa(mfa)
+            bench_mbrola(mb)
+    bench_transcribe()
+
+
+if __name__ == "__main__":
+    main()
