@@ -21,6 +21,7 @@ The document is anything with the store methods of :class:`app.io.project.Projec
 from __future__ import annotations
 
 import copy
+import zlib
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Protocol
 
@@ -115,10 +116,22 @@ class Command:
         """True when the command changes nothing (a stack then drops it after a merge)."""
         return False
 
+    def int_merge_id(self) -> int:
+        """``merge_id`` as the non-negative int ``QUndoCommand.id()`` needs (-1: never merge).
+
+        Ints pass through; strings map to a CRC-32 that is the same in every process.
+        """
+        merge_id = getattr(self, "merge_id", None)
+        if merge_id is None:
+            return -1
+        if isinstance(merge_id, int) and not isinstance(merge_id, bool) and merge_id >= 0:
+            return merge_id
+        return zlib.crc32(str(merge_id).encode("utf-8")) & 0x7FFFFFFF
+
 
 class _SetEntry(Command):
     def __init__(self, doc: Document, key: str, new: Entry, old: Any, text: str,
-                 merge_id: str | None) -> None:
+                 merge_id: str | int | None) -> None:
         self.doc = doc
         self.key = key
         self.new = new
@@ -152,7 +165,7 @@ class SetValue(_SetEntry):
     """
 
     def __init__(self, doc: Document, key: str, new: Any, *, old: Any = CAPTURE,
-                 text: str | None = None, merge_id: str | None = None) -> None:
+                 text: str | None = None, merge_id: str | int | None = None) -> None:
         if old is not CAPTURE and old is not ABSENT:
             old = ("value", copy.deepcopy(old))
         super().__init__(doc, key, ("value", copy.deepcopy(new)), old,
@@ -166,7 +179,7 @@ class SetArray(_SetEntry):
     """
 
     def __init__(self, doc: Document, key: str, new: Any, *, old: Any = CAPTURE,
-                 text: str | None = None, merge_id: str | None = None) -> None:
+                 text: str | None = None, merge_id: str | int | None = None) -> None:
         if old is not CAPTURE and old is not ABSENT:
             old = ("array", _frozen(old))
         super().__init__(doc, key, ("array", _frozen(new)), old, text or f"Set {key}", merge_id)

@@ -210,3 +210,14 @@ def test_set_value_over_array_and_back_keeps_bits():
     stack.undo()
     b = p.get_array("k")
     assert b.dtype.str == ">f8" and b.tobytes() == a.tobytes()
+
+
+def test_int_merge_id_for_qt():
+    p = Project.new("x")
+    a = SetValue(p, "k", 1, merge_id="drag:k")
+    b = SetValue(p, "k", 2, merge_id="drag:k")
+    assert a.int_merge_id() == b.int_merge_id() >= 0
+    assert a.int_merge_id() != SetValue(p, "k", 1, merge_id="drag:j").int_merge_id()
+    assert SetValue(p, "k", 1).int_merge_id() == -1
+    assert SetValue(p, "k", 1, merge_id=7).int_merge_id() == 7
+    assert a.int_merge_id() == 276722730  # CRC-32: the same in every process (unlike hash())
