@@ -126,6 +126,231 @@ def _cmd_project_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------------------- library
+# The "library" group. Its actions are registered in LIBRARY_ACTIONS: each entry is a function
+# add(lsub) that adds one sub-subcommand to the group's subparsers. Part A (build, list, stats)
+# is here; the capture commands (render, export-scan) register themselves the same way with
+# @_library_action in their own section, and may use _add_library_location(parser) and
+# _open_library(args) to find the library the user means.
+LIBRARY_ACTIONS: list = []
+
+
+def _library_action(fn):
+    LIBRARY_ACTIONS.append(fn)
+    return fn
+
+
+@_register
+def _add_library(sub) -> None:
+    p = sub.add_parser("library", help="build and inspect the built-in reference library",
+                       description="The reference library: a simulated capture studio (labelled "
+                                   "faces, prompt sentences, articulatory ground truth). See "
+                                   "docs/library.md.")
+    lsub = p.add_subparsers(title="actions", metavar="ACTION", required=True)
+    for add in LIBRARY_ACTIONS:
+        add(lsub)
+
+
+def _add_library_location(p) -> None:
+    """--library DIR / --project P.vsproj: where a stored library is (default: the user's one)."""
+    p.add_argument("--library", type=Path, metavar="DIR",
+                   help="library folder (default: ~/.local/share/viseme-studio/library)")
+    p.add_argument("--project", type=Path, metavar="P.vsproj",
+                   help="read the library stored in this project instead")
+
+
+def _open_library(args: argparse.Namespace):
+    """The stored library named by --library / --project (built-in default location)."""
+    from app.io import library_io
+
+    if getattr(args, "project", None):
+        from app.io.project import Project
+
+        return library_io.load_library_from_project(Project.load(args.project))
+    return library_io.load_library(args.library or library_io.default_library_dir())
+
+
+@_library_action
+def _add_library_build(lsub) -> None:
+    b = lsub.add_parser("build", help="build the reference library and store it",
+                        description="Build the population (faces, labels, styles) and prompts "
+                                    "deterministically and store the compact document.")
+    b.add_argument("--out", type=Path, metavar="DIR",
+                   help="library folder to write (default: ~/.local/share/viseme-studio/library)")
+    b.add_argument("--project", type=Path, metavar="P.vsproj",
+                   help="store the library inside this project (saved) instead of a folder")
+    b.add_argument("--small", action="store_true",
+                   help="the small test variant: 4 persons, 2 short sentences")
+    b.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    b.add_argument("--ict", action="store_true",
+                   help="build on the ICT Face Model (needs ../shared/data/ict-facekit)")
+    b.set_defaults(func=_cmd_library_build)
+
+
+def _cmd_library_build(args: argparse.Namespace) -> int:
+    import time
+
+    from app.io import library_io
+
+    progress = _cli_progress("building ")
+    t0 = time.perf_counter()
+    if args.ict:
+        from app.datasets import dataset
+
+        d = dataset("ict-facekit")
+        if d is None:
+            raise UserError("ict-facekit data not found: set VISEME_STUDIO_DATA or place "
+                            "../shared/data/ict-facekit beside the checkout")
+        lib = library_io.build_ict_library(d, small=args.small, seed=args.seed, progress=progress)
+    else:
+        lib = library_io.build_default_library(small=args.small, seed=args.seed,
+                                               progress=progress)
+    elapsed = time.perf_counter() - t0
+    if args.project:
+        from app.io.project import Project, with_suffix
+
+        path = with_suffix(args.project)
+        project = Project.load(path) if path.exists() else Project.new(path.stem)
+        library_io.save_library_to_project(lib, project)
+        where = project.save(path)
+    else:
+        where = library_io.save_library(lib, args.out or library_io.default_library_dir())
+    print(f"built {len(lib.persons)} faces ({len(lib.references)} reference persons), "
+          f"{len(lib.sentences)} sentences in {elapsed:.2f} s -> {where}")
+    return 0
+
+
+@_library_action
+def _add_library_list(lsub) -> None:
+    li = lsub.add_parser("list", help="list the persons and sentences of a stored library")
+    _add_library_location(li)
+    li.set_defaults(func=_cmd_library_list)
+
+
+def _cmd_library_list(args: argparse.Namespace) -> int:
+    from app.io.library_io import library_summary
+
+    for line in library_summary(_open_library(args)):
+        print(line)
+    return 0
+
+
+@_library_action
+def _add_library_stats(lsub) -> None:
+    st = lsub.add_parser("stats", help="measure build time, disk size and simulation speed",
+                         description="Build the library from scratch (timed), save and reload "
+                                     "it, derive one texture and simulate every sentence of one "
+                                     "reference person; print the figures.")
+    st.add_argument("--small", action="store_true", help="measure the small test variant")
+    st.add_argument("--seed", type=int, default=0)
+    st.set_defaults(func=_cmd_library_stats)
+
+
+def _cmd_library_stats(args: argparse.Namespace) -> int:
+    import os
+
+    from app.io.library_io import measure_build
+
+    m = measure_build(small=args.small, seed=args.seed)
+    print(f"library ({'small' if args.small else 'default'}, seed {args.seed}, "
+          f"{os.cpu_count()} cores):")
+    print(f"  faces {m['faces']} ({m['reference_persons']} reference), sentences "
+          f"{m['sentences']} ({m['speech_seconds_per_person']:.1f} s of speech per person)")
+    print(f"  build time        {m['build_s']:.2f} s (target < 60 s)")
+    print(f"  disk size         {m['disk_bytes'] / 1024:.1f} KiB (library.json)")
+    print(f"  save / load       {m['save_s']:.3f} s / {m['load_s']:.2f} s")
+    print(f"  one texture       {m['texture_s']:.2f} s ({m['texture_shape'][1]}x"
+          f"{m['texture_shape'][0]})")
+    print(f"  simulate speech   {m['simulate_s_per_person']:.2f} s for {m['frames_per_person']} "
+          f"frames of one person ({m['simulate_ms_per_frame']:.2f} ms/frame)")
+    return 0
+
+
+# --------------------------------------------------------------------------------------- transcribe
+@_register
+def _add_transcribe(sub) -> None:
+    p = sub.add_parser(
+        "transcribe",
+        help="phonemes (TextGrid, .lab, TSV, .pho, audio + transcript, or text) -> visemes",
+        description="Turn a phoneme source into the time-stamped viseme list and tongue track "
+                    "of the Transcription tool; prints the phoneme and viseme tracks.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--textgrid", type=Path, help="Praat TextGrid (Montreal Forced Aligner)")
+    src.add_argument("--lab", type=Path, help="HTK or Festival label file")
+    src.add_argument("--tsv", type=Path, help="TSV/CSV table: start, end, phone (s)")
+    src.add_argument("--pho", type=Path, help="espeak-ng/MBROLA .pho file")
+    src.add_argument("--audio", type=Path, help="speech audio (WAV/FLAC); needs --transcript")
+    src.add_argument("--text", help="text to speak with espeak-ng and align")
+    p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio")
+    p.add_argument("--tier", help="TextGrid phone tier (default: the one named 'phones')")
+    p.add_argument("--bilabial-lead", type=float, default=0.03,
+                   help="seconds by which p/b/m visemes start early (default 0.03)")
+    p.add_argument("--out", type=Path, help="write the transcription as JSON")
+    p.add_argument("--tsv-out", type=Path, help="write the viseme list as TSV")
+    p.add_argument("--phones-out", type=Path,
+                   help="write the phoneme track (.TextGrid, .lab, .tsv/.csv or .pho by suffix)")
+    p.add_argument("--wav-out", type=Path,
+                   help="with --text: keep the synthesised speech here (default: a temp file)")
+    p.add_argument("--quiet", action="store_true", help="do not print the tracks")
+    p.set_defaults(func=_cmd_transcribe)
+
+
+def _cmd_transcribe(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from app.io import phoneme_files as pf
+    from app.model.transcription import transcribe
+
+    notes: list[str] = []
+    if args.audio is None and args.transcript is not None:
+        raise UserError("--transcript goes with --audio")
+    if args.audio is not None:
+        if args.transcript is None:
+            raise UserError("--audio needs --transcript (the words spoken in it)")
+        from app.io.align import align_files
+
+        res = align_files(args.audio, args.transcript, progress=_cli_progress("align "))
+        track, notes = res.track, res.warnings
+        notes.append(f"aligned {track.end:.1f} s of audio in {res.seconds:.1f} s "
+                     f"(real-time factor {res.real_time_factor:.3f})")
+    elif args.text is not None:
+        from app.io.align import text_to_track
+
+        wav = args.wav_out or Path(tempfile.mkdtemp(prefix="viseme-tts-")) / "speech.wav"
+        res, _ = text_to_track(args.text, wav, progress=_cli_progress("align "))
+        track, notes = res.track, res.warnings
+        notes.append(f"speech written to {wav}")
+    elif args.textgrid is not None:
+        track = pf.read_textgrid(args.textgrid, tier=args.tier)
+    elif args.lab is not None:
+        track = pf.read_lab(args.lab)
+    elif args.tsv is not None:
+        track = pf.read_table(args.tsv)
+    else:
+        track = pf.read_pho(args.pho)
+    result = transcribe(track, bilabial_lead=args.bilabial_lead)
+    if not args.quiet:
+        print(f"phonemes ({len(track.phones)}, {track.duration:.2f} s, from {track.source}):")
+        print("  " + " ".join(f"{p.label}@{p.start:.2f}" for p in track.phones))
+        print(f"visemes ({len(result.visemes)}):")
+        for v in result.visemes:
+            print(f"  {v.start:8.3f} {v.end:8.3f}  {v.viseme:<22} {v.phoneme}")
+        print(f"tongue ({len(result.tongue)} intervals): " + " ".join(
+            f"{s:.2f}-{e:.2f}" for s, e in result.tongue))
+    for n in notes:
+        print(f"note: {n}", file=sys.stderr)
+    if args.out:
+        pf.write_transcription_json(result, args.out)
+    if args.tsv_out:
+        pf.write_visemes_tsv(result, args.tsv_out)
+    if args.phones_out:
+        suffix = args.phones_out.suffix.lower()
+        writer = {".textgrid": pf.write_textgrid, ".lab": pf.write_lab, ".pho": pf.write_pho}.get(
+            suffix, pf.write_table)
+        writer(track, args.phones_out)
+    return 0
+
+
 # Each stage adds its commands above this line, in a section of its own:
 #   @_register
 #   def _add_<name>(sub): p = sub.add_parser(...); p.set_defaults(func=_cmd_<name>)
