@@ -628,8 +628,14 @@ class Project:
 
     @classmethod
     def load(cls, path: str | Path, progress: ProgressFn | None = None) -> Project:
-        """Open the project folder ``path`` (or its project.json); raises InputFileError."""
+        """Open the project folder ``path`` (or its project.json); raises InputFileError.
+
+        An autosave folder opened by mistake is treated like :meth:`recover`: it comes back dirty
+        and saves to its project, never into the autosave folder itself.
+        """
         folder = _project_folder(path)
+        if _peek_field(folder, "autosave") is True:
+            return cls.recover(folder, progress)
         proj = cls._read(folder, progress)
         proj._path = folder
         return proj

@@ -578,6 +578,8 @@ def test_autosave_of_a_saved_project_and_recovery(tmp_path):
     assert find_recovery(out) == auto and find_recovery(out / "project.json") == auto
     r = Project.recover(out)
     assert r.dirty and r.path == out and r.same_content(p)
+    opened = Project.load(auto)  # opening the autosave folder itself is a recovery too
+    assert opened.path == out and opened.dirty and opened.same_content(p)
     assert not Project.load(out).same_content(p)
     r.set_value("more", 2)
     assert r.autosave() == auto  # keeps autosaving to the same place
