@@ -11,7 +11,8 @@ applying a difference, so calling ``do`` on a document that already shows the ed
 previewed it live) is harmless. A slider drag therefore becomes one undo step in either of two
 ways: preview with ``document.set_value`` during the drag and push ``SetValue(doc, key, final,
 old=value_at_press)`` on release, or push a ``SetValue(..., merge_id="slider-x")`` on every move;
-consecutive commands with the same ``merge_id`` and key merge into one.
+consecutive commands with the same ``merge_id`` and key merge into one. A string merge id is
+stored as a stable int (:func:`merge_number`), so ``int(command.merge_id)`` is always valid.
 
 The document is anything with the store methods of :class:`app.io.project.Project`
 (``kind``, ``get_value``, ``set_value``, ``get_array``, ``set_array``, ``delete``); see
@@ -117,16 +118,26 @@ class Command:
         return False
 
     def int_merge_id(self) -> int:
-        """``merge_id`` as the non-negative int ``QUndoCommand.id()`` needs (-1: never merge).
-
-        Ints pass through; strings map to a CRC-32 that is the same in every process.
-        """
+        """``merge_id`` as the int ``QUndoCommand.id()`` needs (-1: never merge)."""
         merge_id = getattr(self, "merge_id", None)
-        if merge_id is None:
-            return -1
-        if isinstance(merge_id, int) and not isinstance(merge_id, bool) and merge_id >= 0:
-            return merge_id
-        return zlib.crc32(str(merge_id).encode("utf-8")) & 0x7FFFFFFF
+        return -1 if merge_id is None else int(merge_id)
+
+
+def merge_number(merge_id: str | int | None) -> int | None:
+    """A merge id as a non-negative int (what ``QUndoCommand.id()`` must return), or None.
+
+    Ints >= 0 pass through; strings map to their CRC-32 (31 bits), which is the same in every
+    process (unlike ``hash()``).
+    """
+    if merge_id is None:
+        return None
+    if isinstance(merge_id, int) and not isinstance(merge_id, bool):
+        if merge_id < 0:
+            raise ValueError(f"merge ids are >= 0 (or strings), not {merge_id}")
+        return merge_id
+    if isinstance(merge_id, str):
+        return zlib.crc32(merge_id.encode("utf-8")) & 0x7FFFFFFF
+    raise TypeError(f"a merge id is a str or an int, not {type(merge_id).__name__}")
 
 
 class _SetEntry(Command):
@@ -137,7 +148,7 @@ class _SetEntry(Command):
         self.new = new
         self.old = capture_entry(doc, key) if old is CAPTURE else old
         self.text = text
-        self.merge_id = merge_id
+        self.merge_id = merge_number(merge_id)  # always an int (or None): safe for int()
 
     def do(self) -> None:
         restore_entry(self.doc, self.key, self.new)

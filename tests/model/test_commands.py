@@ -221,3 +221,6 @@ def test_int_merge_id_for_qt():
     assert SetValue(p, "k", 1).int_merge_id() == -1
     assert SetValue(p, "k", 1, merge_id=7).int_merge_id() == 7
     assert a.int_merge_id() == 276722730  # CRC-32: the same in every process (unlike hash())
+    assert isinstance(a.merge_id, int) and int(a.merge_id) == a.int_merge_id()
+    with pytest.raises(ValueError):
+        SetValue(p, "k", 1, merge_id=-3)
