@@ -153,6 +153,11 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
              for i, e in enumerate(entries)]
     if not any(lab for lab, _, _ in items):
         raise InputFileError(path, f"tier {name!r} is empty (no labelled intervals)")
+    # Praat interval tiers tile [xmin, xmax]; intervals stopping short mean a cut-off file
+    tier_end = float(getattr(t, "maxTimestamp", items[-1][2]))
+    if items[-1][2] < tier_end - 1e-3:
+        raise InputFileError(path, f"tier {name!r}: intervals stop at {items[-1][2]:.3f} s but "
+                                   f"the tier runs to {tier_end:.3f} s: the file is truncated")
     if alphabet == "auto":
         alphabet = guess_alphabet([lab for lab, _, _ in items])
     words: list[Word] = []

@@ -1,0 +1,189 @@
+"""Phoneme file readers/writers on real files (MFA TextGrids, espeak-ng/MBROLA .pho) and broken ones."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.errors import InputFileError
+from app.io import phoneme_files as pf
+from app.io.audio import read_audio
+from app.model.phonemes import PHONE_SET, SILENCE
+from app.model.transcription import transcribe, viseme_inventory
+
+MFA = ("acoustic_corpus", "cold_corpus", "cold_corpus3")
+
+
+# ------------------------------------------------------------------------------- real files
+@pytest.mark.parametrize("name", MFA)
+def test_mfa_arpabet_textgrid(mfa_dir, name):
+    tg = mfa_dir / f"{name}.TextGrid"
+    track = pf.read_textgrid(tg)
+    audio_s = read_audio(mfa_dir / f"{name}.wav", check=False).duration
+    assert set(track.labels()) <= PHONE_SET
+    assert len(track.speech_phones()) > 150
+    assert track.end == pytest.approx(audio_s, abs=0.05)
+    assert len(track.words) > 40
+    # word times enclose phone times: every speech phone lies inside some word
+    for p in track.speech_phones()[:50]:
+        assert any(w.start - 1e-6 <= p.start and p.end <= w.end + 1e-6 for w in track.words)
+    tr = transcribe(track)
+    assert {v.viseme for v in tr.visemes} <= set(viseme_inventory())
+    assert len({v.viseme for v in tr.visemes}) >= 15
+    assert tr.tongue
+
+
+def test_mfa_ipa_textgrid(mfa_dir):
+    track = pf.read_textgrid(mfa_dir / "mfa_michael.TextGrid")
+    assert [w.text for w in track.words] == ["montreal", "forced", "aligner"]
+    labels = [p.label for p in track.speech_phones()]
+    assert labels[:5] == ["M", "AA", "N", "T", "R"]       # m ɑ n tʲ ɹ
+    assert "L" in labels and "AY" in labels                # ɫ, aj
+
+
+def test_pho_files_match_their_wavs(espeak_mbrola_dir):
+    for pho in sorted(espeak_mbrola_dir.glob("s*.pho")):
+        track = pf.read_pho(pho)
+        wav_s = read_audio(pho.with_suffix(".wav"), check=False).duration
+        assert abs(track.end - wav_s) < 0.01, pho.name   # timings are exact for the WAV
+        assert set(track.labels()) <= PHONE_SET
+    s01 = pf.read_pho(espeak_mbrola_dir / "s01.pho")
+    # "The quick brown fox": D @ k w I k b r aU n
+    assert s01.labels()[:10] == ["DH", "AH", "K", "W", "IH", "K", "B", "R", "AW", "N"]
+    assert s01.phones[0].end == pytest.approx(0.065)
+
+
+def test_espeak_x_mnemonics_match_the_pho(espeak_mbrola_dir):
+    from app.model.phonemes import espeak_label
+
+    x = (espeak_mbrola_dir / "s01.espeak_x.txt").read_text().split()
+    phones = [p for tok in x for p in espeak_label(tok)]
+    pho = [p for p in pf.read_pho(espeak_mbrola_dir / "s01.pho").labels() if p != SILENCE]
+    assert phones[:12] == pho[:12]
+
+
+# ------------------------------------------------------------------------------- round trips
+@pytest.mark.parametrize("suffix,writer,reader", [
+    (".TextGrid", pf.write_textgrid, pf.read_textgrid),
+    (".lab", pf.write_lab, pf.read_lab),
+    (".tsv", pf.write_table, pf.read_table),
+    (".csv", pf.write_table, pf.read_table),
+    (".pho", pf.write_pho, pf.read_pho),
+])
+def test_round_trip(tmp_path, espeak_mbrola_dir, suffix, writer, reader):
+    track = pf.read_pho(espeak_mbrola_dir / "s02.pho")
+    out = writer(track, tmp_path / f"t{suffix}")
+    back = reader(out)
+    a, b = track.speech_phones(), back.speech_phones()
+    assert [p.label for p in a] == [p.label for p in b]
+    tol = 1e-3 if suffix == ".pho" else 1e-5
+    assert all(abs(p.start - q.start) < tol and abs(p.end - q.end) < tol for p, q in zip(a, b))
+
+
+def test_festival_lab(tmp_path):
+    f = tmp_path / "f.lab"
+    f.write_text("separator ;\nnfields 1\n#\n0.10 125 pau\n0.25 125 hh\n0.40 125 ax\n"
+                 "0.55 125 l\n0.70 125 ow\n0.90 125 pau\n")
+    track = pf.read_lab(f)
+    assert track.labels() == ["SIL", "HH", "AH", "L", "OW", "SIL"]
+    assert track.phones[1].start == pytest.approx(0.10)
+
+
+def test_htk_lab_units(tmp_path):
+    f = tmp_path / "h.lab"
+    f.write_text("0 1500000 sil\n1500000 2500000 m\n2500000 4000000 aa1\n")
+    track = pf.read_lab(f)
+    assert track.labels() == ["SIL", "M", "AA"]
+    assert track.end == pytest.approx(0.4)
+
+
+def test_table_with_header_in_any_order(tmp_path):
+    f = tmp_path / "p.csv"
+    f.write_text("phone,xmin,xmax\nsil,0,0.2\nB,0.2,0.3\nIY1,0.3,0.5\n")
+    assert pf.read_table(f).labels() == ["SIL", "B", "IY"]
+
+
+def test_viseme_outputs(tmp_path, espeak_mbrola_dir):
+    tr = transcribe(pf.read_pho(espeak_mbrola_dir / "s03.pho"))
+    tsv = pf.write_visemes_tsv(tr, tmp_path / "v.tsv").read_text().splitlines()
+    assert tsv[0].split("\t") == ["start", "end", "time", "viseme", "phoneme"]
+    assert len(tsv) == 1 + len(tr.visemes) + len(tr.tongue)
+    back = pf.read_transcription_json(pf.write_transcription_json(tr, tmp_path / "v.json"))
+    assert back.visemes == tr.visemes
+
+
+# ------------------------------------------------------------------------------- broken files
+def _err(reader, path, *patterns):
+    with pytest.raises(InputFileError) as e:
+        reader(path)
+    msg = str(e.value)
+    assert str(path) in msg
+    for p in patterns:
+        assert p in msg, msg
+    return e.value
+
+
+def test_unknown_phone_names_line(tmp_path):
+    f = tmp_path / "u.tsv"
+    f.write_text("0\t0.1\tAA\n0.1\t0.2\tXX9\n")
+    err = _err(pf.read_table, f, "unknown phone label 'XX9'")
+    assert err.line == 2
+
+
+def test_overlapping_and_unsorted_rows(tmp_path):
+    f = tmp_path / "o.lab"
+    f.write_text("0 2000000 aa\n1000000 3000000 b\n")
+    assert _err(pf.read_lab, f, "overlaps").line == 2
+    g = tmp_path / "s.tsv"
+    g.write_text("start\tend\tphone\n0.5\t0.6\tAA\n0.1\t0.2\tB\n0.6\t0.7\tK\n")
+    assert _err(pf.read_table, g, "not sorted").line == 3
+
+
+def test_truncated_files(tmp_path):
+    f = tmp_path / "t.pho"
+    f.write_text("_\t50\nh\t60\n@\n")
+    assert _err(pf.read_pho, f, "no duration").line == 3
+    g = tmp_path / "t.tsv"
+    g.write_text("0\t0.1\tAA\n0.1\t0.2\n")
+    assert _err(pf.read_table, g, "columns").line == 2
+    tg = tmp_path / "t.TextGrid"
+    full = (pytest.importorskip("app.datasets").dataset("mfa-aligned-speech")
+            or pytest.skip("no MFA data")) / "acoustic_corpus.TextGrid"
+    tg.write_text(full.read_text()[:1500])
+    _err(pf.read_textgrid, tg, "TextGrid")
+
+
+def test_empty_tier_and_only_silence(tmp_path):
+    from praatio import textgrid
+
+    tg = textgrid.Textgrid()
+    tg.addTier(textgrid.IntervalTier("phones", [], 0, 1.0))
+    p = tmp_path / "e.TextGrid"
+    tg.save(str(p), format="long_textgrid", includeBlankSpaces=True)
+    _err(pf.read_textgrid, p, "empty")
+    q = tmp_path / "sil.tsv"
+    q.write_text("0\t0.5\tsil\n0.5\t1.0\tsp\n")
+    _err(pf.read_table, q, "only silence")
+    r = tmp_path / "none.pho"
+    r.write_text("; nothing\n\n")
+    _err(pf.read_pho, r, "no phones")
+
+
+def test_transcript_is_not_a_label_file(mfa_dir):
+    _err(pf.read_lab, mfa_dir / "acoustic_corpus.lab", "transcript")
+
+
+def test_textgrid_without_phone_tier(tmp_path):
+    from praatio import textgrid
+
+    tg = textgrid.Textgrid()
+    tg.addTier(textgrid.IntervalTier("words", [(0, 0.5, "hi")], 0, 1.0))
+    tg.addTier(textgrid.IntervalTier("other", [(0, 0.5, "x")], 0, 1.0))
+    p = tmp_path / "w.TextGrid"
+    tg.save(str(p), format="long_textgrid", includeBlankSpaces=True)
+    _err(pf.read_textgrid, p, "no phone tier", "words")
+
+
+def test_unknown_extension(tmp_path):
+    f = tmp_path / "x.xyz"
+    f.write_text("")
+    _err(pf.read_phonemes, f, "unknown phoneme file type")
