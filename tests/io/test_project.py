@@ -696,3 +696,36 @@ def test_on_disk_layout(tmp_path):
         assert z.files == ["array"]
         assert z["array"].tolist() == np.arange(12.0).reshape(4, 3).tolist()
     assert sorted(f.name for f in out.iterdir()) == ["arrays", "project.json"]
+
+
+def test_autosave_in_a_worker_thread_while_editing(tmp_path):
+    """The GUI may autosave off its thread while edits go on: nothing breaks, the autosave loads
+    and holds a snapshot taken between two edits."""
+    import threading
+
+    p = Project.new("threads")
+    out = p.save(tmp_path / "threads")
+    stop = threading.Event()
+    errors = []
+
+    def worker():
+        try:
+            while not stop.is_set():
+                p.autosave(force=True)
+        except Exception as err:  # pragma: no cover - reported below
+            errors.append(err)
+
+    t = threading.Thread(target=worker)
+    t.start()
+    for i in range(200):
+        p.set_value("i", i)
+        p.set_array("a", np.full(1000, i))
+    stop.set()
+    t.join()
+    assert not errors
+    r = Project.recover(out) if find_recovery(out) else Project.load(out)
+    i = r.get_value("i", -1)
+    assert i in range(-1, 200) and (i == -1 or int(r.get_array("a")[0]) in (i, i - 1, i + 1))
+    p.autosave()
+    r = Project.recover(out)
+    assert r.same_content(p)
