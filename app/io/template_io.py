@@ -1,0 +1,228 @@
+"""Template files: one ``.npz`` (arrays) with a JSON metadata string, loaded with
+``allow_pickle=False`` and validated.
+
+Layout (format ``viseme-studio-template``, version 1):
+
+``metadata``            0-d unicode array: JSON with ``format``, ``format_version``, ``name``,
+                        ``units``, ``axes``, ``source``, ``feature_points`` (name -> index),
+                        ``regions`` (names), ``parts`` (name -> ``color``, ``follows``),
+                        ``jaw`` (``glide_per_rad``)
+``vertices`` ``faces`` ``uv`` ``texture`` (optional)
+``region__<name>``      int64 indices
+``part__<name>__vertices`` / ``part__<name>__faces``
+``jaw__pivot_left`` ``jaw__pivot_right`` ``jaw__weights``
+
+Saving is atomic (temporary file in the same folder, then ``os.replace``) and byte-for-byte
+deterministic (fixed zip timestamps, fixed member order), so regenerating the built-in template
+gives an identical file.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import zipfile
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import InputFileError
+from app.model.template import JawModel, Part, Template, TemplateInvalid
+
+FORMAT = "viseme-studio-template"
+FORMAT_VERSION = 1
+_REPO = Path(__file__).resolve().parent.parent.parent
+_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+def builtin_template_path() -> Path:
+    """``resources/template/generic_head.npz`` of this checkout."""
+    return _REPO / "resources" / "template" / "generic_head.npz"
+
+
+def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
+    """All arrays of a template file, in file order, including the ``metadata`` JSON string."""
+    meta = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "name": t.name,
+        "units": t.units,
+        "axes": t.axes,
+        "source": t.source,
+        "feature_points": {k: int(v) for k, v in t.feature_points.items()},
+        "regions": list(t.regions),
+        "parts": {n: {"color": [float(c) for c in p.color], "follows": p.follows}
+                  for n, p in t.parts.items()},
+        "jaw": {"glide_per_rad": float(t.jaw.glide_per_rad)},
+        "has_texture": t.texture is not None,
+    }
+    arrays: dict[str, np.ndarray] = {
+        "metadata": np.array(json.dumps(meta, sort_keys=True)),
+        "vertices": np.ascontiguousarray(t.vertices, dtype=np.float64),
+        "faces": np.ascontiguousarray(t.faces, dtype=np.int64),
+        "uv": np.ascontiguousarray(t.uv, dtype=np.float64),
+    }
+    if t.texture is not None:
+        arrays["texture"] = np.ascontiguousarray(t.texture, dtype=np.uint8)
+    for k, v in t.regions.items():
+        arrays[f"region__{k}"] = np.ascontiguousarray(v, dtype=np.int64)
+    for n, p in t.parts.items():
+        arrays[f"part__{n}__vertices"] = np.ascontiguousarray(p.vertices, dtype=np.float64)
+        arrays[f"part__{n}__faces"] = np.ascontiguousarray(p.faces, dtype=np.int64)
+    arrays["jaw__pivot_left"] = np.asarray(t.jaw.pivot_left, dtype=np.float64)
+    arrays["jaw__pivot_right"] = np.asarray(t.jaw.pivot_right, dtype=np.float64)
+    arrays["jaw__weights"] = np.ascontiguousarray(t.jaw.weights, dtype=np.float64)
+    return arrays
+
+
+def save_template(t: Template, path) -> None:
+    """Write ``t`` to ``path`` (``.npz``) atomically and deterministically.
+
+    Raises :class:`app.model.template.TemplateInvalid` (a ValueError) if ``t`` is inconsistent;
+    nothing is written then.
+    """
+    t.validate()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = template_to_arrays(t)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+                for key, arr in arrays.items():
+                    buf = io.BytesIO()
+                    np.lib.format.write_array(buf, np.asarray(arr), allow_pickle=False)
+                    info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
+                    info.compress_type = zipfile.ZIP_DEFLATED
+                    info.external_attr = 0o644 << 16
+                    zf.writestr(info, buf.getvalue(), compresslevel=9)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def load_template(path) -> Template:
+    """Read and validate a template file; raises :class:`InputFileError` naming the file, the
+    field and the problem (missing, truncated, foreign or inconsistent files)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputFileError(path, "no such file")
+    if path.is_dir():
+        raise InputFileError(path, "is a folder, not a template file (.npz)")
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise InputFileError(path, f"not a template file (cannot read it as .npz: {err})") from None
+    if not isinstance(npz, np.lib.npyio.NpzFile):
+        raise InputFileError(path, "not a template file (a single .npy array, not an .npz archive)")
+    with npz:
+        try:
+            return _from_npz(path, npz)
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
+            if isinstance(err, TemplateInvalid):
+                raise InputFileError(path, err.problem, field=err.field) from None
+            raise InputFileError(path, f"truncated or damaged: {err}") from None
+
+
+def _get(path: Path, npz, key: str, field: str | None = None) -> np.ndarray:
+    if key + ".npy" not in npz.zip.namelist() and key not in npz.files:
+        raise InputFileError(path, "missing", field=field or key)
+    try:
+        return npz[key]
+    except ValueError as err:  # object arrays refused by allow_pickle=False, bad headers
+        raise InputFileError(path, f"cannot be read: {err}", field=field or key) from None
+
+
+def _from_npz(path: Path, npz) -> Template:
+    if "metadata" not in npz.files:
+        raise InputFileError(path, "not a Viseme Studio template (no 'metadata' entry)")
+    raw = _get(path, npz, "metadata")
+    try:
+        meta = json.loads(str(raw[()]))
+    except (json.JSONDecodeError, TypeError, IndexError) as err:
+        raise InputFileError(path, f"metadata is not valid JSON: {err}", field="metadata") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise InputFileError(path, f"not a Viseme Studio template (format is "
+                             f"{meta.get('format') if isinstance(meta, dict) else None!r})",
+                             field="metadata.format")
+    ver = meta.get("format_version")
+    if not isinstance(ver, int) or ver > FORMAT_VERSION or ver < 1:
+        raise InputFileError(path, f"unsupported format version {ver!r} (this program reads "
+                             f"1..{FORMAT_VERSION})", field="metadata.format_version")
+    for key, typ in (("name", str), ("feature_points", dict), ("regions", list), ("parts", dict),
+                     ("jaw", dict)):
+        if not isinstance(meta.get(key), typ):
+            raise InputFileError(path, f"missing or not a {typ.__name__}", field=f"metadata.{key}")
+    if meta.get("units", "mm") != "mm":
+        raise InputFileError(path, f"units must be 'mm', got {meta.get('units')!r}",
+                             field="metadata.units")
+    texture = _get(path, npz, "texture") if meta.get("has_texture") else None
+    parts = {}
+    for name, pm in meta["parts"].items():
+        if not isinstance(pm, dict):
+            raise InputFileError(path, "must be an object", field=f"metadata.parts.{name}")
+        color = pm.get("color", [0.8, 0.8, 0.8])
+        if not (isinstance(color, list) and len(color) == 3
+                and all(isinstance(c, int | float) for c in color)):
+            raise InputFileError(path, "must be three numbers", field=f"parts.{name}.color")
+        parts[name] = Part(name=name,
+                           vertices=_get(path, npz, f"part__{name}__vertices",
+                                         f"parts.{name}.vertices"),
+                           faces=_get(path, npz, f"part__{name}__faces", f"parts.{name}.faces"),
+                           color=tuple(color), follows=str(pm.get("follows", "skull")))
+    glide = meta["jaw"].get("glide_per_rad")
+    if not isinstance(glide, int | float):
+        raise InputFileError(path, "must be a number", field="jaw.glide_per_rad")
+    fps = {}
+    for k, v in meta["feature_points"].items():
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise InputFileError(path, "must be an integer vertex index",
+                                 field=f"feature_points.{k}")
+        fps[k] = v
+    jaw = JawModel(pivot_left=_get(path, npz, "jaw__pivot_left", "jaw.pivot_left"),
+                   pivot_right=_get(path, npz, "jaw__pivot_right", "jaw.pivot_right"),
+                   glide_per_rad=glide,
+                   weights=_get(path, npz, "jaw__weights", "jaw.weights"))
+    for key in ("vertices", "faces", "uv"):
+        a = _get(path, npz, key)
+        if not (np.issubdtype(a.dtype, np.number)):
+            raise InputFileError(path, f"must be numeric, got {a.dtype}", field=key)
+    t = Template(
+        name=meta["name"],
+        vertices=_get(path, npz, "vertices"),
+        faces=_get(path, npz, "faces"),
+        uv=_get(path, npz, "uv"),
+        texture=texture,
+        feature_points=fps,
+        regions={k: _get(path, npz, f"region__{k}", f"regions.{k}") for k in meta["regions"]},
+        parts=parts,
+        jaw=jaw,
+        units="mm",
+        axes=str(meta.get("axes", "")),
+        source=str(meta.get("source", "")),
+    )
+    t.validate()
+    return t
+
+
+@lru_cache(maxsize=1)
+def _cached_builtin(mtime_ns: int) -> Template:
+    return load_template(builtin_template_path())
+
+
+def load_builtin_template() -> Template:
+    """The built-in generic head (cached; reloaded if the file changes). Callers must not modify
+    the returned arrays in place (copy first)."""
+    p = builtin_template_path()
+    if not p.exists():
+        raise InputFileError(p, "built-in template missing; run 'python scripts/build_template.py'")
+    return _cached_builtin(p.stat().st_mtime_ns)

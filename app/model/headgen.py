@@ -1,0 +1,1019 @@
+"""Procedural generator of the built-in generic head template (SPEC step 1).
+
+The skin is a regular quad grid in cylinder coordinates: columns are angles ``theta`` about the
+vertical axis (0 = straight ahead, +x at +pi/2), rows are heights ``y`` (on the cranium the rows
+follow an elevation angle so that the top closes at a pole). Every grid vertex sits at radius
+``R(theta, y)`` from the axis: a superellipse cross-section whose depth, width and squareness vary
+with height, plus smooth feature bumps (brow ridge, eye sockets wrapped around the eyeballs, nose
+with alae and nostrils, lips, chin, cheek bones, ears) and a jaw line that overhangs the neck.
+
+Three places break the plain grid, as the template needs them:
+
+* the lip line is two rows of vertices (upper and lower inner lip contour) that touch but are not
+  connected between the mouth corners; a closed mouth cavity (rings that run back into the head,
+  closed by a fan) hangs off that seam;
+* each eye opening is cut: the quads between the upper and lower lid margin rows are removed, so
+  the eyeball shows. The grid row between the lid margins stays as unreferenced vertices on the
+  eyeball surface (region ``eye_surface``; it holds the pupil FPs 3.5 and 3.6);
+* the back column (theta = +-pi) is duplicated so that the cylinder UV map has a seam there
+  (regions ``back_seam_right``/``back_seam_left`` hold the two coincident columns).
+
+Distances between features are round numbers after published adult anthropometric norms
+(Farkas, *Anthropometry of the Head and Face*, 1994: intercanthal ~33 mm, biocular ~90 mm,
+mouth width ~50 mm, nose width ~34 mm, upper lip height sn-sto ~22 mm, nasion-menton ~113 mm,
+head width ~150 mm, head length ~190 mm, ear length ~60 mm). Units mm; axes as in
+:mod:`app.model.template`. Everything is deterministic; the only random numbers (skin texture
+grain) come from a seeded generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator, RegularGridInterpolator
+
+from app.model.progress import ProgressFn, report
+from app.model.template import JawModel, Part, Template
+
+GENERATOR_VERSION = "headgen 1.0"
+
+
+# ----------------------------------------------------------------------------- anthropometry
+@dataclass(frozen=True)
+class HeadParams:
+    """Feature placement (mm, head frame: origin on the vertical axis at ear-canal height)."""
+
+    y_top: float = 130.0          # vertex of the skull
+    y_pupil: float = 28.0
+    x_pupil: float = 31.5         # interpupillary 63
+    x_en: float = 17.5            # inner canthus (endocanthion): intercanthal 35
+    x_ex: float = 44.5            # outer canthus (exocanthion): biocular 89
+    eye_radius: float = 12.3
+    eye_centre_z: float = 74.5
+    lid_up: float = 5.0           # fissure height above/below the canthal line
+    lid_down: float = 4.0
+    y_nasion: float = 31.0
+    y_tip: float = -2.0           # pronasale
+    tip_protrusion: float = 22.0  # in front of the base face plane
+    y_subnasale: float = -18.0
+    x_alare: float = 16.5         # nose half-width (alae)
+    y_stomion: float = -40.0
+    x_cheilion: float = 25.0      # mouth half-width
+    upper_vermilion: float = 8.0  # height of the upper red lip at the midline
+    lower_vermilion: float = 10.0
+    y_menton: float = -84.0
+    x_gonion: float = 52.0
+    y_gonion: float = -55.0
+    ear_centre: tuple[float, float] = (12.0, -14.0)  # (y, z) of the ear on the side of the head
+    ear_length: float = 60.0
+    ear_width: float = 32.0
+    ear_protrusion: float = 17.0
+    condyle: tuple[float, float, float] = (50.0, -6.0, 12.0)  # (x, y, z) of the left pivot
+    glide_per_rad: float = 16.0
+    n_half_columns: int = 25      # columns from the front to the back on one side
+
+
+P = HeadParams()
+
+
+# ----------------------------------------------------------------------------- small helpers
+def _smoothstep(e0: float, e1: float, x):
+    t = np.clip((np.asarray(x, dtype=np.float64) - e0) / (e1 - e0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _gauss(x, s):
+    return np.exp(-0.5 * (np.asarray(x) / s) ** 2)
+
+
+def _smax(a, b, k):
+    """Smooth maximum of a and b with blending width k."""
+    return 0.5 * (a + b + np.sqrt((a - b) ** 2 + k * k))
+
+
+def _sigmoid(x):
+    return 0.5 * (1.0 + np.tanh(x))
+
+
+def _profile(points):
+    ys, vs = zip(*sorted(points), strict=True)
+    f = PchipInterpolator(np.array(ys, float), np.array(vs, float), extrapolate=True)
+    return f
+
+
+# Base cross-section of the head (without features), as functions of height y.
+_FRONT = _profile([(-150, 80), (-100, 86), (-86, 93), (-78, 99), (-70, 101.5), (-61, 97.5),
+                   (-52, 99.0), (-40, 101.0), (-30, 103.5), (-18, 105.0), (-8, 101.0), (5, 98.0),
+                   (20, 96.0), (31, 95.5), (40, 98.5), (48, 100.0), (55, 99.5)])
+_WIDTH = _profile([(-150, 52), (-100, 50), (-86, 50), (-72, 54), (-60, 58), (-45, 63), (-30, 66),
+                   (-10, 69), (10, 70), (30, 71), (48, 74), (60, 75)])
+_BACK = _profile([(-150, 70), (-80, 64), (-55, 64), (-40, 70), (-20, 82), (0, 88), (20, 92),
+                  (40, 93), (45, 93)])
+_NFRONT = _profile([(-150, 2.0), (-95, 2.0), (-75, 2.0), (-60, 2.3), (-40, 2.6), (0, 2.9),
+                    (30, 2.9), (55, 2.5), (90, 2.2), (130, 2.0)])
+
+
+def _cranial(y, base, y_c, a):
+    """Above ``y_c`` the section shrinks like an ellipse that closes at ``y_c + a``."""
+    q = np.clip((y - y_c) / a, 0.0, 1.0)
+    return np.where(y > y_c, base * np.sqrt(np.maximum(1.0 - q * q, 0.0)), base)
+
+
+def _sections(y):
+    """Front depth F, half-width W, back depth B, front exponent n at heights y (mm)."""
+    f = _cranial(y, _FRONT(np.minimum(y, 55.0)), 55.0, P.y_top - 55.0)
+    w = _cranial(y, _WIDTH(np.minimum(y, 60.0)), 60.0, P.y_top - 60.0)
+    b = _cranial(y, _BACK(np.minimum(y, 45.0)), 45.0, P.y_top - 45.0)
+    n = _NFRONT(y)
+    return f, w, b, n
+
+
+def _superellipse(theta, f, w, b, n):
+    s, c = np.abs(np.sin(theta)), np.cos(theta)
+    depth = np.where(c >= 0, f, b)
+    nn = np.where(c >= 0, n, 2.1)
+    denom = (s / w) ** nn + (np.abs(c) / depth) ** nn
+    return denom ** (-1.0 / nn)
+
+
+def _ray_sphere_far(theta, y, centre, radius):
+    """Distance along the horizontal ray from (0, y, 0) in direction (sin t, 0, cos t) to the far
+    (front) intersection with a sphere; -inf where the ray misses."""
+    d = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=-1)
+    oc = np.asarray(centre)[None, :] - np.stack([np.zeros_like(y), y, np.zeros_like(y)], axis=-1)
+    b = np.sum(d * oc, axis=-1)
+    disc = b * b - (np.sum(oc * oc, axis=-1) - radius * radius)
+    return np.where(disc >= 0, b + np.sqrt(np.maximum(disc, 0.0)), -np.inf)
+
+
+def _eye_centres():
+    return [np.array([sx * P.x_pupil, P.y_pupil, P.eye_centre_z]) for sx in (1.0, -1.0)]
+
+
+def _brow_y(ax):
+    """Height of the eyebrow (centre line) at lateral distance ax = |x| (mm)."""
+    return P.y_pupil + 19.0 + 6.0 * _gauss(ax - 33.0, 13.0) - 0.06 * np.maximum(ax - 45, 0) ** 1.5
+
+
+def radius(theta, y, *, with_eyes: bool = True):
+    """Skin distance from the vertical axis, (k,) for (k,) arrays of angle (rad) and height (mm)."""
+    theta = np.asarray(theta, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    f, w, b, n = _sections(y)
+    r0 = _superellipse(theta, f, w, b, n)
+    x = r0 * np.sin(theta)
+    z = r0 * np.cos(theta)
+    ax = np.abs(x)
+    front = _smoothstep(-0.1, 0.35, np.cos(theta))
+    d = np.zeros_like(r0)
+
+    # --- forehead / brow ridge / temples
+    d += 3.0 * _gauss(y - (_brow_y(ax) - 1.0), 5.5) * _smoothstep(62, 8, ax) * front
+    d += 1.5 * _gauss(y - 43.0, 6.0) * _gauss(x, 10.0) * front  # glabella
+    d -= 3.0 * _gauss(ax - 60.0, 8.0) * _gauss(y - 42.0, 14.0) * front  # temples
+
+    # --- eye sockets (the eyeballs are added below)
+    for sx in (1.0, -1.0):
+        d -= 11.0 * _gauss(x - sx * P.x_pupil, 12.0) * _gauss(y - (P.y_pupil - 1.0), 9.0) * front
+        # cheek bone (zygoma) below and outside the eye
+        d += 5.0 * _gauss(x - sx * 48.0, 11.0) * _gauss(y - 8.0, 10.0) * front
+        # cheek fat, lateral of the nasolabial fold
+        d += 3.5 * _gauss(x - sx * 36.0, 10.0) * _gauss(y + 14.0, 13.0) * front
+        # nasolabial groove from the ala down past the mouth corner
+        t = np.clip((P.y_subnasale + 6 - y) / 40.0, 0.0, 1.0)
+        gx = sx * (P.x_alare + 3.0 + 12.0 * t)
+        d -= 1.8 * _gauss(x - gx, 3.5) * _smoothstep(-58, -46, y) * _smoothstep(-5, -12, y) * front
+
+    # --- nose: dorsum from the nasion to the tip, columella and alae below it
+    prot = _profile([(P.y_nasion + 2, 0.0), (P.y_nasion - 6, 2.5), (15, 7.5), (6, 13.0),
+                     (1, 18.5), (P.y_tip, P.tip_protrusion), (-6, 20.0), (-10, 15.0),
+                     (-14, 7.0), (P.y_subnasale, 1.0), (P.y_subnasale - 4, 0.0)])
+    yy = np.clip(y, P.y_subnasale - 4, P.y_nasion + 2)
+    width = _profile([(P.y_nasion + 2, 7.0), (20, 7.5), (8, 8.5), (0, 10.0), (-8, 10.5),
+                      (P.y_subnasale - 4, 9.0)])(yy)
+    inside = (y > P.y_subnasale - 4) & (y < P.y_nasion + 2)
+    d += np.where(inside, prot(yy), 0.0) * np.exp(-np.abs(x / width) ** 2.4)
+    for sx in (1.0, -1.0):
+        # alae (nose wings)
+        d += 6.5 * _gauss(x - sx * (P.x_alare - 3.5), 4.5) * _gauss(y + 9.5, 5.0)
+        # alar groove above the wing
+        d -= 1.5 * _gauss(x - sx * (P.x_alare - 2.0), 2.5) * _gauss(y + 2.0, 3.0)
+        # nostril: a pit in the underside
+        d -= 4.0 * _gauss(x - sx * 6.0, 2.6) * _gauss(y + 13.0, 2.4)
+
+    # --- lips
+    xc = P.x_cheilion
+    lat = np.clip(1.0 - (x / (xc + 2.0)) ** 2, 0.0, 1.0)
+    hu = P.upper_vermilion * lat ** 0.6
+    hl = P.lower_vermilion * lat ** 0.7
+    yu = P.y_stomion + 0.45 * hu
+    yl = P.y_stomion - 0.5 * hl
+    d += 4.8 * lat ** 0.8 * _gauss(y - yu, 0.35 * hu + 1.2) * _smoothstep(P.y_stomion - 1.0,
+                                                                          P.y_stomion + 0.2, y)
+    d += 5.8 * lat ** 0.8 * _gauss(y - yl, 0.38 * hl + 1.2) * _smoothstep(P.y_stomion + 1.0,
+                                                                          P.y_stomion - 0.2, y)
+    # philtrum hollow and mouth-corner dimples
+    d -= 0.8 * _gauss(x, 3.0) * _gauss(y + 26.0, 5.0)
+    for sx in (1.0, -1.0):
+        d -= 2.0 * _gauss(x - sx * (xc + 3.0), 3.5) * _gauss(y - P.y_stomion, 4.0)
+    # chin boss and the mentolabial sulcus
+    d += 2.0 * _gauss(x, 14.0) * _gauss(y + 70.0, 7.0)
+
+    r = r0 + d
+
+    # --- eyes: the lids wrap around the eyeballs
+    if with_eyes:
+        for c in _eye_centres():
+            shell = _ray_sphere_far(theta, y, c, P.eye_radius + 1.0)
+            hit = np.isfinite(shell)
+            r = np.where(hit, _smax(r, np.where(hit, shell, 0.0), 2.5), r)
+
+    # --- ears: a flap-like bump on each side, raised along the rim (helix)
+    yc_e, zc_e = P.ear_centre
+    for sx in (1.0, -1.0):
+        side = _smoothstep(0.2, 0.6, sx * np.sin(theta))
+        u = (z - zc_e) / (P.ear_width / 2.0)  # + forward
+        tilt = 0.25
+        v = ((y - yc_e) + tilt * (z - zc_e)) / (P.ear_length / 2.0)
+        e = u * u + v * v
+        body = _smoothstep(1.15, 0.8, np.sqrt(e))
+        rim = 0.55 + 0.45 * _smoothstep(0.6, -0.8, u)  # higher at the back edge
+        concha = 0.45 * _gauss(u - 0.35, 0.35) * _gauss(v + 0.05, 0.35)
+        lobe = 0.2 * _gauss(v + 0.85, 0.2)
+        r = r + side * P.ear_protrusion * body * (rim - concha - lobe)
+
+    # --- jaw line over the neck
+    theta_abs = np.abs(theta)
+    y_jaw = np.interp(theta_abs, [0.0, 0.5, 0.9, 1.35, 1.75, 2.2, np.pi],
+                      [P.y_menton - 2.0, -82.0, -76.0, P.y_gonion - 3, -45.0, -50.0, -55.0])
+    soft = np.interp(theta_abs, [0.0, 1.2, 1.8, np.pi], [3.5, 4.0, 8.0, 12.0])
+    neck_r = _superellipse(theta, 46.0 + 0 * y, 55.0 + 0 * y, 68.0 + 0 * y, 2.0 + 0 * y)
+    neck_r = neck_r * (1.0 + 0.06 * _smoothstep(-105, -150, y))
+    blend = _sigmoid((y - y_jaw) / soft)
+    out = neck_r + (r - neck_r) * blend
+    return np.where(y < y_jaw + 3.0 * soft, np.maximum(neck_r, out), out)
+
+
+# ----------------------------------------------------------------------------- the grid
+def _column_angles(n_half: int) -> np.ndarray:
+    """(2 n_half + 1,) angles from -pi to pi, symmetric, denser over the face and the ears."""
+    t = np.linspace(0.0, np.pi, 4001)
+    dens = 5.0 + 18.0 * np.exp(-0.5 * (t / 0.42) ** 2) + 4.5 * np.exp(-0.5 * ((t - 1.55) / 0.3) ** 2)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(t))])
+    half = np.interp(np.linspace(0.0, cum[-1], n_half + 1), cum, t)
+    half[0], half[-1] = 0.0, np.pi
+    return np.concatenate([-half[:0:-1], half])
+
+
+# Row heights (mm) from the neck up to the top of the forehead; "eye" and "lip" rows are named.
+_ROWS: list[tuple[float, str]] = [
+    (-150, ""), (-134, ""), (-119, ""), (-106, ""), (-96, ""), (-89, ""), (-84, "jaw_line"),
+    (-77, ""), (-70, "chin"), (-63, ""), (-57, ""), (-51, "lower_border"), (-45.5, "lower_front"),
+    (-40.2, "lower_seam"), (-39.8, "upper_seam"), (-35.5, "upper_front"), (-32, "upper_border"),
+    (-27, ""), (-22.5, ""), (-18, "subnasale"), (-14.5, ""), (-11.5, "nostril"), (-8, "ala"),
+    (-4.5, ""), (-1.5, "tip"), (3, ""), (8.5, ""), (14, ""), (19.5, ""), (23.5, ""),
+    (26.6, "lid_lower"), (28.0, "pupil"), (29.4, "lid_upper"), (34.0, "lid_fold"), (39.0, ""),
+    (44.5, "brow_low"), (49.5, "brow_high"), (55.0, ""),
+]
+_CAP_ELEVATIONS_DEG = (14.0, 26.0, 38.0, 50.0, 61.0, 71.0, 80.5)
+
+
+def _row_heights():
+    ys = [y for y, _ in _ROWS]
+    names = [n for _, n in _ROWS]
+    yc, a = 55.0, P.y_top - 55.0
+    for el in _CAP_ELEVATIONS_DEG:
+        ys.append(yc + a * np.sin(np.radians(el)))
+        names.append("")
+    return np.array(ys), names
+
+
+@dataclass
+class _Grid:
+    theta: np.ndarray        # (nc,)
+    y_nominal: np.ndarray    # (nr,)
+    row_names: list[str]
+    pos: np.ndarray          # (nr, nc, 3)
+
+    def row(self, name: str) -> int:
+        return self.row_names.index(name)
+
+    @property
+    def nr(self) -> int:
+        return len(self.y_nominal)
+
+    @property
+    def nc(self) -> int:
+        return len(self.theta)
+
+    def idx(self, r, c):
+        return np.asarray(r) * self.nc + np.asarray(c)
+
+
+def _nearest_column(theta: np.ndarray, r_at, x_target: float) -> int:
+    x = r_at * np.sin(theta)
+    front = np.cos(theta) > 0
+    cand = np.where(front)[0]
+    return int(cand[np.argmin(np.abs(x[cand] - x_target))])
+
+
+def _build_grid() -> tuple[_Grid, dict]:
+    theta = _column_angles(P.n_half_columns)
+    y_nom, names = _row_heights()
+    nc, nr = len(theta), len(y_nom)
+    th = np.broadcast_to(theta[None, :], (nr, nc)).copy()
+    yy = np.broadcast_to(y_nom[:, None], (nr, nc)).copy()
+    info: dict = {}
+
+    # lateral position of every column at eye and mouth height
+    r_eye = radius(theta, np.full(nc, P.y_pupil), with_eyes=False)
+    r_mouth = radius(theta, np.full(nc, P.y_stomion))
+    x_eye = r_eye * np.sin(theta)
+    x_mouth = r_mouth * np.sin(theta)
+
+    # --- eyes: bend the three lid rows into the almond-shaped opening
+    j_lo, j_pu, j_up = names.index("lid_lower"), names.index("pupil"), names.index("lid_upper")
+    eyes = {}
+    for side, sx in (("l", 1.0), ("r", -1.0)):
+        c_in = _nearest_column(theta, r_eye, sx * P.x_en)
+        c_out = _nearest_column(theta, r_eye, sx * P.x_ex)
+        xi, xo = x_eye[c_in], x_eye[c_out]
+        y_in, y_out = P.y_pupil - 1.0, P.y_pupil + 1.0  # canthal tilt
+        lo, hi = sorted((c_in, c_out))
+        for c in range(nc):
+            x = x_eye[c]
+            t = np.clip((x - xi) / (xo - xi), 0.0, 1.0)
+            y_line = y_in + (y_out - y_in) * t
+            if lo <= c <= hi:
+                up = P.lid_up * np.sin(np.pi * t ** 0.85) ** 0.9
+                dn = P.lid_down * np.sin(np.pi * t ** 1.1) ** 1.1
+                spread_u, spread_d = max(up, 0.35), max(dn, 0.35)
+            else:
+                dist = min(abs(x - xi), abs(x - xo))
+                spread_u = spread_d = 0.35 + 1.05 * _smoothstep(0.0, 10.0, dist)
+                y_line = y_in if abs(x - xi) < abs(x - xo) else y_out
+            wgt = 1.0 if lo <= c <= hi else 1.0 - _smoothstep(4.0, 22.0, min(abs(x - xi), abs(x - xo)))
+            for j, yv in ((j_lo, y_line - spread_d), (j_pu, y_line), (j_up, y_line + spread_u)):
+                yy[j, c] = (1 - wgt) * yy[j, c] + wgt * yv
+            # the fold above the lid follows the opening a little
+            yy[j_up + 1, c] += wgt * 0.5 * (y_line - P.y_pupil)
+            yy[j_lo - 1, c] += wgt * 0.5 * (y_line - P.y_pupil)
+        eyes[side] = (lo, hi, c_in, c_out)
+    info["eyes"] = eyes
+
+    # --- mouth: the two seam rows meet at the corners and spread apart outside them
+    c_r = _nearest_column(theta, r_mouth, -P.x_cheilion)
+    c_l = _nearest_column(theta, r_mouth, P.x_cheilion)
+    xc_r, xc_l = x_mouth[c_r], x_mouth[c_l]
+    lip_rows = {name: names.index(name) for name in
+                ("lower_border", "lower_front", "lower_seam", "upper_seam", "upper_front",
+                 "upper_border")}
+    for c in range(nc):
+        x = x_mouth[c]
+        inside = c_r <= c <= c_l
+        xn = x / (xc_l if x >= 0 else -xc_r)
+        lat = np.clip(1.0 - xn ** 2, 0.0, 1.0)
+        dist = 0.0 if inside else min(abs(x - xc_l), abs(x - xc_r))
+        w = 1.0 if inside else 1.0 - _smoothstep(2.0, 26.0, dist)
+        bow = 1.2 * _gauss(abs(x) - 6.5, 3.5) - 0.6 * _gauss(x, 2.5)
+        y0 = P.y_stomion + 0.6 * (1 - lat)  # corners sit a little higher
+        hu = P.upper_vermilion * lat ** 0.6 + bow * lat
+        hl = P.lower_vermilion * lat ** 0.7
+        tgt = {
+            "upper_border": y0 + max(hu, 1.2), "upper_front": y0 + max(0.45 * hu, 0.8),
+            "upper_seam": y0 + 0.2, "lower_seam": y0 - 0.2,
+            "lower_front": y0 - max(0.5 * hl, 0.8), "lower_border": y0 - max(hl, 1.2),
+        }
+        if not inside:  # spread the seam rows apart outside the corners
+            s = 0.2 + 1.8 * _smoothstep(0.0, 12.0, dist)
+            tgt["upper_seam"], tgt["lower_seam"] = y0 + s, y0 - s
+        for name, j in lip_rows.items():
+            yy[j, c] = (1 - w) * yy[j, c] + w * tgt[name]
+    info["mouth"] = (c_r, c_l)
+
+    # --- positions
+    r = radius(th.ravel(), yy.ravel()).reshape(nr, nc)
+    pos = np.stack([r * np.sin(th), yy, r * np.cos(th)], axis=-1)
+    # exact symmetry (x = 0 on the midline column, mirrored sides)
+    mid = nc // 2
+    pos[:, mid, 0] = 0.0
+    pos[:, :mid] = pos[:, :mid:-1] * np.array([-1.0, 1.0, 1.0])
+    pos[:, -1] = pos[:, 0]  # duplicated back seam
+    grid = _Grid(theta=theta, y_nominal=y_nom, row_names=names, pos=pos)
+
+    # vertices of the pupil row inside the eye openings sit on the eyeball surface
+    for side, (lo, hi, _, _) in eyes.items():
+        c_eye = _eye_centres()[0 if side == "l" else 1]
+        for c in range(lo + 1, hi):
+            p = pos[j_pu, c]
+            dvec = p - c_eye
+            pos[j_pu, c] = c_eye + dvec / np.linalg.norm(dvec) * P.eye_radius
+    return grid, info
+
+
+def _grid_faces(g: _Grid, info: dict) -> np.ndarray:
+    faces = []
+    j_lo, j_up = g.row("lid_lower"), g.row("lid_upper")
+    j_ls = g.row("lower_seam")
+    c_r, c_l = info["mouth"]
+    holes = set()
+    for lo, hi, _, _ in info["eyes"].values():
+        for c in range(lo, hi):
+            for j in range(j_lo, j_up):
+                holes.add((j, c))
+    for c in range(c_r, c_l):
+        holes.add((j_ls, c))
+    for j in range(g.nr - 1):
+        for c in range(g.nc - 1):
+            if (j, c) in holes:
+                continue
+            faces.append((g.idx(j, c), g.idx(j, c + 1), g.idx(j + 1, c + 1), g.idx(j + 1, c)))
+    pole = g.nr * g.nc
+    for c in range(g.nc - 1):
+        a, b = g.idx(g.nr - 1, c), g.idx(g.nr - 1, c + 1)
+        faces.append((a, b, pole, pole))
+    return np.array(faces, dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- mouth cavity
+_BAG_RINGS = (  # (back mm, vertical opening mm, lateral scale)
+    (5.0, 4.5, 0.98), (12.0, 11.0, 1.05), (24.0, 16.0, 1.12), (42.0, 17.0, 1.1),
+    (60.0, 13.0, 0.9), (72.0, 6.0, 0.55),
+)
+
+
+def _mouth_bag(g: _Grid, info: dict, start_index: int):
+    """Rings of the closed mouth cavity behind the lip seam. Returns (vertices (k, 3), faces,
+    loop sign (+1 upper half, -1 lower half) per ring vertex, ring vertex indices)."""
+    c_r, c_l = info["mouth"]
+    j_ls, j_us = g.row("lower_seam"), g.row("upper_seam")
+    loop = [g.idx(j_us, c) for c in range(c_r, c_l + 1)] + \
+           [g.idx(j_ls, c) for c in range(c_l, c_r - 1, -1)]
+    flat = g.pos.reshape(-1, 3)
+    lp = flat[loop]
+    sign = np.array([1.0] * (c_l - c_r + 1) + [-1.0] * (c_l - c_r + 1))
+    xmax = np.abs(lp[:, 0]).max()
+    # a smooth lens shape for the cavity cross-section: tall at the middle, closed at the sides
+    lens = np.sqrt(np.clip(1.0 - (lp[:, 0] / (xmax * 1.02)) ** 2, 0.0, 1.0))
+    verts, rings = [], [np.array(loop)]
+    nxt = start_index
+    y0 = P.y_stomion
+    for back, open_, sc in _BAG_RINGS:
+        ring = np.empty_like(lp)
+        ring[:, 0] = lp[:, 0] * sc
+        ring[:, 1] = y0 + sign * (0.3 + open_ * lens) + (lp[:, 1] - y0) * 0.3
+        ring[:, 2] = lp[:, 2] - back - 4.0 * (1 - lens)
+        verts.append(ring)
+        rings.append(np.arange(nxt, nxt + len(lp)))
+        nxt += len(lp)
+    centre = np.array([[0.0, y0, lp[:, 2].max() - _BAG_RINGS[-1][0] - 8.0]])
+    verts.append(centre)
+    centre_idx = nxt
+    faces = []
+    n = len(lp)
+    for a, b in zip(rings[:-1], rings[1:], strict=True):
+        for i in range(n):
+            k = (i + 1) % n
+            faces.append((a[i], b[i], b[k], a[k]))
+    last = rings[-1]
+    for i in range(n):
+        faces.append((last[i], centre_idx, last[(i + 1) % n], last[(i + 1) % n]))
+    bag_vertices = np.concatenate(verts, axis=0)
+    ring_sign = np.concatenate([np.tile(sign, len(_BAG_RINGS)), [0.0]])
+    return bag_vertices, np.array(faces, dtype=np.int64), ring_sign, rings
+
+
+# ----------------------------------------------------------------------------- parts
+def _sphere(centre, radii, n_lat=14, n_lon=20, lat_range=(-np.pi / 2, np.pi / 2), axis_z=True):
+    """Lat-long quad sphere (or a spherical cap with ``lat_range``) around +z (``axis_z``)."""
+    lats = np.linspace(lat_range[0], lat_range[1], n_lat + 1)
+    lons = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    verts, faces = [], []
+    pole_lo = lat_range[0] <= -np.pi / 2 + 1e-9
+    pole_hi = lat_range[1] >= np.pi / 2 - 1e-9
+    ring_lats = lats[1:-1] if pole_lo and pole_hi else (lats[1:] if pole_lo else
+                                                       (lats[:-1] if pole_hi else lats))
+    for la in ring_lats:
+        for lo in lons:
+            # "latitude" measured from the equator towards +z (the front pole)
+            verts.append((np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)))
+    nr = len(ring_lats)
+    for i in range(nr - 1):
+        for k in range(n_lon):
+            a, b = i * n_lon + k, i * n_lon + (k + 1) % n_lon
+            faces.append((a, b, b + n_lon, a + n_lon))
+    if pole_hi:
+        top = len(verts)
+        verts.append((0.0, 0.0, 1.0))
+        base = (nr - 1) * n_lon
+        for k in range(n_lon):
+            faces.append((base + k, base + (k + 1) % n_lon, top, top))
+    if pole_lo:
+        bot = len(verts)
+        verts.append((0.0, 0.0, -1.0))
+        for k in range(n_lon):
+            faces.append(((k + 1) % n_lon, k, bot, bot))
+    v = np.array(verts) * np.asarray(radii)[None, :]
+    if not axis_z:
+        v = v[:, [2, 0, 1]]
+    return v + np.asarray(centre)[None, :], np.array(faces, dtype=np.int64)
+
+
+def _box(centre, half, u, v, w):
+    """8-vertex quad box with half sizes ``half`` along the orthonormal axes u, v, w."""
+    corners = []
+    for sw in (-1, 1):
+        for sv in (-1, 1):
+            for su in (-1, 1):
+                corners.append(centre + su * half[0] * u + sv * half[1] * v + sw * half[2] * w)
+    f = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    return np.array(corners), np.array(f, dtype=np.int64)
+
+
+def _merge(meshes):
+    vs, fs, off = [], [], 0
+    for v, f in meshes:
+        vs.append(v)
+        fs.append(f + off)
+        off += len(v)
+    return np.concatenate(vs), np.concatenate(fs)
+
+
+# tooth widths from the midline backwards (mm): central, lateral, canine, 2 premolars, 3 molars
+_UPPER_TEETH = (8.5, 6.5, 7.5, 7.0, 6.5, 10.0, 9.0, 8.5)
+_LOWER_TEETH = (5.3, 5.9, 6.8, 7.0, 7.1, 11.0, 10.5, 10.0)
+
+
+def _arch(z_front, depth, half_width, s_values):
+    """Points on a parabolic dental arch z = z_front - depth (x/half_width)^2 at arc lengths
+    ``s_values`` from the midline (x >= 0). Returns (k, 2) of (x, z) and unit tangents."""
+    xs = np.linspace(0.0, half_width * 1.2, 2000)
+    zs = z_front - depth * (xs / half_width) ** 2
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(xs), np.diff(zs)))])
+    x = np.interp(s_values, s, xs)
+    z = z_front - depth * (x / half_width) ** 2
+    tang = np.stack([np.ones_like(x), -2 * depth * x / half_width ** 2], axis=1)
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    return np.stack([x, z], axis=1), tang
+
+
+def _teeth(upper: bool):
+    widths = _UPPER_TEETH if upper else _LOWER_TEETH
+    z_front = 94.5 if upper else 92.5
+    depth, half_w = (44.0, 27.0) if upper else (42.0, 25.0)
+    y_edge = P.y_stomion - 0.8 if upper else P.y_stomion - 0.2
+    meshes = []
+    s_c = np.cumsum(widths) - 0.5 * np.array(widths)
+    pts, tang = _arch(z_front, depth, half_w, s_c)
+    for k, wdt in enumerate(widths):
+        height = (10.5 if k < 3 else 7.5) * (1.0 if upper else 0.92)
+        thick = 3.2 if k < 2 else (4.5 if k == 2 else 8.0)
+        for sx in (1.0, -1.0):
+            x, z = pts[k]
+            t = np.array([sx * tang[k, 0], 0.0, tang[k, 1]])
+            nvec = np.cross(t, [0.0, 1.0, 0.0])
+            nvec /= np.linalg.norm(nvec)
+            yc = y_edge + (height / 2 if upper else -height / 2)
+            # the front teeth set slightly behind the arch line so their labial face is on it
+            c = np.array([sx * x, yc, z]) - nvec * (thick / 2) * np.sign(nvec[2] + 1e-9)
+            meshes.append(_box(c, (0.47 * wdt, height / 2, thick / 2), t, np.array([0, 1.0, 0]),
+                               np.cross(t, [0, 1.0, 0])))
+    return _merge(meshes)
+
+
+def _gum(upper: bool):
+    z_front = 94.0 if upper else 91.5
+    depth, half_w = (44.0, 27.0) if upper else (42.0, 25.0)
+    total = sum(_UPPER_TEETH if upper else _LOWER_TEETH)
+    s = np.linspace(0.0, total, 14)
+    pts, tang = _arch(z_front, depth, half_w, s)
+    pts = np.concatenate([pts[:0:-1] * [-1, 1], pts])
+    tang = np.concatenate([tang[:0:-1] * [1, -1], tang])
+    ys = P.y_stomion + (np.array([8.5, 14.0]) if upper else -np.array([8.0, 13.5]))
+    # a band in front (labial) and behind (lingual) of the tooth roots
+    rows = []
+    for off, y in ((0.8, ys[0]), (1.5, ys[1]), (-9.5, ys[1]), (-8.5, ys[0])):
+        ring = []
+        for (x, z), t in zip(pts, tang, strict=True):
+            n = np.array([t[1], -t[0]]) if x >= 0 else np.array([-t[1], t[0]])
+            n = n / np.linalg.norm(n)
+            if n[1] < 0:
+                n = -n
+            ring.append((x + off * n[0], y, z + off * n[1]))
+        rows.append(ring)
+    v = np.array(rows).reshape(-1, 3)
+    m = len(pts)
+    faces = []
+    for i in range(len(rows) - 1):
+        for k in range(m - 1):
+            a, b = i * m + k, i * m + k + 1
+            faces.append((a, b, b + m, a + m) if upper else (a, a + m, b + m, b))
+    return v, np.array(faces, dtype=np.int64)
+
+
+def _tongue():
+    v, f = _sphere((0.0, P.y_stomion - 7.5, 64.0), (18.5, 6.0, 25.0), n_lat=10, n_lon=16)
+    below = v[:, 1] < P.y_stomion - 7.5
+    v[below, 1] = P.y_stomion - 7.5 - 0.5 * (P.y_stomion - 7.5 - v[below, 1])
+    # tip a little lower and thinner
+    tip = np.clip((v[:, 2] - 70.0) / 20.0, 0.0, 1.0)
+    v[:, 1] -= 2.0 * tip
+    return v, f
+
+
+def _eyelashes(g: _Grid, lo: int, hi: int, upper: bool):
+    j = g.row("lid_upper" if upper else "lid_lower")
+    root = g.pos[j, lo:hi + 1]
+    c = _eye_centres()[0 if root[:, 0].mean() > 0 else 1]
+    out = root - c
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    length = (5.5 if upper else 3.0) * np.sin(np.linspace(0.15, np.pi - 0.15, len(root))) ** 0.5
+    tipdir = out + np.array([0.0, 0.9 if upper else -0.7, 0.6])
+    tipdir /= np.linalg.norm(tipdir, axis=1, keepdims=True)
+    base = root + out * 0.2
+    tip = base + tipdir * length[:, None]
+    v = np.concatenate([base, tip])
+    m = len(root)
+    faces = [(k, k + 1, m + k + 1, m + k) for k in range(m - 1)]
+    return v, np.array(faces, dtype=np.int64)
+
+
+def _parts(g: _Grid, info: dict) -> dict[str, Part]:
+    parts: dict[str, Part] = {}
+    for side, c in zip(("l", "r"), _eye_centres(), strict=True):
+        v, f = _sphere(c, (P.eye_radius,) * 3, n_lat=14, n_lon=20)
+        parts[f"eyeball_{side}"] = Part(f"eyeball_{side}", v, f, (0.95, 0.94, 0.91), "skull")
+        # iris + pupil: a cap on the front of the eyeball, a hair outside it
+        la0 = np.arccos(6.0 / (P.eye_radius + 0.15))
+        v, f = _sphere(c, (P.eye_radius + 0.15,) * 3, n_lat=4, n_lon=20,
+                       lat_range=(la0, np.pi / 2))
+        parts[f"iris_{side}"] = Part(f"iris_{side}", v, f, (0.30, 0.20, 0.12), "skull")
+        la1 = np.arccos(2.3 / (P.eye_radius + 0.3))
+        v, f = _sphere(c, (P.eye_radius + 0.3,) * 3, n_lat=2, n_lon=16,
+                       lat_range=(la1, np.pi / 2))
+        parts[f"pupil_{side}"] = Part(f"pupil_{side}", v, f, (0.03, 0.03, 0.03), "skull")
+        lo, hi = info["eyes"][side][:2]
+        v1, f1 = _eyelashes(g, lo, hi, True)
+        v2, f2 = _eyelashes(g, lo, hi, False)
+        v, f = _merge([(v1, f1), (v2, f2)])
+        parts[f"eyelashes_{side}"] = Part(f"eyelashes_{side}", v, f, (0.10, 0.07, 0.05), "skull")
+    v, f = _teeth(True)
+    parts["upper_teeth"] = Part("upper_teeth", v, f, (0.93, 0.91, 0.84), "skull")
+    v, f = _teeth(False)
+    parts["lower_teeth"] = Part("lower_teeth", v, f, (0.93, 0.91, 0.84), "jaw")
+    v, f = _gum(True)
+    parts["upper_gums"] = Part("upper_gums", v, f, (0.80, 0.45, 0.45), "skull")
+    v, f = _gum(False)
+    parts["lower_gums"] = Part("lower_gums", v, f, (0.80, 0.45, 0.45), "jaw")
+    v, f = _tongue()
+    parts["tongue"] = Part("tongue", v, f, (0.78, 0.40, 0.42), "jaw")
+    return parts
+
+
+# ----------------------------------------------------------------------------- jaw weights
+def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
+                 bag_sign: np.ndarray) -> np.ndarray:
+    """(n,) smooth weights: lower lip, chin, jaw line and the floor of the mouth follow the jaw."""
+    x, y, z = verts[:n_grid, 0], verts[:n_grid, 1], verts[:n_grid, 2]
+    ax = np.abs(x)
+    theta = np.arctan2(x, z)
+    c_r, c_l = info["mouth"]
+    xc = P.x_cheilion
+    # split line: through the lip seam between the corners, then down and back to the ear
+    split = np.where(ax <= xc, P.y_stomion,
+                     P.y_stomion - 0.9 * (ax - xc) + 0.0 * ax)
+    split = np.maximum(split, P.y_stomion - 22.0)
+    lateral = 1.0 - _smoothstep(0.9, 1.9, np.abs(theta))          # not behind the ramus
+    w = _sigmoid((split - y) / 4.0) * lateral
+    # under the chin the weight fades towards the throat
+    w *= 1.0 - 0.7 * _smoothstep(-90.0, -125.0, y)
+    w *= 1.0 - _smoothstep(-120.0, -140.0, y)
+    # exact split at the seam: lower lip rows 1, upper rows 0, corners shared
+    j_ls, j_us = g.row("lower_seam"), g.row("upper_seam")
+    cols = np.arange(g.nc)
+    xm = g.pos[j_ls, :, 0]
+    for j, val in ((j_ls, 1.0), (j_us, 0.0)):
+        sel = (cols >= c_r) & (cols <= c_l)
+        ii = g.idx(j, cols[sel])
+        edge = _smoothstep(xc - 6.0, xc + 0.5, np.abs(xm[sel]))
+        w[ii] = val * (1 - edge) + 0.5 * edge
+    for j in range(g.row("upper_front"), g.nr):
+        ii = g.idx(j, cols)
+        w[ii] = np.minimum(w[ii], 0.5 * _smoothstep(xc + 14.0, xc, np.abs(g.pos[j, :, 0]))
+                           * (j == g.row("upper_front")))
+    out = np.zeros(len(verts))
+    out[:n_grid] = np.clip(w, 0.0, 1.0)
+    out[n_grid] = 0.0  # pole
+    bag = np.where(bag_sign < 0, 1.0, np.where(bag_sign > 0, 0.0, 0.5))
+    out[n_grid + 1:] = bag
+    return out
+
+
+# ----------------------------------------------------------------------------- UVs + texture
+_V_MOUTH = 0.05  # bottom strip of the texture: inside of the mouth
+
+
+def _uv(g: _Grid, n_bag: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    u_cols = (g.theta + np.pi) / (2 * np.pi)
+    yn = g.y_nominal
+    v_rows = _V_MOUTH + (1.0 - _V_MOUTH - 0.002) * (yn - yn[0]) / (P.y_top - yn[0])
+    uv = np.stack(np.meshgrid(u_cols, v_rows), axis=-1).reshape(-1, 2)
+    pole = np.array([[0.5, 1.0 - 0.002]])
+    bag = np.column_stack([np.linspace(0.3, 0.7, n_bag), np.full(n_bag, _V_MOUTH * 0.5)])
+    return np.concatenate([uv, pole, bag]), u_cols, v_rows
+
+
+def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.ndarray:
+    """(size, size, 3) uint8 default skin texture; image row 0 is v = 1 (top of the head)."""
+    h = w = size
+    v = 1.0 - (np.arange(h) + 0.5) / h
+    u = (np.arange(w) + 0.5) / w
+    cf = np.interp(u, u_cols, np.arange(g.nc))
+    rf = np.interp(v, v_rows, np.arange(g.nr))
+    interp = RegularGridInterpolator((np.arange(g.nr), np.arange(g.nc)), g.pos)
+    R, C = np.meshgrid(rf, cf, indexing="ij")
+    p = interp(np.stack([R, C], axis=-1).reshape(-1, 2)).reshape(h, w, 3)
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    ax = np.abs(x)
+    theta = np.arctan2(x, z)
+    skin = np.array([222.0, 176.0, 152.0])
+    img = np.broadcast_to(skin, (h, w, 3)).copy()
+    # gentle colour variation: warmer cheeks, nose and ears, paler forehead
+    for sx in (1.0, -1.0):
+        blush = _gauss(x - sx * 40.0, 13.0) * _gauss(y + 5.0, 14.0) * (z > 20)
+        img += blush[..., None] * np.array([8.0, -12.0, -10.0])
+    img += (_gauss(x, 10.0) * _gauss(y + 2.0, 10.0) * (z > 60))[..., None] * [6, -8, -8]
+    img += (_smoothstep(0.9, 1.3, np.abs(theta)) * _gauss(y - 4.0, 30.0)
+            * _smoothstep(1.9, 1.5, np.abs(theta)))[..., None] * [4, -8, -6]
+    # lips: the red part between the vermilion borders, between the mouth corners
+    c_r, c_l = info["mouth"]
+    jb, jt = g.row("lower_border"), g.row("upper_border")
+    lips = (R >= jb) & (R <= jt) & (C >= c_r - 0.6) & (C <= c_l + 0.6)
+    soft = np.clip(np.minimum(np.minimum(R - jb, jt - R) * 4.0, 1.0), 0, 1) * \
+        np.clip(np.minimum(C - (c_r - 0.6), (c_l + 0.6) - C) * 1.5, 0, 1)
+    lipcol = np.array([184.0, 96.0, 96.0])
+    a = (lips * np.maximum(soft, 0.35))[..., None]
+    img = img * (1 - a) + lipcol * a
+    # eyebrows
+    by = _brow_y(ax)
+    thick = 2.8 + 1.5 * _gauss(ax - 20.0, 8.0)
+    brow = _smoothstep(1.0, 0.0, np.abs(y - by) / thick) * _smoothstep(9.0, 12.0, ax) \
+        * _smoothstep(60.0, 52.0, ax) * (z > 30)
+    img = img * (1 - 0.85 * brow[..., None]) + 0.85 * brow[..., None] * np.array([70.0, 50, 38])
+    # lid margins a little darker, nostrils dark
+    for lo, hi, _, _ in info["eyes"].values():
+        for jname in ("lid_upper", "lid_lower"):
+            j = g.row(jname)
+            m = (np.abs(R - j) < 0.25) & (C >= lo) & (C <= hi)
+            img[m] = img[m] * 0.75
+    for sx in (1.0, -1.0):
+        n = _gauss(x - sx * 6.0, 2.2) * _gauss(y + 13.0, 2.0) * (z > 80)
+        img = img * (1 - 0.8 * n[..., None]) + 0.8 * n[..., None] * np.array([60.0, 30, 28])
+    # short hair on the scalp
+    ath = np.abs(theta)
+    hairline = np.interp(ath, [0.0, 0.5, 0.9, 1.25, 1.6, 2.2, np.pi],
+                         [92.0, 88.0, 72.0, 55.0, 40.0, -10.0, -45.0])
+    hair = _smoothstep(-3.0, 3.0, y - hairline) * (1 - _smoothstep(1.35, 1.6, ath)
+                                                   * _gauss(y - 2.0, 28.0) * 0.0)
+    # keep the ears bare
+    ear = _smoothstep(1.2, 1.45, ath) * _smoothstep(1.95, 1.7, ath) * \
+        _smoothstep(35.0, 28.0, y) * _smoothstep(-32.0, -25.0, y)
+    hair = hair * (1 - ear)
+    rng = np.random.default_rng(seed)
+    grain = rng.normal(0.0, 1.0, (h, w))
+    haircol = np.array([72.0, 52.0, 38.0])
+    img = img * (1 - hair[..., None]) + hair[..., None] * (haircol + 10.0 * grain[..., None])
+    img += (2.0 * grain)[..., None] * (1 - hair[..., None])
+    # the inside of the mouth
+    mouth_rows = v < _V_MOUTH
+    img[mouth_rows] = np.array([96.0, 38.0, 42.0])
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+# ----------------------------------------------------------------------------- feature points
+def _nearest(verts, cand, target):
+    cand = np.asarray(cand)
+    d = np.linalg.norm(verts[cand] - np.asarray(target)[None, :], axis=1)
+    return int(cand[np.argmin(d)])
+
+
+def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> dict[str, int]:
+    fp: dict[str, int] = {}
+    mid = g.nc // 2
+    front = np.where((verts[:, 2] > 0) & (np.arange(len(verts)) < g.nr * g.nc))[0]
+    refd = set(np.unique(_FACES_CACHE["faces"]).tolist())
+    front = np.array([i for i in front if i in refd])
+
+    def col_at(row: str, x_target: float) -> int:
+        j = g.row(row)
+        xs = g.pos[j, :, 0]
+        cs = np.where(g.pos[j, :, 2] > 0)[0]
+        return int(g.idx(j, cs[np.argmin(np.abs(xs[cs] - x_target))]))
+
+    c_r, c_l = info["mouth"]
+    # group 2: chin, jaw, inner lips
+    fp["2.1"] = int(g.idx(g.row("jaw_line"), mid))
+    fp["2.10"] = int(g.idx(g.row("chin"), mid))
+    fp["2.2"] = int(g.idx(g.row("upper_seam"), mid))
+    fp["2.3"] = int(g.idx(g.row("lower_seam"), mid))
+    fp["2.4"] = int(g.idx(g.row("upper_seam"), c_l))
+    fp["2.5"] = int(g.idx(g.row("upper_seam"), c_r))
+    xh = 0.5 * g.pos[g.row("upper_seam"), c_l, 0]
+    fp["2.6"] = col_at("upper_seam", xh)
+    fp["2.7"] = col_at("upper_seam", -xh)
+    fp["2.8"] = col_at("lower_seam", xh)
+    fp["2.9"] = col_at("lower_seam", -xh)
+    for name, sx in (("2.11", 1), ("2.12", -1)):
+        fp[name] = _nearest(verts, front, (sx * 29.0, -74.0, 88.0))
+    for name, sx in (("2.13", 1), ("2.14", -1)):
+        fp[name] = _nearest(verts, front, (sx * P.x_gonion, P.y_gonion, 40.0))
+    # group 3: eyes
+    for side, sx, (inner, outer, pupil, up_in, lo_in, up_out, lo_out) in (
+            ("l", 1, ("3.11", "3.7", "3.5", "3.1", "3.3", "3.13", "3.9")),
+            ("r", -1, ("3.12", "3.8", "3.6", "3.2", "3.4", "3.14", "3.10"))):
+        lo, hi, c_in, c_out = info["eyes"][side]
+        j_pu = g.row("pupil")
+        fp[inner] = int(g.idx(j_pu, c_in))
+        fp[outer] = int(g.idx(j_pu, c_out))
+        cands = [int(g.idx(j_pu, c)) for c in range(lo + 1, hi)]
+        fp[pupil] = _nearest(verts, cands, (sx * P.x_pupil, P.y_pupil, 99.0))
+        cmid = int(round(0.5 * (c_in + c_out)))
+        x_mid = 0.5 * (g.pos[j_pu, c_in, 0] + g.pos[j_pu, c_out, 0])
+        cmid = min(range(lo + 1, hi), key=lambda c, xm=x_mid: abs(g.pos[j_pu, c, 0] - xm))
+        fp[up_in] = int(g.idx(g.row("lid_upper"), cmid))
+        fp[lo_in] = int(g.idx(g.row("lid_lower"), cmid))
+        fp[up_out] = int(g.idx(g.row("lid_fold"), cmid))
+        fp[lo_out] = int(g.idx(g.row("lid_lower") - 1, cmid))
+    # group 4: eyebrows (on the brow line of the texture)
+    for names, sx in ((("4.1", "4.3", "4.5"), 1), (("4.2", "4.4", "4.6"), -1)):
+        for name, axv in zip(names, (13.0, 33.0, 54.0), strict=True):
+            fp[name] = _nearest(verts, front, (sx * axv, float(_brow_y(axv)), 200.0)) \
+                if False else _nearest_xy(verts, front, sx * axv, float(_brow_y(axv)))
+    # group 5: cheeks
+    fp["5.1"] = _nearest_xy(verts, front, 40.0, -12.0)
+    fp["5.2"] = _nearest_xy(verts, front, -40.0, -12.0)
+    fp["5.3"] = _nearest_xy(verts, front, 50.0, 10.0)
+    fp["5.4"] = _nearest_xy(verts, front, -50.0, 10.0)
+    # group 8: outer lips
+    xc = g.pos[g.row("upper_seam"), c_l, 0]
+    fp["8.1"] = int(g.idx(g.row("upper_border"), mid))
+    fp["8.2"] = int(g.idx(g.row("lower_border"), mid))
+    fp["8.3"] = int(g.idx(g.row("upper_seam"), c_l + 1))
+    fp["8.4"] = int(g.idx(g.row("upper_seam"), c_r - 1))
+    fp["8.5"] = col_at("upper_border", 0.62 * xc)
+    fp["8.6"] = col_at("upper_border", -0.62 * xc)
+    fp["8.7"] = col_at("lower_border", 0.55 * xc)
+    fp["8.8"] = col_at("lower_border", -0.55 * xc)
+    fp["8.9"] = col_at("upper_border", -6.5)
+    fp["8.10"] = col_at("upper_border", 6.5)
+    # group 9: nose
+    mids = np.array([g.idx(j, mid) for j in range(g.nr)])
+    nose_rows = mids[(g.pos[:, mid, 1] > P.y_subnasale) & (g.pos[:, mid, 1] < P.y_nasion)]
+    fp["9.3"] = int(nose_rows[np.argmax(verts[nose_rows, 2])])
+    fp["9.15"] = int(g.idx(g.row("subnasale"), mid))
+    fp["9.1"] = _nearest_xy(verts, front, P.x_alare, -9.0)
+    fp["9.2"] = _nearest_xy(verts, front, -P.x_alare, -9.0)
+    fp["9.4"] = _nearest_xy(verts, front, -12.0, -16.0)
+    fp["9.5"] = _nearest_xy(verts, front, 12.0, -16.0)
+    fp["9.6"] = _nearest_xy(verts, front, -7.0, 27.0)
+    fp["9.7"] = _nearest_xy(verts, front, 7.0, 27.0)
+    fp["9.12"] = _nearest_xy(verts, front, 0.0, 12.0)
+    fp["9.13"] = _nearest_xy(verts, front, 8.5, 8.0)
+    fp["9.14"] = _nearest_xy(verts, front, -8.5, 8.0)
+    # group 10: ears (extremes of the ear region)
+    ears = regions["ears"]
+    yc_e, zc_e = P.ear_centre
+    for sx, (top, back, lobe, low_c, up_c) in ((1, ("10.1", "10.3", "10.5", "10.7", "10.9")),
+                                              (-1, ("10.2", "10.4", "10.6", "10.8", "10.10"))):
+        e = ears[np.sign(verts[ears, 0]) == sx]
+        fp[top] = int(e[np.argmax(verts[e, 1])])
+        fp[lobe] = int(e[np.argmin(verts[e, 1])])
+        fp[back] = int(e[np.argmin(verts[e, 2] - 0.3 * verts[e, 1])])
+        fp[low_c] = _nearest(verts, e, (sx * 70.0, yc_e - 22.0, zc_e + 8.0))
+        fp[up_c] = _nearest(verts, e, (sx * 70.0, yc_e + 22.0, zc_e + 10.0))
+    # group 11: head
+    fp["11.4"] = g.nr * g.nc  # the pole
+    fp["11.1"] = _nearest_xy(verts, front, 0.0, 92.0)
+    fp["11.2"] = _nearest_xy(verts, front, -40.0, 86.0)
+    fp["11.3"] = _nearest_xy(verts, front, 40.0, 86.0)
+    j_back = int(np.argmin(np.abs(g.y_nominal - 40.0)))
+    fp["11.6"] = int(g.idx(j_back, g.nc - 1))
+    return fp
+
+
+def _nearest_xy(verts, cand, x, y):
+    """Front-most candidate vertex near (x, y) in the frontal projection."""
+    d = np.hypot(verts[cand, 0] - x, verts[cand, 1] - y) - 1e-3 * verts[cand, 2]
+    return int(cand[np.argmin(d)])
+
+
+_FACES_CACHE: dict = {}
+
+
+# ----------------------------------------------------------------------------- regions
+def _regions(g: _Grid, info: dict, verts: np.ndarray, faces: np.ndarray, bag_rings,
+             weights: np.ndarray) -> dict[str, np.ndarray]:
+    nr, nc = g.nr, g.nc
+    n_grid = nr * nc
+    c_r, c_l = info["mouth"]
+    cols = np.arange(c_r, c_l + 1)
+    rows = {k: g.row(k) for k in ("lower_border", "lower_front", "lower_seam", "upper_seam",
+                                  "upper_front", "upper_border")}
+    upper = np.concatenate([g.idx(rows[k], cols) for k in ("upper_seam", "upper_front",
+                                                          "upper_border")])
+    lower = np.concatenate([g.idx(rows[k], cols) for k in ("lower_seam", "lower_front",
+                                                          "lower_border")])
+    upper = np.concatenate([upper, bag_rings[1][:len(cols)]])
+    lower = np.concatenate([lower, bag_rings[1][len(cols):]])
+    reg: dict[str, np.ndarray] = {}
+    reg["upper_lip"] = np.sort(upper)
+    reg["lower_lip"] = np.sort(lower)
+    reg["lips"] = np.sort(np.concatenate([upper, lower]))
+    reg["inner_lip_upper"] = g.idx(rows["upper_seam"], cols)          # ordered right -> left
+    reg["inner_lip_lower"] = g.idx(rows["lower_seam"], cols)
+    reg["outer_lip_upper"] = g.idx(rows["upper_border"], cols)
+    reg["outer_lip_lower"] = g.idx(rows["lower_border"], cols)
+    reg["inner_mouth"] = np.arange(n_grid + 1, len(verts))
+    # nostrils: the pits under the nose
+    nostril = np.zeros(n_grid, bool)
+    for sx in (1.0, -1.0):
+        dd = np.hypot(verts[:n_grid, 0] - sx * 6.0, verts[:n_grid, 1] + 13.0)
+        nostril |= (dd < 4.5) & (verts[:n_grid, 2] > 80)
+    reg["nostrils"] = np.where(nostril)[0]
+    # eyes
+    j_lo, j_pu, j_up = g.row("lid_lower"), g.row("pupil"), g.row("lid_upper")
+    surf, corners, up_l, lo_l = [], [], [], []
+    for side in ("r", "l"):
+        lo, hi, c_in, c_out = info["eyes"][side]
+        surf.append(g.idx(j_pu, np.arange(lo + 1, hi)))
+        up_l.append(g.idx(j_up, np.arange(lo, hi + 1)))
+        lo_l.append(g.idx(j_lo, np.arange(lo, hi + 1)))
+        for cc in (c_in, c_out):
+            corners.append(g.idx(np.array([j_lo, j_pu, j_up]), cc))
+            step = 1 if cc == lo else -1
+            corners.append(g.idx(np.array([j_lo, j_pu, j_up]), cc - step))
+    reg["eye_surface"] = np.sort(np.concatenate(surf))
+    reg["eye_corners"] = np.unique(np.concatenate(corners))
+    reg["eyelid_upper"] = np.sort(np.concatenate(up_l))
+    reg["eyelid_lower"] = np.sort(np.concatenate(lo_l))
+    reg["cavities"] = np.unique(np.concatenate([reg["nostrils"], reg["inner_mouth"],
+                                                reg["eye_corners"], reg["eye_surface"]]))
+    reg["jaw"] = np.where(weights > 0.5)[0]
+    x, y, z = verts[:n_grid, 0], verts[:n_grid, 1], verts[:n_grid, 2]
+    theta = np.arctan2(x, z)
+    yc_e, zc_e = P.ear_centre
+    ear = np.zeros(n_grid, bool)
+    for sx in (1.0, -1.0):
+        base = radius(theta, y, with_eyes=False)
+        e = (sx * x > 40) & (np.hypot((y - yc_e) / (P.ear_length / 2 + 3),
+                                      (z - zc_e) / (P.ear_width / 2 + 3)) < 1.0)
+        ear |= e & (base > 0)
+    reg["ears"] = np.where(ear)[0]
+    face = (np.abs(theta) < 1.25) & (y > P.y_menton - 6) & (y < 95) & (z > 20)
+    face[g.idx(np.arange(nr), 0)] = False
+    reg["face"] = np.sort(np.concatenate([np.where(face)[0], reg["inner_mouth"]]))
+    j_jaw = g.row("jaw_line")
+    neck = np.zeros(n_grid, bool)
+    neck[: (j_jaw - 1) * nc] = True
+    neck &= ~((np.abs(theta) < 0.8) & (y > P.y_menton - 12))
+    reg["neck"] = np.where(neck)[0]
+    reg["back_seam_right"] = g.idx(np.arange(nr), 0)
+    reg["back_seam_left"] = g.idx(np.arange(nr), nc - 1)
+    reg["midline"] = g.idx(np.arange(nr), nc // 2)
+    return {k: np.asarray(v, dtype=np.int64) for k, v in reg.items()}
+
+
+# ----------------------------------------------------------------------------- entry point
+def build_generic_head(texture_size: int = 512, seed: int = 0,
+                       progress: ProgressFn | None = None) -> Template:
+    """Generate the built-in generic head template (deterministic for a given seed)."""
+    report(progress, 0.0, "skin grid")
+    g, info = _build_grid()
+    faces = _grid_faces(g, info)
+    n_grid = g.nr * g.nc
+    top = g.pos[-1]
+    pole = np.array([[0.0, P.y_top, float(np.mean(top[:, 2]))]])
+    report(progress, 0.3, "mouth cavity")
+    bag_v, bag_f, bag_sign, rings = _mouth_bag(g, info, n_grid + 1)
+    verts = np.concatenate([g.pos.reshape(-1, 3), pole, bag_v])
+    faces = np.concatenate([faces, bag_f])
+    _FACES_CACHE["faces"] = faces
+    report(progress, 0.45, "parts")
+    parts = _parts(g, info)
+    weights = _jaw_weights(verts, n_grid, g, info, bag_sign)
+    regions = _regions(g, info, verts, faces, rings, weights)
+    fps = _feature_points(g, info, verts, regions)
+    report(progress, 0.6, "texture")
+    uv, u_cols, v_rows = _uv(g, len(bag_v))
+    tex = _texture(g, info, u_cols, v_rows, texture_size, seed)
+    lx, ly, lz = P.condyle
+    jaw = JawModel(pivot_left=np.array([lx, ly, lz]), pivot_right=np.array([-lx, ly, lz]),
+                   glide_per_rad=P.glide_per_rad, weights=weights)
+    t = Template(name="generic head", vertices=verts, faces=faces, uv=uv, texture=tex,
+                 feature_points=fps, regions=regions, parts=parts, jaw=jaw,
+                 source=f"{GENERATOR_VERSION} (app.model.headgen, seed {seed}, "
+                        f"texture {texture_size}px)")
+    t.validate()
+    report(progress, 1.0, "done")
+    return t
