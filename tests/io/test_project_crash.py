@@ -166,6 +166,7 @@ def test_kill_during_first_save_to_a_new_folder(tmp_path, step, exists):
     assert leftovers == [] and _tidy(folder) == []
 
 
+@pytest.mark.slow  # about 4-6 s: twelve child processes
 def test_kill_at_random_moments_of_repeated_saves(tmp_path):
     """12 kills, each after a random number of save steps plus a random few milliseconds.
 
