@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.errors import Cancelled, InputFileError, UserError
+from app.errors import InputFileError, UserError
 from app.io.audio import ALIGN_RATE, Audio, find_pauses, read_audio, resample, to_pcm16
 from app.model.phonemes import (
     ARPABET,
@@ -108,7 +108,9 @@ def normalize_transcript(text: str, path: str | Path | None = None) -> list[str]
                 continue
             foreign = [ch for ch in token if ch.isalpha() and _script_of(ch) != "LATIN"]
             if foreign:
-                script = _script_of(foreign[0]).title()
+                name = _script_of(foreign[0])
+                script = {"CJK": "CJK (Chinese/Japanese)", "HANGUL": "Hangul (Korean)"}.get(
+                    name, name.title())
                 problem = (f"transcript word {raw!r} is in {script} script; the aligner's model "
                            f"is English: give the transcript in English (Latin letters)")
                 if path is not None:
@@ -414,6 +416,52 @@ def _tidy(phones, words, dur, source) -> PhonemeTrack:
     return PhonemeTrack(out, words=ws, source=source)
 
 
+def run_in_worker(target, args: tuple, *, progress: ProgressFn | None = None,
+                  timeout: float | None = None, t_start: float | None = None):
+    """Run ``target(conn, *args)`` in a fresh (spawned) process and return its result.
+
+    The target sends ``("progress", fraction, message)`` messages, then ``("result", value)`` or
+    ``("error", message)``. A crash of the process (a segfault in native code) becomes an
+    :class:`AlignmentError`; ``progress`` raising :class:`app.errors.Cancelled` stops the process.
+    """
+    t_start = time.perf_counter() if t_start is None else t_start
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=target, args=(child, *args), daemon=True)
+    proc.start()
+    child.close()
+    result, done = None, False
+    try:
+        while True:
+            if parent.poll(0.05):
+                try:
+                    kind, *payload = parent.recv()
+                except EOFError:
+                    break
+                if kind == "progress":
+                    report(progress, 0.05 + 0.95 * payload[0], payload[1])
+                elif kind == "result":
+                    result, done = payload[0], True
+                    break
+                else:
+                    raise AlignmentError(payload[0])
+            elif not proc.is_alive():
+                if parent.poll(0):
+                    continue
+                break
+            if timeout is not None and time.perf_counter() - t_start > timeout:
+                raise AlignmentError(f"alignment took longer than {timeout:.0f} s; stopped")
+    finally:
+        if proc.is_alive() and not done:
+            proc.terminate()
+        proc.join(5)
+        parent.close()
+    if not done:
+        raise AlignmentError(f"the aligner process crashed (exit code {proc.exitcode}); your "
+                             f"work is safe: check the audio and the transcript and try again")
+    return result
+
+
 def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None = None,
           progress: ProgressFn | None = None, window: float = 30.0,
           timeout: float | None = None) -> AlignResult:
@@ -439,44 +487,8 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
         raise AlignmentError(f"the transcript has {len(words)} words for {speech_s:.1f} s of "
                              f"audio: it does not belong to this recording")
     pcm = to_pcm16(samples)
-    ctx = mp.get_context("spawn")
-    parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_worker_main, args=(child, pcm, words, oov, window), daemon=True)
-    proc.start()
-    child.close()
-    result = None
-    try:
-        while True:
-            if parent.poll(0.05):
-                try:
-                    kind, *payload = parent.recv()
-                except EOFError:
-                    break
-                if kind == "progress":
-                    report(progress, 0.05 + 0.95 * payload[0], payload[1])
-                elif kind == "result":
-                    result = payload[0]
-                    break
-                else:
-                    raise AlignmentError(payload[0])
-            elif not proc.is_alive():
-                if parent.poll(0):
-                    continue
-                break
-            if timeout is not None and time.perf_counter() - t_start > timeout:
-                raise AlignmentError(f"alignment took longer than {timeout:.0f} s; stopped")
-    except (Cancelled, KeyboardInterrupt):
-        proc.terminate()
-        raise
-    finally:
-        if proc.is_alive() and result is None:
-            proc.terminate()
-        proc.join(5)
-        parent.close()
-    if result is None:
-        code = proc.exitcode
-        raise AlignmentError(f"the aligner process crashed (exit code {code}); your work is "
-                             f"safe: check the audio and the transcript and try again")
+    result = run_in_worker(_worker_main, (pcm, words, oov, window), progress=progress,
+                           timeout=timeout, t_start=t_start)
     src = str(audio.path) if audio.path else "audio"
     track = _tidy(result["phones"], result["words"], result["duration"], f"pocketsphinx:{src}")
     warnings.extend(result["warnings"])

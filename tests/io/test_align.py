@@ -1,0 +1,188 @@
+"""Audio input and forced alignment (pocketsphinx in a worker, espeak-ng for text and OOV words).
+
+Alignment is slow-ish (a worker process per call): each test aligns one short file. The
+full-accuracy run on the 26 s recordings is ``python benchmarks/bench_align.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import wave
+
+import numpy as np
+import pytest
+
+from app.errors import Cancelled, InputFileError, UserError
+from app.io import align as al
+from app.io.audio import find_pauses, level_problems, read_audio, write_wav
+from app.io.phoneme_files import read_pho
+from app.model.phonemes import PHONE_SET, boundary_differences
+from app.model.transcription import transcribe
+
+needs_espeak = pytest.mark.skipif(not al.espeak_available(), reason="espeak-ng not installed")
+
+
+# ------------------------------------------------------------------------------- audio
+def test_read_audio_converts_rate_and_channels(tmp_path, espeak_mbrola_dir):
+    mono = read_audio(espeak_mbrola_dir / "s04.wav")
+    assert mono.rate == 16000 and mono.samples.ndim == 1
+    # a 44.1 kHz stereo copy (right channel at half level) reads back to the same 16 kHz signal
+    from scipy.signal import resample_poly
+
+    hi = resample_poly(mono.samples, 441, 160)
+    stereo = np.stack([hi, 0.5 * hi], axis=1)
+    p = tmp_path / "stereo.wav"
+    import soundfile as sf
+
+    sf.write(p, stereo, 44100)
+    back = read_audio(p)
+    assert back.rate == 16000 and abs(len(back.samples) - len(mono.samples)) <= 2
+    n = min(len(back.samples), len(mono.samples))
+    err = np.abs(back.samples[:n] - 0.75 * mono.samples[:n])
+    assert np.median(err) < 0.01
+    assert any("channels" in w for w in back.warnings)
+
+
+def test_silent_clipped_truncated_audio(tmp_path, espeak_mbrola_dir):
+    silent = tmp_path / "silent.wav"
+    write_wav(silent, np.zeros(16000, np.float32), 16000)
+    with pytest.raises(InputFileError, match="silent") as e:
+        read_audio(silent)
+    assert str(silent) in str(e.value)
+    x = read_audio(espeak_mbrola_dir / "s01.wav").samples
+    loud = np.clip(x * 20, -1, 1)
+    fatal, warnings = level_problems(loud, 16000)
+    assert fatal is None and any("clipped" in w for w in warnings)
+    assert level_problems(x, 16000) == (None, [])
+    cut = tmp_path / "cut.wav"
+    cut.write_bytes((espeak_mbrola_dir / "s01.wav").read_bytes()[:30])
+    with pytest.raises(InputFileError, match="cannot read audio|no samples"):
+        read_audio(cut)
+    with pytest.raises(InputFileError, match="no such"):
+        read_audio(tmp_path / "missing.wav")
+
+
+def test_find_pauses_on_bursts():
+    rate = 16000
+    t = np.arange(int(0.5 * rate)) / rate
+    tone = 0.3 * np.sin(2 * np.pi * 220 * t).astype(np.float32)
+    gap = np.random.default_rng(0).normal(0, 1e-4, int(0.4 * rate)).astype(np.float32)
+    x = np.concatenate([gap, tone, gap, tone, gap])
+    pauses = find_pauses(x, rate, min_pause=0.25)
+    assert len(pauses) == 3
+    for (a, b), (ea, eb) in zip(pauses, [(0, 0.4), (0.9, 1.3), (1.8, 2.2)]):
+        assert abs(a - ea) < 0.04 and abs(b - eb) < 0.04
+
+
+# ------------------------------------------------------------------------------- transcript
+def test_normalize_transcript():
+    assert al.normalize_transcript("Judge Shelly's [noise] <laugh> well-known, (cough) 42!") == [
+        "judge", "shelly's", "well", "known", "42"]
+    with pytest.raises(UserError, match="Cyrillic"):
+        al.normalize_transcript("hello Привет")
+    with pytest.raises(InputFileError, match="CJK") as e:
+        al.normalize_transcript("hello\n你好", path="t.txt")
+    assert e.value.line == 2
+    with pytest.raises(UserError, match="no words"):
+        al.normalize_transcript("  [noise] ... ")
+
+
+@needs_espeak
+def test_phonemise_oov_words():
+    prons = al.phonemise(["zorblax", "viseme"])
+    assert set(prons) == {"zorblax", "viseme"}
+    for phones in prons.values():
+        assert phones and all(p in PHONE_SET and p != "SIL" for p in phones)
+    assert prons["zorblax"][0] == "Z"
+    assert "zorblax" not in al.dictionary_words() and "quick" in al.dictionary_words()
+
+
+# ------------------------------------------------------------------------------- alignment
+def test_align_mbrola_sentence_against_exact_timings(espeak_mbrola_dir):
+    audio = read_audio(espeak_mbrola_dir / "s03.wav")
+    text = (espeak_mbrola_dir / "s03.txt").read_text()
+    seen = []
+    res = al.align(audio, text, progress=lambda f, m: seen.append(f))
+    track = res.track
+    assert track.start == 0 and track.end == pytest.approx(audio.duration, abs=0.02)
+    assert [w.text for w in track.words] == al.normalize_transcript(text)
+    m = boundary_differences(read_pho(espeak_mbrola_dir / "s03.pho"), track)
+    # measured here: median 6 ms, 96% within 20 ms (benchmarks/bench_align.py); bounds with margin
+    assert m["median_abs"] < 0.025
+    assert m["within_20ms"] > 0.6 and m["within_50ms"] > 0.85
+    assert m["matched"] >= 0.9 * m["reference_phones"]
+    assert seen and seen == sorted(seen) and seen[-1] == 1.0
+    assert res.real_time_factor < 3.0
+    tr = transcribe(track)
+    assert tr.visemes[0].start == 0.0
+
+
+@needs_espeak
+def test_text_to_speech_alignment_keeps_the_wav(tmp_path):
+    wav = tmp_path / "speech.wav"
+    text = "Peter picked a zorblax of pickled peppers."
+    res, audio = al.text_to_track(text, wav)
+    assert wav.is_file() and audio.rate == 16000
+    with wave.open(str(wav)) as w:  # espeak-ng's own file, kept as the performance's audio
+        assert w.getnchannels() == 1
+    assert [w.text for w in res.track.words] == al.normalize_transcript(text)
+    assert "zorblax" in res.oov and any("zorblax" in w for w in res.warnings)
+    labels = [p.label for p in res.track.speech_phones()]
+    assert labels[:3] == ["P", "IY", "T"]
+    assert abs(res.track.end - audio.duration) < 0.02
+    # each word's phones lie inside the word
+    for w in res.track.words:
+        inside = [p for p in res.track.speech_phones() if w.start - 0.011 <= p.start < w.end]
+        assert inside, w
+
+
+def test_transcript_that_cannot_belong_to_the_audio(espeak_mbrola_dir):
+    audio = read_audio(espeak_mbrola_dir / "s06.wav")
+    with pytest.raises(al.AlignmentError, match="does not belong"):
+        al.align(audio, " ".join(["banana"] * 80))
+
+
+def test_align_files_errors(tmp_path, espeak_mbrola_dir):
+    t = tmp_path / "t.txt"
+    t.write_text("The quick brown fox\nнеправильно\n")
+    with pytest.raises(InputFileError, match="Cyrillic") as e:
+        al.align_files(espeak_mbrola_dir / "s01.wav", t)
+    assert e.value.line == 2 and str(t) in str(e.value)
+    b = tmp_path / "b.txt"
+    b.write_bytes(b"\xff\xfe\x00broken\xc3")
+    with pytest.raises(InputFileError):
+        al.align_files(espeak_mbrola_dir / "s01.wav", b)
+
+
+# ------------------------------------------------------------------------------- worker process
+def _crashing_worker(conn):
+    conn.send(("progress", 0.5, "about to crash"))
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def _slow_worker(conn):
+    import time
+
+    for i in range(100):
+        conn.send(("progress", i / 100, "working"))
+        time.sleep(0.05)
+    conn.send(("result", "done"))
+
+
+def test_native_crash_in_worker_is_an_error_not_a_crash():
+    with pytest.raises(al.AlignmentError, match="crashed"):
+        al.run_in_worker(_crashing_worker, ())
+
+
+def test_cancel_stops_the_worker():
+    calls = []
+
+    def progress(f, msg):
+        calls.append(f)
+        if len(calls) >= 3:
+            raise Cancelled()
+
+    with pytest.raises(Cancelled):
+        al.run_in_worker(_slow_worker, (), progress=progress)
+    assert len(calls) == 3
