@@ -97,6 +97,8 @@ class MainWindow(QMainWindow):
         splitter.addWidget(self.tabs)
         splitter.setStretchFactor(0, 3)
         splitter.setStretchFactor(1, 2)
+        splitter.setSizes([760, 520])
+        self.splitter = splitter
         self.setCentralWidget(splitter)
 
         self._template_label = QLabel()

@@ -26,14 +26,16 @@ class QtCommand(QUndoCommand):
         self.command.undo()
 
     def id(self) -> int:  # noqa: A003 - Qt API
-        merge_id = getattr(self.command, "merge_id", None)
-        return int(merge_id) if merge_id is not None else -1
+        merge_id = self.command.int_merge_id()
+        return -1 if merge_id is None else merge_id
 
     def mergeWith(self, other: QUndoCommand) -> bool:  # noqa: N802 - Qt API
         if not isinstance(other, QtCommand):
             return False
         if self.command.merge_with(other.command):
             self.setText(self.command.text)
+            # a drag that came back to where it started leaves no undo step
+            self.setObsolete(self.command.is_obsolete())
             return True
         return False
 

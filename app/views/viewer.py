@@ -15,7 +15,7 @@ from PySide6.QtWidgets import QHBoxLayout, QLabel, QMenu, QSlider, QToolBar, QVB
 from pyvistaqt import QtInteractor
 
 from app.model.template import Template
-from app.render.head import HeadActor, set_camera_view
+from app.render.head import HeadActor, set_view
 
 MAX_JAW_DEG = 30
 
@@ -33,7 +33,6 @@ class HeadViewer(QWidget):
 
         self.plotter = QtInteractor(self)
         self.plotter.set_background("#2b2d31", top="#4a4f57")
-        self.plotter.enable_anti_aliasing("ssaa") if hasattr(self.plotter, "enable_anti_aliasing") else None
 
         self.toolbar = QToolBar("View")
         self.toolbar.setObjectName("viewerToolbar")
@@ -109,10 +108,11 @@ class HeadViewer(QWidget):
         self._skin = None
         self.plotter.clear()
         self.head = HeadActor(self.plotter, template,
-                              textured=self.act_texture.isChecked(),
+                              show_texture=self.act_texture.isChecked(),
                               wireframe=self.act_wire.isChecked(),
-                              show_feature_points=self.act_fp.isChecked(),
-                              show_labels=self.act_labels.isChecked())
+                              feature_points=self.act_fp.isChecked(),
+                              labels=self.act_labels.isChecked())
+        self.plotter.enable_lightkit()
         self._rebuild_parts_menu()
         self._apply_pose()
         self.set_view("front")
@@ -129,7 +129,8 @@ class HeadViewer(QWidget):
     def _apply_pose(self) -> None:
         if self.head is None or self.template is None:
             return
-        self.head.update(self.template.posed(self.jaw_angle(), skin=self._skin))
+        self.head.update(self._skin if self._skin is not None else self.template.vertices,
+                         jaw_angle=self.jaw_angle())
         self.plotter.render()
 
     def _rebuild_parts_menu(self) -> None:
@@ -153,10 +154,10 @@ class HeadViewer(QWidget):
     def _on_style_change(self, *_args) -> None:
         if self.head is None:
             return
-        self.head.set_style(textured=self.act_texture.isChecked(),
-                            wireframe=self.act_wire.isChecked(),
-                            show_feature_points=self.act_fp.isChecked(),
-                            show_labels=self.act_labels.isChecked())
+        h = self.head
+        h.set_texture(self.act_texture.isChecked())
+        h.set_wireframe(self.act_wire.isChecked())
+        h.set_feature_points(self.act_fp.isChecked(), labels=self.act_labels.isChecked())
         self.plotter.render()
 
     def _on_jaw_change(self, value: int) -> None:
@@ -171,7 +172,8 @@ class HeadViewer(QWidget):
 
     def set_view(self, name: str) -> None:
         """``"front"``, ``"three_quarter"`` or ``"side"``."""
-        set_camera_view(self.plotter, name)
+        if self.template is not None:
+            set_view(self.plotter, self.template, name)
         self.plotter.render()
 
     def screenshot(self, path) -> np.ndarray:
