@@ -51,13 +51,13 @@ def _summary(rows):
           f"<=50 ms {100 * sum(d <= 0.05 + 1e-9 for d in diffs) / k:5.1f}%  RTF {secs / dur:.3f}")
 
 
-def bench_mfa(root: Path):
-    print("pocketsphinx vs Montreal Forced Aligner (mfa-aligned-speech):")
+def bench_mfa(root: Path, window: float = 30.0):
+    print(f"pocketsphinx vs Montreal Forced Aligner (mfa-aligned-speech), window {window:g} s:")
     rows = []
     for name in ("acoustic_corpus", "cold_corpus", "cold_corpus3"):
         audio = read_audio(root / f"{name}.wav")
         text = (root / f"{name}.lab").read_text(encoding="utf-8")
-        res = align(audio, text)
+        res = align(audio, text, window=window)
         rows.append(_row(name, read_textgrid(root / f"{name}.TextGrid"), res, audio.duration))
         for w in res.warnings:
             print(f"      note: {w[:110]}")
@@ -100,13 +100,17 @@ def bench_transcribe(hours: float = 1.0):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-align", action="store_true", help="only the transcription timing")
+    ap.add_argument("--window", type=float, action="append",
+                    help="word-pass window(s) in s for the MFA recordings (default 30; repeat "
+                         "to compare, e.g. --window 30 --window 8 forces the windowed path)")
     args = ap.parse_args(argv)
     if not args.skip_align:
         mfa, mb = dataset("mfa-aligned-speech"), dataset("espeak-mbrola")
         if mfa is None or mb is None:
             print("third-party data not found: set VISEME_STUDIO_DATA or place ../shared/data")
         else:
-            bench_mfa(mfa)
+            for w in args.window or [30.0]:
+                bench_mfa(mfa, w)
             bench_mbrola(mb)
     bench_transcribe()
 
