@@ -8,7 +8,7 @@ person's neutral skin. Two rigs share one interface (:class:`ActionRig`):
   action (protrusion, rounding, spreading, compression, lower-lip tuck, upper-lip raise), built
   from the template's lip regions and feature points; the jaw opens through the template's own
   jaw model (``JawModel.transform`` blended by ``JawModel.weights``); lip closure is applied last
-  and is exact: at ``lip_close = 1`` the inner lip contours meet whatever the jaw does (the upper
+  and is exact: at ``lip_close >= 0.75`` the inner lip contours meet whatever the jaw does (the upper
   lip travels ``UPPER_SHARE`` of the gap, the lower lip the rest).
 * :class:`ArkitRig` for the ICT Face Model: the same parameters drive ARKit-named expression
   shapes (``jawOpen``, ``mouthClose``, ``mouthFunnel``, ``mouthPucker``, ``mouthPress_L/R``,
@@ -32,7 +32,7 @@ from app.model.articulation import PARAMETERS
 
 _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
-CLOSURE_SATURATION = 0.9           # lip_close at or above this closes the lips completely
+CLOSURE_RANGE = (0.25, 0.75)       # lip_close below: no effect; above: lips fully closed
 _ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
 
 # Lip action fields of the built-in template, mm at activation 1 (see TemplateRig).
@@ -86,20 +86,22 @@ class MouthFrame:
                    lower_inner=il)
 
 
-def mouth_measures(skin: np.ndarray, template, mouth: MouthFrame | None = None) -> dict[str, np.ndarray]:
+def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray | None = None,
+                   mouth: MouthFrame | None = None) -> dict[str, np.ndarray]:
     """Lip aperture and mouth width of skin frames ``(T, n, 3)`` (or one ``(n, 3)``), mm.
 
     ``aperture``: vertical distance of the inner lip contours at the middle of the mouth (the
     mean over the central third of the mouth width, clipped at 0); ``width``: distance between
     the mouth corners (FP 8.3 / 8.4, or the inner contour ends); ``protrusion``: forward position
-    of the outer lip midpoints (FP 8.1 / 8.2) relative to the rest skin of ``template``.
+    of the outer lip midpoints (FP 8.1 / 8.2) relative to ``neutral`` (n, 3) (default: the
+    template's rest skin).
     """
     s = np.asarray(skin, dtype=float)
     one = s.ndim == 2
     if one:
         s = s[None]
-    mouth = mouth or MouthFrame.of(template)
-    rest = np.asarray(template.vertices, dtype=float)
+    rest = np.asarray(template.vertices if neutral is None else neutral, dtype=float)
+    mouth = mouth or MouthFrame.of(template, rest)
     mx, hw = mouth.centre[0], mouth.half_width
     cu = mouth.upper_inner[np.abs(rest[mouth.upper_inner, 0] - mx) <= hw / 3]
     clo = mouth.lower_inner[np.abs(rest[mouth.lower_inner, 0] - mx) <= hw / 3]
@@ -116,6 +118,15 @@ def mouth_measures(skin: np.ndarray, template, mouth: MouthFrame | None = None) 
     protrusion = (s[:, mids, 2] - rest[mids, 2][None]).mean(1)
     out = {"aperture": aperture, "width": width, "protrusion": protrusion}
     return {k: (v[0] if one else v) for k, v in out.items()}
+
+
+def closure_amount(lip_close: np.ndarray) -> np.ndarray:
+    """Share of the lip gap closed for a ``lip_close`` activation: a smoothstep from 0 at
+    ``CLOSURE_RANGE[0]`` to 1 at ``CLOSURE_RANGE[1]`` (the lips touch and stay closed while the
+    closing gesture is strong; weak leakage from neighbouring bilabials has no effect)."""
+    lo, hi = CLOSURE_RANGE
+    x = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
 
 
 class ActionRig:
@@ -179,7 +190,7 @@ class TemplateRig(ActionRig):
         iu, il = self._mouth.upper_inner, self._mouth.lower_inner
         xu, xl = neutral[iu, 0], neutral[il, 0]
         x_all = neutral[:, 0]
-        close = np.clip(params[:, _P["lip_close"]] / CLOSURE_SATURATION, 0.0, 1.0)
+        close = closure_amount(params[:, _P["lip_close"]])
         for k in range(skin.shape[0]):
             s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
             if close[k] > 0:
@@ -304,7 +315,7 @@ class ArkitRig(ActionRig):
         """ARKit shape weights ``name -> (T,)`` for ``params`` (T, P)."""
         params = np.atleast_2d(np.asarray(params, dtype=float))
         jaw_open = np.clip(params[:, _P["jaw"]] / self.jaw_full_rad, 0.0, 1.0)
-        close = np.clip(params[:, _P["lip_close"]] / CLOSURE_SATURATION, 0.0, 1.0)
+        close = closure_amount(params[:, _P["lip_close"]])
         out: dict[str, np.ndarray] = {}
         for p, shapes in self.mapping.items():
             if p == "jaw":

@@ -152,12 +152,12 @@ ANATOMY: tuple[FieldSpec, ...] = (
     FieldSpec("nose_bridge", "bridge", (9, 18, 10), "z", 2.0),
     FieldSpec("nose_tip_up", "nose_tip", (10, 8, 10), "y", 2.0),
     FieldSpec("cheek_fullness", "cheek", (16, 18, 16), "radial", 3.5, mirrored=True),
-    FieldSpec("cheekbones", "cheekbone", (12, 9, 12), "radial", 2.5, mirrored=True),
-    FieldSpec("upper_lip_thickness", "upper_lip", (16, 4, 6), None, 1.5,
+    FieldSpec("cheekbones", "cheekbone", (16, 12, 14), "radial", 2.5, mirrored=True),
+    FieldSpec("upper_lip_thickness", "upper_lip", (16, 5, 7), None, 1.5,
               vector=(0.0, 0.45, 0.9)),
     FieldSpec("lower_lip_thickness", "lower_lip", (16, 5, 6), None, 1.8,
               vector=(0.0, -0.45, 0.9)),
-    FieldSpec("mouth_width", "mouth", (6, 8, 10), "x", 2.5, mirrored=True),
+    FieldSpec("mouth_width", "mouth", (8, 9, 10), "x", 2.5, mirrored=True),
     FieldSpec("brow_ridge", "brow", (16, 7, 10), "z", 2.5, mirrored=True),
     FieldSpec("forehead_slope", "forehead", (45, 25, 25), "z", -4.0),
     FieldSpec("jowls", "jowl", (14, 12, 16), None, 3.0, mirrored=True, vector=(0.3, -0.95, 0.0)),
@@ -271,7 +271,7 @@ def sample_face(rng: np.random.Generator, template_n: int, *, gender: float, age
                 face_vertices: np.ndarray | None = None) -> FaceParams:
     """One random face with the given labels. ``face_vertices``: vertex indices on the
     person's left half of the face where random bumps may sit (default: any vertex)."""
-    roundness = float(rng.normal(0.0, 1.0))
+    roundness = float(np.clip(rng.normal(0.0, 1.0), -2.2, 2.2))
     coef = mean_coefficients(gender, age, roundness)
     sd = np.array([INDIVIDUAL_SD if f.symmetric else ASYMMETRY_SD for f in ANATOMY])
     coef = coef + rng.normal(0.0, 1.0, size=coef.size) * sd
