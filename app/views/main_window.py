@@ -30,7 +30,7 @@ from PySide6.QtWidgets import (
 
 from app import __version__
 from app.errors import UserError
-from app.io.project import Project, find_recovery
+from app.io.project import Project, find_recovery, list_autosaves
 from app.io.template_io import load_builtin_template, load_template
 from app.model.commands import SetValue
 from app.model.template import Template
@@ -182,11 +182,13 @@ class MainWindow(QMainWindow):
         if old is not None:
             try:
                 old.changed.disconnect(self._on_project_change)
+                old.dirty_changed.disconnect(self._update_title)
             except (TypeError, ValueError, RuntimeError):
                 pass
         self.project = project
         self._attached = project
         project.changed.connect(self._on_project_change)
+        project.dirty_changed.connect(self._update_title)
         self.undo_stack.clear()
         self.undo_stack.setClean()
         self._on_project_change()
@@ -235,6 +237,20 @@ class MainWindow(QMainWindow):
         self.statusBar().showMessage(f"Opened {path}", 5000)
         return True
 
+    def offer_startup_recovery(self) -> bool:
+        """After a crash: offer the newest autosave of a never-saved project. True if recovered."""
+        autosaves = list_autosaves()
+        if not autosaves or not self.ask_recover(Path("untitled project"), autosaves[0]):
+            return False
+        try:
+            project = Project.recover(autosaves[0])
+        except UserError as err:
+            self.show_error("Cannot recover", str(err))
+            return False
+        self._attach_project(project)
+        self.statusBar().showMessage(f"Recovered unsaved work from {autosaves[0]}", 8000)
+        return True
+
     def save(self) -> bool:
         if self.project.path is None:
             return self.save_as()
@@ -277,7 +293,10 @@ class MainWindow(QMainWindow):
         answer = self.ask_save_changes()
         if answer == QMessageBox.Save:
             return self.save()
-        return answer == QMessageBox.Discard
+        if answer == QMessageBox.Discard:
+            self.project.discard_autosave()  # the user threw this work away on purpose
+            return True
+        return False
 
     def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
         if self.maybe_save():
@@ -368,7 +387,7 @@ class MainWindow(QMainWindow):
     def ask_recover(self, path: Path, recovery: Path) -> bool:
         answer = QMessageBox.question(
             self, "Recover unsaved work",
-            f"'{path}' has an autosave newer than the saved project (at {recovery}).\n"
+            f"'{path}' has autosaved work newer than its last save (in {recovery}).\n"
             "Recover the autosaved work?", QMessageBox.Yes | QMessageBox.No, QMessageBox.Yes)
         return answer == QMessageBox.Yes
 
@@ -412,7 +431,9 @@ def run_gui(project: Path | None = None, template: Path | None = None) -> int:
     app.setApplicationName("Viseme Studio")
     t = _load_any_template(Path(template)) if template else None
     win = MainWindow(template=t)
+    win.show()
     if project:
         win.open_project(Path(project))
-    win.show()
+    else:
+        win.offer_startup_recovery()
     return app.exec()

@@ -102,6 +102,9 @@ class Job(QObject):
 
     def _on_progress(self, fraction: float, message: str) -> None:
         if self.dialog is not None:
+            if self.dialog.wasCanceled():
+                self.cancel()
+                return
             self.dialog.setValue(int(fraction * 1000))
             if message:
                 self.dialog.setLabelText(message)

@@ -141,3 +141,49 @@ def test_quit_with_unsaved_work_asks(window, qtbot):
 def test_builtin_template_loads_for_viewer():
     t = load_builtin_template()
     assert t.units == "mm"
+
+
+def test_autosave_and_recovery_after_crash(window, qtbot, tmp_path):
+    """Unsaved work of a never-saved project comes back in a new window after a 'crash'."""
+    window.project.set_value("work", [1, 2, 3])
+    window.autosave()
+    # the 'crashed' window is dropped without the quit prompt; a new one starts
+    settings = QSettings(str(tmp_path / "settings2.ini"), QSettings.IniFormat)
+    win2 = MainWindow(settings=settings)
+    qtbot.addWidget(win2)
+    win2.ask_recover = lambda path, recovery: True
+    win2.ask_save_changes = lambda: QMessageBox.Discard
+    assert win2.offer_startup_recovery()
+    assert win2.project.get_value("work") == [1, 2, 3]
+    assert win2.isWindowModified()
+    # discarding on quit removes the autosave: nothing is offered next time
+    win2.close()
+    win3 = MainWindow(settings=settings)
+    qtbot.addWidget(win3)
+    win3.ask_recover = lambda path, recovery: True
+    assert not win3.offer_startup_recovery()
+
+
+def test_saved_project_offers_newer_autosave(window, tmp_path):
+    target = tmp_path / "p.vsproj"
+    window.ask_save_path = lambda: str(target)
+    window.project.set_value("v", 1)
+    assert window.save_as()
+    window.project.set_value("v", 2)
+    window.autosave()
+    assert window.new_project()  # discards (fixture answers Discard) -> autosave removed
+    assert window.open_project(target)
+    assert window.project.get_value("v") == 1
+    window.project.set_value("v", 3)
+    window.autosave()
+    window.project.discard_autosave  # noqa: B018 - the API exists
+    asked = []
+    window.ask_recover = lambda path, recovery: asked.append(recovery) or True
+    # reopen the same project from another window: the newer autosave is offered
+    win2 = MainWindow(settings=window.settings)
+    win2.ask_recover = window.ask_recover
+    win2.show_error = window.show_error
+    assert win2.open_project(target)
+    assert asked and win2.project.get_value("v") == 3
+    win2.ask_save_changes = lambda: QMessageBox.Discard
+    win2.close()
