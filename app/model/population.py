@@ -142,24 +142,24 @@ class FieldSpec:
 
 ANATOMY: tuple[FieldSpec, ...] = (
     FieldSpec("head_size", "head_centre", (400, 400, 400), "scale", 0.025),
-    FieldSpec("face_width", "mouth", (60, 45, 60), "scale_x", 0.04),
-    FieldSpec("lower_face_length", "chin", (55, 35, 60), "y", -3.5),
-    FieldSpec("jaw_width", "jaw", (22, 25, 30), "x", 3.5, mirrored=True),
-    FieldSpec("chin_forward", "chin", (18, 14, 18), "z", 3.0),
+    FieldSpec("face_width", "mouth", (60, 45, 60), "scale_x", 0.05),
+    FieldSpec("lower_face_length", "chin", (55, 35, 60), "y", -4.5),
+    FieldSpec("jaw_width", "jaw", (22, 25, 30), "x", 4.5, mirrored=True),
+    FieldSpec("chin_forward", "chin", (18, 14, 18), "z", 3.5),
     FieldSpec("chin_width", "chin", (20, 14, 18), "scale_x", 0.12),
-    FieldSpec("nose_length", "nose_tip", (12, 16, 14), "z", 3.0),
-    FieldSpec("nose_width", "nostril", (8, 8, 10), "x", 2.0, mirrored=True),
+    FieldSpec("nose_length", "nose_tip", (12, 16, 14), "z", 3.5),
+    FieldSpec("nose_width", "nostril", (8, 8, 10), "x", 2.5, mirrored=True),
     FieldSpec("nose_bridge", "bridge", (9, 18, 10), "z", 2.0),
     FieldSpec("nose_tip_up", "nose_tip", (10, 8, 10), "y", 2.0),
-    FieldSpec("cheek_fullness", "cheek", (16, 18, 16), "radial", 3.5, mirrored=True),
+    FieldSpec("cheek_fullness", "cheek", (16, 18, 16), "radial", 4.5, mirrored=True),
     FieldSpec("cheekbones", "cheekbone", (16, 12, 14), "radial", 2.5, mirrored=True),
     FieldSpec("upper_lip_thickness", "upper_lip", (16, 5, 7), None, 1.5,
               vector=(0.0, 0.45, 0.9)),
     FieldSpec("lower_lip_thickness", "lower_lip", (16, 5, 6), None, 1.8,
               vector=(0.0, -0.45, 0.9)),
     FieldSpec("mouth_width", "mouth", (8, 9, 10), "x", 2.5, mirrored=True),
-    FieldSpec("brow_ridge", "brow", (16, 7, 10), "z", 2.5, mirrored=True),
-    FieldSpec("forehead_slope", "forehead", (45, 25, 25), "z", -4.0),
+    FieldSpec("brow_ridge", "brow", (16, 7, 10), "z", 3.0, mirrored=True),
+    FieldSpec("forehead_slope", "forehead", (45, 25, 25), "z", -5.0),
     FieldSpec("jowls", "jowl", (14, 12, 16), None, 3.0, mirrored=True, vector=(0.3, -0.95, 0.0)),
     FieldSpec("temple_hollow", "temple", (14, 16, 16), "radial", -2.0, mirrored=True),
     # small asymmetries (person's left side only or a lateral shift)
@@ -190,10 +190,10 @@ ROUND: dict[str, float] = {
     "chin_forward": -0.3, "face_width": 0.5,
 }
 ASYMMETRY_SD = 0.35          # s.d. of the asymmetric coefficients (symmetric ones: 1.0 * INDIVIDUAL_SD)
-INDIVIDUAL_SD = 0.7
+INDIVIDUAL_SD = 0.9
 N_BUMPS = 8                  # random symmetric low-frequency bumps per face
 BUMP_SIGMA_MM = 18.0
-BUMP_AMPLITUDE_MM = 0.9
+BUMP_AMPLITUDE_MM = 1.2
 
 
 def _window(points: np.ndarray, centre: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -345,6 +345,14 @@ def sample_texture_params(rng: np.random.Generator, *, gender: float, age: float
     }
 
 
+def _skin_reference(texture: np.ndarray) -> np.ndarray:
+    """(3,) typical skin colour of a texture: the median of its bright, reddish texels."""
+    t = texture.reshape(-1, 3)
+    lum = t.mean(axis=1)
+    cand = t[(lum > np.quantile(lum, 0.4)) & (t[:, 0] >= t[:, 2])]
+    return np.median(cand if len(cand) else t, axis=0)
+
+
 _TEXEL_CACHE: dict[tuple, np.ndarray] = {}
 
 
@@ -389,9 +397,13 @@ def face_texture(template, params: FaceParams, size: tuple[int, int] | None = No
         t0 = np.asarray(tex0, dtype=float)
         if t0.shape[:2] != (h, w):
             t0 = zoom(t0, (h / t0.shape[0], w / t0.shape[1], 1), order=1)
-        # keep the template's painted detail (eyes, brows, lips) as a relative modulation
-        ref = np.median(t0.reshape(-1, 3), axis=0)
-        img = t0 / np.maximum(ref, 1.0)[None, None] * base[None, None]
+        # recolour the skin, keep the painted detail (brows, lips) as a relative modulation and
+        # leave what is much darker than skin (hair) alone
+        skin_ref = _skin_reference(t0)
+        recol = t0 / np.maximum(skin_ref, 1.0)[None, None] * base[None, None]
+        rel = t0.mean(axis=-1) / max(float(skin_ref.mean()), 1.0)
+        keep = np.clip((0.55 - rel) / 0.15, 0.0, 1.0)[..., None]         # 1 on (dark) hair
+        img = keep * t0 + (1.0 - keep) * recol
     else:
         img = np.tile(base, (h, w, 1))
     flat = pos.reshape(-1, 3)

@@ -75,6 +75,29 @@ def test_variation_is_plausible_smooth_local_and_nearly_symmetric(template, libr
     assert np.median(diff.max(-1)) < 6.0
 
 
+def _procrustes_rms(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS distance (mm) of point sets after the best similarity transform of b onto a."""
+    a0, b0 = a - a.mean(0), b - b.mean(0)
+    u, s, vt = np.linalg.svd(b0.T @ a0)
+    if np.linalg.det(u @ vt) < 0:
+        u[:, -1] *= -1
+        s[-1] *= -1
+    r = u @ vt
+    scale = s.sum() / (b0 ** 2).sum()
+    return float(np.sqrt(((scale * b0 @ r - a0) ** 2).sum(1).mean()))
+
+
+def test_faces_differ_as_much_as_real_faces_do(template, library):
+    """Calibration: two random ICT identity-model faces differ by a median 4.0 mm RMS on their
+    landmarks after similarity alignment (issue 2); our faces on the template's feature points
+    should be of the same order (not near-copies, not caricatures)."""
+    fp = np.array(sorted(set(template.feature_points.values())))
+    x = [p.shape[fp] for p in library.persons]
+    d = [_procrustes_rms(x[i], x[j]) for i in range(len(x)) for j in range(i + 1, len(x))]
+    print(f"median pairwise feature-point RMS {np.median(d):.2f} mm")
+    assert 2.5 < np.median(d) < 6.5
+
+
 def test_variation_is_localised_on_face_features(template, library):
     """Displacement beyond the overall size change concentrates on the face, not the back of
     the head."""

@@ -1,0 +1,124 @@
+"""Make the README pictures of the reference library (part A).
+
+    python scripts/make_library_figures.py [--out docs/img] [--seed 0]
+
+writes
+* ``library_faces.png``: a grid of faces from the population (front views, textured), labelled
+  with id, gender and age; the first row(s) are the reference persons;
+* ``library_articulation.png``: jaw opening, lip aperture and mouth width over time for one
+  reference person reading one prompt, with the phone labels; bilabials (p b m) shaded red,
+  rounded sounds (o u w) blue, open vowels (a) green, so a reader can check that the lips close,
+  round and open where they should.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+BILABIAL = {"P", "B", "M"}
+ROUNDED = {"UW", "UH", "OW", "W", "AO", "OY"}
+OPEN = {"AA", "AE", "AH", "AW", "AY"}
+
+
+def faces_grid(lib, out: Path, n: int = 16, cols: int = 8, size=(300, 340)) -> Path:
+    import pyvista as pv
+    from PIL import Image, ImageDraw
+
+    from app.render.head import HeadActor, set_view
+
+    tiles = []
+    for person in lib.persons[:n]:
+        t = lib.person_template(person.id)
+        pl = pv.Plotter(off_screen=True, window_size=list(size))
+        try:
+            pl.set_background((1.0, 1.0, 1.0))
+            HeadActor(pl, t, show_texture=True)
+            pl.enable_lightkit()
+            set_view(pl, t, "front", zoom=1.3)
+            pl.render()
+            img = Image.fromarray(pl.screenshot(return_img=True))
+        finally:
+            pl.close()
+        d = ImageDraw.Draw(img)
+        label = f"{person.id} {person.gender_label[0].upper()} {person.age:.0f}y"
+        d.text((8, 6), label, fill=(20, 20, 20))
+        if person.is_reference:
+            d.rectangle([0, 0, size[0] - 1, size[1] - 1], outline=(200, 60, 40), width=3)
+        tiles.append(img)
+    rows = (len(tiles) + cols - 1) // cols
+    grid = Image.new("RGB", (cols * size[0], rows * size[1]), (255, 255, 255))
+    for i, tile in enumerate(tiles):
+        grid.paste(tile, ((i % cols) * size[0], (i // cols) * size[1]))
+    grid = grid.resize((grid.width // 2 * 2 * 3 // 4, grid.height // 2 * 2 * 3 // 4))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    grid.save(out, optimize=True)
+    return out
+
+
+def articulation_plot(lib, out: Path, person_id: str, sentence_id: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from app.model.actions import mouth_measures
+    from app.model.library import simulate_performance
+
+    perf = simulate_performance(lib, person_id, sentence_id)
+    person = lib.person(person_id)
+    sent = lib.sentence(sentence_id)
+    m = mouth_measures(perf.skin, lib.template, person.shape)
+    t = perf.times
+    fig, axes = plt.subplots(3, 1, figsize=(11, 6.4), sharex=True)
+    series = [(np.degrees(perf.jaw_angle), "jaw opening (deg)"),
+              (m["aperture"], "lip aperture (mm)"),
+              (m["width"], "mouth width (mm)")]
+    for ax, (y, label) in zip(axes, series):
+        for lab, s, e in sent.phones:
+            c = ("#f4b6b0" if lab in BILABIAL else "#b9d3f2" if lab in ROUNDED
+                 else "#c9e8c0" if lab in OPEN else None)
+            if c:
+                ax.axvspan(s, e, color=c, lw=0)
+        ax.plot(t, y, "-o", ms=2.5, lw=1.4, color="#222222")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    ax = axes[-1]
+    lo = ax.get_ylim()[0]
+    for lab, s, e in sent.phones:
+        if lab != "SIL":
+            ax.text(0.5 * (s + e), lo, lab, ha="center", va="top", fontsize=7,
+                    transform=ax.transData, clip_on=False)
+    ax.set_xlabel("time (s)   [red: p b m  blue: rounded o u w  green: open a]", labelpad=14)
+    fig.suptitle(f'{person_id} ({person.gender_label}, {person.age:.0f}) reads {sentence_id}: '
+                 f'"{sent.text}"  ({perf.fps:.0f} frames/s)', fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="README pictures of the reference library")
+    ap.add_argument("--out", type=Path, default=Path("docs/img"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--person", default="ref00")
+    ap.add_argument("--sentence", default="p04")
+    args = ap.parse_args(argv)
+    from app.io.library_io import build_default_library
+
+    lib = build_default_library(seed=args.seed)
+    print(faces_grid(lib, args.out / "library_faces.png"))
+    print(articulation_plot(lib, args.out / "library_articulation.png", args.person,
+                            args.sentence))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
