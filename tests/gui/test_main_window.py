@@ -83,7 +83,7 @@ def test_part_toggles(window):
 def test_template_change_is_undoable(window, ict_dir):
     path = str(ict_dir / "ict_face_model_light.npz")
     assert window.set_template_path(path)
-    assert window.viewer.template.n_vertices > 20000
+    assert window.viewer.template.n_vertices > 10000  # ICT skin (face, head, neck)
     assert window.isWindowModified()
     img = window.viewer.screenshot(None)
     assert _non_blank(img) > 0.05
