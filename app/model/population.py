@@ -150,15 +150,15 @@ ANATOMY: tuple[FieldSpec, ...] = (
     FieldSpec("nose_length", "nose_tip", (12, 16, 14), "z", 3.5),
     FieldSpec("nose_width", "nostril", (8, 8, 10), "x", 2.5, mirrored=True),
     FieldSpec("nose_bridge", "bridge", (9, 18, 10), "z", 2.0),
-    FieldSpec("nose_tip_up", "nose_tip", (10, 8, 10), "y", 2.0),
+    FieldSpec("nose_tip_up", "nose_tip", (12, 10, 12), "y", 2.0),
     FieldSpec("cheek_fullness", "cheek", (16, 18, 16), "radial", 4.5, mirrored=True),
     FieldSpec("cheekbones", "cheekbone", (16, 12, 14), "radial", 2.5, mirrored=True),
-    FieldSpec("upper_lip_thickness", "upper_lip", (16, 5, 7), None, 1.5,
+    FieldSpec("upper_lip_thickness", "upper_lip", (16, 6, 7), None, 1.5,
               vector=(0.0, 0.45, 0.9)),
-    FieldSpec("lower_lip_thickness", "lower_lip", (16, 5, 6), None, 1.8,
+    FieldSpec("lower_lip_thickness", "lower_lip", (16, 6, 7), None, 1.8,
               vector=(0.0, -0.45, 0.9)),
     FieldSpec("mouth_width", "mouth", (8, 9, 10), "x", 2.5, mirrored=True),
-    FieldSpec("brow_ridge", "brow", (16, 7, 10), "z", 3.0, mirrored=True),
+    FieldSpec("brow_ridge", "brow", (18, 9, 12), "z", 3.0, mirrored=True),
     FieldSpec("forehead_slope", "forehead", (45, 25, 25), "z", -5.0),
     FieldSpec("jowls", "jowl", (14, 12, 16), None, 3.0, mirrored=True, vector=(0.3, -0.95, 0.0)),
     FieldSpec("temple_hollow", "temple", (14, 16, 16), "radial", -2.0, mirrored=True),
@@ -180,9 +180,9 @@ GENDER: dict[str, float] = {
 }
 # ... per 20 years of age above 40 ...
 AGE: dict[str, float] = {
-    "nose_length": 0.6, "nose_tip_up": -0.7, "upper_lip_thickness": -0.8,
-    "lower_lip_thickness": -0.6, "cheek_fullness": -0.4, "cheekbones": 0.4, "jowls": 1.2,
-    "temple_hollow": 0.9, "lower_face_length": 0.3, "brow_ridge": 0.2,
+    "nose_length": 0.9, "nose_tip_up": -1.0, "upper_lip_thickness": -1.1,
+    "lower_lip_thickness": -0.9, "cheek_fullness": -0.5, "cheekbones": 0.5, "jowls": 1.6,
+    "temple_hollow": 1.2, "lower_face_length": 0.4, "brow_ridge": 0.3,
 }
 # ... and per unit of "roundness" (round, full face > 0; bony, angular face < 0).
 ROUND: dict[str, float] = {
