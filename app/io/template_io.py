@@ -24,6 +24,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from functools import lru_cache
 from pathlib import Path
 
@@ -44,7 +45,8 @@ def builtin_template_path() -> Path:
 
 
 def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
-    """All arrays of a template file, in file order, including the ``metadata`` JSON string."""
+    """All arrays of a template file, in file order (names sorted, so that the bytes do not
+    depend on dict order), including the ``metadata`` JSON string."""
     meta = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -53,7 +55,7 @@ def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
         "axes": t.axes,
         "source": t.source,
         "feature_points": {k: int(v) for k, v in t.feature_points.items()},
-        "regions": list(t.regions),
+        "regions": sorted(t.regions),
         "parts": {n: {"color": [float(c) for c in p.color], "follows": p.follows}
                   for n, p in t.parts.items()},
         "jaw": {"glide_per_rad": float(t.jaw.glide_per_rad)},
@@ -67,9 +69,9 @@ def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
     }
     if t.texture is not None:
         arrays["texture"] = np.ascontiguousarray(t.texture, dtype=np.uint8)
-    for k, v in t.regions.items():
+    for k, v in sorted(t.regions.items()):
         arrays[f"region__{k}"] = np.ascontiguousarray(v, dtype=np.int64)
-    for n, p in t.parts.items():
+    for n, p in sorted(t.parts.items()):
         arrays[f"part__{n}__vertices"] = np.ascontiguousarray(p.vertices, dtype=np.float64)
         arrays[f"part__{n}__faces"] = np.ascontiguousarray(p.faces, dtype=np.int64)
     arrays["jaw__pivot_left"] = np.asarray(t.jaw.pivot_left, dtype=np.float64)
@@ -119,15 +121,23 @@ def load_template(path) -> Template:
     if path.is_dir():
         raise InputFileError(path, "is a folder, not a template file (.npz)")
     try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as err:
+        raise InputFileError(path, f"cannot be read: {err.strerror or err}") from None
+    if magic != b"PK\x03\x04":
+        what = "empty file" if not magic else "not an .npz archive"
+        raise InputFileError(path, f"not a template file ({what})")
+    if not zipfile.is_zipfile(path):
+        raise InputFileError(path, "truncated or damaged (.npz archive without its directory)")
+    try:
         npz = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        raise InputFileError(path, f"not a template file (cannot read it as .npz: {err})") from None
-    if not isinstance(npz, np.lib.npyio.NpzFile):
-        raise InputFileError(path, "not a template file (a single .npy array, not an .npz archive)")
+        raise InputFileError(path, f"truncated or damaged .npz: {err}") from None
     with npz:
         try:
             return _from_npz(path, npz)
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as err:
             if isinstance(err, TemplateInvalid):
                 raise InputFileError(path, err.problem, field=err.field) from None
             raise InputFileError(path, f"truncated or damaged: {err}") from None

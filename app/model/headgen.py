@@ -59,7 +59,7 @@ class HeadParams:
     y_subnasale: float = -18.0
     x_alare: float = 16.5         # nose half-width (alae)
     y_stomion: float = -40.0
-    x_cheilion: float = 25.0      # mouth half-width
+    x_cheilion: float = 23.0      # inner lip corner (the outer one is a column further)
     upper_vermilion: float = 8.0  # height of the upper red lip at the midline
     lower_vermilion: float = 10.0
     y_menton: float = -84.0
@@ -103,14 +103,14 @@ def _profile(points):
 
 
 # Base cross-section of the head (without features), as functions of height y.
-_FRONT = _profile([(-150, 80), (-100, 86), (-86, 93), (-78, 99), (-70, 101.5), (-61, 97.5),
-                   (-52, 99.0), (-40, 101.0), (-30, 103.5), (-18, 105.0), (-8, 101.0), (5, 98.0),
+_FRONT = _profile([(-150, 80), (-100, 86), (-86, 94), (-78, 100), (-70, 102.5), (-61, 99.0),
+                   (-52, 100.0), (-40, 101.0), (-30, 103.0), (-18, 105.0), (-8, 101.5), (5, 98.0),
                    (20, 96.0), (31, 95.5), (40, 98.5), (48, 100.0), (55, 99.5)])
 _WIDTH = _profile([(-150, 52), (-100, 50), (-86, 50), (-72, 54), (-60, 58), (-45, 63), (-30, 66),
                    (-10, 69), (10, 70), (30, 71), (48, 74), (60, 75)])
-_BACK = _profile([(-150, 70), (-80, 64), (-55, 64), (-40, 70), (-20, 82), (0, 88), (20, 92),
-                  (40, 93), (45, 93)])
-_NFRONT = _profile([(-150, 2.0), (-95, 2.0), (-75, 2.0), (-60, 2.3), (-40, 2.6), (0, 2.9),
+_BACK = _profile([(-150, 70), (-80, 64), (-55, 64), (-40, 66), (-25, 72), (-10, 80), (5, 86),
+                  (25, 92), (40, 93), (45, 93)])
+_NFRONT = _profile([(-150, 2.0), (-95, 2.0), (-75, 2.0), (-60, 2.2), (-40, 2.4), (0, 2.9),
                     (30, 2.9), (55, 2.5), (90, 2.2), (130, 2.0)])
 
 
@@ -153,7 +153,7 @@ def _eye_centres():
 
 def _brow_y(ax):
     """Height of the eyebrow (centre line) at lateral distance ax = |x| (mm)."""
-    return P.y_pupil + 19.0 + 6.0 * _gauss(ax - 33.0, 13.0) - 0.06 * np.maximum(ax - 45, 0) ** 1.5
+    return P.y_pupil + 19.0 + 6.0 * _gauss(ax - 35.0, 13.0) - 0.06 * np.maximum(ax - 47, 0) ** 1.5
 
 
 def radius(theta, y, *, with_eyes: bool = True):
@@ -217,6 +217,8 @@ def radius(theta, y, *, with_eyes: bool = True):
     d -= 0.8 * _gauss(x, 3.0) * _gauss(y + 26.0, 5.0)
     for sx in (1.0, -1.0):
         d -= 2.0 * _gauss(x - sx * (xc + 3.0), 3.5) * _gauss(y - P.y_stomion, 4.0)
+    # the mouth wraps around the dental arches (a forward "muzzle")
+    d += 5.0 * _gauss(x, 17.0) * _gauss(y - P.y_stomion, 17.0) * front
     # chin boss and the mentolabial sulcus
     d += 2.0 * _gauss(x, 14.0) * _gauss(y + 70.0, 7.0)
 
@@ -245,9 +247,9 @@ def radius(theta, y, *, with_eyes: bool = True):
 
     # --- jaw line over the neck
     theta_abs = np.abs(theta)
-    y_jaw = np.interp(theta_abs, [0.0, 0.5, 0.9, 1.35, 1.75, 2.2, np.pi],
-                      [P.y_menton - 2.0, -82.0, -76.0, P.y_gonion - 3, -45.0, -50.0, -55.0])
-    soft = np.interp(theta_abs, [0.0, 1.2, 1.8, np.pi], [3.5, 4.0, 8.0, 12.0])
+    y_jaw = np.interp(theta_abs, [0.0, 0.35, 0.6, 0.9, 1.25, 1.55, 2.2, np.pi],
+                      [P.y_menton - 2.0, -81.0, -73.0, -63.0, P.y_gonion, -45.0, -38.0, -40.0])
+    soft = np.interp(theta_abs, [0.0, 1.2, 1.8, np.pi], [3.5, 4.0, 8.0, 10.0])
     neck_r = _superellipse(theta, 46.0 + 0 * y, 55.0 + 0 * y, 68.0 + 0 * y, 2.0 + 0 * y)
     neck_r = neck_r * (1.0 + 0.06 * _smoothstep(-105, -150, y))
     blend = _sigmoid((y - y_jaw) / soft)
@@ -459,10 +461,12 @@ def _mouth_bag(g: _Grid, info: dict, start_index: int):
     verts, rings = [], [np.array(loop)]
     nxt = start_index
     y0 = P.y_stomion
-    for back, open_, sc in _BAG_RINGS:
+    for k, (back, open_, sc) in enumerate(_BAG_RINGS):
         ring = np.empty_like(lp)
         ring[:, 0] = lp[:, 0] * sc
         ring[:, 1] = y0 + sign * (0.3 + open_ * lens) + (lp[:, 1] - y0) * 0.3
+        if k == 0:  # the lower lip's inner side rises behind the upper one: no see-through slit
+            ring[sign < 0, 1] = y0 + 1.2 * lens[sign < 0]
         ring[:, 2] = lp[:, 2] - back - 4.0 * (1 - lens)
         verts.append(ring)
         rings.append(np.arange(nxt, nxt + len(lp)))
@@ -480,7 +484,8 @@ def _mouth_bag(g: _Grid, info: dict, start_index: int):
     for i in range(n):
         faces.append((last[i], centre_idx, last[(i + 1) % n], last[(i + 1) % n]))
     bag_vertices = np.concatenate(verts, axis=0)
-    ring_sign = np.concatenate([np.tile(sign, len(_BAG_RINGS)), [0.0]])
+    # signed share of the floor (-1) or roof (+1), fading to 0 at the mouth corners
+    ring_sign = np.concatenate([np.tile(sign * np.sqrt(lens), len(_BAG_RINGS)), [0.0]])
     return bag_vertices, np.array(faces, dtype=np.int64), ring_sign, rings
 
 
@@ -560,9 +565,9 @@ def _arch(z_front, depth, half_width, s_values):
 
 def _teeth(upper: bool):
     widths = _UPPER_TEETH if upper else _LOWER_TEETH
-    z_front = 94.5 if upper else 92.5
+    z_front = 94.5 if upper else 91.0
     depth, half_w = (44.0, 27.0) if upper else (42.0, 25.0)
-    y_edge = P.y_stomion - 0.8 if upper else P.y_stomion - 0.2
+    y_edge = P.y_stomion - 2.0 if upper else P.y_stomion - 0.8
     meshes = []
     s_c = np.cumsum(widths) - 0.5 * np.array(widths)
     pts, tang = _arch(z_front, depth, half_w, s_c)
@@ -685,7 +690,8 @@ def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
                      P.y_stomion - 0.9 * (ax - xc) + 0.0 * ax)
     split = np.maximum(split, P.y_stomion - 22.0)
     lateral = 1.0 - _smoothstep(0.9, 1.9, np.abs(theta))          # not behind the ramus
-    w = _sigmoid((split - y) / 4.0) * lateral
+    soft = 2.5 + 0.5 * np.maximum(ax - xc, 0.0)   # wider blend on the cheeks
+    w = _sigmoid((split - y) / soft) * lateral
     # under the chin the weight fades towards the throat
     w *= 1.0 - 0.7 * _smoothstep(-90.0, -125.0, y)
     w *= 1.0 - _smoothstep(-120.0, -140.0, y)
@@ -705,8 +711,8 @@ def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
     out = np.zeros(len(verts))
     out[:n_grid] = np.clip(w, 0.0, 1.0)
     out[n_grid] = 0.0  # pole
-    bag = np.where(bag_sign < 0, 1.0, np.where(bag_sign > 0, 0.0, 0.5))
-    out[n_grid + 1:] = bag
+    # mouth cavity: the floor follows the jaw, the roof the skull, blending towards the corners
+    out[n_grid + 1:] = 0.5 - 0.5 * bag_sign
     return out
 
 
@@ -813,7 +819,9 @@ def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> d
 
     c_r, c_l = info["mouth"]
     # group 2: chin, jaw, inner lips
-    fp["2.1"] = int(g.idx(g.row("jaw_line"), mid))
+    # gnathion: the most anterior-inferior point of the chin on the midline
+    chin_rows = np.array([g.idx(j, mid) for j in range(g.row("jaw_line") - 2, g.row("chin") + 1)])
+    fp["2.1"] = int(chin_rows[np.argmax(verts[chin_rows, 2] - verts[chin_rows, 1])])
     fp["2.10"] = int(g.idx(g.row("chin"), mid))
     fp["2.2"] = int(g.idx(g.row("upper_seam"), mid))
     fp["2.3"] = int(g.idx(g.row("lower_seam"), mid))
@@ -827,7 +835,7 @@ def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> d
     for name, sx in (("2.11", 1), ("2.12", -1)):
         fp[name] = _nearest(verts, front, (sx * 29.0, -74.0, 88.0))
     for name, sx in (("2.13", 1), ("2.14", -1)):
-        fp[name] = _nearest(verts, front, (sx * P.x_gonion, P.y_gonion, 40.0))
+        fp[name] = _nearest(verts, front, (sx * P.x_gonion, P.y_gonion, 18.0))
     # group 3: eyes
     for side, sx, (inner, outer, pupil, up_in, lo_in, up_out, lo_out) in (
             ("l", 1, ("3.11", "3.7", "3.5", "3.1", "3.3", "3.13", "3.9")),
@@ -847,9 +855,8 @@ def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> d
         fp[lo_out] = int(g.idx(g.row("lid_lower") - 1, cmid))
     # group 4: eyebrows (on the brow line of the texture)
     for names, sx in ((("4.1", "4.3", "4.5"), 1), (("4.2", "4.4", "4.6"), -1)):
-        for name, axv in zip(names, (13.0, 33.0, 54.0), strict=True):
-            fp[name] = _nearest(verts, front, (sx * axv, float(_brow_y(axv)), 200.0)) \
-                if False else _nearest_xy(verts, front, sx * axv, float(_brow_y(axv)))
+        for name, axv in zip(names, (13.0, 35.0, 54.0), strict=True):
+            fp[name] = _nearest_xy(verts, front, sx * axv, float(_brow_y(axv)))
     # group 5: cheeks
     fp["5.1"] = _nearest_xy(verts, front, 40.0, -12.0)
     fp["5.2"] = _nearest_xy(verts, front, -40.0, -12.0)
@@ -874,8 +881,9 @@ def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> d
     fp["9.15"] = int(g.idx(g.row("subnasale"), mid))
     fp["9.1"] = _nearest_xy(verts, front, P.x_alare, -9.0)
     fp["9.2"] = _nearest_xy(verts, front, -P.x_alare, -9.0)
-    fp["9.4"] = _nearest_xy(verts, front, -12.0, -16.0)
-    fp["9.5"] = _nearest_xy(verts, front, 12.0, -16.0)
+    tip_z = verts[fp["9.3"], 2]
+    fp["9.4"] = _nearest(verts, front, (-12.0, -16.0, tip_z - 20.0))  # subalare
+    fp["9.5"] = _nearest(verts, front, (12.0, -16.0, tip_z - 20.0))
     fp["9.6"] = _nearest_xy(verts, front, -7.0, 27.0)
     fp["9.7"] = _nearest_xy(verts, front, 7.0, 27.0)
     fp["9.12"] = _nearest_xy(verts, front, 0.0, 12.0)

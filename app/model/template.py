@@ -110,12 +110,14 @@ MPEG4_FP_DESCRIPTIONS: dict[str, str] = {
 #: Which Multi-PIE 68-point landmarks (0-based, as in ``landmarks_multipie68``) an MPEG-4 FP
 #: corresponds to. Several indices mean "the mean of those landmarks" (e.g. the centre of an
 #: eyelid lies between two 68-point eyelid points). Multi-PIE numbers the subject's right side
-#: first (image left), so landmark 36 is the right eye's outer corner (FP 3.8).
+#: first (image left), so landmark 36 is the right eye's outer corner (FP 3.8). The jaw contour
+#: points 0-7 and 9-16 are silhouette points of a frontal view, not anatomical points; only the
+#: chin ones (6, 8, 10) are used, the gonion (2.13/2.14) lies well behind the contour.
 FP_TO_MULTIPIE68: dict[str, tuple[int, ...]] = {
     "2.1": (8,),
     "2.2": (62,), "2.3": (66,), "2.4": (64,), "2.5": (60,),
     "2.6": (63,), "2.7": (61,), "2.8": (65,), "2.9": (67,),
-    "2.11": (10,), "2.12": (6,), "2.13": (12,), "2.14": (4,),
+    "2.11": (10,), "2.12": (6,),
     "3.7": (45,), "3.8": (36,), "3.11": (42,), "3.12": (39,),
     "3.1": (43, 44), "3.2": (37, 38), "3.3": (46, 47), "3.4": (40, 41),
     "4.1": (22,), "4.2": (21,), "4.3": (24,), "4.4": (19,), "4.5": (26,), "4.6": (17,),
@@ -393,3 +395,30 @@ def _check_faces(name: str, f: np.ndarray, n: int) -> None:
     _check_array(name, f, (None, 4))
     if f.size and (f.min() < 0 or f.max() >= n):
         raise TemplateInvalid(name, f"vertex index out of range 0..{n - 1}")
+
+
+def similarity_align(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, float]:
+    """Similarity Procrustes (rotation, uniform scale, translation; no reflection) of (k, 3)
+    ``src`` onto ``dst``. Returns (aligned src (k, 3), RMS distance to dst)."""
+    a = np.asarray(src, dtype=np.float64)
+    b = np.asarray(dst, dtype=np.float64)
+    ac, bc = a - a.mean(0), b - b.mean(0)
+    u, s, vt = np.linalg.svd(ac.T @ bc)
+    d = np.sign(np.linalg.det(u @ vt))
+    dm = np.diag([1.0, 1.0, d])
+    r = u @ dm @ vt                              # a -> b: a @ r
+    scale = float(np.sum(s * np.diag(dm)) / np.sum(ac * ac))
+    aligned = scale * ac @ r + b.mean(0)
+    rms = float(np.sqrt(np.mean(np.sum((aligned - b) ** 2, axis=1))))
+    return aligned, rms
+
+
+def fp_landmark_rms(t: Template, landmarks68: np.ndarray) -> tuple[float, list[str]]:
+    """RMS distance (mm) between ``t``'s feature points and (68, 3) Multi-PIE landmark
+    positions after a similarity alignment on the FPs both share (see
+    :data:`FP_TO_MULTIPIE68`). Returns (rms, names of the FPs used)."""
+    lm = np.asarray(landmarks68, dtype=np.float64)
+    names = [n for n in FP_TO_MULTIPIE68 if n in t.feature_points]
+    src = np.array([t.vertices[t.feature_points[n]] for n in names])
+    dst = np.array([lm[list(FP_TO_MULTIPIE68[n])].mean(axis=0) for n in names])
+    return similarity_align(src, dst)[1], names
