@@ -368,8 +368,11 @@ def library_summary(lib: Library) -> list[str]:
     return lines
 
 
-def measure_build(*, small: bool = False, seed: int = 0, template=None, tmp_dir=None) -> dict:
-    """Build (timed), save (timed) and reload the library; figures for ``library stats``."""
+def measure_build(*, small: bool = False, seed: int = 0, template=None, tmp_dir=None,
+                  derive_all: bool = False) -> dict:
+    """Build (timed), save (timed) and reload the library; figures for ``library stats``.
+    ``derive_all``: also time deriving every texture and every performance of every reference
+    person (everything the compact document stands for, except the capture renders)."""
     import tempfile
 
     from app.model.library import simulate_performance
@@ -399,7 +402,21 @@ def measure_build(*, small: bool = False, seed: int = 0, template=None, tmp_dir=
         frames += simulate_performance(lib, ref.id, s.id).n_frames
     t_sim = time.perf_counter() - t0
     speech_s = sum(s.duration for s in lib.sentences)
-    return {
+    full = {}
+    if derive_all:
+        t0 = time.perf_counter()
+        for p in lib.persons:
+            _ = p.texture
+        full["all_textures_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        n_perf = 0
+        for p in lib.references:
+            for s in lib.sentences:
+                simulate_performance(lib, p.id, s.id)
+                n_perf += 1
+        full["all_performances_s"] = time.perf_counter() - t0
+        full["n_performances"] = n_perf
+    return {**full,
         "faces": len(lib.persons), "reference_persons": len(lib.references),
         "sentences": len(lib.sentences), "speech_seconds_per_person": round(speech_s, 2),
         "build_s": t_build, "save_s": t_save, "load_s": t_load, "disk_bytes": size,
