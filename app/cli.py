@@ -243,6 +243,8 @@ def _add_library_stats(lsub) -> None:
                                      "reference person; print the figures.")
     st.add_argument("--small", action="store_true", help="measure the small test variant")
     st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--all", action="store_true", dest="derive_all",
+                    help="also derive every texture and every performance (timed)")
     st.set_defaults(func=_cmd_library_stats)
 
 
@@ -251,7 +253,7 @@ def _cmd_library_stats(args: argparse.Namespace) -> int:
 
     from app.io.library_io import measure_build
 
-    m = measure_build(small=args.small, seed=args.seed)
+    m = measure_build(small=args.small, seed=args.seed, derive_all=args.derive_all)
     print(f"library ({'small' if args.small else 'default'}, seed {args.seed}, "
           f"{os.cpu_count()} cores):")
     print(f"  faces {m['faces']} ({m['reference_persons']} reference), sentences "
@@ -263,6 +265,12 @@ def _cmd_library_stats(args: argparse.Namespace) -> int:
           f"{m['texture_shape'][0]})")
     print(f"  simulate speech   {m['simulate_s_per_person']:.2f} s for {m['frames_per_person']} "
           f"frames of one person ({m['simulate_ms_per_frame']:.2f} ms/frame)")
+    if args.derive_all:
+        print(f"  all textures      {m['all_textures_s']:.2f} s ({m['faces']} faces)")
+        print(f"  all performances  {m['all_performances_s']:.2f} s ({m['n_performances']} "
+              "readings)")
+        print(f"  build + derive    {m['build_s'] + m['all_textures_s'] + m['all_performances_s']:.2f}"
+              " s")
     return 0
 
 
