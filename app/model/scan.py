@@ -513,7 +513,7 @@ def simulate_scanner(scan: CylindricalScan, defects: ScannerDefects | None = Non
 
 
 # --------------------------------------------------------------------------------------- a person
-def _eyeball_colors(verts: np.ndarray, iris_rgb=(92, 64, 40)) -> np.ndarray:
+def eyeball_colors(verts: np.ndarray, iris_rgb=(92, 64, 40)) -> np.ndarray:
     """(n, 3) colours for an eyeball mesh: dark pupil and iris at the front pole, white sclera."""
     c = verts.mean(axis=0)
     rad = np.linalg.norm(verts - c, axis=1).mean()
@@ -574,8 +574,9 @@ def simulate_neutral_scan(template, shape: np.ndarray | None = None,
     extra = []
     for name, part in getattr(template, "parts", {}).items():
         pv = np.asarray(posed.get(name, part.vertices), dtype=np.float64)
-        if name.startswith("eyeball"):
-            colors = _eyeball_colors(pv)
+        if name.startswith("eyeball") and not any(k.startswith(("iris", "pupil"))
+                                                    for k in template.parts):
+            colors = eyeball_colors(pv)
         else:
             colors = np.tile(np.asarray(part.color, dtype=np.float64) * 255.0, (len(pv), 1))
         extra.append((tf(pv), part.faces, colors))

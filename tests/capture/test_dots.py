@@ -1,0 +1,176 @@
+"""The 116-dot layout: placement rules, determinism, symmetry, density, painting and anchors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from app.capture.dots import (
+    N_DOTS,
+    DotLayout,
+    closest_points_on_triangles,
+    dot_samples,
+    load_dot_layout,
+    make_dot_layout,
+    paint_dots,
+    save_dot_layout,
+)
+from app.errors import InputFileError
+
+
+def _template():
+    try:
+        from app.io.template_io import load_builtin_template
+
+        return load_builtin_template()
+    except Exception:  # the built-in file not generated yet: build it in memory
+        from app.model.headgen import build_generic_head
+
+        return build_generic_head()
+
+
+@pytest.fixture(scope="module")
+def template():
+    return _template()
+
+
+@pytest.fixture(scope="module")
+def layout(template):
+    return make_dot_layout(template)
+
+
+def test_count_names_and_anchors(layout, template):
+    assert layout.n_dots == N_DOTS == 116
+    assert len(set(layout.names)) == N_DOTS
+    tris = template.triangles()
+    assert layout.triangles.min() >= 0 and layout.triangles.max() < len(tris)
+    assert np.allclose(layout.bary.sum(1), 1) and layout.bary.min() >= 0
+    assert set(layout.groups) <= {"lips", "perioral", "nose", "cheek", "forehead", "chin", "jaw"}
+
+
+def test_deterministic(layout, template):
+    again = make_dot_layout(template)
+    assert np.array_equal(again.triangles, layout.triangles)
+    assert np.array_equal(again.bary, layout.bary)
+    assert list(again.names) == list(layout.names)
+
+
+def test_dots_stay_off_cavities_eyes_and_ears(layout, template):
+    tris = template.triangles()
+    corners = tris[layout.triangles]
+    for region in ("cavities", "nostrils", "inner_mouth", "inner_lip_upper", "inner_lip_lower",
+                   "eye_corners", "ears"):
+        idx = template.regions.get(region, np.zeros(0, int))
+        assert not np.isin(corners, idx).any(), region
+    assert np.isin(corners, template.regions["face"]).all()
+    pos = layout.positions(template.vertices, tris)
+    dmin = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(N_DOTS) * 1e9
+    assert dmin.min() > 2.5 * layout.radius_mm.max(), "dots overlap"
+
+
+def test_symmetric_about_midline(layout, template):
+    pos = layout.positions(template.vertices, template.triangles())
+    mirrored = pos * [-1, 1, 1]
+    d = np.linalg.norm(mirrored[:, None] - pos[None], axis=2).min(axis=1)
+    # (not exact: a quad's two triangles are not mirror images of the other side's)
+    assert np.median(d) < 0.15 and d.max() < 1.0
+    mid = np.abs(pos[:, 0]) < 1.6
+    assert mid.sum() >= 6 and np.abs(pos[mid, 0]).max() < 0.3
+
+
+def test_denser_around_the_lips(layout, template):
+    v = template.vertices
+    pos = layout.positions(v, template.triangles())
+    lips = v[template.regions["lips"]]
+    d = np.linalg.norm(pos[:, None] - lips[None], axis=2).min(axis=1)
+    nn = np.sort(np.linalg.norm(pos[:, None] - pos[None], axis=2), axis=1)[:, 1]
+    near, far = d < 12, d > 35
+    assert near.sum() >= 25 and far.sum() >= 30
+    # spacing to the nearest neighbour: at least twice as tight near the mouth
+    assert np.median(nn[near]) * 2.0 < np.median(nn[far])
+    assert (layout.groups == "lips").sum() >= 12
+
+
+def test_dots_follow_the_skin(layout, template):
+    tris = template.triangles()
+    rest = layout.positions(template.vertices, tris)
+    opened = layout.positions(template.posed(0.3)["skin"], tris)
+    move = np.linalg.norm(opened - rest, axis=1)
+    chin = layout.groups == "chin"
+    forehead = layout.groups == "forehead"
+    assert move[chin].mean() > 5.0 and move[forehead].max() < 0.5
+    both = layout.positions(np.stack([template.vertices, template.posed(0.3)["skin"]]), tris)
+    assert both.shape == (2, N_DOTS, 3) and np.allclose(both[1], opened)
+
+
+def test_ring_samples_lie_on_the_disc(layout, template):
+    st, sb = dot_samples(layout, template)
+    tris = template.triangles()
+    pts = np.einsum("ksj,ksjc->ksc", sb, template.vertices[tris[st]])
+    r = np.linalg.norm(pts[:, 1:] - pts[:, :1], axis=2)
+    want = 0.7 * layout.radius_mm[:, None]
+    # projected onto the curved skin: close to the wanted radius (lips curve most)
+    assert np.median(np.abs(r - want)) < 0.05 and np.abs(r - want).max() < 0.5
+
+
+def test_paint_dots_inks_discs_of_the_right_size(layout, template):
+    tex = np.full((1024, 1024, 3), 200, np.uint8)
+    painted = paint_dots(tex, template, layout)
+    dark = painted.mean(axis=2) < 120
+    assert dark.any()
+    # every dot centre is inked (through the template uv: v = 0 at the bottom row)
+    tris = template.triangles()
+    uvc = np.einsum("kj,kjc->kc", layout.bary, template.uv[tris[layout.triangles]])
+    cols = np.clip((uvc[:, 0] * 1024).astype(int), 0, 1023)
+    rows = np.clip(((1 - uvc[:, 1]) * 1024).astype(int), 0, 1023)
+    assert dark[rows, cols].mean() > 0.95
+    # inked area in mm^2 through the local texture density ~ pi r^2 per dot
+    v, uv = template.vertices, template.uv
+    t = tris[layout.triangles]
+    a3 = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+    e1, e2 = (uv[t[:, 1]] - uv[t[:, 0]]) * 1024, (uv[t[:, 2]] - uv[t[:, 0]]) * 1024
+    a2 = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    mm2_per_texel = np.median(a3 / a2)
+    total = dark.sum() * mm2_per_texel
+    expect = np.sum(np.pi * layout.radius_mm ** 2)
+    assert 0.6 * expect < total < 1.6 * expect
+    assert painted.shape == tex.shape and (painted[~dark] == 200).mean() > 0.99
+
+
+def test_closest_points_brute_force():
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(30, 3)) * 10
+    tris = rng.integers(0, 30, size=(20, 3))
+    tris = tris[(tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])]
+    q = rng.normal(size=(50, 3)) * 12
+    t, b, d = closest_points_on_triangles(q, v, tris)
+    assert np.allclose(b.sum(1), 1) and b.min() >= -1e-9
+    p = np.einsum("kj,kjc->kc", b, v[tris[t]])
+    assert np.allclose(np.linalg.norm(p - q, axis=1), d)
+    # no point on any triangle (dense barycentric grid) is closer
+    g = np.array([(i, j, 20 - i - j) for i in range(21) for j in range(21 - i)]) / 20.0
+    dense = np.einsum("gj,tjc->tgc", g, v[tris]).reshape(-1, 3)
+    best = np.linalg.norm(q[:, None] - dense[None], axis=2).min(axis=1)
+    assert np.all(d <= best + 1e-9)
+
+
+def test_json_round_trip_and_errors(layout, tmp_path):
+    p = tmp_path / "dots.json"
+    save_dot_layout(layout, p)
+    back = load_dot_layout(p, n_triangles=int(layout.triangles.max()) + 1)
+    assert np.array_equal(back.triangles, layout.triangles)
+    assert np.allclose(back.bary, layout.bary) and list(back.names) == list(layout.names)
+    d = json.loads(p.read_text())
+    d["dots"][3]["bary"] = [0.5, 0.5, 0.5]
+    with pytest.raises(InputFileError, match=r"dots\[3\]\.bary"):
+        DotLayout.from_json(d, p)
+    with pytest.raises(InputFileError, match="triangle"):
+        load_dot_layout(p, n_triangles=3)
+    p.write_text('{"format": "something-else"}')
+    with pytest.raises(InputFileError, match="not a dot layout"):
+        load_dot_layout(p)
+    p.write_text("{oops")
+    with pytest.raises(InputFileError, match=r"dots.json:1: invalid JSON"):
+        load_dot_layout(p)

@@ -1,0 +1,214 @@
+"""The simulated capture studio: rendered dots are where the ground truth says, depth agrees with
+the 3D ground truth, hidden dots are not seen, and the same seed gives the same bytes."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from app.capture.camera import CameraIntrinsics
+from app.capture.recording import open_recording
+from app.render.capture_sim import (
+    CaptureDefects,
+    PosedSequence,
+    _light_gains,
+    default_camera,
+    render_capture,
+)
+
+
+def _template():
+    try:
+        from app.io.template_io import load_builtin_template
+
+        return load_builtin_template()
+    except Exception:  # the built-in file not generated yet: build it in memory
+        from app.model.headgen import build_generic_head
+
+        return build_generic_head()
+
+
+def _yaw(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    m = np.eye(4)
+    m[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+    m[:3, 3] = [1.5, -1.0, 2.0]
+    return m
+
+
+JAW = [0.0, 0.0, 0.32, 0.32]
+
+
+def _sequence(template) -> PosedSequence:
+    poses = np.stack([_yaw(4.0)] * 4)
+    return PosedSequence(template, np.array(JAW), head_pose=poses,
+                         phones=["SIL", "M", "AA", "AA"], visemes=["neutral", "bm", "a", "a"])
+
+
+@pytest.fixture(scope="module")
+def template():
+    return _template()
+
+
+@pytest.fixture(scope="module")
+def recording(template, tmp_path_factory):
+    out = tmp_path_factory.mktemp("studio") / "rec"
+    stats = render_capture(_sequence(template), template, None, out, seed=3)
+    return open_recording(out), stats
+
+
+def _dark_blobs(gray: np.ndarray, min_area: float, max_area: float) -> np.ndarray:
+    """(b, 2) centroids of small dark round blobs (ink dots) in a grey image."""
+    g = gray.astype(np.float32)
+    background = cv2.GaussianBlur(g, (0, 0), 5.0)
+    darkness = np.clip(background - g, 0, None)
+    mask = (darkness > 22).astype(np.uint8)
+    n, labels, st, cen = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    out = []
+    for k in range(1, n):
+        area = st[k, cv2.CC_STAT_AREA]
+        w, h = st[k, cv2.CC_STAT_WIDTH], st[k, cv2.CC_STAT_HEIGHT]
+        if not min_area <= area <= max_area or max(w, h) > 3.0 * min(w, h):
+            continue
+        ys, xs = np.nonzero(labels == k)
+        wgt = darkness[ys, xs]
+        out.append([np.sum(xs * wgt) / wgt.sum(), np.sum(ys * wgt) / wgt.sum()])
+    return np.array(out).reshape(-1, 2)
+
+
+def _expected_dot_area(rec, gt, frame: int) -> np.ndarray:
+    r_mm = np.asarray(gt.meta["dot_radius_mm"])
+    return np.pi * (r_mm * rec.camera.fx / gt.dots_3d[frame, :, 2]) ** 2
+
+
+def test_recording_layout_and_groundtruth(recording, template):
+    rec, stats = recording
+    gt = rec.groundtruth
+    assert rec.n_frames == 4 and rec.has_depth and rec.fps == 25
+    assert (rec.camera.width, rec.camera.height) == (640, 480)
+    assert gt.n_dots == 116 and gt.vertices.shape == (4, template.n_vertices, 3)
+    assert list(gt.phones) == ["SIL", "M", "AA", "AA"]
+    assert np.allclose(gt.jaw_angle, JAW)
+    assert stats.n_frames == 4 and np.allclose(stats.hidden_share, gt.hidden_share())
+    # the ground-truth 3D dots are the skin anchors moved into the camera frame
+    tris = template.triangles()
+    i = 2
+    head = np.einsum("kj,kjc->kc", gt.dot_bary, gt.vertices[i].astype(float)[tris[gt.dot_triangles]])
+    cam = head @ gt.head_to_camera[i][:3, :3].T + gt.head_to_camera[i][:3, 3]
+    assert np.abs(cam - gt.dots_3d[i]).max() < 1e-3
+    assert np.allclose(rec.camera.project(gt.dots_3d[i]), gt.dots_2d[i], atol=1e-3)
+
+
+def test_dots_are_seen_where_the_groundtruth_says(recording):
+    rec, _ = recording
+    gt = rec.groundtruth
+    errors, found_share = [], []
+    sharp = np.nonzero(gt.subframes == 1)[0]
+    assert len(sharp) >= 2
+    for i in sharp:   # motion-blurred frames are checked in the blur test
+        area = _expected_dot_area(rec, gt, i)
+        blobs = _dark_blobs(rec.gray(i), 0.3 * area.min(), 2.5 * area.max())
+        vis = gt.dots_visible_fraction[i] > 0.99
+        d = np.linalg.norm(gt.dots_2d[i][vis, None] - blobs[None], axis=2).min(axis=1)
+        found = d < 2.5
+        found_share.append(found.mean())
+        errors.extend(d[found])
+    errors = np.array(errors)
+    assert min(found_share) > 0.85, found_share
+    assert np.median(errors) < 0.6 and np.percentile(errors, 90) < 1.2
+
+
+def test_hidden_dots_are_not_seen(recording):
+    rec, _ = recording
+    gt = rec.groundtruth
+    i = 3   # the mouth is wide open (and still)
+    hidden = gt.dots_visible_fraction[i] == 0
+    assert hidden.sum() >= 1, "the open mouth should hide some lip dots"
+    assert gt.dots_visible[0].mean() > 0.97, "nearly all dots are visible on the neutral face"
+    lips = np.char.startswith(gt.dot_names, "lips")
+    assert (hidden & lips).sum() > (~gt.dots_visible[0] & lips).sum()
+    area = _expected_dot_area(rec, gt, i)
+    blobs = _dark_blobs(rec.gray(i), 0.3 * area.min(), 2.5 * area.max())
+    others = gt.dots_2d[i][gt.dots_visible[i]]
+    for p in gt.dots_2d[i][hidden]:
+        if np.linalg.norm(others - p, axis=1).min() < 4.0:
+            continue   # a visible neighbour sits right there
+        if len(blobs):
+            assert np.linalg.norm(blobs - p, axis=1).min() > 1.5
+
+
+def test_depth_agrees_with_groundtruth(recording):
+    rec, _ = recording
+    gt = rec.groundtruth
+    diffs, holes = [], []
+    for i in range(rec.n_frames):
+        d = rec.depth_mm(i)
+        vis = gt.dots_visible_fraction[i] > 0.99
+        uv = np.rint(gt.dots_2d[i][vis]).astype(int)
+        z = d[uv[:, 1], uv[:, 0]]
+        holes.append(np.isnan(z).mean())
+        diffs.extend(np.abs(z - gt.dots_3d[i][vis, 2])[np.isfinite(z)])
+        # unprojecting the depth pixel lands next to the 3D dot (distortion and all)
+        ok = np.isfinite(z)
+        back = rec.camera.unproject(gt.dots_2d[i][vis][ok], z[ok])
+        assert np.median(np.linalg.norm(back - gt.dots_3d[i][vis][ok], axis=1)) < 1.5
+    diffs = np.array(diffs)
+    assert np.median(diffs) < 1.2 and np.percentile(diffs, 90) < 3.0
+    assert max(holes) < 0.15
+
+
+def test_same_seed_same_bytes(recording, template, tmp_path):
+    rec, _ = recording
+    again = tmp_path / "again"
+    render_capture(_sequence(template), template, None, again, seed=3)
+    files = sorted(p.relative_to(rec.path) for p in rec.path.rglob("*") if p.is_file())
+    assert len(files) == 2 * 4 + 2
+    for f in files:
+        assert (rec.path / f).read_bytes() == (again / f).read_bytes(), f
+    other = tmp_path / "other"
+    render_capture(_sequence(template), template, None, other, seed=4, n_frames=1)
+    assert (other / "frames/000000.png").read_bytes() != (rec.path / "frames/000000.png").read_bytes()
+    a = cv2.GaussianBlur(open_recording(other).color(0).astype(np.float32), (0, 0), 3.0)
+    b = cv2.GaussianBlur(rec.color(0).astype(np.float32), (0, 0), 3.0)
+    assert np.abs(a - b).mean() < 1.0      # only the noise differs
+
+
+def test_motion_blur_and_lighting_are_recorded(recording):
+    rec, _ = recording
+    gt = rec.groundtruth
+    # frame 1 -> 2 opens the jaw by 0.32 rad in 40 ms: both frames get motion blur
+    assert list(gt.subframes) == [1, 3, 3, 1]
+    times = np.arange(250) / 25.0
+    g = _light_gains(times, CaptureDefects(), np.random.default_rng(0))
+    steps = np.diff(g)
+    assert np.all(steps <= 1e-12) or np.all(steps >= -1e-12), "one monotone change"
+    assert 0.05 < abs(g[-1] - g[0]) < 0.5 and g[0] == 1.0
+
+
+def test_lighting_change_darkens_the_frames(template, tmp_path):
+    seq = PosedSequence(template, np.zeros(3))
+    cam = default_camera(template, size=(320, 240))
+    d = CaptureDefects(light_change_duration_s=0.001, light_change_gain=(0.6, 0.6))
+    rng_ok = None
+    for seed in range(10):   # find a seed whose change darkens (most do)
+        g = _light_gains(seq.times, d, np.random.default_rng(np.random.SeedSequence([seed, 77])))
+        if g[-1] < 0.9:
+            rng_ok = seed
+            break
+    assert rng_ok is not None
+    render_capture(seq, template, None, tmp_path / "light", camera=cam, defects=d, seed=rng_ok)
+    rec = open_recording(tmp_path / "light")
+    gt = rec.groundtruth
+    face = rec.color(0).mean(axis=2) > 100
+    lum = [rec.color(i).mean(axis=2)[face].mean() for i in range(3)]
+    assert gt.light_gain[-1] < 0.9
+    assert lum[-1] < lum[0] * (1 - 0.3 * (1 - gt.light_gain[-1]))
+
+
+def test_rejects_non_square_pixels(template, tmp_path):
+    cam = CameraIntrinsics(64, 48, 100.0, 120.0, 31.5, 23.5)
+    with pytest.raises(ValueError, match="square pixels"):
+        render_capture(PosedSequence(template, np.zeros(1)), template, None, tmp_path / "x",
+                       camera=cam)
+    assert not (tmp_path / "x").exists()
