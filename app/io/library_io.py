@@ -117,8 +117,10 @@ def ict_inputs(ict_dir: str | Path):
     if "jawOpen" not in shapes:
         raise InputFileError(npz_path, "the model has no 'jawOpen' expression",
                              field="expression_names")
+    fps = template.feature_points
+    lip_mid = (fps["2.2"], fps["2.3"]) if "2.2" in fps and "2.3" in fps else None
     rig = ArkitRig(shapes=shapes, jaw_full_rad=jaw_full_angle(template, shapes["jawOpen"]),
-                   mapping=mapping)
+                   mapping=mapping, lip_mid=lip_mid)
     out = (template, IdentityModel(template, modes, part_modes), rig)
     _ICT_CACHE.clear()
     _ICT_CACHE[key] = out

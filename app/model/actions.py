@@ -90,8 +90,9 @@ def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray | None = None
                    mouth: MouthFrame | None = None) -> dict[str, np.ndarray]:
     """Lip aperture and mouth width of skin frames ``(T, n, 3)`` (or one ``(n, 3)``), mm.
 
-    ``aperture``: vertical distance of the inner lip contours at the middle of the mouth (the
-    mean over the central third of the mouth width, clipped at 0); ``width``: distance between
+    ``aperture``: vertical distance of the inner lip contours at the middle of the mouth (FP
+    2.2 above 2.3; without those FPs the mean over the central third of the inner contours),
+    clipped at 0; ``width``: distance between
     the mouth corners (FP 8.3 / 8.4, or the inner contour ends); ``protrusion``: forward position
     of the outer lip midpoints (FP 8.1 / 8.2) relative to ``neutral`` (n, 3) (default: the
     template's rest skin).
@@ -107,8 +108,11 @@ def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray | None = None
     clo = mouth.lower_inner[np.abs(rest[mouth.lower_inner, 0] - mx) <= hw / 3]
     if cu.size == 0 or clo.size == 0:
         cu, clo = mouth.upper_inner, mouth.lower_inner
-    aperture = np.clip(s[:, cu, 1].mean(1) - s[:, clo, 1].mean(1), 0.0, None)
     fps = template.feature_points
+    if "2.2" in fps and "2.3" in fps:
+        aperture = np.clip(s[:, fps["2.2"], 1] - s[:, fps["2.3"], 1], 0.0, None)
+    else:
+        aperture = np.clip(s[:, cu, 1].mean(1) - s[:, clo, 1].mean(1), 0.0, None)
     if "8.3" in fps and "8.4" in fps:
         width = np.linalg.norm(s[:, fps["8.3"]] - s[:, fps["8.4"]], axis=1)
     else:
@@ -301,14 +305,18 @@ class ArkitRig(ActionRig):
     """Articulatory parameters -> ARKit-named expression shapes (the ICT Face Model).
 
     ``shapes``: name -> ``(n, 3)`` mm offsets from neutral on the template's skin vertices.
-    ``jaw_full_rad``: the jaw angle that ``jawOpen = 1`` corresponds to; ``mouthClose`` is
-    weighted by the current ``jawOpen`` (ARKit convention: closing the lips over an open jaw).
-    Asymmetry shifts weight between the ``_L`` and ``_R`` shapes.
+    ``jaw_full_rad``: the jaw angle that ``jawOpen = 1`` corresponds to. ``mouthClose`` closes
+    the lips over an open jaw (ARKit convention): with ``lip_mid`` (the vertex indices of the
+    inner upper and lower lip midpoints, FP 2.2 / 2.3) its weight is solved per frame so that at
+    full closure the midpoints meet exactly, whatever the other shapes did (the shapes are
+    linear); without it, it is weighted by the current ``jawOpen``. Asymmetry shifts weight
+    between the ``_L`` and ``_R`` shapes.
     """
 
     shapes: dict[str, np.ndarray]
     jaw_full_rad: float
     mapping: dict[str, dict[str, float]] = field(default_factory=load_arkit_mapping)
+    lip_mid: tuple[int, int] | None = None
     name: str = "arkit"
 
     def weights(self, params: np.ndarray, *, asymmetry: float = 0.0) -> dict[str, np.ndarray]:
@@ -331,11 +339,25 @@ class ArkitRig(ActionRig):
         return {k: np.clip(v, 0.0, 1.5) for k, v in out.items() if k in self.shapes}
 
     def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+        params = np.atleast_2d(np.asarray(params, dtype=float))
         wts = self.weights(params, asymmetry=asymmetry)
+        exact = self.lip_mid is not None and "mouthClose" in self.shapes
+        if exact:
+            wts.pop("mouthClose", None)
         names = sorted(wts)
         w = np.stack([wts[n] for n in names], axis=1)                       # (T, k)
         d = np.stack([self.shapes[n] for n in names], axis=0)               # (k, n, 3)
-        return np.asarray(neutral, dtype=float)[None] + np.einsum("tk,knd->tnd", w, d)
+        skin = np.asarray(neutral, dtype=float)[None] + np.einsum("tk,knd->tnd", w, d)
+        if exact:
+            iu, il = self.lip_mid
+            c = self.shapes["mouthClose"]
+            per_unit = float(c[iu, 1] - c[il, 1])                 # change of the gap, < 0
+            if per_unit < -1e-3:
+                gap = np.clip(skin[:, iu, 1] - skin[:, il, 1], 0.0, None)
+                close = closure_amount(params[:, _P["lip_close"]])
+                wc = np.clip(close * gap / -per_unit, 0.0, 2.0)
+                skin += wc[:, None, None] * c[None]
+        return skin
 
 
 def jaw_full_angle(template, jaw_open_delta: np.ndarray) -> float:

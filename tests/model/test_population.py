@@ -214,3 +214,15 @@ def test_ict_speech_uses_arkit_shapes(ict_library):
     assert w["jawOpen"].max() > 0.2 and w["mouthFunnel"].max() > 0.2
     moved = np.linalg.norm(perf.skin - lib.references[0].shape[None], axis=-1).max(axis=1)
     assert moved.max() > 5.0 and moved.min() < moved.max() / 3
+    # the ground truth holds on the ICT face too: lips meet at p/b/m, open at a
+    from app.model.actions import mouth_measures
+
+    m = mouth_measures(perf.skin, lib.template, lib.references[0].shape)
+    lead = lib.table.bilabial_lead_s
+    bil = [int(np.argmin(np.abs(perf.times - (0.5 * (a + b) - lead))))
+           for lab, a, b in s.phones if lab in ("P", "B", "M")]
+    vow = [int(np.argmin(np.abs(perf.times - 0.5 * (a + b))))
+           for lab, a, b in s.phones if lab in ("AA", "AE", "AO")]
+    assert bil and vow
+    assert np.median(m["aperture"][bil]) < 0.5 and m["aperture"][bil].max() < 2.0
+    assert m["aperture"][vow].min() > 5.0
