@@ -171,19 +171,6 @@ class CylindricalScan:
 
 
 # --------------------------------------------------------------------------------------- sampling
-def _triangulate(faces: np.ndarray) -> np.ndarray:
-    """(m, 3|4) faces (a quad repeating its last index is a triangle) -> (k, 3) triangles."""
-    f = np.asarray(faces, dtype=np.int64)
-    if f.ndim != 2 or f.shape[1] not in (3, 4):
-        raise ValueError(f"faces must be (m, 3) or (m, 4), got {f.shape}")
-    if f.shape[1] == 3:
-        return f
-    t1 = f[:, [0, 1, 2]]
-    quad = f[:, 3] != f[:, 2]
-    t2 = f[quad][:, [0, 2, 3]]
-    return np.concatenate([t1, t2])
-
-
 def _triangulate_with_corners(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Like :func:`_triangulate` but also returns (k, 2) (face index, first corner slot) pairs
     so per-corner attributes (e.g. face-indexed uv) can follow: corners are (0,1,2) or (0,2,3)."""
@@ -191,7 +178,8 @@ def _triangulate_with_corners(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray
     m = f.shape[0]
     if f.shape[1] == 3:
         return f, np.column_stack([np.arange(m), np.zeros(m, dtype=np.int64)])
-    quad = np.nonzero(f[:, 3] != f[:, 2])[0]
+    # a triangle repeats its last index, or (OBJ-derived arrays such as ICT) marks it with -1
+    quad = np.nonzero((f[:, 3] != f[:, 2]) & (f[:, 3] >= 0))[0]
     tris = np.concatenate([f[:, [0, 1, 2]], f[quad][:, [0, 2, 3]]])
     src = np.concatenate([np.column_stack([np.arange(m), np.zeros(m, dtype=np.int64)]),
                           np.column_stack([quad, np.ones(len(quad), dtype=np.int64)])])

@@ -216,3 +216,82 @@ def test_scan_folder_errors(sphere_scan, tmp_path):
 def test_scan_dataclass_checks():
     with pytest.raises(ValueError):
         CylindricalScan(np.zeros((3, 4)), np.zeros((3, 5, 3)), 0, 0.1, 0, 1)
+
+
+# --------------------------------------------------------------------------------------- a person
+@pytest.fixture(scope="module")
+def template():
+    from app.io.template_io import load_builtin_template
+
+    return load_builtin_template()
+
+
+@pytest.fixture(scope="module")
+def head_scan(template):
+    from app.model.scan import simulate_neutral_scan
+
+    return simulate_neutral_scan(template, seed=11)
+
+
+def _posed_cyl(scan, template, idx):
+    pose = np.asarray(scan.meta["head_to_scanner"])
+    p = template.vertices[idx] @ pose[:3, :3].T + pose[:3, 3]
+    return scan.cylindrical_coords(p)
+
+
+def test_neutral_scan_lies_on_the_face(head_scan, template):
+    s = head_scan
+    assert s.shape[1] == 512 and s.full_circle
+    pose = np.asarray(s.meta["head_to_scanner"])
+    assert not np.allclose(pose, np.eye(4)), "the person sits slightly off-axis"
+    face = np.setdiff1d(template.regions["face"], template.regions["cavities"])
+    c = _posed_cyl(s, template, face)
+    r = s.radius_at(c[:, 0], c[:, 1])
+    ok = np.isfinite(r)
+    assert ok.mean() > 0.85
+    err = np.abs(r[ok] - c[ok, 2])
+    assert np.median(err) < 0.5 and np.percentile(err, 90) < 1.5
+
+
+def test_neutral_scan_drops_cavities_and_shows_pupils(head_scan, template):
+    s = head_scan
+    assert s.cavity is not None and s.cavity.sum() > 50
+    assert s.valid[s.cavity].mean() < 0.35
+    for fp in ("3.5", "3.6"):
+        c = _posed_cyl(s, template, [template.feature_points[fp]])[0]
+        j = int(round((c[0] - s.angle0) / s.angle_step)) % s.shape[1]
+        i = int(round((s.height0 - c[1]) / s.height_step))
+        patch = s.texture[i - 2:i + 3, j - 2:j + 3].astype(float) @ [0.299, 0.587, 0.114]
+        cheek = s.texture[i + 25, j].astype(float) @ [0.299, 0.587, 0.114]
+        assert patch.min() < 0.5 * cheek, f"pupil {fp} not dark in the scan texture"
+
+
+def test_neutral_scan_deterministic(head_scan, template, tmp_path):
+    from app.model.scan import simulate_neutral_scan
+
+    again = simulate_neutral_scan(template, seed=11)
+    assert save_scan(again, tmp_path / "a.npz").read_bytes() == \
+        save_scan(head_scan, tmp_path / "b.npz").read_bytes()
+    other = simulate_neutral_scan(template, seed=12)
+    assert not np.array_equal(other.radius, head_scan.radius, equal_nan=True)
+
+
+def test_real_mesh_with_face_indexed_uv_ict(ict_dir):
+    """The ICT Face Model (real, artist-made; quads and -1-marked triangles, OBJ-style uv)."""
+    d = np.load(ict_dir / "ict_face_model_light.npz")
+    v = d["neutral"].astype(np.float64) * 10.0           # cm -> mm
+    tex = np.zeros((64, 64, 3), np.uint8)
+    tex[..., 0] = np.arange(64)[None, :] * 4              # red encodes u
+    s = mesh_to_cylindrical_scan(v, d["faces"], d["uv"], tex, face_uv=d["face_uv_idx"],
+                                 source="ICT neutral")
+    lm = d["landmarks_multipie68"]
+    c = s.cylindrical_coords(v[lm])
+    r = s.radius_at(c[:, 0], c[:, 1])
+    front = np.abs(c[:, 0]) < 1.0                         # landmarks facing the scanner
+    assert np.isfinite(r[front]).all()
+    assert np.median(np.abs(r[front] - c[front, 2])) < 0.3
+    assert s.coverage() > 0.8
+    # the texture comes through the per-corner uv: red grows with u across the face island
+    row = int(round((s.height0 - v[lm[30], 1]) / s.height_step))
+    red = s.texture[row, :, 0].astype(float)
+    assert red.std() > 10
