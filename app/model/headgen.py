@@ -32,9 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator, RegularGridInterpolator
+from scipy.spatial import cKDTree
 
 from app.model.progress import ProgressFn, report
-from app.model.template import JawModel, Part, Template
+from app.model.template import MPEG4_FP_PAIRS, JawModel, Part, Template
 
 GENERATOR_VERSION = "headgen 1.0"
 
@@ -65,10 +66,10 @@ class HeadParams:
     y_menton: float = -84.0
     x_gonion: float = 52.0
     y_gonion: float = -55.0
-    ear_centre: tuple[float, float] = (12.0, -14.0)  # (y, z) of the ear on the side of the head
+    ear_centre: tuple[float, float] = (12.0, -16.0)  # (y, z) of the ear on the side of the head
     ear_length: float = 60.0
     ear_width: float = 32.0
-    ear_protrusion: float = 17.0
+    ear_protrusion: float = 20.0
     condyle: tuple[float, float, float] = (50.0, -6.0, 12.0)  # (x, y, z) of the left pivot
     glide_per_rad: float = 16.0
     n_half_columns: int = 25      # columns from the front to the back on one side
@@ -108,7 +109,7 @@ _FRONT = _profile([(-150, 80), (-100, 86), (-86, 94), (-78, 100), (-70, 102.5), 
                    (20, 96.0), (31, 95.5), (40, 98.5), (48, 100.0), (55, 99.5)])
 _WIDTH = _profile([(-150, 52), (-100, 50), (-86, 50), (-72, 54), (-60, 58), (-45, 63), (-30, 66),
                    (-10, 69), (10, 70), (30, 71), (48, 74), (60, 75)])
-_BACK = _profile([(-150, 70), (-80, 64), (-55, 64), (-40, 66), (-25, 72), (-10, 80), (5, 86),
+_BACK = _profile([(-150, 70), (-80, 66), (-55, 66), (-40, 68), (-25, 73), (-10, 80), (5, 86),
                   (25, 92), (40, 93), (45, 93)])
 _NFRONT = _profile([(-150, 2.0), (-95, 2.0), (-75, 2.0), (-60, 2.2), (-40, 2.4), (0, 2.9),
                     (30, 2.9), (55, 2.5), (90, 2.2), (130, 2.0)])
@@ -249,7 +250,7 @@ def radius(theta, y, *, with_eyes: bool = True):
     theta_abs = np.abs(theta)
     y_jaw = np.interp(theta_abs, [0.0, 0.35, 0.6, 0.9, 1.25, 1.55, 2.2, np.pi],
                       [P.y_menton - 2.0, -81.0, -73.0, -63.0, P.y_gonion, -45.0, -38.0, -40.0])
-    soft = np.interp(theta_abs, [0.0, 1.2, 1.8, np.pi], [3.5, 4.0, 8.0, 10.0])
+    soft = np.interp(theta_abs, [0.0, 1.2, 1.8, np.pi], [3.5, 4.0, 9.0, 14.0])
     neck_r = _superellipse(theta, 46.0 + 0 * y, 55.0 + 0 * y, 68.0 + 0 * y, 2.0 + 0 * y)
     neck_r = neck_r * (1.0 + 0.06 * _smoothstep(-105, -150, y))
     blend = _sigmoid((y - y_jaw) / soft)
@@ -567,7 +568,7 @@ def _teeth(upper: bool):
     widths = _UPPER_TEETH if upper else _LOWER_TEETH
     z_front = 94.5 if upper else 91.0
     depth, half_w = (44.0, 27.0) if upper else (42.0, 25.0)
-    y_edge = P.y_stomion - 2.0 if upper else P.y_stomion - 0.8
+    y_edge = P.y_stomion - 3.0 if upper else P.y_stomion - 1.5
     meshes = []
     s_c = np.cumsum(widths) - 0.5 * np.array(widths)
     pts, tang = _arch(z_front, depth, half_w, s_c)
@@ -717,17 +718,32 @@ def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
 
 
 # ----------------------------------------------------------------------------- UVs + texture
-_V_MOUTH = 0.05  # bottom strip of the texture: inside of the mouth
+_V_GAP = 0.04  # texture space left between the two lip seam rows: the inside of the mouth
 
 
-def _uv(g: _Grid, n_bag: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _uv(g: _Grid, info: dict, bag_sign: np.ndarray, n_rings: int
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cylinder map: u from the column angle, v from the nominal row height, with a gap of
+    ``_V_GAP`` between the lip seam rows that holds the mouth cavity (its rings map into it)."""
     u_cols = (g.theta + np.pi) / (2 * np.pi)
     yn = g.y_nominal
-    v_rows = _V_MOUTH + (1.0 - _V_MOUTH - 0.002) * (yn - yn[0]) / (P.y_top - yn[0])
+    v_rows = 0.002 + (1.0 - _V_GAP - 0.004) * (yn - yn[0]) / (P.y_top - yn[0])
+    j_us = g.row("upper_seam")
+    v_rows[j_us:] += _V_GAP
     uv = np.stack(np.meshgrid(u_cols, v_rows), axis=-1).reshape(-1, 2)
     pole = np.array([[0.5, 1.0 - 0.002]])
-    bag = np.column_stack([np.linspace(0.3, 0.7, n_bag), np.full(n_bag, _V_MOUTH * 0.5)])
-    return np.concatenate([uv, pole, bag]), u_cols, v_rows
+    c_r, c_l = info["mouth"]
+    u_loop = np.concatenate([u_cols[c_r:c_l + 1], u_cols[c_l:c_r - 1:-1]])
+    v_lo, v_up = v_rows[j_us - 1], v_rows[j_us]
+    mid = 0.5 * (v_lo + v_up)
+    rings = []
+    sign = np.sign(bag_sign[: len(u_loop)] + 1e-12 * np.concatenate(
+        [np.ones(c_l - c_r + 1), -np.ones(c_l - c_r + 1)]))
+    for k in range(1, n_rings + 1):
+        depth = 0.5 * _V_GAP * k / (n_rings + 1)
+        rings.append(np.column_stack([u_loop, np.where(sign > 0, v_up - depth, v_lo + depth)]))
+    centre = np.array([[0.5 * (u_cols[c_r] + u_cols[c_l]), mid]])
+    return np.concatenate([uv, pole] + rings + [centre]), u_cols, v_rows
 
 
 def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.ndarray:
@@ -778,22 +794,37 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
         img = img * (1 - 0.8 * n[..., None]) + 0.8 * n[..., None] * np.array([60.0, 30, 28])
     # short hair on the scalp
     ath = np.abs(theta)
-    hairline = np.interp(ath, [0.0, 0.5, 0.9, 1.25, 1.6, 2.2, np.pi],
-                         [92.0, 88.0, 72.0, 55.0, 40.0, -10.0, -45.0])
+    hairline = np.interp(ath, [0.0, 0.5, 0.9, 1.2, 1.45, 1.75, 2.1, 2.5, np.pi],
+                         [92.0, 88.0, 72.0, 58.0, 52.0, 50.0, 10.0, -30.0, -38.0])
     hair = _smoothstep(-3.0, 3.0, y - hairline) * (1 - _smoothstep(1.35, 1.6, ath)
                                                    * _gauss(y - 2.0, 28.0) * 0.0)
     # keep the ears bare
-    ear = _smoothstep(1.2, 1.45, ath) * _smoothstep(1.95, 1.7, ath) * \
-        _smoothstep(35.0, 28.0, y) * _smoothstep(-32.0, -25.0, y)
+    yc_e, zc_e = P.ear_centre
+    eu = (z - zc_e) / (P.ear_width / 2.0)
+    ev = ((y - yc_e) + 0.25 * (z - zc_e)) / (P.ear_length / 2.0)
+    er = np.where(ax > 45, np.sqrt(eu * eu + ev * ev), 10.0)
+    ear = _smoothstep(1.35, 1.1, er)
     hair = hair * (1 - ear)
+    # shade the ear: a lighter rim (helix), a darker hollow inside it and the concha
+    img += (_smoothstep(0.7, 0.85, er) * _smoothstep(1.05, 0.95, er))[..., None] * [10, 4, 2]
+    img -= (_gauss(er - 0.62, 0.08) * 0.35 + 0.55 * _gauss(eu - 0.3, 0.22) * _gauss(ev, 0.3)
+            * (er < 1))[..., None] * np.array([70.0, 75, 70])
     rng = np.random.default_rng(seed)
     grain = rng.normal(0.0, 1.0, (h, w))
     haircol = np.array([72.0, 52.0, 38.0])
     img = img * (1 - hair[..., None]) + hair[..., None] * (haircol + 10.0 * grain[..., None])
     img += (2.0 * grain)[..., None] * (1 - hair[..., None])
-    # the inside of the mouth
-    mouth_rows = v < _V_MOUTH
-    img[mouth_rows] = np.array([96.0, 38.0, 42.0])
+    # the inside of the mouth, in the texture gap between the two seam rows
+    j_us = g.row("upper_seam")
+    v_lo, v_up = v_rows[j_us - 1], v_rows[j_us]
+    vv = np.broadcast_to(v[:, None], (h, w))
+    in_gap = (vv > v_lo) & (vv < v_up)
+    cols = (C >= c_r) & (C <= c_l)
+    depth = np.clip(np.minimum(vv - v_lo, v_up - vv) / (0.5 * (v_up - v_lo)), 0.0, 1.0)
+    inner = np.array([165.0, 80.0, 82.0]) * (1 - depth[..., None]) + \
+        np.array([88.0, 34.0, 38.0]) * depth[..., None]
+    m = in_gap & cols
+    img[m] = inner[m]
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
@@ -907,6 +938,11 @@ def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> d
     fp["11.3"] = _nearest_xy(verts, front, 40.0, 86.0)
     j_back = int(np.argmin(np.abs(g.y_nominal - 40.0)))
     fp["11.6"] = int(g.idx(j_back, g.nc - 1))
+    # exact mirror images: each right FP is the mirror vertex of its left partner
+    mirror = cKDTree(verts).query(verts * np.array([-1.0, 1.0, 1.0]))[1]
+    for left, right in MPEG4_FP_PAIRS:
+        if left in fp:
+            fp[right] = int(mirror[fp[left]])
     return fp
 
 
@@ -1013,7 +1049,7 @@ def build_generic_head(texture_size: int = 512, seed: int = 0,
     regions = _regions(g, info, verts, faces, rings, weights)
     fps = _feature_points(g, info, verts, regions)
     report(progress, 0.6, "texture")
-    uv, u_cols, v_rows = _uv(g, len(bag_v))
+    uv, u_cols, v_rows = _uv(g, info, bag_sign, len(_BAG_RINGS))
     tex = _texture(g, info, u_cols, v_rows, texture_size, seed)
     lx, ly, lz = P.condyle
     jaw = JawModel(pivot_left=np.array([lx, ly, lz]), pivot_right=np.array([-lx, ly, lz]),
