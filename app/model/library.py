@@ -258,10 +258,13 @@ class IdentityModel:
         self.directions = pop.label_directions_in_modes(template, self.modes)
 
     def sample(self, rng: np.random.Generator, gender: float, age: float) -> dict:
+        roundness = float(np.clip(rng.normal(0.0, 1.0), -2.2, 2.2))
         coef = pop.ict_coefficients(rng, gender, age, self.directions,
-                                    n_modes=self.modes.shape[0], individual_sd=self.individual_sd)
+                                    n_modes=self.modes.shape[0], roundness=roundness,
+                                    individual_sd=self.individual_sd)
         tex = pop.sample_texture_params(rng, gender=gender, age=age)
-        return {"coefficients": coef, "bumps": np.zeros((0, 4)), "roundness": 0.0, "texture": tex}
+        return {"coefficients": coef, "bumps": np.zeros((0, 4)), "roundness": roundness,
+                "texture": tex}
 
     def shape(self, person: Person) -> np.ndarray:
         return self.template.vertices + np.einsum("m,mnd->nd", person.coefficients, self.modes)

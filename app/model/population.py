@@ -471,15 +471,15 @@ def draw_labels(n: int, rng: np.random.Generator) -> list[tuple[float, float]]:
 
 
 def ict_coefficients(rng: np.random.Generator, gender: float, age: float,
-                     label_directions: np.ndarray, *, n_modes: int,
+                     label_directions: np.ndarray, *, n_modes: int, roundness: float = 0.0,
                      individual_sd: float = 0.8) -> np.ndarray:
     """(n_modes,) identity coefficients of a linear morphable model for one labelled face:
     ``label_directions`` (3, n_modes) rows = coefficients per unit gender / per 20 years of age /
-    per unit roundness (from :func:`label_directions_in_modes`) plus unit-variance noise."""
+    per unit roundness (from :func:`label_directions_in_modes`) plus ``individual_sd`` noise."""
     g = 2.0 * (float(gender) - 0.5)
     t = (float(age) - 40.0) / 20.0
-    r = float(rng.normal())
-    return np.array([g, t, r]) @ label_directions + rng.normal(0.0, individual_sd, n_modes)
+    return (np.array([g, t, float(roundness)]) @ label_directions
+            + rng.normal(0.0, individual_sd, n_modes))
 
 
 def label_directions_in_modes(template, modes: np.ndarray, *, ridge: float = 1e-2) -> np.ndarray:
