@@ -274,6 +274,218 @@ def _cmd_library_stats(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------------------- capture
+# Part B of the reference library: the simulated capture studio (recordings with painted dots,
+# cylindrical neutral scans). Actions of the "library" group, registered with @_library_action.
+def _add_capture_source(p) -> None:
+    _add_library_location(p)
+    p.add_argument("--small", action="store_true",
+                   help="use the small test library, built in memory (no stored library needed)")
+    p.add_argument("--library-seed", type=int, default=0,
+                   help="seed of the library built in memory (default 0)")
+
+
+def _capture_library(args: argparse.Namespace):
+    """The library to capture from: --small (built in memory), a stored one, or (when none is
+    stored at the default place) the default library built in memory."""
+    from app.io import library_io
+
+    if args.small:
+        return library_io.build_default_library(small=True, seed=args.library_seed)
+    if args.library or args.project or library_io.library_file(
+            library_io.default_library_dir()).exists():
+        return _open_library(args)
+    print("no stored library: building the default one in memory "
+          "(store it with 'viseme-studio library build')", file=sys.stderr)
+    return library_io.build_default_library(seed=args.library_seed)
+
+
+def _pick_person(lib, person: str | None):
+    if person is None:
+        return lib.references[0]
+    try:
+        return lib.person(person)
+    except KeyError as err:
+        raise UserError(str(err).strip('"')) from None
+
+
+def _capture_performance(lib, person_id: str, sentences: str | None, take: int,
+                         min_seconds: float = 0.0):
+    """One sentence, several (comma-separated, read one after the other), or as many of the
+    library's sentences as needed to last ``min_seconds``."""
+    from app.model.library import simulate_performance
+    from app.render.capture_sim import ConcatenatedPerformance
+
+    if sentences:
+        ids = [s.strip() for s in sentences.split(",") if s.strip()]
+    else:
+        ids, total = [], 0.0
+        for s in lib.sentences:
+            ids.append(s.id)
+            total += s.duration
+            if total >= min_seconds:
+                break
+    perfs = []
+    for sid in ids:
+        try:
+            perfs.append(simulate_performance(lib, person_id, sid, seed=take))
+        except KeyError as err:
+            raise UserError(str(err).strip('"')) from None
+    return perfs[0] if len(perfs) == 1 else ConcatenatedPerformance(perfs)
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--size: expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
+    if not (32 <= w <= 4096 and 32 <= h <= 4096):
+        raise UserError(f"--size: {w}x{h} is outside 32..4096 pixels")
+    return w, h
+
+
+@_library_action
+def _add_library_render(lsub) -> None:
+    r = lsub.add_parser("render", help="render a recording (frames, depth, dots, ground truth)",
+                        description="Render a simulated 25 fps RGB-D recording of a reference "
+                                    "person reading, with 116 painted dots, into a recording "
+                                    "folder (docs/recording-format.md).")
+    r.add_argument("--out", type=Path, required=True, metavar="DIR", help="recording folder")
+    r.add_argument("--person", help="person id (default: the first reference person)")
+    r.add_argument("--sentence", metavar="ID[,ID...]",
+                   help="sentence id(s), read one after the other (default: the first)")
+    r.add_argument("--seconds", type=float, default=0.0,
+                   help="without --sentence: read as many sentences as needed to last this long")
+    r.add_argument("--take", type=int, default=0, help="which take (token variation), default 0")
+    r.add_argument("--seed", type=int, default=0, help="seed of the camera defects (default 0)")
+    r.add_argument("--size", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
+    r.add_argument("--frames", type=int, help="render only the first N frames")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing recording")
+    r.add_argument("--strip", type=Path, metavar="PNG",
+                   help="also save a strip of frames with dots (the README picture)")
+    _add_capture_source(r)
+    r.set_defaults(func=_cmd_library_render)
+
+
+def _cmd_library_render(args: argparse.Namespace) -> int:
+    from app.capture.recording import open_recording
+    from app.render.capture_sim import render_capture, save_recording_strip
+
+    size = _parse_size(args.size)
+    lib = _capture_library(args)
+    person = _pick_person(lib, args.person)
+    perf = _capture_performance(lib, person.id, args.sentence, args.take, args.seconds)
+    tmpl = lib.person_template(person.id)
+    stats = render_capture(perf, tmpl, tmpl.texture, args.out, seed=args.seed, size=size,
+                           n_frames=args.frames, overwrite=args.overwrite,
+                           meta={"library_seed": lib.seed, "take": args.take},
+                           progress=_cli_progress("render "))
+    print(f"{person.id} reading {perf.sentence_id}: {stats.summary()} -> {args.out}")
+    if args.strip:
+        print(f"strip -> {save_recording_strip(open_recording(args.out), args.strip)}")
+    return 0
+
+
+@_library_action
+def _add_library_export_scan(lsub) -> None:
+    e = lsub.add_parser("export-scan", help="export a person's cylindrical neutral scan",
+                        description="Simulate a cylindrical scan (range + colour on an angle x "
+                                    "height grid, with scanner noise and dropouts) of a person's "
+                                    "neutral face; .npz file or a folder of range/texture PNGs.")
+    e.add_argument("--out", type=Path, required=True,
+                   help="NAME.scan.npz, or a folder for range.png + texture.png + scan.json")
+    e.add_argument("--person", help="person id (default: the first reference person)")
+    e.add_argument("--seed", type=int, default=0, help="seed of pose and scanner noise")
+    e.add_argument("--angles", type=int, default=512, help="columns over 360 degrees (512)")
+    e.add_argument("--height-step", type=float, default=1.0, help="mm between rows (1.0)")
+    e.add_argument("--clean", action="store_true", help="no noise, dropouts or pose offset")
+    e.add_argument("--preview", type=Path, metavar="PNG", help="also save a preview picture")
+    _add_capture_source(e)
+    e.set_defaults(func=_cmd_library_export_scan)
+
+
+def _cmd_library_export_scan(args: argparse.Namespace) -> int:
+    import time
+
+    from app.io.scan_io import save_scan, save_scan_preview
+    from app.model.scan import ScanGrid, ScannerDefects, simulate_neutral_scan
+
+    if args.angles < 16 or not 0.05 <= args.height_step <= 20:
+        raise UserError("--angles must be >= 16 and --height-step within 0.05..20 mm")
+    lib = _capture_library(args)
+    person = _pick_person(lib, args.person)
+    tmpl = lib.person_template(person.id)
+    t0 = time.perf_counter()
+    defects = None
+    if args.clean:
+        defects = ScannerDefects(noise_mm=0, stripe_mm=0, grazing_cos=0, cavity_dropout=0,
+                                 cavity_noise_mm=0, dark_dropout=0, random_dropout=0,
+                                 spike_rate=0, color_noise=0)
+    scan = simulate_neutral_scan(tmpl, seed=args.seed, grid=ScanGrid(
+        n_angles=args.angles, height_step=args.height_step), defects=defects,
+        pose_jitter=not args.clean, source=f"reference library person {person.id}")
+    scan.meta.update({"person": person.id, "library_seed": lib.seed})
+    where = save_scan(scan, args.out)
+    print(f"{person.id}: scan {scan.shape[1]} angles x {scan.shape[0]} heights, "
+          f"{100 * scan.coverage():.1f}% with range data, {time.perf_counter() - t0:.2f} s "
+          f"-> {where}")
+    if args.preview:
+        print(f"preview -> {save_scan_preview(scan, args.preview)}")
+    return 0
+
+
+@_library_action
+def _add_library_capture_stats(lsub) -> None:
+    c = lsub.add_parser("capture-stats", help="measure the capture studio (render time, hidden "
+                                              "dots, scan)",
+                        description="Render a recording of the first reference person lasting "
+                                    "--seconds (several sentences read one after the other) into "
+                                    "a temporary folder, and simulate one neutral scan; print "
+                                    "render time and the share of dots hidden per frame.")
+    c.add_argument("--seconds", type=float, default=10.0, help="recording length (default 10)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--size", default="640x480", help="image size (default 640x480)")
+    _add_capture_source(c)
+    c.set_defaults(func=_cmd_library_capture_stats)
+
+
+def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
+    import os
+    import tempfile
+    import time
+
+    from app.model.scan import simulate_neutral_scan
+    from app.render.capture_sim import render_capture
+
+    size = _parse_size(args.size)
+    lib = _capture_library(args)
+    person = lib.references[0]
+    perf = _capture_performance(lib, person.id, None, 0, args.seconds)
+    n = min(perf.n_frames, int(round(args.seconds * perf.fps)))
+    tmpl = lib.person_template(person.id)
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "rec"
+        st = render_capture(perf, tmpl, tmpl.texture, out, seed=args.seed, size=size,
+                            n_frames=n, progress=_cli_progress("render "))
+        disk = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
+    t0 = time.perf_counter()
+    scan = simulate_neutral_scan(tmpl, seed=args.seed)
+    t_scan = time.perf_counter() - t0
+    h = st.hidden_share
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"capture studio ({os.cpu_count()} cores, load {load:.1f}), {person.id} reading "
+          f"{perf.sentence_id}:")
+    print(f"  recording         {st.n_frames} frames = {st.n_frames / perf.fps:.1f} s at "
+          f"{perf.fps:g} fps, {size[0]}x{size[1]}, {disk / 2 ** 20:.1f} MiB")
+    print(f"  render time       {st.seconds:.1f} s (target < 60 s for 10 s), "
+          f"{1000 * st.seconds / st.n_frames:.0f} ms/frame, {st.subframes.mean():.2f} renders/frame")
+    print(f"  hidden dots       mean {100 * h.mean():.1f}%, min {100 * h.min():.1f}%, "
+          f"max {100 * h.max():.1f}% of 116 per frame")
+    print(f"  neutral scan      {t_scan:.2f} s, {scan.shape[1]}x{scan.shape[0]} samples, "
+          f"{100 * scan.coverage():.1f}% with range data")
+    return 0
+
+
 # --------------------------------------------------------------------------------------- transcribe
 @_register
 def _add_transcribe(sub) -> None:

@@ -110,6 +110,67 @@ def _closest_on_tris(p, a, b, c):
     return bary, np.einsum("...i,...i", p - q, p - q)
 
 
+def front_visible(vertices: np.ndarray, tris: np.ndarray, points: np.ndarray,
+                  rotation: np.ndarray | None = None, cell_mm: float = 1.0,
+                  tol_mm: float = 1.0) -> np.ndarray:
+    """(q,) bool: which points on the mesh are seen by an orthographic camera looking along -z
+    (after ``rotation`` (3, 3) of the mesh), i.e. no surface lies in front of them.
+
+    A z-buffer of the triangles on a ``cell_mm`` grid, vectorised over triangles.
+    """
+    r = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
+    v = np.asarray(vertices, dtype=np.float64) @ r.T
+    q = np.asarray(points, dtype=np.float64).reshape(-1, 3) @ r.T
+    lo = v[:, :2].min(axis=0) - cell_mm
+    nx, ny = (np.ceil((v[:, :2].max(axis=0) - lo) / cell_mm).astype(int) + 2)
+    zbuf = np.full(nx * ny, -np.inf)
+    # only triangles facing the camera can be the front-most surface of a closed head
+    nz = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])[:, 2]
+    tris = tris[nz > 0]
+    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
+    g = (v[:, :2] - lo) / cell_mm
+    ga, gb, gc = g[tris[:, 0]], g[tris[:, 1]], g[tris[:, 2]]
+    gmin = np.floor(np.minimum(np.minimum(ga, gb), gc)).astype(int)
+    gmax = np.ceil(np.maximum(np.maximum(ga, gb), gc)).astype(int)
+    cnt = np.prod(gmax - gmin + 1, axis=1)
+    owner = np.repeat(np.arange(len(tris)), cnt)
+    local = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    wx = (gmax - gmin + 1)[owner, 0]
+    ix = gmin[owner, 0] + local % wx
+    iy = gmin[owner, 1] + local // wx
+    px, py = ix.astype(float), iy.astype(float)
+    A, B, C = ga[owner], gb[owner], gc[owner]
+    det = (B[:, 1] - C[:, 1]) * (A[:, 0] - C[:, 0]) + (C[:, 0] - B[:, 0]) * (A[:, 1] - C[:, 1])
+    ok = np.abs(det) > 1e-12
+    det = np.where(ok, det, 1.0)
+    l0 = ((B[:, 1] - C[:, 1]) * (px - C[:, 0]) + (C[:, 0] - B[:, 0]) * (py - C[:, 1])) / det
+    l1 = ((C[:, 1] - A[:, 1]) * (px - C[:, 0]) + (A[:, 0] - C[:, 0]) * (py - C[:, 1])) / det
+    l2 = 1.0 - l0 - l1
+    inside = ok & (l0 >= -1e-6) & (l1 >= -1e-6) & (l2 >= -1e-6)
+    z = l0 * a[owner, 2] + l1 * b[owner, 2] + l2 * c[owner, 2]
+    cell = (ix * ny + iy)[inside]
+    np.maximum.at(zbuf, cell, z[inside])
+    gq = (q[:, :2] - lo) / cell_mm
+    # a point is seen if it is (nearly) the front-most surface at the grid nodes around it
+    seen = np.zeros(len(q), dtype=bool)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            jx = np.clip(np.floor(gq[:, 0]).astype(int) + dx, 0, nx - 1)
+            jy = np.clip(np.floor(gq[:, 1]).astype(int) + dy, 0, ny - 1)
+            seen |= q[:, 2] >= zbuf[jx * ny + jy] - tol_mm
+    return seen
+
+
+def _rot_x(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+
+def _rot_y(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
 # --------------------------------------------------------------------------------------- layout
 @dataclass(eq=False)
 class DotLayout:
@@ -255,6 +316,12 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
     ct = np.repeat(cand_t, len(bs))
     cb = np.tile(bs, (len(cand_t), 1))
     cp = np.einsum("kj,kjc->kc", cb, v[tris[ct]])
+    # seen by a front camera, also from a little above, below and to the sides (the head moves,
+    # the jaw opens): nothing of the face may lie in front of a dot
+    seen = np.ones(len(cp), dtype=bool)
+    for rot in (np.eye(3), _rot_x(12.0), _rot_x(-12.0), _rot_y(12.0), _rot_y(-12.0)):
+        seen &= front_visible(v, tris, cp, rot)
+    ct, cb, cp = ct[seen], cb[seen], cp[seen]
     # wanted spacing from the distance to the lips
     lip_pts = v[lips] if lips.any() else v[[template.feature_points.get("8.1", 0)]]
     d_lip = np.full(len(cp), np.inf)

@@ -126,6 +126,38 @@ class PosedSequence:
         return out
 
 
+class ConcatenatedPerformance:
+    """Several performances of one person read one after the other (e.g. a 10 s recording made
+    of three prompt sentences), with the interface :func:`render_capture` uses."""
+
+    def __init__(self, performances: list):
+        if not performances:
+            raise ValueError("no performances to concatenate")
+        fps = {float(p.fps) for p in performances}
+        if len(fps) != 1:
+            raise ValueError(f"performances have different frame rates: {sorted(fps)}")
+        self.parts = list(performances)
+        self.fps = fps.pop()
+        self._offsets = np.cumsum([0] + [p.n_frames for p in self.parts])
+        T = int(self._offsets[-1])
+        self.times = np.arange(T) / self.fps
+        self.skin = np.concatenate([p.skin for p in self.parts])
+        self.head_pose = np.concatenate([p.head_pose for p in self.parts])
+        self.jaw_angle = np.concatenate([p.jaw_angle for p in self.parts])
+        self.phones = [x for p in self.parts for x in p.phones]
+        self.visemes = [x for p in self.parts for x in p.visemes]
+        self.person_id = getattr(self.parts[0], "person_id", "")
+        self.sentence_id = "+".join(str(getattr(p, "sentence_id", "")) for p in self.parts)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.times.size)
+
+    def frame(self, i: int, *, world: bool = False) -> dict[str, np.ndarray]:
+        k = int(np.searchsorted(self._offsets, i, side="right")) - 1
+        return self.parts[k].frame(int(i - self._offsets[k]), world=world)
+
+
 def _lerp_frames(a: dict, b: dict, t: float) -> dict:
     return {k: a[k] + t * (b[k] - a[k]) for k in a}
 
@@ -141,7 +173,10 @@ class CaptureRenderer:
     def __init__(self, template, texture: np.ndarray, camera: CameraIntrinsics,
                  parts_rest: dict[str, np.ndarray] | None = None):
         import pyvista as pv
+        from vtkmodules.vtkCommonCore import vtkLogger
 
+        # VTK tries an X display first and warns when there is none; EGL then renders fine
+        vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)
         if abs(camera.fx - camera.fy) > 1e-6 * camera.fx:
             raise ValueError("the simulated camera needs square pixels (fx == fy)")
         self.pv = pv
@@ -354,12 +389,13 @@ def render_capture(
     """
     t_start = time.perf_counter()
     defects = defects or CaptureDefects()
+    camera = camera or default_camera(template, size=size)
+    writer = RecordingWriter(out, camera, perf.fps, overwrite=overwrite)   # checks `out` early
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 77]))
     T = perf.n_frames if n_frames is None else min(int(n_frames), perf.n_frames)
     if T < 1:
         raise ValueError("nothing to render: the performance has no frames")
     tris = template.triangles()
-    camera = camera or default_camera(template, size=size)
     layout = layout or make_dot_layout(template)
     report(progress, 0.0, "painting dots")
     if texture is None:
@@ -395,8 +431,8 @@ def render_capture(
                 "n_dots": K, "dot_texture_scale": round(scale, 3)}
     meta_all.update(meta or {})
     try:
-        with RecordingWriter(out, camera, perf.fps, meta={"capture": meta_all},
-                             overwrite=overwrite) as writer:
+        writer.meta = {"capture": meta_all}
+        with writer:
             frames = [None, perf.frame(0), perf.frame(1) if T > 1 else None]
             poses = np.asarray(perf.head_pose, dtype=np.float64)
             half = 0.5 * defects.exposure_s * perf.fps      # half the shutter time, in frames
@@ -530,3 +566,46 @@ def _camera_effects(rgb: np.ndarray, depth: np.ndarray, camera: CameraIntrinsics
     z = zf + sig * rng.standard_normal(depth.shape, dtype=np.float32)
     z[~valid | holes] = np.nan
     return color, z
+
+
+# --------------------------------------------------------------------------------------- pictures
+def save_recording_strip(rec, path: str | Path, *, n: int = 6, frames: list[int] | None = None,
+                         crop: float = 0.62, mark_hidden: bool = True) -> Path:
+    """A strip of ``n`` frames of a recording (spread over it), cropped to the face, labelled
+    with time and phoneme; hidden ground-truth dots are circled in red. Returns the PNG path."""
+    gt = rec.groundtruth
+    idx = frames or [int(round(x)) for x in np.linspace(0, rec.n_frames - 1, n)]
+    w, h = rec.camera.width, rec.camera.height
+    ch = int(round(h * crop * 1.25))
+    cw = int(round(ch * 0.8))
+    if gt is not None:
+        centre = np.nanmedian(gt.dots_2d[idx].reshape(-1, 2), axis=0)
+    else:
+        centre = np.array([w / 2, h / 2])
+    x0 = int(np.clip(centre[0] - cw / 2, 0, max(w - cw, 0)))
+    y0 = int(np.clip(centre[1] - ch / 2, 0, max(h - ch, 0)))
+    tiles = []
+    for i in idx:
+        img = cv2.cvtColor(rec.color(i), cv2.COLOR_RGB2BGR)
+        if gt is not None and mark_hidden:
+            for (u, v), ok in zip(gt.dots_2d[i], gt.dots_visible[i]):
+                if not ok and np.isfinite(u) and np.isfinite(v):
+                    cv2.circle(img, (int(round(u)), int(round(v))), 6, (40, 40, 230), 1,
+                               cv2.LINE_AA)
+        tile = img[y0:y0 + ch, x0:x0 + cw].copy()
+        label = f"{i / rec.fps:4.2f} s"
+        if gt is not None:
+            label += f"  {gt.phones[i]}"
+            hidden = int((~gt.dots_visible[i]).sum())
+            sub = f"{hidden} hidden" if hidden else "all visible"
+            cv2.putText(tile, sub, (6, tile.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                        (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(tile, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+        tiles.append(tile)
+        tiles.append(np.full((tile.shape[0], 3, 3), 255, np.uint8))
+    strip = np.concatenate(tiles[:-1], axis=1)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), strip)
+    return path

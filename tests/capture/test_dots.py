@@ -174,3 +174,16 @@ def test_json_round_trip_and_errors(layout, tmp_path):
     p.write_text("{oops")
     with pytest.raises(InputFileError, match=r"dots.json:1: invalid JSON"):
         load_dot_layout(p)
+
+
+def test_front_visibility_and_dots_seen_from_the_front(layout, template):
+    from app.capture.dots import front_visible
+
+    # two parallel squares: the one behind is hidden where the front one covers it
+    sq = np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]], float)
+    v = np.concatenate([sq, sq * [2, 2, 1] - [0, 0, 30]])
+    tris = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    q = np.array([[0, 0, 0], [0, 0, -30], [15, 15, -30]], float)
+    assert list(front_visible(v, tris, q)) == [True, False, True]
+    pos = layout.positions(template.vertices, template.triangles())
+    assert front_visible(template.vertices, template.triangles(), pos).all()
