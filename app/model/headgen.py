@@ -526,15 +526,32 @@ def _sphere(centre, radii, n_lat=14, n_lon=20, lat_range=(-np.pi / 2, np.pi / 2)
     return v + np.asarray(centre)[None, :], np.array(faces, dtype=np.int64)
 
 
-def _box(centre, half, u, v, w):
-    """8-vertex quad box with half sizes ``half`` along the orthonormal axes u, v, w."""
-    corners = []
-    for sw in (-1, 1):
-        for sv in (-1, 1):
-            for su in (-1, 1):
-                corners.append(centre + su * half[0] * u + sv * half[1] * v + sw * half[2] * w)
-    f = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
-    return np.array(corners), np.array(f, dtype=np.int64)
+def _rounded_box(centre, half, u, v, w, n_lat=6, n_lon=10, power=0.35):
+    """A superellipsoid (rounded box) quad mesh with half sizes ``half`` along the orthonormal
+    axes u, v, w; ``power`` < 1 flattens the sides (1 would be an ellipsoid)."""
+    sp = lambda a, e: np.sign(a) * np.abs(a) ** e  # noqa: E731
+    verts, faces = [], []
+    lats = np.linspace(-np.pi / 2, np.pi / 2, n_lat + 1)[1:-1]
+    lons = np.linspace(-np.pi, np.pi, n_lon, endpoint=False)
+    for la in lats:
+        for lo in lons:
+            a = sp(np.cos(la), power) * sp(np.cos(lo), power)
+            b = sp(np.cos(la), power) * sp(np.sin(lo), power)
+            c = sp(np.sin(la), power)
+            verts.append(centre + a * half[0] * u + c * half[1] * v + b * half[2] * w)
+    nr = len(lats)
+    for i in range(nr - 1):
+        for k in range(n_lon):
+            a0, a1 = i * n_lon + k, i * n_lon + (k + 1) % n_lon
+            faces.append((a0, a0 + n_lon, a1 + n_lon, a1))
+    bot, top = len(verts), len(verts) + 1
+    verts.append(centre - half[1] * v)
+    verts.append(centre + half[1] * v)
+    for k in range(n_lon):
+        faces.append(((k + 1) % n_lon, bot, k, k))
+        base = (nr - 1) * n_lon
+        faces.append((base + k, top, base + (k + 1) % n_lon, base + (k + 1) % n_lon))
+    return np.array(verts), np.array(faces, dtype=np.int64)
 
 
 def _merge(meshes):
@@ -566,9 +583,9 @@ def _arch(z_front, depth, half_width, s_values):
 
 def _teeth(upper: bool):
     widths = _UPPER_TEETH if upper else _LOWER_TEETH
-    z_front = 94.5 if upper else 91.0
+    z_front = 94.5 if upper else 90.5
     depth, half_w = (44.0, 27.0) if upper else (42.0, 25.0)
-    y_edge = P.y_stomion - 3.0 if upper else P.y_stomion - 1.5
+    y_edge = P.y_stomion - 4.0 if upper else P.y_stomion - 1.5
     meshes = []
     s_c = np.cumsum(widths) - 0.5 * np.array(widths)
     pts, tang = _arch(z_front, depth, half_w, s_c)
@@ -583,8 +600,9 @@ def _teeth(upper: bool):
             yc = y_edge + (height / 2 if upper else -height / 2)
             # the front teeth set slightly behind the arch line so their labial face is on it
             c = np.array([sx * x, yc, z]) - nvec * (thick / 2) * np.sign(nvec[2] + 1e-9)
-            meshes.append(_box(c, (0.47 * wdt, height / 2, thick / 2), t, np.array([0, 1.0, 0]),
-                               np.cross(t, [0, 1.0, 0])))
+            meshes.append(_rounded_box(c, (0.48 * wdt, height / 2, thick / 2), t,
+                                       np.array([0, 1.0, 0]), np.cross(t, [0, 1.0, 0]),
+                                       power=0.3 if k < 3 else 0.45))
     return _merge(meshes)
 
 
@@ -634,7 +652,7 @@ def _eyelashes(g: _Grid, lo: int, hi: int, upper: bool):
     c = _eye_centres()[0 if root[:, 0].mean() > 0 else 1]
     out = root - c
     out /= np.linalg.norm(out, axis=1, keepdims=True)
-    length = (5.5 if upper else 3.0) * np.sin(np.linspace(0.15, np.pi - 0.15, len(root))) ** 0.5
+    length = (3.2 if upper else 1.5) * np.sin(np.linspace(0.15, np.pi - 0.15, len(root))) ** 0.5
     tipdir = out + np.array([0.0, 0.9 if upper else -0.7, 0.6])
     tipdir /= np.linalg.norm(tipdir, axis=1, keepdims=True)
     base = root + out * 0.2
@@ -663,7 +681,12 @@ def _parts(g: _Grid, info: dict) -> dict[str, Part]:
         v1, f1 = _eyelashes(g, lo, hi, True)
         v2, f2 = _eyelashes(g, lo, hi, False)
         v, f = _merge([(v1, f1), (v2, f2)])
-        parts[f"eyelashes_{side}"] = Part(f"eyelashes_{side}", v, f, (0.10, 0.07, 0.05), "skull")
+        parts[f"eyelashes_{side}"] = Part(f"eyelashes_{side}", v, f, (0.16, 0.11, 0.08), "skull")
+        # the socket lining (conjunctiva) behind the eyeball: seen only at the eye corners
+        v, f = _sphere(c, (P.eye_radius + 0.45,) * 3, n_lat=8, n_lon=20,
+                       lat_range=(-np.pi / 2, np.radians(28.0)))
+        parts[f"eye_socket_{side}"] = Part(f"eye_socket_{side}", v, f, (0.78, 0.52, 0.50),
+                                           "skull")
     v, f = _teeth(True)
     parts["upper_teeth"] = Part("upper_teeth", v, f, (0.93, 0.91, 0.84), "skull")
     v, f = _teeth(False)
@@ -779,19 +802,20 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
     img = img * (1 - a) + lipcol * a
     # eyebrows
     by = _brow_y(ax)
-    thick = 2.8 + 1.5 * _gauss(ax - 20.0, 8.0)
-    brow = _smoothstep(1.0, 0.0, np.abs(y - by) / thick) * _smoothstep(9.0, 12.0, ax) \
-        * _smoothstep(60.0, 52.0, ax) * (z > 30)
-    img = img * (1 - 0.85 * brow[..., None]) + 0.85 * brow[..., None] * np.array([70.0, 50, 38])
+    thick = 2.8 + 1.2 * _gauss(ax - 18.0, 7.0) - 1.2 * _smoothstep(40.0, 56.0, ax)
+    brow = _smoothstep(1.0, 0.45, np.abs(y - by - 0.8 * _gauss(ax - 14.0, 4.0)) / thick) \
+        * _smoothstep(7.0, 16.0, ax) * _smoothstep(58.0, 46.0, ax) * (z > 30)
+    brow = brow * (0.75 + 0.25 * _smoothstep(30.0, 16.0, ax))
+    img = img * (1 - 0.9 * brow[..., None]) + 0.9 * brow[..., None] * np.array([66.0, 47, 36])
     # lid margins a little darker, nostrils dark
     for lo, hi, _, _ in info["eyes"].values():
         for jname in ("lid_upper", "lid_lower"):
             j = g.row(jname)
-            m = (np.abs(R - j) < 0.25) & (C >= lo) & (C <= hi)
-            img[m] = img[m] * 0.75
+            m = (np.abs(R - j) < 0.25) & (C >= lo + 0.5) & (C <= hi - 0.5)
+            img[m] = img[m] * 0.8
     for sx in (1.0, -1.0):
-        n = _gauss(x - sx * 6.0, 2.2) * _gauss(y + 13.0, 2.0) * (z > 80)
-        img = img * (1 - 0.8 * n[..., None]) + 0.8 * n[..., None] * np.array([60.0, 30, 28])
+        n = _gauss(x - sx * 6.0, 2.0) * _gauss(y + 13.5, 1.8) * (z > 80)
+        img = img * (1 - 0.6 * n[..., None]) + 0.6 * n[..., None] * np.array([90.0, 50, 45])
     # short hair on the scalp
     ath = np.abs(theta)
     hairline = np.interp(ath, [0.0, 0.5, 0.9, 1.2, 1.45, 1.75, 2.1, 2.5, np.pi],

@@ -64,6 +64,8 @@ class HeadActor:
         self.skin.active_texture_coordinates = np.asarray(template.uv, dtype=np.float64)
         self._texture = (pv.Texture(template.texture)
                          if template.texture is not None else None)
+        if self._texture is not None:
+            self._texture.interpolate = True
         self.skin_actor = None
         self.part_meshes: dict[str, pv.PolyData] = {}
         self.part_actors: dict[str, object] = {}

@@ -154,8 +154,10 @@ def test_eyeballs_stay_behind_the_lids(head):
     skin = np.delete(head.vertices, head.regions["eye_surface"], axis=0)
     for side in ("l", "r"):
         eb = head.parts[f"eyeball_{side}"].vertices
-        c, r = eb.mean(axis=0), np.linalg.norm(eb - eb.mean(axis=0), axis=1).max()
-        assert np.linalg.norm(skin - c, axis=1).min() >= r - 0.05
+        c = eb.mean(axis=0)
+        for part in ("eyeball", "iris", "pupil", "eye_socket"):
+            r = np.linalg.norm(head.parts[f"{part}_{side}"].vertices - c, axis=1).max()
+            assert np.linalg.norm(skin - c, axis=1).min() >= r - 0.05, part
 
 
 def test_teeth_and_tongue_inside_the_head(head):
