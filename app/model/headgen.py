@@ -710,8 +710,7 @@ def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
     c_r, c_l = info["mouth"]
     xc = P.x_cheilion
     # split line: through the lip seam between the corners, then down and back to the ear
-    split = np.where(ax <= xc, P.y_stomion,
-                     P.y_stomion - 0.9 * (ax - xc) + 0.0 * ax)
+    split = np.where(ax <= xc, P.y_stomion, P.y_stomion - 0.9 * (ax - xc))
     split = np.maximum(split, P.y_stomion - 22.0)
     lateral = 1.0 - _smoothstep(0.9, 1.9, np.abs(theta))          # not behind the ramus
     soft = 2.5 + 0.5 * np.maximum(ax - xc, 0.0)   # wider blend on the cheeks
@@ -820,8 +819,7 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
     ath = np.abs(theta)
     hairline = np.interp(ath, [0.0, 0.5, 0.9, 1.2, 1.45, 1.75, 2.1, 2.5, np.pi],
                          [92.0, 88.0, 72.0, 58.0, 52.0, 50.0, 10.0, -30.0, -38.0])
-    hair = _smoothstep(-3.0, 3.0, y - hairline) * (1 - _smoothstep(1.35, 1.6, ath)
-                                                   * _gauss(y - 2.0, 28.0) * 0.0)
+    hair = _smoothstep(-3.0, 3.0, y - hairline)
     # keep the ears bare
     yc_e, zc_e = P.ear_centre
     eu = (z - zc_e) / (P.ear_width / 2.0)
@@ -859,12 +857,15 @@ def _nearest(verts, cand, target):
     return int(cand[np.argmin(d)])
 
 
-def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> dict[str, int]:
+def _feature_points(g: _Grid, info: dict, verts: np.ndarray, faces: np.ndarray,
+                    regions: dict) -> dict[str, int]:
+    """MPEG-4 FP name -> skin vertex index, by grid position (lips, lids) or as the vertex
+    nearest to an anatomical target point."""
     fp: dict[str, int] = {}
     mid = g.nc // 2
-    front = np.where((verts[:, 2] > 0) & (np.arange(len(verts)) < g.nr * g.nc))[0]
-    refd = set(np.unique(_FACES_CACHE["faces"]).tolist())
-    front = np.array([i for i in front if i in refd])
+    used = np.zeros(len(verts), bool)
+    used[np.unique(faces)] = True
+    front = np.where((verts[:, 2] > 0) & (np.arange(len(verts)) < g.nr * g.nc) & used)[0]
 
     def col_at(row: str, x_target: float) -> int:
         j = g.row(row)
@@ -901,7 +902,6 @@ def _feature_points(g: _Grid, info: dict, verts: np.ndarray, regions: dict) -> d
         fp[outer] = int(g.idx(j_pu, c_out))
         cands = [int(g.idx(j_pu, c)) for c in range(lo + 1, hi)]
         fp[pupil] = _nearest(verts, cands, (sx * P.x_pupil, P.y_pupil, 99.0))
-        cmid = int(round(0.5 * (c_in + c_out)))
         x_mid = 0.5 * (g.pos[j_pu, c_in, 0] + g.pos[j_pu, c_out, 0])
         cmid = min(range(lo + 1, hi), key=lambda c, xm=x_mid: abs(g.pos[j_pu, c, 0] - xm))
         fp[up_in] = int(g.idx(g.row("lid_upper"), cmid))
@@ -974,9 +974,6 @@ def _nearest_xy(verts, cand, x, y):
     """Front-most candidate vertex near (x, y) in the frontal projection."""
     d = np.hypot(verts[cand, 0] - x, verts[cand, 1] - y) - 1e-3 * verts[cand, 2]
     return int(cand[np.argmin(d)])
-
-
-_FACES_CACHE: dict = {}
 
 
 # ----------------------------------------------------------------------------- regions
@@ -1066,12 +1063,11 @@ def build_generic_head(texture_size: int = 512, seed: int = 0,
     bag_v, bag_f, bag_sign, rings = _mouth_bag(g, info, n_grid + 1)
     verts = np.concatenate([g.pos.reshape(-1, 3), pole, bag_v])
     faces = np.concatenate([faces, bag_f])
-    _FACES_CACHE["faces"] = faces
     report(progress, 0.45, "parts")
     parts = _parts(g, info)
     weights = _jaw_weights(verts, n_grid, g, info, bag_sign)
     regions = _regions(g, info, verts, faces, rings, weights)
-    fps = _feature_points(g, info, verts, regions)
+    fps = _feature_points(g, info, verts, faces, regions)
     report(progress, 0.6, "texture")
     uv, u_cols, v_rows = _uv(g, info, bag_sign, len(_BAG_RINGS))
     tex = _texture(g, info, u_cols, v_rows, texture_size, seed)
