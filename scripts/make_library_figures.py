@@ -3,7 +3,8 @@
     python scripts/make_library_figures.py [--out docs/img] [--seed 0]
 
 writes
-* ``library_faces.png``: a grid of faces from the population (front views, textured), labelled
+* ``library_faces.png``: a grid of faces from the population (front and three-quarter views,
+  textured), labelled
   with id, gender and age; the first row(s) are the reference persons;
 * ``library_articulation.png``: jaw opening, lip aperture and mouth width over time for one
   reference person reading one prompt, with the phone labels; bilabials (p b m) shaded red,
@@ -26,38 +27,51 @@ ROUNDED = {"UW", "UH", "OW", "W", "AO", "OY"}
 OPEN = {"AA", "AE", "AH", "AW", "AY"}
 
 
-def faces_grid(lib, out: Path, n: int = 16, cols: int = 8, size=(300, 340)) -> Path:
+def _render_tile(t, view: str, size):
     import pyvista as pv
-    from PIL import Image, ImageDraw
+    from PIL import Image
 
     from app.render.head import HeadActor, set_view
 
-    tiles = []
+    pl = pv.Plotter(off_screen=True, window_size=list(size))
+    try:
+        pl.set_background((1.0, 1.0, 1.0))
+        HeadActor(pl, t, show_texture=True)
+        pl.enable_lightkit()
+        set_view(pl, t, view, zoom=1.3)
+        pl.render()
+        return Image.fromarray(pl.screenshot(return_img=True))
+    finally:
+        pl.close()
+
+
+def faces_grid(lib, out: Path, n: int = 16, cols: int = 8, size=(300, 340),
+               views=("front", "three_quarter")) -> Path:
+    """Each face as a column of tiles (one per view); reference persons framed in red."""
+    from PIL import Image, ImageDraw
+
+    blocks = []
     for person in lib.persons[:n]:
         t = lib.person_template(person.id)
-        pl = pv.Plotter(off_screen=True, window_size=list(size))
-        try:
-            pl.set_background((1.0, 1.0, 1.0))
-            HeadActor(pl, t, show_texture=True)
-            pl.enable_lightkit()
-            set_view(pl, t, "front", zoom=1.3)
-            pl.render()
-            img = Image.fromarray(pl.screenshot(return_img=True))
-        finally:
-            pl.close()
-        d = ImageDraw.Draw(img)
-        label = f"{person.id} {person.gender_label[0].upper()} {person.age:.0f}y"
-        d.text((8, 6), label, fill=(20, 20, 20))
+        tiles = [_render_tile(t, v, size) for v in views]
+        block = Image.new("RGB", (size[0], size[1] * len(tiles)), (255, 255, 255))
+        for k, tile in enumerate(tiles):
+            block.paste(tile, (0, k * size[1]))
+        d = ImageDraw.Draw(block)
+        d.text((8, 6), f"{person.id} {person.gender_label[0].upper()} {person.age:.0f}y",
+               fill=(20, 20, 20))
         if person.is_reference:
-            d.rectangle([0, 0, size[0] - 1, size[1] - 1], outline=(200, 60, 40), width=3)
-        tiles.append(img)
-    rows = (len(tiles) + cols - 1) // cols
-    grid = Image.new("RGB", (cols * size[0], rows * size[1]), (255, 255, 255))
-    for i, tile in enumerate(tiles):
-        grid.paste(tile, ((i % cols) * size[0], (i // cols) * size[1]))
-    grid = grid.resize((grid.width // 2 * 2 * 3 // 4, grid.height // 2 * 2 * 3 // 4))
+            d.rectangle([0, 0, block.width - 1, block.height - 1], outline=(200, 60, 40), width=3)
+        blocks.append(block)
+    bw, bh = blocks[0].size
+    rows = (len(blocks) + cols - 1) // cols
+    grid = Image.new("RGB", (cols * bw, rows * bh), (255, 255, 255))
+    for i, block in enumerate(blocks):
+        grid.paste(block, ((i % cols) * bw, (i // cols) * bh))
+    grid = grid.resize((grid.width * 3 // 5, grid.height * 3 // 5), Image.Resampling.LANCZOS)
     out.parent.mkdir(parents=True, exist_ok=True)
-    grid.save(out, optimize=True)
+    grid.quantize(colors=256, method=Image.Quantize.MEDIANCUT,
+                  dither=Image.Dither.FLOYDSTEINBERG).save(out, optimize=True)
     return out
 
 
