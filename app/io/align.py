@@ -59,6 +59,11 @@ DECODER_OPTIONS = dict(loglevel="FATAL", bestpath=False, beam=1e-200, wbeam=1e-1
                        maxhmmpf=-1)
 
 
+#: Warning thresholds on the phone alignment's acoustic score per frame (see AlignResult.fits).
+POOR_UTTERANCE_FIT = -50.0
+POOR_MEAN_FIT = -38.0
+
+
 class AlignmentError(UserError):
     """The audio and the transcript could not be aligned (or the aligner crashed)."""
 
@@ -74,6 +79,16 @@ class AlignResult:
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
     utterances: list[tuple[float, float]] = field(default_factory=list)
+    #: per utterance: (start, end, acoustic score per frame of the phone alignment, words).
+    #: Scores are relative to the best model per frame (0 = perfect); correct transcripts
+    #: measured -7 to -45 per utterance here, wrong ones -27 to -76.
+    fits: list[tuple[float, float, float, str]] = field(default_factory=list)
+
+    @property
+    def mean_fit(self) -> float:
+        """Duration-weighted mean of the utterance scores per frame."""
+        total = sum(e - s for s, e, _, _ in self.fits)
+        return sum((e - s) * f for s, e, f, _ in self.fits) / total if total else float("nan")
 
     @property
     def real_time_factor(self) -> float:
@@ -226,7 +241,8 @@ def _segments(d) -> list[tuple[str, float, float]] | None:
 
 
 def _is_filler(w: str) -> bool:
-    return w.startswith("<") or w.startswith("[") or w.startswith("+")
+    """Silence, noise, and the grammar's epsilon transitions (reported as "(NULL)")."""
+    return w.startswith(("<", "[", "+", "(")) or w == ""
 
 
 def _word_pass_window(d, pcm, words, first, last_window, name):
@@ -267,10 +283,15 @@ def _phone_pass(d, pcm, words):
     if al is None:
         return None
     out = []
+    score = frames = 0
     for p in al.phones():
         lab = p.name if p.name in ARPABET else SILENCE
         out.append((lab, p.start / FRAME_RATE, (p.start + p.duration) / FRAME_RATE))
-    return out or None
+        score += p.score
+        frames += p.duration
+    if not out:
+        return None
+    return out, score / max(frames, 1)
 
 
 def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[str]],
@@ -328,6 +349,10 @@ def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[s
             wi += cut[1]
             t0 = cut[0]
             send(("progress", 0.5 * min(1.0, t0 / dur), f"word pass {t0:.0f}/{dur:.0f} s"))
+        got_words = [w for w, _, _ in aligned]
+        if got_words != list(words):
+            raise AlignmentError(f"the word pass returned {len(got_words)} words for "
+                                 f"{len(words)} in the transcript; try a longer window")
         # ---- phone pass, per utterance
         cuts = [0.0]
         for a, b in pauses:
@@ -342,6 +367,7 @@ def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[s
                 groups.append((a, b, ws))
         phones: list[tuple[str, float, float]] = []
         utterances = []
+        fits: list[tuple[float, float, float, str]] = []   # (start, end, score/frame, words)
         for gi, (a, b, ws) in enumerate(groups):
             ua = max(a, ws[0][1] - 0.15)
             ub = min(b, ws[-1][2] + 0.15)
@@ -350,7 +376,9 @@ def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[s
                 got = _phone_pass(d, pcm[int(lo * ALIGN_RATE):int(hi * ALIGN_RATE)],
                                   [w for w, _, _ in ws])
                 if got is not None:
+                    got, fit = got
                     got = [(lab, s + lo, e + lo) for lab, s, e in got]
+                    fits.append((got[0][1], got[-1][2], fit, " ".join(w for w, _, _ in ws)))
                     break
             if got is None:
                 warnings.append(f"phone pass failed for {ws[0][1]:.2f}-{ws[-1][2]:.2f} s "
@@ -366,15 +394,17 @@ def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[s
             send(("progress", 0.5 + 0.5 * (gi + 1) / len(groups), f"phone pass {gi + 1}/"
                   f"{len(groups)}"))
         return {"phones": phones, "words": aligned, "warnings": warnings,
-                "utterances": utterances, "duration": dur}
+                "utterances": utterances, "duration": dur, "fits": fits}
     finally:
         Path(noise_dict).unlink(missing_ok=True)
 
 
-def _worker_main(conn, pcm, words, extra, window):
+def _worker_main(conn, pcm_file, words, extra, window):
     """Entry point of the worker process: sends ("progress", f, msg) ... then ("result", dict)
-    or ("error", message)."""
+    or ("error", message). ``pcm_file``: .npy of int16 16 kHz samples (a file, so that starting
+    the process never blocks on a large argument)."""
     try:
+        pcm = np.load(pcm_file)
         res = _align_in_process(pcm, words, extra, window, conn.send)
         conn.send(("result", res))
     except UserError as err:
@@ -487,13 +517,26 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
         raise AlignmentError(f"the transcript has {len(words)} words for {speech_s:.1f} s of "
                              f"audio: it does not belong to this recording")
     pcm = to_pcm16(samples)
-    result = run_in_worker(_worker_main, (pcm, words, oov, window), progress=progress,
-                           timeout=timeout, t_start=t_start)
+    with tempfile.TemporaryDirectory(prefix="viseme-align-") as tmp:
+        pcm_file = str(Path(tmp) / "speech.npy")
+        np.save(pcm_file, pcm)
+        result = run_in_worker(_worker_main, (pcm_file, words, oov, window), progress=progress,
+                               timeout=timeout, t_start=t_start)
     src = str(audio.path) if audio.path else "audio"
     track = _tidy(result["phones"], result["words"], result["duration"], f"pocketsphinx:{src}")
     warnings.extend(result["warnings"])
     report(progress, 1.0, "aligned")
-    return AlignResult(track, oov, warnings, time.perf_counter() - t_start, result["utterances"])
+    res = AlignResult(track, oov, warnings, time.perf_counter() - t_start, result["utterances"],
+                      [tuple(f) for f in result["fits"]])
+    for s, e, fit, text in res.fits:
+        if fit < POOR_UTTERANCE_FIT:
+            warnings.append(f"{s:.2f}-{e:.2f} s fits the transcript poorly (score {fit:.0f}/frame):"
+                            f" check the words '{text[:50]}' against the audio")
+    if res.mean_fit < POOR_MEAN_FIT:
+        warnings.append(f"the audio fits the transcript poorly overall (score {res.mean_fit:.0f}/"
+                        f"frame; correct transcripts score about -7 to -30): is it the right "
+                        f"transcript?")
+    return res
 
 
 def align_files(wav: str | Path, transcript: str | Path, *, progress: ProgressFn | None = None

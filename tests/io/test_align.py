@@ -143,6 +143,43 @@ def test_transcript_that_cannot_belong_to_the_audio(espeak_mbrola_dir):
         al.align(audio, " ".join(["banana"] * 80))
 
 
+def test_wrong_transcript_is_reported(espeak_mbrola_dir):
+    audio = read_audio(espeak_mbrola_dir / "s01.wav")
+    right = al.align(audio, (espeak_mbrola_dir / "s01.txt").read_text())
+    assert not any("poorly" in w for w in right.warnings)
+    try:
+        wrong = al.align(audio, (espeak_mbrola_dir / "s02.txt").read_text())
+    except al.AlignmentError as err:
+        assert "does not match" in str(err)
+    else:
+        assert wrong.mean_fit < right.mean_fit - 15
+        assert any("poorly" in w for w in wrong.warnings)
+
+
+def test_windowed_word_pass_on_concatenated_sentences(espeak_mbrola_dir):
+    """Three sentences in a row, aligned with a 3 s window: the grammar-with-exits path, cut at
+    detected pauses, must keep every word in order and the boundaries accurate."""
+    from app.io.audio import Audio
+    from app.model.phonemes import Phone, PhonemeTrack
+
+    samples, phones, texts, t = [], [], [], 0.0
+    for name in ("s01", "s04", "s06"):
+        a = read_audio(espeak_mbrola_dir / f"{name}.wav")
+        gap = np.zeros(int(0.4 * a.rate), np.float32)
+        samples += [a.samples, gap]
+        phones += [Phone(p.label, p.start + t, p.end + t)
+                   for p in read_pho(espeak_mbrola_dir / f"{name}.pho").phones]
+        texts.append((espeak_mbrola_dir / f"{name}.txt").read_text())
+        t += a.duration + 0.4
+        phones = [p for p in phones if p.end <= t - 0.4 + 1e-6]
+    audio = Audio(np.concatenate(samples), 16000)
+    res = al.align(audio, " ".join(texts), window=3.0)
+    assert [w.text for w in res.track.words] == al.normalize_transcript(" ".join(texts))
+    m = boundary_differences(PhonemeTrack(phones), res.track)
+    assert m["median_abs"] < 0.025 and m["within_50ms"] > 0.85
+    assert len(res.utterances) >= 3
+
+
 def test_align_files_errors(tmp_path, espeak_mbrola_dir):
     t = tmp_path / "t.txt"
     t.write_text("The quick brown fox\nнеправильно\n")
