@@ -217,7 +217,7 @@ def radius(theta, y, *, with_eyes: bool = True):
     # philtrum hollow and mouth-corner dimples
     d -= 0.8 * _gauss(x, 3.0) * _gauss(y + 26.0, 5.0)
     for sx in (1.0, -1.0):
-        d -= 2.0 * _gauss(x - sx * (xc + 3.0), 3.5) * _gauss(y - P.y_stomion, 4.0)
+        d -= 1.2 * _gauss(x - sx * (xc + 3.0), 4.5) * _gauss(y - P.y_stomion, 5.0)
     # the mouth wraps around the dental arches (a forward "muzzle")
     d += 5.0 * _gauss(x, 17.0) * _gauss(y - P.y_stomion, 17.0) * front
     # chin boss and the mentolabial sulcus

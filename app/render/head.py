@@ -163,7 +163,7 @@ def set_view(plotter, template: Template, view: str, zoom: float = 1.0) -> None:
     v = template.vertices
     lo, hi = v.min(axis=0), v.max(axis=0)
     centre = 0.5 * (lo + hi)
-    centre[1] = lo[1] + 0.55 * (hi[1] - lo[1])
+    centre[1] = lo[1] + 0.52 * (hi[1] - lo[1])
     size = float(np.linalg.norm(hi - lo))
     d = np.asarray(direction, dtype=float)
     d /= np.linalg.norm(d)
@@ -192,7 +192,7 @@ def render_template_png(t: Template, out_path, views=("front", "three_quarter"),
                   feature_points=feature_points, labels=labels, wireframe=wireframe)
         plotter.enable_lightkit()
         for view in views:
-            set_view(plotter, t, view)
+            set_view(plotter, t, view, zoom=1.25)
             p = out_path if len(views) == 1 else out_path.with_name(
                 f"{out_path.stem}_{view}{out_path.suffix}")
             plotter.render()
