@@ -144,3 +144,19 @@ def test_cli_build_list_and_errors(tmp_path):
     r = _cli("library", "stats", "--small", cwd=repo)
     assert r.returncode == 0, r.stderr
     assert "build time" in r.stdout and "disk size" in r.stdout
+
+
+def test_bad_prompts_file_names_the_sentence(tmp_path):
+    from app.model.library import PROMPTS_PATH, load_prompts
+
+    doc = json.loads(PROMPTS_PATH.read_text())
+    doc["sentences"][2]["phones"][3][2] = doc["sentences"][2]["phones"][3][1]   # empty phone
+    p = tmp_path / "prompts.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match=r"sentences\[2\]\.phones.*phone 4"):
+        load_prompts(p)
+    doc = json.loads(PROMPTS_PATH.read_text())
+    doc["sentences"].append(doc["sentences"][0])
+    p.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match="duplicate sentence ids"):
+        load_prompts(p)
