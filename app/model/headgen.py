@@ -273,10 +273,10 @@ def _column_angles(n_half: int) -> np.ndarray:
 _ROWS: list[tuple[float, str]] = [
     (-150, ""), (-134, ""), (-119, ""), (-106, ""), (-96, ""), (-89, ""), (-84, "jaw_line"),
     (-77, ""), (-70, "chin"), (-63, ""), (-57, ""), (-51, "lower_border"), (-45.5, "lower_front"),
-    (-40.2, "lower_seam"), (-39.8, "upper_seam"), (-35.5, "upper_front"), (-32, "upper_border"),
+    (-41.8, "lower_seam"), (-38.2, "upper_seam"), (-35.5, "upper_front"), (-32, "upper_border"),
     (-27, ""), (-22.5, ""), (-18, "subnasale"), (-14.5, ""), (-11.5, "nostril"), (-8, "ala"),
-    (-4.5, ""), (-1.5, "tip"), (3, ""), (8.5, ""), (14, ""), (19.5, ""), (23.5, ""),
-    (26.6, "lid_lower"), (28.0, "pupil"), (29.4, "lid_upper"), (34.0, "lid_fold"), (39.0, ""),
+    (-4.5, ""), (-1.5, "tip"), (3, ""), (8.5, ""), (14, ""), (18.5, ""), (22.0, ""),
+    (25.0, "lid_lower"), (28.0, "pupil"), (31.0, "lid_upper"), (36.0, "lid_fold"), (40.5, ""),
     (44.5, "brow_low"), (49.5, "brow_high"), (55.0, ""),
 ]
 _CAP_ELEVATIONS_DEG = (14.0, 26.0, 38.0, 50.0, 61.0, 71.0, 80.5)
