@@ -35,20 +35,23 @@ def _row(name, ref, res, audio_s):
     print(f"  {name:<18} {audio_s:6.1f} s  median |d| {1000 * m['median_abs']:5.1f} ms  "
           f"<=20 ms {100 * m['within_20ms']:5.1f}%  <=50 ms {100 * m['within_50ms']:5.1f}%  "
           f"median signed {1000 * bias:+5.1f} ms  paired {m['matched']}/{m['reference_phones']}"
-          f"  RTF {res.seconds / audio_s:.3f}", flush=True)
-    return m, res.seconds, audio_s
+          f"  RTF {res.seconds / audio_s:.3f} (decoding alone {res.worker_seconds / audio_s:.3f})",
+          flush=True)
+    return m, res.seconds, audio_s, res.worker_seconds
 
 
 def _summary(rows):
-    diffs = [abs(x) for m, _, _ in rows for x in m["differences"]]
+    diffs = [abs(x) for m, *_ in rows for x in m["differences"]]
     diffs.sort()
     k = len(diffs)
     med = diffs[k // 2] if k % 2 else 0.5 * (diffs[k // 2 - 1] + diffs[k // 2])
     secs = sum(r[1] for r in rows)
     dur = sum(r[2] for r in rows)
+    work = sum(r[3] for r in rows)
     print(f"  {'all':<18} {dur:6.1f} s  median |d| {1000 * med:5.1f} ms  "
           f"<=20 ms {100 * sum(d <= 0.02 + 1e-9 for d in diffs) / k:5.1f}%  "
-          f"<=50 ms {100 * sum(d <= 0.05 + 1e-9 for d in diffs) / k:5.1f}%  RTF {secs / dur:.3f}")
+          f"<=50 ms {100 * sum(d <= 0.05 + 1e-9 for d in diffs) / k:5.1f}%  RTF {secs / dur:.3f} "
+          f"(decoding alone {work / dur:.3f})")
 
 
 def bench_mfa(root: Path, window: float = 30.0):

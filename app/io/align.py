@@ -83,6 +83,8 @@ class AlignResult:
     #: Scores are relative to the best model per frame (0 = perfect); correct transcripts
     #: measured -7 to -45 per utterance here, wrong ones -27 to -76.
     fits: list[tuple[float, float, float, str]] = field(default_factory=list)
+    #: wall time of the decoding inside the worker (without process start and model loading)
+    worker_seconds: float = 0.0
 
     @property
     def mean_fit(self) -> float:
@@ -404,8 +406,10 @@ def _worker_main(conn, pcm_file, words, extra, window):
     or ("error", message). ``pcm_file``: .npy of int16 16 kHz samples (a file, so that starting
     the process never blocks on a large argument)."""
     try:
+        t0 = time.perf_counter()
         pcm = np.load(pcm_file)
         res = _align_in_process(pcm, words, extra, window, conn.send)
+        res["worker_seconds"] = time.perf_counter() - t0
         conn.send(("result", res))
     except UserError as err:
         conn.send(("error", str(err)))
@@ -527,7 +531,7 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
     warnings.extend(result["warnings"])
     report(progress, 1.0, "aligned")
     res = AlignResult(track, oov, warnings, time.perf_counter() - t_start, result["utterances"],
-                      [tuple(f) for f in result["fits"]])
+                      [tuple(f) for f in result["fits"]], result.get("worker_seconds", 0.0))
     for s, e, fit, text in res.fits:
         if fit < POOR_UTTERANCE_FIT:
             warnings.append(f"{s:.2f}-{e:.2f} s fits the transcript poorly (score {fit:.0f}/frame):"
