@@ -67,6 +67,26 @@ def bench_mfa(root: Path, window: float = 30.0):
     _summary(rows)
 
 
+def bench_long(root: Path):
+    """The three recordings in a row (78 s): the default 30 s windows must carry the words over."""
+    import numpy as np
+
+    from app.io.audio import Audio
+
+    samples, phones, texts, t = [], [], [], 0.0
+    for name in ("acoustic_corpus", "cold_corpus", "cold_corpus3"):
+        a = read_audio(root / f"{name}.wav")
+        ref = read_textgrid(root / f"{name}.TextGrid")
+        samples += [a.samples, np.zeros(8000, np.float32)]
+        phones += [Phone(p.label, p.start + t, p.end + t) for p in ref.phones]
+        texts.append((root / f"{name}.lab").read_text(encoding="utf-8"))
+        t += a.duration + 0.5
+    audio = Audio(np.concatenate(samples), 16000)
+    print("the three MFA recordings in a row, default window:")
+    res = align(audio, " ".join(texts))
+    _row("all three in a row", PhonemeTrack(phones), res, audio.duration)
+
+
 def bench_mbrola(root: Path):
     print("pocketsphinx vs exact MBROLA timings (espeak-mbrola):")
     rows = []
@@ -114,6 +134,7 @@ def main(argv=None):
         else:
             for w in args.window or [30.0]:
                 bench_mfa(mfa, w)
+            bench_long(mfa)
             bench_mbrola(mb)
     bench_transcribe()
 
