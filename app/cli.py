@@ -522,6 +522,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
     from app.model.transcription import transcribe
 
     notes: list[str] = []
+    meta: dict = {}
     if args.audio is None and args.transcript is not None:
         raise UserError("--transcript goes with --audio")
     if args.audio is not None:
@@ -531,6 +532,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
 
         res = align_files(args.audio, args.transcript, progress=_cli_progress("align "))
         track, notes = res.track, res.warnings
+        meta = {"audio": str(args.audio), "oov": res.oov, "fit_per_frame": res.mean_fit}
         notes.append(f"aligned {track.end:.1f} s of audio in {res.seconds:.1f} s "
                      f"(real-time factor {res.real_time_factor:.3f})")
     elif args.text is not None:
@@ -539,6 +541,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
         wav = args.wav_out or Path(tempfile.mkdtemp(prefix="viseme-tts-")) / "speech.wav"
         res, _ = text_to_track(args.text, wav, progress=_cli_progress("align "))
         track, notes = res.track, res.warnings
+        meta = {"audio": str(wav), "text": args.text, "oov": res.oov}
         notes.append(f"speech written to {wav}")
     elif args.textgrid is not None:
         track = pf.read_textgrid(args.textgrid, tier=args.tier)
@@ -549,6 +552,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
     else:
         track = pf.read_pho(args.pho)
     result = transcribe(track, bilabial_lead=args.bilabial_lead)
+    result.meta = {**meta, "notes": list(notes)}
     if not args.quiet:
         print(f"phonemes ({len(track.phones)}, {track.duration:.2f} s, from {track.source}):")
         print("  " + " ".join(f"{p.label}@{p.start:.2f}" for p in track.phones))
