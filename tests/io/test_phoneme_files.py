@@ -138,7 +138,7 @@ def test_overlapping_and_unsorted_rows(tmp_path):
     assert _err(pf.read_table, g, "not sorted").line == 3
 
 
-def test_truncated_files(tmp_path):
+def test_truncated_files(tmp_path, mfa_dir):
     f = tmp_path / "t.pho"
     f.write_text("_\t50\nh\t60\n@\n")
     assert _err(pf.read_pho, f, "no duration").line == 3
@@ -146,9 +146,10 @@ def test_truncated_files(tmp_path):
     g.write_text("0\t0.1\tAA\n0.1\t0.2\n")
     assert _err(pf.read_table, g, "columns").line == 2
     tg = tmp_path / "t.TextGrid"
-    full = (pytest.importorskip("app.datasets").dataset("mfa-aligned-speech")
-            or pytest.skip("no MFA data")) / "acoustic_corpus.TextGrid"
-    tg.write_text(full.read_text()[:1500])
+    full = (mfa_dir / "acoustic_corpus.TextGrid").read_text()
+    tg.write_text(full[:1500])                      # cut inside the phones tier
+    _err(pf.read_textgrid, tg, "truncated")
+    tg.write_text(full[:200])                       # cut inside the header
     _err(pf.read_textgrid, tg, "TextGrid")
 
 

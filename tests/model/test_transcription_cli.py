@@ -40,3 +40,19 @@ def test_transcribe_textgrid_and_errors(mfa_dir, tmp_path, capsys):
     assert "--transcript" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["transcribe", "--pho", "a.pho", "--tsv", "b.tsv"])   # one source only
+
+
+def test_transcribe_text_keeps_the_wav(tmp_path, capsys):
+    from app.io.align import espeak_available
+
+    if not espeak_available():
+        pytest.skip("espeak-ng not installed")
+    wav, out = tmp_path / "speech.wav", tmp_path / "v.json"
+    assert main(["transcribe", "--text", "Bob bought blue balloons.", "--wav-out", str(wav),
+                 "--out", str(out)]) == 0
+    assert wav.is_file()
+    data = json.loads(out.read_text())
+    assert data["meta"]["audio"] == str(wav)
+    names = [v[0] for v in data["visemes"]]
+    assert names.count("bilabial_rounded") + names.count("bilabial_widened") >= 3   # b b b
+    assert "speech written to" in capsys.readouterr().err
