@@ -53,7 +53,10 @@ def resolve_template(ref: dict, where: Path | str = "<library>"):
     if kind == "file":
         from app.io.template_io import load_template
 
-        t = load_template(ref.get("path", ""))
+        if not ref.get("path"):
+            raise InputFileError(where, "built on a template file whose path was not recorded; "
+                                 "pass the template explicitly", field="template.path")
+        t = load_template(ref["path"])
         return t, None, None
     if kind == "ict":
         from app.datasets import dataset
@@ -143,13 +146,17 @@ def build_ict_library(ict_dir: str | Path, *, n_faces: int = 40, n_reference: in
 def build_default_library(*, small: bool = False, seed: int = 0, template=None,
                           progress: ProgressFn | None = None) -> Library:
     """The built-in library on the built-in template (``small``: the test variant)."""
-    if template is None:
-        from app.io.template_io import load_builtin_template
+    from app.io.template_io import load_builtin_template
 
-        template = load_builtin_template()
+    builtin = load_builtin_template()
+    if template is None:
+        template = builtin
+    if template is builtin or (template.name == builtin.name
+                               and template.n_vertices == builtin.n_vertices):
         ref = {"kind": "builtin"}
     else:
-        ref = {"kind": "builtin"} if template.name == "generic_head" else {"kind": "file"}
+        src = getattr(template, "source", "")
+        ref = {"kind": "file", "path": src} if src and Path(src).exists() else {"kind": "file"}
     lib = build_library(template, small=small, seed=seed, progress=progress,
                         texture_size=None if small else (512, 512))
     lib.meta["template_ref"] = ref

@@ -55,6 +55,8 @@ def test_same_seed_same_bytes(tmp_path, template, small):
 
 def test_round_trip_rebuilds_the_same_library(tmp_path, template, small):
     save_library(small, tmp_path)
+    assert library_to_json(small)["template"]["kind"] == "builtin"
+    assert library_to_json(load_library(tmp_path)) == library_to_json(small)   # finds the template
     back = load_library(tmp_path, template=template)
     assert library_to_json(back) == library_to_json(small)
     for p, q in zip(small.persons, back.persons):
