@@ -194,18 +194,18 @@ def radius(theta, y, *, with_eyes: bool = True):
     width = _profile([(P.y_nasion + 2, 7.0), (20, 7.5), (8, 8.5), (0, 10.0), (-8, 10.5),
                       (P.y_subnasale - 4, 9.0)])(yy)
     inside = (y > P.y_subnasale - 4) & (y < P.y_nasion + 2)
-    d += np.where(inside, prot(yy), 0.0) * np.exp(-np.abs(x / width) ** 2.4)
+    d += np.where(inside, prot(yy), 0.0) * np.exp(-np.abs(x / width) ** 2.4) * front
     for sx in (1.0, -1.0):
         # alae (nose wings)
-        d += 6.5 * _gauss(x - sx * (P.x_alare - 3.5), 4.5) * _gauss(y + 9.5, 5.0)
+        d += 6.5 * _gauss(x - sx * (P.x_alare - 3.5), 4.5) * _gauss(y + 9.5, 5.0) * front
         # alar groove above the wing
-        d -= 1.5 * _gauss(x - sx * (P.x_alare - 2.0), 2.5) * _gauss(y + 2.0, 3.0)
+        d -= 1.5 * _gauss(x - sx * (P.x_alare - 2.0), 2.5) * _gauss(y + 2.0, 3.0) * front
         # nostril: a pit in the underside
-        d -= 4.0 * _gauss(x - sx * 6.0, 2.6) * _gauss(y + 13.0, 2.4)
+        d -= 4.0 * _gauss(x - sx * 6.0, 2.6) * _gauss(y + 13.0, 2.4) * front
 
     # --- lips
     xc = P.x_cheilion
-    lat = np.clip(1.0 - (x / (xc + 2.0)) ** 2, 0.0, 1.0)
+    lat = np.clip(1.0 - (x / (xc + 2.0)) ** 2, 0.0, 1.0) * front
     hu = P.upper_vermilion * lat ** 0.6
     hl = P.lower_vermilion * lat ** 0.7
     yu = P.y_stomion + 0.45 * hu
@@ -215,13 +215,13 @@ def radius(theta, y, *, with_eyes: bool = True):
     d += 5.8 * lat ** 0.8 * _gauss(y - yl, 0.38 * hl + 1.2) * _smoothstep(P.y_stomion + 1.0,
                                                                           P.y_stomion - 0.2, y)
     # philtrum hollow and mouth-corner dimples
-    d -= 0.8 * _gauss(x, 3.0) * _gauss(y + 26.0, 5.0)
+    d -= 0.8 * _gauss(x, 3.0) * _gauss(y + 26.0, 5.0) * front
     for sx in (1.0, -1.0):
-        d -= 1.2 * _gauss(x - sx * (xc + 3.0), 4.5) * _gauss(y - P.y_stomion, 5.0)
+        d -= 1.2 * _gauss(x - sx * (xc + 3.0), 4.5) * _gauss(y - P.y_stomion, 5.0) * front
     # the mouth wraps around the dental arches (a forward "muzzle")
     d += 5.0 * _gauss(x, 17.0) * _gauss(y - P.y_stomion, 17.0) * front
     # chin boss and the mentolabial sulcus
-    d += 2.0 * _gauss(x, 14.0) * _gauss(y + 70.0, 7.0)
+    d += 2.0 * _gauss(x, 14.0) * _gauss(y + 70.0, 7.0) * front
 
     r = r0 + d
 
