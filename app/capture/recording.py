@@ -79,7 +79,8 @@ class GroundTruth:
         phones: (T,) str phoneme under each frame ("sil" for silence).
         visemes: (T,) str viseme label of each frame.
         light_gain: (T,) float32 key-light intensity factor (the lighting change), 1 = nominal.
-        subframes: (T,) int16 renders averaged for the motion blur of each frame.
+        blur_px: (T,) float32 largest image motion of the face during the exposure (the length
+            of the motion-blur streaks), pixels.
         meta: free-form JSON-able dict (person, sentence, seed, template name ...).
     """
 
@@ -97,7 +98,7 @@ class GroundTruth:
     phones: np.ndarray
     visemes: np.ndarray
     light_gain: np.ndarray
-    subframes: np.ndarray
+    blur_px: np.ndarray
     meta: dict = field(default_factory=dict)
 
     @property
@@ -129,14 +130,14 @@ _GT_SPEC: dict[str, tuple[str, tuple]] = {
     "phones": ("U", ("T",)),
     "visemes": ("U", ("T",)),
     "light_gain": ("f", ("T",)),
-    "subframes": ("i", ("T",)),
+    "blur_px": ("f", ("T",)),
 }
 _GT_DTYPES = {"times": np.float64, "vertices": np.float32, "head_to_camera": np.float64,
               "jaw_angle": np.float64, "dots_3d": np.float32, "dots_2d": np.float32,
               "dots_visible": np.bool_, "dots_visible_fraction": np.float32,
               "dot_names": np.str_, "dot_triangles": np.int64, "dot_bary": np.float64,
               "phones": np.str_, "visemes": np.str_, "light_gain": np.float32,
-              "subframes": np.int16}
+              "blur_px": np.float32}
 
 
 def save_groundtruth(gt: GroundTruth, path: str | Path) -> None:

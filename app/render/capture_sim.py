@@ -44,6 +44,7 @@ from app.model.progress import ProgressFn, report
 from app.model.scan import eyeball_colors
 
 BACKDROP_RGB = (92, 98, 108)
+WALL_MM = 1100.0   # z of the backdrop wall in the camera frame
 
 
 @dataclass
@@ -54,8 +55,10 @@ class CaptureDefects:
     shot_noise: float = 0.35         # DN per sqrt(DN): sigma = shot_noise * sqrt(value)
     optics_blur_px: float = 0.55     # Gaussian point spread, sigma in pixels
     vignetting: float = 0.12         # brightness loss in the image corners
-    exposure_s: float = 0.014        # shutter time, for the motion blur
-    blur_threshold_px: float = 0.7   # render sub-frames when the skin moves more than this
+    exposure_s: float = 0.010        # shutter time, for the motion blur
+    blur_threshold_px: float = 0.7   # frames whose face moves less than this stay sharp
+    motion_blur: str = "image"       # "image": smear along the per-pixel motion (1 render);
+                                     # "render": average 3 renders over the shutter time
     light_change: bool = True        # one gradual change of the key light
     light_change_gain: tuple[float, float] = (0.62, 0.8)   # range the key light drops to
     light_change_duration_s: float = 0.8
@@ -73,6 +76,7 @@ class RenderStats:
     seconds: float
     hidden_share: np.ndarray          # (T,) share of dots hidden per frame
     subframes: np.ndarray             # (T,) renders per frame
+    blur_px: np.ndarray | None = None  # (T,) motion of the face during the exposure, px
     out: Path | None = None
 
     @property
@@ -81,9 +85,11 @@ class RenderStats:
 
     def summary(self) -> str:
         h = self.hidden_share
+        blurred = f", {100 * np.mean(self.blur_px > 0.7):.0f}% motion-blurred" \
+            if self.blur_px is not None else ""
         return (f"{self.n_frames} frames in {self.seconds:.1f} s "
                 f"({self.seconds / max(self.n_frames, 1) * 1000:.0f} ms/frame, "
-                f"{self.subframes.mean():.2f} renders/frame); hidden dots per frame: "
+                f"{self.subframes.mean():.2f} renders/frame{blurred}); hidden dots per frame: "
                 f"mean {100 * h.mean():.1f}%, min {100 * h.min():.1f}%, max {100 * h.max():.1f}%")
 
 
@@ -195,27 +201,41 @@ class CaptureRenderer:
         tex.mipmap = True
         self._actors = []
         self._pose: np.ndarray | None = None
-        self._part_cache: dict[str, np.ndarray] = {}
-        self._actors.append(self.plotter.add_mesh(self.skin, texture=tex, ambient=0.18, diffuse=0.85, specular=0.06,
-                              specular_power=12.0, smooth_shading=True, name="skin"))
-        self.parts: dict[str, object] = {}
+        self._actors.append(self.plotter.add_mesh(
+            self.skin, texture=tex, ambient=0.18, diffuse=0.85, specular=0.06,
+            specular_power=12.0, smooth_shading=True, name="skin"))
+        # all parts in one mesh with per-vertex colours: one actor renders much faster than a
+        # dozen small ones with software GL
+        self.part_names: list[str] = []
+        self._part_slices: dict[str, slice] = {}
+        verts, faces, colors, start = [], [], [], 0
+        plain_eyes = not any(k.startswith(("iris", "pupil")) for k in template.parts)
         for name, part in template.parts.items():
             pv_ = np.asarray((parts_rest or {}).get(name, part.vertices), dtype=np.float64)
             ptris = _quads_to_tris(part.faces)
-            mesh = pv.PolyData(pv_, np.column_stack([np.full(len(ptris), 3), ptris]).ravel())
-            if name.startswith("eyeball") and not any(k.startswith(("iris", "pupil"))
-                                                        for k in template.parts):
-                mesh.point_data["rgb"] = eyeball_colors(pv_).astype(np.uint8)
-                actor = self.plotter.add_mesh(mesh, scalars="rgb", rgb=True, ambient=0.2,
-                                              diffuse=0.8, specular=0.5, specular_power=40,
-                                              smooth_shading=True)
+            if name.startswith("eyeball") and plain_eyes:
+                col = eyeball_colors(pv_)
             else:
-                actor = self.plotter.add_mesh(mesh, color=part.color, ambient=0.2, diffuse=0.8,
-                                              specular=0.15 if "teeth" in name else 0.05,
-                                              smooth_shading=True)
-            self._actors.append(actor)
-            self.parts[name] = mesh
-            self._part_cache[name] = pv_.copy()
+                col = np.tile(np.asarray(part.color, dtype=np.float64) * 255.0, (len(pv_), 1))
+            verts.append(pv_)
+            faces.append(ptris + start)
+            colors.append(col)
+            self._part_slices[name] = slice(start, start + len(pv_))
+            self.part_names.append(name)
+            start += len(pv_)
+        self.parts_mesh = None
+        self._parts_points = None
+        if verts:
+            pts = np.concatenate(verts)
+            ftri = np.concatenate(faces)
+            self.parts_mesh = pv.PolyData(pts, np.column_stack([np.full(len(ftri), 3),
+                                                                ftri]).ravel())
+            self.parts_mesh.point_data["rgb"] = np.clip(np.concatenate(colors), 0, 255
+                                                        ).astype(np.uint8)
+            self._parts_points = pts.copy()
+            self._actors.append(self.plotter.add_mesh(
+                self.parts_mesh, scalars="rgb", rgb=True, ambient=0.2, diffuse=0.8,
+                specular=0.2, specular_power=30, smooth_shading=True))
         cam = self.plotter.camera
         w2c = np.asarray(camera.world_to_camera, dtype=np.float64)
         r, t = w2c[:3, :3], w2c[:3, 3]
@@ -229,12 +249,11 @@ class CaptureRenderer:
         cam.view_angle = float(np.degrees(2.0 * np.arctan(h / (2.0 * camera.fy))))
         vcam = self.plotter.renderer.GetActiveCamera()
         vcam.SetWindowCenter((w - 1.0 - 2.0 * camera.cx) / w, (2.0 * camera.cy + 1.0 - h) / h)
-        # backdrop: a wall 450 mm behind the face, facing the camera
+        # backdrop: a grey wall facing the camera WALL_MM away, lit a little unevenly; drawn as
+        # the background (a gradient), its depth filled in analytically
+        top = np.asarray(BACKDROP_RGB) / 255.0 * 1.06
+        self.plotter.set_background(np.asarray(BACKDROP_RGB) / 255.0 * 0.9, top=np.clip(top, 0, 1))
         target = eye + 650.0 * fwd
-        wall = pv.Plane(center=tuple(target + 450.0 * fwd), direction=tuple(-fwd),
-                        i_size=3000, j_size=3000)
-        self.plotter.add_mesh(wall, color=np.asarray(BACKDROP_RGB) / 255.0, ambient=0.6,
-                              diffuse=0.4)
         right = r.T @ np.array([1.0, 0.0, 0.0])
         self.key = pv.Light(position=tuple(eye + 380 * right + 300 * up), focal_point=tuple(target),
                             color="white", intensity=0.85, light_type="scene light")
@@ -245,7 +264,6 @@ class CaptureRenderer:
         vcam.SetClippingRange(150.0, 1600.0)
         self.plotter.renderer.ResetCameraClippingRange = lambda *a: None  # keep ours
         self.plotter.show(auto_close=False)
-        self._zbuf = None
 
     def render(self, geometry: dict[str, np.ndarray], pose: np.ndarray | None = None,
                light_gain: float = 1.0, *, want_depth: bool = True
@@ -254,7 +272,7 @@ class CaptureRenderer:
 
         ``geometry`` holds ``"skin"`` and part vertex arrays in the head frame; ``pose`` (4, 4) is
         the head-to-studio transform (applied as the actors' matrix, so rigid parts are not
-        re-uploaded). Depth is z in the camera frame, NaN where nothing was hit.
+        re-uploaded). Depth is z in the camera frame; the backdrop wall is at ``WALL_MM``.
         """
         from vtkmodules.util.numpy_support import vtk_to_numpy
         from vtkmodules.vtkCommonCore import vtkFloatArray, vtkUnsignedCharArray
@@ -267,11 +285,19 @@ class CaptureRenderer:
         self.skin.points = geometry["skin"]
         self.skin.compute_normals(inplace=True, cell_normals=False, split_vertices=False,
                                   consistent_normals=False, auto_orient_normals=False)
-        for name, mesh in self.parts.items():
-            v = geometry.get(name)
-            if v is not None and not np.array_equal(v, self._part_cache[name]):
-                mesh.points = v
-                self._part_cache[name] = np.array(v, copy=True)
+        if self.parts_mesh is not None:
+            changed = False
+            for name in self.part_names:
+                v = geometry.get(name)
+                sl = self._part_slices[name]
+                if v is not None and not np.array_equal(v, self._parts_points[sl]):
+                    self._parts_points[sl] = v
+                    changed = True
+            if changed:
+                self.parts_mesh.points = self._parts_points.copy()
+                self.parts_mesh.compute_normals(inplace=True, cell_normals=False,
+                                                split_vertices=False, consistent_normals=False,
+                                                auto_orient_normals=False)
         self.key.intensity = 0.85 * float(light_gain)
         vcam = self.plotter.renderer.GetActiveCamera()
         vcam.SetClippingRange(150.0, 1600.0)
@@ -289,7 +315,7 @@ class CaptureRenderer:
         near, far = vcam.GetClippingRange()
         ndc = 2.0 * z - 1.0
         depth = 2.0 * near * far / ((far + near) - ndc * (far - near))
-        depth[z >= 1.0] = np.nan
+        depth[z >= 1.0] = WALL_MM
         return img, depth.astype(np.float32)
 
     def close(self) -> None:
@@ -392,6 +418,11 @@ def render_capture(
     camera = camera or default_camera(template, size=size)
     writer = RecordingWriter(out, camera, perf.fps, overwrite=overwrite)   # checks `out` early
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 77]))
+
+    def frame_rng(i: int) -> np.random.Generator:
+        """Noise of frame i: its own stream, so the post-processing thread is deterministic."""
+        return np.random.default_rng(np.random.SeedSequence([int(seed), 78, i]))
+
     T = perf.n_frames if n_frames is None else min(int(n_frames), perf.n_frames)
     if T < 1:
         raise ValueError("nothing to render: the performance has no frames")
@@ -423,6 +454,7 @@ def render_capture(
     vis = np.zeros((T, K), bool)
     frac = np.zeros((T, K), np.float32)
     subs = np.zeros(T, np.int16)
+    blur = np.zeros(T, np.float32)
     h2c = np.zeros((T, 4, 4))
     face = template.regions.get("face")
     face = np.arange(template.n_vertices) if face is None or not len(face) else face
@@ -430,6 +462,17 @@ def render_capture(
                 "person": getattr(perf, "person_id", ""), "sentence": getattr(perf, "sentence_id", ""),
                 "n_dots": K, "dot_texture_scale": round(scale, 3)}
     meta_all.update(meta or {})
+    from concurrent.futures import ThreadPoolExecutor
+
+    pending: list = []
+
+    def finish(i: int, rgb: np.ndarray, depth: np.ndarray) -> None:
+        color, dep = _camera_effects(rgb, depth, camera, remap, vignette, defects, frame_rng(i))
+        writer.write_frame(i, color, dep)
+
+    # camera effects and PNG encoding of frame i run in a second thread while frame i + 1 is
+    # rendered (one worker, so frames are written in order)
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="capture-writer")
     try:
         writer.meta = {"capture": meta_all}
         with writer:
@@ -458,14 +501,20 @@ def render_capture(
                 ua = pin.project(camera.to_camera(_apply(pa_, ga["skin"][face])))
                 ub = pin.project(camera.to_camera(_apply(pb_, gb["skin"][face])))
                 motion = float(np.nanmax(np.linalg.norm(ua - ub, axis=1)))
-                n_sub = 3 if motion > defects.blur_threshold_px else 1
+                n_sub = 1
                 img, depth = renderer.render(geo, pose, gains[i])
-                acc = img
-                if n_sub == 3:
-                    for tau in (-1.0, 1.0):
-                        g, p = at(tau)
-                        acc = acc + renderer.render(g, p, gains[i], want_depth=False)[0]
-                rgb = acc / n_sub
+                rgb = img
+                if motion > defects.blur_threshold_px:
+                    if defects.motion_blur == "render":
+                        n_sub = 3
+                        for tau in (-1.0, 1.0):
+                            g, p = at(tau)
+                            rgb = rgb + renderer.render(g, p, gains[i], want_depth=False)[0]
+                        rgb = rgb / 3.0
+                    else:
+                        cz = camera.to_camera(_apply(pose, geo["skin"][face]))
+                        rgb = _image_motion_blur(rgb, depth, pin.project(cz), cz[:, 2],
+                                                 ua, ub)
                 # ground truth at the frame instant, visibility from its z-buffer
                 skin_w = _apply(pose, geo["skin"])
                 c3 = camera.to_camera(layout.positions(skin_w, tris))
@@ -474,11 +523,15 @@ def render_capture(
                 frac[i] = _visible_fraction(skin_w, tris, s_tris, s_bary, layout, camera, pin, depth)
                 vis[i] = frac[i] >= 0.5
                 subs[i] = n_sub
+                blur[i] = motion
                 h2c[i] = w2c @ pose
-                color, dep = _camera_effects(rgb, depth, camera, remap, vignette, defects, rng)
-                writer.write_frame(i, color, dep)
+                pending.append(pool.submit(finish, i, rgb, depth))
+                while len(pending) > 2 or (pending and pending[0].done()):
+                    pending.pop(0).result()       # re-raises a failure of the worker
                 frames = [geo, nxt, perf.frame(i + 2) if i + 2 < perf.n_frames else None]
                 report(progress, 0.02 + 0.96 * (i + 1) / T, f"frame {i + 1}/{T}")
+            while pending:
+                pending.pop(0).result()
             gt = GroundTruth(
                 times=np.asarray(perf.times[:T], dtype=np.float64),
                 vertices=np.asarray(perf.skin[:T], dtype=np.float32),
@@ -487,15 +540,19 @@ def render_capture(
                 dot_names=layout.names, dot_triangles=layout.triangles, dot_bary=layout.bary,
                 phones=np.array([str(p) for p in perf.phones[:T]]),
                 visemes=np.array([str(v) for v in perf.visemes[:T]]),
-                light_gain=gains.astype(np.float32), subframes=subs,
+                light_gain=gains.astype(np.float32), blur_px=blur,
                 meta={**meta_all, "dot_groups": layout.groups.tolist(),
                       "dot_radius_mm": layout.radius_mm.tolist()})
             writer.set_groundtruth(gt)
     finally:
+        for f in pending:
+            f.cancel()
+        pool.shutdown(wait=True)
         renderer.close()
     report(progress, 1.0, "done")
     return RenderStats(n_frames=T, seconds=time.perf_counter() - t_start,
-                       hidden_share=1.0 - vis.mean(axis=1), subframes=subs, out=Path(out))
+                       hidden_share=1.0 - vis.mean(axis=1), subframes=subs, blur_px=blur,
+                       out=Path(out))
 
 
 def _visible_fraction(skin_w: np.ndarray, tris: np.ndarray, s_tris: np.ndarray,
@@ -532,6 +589,47 @@ def _visible_fraction(skin_w: np.ndarray, tris: np.ndarray, s_tris: np.ndarray,
     ref = 0.5 * n_ring * np.sin(2 * np.pi / n_ring) * (rho * camera.fx / z) ** 2
     fore = np.nan_to_num(area / np.maximum(ref, 1e-12), nan=0.0)
     return np.where(fore >= min_foreshortening, f, 0.0).astype(np.float32)
+
+
+def _image_motion_blur(rgb: np.ndarray, depth: np.ndarray, uv: np.ndarray, z: np.ndarray,
+                       ua: np.ndarray, ub: np.ndarray, cell: int = 4, max_taps: int = 9
+                       ) -> np.ndarray:
+    """Smear the image along the motion of the face during the exposure.
+
+    ``uv`` (n, 2) pixel positions and ``z`` (n,) depths of the skin vertices at the frame
+    instant, ``ua``/``ub`` (n, 2) their positions at the start and end of the exposure. The
+    motion of the vertices the camera sees (z-buffer test) is splatted onto a coarse grid and
+    smoothed into a dense field; every pixel then averages samples along its own motion
+    (backdrop and hidden surfaces do not move).
+    """
+    h, w = depth.shape
+    ui = np.rint(uv[:, 0]).astype(np.int64)
+    vi = np.rint(uv[:, 1]).astype(np.int64)
+    ok = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h) & np.isfinite(uv).all(axis=1)
+    ok[ok] &= depth[vi[ok], ui[ok]] > z[ok] - 2.0
+    if not np.any(ok):
+        return rgb
+    d = (ub - ua)[ok]
+    gh, gw = (h + cell - 1) // cell, (w + cell - 1) // cell
+    gi, gj = vi[ok] // cell, ui[ok] // cell
+    acc = np.zeros((gh, gw, 3), np.float32)
+    np.add.at(acc, (gi, gj, 0), d[:, 0])
+    np.add.at(acc, (gi, gj, 1), d[:, 1])
+    np.add.at(acc, (gi, gj, 2), 1.0)
+    acc = cv2.GaussianBlur(acc, (0, 0), 1.5)
+    wgt = acc[..., 2]
+    field = np.where((wgt > 0.02)[..., None], acc[..., :2] / np.maximum(wgt, 1e-6)[..., None],
+                     0.0).astype(np.float32)
+    field = cv2.resize(field, (w, h), interpolation=cv2.INTER_LINEAR)
+    # only the face moves: nothing in front of or behind it (backdrop) is smeared
+    field[depth >= WALL_MM - 1.0] = 0.0
+    taps = int(np.clip(np.ceil(np.abs(d).max()) + 1, 3, max_taps))
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    out = np.zeros_like(rgb, dtype=np.float32)
+    for s in np.linspace(-0.5, 0.5, taps, dtype=np.float32):
+        out += cv2.remap(rgb, xx + s * field[..., 0], yy + s * field[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
+    return out / taps
 
 
 def _camera_effects(rgb: np.ndarray, depth: np.ndarray, camera: CameraIntrinsics,

@@ -39,7 +39,7 @@ def _gt(seed=0) -> GroundTruth:
         dot_names=np.array([f"d{i:03d}" for i in range(K)]),
         dot_triangles=np.arange(K), dot_bary=np.full((K, 3), 1 / 3),
         phones=np.array(["sil", "M", "AA"]), visemes=np.array(["neutral", "bilabial_w", "a"]),
-        light_gain=np.ones(T, dtype=np.float32), subframes=np.ones(T, dtype=np.int16),
+        light_gain=np.ones(T, dtype=np.float32), blur_px=np.zeros(T, dtype=np.float32),
         meta={"person": "p00", "seed": seed})
 
 

@@ -104,7 +104,7 @@ def test_dots_are_seen_where_the_groundtruth_says(recording):
     rec, _ = recording
     gt = rec.groundtruth
     errors, found_share = [], []
-    sharp = np.nonzero(gt.subframes == 1)[0]
+    sharp = np.nonzero(gt.blur_px < CaptureDefects().blur_threshold_px)[0]
     assert len(sharp) >= 2
     for i in sharp:   # motion-blurred frames are checked in the blur test
         area = _expected_dot_area(rec, gt, i)
@@ -178,7 +178,9 @@ def test_motion_blur_and_lighting_are_recorded(recording):
     rec, _ = recording
     gt = rec.groundtruth
     # frame 1 -> 2 opens the jaw by 0.32 rad in 40 ms: both frames get motion blur
-    assert list(gt.subframes) == [1, 3, 3, 1]
+    blurred = gt.blur_px > CaptureDefects().blur_threshold_px
+    assert list(blurred) == [False, True, True, False]
+    assert gt.blur_px[2] > 3.0
     times = np.arange(250) / 25.0
     g = _light_gains(times, CaptureDefects(), np.random.default_rng(0))
     steps = np.diff(g)
