@@ -157,6 +157,12 @@ def _brow_y(ax):
     return P.y_pupil + 19.0 + 6.0 * _gauss(ax - 35.0, 13.0) - 0.06 * np.maximum(ax - 47, 0) ** 1.5
 
 
+def _jaw_line(theta):
+    """Height (mm) of the lower border of the mandible (and of the skull base behind it)."""
+    return np.interp(np.abs(theta), [0.0, 0.35, 0.6, 0.9, 1.25, 1.55, 2.2, np.pi],
+                     [P.y_menton - 2.0, -81.0, -73.0, -63.0, P.y_gonion, -45.0, -38.0, -40.0])
+
+
 def radius(theta, y, *, with_eyes: bool = True):
     """Skin distance from the vertical axis, (k,) for (k,) arrays of angle (rad) and height (mm)."""
     theta = np.asarray(theta, dtype=np.float64)
@@ -248,8 +254,7 @@ def radius(theta, y, *, with_eyes: bool = True):
 
     # --- jaw line over the neck
     theta_abs = np.abs(theta)
-    y_jaw = np.interp(theta_abs, [0.0, 0.35, 0.6, 0.9, 1.25, 1.55, 2.2, np.pi],
-                      [P.y_menton - 2.0, -81.0, -73.0, -63.0, P.y_gonion, -45.0, -38.0, -40.0])
+    y_jaw = _jaw_line(theta)
     soft = np.interp(theta_abs, [0.0, 1.2, 1.8, np.pi], [3.5, 4.0, 9.0, 14.0])
     neck_r = _superellipse(theta, 46.0 + 0 * y, 55.0 + 0 * y, 68.0 + 0 * y, 2.0 + 0 * y)
     neck_r = neck_r * (1.0 + 0.06 * _smoothstep(-105, -150, y))
@@ -715,9 +720,11 @@ def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
     lateral = 1.0 - _smoothstep(0.9, 1.9, np.abs(theta))          # not behind the ramus
     soft = 2.5 + 0.5 * np.maximum(ax - xc, 0.0)   # wider blend on the cheeks
     w = _sigmoid((split - y) / soft) * lateral
-    # under the chin the weight fades towards the throat
-    w *= 1.0 - 0.7 * _smoothstep(-90.0, -125.0, y)
-    w *= 1.0 - _smoothstep(-120.0, -140.0, y)
+    # under the jaw line the skin stays with the neck: the weight fades from the chin back to
+    # the throat, so that opening stretches the submental skin instead of folding it
+    below = _sigmoid((_jaw_line(theta) - y) / 3.0)
+    w *= 1.0 - below * (1.0 - _smoothstep(52.0, 92.0, z))
+    w *= 1.0 - _smoothstep(-105.0, -125.0, y)
     # exact split at the seam: lower lip rows 1, upper rows 0, corners shared
     j_ls, j_us = g.row("lower_seam"), g.row("upper_seam")
     cols = np.arange(g.nc)
