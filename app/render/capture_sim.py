@@ -667,11 +667,44 @@ def _camera_effects(rgb: np.ndarray, depth: np.ndarray, camera: CameraIntrinsics
 
 
 # --------------------------------------------------------------------------------------- pictures
+_STRIP_CLASSES = (("SIL",), ("P", "B", "M"), ("AA", "AE", "AH", "AY", "AW"), ("UW", "OW", "W", "AO"),
+                  ("F", "V"), ("IY", "EH", "EY", "IH"), ("TH", "DH", "S", "Z", "CH", "JH"))
+
+
+def strip_frames(gt, n: int = 6) -> list[int]:
+    """Frames that show different mouth shapes: the middle frame of the first phone of each of
+    silence, bilabial closure, open vowel, rounded vowel, lip tuck (f/v), spread vowel, ...;
+    evenly spread frames fill up the rest."""
+    phones = [str(p).upper().rstrip("012") for p in gt.phones]
+    T = len(phones)
+    runs, start = [], 0
+    for i in range(1, T + 1):
+        if i == T or phones[i] != phones[start]:
+            runs.append((phones[start], start, i - 1))
+            start = i
+    picked: list[int] = []
+    for cls in _STRIP_CLASSES:
+        for lab, a, b in runs:
+            if lab in cls and (lab != "SIL" or a == 0):
+                picked.append((a + b) // 2)
+                break
+        if len(picked) == n:
+            break
+    for x in np.linspace(0, T - 1, n):
+        if len(picked) >= n:
+            break
+        if all(abs(int(x) - p) > 3 for p in picked):
+            picked.append(int(x))
+    return sorted(picked)[:n]
+
+
 def save_recording_strip(rec, path: str | Path, *, n: int = 6, frames: list[int] | None = None,
                          crop: float = 0.62, mark_hidden: bool = True) -> Path:
     """A strip of ``n`` frames of a recording (spread over it), cropped to the face, labelled
     with time and phoneme; hidden ground-truth dots are circled in red. Returns the PNG path."""
     gt = rec.groundtruth
+    if frames is None and gt is not None:
+        frames = strip_frames(gt, n)
     idx = frames or [int(round(x)) for x in np.linspace(0, rec.n_frames - 1, n)]
     w, h = rec.camera.width, rec.camera.height
     ch = int(round(h * crop * 1.25))
