@@ -214,3 +214,57 @@ def test_rejects_non_square_pixels(template, tmp_path):
         render_capture(PosedSequence(template, np.zeros(1)), template, None, tmp_path / "x",
                        camera=cam)
     assert not (tmp_path / "x").exists()
+
+
+def test_cancel_leaves_nothing_behind(template, tmp_path):
+    from app.errors import Cancelled
+
+    def progress(fraction, message):
+        if message.startswith("frame 2/"):
+            raise Cancelled()
+
+    seq = PosedSequence(template, np.linspace(0, 0.2, 5))
+    with pytest.raises(Cancelled):
+        render_capture(seq, template, None, tmp_path / "take", size=(160, 120),
+                       progress=progress)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_subframe_motion_blur_mode(template, tmp_path):
+    seq = PosedSequence(template, np.array([0.0, 0.3, 0.3]))
+    d = CaptureDefects(motion_blur="render")
+    st = render_capture(seq, template, None, tmp_path / "take", size=(160, 120), defects=d)
+    assert list(st.subframes) == [3, 3, 1]
+    gt = open_recording(tmp_path / "take").groundtruth
+    assert gt.blur_px[1] > d.blur_threshold_px > gt.blur_px[2]
+
+
+# --------------------------------------------------------------------------------------- CLI
+def test_cli_render_and_export_scan(tmp_path, capsys):
+    from app.cli import main
+    from app.io.scan_io import load_scan
+
+    out = tmp_path / "take"
+    assert main(["library", "render", "--small", "--sentence", "s02", "--frames", "3",
+                 "--size", "320x240", "--out", str(out), "--strip", str(tmp_path / "s.png")]) == 0
+    text = capsys.readouterr().out
+    assert "ref00 reading s02: 3 frames" in text and "hidden dots per frame" in text
+    rec = open_recording(out)
+    assert rec.n_frames == 3 and rec.camera.width == 320
+    assert rec.groundtruth.meta["person"] == "ref00" and (tmp_path / "s.png").exists()
+    # an existing recording is not replaced silently; bad input is one clear line, exit 2
+    assert main(["library", "render", "--small", "--frames", "1", "--out", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert main(["library", "render", "--small", "--person", "nobody", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "no person 'nobody'" in capsys.readouterr().err
+    assert main(["library", "render", "--small", "--size", "big", "--out", str(tmp_path / "y")]) == 2
+    assert "--size" in capsys.readouterr().err
+    assert main(["library", "export-scan", "--small", "--person", "ref01", "--out",
+                 str(tmp_path / "p.scan.npz"), "--preview", str(tmp_path / "p.png")]) == 0
+    scan = load_scan(tmp_path / "p.scan.npz")
+    assert scan.meta["person"] == "ref01" and 0.8 < scan.coverage() < 1.0
+    assert main(["library", "export-scan", "--small", "--clean", "--out",
+                 str(tmp_path / "clean")]) == 0
+    clean = load_scan(tmp_path / "clean")
+    assert clean.coverage() > scan.coverage()
