@@ -55,7 +55,7 @@ from app.model.progress import ProgressFn, report
 FRAME_RATE = 100  # pocketsphinx frames per second
 #: Wide beams: the default ones lose the path on long utterances ("Final result does not match
 #: the grammar"); bestpath=False: the lattice pass yields segmentations the state aligner rejects.
-DECODER_OPTIONS = dict(loglevel="FATAL", bestpath=False, beam=1e-200, wbeam=1e-150, pbeam=1e-200,
+DECODER_OPTIONS = dict(lm=None, loglevel="FATAL", bestpath=False, beam=1e-200, wbeam=1e-150, pbeam=1e-200,
                        maxhmmpf=-1)
 
 
@@ -268,6 +268,13 @@ def _word_pass_window(d, pcm, words, first, last_window, name):
         return _segments(d)
     except RuntimeError:
         return None
+    finally:
+        if not last_window:  # drop the window's grammar: hour-long recordings make hundreds
+            try:
+                d.activate_search()
+                d.remove_search(name)
+            except (KeyError, RuntimeError):
+                pass
 
 
 def _phone_pass(d, pcm, words):
@@ -305,8 +312,7 @@ def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[s
         noise_dict = fh.name
     try:
         d = _decoder(extra, noise_dict)
-        floatpcm = pcm.astype(np.float32) / 32768.0
-        pauses = find_pauses(floatpcm, ALIGN_RATE, min_pause=0.2)
+        pauses = find_pauses(pcm.astype(np.float32) / 32768.0, ALIGN_RATE, min_pause=0.2)
         # ---- word pass
         aligned: list[tuple[str, float, float]] = []   # (word, start, end) absolute seconds
         t0, wi, k = 0.0, 0, 0

@@ -129,9 +129,13 @@ def frame_energy_db(samples: np.ndarray, rate: int, hop: float = FRAME) -> np.nd
     m = len(samples) // h
     if m == 0:
         return np.zeros(0)
-    frames = np.asarray(samples[: m * h], dtype=np.float64).reshape(m, h)
-    frames = frames - frames.mean(axis=1, keepdims=True)
-    db = 10 * np.log10(np.mean(frames ** 2, axis=1) + 1e-12)
+    db = np.empty(m)
+    block = 10000  # frames per block: bounded memory for hour-long recordings
+    for a in range(0, m, block):
+        b = min(m, a + block)
+        frames = np.asarray(samples[a * h: b * h], dtype=np.float64).reshape(b - a, h)
+        frames = frames - frames.mean(axis=1, keepdims=True)
+        db[a:b] = 10 * np.log10(np.mean(frames ** 2, axis=1) + 1e-12)
     k = 5
     pad = np.pad(db, (k // 2, k // 2), mode="edge")
     return np.convolve(pad, np.ones(k) / k, mode="valid")
