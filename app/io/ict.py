@@ -4,7 +4,8 @@ The model is in centimetres with the same axes as ours (x to the person's left, 
 looking along +z), so importing scales by 10. The parts listed in its README become:
 
 * skin: face, head and neck, mouth socket (region ``inner_mouth``) and eye sockets;
-* parts: ``eyeball_l/_r`` (sclera + iris), ``eyelashes_l/_r``, ``upper_teeth``, ``lower_teeth``
+* parts: ``eyeball_l/_r`` (sclera), ``iris_l/_r``, ``eyelashes_l/_r`` (cards meant for an alpha
+  texture: drawn opaque they look like dark bands), ``upper_teeth``, ``lower_teeth``
   and the gums-and-tongue mesh split into ``upper_gums``, ``lower_gums`` and ``tongue`` by the
   position of each face (above the teeth gap; inside the lower dental arch);
 * the 68 Multi-PIE landmarks become MPEG-4 FPs where they correspond
@@ -38,8 +39,10 @@ _EYE_SOCKETS = (13294, 14062)
 _GUMS_TONGUE = (14062, 17039)
 _UPPER_TEETH = (17039, 19247)
 _LOWER_TEETH = (19247, 21451)
-_EYEBALL_L = (21451, 23021)
-_EYEBALL_R = (23021, 24591)
+_SCLERA_L = (21451, 22221)
+_IRIS_L = (22221, 23021)
+_SCLERA_R = (23021, 23791)
+_IRIS_R = (23791, 24591)
 _EYELASHES_L = (25351, 26035)
 _EYELASHES_R = (26035, 26719)
 _N_VERTICES = 26719
@@ -217,10 +220,12 @@ def load_ict_template(npz_path) -> Template:
     def add(name, rng, color, follows="skull"):
         parts[name] = Part(name, neutral[rng[0]:rng[1]], _faces_in(faces, *rng), color, follows)
 
-    add("eyeball_l", _EYEBALL_L, (0.93, 0.92, 0.9))
-    add("eyeball_r", _EYEBALL_R, (0.93, 0.92, 0.9))
-    add("eyelashes_l", _EYELASHES_L, (0.1, 0.07, 0.05))
-    add("eyelashes_r", _EYELASHES_R, (0.1, 0.07, 0.05))
+    add("eyeball_l", _SCLERA_L, (0.93, 0.92, 0.9))
+    add("eyeball_r", _SCLERA_R, (0.93, 0.92, 0.9))
+    add("iris_l", _IRIS_L, (0.30, 0.22, 0.14))
+    add("iris_r", _IRIS_R, (0.30, 0.22, 0.14))
+    add("eyelashes_l", _EYELASHES_L, (0.16, 0.11, 0.08))
+    add("eyelashes_r", _EYELASHES_R, (0.16, 0.11, 0.08))
     add("upper_teeth", _UPPER_TEETH, (0.93, 0.91, 0.84))
     add("lower_teeth", _LOWER_TEETH, (0.93, 0.91, 0.84), "jaw")
     # gums and tongue (one connected mesh): faces above the gap between the teeth rows are the
