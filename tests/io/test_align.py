@@ -99,11 +99,19 @@ def test_phonemise_oov_words():
 
 
 # ------------------------------------------------------------------------------- alignment
-def test_align_mbrola_sentence_against_exact_timings(espeak_mbrola_dir):
+def test_align_mbrola_sentence_against_exact_timings(tmp_path, espeak_mbrola_dir):
+    """s03 as a 44.1 kHz stereo file through align_files: converted, aligned, accurate."""
+    import soundfile as sf
+    from scipy.signal import resample_poly
+
     audio = read_audio(espeak_mbrola_dir / "s03.wav")
+    hi = resample_poly(audio.samples, 441, 160)
+    wav = tmp_path / "s03_44k_stereo.wav"
+    sf.write(wav, np.stack([hi, hi], axis=1), 44100)
     text = (espeak_mbrola_dir / "s03.txt").read_text()
     seen = []
-    res = al.align(audio, text, progress=lambda f, m: seen.append(f))
+    res = al.align_files(wav, espeak_mbrola_dir / "s03.txt",
+                         progress=lambda f, m: seen.append(f))
     track = res.track
     assert track.start == 0 and track.end == pytest.approx(audio.duration, abs=0.02)
     assert [w.text for w in track.words] == al.normalize_transcript(text)
