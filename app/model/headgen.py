@@ -255,7 +255,7 @@ def radius(theta, y, *, with_eyes: bool = True):
     # --- jaw line over the neck
     theta_abs = np.abs(theta)
     y_jaw = _jaw_line(theta)
-    soft = np.interp(theta_abs, [0.0, 1.2, 1.8, np.pi], [3.5, 4.0, 9.0, 14.0])
+    soft = np.interp(theta_abs, [0.0, 0.3, 0.6, 1.2, 1.8, np.pi], [4.0, 5.0, 6.5, 6.5, 9.0, 14.0])
     neck_r = _superellipse(theta, 46.0 + 0 * y, 55.0 + 0 * y, 68.0 + 0 * y, 2.0 + 0 * y)
     neck_r = neck_r * (1.0 + 0.06 * _smoothstep(-105, -150, y))
     blend = _sigmoid((y - y_jaw) / soft)
