@@ -292,13 +292,26 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
     nrm = triangle_normals(v, tris)
     cen = v[tris].mean(axis=1)
     tri_ok &= nrm[:, 2] > 0.45                     # faces the front camera at rest
-    # keep clear of the eye openings: an ellipse around each pupil (or eye-region centre)
-    for side in ("3.5", "3.6"):
-        pupil = _fp(template, side)
+    # keep clear of the eye openings and lids: an ellipse around each eye (from the pupil, or
+    # from the eye corners when the template names no pupils), and the eye sockets
+    for pupil_fp, corners in (("3.5", ("3.7", "3.11")), ("3.6", ("3.8", "3.12"))):
+        pupil = _fp(template, pupil_fp)
+        cpts = [c for c in (_fp(template, k) for k in corners) if c is not None]
+        half_w = 19.0
+        if len(cpts) == 2:
+            half_w = max(half_w, 0.5 * float(np.linalg.norm(cpts[0] - cpts[1])) + 5.0)
+            if pupil is None:
+                pupil = 0.5 * (cpts[0] + cpts[1])
         if pupil is None:
             continue
-        d = (cen - pupil) / np.array([19.0, 10.0, 1e9])
+        d = (cen - pupil) / np.array([half_w, 10.0, 1e9])
         tri_ok &= np.sum(d ** 2, axis=1) > 1.0
+    sockets = _region(template, "eye_sockets")
+    if len(sockets):
+        sp = v[sockets]
+        for s0 in range(0, len(cen), 2000):
+            dd = np.linalg.norm(cen[s0:s0 + 2000, None] - sp[None], axis=2).min(axis=1)
+            tri_ok[s0:s0 + 2000] &= dd >= 4.0
     # no higher than the hairline / below the jaw line
     hair = _fp(template, "11.1")
     if hair is not None:

@@ -562,8 +562,9 @@ def simulate_neutral_scan(template, shape: np.ndarray | None = None,
     extra = []
     for name, part in getattr(template, "parts", {}).items():
         pv = np.asarray(posed.get(name, part.vertices), dtype=np.float64)
-        if name.startswith("eyeball") and not any(k.startswith(("iris", "pupil"))
-                                                    for k in template.parts):
+        if name.startswith("eyeball"):
+            # pupil and iris painted at the front pole too: they show through where a
+            # separate iris part lies behind the (opaque here) cornea, as in the ICT model
             colors = eyeball_colors(pv)
         else:
             colors = np.tile(np.asarray(part.color, dtype=np.float64) * 255.0, (len(pv), 1))

@@ -209,11 +209,12 @@ class CaptureRenderer:
         self.part_names: list[str] = []
         self._part_slices: dict[str, slice] = {}
         verts, faces, colors, start = [], [], [], 0
-        plain_eyes = not any(k.startswith(("iris", "pupil")) for k in template.parts)
         for name, part in template.parts.items():
             pv_ = np.asarray((parts_rest or {}).get(name, part.vertices), dtype=np.float64)
             ptris = _quads_to_tris(part.faces)
-            if name.startswith("eyeball") and plain_eyes:
+            if name.startswith("eyeball"):
+                # pupil and iris painted on the eyeball too: they show where a separate iris
+                # part lies behind the (opaque here) cornea, as in the ICT model
                 col = eyeball_colors(pv_)
             else:
                 col = np.tile(np.asarray(part.color, dtype=np.float64) * 255.0, (len(pv_), 1))
@@ -323,7 +324,9 @@ class CaptureRenderer:
 
 
 def _quads_to_tris(faces: np.ndarray) -> np.ndarray:
+    """(m, 4) quads -> (k, 3) triangles; a triangle repeats its last index or marks it -1."""
     f = np.asarray(faces, dtype=np.int64)
+    f = np.where(f < 0, f[:, 2:3], f)
     t = np.concatenate([f[:, [0, 1, 2]], f[:, [0, 2, 3]]])
     keep = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
     return t[keep]

@@ -268,3 +268,25 @@ def test_cli_render_and_export_scan(tmp_path, capsys):
                  str(tmp_path / "clean")]) == 0
     clean = load_scan(tmp_path / "clean")
     assert clean.coverage() > scan.coverage()
+
+
+def test_ict_face_model_goes_through_the_same_studio(ict_dir, tmp_path):
+    """A reference person of the ICT-based library (real artist-made face model)."""
+    from app.io.library_io import build_ict_library
+    from app.model.library import simulate_performance
+    from app.model.scan import simulate_neutral_scan
+
+    lib = build_ict_library(ict_dir, small=True)
+    pid = lib.references[0].id
+    perf = simulate_performance(lib, pid, lib.sentences[0].id)
+    tmpl = lib.person_template(pid)
+    st = render_capture(perf, tmpl, tmpl.texture, tmp_path / "ict", n_frames=2,
+                        size=(320, 240))
+    gt = open_recording(tmp_path / "ict").groundtruth
+    assert gt.n_dots == 116 and gt.vertices.shape[1] == tmpl.n_vertices
+    assert st.hidden_share.max() < 0.1
+    inside = (gt.dots_2d[..., 0] > 0) & (gt.dots_2d[..., 0] < 320) & (gt.dots_2d[..., 1] > 0) \
+        & (gt.dots_2d[..., 1] < 240)
+    assert inside.all()
+    scan = simulate_neutral_scan(tmpl, seed=1)
+    assert scan.coverage() > 0.6 and scan.valid[scan.cavity].mean() < 0.4
