@@ -224,14 +224,27 @@ def _from_npz(path: Path, npz) -> Template:
     return t
 
 
+def _freeze(t: Template) -> Template:
+    """Make every array of ``t`` read-only, so a shared cached template cannot be changed by
+    accident (an in-place edit raises ``ValueError: assignment destination is read-only``)."""
+    arrays = [t.vertices, t.faces, t.uv, t.texture, t.jaw.pivot_left, t.jaw.pivot_right,
+              t.jaw.weights, *t.regions.values()]
+    for part in t.parts.values():
+        arrays += [part.vertices, part.faces]
+    for a in arrays:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    return t
+
+
 @lru_cache(maxsize=1)
 def _cached_builtin(mtime_ns: int) -> Template:
-    return load_template(builtin_template_path())
+    return _freeze(load_template(builtin_template_path()))
 
 
 def load_builtin_template() -> Template:
-    """The built-in generic head (cached; reloaded if the file changes). Callers must not modify
-    the returned arrays in place (copy first)."""
+    """The built-in generic head (cached; reloaded if the file changes). Its arrays are read-only:
+    copy before modifying."""
     p = builtin_template_path()
     if not p.exists():
         raise InputFileError(p, "built-in template missing; run 'python scripts/build_template.py'")

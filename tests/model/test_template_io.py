@@ -174,3 +174,18 @@ def test_inconsistent_files_name_the_field(small, tmp_path):
     p = tmp_path / "badjson.npz"
     _rewrite(good, p, lambda a: a.__setitem__("metadata", np.array("{not json")))
     _expect(p, "JSON", field="metadata")
+
+
+def test_cached_builtin_template_is_read_only():
+    """The built-in template is one shared object: in-place edits must fail loudly."""
+    import pytest
+
+    from app.io.template_io import load_builtin_template
+
+    t = load_builtin_template()
+    with pytest.raises(ValueError, match="read-only"):
+        t.vertices[0, 0] = 1.0
+    part = next(iter(t.parts.values()))
+    with pytest.raises(ValueError, match="read-only"):
+        part.vertices[0, 0] = 1.0
+    assert load_builtin_template() is t
