@@ -269,7 +269,8 @@ def _region(template, name: str) -> np.ndarray:
 
 def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5.5,
                     far_spacing_mm: float = 17.0, falloff_mm: float = 30.0,
-                    dot_radius_mm: float = 1.6, lip_dot_radius_mm: float = 1.25) -> DotLayout:
+                    dot_radius_mm: float = 1.6, lip_dot_radius_mm: float = 1.25,
+                    lip_line_dots: bool = True) -> DotLayout:
     """Place ``n_dots`` dots on the neutral template (deterministic; see the module docstring)."""
     v = np.asarray(template.vertices, dtype=np.float64)
     tris = template.triangles()
@@ -357,16 +358,40 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
         if nose is not None else int(idx_half[np.argmax(cp[idx_half, 2])])
     count = 0
 
+    mirror_anchor: dict[int, tuple[int, np.ndarray]] = {}
+    banned = np.zeros(len(cp), dtype=bool)
+
     def add(i: int) -> int:
+        """Take candidate i (and its mirror image); 0 if its mirror image is off the usable
+        triangles (the candidate is then banned)."""
         nonlocal dmin
+        if not on_mid[i]:
+            t, b, dist = closest_points_on_triangles(mirror[i], v, tris, mirror_t)
+            if dist[0] > 0.6:
+                banned[i] = True
+                return 0
+            mirror_anchor[i] = (int(t[0]), b[0])
         chosen.append(i)
         for q in ((cp[i], mirror[i]) if not on_mid[i] else (cp[i],)):
             dmin = np.minimum(dmin, np.linalg.norm(cp - q, axis=1) / spacing)
         return 1 if on_mid[i] else 2
 
     count += add(start)
+    # dots along the lip line, as make-up artists paint them: on the vermilion close to where
+    # the lips meet and at the mouth corners (these are the dots that lip pressing, rolling
+    # and the corners hide); snapped to the nearest usable candidate
+    if lip_line_dots:
+        for outer, inner, frac in (("8.1", "2.2", 0.7), ("8.2", "2.3", 0.7), ("8.5", "2.6", 0.65),
+                                   ("8.7", "2.8", 0.65), ("8.3", "2.4", 0.5)):
+            a, b = _fp(template, outer), _fp(template, inner)
+            if a is None or b is None or count + 2 > n_dots:
+                continue
+            target = a + frac * (b - a)
+            j = idx_half[np.argmin(np.linalg.norm(cp[idx_half] - target, axis=1))]
+            if np.linalg.norm(cp[j] - target) < 4.0 and dmin[j] > 0.4:
+                count += add(int(j))
     while count < n_dots:
-        score = np.where(half, dmin, -np.inf)
+        score = np.where(half & ~banned, dmin, -np.inf)
         if n_dots - count == 1:
             score = np.where(on_mid, score, -np.inf)
         i = int(np.argmax(score))
@@ -385,11 +410,10 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
         anchors_t.append(ct[i])
         anchors_b.append(cb[i])
         pos.append(cp[i])
-        if not on_mid[i]:
-            t, b, _ = closest_points_on_triangles(mirror[i], v, tris, mirror_t)
-            anchors_t.append(int(t[0]))
-            anchors_b.append(b[0])
-            pos.append(np.einsum("j,jc->c", b[0], v[tris[t[0]]]))
+        t, b = mirror_anchor[i]
+        anchors_t.append(t)
+        anchors_b.append(b)
+        pos.append(np.einsum("j,jc->c", b, v[tris[t]]))
     anchors_t = np.array(anchors_t)
     anchors_b = np.clip(np.array(anchors_b), 0.0, 1.0)
     anchors_b /= anchors_b.sum(axis=1, keepdims=True)

@@ -75,8 +75,8 @@ def test_symmetric_about_midline(layout, template):
     mirrored = pos * [-1, 1, 1]
     d = np.linalg.norm(mirrored[:, None] - pos[None], axis=2).min(axis=1)
     # (not exact: a quad's two triangles are not mirror images of the other side's, so the
-    # mirror image can fall just off the usable triangles and snaps to the nearest one)
-    assert np.median(d) < 0.15 and np.percentile(d, 90) < 0.6 and d.max() < 1.5
+    # mirror image is snapped onto the mesh; candidates whose image is off it are not used)
+    assert np.median(d) < 0.15 and np.percentile(d, 90) < 0.5 and d.max() < 0.8
     mid = np.abs(pos[:, 0]) < 1.6
     assert mid.sum() >= 6 and np.abs(pos[mid, 0]).max() < 0.3
 
