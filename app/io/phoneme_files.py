@@ -57,53 +57,107 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return path
 
 
-def _read_text(path: Path) -> str:
+_MAGIC = ((b"\x89PNG", "a PNG image"), (b"\xff\xd8\xff", "a JPEG image"), (b"GIF8", "a GIF image"),
+          (b"RIFF", "a RIFF file (WAV audio?)"), (b"fLaC", "FLAC audio"), (b"OggS", "Ogg audio"),
+          (b"ID3", "MP3 audio"), (b"%PDF", "a PDF document"), (b"PK\x03\x04", "a ZIP archive"),
+          (b"\x93NUMPY", "a NumPy array"))
+
+
+def _binary_problem(raw: bytes, what: str) -> str | None:
+    """Why ``raw`` cannot be a ``what`` text file (empty, a known binary format), or None."""
+    if not raw.strip():
+        return f"the file is empty{' (0 bytes)' if not raw else ''}: expected {what}"
+    for magic, name in _MAGIC:
+        if raw.startswith(magic):
+            return f"this is {name}, not {what}: pick the right file"
+    return None
+
+
+def _read_text(path: Path, what: str = "a text file") -> str:
     if not path.is_file():
         raise InputFileError(path, "no such file")
     raw = path.read_bytes()
-    for enc in ("utf-8-sig", "utf-16"):
+    problem = _binary_problem(raw, what)
+    if problem:
+        raise InputFileError(path, problem)
+    encodings = ("utf-16",) if raw.startswith((b"\xff\xfe", b"\xfe\xff")) else ("utf-8-sig",)
+    for enc in encodings:
         try:
             return raw.decode(enc)
-        except UnicodeDecodeError:
-            continue
-    raise InputFileError(path, "not a text file (neither UTF-8 nor UTF-16)")
+        except UnicodeDecodeError as err:
+            line = raw[:err.start].count(b"\n") + 1 if enc != "utf-16" else None
+            raise InputFileError(path, f"not UTF-8 text (byte {err.start}): a binary file, or "
+                                       f"text in another encoding; save it as UTF-8",
+                                 line=line) from None
+    raise AssertionError("unreachable")
+
+
+def _unknown_label_problem(label: str, alphabet: str) -> str:
+    from app.model.phonemes import ipa_label
+
+    if alphabet == "mbrola":
+        return (f"unknown phone label {label!r}: not an MBROLA English (us1/us2/us3/en1) or "
+                f"espeak-ng phoneme name; fix the label or add it to "
+                f"resources/speech/mbrola_arpabet.tsv")
+    is_arpa, is_ipa = arpabet_label(label) is not None, ipa_label(label) is not None
+    if alphabet == "ipa" and is_arpa:
+        return (f"phone label {label!r} is ARPAbet but the other labels are IPA: use one "
+                f"alphabet for the whole tier")
+    if alphabet == "arpabet" and is_ipa:
+        return (f"phone label {label!r} is IPA but the other labels are ARPAbet: use one "
+                f"alphabet for the whole tier")
+    return (f"unknown phone label {label!r}: neither ARPAbet nor IPA; fix the label, or add it "
+            f"to resources/speech/arpabet_aliases.tsv or ipa_arpabet.tsv")
 
 
 def _build(path: Path, items: list[tuple[str, float, float]], where: list[str],
            alphabet: str, words: list[Word] | None = None,
-           source: str | None = None) -> PhonemeTrack:
-    """Items -> track; ``where[i]`` tells the user where item i is ("line 12", "interval 3")."""
+           source: str | None = None, word_where: list[str] | None = None) -> PhonemeTrack:
+    """Items -> track; ``where[i]`` tells the user where item i is ("line 12", "interval 3");
+    ``word_where[i]`` the same for word i."""
 
-    def fail(i: int | None, problem: str):
-        if i is not None and where[i].startswith("line "):
-            raise InputFileError(path, problem, line=int(where[i][5:]))
-        raise InputFileError(path, f"{where[i]}: {problem}" if i is not None else problem)
+    def fail(place: str | None, problem: str):
+        if place is not None and place.startswith("line "):
+            raise InputFileError(path, problem, line=int(place[5:]))
+        raise InputFileError(path, f"{place}: {problem}" if place is not None else problem)
 
     if not items:
         fail(None, "no phones in the file (empty tier or table)")
     try:
         phones = expand_labels(items, alphabet)
     except UnknownPhone as err:
-        fail(err.index, f"unknown phone label {err.label!r} ({err.alphabet}); use ARPAbet, IPA, "
-                        f"or add it to resources/speech")
+        fail(where[err.index] if err.index is not None else None,
+             _unknown_label_problem(err.label, alphabet))
     if not phones or all(p.label == SILENCE for p, _ in phones):
         fail(None, "only silence: no speech phones in the file")
     try:
         return PhonemeTrack([p for p, _ in phones], words=words or [],
                             source=source or str(path))
     except TrackError as err:
-        idx = phones[err.index][1] if err.index is not None and err.index < len(phones) else None
-        problem = re.sub(r"^phone \d+ ", "", err.problem) if idx is not None else err.problem
-        fail(idx, problem)
+        if err.index is None:
+            fail(None, err.problem)
+        if err.what == "word":
+            w = (words or [])[err.index]
+            place = word_where[err.index] if word_where else f"word {err.index + 1}"
+            fail(place, f"word {w.text!r}: {err.detail}")
+        ph, idx = phones[err.index]
+        label = items[idx][0]
+        times = "" if _place_has_times(where[idx]) else f" ({ph.start:.3f}-{ph.end:.3f} s)"
+        fail(where[idx], f"phone {label!r}{times}: {err.detail}")
+
+
+def _place_has_times(place: str) -> bool:
+    return place.endswith(" s)")
 
 
 def _num(path: Path, text: str, line: int, what: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise InputFileError(path, f"{what} {text!r} is not a number", line=line) from None
+        raise InputFileError(path, f"{what} {text!r} is not a number: fix this line",
+                             line=line) from None
     if v != v or v in (float("inf"), float("-inf")):
-        raise InputFileError(path, f"{what} {text!r} is not finite", line=line)
+        raise InputFileError(path, f"{what} {text!r} is not finite: fix this line", line=line)
     return v
 
 
@@ -137,12 +191,16 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
     path = Path(path)
     if not path.is_file():
         raise InputFileError(path, "no such file")
+    raw = path.read_bytes()
+    problem = _binary_problem(raw, "a Praat TextGrid")
+    if problem:
+        raise InputFileError(path, problem)
+    if b"\x00" in raw[:4096] and not raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise InputFileError(path, "a binary file, not a Praat TextGrid (text): pick the right file")
     try:
         tg = textgrid.openTextgrid(str(path), includeEmptyIntervals=True)
     except Exception as err:  # praatio raises many kinds; all mean "not a readable TextGrid"
-        msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise InputFileError(path, f"not a readable TextGrid (truncated or malformed): "
-                                   f"{msg[:160]}") from err
+        raise InputFileError(path, _praatio_problem(err)) from err
     name = _pick_tier(path, tg, tier)
     t = tg.getTier(name)
     if type(t).__name__ != "IntervalTier":
@@ -157,18 +215,45 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
     tier_end = float(getattr(t, "maxTimestamp", items[-1][2]))
     if items[-1][2] < tier_end - 1e-3:
         raise InputFileError(path, f"tier {name!r}: intervals stop at {items[-1][2]:.3f} s but "
-                                   f"the tier runs to {tier_end:.3f} s: the file is truncated")
+                                   f"the tier runs to {tier_end:.3f} s: the file is truncated; re-export "
+                                   f"it from Praat or the aligner")
     if alphabet == "auto":
         alphabet = guess_alphabet([lab for lab, _, _ in items])
     words: list[Word] = []
+    word_where: list[str] = []
     wnames = [n for n in tg.tierNames if "word" in n.lower()]
     if wnames:
         wt = tg.getTier(wnames[0])
-        for e in getattr(wt, "entries", []):
+        for k, e in enumerate(getattr(wt, "entries", [])):
             lab = e.label.strip()
             if lab and arpabet_label(lab) != (SILENCE,) and lab.lower() not in ("<eps>", "<unk>"):
                 words.append(Word(lab, float(e.start), float(e.end)))
-    return _build(path, items, where, alphabet, words)
+                word_where.append(f"tier {wnames[0]!r} interval {k + 1} "
+                                  f"({e.start:.3f}-{e.end:.3f} s)")
+    return _build(path, items, where, alphabet, words, word_where=word_where)
+
+
+def _praatio_problem(err: Exception) -> str:
+    """praatio's exception -> one line saying what is wrong with the TextGrid and what to do."""
+    text = str(err).strip()
+    m = re.search(r"overlap in time:\s*\(([^,]+), ([^,]+), ([^)]*)\) and \(([^,]+), ([^,]+), "
+                  r"([^)]*)\)", text)
+    if m:
+        try:
+            a, b, c, d = (float(m.group(k)) for k in (1, 2, 4, 5))
+        except ValueError:
+            pass
+        else:
+            return (f"intervals overlap: {m.group(3).strip()!r} ({a:.3f}-{b:.3f} s) and "
+                    f"{m.group(6).strip()!r} ({c:.3f}-{d:.3f} s); each interval must end where "
+                    f"the next begins: fix the times (in Praat) or re-export the TextGrid")
+    if isinstance(err, UnicodeDecodeError):
+        return "not a text file (neither UTF-8 nor UTF-16): not a TextGrid"
+    first = text.splitlines()[0] if text else type(err).__name__
+    if isinstance(err, IndexError | StopIteration):
+        first = "the file ends early"
+    return (f"not a readable TextGrid (truncated or malformed: {first[:160]}); re-export it "
+            f"from Praat or the aligner")
 
 
 def write_textgrid(track: PhonemeTrack, path: str | Path) -> Path:
@@ -199,7 +284,7 @@ def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
     """Read an HTK (``start end label``) or Festival (``end colour label`` after ``#``) label
     file. HTK times are integers in 100 ns units; decimal times are read as seconds."""
     path = Path(path)
-    lines = _read_text(path).splitlines()
+    lines = _read_text(path, "an HTK or Festival label file").splitlines()
     hash_line = next((i for i, ln in enumerate(lines) if ln.strip() == "#"), None)
     items: list[tuple[str, float, float]] = []
     where: list[str] = []
@@ -229,7 +314,8 @@ def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
                                        + (" (a transcript, not a label file?)"
                                           if len(cells) >= 1 and not re.match(r"^[\d.]+$", cells[0])
                                           else " (truncated line?)"), line=i + 1)
-        if not re.fullmatch(r"[-+]?[\d.]+(e[-+]?\d+)?", cells[0], re.I):
+        numeric = re.compile(r"[-+]?([\d.]+(e[-+]?\d+)?|nan|inf(inity)?)", re.I)
+        if not numeric.fullmatch(cells[0]) and not numeric.fullmatch(cells[1]):
             raise InputFileError(path, f"{cells[0]!r} is not a time: this looks like a "
                                        f"transcript, not a label file (align it with its audio "
                                        f"instead)", line=i + 1)
@@ -268,7 +354,7 @@ def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
     """Read a TSV/CSV table of (start, end, phone) in seconds; a header row may name the
     columns (start/begin/xmin, end/stop/xmax, phone/label/text) in any order."""
     path = Path(path)
-    text = _read_text(path)
+    text = _read_text(path, "a TSV/CSV table of start, end, phone")
     first = next((ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")), "")
     delim = "\t" if "\t" in first else "," if "," in first else ";" if ";" in first else None
     rows: list[tuple[int, list[str]]] = []
@@ -319,7 +405,7 @@ def read_pho(path: str | Path) -> PhonemeTrack:
     path = Path(path)
     items, where = [], []
     t = 0.0
-    for i, ln in enumerate(_read_text(path).splitlines()):
+    for i, ln in enumerate(_read_text(path, "an MBROLA .pho file").splitlines()):
         body = ln.split(";", 1)[0].strip()
         if not body:
             continue
@@ -393,7 +479,7 @@ def read_transcription_json(path: str | Path):
 
     path = Path(path)
     try:
-        data = json.loads(_read_text(path))
+        data = json.loads(_read_text(path, "a viseme-studio transcription (JSON)"))
     except json.JSONDecodeError as err:
         raise InputFileError(path, f"not JSON: {err.msg}", line=err.lineno) from err
     try:

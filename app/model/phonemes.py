@@ -40,11 +40,19 @@ class TrackError(UserError):
     """A phoneme track that breaks the rules (unknown phone, unsorted, overlapping, empty).
 
     ``index`` is the position of the offending phone (or word) in the list handed in, or None.
+    ``detail`` is the problem without the "phone 3 (0.100-0.200 s)" prefix, with what to do, for
+    file readers that name the place themselves; ``other`` is the index of the phone it clashes
+    with (the previous one, for overlaps and order), or None; ``what``: ``"phone"`` or
+    ``"word"``, the list ``index`` points into.
     """
 
-    def __init__(self, problem: str, index: int | None = None):
+    def __init__(self, problem: str, index: int | None = None, *, detail: str | None = None,
+                 other: int | None = None, what: str = "phone"):
         self.problem = problem
         self.index = index
+        self.what = what
+        self.detail = detail if detail is not None else problem
+        self.other = other
         super().__init__(problem)
 
 
@@ -81,23 +89,30 @@ class Word:
 
 
 def _check_intervals(items, what: str) -> None:
+    def fail(i: int, detail: str, other: int | None = None):
+        it = items[i]
+        where = (f"{what} {i + 1} ({it.start:.3f}-{it.end:.3f} s)"
+                 if isinstance(it.start, int | float) and isinstance(it.end, int | float)
+                 else f"{what} {i + 1}")
+        raise TrackError(f"{where}: {detail}", i, detail=detail, other=other, what=what)
+
     prev_end = None
     for i, it in enumerate(items):
         if not (isinstance(it.start, int | float) and isinstance(it.end, int | float)):
-            raise TrackError(f"{what} {i + 1}: times must be numbers", i)
-        if it.start != it.start or it.end != it.end or it.start < -TIME_EPS:
-            raise TrackError(f"{what} {i + 1} ({it.start}-{it.end} s): times must be finite and "
-                             f"not negative", i)
+            fail(i, "times must be numbers (seconds)")
+        if it.start != it.start or it.end != it.end or it.start < -TIME_EPS \
+                or abs(it.start) == float("inf") or abs(it.end) == float("inf"):
+            fail(i, "times must be finite and not negative: fix this interval's times")
         if it.end <= it.start + TIME_EPS:
-            raise TrackError(f"{what} {i + 1} ({it.start:.3f}-{it.end:.3f} s): ends before it "
-                             f"starts (or has no duration)", i)
+            fail(i, "ends before it starts (or has no duration): fix its end time or remove it")
         if prev_end is not None and it.start < prev_end - TIME_EPS:
             prev = items[i - 1]
             if it.start < prev.start - TIME_EPS:
-                raise TrackError(f"{what} {i + 1} ({it.start:.3f} s) starts before {what} {i} "
-                                 f"({prev.start:.3f} s): intervals are not sorted", i)
-            raise TrackError(f"{what} {i + 1} ({it.start:.3f}-{it.end:.3f} s) overlaps {what} {i} "
-                             f"({prev.start:.3f}-{prev.end:.3f} s)", i)
+                fail(i, f"starts before the previous {what} ({prev.start:.3f} s): the intervals "
+                        f"are not sorted; sort them by start time", i - 1)
+            fail(i, f"overlaps the previous {what} ({prev.start:.3f}-{prev.end:.3f} s): each "
+                    f"{what} must start at or after the end of the previous one; fix the times",
+                 i - 1)
         prev_end = it.end
 
 
@@ -121,8 +136,9 @@ class PhonemeTrack:
             raise TrackError("the phoneme track is empty (no phones)")
         for i, p in enumerate(self.phones):
             if p.label not in PHONE_SET:
-                raise TrackError(f"phone {i + 1} ({p.start:.3f} s): {p.label!r} is not an internal "
-                                 f"phone (ARPAbet without stress, or SIL)", i)
+                detail = (f"{p.label!r} is not an internal phone (ARPAbet without stress, or "
+                          f"SIL)")
+                raise TrackError(f"phone {i + 1} ({p.start:.3f} s): {detail}", i, detail=detail)
         _check_intervals(self.phones, "phone")
         _check_intervals(self.words, "word")
 

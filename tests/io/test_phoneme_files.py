@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from app.errors import InputFileError
@@ -188,3 +190,81 @@ def test_unknown_extension(tmp_path):
     f = tmp_path / "x.xyz"
     f.write_text("")
     _err(pf.read_phonemes, f, "unknown phoneme file type")
+
+
+def _tg_lines(mfa_dir):
+    """acoustic_corpus.TextGrid (short text format) as lines, and the index of the first phone
+    interval's xmin line."""
+    lines = (mfa_dir / "acoustic_corpus.TextGrid").read_text().splitlines()
+    return lines, lines.index('"phones"') + 4
+
+
+def test_textgrid_nan_time_names_the_interval_once(tmp_path, mfa_dir):
+    lines, base = _tg_lines(mfa_dir)
+    lines[base + 3 * 5] = "nan"                     # xmin of phone interval 6
+    p = tmp_path / "nan.TextGrid"
+    p.write_text("\n".join(lines) + "\n")
+    msg = str(_err(pf.read_textgrid, p, "tier 'phones' interval 6", "finite", "fix"))
+    assert msg.count("s)") == 1, msg                # the times are given once, not twice
+
+
+def test_textgrid_overlap_names_both_intervals(tmp_path, mfa_dir):
+    lines, base = _tg_lines(mfa_dir)
+    lines[base + 3 * 5 + 1] = str(float(lines[base + 3 * 5 + 1]) + 0.05)   # xmax of interval 6
+    p = tmp_path / "overlap.TextGrid"
+    p.write_text("\n".join(lines) + "\n")
+    msg = str(_err(pf.read_textgrid, p, "overlap", "fix"))
+    assert len(re.findall(r"\d+\.\d{3}-\d+\.\d{3} s", msg)) == 2, msg
+    assert "\n" not in msg
+
+
+def test_unknown_label_in_an_arpabet_textgrid(tmp_path, mfa_dir):
+    lines, base = _tg_lines(mfa_dir)
+    k = next(i for i in range(base, len(lines)) if lines[i].startswith('"') and lines[i] != '""')
+    lines[k] = '"QX"'
+    p = tmp_path / "u.TextGrid"
+    p.write_text("\n".join(lines) + "\n")
+    msg = str(_err(pf.read_textgrid, p, "unknown phone label 'QX'", "neither ARPAbet nor IPA",
+                   "interval"))
+    assert "(ipa)" not in msg
+
+
+def test_word_tier_problem_names_the_word_tier(tmp_path, mfa_dir):
+    lines, _ = _tg_lines(mfa_dir)
+    wbase = lines.index('"words"') + 4
+    lines[wbase + 3 * 2] = "nan"                    # xmin of word interval 3 ("is")
+    p = tmp_path / "w.TextGrid"
+    p.write_text("\n".join(lines) + "\n")
+    msg = str(_err(pf.read_textgrid, p, "tier 'words' interval 3", "'is'", "finite"))
+    assert "phones" not in msg
+
+
+@pytest.mark.parametrize("reader", [pf.read_textgrid, pf.read_lab, pf.read_table, pf.read_pho])
+def test_empty_and_binary_files(tmp_path, reader):
+    empty = tmp_path / "empty.x"
+    empty.write_bytes(b"")
+    _err(reader, empty, "empty")
+    png = tmp_path / "picture.x"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
+    _err(reader, png, "PNG image")
+    blob = tmp_path / "blob.x"
+    blob.write_bytes(bytes(range(256)) * 4)           # not text, no known signature
+    msg = str(_err(reader, blob))
+    assert "\n" not in msg and len(msg) < 300
+
+
+def test_nan_and_bad_numbers_in_label_files(tmp_path):
+    f = tmp_path / "n.lab"
+    f.write_text("0 1000000 sil\nnan 2000000 aa\n")
+    err = _err(pf.read_lab, f, "start time 'nan'")
+    assert err.line == 2 and "transcript" not in str(err)
+    g = tmp_path / "n.tsv"
+    g.write_text("0\t0.1\tAA\n0.1\tinf\tB\n")
+    assert _err(pf.read_table, g, "end time 'inf'").line == 2
+
+
+def test_overlap_message_names_the_phone_and_what_to_do(tmp_path):
+    f = tmp_path / "o.tsv"
+    f.write_text("start\tend\tphone\n0\t0.1\tAA\n0.05\t0.2\tB\n")
+    err = _err(pf.read_table, f, "'B'", "overlaps the previous phone", "fix")
+    assert err.line == 3
