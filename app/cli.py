@@ -511,6 +511,9 @@ def _add_transcribe(sub) -> None:
                    help="write the phoneme track (.TextGrid, .lab, .tsv/.csv or .pho by suffix)")
     p.add_argument("--wav-out", type=Path,
                    help="with --text: keep the synthesised speech here (default: a temp file)")
+    p.add_argument("--allow-mismatch", action="store_true",
+                   help="with --audio: keep an alignment that looks like it does not match the "
+                        "transcript (a warning instead of an error)")
     p.add_argument("--quiet", action="store_true", help="do not print the tracks")
     p.set_defaults(func=_cmd_transcribe)
 
@@ -530,7 +533,8 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
             raise UserError("--audio needs --transcript (the words spoken in it)")
         from app.io.align import align_files
 
-        res = align_files(args.audio, args.transcript, progress=_cli_progress("align "))
+        res = align_files(args.audio, args.transcript, progress=_cli_progress("align "),
+                          strict=not args.allow_mismatch)
         track, notes = res.track, res.warnings
         meta = {"audio": str(args.audio), "oov": res.oov, "fit_per_frame": res.mean_fit}
         notes.append(f"aligned {track.end:.1f} s of audio in {res.seconds:.1f} s "

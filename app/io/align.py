@@ -41,6 +41,7 @@ import numpy as np
 
 from app.errors import InputFileError, UserError
 from app.io.audio import ALIGN_RATE, Audio, find_pauses, read_audio, resample, to_pcm16
+from app.io.phoneme_files import _MAGIC
 from app.model.phonemes import (
     ARPABET,
     SILENCE,
@@ -62,6 +63,14 @@ DECODER_OPTIONS = dict(lm=None, loglevel="FATAL", bestpath=False, beam=1e-200, w
 #: Warning thresholds on the phone alignment's acoustic score per frame (see AlignResult.fits).
 POOR_UTTERANCE_FIT = -50.0
 POOR_MEAN_FIT = -38.0
+#: Below this mean score per frame the transcript is taken to be for other audio: an error unless
+#: ``strict=False`` (correct transcripts measured -12 to -27 here, wrong ones -43 to -89).
+MISMATCH_MEAN_FIT = -60.0
+#: Detected speech outside every aligned word: a warning above this share of the speech ...
+UNCOVERED_WARN = 0.15
+#: ... and an error (unless ``strict=False``) above this one (correct transcripts left 0-10 %
+#: uncovered here; a one-sentence transcript for a 26 s recording 50-66 %).
+UNCOVERED_ERROR = 0.4
 
 
 class AlignmentError(UserError):
@@ -402,7 +411,7 @@ def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[s
             send(("progress", 0.5 + 0.5 * (gi + 1) / len(groups), f"phone pass {gi + 1}/"
                   f"{len(groups)}"))
         return {"phones": phones, "words": aligned, "warnings": warnings,
-                "utterances": utterances, "duration": dur, "fits": fits}
+                "utterances": utterances, "duration": dur, "fits": fits, "pauses": pauses}
     finally:
         Path(noise_dict).unlink(missing_ok=True)
 
@@ -436,7 +445,10 @@ def _tidy(phones, words, dur, source) -> PhonemeTrack:
         if e - s < 1e-4:
             continue
         if s > t + 1e-6:
-            out.append(Phone(SILENCE, t, s))
+            if out and out[-1].label == SILENCE:   # a gap after a silence extends it
+                out[-1] = Phone(SILENCE, out[-1].start, s)
+            else:
+                out.append(Phone(SILENCE, t, s))
         if lab == SILENCE and out and out[-1].label == SILENCE:
             out[-1] = Phone(SILENCE, out[-1].start, e)
         else:
@@ -504,12 +516,14 @@ def run_in_worker(target, args: tuple, *, progress: ProgressFn | None = None,
 
 def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None = None,
           progress: ProgressFn | None = None, window: float = 30.0,
-          timeout: float | None = None) -> AlignResult:
+          timeout: float | None = None, strict: bool = True) -> AlignResult:
     """Force-align ``audio`` (any rate, resampled to 16 kHz) to ``transcript``.
 
     Returns an :class:`AlignResult`. Raises :class:`AlignmentError` when the audio does not
     match the transcript or the aligner crashed, :class:`InputFileError` for a bad transcript,
     :class:`app.errors.Cancelled` when ``progress`` raises it (the worker is stopped).
+    ``strict=False`` turns the mismatch checks after alignment (much of the speech outside
+    every word, a very poor acoustic fit) from errors into warnings.
     """
     t_start = time.perf_counter()
     words = normalize_transcript(transcript, transcript_path)
@@ -524,8 +538,11 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
             f"{w} [{' '.join(p)}]" for w, p in oov.items()))
     speech_s = len(samples) / ALIGN_RATE
     if len(words) > speech_s * 8 + 5:
-        raise AlignmentError(f"the transcript has {len(words)} words for {speech_s:.1f} s of "
-                             f"audio: it does not belong to this recording")
+        problem = (f"the transcript has {len(words)} words for {speech_s:.1f} s of audio: it does "
+                   f"not belong to this recording; give the transcript of this audio")
+        if transcript_path is not None:
+            raise InputFileError(transcript_path, problem)
+        raise AlignmentError(problem)
     pcm = to_pcm16(samples)
     with tempfile.TemporaryDirectory(prefix="viseme-align-") as tmp:
         pcm_file = str(Path(tmp) / "speech.npy")
@@ -542,26 +559,79 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
         if fit < POOR_UTTERANCE_FIT:
             warnings.append(f"{s:.2f}-{e:.2f} s fits the transcript poorly (score {fit:.0f}/frame):"
                             f" check the words '{text[:50]}' against the audio")
+    where = f"{transcript_path}: " if transcript_path is not None else ""
+    hint = " (--allow-mismatch keeps the alignment anyway)"
+    if res.mean_fit < MISMATCH_MEAN_FIT and strict:
+        raise AlignmentError(f"{where}the audio does not match the transcript (acoustic score "
+                             f"{res.mean_fit:.0f}/frame, correct transcripts score about -7 to "
+                             f"-30): give the transcript of this recording{hint}")
     if res.mean_fit < POOR_MEAN_FIT:
         warnings.append(f"the audio fits the transcript poorly overall (score {res.mean_fit:.0f}/"
                         f"frame; correct transcripts score about -7 to -30): is it the right "
                         f"transcript?")
+    share, total, longest = uncovered_speech(result.get("pauses", []), track.words,
+                                             result["duration"])
+    if total > 0 and share > UNCOVERED_WARN and share * total > 1.0:
+        a, b = longest
+        msg = (f"{100 * share:.0f}% of the {total:.1f} s of speech in the audio lies outside "
+               f"every transcript word (longest stretch {a:.2f}-{b:.2f} s): the transcript is "
+               f"incomplete or not for this recording")
+        if share > UNCOVERED_ERROR and strict:
+            raise AlignmentError(f"{where}the audio does not match the transcript: {msg}; "
+                                 f"complete the transcript or trim the audio to it{hint}")
+        warnings.append(msg)
     return res
 
 
-def align_files(wav: str | Path, transcript: str | Path, *, progress: ProgressFn | None = None
-                ) -> AlignResult:
-    """Read a sound file and a transcript file (UTF-8 text) and align them."""
+def uncovered_speech(pauses: list[tuple[float, float]], words: list[Word], duration: float,
+                     pad: float = 0.05) -> tuple[float, float, tuple[float, float]]:
+    """How much detected speech no word covers.
+
+    ``pauses``: (start, end) s from :func:`app.io.audio.find_pauses`; speech is the rest of
+    ``[0, duration]``. A word covers its interval widened by ``pad`` s. Returns (share of the
+    speech time not covered, speech time s, (start, end) s of the longest uncovered stretch).
+    """
+    n = int(round(duration * FRAME_RATE))
+    if n <= 0:
+        return 0.0, 0.0, (0.0, 0.0)
+    speech = np.ones(n, bool)
+    for a, b in pauses:
+        speech[max(0, int(round(a * FRAME_RATE))):max(0, int(round(b * FRAME_RATE)))] = False
+    covered = np.zeros(n, bool)
+    for w in words:
+        covered[max(0, int((w.start - pad) * FRAME_RATE)):max(0, int(np.ceil((w.end + pad)
+                                                                              * FRAME_RATE)))] = True
+    loose = speech & ~covered
+    total = float(speech.sum()) / FRAME_RATE
+    if not loose.any():
+        return 0.0, total, (0.0, 0.0)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], loose.astype(np.int8), [0]])))
+    runs = edges.reshape(-1, 2)
+    k = int(np.argmax(runs[:, 1] - runs[:, 0]))
+    longest = (runs[k, 0] / FRAME_RATE, runs[k, 1] / FRAME_RATE)
+    return float(loose.sum()) / FRAME_RATE / max(total, 1e-9), total, longest
+
+
+def align_files(wav: str | Path, transcript: str | Path, *, progress: ProgressFn | None = None,
+                strict: bool = True) -> AlignResult:
+    """Read a sound file and a transcript file (UTF-8 text) and align them (``strict``: see
+    :func:`align`)."""
     audio = read_audio(wav)
     tpath = Path(transcript)
+    if not tpath.is_file():
+        raise InputFileError(tpath, "no such transcript file")
+    raw = tpath.read_bytes()
+    kind = next((name for magic, name in _MAGIC if raw.startswith(magic)), None)
+    if kind:
+        raise InputFileError(tpath, f"this is {kind}, not a transcript (UTF-8 text): pick the "
+                                    f"right file")
     try:
-        text = tpath.read_text(encoding="utf-8")
-    except FileNotFoundError as err:
-        raise InputFileError(tpath, "no such transcript file") from err
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise InputFileError(tpath, f"transcript is not UTF-8 text ({err.reason} at byte "
-                                    f"{err.start})") from err
-    return align(audio, text, transcript_path=tpath, progress=progress)
+                                    f"{err.start}): save it as UTF-8",
+                             line=raw[:err.start].count(b"\n") + 1) from err
+    return align(audio, text, transcript_path=tpath, progress=progress, strict=strict)
 
 
 # ------------------------------------------------------------------------------ text input

@@ -78,10 +78,23 @@ def read_audio(path: str | Path, *, rate: int | None = ALIGN_RATE, check: bool =
     path = Path(path)
     if not path.is_file():
         raise InputFileError(path, "no such audio file")
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    if not head:
+        raise InputFileError(path, "the file is empty (0 bytes): expected audio (WAV, FLAC, OGG)")
     try:
         data, file_rate = sf.read(str(path), dtype="float32", always_2d=True)
     except Exception as err:  # libsndfile's messages are specific enough ("unknown format")
-        raise InputFileError(path, f"cannot read audio: {err}") from err
+        from app.io.phoneme_files import _MAGIC
+
+        kind = next((name for magic, name in _MAGIC if head.startswith(magic)
+                     and "audio" not in name), None)
+        if kind:
+            raise InputFileError(path, f"this is {kind}, not audio: pick the right file") from err
+        reason = str(err).replace(f"Error opening {str(path)!r}: ", "").strip() or \
+            type(err).__name__
+        raise InputFileError(path, f"cannot read audio ({reason}): give a WAV, FLAC or OGG "
+                                   f"file, or convert it, e.g. with sox") from err
     if data.size == 0:
         raise InputFileError(path, "audio file holds no samples (empty or truncated)")
     mono = data.mean(axis=1) if data.shape[1] > 1 else data[:, 0]

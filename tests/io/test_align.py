@@ -231,3 +231,65 @@ def test_cancel_stops_the_worker():
     with pytest.raises(Cancelled):
         al.run_in_worker(_slow_worker, (), progress=progress)
     assert len(calls) == 3
+
+
+# ------------------------------------------------------------------------------- mismatch checks
+def test_uncovered_speech_measures_speech_outside_words():
+    from app.model.phonemes import Word
+
+    pauses = [(0.0, 1.0), (3.0, 4.0)]                # speech 1-3 s and 4-6 s
+    words = [Word("a", 1.0, 3.0)]
+    share, total, longest = al.uncovered_speech(pauses, words, 6.0, pad=0.0)
+    assert total == pytest.approx(4.0) and share == pytest.approx(0.5)
+    assert longest == (pytest.approx(4.0), pytest.approx(6.0))
+    share, _, _ = al.uncovered_speech(pauses, words + [Word("b", 4.0, 6.0)], 6.0)
+    assert share == 0.0
+
+
+def test_transcript_of_only_part_of_the_audio_is_an_error(espeak_mbrola_dir):
+    """Three sentences of audio, the transcript of the first only: no silent success."""
+    from app.io.audio import Audio
+
+    parts = []
+    for name in ("s01", "s04", "s06"):
+        parts += [read_audio(espeak_mbrola_dir / f"{name}.wav").samples, np.zeros(6400, np.float32)]
+    audio = Audio(np.concatenate(parts), 16000)
+    text = (espeak_mbrola_dir / "s01.txt").read_text()
+    with pytest.raises(al.AlignmentError, match="does not match") as e:
+        al.align(audio, text)
+    assert "outside every transcript word" in str(e.value)       # measured: 51% of the speech
+    assert "--allow-mismatch" in str(e.value)
+    kept = al.align(audio, text, strict=False)          # kept, with a warning
+    assert [w.text for w in kept.track.words] == al.normalize_transcript(text)
+    assert any("outside every transcript word" in w for w in kept.warnings)
+
+
+def test_aligned_track_has_no_consecutive_silences():
+    phones = [("SIL", 0.0, 0.3), ("AA", 0.3, 0.5), ("SIL", 0.5, 0.6), ("SIL", 0.7, 0.9),
+              ("B", 0.9, 1.0)]
+    track = al._tidy(phones, [], 1.2, "test")
+    labels = track.labels()
+    assert labels == ["SIL", "AA", "SIL", "B", "SIL"]
+    assert track.phones[2].start == pytest.approx(0.5) and track.phones[2].end == pytest.approx(0.9)
+
+
+def test_audio_and_transcript_file_errors(tmp_path, espeak_mbrola_dir):
+    empty = tmp_path / "empty.wav"
+    empty.write_bytes(b"")
+    with pytest.raises(InputFileError, match="empty"):
+        read_audio(empty)
+    png = tmp_path / "image.wav"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(200))
+    with pytest.raises(InputFileError, match="PNG image, not audio"):
+        read_audio(png)
+    with pytest.raises(InputFileError, match="PNG image, not a transcript"):
+        al.align_files(espeak_mbrola_dir / "s01.wav", png)
+    with pytest.raises(InputFileError, match="does not belong") as e:
+        al.align_files(espeak_mbrola_dir / "s06.wav", _write(tmp_path / "long.txt",
+                                                              "banana " * 80))
+    assert str(tmp_path / "long.txt") in str(e.value)
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
