@@ -114,6 +114,34 @@ def test_context_does_not_cross_silence_and_defaults_apply():
     assert names(transcribe(track("SIL SH SIL")))[1] == "postalveolar_rounded"
 
 
+def test_diphthong_context_uses_the_adjacent_monophthong():
+    # AW = AA + UH: a consonant after it follows UH (rounded), not the diphthong's AA
+    assert names(transcribe(track("AW T IY")))[2] == "lingual_rounded"
+    # OY = AO + IY: after it, IY (widened) decides
+    assert names(transcribe(track("OY T UW")))[2] == "lingual_widened"
+    # before a diphthong (nothing before): its first part decides
+    assert names(transcribe(track("SIL T OW")))[1] == "lingual_rounded"    # AO
+    assert names(transcribe(track("SIL T AY")))[1] == "lingual_widened"    # AA
+    assert names(transcribe(track("SIL T OY")))[1] == "lingual_rounded"    # AO, not IY
+
+
+def test_phrase_initial_cluster_takes_the_nearest_following_vowel():
+    # S has no vowel before it in its phrase and a consonant after it: UW further on decides
+    v = names(transcribe(track("SIL S T UW")))
+    assert v[1:3] == ["lingual_rounded", "lingual_rounded"]
+    v = names(transcribe(track("SIL S T R IY")))
+    assert v[1:4] == ["lingual_widened", "lingual_widened", "approximant_widened"]
+
+
+def test_a_gap_is_silence_for_the_context_rule():
+    # UW, then 0.2 s with no phone, then S: the gap ends the phrase, so S gets its default
+    phones = [Phone("UW", 0.0, 0.1), Phone("S", 0.3, 0.4), Phone("SIL", 0.4, 0.5)]
+    tr = transcribe(PhonemeTrack(phones))
+    assert names(tr) == ["vowel_close_rounded", "neutral", "lingual_widened", "neutral"]
+    joined = transcribe(PhonemeTrack([Phone("UW", 0.0, 0.1), Phone("S", 0.1, 0.2)]))
+    assert names(joined)[1] == "lingual_rounded"
+
+
 def test_silence_and_gaps_become_one_neutral():
     phones = [Phone("SIL", 0, 0.2), Phone("AA", 0.2, 0.4), Phone("SIL", 0.5, 0.6),
               Phone("SIL", 0.6, 0.7), Phone("IY", 0.7, 0.8)]
@@ -132,6 +160,28 @@ def test_bilabial_starts_early_and_previous_shrinks():
     assert led.visemes[1].time < base.visemes[1].time
     # non-bilabials do not move
     assert transcribe(track("AA T AA")).visemes[1].start == pytest.approx(0.1)
+
+
+def test_only_p_b_m_are_anticipated_and_they_lead_into_silence():
+    for c in ("F", "V", "W", "TH", "SH"):   # labial-looking but not bilabial: no shift
+        tr = transcribe(track(f"AA {c} AA"), bilabial_lead=0.03)
+        assert tr.visemes[1].start == pytest.approx(0.1), c
+    for c in ("P", "B", "M"):
+        tr = transcribe(track(f"AA {c} AA"), bilabial_lead=0.03)
+        assert tr.visemes[1].start == pytest.approx(0.07), c
+    # after a pause the neutral viseme gives the time (here a gap, not a SIL phone)
+    phones = [Phone("AA", 0.0, 0.1), Phone("B", 0.3, 0.4), Phone("AA", 0.4, 0.5)]
+    tr = transcribe(PhonemeTrack(phones), bilabial_lead=0.04)
+    assert names(tr)[:3] == ["vowel_open", "neutral", "bilabial_widened"]
+    assert tr.visemes[2].start == pytest.approx(0.26)
+    assert tr.visemes[1].end == pytest.approx(0.26) and tr.visemes[2].end == pytest.approx(0.4)
+
+
+def test_tongue_track_stays_at_acoustic_times_when_bilabials_lead():
+    tr = transcribe(track("AA N M AA"), bilabial_lead=0.04)
+    n_vis = tr.visemes[1]
+    assert n_vis.end == pytest.approx(0.16)         # the N viseme gave 40 ms to M
+    assert tr.tongue == [(pytest.approx(0.1), pytest.approx(0.2))]   # the tongue did not
 
 
 def test_bilabial_lead_is_bounded():
