@@ -40,6 +40,11 @@ def test_mfa_ipa_textgrid(mfa_dir):
     labels = [p.label for p in track.speech_phones()]
     assert labels[:5] == ["M", "AA", "N", "T", "R"]       # m ɑ n tʲ ɹ
     assert "L" in labels and "AY" in labels                # ɫ, aj
+    # ɒ is rounded: "forced" f ɒ ɹ s t is F AO R S T as in the CMU dictionary (lips rounded)
+    forced = track.words[1]
+    inside = [p.label for p in track.speech_phones()
+              if forced.start - 1e-6 <= p.start and p.end <= forced.end + 1e-6]
+    assert inside == ["F", "AO", "R", "S", "T"]
 
 
 def test_pho_files_match_their_wavs(espeak_mbrola_dir):
