@@ -469,7 +469,9 @@ def render_capture(
 
     pending: list = []
 
-    def finish(i: int, rgb: np.ndarray, depth: np.ndarray) -> None:
+    def finish(i: int, rgb: np.ndarray, depth: np.ndarray, blur_args) -> None:
+        if blur_args is not None:
+            rgb = _image_motion_blur(rgb, depth, *blur_args)
         color, dep = _camera_effects(rgb, depth, camera, remap, vignette, defects, frame_rng(i))
         writer.write_frame(i, color, dep)
 
@@ -505,6 +507,7 @@ def render_capture(
                 ub = pin.project(camera.to_camera(_apply(pb_, gb["skin"][face])))
                 motion = float(np.nanmax(np.linalg.norm(ua - ub, axis=1)))
                 n_sub = 1
+                blur_args = None      # image-space motion blur, done by the writer thread
                 img, depth = renderer.render(geo, pose, gains[i])
                 rgb = img
                 if motion > defects.blur_threshold_px:
@@ -516,8 +519,7 @@ def render_capture(
                         rgb = rgb / 3.0
                     else:
                         cz = camera.to_camera(_apply(pose, geo["skin"][face]))
-                        rgb = _image_motion_blur(rgb, depth, pin.project(cz), cz[:, 2],
-                                                 ua, ub)
+                        blur_args = (pin.project(cz), cz[:, 2], ua, ub)
                 # ground truth at the frame instant, visibility from its z-buffer
                 skin_w = _apply(pose, geo["skin"])
                 c3 = camera.to_camera(layout.positions(skin_w, tris))
@@ -528,7 +530,7 @@ def render_capture(
                 subs[i] = n_sub
                 blur[i] = motion
                 h2c[i] = w2c @ pose
-                pending.append(pool.submit(finish, i, rgb, depth))
+                pending.append(pool.submit(finish, i, rgb, depth, blur_args))
                 while len(pending) > 2 or (pending and pending[0].done()):
                     pending.pop(0).result()       # re-raises a failure of the worker
                 frames = [geo, nxt, perf.frame(i + 2) if i + 2 < perf.n_frames else None]
