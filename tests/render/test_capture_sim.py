@@ -115,6 +115,9 @@ def test_dots_are_seen_where_the_groundtruth_says(recording):
         found_share.append(found.mean())
         errors.extend(d[found])
     errors = np.array(errors)
+    print(f"\ndark blobs vs ground-truth 2D dots (sharp frames): {100 * min(found_share):.0f}% "
+          f"or more of the visible dots found; error median {np.median(errors):.2f} px, "
+          f"90th percentile {np.percentile(errors, 90):.2f} px")
     assert min(found_share) > 0.85, found_share
     assert np.median(errors) < 0.6 and np.percentile(errors, 90) < 1.2
 
@@ -154,6 +157,8 @@ def test_depth_agrees_with_groundtruth(recording):
         back = rec.camera.unproject(gt.dots_2d[i][vis][ok], z[ok])
         assert np.median(np.linalg.norm(back - gt.dots_3d[i][vis][ok], axis=1)) < 1.5
     diffs = np.array(diffs)
+    print(f"\ndepth at the visible dots vs ground-truth z: median {np.median(diffs):.2f} mm, "
+          f"90th percentile {np.percentile(diffs, 90):.2f} mm, holes up to {100 * max(holes):.1f}%")
     assert np.median(diffs) < 1.2 and np.percentile(diffs, 90) < 3.0
     assert max(holes) < 0.15
 
