@@ -295,3 +295,25 @@ def test_ict_face_model_goes_through_the_same_studio(ict_dir, tmp_path):
     assert inside.all()
     scan = simulate_neutral_scan(tmpl, seed=1)
     assert scan.coverage() > 0.6 and scan.valid[scan.cavity].mean() < 0.4
+
+
+def test_concatenated_performance_and_strip_frames(template):
+    from app.render.capture_sim import ConcatenatedPerformance, strip_frames
+
+    a = PosedSequence(template, np.zeros(3), phones=["SIL", "P", "AA"])
+    b = PosedSequence(template, np.full(4, 0.2), phones=["UW", "UW", "F", "SIL"])
+    c = ConcatenatedPerformance([a, b])
+    assert c.n_frames == 7 and np.allclose(c.times, np.arange(7) / 25.0)
+    assert c.phones == ["SIL", "P", "AA", "UW", "UW", "F", "SIL"]
+    assert np.allclose(c.frame(4)["skin"], b.frame(1)["skin"])
+    assert np.allclose(c.jaw_angle, [0, 0, 0, 0.2, 0.2, 0.2, 0.2])
+    with pytest.raises(ValueError, match="frame rates"):
+        ConcatenatedPerformance([a, PosedSequence(template, np.zeros(2), fps=30)])
+
+    class _GT:
+        phones = np.array(["SIL"] * 5 + ["B"] * 3 + ["AA"] * 4 + ["T"] * 2 + ["UW"] * 4
+                          + ["F"] * 2 + ["IY"] * 3 + ["SIL"] * 5)
+
+    picked = strip_frames(_GT(), 6)
+    labels = [_GT.phones[i] for i in picked]
+    assert labels == ["SIL", "B", "AA", "UW", "F", "IY"]
