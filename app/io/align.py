@@ -121,15 +121,26 @@ def normalize_transcript(text: str, path: str | Path | None = None) -> list[str]
     """Words of a transcript, lower case, ready for the dictionary.
 
     Drops annotations in brackets (``[noise]``, ``<laugh>``, ``{breath}``, ``(cough)``), splits
-    at spaces, hyphens and punctuation (apostrophes inside words stay). Raises
-    :class:`InputFileError` (or :class:`UserError` without ``path``) for an empty transcript
-    and for letters of another script than Latin, naming the word and the line.
+    at spaces, hyphens and punctuation (apostrophes inside words stay). A token with digits stays
+    whole with its inner signs (``$42.50``, ``3/4/2021``, ``9:30``): espeak-ng pronounces it as one
+    word the way it reads it aloud (stripping the signs turned "$42.50" into "4250", "four
+    thousand ...", and text input then failed to align). Raises :class:`InputFileError` (or
+    :class:`UserError` without ``path``) for an empty transcript and for letters of another
+    script than Latin, naming the word and the line.
     """
     words: list[str] = []
     for lineno, line in enumerate(text.splitlines() or [""], start=1):
         clean = _ANNOTATION.sub(" ", line)
-        for raw in re.split(r"[\s\-–—/]+", clean):
+        raws = []
+        for chunk in clean.split():
+            raws += [chunk] if re.search(r"\d", chunk) else re.split(r"[\-–—/]+", chunk)
+        for raw in raws:
             token = raw.strip(".,;:!?\"“”‘’'`()*_…").lower().replace("’", "'")
+            if re.search(r"\d", token):
+                token = re.sub(r"[^\w'$£€%.,/:+&-]", "", token).lstrip("+")
+                if token:
+                    words.append(token)
+                continue
             if not token:
                 continue
             foreign = [ch for ch in token if ch.isalpha() and _script_of(ch) != "LATIN"]
@@ -516,14 +527,16 @@ def run_in_worker(target, args: tuple, *, progress: ProgressFn | None = None,
 
 def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None = None,
           progress: ProgressFn | None = None, window: float = 30.0,
-          timeout: float | None = None, strict: bool = True) -> AlignResult:
+          timeout: float | None = None, strict: bool = True,
+          check_match: bool = True) -> AlignResult:
     """Force-align ``audio`` (any rate, resampled to 16 kHz) to ``transcript``.
 
     Returns an :class:`AlignResult`. Raises :class:`AlignmentError` when the audio does not
     match the transcript or the aligner crashed, :class:`InputFileError` for a bad transcript,
     :class:`app.errors.Cancelled` when ``progress`` raises it (the worker is stopped).
     ``strict=False`` turns the mismatch checks after alignment (much of the speech outside
-    every word, a very poor acoustic fit) from errors into warnings.
+    every word, a very poor acoustic fit) from errors into warnings; ``check_match=False``
+    skips them (speech synthesised from the very transcript cannot be for other words).
     """
     t_start = time.perf_counter()
     words = normalize_transcript(transcript, transcript_path)
@@ -555,6 +568,14 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
     report(progress, 1.0, "aligned")
     res = AlignResult(track, oov, warnings, time.perf_counter() - t_start, result["utterances"],
                       [tuple(f) for f in result["fits"]], result.get("worker_seconds", 0.0))
+    if check_match:
+        _check_match(res, result, transcript_path, strict)
+    return res
+
+
+def _check_match(res: AlignResult, result: dict, transcript_path, strict: bool) -> None:
+    """Warnings (or, if ``strict``, errors) when the audio does not look like the transcript."""
+    warnings, track = res.warnings, res.track
     for s, e, fit, text in res.fits:
         if fit < POOR_UTTERANCE_FIT:
             warnings.append(f"{s:.2f}-{e:.2f} s fits the transcript poorly (score {fit:.0f}/frame):"
@@ -580,7 +601,6 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
             raise AlignmentError(f"{where}the audio does not match the transcript: {msg}; "
                                  f"complete the transcript or trim the audio to it{hint}")
         warnings.append(msg)
-    return res
 
 
 def uncovered_speech(pauses: list[tuple[float, float]], words: list[Word], duration: float,
@@ -654,7 +674,7 @@ def text_to_track(text: str, wav_path: str | Path, *, voice: str = "en-us",
     """Text -> espeak-ng speech (kept at ``wav_path`` as the performance's audio) -> alignment."""
     synthesize(text, wav_path, voice=voice)
     audio = read_audio(wav_path)
-    return align(audio, text, progress=progress), audio
+    return align(audio, text, progress=progress, check_match=False), audio
 
 
 __all__ = ["AlignResult", "AlignmentError", "UnknownPhone", "align", "align_files",

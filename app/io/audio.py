@@ -76,6 +76,8 @@ def read_audio(path: str | Path, *, rate: int | None = ALIGN_RATE, check: bool =
     import soundfile as sf
 
     path = Path(path)
+    if path.is_dir():
+        raise InputFileError(path, "this is a folder, not an audio file: give the sound file")
     if not path.is_file():
         raise InputFileError(path, "no such audio file")
     with open(path, "rb") as fh:

@@ -74,6 +74,8 @@ def _binary_problem(raw: bytes, what: str) -> str | None:
 
 
 def _read_text(path: Path, what: str = "a text file") -> str:
+    if path.is_dir():
+        raise InputFileError(path, f"this is a folder, not {what}")
     if not path.is_file():
         raise InputFileError(path, "no such file")
     raw = path.read_bytes()
@@ -189,6 +191,8 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
     from praatio import textgrid
 
     path = Path(path)
+    if path.is_dir():
+        raise InputFileError(path, "this is a folder, not a Praat TextGrid")
     if not path.is_file():
         raise InputFileError(path, "no such file")
     raw = path.read_bytes()

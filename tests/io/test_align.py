@@ -293,3 +293,21 @@ def test_audio_and_transcript_file_errors(tmp_path, espeak_mbrola_dir):
 def _write(path, text):
     path.write_text(text)
     return path
+
+
+def test_tokens_with_digits_stay_whole():
+    assert al.normalize_transcript("Paid $42.50 on 3/4/2021, at 9:30; 50% off, well-known.") == [
+        "paid", "$42.50", "on", "3/4/2021", "at", "9:30", "50%", "off", "well", "known"]
+
+
+@needs_espeak
+def test_text_with_numbers_and_signs_aligns(tmp_path):
+    """espeak-ng reads '$42.50' as 'dollar forty two point five zero': the transcript must
+    follow its reading (this text used to fail: 'audio does not match the transcript')."""
+    text = "Mr. Smith paid $42.50 for the CD on 3/4/2021!"
+    res, audio = al.text_to_track(text, tmp_path / "s.wav")
+    assert [w.text for w in res.track.words] == al.normalize_transcript(text)
+    assert "$42.50" in res.oov and res.oov["$42.50"][:3] == ["D", "AA", "L"]
+    money = next(w for w in res.track.words if w.text == "$42.50")
+    assert money.end - money.start > 0.8            # seven spoken words, not "4250"
+    assert not any("transcript" in w for w in res.warnings)
