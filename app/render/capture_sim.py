@@ -6,20 +6,26 @@ A performance (per-frame skin and parts in the studio frame, e.g.
 * the person's texture with the 116 dots painted into it in UV space
   (:func:`app.capture.dots.paint_dots`), so the dots stretch with the skin and are hidden by the
   lips, the teeth and the mouth corners where the geometry hides them;
-* eyes, teeth, gums and tongue as separate objects, and a studio backdrop;
+* eyes, teeth, gums and tongue (one mesh with per-vertex colours), and a studio backdrop (the
+  background colour, at a known depth ``WALL_MM``);
 * a pinhole camera matching :class:`app.capture.camera.CameraIntrinsics` exactly (view angle and
   window centre from fx, cx, cy); lens distortion is applied afterwards with ``cv2.remap``;
 * the z-buffer gives the depth frame (registered to colour by construction).
 
 Defects (:class:`CaptureDefects`): sensor read and shot noise, vignetting, a slight optical blur,
-motion blur (frames where the skin moves more than a fraction of a pixel during the exposure
-average 3 or 5 renders spread over the shutter time), one gradual lighting change in the take,
+motion blur (where the face moves more than ``blur_threshold_px`` during the 10 ms exposure,
+every pixel is smeared along its own motion; ``motion_blur="render"`` averages 3 renders over
+the shutter time instead), lens distortion, one gradual lighting change in the take,
 depth noise growing with the square of the distance, depth holes at occluding edges and steep
 slopes, and random depth dropouts.
 
 Ground truth per frame: skin vertices (head frame), head pose, 3D and 2D dot positions, and
 visibility: a dot counts as visible when at least half of 9 points on its disc pass the z-buffer
-test and the dot faces the camera.
+test and its image is not foreshortened below 15 % of its face-on area.
+
+Colour post-processing, motion blur and PNG encoding of frame i run in a second thread while
+frame i + 1 renders; every frame has its own random stream, so the output is the same bytes for
+the same seed.
 """
 
 from __future__ import annotations
@@ -243,7 +249,6 @@ class CaptureRenderer:
         eye = -r.T @ t
         fwd = r.T @ np.array([0.0, 0.0, 1.0])
         up = r.T @ np.array([0.0, -1.0, 0.0])
-        self.eye = eye
         cam.position = tuple(eye)
         cam.focal_point = tuple(eye + 600.0 * fwd)
         cam.up = tuple(up)
