@@ -223,7 +223,7 @@ def radius(theta, y, *, with_eyes: bool = True):
     # philtrum hollow and mouth-corner dimples
     d -= 0.8 * _gauss(x, 3.0) * _gauss(y + 26.0, 5.0) * front
     for sx in (1.0, -1.0):
-        d -= 1.2 * _gauss(x - sx * (xc + 3.0), 4.5) * _gauss(y - P.y_stomion, 5.0) * front
+        d -= 0.8 * _gauss(x - sx * (xc + 2.5), 3.5) * _gauss(y - P.y_stomion, 4.0) * front
     # the mouth wraps around the dental arches (a forward "muzzle")
     d += 5.0 * _gauss(x, 17.0) * _gauss(y - P.y_stomion, 17.0) * front
     # chin boss and the mentolabial sulcus
@@ -383,7 +383,7 @@ def _build_grid() -> tuple[_Grid, dict]:
         xn = x / (xc_l if x >= 0 else -xc_r)
         lat = np.clip(1.0 - xn ** 2, 0.0, 1.0)
         dist = 0.0 if inside else min(abs(x - xc_l), abs(x - xc_r))
-        w = 1.0 if inside else 1.0 - _smoothstep(2.0, 26.0, dist)
+        w = 1.0 if inside else 1.0 - _smoothstep(0.0, 14.0, dist)
         bow = 1.2 * _gauss(abs(x) - 6.5, 3.5) - 0.6 * _gauss(x, 2.5)
         y0 = P.y_stomion + 0.6 * (1 - lat)  # corners sit a little higher
         hu = P.upper_vermilion * lat ** 0.6 + bow * lat
@@ -393,9 +393,9 @@ def _build_grid() -> tuple[_Grid, dict]:
             "upper_seam": y0 + 0.2, "lower_seam": y0 - 0.2,
             "lower_front": y0 - max(0.5 * hl, 0.8), "lower_border": y0 - max(hl, 1.2),
         }
-        if not inside:  # spread the seam rows apart outside the corners
-            s = 0.2 + 1.8 * _smoothstep(0.0, 12.0, dist)
-            tgt["upper_seam"], tgt["lower_seam"] = y0 + s, y0 - s
+        # outside the corners the six rows keep their order (border > front > seam on each
+        # side) and fan out into the plain grid rows through the blend weight ``w``: crossing
+        # rows there would fold the skin into a light crease running out from each corner
         for name, j in lip_rows.items():
             yy[j, c] = (1 - w) * yy[j, c] + w * tgt[name]
     info["mouth"] = (c_r, c_l)
