@@ -424,6 +424,8 @@ def render_capture(
     t_start = time.perf_counter()
     defects = defects or CaptureDefects()
     camera = camera or default_camera(template, size=size)
+    if abs(camera.fx - camera.fy) > 1e-6 * camera.fx:
+        raise ValueError("the simulated camera needs square pixels (fx == fy)")
     writer = RecordingWriter(out, camera, perf.fps, overwrite=overwrite)   # checks `out` early
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 77]))
 
