@@ -477,7 +477,8 @@ def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
           f"{perf.sentence_id}:")
     print(f"  recording         {st.n_frames} frames = {st.n_frames / perf.fps:.1f} s at "
           f"{perf.fps:g} fps, {size[0]}x{size[1]}, {disk / 2 ** 20:.1f} MiB")
-    print(f"  render time       {st.seconds:.1f} s (target < 60 s for 10 s), "
+    target = " (target < 60 s)" if abs(st.n_frames / perf.fps - 10.0) < 0.05 else ""
+    print(f"  render time       {st.seconds:.1f} s{target}, "
           f"{1000 * st.seconds / st.n_frames:.0f} ms/frame, {st.subframes.mean():.2f} renders/frame")
     print(f"  hidden dots       mean {100 * h.mean():.1f}%, min {100 * h.min():.1f}%, "
           f"max {100 * h.max():.1f}% of 116 per frame")
