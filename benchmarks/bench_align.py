@@ -67,24 +67,34 @@ def bench_mfa(root: Path, window: float = 30.0):
     _summary(rows)
 
 
-def bench_long(root: Path):
-    """The three recordings in a row (78 s): the default 30 s windows must carry the words over."""
+def bench_long(root: Path, repeat: int = 1):
+    """The three recordings in a row (78 s), ``repeat`` times: the default 30 s windows must carry
+    the words over. Prints the peak memory of the aligner worker process too."""
+    import resource
+
     import numpy as np
 
     from app.io.audio import Audio
 
     samples, phones, texts, t = [], [], [], 0.0
-    for name in ("acoustic_corpus", "cold_corpus", "cold_corpus3"):
-        a = read_audio(root / f"{name}.wav")
-        ref = read_textgrid(root / f"{name}.TextGrid")
-        samples += [a.samples, np.zeros(8000, np.float32)]
-        phones += [Phone(p.label, p.start + t, p.end + t) for p in ref.phones]
-        texts.append((root / f"{name}.lab").read_text(encoding="utf-8"))
-        t += a.duration + 0.5
+    for _ in range(repeat):
+        for name in ("acoustic_corpus", "cold_corpus", "cold_corpus3"):
+            a = read_audio(root / f"{name}.wav")
+            ref = read_textgrid(root / f"{name}.TextGrid")
+            samples += [a.samples, np.zeros(8000, np.float32)]
+            phones += [Phone(p.label, p.start + t, p.end + t) for p in ref.phones]
+            texts.append((root / f"{name}.lab").read_text(encoding="utf-8"))
+            t += a.duration + 0.5
     audio = Audio(np.concatenate(samples), 16000)
-    print("the three MFA recordings in a row, default window:")
+    label = "all three in a row" if repeat == 1 else f"three x {repeat} in a row"
+    print(f"the three MFA recordings in a row{f' {repeat} times' if repeat > 1 else ''}, "
+          f"default window:")
     res = align(audio, " ".join(texts))
-    _row("all three in a row", PhonemeTrack(phones), res, audio.duration)
+    _row(label, PhonemeTrack(phones), res, audio.duration)
+    # ru_maxrss of the children: the largest worker so far (kB on Linux)
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"      {audio.duration / 60:.1f} min of audio aligned in {res.seconds:.0f} s; peak worker "
+          f"memory (largest child process so far) {peak:.0f} MB")
 
 
 def bench_mbrola(root: Path):
@@ -126,6 +136,9 @@ def main(argv=None):
     ap.add_argument("--window", type=float, action="append",
                     help="word-pass window(s) in s for the MFA recordings (default 30; repeat "
                          "to compare, e.g. --window 30 --window 8 forces the windowed path)")
+    ap.add_argument("--repeat", type=int, default=0, metavar="N",
+                    help="also align the three recordings repeated N times in one file "
+                         "(8: 10.5 minutes; speed and worker memory on long audio)")
     args = ap.parse_args(argv)
     if not args.skip_align:
         mfa, mb = dataset("mfa-aligned-speech"), dataset("espeak-mbrola")
@@ -135,6 +148,8 @@ def main(argv=None):
             for w in args.window or [30.0]:
                 bench_mfa(mfa, w)
             bench_long(mfa)
+            if args.repeat > 0:
+                bench_long(mfa, args.repeat)
             bench_mbrola(mb)
     bench_transcribe()
 

@@ -64,7 +64,8 @@ DECODER_OPTIONS = dict(lm=None, loglevel="FATAL", bestpath=False, beam=1e-200, w
 POOR_UTTERANCE_FIT = -50.0
 POOR_MEAN_FIT = -38.0
 #: Below this mean score per frame the transcript is taken to be for other audio: an error unless
-#: ``strict=False`` (correct transcripts measured -12 to -27 here, wrong ones -43 to -89).
+#: ``strict=False`` (correct transcripts measured -12 to -27 here, transcripts of other speech
+#: of similar length -43 to -89).
 MISMATCH_MEAN_FIT = -60.0
 #: Detected speech outside every aligned word: a warning above this share of the speech ...
 UNCOVERED_WARN = 0.15
