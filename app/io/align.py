@@ -561,8 +561,13 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
     with tempfile.TemporaryDirectory(prefix="viseme-align-") as tmp:
         pcm_file = str(Path(tmp) / "speech.npy")
         np.save(pcm_file, pcm)
-        result = run_in_worker(_worker_main, (pcm_file, words, oov, window), progress=progress,
-                               timeout=timeout, t_start=t_start)
+        try:
+            result = run_in_worker(_worker_main, (pcm_file, words, oov, window),
+                                   progress=progress, timeout=timeout, t_start=t_start)
+        except AlignmentError as err:   # name the recording: times in the message are on it
+            if audio.path is None:
+                raise
+            raise AlignmentError(f"{audio.path}: {err}") from err
     src = str(audio.path) if audio.path else "audio"
     track = _tidy(result["phones"], result["words"], result["duration"], f"pocketsphinx:{src}")
     warnings.extend(result["warnings"])

@@ -53,6 +53,9 @@ def level_problems(samples: np.ndarray, rate: int) -> tuple[str | None, list[str
         return f"audio is too short ({x.size / rate:.3f} s); speech needs at least 0.1 s", []
     peak = float(np.max(np.abs(x)))
     rms = float(np.sqrt(np.mean((x - x.mean()) ** 2)))
+    if peak >= 1e-3 and rms < 10 ** (-90 / 20):
+        return (f"audio holds no sound (a constant level of {20 * np.log10(peak):.0f} dBFS): "
+                f"check the recording and the input channel"), []
     if peak < 1e-3 or rms < 10 ** (-60 / 20):
         return (f"audio is silent (peak {20 * np.log10(peak + 1e-12):.0f} dBFS, rms "
                 f"{20 * np.log10(rms + 1e-12):.0f} dBFS): record louder or pick the right channel",

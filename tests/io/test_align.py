@@ -311,3 +311,19 @@ def test_text_with_numbers_and_signs_aligns(tmp_path):
     money = next(w for w in res.track.words if w.text == "$42.50")
     assert money.end - money.start > 0.8            # seven spoken words, not "4250"
     assert not any("transcript" in w for w in res.warnings)
+
+
+def test_noise_and_constant_audio(tmp_path, espeak_mbrola_dir):
+    import soundfile as sf
+
+    dc = tmp_path / "dc.wav"
+    sf.write(dc, np.full(32000, 0.5, np.float32), 16000)
+    with pytest.raises(InputFileError, match="no sound"):
+        read_audio(dc)
+    noise = tmp_path / "noise.wav"
+    rng = np.random.default_rng(0)
+    sf.write(noise, (0.03 * rng.standard_normal(48000)).astype(np.float32), 16000)
+    with pytest.raises(al.AlignmentError, match="does not match") as e:
+        al.align_files(noise, espeak_mbrola_dir / "s03.txt")
+    msg = str(e.value)
+    assert msg.startswith(str(noise)) and "\n" not in msg
