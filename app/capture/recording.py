@@ -67,6 +67,7 @@ class GroundTruth:
     Attributes:
         times: (T,) float64 seconds, frame i at i / fps.
         vertices: (T, n, 3) float32 template skin in the head frame, mm.
+        neutral_vertices: (n, 3) float32 the person's neutral skin (where the dots were painted).
         head_to_camera: (T, 4, 4) float64 rigid transform of the head frame into the camera frame.
         jaw_angle: (T,) float64 rad.
         dots_3d: (T, K, 3) float32 dot centres in the camera frame, mm.
@@ -86,6 +87,7 @@ class GroundTruth:
 
     times: np.ndarray
     vertices: np.ndarray
+    neutral_vertices: np.ndarray
     head_to_camera: np.ndarray
     jaw_angle: np.ndarray
     dots_3d: np.ndarray
@@ -118,6 +120,7 @@ class GroundTruth:
 _GT_SPEC: dict[str, tuple[str, tuple]] = {
     "times": ("f", ("T",)),
     "vertices": ("f", ("T", "n", 3)),
+    "neutral_vertices": ("f", ("n", 3)),
     "head_to_camera": ("f", ("T", 4, 4)),
     "jaw_angle": ("f", ("T",)),
     "dots_3d": ("f", ("T", "K", 3)),
@@ -132,7 +135,8 @@ _GT_SPEC: dict[str, tuple[str, tuple]] = {
     "light_gain": ("f", ("T",)),
     "blur_px": ("f", ("T",)),
 }
-_GT_DTYPES = {"times": np.float64, "vertices": np.float32, "head_to_camera": np.float64,
+_GT_DTYPES = {"times": np.float64, "vertices": np.float32, "neutral_vertices": np.float32,
+              "head_to_camera": np.float64,
               "jaw_angle": np.float64, "dots_3d": np.float32, "dots_2d": np.float32,
               "dots_visible": np.bool_, "dots_visible_fraction": np.float32,
               "dot_names": np.str_, "dot_triangles": np.int64, "dot_bary": np.float64,

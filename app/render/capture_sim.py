@@ -547,6 +547,7 @@ def render_capture(
             gt = GroundTruth(
                 times=np.asarray(perf.times[:T], dtype=np.float64),
                 vertices=np.asarray(perf.skin[:T], dtype=np.float32),
+                neutral_vertices=np.asarray(template.vertices, dtype=np.float32),
                 head_to_camera=h2c, jaw_angle=np.asarray(perf.jaw_angle[:T], dtype=np.float64),
                 dots_3d=dots3, dots_2d=dots2, dots_visible=vis, dots_visible_fraction=frac,
                 dot_names=layout.names, dot_triangles=layout.triangles, dot_bary=layout.bary,

@@ -31,6 +31,7 @@ def _gt(seed=0) -> GroundTruth:
     rng = np.random.default_rng(seed)
     return GroundTruth(
         times=np.arange(T) / 25.0, vertices=rng.normal(size=(T, N, 3)).astype(np.float32),
+        neutral_vertices=rng.normal(size=(N, 3)).astype(np.float32),
         head_to_camera=np.tile(np.eye(4), (T, 1, 1)), jaw_angle=rng.random(T),
         dots_3d=rng.normal(size=(T, K, 3)).astype(np.float32),
         dots_2d=rng.random((T, K, 2)).astype(np.float32) * 30,

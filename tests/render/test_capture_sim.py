@@ -91,6 +91,7 @@ def test_recording_layout_and_groundtruth(recording, template):
     assert list(gt.phones) == ["SIL", "M", "AA", "AA"]
     assert np.allclose(gt.jaw_angle, JAW)
     assert stats.n_frames == 4 and np.allclose(stats.hidden_share, gt.hidden_share())
+    assert np.allclose(gt.neutral_vertices, template.vertices, atol=1e-4)
     # the ground-truth 3D dots are the skin anchors moved into the camera frame
     tris = template.triangles()
     i = 2
