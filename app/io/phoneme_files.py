@@ -85,7 +85,11 @@ def _read_text(path: Path, what: str = "a text file") -> str:
     encodings = ("utf-16",) if raw.startswith((b"\xff\xfe", b"\xfe\xff")) else ("utf-8-sig",)
     for enc in encodings:
         try:
-            return raw.decode(enc)
+            text = raw.decode(enc)
+            if "ooTextFile" in text[:200] and "TextGrid" in text[:300]:
+                raise InputFileError(path, f"this is a Praat TextGrid, not {what}: read it as a "
+                                           f"TextGrid (transcribe --textgrid)")
+            return text
         except UnicodeDecodeError as err:
             line = raw[:err.start].count(b"\n") + 1 if enc != "utf-16" else None
             raise InputFileError(path, f"not UTF-8 text (byte {err.start}): a binary file, or "
@@ -199,8 +203,17 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
     problem = _binary_problem(raw, "a Praat TextGrid")
     if problem:
         raise InputFileError(path, problem)
+    if raw.startswith(b"ooBinaryFile"):
+        raise InputFileError(path, "a binary Praat TextGrid: save it from Praat as a text file "
+                                   "(Save as text file...)")
     if b"\x00" in raw[:4096] and not raw.startswith((b"\xff\xfe", b"\xfe\xff")):
         raise InputFileError(path, "a binary file, not a Praat TextGrid (text): pick the right file")
+    head = raw[:400].decode("utf-16" if raw.startswith((b"\xff\xfe", b"\xfe\xff")) else "utf-8",
+                            errors="replace")
+    if "ooTextFile" not in head:
+        raise InputFileError(path, "not a Praat TextGrid: it lacks the 'File type = \"ooTextFile\"' "
+                                   "header; pick the TextGrid, or read this file with the reader "
+                                   "of its format")
     try:
         tg = textgrid.openTextgrid(str(path), includeEmptyIntervals=True)
     except Exception as err:  # praatio raises many kinds; all mean "not a readable TextGrid"

@@ -273,3 +273,14 @@ def test_overlap_message_names_the_phone_and_what_to_do(tmp_path):
     f.write_text("start\tend\tphone\n0\t0.1\tAA\n0.05\t0.2\tB\n")
     err = _err(pf.read_table, f, "'B'", "overlaps the previous phone", "fix")
     assert err.line == 3
+
+
+def test_a_file_of_another_format_is_named(tmp_path, mfa_dir, espeak_mbrola_dir):
+    tg = mfa_dir / "cold_corpus.TextGrid"
+    for reader in (pf.read_table, pf.read_pho, pf.read_lab):
+        _err(reader, tg, "this is a Praat TextGrid", "--textgrid")
+    _err(pf.read_textgrid, espeak_mbrola_dir / "s01.pho", "not a Praat TextGrid", "ooTextFile")
+    _err(pf.read_textgrid, espeak_mbrola_dir / "s01.wav", "RIFF")
+    b = tmp_path / "bin.TextGrid"
+    b.write_bytes(b"ooBinaryFile\x08TextGrid" + bytes(64))
+    _err(pf.read_textgrid, b, "binary Praat TextGrid", "text file")
