@@ -326,6 +326,31 @@ def _nearest_column(theta: np.ndarray, r_at, x_target: float) -> int:
     return int(cand[np.argmin(np.abs(x[cand] - x_target))])
 
 
+def _eye_row_weight(y):
+    """(k,) share of the eye column shift at heights y: 1 from the cheek to the brow."""
+    return _smoothstep(6.0, 21.0, y) * _smoothstep(50.0, 37.0, y)
+
+
+def _eye_column_shift(theta: np.ndarray) -> np.ndarray:
+    """(nc,) angle offsets (rad) that move the columns nearest to the inner and outer canthus
+    onto them at pupil height, spreading the columns between evenly and fading out over three
+    columns on either side; antisymmetric in theta (the head stays mirror-symmetric)."""
+    nc = len(theta)
+    mid = nc // 2
+    t_fine = np.linspace(0.0, np.pi / 2, 4001)
+    x_fine = radius(t_fine, np.full_like(t_fine, P.y_pupil), with_eyes=False) * np.sin(t_fine)
+    x_fine = np.maximum.accumulate(x_fine)
+    r_col = radius(theta, np.full(nc, P.y_pupil), with_eyes=False)
+    c_in = _nearest_column(theta, r_col, P.x_en)
+    c_out = _nearest_column(theta, r_col, P.x_ex)
+    d_in = float(np.interp(P.x_en, x_fine, t_fine)) - theta[c_in]
+    d_out = float(np.interp(P.x_ex, x_fine, t_fine)) - theta[c_out]
+    knots_c = [mid, c_in - 3, c_in, c_out, c_out + 3, nc - 1]
+    knots_d = [0.0, 0.0, d_in, d_out, 0.0, 0.0]
+    half = np.interp(np.arange(nc), knots_c, knots_d)
+    return np.where(np.arange(nc) >= mid, half, -half[::-1])
+
+
 def _build_grid() -> tuple[_Grid, dict]:
     theta = _column_angles(P.n_half_columns)
     y_nom, names = _row_heights()
@@ -334,10 +359,16 @@ def _build_grid() -> tuple[_Grid, dict]:
     yy = np.broadcast_to(y_nom[:, None], (nr, nc)).copy()
     info: dict = {}
 
+    # --- eye columns: near eye height the columns around each eye are shifted sideways so that
+    # one column lands on each canthus (otherwise the corners snap to columns ~5 mm apart)
+    shift = _eye_column_shift(theta)
+    th += shift[None, :] * _eye_row_weight(y_nom)[:, None]
+    theta_eye = theta + shift
+
     # lateral position of every column at eye and mouth height
-    r_eye = radius(theta, np.full(nc, P.y_pupil), with_eyes=False)
+    r_eye = radius(theta_eye, np.full(nc, P.y_pupil), with_eyes=False)
     r_mouth = radius(theta, np.full(nc, P.y_stomion))
-    x_eye = r_eye * np.sin(theta)
+    x_eye = r_eye * np.sin(theta_eye)
     x_mouth = r_mouth * np.sin(theta)
 
     # --- eyes: bend the three lid rows into the almond-shaped opening
@@ -414,7 +445,13 @@ def _build_grid() -> tuple[_Grid, dict]:
     for side, (lo, hi, _, _) in eyes.items():
         c_eye = _eye_centres()[0 if side == "l" else 1]
         for c in range(lo + 1, hi):
-            p = pos[j_pu, c]
+            p = pos[j_pu, c].copy()
+            corner = {lo + 1: lo, hi - 1: hi}.get(c)
+            if corner is not None:  # the tip of a corner pocket: 3 mm in from the canthus
+                xc = pos[j_pu, corner, 0]
+                p[0] = xc + np.sign(c_eye[0] - xc) * 3.0
+                h = P.eye_radius ** 2 - (p[0] - c_eye[0]) ** 2 - (p[1] - c_eye[1]) ** 2
+                p[2] = c_eye[2] + np.sqrt(max(h, 0.0))
             dvec = p - c_eye
             pos[j_pu, c] = c_eye + dvec / np.linalg.norm(dvec) * P.eye_radius
     return grid, info
@@ -427,7 +464,9 @@ def _grid_faces(g: _Grid, info: dict) -> np.ndarray:
     c_r, c_l = info["mouth"]
     holes = set()
     for lo, hi, _, _ in info["eyes"].values():
-        for c in range(lo, hi):
+        # the quads next to each canthus stay: they run from the corner back to the eyeball
+        # surface (a small pink pocket, the caruncle), so no view looks into the head there
+        for c in range(lo + 1, hi - 1):
             for j in range(j_lo, j_up):
                 holes.add((j, c))
     for c in range(c_r, c_l):
@@ -657,7 +696,7 @@ def _eyelashes(g: _Grid, lo: int, hi: int, upper: bool):
     c = _eye_centres()[0 if root[:, 0].mean() > 0 else 1]
     out = root - c
     out /= np.linalg.norm(out, axis=1, keepdims=True)
-    length = (3.2 if upper else 1.5) * np.sin(np.linspace(0.15, np.pi - 0.15, len(root))) ** 0.5
+    length = (3.2 if upper else 1.5) * np.sin(np.linspace(0.05, np.pi - 0.05, len(root))) ** 0.8
     tipdir = out + np.array([0.0, 0.9 if upper else -0.7, 0.6])
     tipdir /= np.linalg.norm(tipdir, axis=1, keepdims=True)
     base = root + out * 0.2
@@ -666,6 +705,21 @@ def _eyelashes(g: _Grid, lo: int, hi: int, upper: bool):
     m = len(root)
     faces = [(k, k + 1, m + k + 1, m + k) for k in range(m - 1)]
     return v, np.array(faces, dtype=np.int64)
+
+
+def _eye_socket(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quad cap of radius eye_radius + 1.1 around the eyeball centre ``c``: the whole back and,
+    towards the front, up to a rim at latitude 28 deg above and below the gaze axis and 34 deg
+    at the medial and lateral corners."""
+    top = np.radians(34.0)
+    v, f = _sphere(np.zeros(3), (1.0, 1.0, 1.0), n_lat=10, n_lon=24,
+                   lat_range=(-np.pi / 2, top))
+    la = np.arcsin(np.clip(v[:, 2], -1.0, 1.0))
+    lo = np.arctan2(v[:, 1], v[:, 0])
+    rim = np.radians(28.0) + np.radians(6.0) * np.cos(lo) ** 2
+    la2 = -np.pi / 2 + (la + np.pi / 2) * (rim + np.pi / 2) / (top + np.pi / 2)
+    v = np.stack([np.cos(la2) * np.cos(lo), np.cos(la2) * np.sin(lo), np.sin(la2)], axis=1)
+    return v * (P.eye_radius + 1.1) + np.asarray(c)[None, :], f
 
 
 def _parts(g: _Grid, info: dict) -> dict[str, Part]:
@@ -687,9 +741,10 @@ def _parts(g: _Grid, info: dict) -> dict[str, Part]:
         v2, f2 = _eyelashes(g, lo, hi, False)
         v, f = _merge([(v1, f1), (v2, f2)])
         parts[f"eyelashes_{side}"] = Part(f"eyelashes_{side}", v, f, (0.16, 0.11, 0.08), "skull")
-        # the socket lining (conjunctiva) behind the eyeball: seen only at the eye corners
-        v, f = _sphere(c, (P.eye_radius + 0.45,) * 3, n_lat=8, n_lon=20,
-                       lat_range=(-np.pi / 2, np.radians(28.0)))
+        # the socket lining (conjunctiva) behind the eyeball, seen only at the eye corners; it
+        # reaches further forward at the corners (the opening runs a little past the eyeball
+        # there) than above and below the iris, so no view looks into the head through a corner
+        v, f = _eye_socket(c)
         parts[f"eye_socket_{side}"] = Part(f"eye_socket_{side}", v, f, (0.78, 0.52, 0.50),
                                            "skull")
     v, f = _teeth(True)
@@ -814,11 +869,15 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
     brow = brow * (0.75 + 0.25 * _smoothstep(30.0, 16.0, ax))
     img = img * (1 - 0.9 * brow[..., None]) + 0.9 * brow[..., None] * np.array([66.0, 47, 36])
     # lid margins a little darker, nostrils dark
+    j_lo, j_up = g.row("lid_lower"), g.row("lid_upper")
     for lo, hi, _, _ in info["eyes"].values():
         for jname in ("lid_upper", "lid_lower"):
             j = g.row(jname)
             m = (np.abs(R - j) < 0.25) & (C >= lo + 0.5) & (C <= hi - 0.5)
             img[m] = img[m] * 0.8
+        # the corner pockets between the lid margins: moist pink
+        m = (R > j_lo) & (R < j_up) & (((C >= lo) & (C <= lo + 1)) | ((C >= hi - 1) & (C <= hi)))
+        img[m] = np.array([196.0, 120.0, 118.0])
     for sx in (1.0, -1.0):
         n = _gauss(x - sx * 6.0, 2.0) * _gauss(y + 13.5, 1.8) * (z > 80)
         img = img * (1 - 0.6 * n[..., None]) + 0.6 * n[..., None] * np.array([90.0, 50, 45])
