@@ -268,6 +268,7 @@ def test_track_validation_names_the_phone():
     ("p'i:t#3", "espeak", ("P", "IY", "T", "ER")), ("dZ", "espeak", ("JH",)),
     ("p_h", "mbrola", ("P",)), ("r=", "mbrola", ("ER",)), ("{", "mbrola", ("AE",)),
     ("@U", "mbrola", ("OW",)), ("_", "mbrola", ("SIL",)),
+    ("ɒ", "ipa", ("AO",)), ("Q", "mbrola", ("AO",)),     # open back rounded: rounded lips
 ])
 def test_label_tables(label, alphabet, expected):
     assert to_arpabet(label, alphabet) == expected
