@@ -1,0 +1,43 @@
+"""Save a screenshot of the main window with the built-in head (for the README).
+
+Usage: xvfb-run -a -s "-screen 0 1280x1024x24" python scripts/screenshot_gui.py docs/img/main_window.png
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from PySide6.QtCore import QSettings, QTimer
+from PySide6.QtWidgets import QApplication, QMessageBox
+
+from app.views.main_window import MainWindow
+
+
+def main(out: str) -> int:
+    app = QApplication(sys.argv[:1])
+    settings = QSettings(str(Path(out).with_suffix(".ini")), QSettings.IniFormat)
+    win = MainWindow(settings=settings)
+    win.ask_save_changes = lambda: QMessageBox.Discard
+    win.show()
+
+    def _shoot() -> None:
+        win.viewer.act_fp.setChecked(True)
+        win.viewer.act_labels.setChecked(True)
+        win.viewer.jaw_slider.setValue(80)
+        win.viewer.set_view("three_quarter")
+        app.processEvents()
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        win.grab().save(out)
+        print(out)
+        win.close()
+        app.quit()
+
+    QTimer.singleShot(1500, _shoot)
+    app.exec()
+    Path(out).with_suffix(".ini").unlink(missing_ok=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1] if len(sys.argv) > 1 else "main_window.png"))
