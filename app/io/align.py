@@ -159,7 +159,8 @@ def normalize_transcript(text: str, path: str | Path | None = None) -> list[str]
                 words.append(token.strip("'"))
     if not words:
         where = f"{path}: " if path is not None else ""
-        raise UserError(f"{where}the transcript has no words")
+        raise UserError(f"{where}the transcript has no words: write the words spoken in the "
+                        f"audio")
     return words
 
 
@@ -545,7 +546,12 @@ def align(audio: Audio, transcript: str, *, transcript_path: str | Path | None =
     report(progress, 0.0, "pronunciations")
     known = dictionary_words()
     missing = sorted({w for w in words if w not in known})
-    oov = phonemise(missing) if missing else {}
+    try:
+        oov = phonemise(missing) if missing else {}
+    except UserError as err:
+        if transcript_path is None:
+            raise
+        raise InputFileError(transcript_path, str(err)) from err
     warnings = list(audio.warnings)
     if oov:
         warnings.append("not in the dictionary, pronounced by espeak-ng: " + ", ".join(

@@ -128,14 +128,15 @@ def _build(path: Path, items: list[tuple[str, float, float]], where: list[str],
         raise InputFileError(path, f"{place}: {problem}" if place is not None else problem)
 
     if not items:
-        fail(None, "no phones in the file (empty tier or table)")
+        fail(None, "no phones in the file (empty tier or table); pick the file with the phones")
     try:
         phones = expand_labels(items, alphabet)
     except UnknownPhone as err:
         fail(where[err.index] if err.index is not None else None,
              _unknown_label_problem(err.label, alphabet))
     if not phones or all(p.label == SILENCE for p, _ in phones):
-        fail(None, "only silence: no speech phones in the file")
+        fail(None, "only silence: no speech phones in the file; pick the file (or tier) with "
+                   "the phones")
     try:
         return PhonemeTrack([p for p, _ in phones], words=words or [],
                             source=source or str(path))
@@ -227,7 +228,8 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
     where = [f"tier {name!r} interval {i + 1} ({e.start:.3f}-{e.end:.3f} s)"
              for i, e in enumerate(entries)]
     if not any(lab for lab, _, _ in items):
-        raise InputFileError(path, f"tier {name!r} is empty (no labelled intervals)")
+        raise InputFileError(path, f"tier {name!r} is empty (no labelled intervals): pick the "
+                                   f"tier with the phones (--tier) or re-run the aligner")
     # Praat interval tiers tile [xmin, xmax]; intervals stopping short mean a cut-off file
     tier_end = float(getattr(t, "maxTimestamp", items[-1][2]))
     if items[-1][2] < tier_end - 1e-3:
@@ -381,7 +383,7 @@ def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
         cells = next(csv.reader(io.StringIO(ln), delimiter=delim)) if delim else ln.split()
         rows.append((i + 1, [c.strip() for c in cells]))
     if not rows:
-        raise InputFileError(path, "empty table: no rows")
+        raise InputFileError(path, "empty table: no rows; expected start, end, phone rows")
     cols = (0, 1, 2)
     head = [c.lower() for c in rows[0][1]]
     if not re.fullmatch(r"-?[\d.eE+-]+", head[0] if head else ""):
