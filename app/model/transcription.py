@@ -18,6 +18,10 @@ and ``phoneme_classes.tsv``). The rules, in order:
 5. The tongue track: the intervals of ``L N D T`` (the table's ``tongue`` column), touching
    intervals merged, at their acoustic times.
 
+Optionally (``min_pause`` > 0) an inner silence shorter than ``min_pause`` -- the 30-70 ms gaps
+forced aligners leave between words -- is not a pause: the unit before it holds through it and
+the lip context runs across it.
+
 Pure Python; a one-hour track (~45 000 phones) transcribes in well under a second.
 """
 
@@ -142,12 +146,14 @@ class Transcription:
     phonemes: PhonemeTrack
     bilabial_lead: float = 0.03
     meta: dict = field(default_factory=dict)
+    min_pause: float = 0.0
 
     def to_json(self) -> dict:
         return {
             "format": "viseme-studio.transcription",
             "version": 1,
             "bilabial_lead": self.bilabial_lead,
+            "min_pause": self.min_pause,
             "visemes": [[v.viseme, v.start, v.end, v.phoneme]
                         for v in self.visemes],
             "tongue": [[s, e] for s, e in self.tongue],
@@ -177,7 +183,8 @@ class Transcription:
             if b.start < a.start - TIME_EPS:
                 raise UserError(f"visemes not sorted at {b.start:.3f} s")
         return cls(visemes, tongue, PhonemeTrack.from_json(data["phonemes"]),
-                   float(data.get("bilabial_lead", 0.03)), dict(data.get("meta", {})))
+                   float(data.get("bilabial_lead", 0.03)), dict(data.get("meta", {})),
+                   float(data.get("min_pause", 0.0)))
 
 
 @dataclass
@@ -188,7 +195,8 @@ class _Unit:
     end: float
 
 
-def _units(track: PhonemeTrack, rules: dict[str, PhoneRule]) -> list[_Unit]:
+def _units(track: PhonemeTrack, rules: dict[str, PhoneRule], min_pause: float = 0.0
+           ) -> list[_Unit]:
     units: list[_Unit] = []
 
     def add(phone: str, origin: str, start: float, end: float) -> None:
@@ -213,6 +221,15 @@ def _units(track: PhonemeTrack, rules: dict[str, PhoneRule]) -> list[_Unit]:
         else:
             add(p.label, p.label, p.start, p.end)
         prev_end = p.end
+    if min_pause > 0:   # inner silences shorter than min_pause: the unit before holds through
+        kept: list[_Unit] = []
+        for i, u in enumerate(units):
+            if (u.phone == SILENCE and 0 < i < len(units) - 1
+                    and u.end - u.start < min_pause - TIME_EPS):
+                kept[-1].end = u.end
+            else:
+                kept.append(u)
+        units = kept
     return units
 
 
@@ -237,15 +254,19 @@ def _consonant_lips(units: list[_Unit], i: int, rules: dict[str, PhoneRule]) -> 
     return rules[units[i].phone].lips
 
 
-def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03) -> Transcription:
+def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03,
+               min_pause: float = 0.0) -> Transcription:
     """Turn a phoneme track into time-stamped visemes and the tongue track.
 
     ``bilabial_lead``: seconds by which P B M visemes start before their sound (0 disables).
+    ``min_pause``: inner silences shorter than this (s) are not pauses (0: every silence is).
     """
     if not bilabial_lead >= 0 or bilabial_lead > 0.5:
         raise UserError(f"bilabial lead must be between 0 and 0.5 s, not {bilabial_lead}")
+    if not 0 <= min_pause <= 1.0:
+        raise UserError(f"minimum pause must be between 0 and 1 s, not {min_pause}")
     rules = phone_rules()
-    units = _units(track, rules)
+    units = _units(track, rules, min_pause)
     names: list[str] = []
     for i, u in enumerate(units):
         rule = rules[u.phone]
@@ -280,4 +301,4 @@ def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03) -> Transcrip
                 tongue[-1] = (tongue[-1][0], p.end)
             else:
                 tongue.append((p.start, p.end))
-    return Transcription(visemes, tongue, track, bilabial_lead)
+    return Transcription(visemes, tongue, track, bilabial_lead, min_pause=min_pause)

@@ -151,6 +151,27 @@ def test_silence_and_gaps_become_one_neutral():
     assert tr.visemes[2].phoneme == ""
 
 
+def test_min_pause_drops_aligner_micro_gaps_only():
+    phones = [Phone("SIL", 0.0, 0.2), Phone("UW", 0.2, 0.3), Phone("SIL", 0.3, 0.33),
+              Phone("S", 0.33, 0.4), Phone("AA", 0.4, 0.5), Phone("SIL", 0.5, 0.7),
+              Phone("T", 0.7, 0.8), Phone("SIL", 0.8, 0.82)]
+    track_ = PhonemeTrack(phones)
+    every = transcribe(track_, bilabial_lead=0)
+    assert names(every) == ["neutral", "vowel_close_rounded", "neutral", "lingual_widened",
+                            "vowel_open", "neutral", "lingual_widened", "neutral"]
+    tr = transcribe(track_, bilabial_lead=0, min_pause=0.08)
+    # the 30 ms gap is gone, UW holds through it and S now follows UW directly (rounded);
+    # the 200 ms pause and the silences at the ends stay, however short
+    assert names(tr) == ["neutral", "vowel_close_rounded", "lingual_rounded", "vowel_open",
+                         "neutral", "lingual_widened", "neutral"]
+    assert tr.visemes[1].end == pytest.approx(0.33) and tr.visemes[2].start == pytest.approx(0.33)
+    assert tr.tongue == every.tongue                # the tongue keeps its acoustic times
+    back = Transcription.from_json(json.loads(json.dumps(tr.to_json())))
+    assert back.min_pause == 0.08
+    with pytest.raises(UserError, match="minimum pause"):
+        transcribe(track_, min_pause=-1)
+
+
 def test_bilabial_starts_early_and_previous_shrinks():
     base = transcribe(track("AA B AA"), bilabial_lead=0)
     led = transcribe(track("AA B AA"), bilabial_lead=0.03)
