@@ -56,3 +56,69 @@ def test_transcribe_text_keeps_the_wav(tmp_path, capsys):
     names = [v[0] for v in data["visemes"]]
     assert names.count("bilabial_rounded") + names.count("bilabial_widened") >= 3   # b b b
     assert "speech written to" in capsys.readouterr().err
+
+
+def _broken_inputs(tmp, mfa_dir, mb_dir):
+    """(argv, text the error must contain) for broken inputs of every source."""
+    import numpy as np
+    import soundfile as sf
+
+    full = (mfa_dir / "acoustic_corpus.TextGrid").read_text()
+    lines = full.splitlines()
+    base = lines.index('"phones"') + 4
+
+    def tg(name, edit):
+        ls = list(lines)
+        edit(ls)
+        p = tmp / name
+        p.write_text("\n".join(ls) + "\n")
+        return str(p)
+
+    def put(name, data):
+        p = tmp / name
+        p.write_bytes(data if isinstance(data, bytes) else data.encode())
+        return str(p)
+
+    def setline(k, v):
+        def f(ls):
+            ls[k] = v
+        return f
+
+    silent = tmp / "silent.wav"
+    sf.write(silent, np.zeros(16000, np.float32), 16000)
+    png = put("picture.TextGrid", b"\x89PNG\r\n\x1a\n" + bytes(100))
+    s03 = str(mb_dir / "s03.wav")
+    return [
+        (["--textgrid", put("cut.TextGrid", full[:3000])], "truncated"),
+        (["--textgrid", tg("unk.TextGrid", setline(base + 5, '"QX"'))], "QX"),
+        (["--textgrid", tg("nan.TextGrid", setline(base + 15, "nan"))], "interval 6"),
+        (["--textgrid", tg("ovl.TextGrid", setline(base + 16, "1.39"))], "overlap"),
+        (["--textgrid", put("empty.TextGrid", b"")], "empty"),
+        (["--textgrid", png], "PNG"),
+        (["--tsv", put("u.tsv", "0\t0.1\tAA\n0.1\t0.2\tXQ\n")], "u.tsv:2"),
+        (["--tsv", put("s.tsv", "0.5\t0.6\tAA\n0.1\t0.2\tB\n")], "not sorted"),
+        (["--tsv", put("o.tsv", "0\t0.1\tAA\n0.05\t0.2\tB\n")], "overlaps"),
+        (["--tsv", put("n.tsv", "0\t0.1\tAA\nnan\t0.2\tB\n")], "n.tsv:2"),
+        (["--lab", put("e.lab", "")], "empty"),
+        (["--pho", put("t.pho", "_\t50\nh\t60\n@\n")], "t.pho:3"),
+        (["--pho", png], "PNG"),
+        (["--audio", str(silent), "--transcript", str(mb_dir / "s03.txt")], "silent"),
+        (["--audio", put("e.wav", b""), "--transcript", str(mb_dir / "s03.txt")], "empty"),
+        (["--audio", s03, "--transcript", put("ru.txt", "Быстрая лиса\n")], "Cyrillic"),
+        (["--audio", s03, "--transcript", png], "PNG"),
+        (["--audio", s03, "--transcript", put("e.txt", "")], "no words"),
+    ]
+
+
+def test_every_broken_input_is_one_line_with_exit_2(tmp_path, mfa_dir, espeak_mbrola_dir,
+                                                    capsys):
+    for argv, must in _broken_inputs(tmp_path, mfa_dir, espeak_mbrola_dir):
+        rc = main(["transcribe", *argv, "--quiet"])
+        err = capsys.readouterr().err.strip().splitlines()
+        err = [ln for ln in err if not ln.startswith("align ")]   # progress lines
+        assert rc == 2, (argv, err)
+        assert len(err) == 1 and err[0].startswith("viseme-studio: error: "), (argv, err)
+        named = [a for a in argv if "/" in a]
+        assert any(a in err[0] for a in named), (argv, err)        # names the file
+        assert must in err[0], (argv, err)
+        assert "Traceback" not in err[0]
