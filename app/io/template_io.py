@@ -5,7 +5,7 @@ Layout (format ``viseme-studio-template``, version 1):
 
 ``metadata``            0-d unicode array: JSON with ``format``, ``format_version``, ``name``,
                         ``units``, ``axes``, ``source``, ``feature_points`` (name -> index),
-                        ``regions`` (names), ``parts`` (name -> ``color``, ``follows``),
+                        ``regions`` (names), ``parts`` (name -> ``color``, ``follows``, ``opacity``),
                         ``jaw`` (``glide_per_rad``)
 ``vertices`` ``faces`` ``uv`` ``texture`` (optional)
 ``region__<name>``      int64 indices
@@ -56,7 +56,8 @@ def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
         "source": t.source,
         "feature_points": {k: int(v) for k, v in t.feature_points.items()},
         "regions": sorted(t.regions),
-        "parts": {n: {"color": [float(c) for c in p.color], "follows": p.follows}
+        "parts": {n: {"color": [float(c) for c in p.color], "follows": p.follows,
+                      "opacity": float(p.opacity)}
                   for n, p in t.parts.items()},
         "jaw": {"glide_per_rad": float(t.jaw.glide_per_rad)},
         "has_texture": t.texture is not None,
@@ -184,11 +185,17 @@ def _from_npz(path: Path, npz) -> Template:
         if not (isinstance(color, list) and len(color) == 3
                 and all(isinstance(c, int | float) for c in color)):
             raise InputFileError(path, "must be three numbers", field=f"parts.{name}.color")
+        opacity = pm.get("opacity", 1.0)
+        if not (isinstance(opacity, int | float) and not isinstance(opacity, bool)
+                and 0.0 < opacity <= 1.0):
+            raise InputFileError(path, f"must be a number in (0, 1], got {opacity!r}",
+                                 field=f"parts.{name}.opacity")
         parts[name] = Part(name=name,
                            vertices=_get(path, npz, f"part__{name}__vertices",
                                          f"parts.{name}.vertices"),
                            faces=_get(path, npz, f"part__{name}__faces", f"parts.{name}.faces"),
-                           color=tuple(color), follows=str(pm.get("follows", "skull")))
+                           color=tuple(color), follows=str(pm.get("follows", "skull")),
+                           opacity=float(opacity))
     glide = meta["jaw"].get("glide_per_rad")
     if not isinstance(glide, int | float):
         raise InputFileError(path, "must be a number", field="jaw.glide_per_rad")

@@ -740,7 +740,8 @@ def _parts(g: _Grid, info: dict) -> dict[str, Part]:
         v1, f1 = _eyelashes(g, lo, hi, True)
         v2, f2 = _eyelashes(g, lo, hi, False)
         v, f = _merge([(v1, f1), (v2, f2)])
-        parts[f"eyelashes_{side}"] = Part(f"eyelashes_{side}", v, f, (0.16, 0.11, 0.08), "skull")
+        parts[f"eyelashes_{side}"] = Part(f"eyelashes_{side}", v, f, (0.16, 0.11, 0.08), "skull",
+                                          opacity=0.7)
         # the socket lining (conjunctiva) behind the eyeball, seen only at the eye corners; it
         # reaches further forward at the corners (the opening runs a little past the eyeball
         # there) than above and below the iris, so no view looks into the head through a corner

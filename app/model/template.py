@@ -168,7 +168,8 @@ class Part:
 
     ``vertices`` (n, 3) float64 mm in the head frame; ``faces`` (m, 4) int64 quads (a triangle
     repeats its last index); ``color`` display colour in 0..1; ``follows`` is ``"skull"`` or
-    ``"jaw"`` (the lower teeth, lower gums and tongue move rigidly with the mandible).
+    ``"jaw"`` (the lower teeth, lower gums and tongue move rigidly with the mandible);
+    ``opacity`` in (0, 1] how solid a viewer draws it (eyelash cards are see-through).
     """
 
     name: str
@@ -176,11 +177,13 @@ class Part:
     faces: np.ndarray
     color: tuple[float, float, float] = (0.8, 0.8, 0.8)
     follows: str = "skull"
+    opacity: float = 1.0
 
     def __post_init__(self) -> None:
         self.vertices = np.asarray(self.vertices, dtype=np.float64)
         self.faces = np.asarray(self.faces, dtype=np.int64)
         self.color = tuple(float(c) for c in self.color)
+        self.opacity = float(self.opacity)
 
 
 @dataclass(eq=False)
@@ -369,6 +372,8 @@ class Template:
                                       f"must be 'skull' or 'jaw', got {p.follows!r}")
             if len(p.color) != 3 or not all(0.0 <= c <= 1.0 for c in p.color):
                 raise TemplateInvalid(f"parts.{name}.color", "must be three numbers in 0..1")
+            if not 0.0 < p.opacity <= 1.0:
+                raise TemplateInvalid(f"parts.{name}.opacity", "must be in (0, 1]")
         j = self.jaw
         _check_array("jaw.weights", j.weights, (n,))
         if not np.all(np.isfinite(j.weights)) or j.weights.min() < 0 or j.weights.max() > 1:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
+from app.model.scan import eyeball_colors
 from app.model.template import Template
 
 SKIN_COLOR = (0.87, 0.69, 0.60)
@@ -78,9 +79,16 @@ class HeadActor:
         for name, part in template.parts.items():
             mesh = quad_polydata(posed[name], part.faces)
             self.part_meshes[name] = mesh
+            paint = name.startswith("eyeball") and not any(
+                n.startswith("pupil") for n in template.parts)
+            if paint:
+                # no pupil part (the ICT model: its iris lies behind an opaque-drawn cornea):
+                # pupil and iris painted on the eyeball, as the capture studio does
+                mesh.point_data["rgb"] = eyeball_colors(mesh.points).astype(np.uint8)
             self.part_actors[name] = plotter.add_mesh(
-                mesh, color=part.color, smooth_shading=True, name=f"part:{name}",
-                show_edges=wireframe, specular=0.3 if "eye" in name else 0.1)
+                mesh, color=None if paint else part.color, scalars="rgb" if paint else None,
+                rgb=paint, smooth_shading=True, name=f"part:{name}", show_edges=wireframe,
+                specular=0.3 if "eye" in name else 0.1, opacity=part.opacity)
             if not parts:
                 self.part_actors[name].SetVisibility(False)
         if feature_points:

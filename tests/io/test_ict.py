@@ -39,6 +39,8 @@ def test_loads_as_template(ict):
                  "lower_gums", "tongue", "eyelashes_l", "eyelashes_r"):
         assert len(t.parts[name].vertices) > 100, name
     assert t.parts["lower_teeth"].follows == "jaw" and t.parts["upper_teeth"].follows == "skull"
+    # the lash cards are drawn see-through (meant for an alpha texture), everything else solid
+    assert t.parts["eyelashes_l"].opacity < 0.5 and t.parts["eyeball_l"].opacity == 1.0
     assert set(FP_TO_MULTIPIE68) <= set(t.feature_points)
     # left is the person's left (+x)
     assert t.vertices[t.feature_points["3.7"], 0] > 30 > -30 > t.vertices[t.feature_points["3.8"], 0]
@@ -92,6 +94,24 @@ def test_renders(ict, tmp_path):
     for p in paths:
         img = np.asarray(Image.open(p).convert("RGB")).astype(float)
         assert img.std() > 15, f"{p} looks blank"
+    # the model has no pupil part (its iris sits behind the cornea): pupils are painted on the
+    # eyeballs, so the eyes are not blank white; a close front view of the left eye shows them
+    import pyvista as pv
+
+    from app.render.head import HeadActor
+
+    c = t.parts["iris_l"].vertices.mean(axis=0)
+    pl = pv.Plotter(off_screen=True, window_size=[200, 200])
+    try:
+        HeadActor(pl, t)
+        pl.camera_position = [tuple(c + [0, 0, 60]), tuple(c), (0, 1, 0)]
+        pl.camera.view_angle = 20
+        pl.reset_camera_clipping_range()
+        img = pl.screenshot(return_img=True).astype(float)
+    finally:
+        pl.close()
+    centre = img[90:110, 90:110].sum(axis=2)
+    assert centre.min() < 150, "no dark pupil at the eye centre"
 
 
 def test_foreign_files(tmp_path):

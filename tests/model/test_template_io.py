@@ -46,6 +46,7 @@ def test_round_trip_is_exact(small, tmp_path):
     _same(small, back)
     assert back.feature_points == small.feature_points
     assert back.parts["tongue"].follows == "jaw" and back.parts["tongue"].color == small.parts["tongue"].color
+    assert back.parts["eyelashes_l"].opacity == small.parts["eyelashes_l"].opacity < 1.0
     save_template(back, tmp_path / "again.npz")
     assert (tmp_path / "again.npz").read_bytes() == p.read_bytes()
 
@@ -165,6 +166,9 @@ def test_inconsistent_files_name_the_field(small, tmp_path):
         (lambda a: a.__setitem__("jaw__weights", a["jaw__weights"][:-3]), "jaw.weights"),
         (lambda a: a.pop("part__tongue__faces"), "parts.tongue.faces"),
         (lambda a: meta(a, feature_points={"9.3": 10**7}), "feature_points.9.3"),
+        (lambda a: meta(a, parts={**json.loads(str(a["metadata"][()]))["parts"],
+                                  "tongue": {"color": [1, 0, 0], "opacity": 0}}),
+         "parts.tongue.opacity"),
         (lambda a: a.__setitem__("vertices", np.full_like(a["vertices"], np.nan)), "vertices"),
     ]
     for i, (edit, field) in enumerate(cases):
