@@ -284,9 +284,14 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
 
     face = mask(["face"]) if len(_region(template, "face")) else np.ones(n, dtype=bool)
     lips = mask(["lips", "upper_lip", "lower_lip"])
-    forbidden = mask(["cavities", "nostrils", "inner_mouth", "inner_lip_upper", "inner_lip_lower",
-                      "eye_corners", "ears", "eye_surface"])
+    forbidden = mask(["cavities", "nostrils", "inner_mouth", "eye_corners", "ears", "eye_surface"])
     tri_ok = face[tris].all(1) & ~forbidden[tris].any(1)
+    # the vermilion next to the lip line is usable (make-up artists paint dots right up to it:
+    # these are the dots that pressing, rolling and tucking the lips hide), but not a triangle
+    # that bridges the mouth slit (touching both inner lip contours)
+    iu, il = _region(template, "inner_lip_upper"), _region(template, "inner_lip_lower")
+    if len(iu) and len(il):
+        tri_ok &= ~(np.isin(tris, iu).any(1) & np.isin(tris, il).any(1))
     # mirror images may land on any usable face triangle: the quads' diagonals are not
     # mirror-symmetric, so the stricter per-triangle filters below differ slightly by side
     mirror_t = np.nonzero(tri_ok)[0]
@@ -330,6 +335,17 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
     ct = np.repeat(cand_t, len(bs))
     cb = np.tile(bs, (len(cand_t), 1))
     cp = np.einsum("kj,kjc->kc", cb, v[tris[ct]])
+    # a dot's disc stays on its own lip: keep its centre a radius (and a margin) off the lip line
+    if len(iu) and len(il):
+        keep = np.ones(len(cp), dtype=bool)
+        for contour in (iu, il):
+            c = v[contour[np.argsort(v[contour, 0], kind="stable")]]
+            f = np.linspace(0.0, 1.0, 9)[:-1]
+            line = np.concatenate([c[:-1] + fk * (c[1:] - c[:-1]) for fk in f] + [c[-1:]])
+            for s0 in range(0, len(cp), 4000):
+                dd = np.linalg.norm(cp[s0:s0 + 4000, None] - line[None], axis=2).min(axis=1)
+                keep[s0:s0 + 4000] &= dd >= lip_dot_radius_mm + 0.4
+        ct, cb, cp = ct[keep], cb[keep], cp[keep]
     # seen by a front camera, also from a little above, below and to the sides (the head moves,
     # the jaw opens): nothing of the face may lie in front of a dot
     seen = np.ones(len(cp), dtype=bool)
@@ -381,8 +397,8 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
     # the lips meet and at the mouth corners (these are the dots that lip pressing, rolling
     # and the corners hide); snapped to the nearest usable candidate
     if lip_line_dots:
-        for outer, inner, frac in (("8.1", "2.2", 0.7), ("8.2", "2.3", 0.7), ("8.5", "2.6", 0.65),
-                                   ("8.7", "2.8", 0.65), ("8.3", "2.4", 0.5)):
+        for outer, inner, frac in (("8.1", "2.2", 0.75), ("8.2", "2.3", 0.75), ("8.5", "2.6", 0.75),
+                                   ("8.7", "2.8", 0.75), ("8.3", "2.4", 0.5)):
             a, b = _fp(template, outer), _fp(template, inner)
             if a is None or b is None or count + 2 > n_dots:
                 continue
@@ -548,8 +564,7 @@ def paint_dots(texture: np.ndarray, template, layout: DotLayout, *, ink=INK_RGB,
                           axis=1)
     density = np.sqrt(a_3d / np.maximum(a_uv, 1e-12))
     bad = np.zeros(len(v), dtype=bool)
-    for nm in ("cavities", "inner_mouth", "inner_lip_upper", "inner_lip_lower", "nostrils",
-               "eye_surface"):
+    for nm in ("cavities", "inner_mouth", "nostrils", "eye_surface"):
         bad[_region(template, nm)] = True
     paintable = ~bad[tris].any(axis=1) & (a_uv > 1e-9)
     alpha = np.zeros((h, w))

@@ -60,11 +60,24 @@ def test_deterministic(layout, template):
 def test_dots_stay_off_cavities_eyes_and_ears(layout, template):
     tris = template.triangles()
     corners = tris[layout.triangles]
-    for region in ("cavities", "nostrils", "inner_mouth", "inner_lip_upper", "inner_lip_lower",
-                   "eye_corners", "ears"):
+    for region in ("cavities", "nostrils", "inner_mouth", "eye_corners", "ears"):
         idx = template.regions.get(region, np.zeros(0, int))
         assert not np.isin(corners, idx).any(), region
     assert np.isin(corners, template.regions["face"]).all()
+    # dots may sit on the vermilion right next to the lip line (that is where pressing and
+    # rolling the lips hides them), but never on a triangle bridging the mouth slit, and the
+    # whole disc stays on its own lip
+    iu, il = template.regions["inner_lip_upper"], template.regions["inner_lip_lower"]
+    assert not (np.isin(corners, iu).any(1) & np.isin(corners, il).any(1)).any()
+    centres = layout.positions(template.vertices, tris)
+    to_line = np.full(N_DOTS, np.inf)
+    for contour in (iu, il):
+        c = template.vertices[np.asarray(contour)[np.argsort(template.vertices[contour, 0])]]
+        line = np.concatenate([c[:-1] + f * (c[1:] - c[:-1]) for f in np.linspace(0, 1, 50)])
+        d = np.linalg.norm(centres[:, None] - line[None], axis=2).min(axis=1)
+        assert (d > layout.radius_mm).all(), "a dot's disc crosses the lip line"
+        to_line = np.minimum(to_line, d)
+    assert ((layout.groups == "lips") & (to_line < 3.0)).sum() >= 6, "no dots along the lip line"
     pos = layout.positions(template.vertices, tris)
     dmin = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(N_DOTS) * 1e9
     assert dmin.min() > 2.5 * layout.radius_mm.max(), "dots overlap"
