@@ -163,6 +163,7 @@ class TemplateRig(ActionRig):
         self._mouth = MouthFrame.of(t)
         self._close_u, self._close_l = _closure_weights(t, self._mouth)
         self._jaw_w = np.asarray(t.jaw.weights, dtype=float)
+        self._roll = lip_roll_geometry(t, self._mouth)
 
     def _jaw_apply(self, skin: np.ndarray, angle: float) -> np.ndarray:
         m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
@@ -190,6 +191,7 @@ class TemplateRig(ActionRig):
         w = np.stack([act[n] for n in names], axis=1)                       # (T, k)
         f = np.stack([self.fields[n] for n in names], axis=0) * scale       # (k, n, 3)
         skin = neutral[None] + np.einsum("tk,knd->tnd", w, f)
+        skin += self._roll.displacement(params, scale)
         out = np.empty_like(skin)
         iu, il = self._mouth.upper_inner, self._mouth.lower_inner
         xu, xl = neutral[iu, 0], neutral[il, 0]
@@ -256,6 +258,114 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     f["upper_raise_l"] = raise_f * side_l[:, None]
     f["upper_raise_r"] = raise_f * side_r[:, None]
     return f
+
+
+ROLL_SHARE = (0.5, 0.6)   # share of the rest vermilion height (upper, lower lip) that rolls in
+                          # at full activation
+PRESS_ROLL_GAIN = 1.4   # roll activation per unit lip_press (a firm /p/, press 0.7, rolls fully)
+ROLL_BACK = 1.3     # mm backwards per mm of roll (the rolled strip turns past edge-on)
+
+
+def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T,), (T,) roll-in activation 0..1 of the upper and lower lip for ``params`` (T, P).
+
+    Pressing the closed lips together (p b m) flattens and rolls in the vermilion of both lips
+    next to the lip line (ARKit's ``mouthPress`` with a little ``mouthRollUpper/Lower``); tucking the
+    lower lip under the upper teeth (f v) rolls the lower lip in.
+    """
+    p = np.atleast_2d(np.asarray(params, dtype=float))
+    # the lips roll in only once they touch: nothing until the closure is 80 % done
+    c = np.clip((closure_amount(p[:, _P["lip_close"]]) - 0.8) / 0.2, 0.0, 1.0)
+    press = np.clip(PRESS_ROLL_GAIN * p[:, _P["lip_press"]], 0.0, 1.0) * c * c * (3.0 - 2.0 * c)
+    # a lower lip tucked under the teeth unrolls as the lips close onto each other (f -> b)
+    tuck = np.clip(p[:, _P["lip_tuck"]], 0.0, 1.0) * (1.0 - closure_amount(p[:, _P["lip_close"]]))
+    return press, np.clip(press + tuck, 0.0, 1.0)
+
+
+@dataclass
+class LipRoll:
+    """Rolling the vermilion in at the lip line (the built-in template's lips).
+
+    For every front lip vertex: ``dist`` (n_l,) mm its rest distance from its lip's inner contour,
+    ``height`` (n_l,) mm its lip's rest vermilion height at that x, ``direction`` (n_l, 3) the
+    unit vector from the contour towards the outer lip contour (along the lip surface),
+    ``upper`` (n_l,) bool. A roll of length ``R`` moves every vertex closer than ``R`` to the
+    lip line by ``R - dist`` along ``direction`` and as much backwards (into the mouth): the strip
+    next to the lip line turns into the mouth, so the red lip seen from the front gets narrower
+    and what was painted on that strip faces the other lip (or the teeth) instead of the camera.
+    """
+
+    index: np.ndarray
+    dist: np.ndarray
+    height: np.ndarray
+    direction: np.ndarray
+    upper: np.ndarray
+
+    def displacement(self, params: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """(T, n, 3)-broadcastable displacement; zeros except on the front lip vertices."""
+        up, low = lip_roll_amounts(params)
+        T = len(up)
+        out = np.zeros((T, int(self.n), 3))
+        if not len(self.index):
+            return out
+        act = np.where(self.upper[None], up[:, None], low[:, None])           # (T, n_l)
+        share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
+        reach = act * (share * self.height)[None] * scale
+        amount = np.clip(reach - self.dist[None] * scale, 0.0, None)           # (T, n_l)
+        back = np.array([0.0, 0.0, -ROLL_BACK])
+        out[:, self.index] = amount[..., None] * (self.direction + back)[None]
+        return out
+
+    n: int = 0
+
+
+def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
+    """The :class:`LipRoll` of a template with the regions ``upper_lip`` / ``lower_lip`` (or
+    ``lips``), the inner contours of ``mouth`` and, if present, ``outer_lip_upper/lower``."""
+    v = np.asarray(template.vertices, dtype=float)
+    n = len(v)
+    inner_mouth = set(_region(template, "inner_mouth").tolist())
+    idx_all, dist_all, h_all, dir_all, up_all = [], [], [], [], []
+    side = _side(template, mouth)
+    for upper, contour, outer_name, lip_name in (
+            (True, mouth.upper_inner, "outer_lip_upper", "upper_lip"),
+            (False, mouth.lower_inner, "outer_lip_lower", "lower_lip")):
+        lip = _region(template, lip_name)
+        if not lip.size:
+            lip = _region(template, "lips")
+            lip = lip[(side[lip] > 0) == upper]
+        lip = np.array(sorted(set(lip.tolist()) - inner_mouth), dtype=np.int64)
+        outer = _region(template, outer_name)
+        if lip.size == 0 or contour.size < 2:
+            continue
+        c = v[contour[np.argsort(v[contour, 0], kind="stable")]]
+        if outer.size >= 2:
+            o = v[outer[np.argsort(v[outer, 0], kind="stable")]]
+        else:                          # no outer contour: the lip vertex farthest from the line
+            far = lip[np.argmax(np.abs(v[lip, 1] - c[:, 1].mean()))]
+            o = np.array([[c[0, 0], v[far, 1], v[far, 2]], [c[-1, 0], v[far, 1], v[far, 2]]])
+        x = v[lip, 0]
+        c_at = np.stack([np.interp(x, c[:, 0], c[:, d]) for d in range(3)], axis=1)
+        o_at = np.stack([np.interp(x, o[:, 0], o[:, d]) for d in range(3)], axis=1)
+        d = o_at - c_at
+        d[:, 0] = 0.0
+        height = np.linalg.norm(d, axis=1)
+        direction = d / np.maximum(height[:, None], 1e-6)
+        rel = v[lip] - c_at
+        rel[:, 0] = 0.0
+        dist = np.linalg.norm(rel, axis=1)
+        # only the front of the lip, between the lip line and the outer contour
+        front = (rel * direction).sum(1) >= -0.05
+        idx_all.append(lip[front])
+        dist_all.append(dist[front])
+        h_all.append(height[front])
+        dir_all.append(direction[front])
+        up_all.append(np.full(int(front.sum()), upper))
+    if not idx_all:
+        return LipRoll(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)),
+                       np.zeros(0, bool), n)
+    return LipRoll(np.concatenate(idx_all), np.concatenate(dist_all), np.concatenate(h_all),
+                   np.concatenate(dir_all), np.concatenate(up_all), n)
 
 
 def _side(template, mouth: MouthFrame) -> np.ndarray:
