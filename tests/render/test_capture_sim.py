@@ -318,3 +318,45 @@ def test_concatenated_performance_and_strip_frames(template):
     picked = strip_frames(_GT(), 6)
     labels = [_GT.phones[i] for i in picked]
     assert labels == ["SIL", "B", "AA", "UW", "F", "IY"]
+
+
+class _Frames:
+    """Some frames of a performance, rendered as a take of their own."""
+
+    def __init__(self, perf, idx):
+        self.perf, self.idx = perf, list(idx)
+        self.fps, self.n_frames = perf.fps, len(self.idx)
+        self.times = np.arange(self.n_frames) / perf.fps
+        self.head_pose = np.asarray(perf.head_pose)[self.idx]
+        self.skin = np.asarray(perf.skin)[self.idx]
+        self.jaw_angle = np.asarray(perf.jaw_angle)[self.idx]
+        self.phones = [perf.phones[i] for i in self.idx]
+        self.visemes = [perf.visemes[i] for i in self.idx]
+
+    def frame(self, i, *, world=False):
+        return self.perf.frame(self.idx[i], world=world)
+
+
+def test_pressed_lips_hide_the_lip_line_dots(tmp_path):
+    """At a bilabial closure the lips press and roll in: the render's z-buffer hides the dots
+    painted next to the lip line (and only lip dots); the silent face before shows them all."""
+    from app.io.library_io import build_default_library
+    from app.model.library import simulate_performance
+
+    lib = build_default_library(small=True)
+    sent = lib.sentence("s01")                       # "Mama wants a blue boat."
+    perf = simulate_performance(lib, "ref00", "s01")
+    from app.model.actions import lip_roll_amounts
+
+    b0, b1 = [(s, e) for lab, s, e in sent.phones if lab == "B"][-1]      # the b of "boat"
+    inside = np.nonzero((perf.times >= b0 - 0.04) & (perf.times <= b1))[0]
+    i_b = int(inside[np.argmax(lip_roll_amounts(perf.actions[inside])[0])])   # firmest press
+    tmpl = lib.person_template("ref00")
+    render_capture(_Frames(perf, [0, i_b]), tmpl, tmpl.texture, tmp_path / "b", size=(320, 240))
+    gt = open_recording(tmp_path / "b").groundtruth
+    assert gt.phones[1] == "B"
+    groups = np.asarray(gt.meta["dot_groups"])
+    hidden = ~gt.dots_visible
+    assert hidden[0].sum() <= 1, "the silent face shows (nearly) every dot"
+    assert hidden[1].sum() >= 2, "pressed lips hide the dots at the lip line"
+    assert (groups[hidden[1]] == "lips").all()
