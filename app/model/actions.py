@@ -162,8 +162,10 @@ class TemplateRig(ActionRig):
         t = self.template
         self._mouth = MouthFrame.of(t)
         self._close_u, self._close_l = _closure_weights(t, self._mouth)
+        self._close_geo = _closure_weights(t, self._mouth, parts=True)
         self._jaw_w = np.asarray(t.jaw.weights, dtype=float)
         self._roll = lip_roll_geometry(t, self._mouth)
+        self._tuck_drop = _incisal_drop(t, self._mouth)
 
     def _jaw_apply(self, skin: np.ndarray, angle: float) -> np.ndarray:
         m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
@@ -191,21 +193,42 @@ class TemplateRig(ActionRig):
         w = np.stack([act[n] for n in names], axis=1)                       # (T, k)
         f = np.stack([self.fields[n] for n in names], axis=0) * scale       # (k, n, 3)
         skin = neutral[None] + np.einsum("tk,knd->tnd", w, f)
-        skin += self._roll.displacement(params, scale)
+        rolled = self._roll.displacement(params, scale)                      # (T, n, 3)
+        skin += rolled
         out = np.empty_like(skin)
         iu, il = self._mouth.upper_inner, self._mouth.lower_inner
         xu, xl = neutral[iu, 0], neutral[il, 0]
         x_all = neutral[:, 0]
         close = closure_amount(params[:, _P["lip_close"]])
+        roll_u, roll_l = self._roll.reach(params, scale)                     # (T,), (T,) mm
+        tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
         for k in range(skin.shape[0]):
             s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
             if close[k] > 0:
+                w_u, w_l = self._close_u, self._close_l
+                if roll_u[k] > 0 or roll_l[k] > 0:
+                    # the rolled-in strip next to the lip line moves with the line as a whole
+                    w_u, w_l = _closure_weights_rolled(self._close_geo, roll_u[k], roll_l[k])
                 # gap vector (lower - upper inner contour) as a function of rest x
                 lower_at_u = np.stack([np.interp(xu, xl, s[il, d]) for d in range(3)], axis=1)
                 g_u = lower_at_u - s[iu]                                       # (nu, 3)
+                if roll_u[k] > 0 or roll_l[k] > 0:
+                    # rolled lips meet in height only: their rolled-in strips lie against
+                    # each other, each lip as deep as it rolled (the lip line is not pulled
+                    # forward or back by the other lip's roll)
+                    r = rolled[k, :, 2]
+                    g_u[:, 2] -= np.interp(xu, xl, r[il]) - r[iu]
                 g = np.stack([np.interp(x_all, xu, g_u[:, d]) for d in range(3)], axis=1)
-                s = s + close[k] * (UPPER_SHARE * self._close_u[:, None]
-                                    - (1 - UPPER_SHARE) * self._close_l[:, None]) * g
+                s = s + close[k] * (UPPER_SHARE * w_u[:, None]
+                                    - (1 - UPPER_SHARE) * w_l[:, None]) * g
+            if tuck[k] > 0:
+                # f v: the lower lip rises until it touches the edge of the upper incisors
+                # (``_tuck_drop`` below the upper lip line), whatever the jaw does
+                target = np.interp(xl, xu, s[iu, 1]) + self._tuck_drop + TUCK_CONTACT_MM
+                rise = np.clip(target - s[il, 1], 0.0, None)
+                w_l = _closure_weights_rolled(self._close_geo, 0.0, roll_l[k])[1]
+                s = s.copy()
+                s[:, 1] += tuck[k] * np.interp(x_all, xl, rise) * w_l
             out[k] = s
         return out
 
@@ -262,8 +285,10 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
 
 ROLL_SHARE = (0.5, 0.6)   # share of the rest vermilion height (upper, lower lip) that rolls in
                           # at full activation
-PRESS_ROLL_GAIN = 1.4   # roll activation per unit lip_press (a firm /p/, press 0.7, rolls fully)
-ROLL_BACK = 1.3     # mm backwards per mm of roll (the rolled strip turns past edge-on)
+CONTACT_ROLL = 0.4      # roll activation of lips that touch (the soft vermilion flattens)
+PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 rolls fully, /m/ 0.35 to 0.75)
+ROLL_BACK = (1.5, 1.5)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
+                         # turns past edge-on)
 
 
 def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -276,7 +301,8 @@ def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = np.atleast_2d(np.asarray(params, dtype=float))
     # the lips roll in only once they touch: nothing until the closure is 80 % done
     c = np.clip((closure_amount(p[:, _P["lip_close"]]) - 0.8) / 0.2, 0.0, 1.0)
-    press = np.clip(PRESS_ROLL_GAIN * p[:, _P["lip_press"]], 0.0, 1.0) * c * c * (3.0 - 2.0 * c)
+    press = np.clip(CONTACT_ROLL + PRESS_ROLL_GAIN * p[:, _P["lip_press"]], 0.0, 1.0) \
+        * c * c * (3.0 - 2.0 * c)
     # a lower lip tucked under the teeth unrolls as the lips close onto each other (f -> b)
     tuck = np.clip(p[:, _P["lip_tuck"]], 0.0, 1.0) * (1.0 - closure_amount(p[:, _P["lip_close"]]))
     return press, np.clip(press + tuck, 0.0, 1.0)
@@ -293,6 +319,7 @@ class LipRoll:
     lip line by ``R - dist`` along ``direction`` and as much backwards (into the mouth): the strip
     next to the lip line turns into the mouth, so the red lip seen from the front gets narrower
     and what was painted on that strip faces the other lip (or the teeth) instead of the camera.
+    The lip's lining inside the mouth (``dist`` 0) moves with the lip line.
     """
 
     index: np.ndarray
@@ -300,6 +327,14 @@ class LipRoll:
     height: np.ndarray
     direction: np.ndarray
     upper: np.ndarray
+
+    def reach(self, params: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """(T,), (T,) mm: how far from the lip line the upper / lower lip rolls in (at its
+        tallest point)."""
+        up, low = lip_roll_amounts(params)
+        hu = float(self.height[self.upper].max()) if self.upper.any() else 0.0
+        hl = float(self.height[~self.upper].max()) if (~self.upper).any() else 0.0
+        return up * ROLL_SHARE[0] * hu * scale, low * ROLL_SHARE[1] * hl * scale
 
     def displacement(self, params: np.ndarray, scale: float = 1.0) -> np.ndarray:
         """(T, n, 3)-broadcastable displacement; zeros except on the front lip vertices."""
@@ -312,7 +347,8 @@ class LipRoll:
         share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
         reach = act * (share * self.height)[None] * scale
         amount = np.clip(reach - self.dist[None] * scale, 0.0, None)           # (T, n_l)
-        back = np.array([0.0, 0.0, -ROLL_BACK])
+        back = np.zeros((len(self.index), 3))
+        back[:, 2] = -np.where(self.upper, ROLL_BACK[0], ROLL_BACK[1])
         out[:, self.index] = amount[..., None] * (self.direction + back)[None]
         return out
 
@@ -334,6 +370,8 @@ def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
         if not lip.size:
             lip = _region(template, "lips")
             lip = lip[(side[lip] > 0) == upper]
+        lining = np.array(sorted(set(lip.tolist()) & inner_mouth), dtype=np.int64)
+        lining = lining[(side[lining] >= 0) == upper] if lining.size else lining
         lip = np.array(sorted(set(lip.tolist()) - inner_mouth), dtype=np.int64)
         outer = _region(template, outer_name)
         if lip.size == 0 or contour.size < 2:
@@ -354,13 +392,24 @@ def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
         rel = v[lip] - c_at
         rel[:, 0] = 0.0
         dist = np.linalg.norm(rel, axis=1)
-        # only the front of the lip, between the lip line and the outer contour
+        # the front of the lip, between the lip line and the outer contour ...
         front = (rel * direction).sum(1) >= -0.05
-        idx_all.append(lip[front])
-        dist_all.append(dist[front])
-        h_all.append(height[front])
-        dir_all.append(direction[front])
-        up_all.append(np.full(int(front.sum()), upper))
+        # ... and its lining inside the mouth, which goes back with the lip line (dist 0)
+        near = np.zeros(len(lining), dtype=bool)
+        if lining.size:
+            lx = v[lining, 0]
+            l_at = np.stack([np.interp(lx, c[:, 0], c[:, d]) for d in range(3)], axis=1)
+            near = np.linalg.norm((v[lining] - l_at)[:, 1:], axis=1) < 8.0
+        ln = lining[near]
+        l_dir = direction[np.argmin(np.abs(x[None] - v[ln, 0][:, None]), axis=1)] if ln.size \
+            else np.zeros((0, 3))
+        l_h = height[np.argmin(np.abs(x[None] - v[ln, 0][:, None]), axis=1)] if ln.size \
+            else np.zeros(0)
+        idx_all.append(np.concatenate([lip[front], ln]))
+        dist_all.append(np.concatenate([dist[front], np.zeros(len(ln))]))
+        h_all.append(np.concatenate([height[front], l_h]))
+        dir_all.append(np.concatenate([direction[front], l_dir]))
+        up_all.append(np.full(int(front.sum()) + len(ln), upper))
     if not idx_all:
         return LipRoll(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)),
                        np.zeros(0, bool), n)
@@ -380,13 +429,47 @@ def _side(template, mouth: MouthFrame) -> np.ndarray:
     return u
 
 
-def _closure_weights(template, mouth: MouthFrame) -> tuple[np.ndarray, np.ndarray]:
+TUCK_CONTACT_MM = 0.5   # f v: the lower lip line ends this far above the upper incisal edge
+
+
+def _incisal_drop(template, mouth: MouthFrame) -> float:
+    """How far (mm, < 0) the edge of the upper incisors lies below the upper lip line at the
+    middle of the mouth, on the rest template (its ``upper_teeth`` part; -3 mm without one)."""
+    parts = getattr(template, "parts", {}) or {}
+    teeth = parts.get("upper_teeth")
+    if teeth is None:
+        return -3.0
+    tv = np.asarray(getattr(teeth, "vertices", teeth), dtype=float)
+    front = tv[np.abs(tv[:, 0] - mouth.centre[0]) < 0.25 * mouth.half_width]
+    if not len(front):
+        return -3.0
+    v = np.asarray(template.vertices, dtype=float)
+    iu = mouth.upper_inner
+    line = float(v[iu[np.argmin(np.abs(v[iu, 0] - mouth.centre[0]))], 1])
+    return float(np.clip(front[:, 1].min() - line, -8.0, -1.0))
+
+
+def _closure_weights_rolled(geo, roll_u: float, roll_l: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closure weights when the lips are rolled in by ``roll_u`` / ``roll_l`` mm: the fall-off
+    starts that far from the lip line (see :func:`_closure_weights`)."""
+    du, dl, u, cu, cl = geo
+    wu = np.exp(-0.5 * (np.clip(du - roll_u, 0.0, None) / 7.0) ** 2) * 0.5 * (1 + u)
+    wl = np.exp(-0.5 * (np.clip(dl - roll_l, 0.0, None) / 9.0) ** 2) * 0.5 * (1 - u)
+    wu[cu], wl[cu] = 1.0, 0.0
+    wu[cl], wl[cl] = 0.0, 1.0
+    return wu, wl
+
+
+def _closure_weights(template, mouth: MouthFrame, parts: bool = False):
     """(n,), (n,) how much each vertex follows the upper / lower inner lip contour on closure
-    (exactly 1 on the contour, Gaussian fall-off: s.d. 7 mm above, 9 mm below)."""
+    (exactly 1 on the contour, Gaussian fall-off: s.d. 7 mm above, 9 mm below). With ``parts``:
+    the distances and sides they are made of, for :func:`_closure_weights_rolled`."""
     v = np.asarray(template.vertices, dtype=float)
     u = _side(template, mouth)
     du, _ = cKDTree(v[mouth.upper_inner]).query(v)
     dl, _ = cKDTree(v[mouth.lower_inner]).query(v)
+    if parts:
+        return du, dl, u, mouth.upper_inner, mouth.lower_inner
     wu = np.exp(-0.5 * (du / 7.0) ** 2) * 0.5 * (1 + u)
     wl = np.exp(-0.5 * (dl / 9.0) ** 2) * 0.5 * (1 - u)
     wu[mouth.upper_inner], wl[mouth.upper_inner] = 1.0, 0.0

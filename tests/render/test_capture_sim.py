@@ -339,7 +339,7 @@ class _Frames:
 
 def test_pressed_lips_hide_the_lip_line_dots(tmp_path):
     """At a bilabial closure the lips press and roll in: the render's z-buffer hides the dots
-    painted next to the lip line (and only lip dots); the silent face before shows them all."""
+    painted next to the lip line on both lips; the silent face before shows them all."""
     from app.io.library_io import build_default_library
     from app.model.library import simulate_performance
 
@@ -357,6 +357,14 @@ def test_pressed_lips_hide_the_lip_line_dots(tmp_path):
     assert gt.phones[1] == "B"
     groups = np.asarray(gt.meta["dot_groups"])
     hidden = ~gt.dots_visible
+    lips = groups == "lips"
     assert hidden[0].sum() <= 1, "the silent face shows (nearly) every dot"
-    assert hidden[1].sum() >= 2, "pressed lips hide the dots at the lip line"
-    assert (groups[hidden[1]] == "lips").all()
+    assert not (hidden[0] & lips).any()
+    assert (hidden[1] & lips).sum() >= 4, "pressed lips hide the dots at the lip line"
+    # on both lips: the upper and the lower lip roll in (rest height above / below the lip line)
+    tris = tmpl.triangles()
+    rest = np.einsum("kj,kjc->kc", gt.dot_bary, gt.neutral_vertices.astype(float)[tris[gt.dot_triangles]])
+    fp = tmpl.feature_points
+    line = 0.5 * (tmpl.vertices[fp["2.2"], 1] + tmpl.vertices[fp["2.3"], 1])
+    assert (hidden[1] & lips & (rest[:, 1] > line)).sum() >= 2
+    assert (hidden[1] & lips & (rest[:, 1] < line)).sum() >= 2
