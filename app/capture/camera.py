@@ -186,7 +186,8 @@ class CameraIntrinsics:
                 raise InputFileError(path, f"expected a whole number of pixels, got {v}", field=name)
         dist = d.get("distortion", [0.0] * _DIST_LEN)
         if (not isinstance(dist, list) or not 4 <= len(dist) <= _DIST_LEN
-                or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in dist)):
+                or not all(isinstance(x, int | float) and not isinstance(x, bool)
+                           and np.isfinite(x) for x in dist)):
             raise InputFileError(path, "expected a list of 4 or 5 numbers (k1, k2, p1, p2[, k3])",
                                  field="distortion")
         w2c = d.get("world_to_camera", None)

@@ -95,7 +95,8 @@ def test_camera_dict_validation(tmp_path):
     d = _camera().to_dict()
     assert CameraIntrinsics.from_dict(d).fx == 60.0
     for field, bad in [("fx", -1), ("width", 12.5), ("distortion", [1, 2]), ("cy", "x"),
-                       ("world_to_camera", [[1, 0], [0, 1]])]:
+                       ("world_to_camera", [[1, 0], [0, 1]]), ("fx", float("nan")),
+                       ("distortion", [0.0, float("inf"), 0.0, 0.0])]:
         with pytest.raises(InputFileError, match=field):
             CameraIntrinsics.from_dict({**d, field: bad}, tmp_path / "camera.json")
     bad = dict(d)
