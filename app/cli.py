@@ -372,6 +372,10 @@ def _cmd_library_render(args: argparse.Namespace) -> int:
     from app.render.capture_sim import render_capture, save_recording_strip
 
     size = _parse_size(args.size)
+    if args.frames is not None and args.frames < 1:
+        raise UserError(f"--frames: expected at least 1 frame, got {args.frames}")
+    if not args.seconds >= 0:
+        raise UserError(f"--seconds: expected a length >= 0 s, got {args.seconds}")
     lib = _capture_library(args)
     person = _pick_person(lib, args.person)
     perf = _capture_performance(lib, person.id, args.sentence, args.take, args.seconds)
@@ -458,6 +462,8 @@ def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
     from app.render.capture_sim import render_capture
 
     size = _parse_size(args.size)
+    if not args.seconds > 0:
+        raise UserError(f"--seconds: expected a recording length > 0 s, got {args.seconds}")
     lib = _capture_library(args)
     person = lib.references[0]
     perf = _capture_performance(lib, person.id, None, 0, args.seconds)

@@ -266,6 +266,10 @@ def test_cli_render_and_export_scan(tmp_path, capsys):
     assert "no person 'nobody'" in capsys.readouterr().err
     assert main(["library", "render", "--small", "--size", "big", "--out", str(tmp_path / "y")]) == 2
     assert "--size" in capsys.readouterr().err
+    assert main(["library", "render", "--small", "--frames", "0", "--out", str(tmp_path / "z")]) == 2
+    assert "--frames" in capsys.readouterr().err and not (tmp_path / "z").exists()
+    assert main(["library", "capture-stats", "--small", "--seconds", "0"]) == 2
+    assert "--seconds" in capsys.readouterr().err
     assert main(["library", "export-scan", "--small", "--person", "ref01", "--out",
                  str(tmp_path / "p.scan.npz"), "--preview", str(tmp_path / "p.png")]) == 0
     scan = load_scan(tmp_path / "p.scan.npz")
