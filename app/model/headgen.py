@@ -56,7 +56,7 @@ class HeadParams:
     lid_down: float = 4.0
     y_nasion: float = 31.0
     y_tip: float = -2.0           # pronasale
-    tip_protrusion: float = 22.0  # in front of the base face plane
+    tip_protrusion: float = 24.5  # in front of the base face plane
     y_subnasale: float = -18.0
     x_alare: float = 16.5         # nose half-width (alae)
     y_stomion: float = -40.0
@@ -104,13 +104,13 @@ def _profile(points):
 
 
 # Base cross-section of the head (without features), as functions of height y.
-_FRONT = _profile([(-150, 80), (-100, 86), (-86, 94), (-78, 100), (-70, 102.5), (-61, 99.0),
-                   (-52, 100.0), (-40, 101.0), (-30, 103.0), (-18, 105.0), (-8, 101.5), (5, 98.0),
+_FRONT = _profile([(-150, 80), (-102, 86), (-89, 95), (-80, 102), (-71, 105.0), (-61, 101.5),
+                   (-52, 101.0), (-40, 101.0), (-30, 103.0), (-18, 105.0), (-8, 101.5), (5, 98.0),
                    (20, 96.0), (31, 95.5), (40, 98.5), (48, 100.0), (55, 99.5)])
-_WIDTH = _profile([(-150, 52), (-100, 50), (-86, 50), (-72, 54), (-60, 58), (-45, 63), (-30, 66),
+_WIDTH = _profile([(-150, 52), (-102, 50), (-89, 50), (-74, 55.5), (-60, 60.5), (-45, 65), (-30, 67),
                    (-10, 69), (10, 70), (30, 71), (48, 74), (60, 75)])
-_BACK = _profile([(-150, 70), (-80, 66), (-55, 66), (-40, 68), (-25, 73), (-10, 80), (5, 86),
-                  (25, 92), (40, 93), (45, 93)])
+_BACK = _profile([(-150, 64), (-80, 62), (-55, 62), (-40, 65), (-25, 71), (-10, 77), (5, 82),
+                  (25, 87.5), (40, 88.5), (45, 88.5)])
 _NFRONT = _profile([(-150, 2.0), (-95, 2.0), (-75, 2.0), (-60, 2.2), (-40, 2.4), (0, 2.9),
                     (30, 2.9), (55, 2.5), (90, 2.2), (130, 2.0)])
 
@@ -184,22 +184,26 @@ def radius(theta, y, *, with_eyes: bool = True):
     for sx in (1.0, -1.0):
         d -= 11.0 * _gauss(x - sx * P.x_pupil, 12.0) * _gauss(y - (P.y_pupil - 1.0), 9.0) * front
         # cheek bone (zygoma) below and outside the eye
-        d += 5.0 * _gauss(x - sx * 48.0, 11.0) * _gauss(y - 8.0, 10.0) * front
-        # cheek fat, lateral of the nasolabial fold
-        d += 3.5 * _gauss(x - sx * 36.0, 10.0) * _gauss(y + 14.0, 13.0) * front
+        d += 4.0 * _gauss(x - sx * 48.0, 11.0) * _gauss(y - 10.0, 10.0) * front
+        # the base section is too full over the cheeks (measured against the ICT face):
+        # flatten the band between the zygoma and the jaw
+        d -= 1.5 * _gauss(x - sx * 34.0, 12.0) * _gauss(y + 8.0, 12.0) * front
         # nasolabial groove from the ala down past the mouth corner
         t = np.clip((P.y_subnasale + 6 - y) / 40.0, 0.0, 1.0)
         gx = sx * (P.x_alare + 3.0 + 12.0 * t)
         d -= 1.8 * _gauss(x - gx, 3.5) * _smoothstep(-58, -46, y) * _smoothstep(-5, -12, y) * front
 
     # --- nose: dorsum from the nasion to the tip, columella and alae below it
-    prot = _profile([(P.y_nasion + 2, 0.0), (P.y_nasion - 6, 2.5), (15, 7.5), (6, 13.0),
-                     (1, 18.5), (P.y_tip, P.tip_protrusion), (-6, 20.0), (-10, 15.0),
-                     (-14, 7.0), (P.y_subnasale, 1.0), (P.y_subnasale - 4, 0.0)])
-    yy = np.clip(y, P.y_subnasale - 4, P.y_nasion + 2)
-    width = _profile([(P.y_nasion + 2, 7.0), (20, 7.5), (8, 8.5), (0, 10.0), (-8, 10.5),
+    # (after the ICT face's midline: the root of the nose starts above the nasion and the
+    # dorsum stands well forward of the eyes)
+    y_root = P.y_nasion + 11.0
+    prot = _profile([(y_root, 0.0), (35, 3.0), (30, 5.5), (25, 8.5), (15, 14.0), (6, 19.0),
+                     (1, 22.5), (P.y_tip, P.tip_protrusion), (-6, 22.5), (-10, 17.0),
+                     (-14, 8.0), (P.y_subnasale, 1.0), (P.y_subnasale - 4, 0.0)])
+    yy = np.clip(y, P.y_subnasale - 4, y_root)
+    width = _profile([(y_root, 9.0), (30, 8.5), (20, 9.5), (8, 10.5), (0, 11.5), (-8, 11.0),
                       (P.y_subnasale - 4, 9.0)])(yy)
-    inside = (y > P.y_subnasale - 4) & (y < P.y_nasion + 2)
+    inside = (y > P.y_subnasale - 4) & (y < y_root)
     d += np.where(inside, prot(yy), 0.0) * np.exp(-np.abs(x / width) ** 2.4) * front
     for sx in (1.0, -1.0):
         # alae (nose wings)
@@ -256,7 +260,10 @@ def radius(theta, y, *, with_eyes: bool = True):
     theta_abs = np.abs(theta)
     y_jaw = _jaw_line(theta)
     soft = np.interp(theta_abs, [0.0, 0.3, 0.6, 1.2, 1.8, np.pi], [4.0, 5.0, 6.5, 6.5, 9.0, 14.0])
-    neck_r = _superellipse(theta, 46.0 + 0 * y, 55.0 + 0 * y, 68.0 + 0 * y, 2.0 + 0 * y)
+    # the throat slopes forward up to the chin (as on the ICT face), so the skin under the
+    # chin meets the neck at an open angle instead of a right-angled corner
+    neck_front = 46.0 + 11.0 * _smoothstep(-128.0, -92.0, y)
+    neck_r = _superellipse(theta, neck_front, 55.0 + 0 * y, 63.0 + 0 * y, 2.0 + 0 * y)
     neck_r = neck_r * (1.0 + 0.06 * _smoothstep(-105, -150, y))
     blend = _sigmoid((y - y_jaw) / soft)
     out = neck_r + (r - neck_r) * blend
@@ -439,6 +446,11 @@ def _build_grid() -> tuple[_Grid, dict]:
     pos[:, mid, 0] = 0.0
     pos[:, :mid] = pos[:, :mid:-1] * np.array([-1.0, 1.0, 1.0])
     pos[:, -1] = pos[:, 0]  # duplicated back seam
+    # the closed lips meet: between the corners both seam rows take their mean depth
+    j_us, j_ls = lip_rows["upper_seam"], lip_rows["lower_seam"]
+    both = 0.5 * (pos[j_us, c_r:c_l + 1][:, [0, 2]] + pos[j_ls, c_r:c_l + 1][:, [0, 2]])
+    pos[j_us, c_r:c_l + 1, 0], pos[j_us, c_r:c_l + 1, 2] = both[:, 0], both[:, 1]
+    pos[j_ls, c_r:c_l + 1, 0], pos[j_ls, c_r:c_l + 1, 2] = both[:, 0], both[:, 1]
     grid = _Grid(theta=theta, y_nominal=y_nom, row_names=names, pos=pos)
 
     # vertices of the pupil row inside the eye openings sit on the eyeball surface

@@ -35,3 +35,36 @@ def test_fp_rms_to_ict_landmarks(ict_dir):
           f"(two random ICT faces: median {np.median(pair):.2f} mm)")
     assert len(names) >= 35
     assert rms < 6.0
+
+
+def test_face_surface_near_the_ict_face(ict_dir):
+    """Beyond the FPs: after the same FP alignment (the ICT face mapped onto the template), the
+    front of the template's face lies close to the real face's surface."""
+    from scipy.spatial import cKDTree
+
+    from app.io.ict import load_ict_template
+    from app.model.template import quads_to_triangles
+
+    raw = np.load(ict_dir / "ict_face_model_light.npz")
+    lm = raw["neutral"][raw["landmarks_multipie68"]].astype(np.float64) * 10.0
+    ict = load_ict_template(ict_dir / "ict_face_model_light.npz")
+    t = load_builtin_template()
+    names = [n for n in FP_TO_MULTIPIE68 if n in t.feature_points]
+    ours = np.array([t.vertices[t.feature_points[n]] for n in names])
+    theirs = np.array([lm[list(FP_TO_MULTIPIE68[n])].mean(axis=0) for n in names])
+    # similarity transform ICT -> template from the shared FPs
+    a, b = theirs - theirs.mean(0), ours - ours.mean(0)
+    u, s, vt = np.linalg.svd(a.T @ b)
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rot = u @ d @ vt
+    scale = np.sum(s * np.diag(d)) / np.sum(a * a)
+    iv = scale * (ict.vertices - theirs.mean(0)) @ rot + ours.mean(0)
+    # the ICT surface densely sampled: vertices plus triangle centroids
+    tri = quads_to_triangles(ict.faces)
+    dense = np.concatenate([iv, iv[tri].mean(axis=1)])
+    face = np.asarray(t.regions["face"])
+    face = face[(face < len(t.jaw.weights)) & (t.vertices[face, 2] > 30.0)]
+    dist = cKDTree(dense).query(t.vertices[face])[0]
+    print(f"\ngeneric head vs ICT face surface: median {np.median(dist):.2f} mm, 90th percentile "
+          f"{np.percentile(dist, 90):.2f} mm over {len(face)} front face vertices")
+    assert np.median(dist) < 2.0  # 2.23 before the nose, cheeks and chin were corrected
