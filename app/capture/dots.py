@@ -8,8 +8,9 @@ forehead, cheeks and jaw; it is symmetric about x = 0 (a make-up artist paints b
 :func:`make_dot_layout` places them deterministically by weighted farthest-point sampling: the
 next dot goes where the distance to the nearest dot, divided by the wanted local spacing, is
 largest; the spacing grows from ``lip_spacing_mm`` on the lips to ``far_spacing_mm`` a few
-centimetres away. Points in cavities (nostrils, inner lips), around the eye openings, on the ears
-or facing away from the front are never used.
+centimetres away. Points in cavities (nostrils, the inside of the mouth), around the eye openings,
+on the ears or facing away from the front are never used; on the lips, dots go right up to the lip
+line (their disc stays on its own lip), where pressing and rolling the lips hides them.
 
 :func:`paint_dots` paints them into a texture in UV space (so they stretch and hide with the skin
 when rendered); :func:`dot_samples` gives points on each dot's disc for visibility tests.
