@@ -474,6 +474,7 @@ def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
         st = render_capture(perf, tmpl, tmpl.texture, out, seed=args.seed, size=size,
                             n_frames=n, progress=_cli_progress("render "))
         disk = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
+        phones = [str(p) for p in perf.phones[:st.n_frames]]
     t0 = time.perf_counter()
     scan = simulate_neutral_scan(tmpl, seed=args.seed)
     t_scan = time.perf_counter() - t0
@@ -488,6 +489,16 @@ def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
           f"{1000 * st.seconds / st.n_frames:.0f} ms/frame, {st.subframes.mean():.2f} renders/frame")
     print(f"  hidden dots       mean {100 * h.mean():.1f}%, min {100 * h.min():.1f}%, "
           f"max {100 * h.max():.1f}% of 116 per frame")
+    groups = {"p b m": {"P", "B", "M"}, "f v": {"F", "V"}, "o u w": {"OW", "UW", "UH", "W"},
+              "other speech": None, "silence": {"SIL"}}
+    named = set().union(*(g for g in groups.values() if g))
+    parts = []
+    for label, members in groups.items():
+        sel = [i for i, p in enumerate(phones)
+               if (p in members if members is not None else p not in named)]
+        if sel:
+            parts.append(f"{label} {100 * h[sel].mean():.1f}% ({len(sel)} frames)")
+    print(f"  ... by phoneme    {', '.join(parts)}")
     print(f"  neutral scan      {t_scan:.2f} s, {scan.shape[1]}x{scan.shape[0]} samples, "
           f"{100 * scan.coverage():.1f}% with range data")
     return 0
