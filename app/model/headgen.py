@@ -250,11 +250,12 @@ def radius(theta, y, *, with_eyes: bool = True):
         tilt = 0.25
         v = ((y - yc_e) + tilt * (z - zc_e)) / (P.ear_length / 2.0)
         e = u * u + v * v
-        body = _smoothstep(1.15, 0.8, np.sqrt(e))
+        body = _smoothstep(1.1, 0.85, np.sqrt(e))
         rim = 0.55 + 0.45 * _smoothstep(0.6, -0.8, u)  # higher at the back edge
-        concha = 0.45 * _gauss(u - 0.35, 0.35) * _gauss(v + 0.05, 0.35)
-        lobe = 0.2 * _gauss(v + 0.85, 0.2)
-        r = r + side * P.ear_protrusion * body * (rim - concha - lobe)
+        taper = 0.4 + 0.6 * _smoothstep(-1.0, 0.2, v)  # the lobe lies closer to the head
+        concha = 0.55 * _gauss(u - 0.35, 0.33) * _gauss(v + 0.05, 0.33)
+        lobe = 0.15 * _gauss(v + 0.85, 0.2)
+        r = r + side * P.ear_protrusion * body * (rim * taper - concha - lobe)
 
     # --- jaw line over the neck
     theta_abs = np.abs(theta)
@@ -906,10 +907,19 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
     er = np.where(ax > 45, np.sqrt(eu * eu + ev * ev), 10.0)
     ear = _smoothstep(1.35, 1.1, er)
     hair = hair * (1 - ear)
-    # shade the ear: a lighter rim (helix), a darker hollow inside it and the concha
-    img += (_smoothstep(0.7, 0.85, er) * _smoothstep(1.05, 0.95, er))[..., None] * [10, 4, 2]
-    img -= (_gauss(er - 0.62, 0.08) * 0.35 + 0.55 * _gauss(eu - 0.3, 0.22) * _gauss(ev, 0.3)
-            * (er < 1))[..., None] * np.array([70.0, 75, 70])
+    # shade the ear: the helix (a lighter rim) and the groove inside it (scapha) run as a C over
+    # the top and down the back, open to the front where the helix roots above the concha; a
+    # lighter antihelix inside, the dark concha and ear canal in front, a pinker lobe below
+    c_open = 1.0 - _smoothstep(0.15, 0.55, eu) * _smoothstep(0.45, -0.1, ev)
+    helix = _smoothstep(0.78, 0.88, er) * _smoothstep(1.06, 0.96, er) * c_open
+    scapha = _gauss(er - 0.7, 0.06) * c_open
+    antihelix = _gauss(er - 0.52, 0.07) * _smoothstep(0.45, 0.0, eu) * (ev > -0.55)
+    concha = _gauss(eu - 0.3, 0.2) * _gauss(ev + 0.02, 0.26) * (er < 1)
+    canal = _gauss(eu - 0.55, 0.1) * _gauss(ev + 0.1, 0.12)
+    lobe_tint = _gauss(ev + 0.82, 0.14) * _gauss(eu - 0.1, 0.4) * (er < 1.05)
+    img += (20.0 * helix + 12.0 * antihelix)[..., None] * np.array([1.0, 0.6, 0.45])
+    img -= (0.7 * scapha + 0.8 * concha + 0.7 * canal)[..., None] * np.array([70.0, 75, 70])
+    img += (lobe_tint * 10.0)[..., None] * np.array([1.0, -0.6, -0.4])
     rng = np.random.default_rng(seed)
     grain = rng.normal(0.0, 1.0, (h, w))
     haircol = np.array([72.0, 52.0, 38.0])
