@@ -136,9 +136,16 @@ class HeadActor:
         glyphs = cloud.glyph(geom=pv.Sphere(radius=self._fp_radius), scale=False, orient=False)
         self._fp_actor = self.plotter.add_mesh(glyphs, color=FP_COLOR, name="feature_points")
         if labels:
+            # anchored 2 mm out along the skin normal and depth-tested, so the labels of points
+            # on the far side of the head (hidden by the skin) are not drawn over the near side
+            normals = self.skin.compute_normals(point_normals=True, cell_normals=False,
+                                                split_vertices=False, auto_orient_normals=False,
+                                                consistent_normals=False)["Normals"]
+            idx = [self.template.feature_points[n] for n in names]
+            anchors = np.asarray(pts) + 2.0 * np.asarray(normals)[idx]
             self._label_actor = self.plotter.add_point_labels(
-                np.asarray(pts), names, font_size=10, point_size=1, shape_opacity=0.3,
-                always_visible=True, name="fp_labels")
+                anchors, names, font_size=10, point_size=1, shape_opacity=0.3,
+                always_visible=False, name="fp_labels")
 
     # ------------------------------------------------------------------ animation
     def update(self, vertices: np.ndarray | None = None, jaw_angle: float | None = None) -> None:
