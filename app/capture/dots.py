@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from app.errors import InputFileError
 
@@ -342,10 +343,8 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
         for contour in (iu, il):
             c = v[contour[np.argsort(v[contour, 0], kind="stable")]]
             f = np.linspace(0.0, 1.0, 9)[:-1]
-            line = np.concatenate([c[:-1] + fk * (c[1:] - c[:-1]) for fk in f] + [c[-1:]])
-            for s0 in range(0, len(cp), 4000):
-                dd = np.linalg.norm(cp[s0:s0 + 4000, None] - line[None], axis=2).min(axis=1)
-                keep[s0:s0 + 4000] &= dd >= lip_dot_radius_mm + 0.4
+            line = np.concatenate([c[:-1] + fk * (c[1:] - c[:-1]) for fk in f] + [c])
+            keep &= cKDTree(line).query(cp)[0] >= lip_dot_radius_mm + 0.4
         ct, cb, cp = ct[keep], cb[keep], cp[keep]
     # seen by a front camera, also from a little above, below and to the sides (the head moves,
     # the jaw opens): nothing of the face may lie in front of a dot
