@@ -166,6 +166,10 @@ class TemplateRig(ActionRig):
         self._jaw_w = np.asarray(t.jaw.weights, dtype=float)
         self._roll = lip_roll_geometry(t, self._mouth)
         self._tuck_drop = _incisal_drop(t, self._mouth)
+        dx = np.abs(np.asarray(t.vertices, dtype=float)[:, 0] - self._mouth.centre[0]) \
+            / max(self._mouth.half_width, 1e-6)
+        x = np.clip((dx - LATERAL_CONTACT[0]) / (LATERAL_CONTACT[1] - LATERAL_CONTACT[0]), 0, 1)
+        self._lateral = x * x * (3.0 - 2.0 * x)                             # (n,) 0 centre .. 1
 
     def _jaw_apply(self, skin: np.ndarray, angle: float) -> np.ndarray:
         m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
@@ -193,7 +197,10 @@ class TemplateRig(ActionRig):
         w = np.stack([act[n] for n in names], axis=1)                       # (T, k)
         f = np.stack([self.fields[n] for n in names], axis=0) * scale       # (k, n, 3)
         skin = neutral[None] + np.einsum("tk,knd->tnd", w, f)
-        rolled = self._roll.displacement(params, scale)                      # (T, n, 3)
+        # rounding (o u w): the lips touch at the sides, leaving the central opening
+        r = np.clip((params[:, _P["round"]] - 0.3) / 0.5, 0.0, 1.0)
+        lateral = (r * r * (3.0 - 2.0 * r))[:, None] * self._lateral[None]      # (T, n)
+        rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index])
         skin += rolled
         out = np.empty_like(skin)
         iu, il = self._mouth.upper_inner, self._mouth.lower_inner
@@ -202,9 +209,13 @@ class TemplateRig(ActionRig):
         close = closure_amount(params[:, _P["lip_close"]])
         roll_u, roll_l = self._roll.reach(params, scale)                     # (T,), (T,) mm
         tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
+        lat_max = lateral.max(axis=1)
+        roll_u = np.maximum(roll_u, lat_max * ROLL_SHARE[0] * self._roll.tallest(True) * scale)
+        roll_l = np.maximum(roll_l, lat_max * ROLL_SHARE[1] * self._roll.tallest(False) * scale)
         for k in range(skin.shape[0]):
             s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
-            if close[k] > 0:
+            if close[k] > 0 or lat_max[k] > 0:
+                amount = np.maximum(close[k], lateral[k])[:, None]               # (n, 1)
                 w_u, w_l = self._close_u, self._close_l
                 if roll_u[k] > 0 or roll_l[k] > 0:
                     # the rolled-in strip next to the lip line moves with the line as a whole
@@ -219,8 +230,8 @@ class TemplateRig(ActionRig):
                     r = rolled[k, :, 2]
                     g_u[:, 2] -= np.interp(xu, xl, r[il]) - r[iu]
                 g = np.stack([np.interp(x_all, xu, g_u[:, d]) for d in range(3)], axis=1)
-                s = s + close[k] * (UPPER_SHARE * w_u[:, None]
-                                    - (1 - UPPER_SHARE) * w_l[:, None]) * g
+                s = s + amount * (UPPER_SHARE * w_u[:, None]
+                                  - (1 - UPPER_SHARE) * w_l[:, None]) * g
             if tuck[k] > 0:
                 # f v: the lower lip rises until it touches the edge of the upper incisors
                 # (``_tuck_drop`` below the upper lip line), whatever the jaw does
@@ -328,22 +339,30 @@ class LipRoll:
     direction: np.ndarray
     upper: np.ndarray
 
+    def tallest(self, upper: bool) -> float:
+        """The rest vermilion height (mm) of the upper or lower lip at its tallest point."""
+        m = self.upper if upper else ~self.upper
+        return float(self.height[m].max()) if m.any() else 0.0
+
     def reach(self, params: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """(T,), (T,) mm: how far from the lip line the upper / lower lip rolls in (at its
         tallest point)."""
         up, low = lip_roll_amounts(params)
-        hu = float(self.height[self.upper].max()) if self.upper.any() else 0.0
-        hl = float(self.height[~self.upper].max()) if (~self.upper).any() else 0.0
-        return up * ROLL_SHARE[0] * hu * scale, low * ROLL_SHARE[1] * hl * scale
+        return (up * ROLL_SHARE[0] * self.tallest(True) * scale,
+                low * ROLL_SHARE[1] * self.tallest(False) * scale)
 
-    def displacement(self, params: np.ndarray, scale: float = 1.0) -> np.ndarray:
-        """(T, n, 3)-broadcastable displacement; zeros except on the front lip vertices."""
+    def displacement(self, params: np.ndarray, scale: float = 1.0,
+                     lateral: np.ndarray | None = None) -> np.ndarray:
+        """(T, n, 3) displacement; zeros except on the lip vertices. ``lateral`` (T, n_l): a
+        further roll activation per lip vertex (the sides of rounded lips, which touch)."""
         up, low = lip_roll_amounts(params)
         T = len(up)
         out = np.zeros((T, int(self.n), 3))
         if not len(self.index):
             return out
         act = np.where(self.upper[None], up[:, None], low[:, None])           # (T, n_l)
+        if lateral is not None:
+            act = np.maximum(act, lateral)
         share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
         reach = act * (share * self.height)[None] * scale
         amount = np.clip(reach - self.dist[None] * scale, 0.0, None)           # (T, n_l)
@@ -429,6 +448,8 @@ def _side(template, mouth: MouthFrame) -> np.ndarray:
     return u
 
 
+LATERAL_CONTACT = (0.25, 0.6)   # rounded lips touch from this share of the mouth half-width
+                                # outwards (fully from the second value on)
 TUCK_CONTACT_MM = 0.5   # f v: the lower lip line ends this far above the upper incisal edge
 
 
