@@ -230,3 +230,40 @@ def test_prompt_timings_are_the_duration_model_output():
     r = subprocess.run([sys.executable, str(REPO / "scripts/make_prompt_timings.py"), "--check"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def _lip_gap_by_x(template, skin):
+    """(x of the upper inner contour sorted by x, gap to the lower contour there) on a skin."""
+    iu, il = template.regions["inner_lip_upper"], template.regions["inner_lip_lower"]
+    iu = np.asarray(iu)[np.argsort(template.vertices[iu, 0])]
+    il = np.asarray(il)[np.argsort(template.vertices[il, 0])]
+    xr = template.vertices[iu, 0]
+    return xr, skin[iu, 1] - np.interp(xr, template.vertices[il, 0], skin[il, 1])
+
+
+def test_rounded_lips_touch_at_the_sides_and_closed_lips_roll_in(template):
+    """Rounding leaves a central opening (the sides of the lips touch); closing the lips with
+    a press rolls the vermilion in (less red lip seen from the front), opening them does not."""
+    rig = TemplateRig(template)
+    v = template.vertices
+    x = np.zeros((3, len(PARAMETERS)))
+    x[:, IP["jaw"]] = 0.12
+    x[0, IP["round"]], x[0, IP["protrude"]] = 1.0, 0.9         # /uw/ with an open jaw
+    x[1, IP["lip_close"]], x[1, IP["lip_press"]] = 1.0, 0.7     # /p/
+    skin = rig.apply(v, x)
+    xr, gap = _lip_gap_by_x(template, skin[0])
+    hw = 0.5 * abs(v[template.feature_points["8.3"], 0] - v[template.feature_points["8.4"], 0])
+    sides = np.abs(xr) >= 0.6 * hw
+    centre = np.abs(xr) <= 0.15 * hw
+    assert sides.any() and centre.any()
+    assert np.abs(gap[sides]).max() < 0.3 and gap[centre].min() > 3.0
+    _, open_gap = _lip_gap_by_x(template, skin[2])
+    assert open_gap[sides].max() > 1.0, "no side contact without rounding"
+    # the pressed lips: the red lip seen from the front (outer to inner contour midpoints) is
+    # shorter than at rest, and the inner contour has gone back into the mouth
+    fp = template.feature_points
+    for outer, inner in (("8.1", "2.2"), ("8.2", "2.3")):
+        rest_h = abs(v[fp[outer], 1] - v[fp[inner], 1])
+        pressed_h = abs(skin[1, fp[outer], 1] - skin[1, fp[inner], 1])
+        assert pressed_h < 0.8 * rest_h, (outer, rest_h, pressed_h)
+        assert skin[1, fp[inner], 2] < skin[1, fp[outer], 2] - 2.0
