@@ -15,6 +15,14 @@ def _need(name: str):
     return p
 
 
+@pytest.fixture(scope="session")
+def template():
+    """The built-in generic head template (shared, read-only arrays)."""
+    from app.io.template_io import load_builtin_template
+
+    return load_builtin_template()
+
+
 @pytest.fixture
 def ict_dir():
     """``../shared/data/ict-facekit`` or skip."""

@@ -20,22 +20,6 @@ from app.capture.dots import (
 from app.errors import InputFileError
 
 
-def _template():
-    try:
-        from app.io.template_io import load_builtin_template
-
-        return load_builtin_template()
-    except Exception:  # the built-in file not generated yet: build it in memory
-        from app.model.headgen import build_generic_head
-
-        return build_generic_head()
-
-
-@pytest.fixture(scope="module")
-def template():
-    return _template()
-
-
 @pytest.fixture(scope="module")
 def layout(template):
     return make_dot_layout(template)

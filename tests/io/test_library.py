@@ -24,13 +24,6 @@ from app.io.library_io import (
 
 
 @pytest.fixture(scope="module")
-def template():
-    from app.io.template_io import load_builtin_template
-
-    return load_builtin_template()
-
-
-@pytest.fixture(scope="module")
 def small(template):
     return build_default_library(small=True, template=template)
 

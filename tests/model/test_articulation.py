@@ -29,13 +29,6 @@ IP = {p: i for i, p in enumerate(PARAMETERS)}
 
 
 @pytest.fixture(scope="module")
-def template():
-    from app.io.template_io import load_builtin_template
-
-    return load_builtin_template()
-
-
-@pytest.fixture(scope="module")
 def library(template):
     return build_library(template, seed=0)
 

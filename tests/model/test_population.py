@@ -16,13 +16,6 @@ from app.model.library import build_library, simulate_performance
 
 
 @pytest.fixture(scope="module")
-def template():
-    from app.io.template_io import load_builtin_template
-
-    return load_builtin_template()
-
-
-@pytest.fixture(scope="module")
 def library(template):
     return build_library(template, seed=0)
 

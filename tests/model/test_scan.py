@@ -220,13 +220,6 @@ def test_scan_dataclass_checks():
 
 # --------------------------------------------------------------------------------------- a person
 @pytest.fixture(scope="module")
-def template():
-    from app.io.template_io import load_builtin_template
-
-    return load_builtin_template()
-
-
-@pytest.fixture(scope="module")
 def head_scan(template):
     from app.model.scan import simulate_neutral_scan
 

@@ -18,17 +18,6 @@ from app.render.capture_sim import (
 )
 
 
-def _template():
-    try:
-        from app.io.template_io import load_builtin_template
-
-        return load_builtin_template()
-    except Exception:  # the built-in file not generated yet: build it in memory
-        from app.model.headgen import build_generic_head
-
-        return build_generic_head()
-
-
 def _yaw(deg: float) -> np.ndarray:
     a = np.radians(deg)
     m = np.eye(4)
@@ -44,11 +33,6 @@ def _sequence(template) -> PosedSequence:
     poses = np.stack([_yaw(4.0)] * 4)
     return PosedSequence(template, np.array(JAW), head_pose=poses,
                          phones=["SIL", "M", "AA", "AA"], visemes=["neutral", "bm", "a", "a"])
-
-
-@pytest.fixture(scope="module")
-def template():
-    return _template()
 
 
 @pytest.fixture(scope="module")
