@@ -12,6 +12,14 @@ centimetres away. Points in cavities (nostrils, the inside of the mouth), around
 on the ears or facing away from the front are never used; on the lips, dots go right up to the lip
 line (their disc stays on its own lip), where pressing and rolling the lips hides them.
 
+Dots go on bare skin only, as a technician paints them: a dark dot on an eyebrow or in the hair
+is invisible. Where the person's texture (in UV space) is dark -- darker than
+``DARK_SHARE`` of the face's median brightness -- is no place for a dot: no dot's centre lies
+within its radius plus ``dark_margin_mm`` (a dot radius by default) of a dark texel, on either
+side of the face. Near the midline a candidate is either one dot *on* the midline (``|x| <=
+MID_TOL_MM``, snapped to x = 0) or a mirror pair at least ``min_spacing_mm`` apart; in between
+it is not used, and no two dots are ever closer than ``min_spacing_mm``.
+
 :func:`paint_dots` paints them into a texture in UV space (so they stretch and hide with the skin
 when rendered); :func:`dot_samples` gives points on each dot's disc for visibility tests.
 """
@@ -29,6 +37,65 @@ from app.errors import InputFileError
 
 N_DOTS = 116
 INK_RGB = (28, 24, 30)
+MIN_SPACING_MM = 4.0     # no two dots closer (centre to centre), mirror pairs included
+MID_TOL_MM = 1.5         # candidates this close to x = 0 become one dot on the midline
+DARK_SHARE = 0.6         # texels darker than this share of the face's median are brow / hair
+
+
+def texture_brightness(texture: np.ndarray, uv: np.ndarray, uv_origin: str = "bottom"
+                       ) -> np.ndarray:
+    """(q,) brightness (max of R, G, B; nearest texel) of an (h, w, 3) texture at (q, 2) UVs.
+
+    The maximum channel keeps the red lips bright and the brown brows and hair dark.
+    """
+    tex = np.asarray(texture)
+    h, w = tex.shape[:2]
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    col = np.clip(np.floor(uv[:, 0] * w).astype(np.int64), 0, w - 1)
+    vv = 1.0 - uv[:, 1] if uv_origin == "bottom" else uv[:, 1]
+    row = np.clip(np.floor(vv * h).astype(np.int64), 0, h - 1)
+    return tex[row, col].max(axis=-1).astype(np.float64) if tex.ndim == 3 else \
+        tex[row, col].astype(np.float64)
+
+
+def dark_skin_points(template, texture: np.ndarray | None = None, step_mm: float = 0.5,
+                     dark_share: float = DARK_SHARE) -> np.ndarray:
+    """(d, 3) rest-skin points (about ``step_mm`` apart) of the face where the texture is dark
+    (brows, hair): brightness under ``dark_share`` of the face's median.
+
+    Cavities, nostrils and the eyes are left out (dots keep off them anyway). Empty when there
+    is no texture.
+    """
+    tex = template.texture if texture is None else texture
+    if tex is None or getattr(template, "uv", None) is None:
+        return np.zeros((0, 3))
+    v = np.asarray(template.vertices, dtype=np.float64)
+    uv = np.asarray(template.uv, dtype=np.float64)
+    tris = template.triangles()
+    n = len(v)
+    face = np.zeros(n, dtype=bool)
+    face_idx = _region(template, "face")
+    face[face_idx if len(face_idx) else np.arange(n)] = True
+    bad = np.zeros(n, dtype=bool)
+    for nm in ("cavities", "nostrils", "inner_mouth", "eye_surface", "eye_corners"):
+        bad[_region(template, nm)] = True
+    use = np.nonzero(face[tris].all(1) & ~bad[tris].any(1))[0]
+    if not len(use):
+        return np.zeros((0, 3))
+    longest = np.linalg.norm(v[tris[use]] - np.roll(v[tris[use]], 1, axis=1), axis=2).max(axis=1)
+    m = int(np.clip(np.ceil(float(np.percentile(longest, 90)) / step_mm), 2, 48))
+    g = np.array([(i, j, m - i - j) for i in range(m + 1) for j in range(m + 1 - i)],
+                 dtype=np.float64) / m                                    # (s, 3)
+    out = []
+    bright_all = []
+    for s0 in range(0, len(use), 256):
+        tt = tris[use[s0:s0 + 256]]
+        b = texture_brightness(tex, np.einsum("sj,tjc->tsc", g, uv[tt]).reshape(-1, 2))
+        bright_all.append(b)
+        out.append(np.einsum("sj,tjc->tsc", g, v[tt]).reshape(-1, 3))
+    bright = np.concatenate(bright_all)
+    pts = np.concatenate(out)
+    return pts[bright < dark_share * float(np.median(bright))]
 
 
 # --------------------------------------------------------------------------------------- geometry
@@ -272,8 +339,15 @@ def _region(template, name: str) -> np.ndarray:
 def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5.5,
                     far_spacing_mm: float = 17.0, falloff_mm: float = 30.0,
                     dot_radius_mm: float = 1.6, lip_dot_radius_mm: float = 1.25,
-                    lip_line_dots: bool = True) -> DotLayout:
-    """Place ``n_dots`` dots on the neutral template (deterministic; see the module docstring)."""
+                    lip_line_dots: bool = True, texture: np.ndarray | None = None,
+                    dark_margin_mm: float | None = None,
+                    min_spacing_mm: float = MIN_SPACING_MM) -> DotLayout:
+    """Place ``n_dots`` dots on the neutral template (deterministic; see the module docstring).
+
+    ``texture`` (h, w, 3) uint8 is the person's texture in the template's UV layout (default
+    ``template.texture``): its dark parts (brows, hair) get no dots, with ``dark_margin_mm``
+    (default ``dot_radius_mm``) between a dot's disc and the dark texels.
+    """
     v = np.asarray(template.vertices, dtype=np.float64)
     tris = template.triangles()
     n = len(v)
@@ -346,6 +420,17 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
             line = np.concatenate([c[:-1] + fk * (c[1:] - c[:-1]) for fk in f] + [c])
             keep &= cKDTree(line).query(cp)[0] >= lip_dot_radius_mm + 0.4
         ct, cb, cp = ct[keep], cb[keep], cp[keep]
+    # bare skin only: not on or next to the brows and the hair (dark in the texture), on this
+    # side nor at the mirror image
+    dark = dark_skin_points(template, texture)
+    if len(dark):
+        clear = dot_radius_mm + (dot_radius_mm if dark_margin_mm is None else dark_margin_mm)
+        tree = cKDTree(dark)
+        keep = (tree.query(cp)[0] >= clear) & (tree.query(cp * [-1.0, 1.0, 1.0])[0] >= clear)
+        ct, cb, cp = ct[keep], cb[keep], cp[keep]
+    # near the midline: one dot on it, or a mirror pair at least the minimum spacing apart
+    keep = (np.abs(cp[:, 0]) <= MID_TOL_MM) | (2.0 * np.abs(cp[:, 0]) >= min_spacing_mm)
+    ct, cb, cp = ct[keep], cb[keep], cp[keep]
     # seen by a front camera, also from a little above, below and to the sides (the head moves,
     # the jaw opens): nothing of the face may lie in front of a dot
     seen = np.ones(len(cp), dtype=bool)
@@ -362,13 +447,14 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
     ramp = ramp * ramp * (3 - 2 * ramp)
     spacing = lip_spacing_mm + (far_spacing_mm - lip_spacing_mm) * ramp
     # symmetric farthest-point sampling on the x >= 0 half
-    mid_tol = 1.5
-    half = cp[:, 0] > -mid_tol
-    on_mid = np.abs(cp[:, 0]) <= mid_tol
+    half = cp[:, 0] > -MID_TOL_MM
+    on_mid = np.abs(cp[:, 0]) <= MID_TOL_MM
     idx_half = np.nonzero(half)[0]
     mirror = cp * np.array([-1.0, 1.0, 1.0])
     chosen: list[int] = []
     dmin = np.full(len(cp), np.inf)       # distance (over spacing) of each candidate to the dots
+    dabs = np.full(len(cp), np.inf)       # the same in mm (never under min_spacing_mm)
+    mid_pos = cp * np.array([0.0, 1.0, 1.0])   # where a midline candidate's dot goes
     nose = template.feature_points.get("9.3")
     start = int(idx_half[np.argmin(np.linalg.norm(cp[idx_half] - v[nose], axis=1))]) \
         if nose is not None else int(idx_half[np.argmax(cp[idx_half, 2])])
@@ -380,7 +466,7 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
     def add(i: int) -> int:
         """Take candidate i (and its mirror image); 0 if its mirror image is off the usable
         triangles (the candidate is then banned)."""
-        nonlocal dmin
+        nonlocal dmin, dabs
         if not on_mid[i]:
             t, b, dist = closest_points_on_triangles(mirror[i], v, tris, mirror_t)
             if dist[0] > 0.6:
@@ -388,8 +474,10 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
                 return 0
             mirror_anchor[i] = (int(t[0]), b[0])
         chosen.append(i)
-        for q in ((cp[i], mirror[i]) if not on_mid[i] else (cp[i],)):
-            dmin = np.minimum(dmin, np.linalg.norm(cp - q, axis=1) / spacing)
+        for q in ((cp[i], mirror[i]) if not on_mid[i] else (mid_pos[i],)):
+            dq = np.linalg.norm(cp - q, axis=1)
+            dmin = np.minimum(dmin, dq / spacing)
+            dabs = np.minimum(dabs, dq)
         return 1 if on_mid[i] else 2
 
     count += add(start)
@@ -404,10 +492,11 @@ def make_dot_layout(template, n_dots: int = N_DOTS, *, lip_spacing_mm: float = 5
                 continue
             target = a + frac * (b - a)
             j = idx_half[np.argmin(np.linalg.norm(cp[idx_half] - target, axis=1))]
-            if np.linalg.norm(cp[j] - target) < 4.0 and dmin[j] > 0.4:
+            if np.linalg.norm(cp[j] - target) < 4.0 and dmin[j] > 0.4 \
+                    and dabs[j] >= min_spacing_mm:
                 count += add(int(j))
     while count < n_dots:
-        score = np.where(half & ~banned, dmin, -np.inf)
+        score = np.where(half & ~banned & (dabs >= min_spacing_mm), dmin, -np.inf)
         if n_dots - count == 1:
             score = np.where(on_mid, score, -np.inf)
         i = int(np.argmax(score))

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from app.capture.dots import (
+    MID_TOL_MM,
+    MIN_SPACING_MM,
     N_DOTS,
     DotLayout,
     closest_points_on_triangles,
@@ -185,3 +187,75 @@ def test_front_visibility_and_dots_seen_from_the_front(layout, template):
     assert list(front_visible(v, tris, q)) == [True, False, True]
     pos = layout.positions(template.vertices, template.triangles())
     assert front_visible(template.vertices, template.triangles(), pos).all()
+
+
+def _brightness(texture, uv):
+    h, w = texture.shape[:2]
+    col = np.clip((uv[..., 0] * w).astype(int), 0, w - 1)
+    row = np.clip(((1 - uv[..., 1]) * h).astype(int), 0, h - 1)
+    return texture[row, col].max(axis=-1).astype(float)
+
+
+def test_dots_sit_on_bare_skin_not_on_brows_or_hair(layout, template):
+    """A dark dot on an eyebrow or in the hair is invisible: every dot's disc and a margin
+    around it are on skin-bright texture, and the dots keep clear of the brow feature points."""
+    tex = template.texture
+    assert tex is not None
+    tris = template.triangles()
+    # the whole disc and a margin around it (the layout keeps one radius), through the uv
+    for ring in (0.5, 1.0, 1.75):
+        st, sb = dot_samples(layout, template, n_ring=16, ring=ring)
+        uv = np.einsum("ksj,ksjc->ksc", sb, template.uv[tris[st]])
+        b = _brightness(tex, uv)
+        face = template.regions["face"]
+        skin = np.median(_brightness(tex, template.uv[face]))
+        assert b.min() > 0.6 * skin, (ring, layout.names[np.argmin(b.min(axis=1))])
+    # the brows really are dark in this texture (so the check above means something) ...
+    brows = [k for k in template.feature_points if k.startswith("4.")]
+    assert len(brows) >= 4
+    bb = _brightness(tex, template.uv[[template.feature_points[k] for k in brows]])
+    assert (bb < 0.6 * skin).sum() >= 2   # the inner brow points (the tails fade out)
+    # ... and no dot's disc is on them
+    pos = layout.positions(template.vertices, tris)
+    fp = template.vertices[[template.feature_points[k] for k in brows]]
+    assert np.linalg.norm(pos[:, None] - fp[None], axis=2).min() > 2 * layout.radius_mm.max()
+    # the hair (dark above the forehead) is kept off as well: the top dots are below it
+    top = pos[np.argmax(pos[:, 1])]
+    v = template.vertices
+    above = (np.abs(v[:, 0] - top[0]) < 5) & (v[:, 1] > top[1] + 10) & (v[:, 2] > 0)
+    assert above.any() and (_brightness(tex, template.uv[above]) < 0.6 * skin).any(), \
+        "no hair above the top dot?"
+
+
+def test_minimum_spacing_including_mirror_pairs_at_the_midline(layout, template):
+    pos = layout.positions(template.vertices, template.triangles())
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(N_DOTS) * 1e9
+    # mirror anchors are snapped onto the mesh (up to 0.6 mm), hence the small allowance
+    assert d.min() >= MIN_SPACING_MM - 0.6, d.min()
+    # a dot near the midline is on it (one dot), or beside its own mirror image far enough
+    ax = np.abs(pos[:, 0])
+    assert not ((ax > MID_TOL_MM) & (2 * ax < MIN_SPACING_MM - 0.6)).any()
+    assert np.abs(pos[ax <= MID_TOL_MM, 0]).max() < 0.3
+
+
+@pytest.mark.slow
+def test_every_reference_person_gets_bare_skin_dots_and_no_close_pairs():
+    """On the library's people (other face shapes and textures) the same rules hold; before the
+    midline rule some of them got a dot 1.6 mm off the midline beside its own mirror image."""
+    from app.io.library_io import build_default_library
+
+    lib = build_default_library(seed=0)
+    assert len(lib.references) >= 5
+    for person in lib.references:
+        t = lib.person_template(person.id)
+        lay = make_dot_layout(t)
+        tris = t.triangles()
+        pos = lay.positions(t.vertices, tris)
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(lay.n_dots) * 1e9
+        assert lay.n_dots == N_DOTS and d.min() >= MIN_SPACING_MM - 0.6, (person.id, d.min())
+        ax = np.abs(pos[:, 0])
+        assert not ((ax > MID_TOL_MM) & (2 * ax < MIN_SPACING_MM - 0.6)).any(), person.id
+        st, sb = dot_samples(lay, t, n_ring=16, ring=1.0)
+        b = _brightness(t.texture, np.einsum("ksj,ksjc->ksc", sb, t.uv[tris[st]]))
+        skin = np.median(_brightness(t.texture, t.uv[t.regions["face"]]))
+        assert b.min() > 0.6 * skin, (person.id, lay.names[np.argmin(b.min(axis=1))])

@@ -103,7 +103,7 @@ def test_dots_are_seen_where_the_groundtruth_says(recording):
     print(f"\ndark blobs vs ground-truth 2D dots (sharp frames): {100 * min(found_share):.0f}% "
           f"or more of the visible dots found; error median {np.median(errors):.2f} px, "
           f"90th percentile {np.percentile(errors, 90):.2f} px")
-    assert min(found_share) > 0.85, found_share
+    assert min(found_share) > 0.89, found_share   # 87 % before the dots kept off brows and hair
     assert np.median(errors) < 0.6 and np.percentile(errors, 90) < 1.2
 
 
