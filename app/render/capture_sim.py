@@ -437,11 +437,11 @@ def render_capture(
     if T < 1:
         raise ValueError("nothing to render: the performance has no frames")
     tris = template.triangles()
-    layout = layout or make_dot_layout(template)
-    report(progress, 0.0, "painting dots")
     if texture is None:
         texture = template.texture if template.texture is not None else \
             np.full((256, 256, 3), (205, 160, 135), np.uint8)
+    layout = layout or make_dot_layout(template, texture=texture)   # no dots on brows or hair
+    report(progress, 0.0, "painting dots")
     scale = texture_scale_for_dots(template, texture.shape[:2], layout)
     big = texture
     if scale > 1.01:
