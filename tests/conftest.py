@@ -15,6 +15,14 @@ def _need(name: str):
     return p
 
 
+@pytest.fixture(autouse=True)
+def _autosave_dir(tmp_path, monkeypatch):
+    """Every test autosaves never-saved projects into its own tmp folder, never the user's."""
+    d = tmp_path / "user-autosave"
+    monkeypatch.setenv("VISEME_STUDIO_AUTOSAVE_DIR", str(d))
+    return d
+
+
 @pytest.fixture(scope="session")
 def template():
     """The built-in generic head template (shared, read-only arrays)."""

@@ -26,9 +26,8 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(autouse=True)
 def _isolated_settings(tmp_path, monkeypatch):
-    """Keep QSettings, autosaves and recent files inside the test's tmp folder."""
+    """Keep QSettings and recent files inside the test's tmp folder (autosaves: tests/conftest.py)."""
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
-    monkeypatch.setenv("VISEME_STUDIO_AUTOSAVE_DIR", str(tmp_path / "autosave"))
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
 
 

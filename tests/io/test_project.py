@@ -22,13 +22,6 @@ from app.io.project import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _autosave_dir(tmp_path, monkeypatch):
-    d = tmp_path / "user-autosave"
-    monkeypatch.setenv("VISEME_STUDIO_AUTOSAVE_DIR", str(d))
-    return d
-
-
 def _tree_digest(folder: Path) -> dict[str, str]:
     """relative path -> sha1 of every file under folder (to prove nothing was touched)."""
     return {str(p.relative_to(folder)): hashlib.sha1(p.read_bytes()).hexdigest()

@@ -18,11 +18,6 @@ from app.model.commands import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _autosave_dir(tmp_path, monkeypatch):
-    monkeypatch.setenv("VISEME_STUDIO_AUTOSAVE_DIR", str(tmp_path / "auto"))
-
-
 def _copy(p: Project) -> Project:
     q = Project.new(p.name)
     values, arrays = p.snapshot()
