@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 
 class UserError(Exception):
@@ -35,3 +37,22 @@ class InputFileError(UserError):
 
 class Cancelled(Exception):
     """Raised inside long work when the user pressed cancel."""
+
+
+def read_json_file(path: str | Path, *, missing: str = "no such file") -> Any:
+    """Parse the JSON file ``path``; every failure is an :class:`InputFileError` naming it.
+
+    ``missing`` is the problem reported when the file does not exist (say what the user needs).
+    A file that is not UTF-8 text or not JSON gets "cannot read" / "invalid JSON" with the line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputFileError(path, missing) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputFileError(path, f"cannot read ({err})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputFileError(path, f"invalid JSON: {err.msg}", line=err.lineno) from None

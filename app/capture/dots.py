@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.errors import InputFileError
+from app.errors import InputFileError, read_json_file
 
 N_DOTS = 116
 INK_RGB = (28, 24, 30)
@@ -318,13 +318,7 @@ def save_dot_layout(layout: DotLayout, path: str | Path) -> None:
 
 def load_dot_layout(path: str | Path, n_triangles: int | None = None) -> DotLayout:
     path = Path(path)
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputFileError(path, "no such file") from None
-    except json.JSONDecodeError as err:
-        raise InputFileError(path, f"invalid JSON: {err.msg}", line=err.lineno) from None
-    return DotLayout.from_json(d, path, n_triangles)
+    return DotLayout.from_json(read_json_file(path), path, n_triangles)
 
 
 def _fp(template, name: str) -> np.ndarray | None:

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from app.capture.camera import CameraIntrinsics
-from app.errors import InputFileError
+from app.errors import InputFileError, read_json_file
 
 FORMAT = "viseme-studio-recording"
 VERSION = 1
@@ -323,16 +323,7 @@ def _numbered_pngs(folder: Path) -> list[int]:
 
 def read_camera_json(path: Path) -> tuple[CameraIntrinsics, float, dict]:
     """Parse ``camera.json``: (intrinsics, fps, the whole JSON object)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(path, "missing: a recording folder needs camera.json") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputFileError(path, f"cannot read ({err})") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputFileError(path, f"invalid JSON: {err.msg}", line=err.lineno) from None
+    d = read_json_file(path, missing="missing: a recording folder needs camera.json")
     if not isinstance(d, dict):
         raise InputFileError(path, "expected a JSON object")
     fmt = d.get("format", FORMAT)

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from app.capture.recording import write_npz_deterministic
-from app.errors import InputFileError
+from app.errors import InputFileError, read_json_file
 from app.model.scan import CylindricalScan
 
 FORMAT = "viseme-studio-cylindrical-scan"
@@ -181,17 +181,8 @@ def load_scan(path: str | Path) -> CylindricalScan:
 
 def _load_folder(folder: Path) -> CylindricalScan:
     jpath = folder / "scan.json"
-    try:
-        text = jpath.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(jpath, "missing: a scan folder needs scan.json, range.png and "
-                             "texture.png") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputFileError(jpath, f"cannot read ({err})") from None
-    try:
-        hdr = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputFileError(jpath, f"invalid JSON: {err.msg}", line=err.lineno) from None
+    hdr = read_json_file(jpath, missing="missing: a scan folder needs scan.json, range.png and "
+                                        "texture.png")
     h = _parse_header(hdr, jpath)
     h.update({k: hdr[k] for k in ("height", "width") if k in hdr})
     unit = hdr.get("range_unit_mm", RANGE_UNIT_MM)
