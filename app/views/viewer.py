@@ -36,13 +36,13 @@ class HeadViewer(QWidget):
 
         self.toolbar = QToolBar("View")
         self.toolbar.setObjectName("viewerToolbar")
-        self.act_wire = self._toggle("Wireframe", "W", False, self._on_style_change,
+        self.act_wire = self._toggle("Wireframe", "W", False, self._on_wireframe_change,
                                      "Show the quad mesh edges")
-        self.act_fp = self._toggle("Feature points", "F", False, self._on_style_change,
+        self.act_fp = self._toggle("Feature points", "F", False, self._on_points_change,
                                    "Show the MPEG-4 feature points")
-        self.act_labels = self._toggle("Labels", "L", False, self._on_style_change,
+        self.act_labels = self._toggle("Labels", "L", False, self._on_points_change,
                                        "Label the feature points with their MPEG-4 names")
-        self.act_texture = self._toggle("Texture", "T", True, self._on_style_change,
+        self.act_texture = self._toggle("Texture", "T", True, self._on_texture_change,
                                         "Show the skin texture (off: plain shaded skin)")
         self.act_reset = self._plain("Reset camera", "R", self.reset_camera,
                                      "Frame the whole head")
@@ -151,14 +151,21 @@ class HeadViewer(QWidget):
             self.head.set_part_visible(name, on)
             self.plotter.render()
 
-    def _on_style_change(self, *_args) -> None:
-        if self.head is None:
-            return
-        h = self.head
-        h.set_texture(self.act_texture.isChecked())
-        h.set_wireframe(self.act_wire.isChecked())
-        h.set_feature_points(self.act_fp.isChecked(), labels=self.act_labels.isChecked())
-        self.plotter.render()
+    def _restyle(self, apply) -> None:
+        """Apply one style change to the head (rebuilding only what it touches) and redraw."""
+        if self.head is not None:
+            apply(self.head)
+            self.plotter.render()
+
+    def _on_wireframe_change(self, on: bool) -> None:
+        self._restyle(lambda h: h.set_wireframe(on))
+
+    def _on_texture_change(self, on: bool) -> None:
+        self._restyle(lambda h: h.set_texture(on))
+
+    def _on_points_change(self, *_args) -> None:
+        self._restyle(lambda h: h.set_feature_points(self.act_fp.isChecked(),
+                                                     labels=self.act_labels.isChecked()))
 
     def _on_jaw_change(self, value: int) -> None:
         self.jaw_label.setText(f"Jaw {value / 10.0:.1f}°")
