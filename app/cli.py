@@ -660,6 +660,11 @@ def _cmd_render_template(args: argparse.Namespace) -> int:
 # Each stage adds its commands above this line, in a section of its own:
 #   @_register
 #   def _add_<name>(sub): p = sub.add_parser(...); p.set_defaults(func=_cmd_<name>)
+# or, for a stage with several commands, in a module of its own ``app/cli_<stage>.py`` with a
+# function ``add_commands(sub)``, listed in ``_STAGE_MODULES`` (imported when the parser is
+# built, so it keeps its heavy imports inside the handlers).
+_STAGE_MODULES: tuple[str, ...] = ()
+
 # --------------------------------------------------------------------------------------- main
 
 
@@ -679,6 +684,10 @@ def build_parser() -> argparse.ArgumentParser:
     gui.set_defaults(func=_cmd_gui)
     for add in _COMMANDS:
         add(sub)
+    import importlib
+
+    for name in _STAGE_MODULES:
+        importlib.import_module(name).add_commands(sub)
     return parser
 
 
