@@ -1,0 +1,216 @@
+"""The Animation tool (SPEC step 8): visemes on a time line -> a baked performance on a character.
+
+:func:`speech_curves` turns viseme instances and personalised viseme points into Viseme Space
+coordinates per frame (the spline of :mod:`app.model.trajectory`, or a baseline);
+:func:`build_clip` decodes them on a character into an :class:`~app.model.clip.AnimationClip`:
+
+* the skin: ``neutral + mean + sum_j c_j(t) mode_j`` -- the 16 Viseme Space modes are morph
+  targets whose weights are the coordinates, and the Viseme Space mean is one more target at
+  weight 1;
+* emotions: one morph target per expression (:mod:`app.model.emotions`), weighted by its
+  intensity curve, added on top of the speech;
+* the lip seal: during p b m the lips close whatever the emotions and the spline did -- a morph
+  target that closes the gap between the inner lip contours (upper lip 35 %, lower 65 %, as the
+  simulator's closure), weighted per frame by the remaining gap at the lip midpoints (FP 2.2 /
+  2.3) times the bilabial closure curve;
+* the jaw angle that carries the lower teeth, gums and tongue, from the motion of the chin FP
+  (2.10) of the final skin (the least-squares angle of :meth:`JawModel.angle_from_chin`,
+  vectorised through a fine table);
+* the tongue: the tip rises over the transcription's tongue intervals (l n d t), the back over
+  k g ng.
+
+Units: mm, s, rad.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import UserError
+from app.model.clip import AnimationClip
+from app.model.trajectory import fit_trajectory, keys_from_instances, linear_trajectory
+
+MEAN_TARGET = "viseme_mean"
+SEAL_TARGET = "lip_seal"
+BILABIAL_VISEMES = ("bilabial_rounded", "bilabial_widened")
+TONGUE_RAMP = 0.04     # s, rise and fall of the tongue tip around an l n d t interval
+SEAL_RAMP = 0.03       # s, how far outside a p b m viseme the lip seal fades
+VELARS = frozenset({"K", "G", "NG"})
+UPPER_SHARE = 0.35     # share of the lip gap the upper lip travels (as the simulator)
+
+
+def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.ndarray, *,
+                  method: str = "spline", variant: str | None = None, lam: float | None = None,
+                  hold: float | None = None,
+                  offsets: Mapping[int, np.ndarray] | None = None) -> np.ndarray:
+    """(T, d) Viseme Space coordinates at ``times`` (T,) s for viseme ``instances``.
+
+    ``method``: "spline" (the smoothing spline with attraction; ``variant`` "full", "radius" or
+    "equal", ``lam`` its smoothing weight; ``None``: the evaluated defaults) or "linear"
+    (straight lines between the viseme points, a baseline). ``hold``: see
+    :func:`app.model.trajectory.keys_from_instances`; ``offsets`` the animator's per-instance
+    point offsets.
+    """
+    from app.model.trajectory import animation_defaults
+
+    keys = keys_from_instances(instances, visemes, hold=hold, offsets=offsets)
+    if method == "linear":
+        return linear_trajectory(keys)(times)
+    if method != "spline":
+        raise ValueError(f"unknown method {method!r}")
+    variant = variant or animation_defaults()["variant"]
+    return fit_trajectory(keys, variant=variant, lam=lam)(times)
+
+
+def _window(times: np.ndarray, intervals: Sequence[tuple[float, float]], ramp: float) -> np.ndarray:
+    """(T,) 1 inside the intervals, smoothstep ramps of ``ramp`` s outside them, max-combined."""
+    t = np.asarray(times, dtype=np.float64)
+    out = np.zeros(t.size)
+    for s, e in intervals:
+        if ramp > 0:
+            x = np.minimum((t - (s - ramp)) / ramp, ((e + ramp) - t) / ramp)
+        else:
+            x = np.where((t >= s) & (t <= e), 1.0, 0.0)
+        x = np.clip(x, 0.0, 1.0)
+        out = np.maximum(out, x * x * (3.0 - 2.0 * x))
+    return out
+
+
+def tongue_curves(transcription, times: np.ndarray) -> np.ndarray:
+    """(T, 2) tongue tip and back raise in [0, 1]: the tip over the transcription's tongue track
+    (l n d t), the back over the velars k g ng of its phoneme track."""
+    tip = _window(times, transcription.tongue, TONGUE_RAMP)
+    velar = [(p.start, p.end) for p in transcription.phonemes.phones if p.label in VELARS]
+    back = _window(times, velar, TONGUE_RAMP)
+    return np.stack([tip, back], axis=1)
+
+
+def bilabial_closure(instances: Sequence, times: np.ndarray) -> np.ndarray:
+    """(T,) 1 while a p b m viseme holds, fading over ``SEAL_RAMP`` s outside it."""
+    spans = [(v.start, v.end) for v in instances if v.viseme in BILABIAL_VISEMES]
+    return _window(times, spans, SEAL_RAMP)
+
+
+# ------------------------------------------------------------------------------------ geometry
+def lip_seal_field(template) -> np.ndarray | None:
+    """(n, 3) mm: the skin motion that closes the lips by 1 mm at their midpoints (FP 2.2 / 2.3),
+    the upper lip travelling ``UPPER_SHARE`` of it; smooth fall-off away from the inner lip
+    contours (the simulator's closure weights) and towards the mouth corners. None when the
+    template has no inner lip contours or lip FPs."""
+    from app.model.actions import MouthFrame, _closure_weights
+
+    fps = template.feature_points
+    if "2.2" not in fps or "2.3" not in fps:
+        return None
+    try:
+        mouth = MouthFrame.of(template)
+    except ValueError:
+        return None
+    w_u, w_l = _closure_weights(template, mouth)
+    v = np.asarray(template.vertices, dtype=np.float64)
+    dx = (v[:, 0] - mouth.centre[0]) / max(mouth.half_width, 1e-6)
+    profile = np.sqrt(np.clip(1.0 - dx * dx, 0.0, 1.0))         # 1 at the middle, 0 at corners
+    field = np.zeros_like(v)
+    field[:, 1] = (-UPPER_SHARE * w_u + (1.0 - UPPER_SHARE) * w_l) * profile
+    per_mm = field[fps["2.2"], 1] - field[fps["2.3"], 1]          # change of the gap, -1 mm
+    if per_mm > -1e-6:
+        return None
+    return field / -per_mm
+
+
+def jaw_angles(template, chin: np.ndarray) -> np.ndarray:
+    """(T,) rad: the jaw opening that best explains the chin FP (2.10, else 2.1) track ``chin``
+    (T, 3) mm (least squares over the angle, as :meth:`JawModel.angle_from_chin`, in [-0.5, 1.2]
+    rad), vectorised: nearest of a 0.5 mrad table, refined by a parabola through its neighbours."""
+    name = "2.10" if "2.10" in template.feature_points else "2.1"
+    rest = np.asarray(template.vertices[template.feature_points[name]], dtype=np.float64)
+    grid = np.linspace(-0.5, 1.2, 3401)
+    table = np.stack([template.jaw.apply(a, rest[None])[0] for a in grid[::50]])
+    # the chin moves on a smooth curve: interpolate the coarse table onto the fine grid
+    pts = np.stack([np.interp(grid, grid[::50], table[:, d]) for d in range(3)], axis=1)
+    c = np.asarray(chin, dtype=np.float64).reshape(-1, 3)
+    d2 = ((c[:, None, :] - pts[None]) ** 2).sum(-1)              # (T, G)
+    i = np.clip(np.argmin(d2, axis=1), 1, grid.size - 2)
+    rows = np.arange(c.shape[0])
+    f0, f1, f2 = d2[rows, i - 1], d2[rows, i], d2[rows, i + 1]
+    denom = f0 - 2 * f1 + f2
+    step = np.where(denom > 1e-12, 0.5 * (f0 - f2) / np.maximum(denom, 1e-12), 0.0)
+    return grid[i] + np.clip(step, -1.0, 1.0) * (grid[1] - grid[0])
+
+
+def decode(space, curves: np.ndarray) -> np.ndarray:
+    """(T, n, 3) mm deformation of Viseme Space coordinates ``curves`` (T, d):
+    ``mean + curves @ components``."""
+    comp = np.asarray(space.components, dtype=np.float32)
+    d = comp.shape[0]
+    c = np.asarray(curves, dtype=np.float32).reshape(-1, d)
+    return np.asarray(space.mean, dtype=np.float32)[None] + (c @ comp.reshape(d, -1)).reshape(
+        c.shape[0], *comp.shape[1:])
+
+
+def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: float, *,
+               tongue: np.ndarray | None = None, closure: np.ndarray | None = None,
+               emotions: Sequence = (), emotion_fields: Mapping[str, np.ndarray] | None = None,
+               audio: Path | None = None, name: str = "performance",
+               meta: dict | None = None) -> AnimationClip:
+    """Bake a performance on ``character`` (a Template whose ``vertices`` are the neutral face).
+
+    ``space``: a Viseme Space (``components`` (d, n, 3), ``mean`` (n, 3), ``names``);
+    ``curves`` (T, d) its coordinates at ``times`` (T,) s; ``tongue`` (T, 2) (default zeros);
+    ``closure`` (T,) the bilabial closure curve that drives the lip seal (None: no seal);
+    ``emotions``: :class:`~app.model.emotions.EmotionTrack` s, with their fields in
+    ``emotion_fields`` (name -> (n, 3) mm; default: computed on the character).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    curves = np.asarray(curves, dtype=np.float64)
+    comp = np.asarray(space.components, dtype=np.float32)
+    d, n = comp.shape[0], character.n_vertices
+    if comp.shape[1] != n:
+        raise UserError(f"the character {character.name!r} has {n} skin vertices but Viseme Space "
+                        f"was learned on {comp.shape[1]}: they are not on the same template")
+    if curves.shape != (times.size, d):
+        raise ValueError(f"curves must have shape {(times.size, d)}, got {curves.shape}")
+    names = [str(x) for x in getattr(space, "names", [f"mode_{j + 1:02d}" for j in range(d)])]
+    targets = [comp, np.asarray(space.mean, dtype=np.float32)[None]]
+    weights = [curves, np.ones((times.size, 1))]
+    names.append(MEAN_TARGET)
+    emotions = list(emotions)
+    if emotions:
+        from app.model.emotions import expression_fields
+
+        wanted = sorted({e.name for e in emotions})
+        fields = dict(emotion_fields or {})
+        missing = [w for w in wanted if w not in fields]
+        if missing:
+            fields.update(expression_fields(character, missing))
+        for nm in wanted:
+            targets.append(np.asarray(fields[nm], dtype=np.float32)[None])
+            weights.append(np.sum([e(times) for e in emotions if e.name == nm], axis=0)[:, None])
+            names.append(nm)
+    deltas = np.concatenate(targets, axis=0)
+    w = np.concatenate(weights, axis=1)
+    fps_idx = character.feature_points
+    seal = lip_seal_field(character) if closure is not None else None
+    if seal is not None:
+        iu, il = fps_idx["2.2"], fps_idx["2.3"]
+        gap = (character.vertices[iu, 1] - character.vertices[il, 1]
+               + w @ (deltas[:, iu, 1] - deltas[:, il, 1]).astype(np.float64))
+        sw = np.asarray(closure, dtype=np.float64).reshape(-1) * np.clip(gap, 0.0, None)
+        deltas = np.concatenate([deltas, seal.astype(np.float32)[None]], axis=0)
+        w = np.concatenate([w, sw[:, None]], axis=1)
+        names.append(SEAL_TARGET)
+    chin_name = "2.10" if "2.10" in fps_idx else "2.1"
+    ci = fps_idx[chin_name]
+    chin = character.vertices[ci][None] + w @ deltas[:, ci].astype(np.float64)
+    jaw = jaw_angles(character, chin)
+    meta = dict(meta or {})
+    meta.setdefault("curves", curves)
+    meta.setdefault("curve_names", names[:d])
+    meta["emotions"] = [e.to_json() for e in emotions]
+    return AnimationClip(character=character, times=times, fps=fps, target_names=tuple(names),
+                         target_deltas=deltas, weights=w, jaw_angle=jaw,
+                         tongue=np.zeros((times.size, 2)) if tongue is None else tongue,
+                         audio=audio, name=name, meta=meta)
