@@ -214,3 +214,29 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
                          target_deltas=deltas, weights=w, jaw_angle=jaw,
                          tongue=np.zeros((times.size, 2)) if tongue is None else tongue,
                          audio=audio, name=name, meta=meta)
+
+
+def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
+                        seal: bool = True, emotion_fields: Mapping[str, np.ndarray] | None = None,
+                        audio: Path | None = None) -> AnimationClip:
+    """Bake a :class:`~app.model.performance_doc.PerformanceDoc` on ``character`` (a Template)
+    with the personalised ``visemes``: the animator's edits applied, the curves regenerated
+    (and kept in ``doc.curves``), emotions and lip seal added. The one path the GUI and the
+    CLI take."""
+    from app.model.trajectory import frame_times
+
+    tr = doc.transcription
+    instances = doc.instances()
+    times = frame_times(doc.start, doc.end, doc.fps)
+    curves = speech_curves(instances, visemes, times, variant=doc.variant, lam=doc.lam,
+                           hold=doc.hold, offsets=doc.offsets())
+    doc.curves = curves
+    meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
+            "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],
+            "variant": doc.variant, "performance": doc.name}
+    return build_clip(character, space, curves, times, doc.fps, tongue=tongue_curves(tr, times),
+                      closure=bilabial_closure(instances, times) if seal else None,
+                      emotions=doc.emotions, emotion_fields=emotion_fields,
+                      audio=audio if audio is not None else (Path(doc.audio) if doc.audio
+                                                              else None),
+                      name=doc.name, meta=meta)

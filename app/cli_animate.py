@@ -1,0 +1,194 @@
+"""``viseme-studio animate``: phonemes (text, audio + transcript, or a phoneme file) -> a talking
+face exported as GLB, MP4, CSV, OBJ/PLY sequence (SPEC steps 7-8 and the exporters)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from app.errors import UserError
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser(
+        "animate",
+        help="make a face speak: text, audio + transcript or a phoneme file -> GLB/MP4/CSV",
+        description="Transcribe the phonemes to visemes, fit the spline trajectory through the "
+                    "character's personalised visemes in Viseme Space, add emotions, and export. "
+                    "Without --character and --project it animates the built-in default face "
+                    "(a face of the reference library that is not a reference person).")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--text", help="text to speak (espeak-ng speech, aligned; the sound goes "
+                                    "into the MP4)")
+    src.add_argument("--audio", type=Path, help="speech audio (WAV/FLAC); needs --transcript")
+    src.add_argument("--textgrid", type=Path, help="Praat TextGrid (Montreal Forced Aligner)")
+    src.add_argument("--lab", type=Path, help="HTK or Festival label file")
+    src.add_argument("--tsv", type=Path, help="TSV/CSV table: start, end, phone (s)")
+    src.add_argument("--pho", type=Path, help="espeak-ng/MBROLA .pho file")
+    p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio")
+    p.add_argument("--with-audio", type=Path, metavar="WAV",
+                   help="with a phoneme file: the sound to put in the MP4 (time 0 = phoneme 0)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="output: NAME.glb, NAME.mp4, NAME.csv (feature points), "
+                        "NAME.curves.csv, NAME.arkit.csv, NAME.obj or NAME.ply (sequences)")
+    p.add_argument("--character", help="character name in --project, or a reference library "
+                                       "face id (e.g. face12, ref03); default: the built-in face")
+    p.add_argument("--project", type=Path, metavar="P.vsproj",
+                   help="project with the character (and where --save-as stores the performance)")
+    p.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25; "
+                                                           "24-120 typical)")
+    p.add_argument("--emotion", action="append", default=[], metavar="NAME[:I]@T0-T1",
+                   help="add an expression from T0 to T1 s at intensity I (default 1), e.g. "
+                        "joy@0.5-2.0 or sadness:0.6@1-3; repeatable; --list-emotions lists them")
+    p.add_argument("--list-emotions", action="store_true", help="print the 30 expressions")
+    p.add_argument("--variant", choices=("full", "radius", "equal"), default=None,
+                   help="attraction model: full ellipsoid (W = S^-1), the ellipsoid radius "
+                        "towards the previous viseme (1/r), or equal weights (default: the "
+                        "evaluated best)")
+    p.add_argument("--lambda", dest="lam", type=float, default=None,
+                   help="smoothing weight of the spline (default: the evaluated one for the "
+                        "variant)")
+    p.add_argument("--min-pause", type=float, default=None, metavar="S",
+                   help="inner silences shorter than S s are not pauses (default: the evaluated "
+                        "value)")
+    p.add_argument("--bilabial-lead", type=float, default=0.03,
+                   help="seconds by which p/b/m visemes start early (default 0.03)")
+    p.add_argument("--no-seal", action="store_true",
+                   help="do not force the lips shut during p b m")
+    p.add_argument("--save-as", metavar="NAME",
+                   help="also store the performance in --project under this name (saved)")
+    p.set_defaults(func=_cmd_animate)
+
+
+def _phoneme_track(args, progress, tmp: Path):
+    """(PhonemeTrack, audio path or None, source dict, notes)."""
+    from app.io import phoneme_files as pf
+
+    if args.audio is None and args.transcript is not None:
+        raise UserError("--transcript goes with --audio")
+    if args.text is not None:
+        from app.io.align import text_to_track
+
+        if not args.text.strip():
+            raise UserError("--text is empty")
+        wav = tmp / "speech.wav"
+        res, _ = text_to_track(args.text, wav, progress=progress)
+        return res.track, wav, {"kind": "text", "text": args.text}, list(res.warnings)
+    if args.audio is not None:
+        if args.transcript is None:
+            raise UserError("--audio needs --transcript (the words spoken in it)")
+        from app.io.align import align_files
+
+        res = align_files(args.audio, args.transcript, progress=progress)
+        return (res.track, args.audio, {"kind": "audio", "path": str(args.audio),
+                                         "transcript": str(args.transcript)}, list(res.warnings))
+    for kind, reader in (("textgrid", pf.read_textgrid), ("lab", pf.read_lab),
+                         ("tsv", pf.read_table), ("pho", pf.read_pho)):
+        path = getattr(args, kind)
+        if path is not None:
+            return reader(path), args.with_audio, {"kind": kind, "path": str(path)}, []
+    raise UserError("give a phoneme source")          # argparse makes this unreachable
+
+
+def _check_audio(audio: Path | None, end: float) -> None:
+    if audio is None:
+        return
+    from app.io.audio import read_audio
+
+    a = read_audio(audio, rate=None, check=False)
+    if a.duration < end - 0.05:
+        raise UserError(f"{audio}: the audio lasts {a.duration:.2f} s but the phonemes run to "
+                        f"{end:.2f} s; give the audio they were aligned to")
+
+
+def _character(args, library):
+    """(Character, project or None)."""
+    from app.io.speech_model import default_character
+    from app.model.character import character_from_person
+
+    project = None
+    if args.project is not None:
+        from app.io.project import Project
+
+        project = Project.load(args.project)
+    if args.character is None:
+        return default_character(library), project
+    if project is not None:
+        from app.io.characters import list_characters, load_character
+
+        if args.character in list_characters(project):
+            return load_character(project, args.character), project
+    try:
+        return character_from_person(library, args.character), project
+    except KeyError:
+        where = f" in {args.project} or" if project is not None else ""
+        raise UserError(f"no character {args.character!r}{where} in the reference library "
+                        f"(faces {library.persons[0].id}..{library.persons[-1].id})") from None
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from app.cli import _cli_progress
+    from app.model.emotions import load_emotions, parse_emotion_spec
+
+    if args.list_emotions:
+        for e in load_emotions().expressions.values():
+            print(f"{e.name:<18} {e.emotion:<18} intensity {e.intensity:.2f}")
+        return 0
+    from app.io.export import export_clip
+    from app.io.speech_model import default_library, default_speech_model
+    from app.model.animate import animate_performance
+    from app.model.performance_doc import PerformanceDoc
+    from app.model.trajectory import animation_defaults
+    from app.model.transcription import transcribe
+
+    if args.save_as and args.project is None:
+        raise UserError("--save-as needs --project (the project to store the performance in)")
+    if not 1.0 <= args.fps <= 240.0:
+        raise UserError(f"--fps {args.fps}: give a frame rate between 1 and 240")
+    defaults = animation_defaults()
+    emotions = [parse_emotion_spec(s) for s in args.emotion]
+    tmp = Path(tempfile.mkdtemp(prefix="viseme-animate-"))
+    track, audio, source, notes = _phoneme_track(args, _cli_progress("align "), tmp)
+    _check_audio(audio, track.end)
+    for e in emotions:
+        if e.keys[0][0] >= track.end:
+            raise UserError(f"--emotion {e.name}: starts at {e.keys[0][0]:g} s, after the speech "
+                            f"ends ({track.end:.2f} s)")
+    min_pause = defaults["min_pause"] if args.min_pause is None else args.min_pause
+    tr = transcribe(track, bilabial_lead=args.bilabial_lead, min_pause=min_pause)
+    library = default_library()
+    character, project = _character(args, library)
+    if character.weights is None:
+        raise UserError(f"character {character.name!r} has no Face Space weights; project it "
+                        "onto the reference persons first")
+    space, vis = default_speech_model(library, progress=_cli_progress("speech model "))
+    if space.n_vertices != character.template.n_vertices:
+        raise UserError(f"character {character.name!r} is on a template with "
+                        f"{character.template.n_vertices} vertices; the speech model on "
+                        f"{space.n_vertices}: not the same topology")
+    visemes = vis.personalise(character.weights)
+    doc = PerformanceDoc(name=args.save_as or args.out.stem.split(".")[0] or "performance",
+                         source=source, transcription=tr, character=character.name,
+                         fps=args.fps, variant=args.variant or defaults["variant"], lam=args.lam,
+                         emotions=emotions, audio=str(audio) if audio else None)
+    t0 = time.perf_counter()
+    clip = animate_performance(doc, character.template, space, visemes, seal=not args.no_seal)
+    t_synth = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = export_clip(clip, args.out, progress=_cli_progress("export "))
+    t_export = time.perf_counter() - t0
+    if args.save_as:
+        from app.io.performance_io import save_performance
+
+        save_performance(project, doc)
+        project.save()
+    for n in notes:
+        print(f"note: {n}", file=sys.stderr)
+    print(f"{character.name}: {len(tr.visemes)} visemes, {clip.n_frames} frames at "
+          f"{clip.fps:g} fps ({clip.duration:.2f} s), variant {doc.variant}; synthesis "
+          f"{1000 * t_synth:.0f} ms, export {t_export:.1f} s -> {out}")
+    return 0

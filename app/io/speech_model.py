@@ -1,0 +1,134 @@
+"""The speech model a performance is animated with: a Viseme Space and the reference visemes.
+
+:func:`default_speech_model` gives the one built from the built-in reference library (all ten
+reference persons, the train sentences, from the painted dots as a capture session measures
+them), so ``viseme-studio animate`` works with no project. Building it takes tens of seconds,
+so it is cached in the user's cache folder (``$VISEME_STUDIO_CACHE`` or
+``~/.cache/viseme-studio``) under a key made of the library document and the source of the code
+that builds it: a change to either rebuilds it. :func:`save_speech_model` /
+:func:`load_speech_model` write and read that ``.npz`` (atomic; ``allow_pickle=False``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import InputFileError
+from app.io.atomic import atomic_open
+from app.model.progress import ProgressFn, report, sub_progress
+
+FORMAT = "viseme-studio.speech-model"
+_CODE = ("app/model/viseme_space.py", "app/model/viseme_training.py", "app/model/dense_warp.py",
+         "app/model/library.py", "app/model/articulation.py", "app/model/actions.py")
+_ROOT = Path(__file__).resolve().parents[2]
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("VISEME_STUDIO_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "viseme-studio"
+
+
+def save_speech_model(space, visemes, path: str | Path) -> Path:
+    """Write a Viseme Space and its :class:`VisemeSet` to ``path`` (.npz, atomic)."""
+    persons = visemes.person_ids
+    names = visemes.viseme_names()
+    d = space.n_components
+    means = np.zeros((len(persons), len(names), d))
+    covs = np.zeros((len(persons), len(names), d, d))
+    counts = np.zeros((len(persons), len(names)), dtype=np.int64)
+    for i, p in enumerate(persons):
+        for j, v in enumerate(names):
+            pt = visemes.persons[p][v]
+            means[i, j], covs[i, j], counts[i, j] = pt.mean, pt.cov, pt.n_samples
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, format=np.array(FORMAT), components=space.components,
+                            mean=space.mean, names=np.array(space.names),
+                            info=np.array(json.dumps(space.info, default=str)),
+                            persons=np.array(persons), visemes=np.array(names),
+                            viseme_means=means, viseme_covs=covs, viseme_counts=counts)
+    return path
+
+
+def load_speech_model(path: str | Path):
+    """(VisemeSpace, VisemeSet) from a file written by :func:`save_speech_model`."""
+    from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
+
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["format"]) != FORMAT:
+                raise InputFileError(path, "not a viseme-studio speech model")
+            space = VisemeSpace(components=z["components"], mean=z["mean"],
+                                names=tuple(str(s) for s in z["names"]),
+                                info=json.loads(str(z["info"])))
+            persons = [str(s) for s in z["persons"]]
+            names = [str(s) for s in z["visemes"]]
+            means, covs, counts = z["viseme_means"], z["viseme_covs"], z["viseme_counts"]
+    except (OSError, KeyError, ValueError) as err:
+        raise InputFileError(path, f"cannot read the speech model: {err}") from err
+    vis = VisemeSet({p: {v: VisemePoint(means[i, j], covs[i, j], int(counts[i, j]))
+                         for j, v in enumerate(names)} for i, p in enumerate(persons)})
+    return space, vis
+
+
+def _key(library) -> str:
+    from app.io.library_io import dumps, library_to_json
+
+    h = hashlib.sha1(dumps(library_to_json(library)).encode())
+    for rel in _CODE:
+        p = _ROOT / rel
+        if p.exists():
+            h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def default_library():
+    """The built-in reference library (seed 0, deterministic, built in memory in ~0.2 s)."""
+    from app.io.library_io import build_default_library
+
+    return build_default_library()
+
+
+def default_speech_model(library=None, *, progress: ProgressFn | None = None,
+                         source: str = "dots"):
+    """(VisemeSpace, VisemeSet) of ``library`` (default: the built-in one), built once and then
+    read from the cache."""
+    from app.model.viseme_space import build_viseme_space
+
+    library = library or default_library()
+    path = cache_dir() / f"speech-model-{source}-{_key(library)}.npz"
+    if path.exists():
+        try:
+            report(progress, 1.0, "speech model from the cache")
+            return load_speech_model(path)
+        except InputFileError:
+            pass                                           # a broken cache file: rebuild it
+    report(progress, 0.0, "building the speech model (once; it is cached)")
+    space, vis = build_viseme_space(library, sentences="train", source=source,
+                                    progress=sub_progress(progress, 0.0, 0.98))
+    try:
+        save_speech_model(space, vis, path)
+    except OSError:
+        pass                                               # an unwritable cache only costs time
+    report(progress, 1.0, "speech model built")
+    return space, vis
+
+
+def default_character(library=None):
+    """The built-in default face: the library's first face that is not a reference person (so
+    its visemes are personalised, not copied), with its Face Space weights on the reference
+    persons from the affine projection."""
+    from app.model.character import character_from_person
+
+    library = library or default_library()
+    others = [p for p in library.persons if not p.is_reference]
+    if not others:
+        raise ValueError("the library has no face besides its reference persons")
+    return character_from_person(library, others[0].id, name="default")
