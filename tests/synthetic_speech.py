@@ -1,0 +1,36 @@
+"""A small synthetic speech model on the built-in template for engine and CLI tests: Viseme
+Space modes made of the jaw and the lip actions, and visemes for all 20 names, so the engine is
+tested independently of how Viseme Space is learned."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from app.model.transcription import viseme_inventory
+
+
+def synthetic_speech(template):
+    """(space, {viseme: point}) with ``space.components`` (16, n, 3): jaw (0.2 rad per unit),
+    round, spread left/right, protrude; the rest zero."""
+    from app.model.actions import lip_action_fields
+    from app.model.emotions import action_field, load_emotions
+
+    fields = lip_action_fields(template)
+    jaw = action_field(template, load_emotions().actions["jaw_drop"]) / 0.12 * 0.2
+    modes = [jaw] + [fields[k] for k in ("round", "spread_l", "spread_r", "protrude")]
+    comp = np.zeros((16, template.n_vertices, 3))
+    comp[:len(modes)] = modes
+    space = SimpleNamespace(components=comp, mean=np.zeros((template.n_vertices, 3)),
+                            names=tuple(f"m{j}" for j in range(16)), n_vertices=template.n_vertices)
+    rng = np.random.default_rng(0)
+    vis = {}
+    for name in viseme_inventory():
+        mean = np.zeros(16)
+        mean[0] = 0.0 if name == "neutral" else (0.3 if "bilabial" in name else rng.uniform(0.5, 1.5))
+        mean[1] = 0.8 if "rounded" in name else 0.0
+        mean[2:4] = 0.5 if "widened" in name else 0.0
+        cov = np.eye(16) * (0.02 if "bilabial" in name or "vowel" in name else 0.3)
+        vis[name] = SimpleNamespace(mean=mean, cov=cov, n_samples=10)
+    return space, vis

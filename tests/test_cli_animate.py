@@ -1,0 +1,89 @@
+"""``viseme-studio animate`` end to end on a phoneme file, with a synthetic speech model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.cli import main
+
+
+@pytest.fixture
+def fake_model(monkeypatch, template):
+    from app.io import speech_model
+    from tests.synthetic_speech import synthetic_speech
+
+    space, vis = synthetic_speech(template)
+
+    class _Set:
+        def personalise(self, weights):
+            assert abs(sum(weights.values()) - 1) < 1e-6
+            return vis
+
+    monkeypatch.setattr(speech_model, "default_speech_model",
+                        lambda library=None, progress=None: (space, _Set()))
+    # a small library and a plain default face keep the test fast (no texture to derive)
+    from app.io.library_io import build_default_library
+    from app.model.character import Character
+
+    small = build_default_library(small=True)
+    refs = [p.id for p in small.references]
+    monkeypatch.setattr(speech_model, "default_library", lambda: small)
+    monkeypatch.setattr(speech_model, "default_character", lambda library=None: Character(
+        "default", template, weights={r: 1.0 / len(refs) for r in refs}))
+    return space
+
+
+@pytest.fixture
+def tsv(tmp_path):
+    p = tmp_path / "ma.tsv"
+    p.write_text("start\tend\tphone\n0.0\t0.2\tSIL\n0.2\t0.3\tM\n0.3\t0.5\tAA\n0.5\t0.6\tP\n"
+                 "0.6\t0.8\tIY\n0.8\t1.0\tSIL\n")
+    return p
+
+
+def test_animate_writes_a_glb_and_stores_the_performance(tmp_path, tsv, fake_model, capsys):
+    from app.io.performance_io import list_performances, load_performance
+    from app.io.project import Project
+
+    proj = tmp_path / "p.vsproj"
+    Project.new("p").save(proj)
+    out = tmp_path / "out" / "ma.glb"
+    rc = main(["animate", "--tsv", str(tsv), "--out", str(out), "--fps", "30",
+               "--emotion", "joy:0.7@0.1-0.9", "--project", str(proj), "--save-as", "take 1"])
+    assert rc == 0, capsys.readouterr().err
+    assert out.stat().st_size > 10_000 and out.read_bytes()[:4] == b"glTF"
+    printed = capsys.readouterr().out
+    assert "31 frames at 30 fps" in printed and "default" in printed
+    doc = load_performance(Project.load(proj), "take 1")
+    assert list_performances(Project.load(proj)) == ["take 1"]
+    assert doc.emotions[0].name == "joy" and doc.curves.shape == (31, 16)
+    assert np.isfinite(doc.curves).all()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--emotion", "glee@0-1"], "unknown emotion 'glee'"),
+    (["--emotion", "joy@5-6"], "after the speech ends"),
+    (["--save-as", "x"], "--save-as needs --project"),
+    (["--character", "nobody"], "no character 'nobody'"),
+    (["--fps", "0"], "frame rate"),
+])
+def test_animate_bad_input_exits_2(tmp_path, tsv, fake_model, capsys, extra, message):
+    out = tmp_path / "x.glb"
+    assert main(["animate", "--tsv", str(tsv), "--out", str(out), *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_animate_refuses_short_audio_and_bad_tracks(tmp_path, tsv, fake_model, capsys):
+    from app.io.audio import write_wav
+
+    wav = tmp_path / "short.wav"
+    write_wav(wav, np.zeros(8000, np.float32), 16000)
+    assert main(["animate", "--tsv", str(tsv), "--with-audio", str(wav),
+                 "--out", str(tmp_path / "x.glb")]) == 2
+    assert "the audio lasts 0.50 s" in capsys.readouterr().err
+    bad = tmp_path / "bad.tsv"
+    bad.write_text("start\tend\tphone\n0.0\t0.3\tAA\n0.2\t0.4\tM\n")
+    assert main(["animate", "--tsv", str(bad), "--out", str(tmp_path / "y.glb")]) == 2
+    assert "overlaps" in capsys.readouterr().err
