@@ -125,6 +125,10 @@ class Evaluator:
                 self.truth[(p, s.id)] = (perf.times, perf.skin[:, self.idx].astype(np.float64))
         self._ofx: dict = {}
         self._tracks: dict = {}
+        self._trn: dict = {}
+        self._decoder = {id(f.space): (f.space.components[:, self.idx].reshape(f.space.n_components, -1),
+                             f.neutral[self.idx] + f.space.mean[self.idx])
+                         for f in self.folds.values()}
 
     # ------------------------------------------------------------------ inputs
     def track(self, sid: str, aligner_style: bool) -> PhonemeTrack:
@@ -134,9 +138,15 @@ class Evaluator:
             self._tracks[key] = aligner_gaps(tr, seed=sum(map(ord, sid))) if aligner_style else tr
         return self._tracks[key]
 
+    def transcription(self, sid: str, st: Setting):
+        key = (sid, st.aligner_style, st.min_pause)
+        if key not in self._trn:
+            self._trn[key] = transcribe(self.track(sid, st.aligner_style), min_pause=st.min_pause)
+        return self._trn[key]
+
     def curves(self, fold: Fold, sid: str, times: np.ndarray, st: Setting):
         track = self.track(sid, st.aligner_style)
-        trn = transcribe(track, min_pause=st.min_pause)
+        trn = self.transcription(sid, st)
         vis = fold.personal if st.visemes == "personal" else fold.copied
         if st.method == "ofx":
             c = self.ofx_curves(track, trn, vis, times)
@@ -171,11 +181,12 @@ class Evaluator:
 
     # ------------------------------------------------------------------ scoring
     def skins(self, fold: Fold, curves: np.ndarray, trn, times, seal: bool) -> np.ndarray:
-        comp = fold.space.components[:, self.idx]
-        mean = fold.space.mean[self.idx]
-        d = comp.shape[0]
-        skin = fold.neutral[self.idx][None] + mean[None] + (
-            curves @ comp.reshape(d, -1)).reshape(times.size, -1, 3)
+        if id(fold.space) in self._decoder:
+            comp, rest = self._decoder[id(fold.space)]
+        else:
+            comp = fold.space.components[:, self.idx].reshape(fold.space.n_components, -1)
+            rest = fold.neutral[self.idx] + fold.space.mean[self.idx]
+        skin = rest[None] + (curves @ comp).reshape(times.size, -1, 3)
         if seal:
             gap = np.clip(skin[:, self.iu, 1] - skin[:, self.il, 1], 0.0, None)
             sw = bilabial_closure(trn.visemes, times) * gap
