@@ -281,3 +281,31 @@ def load_ict_template(npz_path) -> Template:
     except ValueError as err:
         raise InputFileError(path, f"imported template is inconsistent: {err}") from None
     return t
+
+
+def load_ict_expressions(npz_path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """The ICT model's expression shapes on its skin (the vertices :func:`load_ict_template`
+    keeps): ``(names (53,) ARKit-style, e.g. 'jawOpen', 'eyeBlink_L'; deltas (53, n, 3) float32
+    mm; skin faces (m, 4) int64 as the template has them)``. Raises :class:`InputFileError`."""
+    path = Path(npz_path)
+    if not path.is_file():
+        raise InputFileError(path, "no such file")
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            for key in ("faces", "expression_names", "expression_deltas"):
+                if key not in d.files:
+                    raise InputFileError(path, "not an ICT Face Model file with expressions",
+                                         field=key)
+            names = [str(s) for s in d["expression_names"]]
+            deltas = d["expression_deltas"][:, :_SKIN_END].astype(np.float32) * 10.0
+            faces = d["faces"].astype(np.int64)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        if isinstance(err, InputFileError):
+            raise
+        raise InputFileError(path, f"cannot read as .npz: {err}") from None
+    if deltas.shape != (len(names), _SKIN_END, 3):
+        raise InputFileError(path, f"expected ({len(names)}, {_N_VERTICES}, 3)",
+                             field="expression_deltas")
+    if faces.ndim == 2 and faces.shape[1] == 4:
+        faces[:, 3] = np.where(faces[:, 3] < 0, faces[:, 2], faces[:, 3])
+    return names, deltas, _faces_in(faces, 0, _SKIN_END)
