@@ -57,6 +57,11 @@ def prepare_output(path: str | Path, *, folder: bool = False) -> Path:
     if folder and path.exists() and not path.is_dir():
         raise ExportError(path, "exists and is a file; give a folder name for the sequence")
     parent = path.parent if str(path.parent) else Path(".")
+    for above in (parent, *parent.parents):
+        if above.exists():
+            if not above.is_dir():
+                raise ExportError(path, f"cannot write here: {above} is a file, not a folder")
+            break
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
