@@ -36,3 +36,30 @@ if ! .venv/bin/python -c "import app, PySide6, pyvista, pytestqt" >/dev/null 2>&
   .venv/bin/python -c "import app, PySide6, pyvista, pytestqt"
   touch .venv/.installed
 fi
+
+# Khronos glTF-Validator (npm) for the GLB export tests, in the git-ignored .tools/ folder.
+GLTF_VALIDATOR_VERSION=2.0.0-dev.3.10
+if [ ! -f .tools/gltf-validator/node_modules/gltf-validator/package.json ] \
+   || ! grep -q "\"version\": \"$GLTF_VALIDATOR_VERSION\"" .tools/gltf-validator/node_modules/gltf-validator/package.json; then
+  if ! command -v npm >/dev/null 2>&1; then
+    SUDO=""
+    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+    echo "setup: installing Debian packages: nodejs npm" >&2
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends nodejs npm >/dev/null
+  fi
+  echo "setup: installing gltf-validator $GLTF_VALIDATOR_VERSION into .tools/gltf-validator" >&2
+  mkdir -p .tools/gltf-validator
+  [ -f .tools/gltf-validator/package.json ] || echo '{"private": true}' > .tools/gltf-validator/package.json
+  npm install --prefix .tools/gltf-validator --no-audit --no-fund --loglevel=error \
+      "gltf-validator@$GLTF_VALIDATOR_VERSION" >&2
+fi
+
+# Blender as a Python module (bpy, about 1 GB installed) for the GLB import test, only on request:
+# VISEME_STUDIO_BLENDER=1 bash scripts/setup.sh. Its own environment, because bpy pins numpy 1.26.
+BPY_VERSION=5.0.1
+if [ "${VISEME_STUDIO_BLENDER:-0}" = "1" ] && ! .tools/bpy-venv/bin/python -c "import bpy" >/dev/null 2>&1; then
+  echo "setup: installing bpy $BPY_VERSION into .tools/bpy-venv (large download)" >&2
+  "$PY" -m venv .tools/bpy-venv
+  .tools/bpy-venv/bin/python -m pip install --disable-pip-version-check -q "bpy==$BPY_VERSION" >&2
+fi

@@ -38,7 +38,7 @@ class ClipRenderer:
     """
 
     def __init__(self, clip, *, size: tuple[int, int] = (640, 640), view: str = "front",
-                 zoom: float = 1.6, captions: bool = True, texture: bool = True,
+                 zoom: float = 1.45, captions: bool = True, texture: bool = True,
                  supersample: int = 2):
         if view not in VIEWS:
             raise ValueError(f"unknown view {view!r}; choose from {sorted(VIEWS)}")
