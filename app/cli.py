@@ -523,10 +523,11 @@ def _add_transcribe(sub) -> None:
     p.add_argument("--tier", help="TextGrid phone tier (default: the one named 'phones')")
     p.add_argument("--bilabial-lead", type=float, default=0.03,
                    help="seconds by which p/b/m visemes start early (default 0.03)")
-    p.add_argument("--min-pause", type=float, default=0.0, metavar="S",
+    p.add_argument("--min-pause", type=float, default=None, metavar="S",
                    help="inner silences shorter than S seconds are not pauses: no neutral viseme, "
-                        "lip context across them (e.g. 0.08 for the 30-70 ms gaps aligners leave "
-                        "between words; default 0: every silence is a pause)")
+                        "lip context across them (the 30-70 ms gaps aligners leave between "
+                        "words; 0: every silence is a pause; default: the value the animation "
+                        "evaluation chose, see docs/animation.md)")
     p.add_argument("--out", type=Path, help="write the transcription as JSON")
     p.add_argument("--tsv-out", type=Path, help="write the viseme list as TSV")
     p.add_argument("--phones-out", type=Path,
@@ -577,6 +578,10 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
         track = pf.read_table(args.tsv)
     else:
         track = pf.read_pho(args.pho)
+    if args.min_pause is None:
+        from app.model.trajectory import animation_defaults
+
+        args.min_pause = float(animation_defaults()["min_pause"])
     result = transcribe(track, bilabial_lead=args.bilabial_lead, min_pause=args.min_pause)
     result.meta = {**meta, "notes": list(notes)}
     if not args.quiet:

@@ -123,22 +123,39 @@ def lip_seal_field(template) -> np.ndarray | None:
 
 def jaw_angles(template, chin: np.ndarray) -> np.ndarray:
     """(T,) rad: the jaw opening that best explains the chin FP (2.10, else 2.1) track ``chin``
-    (T, 3) mm (least squares over the angle, as :meth:`JawModel.angle_from_chin`, in [-0.5, 1.2]
-    rad), vectorised: nearest of a 0.5 mrad table, refined by a parabola through its neighbours."""
+    (T, 3) mm: least squares over the angle, as :meth:`JawModel.angle_from_chin`, in
+    [-0.5, 1.2] rad; vectorised: the nearest of a 0.02 rad table, then Newton steps on the
+    roll-and-glide motion of the chin."""
+    jaw = template.jaw
     name = "2.10" if "2.10" in template.feature_points else "2.1"
     rest = np.asarray(template.vertices[template.feature_points[name]], dtype=np.float64)
-    grid = np.linspace(-0.5, 1.2, 3401)
-    table = np.stack([template.jaw.apply(a, rest[None])[0] for a in grid[::50]])
-    # the chin moves on a smooth curve: interpolate the coarse table onto the fine grid
-    pts = np.stack([np.interp(grid, grid[::50], table[:, d]) for d in range(3)], axis=1)
     c = np.asarray(chin, dtype=np.float64).reshape(-1, 3)
-    d2 = ((c[:, None, :] - pts[None]) ** 2).sum(-1)              # (T, G)
-    i = np.clip(np.argmin(d2, axis=1), 1, grid.size - 2)
-    rows = np.arange(c.shape[0])
-    f0, f1, f2 = d2[rows, i - 1], d2[rows, i], d2[rows, i + 1]
-    denom = f0 - 2 * f1 + f2
-    step = np.where(denom > 1e-12, 0.5 * (f0 - f2) / np.maximum(denom, 1e-12), 0.0)
-    return grid[i] + np.clip(step, -1.0, 1.0) * (grid[1] - grid[0])
+    k = np.asarray(jaw.axis, dtype=np.float64)
+    centre = np.asarray(jaw.centre, dtype=np.float64)
+    glide = np.array([0.0, 0.0, float(jaw.glide_per_rad)])
+    r0 = rest - centre
+    kxr = np.cross(k, r0)
+    kkr = k * (k @ r0)
+
+    def pos(a):                       # Rodrigues: R(a) r0 = r0 cos + (k x r0) sin + k(k.r0)(1-cos)
+        ca, sa = np.cos(a)[:, None], np.sin(a)[:, None]
+        rot = r0 * ca + kxr * sa + kkr * (1 - ca)
+        return centre + rot + a[:, None] * glide, rot
+
+    lo, hi = -0.5, 1.2
+    grid = np.linspace(lo, hi, 86)
+    table, _ = pos(grid)
+    d2 = ((c[:, None, :] - table[None]) ** 2).sum(-1)              # (T, 86)
+    a = grid[np.argmin(d2, axis=1)]
+    for _ in range(4):
+        p, rot = pos(a)
+        dp = np.cross(k, rot) + glide                                # d p / d a
+        ddp = np.cross(k, np.cross(k, rot))
+        e = p - c
+        g = (e * dp).sum(1)
+        h = (dp * dp).sum(1) + (e * ddp).sum(1)
+        a = np.clip(a - g / np.where(h > 1e-9, h, 1e-9), lo, hi)
+    return a
 
 
 def decode(space, curves: np.ndarray) -> np.ndarray:
