@@ -297,14 +297,12 @@ def write_defaults(chosen: dict, path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------ speed
-def speed(ev: Evaluator, defaults: dict, log=print) -> dict:
+def speed(lib, space, personal: dict, defaults: dict, log=print) -> dict:
     from app.io.export import export_clip
     from app.model.animate import build_clip, tongue_curves
     from app.model.character import character_from_person
     from app.model.trajectory import frame_times
 
-    lib = ev.lib
-    fold = next(iter(ev.folds.values()))
     phones, t0 = [], 0.0
     held = lib.sentences_of("heldout") + lib.sentences_of("train")
     k = 0
@@ -322,9 +320,9 @@ def speed(ev: Evaluator, defaults: dict, log=print) -> dict:
         a = time.perf_counter()
         trn = transcribe(track, min_pause=defaults["min_pause"])
         times = frame_times(track.start, track.end, 25.0)
-        c = speech_curves(trn.visemes, fold.personal, times, variant=defaults["variant"],
+        c = speech_curves(trn.visemes, personal, times, variant=defaults["variant"],
                           lam=defaults["lam"][defaults["variant"]], hold=defaults["hold"])
-        clip = build_clip(char.template, fold.space, c, times, 25.0,
+        clip = build_clip(char.template, space, c, times, 25.0,
                           tongue=tongue_curves(trn, times),
                           closure=bilabial_closure(trn.visemes, times))
         skins = clip.skins()
@@ -336,7 +334,7 @@ def speed(ev: Evaluator, defaults: dict, log=print) -> dict:
     log(f"  synthesis + decode of {dur:.1f} s of speech ({skins.shape[0]} frames, all "
         f"{skins.shape[1]} skin vertices): {1000 * best:.0f} ms = {dur / best:.0f}x real time")
     n10 = int(10 * 25) + 1
-    clip10 = build_clip(char.template, fold.space, c[:n10], times[:n10], 25.0,
+    clip10 = build_clip(char.template, space, c[:n10], times[:n10], 25.0,
                         tongue=clip.tongue[:n10], closure=bilabial_closure(trn.visemes, times[:n10]))
     tmp = Path(__import__("tempfile").mkdtemp(prefix="bench-animate-"))
     a = time.perf_counter()
@@ -355,6 +353,12 @@ def speed(ev: Evaluator, defaults: dict, log=print) -> dict:
 
 
 # ------------------------------------------------------------------------------------ main
+def _load() -> str:
+    import os
+
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 METHODS = {
     "(a) spline, full W=S^-1": lambda d: Setting(variant="full", lam=d["lam"]["full"],
                                                  hold=d["hold"], min_pause=d["min_pause"]),
@@ -382,6 +386,11 @@ def main(argv=None) -> int:
     ap.add_argument("--figures", type=Path, help="write the component plot and filmstrip here")
     ap.add_argument("--json", type=Path, help="write all figures as JSON")
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the speed figures, with the default (cached) speech model")
+    ap.add_argument("--source", choices=("dots", "skin"), default="dots",
+                    help="build Viseme Space from the painted dots (default, as captured) or "
+                         "from the ground-truth skin (an upper bound)")
     args = ap.parse_args(argv)
     from app.io.library_io import build_default_library
     from app.model.trajectory import DEFAULTS_PATH, animation_defaults
@@ -389,13 +398,20 @@ def main(argv=None) -> int:
 
     t_start = time.perf_counter()
     lib = build_default_library()
+    if args.speed_only:
+        from app.io.speech_model import default_character, default_speech_model
+
+        space, vis = default_speech_model(lib)
+        print(f"speed (load {_load()}):", flush=True)
+        speed(lib, space, vis.personalise(default_character(lib).weights), animation_defaults())
+        return 0
     refs = [p.id for p in lib.references]
     persons = refs[:args.persons]
     print(f"library: {len(refs)} reference persons, {len(lib.sentences_of('train'))} train / "
           f"{len(lib.sentences_of('heldout'))} held-out sentences", flush=True)
     a = time.perf_counter()
-    data = library_training_data(lib, persons=refs, sentences="train", source="dots")
-    print(f"training data (dots -> RBF warp) of {len(refs)} persons: "
+    data = library_training_data(lib, persons=refs, sentences="train", source=args.source)
+    print(f"training data ({args.source}) of {len(refs)} persons: "
           f"{time.perf_counter() - a:.1f} s", flush=True)
     ev = Evaluator(lib, data, persons, progress=lambda m: print(m, flush=True))
     results: dict = {"persons": persons}
@@ -427,8 +443,10 @@ def main(argv=None) -> int:
         print(f"    {k:<30} {v:.3f} (<= {targets[k]}) {'met' if v <= targets[k] else 'MISSED'}")
     results.update({"heldout": table, "ratios": ratios, "default": default})
     if not args.no_speed:
-        print("\nspeed:", flush=True)
-        results["speed"] = speed(ev, d, log=lambda m: print(m, flush=True))
+        print(f"\nspeed (load {_load()}):", flush=True)
+        fold = next(iter(ev.folds.values()))
+        results["speed"] = speed(lib, fold.space, fold.personal, d,
+                                 log=lambda m: print(m, flush=True))
     if args.figures:
         from benchmarks.animate_figures import component_plot, filmstrip
 
@@ -441,7 +459,7 @@ def main(argv=None) -> int:
         print("  " + str(filmstrip(ev, p, sid, d, args.figures / "animate_filmstrip.png",
                                    METHODS[default](d))), flush=True)
     results["seconds"] = time.perf_counter() - t_start
-    print(f"\ntotal {results['seconds']:.0f} s", flush=True)
+    print(f"\ntotal {results['seconds']:.0f} s (load {_load()})", flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=1, default=float))

@@ -44,7 +44,7 @@ UPPER_SHARE = 0.35     # share of the lip gap the upper lip travels (as the simu
 
 def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.ndarray, *,
                   method: str = "spline", variant: str | None = None, lam: float | None = None,
-                  hold: float | None = None,
+                  hold: float | None = None, ridge: float | None = None,
                   offsets: Mapping[int, np.ndarray] | None = None) -> np.ndarray:
     """(T, d) Viseme Space coordinates at ``times`` (T,) s for viseme ``instances``.
 
@@ -62,7 +62,7 @@ def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.
     if method != "spline":
         raise ValueError(f"unknown method {method!r}")
     variant = variant or animation_defaults()["variant"]
-    return fit_trajectory(keys, variant=variant, lam=lam)(times)
+    return fit_trajectory(keys, variant=variant, lam=lam, ridge=ridge)(times)
 
 
 def _window(times: np.ndarray, intervals: Sequence[tuple[float, float]], ramp: float) -> np.ndarray:

@@ -46,7 +46,7 @@ from app.errors import UserError
 VARIANTS = ("full", "radius", "equal")
 DEFAULTS_PATH = Path(__file__).resolve().parents[2] / "resources" / "animation" / "defaults.json"
 _MERGE_EPS = 1e-4        # keys closer than this (s) are merged into one
-_RIDGE = 1e-3            # covariance regularisation: S + _RIDGE * (trace(S) / d) * I
+_RIDGE = 1e-3            # least covariance regularisation: S + ridge * (trace(S) / d) * I
 
 
 @lru_cache(maxsize=1)
@@ -122,15 +122,18 @@ class LinearTrajectory:
                          for j in range(self.values.shape[1])], axis=1)
 
 
-def _regularised(cov: np.ndarray) -> np.ndarray:
-    """(..., d, d) symmetric part of ``cov`` plus a small ridge relative to its mean variance."""
+def _regularised(cov: np.ndarray, ridge: float = _RIDGE) -> np.ndarray:
+    """(..., d, d) symmetric part of ``cov`` plus ``ridge`` times its mean variance on the
+    diagonal (an ellipsoid estimated from few frames is flat in the directions its frames did
+    not explore; the ridge rounds it off so that W = S^-1 does not pin the curve there)."""
     c = 0.5 * (cov + np.swapaxes(cov, -1, -2))
     d = c.shape[-1]
     scale = np.maximum(np.trace(c, axis1=-2, axis2=-1) / d, 1e-12)
-    return c + (_RIDGE * scale)[..., None, None] * np.eye(d)
+    return c + (max(float(ridge), _RIDGE) * scale)[..., None, None] * np.eye(d)
 
 
-def _check_keys(keys: Sequence[Key]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _check_keys(keys: Sequence[Key], ridge: float = _RIDGE
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not keys:
         raise UserError("no viseme instances to animate (the phoneme track is empty)")
     t = np.array([float(k.time) for k in keys])
@@ -141,7 +144,7 @@ def _check_keys(keys: Sequence[Key]) -> tuple[np.ndarray, np.ndarray, np.ndarray
         raise UserError("viseme key times, points or covariances contain NaN or infinite values")
     if np.any(np.diff(t) < -1e-12):
         raise UserError("viseme instances are not in time order")
-    return t, y, _regularised(s)
+    return t, y, _regularised(s, ridge)
 
 
 def _inverse_weights(variant: str, y: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -224,19 +227,23 @@ def _block_banded_solve(diag: np.ndarray, off1: np.ndarray, off2: np.ndarray,
 
 
 def fit_trajectory(keys: Sequence[Key], *, variant: str = "full",
-                   lam: float | None = None) -> Trajectory:
+                   lam: float | None = None, ridge: float | None = None) -> Trajectory:
     """The smoothing spline of the keys (see the module docstring).
 
     ``variant``: "full", "radius" or "equal"; ``lam`` >= 0 the smoothing weight (s^3 per unit
     of the data term, whose scale depends on the variant, so each variant has its own default);
     ``None``: the evaluated default of the variant. ``lam = 0`` interpolates the key points.
+    ``ridge``: covariance regularisation, a share of each ellipsoid's mean variance added in every
+    direction (``None``: the evaluated default; at least 1e-3).
     """
     if variant not in VARIANTS:
         raise UserError(f"unknown trajectory variant {variant!r}; choose from {', '.join(VARIANTS)}")
     lam = default_lambda(variant) if lam is None else float(lam)
     if not (np.isfinite(lam) and lam >= 0):
         raise UserError(f"smoothing weight lambda must be >= 0, not {lam}")
-    t, y, s = _check_keys(keys)
+    if ridge is None:
+        ridge = float(animation_defaults().get("ridge", _RIDGE))
+    t, y, s = _check_keys(keys, ridge)
     wi = _inverse_weights(variant, y, s)
     t, y, wi = _merge(t, y, wi)
     n, d = y.shape
