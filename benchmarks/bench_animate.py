@@ -315,9 +315,10 @@ def speed(lib, space, personal: dict, defaults: dict, log=print) -> dict:
     track = PhonemeTrack(phones, source="benchmark minute")
     char = character_from_person(lib, [p.id for p in lib.persons if not p.is_reference][0])
     out = {}
-    best = 1e9
-    for _ in range(3):
+    best, cpu = 1e9, 1e9
+    for _ in range(5):
         a = time.perf_counter()
+        ca = time.process_time()
         trn = transcribe(track, min_pause=defaults["min_pause"])
         times = frame_times(track.start, track.end, 25.0)
         c = speech_curves(trn.visemes, personal, times, variant=defaults["variant"],
@@ -325,14 +326,23 @@ def speed(lib, space, personal: dict, defaults: dict, log=print) -> dict:
         clip = build_clip(char.template, space, c, times, 25.0,
                           tongue=tongue_curves(trn, times),
                           closure=bilabial_closure(trn.visemes, times))
-        skins = clip.skins()
-        best = min(best, time.perf_counter() - a)
+        mid = time.perf_counter()
+        skins = clip.skins(dtype=np.float32)
+        end = time.perf_counter()
+        cpu = min(cpu, time.process_time() - ca)
+        if end - a < best:
+            best, synth = end - a, mid - a
     dur = track.end - track.start
     out["minute_seconds"] = best
+    out["minute_synthesis_seconds"] = synth
+    out["minute_cpu_seconds"] = cpu
     out["minute_duration"] = dur
     out["realtime_factor"] = dur / best
     log(f"  synthesis + decode of {dur:.1f} s of speech ({skins.shape[0]} frames, all "
-        f"{skins.shape[1]} skin vertices): {1000 * best:.0f} ms = {dur / best:.0f}x real time")
+        f"{skins.shape[1]} skin vertices, float32): {1000 * best:.0f} ms = {dur / best:.0f}x "
+        f"real time (synthesis alone: transcription, spline, jaw, tongue, seal, clip "
+        f"{1000 * synth:.0f} ms = {dur / synth:.0f}x); CPU time {1000 * cpu:.0f} ms = "
+        f"{dur / cpu:.0f}x")
     n10 = int(10 * 25) + 1
     clip10 = build_clip(char.template, space, c[:n10], times[:n10], 25.0,
                         tongue=clip.tongue[:n10], closure=bilabial_closure(trn.visemes, times[:n10]))

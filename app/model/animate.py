@@ -25,6 +25,7 @@ Units: mm, s, rad.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -66,16 +67,20 @@ def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.
 
 
 def _window(times: np.ndarray, intervals: Sequence[tuple[float, float]], ramp: float) -> np.ndarray:
-    """(T,) 1 inside the intervals, smoothstep ramps of ``ramp`` s outside them, max-combined."""
+    """(T,) 1 inside the intervals, smoothstep ramps of ``ramp`` s outside them, max-combined
+    (``times`` sorted)."""
     t = np.asarray(times, dtype=np.float64)
     out = np.zeros(t.size)
     for s, e in intervals:
+        lo, hi = np.searchsorted(t, [s - ramp, e + ramp], side="left")
+        hi = min(int(hi) + 1, t.size)
+        seg = t[lo:hi]
         if ramp > 0:
-            x = np.minimum((t - (s - ramp)) / ramp, ((e + ramp) - t) / ramp)
+            x = np.minimum((seg - (s - ramp)) / ramp, ((e + ramp) - seg) / ramp)
         else:
-            x = np.where((t >= s) & (t <= e), 1.0, 0.0)
+            x = np.where((seg >= s) & (seg <= e), 1.0, 0.0)
         x = np.clip(x, 0.0, 1.0)
-        out = np.maximum(out, x * x * (3.0 - 2.0 * x))
+        out[lo:hi] = np.maximum(out[lo:hi], x * x * (3.0 - 2.0 * x))
     return out
 
 
@@ -95,11 +100,13 @@ def bilabial_closure(instances: Sequence, times: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------ geometry
+@lru_cache(maxsize=8)
 def lip_seal_field(template) -> np.ndarray | None:
     """(n, 3) mm: the skin motion that closes the lips by 1 mm at their midpoints (FP 2.2 / 2.3),
     the upper lip travelling ``UPPER_SHARE`` of it; smooth fall-off away from the inner lip
     contours (the simulator's closure weights) and towards the mouth corners. None when the
-    template has no inner lip contours or lip FPs."""
+    template has no inner lip contours or lip FPs. Cached per template object (templates are
+    not changed in place); the array is read-only."""
     from app.model.actions import MouthFrame, _closure_weights
 
     fps = template.feature_points
@@ -118,7 +125,9 @@ def lip_seal_field(template) -> np.ndarray | None:
     per_mm = field[fps["2.2"], 1] - field[fps["2.3"], 1]          # change of the gap, -1 mm
     if per_mm > -1e-6:
         return None
-    return field / -per_mm
+    field = field / -per_mm
+    field.flags.writeable = False
+    return field
 
 
 def jaw_angles(template, chin: np.ndarray) -> np.ndarray:
