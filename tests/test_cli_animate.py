@@ -87,3 +87,19 @@ def test_animate_refuses_short_audio_and_bad_tracks(tmp_path, tsv, fake_model, c
     bad.write_text("start\tend\tphone\n0.0\t0.3\tAA\n0.2\t0.4\tM\n")
     assert main(["animate", "--tsv", str(bad), "--out", str(tmp_path / "y.glb")]) == 2
     assert "overlaps" in capsys.readouterr().err
+
+
+def test_animate_unwritable_output_and_missing_weights(tmp_path, tsv, fake_model, capsys,
+                                                       monkeypatch, template):
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x")
+    assert main(["animate", "--tsv", str(tsv), "--out", str(blocker / "x.glb")]) == 2
+    assert "file" in capsys.readouterr().err
+    from app.io import speech_model
+    from app.model.character import Character
+
+    monkeypatch.setattr(speech_model, "default_character",
+                        lambda library=None: Character("plain", template, weights=None))
+    assert main(["animate", "--tsv", str(tsv), "--out", str(tmp_path / "y.glb")]) == 2
+    assert "has no Face Space weights" in capsys.readouterr().err
+    assert not (tmp_path / "y.glb").exists()
