@@ -8,16 +8,21 @@ Building (:func:`build_viseme_space`, or :func:`fit_viseme_space` on prepared fr
 2. Centred per person (each person's mean deformation removed, so the modes describe how people
    articulate rather than how their resting mouths differ) and globally: the space's origin
    ``mean`` is the average of the persons' means (each person counts once).
-3. PCA keeping 16 components (``explained``: share of the per-person-centred variance), whitening
+3. PCA keeping 16 components (``explained``: share of the per-person-centred variance; computed
+   from each person's own rank-16 factorisation, which keeps all but a negligible part of a
+   person's variance, so that refitting on a subset of persons is cheap), whitening
    (every PCA score scaled to unit variance), then FastICA (scikit-learn, negentropy
-   approximation ``logcosh``, fixed seed) finds the rotation ``R`` of the whitened scores that
-   makes them as non-Gaussian as possible.
+   approximation ``logcosh``, fixed seed, started from the PCA axes rather than a random
+   rotation, so that the result does not depend on the seed) finds the rotation ``R`` of the
+   whitened scores that makes them as non-Gaussian as possible.
 4. Canonical order and sign, so that two builds are comparable: the components are sorted by the
    displacement energy of their modes (largest first), and each one's sign puts the rest face
    (no deformation) on the negative side, so that positive means moving away from rest ("jaw
    opening" rather than "jaw closing"); a component whose rest coordinate is within 0.1 SD of
    zero is signed so that its frames are skewed to the positive side. Each is named by its most-moved face region and direction
-   (:func:`app.model.face_regions.mode_name`).
+   (:func:`app.model.face_regions.mode_name`); a component that carries more than half of its
+   energy in one person's frames gets that person's id in brackets ("jaw opening (ref06)"):
+   ICA happily finds one person's way of moving as a source of its own.
 
 Coordinates are in standard deviations: the whitened ICA sources have unit variance over the
 training frames, and ``components[k]`` (n, 3) is the deformation in mm of one SD of coordinate
@@ -48,6 +53,7 @@ N_COMPONENTS = 16
 PRIOR_FRAMES = 4.0      # shrinkage of a viseme's covariance towards the person's pooled one
 COV_FLOOR = 1e-3        # SD^2 added to every covariance's diagonal
 MIN_FRAMES = 2          # fewer frames of a viseme than this (per person) is an error
+PERSON_SPECIFIC = 0.5   # a component whose energy is over half one person's is named after them
 
 
 # ----------------------------------------------------------------------------------------- space
@@ -282,6 +288,71 @@ def _canonical(coords: np.ndarray, components: np.ndarray, rest: np.ndarray):
     return order, sign
 
 
+PERSON_RANK = 16        # rank of each person's own factorisation (their frames' variance kept)
+
+
+def _person_factors(d) -> tuple[np.ndarray, None, np.ndarray, float]:
+    """``(mean (3n,) mm, None, S V^T (r, 3n), centred sum of squares mm^2)`` of one person's
+    frames: a randomized SVD of rank :data:`PERSON_RANK` of the person-centred deformations,
+    kept on the :class:`PersonFrames` object (a leave-one-out evaluation refits many subsets)."""
+    from sklearn.utils.extmath import randomized_svd
+
+    key = (PERSON_RANK, d.deformations.shape)
+    cached = getattr(d, "_factors", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    x = d.deformations.reshape(d.n_frames, -1)
+    m = x.mean(axis=0, dtype=np.float64)
+    xc = x - m.astype(np.float32)
+    ss = sum(float(np.sum(np.square(xc[i:i + 1024], dtype=np.float64)))
+             for i in range(0, len(xc), 1024))
+    r = int(min(PERSON_RANK, len(xc) - 1, xc.shape[1]))
+    if len(xc) <= 200:                     # few frames: the exact SVD is cheap
+        _, s, vt = np.linalg.svd(xc.astype(np.float64), full_matrices=False)
+        s, vt = s[:r], vt[:r]
+    else:                                  # a numerical approximation: its own fixed seed
+        _, s, vt = randomized_svd(xc, r, n_oversamples=10, n_iter=3, random_state=0)
+    out = (m, None, (s[:, None] * vt).astype(np.float64), ss)
+    d._factors = (key, out)
+    return out
+
+
+ICA_MAX_ITER = 400
+
+
+def _fast_ica(white: np.ndarray, k: int, seed: int):
+    """FastICA on the whitened scores, started from the PCA axes (not a random rotation, so that
+    the weak components, whose rotation the data pin down least, come out the same in every
+    build); when that start does not converge, from a random rotation drawn with ``seed``."""
+    import warnings
+
+    from sklearn.decomposition import FastICA
+    from sklearn.exceptions import ConvergenceWarning
+
+    starts = [np.eye(k), np.linalg.qr(np.random.default_rng(seed).normal(size=(k, k)))[0]]
+    best = None
+    for w_init in starts:
+        ica = FastICA(whiten=False, fun="logcosh", max_iter=ICA_MAX_ITER, tol=1e-5,
+                      random_state=seed, w_init=w_init)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            ica.fit(white)
+        if ica.n_iter_ < ICA_MAX_ITER:
+            return ica
+        best = best or ica
+    return best
+
+
+def one_blas_thread():
+    """Context: numpy/scipy's BLAS on one thread. The products here are small enough that a
+    second thread gains little, and on a shared, loaded machine the threads' contention made
+    them up to ten times slower (measured: a rank-16 SVD of 914 x 7215, 0.19 s on one thread,
+    2.6 s on two at load 12)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1)
+
+
 def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, seed: int = 0,
                      progress: ProgressFn | None = None, min_frames: int = MIN_FRAMES,
                      missing: str = "error", info: dict | None = None
@@ -291,9 +362,12 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     ``template`` gives the face regions for naming the modes. Raises :class:`UserError` naming
     the person or viseme when the data cannot build a space; nothing is returned half built.
     """
-    from sklearn.decomposition import FastICA
-    from sklearn.utils.extmath import randomized_svd
+    with one_blas_thread():
+        return _fit(data, template, n_components=n_components, seed=seed, progress=progress,
+                    min_frames=min_frames, missing=missing, info=info)
 
+
+def _fit(data, template, *, n_components, seed, progress, min_frames, missing, info):
     from app.model.face_regions import face_regions, mode_name, unique_names
 
     t0 = time.perf_counter()
@@ -305,27 +379,30 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     total_frames = sum(d.n_frames for d in data)
     if total_frames < 4 * n_components:
         raise UserError(f"only {total_frames} frames: too few for {n_components} components")
-    report(progress, 0.0, "centring")
-    person_means = [d.deformations.reshape(d.n_frames, -1).mean(axis=0, dtype=np.float64)
-                    for d in data]
+    report(progress, 0.0, "PCA")
+    factors = []
+    for i, d in enumerate(data):
+        factors.append(_person_factors(d))
+        report(progress, 0.5 * (i + 1) / len(data), f"PCA: {d.person_id}")
+    person_means = [f[0] for f in factors]
     mean = np.mean(person_means, axis=0)
-    x = np.empty((total_frames, 3 * n), dtype=np.float32)
-    row = 0
-    for d, m in zip(data, person_means):
-        x[row:row + d.n_frames] = d.deformations.reshape(d.n_frames, -1) - m.astype(np.float32)
-        row += d.n_frames
-    total_var = float(np.sum(x.astype(np.float64) ** 2)) / total_frames
-    report(progress, 0.15, "PCA")
-    _, s, vt = randomized_svd(x, n_components, n_oversamples=20, n_iter=6, random_state=seed)
-    vt = vt.astype(np.float64)
-    scores = (x @ vt.T.astype(np.float32)).astype(np.float64)             # (N, k)
+    total_var = sum(f[3] for f in factors) / total_frames
+    # the pooled PCA from the persons' own (near-exact) low-rank factors X_j ~ U_j S_j V_j^T:
+    # X^T X ~ sum_j V_j S_j^2 V_j^T, the Gram matrix of the stacked S_j V_j^T
+    stacked = np.vstack([f[2] for f in factors])                          # (sum r_j, 3n)
+    evals, evecs = np.linalg.eigh(stacked @ stacked.T)
+    top = np.argsort(-evals)[:n_components]
+    vt = (evecs[:, top].T @ stacked) / np.sqrt(np.maximum(evals[top], 1e-300))[:, None]
+    pu, _, pw = np.linalg.svd(vt, full_matrices=False)
+    vt = pu @ pw                                    # orthonormal rows (rounding removed)
+    v32 = vt.T.astype(np.float32)
+    scores = np.vstack([d.deformations.reshape(d.n_frames, -1) @ v32 - (f[0] @ vt.T)
+                        for d, f in zip(data, factors)]).astype(np.float64)   # (N, k), exact
     sd = np.sqrt(np.mean(scores ** 2, axis=0))
     explained = sd ** 2 / total_var
     white = scores / sd
     report(progress, 0.6, "ICA")
-    ica = FastICA(whiten=False, fun="logcosh", max_iter=1000,
-                  tol=1e-5, random_state=seed)
-    ica.fit(white)
+    ica = _fast_ica(white, n_components, seed)
     r = np.asarray(ica.components_, dtype=np.float64)                     # sources = white @ r.T
     u, _, wt = np.linalg.svd(r)
     r = u @ wt                                                             # exactly orthogonal
@@ -340,7 +417,17 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     unmixing = r @ (vt / sd[:, None])                                      # (k, 3n)
     regions = face_regions(template)
     base = template.vertices
-    names = unique_names([mode_name(mode, regions, base) for mode in ica_modes])
+    names = [mode_name(mode, regions, base, template) for mode in ica_modes]
+    # a component that one person's frames carry most of is that person's way of moving
+    share = np.zeros((len(data), n_components))
+    row = 0
+    for i, d in enumerate(data):
+        share[i] = np.sum(coords[row:row + d.n_frames] ** 2, axis=0)
+        row += d.n_frames
+    share /= np.maximum(share.sum(axis=0, keepdims=True), 1e-300)
+    names = unique_names([f"{nm} ({data[int(np.argmax(share[:, k]))].person_id})"
+                          if share[:, k].max() > PERSON_SPECIFIC else nm
+                          for k, nm in enumerate(names)])
     report(progress, 0.8, "visemes")
     # coordinates of the training frames: per-person centring is undone (global origin)
     vis = {}
@@ -357,6 +444,11 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
                               "frames": int(total_frames), "seed": int(seed),
                               "variance_explained": float(explained.sum()),
                               "ica_iterations": int(ica.n_iter_),
+                              "ica_converged": bool(ica.n_iter_ < ICA_MAX_ITER),
+                              "person_factor_kept": float(
+                                  sum(float(np.sum(f[2] ** 2)) for f in factors)
+                                  / max(sum(f[3] for f in factors), 1e-300)),
+                              "person_share": np.round(share, 4).tolist(),
                               "fit_seconds": round(time.perf_counter() - t0, 3)})
     report(progress, 1.0, f"{n_components} components, {float(explained.sum()) * 100:.1f}% "
                           "of the variance")
@@ -382,9 +474,10 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
     from app.model.viseme_training import library_training_data
 
     t0 = time.perf_counter()
-    data = library_training_data(library, persons=persons, sentences=sentences, source=source,
-                                 progress=sub_progress(progress, 0.0, 0.75),
-                                 warp_errors=warp_errors)
+    with one_blas_thread():
+        data = library_training_data(library, persons=persons, sentences=sentences,
+                                     source=source, progress=sub_progress(progress, 0.0, 0.75),
+                                     warp_errors=warp_errors)
     t_data = time.perf_counter() - t0
     sent = sentences if isinstance(sentences, str) else list(sentences)
     space, vis = fit_viseme_space(
@@ -398,3 +491,29 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
 
 __all__ = ["VisemeSpace", "VisemePoint", "VisemeSet", "build_viseme_space", "fit_viseme_space",
            "viseme_points", "viseme_frames"]
+
+
+# ------------------------------------------------------------------------------------ characters
+def face_space_weights(reference_neutrals: np.ndarray, person_ids: list[str], neutral: np.ndarray,
+                       *, vertices: np.ndarray | None = None) -> dict[str, float]:
+    """Face Space weights of a face (n, 3) mm on the reference persons' neutral faces
+    (P, n, 3): the affine projection (:func:`app.model.face_space.affine_projection`), fitted
+    on ``vertices`` (e.g. the template's ``face`` region). They sum to one."""
+    from app.model.face_space import affine_projection
+
+    refs = np.asarray(reference_neutrals, dtype=np.float64)
+    if len(person_ids) != refs.shape[0]:
+        raise ValueError(f"{len(person_ids)} person ids for {refs.shape[0]} neutral faces")
+    try:
+        proj = affine_projection(refs, np.asarray(neutral, dtype=np.float64), vertices=vertices)
+    except ValueError as err:
+        raise UserError(f"the character's face does not fit the reference persons: {err}") \
+            from None
+    return {pid: float(w) for pid, w in zip(person_ids, proj.weights)}
+
+
+def viseme_skin(space: VisemeSpace, point, neutral: np.ndarray) -> np.ndarray:
+    """(n, 3) mm: a viseme (a :class:`VisemePoint` or (16,) coordinates) decoded onto a neutral
+    face of the same topology."""
+    coords = point.mean if isinstance(point, VisemePoint) else np.asarray(point, dtype=np.float64)
+    return np.asarray(neutral, dtype=np.float64) + space.decode(coords)
