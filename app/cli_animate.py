@@ -36,7 +36,8 @@ def add_commands(sub) -> None:
     p.add_argument("--character", help="character name in --project, or a reference library "
                                        "face id (e.g. face12, ref03); default: the built-in face")
     p.add_argument("--project", type=Path, metavar="P.vsproj",
-                   help="project with the character (and where --save-as stores the performance)")
+                   help="project with the character and, if it has one, its Viseme Space "
+                        "(else the built-in speech model); --save-as stores the performance there")
     p.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25; "
                                                            "24-120 typical)")
     p.add_argument("--emotion", action="append", default=[], metavar="NAME[:I]@T0-T1",
@@ -128,6 +129,12 @@ def _character(args, library):
                         f"(faces {library.persons[0].id}..{library.persons[-1].id})") from None
 
 
+def _project_has_space(project) -> bool:
+    from app.io.viseme_space_io import has_viseme_space
+
+    return has_viseme_space(project)
+
+
 def _cmd_animate(args: argparse.Namespace) -> int:
     import tempfile
 
@@ -165,7 +172,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     if character.weights is None:
         raise UserError(f"character {character.name!r} has no Face Space weights; project it "
                         "onto the reference persons first")
-    space, vis = default_speech_model(library, progress=_cli_progress("speech model "))
+    if project is not None and _project_has_space(project):
+        from app.io.viseme_space_io import load_viseme_space
+
+        space, vis, _ = load_viseme_space(project)
+    else:
+        space, vis = default_speech_model(library, progress=_cli_progress("speech model "))
     if space.n_vertices != character.template.n_vertices:
         raise UserError(f"character {character.name!r} is on a template with "
                         f"{character.template.n_vertices} vertices; the speech model on "

@@ -103,3 +103,29 @@ def test_animate_unwritable_output_and_missing_weights(tmp_path, tsv, fake_model
     assert main(["animate", "--tsv", str(tsv), "--out", str(tmp_path / "y.glb")]) == 2
     assert "has no Face Space weights" in capsys.readouterr().err
     assert not (tmp_path / "y.glb").exists()
+
+
+def test_animate_uses_the_projects_viseme_space(tmp_path, tsv, fake_model, template, capsys):
+    """A project with its own Viseme Space animates with it, not with the built-in model."""
+    from app.io.performance_io import load_performance
+    from app.io.project import Project
+    from app.io.viseme_space_io import save_viseme_space
+    from app.model.transcription import viseme_inventory
+    from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
+
+    comp = np.zeros((16, template.n_vertices, 3))
+    comp[0, :, 1] = 0.5                       # one mode: the whole face up 0.5 mm per unit
+    comp = comp + 1e-6 * np.random.default_rng(0).normal(size=comp.shape)
+    space = VisemeSpace(components=comp, mean=np.zeros((template.n_vertices, 3)),
+                        names=tuple(f"c{j}" for j in range(16)), pca_components=comp,
+                        pca_sd=np.ones(16), explained=np.full(16, 1 / 16), rotation=np.eye(16))
+    pts = {v: VisemePoint(np.full(16, 2.0), np.eye(16), 5) for v in viseme_inventory()}
+    vis = VisemeSet({"ref00": pts, "ref01": pts, "ref02": pts, "ref03": pts})
+    project = Project.new("p")
+    save_viseme_space(project, space, vis, np.stack([template.vertices] * 4))
+    path = project.save(tmp_path / "p.vsproj")
+    rc = main(["animate", "--tsv", str(tsv), "--out", str(tmp_path / "a.glb"),
+               "--project", str(path), "--save-as", "own"])
+    assert rc == 0, capsys.readouterr().err
+    doc = load_performance(Project.load(path), "own")
+    assert np.allclose(doc.curves, 2.0, atol=1e-6)           # every viseme sits at 2.0
