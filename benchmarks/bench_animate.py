@@ -50,7 +50,7 @@ from app.model.animate import (  # noqa: E402
     lip_seal_field,
     speech_curves,
 )
-from app.model.evaluation import lip_vertex_error, mean_vertex_error  # noqa: E402
+from app.model.evaluation import lip_and_face_errors  # noqa: E402
 from app.model.phonemes import Phone, PhonemeTrack  # noqa: E402
 from app.model.transcription import phone_rules, transcribe  # noqa: E402
 
@@ -202,10 +202,10 @@ class Evaluator:
                 times, truth = self.truth[(p, s.id)]
                 c, trn = self.curves(fold, s.id, times, st)
                 skin = self.skins(fold, c, trn, times, st.seal)
-                le = lip_vertex_error(skin, truth, self.lips_local)
+                le, fe = lip_and_face_errors(skin, truth, self.lips_local, self.face_local)
                 lips.append(le)
                 lp.append(le)
-                face.append(mean_vertex_error(skin, truth, self.face_local))
+                face.append(fe)
             per_person[p] = float(np.mean(lp))
         return {"lip": float(np.mean(lips)), "face": float(np.mean(face)),
                 "per_person": per_person}
@@ -402,6 +402,10 @@ def main(argv=None) -> int:
                     help="build Viseme Space from the painted dots (default, as captured) or "
                          "from the ground-truth skin (an upper bound)")
     args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the many small products here only contend on the shared 2-core machine
+    threadpool_limits(1, user_api="blas")
     from app.io.library_io import build_default_library
     from app.model.trajectory import DEFAULTS_PATH, animation_defaults
     from app.model.viseme_training import library_training_data

@@ -30,3 +30,11 @@ def lip_vertex_error(synth: np.ndarray, truth: np.ndarray, lips: np.ndarray | No
 def mean_vertex_error(synth: np.ndarray, truth: np.ndarray, idx: np.ndarray | None = None) -> float:
     """mm: mean distance over the vertices ``idx`` (default all) and all frames."""
     return float(_dist(synth, truth, idx).mean())
+
+
+def lip_and_face_errors(synth: np.ndarray, truth: np.ndarray, lips: np.ndarray,
+                        face: np.ndarray) -> tuple[float, float]:
+    """(:func:`lip_vertex_error` on ``lips``, :func:`mean_vertex_error` on ``face``) from one
+    distance computation."""
+    d = _dist(synth, truth, None)
+    return float(d[:, lips].max(axis=1).mean()), float(d[:, face].mean())

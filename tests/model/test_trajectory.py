@@ -160,3 +160,18 @@ def test_frame_times_at_any_rate(fps):
     assert t.size == 2 * fps + 1 and np.allclose(np.diff(t), 1 / fps)
     with pytest.raises(UserError):
         frame_times(0.0, 1.0, 0.0)
+
+
+def test_realism_metrics():
+    from app.model.evaluation import lip_and_face_errors, lip_vertex_error, mean_vertex_error
+
+    truth = np.zeros((2, 4, 3))
+    synth = truth.copy()
+    synth[0, 1, 0] = 3.0                       # frame 0: one lip vertex 3 mm off
+    synth[1, 2, 1] = 1.0                       # frame 1: another 1 mm off
+    lips = np.array([1, 2])
+    assert lip_vertex_error(synth, truth, lips) == pytest.approx(2.0)      # (3 + 1) / 2
+    assert mean_vertex_error(synth, truth) == pytest.approx(4.0 / 8)
+    assert lip_and_face_errors(synth, truth, lips, np.arange(4)) == pytest.approx((2.0, 0.5))
+    with pytest.raises(ValueError):
+        lip_vertex_error(synth, truth[:1], lips)
