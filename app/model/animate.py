@@ -249,7 +249,7 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     with the personalised ``visemes``: the animator's edits applied, the curves regenerated
     (and kept in ``doc.curves``), emotions and lip seal added. The one path the GUI and the
     CLI take."""
-    from app.model.trajectory import frame_times
+    from app.model.trajectory import animation_defaults, frame_times
 
     tr = doc.transcription
     instances = doc.instances()
@@ -259,7 +259,7 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],
-            "variant": doc.variant, "performance": doc.name}
+            "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name}
     return build_clip(character, space, curves, times, doc.fps, tongue=tongue_curves(tr, times),
                       closure=bilabial_closure(instances, times) if seal else None,
                       emotions=doc.emotions, emotion_fields=emotion_fields,

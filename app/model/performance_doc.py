@@ -8,7 +8,8 @@ never the baked vertices:
 * ``transcription``: the phoneme track, viseme instances and tongue track
   (:class:`app.model.transcription.Transcription`);
 * ``character``: the name of the character (a project character, or "" for the built-in
-  default face), ``fps`` and the trajectory settings (``variant``, ``lam``, ``hold``);
+  default face), ``fps`` and the trajectory settings (``variant``, ``lam``, ``hold``; None: the
+  evaluated defaults of ``resources/animation/defaults.json``);
 * ``edits``: the animator's layer on top of the generated performance, one :class:`VisemeEdit`
   per changed viseme instance (new timing, an offset of its point in Viseme Space), filled by
   the timeline editor;
@@ -63,7 +64,7 @@ class PerformanceDoc:
     transcription: Transcription
     character: str = ""
     fps: float = 25.0
-    variant: str = "full"
+    variant: str | None = None
     lam: float | None = None
     hold: float | None = None
     edits: list[VisemeEdit] = field(default_factory=list)
@@ -77,6 +78,9 @@ class PerformanceDoc:
         if self.source.get("kind") not in SOURCE_KINDS:
             raise UserError(f"performance {self.name}: unknown phoneme source "
                             f"{self.source.get('kind')!r}")
+        if self.variant is not None and self.variant not in ("full", "radius", "equal"):
+            raise UserError(f"performance {self.name}: unknown trajectory variant "
+                            f"{self.variant!r}")
         if not 1.0 <= float(self.fps) <= 240.0:
             raise UserError(f"performance {self.name}: frame rate {self.fps} is outside 1-240")
 
@@ -139,7 +143,7 @@ class PerformanceDoc:
             return cls(name=str(d["name"]), source=dict(d["source"]),
                        transcription=Transcription.from_json(d["transcription"]),
                        character=str(d.get("character", "")), fps=float(d.get("fps", 25.0)),
-                       variant=str(d.get("variant", "full")),
+                       variant=None if d.get("variant") is None else str(d["variant"]),
                        lam=None if d.get("lam") is None else float(d["lam"]),
                        hold=None if d.get("hold") is None else float(d["hold"]),
                        edits=[VisemeEdit.from_json(e) for e in d.get("edits", [])],
