@@ -1,14 +1,15 @@
 """Export a synthetic clip (not speech: smooth mouth motion, app/model/synthetic_clip.py) on the
-built-in template to every format, and print the time and size of each export with the
-machine's load. The README's export figures come from this script.
+built-in template to every format, and print the time (wall clock, and CPU time of this
+process and its children such as ffmpeg) and size of each export with the machine's load. The README's export figures come from this script.
 
     python scripts/export_example.py                      # 10 s at 25 fps into out/export_example
-    python scripts/export_example.py --seconds 10 --targets 46 --only glb baked.glb
+    python scripts/export_example.py --targets 46 --signed 16 --only glb baked.glb
     python scripts/export_example.py --validate           # also run the Khronos validator
 
 ``--targets N`` pads the clip to N morph targets (mixes of the built-in ones), e.g. 46 for the
 16 Viseme Space modes plus 30 emotion shapes, to measure GLB sizes as the animation engine's
-clips will have them. The audio is espeak-ng speech when espeak-ng is installed (else a tone).
+clips will have them; ``--signed 16`` makes the first 16 weights signed, as Viseme Space
+coordinates are (each such target then gets a mirror target in the GLB). The audio is espeak-ng speech when espeak-ng is installed (else a tone).
 """
 
 from __future__ import annotations
@@ -78,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--fps", type=float, default=25.0)
     ap.add_argument("--targets", type=int, default=0, help="pad to this many morph targets")
+    ap.add_argument("--signed", type=int, default=0,
+                    help="make the first N weights signed, as Viseme Space coordinates are")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "export_example")
     ap.add_argument("--only", nargs="*", choices=sorted(OUTPUTS), help="formats to export")
     ap.add_argument("--size", type=int, nargs=2, default=(640, 640), help="MP4 width height")
@@ -89,19 +92,29 @@ def main(argv: list[str] | None = None) -> int:
     clip = synthetic_clip(template, seconds=args.seconds, fps=args.fps, seed=0,
                           audio=_audio(args.out, args.seconds), name="example")
     clip = _pad_targets(clip, args.targets, seed=1)
+    if args.signed:
+        w = clip.weights.copy()
+        k = min(args.signed, w.shape[1])
+        w[:, :k] = 2.0 * w[:, :k] - w[:, :k].mean(axis=0)
+        clip = AnimationClip(clip.character, clip.times, clip.fps, clip.target_names,
+                             clip.target_deltas, w, clip.jaw_angle, clip.tongue,
+                             audio=clip.audio, name=clip.name, meta=clip.meta)
     print(f"clip: {clip.n_frames} frames at {clip.fps:g} fps ({clip.duration:.2f} s), "
           f"{len(clip.target_names)} morph targets, {template.n_vertices} skin vertices")
     print(f"load before: {os.getloadavg()[0]:.2f} (1-min average, {os.cpu_count()} cores)")
-    print(f"{'format':<12} {'seconds':>8} {'size':>12}  file")
+    print(f"{'format':<12} {'seconds':>8} {'cpu s':>8} {'size':>12}  file")
     for key in args.only or list(OUTPUTS):
         path = args.out / OUTPUTS[key]
         options = {"baked": True} if key == "baked.glb" else {}
         if key == "mp4":
             options["size"] = tuple(args.size)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), os.times()
         written = export_clip(clip, path, **options)
-        dt = time.perf_counter() - t0
-        print(f"{key:<12} {dt:8.2f} {_size(written) / 1e6:10.2f} MB  {written}", flush=True)
+        dt, c1 = time.perf_counter() - t0, os.times()
+        cpu = sum(getattr(c1, k) - getattr(c0, k) for k in ("user", "system", "children_user",
+                                                          "children_system"))
+        print(f"{key:<12} {dt:8.2f} {cpu:8.2f} {_size(written) / 1e6:10.2f} MB  {written}",
+              flush=True)
     print(f"load after: {os.getloadavg()[0]:.2f}")
     if args.validate:
         glbs = [str(args.out / OUTPUTS[k]) for k in ("glb", "baked.glb")

@@ -77,10 +77,14 @@ def test_other_deformations_are_approximated(ict):
     """Lip actions made on the ICT skin (not ICT shapes): explained in large part, with the
     jaw and lip shapes doing the work."""
     npz, tmpl, _, _ = ict
-    clip = synthetic_clip(tmpl, seconds=0.4, fps=25, seed=2)
+    clip = synthetic_clip(tmpl, seconds=2.0, fps=25, seed=0)
     w, resid = arkit_weights(clip, npz)
     moved = clip.skins() - tmpl.vertices
     rms = np.sqrt(np.mean(np.sum(moved ** 2, axis=2), axis=1))
-    assert np.sum(resid ** 2) < 0.15 * np.sum(rms ** 2)   # 95 % of it explained here
+    explained = 1.0 - np.sum(resid ** 2) / np.sum(rms ** 2)
+    print(f"\nARKit fit of template-style lip actions on the ICT head: {100 * explained:.1f} % "
+          f"of the squared deformation explained; residual {resid.mean():.2f} mm RMS per "
+          f"vertex against {rms.mean():.2f} mm of motion")
+    assert explained > 0.85
     assert w[:, LIVE_LINK_BLENDSHAPES.index("JawOpen")].max() > 0.2
     assert w[:, LIVE_LINK_BLENDSHAPES.index("TongueOut")].max() == 0.0
