@@ -84,8 +84,8 @@ class AnimationClip:
     def skins(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """(k, n, 3) skins of frames ``start:stop`` (vectorised)."""
         w = self.weights[start:stop].astype(np.float32)
-        d = self.target_deltas.reshape(len(self.target_names), -1)
         n = self.character.n_vertices
+        d = self.target_deltas.reshape(len(self.target_names), n * 3)
         return self.character.vertices[None] + (w @ d).reshape(-1, n, 3)
 
     def part_transform(self, i: int) -> np.ndarray:
@@ -108,6 +108,6 @@ class AnimationClip:
         """FP name -> (T, 3) mm trajectory on the skin."""
         idx = np.array(list(self.character.feature_points.values()), dtype=np.int64)
         w = self.weights.astype(np.float32)
-        d = self.target_deltas[:, idx].reshape(len(self.target_names), -1)
+        d = self.target_deltas[:, idx].reshape(len(self.target_names), idx.size * 3)
         tracks = self.character.vertices[idx][None] + (w @ d).reshape(-1, idx.size, 3)
         return {name: tracks[:, k] for k, name in enumerate(self.character.feature_points)}

@@ -315,3 +315,13 @@ def test_cancel_leaves_nothing_and_keeps_the_old_file(clip, tmp_path, name, opti
         assert target.read_bytes() == old
     else:
         assert not (tmp_path / target.stem).exists()
+
+
+def test_a_single_frame_without_targets(template, tmp_path):
+    c = AnimationClip(template, [0.0], 25, [], np.zeros((0, template.n_vertices, 3)),
+                      np.zeros((1, 0)), [0.1], [[0.5, 0.2]])
+    for name in ("z.glb", "z.csv", "z.curves.csv", "z.ply"):
+        assert export_clip(c, tmp_path / name).exists()
+    glb = Glb(export_clip(c, tmp_path / "b.glb", baked=True))
+    keys, _ = glb.channel("jaw", "rotation")
+    assert keys.tolist() == [0.0]
