@@ -85,6 +85,12 @@ def test_mp4_bad_input_and_cancel(template, tmp_path):
     with pytest.raises(ExportError, match="audio file not found"):
         export_clip(clip, tmp_path / "a.mp4", size=(96, 96))
     clip.audio = None
+    with pytest.raises(ExportError, match="unknown view 'above'"):
+        export_clip(clip, tmp_path / "a.mp4", view="above")
+    with pytest.raises(ExportError, match="out of range"):
+        export_clip(clip, tmp_path / "a.mp4", size=(4, 4))
+    with pytest.raises(ExportError, match="crf"):
+        export_clip(clip, tmp_path / "a.mp4", crf=80)
     target = tmp_path / "b.mp4"
     target.write_bytes(b"previous")
 

@@ -101,13 +101,25 @@ def export_mp4(clip, path: str | Path, *, size: tuple[int, int] = (640, 640),
     docstring). ``size`` (w, h) px; ``view`` front / three_quarter / side ...; ``crf`` H.264
     quality (lower is better, 18-28 usual); ``audio`` overrides ``clip.audio``; ``captions``
     show time, word and viseme."""
+    from app.render.head import VIEWS
+
     path = prepare_output(path)
+    if view not in VIEWS:
+        raise ExportError(path, f"unknown view {view!r}; choose from {', '.join(sorted(VIEWS))}")
+    try:
+        w, h = int(size[0]) // 2 * 2, int(size[1]) // 2 * 2
+    except (TypeError, ValueError, IndexError):
+        raise ExportError(path, f"video size must be two numbers (width, height), got {size!r}")\
+            from None
+    if not (16 <= w <= 7680 and 16 <= h <= 4320):
+        raise ExportError(path, f"video size {w}x{h} is out of range (16x16 to 7680x4320)")
+    if not 0 <= int(crf) <= 51:
+        raise ExportError(path, f"crf must be 0 (lossless) to 51, got {crf}")
     sound = Path(audio) if audio is not None else clip.audio
     if sound is not None and not Path(sound).is_file():
         raise ExportError(sound, "audio file not found; the video needs it for its sound")
     seconds = audio_duration(sound)
     mapping = video_frame_map(clip, seconds)
-    w, h = int(size[0]) // 2 * 2, int(size[1]) // 2 * 2
     from app.render.clip_video import ClipRenderer
 
     report(progress, 0.0, "starting the renderer")
