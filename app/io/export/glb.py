@@ -155,10 +155,11 @@ def build_glb(clip, *, baked: bool = False, morph_normals: bool = True, texture:
         if name == "tongue":
             tongue_node = node
         (jaw_children if part.follows == "jaw" else skull_nodes).append(node)
+    jaw_extras = {"pivot_left_m": t.jaw.pivot_left * M_PER_MM,
+                  "pivot_right_m": t.jaw.pivot_right * M_PER_MM,
+                  "glide_m_per_rad": t.jaw.glide_per_rad * M_PER_MM}
     jaw_node = b.add("nodes", gl.Node(name="jaw", children=jaw_children,
-                                      extras={"pivot_left_m": list(t.jaw.pivot_left * M_PER_MM),
-                                              "pivot_right_m": list(t.jaw.pivot_right * M_PER_MM),
-                                              "glide_m_per_rad": t.jaw.glide_per_rad * M_PER_MM}))
+                                      extras=jsonable(jaw_extras)))
     root = b.add("nodes", gl.Node(name=clip.name, children=[skin_node, *skull_nodes, jaw_node]))
     summary = clip_summary(clip)
     summary["morph_layout"] = "per_frame" if baked else "modes"
