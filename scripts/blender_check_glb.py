@@ -57,8 +57,9 @@ def main(argv: list[str]) -> int:
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
+    # the importer places keys at time x fps x fps_base (sic, Blender 5.0): keep fps_base 1
     scene.render.fps = int(round(args.fps))
-    scene.render.fps_base = scene.render.fps / args.fps
+    scene.render.fps_base = 1.0
     bpy.ops.import_scene.gltf(filepath=args.glb)
 
     out: dict = {"blender": bpy.app.version_string, "objects": {}, "actions": {}}
