@@ -102,3 +102,29 @@ def test_mp4_bad_input_and_cancel(template, tmp_path):
         export_clip(clip, target, size=(96, 96), progress=cancel)
     assert target.read_bytes() == b"previous"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b.mp4"]
+
+
+def test_vtk_gltf_reader_plays_the_glb(template, tmp_path):
+    """A third consumer of the GLB: VTK's glTF reader applies the weight and jaw animation
+    and gets the clip's skin and tongue at the frame times."""
+    import pyvista as pv
+    from vtkmodules.vtkIOGeometry import vtkGLTFReader
+
+    clip = synthetic_clip(template, seconds=0.4, fps=25, seed=2)
+    path = export_clip(clip, tmp_path / "p.glb")
+    reader = vtkGLTFReader()
+    reader.SetFileName(str(path))
+    reader.UpdateInformation()
+    assert reader.GetNumberOfAnimations() == 1
+    assert reader.GetAnimationDuration(0) == pytest.approx(clip.times[-1], abs=1e-5)
+    reader.EnableAnimation(0)
+    reader.SetFrameRate(int(clip.fps))
+    reader.UpdateInformation()
+    n_tongue = len(template.parts["tongue"].vertices)
+    for i in (0, 4, clip.n_frames - 1):
+        reader.UpdateTimeStep(float(clip.times[i]))
+        meshes = [b for b in pv.wrap(reader.GetOutput()).recursive_iterator() if b is not None]
+        skin = next(m for m in meshes if m.n_points == template.n_vertices)
+        tongue = next(m for m in meshes if m.n_points == n_tongue)
+        assert np.abs(np.asarray(skin.points) * 1000 - clip.skin(i)).max() < 1e-3
+        assert np.abs(np.asarray(tongue.points) * 1000 - clip.frame(i)["tongue"]).max() < 1e-3
