@@ -281,6 +281,23 @@ def test_read_only_folder(clip, tmp_path):
         ro.chmod(0o755)
 
 
+def test_unwritable_system_folder(clip):
+    """Works as root too: sysfs refuses new files to everyone."""
+    import tempfile
+    from pathlib import Path
+
+    try:
+        fd, name = tempfile.mkstemp(dir="/sys")
+    except OSError:
+        pass
+    else:  # pragma: no cover - an unusual /sys
+        os.close(fd)
+        os.unlink(name)
+        pytest.skip("/sys accepts new files here")
+    with pytest.raises(ExportError, match="permission denied"):
+        export_clip(clip, Path("/sys/take.glb"))
+
+
 def test_arkit_needs_the_ict_topology(clip, tmp_path, ict_dir):
     with pytest.raises(ExportError, match="ICT Face Model topology"):
         export_clip(clip, tmp_path / "a.arkit.csv")
