@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.io.atomic import default_mode
+from app.io.atomic import default_mode, fsync_dir
 from app.io.export._common import ExportError, audio_duration, os_error, prepare_output
 from app.model.progress import ProgressFn, report
 
@@ -79,7 +79,10 @@ def encode_mp4(frames: Callable[[int], np.ndarray], n_frames: int, fps: float,
         if tmp.stat().st_size == 0:
             raise ExportError(path, "the video encoder wrote nothing")
         os.chmod(tmp, default_mode())   # mkstemp made it private; a video is an ordinary file
+        with open(tmp, "rb") as f:      # on disk before it takes the name (see app.io.atomic)
+            os.fsync(f.fileno())
         os.replace(tmp, path)
+        fsync_dir(path.parent)
     except OSError as err:
         raise os_error(path, err) from None
     except RuntimeError as err:  # ffmpeg failed (message from imageio-ffmpeg)
