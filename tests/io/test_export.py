@@ -342,3 +342,19 @@ def test_a_single_frame_without_targets(template, tmp_path):
     glb = Glb(export_clip(c, tmp_path / "b.glb", baked=True))
     keys, _ = glb.channel("jaw", "rotation")
     assert keys.tolist() == [0.0]
+
+
+def test_exporters_import_no_vtk_or_qt():
+    """app.io stays free of VTK and Qt at import time (the MP4 export loads the renderer
+    only when it runs)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, app.io.export, app.io.export.glb, app.io.export.video, "
+            "app.io.export.sequence, app.io.export.tables, app.io.export.arkit\n"
+            "print(','.join(sorted(k for k in sys.modules if k.split('.')[0] in "
+            "('pyvista', 'vtk', 'vtkmodules', 'PySide6'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == ""
