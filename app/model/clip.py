@@ -85,8 +85,8 @@ class AnimationClip:
         """(k, n, 3) skins of frames ``start:stop`` (vectorised); ``dtype=np.float32`` skips the
         double-precision copy (4x faster for long clips; what GPUs and glTF take)."""
         w = self.weights[start:stop].astype(np.float32)
-        d = self.target_deltas.reshape(len(self.target_names), -1)
         n = self.character.n_vertices
+        d = self.target_deltas.reshape(len(self.target_names), n * 3)
         if np.dtype(dtype) == np.float32:
             out = (w @ d).reshape(-1, n, 3)
             out += self.character.vertices.astype(np.float32)[None]
@@ -113,6 +113,6 @@ class AnimationClip:
         """FP name -> (T, 3) mm trajectory on the skin."""
         idx = np.array(list(self.character.feature_points.values()), dtype=np.int64)
         w = self.weights.astype(np.float32)
-        d = self.target_deltas[:, idx].reshape(len(self.target_names), -1)
+        d = self.target_deltas[:, idx].reshape(len(self.target_names), idx.size * 3)
         tracks = self.character.vertices[idx][None] + (w @ d).reshape(-1, idx.size, 3)
         return {name: tracks[:, k] for k, name in enumerate(self.character.feature_points)}
