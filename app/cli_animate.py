@@ -187,8 +187,18 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                          source=source, transcription=tr, character=character.name,
                          fps=args.fps, variant=args.variant or defaults["variant"], lam=args.lam,
                          emotions=emotions, audio=str(audio) if audio else None)
+    fields = None
+    if emotions:
+        from app.io.speech_model import arkit_shapes_for
+        from app.model.emotions import expression_fields
+
+        shapes = arkit_shapes_for(character.template)      # the ICT model: ARKit mixes
+        if shapes is not None:
+            fields = expression_fields(character.template, sorted({e.name for e in emotions}),
+                                       arkit_shapes=shapes)
     t0 = time.perf_counter()
-    clip = animate_performance(doc, character.template, space, visemes, seal=not args.no_seal)
+    clip = animate_performance(doc, character.template, space, visemes, seal=not args.no_seal,
+                               emotion_fields=fields)
     t_synth = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = export_clip(clip, args.out, progress=_cli_progress("export "))

@@ -132,3 +132,30 @@ def default_character(library=None):
     if not others:
         raise ValueError("the library has no face besides its reference persons")
     return character_from_person(library, others[0].id, name="default")
+
+
+def arkit_shapes_for(template) -> dict | None:
+    """The ARKit expression shapes (name -> (n, 3) mm on the skin vertices) of a template that
+    is the ICT Face Model (its ``source`` names it), read from the ICT data set found by
+    :func:`app.datasets.dataset`; None for any other template or when the data is absent."""
+    if not str(getattr(template, "source", "")).startswith("ICT Face Model"):
+        return None
+    from scipy.spatial import cKDTree
+
+    from app.datasets import dataset
+
+    folder = dataset("ict-facekit")
+    if folder is None:
+        return None
+    path = folder / "ict_face_model_light.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            neutral = np.asarray(z["neutral"], dtype=np.float64) * 10.0      # cm -> mm
+            expr = z["expression_deltas"]
+            names = [str(n) for n in z["expression_names"]]
+    except (OSError, KeyError, ValueError) as err:
+        raise InputFileError(path, f"cannot read the ICT expression shapes: {err}") from err
+    dist, idx = cKDTree(neutral).query(np.asarray(template.vertices, dtype=np.float64))
+    if float(dist.max()) > 0.05:
+        return None                         # another face on the ICT topology: not matched
+    return {n: np.asarray(expr[k][idx], dtype=np.float64) * 10.0 for k, n in enumerate(names)}

@@ -91,3 +91,17 @@ def test_broken_emotion_file_names_the_field(tmp_path):
     p.write_text(json.dumps(data))
     with pytest.raises(InputFileError, match=r"expressions\[0\].*unknown action"):
         load_emotions(p)
+
+
+def test_ict_template_gets_its_arkit_shapes(ict_dir, monkeypatch, template):
+    from app.io.ict import load_ict_template
+    from app.io.speech_model import arkit_shapes_for
+
+    monkeypatch.setenv("VISEME_STUDIO_DATA", str(ict_dir.parent))
+    ict = load_ict_template(ict_dir / "ict_face_model_light.npz")
+    shapes = arkit_shapes_for(ict)
+    assert shapes is not None and {"browInnerUp_L", "mouthSmile_R", "jawOpen"} <= set(shapes)
+    assert shapes["jawOpen"].shape == (ict.n_vertices, 3)
+    fields = expression_fields(ict, ["surprise_strong"], arkit_shapes=shapes)
+    assert np.linalg.norm(fields["surprise_strong"], axis=1).max() > 2.0
+    assert arkit_shapes_for(template) is None                 # the built-in head: regional actions
