@@ -15,7 +15,7 @@ coordinates per frame (the spline of :mod:`app.model.trajectory`, or a baseline)
   2.3) times the bilabial closure curve;
 * the jaw angle that carries the lower teeth, gums and tongue, from the motion of the chin FP
   (2.10) of the final skin (the least-squares angle of :meth:`JawModel.angle_from_chin`,
-  vectorised through a fine table);
+  vectorised: a coarse table, then Newton steps on the roll-and-glide motion);
 * the tongue: the tip rises over the transcription's tongue intervals (l n d t), the back over
   k g ng.
 
