@@ -1,0 +1,238 @@
+"""Dense deformations from painted dots (SPEC step 4, last sentence): an RBF warp of the template.
+
+The dots' relation to the skin is fixed once on a person's neutral face: ``neutral_dots`` (K, 3)
+mm where the dots sit on the neutral skin ``neutral`` (n, 3) mm. Each frame's dots (K, 3), rigid
+head motion removed, then give the displacement of every skin vertex by radial basis function
+interpolation of the dot displacements, anchored on the dots:
+
+    u(x) = sum_k w_k phi(|x~ - c~_k|) + a . [1, x]         (one such field per axis)
+
+with the biharmonic kernel ``phi(r) = r`` and an affine term. ``x~`` is the point lifted into a
+fourth dimension, ``x~ = (x, y, z, lip_gap_mm * side(x))``, where ``side`` is 0 on the upper lip
+and above, 1 on the lower lip, chin and jaw, and blends in between over the cheeks (the template's
+jaw weights, with the upper and lower lip regions set to exactly 0 and 1). So a lower-lip vertex
+and an upper-lip dot 3 mm apart are ``lip_gap_mm`` (default 40 mm) apart for the warp: the upper
+and lower lip are separate regions and move with their own dots, apart when the dots are apart and
+closed when the dots are closed, while the cheeks, where ``side`` varies slowly, see all dots.
+
+Vertices far from every dot (cranium, ears, back of the neck) are held by fixed anchors with zero
+displacement, so the affine term cannot swing the back of the head.
+
+The dots' centres are the same for every frame of a person, so the warp is one linear map
+``(n, K)`` from dot displacements to vertex displacements, computed once per person
+(:class:`DotWarp`); warping a frame is a matrix product.
+
+:func:`remove_head_motion` takes dots in the studio (or camera) frame to the head frame of the
+neutral face by a robust rigid alignment (iteratively reweighted Kabsch on the dots far from the
+mouth first, then on every dot with Geman-McClure weights).
+
+Units: mm. Axes: x to the person's left, y up, z forward.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.errors import UserError
+
+LIP_GAP_MM = 40.0        # lift between the upper and lower lip in the warp's fourth dimension
+ANCHOR_DISTANCE_MM = 35.0  # vertices this far from every dot are candidates for fixed anchors
+N_ANCHORS = 80
+
+
+def lip_side(template) -> np.ndarray:
+    """(n,) side field in [0, 1]: 0 on the upper lip and above, 1 on the lower lip, chin, jaw.
+
+    The template's jaw weights, with the ``upper_lip`` / ``inner_lip_upper`` regions forced to 0
+    and ``lower_lip`` / ``inner_lip_lower`` to 1 (so the two lips never blend).
+    """
+    n = template.n_vertices
+    w = getattr(getattr(template, "jaw", None), "weights", None)
+    side = np.zeros(n) if w is None or len(w) != n else np.clip(np.asarray(w, float), 0.0, 1.0)
+    side = side.copy()
+    regions = getattr(template, "regions", {}) or {}
+    for name, value in (("upper_lip", 0.0), ("inner_lip_upper", 0.0), ("lower_lip", 1.0),
+                        ("inner_lip_lower", 1.0)):
+        idx = regions.get(name)
+        if idx is not None and len(idx):
+            side[np.asarray(idx)] = value
+    return side
+
+
+def dot_side(template, layout) -> np.ndarray:
+    """(K,) side value of each dot of a :class:`app.capture.dots.DotLayout`: that of the vertices
+    of its triangle (barycentric blend), rounded to 0 / 1 on the lips."""
+    side = lip_side(template)
+    tris = template.triangles()[layout.triangles]                     # (K, 3)
+    return np.einsum("kj,kj->k", layout.bary, side[tris])
+
+
+def _farthest_points(points: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` points chosen by farthest-point sampling (deterministic: starts at the
+    point farthest from the centroid)."""
+    if len(points) <= k:
+        return np.arange(len(points))
+    chosen = [int(np.argmax(np.linalg.norm(points - points.mean(0), axis=1)))]
+    d = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        j = int(np.argmax(d))
+        chosen.append(j)
+        d = np.minimum(d, np.linalg.norm(points - points[j], axis=1))
+    return np.asarray(chosen)
+
+
+KERNELS = ("linear", "cubic", "thin_plate")
+
+
+def _kernel(r: np.ndarray, kind: str) -> np.ndarray:
+    if kind == "linear":
+        return r
+    if kind == "cubic":
+        return r ** 3
+    if kind == "thin_plate":
+        return np.where(r > 0, r * r * np.log(np.maximum(r, 1e-300)), 0.0)
+    raise ValueError(f"unknown RBF kernel {kind!r}; choose one of {KERNELS}")
+
+
+@dataclass(eq=False)
+class DotWarp:
+    """The warp of one person: vertex displacements = ``matrix @ dot displacements``.
+
+    ``neutral`` (n, 3) mm neutral skin; ``neutral_dots`` (K, 3) mm dots on it; ``matrix`` (n, K);
+    ``anchors`` (A,) vertex indices held fixed.
+    """
+
+    neutral: np.ndarray
+    neutral_dots: np.ndarray
+    matrix: np.ndarray
+    anchors: np.ndarray
+
+    @property
+    def n_dots(self) -> int:
+        return int(self.neutral_dots.shape[0])
+
+    def deformation(self, dots: np.ndarray) -> np.ndarray:
+        """(..., K, 3) dots in the head frame -> (..., n, 3) mm vertex displacements from the
+        neutral skin."""
+        d = np.asarray(dots, dtype=np.float64)
+        if d.shape[-2:] != self.neutral_dots.shape:
+            raise UserError(f"the frames have {d.shape[-2] if d.ndim >= 2 else 0} dots, the "
+                            f"warp was made for {self.n_dots}: the recording's dots do not match "
+                            "the dot layout")
+        if not np.all(np.isfinite(d)):
+            bad = np.unique(np.nonzero(~np.isfinite(d.reshape(-1, *d.shape[-2:])))[0])
+            raise UserError(f"frames {bad[:8].tolist()} have dots without a position (lost "
+                            "dots must be filled in before warping)")
+        disp = d - self.neutral_dots
+        return np.einsum("nk,...kc->...nc", self.matrix, disp)
+
+    def skin(self, dots: np.ndarray) -> np.ndarray:
+        """(..., K, 3) dots -> (..., n, 3) mm warped skin."""
+        return self.neutral + self.deformation(dots)
+
+
+def make_dot_warp(template, neutral: np.ndarray, neutral_dots: np.ndarray,
+                  dot_sides: np.ndarray, *, lip_gap_mm: float = LIP_GAP_MM,
+                  anchor_distance_mm: float = ANCHOR_DISTANCE_MM, n_anchors: int = N_ANCHORS,
+                  smoothing: float = 0.0, kernel: str = "linear") -> DotWarp:
+    """The RBF warp of one person (see the module docstring).
+
+    Args:
+        template: the template (for the lip side field); ``neutral`` (n, 3) mm the person's
+            neutral skin on it; ``neutral_dots`` (K, 3) mm the dots on that neutral skin;
+        dot_sides: (K,) side value of each dot (:func:`dot_side`).
+        lip_gap_mm: the lift between the lips in the fourth dimension (0: a plain 3D warp).
+        smoothing: added to the kernel's diagonal for the dots (mm; 0 interpolates exactly).
+    """
+    v = np.asarray(neutral, dtype=np.float64)
+    c = np.asarray(neutral_dots, dtype=np.float64)
+    s_dot = np.asarray(dot_sides, dtype=np.float64).reshape(-1)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] != template.n_vertices:
+        raise UserError(f"the neutral face has shape {v.shape}, the template "
+                        f"{template.n_vertices} vertices")
+    if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] < 5 or s_dot.shape[0] != c.shape[0]:
+        raise UserError(f"need at least 5 neutral dots with a side value each (got {c.shape})")
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(c))):
+        raise UserError("the neutral face or its dots contain NaN or infinite coordinates")
+    side = lip_side(template)
+    K = c.shape[0]
+    # fixed anchors: vertices far from every dot, spread out by farthest-point sampling
+    dist = np.sqrt(((v[:, None, :] - c[None, :, :]) ** 2).sum(-1)).min(axis=1)
+    far = np.nonzero(dist > anchor_distance_mm)[0]
+    anchors = far[_farthest_points(v[far], n_anchors)] if len(far) and n_anchors > 0 else \
+        np.zeros(0, dtype=np.int64)
+    centres = np.vstack([np.column_stack([c, lip_gap_mm * s_dot]),
+                         np.column_stack([v[anchors], lip_gap_mm * side[anchors]])])
+    m = len(centres)
+    phi = _kernel(np.sqrt(((centres[:, None, :] - centres[None, :, :]) ** 2).sum(-1)), kernel)
+    phi[np.arange(K), np.arange(K)] += float(smoothing)
+    poly = np.column_stack([np.ones(m), centres[:, :3]])             # (m, 4)
+    q = poly.shape[1]
+    system = np.zeros((m + q, m + q))
+    system[:m, :m] = phi
+    system[:m, m:] = poly
+    system[m:, :m] = poly.T
+    pts = np.column_stack([v, lip_gap_mm * side])
+    e = _kernel(np.sqrt(((pts[:, None, :] - centres[None, :, :]) ** 2).sum(-1)), kernel)  # (n, m)
+    evaluation = np.hstack([e, np.column_stack([np.ones(len(v)), v])])     # (n, m + q)
+    # matrix = evaluation @ inv(system)[:, :K]; solve the transposed system (system symmetric)
+    rhs = np.zeros((m + q, K))
+    rhs[np.arange(K), np.arange(K)] = 1.0
+    try:
+        coef = np.linalg.solve(system, rhs)                             # (m + q, K)
+    except np.linalg.LinAlgError as err:
+        raise UserError(f"the dots do not define a warp ({err}); are several dots at the same "
+                        "place?") from None
+    return DotWarp(neutral=v, neutral_dots=c, matrix=evaluation @ coef, anchors=anchors)
+
+
+# ----------------------------------------------------------------------------- head motion
+def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted rigid fit: R, t minimising sum w |R src + t - dst|^2 (proper rotation)."""
+    w = w / max(w.sum(), 1e-12)
+    ms, md = w @ src, w @ dst
+    h = (src - ms).T @ ((dst - md) * w[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return r, md - r @ ms
+
+
+def remove_head_motion(dots: np.ndarray, neutral_dots: np.ndarray, *,
+                       mouth_centre: np.ndarray | None = None, far_mm: float = 40.0,
+                       scale_mm: float = 1.0, iterations: int = 4,
+                       all_dots: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Rigidly align each frame's dots onto the neutral dots.
+
+    Args:
+        dots: (T, K, 3) mm, in any rigid frame (studio, camera).
+        neutral_dots: (K, 3) mm, the dots on the neutral face in the head frame.
+        mouth_centre: (3,) mm; the first fit uses the dots farther than ``far_mm`` from it (the
+            mouth moves most); default: no such restriction.
+        scale_mm: residual scale of the Geman-McClure weights of the later fits.
+    Returns:
+        ``(aligned (T, K, 3) mm in the head frame, transforms (T, 4, 4) frame -> head)``.
+    """
+    x = np.asarray(dots, dtype=np.float64)
+    ref = np.asarray(neutral_dots, dtype=np.float64)
+    if x.ndim != 3 or x.shape[1:] != ref.shape:
+        raise UserError(f"dots of shape {x.shape} do not match the {ref.shape[0]} neutral dots")
+    w0 = np.ones(len(ref))
+    if mouth_centre is not None:
+        far = np.linalg.norm(ref - np.asarray(mouth_centre), axis=1) > far_mm
+        if far.sum() >= 4:
+            w0 = far.astype(float)
+    out = np.empty_like(x)
+    mats = np.tile(np.eye(4), (len(x), 1, 1))
+    for i, f in enumerate(x):
+        w = w0.copy()
+        for _ in range(iterations):
+            r, t = _kabsch(f, ref, w)
+            res2 = ((f @ r.T + t - ref) ** 2).sum(1)
+            w = (scale_mm ** 2 / (scale_mm ** 2 + res2)) ** 2 if all_dots else \
+                w0 * (scale_mm ** 2 / (scale_mm ** 2 + res2)) ** 2
+        out[i] = f @ r.T + t
+        mats[i, :3, :3], mats[i, :3, 3] = r, t
+    return out, mats

@@ -1,0 +1,198 @@
+"""Training data for Viseme Space from the reference library (SPEC steps 4-5).
+
+For every reference person and every chosen sentence, the library's ground truth gives the skin
+of every frame (:func:`app.model.library.simulate_performance`). With ``source="dots"`` (the
+default, what a capture session measures) only the 116 painted dots are used: the dot layout the
+capture studio paints on that person (:func:`app.capture.dots.make_dot_layout` on the person's
+face and texture, as :func:`app.render.capture_sim.render_capture` does), the dots' 3D positions
+in the studio frame (head motion included), the head motion removed again from the dots alone
+(:func:`app.model.dense_warp.remove_head_motion`), then the RBF warp of the template
+(:func:`app.model.dense_warp.make_dot_warp`) fixed on the person's neutral face. With
+``source="skin"`` the ground-truth skin itself is used (an upper bound for comparison).
+
+:class:`PersonFrames` is the input of :func:`app.model.viseme_space.fit_viseme_space`; tracked
+recordings (the Track stage) can build it the same way from tracked dots.
+
+Units: mm, seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.errors import UserError
+from app.model.progress import ProgressFn, report
+
+SOURCES = ("dots", "skin")
+
+
+@dataclass(eq=False)
+class PersonFrames:
+    """The frames of one reference person.
+
+    ``neutral`` (n, 3) mm; ``deformations`` (T, n, 3) float32 mm, each frame's skin minus the
+    neutral; ``visemes`` (T,) viseme label per frame; ``takes`` (T,) int, which recording each
+    frame belongs to (viseme runs never cross takes); ``take_ids`` the sentence of each take.
+    """
+
+    person_id: str
+    neutral: np.ndarray
+    deformations: np.ndarray
+    visemes: list[str]
+    takes: np.ndarray
+    take_ids: list[str] = field(default_factory=list)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.deformations.shape[0])
+
+    def check(self, n_vertices: int) -> None:
+        """Raise :class:`UserError` naming the person when the data are inconsistent."""
+        if self.neutral is None or np.asarray(self.neutral).size == 0:
+            raise UserError(f"person {self.person_id} has no neutral face")
+        if np.asarray(self.neutral).shape != (n_vertices, 3):
+            raise UserError(f"person {self.person_id}: neutral face of shape "
+                            f"{np.asarray(self.neutral).shape}, expected ({n_vertices}, 3)")
+        d = self.deformations
+        if d.ndim != 3 or d.shape[1:] != (n_vertices, 3):
+            raise UserError(f"person {self.person_id}: frames of shape {d.shape}, expected "
+                            f"(T, {n_vertices}, 3)")
+        if len(self.visemes) != d.shape[0] or len(self.takes) != d.shape[0]:
+            raise UserError(f"person {self.person_id}: {d.shape[0]} frames but "
+                            f"{len(self.visemes)} viseme labels")
+        if d.shape[0] == 0:
+            raise UserError(f"person {self.person_id} has no frames")
+        if not np.all(np.isfinite(d)):
+            raise UserError(f"person {self.person_id}: frames contain NaN or infinite values")
+
+
+@dataclass(eq=False)
+class WarpErrors:
+    """Errors of the dot warp against the ground-truth skin, accumulated over frames.
+
+    ``face`` / ``lips``: lists of (T, k) float32 per-vertex errors (mm); ``lip_max`` (T,) the
+    largest lip-vertex error per frame.
+    """
+
+    face: list[np.ndarray] = field(default_factory=list)
+    lips: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, est: np.ndarray, truth: np.ndarray, face: np.ndarray, lips: np.ndarray) -> None:
+        e = np.linalg.norm(est - truth, axis=-1).astype(np.float32)
+        self.face.append(e[:, face])
+        self.lips.append(e[:, lips])
+
+    def summary(self) -> dict[str, float]:
+        """Mean and 95th percentile (mm) on the face and the lips, and the lip vertex error."""
+        if not self.face:
+            return {}
+        f = np.concatenate(self.face)
+        lp = np.concatenate(self.lips)
+        return {"frames": int(f.shape[0]),
+                "face_mean_mm": float(f.mean()), "face_p95_mm": float(np.percentile(f, 95)),
+                "lips_mean_mm": float(lp.mean()), "lips_p95_mm": float(np.percentile(lp, 95)),
+                "lip_vertex_error_mm": float(lp.max(axis=1).mean())}
+
+
+def person_dot_layout(library, person_id: str):
+    """The dots the capture studio paints on this person (on bare skin of their texture)."""
+    from app.capture.dots import make_dot_layout
+
+    return make_dot_layout(library.person_template(person_id),
+                           texture=library.person(person_id).texture)
+
+
+def resolve_sentences(library, sentences) -> list:
+    """``"train"`` / ``"heldout"`` / a list of sentence ids -> the library's sentences."""
+    if isinstance(sentences, str):
+        if sentences not in ("train", "heldout"):
+            return [library.sentence(sentences)]
+        chosen = library.sentences_of(sentences)
+    else:
+        chosen = [library.sentence(s) for s in sentences]
+    if not chosen:
+        raise UserError(f"the library has no {sentences!r} sentences")
+    return chosen
+
+
+def resolve_persons(library, persons) -> list[str]:
+    """None (all reference persons) or a list of ids -> reference person ids (checked)."""
+    if persons is None:
+        ids = [p.id for p in library.references]
+    else:
+        ids = [str(p) for p in persons]
+        for pid in ids:
+            try:
+                person = library.person(pid)
+            except KeyError as err:
+                raise UserError(str(err.args[0])) from None
+            if not person.is_reference:
+                raise UserError(f"{pid} is not a reference person (it has no speech captures)")
+    if len(ids) < 2:
+        raise UserError(f"Viseme Space needs at least 2 reference persons, got {len(ids)}")
+    if len(set(ids)) != len(ids):
+        raise UserError("a reference person is listed twice")
+    return ids
+
+
+def library_training_data(library, *, persons=None, sentences="train", source: str = "dots",
+                          progress: ProgressFn | None = None, warp_errors: WarpErrors | None = None,
+                          warp_options: dict | None = None, layouts: dict | None = None,
+                          ) -> list[PersonFrames]:
+    """:class:`PersonFrames` of the chosen reference persons reading the chosen sentences.
+
+    ``sentences``: ``"train"`` (default; held-out sentences are never used to build anything),
+    ``"heldout"`` (for evaluation) or a list of ids. ``warp_errors``: when given (and
+    ``source="dots"``), the warp's errors against the ground-truth skin are added to it.
+    ``layouts``: person id -> dot layout to use (default: :func:`person_dot_layout`).
+    """
+    from app.model.dense_warp import dot_side, make_dot_warp, remove_head_motion
+    from app.model.library import simulate_performance
+
+    if source not in SOURCES:
+        raise UserError(f"unknown source {source!r}; choose one of {', '.join(SOURCES)}")
+    ids = resolve_persons(library, persons)
+    chosen = resolve_sentences(library, sentences)
+    t = library.template
+    tris = t.triangles()
+    face = np.asarray(t.regions.get("face", np.arange(t.n_vertices)))
+    lips = np.asarray(t.regions.get("lips", face))
+    mouth = t.vertices[lips].mean(axis=0)
+    out = []
+    steps = len(ids) * (len(chosen) + (1 if source == "dots" else 0))
+    done = 0
+    for pid in ids:
+        person = library.person(pid)
+        neutral = np.asarray(person.shape, dtype=np.float64)
+        if neutral.shape != (t.n_vertices, 3):
+            raise UserError(f"person {pid} has no neutral face on the library's template")
+        if source == "dots":
+            layout = (layouts or {}).get(pid) or person_dot_layout(library, pid)
+            nd = layout.positions(neutral, tris)
+            warp = make_dot_warp(t, neutral, nd, dot_side(t, layout), **(warp_options or {}))
+            done += 1
+            report(progress, done / steps, f"{pid}: dots and warp")
+        defs, labels, takes, take_ids = [], [], [], []
+        for k, s in enumerate(chosen):
+            perf = simulate_performance(library, pid, s.id)
+            if source == "dots":
+                pose = perf.head_pose
+                world = np.einsum("tij,tnj->tni", pose[:, :3, :3], perf.skin) + pose[:, None, :3, 3]
+                dots, _ = remove_head_motion(layout.positions(world, tris), nd,
+                                             mouth_centre=mouth)
+                d = warp.deformation(dots)
+                if warp_errors is not None:
+                    warp_errors.add(neutral + d, perf.skin, face, lips)
+            else:
+                d = perf.skin - neutral
+            defs.append(d.astype(np.float32))
+            labels.extend(perf.visemes)
+            takes.append(np.full(perf.n_frames, k))
+            take_ids.append(s.id)
+            done += 1
+            report(progress, done / steps, f"{pid}: {s.id}")
+        out.append(PersonFrames(pid, neutral, np.concatenate(defs), labels,
+                                np.concatenate(takes), take_ids))
+    return out
