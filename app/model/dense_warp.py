@@ -126,7 +126,7 @@ class DotWarp:
             raise UserError(f"frames {bad[:8].tolist()} have dots without a position (lost "
                             "dots must be filled in before warping)")
         disp = d - self.neutral_dots
-        return np.einsum("nk,...kc->...nc", self.matrix, disp)
+        return np.matmul(self.matrix, disp)
 
     def skin(self, dots: np.ndarray) -> np.ndarray:
         """(..., K, 3) dots -> (..., n, 3) mm warped skin."""
@@ -190,28 +190,33 @@ def make_dot_warp(template, neutral: np.ndarray, neutral_dots: np.ndarray,
 
 # ----------------------------------------------------------------------------- head motion
 def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted rigid fit: R, t minimising sum w |R src + t - dst|^2 (proper rotation)."""
-    w = w / max(w.sum(), 1e-12)
-    ms, md = w @ src, w @ dst
-    h = (src - ms).T @ ((dst - md) * w[:, None])
+    """Weighted rigid fits for a batch: ``src`` (T, K, 3) onto ``dst`` (K, 3) with weights
+    ``w`` (T, K); R (T, 3, 3), t (T, 3) minimise sum w |R src + t - dst|^2 (proper rotations)."""
+    w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+    ms = np.einsum("tk,tkc->tc", w, src)
+    md = w @ dst                                                          # (T, 3)
+    h = np.matmul(np.swapaxes(src - ms[:, None], 1, 2), (dst[None] - md[:, None]) * w[..., None])
     u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, md - r @ ms
+    v = np.swapaxes(vt, 1, 2)
+    d = np.sign(np.linalg.det(np.matmul(v, np.swapaxes(u, 1, 2))))
+    d[d == 0] = 1.0
+    fix = np.tile(np.eye(3), (len(src), 1, 1))
+    fix[:, 2, 2] = d
+    r = np.matmul(np.matmul(v, fix), np.swapaxes(u, 1, 2))
+    return r, md - np.einsum("tij,tj->ti", r, ms)
 
 
 def remove_head_motion(dots: np.ndarray, neutral_dots: np.ndarray, *,
                        mouth_centre: np.ndarray | None = None, far_mm: float = 40.0,
-                       scale_mm: float = 1.0, iterations: int = 4,
-                       all_dots: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                       scale_mm: float = 1.0, iterations: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """Rigidly align each frame's dots onto the neutral dots.
 
     Args:
         dots: (T, K, 3) mm, in any rigid frame (studio, camera).
         neutral_dots: (K, 3) mm, the dots on the neutral face in the head frame.
         mouth_centre: (3,) mm; the first fit uses the dots farther than ``far_mm`` from it (the
-            mouth moves most); default: no such restriction.
-        scale_mm: residual scale of the Geman-McClure weights of the later fits.
+            mouth moves most); default: all dots. Later fits use every dot with Geman-McClure
+            weights of residual scale ``scale_mm``.
     Returns:
         ``(aligned (T, K, 3) mm in the head frame, transforms (T, 4, 4) frame -> head)``.
     """
@@ -219,20 +224,16 @@ def remove_head_motion(dots: np.ndarray, neutral_dots: np.ndarray, *,
     ref = np.asarray(neutral_dots, dtype=np.float64)
     if x.ndim != 3 or x.shape[1:] != ref.shape:
         raise UserError(f"dots of shape {x.shape} do not match the {ref.shape[0]} neutral dots")
-    w0 = np.ones(len(ref))
+    w = np.ones(x.shape[:2])
     if mouth_centre is not None:
         far = np.linalg.norm(ref - np.asarray(mouth_centre), axis=1) > far_mm
         if far.sum() >= 4:
-            w0 = far.astype(float)
-    out = np.empty_like(x)
+            w = np.broadcast_to(far.astype(float), x.shape[:2]).copy()
+    for _ in range(max(1, iterations)):
+        r, t = _kabsch(x, ref, w)
+        aligned = np.matmul(x, np.swapaxes(r, 1, 2)) + t[:, None]
+        res2 = ((aligned - ref) ** 2).sum(-1)
+        w = (scale_mm ** 2 / (scale_mm ** 2 + res2)) ** 2
     mats = np.tile(np.eye(4), (len(x), 1, 1))
-    for i, f in enumerate(x):
-        w = w0.copy()
-        for _ in range(iterations):
-            r, t = _kabsch(f, ref, w)
-            res2 = ((f @ r.T + t - ref) ** 2).sum(1)
-            w = (scale_mm ** 2 / (scale_mm ** 2 + res2)) ** 2 if all_dots else \
-                w0 * (scale_mm ** 2 / (scale_mm ** 2 + res2)) ** 2
-        out[i] = f @ r.T + t
-        mats[i, :3, :3], mats[i, :3, 3] = r, t
-    return out, mats
+    mats[:, :3, :3], mats[:, :3, 3] = r, t
+    return aligned, mats

@@ -137,8 +137,55 @@ def mode_direction(mode: np.ndarray, idx: np.ndarray, neutral: np.ndarray) -> st
             "sideways": ("left", "right")}[key][0 if val >= 0 else 1]
 
 
-def mode_name(mode: np.ndarray, regions: dict[str, np.ndarray], neutral: np.ndarray) -> str:
-    """A human name for an (n, 3) mode: its most-moved region and that region's direction."""
+def mouth_features(mode: np.ndarray, template) -> dict[str, float] | None:
+    """What an (n, 3) mode does to the mouth, in mm (None without the lip and chin FPs):
+    ``jaw`` chin 2.10 down; ``width`` lip corners 8.3/8.4 outwards; ``protrusion`` lip
+    middles 8.1/8.2 forward; ``upper lip`` 8.1 up; ``lower lip`` 8.2 up relative to the chin."""
+    fp = template.feature_points
+    if not all(k in fp for k in ("8.1", "8.2", "8.3", "8.4", "2.10")):
+        return None
+    m = np.asarray(mode, dtype=np.float64)
+    left, right = m[fp["8.3"]], m[fp["8.4"]]
+    if template.vertices[fp["8.3"]][0] < template.vertices[fp["8.4"]][0]:
+        left, right = right, left
+    chin = m[fp["2.10"]]
+    return {"jaw": -chin[1], "width": 0.5 * (left[0] - right[0]),
+            "protrusion": 0.5 * (m[fp["8.1"]][2] + m[fp["8.2"]][2]),
+            "upper lip": m[fp["8.1"]][1], "lower lip": m[fp["8.2"]][1] - chin[1]}
+
+
+_ACTION_NAMES = {"jaw": ("jaw opening", "jaw closing"), "width": ("lip widening", "lip rounding"),
+                 "protrusion": ("lip protrusion", "lip retraction"),
+                 "upper lip": ("upper lip raise", "upper lip lowering"),
+                 "lower lip": ("lower lip raise", "lower lip drop")}
+_SHORT = {"jaw": ("jaw open", "jaw closed"), "width": ("lips wide", "lips round"),
+          "protrusion": ("lips forward", "lips back"), "upper lip": ("upper lip up",
+                                                                     "upper lip down"),
+          "lower lip": ("lower lip up", "lower lip down")}
+
+
+def mode_name(mode: np.ndarray, regions: dict[str, np.ndarray], neutral: np.ndarray,
+              template=None) -> str:
+    """A human name for an (n, 3) mode.
+
+    With a template that has the lip and chin FPs and a mode that moves mostly the mouth (lips,
+    corners, jaw/chin hold over half its energy): the strongest of the mouth actions of
+    :func:`mouth_features` ("jaw opening", "lip rounding" = corners inwards, "lip protrusion",
+    "upper lip raise", "lower lip drop", ...), plus the second one after "+" when it is at least
+    60 % as strong. Otherwise its most-moved region and that region's direction.
+    """
+    shares = region_energy(mode, regions)
+    mouthy = sum(shares.get(r, 0.0) for r in ("upper lip", "lower lip", "lip corners",
+                                               "jaw/chin"))
+    feats = mouth_features(mode, template) if template is not None else None
+    if feats is not None and mouthy > 0.5:
+        order = sorted(feats, key=lambda k: -abs(feats[k]))
+        top = order[0]
+        name = _ACTION_NAMES[top][0 if feats[top] >= 0 else 1]
+        second = order[1]
+        if abs(feats[second]) >= 0.6 * abs(feats[top]):
+            name += " + " + _SHORT[second][0 if feats[second] >= 0 else 1]
+        return name
     region, _ = mode_locality(mode, regions)
     direction = mode_direction(mode, regions[region], neutral)
     if direction in ("left", "right"):

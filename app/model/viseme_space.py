@@ -17,7 +17,9 @@ Building (:func:`build_viseme_space`, or :func:`fit_viseme_space` on prepared fr
    (no deformation) on the negative side, so that positive means moving away from rest ("jaw
    opening" rather than "jaw closing"); a component whose rest coordinate is within 0.1 SD of
    zero is signed so that its frames are skewed to the positive side. Each is named by its most-moved face region and direction
-   (:func:`app.model.face_regions.mode_name`).
+   (:func:`app.model.face_regions.mode_name`); a component that carries more than half of its
+   energy in one person's frames gets that person's id in brackets ("jaw opening (ref06)"):
+   ICA happily finds one person's way of moving as a source of its own.
 
 Coordinates are in standard deviations: the whitened ICA sources have unit variance over the
 training frames, and ``components[k]`` (n, 3) is the deformation in mm of one SD of coordinate
@@ -48,6 +50,7 @@ N_COMPONENTS = 16
 PRIOR_FRAMES = 4.0      # shrinkage of a viseme's covariance towards the person's pooled one
 COV_FLOOR = 1e-3        # SD^2 added to every covariance's diagonal
 MIN_FRAMES = 2          # fewer frames of a viseme than this (per person) is an error
+PERSON_SPECIFIC = 0.5   # a component whose energy is over half one person's is named after them
 
 
 # ----------------------------------------------------------------------------------------- space
@@ -314,9 +317,10 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     for d, m in zip(data, person_means):
         x[row:row + d.n_frames] = d.deformations.reshape(d.n_frames, -1) - m.astype(np.float32)
         row += d.n_frames
-    total_var = float(np.sum(x.astype(np.float64) ** 2)) / total_frames
+    total_var = sum(float(np.sum(np.square(x[i:i + 1024], dtype=np.float64)))
+                    for i in range(0, total_frames, 1024)) / total_frames
     report(progress, 0.15, "PCA")
-    _, s, vt = randomized_svd(x, n_components, n_oversamples=20, n_iter=6, random_state=seed)
+    _, s, vt = randomized_svd(x, n_components, n_oversamples=10, n_iter=3, random_state=seed)
     vt = vt.astype(np.float64)
     scores = (x @ vt.T.astype(np.float32)).astype(np.float64)             # (N, k)
     sd = np.sqrt(np.mean(scores ** 2, axis=0))
@@ -340,7 +344,17 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     unmixing = r @ (vt / sd[:, None])                                      # (k, 3n)
     regions = face_regions(template)
     base = template.vertices
-    names = unique_names([mode_name(mode, regions, base) for mode in ica_modes])
+    names = [mode_name(mode, regions, base, template) for mode in ica_modes]
+    # a component that one person's frames carry most of is that person's way of moving
+    share = np.zeros((len(data), n_components))
+    row = 0
+    for i, d in enumerate(data):
+        share[i] = np.sum(coords[row:row + d.n_frames] ** 2, axis=0)
+        row += d.n_frames
+    share /= np.maximum(share.sum(axis=0, keepdims=True), 1e-300)
+    names = unique_names([f"{nm} ({data[int(np.argmax(share[:, k]))].person_id})"
+                          if share[:, k].max() > PERSON_SPECIFIC else nm
+                          for k, nm in enumerate(names)])
     report(progress, 0.8, "visemes")
     # coordinates of the training frames: per-person centring is undone (global origin)
     vis = {}
@@ -357,6 +371,7 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
                               "frames": int(total_frames), "seed": int(seed),
                               "variance_explained": float(explained.sum()),
                               "ica_iterations": int(ica.n_iter_),
+                              "person_share": np.round(share, 4).tolist(),
                               "fit_seconds": round(time.perf_counter() - t0, 3)})
     report(progress, 1.0, f"{n_components} components, {float(explained.sum()) * 100:.1f}% "
                           "of the variance")
@@ -398,3 +413,29 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
 
 __all__ = ["VisemeSpace", "VisemePoint", "VisemeSet", "build_viseme_space", "fit_viseme_space",
            "viseme_points", "viseme_frames"]
+
+
+# ------------------------------------------------------------------------------------ characters
+def face_space_weights(reference_neutrals: np.ndarray, person_ids: list[str], neutral: np.ndarray,
+                       *, vertices: np.ndarray | None = None) -> dict[str, float]:
+    """Face Space weights of a face (n, 3) mm on the reference persons' neutral faces
+    (P, n, 3): the affine projection (:func:`app.model.face_space.affine_projection`), fitted
+    on ``vertices`` (e.g. the template's ``face`` region). They sum to one."""
+    from app.model.face_space import affine_projection
+
+    refs = np.asarray(reference_neutrals, dtype=np.float64)
+    if len(person_ids) != refs.shape[0]:
+        raise ValueError(f"{len(person_ids)} person ids for {refs.shape[0]} neutral faces")
+    try:
+        proj = affine_projection(refs, np.asarray(neutral, dtype=np.float64), vertices=vertices)
+    except ValueError as err:
+        raise UserError(f"the character's face does not fit the reference persons: {err}") \
+            from None
+    return {pid: float(w) for pid, w in zip(person_ids, proj.weights)}
+
+
+def viseme_skin(space: VisemeSpace, point, neutral: np.ndarray) -> np.ndarray:
+    """(n, 3) mm: a viseme (a :class:`VisemePoint` or (16,) coordinates) decoded onto a neutral
+    face of the same topology."""
+    coords = point.mean if isinstance(point, VisemePoint) else np.asarray(point, dtype=np.float64)
+    return np.asarray(neutral, dtype=np.float64) + space.decode(coords)

@@ -18,6 +18,7 @@ Units: mm, seconds.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -96,12 +97,19 @@ class WarpErrors:
                 "lip_vertex_error_mm": float(lp.max(axis=1).mean())}
 
 
+_LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def person_dot_layout(library, person_id: str):
-    """The dots the capture studio paints on this person (on bare skin of their texture)."""
+    """The dots the capture studio paints on this person (on bare skin of their texture), as
+    :func:`app.render.capture_sim.render_capture` places them; kept per library object."""
     from app.capture.dots import make_dot_layout
 
-    return make_dot_layout(library.person_template(person_id),
-                           texture=library.person(person_id).texture)
+    cache = _LAYOUTS.setdefault(library, {})
+    if person_id not in cache:
+        cache[person_id] = make_dot_layout(library.person_template(person_id),
+                                           texture=library.person(person_id).texture)
+    return cache[person_id]
 
 
 def resolve_sentences(library, sentences) -> list:
@@ -179,7 +187,8 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
             perf = simulate_performance(library, pid, s.id)
             if source == "dots":
                 pose = perf.head_pose
-                world = np.einsum("tij,tnj->tni", pose[:, :3, :3], perf.skin) + pose[:, None, :3, 3]
+                world = np.matmul(perf.skin, np.swapaxes(pose[:, :3, :3], 1, 2)) + \
+                    pose[:, None, :3, 3]
                 dots, _ = remove_head_motion(layout.positions(world, tris), nd,
                                              mouth_centre=mouth)
                 d = warp.deformation(dots)

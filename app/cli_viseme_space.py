@@ -1,0 +1,248 @@
+"""``viseme-space build`` and ``viseme-space show``: Viseme Space from the command line.
+
+Both call the same model code as the Viseme Space tab (:mod:`app.model.viseme_space`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.errors import InputFileError, UserError
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser("viseme-space", help="build Viseme Space (ICA) and show visemes",
+                       description="Viseme Space: 16 independent components of speech motion "
+                                   "learned from the reference persons' captures, each person's "
+                                   "visemes as points with covariance ellipsoids, and visemes "
+                                   "personalised to a character by its Face Space weights.")
+    vsub = p.add_subparsers(title="actions", metavar="ACTION", required=True)
+    b = vsub.add_parser("build", help="build Viseme Space and print its figures",
+                        description="Build from the reference library's train sentences (dots "
+                                    "-> RBF warp -> PCA 16 -> whitening -> FastICA) and print "
+                                    "the warp error, variance explained, held-out reconstruction "
+                                    "error, locality of the modes, build time and stored size.")
+    _add_source_args(b)
+    b.add_argument("--source", choices=("dots", "skin"), default="dots",
+                   help="train on the ground-truth 3D dots through the RBF warp (default) or on "
+                        "the ground-truth skin")
+    b.add_argument("--seed", type=int, default=0, help="FastICA seed (default 0)")
+    b.add_argument("--no-heldout", action="store_true",
+                   help="skip the reconstruction error of the held-out sentences")
+    b.set_defaults(func=_cmd_build)
+    s = vsub.add_parser("show", help="render a viseme on a character (personalised, copied)",
+                        description="Render the character's neutral face and the viseme "
+                                    "personalised to it (weighted by its Face Space weights); "
+                                    "with --copy-from also the viseme copied from one reference "
+                                    "person.")
+    s.add_argument("viseme", help="viseme name, e.g. vowel_close_rounded (see 'transcribe')")
+    s.add_argument("--character", required=True,
+                   help="a person of the library (e.g. face12 or ref03) or an OBJ file on the "
+                        "template's topology")
+    s.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    s.add_argument("--copy-from", metavar="PERSON", help="also show this reference person's viseme")
+    s.add_argument("--view", default="front", choices=("front", "three_quarter", "side"),
+                   help="camera (default front)")
+    _add_source_args(s)
+    s.set_defaults(func=_cmd_show)
+
+
+def _add_source_args(p) -> None:
+    p.add_argument("--project", type=Path, metavar="P.vsproj",
+                   help="project: its reference library is used (else the built-in one) and "
+                        "Viseme Space is stored in it (build) or read from it (show)")
+    p.add_argument("--library", type=Path, metavar="DIR", help="a stored reference library folder")
+    p.add_argument("--small", action="store_true",
+                   help="the small test library (visemes it lacks are left out)")
+
+
+def _library(args):
+    from app.io import library_io
+
+    if args.library:
+        return library_io.load_library(args.library)
+    project = _project(args, must_exist=False)
+    if project is not None and project.get_value(library_io.PROJECT_KEY) is not None:
+        return library_io.load_library_from_project(project)
+    return library_io.build_default_library(small=args.small)
+
+
+def _project(args, *, must_exist: bool):
+    from app.io.project import Project, with_suffix
+
+    if not getattr(args, "project", None):
+        return None
+    path = with_suffix(args.project)
+    if path.exists():
+        if not hasattr(args, "_project_obj"):
+            args._project_obj = Project.load(path)
+        return args._project_obj
+    if must_exist:
+        raise UserError(f"{path}: no such project")
+    return None
+
+
+def _fmt(e: dict) -> str:
+    return (f"face mean {e['face_mean_mm']:.2f} mm, p95 {e['face_p95_mm']:.2f} mm; lips mean "
+            f"{e['lips_mean_mm']:.2f} mm, p95 {e['lips_p95_mm']:.2f} mm; lip vertex error "
+            f"{e['lip_vertex_error_mm']:.2f} mm")
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    import time
+
+    import numpy as np
+
+    from app.cli import _cli_progress
+    from app.io.project import Project, with_suffix
+    from app.io.viseme_space_io import save_viseme_space, stored_bytes
+    from app.model.viseme_eval import locality_table, reconstruction_errors
+    from app.model.viseme_space import fit_viseme_space
+    from app.model.viseme_training import WarpErrors, library_training_data
+
+    lib = _library(args)
+    missing = "skip" if lib.small else "error"
+    progress = _cli_progress("viseme space ")
+    werr = WarpErrors() if args.source == "dots" else None
+    t0 = time.perf_counter()
+    data = library_training_data(lib, source=args.source, warp_errors=werr,
+                                 progress=lambda f, m="": progress(0.7 * f, m))
+    t_data = time.perf_counter() - t0
+    space, vis = fit_viseme_space(data, lib.template, seed=args.seed, missing=missing,
+                                  progress=lambda f, m="": progress(0.7 + 0.3 * f, m),
+                                  info={"source": args.source, "sentences": "train",
+                                        "library_seed": int(lib.seed),
+                                        "template": lib.template_name})
+    t_total = time.perf_counter() - t0
+    space.info.update(data_seconds=round(t_data, 3), build_seconds=round(t_total, 3))
+    n_train = len(lib.sentences_of("train"))
+    print(f"Viseme Space from {len(data)} reference persons x {n_train} train sentences, "
+          f"{space.info['frames']} frames (source: {args.source})")
+    if werr is not None:
+        w = werr.summary()
+        print(f"dot warp vs ground-truth skin ({w['frames']} frames): {_fmt(w)}")
+        space.info["warp"] = {k: round(v, 4) for k, v in w.items()}
+    print(f"variance explained by {space.n_components} components: "
+          f"{100 * space.info['variance_explained']:.2f} % (per component: "
+          + " ".join(f"{100 * e:.1f}" for e in space.explained[:6]) + " ...)")
+    if not args.no_heldout and lib.sentences_of("heldout"):
+        held = library_training_data(lib, sentences="heldout", source=args.source)
+        r = reconstruction_errors(space, held, lib.template)
+        print(f"held-out sentences ({len(lib.sentences_of('heldout'))}, {r['frames']} frames), "
+              f"reconstruction: {_fmt(r)}")
+        space.info["heldout_reconstruction"] = {k: round(v, 4) for k, v in r.items()}
+    rows = locality_table(space, lib.template)
+    ica = float(np.mean([r["ica_share"] for r in rows]))
+    pca = float(np.mean([r["pca_share"] for r in rows]))
+    print(f"locality (share of a mode's displacement energy in its most-moved region), mean "
+          f"over the {len(rows)} modes: ICA {ica:.2f}, PCA {pca:.2f}")
+    for r in rows:
+        print(f"  {r['k'] + 1:2d} {r['name']:<26s} {r['ica_region']:<11s} {r['ica_share']:.2f}  "
+              f"max {r['max_mm']:4.1f} mm/SD  | PCA {r['k'] + 1:2d}: {r['pca_region']:<11s} "
+              f"{r['pca_share']:.2f} ({100 * r['pca_explained']:.1f} %)")
+    space.info.update(locality_ica=round(ica, 4), locality_pca=round(pca, 4))
+    n_vis = len(vis.viseme_names())
+    print(f"visemes: {n_vis} per person (frames per viseme and person: "
+          f"{min(p.n_samples for v in vis.persons.values() for p in v.values())}-"
+          f"{max(p.n_samples for v in vis.persons.values() for p in v.values())})")
+    print(f"build time {t_total:.1f} s (dots, warp and frames {t_data:.1f} s, PCA + ICA + "
+          f"visemes {space.info['fit_seconds']:.1f} s)")
+    neutrals = np.stack([d.neutral for d in data])
+    if args.project:
+        from app.io import library_io
+
+        path = with_suffix(args.project)
+        project = _project(args, must_exist=False) or Project.new(path.stem)
+        if project.get_value(library_io.PROJECT_KEY) is None:
+            library_io.save_library_to_project(lib, project)
+        save_viseme_space(project, space, vis, neutrals)
+        where = project.save(path)
+        print(f"stored {stored_bytes(project) / 2**20:.2f} MiB of arrays -> {where}")
+    else:
+        tmp = Project.new("size")
+        save_viseme_space(tmp, space, vis, neutrals)
+        print(f"stored size {stored_bytes(tmp) / 2**20:.2f} MiB (not saved: give --project)")
+    return 0
+
+
+def read_character(spec: str, lib):
+    """``(template, neutral (n, 3) mm, label)`` of a library person id or an OBJ file."""
+    import numpy as np
+
+    path = Path(spec)
+    if path.suffix.lower() == ".obj":
+        if not path.is_file():
+            raise InputFileError(path, "no such file")
+        verts = []
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputFileError(path, f"cannot read: {err}") from None
+        for line_no, line in enumerate(text.splitlines(), 1):
+            if line.startswith("v "):
+                parts = line.split()
+                try:
+                    verts.append([float(x) for x in parts[1:4]])
+                except ValueError:
+                    raise InputFileError(path, "vertex with a non-numeric coordinate",
+                                         line=line_no) from None
+                if len(parts) < 4:
+                    raise InputFileError(path, "vertex with fewer than 3 coordinates",
+                                         line=line_no)
+        v = np.asarray(verts, dtype=np.float64)
+        n = lib.template.n_vertices
+        if v.shape != (n, 3):
+            raise InputFileError(path, f"{len(v)} vertices; a character must be on the "
+                                 f"template's topology ({n} vertices)")
+        from dataclasses import replace
+
+        return replace(lib.template, vertices=v), v, path.stem
+    try:
+        lib.person(spec)
+    except KeyError as err:
+        raise UserError(f"--character: {err.args[0]}") from None
+    t = lib.person_template(spec)
+    return t, np.asarray(t.vertices), spec
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from app.io.viseme_space_io import has_viseme_space, load_viseme_space
+    from app.model.viseme_space import build_viseme_space, face_space_weights, viseme_skin
+
+    lib = _library(args)
+    project = _project(args, must_exist=False)
+    if project is not None and has_viseme_space(project):
+        space, vis, neutrals = load_viseme_space(project)
+    else:
+        import numpy as np
+
+        from app.cli import _cli_progress
+
+        print("no Viseme Space in a project: building it from the library's train sentences")
+        space, vis = build_viseme_space(lib, progress=_cli_progress("viseme space "),
+                                        missing="skip" if lib.small else "error")
+        neutrals = np.stack([lib.person(p).shape for p in vis.person_ids])
+    names = vis.viseme_names()
+    if args.viseme not in names:
+        raise UserError(f"unknown viseme {args.viseme!r}; this Viseme Space has: "
+                        f"{', '.join(names)}")
+    template, neutral, label = read_character(args.character, lib)
+    face = template.regions.get("face")
+    weights = face_space_weights(neutrals, vis.person_ids, neutral, vertices=face)
+    personal = vis.personalise(weights)
+    skins = [neutral, viseme_skin(space, personal[args.viseme], neutral)]
+    titles = [f"{label} neutral", f"{args.viseme} personalised"]
+    if args.copy_from:
+        copied = vis.copy_from(args.copy_from)
+        skins.append(viseme_skin(space, copied[args.viseme], neutral))
+        titles.append(f"{args.viseme} copied from {args.copy_from}")
+    from app.render.viseme_render import render_faces_png
+
+    out = render_faces_png(template, skins, args.out, titles=titles, neutral=neutral,
+                           view=args.view, cols=len(skins))
+    top = sorted(weights.items(), key=lambda kv: -abs(kv[1]))[:4]
+    print(f"Face Space weights of {label}: " + ", ".join(f"{k} {v:+.2f}" for k, v in top)
+          + (" ..." if len(weights) > 4 else ""))
+    print(f"wrote {out}")
+    return 0
