@@ -321,7 +321,8 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
                     for i in range(0, total_frames, 1024)) / total_frames
     report(progress, 0.15, "PCA")
     _, s, vt = randomized_svd(x, n_components, n_oversamples=10, n_iter=3, random_state=seed)
-    vt = vt.astype(np.float64)
+    pu, _, pw = np.linalg.svd(vt.astype(np.float64), full_matrices=False)
+    vt = pu @ pw                                    # orthonormal rows in float64
     scores = (x @ vt.T.astype(np.float32)).astype(np.float64)             # (N, k)
     sd = np.sqrt(np.mean(scores ** 2, axis=0))
     explained = sd ** 2 / total_var
