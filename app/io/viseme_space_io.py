@@ -59,6 +59,16 @@ def save_viseme_space(project, space: VisemeSpace, visemes: VisemeSet,
 
     ``reference_neutrals`` (P, n, 3) mm, one per person of ``visemes`` in the same order.
     """
+    value, arrays = viseme_space_entries(space, visemes, reference_neutrals)
+    for key, arr in arrays.items():
+        project.set_array(key, arr)
+    project.set_value(KEY, value)
+
+
+def viseme_space_entries(space: VisemeSpace, visemes: VisemeSet, reference_neutrals: np.ndarray
+                         ) -> tuple[dict, dict[str, np.ndarray]]:
+    """``(value, {array key: array})`` that :func:`save_viseme_space` stores (for undoable
+    edits that set them one by one)."""
     persons = visemes.person_ids
     common = visemes.viseme_names()
     names = common + sorted({v for p in visemes.persons.values() for v in p} - set(common))
@@ -80,10 +90,9 @@ def save_viseme_space(project, space: VisemeSpace, visemes: VisemeSet,
               "explained": space.explained, "rotation": space.rotation,
               "viseme_means": means, "viseme_covs": covs, "viseme_counts": counts,
               "reference_neutrals": neutrals}
-    for name, arr in arrays.items():
-        project.set_array(f"{KEY}/{name}", np.asarray(arr))
-    project.set_value(KEY, {"version": VERSION, "names": list(space.names), "persons": persons,
-                            "visemes": names, "info": _json_info(space.info)})
+    value = {"version": VERSION, "names": list(space.names), "persons": persons,
+             "visemes": names, "info": _json_info(space.info)}
+    return value, {f"{KEY}/{name}": np.asarray(arr) for name, arr in arrays.items()}
 
 
 def _json_info(info: dict) -> dict:

@@ -14,7 +14,7 @@ import pyvista as pv
 
 from app.render.head import SKIN_COLOR, VIEWS, quad_polydata
 
-HEAT_CMAP = "inferno"
+HEAT_CMAP = "YlOrRd"   # light (no motion) to dark red (most motion)
 
 
 def jaw_angle_for(template, neutral: np.ndarray, skin: np.ndarray) -> float:
@@ -63,7 +63,8 @@ def face_view(plotter, template, view: str = "front", height_mm: float = 170.0) 
     lips = template.regions.get("lips")
     v = template.vertices
     centre = (v[lips].mean(axis=0) if lips is not None and len(lips) else v.mean(axis=0)) + \
-        np.array([0.0, 22.0, -20.0])
+        np.array([0.0, 16.0, -8.0])
+    centre[0] = 0.0
     d = np.asarray(direction, dtype=float)
     d /= np.linalg.norm(d)
     dist = 0.5 * height_mm / np.tan(np.radians(15.0))
@@ -102,7 +103,7 @@ def render_faces_png(template, skins: list[np.ndarray], out, *, titles: list[str
             plotter.enable_lightkit()
             face_view(plotter, template, view, height_mm=height_mm)
             if titles:
-                plotter.add_text(titles[i], position="lower_edge", font_size=9,
+                plotter.add_text(titles[i], position="upper_edge", font_size=7,
                                  color=(0.1, 0.1, 0.1))
         plotter.render()
         plotter.screenshot(str(out))

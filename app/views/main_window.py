@@ -87,8 +87,10 @@ class MainWindow(QMainWindow):
         self.tabs = QTabWidget()
         self.tabs.setObjectName("pipelineTabs")
         self.tab_pages: dict[str, QWidget] = {}
+        from app.views.viseme_space_tab import VisemeSpaceTab
+
         for title in TAB_TITLES:
-            page = _not_built_tab(title)
+            page = VisemeSpaceTab(self) if title == "Viseme Space" else _not_built_tab(title)
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
 

@@ -1,0 +1,78 @@
+"""The Viseme Space tab driven as a user would: build, move a slider, pick components, show a
+personalised and a copied viseme, undo the build; a screenshot for the README."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QSettings, Qt
+from PySide6.QtWidgets import QMessageBox
+
+from app.io.library_io import save_library_to_project
+from app.views.main_window import MainWindow
+from tests.viseme_small import small_build
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
+    win = MainWindow(settings=settings)
+    win.errors = []
+    win.show_error = lambda title, msg: win.errors.append((title, msg))
+    win.ask_save_changes = lambda: QMessageBox.Discard
+    qtbot.addWidget(win)
+    win.resize(1400, 1000)
+    win.show()
+    qtbot.waitExposed(win)
+    return win
+
+
+def test_build_sliders_scatter_and_visemes(window, qtbot, screenshot_dir):
+    lib = small_build()[0]
+    save_library_to_project(lib, window.project)
+    tab = window.tab_pages["Viseme Space"]
+    window.tabs.setCurrentWidget(tab)
+    assert not tab.sliders[0].isEnabled()
+    qtbot.mouseClick(tab.build_button, Qt.LeftButton)
+    qtbot.waitUntil(lambda: tab.space is not None, timeout=120_000)
+    assert not window.errors
+    assert window.project.get_value("viseme_space") is not None
+    assert "16 components explain" in tab.info.text()
+    assert tab.slider_names[0].text().startswith("1. ")
+    # a slider moves the character's face in the viewer and in the heat map
+    before = window.viewer.head.skin.points.copy()
+    tab.sliders[0].setValue(250)
+    after = window.viewer.head.skin.points.copy()
+    assert np.abs(after - before).max() > 0.5
+    assert "largest displacement" in tab.heat_label.text()
+    # two components for the scatter
+    tab.axis_x.setCurrentIndex(2)
+    tab.axis_y.setCurrentIndex(5)
+    assert tab.scatter.axes == (2, 5)
+    # a personalised viseme, then the same viseme copied from a reference person
+    tab.character.setCurrentText("ref02")
+    assert tab.weights["ref02"] == pytest.approx(1.0, abs=1e-6)
+    tab.character.setCurrentText("ref01")
+    tab.viseme.setCurrentText("vowel_open")
+    tab.personal_button.setChecked(True)
+    qtbot.mouseClick(tab.show_button, Qt.LeftButton)
+    personal = window.viewer.head.skin.points.copy()
+    assert np.allclose(tab.coords, np.clip(tab.personal["vowel_open"].mean, -3, 3))
+    tab.copied_button.setChecked(True)
+    tab.copy_person.setCurrentText("ref03")
+    qtbot.mouseClick(tab.show_button, Qt.LeftButton)
+    copied = window.viewer.head.skin.points.copy()
+    assert np.abs(copied - personal).max() > 0.05
+    tab.personal_button.setChecked(True)
+    qtbot.mouseClick(tab.show_button, Qt.LeftButton)
+    window.grab().save(str(screenshot_dir / "viseme_space_tab.png"))
+    assert (screenshot_dir / "viseme_space_tab.png").stat().st_size > 20_000
+    # PCA modes beside ICA modes
+    tab.pca_button.setChecked(True)
+    assert tab.slider_names[0].text().startswith("PCA 1")
+    # the build is one undo step
+    window.undo_stack.undo()
+    assert window.project.get_value("viseme_space") is None
+    assert tab.space is None and not tab.sliders[0].isEnabled()
+    window.undo_stack.redo()
+    assert tab.space is not None
