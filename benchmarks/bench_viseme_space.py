@@ -37,6 +37,7 @@ from app.io.library_io import build_default_library  # noqa: E402
 from app.io.project import Project  # noqa: E402
 from app.io.viseme_space_io import save_viseme_space, stored_bytes  # noqa: E402
 from app.model import dense_warp as dw  # noqa: E402
+from app.model.face_regions import face_regions, region_energy  # noqa: E402
 from app.model.library import simulate_performance  # noqa: E402
 from app.model.viseme_eval import (  # noqa: E402
     locality_table,
@@ -171,7 +172,9 @@ def main(argv=None) -> int:
     r = reconstruction_errors(space, held, lib.template)
     print(f"\nvariance explained by 16 components: {100 * space.info['variance_explained']:.2f} %"
           f" (paper: 98.5 %); first six: "
-          + ", ".join(f"{100 * e:.1f}" for e in space.explained[:6]))
+          + ", ".join(f"{100 * e:.1f}" for e in space.explained[:6])
+          + f"; the persons' rank-16 factorisations (the PCA's input) keep "
+            f"{100 * space.info['person_factor_kept']:.3f} % of their variance")
     print(f"held-out sentences ({r['frames']} frames) through Viseme Space and back: {_fmt(r)}")
     out.update(variance_explained=space.info["variance_explained"], heldout_reconstruction=r)
 
@@ -186,13 +189,28 @@ def main(argv=None) -> int:
         print(f"  {x['k'] + 1:2d} {x['name']:<40s} {x['ica_region']:<11s} {x['ica_share']:.2f} | "
               f"PCA {x['pca_region']:<11s} {x['pca_share']:.2f}")
     rounding = [x for x in rows if "lip rounding" in x["name"] or "lips round" in x["name"]]
-    print("  lip rounding: " + ("; ".join(f"component {x['k'] + 1} '{x['name']}' "
-                                          f"({x['ica_region']} {x['ica_share']:.2f})"
-                                          for x in rounding) or "no component named so"))
+    regions = face_regions(lib.template)
+    for x in rounding:
+        sh = region_energy(space.components[x["k"]], regions)
+        mouth = sh["upper lip"] + sh["lower lip"] + sh["lip corners"]
+        print(f"  lip rounding: component {x['k'] + 1} '{x['name']}': {100 * mouth:.0f} % of its "
+              f"energy on the lips and corners, {100 * sh['jaw/chin']:.0f} % on the jaw/chin")
+        out.setdefault("rounding", []).append({"k": x["k"], "mouth_share": mouth,
+                                               "jaw_share": sh["jaw/chin"]})
+    if not rounding:
+        print("  lip rounding: no component named so")
     share = np.asarray(space.info["person_share"])
     print(f"  components carried mostly (> 50 %) by one person's frames: "
           f"{int(np.sum(share.max(axis=0) > 0.5))}/16")
     out.update(locality_ica=ica, locality_pca=pca, modes=rows)
+    other, _ = fit_viseme_space(train, lib.template, seed=args.seed + 1)
+    a = space.components.reshape(16, -1)
+    b = other.components.reshape(16, -1)
+    cos = np.sum(a * b, axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    print(f"  a second build with seed {args.seed + 1}: same order and names "
+          f"{other.names == space.names}, cosine of component k with component k: min "
+          f"{cos.min():.4f}")
+    out["seed_cosine_min"] = float(cos.min())
 
     # 5. personalisation, leave one out
     t0 = time.perf_counter()

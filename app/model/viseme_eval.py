@@ -71,13 +71,14 @@ def personalisation_loo(data: list, template, *, seed: int = 0, min_frames: int 
     person's visemes from its Face Space weights on the others' neutral faces, and compare with
     its true visemes (:func:`true_visemes`). Baselines: the plain mean of the others' visemes and
     the visemes of the single most similar person (smallest RMS distance between neutral faces
-    over the face region).
+    over the face region). A variant for diagnosis, not the method of the SPEC: the weights
+    clipped at zero and renormalised (a convex instead of an affine combination).
 
-    Returns ``{"persons": [...], "methods": {"personalised" | "mean of others" | "most similar":
-    {"lips_mm": mean over persons and visemes, "face_mm": ...}}, "per_person": [...]}``.
+    Returns ``{"persons": [...], "methods": {method: {"lips_mm": mean over persons and visemes,
+    "face_mm": ...}}, "per_person": [...]}``.
     """
     face, lips = _idx(template, "face"), _idx(template, "lips")
-    methods = ("personalised", "mean of others", "most similar")
+    methods = ("personalised", "mean of others", "most similar", "weights clipped >= 0")
     acc = {m: {"lips": [], "face": []} for m in methods}
     per_person = []
     for i, held in enumerate(data):
@@ -91,7 +92,11 @@ def personalisation_loo(data: list, template, *, seed: int = 0, min_frames: int 
         w = face_space_weights(neutrals, ids, held.neutral, vertices=face)
         rms = np.sqrt(((neutrals[:, face] - held.neutral[face]) ** 2).sum(-1).mean(-1))
         nearest = ids[int(np.argmin(rms))]
+        clipped = {k: max(v, 0.0) for k, v in w.items()}
+        total = sum(clipped.values()) or 1.0
         preds = {"personalised": vis.personalise(w),
+                 "weights clipped >= 0": vis.personalise({k: v / total
+                                                          for k, v in clipped.items()}),
                  "mean of others": vis.personalise({pid: 1.0 / len(ids) for pid in ids}),
                  "most similar": vis.copy_from(nearest)}
         truth = true_visemes(held)

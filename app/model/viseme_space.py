@@ -8,10 +8,13 @@ Building (:func:`build_viseme_space`, or :func:`fit_viseme_space` on prepared fr
 2. Centred per person (each person's mean deformation removed, so the modes describe how people
    articulate rather than how their resting mouths differ) and globally: the space's origin
    ``mean`` is the average of the persons' means (each person counts once).
-3. PCA keeping 16 components (``explained``: share of the per-person-centred variance), whitening
+3. PCA keeping 16 components (``explained``: share of the per-person-centred variance; computed
+   from each person's own rank-16 factorisation, which keeps all but a negligible part of a
+   person's variance, so that refitting on a subset of persons is cheap), whitening
    (every PCA score scaled to unit variance), then FastICA (scikit-learn, negentropy
-   approximation ``logcosh``, fixed seed) finds the rotation ``R`` of the whitened scores that
-   makes them as non-Gaussian as possible.
+   approximation ``logcosh``, fixed seed, started from the PCA axes rather than a random
+   rotation, so that the result does not depend on the seed) finds the rotation ``R`` of the
+   whitened scores that makes them as non-Gaussian as possible.
 4. Canonical order and sign, so that two builds are comparable: the components are sorted by the
    displacement energy of their modes (largest first), and each one's sign puts the rest face
    (no deformation) on the negative side, so that positive means moving away from rest ("jaw
@@ -285,6 +288,35 @@ def _canonical(coords: np.ndarray, components: np.ndarray, rest: np.ndarray):
     return order, sign
 
 
+PERSON_RANK = 16        # rank of each person's own factorisation (their frames' variance kept)
+
+
+def _person_factors(d) -> tuple[np.ndarray, None, np.ndarray, float]:
+    """``(mean (3n,) mm, None, S V^T (r, 3n), centred sum of squares mm^2)`` of one person's
+    frames: a randomized SVD of rank :data:`PERSON_RANK` of the person-centred deformations,
+    kept on the :class:`PersonFrames` object (a leave-one-out evaluation refits many subsets)."""
+    from sklearn.utils.extmath import randomized_svd
+
+    key = (PERSON_RANK, d.deformations.shape)
+    cached = getattr(d, "_factors", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    x = d.deformations.reshape(d.n_frames, -1)
+    m = x.mean(axis=0, dtype=np.float64)
+    xc = x - m.astype(np.float32)
+    ss = sum(float(np.sum(np.square(xc[i:i + 1024], dtype=np.float64)))
+             for i in range(0, len(xc), 1024))
+    r = int(min(PERSON_RANK, len(xc) - 1, xc.shape[1]))
+    if len(xc) <= 200:                     # few frames: the exact SVD is cheap
+        _, s, vt = np.linalg.svd(xc.astype(np.float64), full_matrices=False)
+        s, vt = s[:r], vt[:r]
+    else:                                  # a numerical approximation: its own fixed seed
+        _, s, vt = randomized_svd(xc, r, n_oversamples=10, n_iter=3, random_state=0)
+    out = (m, None, (s[:, None] * vt).astype(np.float64), ss)
+    d._factors = (key, out)
+    return out
+
+
 def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, seed: int = 0,
                      progress: ProgressFn | None = None, min_frames: int = MIN_FRAMES,
                      missing: str = "error", info: dict | None = None
@@ -295,7 +327,6 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     the person or viseme when the data cannot build a space; nothing is returned half built.
     """
     from sklearn.decomposition import FastICA
-    from sklearn.utils.extmath import randomized_svd
 
     from app.model.face_regions import face_regions, mode_name, unique_names
 
@@ -308,28 +339,33 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     total_frames = sum(d.n_frames for d in data)
     if total_frames < 4 * n_components:
         raise UserError(f"only {total_frames} frames: too few for {n_components} components")
-    report(progress, 0.0, "centring")
-    person_means = [d.deformations.reshape(d.n_frames, -1).mean(axis=0, dtype=np.float64)
-                    for d in data]
+    report(progress, 0.0, "PCA")
+    factors = []
+    for i, d in enumerate(data):
+        factors.append(_person_factors(d))
+        report(progress, 0.5 * (i + 1) / len(data), f"PCA: {d.person_id}")
+    person_means = [f[0] for f in factors]
     mean = np.mean(person_means, axis=0)
-    x = np.empty((total_frames, 3 * n), dtype=np.float32)
-    row = 0
-    for d, m in zip(data, person_means):
-        x[row:row + d.n_frames] = d.deformations.reshape(d.n_frames, -1) - m.astype(np.float32)
-        row += d.n_frames
-    total_var = sum(float(np.sum(np.square(x[i:i + 1024], dtype=np.float64)))
-                    for i in range(0, total_frames, 1024)) / total_frames
-    report(progress, 0.15, "PCA")
-    _, s, vt = randomized_svd(x, n_components, n_oversamples=10, n_iter=3, random_state=seed)
-    pu, _, pw = np.linalg.svd(vt.astype(np.float64), full_matrices=False)
-    vt = pu @ pw                                    # orthonormal rows in float64
-    scores = (x @ vt.T.astype(np.float32)).astype(np.float64)             # (N, k)
+    total_var = sum(f[3] for f in factors) / total_frames
+    # the pooled PCA from the persons' own (near-exact) low-rank factors X_j ~ U_j S_j V_j^T:
+    # X^T X ~ sum_j V_j S_j^2 V_j^T, the Gram matrix of the stacked S_j V_j^T
+    stacked = np.vstack([f[2] for f in factors])                          # (sum r_j, 3n)
+    evals, evecs = np.linalg.eigh(stacked @ stacked.T)
+    top = np.argsort(-evals)[:n_components]
+    vt = (evecs[:, top].T @ stacked) / np.sqrt(np.maximum(evals[top], 1e-300))[:, None]
+    pu, _, pw = np.linalg.svd(vt, full_matrices=False)
+    vt = pu @ pw                                    # orthonormal rows (rounding removed)
+    v32 = vt.T.astype(np.float32)
+    scores = np.vstack([d.deformations.reshape(d.n_frames, -1) @ v32 - (f[0] @ vt.T)
+                        for d, f in zip(data, factors)]).astype(np.float64)   # (N, k), exact
     sd = np.sqrt(np.mean(scores ** 2, axis=0))
     explained = sd ** 2 / total_var
     white = scores / sd
     report(progress, 0.6, "ICA")
-    ica = FastICA(whiten=False, fun="logcosh", max_iter=1000,
-                  tol=1e-5, random_state=seed)
+    # started from the PCA axes (not a random rotation): the weak components, whose rotation the
+    # data pin down least, then come out the same in every build of the same data
+    ica = FastICA(whiten=False, fun="logcosh", max_iter=1000, tol=1e-5, random_state=seed,
+                  w_init=np.eye(n_components))
     ica.fit(white)
     r = np.asarray(ica.components_, dtype=np.float64)                     # sources = white @ r.T
     u, _, wt = np.linalg.svd(r)
@@ -372,6 +408,9 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
                               "frames": int(total_frames), "seed": int(seed),
                               "variance_explained": float(explained.sum()),
                               "ica_iterations": int(ica.n_iter_),
+                              "person_factor_kept": float(
+                                  sum(float(np.sum(f[2] ** 2)) for f in factors)
+                                  / max(sum(f[3] for f in factors), 1e-300)),
                               "person_share": np.round(share, 4).tolist(),
                               "fit_seconds": round(time.perf_counter() - t0, 3)})
     report(progress, 1.0, f"{n_components} components, {float(explained.sum()) * 100:.1f}% "

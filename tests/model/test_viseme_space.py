@@ -117,8 +117,8 @@ def test_space_encodes_and_decodes(built):
 
 def test_two_builds_agree_and_signs_point_away_from_rest(built):
     lib, data, space, _, _ = built
-    again, _ = fit_viseme_space(data, lib.template, missing="skip")
-    assert np.allclose(again.components, space.components)
+    again, _ = fit_viseme_space(data, lib.template, missing="skip", seed=1)
+    assert np.allclose(again.components, space.components, atol=1e-6)
     assert again.names == space.names
     rest = space.encode(np.zeros_like(space.mean))
     big = np.abs(rest) >= 0.1
