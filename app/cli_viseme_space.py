@@ -98,7 +98,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from app.io.project import Project, with_suffix
     from app.io.viseme_space_io import save_viseme_space, stored_bytes
     from app.model.viseme_eval import locality_table, reconstruction_errors
-    from app.model.viseme_space import fit_viseme_space
+    from app.model.viseme_space import fit_viseme_space, one_blas_thread
     from app.model.viseme_training import WarpErrors, library_training_data
 
     lib = _library(args)
@@ -106,8 +106,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
     progress = _cli_progress("viseme space ")
     werr = WarpErrors() if args.source == "dots" else None
     t0 = time.perf_counter()
-    data = library_training_data(lib, source=args.source, warp_errors=werr,
-                                 progress=lambda f, m="": progress(0.7 * f, m))
+    with one_blas_thread():
+        data = library_training_data(lib, source=args.source, warp_errors=werr,
+                                     progress=lambda f, m="": progress(0.7 * f, m))
     t_data = time.perf_counter() - t0
     space, vis = fit_viseme_space(data, lib.template, seed=args.seed, missing=missing,
                                   progress=lambda f, m="": progress(0.7 + 0.3 * f, m),
@@ -127,7 +128,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
           f"{100 * space.info['variance_explained']:.2f} % (per component: "
           + " ".join(f"{100 * e:.1f}" for e in space.explained[:6]) + " ...)")
     if not args.no_heldout and lib.sentences_of("heldout"):
-        held = library_training_data(lib, sentences="heldout", source=args.source)
+        with one_blas_thread():
+            held = library_training_data(lib, sentences="heldout", source=args.source)
         r = reconstruction_errors(space, held, lib.template)
         print(f"held-out sentences ({len(lib.sentences_of('heldout'))}, {r['frames']} frames), "
               f"reconstruction: {_fmt(r)}")

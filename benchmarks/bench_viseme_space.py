@@ -44,7 +44,7 @@ from app.model.viseme_eval import (  # noqa: E402
     personalisation_loo,
     reconstruction_errors,
 )
-from app.model.viseme_space import fit_viseme_space  # noqa: E402
+from app.model.viseme_space import fit_viseme_space, one_blas_thread  # noqa: E402
 from app.model.viseme_training import (  # noqa: E402
     PersonFrames,
     WarpErrors,
@@ -133,7 +133,8 @@ def main(argv=None) -> int:
     # fit), timed separately and kept for the leave-one-out evaluation
     werr = WarpErrors()
     t0 = time.perf_counter()
-    train = library_training_data(lib, persons=persons, warp_errors=werr)
+    with one_blas_thread():
+        train = library_training_data(lib, persons=persons, warp_errors=werr)
     t_data = time.perf_counter() - t0
     space, vis = fit_viseme_space(train, lib.template, seed=args.seed)
     t_build = time.perf_counter() - t0
@@ -154,7 +155,8 @@ def main(argv=None) -> int:
                fit_s=space.info["fit_seconds"], stored_bytes=stored_bytes(proj), disk_bytes=disk)
 
     # 2. warp against ground truth, with the baseline (held-out sentences)
-    held, werr_held = warp_pass(lib, persons, "heldout")
+    with one_blas_thread():
+        held, werr_held = warp_pass(lib, persons, "heldout")
     print("\nRBF warp from ground-truth dots vs ground-truth skin:")
     out["warp"] = {}
     for split, errs in (("train", {"lips separate": werr}), ("held-out", werr_held)):

@@ -317,6 +317,42 @@ def _person_factors(d) -> tuple[np.ndarray, None, np.ndarray, float]:
     return out
 
 
+ICA_MAX_ITER = 400
+
+
+def _fast_ica(white: np.ndarray, k: int, seed: int):
+    """FastICA on the whitened scores, started from the PCA axes (not a random rotation, so that
+    the weak components, whose rotation the data pin down least, come out the same in every
+    build); when that start does not converge, from a random rotation drawn with ``seed``."""
+    import warnings
+
+    from sklearn.decomposition import FastICA
+    from sklearn.exceptions import ConvergenceWarning
+
+    starts = [np.eye(k), np.linalg.qr(np.random.default_rng(seed).normal(size=(k, k)))[0]]
+    best = None
+    for w_init in starts:
+        ica = FastICA(whiten=False, fun="logcosh", max_iter=ICA_MAX_ITER, tol=1e-5,
+                      random_state=seed, w_init=w_init)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            ica.fit(white)
+        if ica.n_iter_ < ICA_MAX_ITER:
+            return ica
+        best = best or ica
+    return best
+
+
+def one_blas_thread():
+    """Context: numpy/scipy's BLAS on one thread. The products here are small enough that a
+    second thread gains little, and on a shared, loaded machine the threads' contention made
+    them up to ten times slower (measured: a rank-16 SVD of 914 x 7215, 0.19 s on one thread,
+    2.6 s on two at load 12)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1)
+
+
 def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, seed: int = 0,
                      progress: ProgressFn | None = None, min_frames: int = MIN_FRAMES,
                      missing: str = "error", info: dict | None = None
@@ -326,8 +362,12 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     ``template`` gives the face regions for naming the modes. Raises :class:`UserError` naming
     the person or viseme when the data cannot build a space; nothing is returned half built.
     """
-    from sklearn.decomposition import FastICA
+    with one_blas_thread():
+        return _fit(data, template, n_components=n_components, seed=seed, progress=progress,
+                    min_frames=min_frames, missing=missing, info=info)
 
+
+def _fit(data, template, *, n_components, seed, progress, min_frames, missing, info):
     from app.model.face_regions import face_regions, mode_name, unique_names
 
     t0 = time.perf_counter()
@@ -362,11 +402,7 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
     explained = sd ** 2 / total_var
     white = scores / sd
     report(progress, 0.6, "ICA")
-    # started from the PCA axes (not a random rotation): the weak components, whose rotation the
-    # data pin down least, then come out the same in every build of the same data
-    ica = FastICA(whiten=False, fun="logcosh", max_iter=1000, tol=1e-5, random_state=seed,
-                  w_init=np.eye(n_components))
-    ica.fit(white)
+    ica = _fast_ica(white, n_components, seed)
     r = np.asarray(ica.components_, dtype=np.float64)                     # sources = white @ r.T
     u, _, wt = np.linalg.svd(r)
     r = u @ wt                                                             # exactly orthogonal
@@ -408,6 +444,7 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
                               "frames": int(total_frames), "seed": int(seed),
                               "variance_explained": float(explained.sum()),
                               "ica_iterations": int(ica.n_iter_),
+                              "ica_converged": bool(ica.n_iter_ < ICA_MAX_ITER),
                               "person_factor_kept": float(
                                   sum(float(np.sum(f[2] ** 2)) for f in factors)
                                   / max(sum(f[3] for f in factors), 1e-300)),
@@ -437,9 +474,10 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
     from app.model.viseme_training import library_training_data
 
     t0 = time.perf_counter()
-    data = library_training_data(library, persons=persons, sentences=sentences, source=source,
-                                 progress=sub_progress(progress, 0.0, 0.75),
-                                 warp_errors=warp_errors)
+    with one_blas_thread():
+        data = library_training_data(library, persons=persons, sentences=sentences,
+                                     source=source, progress=sub_progress(progress, 0.0, 0.75),
+                                     warp_errors=warp_errors)
     t_data = time.perf_counter() - t0
     sent = sentences if isinstance(sentences, str) else list(sentences)
     space, vis = fit_viseme_space(
