@@ -140,7 +140,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     print(f"locality (share of a mode's displacement energy in its most-moved region), mean "
           f"over the {len(rows)} modes: ICA {ica:.2f}, PCA {pca:.2f}")
     for r in rows:
-        print(f"  {r['k'] + 1:2d} {r['name']:<26s} {r['ica_region']:<11s} {r['ica_share']:.2f}  "
+        print(f"  {r['k'] + 1:2d} {r['name']:<40s} {r['ica_region']:<11s} {r['ica_share']:.2f}  "
               f"max {r['max_mm']:4.1f} mm/SD  | PCA {r['k'] + 1:2d}: {r['pca_region']:<11s} "
               f"{r['pca_share']:.2f} ({100 * r['pca_explained']:.1f} %)")
     space.info.update(locality_ica=round(ica, 4), locality_pca=round(pca, 4))
@@ -234,11 +234,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
     weights = face_space_weights(neutrals, vis.person_ids, neutral, vertices=face)
     personal = vis.personalise(weights)
     skins = [neutral, viseme_skin(space, personal[args.viseme], neutral)]
-    titles = [f"{label} neutral", f"{args.viseme} personalised"]
+    titles = [f"{label}\nneutral", f"{args.viseme}\npersonalised"]
     if args.copy_from:
         copied = vis.copy_from(args.copy_from)
         skins.append(viseme_skin(space, copied[args.viseme], neutral))
-        titles.append(f"{args.viseme} copied from {args.copy_from}")
+        titles.append(f"{args.viseme}\ncopied from {args.copy_from}")
     from app.render.viseme_render import render_faces_png
 
     out = render_faces_png(template, skins, args.out, titles=titles, neutral=neutral,
