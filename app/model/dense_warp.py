@@ -125,8 +125,12 @@ class DotWarp:
             bad = np.unique(np.nonzero(~np.isfinite(d.reshape(-1, *d.shape[-2:])))[0])
             raise UserError(f"frames {bad[:8].tolist()} have dots without a position (lost "
                             "dots must be filled in before warping)")
-        disp = d - self.neutral_dots
-        return np.matmul(self.matrix, disp)
+        disp = d - self.neutral_dots                                     # (..., K, 3)
+        lead = disp.shape[:-2]
+        flat = np.moveaxis(disp.reshape((-1,) + self.neutral_dots.shape), 0, 1)  # (K, F, 3)
+        out = self.matrix @ flat.reshape(self.n_dots, -1)                 # one product
+        return np.moveaxis(out.reshape(len(self.matrix), -1, 3), 1, 0).reshape(
+            lead + (len(self.matrix), 3))
 
     def skin(self, dots: np.ndarray) -> np.ndarray:
         """(..., K, 3) dots -> (..., n, 3) mm warped skin."""

@@ -221,3 +221,20 @@ def test_bad_training_data_is_named(built):
         resolve_persons(lib, ["ref00", "nobody"])
     with pytest.raises(UserError, match="at least 2"):
         resolve_persons(lib, ["ref00"])
+
+
+def test_cancel_stops_the_build_and_returns_nothing(built):
+    from app.errors import Cancelled
+    from app.model.viseme_space import build_viseme_space
+
+    lib = built[0]
+    seen = []
+
+    def progress(fraction, message=""):
+        seen.append(fraction)
+        if fraction > 0.5:
+            raise Cancelled()
+
+    with pytest.raises(Cancelled):
+        build_viseme_space(lib, progress=progress, missing="skip")
+    assert seen and max(seen) > 0.5
