@@ -440,6 +440,17 @@ class VisemeSpaceTab(QWidget):
         pid = self.character.currentText() or lib.persons[0].id
         return np.asarray(lib.person(pid).shape, dtype=np.float64)
 
+    def _show_character_in_viewer(self) -> None:
+        """The viewer shows the character itself (its texture, eyes and teeth placed for its
+        face), so the skin the sliders move fits its parts; the viewer goes back to the
+        project's template when the project changes."""
+        lib = self._lib()
+        pid = self.character.currentText()
+        viewer = self.window.viewer
+        current = getattr(viewer.template, "name", "")
+        if pid and current != f"{lib.template.name}:{pid}":
+            viewer.set_template(lib.person_template(pid))
+
     def _on_character_change(self, *_args) -> None:
         if self._updating or self.space is None:
             return
@@ -456,6 +467,7 @@ class VisemeSpaceTab(QWidget):
         self.scatter.set_data(self.visemes.persons, self.personal, self.visemes.viseme_names())
         self._on_axes_change()
         self._build_heat_view()
+        self._show_character_in_viewer()
         self.set_coords(self.coords)
 
     # ------------------------------------------------------------------ sliders
