@@ -458,7 +458,7 @@ def _fit(data, template, *, n_components, seed, progress, min_frames, missing, i
 def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 0,
                        progress: ProgressFn | None = None, source: str = "dots",
                        n_components: int = N_COMPONENTS, min_frames: int = MIN_FRAMES,
-                       missing: str = "error", warp_errors=None
+                       missing: str = "error", warp_errors=None, cache_frames: bool = False
                        ) -> tuple[VisemeSpace, VisemeSet]:
     """Build Viseme Space and the reference persons' visemes from the library (see the module
     docstring).
@@ -468,7 +468,10 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
     ground-truth 3D dots through the RBF warp) or ``"skin"`` (the ground-truth skin);
     ``missing="skip"`` leaves out visemes with fewer than ``min_frames`` frames instead of
     failing (for small test libraries); ``warp_errors``: a
-    :class:`app.model.viseme_training.WarpErrors` that collects the warp's errors.
+    :class:`app.model.viseme_training.WarpErrors` that collects the warp's errors;
+    ``cache_frames=True`` keeps each person's training frames with the library object, so that
+    building again on a subset of the persons (leave one out) costs about a second instead of
+    re-simulating and re-warping every frame.
     The callback ``progress`` may raise :class:`app.errors.Cancelled`.
     """
     from app.model.viseme_training import library_training_data
@@ -477,7 +480,7 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
     with one_blas_thread():
         data = library_training_data(library, persons=persons, sentences=sentences,
                                      source=source, progress=sub_progress(progress, 0.0, 0.75),
-                                     warp_errors=warp_errors)
+                                     warp_errors=warp_errors, cache=cache_frames)
     t_data = time.perf_counter() - t0
     sent = sentences if isinstance(sentences, str) else list(sentences)
     space, vis = fit_viseme_space(

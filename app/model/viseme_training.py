@@ -98,6 +98,7 @@ class WarpErrors:
 
 
 _LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_FRAMES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def person_dot_layout(library, person_id: str):
@@ -148,13 +149,16 @@ def resolve_persons(library, persons) -> list[str]:
 def library_training_data(library, *, persons=None, sentences="train", source: str = "dots",
                           progress: ProgressFn | None = None, warp_errors: WarpErrors | None = None,
                           warp_options: dict | None = None, layouts: dict | None = None,
-                          ) -> list[PersonFrames]:
+                          cache: bool = False) -> list[PersonFrames]:
     """:class:`PersonFrames` of the chosen reference persons reading the chosen sentences.
 
     ``sentences``: ``"train"`` (default; held-out sentences are never used to build anything),
     ``"heldout"`` (for evaluation) or a list of ids. ``warp_errors``: when given (and
     ``source="dots"``), the warp's errors against the ground-truth skin are added to it.
     ``layouts``: person id -> dot layout to use (default: :func:`person_dot_layout`).
+    ``cache=True`` keeps each person's frames with the library object and reuses them on the
+    next call with the same sentences and source (a leave-one-out evaluation builds ten spaces
+    from the same persons; about 26 MiB per person on the built-in library).
     """
     from app.model.dense_warp import dot_side, make_dot_warp, remove_head_motion
     from app.model.library import simulate_performance
@@ -171,7 +175,14 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     out = []
     steps = len(ids) * (len(chosen) + (1 if source == "dots" else 0))
     done = 0
+    store = _FRAMES.setdefault(library, {}) if cache else {}
     for pid in ids:
+        key = (pid, tuple(s.id for s in chosen), source, repr(sorted((warp_options or {}).items())))
+        if key in store and warp_errors is None:
+            out.append(store[key])
+            done += len(chosen) + (1 if source == "dots" else 0)
+            report(progress, done / steps, f"{pid}: frames kept from before")
+            continue
         person = library.person(pid)
         neutral = np.asarray(person.shape, dtype=np.float64)
         if neutral.shape != (t.n_vertices, 3):
@@ -204,4 +215,6 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
             report(progress, done / steps, f"{pid}: {s.id}")
         out.append(PersonFrames(pid, neutral, np.concatenate(defs), labels,
                                 np.concatenate(takes), take_ids))
+        if cache:
+            store[key] = out[-1]
     return out

@@ -238,3 +238,18 @@ def test_cancel_stops_the_build_and_returns_nothing(built):
     with pytest.raises(Cancelled):
         build_viseme_space(lib, progress=progress, missing="skip")
     assert seen and max(seen) > 0.5
+
+
+def test_cached_frames_make_a_leave_one_out_build_cheap(built):
+    import time
+
+    from app.model.viseme_space import build_viseme_space
+
+    lib = built[0]
+    a, _ = build_viseme_space(lib, missing="skip", cache_frames=True)
+    t0 = time.perf_counter()
+    b, vb = build_viseme_space(lib, persons=["ref00", "ref01", "ref02"], missing="skip",
+                               cache_frames=True)
+    assert time.perf_counter() - t0 < a.info["build_seconds"]
+    assert vb.person_ids == ["ref00", "ref01", "ref02"]
+    assert b.info["persons"] == ["ref00", "ref01", "ref02"]
