@@ -33,6 +33,12 @@ def test_build_sliders_scatter_and_visemes(window, qtbot, screenshot_dir):
     tab = window.tab_pages["Viseme Space"]
     window.tabs.setCurrentWidget(tab)
     assert not tab.sliders[0].isEnabled()
+    # cancelled at once: nothing is stored, the button comes back
+    tab.build()
+    tab.job.cancel()
+    qtbot.waitUntil(lambda: not tab.job.running, timeout=60_000)
+    assert window.project.get_value("viseme_space") is None and tab.space is None
+    assert tab.build_button.isEnabled() and not window.errors
     qtbot.mouseClick(tab.build_button, Qt.LeftButton)
     qtbot.waitUntil(lambda: tab.space is not None, timeout=120_000)
     assert not window.errors
