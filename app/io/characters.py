@@ -83,10 +83,12 @@ def project_template(project: Project) -> Template:
     a Viseme Studio .npz or the ICT Face Model)."""
     from app.io.template_io import load_builtin_template, load_template
 
-    key = str(project.get_value("template", "builtin"))
+    key = str(project.get_value("template", "builtin") or "builtin")
     if key == "builtin":
         return load_builtin_template()
-    path = Path(key)
+    path = Path(key).expanduser()
+    if not path.is_absolute() and project.path is not None:
+        path = Path(project.path) / path          # stored relative to the project folder
     if not path.exists():
         raise InputFileError(path, "the project's template file is missing")
     from app.io.ict import is_ict_file, load_ict_template

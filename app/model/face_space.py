@@ -188,9 +188,10 @@ def learn_attributes(coefficients: np.ndarray, labels: dict[str, np.ndarray],
             who = [ids[i] for i in bad] if ids else [str(i) for i in bad]
             raise UserError(f"{bad.size} face(s) have no '{s.name}' label ({', '.join(who[:8])}"
                             f"{', ...' if bad.size > 8 else ''}): label them or leave them out")
-    if n < len(specs) + 2:
-        raise UserError(f"learning {len(specs)} attributes needs at least {len(specs) + 2} "
-                        f"labelled faces, the population has {n}")
+    if n < len(specs) + 1 or c.shape[1] < len(specs):
+        raise UserError(f"learning {len(specs)} attributes needs at least {len(specs) + 1} "
+                        f"labelled faces and {len(specs)} components; the population has {n} "
+                        f"faces and {c.shape[1]} components")
     lab = np.column_stack([np.asarray(labels[nm], dtype=np.float64) for nm in names])  # (n, m)
     mean = lab.mean(axis=0)
     sd = lab.std(axis=0, ddof=1)
@@ -200,6 +201,9 @@ def learn_attributes(coefficients: np.ndarray, labels: dict[str, np.ndarray],
     lc = lab - mean
     b, *_ = np.linalg.lstsq(lc, c, rcond=None)                    # (m, k): directions as rows
     pred = np.linalg.pinv(b.T)                                      # (m, k): pred @ b.T = I
+    if not np.allclose(pred @ b.T, np.eye(len(specs)), atol=1e-6):
+        raise UserError(f"the labels {names} are not independent in this population (one is "
+                        "a combination of the others): leave one out")
     return {nm: Attribute(spec=s, mean=float(mean[j]), sd=float(sd[j]), direction=b[j].copy(),
                           predictor=pred[j].copy())
             for j, (nm, s) in enumerate(zip(names, specs))}
@@ -424,6 +428,7 @@ class FaceSpace:
     labels: dict[str, np.ndarray] = field(default_factory=dict)
     source: str = ""
     build_seconds: float = 0.0
+    template_ref: dict = field(default_factory=lambda: {"kind": "builtin"})
 
     def __post_init__(self) -> None:
         n_skin = self.layout[0][1]
@@ -432,6 +437,10 @@ class FaceSpace:
         self._skin_mean = np.ascontiguousarray(self.shape.mean[: 3 * n_skin])
         self._skin_basis = np.ascontiguousarray(
             self.shape.components[:, : 3 * n_skin] * self.shape.sd[:, None])
+        # the whole shape basis pre-scaled in float32: live previews read half the memory
+        self._live_mean = self.shape.mean.astype(np.float32)
+        self._live_basis = np.ascontiguousarray(
+            (self.shape.components * self.shape.sd[:, None]).astype(np.float32))
 
     # ---------------------------------------------------------------- sizes
     @property
@@ -474,12 +483,26 @@ class FaceSpace:
     def skin(self, coefficients: np.ndarray | None) -> np.ndarray:
         """(n_skin, 3) mm skin of shape coefficients (k,) (the fast path for live sliders)."""
         c = self._coef(coefficients, self.n_shape)
-        return (self._skin_mean + c @ self._skin_basis).reshape(self._n_skin, 3)
+        return (self._skin_mean + np.einsum("k,kd->d", c, self._skin_basis)).reshape(
+            self._n_skin, 3)
 
     def shape_parts(self, coefficients: np.ndarray | None) -> dict[str, np.ndarray]:
         """Every block of the decoded shape: ``{"skin": (n, 3), part: (k, 3), "jaw_pivots":
         (2, 3)}`` mm."""
         v = self.shape.decode(self._coef(coefficients, self.n_shape))
+        out, i = {}, 0
+        for name, k in self.layout:
+            out[name] = v[3 * i: 3 * (i + k)].reshape(k, 3)
+            i += k
+        return out
+
+    def live_blocks(self, coefficients: np.ndarray | None) -> dict[str, np.ndarray]:
+        """:meth:`shape_parts` in float32 (about 1e-5 mm from it): the fast path for a slider
+        being dragged; characters are decoded with :meth:`shape_parts`."""
+        c = self._coef(coefficients, self.n_shape).astype(np.float32)
+        # einsum, not BLAS: a (k,) x (k, d) product is too small to gain from BLAS threads, and
+        # on a loaded machine their hand-over costs milliseconds (ICT: 23 ms median vs 0.6 ms)
+        v = self._live_mean + np.einsum("k,kd->d", c, self._live_basis)
         out, i = {}, 0
         for name, k in self.layout:
             out[name] = v[3 * i: 3 * (i + k)].reshape(k, 3)

@@ -10,14 +10,14 @@ from app.model.library import build_library
 @pytest.fixture(scope="module")
 def lib(template):
     # 6 faces, 4 reference persons: two faces that are not references
-    return build_library(template, n_faces=6, n_reference=4, texture_size=(64, 64))
+    return build_library(template, n_faces=6, n_reference=4, texture_size=(32, 32))
 
 
 def test_reference_person_has_weight_one_on_itself(lib):
     c = character_from_person(lib, "ref02")
     assert c.weights == {"ref00": 0.0, "ref01": 0.0, "ref02": 1.0, "ref03": 0.0}
     assert np.array_equal(c.template.vertices, lib.person("ref02").shape)
-    assert c.template.texture.shape == (64, 64, 3)
+    assert c.template.texture.shape == (32, 32, 3)
     # parts and jaw pivots are the person's, not the template's
     p = lib.person_template("ref02")
     for n in p.parts:

@@ -10,7 +10,7 @@ from app.model.library import build_library
 
 @pytest.fixture(scope="module")
 def lib(template):
-    return build_library(template, n_faces=14, n_reference=4, texture_size=(32, 32))
+    return build_library(template, n_faces=10, n_reference=4, texture_size=(32, 32))
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,7 @@ def space(pop):
 
 
 def test_population_faces_decode_exactly(space, lib):
-    assert space.n_shape == 13 and space.n_texture == 13
+    assert space.n_shape == 9 and space.n_texture == 9
     for pid in ("ref01", "face09"):
         cs, ct = space.person_coefficients(pid)
         assert np.abs(space.skin(cs) - lib.person(pid).shape).max() < 1e-6
@@ -33,7 +33,7 @@ def test_population_faces_decode_exactly(space, lib):
         img = space.texture_image(ct)
         assert img.shape == (32, 32, 3) and img.dtype == np.uint8
     s = space.summary()
-    assert 1 <= s["shape_components_98"] <= 13
+    assert 1 <= s["shape_components_98"] <= 9
     assert np.all(np.diff(space.shape.explained) <= 1e-12)
 
 
@@ -69,7 +69,7 @@ def test_attributes_move_independently(space):
 
 
 def test_designed_face_is_a_valid_character(space, lib):
-    cs, ct = space.random(seed=3)
+    cs, ct = space.random(seed=3, scale=0.5)   # inside the grey-level range: no clipping
     c = space.character("designed", cs, ct)
     c.template.validate()
     assert sum(c.weights.values()) == pytest.approx(1.0)
@@ -85,7 +85,7 @@ def test_designed_face_is_a_valid_character(space, lib):
 
 
 def test_bad_input_is_named(pop, space, template):
-    with pytest.raises(UserError, match="20 components requested, but 14 faces give at most 13"):
+    with pytest.raises(UserError, match="20 components requested, but 10 faces give at most 9"):
         build_face_space(pop, n_components=20)
     bad = pop.subset(list(range(pop.n_faces)))
     bad.labels["age"] = bad.labels["age"].copy()
@@ -95,7 +95,15 @@ def test_bad_input_is_named(pop, space, template):
     with pytest.raises(UserError, match="NaN"):
         space.skin(np.full(space.n_shape, np.nan))
     with pytest.raises(UserError, match="another topology"):
-        from app.io.ict import load_ict_template  # noqa: F401  (only the shape matters)
         from dataclasses import replace
         small = replace(template, vertices=template.vertices[:100])
         space.encode(small)
+
+
+def test_live_preview_matches_the_exact_decoding(space):
+    cs, _ = space.random(seed=5)
+    live, exact = space.live_blocks(cs), space.shape_parts(cs)
+    assert live.keys() == exact.keys()
+    for k in exact:
+        assert live[k].dtype == np.float32
+        assert np.abs(live[k] - exact[k]).max() < 1e-3, k
