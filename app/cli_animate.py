@@ -19,7 +19,7 @@ def add_commands(sub) -> None:
                     "character's personalised visemes in Viseme Space, add emotions, and export. "
                     "Without --character and --project it animates the built-in default face "
                     "(a face of the reference library that is not a reference person).")
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group()
     src.add_argument("--text", help="text to speak (espeak-ng speech, aligned; the sound goes "
                                     "into the MP4)")
     src.add_argument("--audio", type=Path, help="speech audio (WAV/FLAC); needs --transcript")
@@ -30,7 +30,7 @@ def add_commands(sub) -> None:
     p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio")
     p.add_argument("--with-audio", type=Path, metavar="WAV",
                    help="with a phoneme file: the sound to put in the MP4 (time 0 = phoneme 0)")
-    p.add_argument("--out", type=Path, required=True,
+    p.add_argument("--out", type=Path,
                    help="output: NAME.glb, NAME.mp4, NAME.csv (feature points), "
                         "NAME.curves.csv, NAME.arkit.csv, NAME.obj or NAME.ply (sequences)")
     p.add_argument("--character", help="character name in --project, or a reference library "
@@ -145,6 +145,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         for e in load_emotions().expressions.values():
             print(f"{e.name:<18} {e.emotion:<18} intensity {e.intensity:.2f}")
         return 0
+    if args.out is None:
+        raise UserError("--out is required: NAME.glb, NAME.mp4, NAME.csv, ...")
+    if not any(getattr(args, k) is not None
+               for k in ("text", "audio", "textgrid", "lab", "tsv", "pho")):
+        raise UserError("give a phoneme source: --text, --audio with --transcript, --textgrid, "
+                        "--lab, --tsv or --pho")
     from app.io.export import export_clip
     from app.io.speech_model import default_library, default_speech_model
     from app.model.animate import animate_performance

@@ -75,6 +75,16 @@ def test_animate_bad_input_exits_2(tmp_path, tsv, fake_model, capsys, extra, mes
     assert not out.exists()
 
 
+def test_list_emotions_and_missing_arguments(capsys):
+    assert main(["animate", "--list-emotions"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 30 and out[0].startswith("joy_slight")
+    assert main(["animate", "--text", "hello"]) == 2
+    assert "--out is required" in capsys.readouterr().err
+    assert main(["animate", "--out", "x.glb"]) == 2
+    assert "give a phoneme source" in capsys.readouterr().err
+
+
 def test_animate_refuses_short_audio_and_bad_tracks(tmp_path, tsv, fake_model, capsys):
     from app.io.audio import write_wav
 
