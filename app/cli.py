@@ -668,7 +668,8 @@ def _cmd_render_template(args: argparse.Namespace) -> int:
 # or, for a stage with several commands, in a module of its own ``app/cli_<stage>.py`` with a
 # function ``add_commands(sub)``, listed in ``_STAGE_MODULES`` (imported when the parser is
 # built, so it keeps its heavy imports inside the handlers).
-_STAGE_MODULES: tuple[str, ...] = ("app.cli_viseme_space", "app.cli_animate")
+_STAGE_MODULES: tuple[str, ...] = ("app.cli_viseme_space", "app.cli_animate",
+                                  "app.cli_face_space")
 
 # --------------------------------------------------------------------------------------- main
 
