@@ -93,6 +93,9 @@ class MainWindow(QMainWindow):
             page = VisemeSpaceTab(self) if title == "Viseme Space" else _not_built_tab(title)
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
+        from app.views.face_space_tab import FaceSpaceTab
+
+        self._install_tab("Face Space", FaceSpaceTab(self))
 
         splitter = QSplitter(Qt.Horizontal)
         splitter.addWidget(self.viewer)
@@ -116,6 +119,13 @@ class MainWindow(QMainWindow):
 
         self._attach_project(self.project)
         self.resize(1280, 800)
+
+    def _install_tab(self, title: str, page: QWidget) -> None:
+        """Put a stage's tab in place of its placeholder."""
+        i = TAB_TITLES.index(title)
+        self.tabs.removeTab(i)
+        self.tabs.insertTab(i, page, title)
+        self.tab_pages[title] = page
 
     # ------------------------------------------------------------------ menus
     def _action(self, text: str, slot, shortcut=None, tip: str = "") -> QAction:
@@ -193,10 +203,14 @@ class MainWindow(QMainWindow):
         project.dirty_changed.connect(self._update_title)
         self.undo_stack.clear()
         self.undo_stack.setClean()
+        for page in self.tab_pages.values():
+            if hasattr(page, "attach_project"):
+                page.attach_project(project)
         self._on_project_change()
 
-    def _on_project_change(self, *args) -> None:
-        self._refresh_template()
+    def _on_project_change(self, key: str | None = None) -> None:
+        if key is None or key == "template":   # other keys belong to the tabs
+            self._refresh_template()
         self._update_title()
 
     def is_modified(self) -> bool:
