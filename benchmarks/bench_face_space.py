@@ -191,6 +191,43 @@ def responsiveness(space, render: bool = True) -> dict:
     return out
 
 
+def viewer_timing(space, source: str) -> dict:
+    """Slider value change to a rendered frame in the main window's 3D viewer, through the Face
+    Space tab (live drag path), median of 20; needs a display (xvfb-run)."""
+    from PySide6.QtCore import QSettings
+    from PySide6.QtWidgets import QApplication
+
+    from app.views.main_window import MainWindow
+
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    import tempfile
+
+    win = MainWindow(settings=QSettings(str(Path(tempfile.mkdtemp()) / "s.ini"),
+                                        QSettings.IniFormat))
+    win.resize(1280, 820)
+    win.show()
+    app.processEvents()
+    tab = win.tab_pages["Face Space"]
+    tab.set_space(space, source)
+    app.processEvents()
+    viewer = win.viewer
+    times = []
+    for k in range(20):
+        t0 = time.perf_counter()
+        tab._on_slider("gender", False, -2.0 + 4.0 * k / 19, live=True)
+        if hasattr(viewer, "flush"):
+            viewer.flush()
+        else:
+            viewer.plotter.render()
+        times.append(time.perf_counter() - t0)
+    win.project.set_dirty(False)
+    win.undo_stack.setClean()
+    viewer.plotter.close()
+    win.close()
+    return {"viewer_frame_ms": 1000 * float(np.median(times)),
+            "viewer_size": [viewer.plotter.width(), viewer.plotter.height()]}
+
+
 def plot(results: dict, path: Path) -> None:
     import matplotlib
 
@@ -220,7 +257,7 @@ def plot(results: dict, path: Path) -> None:
     print(f"wrote {path}")
 
 
-def run(name: str, lib, render: bool) -> dict:
+def run(name: str, lib, render: bool, viewer: bool = False, only_speed: bool = False) -> dict:
     print(f"== {name}: {len(lib.persons)} faces, {lib.template.n_vertices} skin vertices")
     t0 = time.perf_counter()
     pop = population_from_library(lib, texture_size=256)
@@ -231,7 +268,11 @@ def run(name: str, lib, render: bool) -> dict:
     out["projection"] = projection(space, pop)
     print(json.dumps(out["projection"], indent=1))
     out["responsiveness"] = responsiveness(space, render)
+    if viewer:
+        out["responsiveness"].update(viewer_timing(space, "ict" if "ICT" in name else "builtin"))
     print(json.dumps(out["responsiveness"], indent=1))
+    if only_speed:
+        return out
     out["independence"] = independence(pop)
     for m, r in out["independence"].items():
         for a, row in r.items():
@@ -252,13 +293,17 @@ def main() -> int:
     ap.add_argument("--plot", type=Path, help="write the leave-one-out plot here (PNG)")
     ap.add_argument("--json", type=Path, help="write all figures here")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered-frame timing")
+    ap.add_argument("--viewer", action="store_true",
+                    help="also time the main window's viewer through the tab (needs a display)")
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the projection and responsiveness figures")
     args = ap.parse_args()
-    results = {"built-in": run("built-in library", fio.open_population_library(),
-                               not args.no_render)}
+    kw = {"render": not args.no_render, "viewer": args.viewer, "only_speed": args.speed_only}
+    results = {"built-in": run("built-in library", fio.open_population_library(), **kw)}
     if args.ict:
         results["ICT"] = run("ICT Face Model population", fio.open_population_library(ict=True),
-                             not args.no_render)
-    if args.plot:
+                             **kw)
+    if args.plot and not args.speed_only:
         plot(results, args.plot)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

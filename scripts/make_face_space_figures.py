@@ -4,9 +4,11 @@ Usage (under a virtual X server for the tab)::
 
     xvfb-run -a -s "-screen 0 1280x1024x24" python scripts/make_face_space_figures.py
 
-writes ``docs/img/face_space_attributes.png`` (the average face of the built-in population moved
-along age and gender: shape and texture attributes together, each leaving the other unchanged)
-and ``docs/img/face_space_tab.png`` (the main window with the Face Space tab).
+drives the Face Space tab on the built-in population and writes
+``docs/img/face_space_attributes.png`` (the tab's viewer showing the average face moved along age
+and gender, shape and texture attributes together, each leaving the other unchanged) and
+``docs/img/face_space_tab.png`` (the main window with the tab, residual heat map on when the
+viewer has one).
 """
 
 from __future__ import annotations
@@ -34,28 +36,11 @@ def design(space, start: str, gender: float, age_sd: float):
     return cs, ct, age
 
 
-def attribute_grid(space, out: Path, start: str = "average") -> Path:
-    from PIL import Image, ImageDraw
+def _grid(tiles: list[list], out: Path) -> Path:
+    from PIL import Image
 
-    from app.render.head import render_template_png
-
-    tiles = []
-    with tempfile.TemporaryDirectory() as d:
-        for gender in GENDERS:
-            row = []
-            for age_sd in AGES_SD:
-                cs, ct, age = design(space, start, gender, age_sd)
-                ch = space.character("figure", cs, ct)
-                p = render_template_png(ch.template, Path(d) / "t.png", views=("three_quarter",),
-                                        size=(420, 460))[0]
-                img = Image.open(p).convert("RGB")
-                dr = ImageDraw.Draw(img)
-                dr.text((12, 10), f"{'female' if gender < 0.5 else 'male'}, age {age:.0f} "
-                        f"({age_sd:+.1f} SD)", fill=(20, 20, 20))
-                row.append(img)
-            tiles.append(row)
     w, h = tiles[0][0].size
-    grid = Image.new("RGB", (w * len(AGES_SD), h * len(GENDERS)), (255, 255, 255))
+    grid = Image.new("RGB", (w * len(tiles[0]), h * len(tiles)), (255, 255, 255))
     for r, row in enumerate(tiles):
         for c, img in enumerate(row):
             grid.paste(img, (c * w, r * h))
@@ -64,7 +49,10 @@ def attribute_grid(space, out: Path, start: str = "average") -> Path:
     return out
 
 
-def tab_picture(out: Path) -> Path:
+def tab_pictures(out_dir: Path) -> list[Path]:
+    """Drive the Face Space tab: build the built-in population, set gender and age with the
+    tab's own attribute moves, grab the viewer at each (the attribute grid) and the window."""
+    from PIL import Image, ImageDraw
     from PySide6.QtCore import QSettings, QTimer
     from PySide6.QtWidgets import QApplication, QMessageBox
 
@@ -74,42 +62,66 @@ def tab_picture(out: Path) -> Path:
     ini = Path(tempfile.mkdtemp()) / "s.ini"
     win = MainWindow(settings=QSettings(str(ini), QSettings.IniFormat))
     win.ask_save_changes = lambda: QMessageBox.Discard
+    win.resize(1280, 820)
     win.show()
     tab = win.tab_pages["Face Space"]
     win.tabs.setCurrentWidget(tab)
+    written: list[Path] = []
 
-    def _designed() -> None:
+    def _shoot_all() -> None:
         sp = tab.space
+        tiles = []
+        with tempfile.TemporaryDirectory() as d:
+            for gender in GENDERS:
+                row = []
+                for age_sd in AGES_SD:
+                    cs, ct, age = design(sp, "average", gender, age_sd)
+                    tab._push_design(cs, ct, "figure")
+                    win.viewer.set_view("three_quarter")
+                    app.processEvents()
+                    p = Path(d) / "v.png"
+                    win.viewer.screenshot(p)
+                    img = Image.open(p).convert("RGB")
+                    img = img.crop(_square(img.size)).resize((380, 380),
+                                                             Image.Resampling.LANCZOS)
+                    ImageDraw.Draw(img).text(
+                        (10, 8), f"{'female' if gender < 0.5 else 'male'}, age {age:.0f} "
+                        f"({age_sd:+.1f} SD)", fill=(240, 240, 240))
+                    row.append(img)
+                tiles.append(row)
+        written.append(_grid(tiles, out_dir / "face_space_attributes.png"))
         cs, ct, _ = design(sp, "average", 1.0, 1.5)
         tab._push_design(cs, ct, "figure")
-        tab.heatmap_check.setChecked(False)
+        tab.heatmap_check.setChecked(True)
         win.viewer.set_view("three_quarter")
-        QTimer.singleShot(800, _shoot)
+        QTimer.singleShot(600, _shoot_window)
 
-    def _shoot() -> None:
+    def _shoot_window() -> None:
         app.processEvents()
-        out.parent.mkdir(parents=True, exist_ok=True)
-        win.grab().save(str(out))
+        p = out_dir / "face_space_tab.png"
+        win.grab().save(str(p))
+        written.append(p)
         win.close()
         app.quit()
 
-    tab.space_changed.connect(lambda: QTimer.singleShot(300, _designed))
+    tab.space_changed.connect(lambda: QTimer.singleShot(300, _shoot_all))
     QTimer.singleShot(500, lambda: tab.build("builtin"))
     app.exec()
-    return out
+    return written
+
+
+def _square(size: tuple[int, int]) -> tuple[int, int, int, int]:
+    w, h = size
+    s = min(w, h)
+    return ((w - s) // 2, (h - s) // 2, (w - s) // 2 + s, (h - s) // 2 + s)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="README pictures of Face Space")
     ap.add_argument("--out", type=Path, default=Path("docs/img"))
-    ap.add_argument("--no-tab", action="store_true", help="only the attribute grid")
     args = ap.parse_args(argv)
-    from app.io import face_space_io as fio
-
-    space = fio.face_space_from_library(fio.open_population_library())
-    print(attribute_grid(space, args.out / "face_space_attributes.png"))
-    if not args.no_tab:
-        print(tab_picture(args.out / "face_space_tab.png"))
+    for p in tab_pictures(args.out):
+        print(p)
     return 0
 
 

@@ -242,6 +242,11 @@ class FaceSpaceTab(QWidget):
         self.shape_box = QGroupBox("Shape")
         self.shape_form = QFormLayout(self.shape_box)
         lay.addWidget(self.shape_box)
+        self.link_check = QCheckBox("Texture follows the shape's gender, age and roundness")
+        self.link_check.setToolTip("Moving a shape attribute moves the texture attribute of the "
+                                   "same name to the same value (off: shape and texture are "
+                                   "designed independently)")
+        lay.addWidget(self.link_check)
         self.texture_box = QGroupBox("Texture")
         self.texture_form = QFormLayout(self.texture_box)
         lay.addWidget(self.texture_box)
@@ -288,6 +293,7 @@ class FaceSpaceTab(QWidget):
     def _set_enabled(self, on: bool) -> None:
         for w in (self.start_combo, self.start_button, self.average_button, self.random_button,
                   self.seed_spin, self.reset_button, self.shape_box, self.texture_box,
+                  self.link_check,
                   self.save_button, self.export_button, self.heatmap_check, self.name_edit):
             w.setEnabled(on)
 
@@ -446,7 +452,11 @@ class FaceSpaceTab(QWidget):
             c[int(key[2:])] = sd
         else:
             attr = (sp.texture if texture else sp.shape).attributes[key]
-            c = sp.with_attribute(c, key, attr.from_sd(sd), texture=texture)
+            value = attr.from_sd(sd)
+            c = sp.with_attribute(c, key, value, texture=texture)
+            if (not texture and ct is not None and self.link_check.isChecked()
+                    and key in sp.texture.attributes):
+                ct = sp.with_attribute(ct, key, value, texture=True)
         return (cs, c) if texture else (c, ct)
 
     # ------------------------------------------------------------------ slider events
@@ -732,5 +742,5 @@ def _attribute_text(a, value: float, sd: float) -> str:
     if a.spec.unit:
         return f"{sd:+.2f} SD  {value:.0f} {a.spec.unit}"
     if a.name == "gender":
-        return f"{sd:+.2f} SD  {value:.2f} ({a.spec.high if value >= 0.5 else a.spec.low})"
+        return f"{sd:+.2f} SD  {value:.2f} (0 {a.spec.low}, 1 {a.spec.high})"
     return f"{sd:+.2f} SD  {value:+.2f}"

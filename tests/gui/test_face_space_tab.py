@@ -143,6 +143,13 @@ def test_drag_undo_save_reopen(window, qtbot, tmp_path, screenshot_dir):
     tab.start_from("character:Old man")
     assert np.allclose(tab._cs, both, atol=1e-6)
 
+    # the texture can follow the shape's attributes
+    tab.link_check.setChecked(True)
+    _drag(qtbot, tab.shape_sliders["age"], -1.0)
+    young = space.shape.attributes["age"].from_sd(-1.0)
+    assert space.attribute_value("age", tab._ct, texture=True) == pytest.approx(young)
+    tab.link_check.setChecked(False)
+
     # buttons, keyboard, export, a bad name
     tab.random_face()
     assert np.abs(tab._cs).max() > 0.1
