@@ -17,7 +17,7 @@ Run: ``python benchmarks/bench_face_space.py [--ict] [--plot docs/img/face_space
   largest |weight| on another; for the 30 other faces, the RMS residual of the affine projection
   against the best single reference person and against the mean of the references.
 * Responsiveness: a slider value change to updated vertices (attribute move + decoding skin,
-  parts and jaw pivots), median of 200; and to a rendered frame in an off-screen 800 x 800 view
+  parts and jaw pivots in float32, the tab's drag path; float64 beside it), median of 200; and to a rendered frame in an off-screen 800 x 800 view
   (vertices moved in place + render), median of 20; baseline: rebuilding the head's actors.
 """
 
@@ -146,9 +146,16 @@ def responsiveness(space, render: bool = True) -> dict:
     for k in range(200):
         t0 = time.perf_counter()
         moved = space.with_attribute(c, "gender", g.from_sd(-2.0 + 4.0 * (k % 20) / 19))
-        blocks = space.shape_parts(moved)
+        blocks = space.live_blocks(moved)
         times.append(time.perf_counter() - t0)
+    exact = []
+    for k in range(50):
+        t0 = time.perf_counter()
+        moved = space.with_attribute(c, "gender", g.from_sd(-2.0 + 4.0 * (k % 20) / 19))
+        space.shape_parts(moved)
+        exact.append(time.perf_counter() - t0)
     out = {"model_update_ms": 1000 * float(np.median(times)),
+           "model_update_float64_ms": 1000 * float(np.median(exact)),
            "vertices_updated": int(sum(b.shape[0] for b in blocks.values()))}
     if not render:
         return out
@@ -171,7 +178,7 @@ def responsiveness(space, render: bool = True) -> dict:
         for k in range(20):
             t0 = time.perf_counter()
             moved = space.with_attribute(c, "gender", g.from_sd(-2.0 + 4.0 * k / 19))
-            b = space.shape_parts(moved)
+            b = space.live_blocks(moved)
             for name, mesh in head.part_meshes.items():
                 mesh.points = b[name]
             head.update(b["skin"])
@@ -211,6 +218,13 @@ def viewer_timing(space, source: str) -> dict:
     tab.set_space(space, source)
     app.processEvents()
     viewer = win.viewer
+    update = []
+    for k in range(20):
+        t0 = time.perf_counter()
+        tab._on_slider("gender", False, -2.0 + 4.0 * k / 19, live=True)
+        update.append(time.perf_counter() - t0)
+    if hasattr(viewer, "flush"):
+        viewer.flush()
     times = []
     for k in range(20):
         t0 = time.perf_counter()
@@ -225,6 +239,7 @@ def viewer_timing(space, source: str) -> dict:
     viewer.plotter.close()
     win.close()
     return {"viewer_frame_ms": 1000 * float(np.median(times)),
+            "tab_update_without_render_ms": 1000 * float(np.median(update)),
             "viewer_size": [viewer.plotter.width(), viewer.plotter.height()]}
 
 

@@ -595,7 +595,7 @@ class FaceSpaceTab(QWidget):
         when not dragging the projection is recomputed too."""
         sp = self.space
         viewer = self.window.viewer
-        blocks = self.current_blocks()
+        blocks = sp.live_blocks(self._cs) if live else self.current_blocks()
         frame = {k: v for k, v in blocks.items() if k != "jaw_pivots"}
         fresh = self._shown_template is None or viewer.template is not self._shown_template
         if not fresh and np.array_equal(self._shown_cs, self._cs) and (
