@@ -2,7 +2,8 @@
 binary glTF 2.0 (GLB, texture embedded).
 
 Both files hold the skin (with its UVs and texture) and every part as a separate object with its
-display colour. OBJ keeps the template's millimetres and quads; glTF is in metres (its unit by
+display colour. (Performances go out through :mod:`app.io.export`; the GLB here uses its
+builder and materials.) OBJ keeps the template's millimetres and quads; glTF is in metres (its unit by
 specification), triangulated, with smooth vertex normals; the axes are glTF's as well (y up,
 +z forward: the template already uses them). Every file is written atomically.
 """
@@ -74,97 +75,51 @@ def write_obj(template: Template, path: str | Path, *, name: str = "character") 
     return [path, mtl, *written]
 
 
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(n, 3) unit area-weighted vertex normals of a triangle mesh (+z for unused vertices)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    t = np.asarray(triangles, dtype=np.int64)
-    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-    out = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(out, t[:, k], fn)
-    norm = np.linalg.norm(out, axis=1, keepdims=True)
-    out = np.where(norm > 1e-12, out / np.maximum(norm, 1e-12), np.array([0.0, 0.0, 1.0]))
-    return out
-
-
 def write_glb(template: Template, path: str | Path, *, name: str = "character") -> Path:
-    """Write a binary glTF 2.0 file: one mesh per object (skin with TEXCOORD_0 and an embedded
-    PNG base-colour texture; parts with their colours), positions in metres."""
-    import pygltflib as g
+    """Write a binary glTF 2.0 file of the neutral head: one mesh per object (the skin with
+    TEXCOORD_0 and its texture embedded as PNG; the parts with their colours), positions in
+    metres, smooth normals. Built with the exporters' :class:`GlbBuilder`, the same materials
+    as a performance GLB."""
+    import pygltflib as gl
+
+    from app.io.export.glb import M_PER_MM, _part_material, _skin_material
+    from app.io.export.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GlbBuilder
+    from app.model.normals import vertex_normals
 
     path = Path(path)
     if path.suffix.lower() != ".glb":
         path = path.with_suffix(".glb")
     path.parent.mkdir(parents=True, exist_ok=True)
     t = template
-    blob = bytearray()
-    views, accessors, meshes, nodes, materials = [], [], [], [], []
-
-    def add_view(data: bytes, target: int | None) -> int:
-        while len(blob) % 4:
-            blob.append(0)
-        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data),
-                                  target=target))
-        blob.extend(data)
-        return len(views) - 1
-
-    def add_accessor(arr: np.ndarray, kind: str, target: int | None, minmax: bool = False) -> int:
-        comp = g.UNSIGNED_INT if arr.dtype == np.uint32 else g.FLOAT
-        view = add_view(np.ascontiguousarray(arr).tobytes(), target)
-        acc = g.Accessor(bufferView=view, componentType=comp, count=int(arr.shape[0]), type=kind)
-        if minmax:
-            acc.min = [float(x) for x in arr.min(axis=0)]
-            acc.max = [float(x) for x in arr.max(axis=0)]
-        accessors.append(acc)
-        return len(accessors) - 1
-
-    images, textures, samplers = [], [], []
-    if t.texture is not None:
-        img_view = add_view(png_bytes(t.texture), None)
-        images.append(g.Image(bufferView=img_view, mimeType="image/png"))
-        samplers.append(g.Sampler(magFilter=9729, minFilter=9987, wrapS=33071, wrapT=33071))
-        textures.append(g.Texture(source=0, sampler=0))
-        skin_mat = g.Material(name="skin", pbrMetallicRoughness=g.PbrMetallicRoughness(
-            baseColorTexture=g.TextureInfo(index=0), metallicFactor=0.0, roughnessFactor=0.7))
-    else:
-        skin_mat = g.Material(name="skin", pbrMetallicRoughness=g.PbrMetallicRoughness(
-            baseColorFactor=[0.87, 0.69, 0.60, 1.0], metallicFactor=0.0, roughnessFactor=0.7))
-    materials.append(skin_mat)
-
-    objects = [("skin", t.vertices, t.faces, None, 1.0)] + [
-        (n, p.vertices, p.faces, p.color, p.opacity) for n, p in t.parts.items()]
-    for n, verts, faces, color, opacity in objects:
+    b = GlbBuilder()
+    nodes = []
+    objects = [("skin", t.vertices, t.faces, None)] + [
+        (n, p.vertices, p.faces, p) for n, p in t.parts.items()]
+    for n, verts, faces, part in objects:
         tri = quads_to_triangles(faces)
-        pos = (np.asarray(verts, dtype=np.float64) / 1000.0).astype(np.float32)
-        nrm = vertex_normals(verts, tri).astype(np.float32)
-        attrs = g.Attributes(POSITION=add_accessor(pos, "VEC3", g.ARRAY_BUFFER, True),
-                             NORMAL=add_accessor(nrm, "VEC3", g.ARRAY_BUFFER))
-        if n == "skin":
-            uv = np.asarray(t.uv, dtype=np.float32).copy()
-            uv[:, 1] = 1.0 - uv[:, 1]                    # glTF: v grows downwards
-            attrs.TEXCOORD_0 = add_accessor(uv, "VEC2", g.ARRAY_BUFFER)
-            mat = 0
+        v = np.asarray(verts, dtype=np.float64)
+        attrs = gl.Attributes(
+            POSITION=b.accessor((v * M_PER_MM).astype(np.float32), gl.VEC3,
+                                target=ARRAY_BUFFER, minmax=True, name=f"{n}_position"),
+            NORMAL=b.accessor(vertex_normals(v, tri).astype(np.float32), gl.VEC3,
+                              target=ARRAY_BUFFER, name=f"{n}_normal"))
+        if part is None:
+            uv = np.column_stack([t.uv[:, 0], 1.0 - t.uv[:, 1]]).astype(np.float32)  # v down
+            attrs.TEXCOORD_0 = b.accessor(uv, gl.VEC2, target=ARRAY_BUFFER, name="skin_uv")
+            material = _skin_material(b, t, True)
         else:
-            materials.append(g.Material(
-                name=n, alphaMode="BLEND" if opacity < 1.0 else "OPAQUE",
-                pbrMetallicRoughness=g.PbrMetallicRoughness(
-                    baseColorFactor=[*map(float, color), float(opacity)], metallicFactor=0.0,
-                    roughnessFactor=0.5)))
-            mat = len(materials) - 1
-        idx = add_accessor(tri.reshape(-1).astype(np.uint32), "SCALAR", g.ELEMENT_ARRAY_BUFFER)
-        meshes.append(g.Mesh(name=n, primitives=[g.Primitive(attributes=attrs, indices=idx,
-                                                             material=mat)]))
-        nodes.append(g.Node(name=n, mesh=len(meshes) - 1))
-    root = g.Node(name=name, children=list(range(len(nodes))))
-    nodes.append(root)
-    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="Viseme Studio"),
-                   scene=0, scenes=[g.Scene(nodes=[len(nodes) - 1])], nodes=nodes,
-                   meshes=meshes, materials=materials, accessors=accessors, bufferViews=views,
-                   buffers=[g.Buffer(byteLength=len(blob))], images=images or None,
-                   textures=textures or None, samplers=samplers or None)
-    gltf.set_binary_blob(bytes(blob))
-    data = b"".join(gltf.save_to_bytes())
-    atomic_write_bytes(path, data)
+            material = _part_material(b, part)
+        index_type = np.uint16 if v.shape[0] < 65535 else np.uint32
+        prim = gl.Primitive(attributes=attrs, material=material, mode=gl.TRIANGLES,
+                            indices=b.accessor(tri.astype(index_type).ravel(), gl.SCALAR,
+                                               target=ELEMENT_ARRAY_BUFFER,
+                                               name=f"{n}_indices"))
+        mesh = b.add("meshes", gl.Mesh(name=n, primitives=[prim]))
+        nodes.append(b.add("nodes", gl.Node(name=n, mesh=mesh)))
+    root = b.add("nodes", gl.Node(name=name, children=nodes))
+    b.gltf.scenes = [gl.Scene(nodes=[root])]
+    b.gltf.scene = 0
+    atomic_write_bytes(path, b.to_bytes())
     return path
 
 
@@ -181,4 +136,4 @@ def export_character(template: Template, path: str | Path, *, name: str = "chara
     raise UserError(f"{path}: export to .obj (with .mtl and a texture PNG) or .glb")
 
 
-__all__ = ["export_character", "write_glb", "write_obj", "png_bytes", "vertex_normals"]
+__all__ = ["export_character", "write_glb", "write_obj", "png_bytes"]
