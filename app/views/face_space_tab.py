@@ -650,7 +650,7 @@ class FaceSpaceTab(QWidget):
         if self.heatmap_check.isChecked():
             r = self.last_projection[1].residual
             viewer.set_skin_scalars(r, cmap="inferno", clim=(0.0, max(float(r.max()), 0.5)),
-                                    title="residual mm")
+                                    title="mm")
         else:
             viewer.set_skin_scalars(None)
 

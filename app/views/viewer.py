@@ -30,6 +30,7 @@ class HeadViewer(QWidget):
         self.template: Template | None = None
         self.head: HeadActor | None = None
         self._skin: np.ndarray | None = None
+        self._scalars_on = False
 
         self.plotter = QtInteractor(self)
         self.plotter.set_background("#2b2d31", top="#4a4f57")
@@ -106,6 +107,7 @@ class HeadViewer(QWidget):
         """Show ``template`` (rest pose), replacing whatever was shown."""
         self.template = template
         self._skin = None
+        self._scalars_on = False
         self.plotter.clear()
         self.head = HeadActor(self.plotter, template,
                               show_texture=self.act_texture.isChecked(),
@@ -121,6 +123,34 @@ class HeadViewer(QWidget):
         """Show a deformed skin ``(n, 3)`` (None: the rest shape); the jaw preview applies on top."""
         self._skin = None if skin is None else np.asarray(skin, dtype=float)
         self._apply_pose()
+
+    def set_skin_scalars(self, values: np.ndarray | None, *, cmap: str = "viridis",
+                         clim: tuple[float, float] | None = None, title: str = "") -> None:
+        """Colour the skin by (n,) per-vertex ``values`` (e.g. an error in mm) with a scalar bar
+        titled ``title``; ``clim`` (low, high) fixes the colour range; None: back to the texture."""
+        head = self.head
+        if head is None:
+            return
+        if values is None:
+            if self._scalars_on:
+                self._scalars_on = False
+                if self.plotter.scalar_bars:
+                    self.plotter.remove_scalar_bar()
+                head._add_skin()
+                self.plotter.render()
+            return
+        v = np.asarray(values, dtype=float).reshape(-1)
+        head.skin.point_data["skin_scalars"] = v
+        self.plotter.remove_actor(head.skin_actor)
+        lo, hi = clim if clim is not None else (float(v.min()), float(v.max()))
+        if self.plotter.scalar_bars:
+            self.plotter.remove_scalar_bar()
+        head.skin_actor = self.plotter.add_mesh(
+            head.skin, scalars="skin_scalars", cmap=cmap, clim=(lo, hi), name="skin",
+            smooth_shading=True, show_edges=self.act_wire.isChecked(),
+            scalar_bar_args={"title": title or "value", "vertical": True})
+        self._scalars_on = True
+        self.plotter.render()
 
     def jaw_angle(self) -> float:
         """Current jaw preview angle in radians."""

@@ -111,8 +111,13 @@ def test_drag_undo_save_reopen(window, qtbot, tmp_path, screenshot_dir):
     weights, proj = tab.last_projection
     assert sum(weights.values()) == pytest.approx(1.0)
     assert set(tab.weight_bars.weights) == set(space.reference_ids)
+    plain = window.viewer.screenshot(None).astype(int)
     tab.heatmap_check.setChecked(True)
     assert "mm" in tab.residual_label.text()
+    heat = window.viewer.screenshot(None).astype(int)
+    assert np.abs(heat - plain).mean() > 0.5, "the residual heat map did not show"
+    window.viewer.screenshot(screenshot_dir / "face_space_tab_heatmap.png")
+    tab.heatmap_check.setChecked(False)
 
     # a texture slider changes the texture shown
     before = window.viewer.screenshot(None).astype(int)
