@@ -18,7 +18,8 @@ Run: ``python benchmarks/bench_face_space.py [--ict] [--plot docs/img/face_space
   against the best single reference person and against the mean of the references.
 * Responsiveness: a slider value change to updated vertices (attribute move + decoding skin,
   parts and jaw pivots in float32, the tab's drag path; float64 beside it), median of 200; and to a rendered frame in an off-screen 800 x 800 view
-  (vertices moved in place + render), median of 20; baseline: rebuilding the head's actors.
+  (vertices moved in place + render), median of 20 (and the fastest: the machine is shared);
+  baseline: rebuilding the head's actors.
 """
 
 from __future__ import annotations
@@ -155,6 +156,7 @@ def responsiveness(space, render: bool = True) -> dict:
         space.shape_parts(moved)
         exact.append(time.perf_counter() - t0)
     out = {"model_update_ms": 1000 * float(np.median(times)),
+           "model_update_min_ms": 1000 * float(np.min(times)),
            "model_update_float64_ms": 1000 * float(np.median(exact)),
            "vertices_updated": int(sum(b.shape[0] for b in blocks.values()))}
     if not render:
@@ -173,7 +175,7 @@ def responsiveness(space, render: bool = True) -> dict:
         head = HeadActor(pl, t)
         pl.enable_lightkit()
         set_view(pl, t, "front")
-        pl.render()
+        pl.show(auto_close=False)    # before the first show, Plotter.render() draws nothing
         frame = []
         for k in range(20):
             t0 = time.perf_counter()
@@ -182,18 +184,19 @@ def responsiveness(space, render: bool = True) -> dict:
             for name, mesh in head.part_meshes.items():
                 mesh.points = b[name]
             head.update(b["skin"])
-            pl.render()
+            pl.render_window.Render()
             frame.append(time.perf_counter() - t0)
         rebuild = []
         for _ in range(3):
             t0 = time.perf_counter()
             pl.clear()
             HeadActor(pl, t)
-            pl.render()
+            pl.render_window.Render()
             rebuild.append(time.perf_counter() - t0)
     finally:
         pl.close()
     out["rendered_frame_ms"] = 1000 * float(np.median(frame))
+    out["rendered_frame_min_ms"] = 1000 * float(np.min(frame))
     out["rebuild_actors_ms"] = 1000 * float(np.median(rebuild))
     return out
 
@@ -239,6 +242,7 @@ def viewer_timing(space, source: str) -> dict:
     viewer.plotter.close()
     win.close()
     return {"viewer_frame_ms": 1000 * float(np.median(times)),
+            "viewer_frame_min_ms": 1000 * float(np.min(times)),
             "tab_update_without_render_ms": 1000 * float(np.median(update)),
             "viewer_size": [viewer.plotter.width(), viewer.plotter.height()]}
 
