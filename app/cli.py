@@ -582,6 +582,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
         from app.model.trajectory import animation_defaults
 
         args.min_pause = float(animation_defaults()["min_pause"])
+    notes = [*track.warnings, *notes]
     result = transcribe(track, bilabial_lead=args.bilabial_lead, min_pause=args.min_pause)
     result.meta = {**meta, "notes": list(notes)}
     if not args.quiet:

@@ -2,16 +2,30 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
+
+
+def one_line(text: str) -> str:
+    """``text`` with line breaks and other control characters escaped, so that an error quoting a
+    file name or a label from a hostile file still prints as one line."""
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() or ch == " " else
+                   {"\n": "\\n", "\r": "\\r", "\t": "\\t"}.get(ch, f"\\x{ord(ch):02x}"
+                                                          if ord(ch) < 256 else f"\\u{ord(ch):04x}")
+                   for ch in text)
 
 
 class UserError(Exception):
     """A problem with the user's input that the user can fix.
 
     The CLI prints ``str(err)`` on one line and exits with code 2; the GUI shows it in a dialog.
+    ``str()`` escapes line breaks and control characters (see :func:`one_line`).
     """
+
+    def __str__(self) -> str:
+        return one_line(super().__str__())
 
 
 class InputFileError(UserError):
@@ -43,16 +57,10 @@ def read_json_file(path: str | Path, *, missing: str = "no such file") -> Any:
     """Parse the JSON file ``path``; every failure is an :class:`InputFileError` naming it.
 
     ``missing`` is the problem reported when the file does not exist (say what the user needs).
-    A file that is not UTF-8 text or not JSON gets "cannot read" / "invalid JSON" with the line.
+    A file that is not UTF-8 text or not JSON gets "not UTF-8" / "invalid JSON" with the line.
+    Only regular files are read, with the size, nesting and number limits of
+    :func:`app.guarded.read_json`.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(path, missing) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputFileError(path, f"cannot read ({err})") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputFileError(path, f"invalid JSON: {err.msg}", line=err.lineno) from None
+    from app.guarded import read_json
+
+    return read_json(path, missing=missing)

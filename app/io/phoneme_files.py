@@ -28,6 +28,8 @@ from pathlib import Path
 
 from app.errors import InputFileError
 from app.model.phonemes import (
+    MAX_LABEL_LEN,
+    MAX_TIME,
     SILENCE,
     PhonemeTrack,
     TrackError,
@@ -73,12 +75,23 @@ def _binary_problem(raw: bytes, what: str) -> str | None:
     return None
 
 
-def _read_text(path: Path, what: str = "a text file") -> str:
+#: The largest phoneme file read (bytes); a one-hour track is about 1 MB.
+MAX_FILE_BYTES = 64 * 1024 * 1024
+#: The longest cell (characters) of a time column; longer is not a time.
+_MAX_NUMBER_LEN = 40
+
+
+def _read_raw(path: Path, what: str) -> bytes:
+    """The bytes of a regular file of at most MAX_FILE_BYTES (InputFileError otherwise)."""
+    from app.guarded import read_regular_bytes
+
     if path.is_dir():
         raise InputFileError(path, f"this is a folder, not {what}")
-    if not path.is_file():
-        raise InputFileError(path, "no such file")
-    raw = path.read_bytes()
+    return read_regular_bytes(path, what, max_bytes=MAX_FILE_BYTES)
+
+
+def _read_text(path: Path, what: str = "a text file") -> str:
+    raw = _read_raw(path, what)
     problem = _binary_problem(raw, what)
     if problem:
         raise InputFileError(path, problem)
@@ -129,6 +142,10 @@ def _build(path: Path, items: list[tuple[str, float, float]], where: list[str],
 
     if not items:
         fail(None, "no phones in the file (empty tier or table); pick the file with the phones")
+    for i, (label, _, _) in enumerate(items):
+        if len(label) > MAX_LABEL_LEN:
+            fail(where[i], f"a phone label of {len(label)} characters (at most {MAX_LABEL_LEN}): "
+                           f"this is not a phone label; fix the file")
     try:
         phones = expand_labels(items, alphabet)
     except UnknownPhone as err:
@@ -158,6 +175,9 @@ def _place_has_times(place: str) -> bool:
 
 
 def _num(path: Path, text: str, line: int, what: str) -> float:
+    if len(text) > _MAX_NUMBER_LEN:
+        raise InputFileError(path, f"{what} {text[:20]!r}... ({len(text)} characters) is not a "
+                                   f"time: fix this line", line=line)
     try:
         v = float(text)
     except ValueError:
@@ -196,11 +216,7 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
     from praatio import textgrid
 
     path = Path(path)
-    if path.is_dir():
-        raise InputFileError(path, "this is a folder, not a Praat TextGrid")
-    if not path.is_file():
-        raise InputFileError(path, "no such file")
-    raw = path.read_bytes()
+    raw = _read_raw(path, "a Praat TextGrid")
     problem = _binary_problem(raw, "a Praat TextGrid")
     if problem:
         raise InputFileError(path, problem)
@@ -230,12 +246,20 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
     if not any(lab for lab, _, _ in items):
         raise InputFileError(path, f"tier {name!r} is empty (no labelled intervals): pick the "
                                    f"tier with the phones (--tier) or re-run the aligner")
-    # Praat interval tiers tile [xmin, xmax]; intervals stopping short mean a cut-off file
+    # Praat interval tiers tile [xmin, xmax]. Real aligners sometimes stop the last interval
+    # short of the tier's end; Praat reads such files, and so do we: the rest is silence.
+    notes: list[str] = []
     tier_end = float(getattr(t, "maxTimestamp", items[-1][2]))
-    if items[-1][2] < tier_end - 1e-3:
-        raise InputFileError(path, f"tier {name!r}: intervals stop at {items[-1][2]:.3f} s but "
-                                   f"the tier runs to {tier_end:.3f} s: the file is truncated; re-export "
-                                   f"it from Praat or the aligner")
+    declared = _declared_interval_counts(raw).get(name)
+    if declared is not None and declared > len(entries):
+        raise InputFileError(path, f"tier {name!r}: holds {len(entries)} of the {declared} "
+                                   f"intervals it declares: the file is truncated; re-export it "
+                                   f"from Praat or the aligner")
+    if items[-1][2] < tier_end - 1e-3 and tier_end <= MAX_TIME:
+        notes.append(f"{path.name}: tier {name!r}: the intervals stop at {items[-1][2]:.3f} s but "
+                     f"the tier runs to {tier_end:.3f} s; the rest is read as silence")
+        items.append(("", items[-1][2], tier_end))
+        where.append(f"tier {name!r} end ({items[-2][2]:.3f}-{tier_end:.3f} s)")
     if alphabet == "auto":
         alphabet = guess_alphabet([lab for lab, _, _ in items])
     words: list[Word] = []
@@ -249,7 +273,28 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
                 words.append(Word(lab, float(e.start), float(e.end)))
                 word_where.append(f"tier {wnames[0]!r} interval {k + 1} "
                                   f"({e.start:.3f}-{e.end:.3f} s)")
-    return _build(path, items, where, alphabet, words, word_where=word_where)
+    track = _build(path, items, where, alphabet, words, word_where=word_where)
+    track.warnings.extend(notes)
+    return track
+
+
+_TG_TOKEN = re.compile(r'"(?:[^"]|"")*"|[-+]?\d[\d.eE+-]*')
+_TG_INDEX = re.compile(r"\[\s*\d+\s*\]")
+
+
+def _declared_interval_counts(raw: bytes) -> dict[str, int]:
+    """Tier name -> the number of intervals the TextGrid's header of that tier declares (both
+    the long and the short text format: after "IntervalTier" come name, xmin, xmax, count)."""
+    enc = "utf-16" if raw.startswith((b"\xff\xfe", b"\xfe\xff")) else "utf-8"
+    text = _TG_INDEX.sub(" ", raw.decode(enc, errors="replace"))
+    out: dict[str, int] = {}
+    tokens = _TG_TOKEN.findall(text)
+    for k, tok in enumerate(tokens):
+        if tok == '"IntervalTier"' and k + 4 < len(tokens):
+            name, count = tokens[k + 1], tokens[k + 4]
+            if name.startswith('"') and count.isdigit():
+                out.setdefault(name[1:-1].replace('""', '"'), int(count))
+    return out
 
 
 def _praatio_problem(err: Exception) -> str:
@@ -334,6 +379,10 @@ def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
                                           if len(cells) >= 1 and not re.match(r"^[\d.]+$", cells[0])
                                           else " (truncated line?)"), line=i + 1)
         numeric = re.compile(r"[-+]?([\d.]+(e[-+]?\d+)?|nan|inf(inity)?)", re.I)
+        for k, what in ((0, "start time"), (1, "end time")):
+            if len(cells[k]) > _MAX_NUMBER_LEN:
+                raise InputFileError(path, f"{what} {cells[k][:20]!r}... ({len(cells[k])} "
+                                           f"characters) is not a time: fix this line", line=i + 1)
         if not numeric.fullmatch(cells[0]) and not numeric.fullmatch(cells[1]):
             raise InputFileError(path, f"{cells[0]!r} is not a time: this looks like a "
                                        f"transcript, not a label file (align it with its audio "
@@ -380,7 +429,11 @@ def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
     for i, ln in enumerate(text.splitlines()):
         if not ln.strip() or ln.startswith("#"):
             continue
-        cells = next(csv.reader(io.StringIO(ln), delimiter=delim)) if delim else ln.split()
+        try:
+            cells = next(csv.reader(io.StringIO(ln), delimiter=delim)) if delim else ln.split()
+        except (csv.Error, StopIteration) as err:
+            raise InputFileError(path, f"not a table row ({err}): fix this line",
+                                 line=i + 1) from None
         rows.append((i + 1, [c.strip() for c in cells]))
     if not rows:
         raise InputFileError(path, "empty table: no rows; expected start, end, phone rows")
@@ -494,13 +547,11 @@ def write_transcription_json(transcription, path: str | Path) -> Path:
 
 def read_transcription_json(path: str | Path):
     from app.errors import UserError
+    from app.guarded import parse_json
     from app.model.transcription import Transcription
 
     path = Path(path)
-    try:
-        data = json.loads(_read_text(path, "a viseme-studio transcription (JSON)"))
-    except json.JSONDecodeError as err:
-        raise InputFileError(path, f"not JSON: {err.msg}", line=err.lineno) from err
+    data = parse_json(_read_text(path, "a viseme-studio transcription (JSON)"), path)
     try:
         return Transcription.from_json(data)
     except UserError as err:

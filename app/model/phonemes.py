@@ -34,6 +34,10 @@ PHONE_SET: frozenset[str] = frozenset(ARPABET) | {SILENCE}
 
 #: Interval end points closer than this (s) count as touching.
 TIME_EPS = 1e-6
+#: The longest time a track may reach (s): 24 hours. Later times are a broken file, not speech.
+MAX_TIME = 24 * 3600.0
+#: The longest phone label (characters) a reader accepts; longer is a broken file.
+MAX_LABEL_LEN = 64
 
 
 class TrackError(UserError):
@@ -103,6 +107,9 @@ def _check_intervals(items, what: str) -> None:
         if it.start != it.start or it.end != it.end or it.start < -TIME_EPS \
                 or abs(it.start) == float("inf") or abs(it.end) == float("inf"):
             fail(i, "times must be finite and not negative: fix this interval's times")
+        if it.end > MAX_TIME:
+            fail(i, f"ends after {MAX_TIME / 3600:.0f} hours ({it.end:.6g} s): the times are "
+                    f"broken (or not in seconds); fix them")
         if it.end <= it.start + TIME_EPS:
             fail(i, "ends before it starts (or has no duration): fix its end time or remove it")
         if prev_end is not None and it.start < prev_end - TIME_EPS:
@@ -122,12 +129,15 @@ class PhonemeTrack:
 
     ``phones``: list of :class:`Phone`; ``words``: optional list of :class:`Word` (sorted, not
     overlapping; their times need not coincide with phone boundaries); ``source``: free text
-    naming where the track came from (a file, "pocketsphinx", "espeak-ng").
+    naming where the track came from (a file, "pocketsphinx", "espeak-ng"). Times are finite,
+    non-negative and at most :data:`MAX_TIME`; each interval ends after it starts.
     """
 
     phones: list[Phone]
     words: list[Word] = field(default_factory=list)
     source: str = ""
+    #: problems worth telling the user that did not stop the reading (one line each)
+    warnings: list[str] = field(default_factory=list, compare=False)
 
     def __post_init__(self):
         self.phones = list(self.phones)
@@ -170,12 +180,35 @@ class PhonemeTrack:
 
     @classmethod
     def from_json(cls, data: dict) -> PhonemeTrack:
-        try:
-            phones = [Phone(str(lab), float(s), float(e)) for lab, s, e in data["phones"]]
-            words = [Word(str(t), float(s), float(e)) for t, s, e in data.get("words", [])]
-        except (KeyError, TypeError, ValueError) as err:
-            raise TrackError(f"not a phoneme track: {err}") from err
-        return cls(phones, words=words, source=str(data.get("source", "")))
+        """The inverse of :meth:`to_json`; :class:`TrackError` naming the entry that is wrong."""
+        if not isinstance(data, dict):
+            raise TrackError("not a phoneme track: expected an object with 'phones'")
+        if not isinstance(data.get("phones"), list):
+            raise TrackError("not a phoneme track: 'phones' must be a list of [label, start, "
+                             "end]")
+        words_raw = data.get("words", [])
+        if not isinstance(words_raw, list):
+            raise TrackError("not a phoneme track: 'words' must be a list of [text, start, end]")
+        source = data.get("source", "")
+        if not isinstance(source, str):
+            raise TrackError("not a phoneme track: 'source' must be a string")
+        phones = [Phone(*_triple(e, i, "phones")) for i, e in enumerate(data["phones"])]
+        words = [Word(*_triple(e, i, "words")) for i, e in enumerate(words_raw)]
+        return cls(phones, words=words, source=source[:1000])
+
+
+def _triple(e, i: int, what: str) -> tuple[str, float, float]:
+    """One ``[label, start, end]`` entry of a track's JSON, checked."""
+    if (not isinstance(e, list) or len(e) != 3 or not isinstance(e[0], str)
+            or len(e[0]) > MAX_LABEL_LEN
+            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in e[1:])):
+        raise TrackError(f"not a phoneme track: {what}[{i}] must be [label, start s, end s] "
+                         f"(a short string and two numbers)", i,
+                         what="word" if what == "words" else "phone")
+    try:
+        return e[0], float(e[1]), float(e[2])
+    except OverflowError:
+        raise TrackError(f"not a phoneme track: {what}[{i}]: a time is too large", i) from None
 
 
 # --------------------------------------------------------------------------------- label tables
@@ -211,15 +244,36 @@ _IPA_DROP = dict.fromkeys(map(ord, "ˈˌːˑ\u0361\u035c\u0329\u030d\u0303\u031a
 _ESPEAK_DROP = dict.fromkeys(map(ord, "',;%=_!:|"))
 
 
+_KEYS_BY_LENGTH: dict[int, tuple[dict, dict[int, frozenset[str]]]] = {}
+
+
+def _keys_by_length(table: dict[str, tuple[str, ...]]) -> dict[int, frozenset[str]]:
+    """The table's non-empty symbols grouped by length, longest first (cached per table)."""
+    hit = _KEYS_BY_LENGTH.get(id(table))
+    if hit is not None and hit[0] is table:
+        return hit[1]
+    by_len: dict[int, set[str]] = {}
+    for k in table:
+        if k:
+            by_len.setdefault(len(k), set()).add(k)
+    keys = {n: frozenset(v) for n, v in sorted(by_len.items(), reverse=True)}
+    _KEYS_BY_LENGTH[id(table)] = (table, keys)
+    return keys
+
+
 def _longest_match(text: str, table: dict[str, tuple[str, ...]]) -> tuple[str, ...] | None:
-    keys = sorted((k for k in table if k), key=len, reverse=True)
+    """Greedy longest-prefix segmentation of ``text`` into table symbols (None if impossible);
+    linear in ``len(text)`` times the number of distinct symbol lengths."""
+    if len(text) > MAX_LABEL_LEN:
+        return None
+    keys = _keys_by_length(table)
     out: list[str] = []
     i = 0
     while i < len(text):
-        for k in keys:
-            if text.startswith(k, i):
-                out.extend(table[k])
-                i += len(k)
+        for n, ks in keys.items():
+            if text[i:i + n] in ks:
+                out.extend(table[text[i:i + n]])
+                i += n
                 break
         else:
             return None
@@ -293,7 +347,11 @@ _READERS = {"arpabet": arpabet_label, "ipa": ipa_label, "espeak": espeak_label,
 def to_arpabet(label: str, alphabet: str = "auto") -> tuple[str, ...]:
     """Map one label to internal phones (a tuple; empty for sounds without a viseme of their own,
     such as the glottal stop). ``alphabet``: ``"arpabet"``, ``"ipa"``, ``"espeak"``,
-    ``"mbrola"`` or ``"auto"`` (ARPAbet first, then IPA). Raises :class:`UnknownPhone`."""
+    ``"mbrola"`` or ``"auto"`` (ARPAbet first, then IPA). Raises :class:`UnknownPhone` (also
+    for a label longer than :data:`MAX_LABEL_LEN`)."""
+    if len(label) > MAX_LABEL_LEN:
+        raise UnknownPhone(label[:MAX_LABEL_LEN] + "...", "ARPAbet/IPA" if alphabet == "auto"
+                           else alphabet)
     if label.strip().upper() in _silence_labels():
         return (SILENCE,)
     if alphabet == "auto":

@@ -28,11 +28,19 @@ Pure Python; a one-hour track (~45 000 phones) transcribes in well under a secon
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 from app.errors import UserError
-from app.model.phonemes import RESOURCES, SILENCE, TIME_EPS, PhonemeTrack, TrackError
+from app.model.phonemes import (
+    MAX_TIME,
+    RESOURCES,
+    SILENCE,
+    TIME_EPS,
+    PhonemeTrack,
+    TrackError,
+)
 
 NEUTRAL = "neutral"
 LIPS = ("rounded", "widened")
@@ -163,28 +171,67 @@ class Transcription:
 
     @classmethod
     def from_json(cls, data: dict) -> Transcription:
+        """The inverse of :meth:`to_json`, validating every field: :class:`UserError` naming it.
+
+        Viseme and tongue intervals must be finite, non-negative, at most
+        :data:`~app.model.phonemes.MAX_TIME`, end after they start and be sorted; the bilabial
+        lead and the minimum pause must lie in the ranges :func:`transcribe` accepts.
+        """
         if not isinstance(data, dict) or data.get("format") != "viseme-studio.transcription":
             raise UserError("not a viseme-studio transcription (missing format tag)")
-        if int(data.get("version", 0)) != 1:
-            raise UserError(f"transcription version {data.get('version')} is not supported")
+        version = data.get("version", 0)
+        if type(version) is not int or version != 1:
+            raise UserError(f"transcription version {str(version)[:20]!r} is not supported")
         names = set(viseme_inventory())
+
+        def interval(what: str, i: int, s, e) -> tuple[float, float]:
+            if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in (s, e)):
+                raise UserError(f"{what} {i + 1}: times must be numbers (seconds)")
+            s, e = float(s), float(e)
+            if not (math.isfinite(s) and math.isfinite(e) and 0 <= s and e <= MAX_TIME):
+                raise UserError(f"{what} {i + 1}: times must be finite, not negative and at most "
+                                f"{MAX_TIME:.0f} s")
+            if not e > s:
+                raise UserError(f"{what} {i + 1}: ends before it starts")
+            return s, e
+
+        raw_visemes, raw_tongue = data.get("visemes"), data.get("tongue")
+        if not isinstance(raw_visemes, list) or not isinstance(raw_tongue, list):
+            raise UserError("broken transcription: 'visemes' and 'tongue' must be lists")
         visemes = []
-        try:
-            for i, (name, s, e, ph) in enumerate(data["visemes"]):
-                if name not in names:
-                    raise TrackError(f"viseme {i + 1}: unknown viseme {name!r}", i)
-                if not float(e) > float(s):
-                    raise TrackError(f"viseme {i + 1}: ends before it starts", i)
-                visemes.append(VisemeInstance(str(name), float(s), float(e), str(ph)))
-            tongue = [(float(s), float(e)) for s, e in data["tongue"]]
-        except (KeyError, TypeError, ValueError) as err:
-            raise UserError(f"broken transcription: {err}") from err
-        for a, b in zip(visemes, visemes[1:]):
-            if b.start < a.start - TIME_EPS:
-                raise UserError(f"visemes not sorted at {b.start:.3f} s")
-        return cls(visemes, tongue, PhonemeTrack.from_json(data["phonemes"]),
-                   float(data.get("bilabial_lead", 0.03)), dict(data.get("meta", {})),
-                   float(data.get("min_pause", 0.0)))
+        for i, row in enumerate(raw_visemes):
+            if not (isinstance(row, list) and len(row) == 4 and isinstance(row[0], str)
+                    and isinstance(row[3], str) and len(row[3]) <= 16):
+                raise UserError(f"viseme {i + 1}: expected [viseme, start, end, phoneme]")
+            name, s, e, ph = row
+            if name not in names:
+                raise TrackError(f"viseme {i + 1}: unknown viseme {name[:40]!r}", i)
+            s, e = interval("viseme", i, s, e)
+            if visemes and s < visemes[-1].start - TIME_EPS:
+                raise UserError(f"visemes not sorted at {s:.3f} s (viseme {i + 1})")
+            visemes.append(VisemeInstance(name, s, e, ph))
+        tongue = []
+        for i, row in enumerate(raw_tongue):
+            if not (isinstance(row, list) and len(row) == 2):
+                raise UserError(f"tongue interval {i + 1}: expected [start, end]")
+            s, e = interval("tongue interval", i, *row)
+            if tongue and s < tongue[-1][1] - TIME_EPS:
+                raise UserError(f"tongue interval {i + 1}: overlaps the previous one or is not "
+                                f"sorted")
+            tongue.append((s, e))
+        lead = data.get("bilabial_lead", 0.03)
+        pause = data.get("min_pause", 0.0)
+        for key, v, hi in (("bilabial_lead", lead, 0.5), ("min_pause", pause, 1.0)):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v <= hi:
+                raise UserError(f"{key} must be a number of seconds in [0, {hi}], not "
+                                f"{str(v)[:30]}")
+        meta = data.get("meta", {})
+        if not isinstance(meta, dict):
+            raise UserError("broken transcription: 'meta' must be an object")
+        if "phonemes" not in data:
+            raise UserError("broken transcription: no 'phonemes'")
+        return cls(visemes, tongue, PhonemeTrack.from_json(data["phonemes"]), float(lead),
+                   dict(meta), float(pause))
 
 
 @dataclass
@@ -233,25 +280,47 @@ def _units(track: PhonemeTrack, rules: dict[str, PhoneRule], min_pause: float = 
     return units
 
 
-def _consonant_lips(units: list[_Unit], i: int, rules: dict[str, PhoneRule]) -> str:
-    def kind(j):
-        return rules[units[j].phone].kind
+def _consonant_lips(units: list[_Unit], rules: dict[str, PhoneRule]) -> list[str | None]:
+    """The lip variant of every consonant unit (None for the others), in linear time.
 
-    def lips(j):
-        return rules[units[j].phone].lips
-
+    A consonant takes the lips of the unit before it if that is a vowel; else of the unit after
+    it if that is a vowel; else of the nearest preceding vowel of its phrase; else of the nearest
+    following one; else its class's default.
+    """
     n = len(units)
-    if i > 0 and kind(i - 1) == "vowel":
-        return lips(i - 1)
-    if i + 1 < n and kind(i + 1) == "vowel":
-        return lips(i + 1)
-    for step in (-1, 1):  # nearest preceding vowel, then nearest following, inside the phrase
-        j = i + step
-        while 0 <= j < n and kind(j) != "silence":
-            if kind(j) == "vowel":
-                return lips(j)
-            j += step
-    return rules[units[i].phone].lips
+    kinds = [rules[u.phone].kind for u in units]
+    lips = [rules[u.phone].lips for u in units]
+    prev_vowel: list[int | None] = [None] * n   # nearest vowel before i inside the phrase
+    last = None
+    for i in range(n):
+        prev_vowel[i] = last
+        if kinds[i] == "silence":
+            last = None
+        elif kinds[i] == "vowel":
+            last = i
+    next_vowel: list[int | None] = [None] * n   # nearest vowel after i inside the phrase
+    last = None
+    for i in range(n - 1, -1, -1):
+        next_vowel[i] = last
+        if kinds[i] == "silence":
+            last = None
+        elif kinds[i] == "vowel":
+            last = i
+    out: list[str | None] = [None] * n
+    for i in range(n):
+        if kinds[i] != "consonant":
+            continue
+        if i > 0 and kinds[i - 1] == "vowel":
+            out[i] = lips[i - 1]
+        elif i + 1 < n and kinds[i + 1] == "vowel":
+            out[i] = lips[i + 1]
+        elif prev_vowel[i] is not None:
+            out[i] = lips[prev_vowel[i]]
+        elif next_vowel[i] is not None:
+            out[i] = lips[next_vowel[i]]
+        else:
+            out[i] = lips[i]
+    return out
 
 
 def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03,
@@ -267,6 +336,7 @@ def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03,
         raise UserError(f"minimum pause must be between 0 and 1 s, not {min_pause}")
     rules = phone_rules()
     units = _units(track, rules, min_pause)
+    consonant_lips = _consonant_lips(units, rules)
     names: list[str] = []
     for i, u in enumerate(units):
         rule = rules[u.phone]
@@ -275,7 +345,7 @@ def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03,
         elif rule.kind == "vowel":
             names.append(rule.cls)
         else:
-            names.append(f"{rule.cls}_{_consonant_lips(units, i, rules)}")
+            names.append(f"{rule.cls}_{consonant_lips[i]}")
     starts = [u.start for u in units]
     ends = [u.end for u in units]
     if bilabial_lead > 0:
