@@ -140,11 +140,13 @@ class _JsonLimit(ValueError):
     pass
 
 
-def _parse_int(text: str) -> int:
-    if len(text.lstrip("-")) > MAX_INT_DIGITS:
-        raise _JsonLimit(f"an integer of {len(text.lstrip('-'))} digits (at most "
-                         f"{MAX_INT_DIGITS} are allowed)")
-    return int(text)
+def _int_parser(max_digits: int):
+    def parse(text: str) -> int:
+        if len(text.lstrip("-")) > max_digits:
+            raise _JsonLimit(f"an integer of {len(text.lstrip('-'))} digits (at most "
+                             f"{max_digits} are allowed)")
+        return int(text)
+    return parse
 
 
 def _parse_float(text: str) -> float:
@@ -155,7 +157,7 @@ def _parse_float(text: str) -> float:
 
 
 def _parse_constant(name: str):
-    raise _JsonLimit(f"{name} is not a number JSON allows")
+    raise _JsonLimit(f"{name} is not valid JSON (numbers must be finite)")
 
 
 def _too_deep(doc: Any, limit: int) -> bool:
@@ -169,7 +171,8 @@ def _too_deep(doc: Any, limit: int) -> bool:
     return False
 
 
-def parse_json(raw: bytes | str, path: str | Path, *, max_depth: int = MAX_JSON_DEPTH) -> Any:
+def parse_json(raw: bytes | str, path: str | Path, *, max_depth: int = MAX_JSON_DEPTH,
+               max_int_digits: int = MAX_INT_DIGITS) -> Any:
     """Parse JSON text with the limits of this module; InputFileError naming ``path``."""
     if isinstance(raw, bytes):
         if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
@@ -185,7 +188,7 @@ def parse_json(raw: bytes | str, path: str | Path, *, max_depth: int = MAX_JSON_
     if not text.strip():
         raise InputFileError(path, "the file is empty: expected JSON")
     try:
-        doc = json.loads(text, parse_int=_parse_int, parse_float=_parse_float,
+        doc = json.loads(text, parse_int=_int_parser(max_int_digits), parse_float=_parse_float,
                          parse_constant=_parse_constant)
     except json.JSONDecodeError as err:
         raise InputFileError(path, f"invalid JSON: {err.msg} (column {err.colno})",

@@ -39,25 +39,20 @@ project (or, for a project never saved, to ``$VISEME_STUDIO_AUTOSAVE_DIR`` or
 Events (psygnal, Qt-free): ``changed(key)`` after every set/delete, ``dirty_changed(bool)``,
 ``name_changed(str)``, ``saved(Path)``. The stored arrays are read-only: copy before editing and
 set the copy back (through an undoable command, see :mod:`app.model.commands`).
+
+The code is split by responsibility: :mod:`app.io.project_schema` (keys, values, arrays,
+schemas, constants), :mod:`app.io.project_folder` (reading, validating and atomically writing a
+folder, with a lock per project), :mod:`app.io.project_autosave` (autosave places and
+recovery); this module holds the :class:`Project` document and re-exports their public names.
 """
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import fnmatch
-import hashlib
 import json
-import math
-import os
-import re
-import shutil
-import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -65,527 +60,53 @@ import numpy as np
 from psygnal import Signal
 
 from app import __version__
-from app.errors import InputFileError, UserError
-from app.io.atomic import atomic_open, default_mode, fsync_dir, is_temp_name, remove_stale_temps
-from app.model.progress import ProgressFn, report
-
-FORMAT_ID = "viseme-studio-project"
-SCHEMA_VERSION = 1
-PROJECT_SUFFIX = ".vsproj"
-AUTOSAVE_SUFFIX = ".autosave"
-MANIFEST_NAME = "project.json"
-ARRAYS_DIR = "arrays"
-ARRAY_MEMBER = "array"  # the one name inside every .npz of a project
-
-#: ``MIGRATIONS[v](doc) -> doc`` upgrades the parsed ``project.json`` of schema ``v`` to ``v + 1``
-#: (the loader sets ``schema_version`` itself). Register one whenever SCHEMA_VERSION goes up.
-MIGRATIONS: dict[int, Callable[[dict], dict]] = {}
-
-#: Allowed numpy dtype kinds for arrays (no objects, no structured or datetime types).
-ARRAY_KINDS = "biufcUS"
-
-_ARRAY_FILE_RE = re.compile(r"^[A-Za-z0-9_.-]*-[0-9a-f]{12}\.npz$")
-_SHA1_RE = re.compile(r"^[0-9a-f]{40}$")
-_MAX_KEY_LEN = 200
-
-# Test hook: called with a step name ("array", "arrays", "manifest", "renamed", "cleaned") while
-# saving, so the crash tests can kill the process at a known point. None in normal use.
-_SAVE_HOOK: Callable[[str], None] | None = None
-
-
-def _step(name: str) -> None:
-    if _SAVE_HOOK is not None:
-        _SAVE_HOOK(name)
-
-
-# ----------------------------------------------------------------------------------- schemas
-@dataclass(frozen=True)
-class ArraySchema:
-    """What an array under matching keys must look like.
-
-    ``dtypes``: allowed dtypes (anything ``np.dtype()`` accepts), or None for any.
-    ``shape``: one entry per axis, an int for a fixed size or None for any size; None for any
-    shape.
-    """
-
-    dtypes: tuple[str, ...] | None = None
-    shape: tuple[int | None, ...] | None = None
-    description: str = ""
-
-    def problem(self, arr: np.ndarray) -> str | None:
-        """None when ``arr`` fits, else a one-line description of what is wrong."""
-        if self.dtypes is not None and not any(arr.dtype == np.dtype(d) for d in self.dtypes):
-            want = " or ".join(str(np.dtype(d)) for d in self.dtypes)
-            return f"dtype {arr.dtype} where {want} is required"
-        if self.shape is not None:
-            want = "(" + ", ".join("n" if s is None else str(s) for s in self.shape) + ")"
-            if arr.ndim != len(self.shape) or any(
-                s is not None and s != a for s, a in zip(self.shape, arr.shape)
-            ):
-                return f"shape {tuple(arr.shape)} where {want} is required"
-        return None
-
-
-#: fnmatch pattern on the key -> schema; every matching schema must hold.
-ARRAY_SCHEMAS: dict[str, ArraySchema] = {}
-#: fnmatch pattern on the key -> check(value) returning None or a problem string.
-VALUE_SCHEMAS: dict[str, Callable[[Any], str | None]] = {}
-
-
-def register_array_schema(pattern: str, *, dtypes: Iterable[str] | None = None,
-                          shape: Iterable[int | None] | None = None,
-                          description: str = "") -> ArraySchema:
-    """Require arrays whose key matches ``pattern`` (fnmatch) to have these dtypes / shape."""
-    schema = ArraySchema(None if dtypes is None else tuple(dtypes),
-                         None if shape is None else tuple(shape), description)
-    ARRAY_SCHEMAS[pattern] = schema
-    return schema
-
-
-def register_value_schema(pattern: str, check: Callable[[Any], str | None]) -> None:
-    """Require values whose key matches ``pattern`` to pass ``check`` (None = fine)."""
-    VALUE_SCHEMAS[pattern] = check
-
-
-def _array_schema_problem(key: str, arr: np.ndarray) -> str | None:
-    for pattern, schema in ARRAY_SCHEMAS.items():
-        if fnmatch.fnmatchcase(key, pattern):
-            problem = schema.problem(arr)
-            if problem:
-                return problem
-    return None
-
-
-def _value_schema_problem(key: str, value: Any) -> str | None:
-    for pattern, check in VALUE_SCHEMAS.items():
-        if fnmatch.fnmatchcase(key, pattern):
-            problem = check(value)
-            if problem:
-                return problem
-    return None
-
-
-# ----------------------------------------------------------------------------------- helpers
-def _check_key(key: Any) -> str:
-    if not isinstance(key, str) or not key:
-        raise TypeError(f"project keys are non-empty strings, not {key!r}")
-    if len(key) > _MAX_KEY_LEN:
-        raise ValueError(f"project key longer than {_MAX_KEY_LEN} characters: {key[:40]!r}...")
-    if any(ord(c) < 32 or ord(c) == 127 for c in key):
-        raise ValueError(f"project key contains control characters: {key!r}")
-    return key
-
-
-def normalise_value(value: Any, where: str = "value") -> Any:
-    """A deep copy of ``value`` in the JSON data model, or TypeError/ValueError.
-
-    Tuples become lists and numpy scalars become Python numbers; dict keys must be strings;
-    floats must be finite (JSON has no NaN). What comes back is exactly what a save/load returns.
-    """
-    if value is None or isinstance(value, bool):
-        return value
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        f = float(value)
-        if not math.isfinite(f):
-            raise ValueError(f"{where}: {f} is not storable (JSON numbers must be finite)")
-        return f
-    if isinstance(value, str):
-        try:
-            value.encode("utf-8")
-        except UnicodeEncodeError as err:
-            raise ValueError(f"{where}: string is not valid Unicode ({err})") from None
-        return str(value)
-    if isinstance(value, list | tuple):
-        return [normalise_value(v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if isinstance(value, dict):
-        out = {}
-        for k, v in value.items():
-            if not isinstance(k, str):
-                raise TypeError(f"{where}: dict key {k!r} is not a string")
-            out[str(k)] = normalise_value(v, f"{where}.{k}")
-        return out
-    if isinstance(value, np.ndarray):
-        raise TypeError(f"{where}: numpy arrays go in set_array(), not set_value()")
-    raise TypeError(f"{where}: {type(value).__name__} is not JSON data")
-
-
-def _frozen_array(arr: Any, key: str) -> np.ndarray:
-    a = np.array(arr, copy=True, order="C")
-    if a.dtype.kind not in ARRAY_KINDS or a.dtype.names is not None:
-        raise TypeError(f"array '{key}': dtype {a.dtype} cannot be stored "
-                        f"(allowed kinds: bool, int, uint, float, complex, str, bytes)")
-    a.flags.writeable = False
-    return a
-
-
-def array_digest(arr: np.ndarray) -> str:
-    """sha1 hex of dtype, shape and C-order bytes: the content address of a stored array."""
-    h = hashlib.sha1()
-    h.update(f"{arr.dtype.str}|{','.join(map(str, arr.shape))}|".encode())
-    h.update(np.ascontiguousarray(arr).tobytes())
-    return h.hexdigest()
-
-
-def _safe_stem(key: str) -> str:
-    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", key)[:40].strip("._-")
-    return stem or "array"
-
-
-def _user_autosave_root() -> Path:
-    env = os.environ.get("VISEME_STUDIO_AUTOSAVE_DIR")
-    if env:
-        return Path(env)
-    data = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
-    return Path(data) / "viseme-studio" / "autosave"
-
-
-def autosave_root() -> Path:
-    """Per-user folder for autosaves of projects that were never saved."""
-    return _user_autosave_root()
-
-
-def with_suffix(path: str | Path) -> Path:
-    """``path`` with ``.vsproj`` appended unless it already ends so."""
-    p = Path(path)
-    return p if p.name.endswith(PROJECT_SUFFIX) else p.with_name(p.name + PROJECT_SUFFIX)
-
-
-def autosave_path_for(path: str | Path) -> Path:
-    """The sibling autosave folder of a project folder: ``name.vsproj.autosave``."""
-    p = Path(path)
-    return p.with_name(p.name + AUTOSAVE_SUFFIX)
-
-
-def _project_folder(path: str | Path) -> Path:
-    """The folder a user meant: the folder, its ``project.json``, or the name without .vsproj."""
-    p = Path(path).expanduser()
-    if p.name == MANIFEST_NAME and p.is_file():
-        return p.parent
-    if not p.exists() and with_suffix(p).is_dir():
-        return with_suffix(p)
-    return p
-
-
-def _is_user_autosave(folder: Path) -> bool:
-    root = _user_autosave_root()
-    try:
-        return folder.parent.resolve() == root.resolve()
-    except OSError:  # pragma: no cover
-        return False
-
-
-def _peek_saved_at(folder: Path) -> float | None:
-    """``saved_at`` from a folder's project.json, None when missing or unreadable."""
-    try:
-        doc = json.loads((folder / MANIFEST_NAME).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    t = doc.get("saved_at") if isinstance(doc, dict) else None
-    if isinstance(t, int | float) and not isinstance(t, bool):
-        return float(t)
-    try:
-        return (folder / MANIFEST_NAME).stat().st_mtime
-    except OSError:  # pragma: no cover - removed between the two calls
-        return None
-
-
-def _remove_tree(folder: Path) -> None:
-    """Delete a project-like folder, its project.json first so a half-deleted one never loads."""
-    if not folder.exists():
-        return
-    with contextlib.suppress(FileNotFoundError):
-        (folder / MANIFEST_NAME).unlink()
-    fsync_dir(folder)
-    shutil.rmtree(folder, ignore_errors=True)
-
-
-# ----------------------------------------------------------------------------------- reading
-def _json_reject_constant(name: str):
-    raise ValueError(f"{name} is not valid JSON")
-
-
-def _read_manifest(folder: Path) -> dict:
-    """Parse and check project.json up to (and including) migrations; no array access."""
-    if not folder.exists():
-        raise InputFileError(folder, "no such project folder")
-    if not folder.is_dir():
-        raise InputFileError(folder, "not a project: a project is a folder name.vsproj holding "
-                                     "project.json, and this is a file")
-    manifest = folder / MANIFEST_NAME
-    if not manifest.is_file():
-        raise InputFileError(manifest, "missing: the folder is not a Viseme Studio project")
-    try:
-        raw = manifest.read_bytes()
-    except OSError as err:
-        raise InputFileError(manifest, f"cannot be read ({err.strerror or err})") from None
-    if not raw.strip():
-        raise InputFileError(manifest, "empty file (truncated save or damaged disk)")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise InputFileError(manifest, "not a text file: a foreign or damaged file, not a "
-                                       "Viseme Studio project") from None
-    try:
-        doc = json.loads(text, parse_constant=_json_reject_constant)
-    except json.JSONDecodeError as err:
-        raise InputFileError(manifest, f"not valid JSON ({err.msg}, column {err.colno}); the "
-                                       f"file is truncated or damaged",
-                             line=err.lineno) from None
-    except ValueError as err:
-        raise InputFileError(manifest, str(err)) from None
-    if not isinstance(doc, dict):
-        raise InputFileError(manifest, f"expected a JSON object, found a {type(doc).__name__}")
-    if doc.get("format") != FORMAT_ID:
-        raise InputFileError(manifest, f"not a Viseme Studio project (expected \"{FORMAT_ID}\", "
-                                       f"found {doc.get('format')!r})", field="format")
-    if "schema_version" not in doc:
-        raise InputFileError(manifest, "missing", field="schema_version")
-    version = doc["schema_version"]
-    if type(version) is not int:
-        raise InputFileError(manifest, f"must be a whole number, found {version!r}",
-                             field="schema_version")
-    if version > SCHEMA_VERSION:
-        raise InputFileError(manifest, f"the project was written by a newer Viseme Studio "
-                                       f"(schema {version}; this version {__version__} reads up "
-                                       f"to {SCHEMA_VERSION}); update the program to open it",
-                             field="schema_version")
-    if version < 0:
-        raise InputFileError(manifest, f"invalid version {version}", field="schema_version")
-    while version < SCHEMA_VERSION:
-        migrate = MIGRATIONS.get(version)
-        if migrate is None:
-            raise InputFileError(manifest, f"schema {version} is too old: no migration from "
-                                           f"version {version} to {version + 1}",
-                                 field="schema_version")
-        try:
-            doc = migrate(copy.deepcopy(doc))
-        except InputFileError:
-            raise
-        except Exception as err:  # a migration meeting data it cannot convert
-            raise InputFileError(manifest, f"cannot upgrade from schema {version}: "
-                                           f"{type(err).__name__}: {err}",
-                                 field="schema_version") from None
-        if not isinstance(doc, dict):
-            raise InputFileError(manifest, f"migration from schema {version} returned "
-                                           f"{type(doc).__name__}", field="schema_version")
-        version += 1
-        doc["schema_version"] = version
-        doc["_migrated"] = True
-    return doc
-
-
-def _check_manifest_fields(manifest: Path, doc: dict) -> tuple[str, dict, dict]:
-    name = doc.get("name", manifest.parent.name.removesuffix(PROJECT_SUFFIX))
-    if not isinstance(name, str):
-        raise InputFileError(manifest, f"must be a string, found {name!r}", field="name")
-    values = doc.get("values", {})
-    if not isinstance(values, dict):
-        raise InputFileError(manifest, f"must be an object of key: value, found "
-                                       f"{type(values).__name__}", field="values")
-    arrays = doc.get("arrays", {})
-    if not isinstance(arrays, dict):
-        raise InputFileError(manifest, f"must be an object of key: file entry, found "
-                                       f"{type(arrays).__name__}", field="arrays")
-    for key, value in values.items():
-        try:
-            _check_key(key)
-            normalise_value(value, key)
-        except (TypeError, ValueError) as err:
-            raise InputFileError(manifest, str(err), field=f"values.{key}") from None
-        problem = _value_schema_problem(key, value)
-        if problem:
-            raise InputFileError(manifest, problem, field=f"values.{key}")
-    for key, entry in arrays.items():
-        field = f"arrays.{key}"
-        try:
-            _check_key(key)
-        except (TypeError, ValueError) as err:
-            raise InputFileError(manifest, str(err), field=field) from None
-        if key in values:
-            raise InputFileError(manifest, "key is both a value and an array", field=field)
-        if not isinstance(entry, dict):
-            raise InputFileError(manifest, "must be an object with file, dtype, shape, sha1",
-                                 field=field)
-        file = entry.get("file")
-        if not (isinstance(file, str) and file.startswith(ARRAYS_DIR + "/")
-                and _ARRAY_FILE_RE.match(file[len(ARRAYS_DIR) + 1:])):
-            raise InputFileError(manifest, f"not an array file name of this project: {file!r}",
-                                 field=field + ".file")
-        dtype = entry.get("dtype")
-        try:
-            ok = isinstance(dtype, str) and np.dtype(dtype).kind in ARRAY_KINDS
-        except TypeError:
-            ok = False
-        if not ok:
-            raise InputFileError(manifest, f"not a storable dtype: {dtype!r}",
-                                 field=field + ".dtype")
-        shape = entry.get("shape")
-        if not (isinstance(shape, list)
-                and all(type(s) is int and s >= 0 for s in shape)):
-            raise InputFileError(manifest, f"must be a list of sizes, found {shape!r}",
-                                 field=field + ".shape")
-        sha1 = entry.get("sha1")
-        if not (isinstance(sha1, str) and _SHA1_RE.match(sha1)):
-            raise InputFileError(manifest, f"must be 40 hex digits, found {sha1!r}",
-                                 field=field + ".sha1")
-    return name, values, arrays
-
-
-def _load_array(folder: Path, key: str, entry: dict) -> np.ndarray:
-    path = folder / entry["file"]
-    key = f"arrays.{key}"
-    if not path.is_file():
-        raise InputFileError(path, "missing array file listed in project.json", field=key)
-    try:
-        with open(path, "rb") as fh:
-            magic = fh.read(8)
-    except OSError as err:
-        raise InputFileError(path, f"cannot be read ({err.strerror or err})", field=key) from None
-    if not magic.startswith((b"PK\x03\x04", b"PK\x05\x06")):
-        what = _sniff(magic)
-        raise InputFileError(path, f"not an .npz array file ({what})", field=key)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            names = list(z.files)
-            if names != [ARRAY_MEMBER]:
-                raise InputFileError(path, f"expected one array named '{ARRAY_MEMBER}', found "
-                                           f"{names}", field=key)
-            arr = z[ARRAY_MEMBER]
-    except InputFileError:
-        raise
-    except Exception as err:  # zipfile.BadZipFile, ValueError, EOFError, OSError, ...
-        raise InputFileError(path, f"not a readable .npz array file (truncated or damaged: "
-                                   f"{type(err).__name__}: {err})", field=key) from None
-    if arr.dtype.str != np.dtype(entry["dtype"]).str or list(arr.shape) != entry["shape"]:
-        raise InputFileError(path, f"holds {arr.dtype.str} {tuple(arr.shape)} but project.json "
-                                   f"lists {entry['dtype']} {tuple(entry['shape'])}", field=key)
-    if array_digest(arr) != entry["sha1"]:
-        raise InputFileError(path, "content does not match its checksum (damaged file)",
-                             field=key)
-    problem = _array_schema_problem(key.removeprefix("arrays."), arr)
-    if problem:
-        raise InputFileError(path, problem, field=key)
-    arr.flags.writeable = False
-    return arr
-
-
-_MAGIC = [(b"\x89PNG", "a PNG image"), (b"\xff\xd8\xff", "a JPEG image"), (b"%PDF", "a PDF file"),
-          (b"\x93NUMPY", "a bare .npy file"), (b"RIFF", "a RIFF (WAV/AVI) file"),
-          (b"\x80", "a Python pickle"), (b"{", "JSON text"), (b"glTF", "a GLB model")]
-
-
-def _sniff(magic: bytes) -> str:
-    """A guess at what a foreign file is, from its first bytes."""
-    if not magic:
-        return "the file is empty"
-    for sig, what in _MAGIC:
-        if magic.startswith(sig):
-            return f"the file is {what}"
-    return "a foreign or damaged file"
-
-
-def find_recovery(path: str | Path) -> Path | None:
-    """The autosave folder of project ``path`` if it is newer than the project, else None.
-
-    Also returns the autosave when the project itself is missing or unreadable.
-    """
-    folder = _project_folder(path)
-    auto = autosave_path_for(folder)
-    auto_t = _peek_saved_at(auto)
-    if auto_t is None:
-        return None
-    proj_t = _peek_saved_at(folder)
-    if proj_t is None or auto_t > proj_t:
-        return auto
-    return None
-
-
-def list_autosaves() -> list[Path]:
-    """Autosaves of never-saved projects in the per-user folder, newest first."""
-    root = _user_autosave_root()
-    if not root.is_dir():
-        return []
-    found = [(t, p) for p in root.iterdir()
-             if p.is_dir() and p.name.endswith(PROJECT_SUFFIX)
-             and (t := _peek_saved_at(p)) is not None]
-    return [p for _, p in sorted(found, reverse=True)]
-
-
-# ----------------------------------------------------------------------------------- writing
-def _is_project_or_empty(folder: Path) -> bool:
-    """True for a project folder (even a damaged one: only our own entries) or an empty one."""
-    if (folder / MANIFEST_NAME).is_file():
-        return True
-    return all(p.name == ARRAYS_DIR or is_temp_name(p.name) for p in folder.iterdir())
-
-
-def _write_folder(folder: Path, header: dict, arrays: dict[str, np.ndarray],
-                  progress: ProgressFn | None = None) -> None:
-    """Write a complete project folder atomically (see the module docstring)."""
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise UserError(f"{folder}: exists and is a file, not a project folder")
-    new = not folder.exists()
-    if not new and not _is_project_or_empty(folder):
-        raise UserError(f"{folder}: exists and is not a Viseme Studio project; refusing to "
-                        f"write into it")
-    if new:
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.saving-", dir=folder.parent))
-        os.chmod(work, default_mode(folder=True))
-    else:
-        work = folder
-    try:
-        arrays_dir = work / ARRAYS_DIR
-        arrays_dir.mkdir(exist_ok=True)
-        listing: dict[str, dict] = {}
-        n = max(1, len(arrays))
-        for i, (key, arr) in enumerate(arrays.items()):
-            report(progress, 0.95 * i / n, f"saving array {key}")
-            digest = array_digest(arr)
-            fname = f"{_safe_stem(key)}-{digest[:12]}.npz"
-            target = arrays_dir / fname
-            if not target.is_file():  # content-addressed: an existing file already holds it
-                with atomic_open(target, "wb") as f:
-                    np.savez(f, **{ARRAY_MEMBER: arr})
-            listing[key] = {"file": f"{ARRAYS_DIR}/{fname}", "dtype": arr.dtype.str,
-                            "shape": list(arr.shape), "sha1": digest}
-            _step("array")
-        fsync_dir(arrays_dir)
-        _step("arrays")
-        doc = dict(header)
-        doc["arrays"] = listing
-        text = json.dumps(doc, indent=1, ensure_ascii=False, allow_nan=False) + "\n"
-        report(progress, 0.96, "saving project.json")
-        with atomic_open(work / MANIFEST_NAME, "w", encoding="utf-8") as f:
-            f.write(text)
-        _step("manifest")
-        if new:
-            os.rename(work, folder)
-            fsync_dir(folder.parent)
-            _step("renamed")
-    except BaseException:
-        if new:
-            shutil.rmtree(work, ignore_errors=True)
-        raise
-    # The new project is complete on disk; now tidy up files it no longer uses.
-    used = {e["file"].split("/", 1)[1] for e in listing.values()}
-    arrays_dir = folder / ARRAYS_DIR
-    for p in arrays_dir.iterdir():
-        if p.name not in used and _ARRAY_FILE_RE.match(p.name) and p.is_file():
-            with contextlib.suppress(OSError):
-                p.unlink()
-    remove_stale_temps(arrays_dir)
-    remove_stale_temps(folder)
-    for stale in folder.parent.glob(f".{folder.name}.saving-*"):
-        shutil.rmtree(stale, ignore_errors=True)
-    _step("cleaned")
-    report(progress, 1.0, "saved")
-
+from app.errors import UserError
+from app.io import project_schema as _schema
+from app.io.atomic import atomic_open  # noqa: F401  (re-exported; tests spy on writes)
+from app.io.project_autosave import (  # noqa: F401  (public API)
+    _is_user_autosave,
+    _user_autosave_root,
+    autosave_root,
+    find_recovery,
+    list_autosaves,
+)
+from app.io.project_folder import (  # noqa: F401  (public API)
+    _peek_field,
+    _peek_saved_at,
+    _project_folder,
+    _read_manifest,
+    _remove_tree,
+    _write_folder,
+    autosave_path_for,
+    read_folder,
+    with_suffix,
+)
+from app.io.project_schema import (  # noqa: F401  (public API)
+    ARRAY_KINDS,
+    ARRAY_MEMBER,
+    ARRAY_SCHEMAS,
+    ARRAYS_DIR,
+    AUTOSAVE_SUFFIX,
+    FORMAT_ID,
+    MANIFEST_NAME,
+    MIGRATIONS,
+    PROJECT_SUFFIX,
+    SCHEMA_VERSION,
+    VALUE_SCHEMAS,
+    ArraySchema,
+    _array_schema_problem,
+    _check_key,
+    _frozen_array,
+    _safe_stem,
+    _same_array,
+    _same_json,
+    _value_schema_problem,
+    array_digest,
+    normalise_value,
+    register_array_schema,
+    register_value_schema,
+)
+from app.model.progress import ProgressFn
 
 # ----------------------------------------------------------------------------------- document
 _MISSING = object()
@@ -642,18 +163,9 @@ class Project:
 
     @classmethod
     def _read(cls, folder: Path, progress: ProgressFn | None) -> Project:
-        original_version = _peek_version(folder)
-        doc = _read_manifest(folder)
-        manifest = folder / MANIFEST_NAME
-        name, values, listing = _check_manifest_fields(manifest, doc)
-        arrays = {}
-        n = max(1, len(listing))
-        for i, (key, entry) in enumerate(listing.items()):
-            report(progress, i / n, f"loading array {key}")
-            arrays[key] = _load_array(folder, key, entry)
-        report(progress, 1.0, "loaded")
+        name, values, arrays, doc, original_version = read_folder(folder, progress)
         proj = cls(name if name.strip() else "untitled")
-        proj._values = {k: normalise_value(v, k) for k, v in values.items()}
+        proj._values = values
         proj._arrays = arrays
         t = doc.get("saved_at")
         proj._saved_at = float(t) if isinstance(t, int | float) and not isinstance(t, bool) \
@@ -838,7 +350,7 @@ class Project:
 
     # ------------------------------------------------------------------ saving
     def _header(self, saved_at: float, autosave: bool) -> dict:
-        header = {"format": FORMAT_ID, "schema_version": SCHEMA_VERSION, "name": self._name,
+        header = {"format": FORMAT_ID, "schema_version": _schema.SCHEMA_VERSION, "name": self._name,
                   "saved_at": saved_at, "saved_by": f"viseme-studio {__version__}"}
         if autosave:
             header["autosave"] = True
@@ -911,37 +423,6 @@ class Project:
         return (f"Project(name={self._name!r}, path={self._path}, values={len(self._values)}, "
                 f"arrays={len(self._arrays)}, dirty={self._dirty})")
 
-
-def _peek_field(folder: Path, field: str) -> Any:
-    """One top-level field of a folder's project.json without validation (None if unreadable)."""
-    try:
-        doc = json.loads((folder / MANIFEST_NAME).read_text(encoding="utf-8"))
-        return doc.get(field) if isinstance(doc, dict) else None
-    except (OSError, ValueError):
-        return None
-
-
-def _peek_version(folder: Path) -> int | None:
-    v = _peek_field(folder, "schema_version")
-    return v if type(v) is int else None
-
-
-def _same_json(a: Any, b: Any) -> bool:
-    """Equality that also tells 1 from 1.0 and True from 1 (JSON keeps them apart)."""
-    if type(a) is not type(b):
-        return False
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same_json(a[k], b[k]) for k in a)
-    if isinstance(a, list):
-        return len(a) == len(b) and all(_same_json(x, y) for x, y in zip(a, b))
-    if isinstance(a, float):
-        return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
-    return a == b
-
-
-def _same_array(a: np.ndarray, b: np.ndarray) -> bool:
-    """Same dtype (byte order included), shape and bytes (so NaN payloads and -0.0 count)."""
-    return a.dtype.str == b.dtype.str and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
 def describe(project: Project) -> list[str]:

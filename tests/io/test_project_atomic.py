@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.io import atomic
+from app.io import atomic, project_folder
 from app.io import project as projmod
 from app.io.atomic import (
     atomic_open,
@@ -71,13 +71,13 @@ def test_stale_temp_cleanup_touches_only_temp_names(tmp_path):
 
 def test_every_project_file_is_written_atomically(tmp_path, monkeypatch):
     written = []
-    real = projmod.atomic_open
+    real = project_folder.atomic_open
 
     def spy(path, *args, **kwargs):
         written.append(Path(path).name)
         return real(path, *args, **kwargs)
 
-    monkeypatch.setattr(projmod, "atomic_open", spy)
+    monkeypatch.setattr(project_folder, "atomic_open", spy)
     p = projmod.Project.new("spy")
     p.set_array("a", np.arange(3))
     p.set_array("b", np.ones((2, 2)))

@@ -47,7 +47,7 @@ def expected(which: str, n: int = 2000) -> Project:
 CHILD = r"""
 import os, sys, time
 sys.path.insert(0, {repo!r})
-from app.io import project as pm
+from app.io import project_folder as pm
 from app.io.project import Project
 from tests.io.test_project_crash import make_state
 
