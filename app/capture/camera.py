@@ -25,6 +25,8 @@ import numpy as np
 from app.errors import InputFileError
 
 _DIST_LEN = 5
+#: The largest image side (pixels) a camera description may declare.
+MAX_IMAGE_SIDE = 100_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,50 +166,46 @@ class CameraIntrinsics:
 
     @staticmethod
     def from_dict(d: dict, path: str | Path = "camera.json") -> CameraIntrinsics:
-        """Parse and validate the camera part of ``camera.json``; errors name the field."""
+        """Parse and validate the camera part of ``camera.json``; errors name the field.
+
+        Bounds (anything outside is a broken file, not a camera): width and height whole
+        numbers of pixels in [1, 100000]; fx, fy in (0, 1e6] px; the principal point within one
+        image size of the image; distortion coefficients within +-1e4; the depth unit in
+        [1e-4, 100] mm; ``world_to_camera`` a rigid transform with a translation within 1e6 mm.
+        """
+        from app.guarded import integer, number, numbers
+
         if not isinstance(d, dict):
             raise InputFileError(path, "expected a JSON object")
-
-        def num(name: str, *, positive: bool = False, default=None) -> float:
-            if name not in d:
-                if default is not None:
-                    return default
-                raise InputFileError(path, "missing", field=name)
-            v = d[name]
-            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-                raise InputFileError(path, f"expected a number, got {v!r}", field=name)
-            if positive and v <= 0:
-                raise InputFileError(path, f"must be positive, got {v!r}", field=name)
-            return float(v)
-
-        width, height = num("width", positive=True), num("height", positive=True)
-        for name, v in (("width", width), ("height", height)):
-            if v != int(v):
-                raise InputFileError(path, f"expected a whole number of pixels, got {v}", field=name)
+        width = integer(d, "width", path, lo=1, hi=MAX_IMAGE_SIDE)
+        height = integer(d, "height", path, lo=1, hi=MAX_IMAGE_SIDE)
+        fx = number(d, "fx", path, lo=0.0, hi=1e6, lo_open=True, unit="px")
+        fy = number(d, "fy", path, lo=0.0, hi=1e6, lo_open=True, unit="px")
+        cx = number(d, "cx", path, lo=-width, hi=2.0 * width, unit="px")
+        cy = number(d, "cy", path, lo=-height, hi=2.0 * height, unit="px")
         dist = d.get("distortion", [0.0] * _DIST_LEN)
-        if (not isinstance(dist, list) or not 4 <= len(dist) <= _DIST_LEN
-                or not all(isinstance(x, int | float) and not isinstance(x, bool)
-                           and np.isfinite(x) for x in dist)):
+        if not isinstance(dist, list) or not 4 <= len(dist) <= _DIST_LEN:
             raise InputFileError(path, "expected a list of 4 or 5 numbers (k1, k2, p1, p2[, k3])",
                                  field="distortion")
+        dist = numbers(dist, path, "distortion", lo=-1e4, hi=1e4)
+        depth_unit = number(d, "depth_unit_mm", path, lo=1e-4, hi=100.0, default=1.0, unit="mm")
         w2c = d.get("world_to_camera", None)
         if w2c is None:
             m = np.eye(4)
         else:
-            try:
-                m = np.asarray(w2c, dtype=np.float64)
-            except (TypeError, ValueError):
-                m = np.zeros(0)
-            if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-                raise InputFileError(path, "expected a 4x4 matrix of numbers", field="world_to_camera")
+            rows = w2c if isinstance(w2c, list) and len(w2c) == 4 else None
+            if rows is None or not all(isinstance(r, list) for r in rows):
+                raise InputFileError(path, "expected a 4x4 matrix of numbers",
+                                     field="world_to_camera")
+            m = np.array([numbers(r, path, "world_to_camera", lo=-1e6, hi=1e6, length=4)
+                          for r in rows])
             r = m[:3, :3]
             if np.abs(r @ r.T - np.eye(3)).max() > 1e-4 or np.linalg.det(r) < 0:
                 raise InputFileError(path, "its 3x3 block is not a rotation", field="world_to_camera")
+            if np.abs(m[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
+                raise InputFileError(path, "its last row must be 0 0 0 1", field="world_to_camera")
         return CameraIntrinsics(
-            width=int(width), height=int(height),
-            fx=num("fx", positive=True), fy=num("fy", positive=True),
-            cx=num("cx"), cy=num("cy"),
-            distortion=tuple(float(x) for x in dist) + (0.0,) * (_DIST_LEN - len(dist)),
-            depth_unit_mm=num("depth_unit_mm", positive=True, default=1.0),
-            world_to_camera=m,
+            width=width, height=height, fx=fx, fy=fy, cx=cx, cy=cy,
+            distortion=tuple(dist) + (0.0,) * (_DIST_LEN - len(dist)),
+            depth_unit_mm=depth_unit, world_to_camera=m,
         )

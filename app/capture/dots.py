@@ -293,20 +293,31 @@ class DotLayout:
         dots = d.get("dots")
         if not isinstance(dots, list) or not dots:
             raise InputFileError(path, "expected a non-empty list", field="dots")
+        from app.guarded import integer, number, numbers, string
+
         rows = []
+        seen: set[str] = set()
         for i, e in enumerate(dots):
-            try:
-                b = [float(x) for x in e["bary"]]
-                t = int(e["triangle"])
-                rows.append((str(e["name"]), t, b, str(e.get("group", "")),
-                             float(e.get("radius_mm", 1.5))))
-            except (KeyError, TypeError, ValueError) as err:
-                raise InputFileError(path, f"bad entry ({err})", field=f"dots[{i}]") from None
-            if len(b) != 3 or abs(sum(b) - 1) > 1e-6 or min(b) < -1e-6:
+            f = f"dots[{i}]"
+            if not isinstance(e, dict):
+                raise InputFileError(path, "expected an object with name, triangle, bary",
+                                     field=f)
+            name = string(e, "name", path, prefix=f, max_len=200)
+            if not name or name in seen:
+                raise InputFileError(path, f"dot names must be unique and not empty "
+                                           f"({name!r:.40})", field=f + ".name")
+            seen.add(name)
+            t = integer(e, "triangle", path, prefix=f, lo=0,
+                        hi=(n_triangles - 1) if n_triangles is not None else 2**31 - 1)
+            if "bary" not in e:
+                raise InputFileError(path, "missing", field=f + ".bary")
+            b = numbers(e["bary"], path, f + ".bary", lo=-1e-6, hi=1.0 + 1e-6, length=3)
+            if abs(sum(b) - 1) > 1e-6:
                 raise InputFileError(path, "bary must be 3 numbers >= 0 summing to 1",
-                                     field=f"dots[{i}].bary")
-            if t < 0 or (n_triangles is not None and t >= n_triangles):
-                raise InputFileError(path, f"triangle {t} out of range", field=f"dots[{i}].triangle")
+                                     field=f + ".bary")
+            rows.append((name, t, b, string(e, "group", path, prefix=f, default="", max_len=200),
+                         number(e, "radius_mm", path, prefix=f, default=1.5, lo=0.0, hi=50.0,
+                                lo_open=True, unit="mm")))
         n, t, b, g, r = zip(*rows)
         return DotLayout(np.array(n), np.array(t), np.array(b), np.array(g), np.array(r),
                          str(d.get("template", "")))

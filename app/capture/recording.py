@@ -34,6 +34,10 @@ from app.errors import InputFileError, read_json_file
 
 FORMAT = "viseme-studio-recording"
 VERSION = 1
+#: The most frames a recording may declare (a week at 25 frames/s would be 15 million).
+MAX_FRAMES = 10_000_000
+#: The largest frame file read (bytes).
+MAX_FRAME_BYTES = 512 * 1024 * 1024
 _FRAME_RE = re.compile(r"^(\d{6})\.png$")
 
 
@@ -154,53 +158,98 @@ def save_groundtruth(gt: GroundTruth, path: str | Path) -> None:
     write_npz_deterministic(path, arrays)
 
 
+# name -> (lo, hi) bounds of the values of a ground-truth array (mm, px, rad, s, shares)
+_GT_BOUNDS: dict[str, tuple[float, float]] = {
+    "times": (0.0, 24 * 3600.0), "vertices": (-1e5, 1e5), "neutral_vertices": (-1e5, 1e5),
+    "head_to_camera": (-1e6, 1e6), "jaw_angle": (-np.pi, np.pi), "dots_3d": (-1e6, 1e6),
+    "dots_2d": (-1e6, 1e6), "dots_visible_fraction": (0.0, 1.0), "dot_bary": (-1e-6, 1.0 + 1e-6),
+    "light_gain": (0.0, 100.0), "blur_px": (0.0, 1e5), "dot_triangles": (0, 2**31 - 1),
+}
+
+
 def load_groundtruth(path: str | Path, n_frames: int | None = None) -> GroundTruth:
-    """Read and validate ``groundtruth.npz``; ``n_frames`` (if given) must match its frame count."""
+    """Read and validate ``groundtruth.npz``; ``n_frames`` (if given) must match its frame count.
+
+    Every array is checked before it is allocated (dtype, axes, sizes agreeing across arrays)
+    and after (finite, within plausible bounds: :data:`_GT_BOUNDS`); times start at or after 0
+    and increase; ``head_to_camera`` is rigid; barycentric weights sum to 1.
+    """
+    from app.guarded import NpzReader, json_text_array
+
     path = Path(path)
-    try:
-        npz = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise InputFileError(path, f"not a readable .npz file ({err})") from None
-    with npz:
-        try:
-            data = {k: npz[k] for k in npz.files}
-        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as err:
-            raise InputFileError(path, f"damaged array data ({err})") from None
     dims: dict[str, int] = {}
     if n_frames is not None:
         dims["T"] = int(n_frames)
-    for name, (kind, spec) in _GT_SPEC.items():
-        if name not in data:
-            raise InputFileError(path, "missing array", field=name)
-        a = data[name]
-        if a.dtype.kind != kind and not (kind == "i" and a.dtype.kind == "u") \
-                and not (kind == "f" and a.dtype.kind in "iu"):
-            raise InputFileError(path, f"expected dtype kind '{kind}', got {a.dtype}", field=name)
-        if a.ndim != len(spec):
-            raise InputFileError(path, f"expected {len(spec)} dimensions, got shape {a.shape}",
-                                 field=name)
-        for axis, want in enumerate(spec):
-            got = a.shape[axis]
-            if isinstance(want, str):
-                if want in dims and dims[want] != got:
-                    what = {"T": "frames", "K": "dots", "n": "vertices"}[want]
-                    raise InputFileError(path, f"has {got} {what} on axis {axis}, expected "
-                                         f"{dims[want]}", field=name)
-                dims[want] = got
-            elif got != want:
-                raise InputFileError(path, f"axis {axis} has length {got}, expected {want}",
+    data: dict[str, np.ndarray] = {}
+    with NpzReader(path, "a ground-truth file (.npz)") as z:
+        for name, (kind, spec) in _GT_SPEC.items():
+            kinds = {"f": "fiu", "i": "iu", "b": "b", "U": "U"}[kind]
+            dtype, shape = z.header(name)
+            if dtype.kind not in kinds:
+                raise InputFileError(path, f"expected dtype kind '{kind}', got {dtype}", field=name)
+            if len(shape) != len(spec):
+                raise InputFileError(path, f"expected {len(spec)} dimensions, got shape {shape}",
                                      field=name)
-        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
-            raise InputFileError(path, "contains NaN or infinite values", field=name)
-    meta = {}
-    if "meta_json" in data:
-        try:
-            meta = json.loads(str(data["meta_json"]))
-        except json.JSONDecodeError as err:
-            raise InputFileError(path, f"invalid JSON: {err.msg}", field="meta_json") from None
+            for axis, want in enumerate(spec):
+                got = shape[axis]
+                if isinstance(want, str):
+                    if want in dims and dims[want] != got:
+                        what = {"T": "frames", "K": "dots", "n": "vertices"}[want]
+                        raise InputFileError(path, f"has {got} {what} on axis {axis}, expected "
+                                             f"{dims[want]}", field=name)
+                    dims[want] = got
+                elif got != want:
+                    raise InputFileError(path, f"axis {axis} has length {got}, expected {want}",
+                                         field=name)
+            a = z.get(name)
+            if a.dtype.kind in "fiu" and a.size:
+                if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+                    raise InputFileError(path, "contains NaN or infinite values", field=name)
+                lo, hi = _GT_BOUNDS.get(name, (-np.inf, np.inf))
+                if a.min() < lo or a.max() > hi:
+                    raise InputFileError(path, f"values from {a.min():.6g} to {a.max():.6g} lie "
+                                               f"outside [{lo:g}, {hi:g}]", field=name)
+            if a.dtype.kind == "U" and a.dtype.itemsize > 4 * 256:
+                raise InputFileError(path, f"strings of up to {a.dtype.itemsize // 4} characters",
+                                     field=name)
+            data[name] = a
+        meta = json_text_array(z, "meta_json") if "meta_json" in z else {}
+    if not isinstance(meta, dict):
+        raise InputFileError(path, "expected a JSON object", field="meta_json")
+    if dims.get("T", 0) < 1:
+        raise InputFileError(path, "no frames", field="times")
+    if np.any(np.diff(data["times"]) <= 0):
+        raise InputFileError(path, "frame times must increase", field="times")
+    r = data["head_to_camera"][:, :3, :3].astype(np.float64)
+    rtr = np.einsum("tji,tjk->tik", r, r)
+    if (np.abs(rtr - np.eye(3)).max(initial=0.0) > 1e-4 or np.any(np.linalg.det(r) < 0)
+            or np.abs(data["head_to_camera"][:, 3] - [0, 0, 0, 1]).max(initial=0.0) > 1e-9):
+        raise InputFileError(path, "not a rigid transform in every frame", field="head_to_camera")
+    bary = data["dot_bary"]
+    if bary.size and np.abs(bary.sum(axis=1) - 1.0).max() > 1e-6:
+        raise InputFileError(path, "barycentric weights must sum to 1", field="dot_bary")
     fields = {name: np.asarray(data[name]).astype(dt) if dt is not np.str_ else data[name]
               for name, dt in _GT_DTYPES.items()}
     return GroundTruth(**fields, meta=meta)
+
+
+def _read_png(p: Path, size: tuple[int, int] | None, what: str, *,
+              size_source: str = "camera.json says", missing: str = "missing") -> np.ndarray:
+    """Decode the PNG file ``p`` (a regular file; its header size is checked against ``size``
+    (width, height) before any pixel is allocated)."""
+    from app.guarded import read_regular_bytes
+
+    raw = read_regular_bytes(p, what, max_bytes=MAX_FRAME_BYTES, missing=missing)
+    if raw[:8] != b"\x89PNG\r\n\x1a\n" or len(raw) < 33 or raw[12:16] != b"IHDR":
+        raise InputFileError(p, f"not a readable PNG image (damaged or another format): "
+                                f"expected {what}")
+    w, h = int.from_bytes(raw[16:20], "big"), int.from_bytes(raw[20:24], "big")
+    if size is not None and (w, h) != size:
+        raise InputFileError(p, f"image is {w}x{h} but {size_source} {size[0]}x{size[1]}")
+    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputFileError(p, "not a readable PNG image (damaged)")
+    return img
 
 
 # --------------------------------------------------------------------------------------- reading
@@ -244,13 +293,13 @@ class Recording:
     def color(self, i: int) -> np.ndarray:
         """(h, w, 3) uint8 RGB colour frame i (grey frames are expanded to 3 channels)."""
         p = self.frame_path(i)
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise InputFileError(p, "not a readable PNG image (missing or damaged)")
+        img = _read_png(p, self.camera.size, "an 8-bit colour frame")
         if img.dtype != np.uint8:
             raise InputFileError(p, f"expected 8-bit colour, got {img.dtype}")
         if img.ndim == 2:
             img = np.repeat(img[:, :, None], 3, axis=2)
+        elif img.ndim != 3 or img.shape[2] not in (3, 4):
+            raise InputFileError(p, f"expected an RGB image, got shape {img.shape}")
         elif img.shape[2] == 4:
             img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
         else:
@@ -267,9 +316,7 @@ class Recording:
         if not self.has_depth:
             raise InputFileError(self.path, "this recording has no depth/ folder")
         p = self.depth_path(i)
-        d = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if d is None:
-            raise InputFileError(p, "not a readable PNG image (missing or damaged)")
+        d = _read_png(p, self.camera.size, "a 16-bit depth frame")
         if d.dtype != np.uint16 or d.ndim != 2:
             raise InputFileError(p, f"expected a 16-bit single-channel depth image, got "
                                  f"{d.dtype} with shape {d.shape}")
@@ -292,7 +339,7 @@ class Recording:
     def groundtruth(self) -> GroundTruth | None:
         """The ground truth (validated on first access), or None for a real capture."""
         p = self.path / "groundtruth.npz"
-        if self._groundtruth is None and p.exists():
+        if self._groundtruth is None and (p.exists() or p.is_symlink()):
             self._groundtruth = load_groundtruth(p, self.n_frames)
         return self._groundtruth
 
@@ -322,22 +369,26 @@ def _numbered_pngs(folder: Path) -> list[int]:
 
 
 def read_camera_json(path: Path) -> tuple[CameraIntrinsics, float, dict]:
-    """Parse ``camera.json``: (intrinsics, fps, the whole JSON object)."""
+    """Parse ``camera.json``: (intrinsics, fps, the whole JSON object).
+
+    ``fps`` must lie in [1, 10000]; ``n_frames``, when present, is a whole number >= 1."""
+    from app.guarded import integer, number, string
+
     d = read_json_file(path, missing="missing: a recording folder needs camera.json")
     if not isinstance(d, dict):
         raise InputFileError(path, "expected a JSON object")
-    fmt = d.get("format", FORMAT)
+    fmt = string(d, "format", path, default=FORMAT, max_len=200)
     if fmt != FORMAT:
         raise InputFileError(path, f"not a recording description (format {fmt!r}, expected "
                              f"{FORMAT!r})", field="format")
     version = d.get("version", VERSION)
-    if not isinstance(version, int) or version > VERSION:
-        raise InputFileError(path, f"unsupported version {version!r} (this program reads up to "
-                             f"{VERSION})", field="version")
+    if type(version) is not int or not 1 <= version <= VERSION:
+        raise InputFileError(path, f"unsupported version {version!r:.20} (this program "
+                             f"reads up to {VERSION})", field="version")
     camera = CameraIntrinsics.from_dict(d, path)
-    fps = d.get("fps")
-    if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps < 10000:
-        raise InputFileError(path, f"expected frames per second > 0, got {fps!r}", field="fps")
+    fps = number(d, "fps", path, lo=1.0, hi=10000.0, unit="frames/s")
+    if "n_frames" in d and d["n_frames"] is not None:
+        integer(d, "n_frames", path, lo=1, hi=MAX_FRAMES)
     return camera, float(fps), d
 
 

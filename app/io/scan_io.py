@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import zipfile
 from pathlib import Path
 
 import cv2
@@ -48,26 +47,38 @@ def _header(scan: CylindricalScan) -> dict:
     return h
 
 
+#: field -> (lo, hi, lo_open): the plausible range of each grid field (rad, mm)
+_GRID_BOUNDS = {"angle0": (-4 * np.pi, 4 * np.pi, False), "angle_step": (0.0, np.pi, True),
+                "height0": (-1e4, 1e4, False), "height_step": (0.0, 100.0, True),
+                "axis_x": (-1e4, 1e4, False), "axis_z": (-1e4, 1e4, False)}
+#: The largest radius a scan may hold (mm).
+MAX_RADIUS_MM = 5000.0
+#: The largest scan grid side (samples).
+MAX_GRID_SIDE = 65536
+
+
 def _parse_header(h, path: Path) -> dict:
+    from app.guarded import integer, number, string
+
     if not isinstance(h, dict):
         raise InputFileError(path, "header is not a JSON object", field="header")
     fmt = h.get("format")
     if fmt != FORMAT:
-        raise InputFileError(path, f"not a cylindrical scan (format {fmt!r}, expected {FORMAT!r})",
-                             field="format")
+        raise InputFileError(path, f"not a cylindrical scan (format {str(fmt)[:60]!r}, expected "
+                                   f"{FORMAT!r})", field="format")
     ver = h.get("version")
-    if not isinstance(ver, int) or ver > VERSION or ver < 1:
-        raise InputFileError(path, f"unsupported version {ver!r} (this program reads up to "
-                             f"{VERSION})", field="version")
+    if type(ver) is not int or ver > VERSION or ver < 1:
+        raise InputFileError(path, f"unsupported version {ver!r:.20} (this program reads "
+                             f"up to {VERSION})", field="version")
     out = {}
     for f in _GRID_FIELDS:
-        v = h.get(f)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-            raise InputFileError(path, f"expected a number, got {v!r}", field=f)
-        out[f] = float(v)
-    for f in ("angle_step", "height_step"):
-        if out[f] <= 0:
-            raise InputFileError(path, f"must be positive, got {out[f]}", field=f)
+        lo, hi, lo_open = _GRID_BOUNDS[f]
+        out[f] = number(h, f, path, lo=lo, hi=hi, lo_open=lo_open,
+                        unit="rad" if f.startswith("angle") else "mm")
+    for f in ("height", "width"):
+        if f in h:
+            out[f] = integer(h, f, path, lo=1, hi=MAX_GRID_SIDE)
+    string(h, "units", path, default="mm", choices=("mm",))
     meta = h.get("meta", {})
     if not isinstance(meta, dict):
         raise InputFileError(path, "expected a JSON object", field="meta")
@@ -76,9 +87,9 @@ def _parse_header(h, path: Path) -> dict:
 
 
 def _check_arrays(radius: np.ndarray, texture: np.ndarray, h: dict, path: Path) -> None:
-    if radius.ndim != 2:
-        raise InputFileError(path, f"expected a 2-D range image, got shape {radius.shape}",
-                             field="radius")
+    if radius.ndim != 2 or min(radius.shape) < 2:
+        raise InputFileError(path, f"expected a 2-D range image of at least 2 x 2, got shape "
+                                   f"{radius.shape}", field="radius")
     if texture.shape != radius.shape + (3,):
         raise InputFileError(path, f"texture shape {texture.shape} does not match the range "
                              f"image {radius.shape} (expected {radius.shape + (3,)})",
@@ -87,8 +98,13 @@ def _check_arrays(radius: np.ndarray, texture: np.ndarray, h: dict, path: Path) 
         if f in h and h[f] != radius.shape[axis]:
             raise InputFileError(path, f"header says {h[f]} but the range image has "
                                  f"{radius.shape[axis]}", field=f)
-    if np.any(np.isinf(radius)) or np.any(radius[np.isfinite(radius)] < 0):
-        raise InputFileError(path, "radius must be >= 0 mm or NaN (no data)", field="radius")
+    ok = np.isfinite(radius)
+    if np.any(np.isinf(radius)) or np.any(radius[ok] < 0) or np.any(radius[ok] > MAX_RADIUS_MM):
+        raise InputFileError(path, f"radius must be 0 to {MAX_RADIUS_MM:g} mm, or NaN (no data)",
+                             field="radius")
+    if not np.any(ok & (radius > 0)):
+        raise InputFileError(path, "the scan holds no range data at all (every sample is empty)",
+                             field="radius")
     if radius.shape[1] * h["angle_step"] > 2 * np.pi + 1e-6:
         raise InputFileError(path, f"{radius.shape[1]} columns of {h['angle_step']} rad "
                                  "cover more than 360 degrees", field="angle_step")
@@ -148,29 +164,17 @@ def load_scan(path: str | Path) -> CylindricalScan:
         return _load_folder(path)
     if not path.exists():
         raise InputFileError(path, "no such file or folder")
-    try:
-        npz = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise InputFileError(path, f"not a readable .npz scan ({err})") from None
-    if not hasattr(npz, "files"):
-        raise InputFileError(path, "not an .npz archive (a single .npy array?)")
-    with npz:
+    from app.guarded import NpzReader, json_text_array
+
+    with NpzReader(path, "a cylindrical scan (.npz)") as z:
         for name in ("header", "radius", "texture"):
-            if name not in npz.files:
+            if name not in z:
                 raise InputFileError(path, "missing array (is this a cylindrical scan?)",
                                      field=name)
-        try:
-            header_text = str(npz["header"])
-            radius = npz["radius"]
-            texture = npz["texture"]
-        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as err:
-            raise InputFileError(path, f"damaged array data ({err})") from None
-    try:
-        hdr = json.loads(header_text)
-    except json.JSONDecodeError as err:
-        raise InputFileError(path, f"invalid JSON: {err.msg}", field="header") from None
-    h = _parse_header(hdr, path)
-    h.update({k: hdr[k] for k in ("height", "width") if k in hdr})
+        hdr = json_text_array(z, "header")
+        h = _parse_header(hdr, path)
+        radius = z.get("radius", kinds="f", ndim=2)
+        texture = z.get("texture", kinds="u", ndim=3)
     if radius.dtype.kind != "f":
         raise InputFileError(path, f"expected floating-point mm, got {radius.dtype}", field="radius")
     if texture.dtype != np.uint8:
@@ -183,23 +187,25 @@ def _load_folder(folder: Path) -> CylindricalScan:
     jpath = folder / "scan.json"
     hdr = read_json_file(jpath, missing="missing: a scan folder needs scan.json, range.png and "
                                         "texture.png")
+    from app.capture.recording import _read_png
+    from app.guarded import number
+
     h = _parse_header(hdr, jpath)
-    h.update({k: hdr[k] for k in ("height", "width") if k in hdr})
-    unit = hdr.get("range_unit_mm", RANGE_UNIT_MM)
-    if isinstance(unit, bool) or not isinstance(unit, int | float) or not unit > 0:
-        raise InputFileError(jpath, f"expected a positive number, got {unit!r}",
-                             field="range_unit_mm")
+    unit = number(hdr, "range_unit_mm", jpath, lo=1e-4, hi=10.0, default=RANGE_UNIT_MM,
+                  unit="mm")
     rpath, tpath = folder / "range.png", folder / "texture.png"
-    raw = cv2.imread(str(rpath), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise InputFileError(rpath, "missing or not a readable PNG image")
+    size = (h["width"], h["height"]) if "width" in h and "height" in h else None
+    raw = _read_png(rpath, size, "a 16-bit range image", size_source="scan.json says",
+                    missing="missing or not a readable PNG image")
     if raw.ndim != 2 or raw.dtype != np.uint16:
         raise InputFileError(rpath, f"expected a 16-bit grey image, got {raw.dtype} with shape "
                              f"{raw.shape}")
-    tex = cv2.imread(str(tpath), cv2.IMREAD_COLOR)
-    if tex is None:
-        raise InputFileError(tpath, "missing or not a readable PNG image")
-    tex = cv2.cvtColor(tex, cv2.COLOR_BGR2RGB)
+    tex = _read_png(tpath, (raw.shape[1], raw.shape[0]), "an 8-bit RGB texture",
+                    size_source="range.png is", missing="missing or not a readable PNG image")
+    if tex.dtype != np.uint8 or tex.ndim != 3 or tex.shape[2] not in (3, 4):
+        raise InputFileError(tpath, f"expected an 8-bit RGB image, got {tex.dtype} with shape "
+                                    f"{tex.shape}")
+    tex = cv2.cvtColor(tex, cv2.COLOR_BGR2RGB if tex.shape[2] == 3 else cv2.COLOR_BGRA2RGB)
     radius = np.where(raw > 0, raw.astype(np.float64) * float(unit), np.nan).astype(np.float32)
     if tex.shape != radius.shape + (3,):
         raise InputFileError(tpath, f"texture is {tex.shape[1]}x{tex.shape[0]} but range.png is "

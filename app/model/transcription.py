@@ -181,7 +181,7 @@ class Transcription:
             raise UserError("not a viseme-studio transcription (missing format tag)")
         version = data.get("version", 0)
         if type(version) is not int or version != 1:
-            raise UserError(f"transcription version {str(version)[:20]!r} is not supported")
+            raise UserError(f"transcription version {version!r:.20} is not supported")
         names = set(viseme_inventory())
 
         def interval(what: str, i: int, s, e) -> tuple[float, float]:
