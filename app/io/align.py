@@ -649,10 +649,11 @@ def align_files(wav: str | Path, transcript: str | Path, *, progress: ProgressFn
     """Read a sound file and a transcript file (UTF-8 text) and align them (``strict``: see
     :func:`align`)."""
     audio = read_audio(wav)
+    from app.guarded import read_regular_bytes
+
     tpath = Path(transcript)
-    if not tpath.is_file():
-        raise InputFileError(tpath, "no such transcript file")
-    raw = tpath.read_bytes()
+    raw = read_regular_bytes(tpath, "a transcript (UTF-8 text)", max_bytes=16 * 1024 * 1024,
+                             missing="no such transcript file")
     kind = next((name for magic, name in _MAGIC if raw.startswith(magic)), None)
     if kind:
         raise InputFileError(tpath, f"this is {kind}, not a transcript (UTF-8 text): pick the "

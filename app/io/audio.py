@@ -17,6 +17,12 @@ import numpy as np
 from app.errors import InputFileError
 
 ALIGN_RATE = 16000
+#: Sample rates a speech file may declare (Hz); below 4 kHz there is no intelligible speech.
+MIN_RATE, MAX_RATE = 4000, 768000
+#: The longest audio read (s) and the most samples (all channels) decoded at once.
+MAX_DURATION_S = 6 * 3600.0
+MAX_SAMPLES = 500_000_000
+MAX_CHANNELS = 64
 FRAME = 0.01  # s, the analysis hop of pause detection (the aligner's frame rate too)
 
 
@@ -78,15 +84,33 @@ def read_audio(path: str | Path, *, rate: int | None = ALIGN_RATE, check: bool =
     """
     import soundfile as sf
 
+    from app.guarded import open_regular
+
     path = Path(path)
     if path.is_dir():
         raise InputFileError(path, "this is a folder, not an audio file: give the sound file")
-    if not path.is_file():
-        raise InputFileError(path, "no such audio file")
-    with open(path, "rb") as fh:
+    with open_regular(path, "an audio file", missing="no such audio file") as fh:
         head = fh.read(16)
     if not head:
         raise InputFileError(path, "the file is empty (0 bytes): expected audio (WAV, FLAC, OGG)")
+    try:
+        info = sf.info(str(path))
+    except Exception:  # unreadable: sf.read below says why
+        info = None
+    if info is not None:
+        if not MIN_RATE <= info.samplerate <= MAX_RATE:
+            raise InputFileError(path, f"the file declares a sample rate of {info.samplerate} Hz; "
+                                       f"speech audio has {MIN_RATE} to {MAX_RATE} Hz: a damaged "
+                                       f"header, or convert the file")
+        if not 1 <= info.channels <= MAX_CHANNELS:
+            raise InputFileError(path, f"the file declares {info.channels} channels (at most "
+                                       f"{MAX_CHANNELS})")
+        if info.frames / info.samplerate > MAX_DURATION_S \
+                or info.frames * info.channels > MAX_SAMPLES:
+            raise InputFileError(path, f"too long: {info.frames / info.samplerate / 3600:.1f} h "
+                                       f"of {info.channels}-channel audio (at most "
+                                       f"{MAX_DURATION_S / 3600:.0f} h, {MAX_SAMPLES} samples); "
+                                       f"split it")
     try:
         data, file_rate = sf.read(str(path), dtype="float32", always_2d=True)
     except Exception as err:  # libsndfile's messages are specific enough ("unknown format")
@@ -102,6 +126,12 @@ def read_audio(path: str | Path, *, rate: int | None = ALIGN_RATE, check: bool =
                                    f"file, or convert it, e.g. with sox") from err
     if data.size == 0:
         raise InputFileError(path, "audio file holds no samples (empty or truncated)")
+    if not MIN_RATE <= file_rate <= MAX_RATE:
+        raise InputFileError(path, f"sample rate {file_rate} Hz: speech audio has {MIN_RATE} to "
+                                   f"{MAX_RATE} Hz")
+    if not np.all(np.isfinite(data)):
+        raise InputFileError(path, "audio holds NaN or infinite samples (a damaged floating-point "
+                                   "file)")
     mono = data.mean(axis=1) if data.shape[1] > 1 else data[:, 0]
     warnings = []
     if data.shape[1] > 1:

@@ -48,6 +48,8 @@ _EYELASHES_L = (25351, 26035)
 _EYELASHES_R = (26035, 26719)
 _N_VERTICES = 26719
 _REQUIRED_KEYS = ("neutral", "faces", "landmarks_multipie68")
+#: The largest coordinate the imported head may have (mm).
+MAX_COORD_MM = 1e4
 
 
 def _faces_in(faces: np.ndarray, lo: int, hi: int) -> np.ndarray:
@@ -170,40 +172,70 @@ def is_ict_file(path) -> bool:
 
 def load_ict_template(npz_path) -> Template:
     """Read the ICT Face Model Light ``.npz`` as a :class:`Template` (mm)."""
+    from app.guarded import NpzReader
+
     path = Path(npz_path)
-    if not path.is_file():
+    if not path.exists():
         raise InputFileError(path, "no such file")
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            missing = [k for k in _REQUIRED_KEYS if k not in d.files]
-            if missing:
-                raise InputFileError(path, "not an ICT Face Model file", field=missing[0])
-            neutral = d["neutral"].astype(np.float64) * 10.0
-            faces = d["faces"].astype(np.int64)
-            lm = d["landmarks_multipie68"].astype(np.int64)
-            uv_all = d["uv"].astype(np.float64) if "uv" in d.files else None
-            face_uv = d["face_uv_idx"].astype(np.int64) if "face_uv_idx" in d.files else None
-            jaw_delta = None
-            if "expression_names" in d.files and "expression_deltas" in d.files:
-                names = [str(s) for s in d["expression_names"]]
-                if "jawOpen" in names:
-                    jaw_delta = d["expression_deltas"][names.index("jawOpen")].astype(
-                        np.float64) * 10.0
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        if isinstance(err, InputFileError):
-            raise
-        raise InputFileError(path, f"cannot read as .npz: {err}") from None
-    if neutral.shape != (_N_VERTICES, 3):
-        raise InputFileError(path, f"expected ({_N_VERTICES}, 3), got {neutral.shape}",
+    with NpzReader(path, "the ICT Face Model (.npz)", max_bytes=4 << 30) as d:
+        missing = [k for k in _REQUIRED_KEYS if k not in d.files]
+        if missing:
+            raise InputFileError(path, "not an ICT Face Model file", field=missing[0])
+        neutral = d.get("neutral", kinds="fiu", shape=(_N_VERTICES, 3),
+                        finite=True).astype(np.float64) * 10.0
+        faces = d.get("faces", kinds="iu", ndim=2).astype(np.int64)
+        lm = d.get("landmarks_multipie68", kinds="iu", shape=(68,)).astype(np.int64)
+        uv_all = face_uv = None
+        if "uv" in d.files and "face_uv_idx" in d.files:
+            uv_all = d.get("uv", kinds="fiu", shape=(None, 2), finite=True).astype(np.float64)
+            face_uv = d.get("face_uv_idx", kinds="iu", ndim=2).astype(np.int64)
+        jaw_delta = None
+        if "expression_names" in d.files and "expression_deltas" in d.files:
+            names = [str(s) for s in d.get("expression_names", kinds="U", ndim=1)]
+            dt, shp = d.header("expression_deltas")
+            if len(shp) != 3 or shp[0] != len(names) or shp[1:] != (_N_VERTICES, 3):
+                raise InputFileError(path, f"expected ({len(names)}, {_N_VERTICES}, 3), got "
+                                           f"{shp}", field="expression_deltas")
+            if "jawOpen" in names:
+                deltas = d.get("expression_deltas", kinds="fiu", finite=True)
+                jaw_delta = deltas[names.index("jawOpen")].astype(np.float64) * 10.0
+                del deltas
+    if np.abs(neutral).max() > MAX_COORD_MM:
+        raise InputFileError(path, f"coordinates up to {np.abs(neutral).max():.3g} mm: a head "
+                                   f"model lies within +-{MAX_COORD_MM / 10:g} cm",
                              field="neutral")
+    if jaw_delta is not None and np.abs(jaw_delta).max() > MAX_COORD_MM:
+        raise InputFileError(path, "jawOpen moves vertices by more than the model's size",
+                             field="expression_deltas")
     if faces.ndim == 2 and faces.shape[1] == 4:
         # triangles are stored with -1 (or a repeat) as the fourth index: make them repeats
         faces[:, 3] = np.where(faces[:, 3] < 0, faces[:, 2], faces[:, 3])
-    if faces.ndim != 2 or faces.shape[1] != 4 or faces.min() < 0 or faces.max() >= _N_VERTICES:
-        raise InputFileError(path, "must be (m, 4) vertex indices", field="faces")
-    if lm.shape != (68,) or lm.min() < 0 or lm.max() >= _SKIN_END:
+    if (faces.ndim != 2 or faces.shape[1] != 4 or len(faces) == 0 or faces.min() < 0
+            or faces.max() >= _N_VERTICES):
+        raise InputFileError(path, "must be (m, 4) vertex indices, m >= 1", field="faces")
+    if lm.min() < 0 or lm.max() >= _SKIN_END:
         raise InputFileError(path, "must be 68 skin vertex indices", field="landmarks_multipie68")
+    if uv_all is not None and face_uv is not None and face_uv.shape == faces.shape:
+        # -1 marks the missing fourth corner of a triangle, like in ``faces``
+        if len(uv_all) == 0 or face_uv.min() < -1 or face_uv.max() >= len(uv_all):
+            raise InputFileError(path, f"indices must lie in 0..{len(uv_all) - 1} (or -1)",
+                                 field="face_uv_idx")
+        if uv_all.min() < -1e-6 or uv_all.max() > 64:
+            raise InputFileError(path, "texture coordinates must lie in [0, 64] (UV tiles)",
+                                 field="uv")
+    try:
+        return _build_template(path, neutral, faces, lm, uv_all, face_uv, jaw_delta)
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError, IndexError) as err:
+        if isinstance(err, InputFileError):
+            raise
+        raise InputFileError(path, f"the model's geometry is inconsistent ({type(err).__name__}:"
+                                   f" {str(err)[:100]})") from None
 
+
+def _build_template(path: Path, neutral: np.ndarray, faces: np.ndarray, lm: np.ndarray,
+                    uv_all: np.ndarray | None, face_uv: np.ndarray | None,
+                    jaw_delta: np.ndarray | None) -> Template:
+    """The template from the checked arrays of the model (mm)."""
     n = _SKIN_END
     skin_faces = _faces_in(faces, 0, n)
     # per-vertex UVs (the model has per-corner UVs on several tiles side by side)

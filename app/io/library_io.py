@@ -53,7 +53,7 @@ def resolve_template(ref: dict, where: Path | str = "<library>"):
     if kind == "file":
         from app.io.template_io import load_template
 
-        if not ref.get("path"):
+        if not ref.get("path") or not isinstance(ref["path"], str) or len(ref["path"]) > 4096:
             raise InputFileError(where, "built on a template file whose path was not recorded; "
                                  "pass the template explicitly", field="template.path")
         t = load_template(ref["path"])
@@ -214,6 +214,58 @@ def _need(doc: dict, key: str, kind, where: Path | str, field: str | None = None
     return v
 
 
+#: Plausible ranges of the style fields (dimensionless, jaw_bias rad, timing_jitter_s s);
+#: a field not listed here must lie within +-1000.
+STYLE_BOUNDS = {"amplitude": (0.05, 5.0), "speed": (0.05, 5.0), "asymmetry": (-1.0, 1.0),
+                "rounding": (0.0, 1.0), "jaw_bias": (-0.5, 0.5), "token_jitter": (0.0, 1.0),
+                "timing_jitter_s": (0.0, 0.2)}
+#: The texture parameters every person carries, with their ranges ("seed": an integer).
+TEXTURE_BOUNDS = {"tone": (0.0, 1.0), "redness": (0.0, 1.0), "blotch": (0.0, 1.0),
+                  "freckles": (0.0, 1.0), "moles": (0.0, 100.0), "brow_darkness": (0.0, 1.0),
+                  "beard": (0.0, 1.0), "lines": (0.0, 1.0), "seed": (0, 2**31 - 1)}
+#: The longest prompt a library may hold (s).
+MAX_SENTENCE_S = 3600.0
+
+
+def _check_style(d: dict, where, f: str) -> dict:
+    from app.guarded import number
+
+    for k in d:
+        lo, hi = STYLE_BOUNDS.get(k, (-1e3, 1e3))
+        number(d, k, where, lo=lo, hi=hi, prefix=f)
+    return d
+
+
+def _check_texture(d: dict, where, f: str) -> dict:
+    from app.guarded import integer, number
+
+    out = {}
+    for k, (lo, hi) in TEXTURE_BOUNDS.items():
+        out[k] = (integer(d, k, where, lo=lo, hi=hi, prefix=f) if k == "seed"
+                  else number(d, k, where, lo=lo, hi=hi, prefix=f))
+    for k in d:
+        if k not in out:
+            out[k] = number(d, k, where, lo=-1e3, hi=1e3, prefix=f)
+    return out
+
+
+def _check_sentence(d, where, f: str) -> None:
+    """The shape of one sentence entry (times bounded), before Sentence.from_json reads it."""
+    from app.guarded import array, numbers, string
+
+    if not isinstance(d, dict):
+        raise InputFileError(where, "expected an object", field=f)
+    string(d, "id", where, prefix=f, max_len=200)
+    string(d, "text", where, prefix=f, max_len=10_000)
+    for key in ("phones", "words"):
+        for i, e in enumerate(array(d, key, where, prefix=f, default=[], max_len=100_000)):
+            if not (isinstance(e, list) and len(e) == 3 and isinstance(e[0], str)
+                    and len(e[0]) <= 200):
+                raise InputFileError(where, "expected [label, start s, end s]",
+                                     field=f"{f}.{key}[{i}]")
+            numbers(e[1:], where, f"{f}.{key}[{i}]", lo=0.0, hi=MAX_SENTENCE_S)
+
+
 def library_from_json(doc: dict, where: Path | str = "<library>", *, template=None,
                       check: bool = True) -> Library:
     """Rebuild a :class:`Library` from its document (validating every field; shapes derived
@@ -250,37 +302,52 @@ def library_from_json(doc: dict, where: Path | str = "<library>", *, template=No
     raw = _need(doc, "persons", list, where)
     if not raw:
         raise InputFileError(where, "no persons", field="persons")
+    from app.guarded import array, integer, number, numbers, obj, string
+
+    ids: set[str] = set()
     for i, d in enumerate(raw):
         f = f"persons[{i}]"
         if not isinstance(d, dict):
             raise InputFileError(where, "expected an object", field=f)
-        try:
-            coef = np.array(_need(d, "coefficients", list, where, f + ".coefficients"), dtype=float)
-            bumps = np.array(d.get("bumps", []), dtype=float).reshape(-1, 4)
-            style = Style.from_dict(_need(d, "style", dict, where, f + ".style"))
-            tex = dict(_need(d, "texture", dict, where, f + ".texture"))
-            gender = float(_need(d, "gender", (int, float), where, f + ".gender"))
-            age = float(_need(d, "age", (int, float), where, f + ".age"))
-        except (TypeError, ValueError) as err:
-            raise InputFileError(where, f"malformed person: {err}", field=f) from err
-        if not 0.0 <= gender <= 1.0:
-            raise InputFileError(where, f"gender {gender} is outside 0..1", field=f + ".gender")
-        if not 0.0 < age < 130.0:
-            raise InputFileError(where, f"age {age} is not a plausible age", field=f + ".age")
+        pid = string(d, "id", where, prefix=f, max_len=200)
+        if not pid or pid in ids:
+            raise InputFileError(where, f"person ids must be unique and not empty ({pid!r:.40})",
+                                 field=f + ".id")
+        ids.add(pid)
+        gender = number(d, "gender", where, prefix=f, lo=0.0, hi=1.0)
+        age = number(d, "age", where, prefix=f, lo=0.0, hi=130.0, lo_open=True, hi_open=True)
+        roundness = number(d, "roundness", where, prefix=f, lo=-10.0, hi=10.0, default=0.0)
         expected = getattr(shape_model, "modes", None)
         n_coef = expected.shape[0] if expected is not None else len(shape_model.basis)
-        if coef.size != n_coef or not np.all(np.isfinite(coef)):
+        coef = np.array(numbers(array(d, "coefficients", where, prefix=f), where,
+                                f + ".coefficients", lo=-1e3, hi=1e3), dtype=float)
+        if coef.size != n_coef:
             raise InputFileError(where, f"expected {n_coef} finite coefficients, got {coef.size}",
                                  field=f + ".coefficients")
-        if bumps.size and (bumps[:, 0].min() < 0 or bumps[:, 0].max() >= n):
+        rows = [numbers(b, where, f"{f}.bumps[{k}]", lo=-1e4, hi=1e4, length=4)
+                for k, b in enumerate(array(d, "bumps", where, prefix=f, default=[],
+                                            max_len=10_000))]
+        bumps = np.array(rows, dtype=float).reshape(-1, 4)
+        if bumps.size and (bumps[:, 0].min() < 0 or bumps[:, 0].max() >= n
+                           or np.any(bumps[:, 0] != np.round(bumps[:, 0]))):
             raise InputFileError(where, "bump centre is not a vertex index", field=f + ".bumps")
-        p = Person(id=str(_need(d, "id", str, where, f + ".id")), gender=gender, age=age,
+        style_d = _check_style(obj(d, "style", where, prefix=f), where, f + ".style")
+        tex = _check_texture(obj(d, "texture", where, prefix=f), where, f + ".texture")
+        try:
+            style = Style.from_dict(style_d)
+        except (TypeError, ValueError) as err:
+            raise InputFileError(where, f"malformed style: {err}", field=f + ".style") from err
+        p = Person(id=pid, gender=gender, age=age,
                    is_reference=bool(d.get("is_reference", False)), shape=np.zeros((0, 3)),
                    style=style, coefficients=coef, bumps=bumps,
-                   roundness=float(d.get("roundness", 0.0)), texture_params=tex)
+                   roundness=roundness, texture_params=tex)
         p.shape = shape_model.shape(p)
+        if not np.all(np.isfinite(p.shape)):
+            raise InputFileError(where, "the face rebuilt from its coefficients is not finite",
+                                 field=f + ".coefficients")
         if check and "shape_check" in d:
-            stored = np.array(d["shape_check"], dtype=float)
+            stored = np.array(numbers(d["shape_check"], where, f + ".shape_check", lo=-1e6,
+                                      hi=1e6), dtype=float)
             now = np.array(_shape_check(p.shape))
             if stored.shape != now.shape or np.abs(stored - now).max() > CHECK_TOLERANCE_MM:
                 raise InputFileError(where, f"person {p.id}: the shape rebuilt from its "
@@ -288,13 +355,29 @@ def library_from_json(doc: dict, where: Path | str = "<library>", *, template=No
                                      "another version of the face model?); rebuild the library",
                                      field=f + ".shape_check")
         persons.append(p)
-    sentences = [Sentence.from_json(s, where, f"sentences[{i}]")
-                 for i, s in enumerate(_need(doc, "sentences", list, where))]
+    raw_sentences = _need(doc, "sentences", list, where)
+    for i, sd in enumerate(raw_sentences):
+        _check_sentence(sd, where, f"sentences[{i}]")
+    sentences = [Sentence.from_json(sd, where, f"sentences[{i}]")
+                 for i, sd in enumerate(raw_sentences)]
     ts = doc.get("texture_size")
-    lib = Library(template_name=str(ref.get("name", template.name)), template=template,
+    if ts is not None:
+        if not (isinstance(ts, list) and len(ts) == 2 and all(
+                type(x) is int and 8 <= x <= 8192 for x in ts)):
+            raise InputFileError(where, f"expected null or [height, width] of 8..8192 pixels, "
+                                        f"got {ts!r:.60}", field="texture_size")
+    seed = integer(doc, "seed", where, lo=0, hi=2**63 - 1, default=0)
+    small = doc.get("small", False)
+    if not isinstance(small, bool):
+        raise InputFileError(where, "expected true or false", field="small")
+    build = obj(doc, "build", where, default={})
+    for k in ("n_faces", "n_reference"):
+        if k in build:
+            integer(build, k, where, lo=1, hi=100_000, prefix="build")
+    lib = Library(template_name=str(ref.get("name", template.name))[:200], template=template,
                   shape_model=shape_model, rig=rig, persons=persons, sentences=sentences,
-                  seed=int(doc.get("seed", 0)), small=bool(doc.get("small", False)),
-                  texture_size=tuple(int(x) for x in ts) if ts else None,
+                  seed=seed, small=small,
+                  texture_size=tuple(ts) if ts else None,
                   meta={**dict(doc.get("build", {})), "template_ref":
                         {k: v for k, v in ref.items() if k in ("kind", "path")}})
     return lib
@@ -331,15 +414,17 @@ def save_library(lib: Library, folder: str | Path) -> Path:
 
 def load_library(folder: str | Path, *, template=None, check: bool = True) -> Library:
     """Read ``<folder>/library.json`` (or a ``.json`` path) and rebuild the library."""
+    from app.guarded import read_json
+
     path = library_file(folder)
-    if not path.exists():
-        raise InputFileError(path, "no reference library here (run 'viseme-studio library build')")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputFileError(path, f"cannot read: {err}") from err
-    except json.JSONDecodeError as err:
-        raise InputFileError(path, f"not valid JSON: {err.msg}", line=err.lineno) from err
+        doc = read_json(path, "a reference library (library.json)",
+                        missing="no reference library here (run 'viseme-studio library build')")
+    except InputFileError as err:
+        if not err.problem.startswith("invalid JSON"):
+            raise
+        raise InputFileError(path, "not valid JSON" + err.problem.removeprefix("invalid JSON"),
+                             line=err.line) from None
     return library_from_json(doc, path, template=template, check=check)
 
 

@@ -24,7 +24,6 @@ import json
 import os
 import tempfile
 import zipfile
-import zlib
 from functools import lru_cache
 from pathlib import Path
 
@@ -113,119 +112,130 @@ def save_template(t: Template, path) -> None:
         raise
 
 
+#: The largest coordinate a template vertex may have (mm): a head is about 300 mm across.
+MAX_COORD_MM = 1e4
+#: The largest side of a template texture (pixels).
+MAX_TEXTURE_SIDE = 16384
+
+
 def load_template(path) -> Template:
     """Read and validate a template file; raises :class:`InputFileError` naming the file, the
-    field and the problem (missing, truncated, foreign or inconsistent files)."""
+    field and the problem (missing, truncated, foreign or inconsistent files). Every array is
+    checked before it is allocated (dtype, axes, size) and after (finite, coordinates within
+    :data:`MAX_COORD_MM`, integer face and region indices, an 8-bit RGB texture)."""
+    from app.guarded import NpzReader
+
     path = Path(path)
     if not path.exists():
         raise InputFileError(path, "no such file")
     if path.is_dir():
         raise InputFileError(path, "is a folder, not a template file (.npz)")
-    try:
-        with open(path, "rb") as fh:
-            magic = fh.read(4)
-    except OSError as err:
-        raise InputFileError(path, f"cannot be read: {err.strerror or err}") from None
-    if magic != b"PK\x03\x04":
-        what = "empty file" if not magic else "not an .npz archive"
-        raise InputFileError(path, f"not a template file ({what})")
-    if not zipfile.is_zipfile(path):
-        raise InputFileError(path, "truncated or damaged (.npz archive without its directory)")
-    try:
-        npz = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        raise InputFileError(path, f"truncated or damaged .npz: {err}") from None
-    with npz:
+    with NpzReader(path, "a template file (.npz)", max_bytes=4 << 30) as npz:
         try:
             return _from_npz(path, npz)
-        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as err:
-            if isinstance(err, TemplateInvalid):
-                raise InputFileError(path, err.problem, field=err.field) from None
-            raise InputFileError(path, f"truncated or damaged: {err}") from None
+        except TemplateInvalid as err:
+            raise InputFileError(path, err.problem, field=err.field) from None
 
 
-def _get(path: Path, npz, key: str, field: str | None = None) -> np.ndarray:
-    if key + ".npy" not in npz.zip.namelist() and key not in npz.files:
-        raise InputFileError(path, "missing", field=field or key)
-    try:
-        return npz[key]
-    except ValueError as err:  # object arrays refused by allow_pickle=False, bad headers
-        raise InputFileError(path, f"cannot be read: {err}", field=field or key) from None
+_KINDS = {"float": "fiu", "index": "iu"}
+
+
+def _get(path: Path, npz, key: str, field: str | None = None, *, kind: str = "float",
+         shape: tuple | None = None, ndim: int | None = None) -> np.ndarray:
+    """One array of the template file, checked (see :func:`load_template`)."""
+    f = field or key
+    a = npz.get(key, kinds=_KINDS[kind], shape=shape, ndim=ndim, field=f, finite=True)
+    if kind == "float" and a.size and np.abs(a).max() > MAX_COORD_MM:
+        raise InputFileError(path, f"values up to {np.abs(a).max():.3g}: coordinates must lie "
+                                   f"within +-{MAX_COORD_MM:g} mm", field=f)
+    if kind == "index" and a.size and (a.min() < 0 or a.max() >= 2**31):
+        raise InputFileError(path, "indices must lie in [0, 2^31)", field=f)
+    return a.astype(np.float64) if kind == "float" else a.astype(np.int64)
 
 
 def _from_npz(path: Path, npz) -> Template:
+    from app.guarded import json_text_array
+
     if "metadata" not in npz.files:
         raise InputFileError(path, "not a Viseme Studio template (no 'metadata' entry)")
-    raw = _get(path, npz, "metadata")
-    try:
-        meta = json.loads(str(raw[()]))
-    except (json.JSONDecodeError, TypeError, IndexError) as err:
-        raise InputFileError(path, f"metadata is not valid JSON: {err}", field="metadata") from None
+    meta = json_text_array(npz, "metadata")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputFileError(path, f"not a Viseme Studio template (format is "
-                             f"{meta.get('format') if isinstance(meta, dict) else None!r})",
+                             f"{meta.get('format') if isinstance(meta, dict) else None!r:.60})",
                              field="metadata.format")
     ver = meta.get("format_version")
-    if not isinstance(ver, int) or ver > FORMAT_VERSION or ver < 1:
-        raise InputFileError(path, f"unsupported format version {ver!r} (this program reads "
-                             f"1..{FORMAT_VERSION})", field="metadata.format_version")
+    if type(ver) is not int or ver > FORMAT_VERSION or ver < 1:
+        raise InputFileError(path, f"unsupported format version {ver!r:.20} (this program "
+                             f"reads 1..{FORMAT_VERSION})", field="metadata.format_version")
     for key, typ in (("name", str), ("feature_points", dict), ("regions", list), ("parts", dict),
                      ("jaw", dict)):
         if not isinstance(meta.get(key), typ):
             raise InputFileError(path, f"missing or not a {typ.__name__}", field=f"metadata.{key}")
     if meta.get("units", "mm") != "mm":
-        raise InputFileError(path, f"units must be 'mm', got {meta.get('units')!r}",
+        raise InputFileError(path, f"units must be 'mm', got {meta.get('units')!r:.40}",
                              field="metadata.units")
-    texture = _get(path, npz, "texture") if meta.get("has_texture") else None
+    texture = None
+    if meta.get("has_texture"):
+        texture = npz.get("texture", kinds="u", ndim=3, field="texture")
+        if texture.dtype != np.uint8 or texture.shape[2] != 3 or min(texture.shape[:2]) < 1 \
+                or max(texture.shape[:2]) > MAX_TEXTURE_SIDE:
+            raise InputFileError(path, f"must be an (h, w, 3) uint8 RGB image of at most "
+                                       f"{MAX_TEXTURE_SIDE} pixels a side, got {texture.dtype} "
+                                       f"{texture.shape}", field="texture")
     parts = {}
     for name, pm in meta["parts"].items():
         if not isinstance(pm, dict):
             raise InputFileError(path, "must be an object", field=f"metadata.parts.{name}")
         color = pm.get("color", [0.8, 0.8, 0.8])
         if not (isinstance(color, list) and len(color) == 3
-                and all(isinstance(c, int | float) for c in color)):
+                and all(isinstance(c, int | float) and not isinstance(c, bool) for c in color)):
             raise InputFileError(path, "must be three numbers", field=f"parts.{name}.color")
         opacity = pm.get("opacity", 1.0)
         if not (isinstance(opacity, int | float) and not isinstance(opacity, bool)
                 and 0.0 < opacity <= 1.0):
-            raise InputFileError(path, f"must be a number in (0, 1], got {opacity!r}",
+            raise InputFileError(path, f"must be a number in (0, 1], got {opacity!r:.30}",
                                  field=f"parts.{name}.opacity")
+        follows = pm.get("follows", "skull")
+        if not isinstance(follows, str):
+            raise InputFileError(path, "must be 'skull' or 'jaw'", field=f"parts.{name}.follows")
         parts[name] = Part(name=name,
                            vertices=_get(path, npz, f"part__{name}__vertices",
-                                         f"parts.{name}.vertices"),
-                           faces=_get(path, npz, f"part__{name}__faces", f"parts.{name}.faces"),
-                           color=tuple(color), follows=str(pm.get("follows", "skull")),
+                                         f"parts.{name}.vertices", shape=(None, 3)),
+                           faces=_get(path, npz, f"part__{name}__faces", f"parts.{name}.faces",
+                                      kind="index", ndim=2),
+                           color=tuple(float(c) for c in color), follows=follows,
                            opacity=float(opacity))
     glide = meta["jaw"].get("glide_per_rad")
-    if not isinstance(glide, int | float):
-        raise InputFileError(path, "must be a number", field="jaw.glide_per_rad")
+    if isinstance(glide, bool) or not isinstance(glide, int | float) or not abs(glide) <= 1e3:
+        raise InputFileError(path, "must be a number of mm per rad within +-1000",
+                             field="jaw.glide_per_rad")
     fps = {}
     for k, v in meta["feature_points"].items():
         if not isinstance(v, int) or isinstance(v, bool):
             raise InputFileError(path, "must be an integer vertex index",
                                  field=f"feature_points.{k}")
         fps[k] = v
-    jaw = JawModel(pivot_left=_get(path, npz, "jaw__pivot_left", "jaw.pivot_left"),
-                   pivot_right=_get(path, npz, "jaw__pivot_right", "jaw.pivot_right"),
-                   glide_per_rad=glide,
-                   weights=_get(path, npz, "jaw__weights", "jaw.weights"))
-    for key in ("vertices", "faces", "uv"):
-        a = _get(path, npz, key)
-        if not (np.issubdtype(a.dtype, np.number)):
-            raise InputFileError(path, f"must be numeric, got {a.dtype}", field=key)
+    for k in meta["regions"]:
+        if not isinstance(k, str):
+            raise InputFileError(path, "region names must be strings", field="metadata.regions")
+    jaw = JawModel(pivot_left=_get(path, npz, "jaw__pivot_left", "jaw.pivot_left", shape=(3,)),
+                   pivot_right=_get(path, npz, "jaw__pivot_right", "jaw.pivot_right", shape=(3,)),
+                   glide_per_rad=float(glide),
+                   weights=_get(path, npz, "jaw__weights", "jaw.weights", ndim=1))
     t = Template(
-        name=meta["name"],
-        vertices=_get(path, npz, "vertices"),
-        faces=_get(path, npz, "faces"),
-        uv=_get(path, npz, "uv"),
+        name=meta["name"][:200],
+        vertices=_get(path, npz, "vertices", shape=(None, 3)),
+        faces=_get(path, npz, "faces", kind="index", ndim=2),
+        uv=_get(path, npz, "uv", shape=(None, 2)),
         texture=texture,
         feature_points=fps,
-        regions={k: _get(path, npz, f"region__{k}", f"regions.{k}") for k in meta["regions"]},
+        regions={k: _get(path, npz, f"region__{k}", f"regions.{k}", kind="index", ndim=1)
+                 for k in meta["regions"]},
         parts=parts,
         jaw=jaw,
         units="mm",
-        axes=str(meta.get("axes", "")),
-        source=str(meta.get("source", "")),
+        axes=str(meta.get("axes", ""))[:1000],
+        source=str(meta.get("source", ""))[:1000],
     )
     t.validate()
     return t
