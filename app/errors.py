@@ -17,6 +17,10 @@ def one_line(text: str) -> str:
                    for ch in text)
 
 
+#: The longest problem text an :class:`InputFileError` carries (characters).
+MAX_PROBLEM_LEN = 400
+
+
 class UserError(Exception):
     """A problem with the user's input that the user can fix.
 
@@ -38,6 +42,8 @@ class InputFileError(UserError):
     def __init__(self, path: str | Path, problem: str, *, line: int | None = None,
                  field: str | None = None):
         self.path = Path(path)
+        if len(problem) > MAX_PROBLEM_LEN:  # a value quoted from a hostile file
+            problem = problem[:MAX_PROBLEM_LEN] + "..."
         self.problem = problem
         self.line = line
         self.field = field

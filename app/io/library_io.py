@@ -331,6 +331,10 @@ def library_from_json(doc: dict, where: Path | str = "<library>", *, template=No
         if bumps.size and (bumps[:, 0].min() < 0 or bumps[:, 0].max() >= n
                            or np.any(bumps[:, 0] != np.round(bumps[:, 0]))):
             raise InputFileError(where, "bump centre is not a vertex index", field=f + ".bumps")
+        if bumps.size and (np.abs(bumps[:, 1]).max() > 50.0 or bumps[:, 2].min() < 0.1
+                           or bumps[:, 2].max() > 1000.0):
+            raise InputFileError(where, "bumps are (vertex, amplitude within +-50 mm, sigma "
+                                        "0.1 to 1000 mm, 0)", field=f + ".bumps")
         style_d = _check_style(obj(d, "style", where, prefix=f), where, f + ".style")
         tex = _check_texture(obj(d, "texture", where, prefix=f), where, f + ".texture")
         try:
