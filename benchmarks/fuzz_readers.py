@@ -356,8 +356,18 @@ class Reader:
     cost: float = 1.0   # relative time per input (for splitting a budget)
 
 
+# The sanity checks are written here, independently of the readers' own limits.
+MAX_TIME = 24 * 3600.0
+STYLE_BOUNDS = {"amplitude": (0.05, 5.0), "speed": (0.05, 5.0), "asymmetry": (-1.0, 1.0),
+                "rounding": (0.0, 1.0), "jaw_bias": (-0.5, 0.5), "token_jitter": (0.0, 1.0),
+                "timing_jitter_s": (0.0, 0.2)}
+TEXTURE_BOUNDS = {"tone": (0.0, 1.0), "redness": (0.0, 1.0), "blotch": (0.0, 1.0),
+                  "freckles": (0.0, 1.0), "moles": (0.0, 100.0), "brow_darkness": (0.0, 1.0),
+                  "beard": (0.0, 1.0), "lines": (0.0, 1.0), "seed": (0, 2**31 - 1)}
+
+
 def _phone_check(track, target) -> str | None:
-    from app.model.phonemes import MAX_TIME, PHONE_SET
+    from app.model.phonemes import PHONE_SET
 
     lines = 1
     with contextlib.suppress(OSError):
@@ -375,8 +385,6 @@ def _phone_check(track, target) -> str | None:
 
 
 def _interval_ok(s, e) -> bool:
-    from app.model.phonemes import MAX_TIME
-
     return math.isfinite(s) and math.isfinite(e) and 0 <= s < e <= MAX_TIME
 
 
@@ -780,8 +788,6 @@ def _read_library(target):
 
 
 def _library_check(lib, target) -> str | None:
-    from app.io.library_io import STYLE_BOUNDS, TEXTURE_BOUNDS
-
     if lib.seed < 0 or (lib.texture_size is not None and min(lib.texture_size) < 8):
         return f"seed {lib.seed}, texture size {lib.texture_size}"
     for p in lib.persons:
