@@ -1000,10 +1000,11 @@ def _save(save_dir: Path | None, reader: Reader, reader_id: int, seed: int, i: i
     shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run(readers: list[str] | None = None, *, seed: int = 0, n: int | None = None,
+def run(readers: list[str] | None = None, *, seed: int = 0, n: int | dict[str, int] | None = None,
         budget: float | None = None, timeout: float = 20.0, save_dir: Path | None = None,
         log: Callable[[str], None] | None = None) -> dict[str, Tally]:
-    """Fuzz the chosen readers (all by default); ``budget`` seconds are split by cost."""
+    """Fuzz the chosen readers (all by default): ``n`` inputs each (or ``n[name]``), or as many
+    as ``budget`` seconds allow, split by the readers' costs."""
     with tempfile.TemporaryDirectory(prefix="viseme-fuzz-") as tmp:
         root = Path(tmp)
         with _quiet():
@@ -1016,7 +1017,8 @@ def run(readers: list[str] | None = None, *, seed: int = 0, n: int | None = None
         out = {}
         for k, name in enumerate(names):
             share = None if budget is None else budget * table[name].cost / total_cost
-            out[name] = run_reader(table[name], k + 1, seed=seed, n=n, budget=share,
+            count = n.get(name, 0) if isinstance(n, dict) else n
+            out[name] = run_reader(table[name], k + 1, seed=seed, n=count, budget=share,
                                    timeout=timeout, work=root / "work" / name,
                                    save_dir=save_dir, log=log)
         return out

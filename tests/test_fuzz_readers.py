@@ -1,0 +1,27 @@
+"""A short deterministic run of the reader fuzz harness (benchmarks/fuzz_readers.py; the long
+run prints the README's table). Every reader must refuse hostile input with one clear line:
+no unhandled exception, hang, crash or nonsense accepted."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests._fuzz_harness import harness
+
+#: inputs per reader (fewer for the readers that cost most per input)
+COUNTS = {"textgrid": 80, "lab": 150, "tsv": 150, "pho": 150, "transcription": 150,
+          "project": 60, "camera": 150, "recording": 40, "groundtruth": 60, "scan": 60,
+          "dots": 150, "template": 15, "ict": 3, "library": 25, "audio": 60}
+
+
+@pytest.mark.slow
+def test_short_fuzz_run_of_every_reader():
+    fz = harness()
+    results = fz.run(list(COUNTS), seed=2026, n=COUNTS, timeout=30.0)
+    print("\n" + fz.table_markdown(results))
+    assert set(results) >= set(COUNTS) - {"ict"}  # the ICT model only with its data
+    for name, t in results.items():
+        assert t.inputs == COUNTS[name], name
+        bad = {k: v[:3] for k, v in t.examples.items()}
+        assert t.unhandled == t.hangs == t.crashes == t.nonsense == 0, (name, bad)
+        assert t.refused > 0 and t.harness <= t.inputs // 10, name
