@@ -19,6 +19,24 @@ from app import __version__
 from app.errors import Cancelled, UserError
 
 
+def _bounded(kind, lo, hi):
+    """An argparse type: ``kind`` (int or float) within [lo, hi]; argparse reports the rest."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {'whole ' if kind is int else ''}"
+                                             f"number, got {text!r:.40}") from None
+        if not lo <= v <= hi:  # NaN fails too
+            raise argparse.ArgumentTypeError(f"{text!r:.40} is outside {lo:g}..{hi:g}")
+        return v
+    parse.__name__ = kind.__name__
+    return parse
+
+
+SEED = _bounded(int, 0, 2**63 - 1)
+
+
 def _cli_progress(prefix: str = ""):
     """A ProgressFn that draws a one-line progress bar on stderr (plain lines when not a tty)."""
     tty = sys.stderr.isatty()
@@ -87,7 +105,10 @@ def _cmd_project_new(args: argparse.Namespace) -> int:
     path = with_suffix(args.path)
     if path.exists():
         raise UserError(f"{path}: already exists; choose another name")
-    project = Project.new(args.name or path.name.removesuffix(PROJECT_SUFFIX))
+    name = args.name if args.name is not None else path.name.removesuffix(PROJECT_SUFFIX)
+    if not name.strip():
+        raise UserError(f"--name: a project name must not be empty or blank, not {name!r}")
+    project = Project.new(name)
     print(f"created {project.save(path)}")
     return 0
 
@@ -181,7 +202,7 @@ def _add_library_build(lsub) -> None:
                    help="store the library inside this project (saved) instead of a folder")
     b.add_argument("--small", action="store_true",
                    help="the small test variant: 4 persons, 2 short sentences")
-    b.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    b.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     b.add_argument("--ict", action="store_true",
                    help="build on the ICT Face Model (needs ../shared/data/ict-facekit)")
     b.set_defaults(func=_cmd_library_build)
@@ -242,7 +263,7 @@ def _add_library_stats(lsub) -> None:
                                      "it, derive one texture and simulate every sentence of one "
                                      "reference person; print the figures.")
     st.add_argument("--small", action="store_true", help="measure the small test variant")
-    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--seed", type=SEED, default=0)
     st.add_argument("--all", action="store_true", dest="derive_all",
                     help="also derive every texture and every performance (timed)")
     st.set_defaults(func=_cmd_library_stats)
@@ -281,7 +302,7 @@ def _add_capture_source(p) -> None:
     _add_library_location(p)
     p.add_argument("--small", action="store_true",
                    help="use the small test library, built in memory (no stored library needed)")
-    p.add_argument("--library-seed", type=int, default=0,
+    p.add_argument("--library-seed", type=SEED, default=0,
                    help="seed of the library built in memory (default 0)")
 
 
@@ -354,12 +375,12 @@ def _add_library_render(lsub) -> None:
     r.add_argument("--person", help="person id (default: the first reference person)")
     r.add_argument("--sentence", metavar="ID[,ID...]",
                    help="sentence id(s), read one after the other (default: the first)")
-    r.add_argument("--seconds", type=float, default=0.0,
+    r.add_argument("--seconds", type=_bounded(float, 0.0, 3600.0), default=0.0,
                    help="without --sentence: read as many sentences as needed to last this long")
-    r.add_argument("--take", type=int, default=0, help="which take (token variation), default 0")
-    r.add_argument("--seed", type=int, default=0, help="seed of the camera defects (default 0)")
+    r.add_argument("--take", type=SEED, default=0, help="which take (token variation), default 0")
+    r.add_argument("--seed", type=SEED, default=0, help="seed of the camera defects (default 0)")
     r.add_argument("--size", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
-    r.add_argument("--frames", type=int, help="render only the first N frames")
+    r.add_argument("--frames", type=_bounded(int, 1, 10**7), help="render only the first N frames")
     r.add_argument("--overwrite", action="store_true", help="replace an existing recording")
     r.add_argument("--strip", type=Path, metavar="PNG",
                    help="also save a strip of frames with dots (the README picture)")
@@ -399,9 +420,11 @@ def _add_library_export_scan(lsub) -> None:
     e.add_argument("--out", type=Path, required=True,
                    help="NAME.scan.npz, or a folder for range.png + texture.png + scan.json")
     e.add_argument("--person", help="person id (default: the first reference person)")
-    e.add_argument("--seed", type=int, default=0, help="seed of pose and scanner noise")
-    e.add_argument("--angles", type=int, default=512, help="columns over 360 degrees (512)")
-    e.add_argument("--height-step", type=float, default=1.0, help="mm between rows (1.0)")
+    e.add_argument("--seed", type=SEED, default=0, help="seed of pose and scanner noise")
+    e.add_argument("--angles", type=_bounded(int, 16, 8192), default=512,
+                   help="columns over 360 degrees (16..8192, default 512)")
+    e.add_argument("--height-step", type=_bounded(float, 0.05, 20.0), default=1.0,
+                   help="mm between rows (0.05..20, default 1.0)")
     e.add_argument("--clean", action="store_true", help="no noise, dropouts or pose offset")
     e.add_argument("--preview", type=Path, metavar="PNG", help="also save a preview picture")
     _add_capture_source(e)
@@ -446,8 +469,9 @@ def _add_library_capture_stats(lsub) -> None:
                                     "--seconds (several sentences read one after the other) into "
                                     "a temporary folder, and simulate one neutral scan; print "
                                     "render time and the share of dots hidden per frame.")
-    c.add_argument("--seconds", type=float, default=10.0, help="recording length (default 10)")
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--seconds", type=_bounded(float, 0.1, 3600.0), default=10.0,
+                   help="recording length (default 10)")
+    c.add_argument("--seed", type=SEED, default=0)
     c.add_argument("--size", default="640x480", help="image size (default 640x480)")
     _add_capture_source(c)
     c.set_defaults(func=_cmd_library_capture_stats)
@@ -521,7 +545,7 @@ def _add_transcribe(sub) -> None:
     src.add_argument("--text", help="text to speak with espeak-ng and align")
     p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio")
     p.add_argument("--tier", help="TextGrid phone tier (default: the one named 'phones')")
-    p.add_argument("--bilabial-lead", type=float, default=0.03,
+    p.add_argument("--bilabial-lead", type=_bounded(float, 0.0, 0.5), default=0.03,
                    help="seconds by which p/b/m visemes start early (default 0.03)")
     p.add_argument("--min-pause", type=float, default=None, metavar="S",
                    help="inner silences shorter than S seconds are not pauses: no neutral viseme, "
@@ -618,11 +642,12 @@ def _add_render_template(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="output PNG path (a stem per view)")
     p.add_argument("--template", type=Path, default=None,
                    help="template file (.npz; also the ICT Face Model npz); default: built-in")
-    p.add_argument("--jaw-open", type=float, default=0.0, metavar="DEG",
+    p.add_argument("--jaw-open", type=_bounded(float, -10.0, 60.0), default=0.0, metavar="DEG",
                    help="open the jaw by this many degrees")
     p.add_argument("--views", default="front,three_quarter",
                    help="comma-separated views: front, three_quarter, side, right, back, top")
-    p.add_argument("--size", type=int, nargs=2, default=(800, 800), metavar=("W", "H"))
+    p.add_argument("--size", type=_bounded(int, 16, 8192), nargs=2, default=(800, 800),
+                   metavar=("W", "H"), help="image size in pixels (16..8192 each)")
     p.add_argument("--no-texture", action="store_true", help="plain skin colour")
     p.add_argument("--feature-points", action="store_true", help="draw the MPEG-4 FPs")
     p.add_argument("--labels", action="store_true", help="label the FPs (with --feature-points)")
@@ -705,6 +730,13 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except UserError as err:
         print(f"viseme-studio: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # an output path in a folder that cannot be written, a full disk ...
+        from app.errors import one_line
+
+        where = f"{err.filename}: " if err.filename else ""
+        print(one_line(f"viseme-studio: error: {where}cannot read or write "
+                       f"({err.strerror or err})"), file=sys.stderr)
         return 2
     except Cancelled:
         print("viseme-studio: cancelled", file=sys.stderr)

@@ -45,6 +45,29 @@ def default_mode(folder: bool = False) -> int:
         return (0o777 if folder else 0o666) & ~_umask_cache[0]
 
 
+def check_target(path: str | Path) -> None:
+    """Refuse to replace anything but a regular file (or nothing): an output path naming a
+    folder, a device (``/dev/full``), a FIFO or a socket gets a :class:`UserError`, and so does
+    one inside a folder that is missing or is a file."""
+    from app.errors import UserError
+
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        parent = path.parent if str(path.parent) else Path(".")
+        if not parent.is_dir():
+            what = "is a file" if parent.exists() else "does not exist"
+            raise UserError(f"{path}: cannot write here: {parent} {what}") from None
+        return
+    except OSError as err:
+        raise UserError(f"{path}: cannot write here ({err.strerror or err})") from None
+    if not stat.S_ISREG(st.st_mode):
+        what = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file (a device, " \
+                                                          "pipe or socket)"
+        raise UserError(f"{path}: is {what}; give the name of a file to write")
+
+
 def is_temp_name(name: str) -> bool:
     """True for the names of temporary files made by this module (``.<name>.tmp-<random>``)."""
     return bool(_TEMP_RE.match(name))
@@ -71,14 +94,21 @@ def atomic_open(path: str | Path, mode: str = "wb", *, encoding: str | None = No
     """Open a temporary file that replaces ``path`` atomically when the ``with`` block ends.
 
     ``mode`` is ``"wb"`` or ``"w"`` (text, ``encoding`` defaults to UTF-8). On an exception the
-    temporary file is deleted and ``path`` keeps its old content. The new file gets the old
+    temporary file is deleted and ``path`` keeps its old content. Only a regular file (or
+    nothing) is ever replaced (:func:`check_target`). The new file gets the old
     file's permission bits, or the umask default for a new file.
     """
     if mode not in ("wb", "w"):
         raise ValueError(f"atomic_open: mode must be 'wb' or 'w', not {mode!r}")
     path = Path(path)
+    check_target(path)
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=folder)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=folder)
+    except OSError as err:
+        from app.errors import UserError
+
+        raise UserError(f"{path}: cannot write in {folder} ({err.strerror or err})") from err
     tmp = Path(tmp_name)
     try:
         try:

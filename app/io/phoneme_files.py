@@ -45,17 +45,14 @@ HTK_UNIT = 1e-7
 
 # ----------------------------------------------------------------------------------- helpers
 def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write UTF-8 text to ``path`` through a temporary file in the same folder."""
+    """Write UTF-8 text to ``path`` through a temporary file in the same folder (only a regular
+    file or nothing is replaced, see :func:`app.io.atomic.check_target`)."""
+    from app.io import atomic
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    if not path.parent.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.atomic_write_text(path, text)
     return path
 
 
@@ -332,6 +329,9 @@ def write_textgrid(track: PhonemeTrack, path: str | Path) -> Path:
                                          0.0, end))
     ph = [(p.start, p.end, p.label) for p in track.phones if p.label != SILENCE]
     tg.addTier(textgrid.IntervalTier("phones", ph, 0.0, end))
+    from app.io.atomic import check_target
+
+    check_target(path)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent or ".")
     os.close(fd)
     try:
