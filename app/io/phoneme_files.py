@@ -126,13 +126,15 @@ def _unknown_label_problem(label: str, alphabet: str) -> str:
             f"to resources/speech/arpabet_aliases.tsv or ipa_arpabet.tsv")
 
 
-def _build(path: Path, items: list[tuple[str, float, float]], where: list[str],
+def _build(path: Path, items: list[tuple[str, float, float]], where: list[str | int],
            alphabet: str, words: list[Word] | None = None,
            source: str | None = None, word_where: list[str] | None = None) -> PhonemeTrack:
-    """Items -> track; ``where[i]`` tells the user where item i is ("line 12", "interval 3");
-    ``word_where[i]`` the same for word i."""
+    """Items -> track; ``where[i]`` tells the user where item i is ("interval 3", or a line
+    number as an int); ``word_where[i]`` the same for word i."""
 
-    def fail(place: str | None, problem: str):
+    def fail(place: str | int | None, problem: str):
+        if isinstance(place, int):
+            raise InputFileError(path, problem, line=place)
         if place is not None and place.startswith("line "):
             raise InputFileError(path, problem, line=int(place[5:]))
         raise InputFileError(path, f"{place}: {problem}" if place is not None else problem)
@@ -167,8 +169,8 @@ def _build(path: Path, items: list[tuple[str, float, float]], where: list[str],
         fail(where[idx], f"phone {label!r}{times}: {err.detail}")
 
 
-def _place_has_times(place: str) -> bool:
-    return place.endswith(" s)")
+def _place_has_times(place: str | int) -> bool:
+    return isinstance(place, str) and place.endswith(" s)")
 
 
 def _num(path: Path, text: str, line: int, what: str) -> float:
@@ -344,6 +346,9 @@ def write_textgrid(track: PhonemeTrack, path: str | Path) -> Path:
 
 
 # ----------------------------------------------------------------------------------- HTK / Festival
+_NUMERIC = re.compile(r"[-+]?([\d.]+(e[-+]?\d+)?|nan|inf(inity)?)", re.I)
+
+
 def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
     """Read an HTK (``start end label``) or Festival (``end colour label`` after ``#``) label
     file. HTK times are integers in 100 ns units; decimal times are read as seconds."""
@@ -351,7 +356,7 @@ def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
     lines = _read_text(path, "an HTK or Festival label file").splitlines()
     hash_line = next((i for i, ln in enumerate(lines) if ln.strip() == "#"), None)
     items: list[tuple[str, float, float]] = []
-    where: list[str] = []
+    where: list[str | int] = []
     if hash_line is not None:  # Festival
         t = 0.0
         for i in range(hash_line + 1, len(lines)):
@@ -363,10 +368,11 @@ def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
                                            f"{lines[i].strip()!r} (truncated line?)", line=i + 1)
             end = _num(path, cells[0], i + 1, "end time")
             items.append((cells[2], t, end))
-            where.append(f"line {i + 1}")
+            where.append(i + 1)
             t = end
         return _build(path, items, where, alphabet)
-    rows = []
+    rows: list[tuple[int, str, str, str]] = []   # (line, start, end, label): small per row
+    integer, max_end = True, 0
     for i, ln in enumerate(lines):
         cells = ln.split()
         if not cells or ln.lstrip().startswith(("#", "//")):
@@ -378,23 +384,26 @@ def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
                                        + (" (a transcript, not a label file?)"
                                           if len(cells) >= 1 and not re.match(r"^[\d.]+$", cells[0])
                                           else " (truncated line?)"), line=i + 1)
-        numeric = re.compile(r"[-+]?([\d.]+(e[-+]?\d+)?|nan|inf(inity)?)", re.I)
         for k, what in ((0, "start time"), (1, "end time")):
             if len(cells[k]) > _MAX_NUMBER_LEN:
                 raise InputFileError(path, f"{what} {cells[k][:20]!r}... ({len(cells[k])} "
                                            f"characters) is not a time: fix this line", line=i + 1)
-        if not numeric.fullmatch(cells[0]) and not numeric.fullmatch(cells[1]):
+        if not _NUMERIC.fullmatch(cells[0]) and not _NUMERIC.fullmatch(cells[1]):
             raise InputFileError(path, f"{cells[0]!r} is not a time: this looks like a "
                                        f"transcript, not a label file (align it with its audio "
                                        f"instead)", line=i + 1)
-        rows.append((i + 1, cells))
-    integer = all(re.fullmatch(r"\d+", c[0]) and re.fullmatch(r"\d+", c[1]) for _, c in rows)
-    scale = HTK_UNIT if integer and rows and max(int(c[1]) for _, c in rows) > 10000 else 1.0
-    for line, cells in rows:
-        s = _num(path, cells[0], line, "start time") * scale
-        e = _num(path, cells[1], line, "end time") * scale
-        items.append((cells[2], s, e))
-        where.append(f"line {line}")
+        if integer:
+            if cells[0].isdigit() and cells[1].isdigit():
+                max_end = max(max_end, int(cells[1]))
+            else:
+                integer = False
+        rows.append((i + 1, cells[0], cells[1], cells[2]))
+    del lines
+    scale = HTK_UNIT if integer and rows and max_end > 10000 else 1.0
+    for line, start, end, label in rows:
+        items.append((label, _num(path, start, line, "start time") * scale,
+                      _num(path, end, line, "end time") * scale))
+        where.append(line)
     return _build(path, items, where, alphabet)
 
 
@@ -455,7 +464,7 @@ def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
                                        f"(truncated row?)", line=line)
         items.append((cells[cols[2]], _num(path, cells[cols[0]], line, "start time"),
                       _num(path, cells[cols[1]], line, "end time")))
-        where.append(f"line {line}")
+        where.append(line)
     return _build(path, items, where, alphabet)
 
 
@@ -494,7 +503,7 @@ def read_pho(path: str | Path) -> PhonemeTrack:
         if dur == 0:
             continue
         items.append((cells[0], t, t + dur / 1000.0))
-        where.append(f"line {i + 1}")
+        where.append(i + 1)
         t += dur / 1000.0
     return _build(path, items, where, "mbrola")
 

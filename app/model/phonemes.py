@@ -70,7 +70,7 @@ class UnknownPhone(UserError):
         super().__init__(f"unknown {alphabet} phone {label!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Phone:
     """One phone: ``label`` in :data:`PHONE_SET`, from ``start`` to ``end`` seconds."""
 
@@ -83,7 +83,7 @@ class Phone:
         return self.end - self.start
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Word:
     """One word of the transcript, from ``start`` to ``end`` seconds."""
 
@@ -383,12 +383,15 @@ def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
     """
     out: list[tuple[Phone, int]] = []
     pending_start: float | None = None
+    mapped: dict[str, tuple[str, ...]] = {}  # labels repeat: map each distinct one once
     for i, (label, start, end) in enumerate(items):
-        try:
-            phones = to_arpabet(label, alphabet)
-        except UnknownPhone as err:
-            err.index = i
-            raise
+        phones = mapped.get(label)
+        if phones is None:
+            try:
+                phones = mapped[label] = to_arpabet(label, alphabet)
+            except UnknownPhone as err:
+                err.index = i
+                raise
         if pending_start is not None:
             start = pending_start
             pending_start = None
