@@ -60,6 +60,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+#: The largest mutated text input (bytes): big enough for every limit, small enough to be quick.
+MAX_INPUT_BYTES = 4 * 1024 * 1024
 HOSTILE_NUMBERS = ["1e308", "-1e308", "1e999", "-1e999", "nan", "NaN", "inf", "-inf", "Infinity",
                    "-1", "0", "-0.0", "2.5e-8", "5e-324", "9e18", "1.8e19", "0.5", "4294967296",
                    "1180591620717411303424", "9" * 400, "1" + "0" * 5000, "1e-300", "3",
@@ -142,6 +144,7 @@ def mutate_text(data: bytes, rng: np.random.Generator, *, json_like: bool = Fals
             return out
     for _ in range(int(rng.integers(1, 4))):
         data = _mutate_text_once(data, rng, json_like)
+        data = data[:MAX_INPUT_BYTES]
     return data
 
 
@@ -192,7 +195,8 @@ def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) ->
             text = text[:a] + HOSTILE_JSON[int(rng.integers(0, len(HOSTILE_JSON)))] + text[b:]
     elif kind == 9:  # many lines: a long track of consonants, a long run of one label
         i = int(rng.integers(0, len(lines)))
-        text = "".join(lines[:i]) + lines[i] * int(rng.integers(200, 3000)) + "".join(lines[i:])
+        reps = min(int(rng.integers(200, 3000)), MAX_INPUT_BYTES // max(1, len(lines[i])))
+        text = "".join(lines[:i]) + lines[i] * reps + "".join(lines[i:])
     elif kind == 10:  # swap two numbers (reversed intervals)
         spans = _num_spans(text)
         if len(spans) >= 2:
@@ -353,7 +357,7 @@ class Reader:
     make: Callable
     read: Callable
     check: Callable
-    cost: float = 1.0   # relative time per input (for splitting a budget)
+    cost: float = 1.0   # share of a time budget (relative)
 
 
 # The sanity checks are written here, independently of the readers' own limits.
@@ -486,18 +490,19 @@ def build_readers(root: Path) -> dict[str, Reader]:
     seeds = Seeds(root)
     readers: dict[str, Reader] = {}
     readers["textgrid"] = _file_reader("TextGrid", ".TextGrid", seeds.phoneme_files(".TextGrid"),
-                                       pf.read_textgrid, _phone_check, cost=3)
+                                       pf.read_textgrid, _phone_check, cost=4)
     readers["lab"] = _file_reader("HTK .lab", ".lab", seeds.phoneme_files(".lab"), pf.read_lab,
-                                  _phone_check)
+                                  _phone_check, cost=2)
     readers["tsv"] = _file_reader("TSV/CSV", ".tsv", seeds.phoneme_files(".tsv")
-                                  + seeds.phoneme_files(".csv"), pf.read_table, _phone_check)
+                                  + seeds.phoneme_files(".csv"), pf.read_table, _phone_check,
+                                  cost=2)
     readers["pho"] = _file_reader(".pho", ".pho", seeds.phoneme_files(".pho"), pf.read_pho,
-                                  _phone_check)
+                                  _phone_check, cost=2)
     readers["transcription"] = _transcription_reader(root, seeds)
     readers["project"] = _project_reader(root)
     rec = _recording_seed(root)
     readers["camera"] = _file_reader("camera.json", ".json", [(rec / "camera.json").read_bytes()],
-                                     _read_camera, _camera_check)
+                                     _read_camera, _camera_check, cost=2)
     readers["recording"] = _folder_reader(
         "recording folder", rec, ["camera.json", "groundtruth.npz", "frames/000000.png",
                                   "depth/000000.png", "frames/000001.png"],
@@ -507,18 +512,18 @@ def build_readers(root: Path) -> dict[str, Reader]:
                                           _read_groundtruth, _gt_check, kind="npz", cost=2)
     readers["scan"] = _scan_reader(root)
     readers["dots"] = _file_reader("dot layout", ".json", [_dots_seed(root)], _read_dots,
-                                   _dots_check)
+                                   _dots_check, cost=2)
     from app.io.template_io import builtin_template_path
 
     readers["template"] = _file_reader("template .npz", ".npz",
                                        [builtin_template_path().read_bytes()], _read_template,
-                                       _template_check, kind="npz", cost=8)
+                                       _template_check, kind="npz", cost=3)
     ict = _ict_seed(root)
     if ict is not None:
         readers["ict"] = _file_reader("ICT model .npz", ".npz", [ict], _read_ict, _template_check,
-                                      kind="npz", cost=40)
+                                      kind="npz", cost=2)
     readers["library"] = _file_reader("library", ".json", [_library_seed()], _read_library,
-                                      _library_check, cost=6)
+                                      _library_check, cost=3)
     readers["audio"] = _file_reader("audio", ".wav", [_wav_seed(root)], _read_audio,
                                     _audio_check, kind="wav", cost=2)
     return readers
@@ -545,7 +550,8 @@ def _transcription_reader(root: Path, seeds: Seeds) -> Reader:
             return f"bilabial lead {tr.bilabial_lead}, min pause {tr.min_pause}"
         return _phone_check(tr.phonemes, target)
 
-    return _file_reader("transcription JSON", ".json", blobs, pf.read_transcription_json, check)
+    return _file_reader("transcription JSON", ".json", blobs, pf.read_transcription_json, check,
+                        cost=2)
 
 
 def _project_reader(root: Path) -> Reader:
@@ -701,7 +707,7 @@ def _scan_reader(root: Path) -> Reader:
     def make(rng, work):
         return (file_reader if rng.random() < 0.6 else folder_reader).make(rng, work)
 
-    return Reader("scan", make, load_scan, check)
+    return Reader("scan", make, load_scan, check, cost=2)
 
 
 def _dots_seed(root: Path) -> bytes:
