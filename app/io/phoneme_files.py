@@ -291,7 +291,7 @@ def _declared_interval_counts(raw: bytes) -> dict[str, int]:
     for k, tok in enumerate(tokens):
         if tok == '"IntervalTier"' and k + 4 < len(tokens):
             name, count = tokens[k + 1], tokens[k + 4]
-            if name.startswith('"') and count.isdigit():
+            if name.startswith('"') and count.isdigit() and len(count) <= 12:
                 out.setdefault(name[1:-1].replace('""', '"'), int(count))
     return out
 

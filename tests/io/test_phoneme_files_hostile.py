@@ -217,3 +217,14 @@ def test_transcription_json_round_trip(tmp_path):
     p = tmp_path / "t.json"
     p.write_text(json.dumps(doc))
     assert pf.read_transcription_json(p).to_json() == doc
+
+
+def test_textgrid_declaring_a_5000_digit_interval_count(tmp_path):
+    p = tmp_path / "n.TextGrid"
+    p.write_text('File type = "ooTextFile"\nObject class = "TextGrid"\n\nxmin = 0\nxmax = 1\n'
+                 'tiers? <exists>\nsize = 1\nitem []:\n    item [1]:\n'
+                 '        class = "IntervalTier"\n        name = "phones"\n        xmin = 0\n'
+                 '        xmax = 1\n        intervals: size = ' + "1" * 5000 + '\n'
+                 '        intervals [1]:\n            xmin = 0\n            xmax = 1\n'
+                 '            text = "AA"\n')
+    assert pf.read_textgrid(p).labels() == ["AA"]  # praatio reads the intervals it finds
