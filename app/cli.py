@@ -735,8 +735,12 @@ def main(argv: list[str] | None = None) -> int:
         from app.errors import one_line
 
         where = f"{err.filename}: " if err.filename else ""
-        print(one_line(f"viseme-studio: error: {where}cannot read or write "
-                       f"({err.strerror or err})"), file=sys.stderr)
+        if isinstance(err, FileExistsError | NotADirectoryError) and err.filename \
+                and Path(err.filename).is_file():
+            problem = "is a file, so nothing can be written inside it: choose another path"
+        else:
+            problem = f"cannot read or write ({err.strerror or err})"
+        print(one_line(f"viseme-studio: error: {where}{problem}"), file=sys.stderr)
         return 2
     except Cancelled:
         print("viseme-studio: cancelled", file=sys.stderr)
