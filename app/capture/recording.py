@@ -388,7 +388,7 @@ def read_camera_json(path: Path) -> tuple[CameraIntrinsics, float, dict]:
     camera = CameraIntrinsics.from_dict(d, path)
     fps = number(d, "fps", path, lo=1.0, hi=10000.0, unit="frames/s")
     if "n_frames" in d and d["n_frames"] is not None:
-        integer(d, "n_frames", path, lo=1, hi=MAX_FRAMES)
+        d = dict(d, n_frames=integer(d, "n_frames", path, lo=1, hi=MAX_FRAMES))  # 25.0 -> 25
     return camera, float(fps), d
 
 

@@ -172,3 +172,10 @@ def test_dot_layout_nan_and_round_trip(tmp_path):
     p.write_text(p.read_text().replace("1.2", "NaN", 1))
     with pytest.raises(InputFileError, match="NaN is not valid JSON"):
         load_dot_layout(p)
+
+
+def test_camera_json_whole_float_frame_count_becomes_an_int(tmp_path):
+    p = tmp_path / "camera.json"
+    p.write_text(json.dumps(dict(CAMERA, n_frames=2.0)))
+    _, fps, d = read_camera_json(p)
+    assert d["n_frames"] == 2 and type(d["n_frames"]) is int and fps == 25.0
