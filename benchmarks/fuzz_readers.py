@@ -903,6 +903,9 @@ def _worker(reader: Reader, seed: int, reader_id: int, start: int, stop: int, wo
         with contextlib.suppress(ValueError, OSError):
             resource.setrlimit(resource.RLIMIT_AS, (mem_limit, mem_limit))
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)  # what libraries print (praatio, libpng) is not the harness's output
+    os.dup2(devnull, 2)
     out = os.fdopen(wfd, "w", buffering=1)
     for i in range(start, stop):
         out.write(f"start {i}\n")
@@ -1021,7 +1024,8 @@ def run(readers: list[str] | None = None, *, seed: int = 0, n: int | dict[str, i
             raise SystemExit(f"unknown readers {sorted(unknown)}; choose from {sorted(table)}")
         total_cost = sum(table[r].cost for r in names)
         out = {}
-        for k, name in enumerate(names):
+        for name in names:
+            k = list(table).index(name)  # stable ids: input i of a reader is the same in any run
             share = None if budget is None else budget * table[name].cost / total_cost
             count = n.get(name, 0) if isinstance(n, dict) else n
             out[name] = run_reader(table[name], k + 1, seed=seed, n=count, budget=share,

@@ -18,6 +18,7 @@ wrong. Writers are atomic (temporary file in the same folder, then replace).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -231,7 +232,8 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
                                    "header; pick the TextGrid, or read this file with the reader "
                                    "of its format")
     try:
-        tg = textgrid.openTextgrid(str(path), includeEmptyIntervals=True)
+        with contextlib.redirect_stdout(io.StringIO()):  # praatio prints its bound fixes
+            tg = textgrid.openTextgrid(str(path), includeEmptyIntervals=True)
     except Exception as err:  # praatio raises many kinds; all mean "not a readable TextGrid"
         raise InputFileError(path, _praatio_problem(err)) from err
     name = _pick_tier(path, tg, tier)
