@@ -319,22 +319,30 @@ def load_ict_expressions(npz_path) -> tuple[list[str], np.ndarray, np.ndarray]:
     """The ICT model's expression shapes on its skin (the vertices :func:`load_ict_template`
     keeps): ``(names (53,) ARKit-style, e.g. 'jawOpen', 'eyeBlink_L'; deltas (53, n, 3) float32
     mm; skin faces (m, 4) int64 as the template has them)``. Raises :class:`InputFileError`."""
+    from app.guarded import NpzReader
+
     path = Path(npz_path)
-    if not path.is_file():
+    if not path.exists():
         raise InputFileError(path, "no such file")
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            for key in ("faces", "expression_names", "expression_deltas"):
-                if key not in d.files:
-                    raise InputFileError(path, "not an ICT Face Model file with expressions",
-                                         field=key)
-            names = [str(s) for s in d["expression_names"]]
-            deltas = d["expression_deltas"][:, :_SKIN_END].astype(np.float32) * 10.0
-            faces = d["faces"].astype(np.int64)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        if isinstance(err, InputFileError):
-            raise
-        raise InputFileError(path, f"cannot read as .npz: {err}") from None
+    with NpzReader(path, "the ICT Face Model (.npz)", max_bytes=4 << 30) as d:
+        for key in ("faces", "expression_names", "expression_deltas"):
+            if key not in d.files:
+                raise InputFileError(path, "not an ICT Face Model file with expressions",
+                                     field=key)
+        names = [str(s) for s in d.get("expression_names", kinds="U", ndim=1)]
+        _, shp = d.header("expression_deltas")
+        if len(shp) != 3 or shp[0] != len(names) or shp[1:] != (_N_VERTICES, 3):
+            raise InputFileError(path, f"expected ({len(names)}, {_N_VERTICES}, 3), got {shp}",
+                                 field="expression_deltas")
+        deltas = d.get("expression_deltas", kinds="fiu", finite=True)[:, :_SKIN_END]
+        deltas = deltas.astype(np.float32) * 10.0
+        faces = d.get("faces", kinds="iu", ndim=2).astype(np.int64)
+    if deltas.size and np.abs(deltas).max() > MAX_COORD_MM:
+        raise InputFileError(path, "expressions move vertices by more than the model's size",
+                             field="expression_deltas")
+    if (faces.ndim != 2 or faces.shape[1] != 4 or len(faces) == 0 or faces.max() >= _N_VERTICES
+            or faces.min() < -1):
+        raise InputFileError(path, "must be (m, 4) vertex indices, m >= 1", field="faces")
     if deltas.shape != (len(names), _SKIN_END, 3):
         raise InputFileError(path, f"expected ({len(names)}, {_N_VERTICES}, 3)",
                              field="expression_deltas")

@@ -258,3 +258,18 @@ def test_audio_nan_samples(tmp_path):
     with pytest.raises(InputFileError, match="NaN"):
         read_audio(_wav(tmp_path, samples=x, subtype="FLOAT"))
     assert read_audio(_wav(tmp_path)).duration == pytest.approx(0.6)
+
+
+def test_ict_expressions_checks(tmp_path, ict_dir):
+    from app.io.ict import load_ict_expressions
+
+    with np.load(ict_dir / "ict_face_model_light.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in ("faces", "expression_names", "expression_deltas")}
+    p = tmp_path / "ict.npz"
+    for change, field in (({"expression_deltas": arrays["expression_deltas"] * np.nan},
+                           "expression_deltas"),
+                          ({"expression_names": np.array("jawOpen")}, "expression_names"),
+                          ({"faces": arrays["faces"].astype(float)}, "faces")):
+        np.savez(p, **{**arrays, **change})
+        with pytest.raises(InputFileError, match=f"field '{field}'"):
+            load_ict_expressions(p)
