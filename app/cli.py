@@ -375,12 +375,12 @@ def _add_library_render(lsub) -> None:
     r.add_argument("--person", help="person id (default: the first reference person)")
     r.add_argument("--sentence", metavar="ID[,ID...]",
                    help="sentence id(s), read one after the other (default: the first)")
-    r.add_argument("--seconds", type=_bounded(float, 0.0, 3600.0), default=0.0,
+    r.add_argument("--seconds", type=float, default=0.0,
                    help="without --sentence: read as many sentences as needed to last this long")
     r.add_argument("--take", type=SEED, default=0, help="which take (token variation), default 0")
     r.add_argument("--seed", type=SEED, default=0, help="seed of the camera defects (default 0)")
     r.add_argument("--size", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
-    r.add_argument("--frames", type=_bounded(int, 1, 10**7), help="render only the first N frames")
+    r.add_argument("--frames", type=int, help="render only the first N frames")
     r.add_argument("--overwrite", action="store_true", help="replace an existing recording")
     r.add_argument("--strip", type=Path, metavar="PNG",
                    help="also save a strip of frames with dots (the README picture)")
@@ -395,8 +395,8 @@ def _cmd_library_render(args: argparse.Namespace) -> int:
     size = _parse_size(args.size)
     if args.frames is not None and args.frames < 1:
         raise UserError(f"--frames: expected at least 1 frame, got {args.frames}")
-    if not args.seconds >= 0:
-        raise UserError(f"--seconds: expected a length >= 0 s, got {args.seconds}")
+    if not 0 <= args.seconds <= 3600:
+        raise UserError(f"--seconds: expected a length of 0 to 3600 s, got {args.seconds}")
     lib = _capture_library(args)
     person = _pick_person(lib, args.person)
     perf = _capture_performance(lib, person.id, args.sentence, args.take, args.seconds)
@@ -421,9 +421,9 @@ def _add_library_export_scan(lsub) -> None:
                    help="NAME.scan.npz, or a folder for range.png + texture.png + scan.json")
     e.add_argument("--person", help="person id (default: the first reference person)")
     e.add_argument("--seed", type=SEED, default=0, help="seed of pose and scanner noise")
-    e.add_argument("--angles", type=_bounded(int, 16, 8192), default=512,
+    e.add_argument("--angles", type=int, default=512,
                    help="columns over 360 degrees (16..8192, default 512)")
-    e.add_argument("--height-step", type=_bounded(float, 0.05, 20.0), default=1.0,
+    e.add_argument("--height-step", type=float, default=1.0,
                    help="mm between rows (0.05..20, default 1.0)")
     e.add_argument("--clean", action="store_true", help="no noise, dropouts or pose offset")
     e.add_argument("--preview", type=Path, metavar="PNG", help="also save a preview picture")
@@ -437,8 +437,8 @@ def _cmd_library_export_scan(args: argparse.Namespace) -> int:
     from app.io.scan_io import save_scan, save_scan_preview
     from app.model.scan import ScanGrid, ScannerDefects, simulate_neutral_scan
 
-    if args.angles < 16 or not 0.05 <= args.height_step <= 20:
-        raise UserError("--angles must be >= 16 and --height-step within 0.05..20 mm")
+    if not 16 <= args.angles <= 8192 or not 0.05 <= args.height_step <= 20:
+        raise UserError("--angles must be within 16..8192 and --height-step within 0.05..20 mm")
     lib = _capture_library(args)
     person = _pick_person(lib, args.person)
     tmpl = lib.person_template(person.id)
@@ -469,8 +469,7 @@ def _add_library_capture_stats(lsub) -> None:
                                     "--seconds (several sentences read one after the other) into "
                                     "a temporary folder, and simulate one neutral scan; print "
                                     "render time and the share of dots hidden per frame.")
-    c.add_argument("--seconds", type=_bounded(float, 0.1, 3600.0), default=10.0,
-                   help="recording length (default 10)")
+    c.add_argument("--seconds", type=float, default=10.0, help="recording length (default 10)")
     c.add_argument("--seed", type=SEED, default=0)
     c.add_argument("--size", default="640x480", help="image size (default 640x480)")
     _add_capture_source(c)
@@ -486,8 +485,9 @@ def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
     from app.render.capture_sim import render_capture
 
     size = _parse_size(args.size)
-    if not args.seconds > 0:
-        raise UserError(f"--seconds: expected a recording length > 0 s, got {args.seconds}")
+    if not 0 < args.seconds <= 3600:
+        raise UserError(f"--seconds: expected a recording length of 0 to 3600 s, got "
+                        f"{args.seconds}")
     lib = _capture_library(args)
     person = lib.references[0]
     perf = _capture_performance(lib, person.id, None, 0, args.seconds)
@@ -545,7 +545,7 @@ def _add_transcribe(sub) -> None:
     src.add_argument("--text", help="text to speak with espeak-ng and align")
     p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio")
     p.add_argument("--tier", help="TextGrid phone tier (default: the one named 'phones')")
-    p.add_argument("--bilabial-lead", type=_bounded(float, 0.0, 0.5), default=0.03,
+    p.add_argument("--bilabial-lead", type=float, default=0.03,
                    help="seconds by which p/b/m visemes start early (default 0.03)")
     p.add_argument("--min-pause", type=float, default=None, metavar="S",
                    help="inner silences shorter than S seconds are not pauses: no neutral viseme, "
@@ -642,7 +642,7 @@ def _add_render_template(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="output PNG path (a stem per view)")
     p.add_argument("--template", type=Path, default=None,
                    help="template file (.npz; also the ICT Face Model npz); default: built-in")
-    p.add_argument("--jaw-open", type=_bounded(float, -10.0, 60.0), default=0.0, metavar="DEG",
+    p.add_argument("--jaw-open", type=float, default=0.0, metavar="DEG",
                    help="open the jaw by this many degrees")
     p.add_argument("--views", default="front,three_quarter",
                    help="comma-separated views: front, three_quarter, side, right, back, top")
