@@ -180,8 +180,8 @@ def parse_json(raw: bytes | str, path: str | Path, *, max_depth: int = MAX_JSON_
         try:
             text = raw.decode("utf-8-sig")
         except UnicodeDecodeError as err:
-            raise InputFileError(path, f"not UTF-8 text (byte {err.start}): a binary or "
-                                       f"damaged file, not JSON",
+            raise InputFileError(path, f"cannot read as JSON: not UTF-8 text (byte {err.start}):"
+                                       f" a binary or damaged file",
                                  line=raw[:err.start].count(b"\n") + 1) from None
     else:
         text = raw
