@@ -1,0 +1,301 @@
+"""Mutations for the reader fuzz harness (``benchmarks/fuzz_readers.py``): seeded edits of text,
+JSON, ``.npz`` and WAV files and special files in their place. Every function takes a numpy
+``Generator``, so an input is reproducible from its seed."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+#: The largest mutated text input (bytes): big enough for every limit, small enough to be quick.
+MAX_INPUT_BYTES = 4 * 1024 * 1024
+HOSTILE_NUMBERS = ["1e308", "-1e308", "1e999", "-1e999", "nan", "NaN", "inf", "-inf", "Infinity",
+                   "-1", "0", "-0.0", "2.5e-8", "5e-324", "9e18", "1.8e19", "0.5", "4294967296",
+                   "1180591620717411303424", "9" * 400, "1" + "0" * 5000, "1e-300", "3",
+                   "1e5", "86401", "-86400", "0x10", "1_000", "١٢", ""]
+HOSTILE_JSON = ['"3"', "null", "true", "[]", "{}", '""', '"x"', "-1", "0", "1e308", "-1e308",
+                "0.5", "2.5e-8", "5e-324", "9e18", "1180591620717411303424", "1" + "0" * 5000,
+                "NaN", "Infinity", "-Infinity", "[1e308]", '{"a": 1}', "[[[]]]",
+                '"' + "A" * 100_000 + '"', "[" * 50_000 + "]" * 50_000,
+                '{"a":' * 20_000 + "1" + "}" * 20_000, "[0.5, -1]", "[null]"]
+HOSTILE_TEXT = ["\n", "\r", "\x00", "\t", "\ufeff", "\u2028", "\x1b[2J", "é", "\udcff", ";", ",",
+                "#", "\"", "'", "///", "  ", "\\", "ʃ" * 40, "A" * 100_000]
+
+
+# ------------------------------------------------------------------------------- mutations
+def _num_spans(text: str) -> list[tuple[int, int]]:
+    return [m.span() for m in re.finditer(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", text)]
+
+
+_DEEP = object()
+HOSTILE_VALUES = [None, True, False, 0, -1, 1, 0.5, -0.5, 2.5e-8, 5e-324, 1e308, -1e308,
+                  float("nan"), float("inf"), float("-inf"), 9 * 10 ** 18, 2 ** 70,
+                  "", "3", "x", "A" * 100_000, "a\nb", [], {}, [None], [1e308], [[[]]],
+                  {"a": 1}, _DEEP, "@BIGINT@", 86401.0, -86400.0, 1e5, 3.5]
+
+
+def _json_paths(doc, path=()):
+    yield path
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _json_paths(v, path + (k,))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from _json_paths(v, path + (i,))
+
+
+def mutate_json_tree(data: bytes, rng: np.random.Generator) -> bytes | None:
+    """Replace, delete or duplicate one node of a JSON document (the text stays JSON, with
+    NaN/Infinity allowed as Python writes them); None when ``data`` is not JSON."""
+    try:
+        doc = json.loads(data)
+    except (ValueError, RecursionError):
+        return None
+    paths = list(_json_paths(doc))
+    for _ in range(int(rng.integers(1, 3))):
+        path = paths[int(rng.integers(0, len(paths)))]
+        if not path:
+            continue
+        parent = doc
+        try:
+            for k in path[:-1]:
+                parent = parent[k]
+            key = path[-1]
+            op = rng.random()
+            if op < 0.12 and isinstance(parent, dict):
+                del parent[key]
+            elif op < 0.2 and isinstance(parent, list):
+                parent.insert(key, parent[key])
+            elif op < 0.28 and isinstance(parent[key], int | float) and not isinstance(
+                    parent[key], bool):
+                parent[key] = -parent[key] if rng.random() < 0.5 else parent[key] * 1e6
+            else:
+                v = HOSTILE_VALUES[int(rng.integers(0, len(HOSTILE_VALUES)))]
+                parent[key] = v if v is not _DEEP else "@DEEP@"
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        text = json.dumps(doc)
+    except (ValueError, RecursionError):
+        return None
+    return (text.replace('"@DEEP@"', "[" * 30_000 + "]" * 30_000)
+            .replace('"@BIGINT@"', "1" + "0" * 5000).encode())
+
+
+def mutate_text(data: bytes, rng: np.random.Generator, *, json_like: bool = False) -> bytes:
+    """One to three random edits of a text file (see the module docstring); a JSON file gets
+    an edit of its tree (keeping it JSON) two times in three."""
+    if json_like and rng.random() < 0.67:
+        out = mutate_json_tree(data, rng)
+        if out is not None:
+            return out
+    for _ in range(int(rng.integers(1, 4))):
+        data = _mutate_text_once(data, rng, json_like)
+        data = data[:MAX_INPUT_BYTES]
+    return data
+
+
+def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) -> bytes:
+    kind = int(rng.integers(0, 12))
+    n = len(data)
+    if n == 0:
+        return b"x"
+    if kind == 0:  # bit flips
+        b = bytearray(data)
+        for _ in range(int(rng.integers(1, 6))):
+            b[int(rng.integers(0, n))] ^= 1 << int(rng.integers(0, 8))
+        return bytes(b)
+    if kind == 1:  # truncate
+        return data[: int(rng.integers(0, n))]
+    text = data.decode("utf-8", errors="surrogateescape")
+    lines = text.splitlines(keepends=True) or [text]
+    if kind == 2:  # repeat, delete or move lines
+        i = int(rng.integers(0, len(lines)))
+        op = int(rng.integers(0, 3))
+        if op == 0:
+            lines.insert(int(rng.integers(0, len(lines) + 1)), lines[i] * int(rng.integers(1, 4)))
+        elif op == 1:
+            del lines[i]
+        else:
+            lines.insert(int(rng.integers(0, len(lines))), lines.pop(i))
+        text = "".join(lines)
+    elif kind in (3, 4, 5):  # a number becomes a hostile one
+        spans = _num_spans(text)
+        if spans:
+            a, b = spans[int(rng.integers(0, len(spans)))]
+            pool = HOSTILE_JSON if json_like and kind == 5 else HOSTILE_NUMBERS
+            text = text[:a] + pool[int(rng.integers(0, len(pool)))] + text[b:]
+    elif kind == 6:  # hostile characters inserted
+        i = int(rng.integers(0, len(text) + 1))
+        text = text[:i] + HOSTILE_TEXT[int(rng.integers(0, len(HOSTILE_TEXT)))] + text[i:]
+    elif kind == 7:  # a very long line or label
+        i = int(rng.integers(0, len(lines) + 1))
+        width = int(rng.choice([1000, 140_000, 300_000]))
+        filler = rng.choice(["A", "9", "p", "ʃ", ",", "\t", "0.1 "])
+        lines.insert(i, str(filler) * (width // len(str(filler))) + "\n")
+        text = "".join(lines)
+    elif kind == 8 and json_like:  # a JSON value becomes a hostile one / wrong type
+        spans = [m.span(1) for m in re.finditer(r':\s*("[^"]*"|-?[\d.eE+-]+|true|false|null|\[)',
+                                                text)]
+        if spans:
+            a, b = spans[int(rng.integers(0, len(spans)))]
+            text = text[:a] + HOSTILE_JSON[int(rng.integers(0, len(HOSTILE_JSON)))] + text[b:]
+    elif kind == 9:  # many lines: a long track of consonants, a long run of one label
+        i = int(rng.integers(0, len(lines)))
+        reps = min(int(rng.integers(200, 3000)), MAX_INPUT_BYTES // max(1, len(lines[i])))
+        text = "".join(lines[:i]) + lines[i] * reps + "".join(lines[i:])
+    elif kind == 10:  # swap two numbers (reversed intervals)
+        spans = _num_spans(text)
+        if len(spans) >= 2:
+            i, j = sorted(rng.choice(len(spans), 2, replace=False))
+            (a, b), (c, d) = spans[i], spans[j]
+            text = text[:a] + text[c:d] + text[b:c] + text[a:b] + text[d:]
+    else:  # a JSON key renamed or removed
+        keys = [m.span(1) for m in re.finditer(r'"([A-Za-z_]+)"\s*:', text)]
+        if keys:
+            a, b = keys[int(rng.integers(0, len(keys)))]
+            text = text[:a] + ("" if rng.random() < 0.5 else "zz" + text[a:b]) + text[b:]
+    return text.encode("utf-8", errors="surrogateescape")
+
+
+def _npy_bytes(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, arr, allow_pickle=True)
+    return buf.getvalue()
+
+
+def _forged_header(arr: np.ndarray, shape: tuple) -> bytes:
+    """An .npy member whose header declares ``shape`` but holds ``arr``'s data."""
+    raw = _npy_bytes(arr)
+    hlen = int.from_bytes(raw[8:10], "little")
+    header = raw[10:10 + hlen].decode("latin1")
+    header = re.sub(r"'shape': \([^)]*\)", f"'shape': {shape!r}".replace(",)", ",)"), header)
+    header = header.rstrip("\n").rstrip() + " "
+    pad = (-(10 + len(header) + 1)) % 64
+    header = header + " " * pad + "\n"
+    return raw[:8] + len(header).to_bytes(2, "little") + header.encode("latin1") + raw[10 + hlen:]
+
+
+def hostile_array(arr: np.ndarray, rng: np.random.Generator) -> bytes:
+    """The .npy bytes of a hostile replacement for ``arr``."""
+    kind = int(rng.integers(0, 14))
+    if kind == 0:
+        return _npy_bytes(np.array([{"evil": 1}, None], dtype=object))
+    if kind == 1:
+        return _npy_bytes(np.zeros(3, dtype=[("a", "<f8"), ("b", "<i4")]))
+    if kind == 2:
+        return _npy_bytes(np.array(arr.ravel()[0] if arr.size else 0))
+    if kind == 3:
+        return _forged_header(arr, (2 ** 40,))
+    if kind == 4:
+        return _forged_header(arr, tuple(s + 1 for s in arr.shape) or (5,))
+    if kind == 5 and arr.dtype.kind in "fc":
+        a = arr.copy()
+        if a.size:
+            a.ravel()[int(rng.integers(0, a.size))] = np.nan
+        return _npy_bytes(a)
+    if kind == 6 and arr.dtype.kind in "fiu":
+        return _npy_bytes((arr.astype(np.float64) * 0 + 1e300).astype(np.float64))
+    if kind == 7:
+        return _npy_bytes(np.full(arr.shape, "x", dtype="<U3"))
+    if kind == 8 and arr.dtype.kind in "iu":
+        return _npy_bytes(arr.astype(np.float64) + 0.5)
+    if kind == 9:
+        return _npy_bytes(np.zeros((0,) + arr.shape[1:], dtype=arr.dtype))
+    if kind == 10 and arr.ndim >= 1:
+        return _npy_bytes(arr.reshape(-1))
+    if kind == 11 and arr.dtype.kind in "iu" and arr.size:
+        a = arr.copy()
+        a.ravel()[int(rng.integers(0, a.size))] = rng.choice([-1, 2 ** 31 - 1, 10 ** 6])
+        return _npy_bytes(a)
+    if kind == 12 and arr.dtype.kind == "U":
+        return _npy_bytes(np.array("{" * 100_000))
+    raw = bytearray(_npy_bytes(arr))  # bit flips in the header
+    for _ in range(int(rng.integers(1, 4))):
+        i = int(rng.integers(0, min(len(raw), 128)))
+        raw[i] ^= 1 << int(rng.integers(0, 8))
+    return bytes(raw)
+
+
+def mutate_npz(data: bytes, rng: np.random.Generator) -> bytes:
+    """A hostile version of an .npz: raw byte edits, truncation, or one member replaced."""
+    kind = int(rng.integers(0, 5))
+    if kind == 0:
+        b = bytearray(data)
+        for _ in range(int(rng.integers(1, 8))):
+            b[int(rng.integers(0, len(b)))] ^= 1 << int(rng.integers(0, 8))
+        return bytes(b)
+    if kind == 1:
+        return data[: int(rng.integers(0, len(data)))]
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        members = {i.filename: zf.read(i) for i in zf.infolist()}
+    names = sorted(members)
+    name = names[int(rng.integers(0, len(names)))]
+    if kind == 2:  # drop or rename a member
+        if rng.random() < 0.5:
+            del members[name]
+        else:
+            members["zz" + name] = members.pop(name)
+    else:
+        arr = np.load(io.BytesIO(members[name]), allow_pickle=False)
+        if kind == 3 and arr.dtype.kind == "U" and arr.size == 1:  # the JSON inside
+            text = mutate_text(str(arr.reshape(())[()]).encode(), rng, json_like=True)
+            members[name] = _npy_bytes(np.array(text.decode("utf-8", errors="replace")))
+        else:
+            members[name] = hostile_array(arr, rng)
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for n, raw in members.items():
+            zf.writestr(n, raw)
+    return out.getvalue()
+
+
+def mutate_wav(data: bytes, rng: np.random.Generator) -> bytes:
+    """Header edits (rates of 2 Hz .. 2^31-1 Hz, channel counts, sizes), flips, truncation,
+    float data with NaN."""
+    b = bytearray(data)
+    kind = int(rng.integers(0, 5))
+    if kind == 0 and len(b) >= 44:
+        rate = int(rng.choice([2, 7, 64, 1000, 3999, 8000, 44100, 768001, 2 ** 31 - 1]))
+        b[24:28] = rate.to_bytes(4, "little")
+        b[28:32] = (rate * 2).to_bytes(4, "little", signed=False) if rate < 2 ** 30 else b[28:32]
+    elif kind == 1 and len(b) >= 44:
+        b[22:24] = int(rng.choice([0, 3, 65, 1000, 65535])).to_bytes(2, "little")
+    elif kind == 2:
+        return bytes(b[: int(rng.integers(0, len(b)))])
+    elif kind == 3 and len(b) >= 44:
+        b[40:44] = int(rng.choice([0, 1, 2 ** 31, 2 ** 32 - 1])).to_bytes(4, "little")
+    else:
+        for _ in range(int(rng.integers(1, 8))):
+            b[int(rng.integers(0, len(b)))] ^= 1 << int(rng.integers(0, 8))
+    return bytes(b)
+
+
+def special_file(path: Path, rng: np.random.Generator) -> str:
+    """Replace ``path`` by a special file; returns what it is."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+    kind = int(rng.integers(0, 5))
+    if kind == 0:
+        os.mkfifo(path)
+        return "fifo"
+    if kind == 1:
+        os.symlink("/dev/zero", path)
+        return "dev-zero"
+    if kind == 2:
+        path.mkdir()
+        return "folder"
+    if kind == 3:
+        path.write_bytes(b"")
+        return "empty"
+    os.symlink(path.name, path)  # a symlink loop
+    return "loop"
