@@ -488,75 +488,81 @@ def render_capture(
     try:
         writer.meta = {"capture": meta_all}
         with writer:
-            frames = [None, perf.frame(0), perf.frame(1) if T > 1 else None]
-            poses = np.asarray(perf.head_pose, dtype=np.float64)
-            half = 0.5 * defects.exposure_s * perf.fps      # half the shutter time, in frames
-            for i in range(T):
-                prev, geo, nxt = frames
-                pose = poses[i]
+            try:
+                frames = [None, perf.frame(0), perf.frame(1) if T > 1 else None]
+                poses = np.asarray(perf.head_pose, dtype=np.float64)
+                half = 0.5 * defects.exposure_s * perf.fps      # half the shutter time, in frames
+                for i in range(T):
+                    prev, geo, nxt = frames
+                    pose = poses[i]
 
-                def at(tau: float, geo=geo, prev=prev, nxt=nxt, i=i, pose=pose):
-                    """Head-frame geometry and pose at frame i + tau * half (tau in [-1, 1])."""
-                    if tau == 0:
-                        return geo, pose
-                    other, j = (prev, i - 1) if tau < 0 else (nxt, i + 1)
-                    f = abs(tau) * half
-                    if other is None:       # first or last frame: extrapolate the motion
-                        other, j = (nxt, i + 1) if tau < 0 else (prev, i - 1)
-                        if other is None:
+                    def at(tau: float, geo=geo, prev=prev, nxt=nxt, i=i, pose=pose):
+                        """Head-frame geometry and pose at frame i + tau * half (tau in [-1, 1])."""
+                        if tau == 0:
                             return geo, pose
-                        f = -f
-                    return _lerp_frames(geo, other, f), pose + f * (poses[j] - pose)
+                        other, j = (prev, i - 1) if tau < 0 else (nxt, i + 1)
+                        f = abs(tau) * half
+                        if other is None:       # first or last frame: extrapolate the motion
+                            other, j = (nxt, i + 1) if tau < 0 else (prev, i - 1)
+                            if other is None:
+                                return geo, pose
+                            f = -f
+                        return _lerp_frames(geo, other, f), pose + f * (poses[j] - pose)
 
-                # motion of the face during the exposure, in pixels
-                (ga, pa_), (gb, pb_) = at(-1.0), at(1.0)
-                ua = pin.project(camera.to_camera(_apply(pa_, ga["skin"][face])))
-                ub = pin.project(camera.to_camera(_apply(pb_, gb["skin"][face])))
-                motion = float(np.nanmax(np.linalg.norm(ua - ub, axis=1)))
-                n_sub = 1
-                blur_args = None      # image-space motion blur, done by the writer thread
-                img, depth = renderer.render(geo, pose, gains[i])
-                rgb = img
-                if motion > defects.blur_threshold_px:
-                    if defects.motion_blur == "render":
-                        n_sub = 3
-                        for tau in (-1.0, 1.0):
-                            g, p = at(tau)
-                            rgb = rgb + renderer.render(g, p, gains[i], want_depth=False)[0]
-                        rgb = rgb / 3.0
-                    else:
-                        cz = camera.to_camera(_apply(pose, geo["skin"][face]))
-                        blur_args = (pin.project(cz), cz[:, 2], ua, ub)
-                # ground truth at the frame instant, visibility from its z-buffer
-                skin_w = _apply(pose, geo["skin"])
-                c3 = camera.to_camera(layout.positions(skin_w, tris))
-                dots3[i] = c3
-                dots2[i] = camera.project(c3)
-                frac[i] = _visible_fraction(skin_w, tris, s_tris, s_bary, layout, camera, pin, depth)
-                vis[i] = frac[i] >= 0.5
-                subs[i] = n_sub
-                blur[i] = motion
-                h2c[i] = w2c @ pose
-                pending.append(pool.submit(finish, i, rgb, depth, blur_args))
-                while len(pending) > 2 or (pending and pending[0].done()):
-                    pending.pop(0).result()       # re-raises a failure of the worker
-                frames = [geo, nxt, perf.frame(i + 2) if i + 2 < perf.n_frames else None]
-                report(progress, 0.02 + 0.96 * (i + 1) / T, f"frame {i + 1}/{T}")
-            while pending:
-                pending.pop(0).result()
-            gt = GroundTruth(
-                times=np.asarray(perf.times[:T], dtype=np.float64),
-                vertices=np.asarray(perf.skin[:T], dtype=np.float32),
-                neutral_vertices=np.asarray(template.vertices, dtype=np.float32),
-                head_to_camera=h2c, jaw_angle=np.asarray(perf.jaw_angle[:T], dtype=np.float64),
-                dots_3d=dots3, dots_2d=dots2, dots_visible=vis, dots_visible_fraction=frac,
-                dot_names=layout.names, dot_triangles=layout.triangles, dot_bary=layout.bary,
-                phones=np.array([str(p) for p in perf.phones[:T]]),
-                visemes=np.array([str(v) for v in perf.visemes[:T]]),
-                light_gain=gains.astype(np.float32), blur_px=blur,
-                meta={**meta_all, "dot_groups": layout.groups.tolist(),
-                      "dot_radius_mm": layout.radius_mm.tolist()})
-            writer.set_groundtruth(gt)
+                    # motion of the face during the exposure, in pixels
+                    (ga, pa_), (gb, pb_) = at(-1.0), at(1.0)
+                    ua = pin.project(camera.to_camera(_apply(pa_, ga["skin"][face])))
+                    ub = pin.project(camera.to_camera(_apply(pb_, gb["skin"][face])))
+                    motion = float(np.nanmax(np.linalg.norm(ua - ub, axis=1)))
+                    n_sub = 1
+                    blur_args = None      # image-space motion blur, done by the writer thread
+                    img, depth = renderer.render(geo, pose, gains[i])
+                    rgb = img
+                    if motion > defects.blur_threshold_px:
+                        if defects.motion_blur == "render":
+                            n_sub = 3
+                            for tau in (-1.0, 1.0):
+                                g, p = at(tau)
+                                rgb = rgb + renderer.render(g, p, gains[i], want_depth=False)[0]
+                            rgb = rgb / 3.0
+                        else:
+                            cz = camera.to_camera(_apply(pose, geo["skin"][face]))
+                            blur_args = (pin.project(cz), cz[:, 2], ua, ub)
+                    # ground truth at the frame instant, visibility from its z-buffer
+                    skin_w = _apply(pose, geo["skin"])
+                    c3 = camera.to_camera(layout.positions(skin_w, tris))
+                    dots3[i] = c3
+                    dots2[i] = camera.project(c3)
+                    frac[i] = _visible_fraction(skin_w, tris, s_tris, s_bary, layout, camera, pin, depth)
+                    vis[i] = frac[i] >= 0.5
+                    subs[i] = n_sub
+                    blur[i] = motion
+                    h2c[i] = w2c @ pose
+                    pending.append(pool.submit(finish, i, rgb, depth, blur_args))
+                    while len(pending) > 2 or (pending and pending[0].done()):
+                        pending.pop(0).result()       # re-raises a failure of the worker
+                    frames = [geo, nxt, perf.frame(i + 2) if i + 2 < perf.n_frames else None]
+                    report(progress, 0.02 + 0.96 * (i + 1) / T, f"frame {i + 1}/{T}")
+                while pending:
+                    pending.pop(0).result()
+                gt = GroundTruth(
+                    times=np.asarray(perf.times[:T], dtype=np.float64),
+                    vertices=np.asarray(perf.skin[:T], dtype=np.float32),
+                    neutral_vertices=np.asarray(template.vertices, dtype=np.float32),
+                    head_to_camera=h2c, jaw_angle=np.asarray(perf.jaw_angle[:T], dtype=np.float64),
+                    dots_3d=dots3, dots_2d=dots2, dots_visible=vis, dots_visible_fraction=frac,
+                    dot_names=layout.names, dot_triangles=layout.triangles, dot_bary=layout.bary,
+                    phones=np.array([str(p) for p in perf.phones[:T]]),
+                    visemes=np.array([str(v) for v in perf.visemes[:T]]),
+                    light_gain=gains.astype(np.float32), blur_px=blur,
+                    meta={**meta_all, "dot_groups": layout.groups.tolist(),
+                          "dot_radius_mm": layout.radius_mm.tolist()})
+                writer.set_groundtruth(gt)
+            finally:
+                # no frame may still be written once the writer removes its temporary folder
+                for f in pending:
+                    f.cancel()
+                pool.shutdown(wait=True)
     finally:
         for f in pending:
             f.cancel()
