@@ -46,18 +46,19 @@ UPPER_SHARE = 0.35     # share of the lip gap the upper lip travels (as the simu
 def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.ndarray, *,
                   method: str = "spline", variant: str | None = None, lam: float | None = None,
                   hold: float | None = None, ridge: float | None = None,
-                  offsets: Mapping[int, np.ndarray] | None = None) -> np.ndarray:
+                  offsets: Mapping[int, np.ndarray] | None = None,
+                  weights: Mapping[int, float] | None = None) -> np.ndarray:
     """(T, d) Viseme Space coordinates at ``times`` (T,) s for viseme ``instances``.
 
     ``method``: "spline" (the smoothing spline with attraction; ``variant`` "full", "radius" or
     "equal", ``lam`` its smoothing weight; ``None``: the evaluated defaults) or "linear"
     (straight lines between the viseme points, a baseline). ``hold``: see
     :func:`app.model.trajectory.keys_from_instances`; ``offsets`` the animator's per-instance
-    point offsets.
+    point offsets, ``weights`` their attraction factors.
     """
     from app.model.trajectory import animation_defaults
 
-    keys = keys_from_instances(instances, visemes, hold=hold, offsets=offsets)
+    keys = keys_from_instances(instances, visemes, hold=hold, offsets=offsets, weights=weights)
     if method == "linear":
         return linear_trajectory(keys)(times)
     if method != "spline":
@@ -255,7 +256,7 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     instances = doc.instances()
     times = frame_times(doc.start, doc.end, doc.fps)
     curves = speech_curves(instances, visemes, times, variant=doc.variant, lam=doc.lam,
-                           hold=doc.hold, offsets=doc.offsets())
+                           hold=doc.hold, offsets=doc.offsets(), weights=doc.weights())
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],

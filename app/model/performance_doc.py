@@ -38,22 +38,33 @@ SOURCE_KINDS = ("text", "audio", "textgrid", "lab", "tsv", "pho", "library", "tr
 @dataclass
 class VisemeEdit:
     """The animator's change of viseme instance ``index``: ``start``/``end`` (s, None = as
-    generated) and ``offset`` (d,) added to its point in Viseme Space (None = none)."""
+    generated), ``offset`` (d,) added to its point in Viseme Space (None = none), ``viseme``
+    another viseme in its place (None = as transcribed) and ``weight`` a factor on its
+    attraction (the key's covariance is divided by it; None = 1)."""
 
     index: int
     start: float | None = None
     end: float | None = None
     offset: list[float] | None = None
+    viseme: str | None = None
+    weight: float | None = None
 
     def to_json(self) -> dict:
-        return {"index": self.index, "start": self.start, "end": self.end, "offset": self.offset}
+        d = {"index": self.index, "start": self.start, "end": self.end, "offset": self.offset}
+        if self.viseme is not None:
+            d["viseme"] = self.viseme
+        if self.weight is not None:
+            d["weight"] = self.weight
+        return d
 
     @classmethod
     def from_json(cls, d: dict) -> VisemeEdit:
         off = d.get("offset")
         return cls(int(d["index"]), None if d.get("start") is None else float(d["start"]),
                    None if d.get("end") is None else float(d["end"]),
-                   None if off is None else [float(x) for x in off])
+                   None if off is None else [float(x) for x in off],
+                   None if d.get("viseme") is None else str(d["viseme"]),
+                   None if d.get("weight") is None else float(d["weight"]))
 
 
 @dataclass(eq=False)
@@ -95,7 +106,8 @@ class PerformanceDoc:
                                 f"{e.index + 1}, but there are {len(out)}")
             v = out[e.index]
             out[e.index] = replace(v, start=v.start if e.start is None else e.start,
-                                   end=v.end if e.end is None else e.end)
+                                   end=v.end if e.end is None else e.end,
+                                   viseme=v.viseme if e.viseme is None else e.viseme)
         for k, v in enumerate(out):
             if not v.end > v.start:
                 raise UserError(f"performance {self.name}: viseme instance {k + 1} ({v.viseme}) "
@@ -109,6 +121,10 @@ class PerformanceDoc:
         """instance index -> (d,) offset of its Viseme Space point."""
         return {e.index: np.asarray(e.offset, dtype=np.float64)
                 for e in self.edits if e.offset is not None}
+
+    def weights(self) -> dict[int, float]:
+        """instance index -> attraction factor (only the changed ones)."""
+        return {e.index: float(e.weight) for e in self.edits if e.weight is not None}
 
     @property
     def start(self) -> float:

@@ -293,7 +293,8 @@ def linear_trajectory(keys: Sequence[Key]) -> LinearTrajectory:
 # ----------------------------------------------------------------------------------- from visemes
 def keys_from_instances(instances: Sequence, visemes: Mapping[str, object], *,
                         hold: float | None = None,
-                        offsets: Mapping[int, np.ndarray] | None = None) -> list[Key]:
+                        offsets: Mapping[int, np.ndarray] | None = None,
+                        weights: Mapping[int, float] | None = None) -> list[Key]:
     """Keys of viseme instances (``.viseme``, ``.start``, ``.end``; e.g. a transcription's
     ``visemes``) on the personalised viseme points ``visemes[name]`` (``.mean`` (d,), ``.cov``
     (d, d)).
@@ -302,7 +303,8 @@ def keys_from_instances(instances: Sequence, visemes: Mapping[str, object], *,
     pause, a long vowel) gets two keys instead, ``hold`` inside each end, so the face rests there
     (``None``: the evaluated default; 0 disables). A viseme missing from ``visemes`` is an error
     naming it. ``offsets``: instance index -> (d,) added to that instance's point (the
-    animator's edits).
+    animator's edits); ``weights``: instance index -> factor > 0 on its attraction (its
+    covariance is divided by it, so 2 pulls twice as hard with the "full" variant).
     """
     hold = float(animation_defaults().get("hold", 0.0)) if hold is None else float(hold)
     keys: list[Key] = []
@@ -321,6 +323,11 @@ def keys_from_instances(instances: Sequence, visemes: Mapping[str, object], *,
         if offsets and k in offsets:
             mean = mean + np.asarray(offsets[k], dtype=np.float64).reshape(mean.shape)
         cov = np.asarray(v.cov, dtype=np.float64)
+        if weights and k in weights:
+            if not float(weights[k]) > 0:
+                raise UserError(f"viseme instance {k + 1}: attraction weight {weights[k]} must "
+                                "be positive")
+            cov = cov / float(weights[k])
         if hold > 0 and inst.end - inst.start > 2 * hold + 2 * _MERGE_EPS:
             keys.append(Key(inst.start + hold, mean, cov, inst.viseme))
             keys.append(Key(inst.end - hold, mean, cov, inst.viseme))

@@ -1,0 +1,179 @@
+"""What a performance is played on, and new performances from text or phoneme files.
+
+A :class:`PerformanceRig` bundles the character (its template), the Viseme Space and the
+character's personalised visemes; :meth:`PerformanceRig.bake` turns a
+:class:`~app.model.performance_doc.PerformanceDoc` into an
+:class:`~app.model.clip.AnimationClip` through the same :func:`app.model.animate.
+animate_performance` the CLI uses, caching the expression fields so that an edit re-bakes in
+milliseconds. :func:`load_rig` finds the character (a project character, or the built-in
+default face) and the speech model (cached); :func:`new_performance` makes a document from
+text (espeak-ng speech, aligned) or a phoneme file. Both take a ``progress`` callback, so the
+GUI runs them in a worker with a cancel button.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import UserError
+from app.model.progress import ProgressFn, report, sub_progress
+
+PHONEME_SUFFIXES = {".textgrid": "textgrid", ".lab": "lab", ".tsv": "tsv", ".csv": "tsv",
+                    ".pho": "pho"}
+
+
+@dataclass(eq=False)
+class PerformanceRig:
+    """``character`` a :class:`~app.model.character.Character`; ``space`` its Viseme Space
+    (``components`` (16, n, 3)); ``visemes`` name -> personalised point (``.mean`` (16,),
+    ``.cov`` (16, 16))."""
+
+    character: object
+    space: object
+    visemes: dict
+    _fields: dict = field(default_factory=dict)
+
+    @property
+    def template(self):
+        return self.character.template
+
+    @property
+    def dim(self) -> int:
+        return int(np.asarray(self.space.components).shape[0])
+
+    @property
+    def viseme_names(self) -> list[str]:
+        return list(self.visemes)
+
+    def _emotion_fields(self, doc) -> dict:
+        from app.model.emotions import expression_fields
+
+        missing = sorted({e.name for e in doc.emotions} - set(self._fields))
+        if missing:
+            self._fields.update(expression_fields(self.template, missing))
+        return self._fields
+
+    def bake(self, doc):
+        """(AnimationClip) of ``doc`` with the animator's edits; fills ``doc.curves``."""
+        from app.model.animate import animate_performance
+
+        return animate_performance(doc, self.template, self.space, self.visemes,
+                                   emotion_fields=self._emotion_fields(doc))
+
+    def generated_curves(self, doc) -> np.ndarray:
+        """(T, 16) the curves as generated, without the animator's viseme edits."""
+        from app.model.animate import speech_curves
+        from app.model.trajectory import frame_times
+
+        times = frame_times(doc.start, doc.end, doc.fps)
+        return speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
+                             lam=doc.lam, hold=doc.hold)
+
+
+def load_rig(project=None, character: str = "", *, progress: ProgressFn | None = None
+             ) -> PerformanceRig:
+    """The rig of ``character`` (a character of ``project``; "" or "default": the built-in
+    default face) with the cached default speech model, personalised."""
+    from app.io import speech_model
+
+    report(progress, 0.0, "reference library")
+    library = speech_model.default_library()
+    if character in ("", "default"):
+        ch = speech_model.default_character(library)
+    else:
+        from app.io.characters import list_characters, load_character
+
+        if project is None or character not in list_characters(project):
+            raise UserError(f"the project has no character {character!r}")
+        ch = load_character(project, character)
+    if ch.weights is None:
+        raise UserError(f"character {ch.name!r} has no Face Space weights; project it onto the "
+                        "reference persons first (Face Space tab)")
+    report(progress, 0.1, "speech model")
+    space, vis = speech_model.default_speech_model(library,
+                                                   progress=sub_progress(progress, 0.1, 0.95))
+    if space.n_vertices != ch.template.n_vertices:
+        raise UserError(f"character {ch.name!r} has {ch.template.n_vertices} skin vertices, the "
+                        f"speech model {space.n_vertices}: not the same topology")
+    report(progress, 1.0, "visemes personalised")
+    return PerformanceRig(ch, space, dict(vis.personalise(ch.weights)))
+
+
+def speech_folder() -> Path:
+    """Where synthesised speech of text performances is kept (beside the speech model cache)."""
+    from app.io.speech_model import cache_dir
+
+    return cache_dir() / "speech"
+
+
+def new_performance(name: str, *, text: str | None = None, phonemes: str | Path | None = None,
+                    audio: str | Path | None = None, fps: float = 25.0, character: str = "",
+                    min_pause: float | None = None, bilabial_lead: float = 0.03,
+                    progress: ProgressFn | None = None):
+    """A :class:`PerformanceDoc` from ``text`` (synthesised with espeak-ng, aligned; the WAV is
+    kept in :func:`speech_folder`) or a ``phonemes`` file (TextGrid, lab, TSV/CSV, pho; with
+    an optional ``audio`` file whose time 0 is the phonemes' time 0)."""
+    from app.model.performance_doc import PerformanceDoc
+    from app.model.trajectory import animation_defaults
+    from app.model.transcription import transcribe
+
+    defaults = animation_defaults()
+    if (text is None) == (phonemes is None):
+        raise UserError("give either a text or a phoneme file")
+    if text is not None:
+        from app.io.align import text_to_track
+
+        if not text.strip():
+            raise UserError("the text to speak is empty")
+        folder = speech_folder()
+        folder.mkdir(parents=True, exist_ok=True)
+        digest = hashlib.sha1(text.strip().encode("utf-8")).hexdigest()[:12]
+        wav = folder / f"{digest}.wav"
+        res, _ = text_to_track(text.strip(), wav, progress=sub_progress(progress, 0.0, 0.9))
+        track, source, audio_path = res.track, {"kind": "text", "text": text.strip()}, str(wav)
+    else:
+        from app.io.phoneme_files import read_phonemes
+
+        p = Path(phonemes)
+        kind = PHONEME_SUFFIXES.get(p.suffix.lower())
+        if kind is None:
+            raise UserError(f"{p}: not a phoneme file (use .TextGrid, .lab, .tsv, .csv or .pho)")
+        report(progress, 0.2, f"reading {p.name}")
+        track = read_phonemes(p)
+        source, audio_path = {"kind": kind, "path": str(p)}, None
+        if audio is not None:
+            from app.io.audio import read_audio
+
+            a = read_audio(audio, rate=None, check=False)
+            if a.duration < track.end - 0.05:
+                raise UserError(f"{audio}: the audio lasts {a.duration:.2f} s but the phonemes "
+                                f"run to {track.end:.2f} s")
+            audio_path = str(audio)
+    report(progress, 0.95, "visemes")
+    tr = transcribe(track, bilabial_lead=bilabial_lead,
+                    min_pause=defaults["min_pause"] if min_pause is None else min_pause)
+    doc = PerformanceDoc(name=name, source=source, transcription=tr, character=character,
+                         fps=fps, variant=defaults["variant"], audio=audio_path)
+    report(progress, 1.0, "performance ready")
+    return doc
+
+
+def reread_transcription(doc, *, min_pause: float | None = None,
+                         bilabial_lead: float | None = None):
+    """The transcription of ``doc``'s phonemes again: a phoneme file is read anew (it may have
+    been corrected), other sources re-use the stored phoneme track."""
+    from app.model.trajectory import animation_defaults
+    from app.model.transcription import transcribe
+
+    track = doc.transcription.phonemes
+    if doc.source.get("kind") in PHONEME_SUFFIXES.values() and doc.source.get("path"):
+        from app.io.phoneme_files import read_phonemes
+
+        track = read_phonemes(Path(doc.source["path"]))
+    mp = (animation_defaults()["min_pause"] if min_pause is None else min_pause)
+    bl = doc.transcription.bilabial_lead if bilabial_lead is None else bilabial_lead
+    return transcribe(track, bilabial_lead=bl, min_pause=mp)
