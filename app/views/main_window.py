@@ -91,6 +91,9 @@ class MainWindow(QMainWindow):
             page = _not_built_tab(title)
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
+        from app.views.animate_tab import AnimateTab
+
+        self._install_tab("Animate", AnimateTab(self))
 
         splitter = QSplitter(Qt.Horizontal)
         splitter.addWidget(self.viewer)
@@ -114,6 +117,13 @@ class MainWindow(QMainWindow):
 
         self._attach_project(self.project)
         self.resize(1280, 800)
+
+    def _install_tab(self, title: str, page: QWidget) -> None:
+        """Put a stage's tab in place of its placeholder."""
+        i = TAB_TITLES.index(title)
+        self.tabs.removeTab(i)
+        self.tabs.insertTab(i, page, title)
+        self.tab_pages[title] = page
 
     # ------------------------------------------------------------------ menus
     def _action(self, text: str, slot, shortcut=None, tip: str = "") -> QAction:
@@ -191,6 +201,9 @@ class MainWindow(QMainWindow):
         project.dirty_changed.connect(self._update_title)
         self.undo_stack.clear()
         self.undo_stack.setClean()
+        for page in self.tab_pages.values():
+            if hasattr(page, "attach_project"):
+                page.attach_project(project)
         self._on_project_change()
 
     def _on_project_change(self, *args) -> None:

@@ -1,0 +1,781 @@
+"""The Animate tab: make a performance, tweak its visemes and emotions on the timeline, play it.
+
+The performance is a project value (``performances/<name>``, a
+:class:`~app.model.performance_doc.PerformanceDoc` as JSON); every edit is one undoable
+``SetValue`` of it, and the tab redraws from the project whenever that value changes (an edit,
+undo, redo, opening a project), napari style. A drag previews live -- the face in the viewer and
+the curves follow the pointer -- and pushes one undo step on release; a slider drag pushes
+commands that merge into one step.
+
+One :class:`~app.model.playback.Playback` owns the current time; the viewer, the timeline and
+the inspector follow it. Playback runs on the wall clock (a timer polls it), so frames are
+dropped rather than the performance slowed down when drawing is late.
+
+Shortcuts (also in the Shortcuts dialog): Space play/pause, Left/Right one frame, Shift+Left/
+Right ten frames, Home/End, L loop the selected visemes, Delete (emotion keys; visemes back to
+as generated), Ctrl+C / Ctrl+V copy and paste a viseme's edit, F fit the timeline.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import Qt, QTimer
+from PySide6.QtGui import QKeySequence, QShortcut
+from PySide6.QtWidgets import (
+    QComboBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QMenu,
+    QMessageBox,
+    QPushButton,
+    QScrollArea,
+    QSlider,
+    QToolButton,
+    QVBoxLayout,
+    QWidget,
+)
+
+from app.errors import UserError
+from app.io import performance_io  # noqa: F401  (registers the performance value schema)
+from app.io.performance_io import PREFIX, list_performances
+from app.model import timeline_edits as te
+from app.model.commands import SetValue
+from app.model.performance_doc import PerformanceDoc
+from app.model.playback import Playback
+from app.views.timeline import TimelineView, component_colour
+from app.views.undo import push
+from app.views.workers import run_with_progress
+
+SLIDER_RANGE = 3.0           # Viseme Space units either side of the viseme's point
+SLIDER_STEPS = 300
+SHORTCUTS = (
+    ("Space", "Play / pause"), ("Left / Right", "One frame back / on"),
+    ("Shift+Left / Shift+Right", "Ten frames back / on"), ("Home / End", "First / last frame"),
+    ("L", "Loop the selected visemes (again: no loop)"), ("F", "Fit the whole performance"),
+    ("Delete", "Delete the selected emotion keys, or put the selected visemes back as "
+               "generated"),
+    ("Ctrl+C / Ctrl+V", "Copy a viseme's edit (position, viseme, weight) / paste it on the "
+                        "selected visemes"),
+    ("Wheel / Shift+wheel", "Zoom / pan the timeline"), ("Shift+drag on the ruler",
+                                                          "Set the loop range"),
+    ("Double-click an emotion lane", "Add a key there"),
+)
+
+
+def _generate(*, text, phonemes, audio, fps, name, character, rig, project, progress=None):
+    """Worker: a new performance and, when not loaded yet, the rig it plays on."""
+    from app.io.performance_rig import load_rig, new_performance
+    from app.model.progress import sub_progress
+
+    doc = new_performance(name, text=text, phonemes=phonemes, audio=audio, fps=fps,
+                          character=character, progress=sub_progress(progress, 0.0, 0.5))
+    if rig is None:
+        rig = load_rig(project, character, progress=sub_progress(progress, 0.5, 1.0))
+    return doc, rig
+
+
+def _load_rig(project, character, progress=None):
+    from app.io.performance_rig import load_rig
+
+    return load_rig(project, character, progress=progress)
+
+
+def _export(rig, doc, path, progress=None):
+    from app.io.export import export_clip
+
+    clip = rig.bake(doc)
+    return export_clip(clip, path, progress=progress)
+
+
+class AnimateTab(QWidget):
+    """The Animate tab of ``window`` (a MainWindow: ``viewer``, ``project``, ``undo_stack``)."""
+
+    def __init__(self, window):
+        super().__init__()
+        self.window = window
+        self.playback = Playback(0.0, 0.0, 25.0)
+        self.rig = None
+        self.doc: PerformanceDoc | None = None
+        self.clip = None
+        self.name: str | None = None
+        self._project = None
+        self._job = None
+        self._audio_cache: dict[str, tuple[np.ndarray, int]] = {}
+        self._generated_key = None
+        self._generated = None
+        self._shown_frame = -1
+        self._drag_id = 0
+        self._clipboard = None
+        self.frame_times_ms: list[float] = []         # draw time per shown frame (benchmarks)
+        self._timer = QTimer(self)
+        self._timer.setTimerType(Qt.PreciseTimer)
+        self._timer.setInterval(4)
+        self._timer.timeout.connect(self.playback.tick)
+        self.playback.subscribe(self._on_time_change, self._on_play_state)
+        self._build_ui()
+        self._build_shortcuts()
+        self.setAcceptDrops(True)
+        self.attach_project(window.project)
+
+    # ------------------------------------------------------------------------------ layout
+    def _build_ui(self) -> None:
+        outer = QVBoxLayout(self)
+        outer.setContentsMargins(4, 4, 4, 4)
+
+        src = QHBoxLayout()
+        self.text_edit = QLineEdit()
+        self.text_edit.setPlaceholderText("Text to speak, e.g. Hello there, my friend.")
+        self.text_edit.setToolTip("English text: spoken with espeak-ng, aligned to phonemes, "
+                                  "turned into visemes (Enter)")
+        self.text_edit.returnPressed.connect(self.generate_from_text)
+        self.speak_button = QPushButton("New from text")
+        self.speak_button.setToolTip("Make a new performance that speaks the text")
+        self.speak_button.clicked.connect(self.generate_from_text)
+        self.file_button = QPushButton("Phoneme file...")
+        self.file_button.setToolTip("New performance from a TextGrid, HTK/Festival .lab, "
+                                    "TSV/CSV (start, end, phone in s) or espeak .pho file")
+        self.file_button.clicked.connect(self._ask_phoneme_file)
+        self.fps_spin = QDoubleSpinBox()
+        self.fps_spin.setRange(1.0, 240.0)
+        self.fps_spin.setValue(25.0)
+        self.fps_spin.setSuffix(" fps")
+        self.fps_spin.setToolTip("Frame rate of new performances (frames per second)")
+        src.addWidget(self.text_edit, 1)
+        src.addWidget(self.speak_button)
+        src.addWidget(self.file_button)
+        src.addWidget(self.fps_spin)
+        outer.addLayout(src)
+
+        row = QHBoxLayout()
+        self.perf_combo = QComboBox()
+        self.perf_combo.setToolTip("The project's performances")
+        self.perf_combo.setMinimumWidth(120)
+        self.perf_combo.activated.connect(lambda i: self.open_performance(
+            self.perf_combo.itemText(i)))
+        self.play_button = QPushButton("Play")
+        self.play_button.setToolTip("Play / pause at the performance's frame rate (Space)")
+        self.play_button.clicked.connect(self.playback.toggle)
+        self.time_label = QLabel("no performance")
+        self.time_label.setMinimumWidth(190)
+        self.time_label.setToolTip("Current time in seconds and frame number")
+        self.snap_button = QToolButton()
+        self.snap_button.setText("Snap")
+        self.snap_button.setCheckable(True)
+        self.snap_button.setChecked(True)
+        self.snap_button.setToolTip("Snap dragged times to frames and to phoneme boundaries")
+        self.snap_button.toggled.connect(self._on_snap_change)
+        self.regen_button = QPushButton("Regenerate")
+        self.regen_button.setToolTip("Transcribe the phonemes again (a phoneme file is read "
+                                     "anew) and keep the edits that still apply")
+        self.regen_button.clicked.connect(self.regenerate)
+        self.export_button = QToolButton()
+        self.export_button.setText("Export")
+        self.export_button.setPopupMode(QToolButton.InstantPopup)
+        self.export_button.setToolTip("Export the edited performance")
+        menu = QMenu(self.export_button)
+        from app.io.export import FORMATS
+
+        for suffix, desc in FORMATS:
+            act = menu.addAction(f"{desc} ({suffix})")
+            act.triggered.connect(lambda _c=False, s=suffix: self._ask_export(s))
+        self.export_button.setMenu(menu)
+        self.help_button = QToolButton()
+        self.help_button.setText("Shortcuts")
+        self.help_button.setToolTip("Keyboard and mouse shortcuts of the timeline")
+        self.help_button.clicked.connect(self.show_shortcuts)
+        for w in (QLabel("Performance"), self.perf_combo, self.play_button, self.time_label,
+                  self.snap_button, self.regen_button, self.export_button, self.help_button):
+            row.addWidget(w)
+        row.addStretch(1)
+        outer.addLayout(row)
+
+        self.timeline = TimelineView(self.playback)
+        self.timeline.edited.connect(self._on_timeline_edit)
+        self.timeline.previewed.connect(self._preview)
+        self.timeline.failed.connect(self._say)
+        self.timeline.selection_changed.connect(self._on_selection_change)
+        scroll = QScrollArea()
+        scroll.setWidgetResizable(True)
+        scroll.setWidget(self.timeline)
+        scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+        outer.addWidget(scroll, 3)
+
+        bottom = QHBoxLayout()
+        self.inspector = QGroupBox("Selected viseme")
+        grid = QGridLayout(self.inspector)
+        self.inst_label = QLabel("Click a viseme on the timeline")
+        grid.addWidget(self.inst_label, 0, 0, 1, 8)
+        self.viseme_combo = QComboBox()
+        self.viseme_combo.setToolTip("Show another viseme in this instance's place")
+        self.viseme_combo.activated.connect(self._on_viseme_replace)
+        self.weight_spin = QDoubleSpinBox()
+        self.weight_spin.setRange(0.05, 20.0)
+        self.weight_spin.setSingleStep(0.25)
+        self.weight_spin.setValue(1.0)
+        self.weight_spin.setPrefix("pull ×")
+        self.weight_spin.setToolTip("Attraction weight: how hard this viseme pulls the "
+                                    "trajectory (its ellipsoid shrinks by this factor; 1 = as "
+                                    "generated)")
+        self.weight_spin.valueChanged.connect(self._on_weight_change)
+        self.reset_button = QPushButton("Reset")
+        self.reset_button.setToolTip("Put the selected visemes back as generated (Delete)")
+        self.reset_button.clicked.connect(self.reset_selected)
+        grid.addWidget(QLabel("Viseme"), 1, 0)
+        grid.addWidget(self.viseme_combo, 1, 1, 1, 3)
+        grid.addWidget(self.weight_spin, 1, 4, 1, 2)
+        grid.addWidget(self.reset_button, 1, 6, 1, 2)
+        self.sliders: list[QSlider] = []
+        for j in range(16):
+            s = QSlider(Qt.Horizontal)
+            s.setRange(-SLIDER_STEPS, SLIDER_STEPS)
+            s.setToolTip(f"Viseme Space component {j + 1}: offset of this instance's point "
+                         f"(unitless, ±{SLIDER_RANGE:g}); the face follows while dragging")
+            s.sliderPressed.connect(self._on_slider_press)
+            s.valueChanged.connect(lambda v, j=j: self._on_slider_change(j, v))
+            lab = QLabel(f"c{j + 1}")
+            lab.setStyleSheet(f"color: {component_colour(j).name()}")
+            grid.addWidget(lab, 2 + j // 4, 2 * (j % 4))
+            grid.addWidget(s, 2 + j // 4, 2 * (j % 4) + 1)
+            self.sliders.append(s)
+        bottom.addWidget(self.inspector, 3)
+
+        emo = QGroupBox("Emotion")
+        el = QGridLayout(emo)
+        self.emotion_combo = QComboBox()
+        from app.model.emotions import load_emotions
+
+        for e in load_emotions().expressions.values():
+            self.emotion_combo.addItem(e.name)
+        self.emotion_combo.setToolTip("Expression to add")
+        self.intensity_spin = QDoubleSpinBox()
+        self.intensity_spin.setRange(0.0, te.MAX_INTENSITY)
+        self.intensity_spin.setSingleStep(0.1)
+        self.intensity_spin.setValue(0.8)
+        self.intensity_spin.setToolTip("Intensity (0 none, 1 full, up to 1.5); with keys "
+                                       "selected it sets theirs")
+        self.intensity_spin.valueChanged.connect(self._on_intensity_change)
+        self.add_emotion_button = QPushButton("Add at playhead")
+        self.add_emotion_button.setToolTip("A new expression rising in from the playhead, held "
+                                           "for one second, easing out")
+        self.add_emotion_button.clicked.connect(self.add_emotion_at_playhead)
+        el.addWidget(self.emotion_combo, 0, 0, 1, 2)
+        el.addWidget(QLabel("Intensity"), 1, 0)
+        el.addWidget(self.intensity_spin, 1, 1)
+        el.addWidget(self.add_emotion_button, 2, 0, 1, 2)
+        bottom.addWidget(emo, 1)
+        outer.addLayout(bottom)
+        self.status = QLabel("")
+        self.status.setWordWrap(True)
+        outer.addWidget(self.status)
+        self._enable(False)
+
+    def _build_shortcuts(self) -> None:
+        def sc(keys, fn):
+            s = QShortcut(QKeySequence(keys), self)
+            s.setContext(Qt.WidgetWithChildrenShortcut)
+            s.activated.connect(fn)
+            return s
+
+        sc(Qt.Key_Space, self.playback.toggle)
+        sc(Qt.Key_Left, lambda: self.playback.step(-1))
+        sc(Qt.Key_Right, lambda: self.playback.step(1))
+        sc("Shift+Left", lambda: self.playback.step(-10))
+        sc("Shift+Right", lambda: self.playback.step(10))
+        sc(Qt.Key_Home, lambda: self.playback.set_time(self.playback.start))
+        sc(Qt.Key_End, lambda: self.playback.set_time(self.playback.last_time))
+        sc(Qt.Key_L, self.toggle_loop)
+        sc(Qt.Key_F, self.timeline.fit)
+        sc(QKeySequence.Delete, self.delete_selected)
+        sc(QKeySequence.Copy, self.copy_edit)
+        sc(QKeySequence.Paste, self.paste_edit)
+
+    def _enable(self, on: bool) -> None:
+        for w in (self.play_button, self.regen_button, self.export_button, self.inspector,
+                  self.add_emotion_button):
+            w.setEnabled(on)
+
+    def show_shortcuts(self) -> None:
+        rows = "".join(f"<tr><td><b>{k}</b></td><td>{v}</td></tr>" for k, v in SHORTCUTS)
+        box = QMessageBox(self)
+        box.setWindowTitle("Animate shortcuts")
+        box.setText(f"<table>{rows}</table>")
+        box.open()
+
+    def _say(self, message: str) -> None:
+        self.status.setText(message)
+        self.window.statusBar().showMessage(message, 8000)
+
+    # ----------------------------------------------------------------------------- project
+    def attach_project(self, project) -> None:
+        """Follow ``project`` (the main window calls this when it opens another one)."""
+        if self._project is not None:
+            try:
+                self._project.changed.disconnect(self._on_project_change)
+            except (TypeError, ValueError, RuntimeError):
+                pass
+        self._project = project
+        project.changed.connect(self._on_project_change)
+        self.playback.pause()
+        self.doc, self.clip, self.name = None, None, None
+        self._refresh_list()
+        names = list_performances(project)
+        if names:
+            self.open_performance(names[0])
+        else:
+            self._enable(False)
+            self.time_label.setText("no performance")
+
+    @property
+    def key(self) -> str | None:
+        return None if self.name is None else PREFIX + self.name
+
+    def _refresh_list(self) -> None:
+        names = list_performances(self._project)
+        self.perf_combo.blockSignals(True)
+        self.perf_combo.clear()
+        self.perf_combo.addItems(names)
+        if self.name in names:
+            self.perf_combo.setCurrentText(self.name)
+        self.perf_combo.blockSignals(False)
+
+    def _on_project_change(self, key: str = "") -> None:
+        if not key.startswith(PREFIX):
+            return
+        if "/" not in key[len(PREFIX):]:
+            self._refresh_list()
+        if key == self.key:
+            value = self._project.get_value(key)
+            if value is None:                                   # undo of its creation
+                self.doc, self.clip, self.name = None, None, None
+                self._enable(False)
+                self.timeline.doc = None
+                self.timeline.update()
+                names = list_performances(self._project)
+                if names:
+                    self.open_performance(names[0])
+                return
+            if self.doc is not None and value == self.doc.to_json():
+                return
+            self._show(PerformanceDoc.from_json(value))
+
+    def open_performance(self, name: str) -> None:
+        value = self._project.get_value(PREFIX + name)
+        if value is None:
+            return
+        doc = PerformanceDoc.from_json(value)
+        self.name = name
+        self._refresh_list()
+        if self.rig is None or self._rig_character != (doc.character or "default"):
+            self._start_job("Loading the character and speech model", _load_rig,
+                            self._project, doc.character,
+                            on_done=lambda rig, d=doc: self._on_rig(rig, d))
+            return
+        self._show(doc, keep_view=False)
+
+    def _on_rig(self, rig, doc) -> None:
+        self.rig = rig
+        self._rig_character = doc.character or "default"
+        self.viseme_combo.clear()
+        self.viseme_combo.addItems(rig.viseme_names)
+        self._show(doc, keep_view=False)
+
+    _rig_character = None
+
+    # ------------------------------------------------------------------------------- showing
+    def _audio(self, doc) -> tuple[np.ndarray | None, int]:
+        if not doc.audio:
+            return None, 16000
+        if doc.audio not in self._audio_cache:
+            from app.io.audio import read_audio
+
+            try:
+                a = read_audio(doc.audio, rate=None, check=False)
+                self._audio_cache[doc.audio] = (a.samples, a.rate)
+            except UserError as err:
+                self._say(f"The performance's audio cannot be read: {err}")
+                self._audio_cache[doc.audio] = (np.zeros(1, np.float32), 16000)
+        return self._audio_cache[doc.audio]
+
+    def _generated_curves(self, doc) -> np.ndarray:
+        key = (repr(doc.transcription.to_json()), doc.fps, doc.variant, doc.lam, doc.hold)
+        if key != self._generated_key:
+            self._generated = self.rig.generated_curves(doc)
+            self._generated_key = key
+        return self._generated
+
+    def _show(self, doc: PerformanceDoc, *, keep_view: bool = True) -> None:
+        """Bake ``doc`` and show it everywhere (the timeline, the viewer, the inspector)."""
+        if self.rig is None:
+            return
+        try:
+            clip = self.rig.bake(doc)
+        except UserError as err:
+            self._say(f"Cannot show the performance: {err}")
+            return
+        self.doc, self.clip = doc, clip
+        audio, rate = self._audio(doc)
+        if audio is None:
+            self.timeline.clear_audio()
+        self.timeline.set_content(doc, self._generated_curves(doc), doc.curves, audio, rate,
+                                  keep_view=keep_view and self.timeline.doc is not None)
+        self.playback.set_range(doc.start, doc.end, doc.fps)
+        self._enable(True)
+        self._shown_frame = -1
+        self._show_frame(self.playback.frame)
+        self._update_inspector()
+
+    def _preview(self, doc) -> None:
+        """A drag in progress: the face and the curves follow without touching the project."""
+        try:
+            clip = self.rig.bake(doc)
+        except UserError:
+            return
+        self.clip = clip
+        self.timeline.edited_curves = doc.curves
+        self._shown_frame = -1
+        self._show_frame(self.playback.frame)
+
+    def _show_frame(self, frame: int) -> None:
+        if self.clip is None or frame == self._shown_frame:
+            return
+        t0 = time.perf_counter()
+        frame = min(frame, self.clip.n_frames - 1)
+        viewer = self.window.viewer
+        if viewer.template is None or viewer.template.n_vertices != \
+                self.clip.character.n_vertices:
+            viewer.set_template(self.clip.character)
+        set_frame = getattr(viewer, "set_frame", None)
+        if set_frame is not None:
+            set_frame(self.clip.frame(frame))
+        else:
+            viewer.set_skin(self.clip.skin(frame))
+        self._shown_frame = frame
+        self.frame_times_ms.append(1000 * (time.perf_counter() - t0))
+
+    def _on_time_change(self, t: float, frame: int) -> None:
+        n = self.playback.n_frames
+        self.time_label.setText(f"{t:6.3f} s · frame {frame + 1} / {n}")
+        self._show_frame(frame)
+
+    def _on_play_state(self, playing: bool) -> None:
+        self.play_button.setText("Pause" if playing else "Play")
+        if playing:
+            self._timer.start()
+        else:
+            self._timer.stop()
+
+    def _on_snap_change(self, on: bool) -> None:
+        self.timeline.snap = on
+
+    # ----------------------------------------------------------------------------- editing
+    def commit(self, doc: PerformanceDoc, text: str, merge_id: str | None = None) -> None:
+        """One undo step: the performance becomes ``doc``."""
+        push(self.window.undo_stack, SetValue(self._project, self.key, doc.to_json(), text=text,
+                                              merge_id=merge_id))
+
+    def _on_timeline_edit(self, doc, text: str) -> None:
+        self.commit(doc, text)
+
+    def _edit(self, fn, text: str, merge_id: str | None = None) -> bool:
+        if self.doc is None:
+            return False
+        try:
+            new = fn(self.doc)
+        except UserError as err:
+            self._say(str(err))
+            self._update_inspector()
+            return False
+        self.commit(new, text, merge_id)
+        return True
+
+    def _current(self) -> int | None:
+        sel = self.timeline.selected
+        return sel[0] if sel and self.doc is not None else None
+
+    def _on_selection_change(self) -> None:
+        self._update_inspector()
+        keys = self.timeline.selected_keys
+        if keys and self.doc is not None:
+            tr, k = keys[0]
+            self.intensity_spin.blockSignals(True)
+            self.intensity_spin.setValue(self.doc.emotions[tr].keys[k][1])
+            self.intensity_spin.blockSignals(False)
+
+    def _update_inspector(self) -> None:
+        i = self._current()
+        on = i is not None
+        for w in [self.viseme_combo, self.weight_spin, self.reset_button] + self.sliders:
+            w.setEnabled(on)
+        if not on:
+            self.inst_label.setText("Click a viseme on the timeline")
+            return
+        v = self.doc.instances()[i]
+        e = te.edit_of(self.doc, i)
+        gen = self.doc.generated_instances[i]
+        more = f" (+{len(self.timeline.selected) - 1} more selected)" \
+            if len(self.timeline.selected) > 1 else ""
+        self.inst_label.setText(f"#{i + 1} {v.viseme.replace('_', ' ')} · {v.phoneme or 'pause'}"
+                                f" · {v.start:.3f}-{v.end:.3f} s" +
+                                (f" (generated {gen.viseme.replace('_', ' ')})"
+                                 if e.viseme else "") + more)
+        off = e.offset or [0.0] * 16
+        for j, s in enumerate(self.sliders):
+            s.blockSignals(True)
+            s.setValue(int(round(off[j] / SLIDER_RANGE * SLIDER_STEPS)) if j < len(off) else 0)
+            s.blockSignals(False)
+        self.viseme_combo.blockSignals(True)
+        self.viseme_combo.setCurrentText(v.viseme)
+        self.viseme_combo.blockSignals(False)
+        self.weight_spin.blockSignals(True)
+        self.weight_spin.setValue(1.0 if e.weight is None else e.weight)
+        self.weight_spin.blockSignals(False)
+
+    def _on_slider_press(self) -> None:
+        self._drag_id += 1
+
+    def _on_slider_change(self, j: int, value: int) -> None:
+        i = self._current()
+        if i is None:
+            return
+        self.timeline.highlight = j
+        dim = self.rig.dim
+        self._edit(lambda d: te.set_component(d, i, j, value / SLIDER_STEPS * SLIDER_RANGE, dim),
+                   f"Move viseme {i + 1} along component {j + 1}",
+                   merge_id=f"vs-offset-{self._drag_id}-{i}-{j}")
+
+    def _on_viseme_replace(self, _index: int) -> None:
+        i = self._current()
+        name = self.viseme_combo.currentText()
+        if i is None or not name:
+            return
+        self._edit(lambda d: te.replace_viseme(d, i, name, set(self.rig.viseme_names)),
+                   f"Replace viseme {i + 1} by {name.replace('_', ' ')}")
+
+    def _on_weight_change(self, value: float) -> None:
+        i = self._current()
+        if i is None:
+            return
+        self._edit(lambda d: te.set_weight(d, i, value), f"Attraction of viseme {i + 1}",
+                   merge_id=f"weight-{i}")
+
+    def _on_intensity_change(self, value: float) -> None:
+        keys = list(self.timeline.selected_keys)
+        if not keys or self.doc is None:
+            return
+
+        def fn(d):
+            for tr, k in keys:
+                t = d.emotions[tr].keys[k][0]
+                d = te.move_key(d, tr, k, t, value)
+            return d
+
+        self._edit(fn, "Emotion key intensity", merge_id="emotion-intensity")
+
+    def add_emotion_at_playhead(self) -> None:
+        if self.doc is None:
+            return
+        t = self.playback.time
+        end = min(t + 1.0, self.doc.end)
+        if end - t < 0.1:
+            t, end = max(self.doc.start, end - 1.0), end
+        name = self.emotion_combo.currentText()
+        self._edit(lambda d: te.add_emotion(d, name, t, end, self.intensity_spin.value()),
+                   f"Add {name}")
+
+    def reset_selected(self) -> None:
+        sel = list(self.timeline.selected)
+        if sel:
+            self._edit(lambda d: te.reset_instances(d, sel), "Reset visemes")
+
+    def delete_selected(self) -> None:
+        keys = list(self.timeline.selected_keys)
+        if keys:
+            self.timeline.selected_keys = []
+            self._edit(lambda d: te.delete_keys(d, keys), "Delete emotion keys")
+        else:
+            self.reset_selected()
+
+    def copy_edit(self) -> None:
+        i = self._current()
+        if i is not None:
+            self._clipboard = te.edit_of(self.doc, i)
+            self._say(f"Copied the edit of viseme {i + 1}")
+
+    def paste_edit(self) -> None:
+        sel = list(self.timeline.selected)
+        if self._clipboard is not None and sel:
+            src = self._clipboard
+            self._edit(lambda d: te.paste_edit(d, src, sel), f"Paste on {len(sel)} visemes")
+
+    def toggle_loop(self) -> None:
+        if self.playback.loop is not None or not self.timeline.selected or self.doc is None:
+            self.playback.set_loop(None)
+        else:
+            inst = self.doc.instances()
+            a = min(inst[i].start for i in self.timeline.selected)
+            b = max(inst[i].end for i in self.timeline.selected)
+            try:
+                self.playback.set_loop(a, b)
+            except ValueError as err:
+                self._say(str(err))
+        self.timeline.update()
+
+    def regenerate(self) -> None:
+        if self.doc is None:
+            return
+        from app.io.performance_rig import reread_transcription
+
+        try:
+            tr = reread_transcription(self.doc)
+            new, rep = te.regenerate(self.doc, tr)
+        except UserError as err:
+            self.window.show_error("Cannot regenerate", str(err))
+            return
+        self.commit(new, "Regenerate visemes")
+        self._say(f"Regenerated: {rep.message()}")
+
+    # ----------------------------------------------------------------------------- new / export
+    def _unique_name(self) -> str:
+        have = set(list_performances(self._project))
+        k = len(have) + 1
+        while f"take {k}" in have:
+            k += 1
+        return f"take {k}"
+
+    def generate_from_text(self, text: str | None = None) -> None:
+        text = self.text_edit.text() if not isinstance(text, str) else text
+        if not text.strip():
+            self._say("Type the text to speak first")
+            return
+        self.generate(text=text)
+
+    def _ask_phoneme_file(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(
+            self, "Phoneme file", "", "Phoneme files (*.TextGrid *.textgrid *.lab *.tsv *.csv "
+                                      "*.pho);;All files (*)")
+        if path:
+            self.generate(phonemes=path)
+
+    def generate(self, *, text: str | None = None, phonemes: str | None = None,
+                 audio: str | None = None, character: str = "", show_dialog: bool = True):
+        """Make a new performance in a worker (progress, cancel); returns the job."""
+        if self._job is not None and self._job.running:
+            self._say("Still working on the previous request")
+            return None
+        rig = self.rig if self._rig_character == (character or "default") else None
+        name = self._unique_name()
+        return self._start_job("New performance", _generate, text=text, phonemes=phonemes,
+                               audio=audio, fps=self.fps_spin.value(), name=name,
+                               character=character, rig=rig, project=self._project,
+                               on_done=self._on_generated, show_dialog=show_dialog)
+
+    def _on_generated(self, result) -> None:
+        doc, rig = result
+        if self.rig is not rig:
+            self._on_rig(rig, doc)
+        self.name = doc.name
+        self.timeline.selected, self.timeline.selected_keys = [], []
+        self.playback.set_loop(None)
+        self.playback.set_time(doc.start)
+        push(self.window.undo_stack, SetValue(self._project, PREFIX + doc.name, doc.to_json(),
+                                              text=f"New performance {doc.name}"))
+        self._refresh_list()
+        self.timeline.doc = None                    # fit the new one
+        self._show(doc, keep_view=False)
+        self._say(f"{doc.name}: {len(doc.transcription.visemes)} visemes, "
+                  f"{doc.end - doc.start:.2f} s")
+
+    def _ask_export(self, suffix: str) -> None:
+        if self.doc is None:
+            return
+        path, _ = QFileDialog.getSaveFileName(self, "Export performance", f"{self.name}{suffix}",
+                                              f"*{suffix}")
+        if path:
+            if not path.lower().endswith(suffix):
+                path += suffix
+            self.export_to(path)
+
+    def export_to(self, path: str | Path, *, show_dialog: bool = True):
+        """Export the edited performance (format from the suffix) in a worker."""
+        if self.doc is None or self.rig is None:
+            return None
+        doc = te.copy_doc(self.doc)
+        return self._start_job("Export", _export, self.rig, doc, Path(path),
+                               on_done=lambda p: self._say(f"Exported {p}"),
+                               show_dialog=show_dialog)
+
+    def _start_job(self, title, fn, *args, on_done, show_dialog: bool = True, **kwargs):
+        def failed(err, tb):
+            msg = str(err) if isinstance(err, UserError) else f"{type(err).__name__}: {err}"
+            self._say(msg)
+            if not isinstance(err, UserError):
+                print(tb)
+            self.window.show_error(title, msg)
+
+        self._job = run_with_progress(self, title, fn, *args, on_done=on_done, on_error=failed,
+                                      on_cancel=lambda: self._say(f"{title}: cancelled"),
+                                      show_dialog=show_dialog, **kwargs)
+        return self._job
+
+    # ------------------------------------------------------------------------------- drops
+    def dragEnterEvent(self, event) -> None:  # noqa: N802 - Qt API
+        if event.mimeData().hasUrls():
+            event.acceptProposedAction()
+
+    def dropEvent(self, event) -> None:  # noqa: N802 - Qt API
+        urls = event.mimeData().urls()
+        if urls:
+            self.use_audio(urls[0].toLocalFile())
+
+    def use_audio(self, path: str) -> bool:
+        """Put the sound file ``path`` under the performance (refused when it is not audio or
+        shorter than the phonemes)."""
+        if self.doc is None:
+            return False
+        from app.io.audio import read_audio
+
+        try:
+            a = read_audio(path, rate=None, check=False)
+        except UserError as err:
+            self._say(f"Not used: {err}")
+            return False
+        if a.duration < self.doc.end - 0.05:
+            self._say(f"Not used: {Path(path).name} lasts {a.duration:.2f} s, the performance "
+                      f"{self.doc.end:.2f} s")
+            return False
+
+        def fn(d):
+            out = te.copy_doc(d)
+            out.audio = str(path)
+            return out
+
+        return self._edit(fn, f"Use audio {Path(path).name}")
+
+    def keyPressEvent(self, event) -> None:  # noqa: N802 - Qt API
+        """The transport keys when no shortcut took them (keys a child did not use)."""
+        shift = bool(event.modifiers() & Qt.ShiftModifier)
+        key = event.key()
+        actions = {Qt.Key_Space: self.playback.toggle,
+                   Qt.Key_Left: lambda: self.playback.step(-10 if shift else -1),
+                   Qt.Key_Right: lambda: self.playback.step(10 if shift else 1),
+                   Qt.Key_Home: lambda: self.playback.set_time(self.playback.start),
+                   Qt.Key_End: lambda: self.playback.set_time(self.playback.last_time),
+                   Qt.Key_Delete: self.delete_selected, Qt.Key_L: self.toggle_loop,
+                   Qt.Key_F: self.timeline.fit}
+        if key in actions and not event.modifiers() & ~Qt.ShiftModifier:
+            actions[key]()
+            event.accept()
+            return
+        super().keyPressEvent(event)
+
+    def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        self.playback.pause()
+        super().closeEvent(event)

@@ -1,0 +1,177 @@
+"""The Animate tab driven as an animator would: a performance from a sentence, a viseme dragged
+on the timeline (the curve changes, undo restores it), one component of an instance edited with
+its slider, an emotion added, undo/redo of each, a second of playback on the wall clock with the
+face following the playhead, a GLB export, screenshots.
+
+The speech model is the synthetic one of the engine tests (built in milliseconds, so the test
+does not depend on the minute-long build of the default model on a fresh machine)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QPoint, QSettings, Qt
+from PySide6.QtWidgets import QMessageBox
+
+from app.views.main_window import MainWindow
+
+
+@pytest.fixture
+def synthetic_model(monkeypatch, template):
+    from app.io import speech_model
+    from app.io.library_io import build_default_library
+    from app.model.character import Character
+    from tests.synthetic_speech import synthetic_speech
+
+    space, vis = synthetic_speech(template)
+
+    class _Set:
+        def personalise(self, weights):
+            return vis
+
+    small = build_default_library(small=True)
+    refs = [p.id for p in small.references]
+    monkeypatch.setattr(speech_model, "default_speech_model",
+                        lambda library=None, progress=None: (space, _Set()))
+    monkeypatch.setattr(speech_model, "default_library", lambda: small)
+    monkeypatch.setattr(speech_model, "default_character", lambda library=None: Character(
+        "default", template, weights={r: 1.0 / len(refs) for r in refs}))
+    return space
+
+
+@pytest.fixture
+def window(qtbot, tmp_path, monkeypatch):
+    monkeypatch.setenv("VISEME_STUDIO_CACHE", str(tmp_path / "cache"))
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
+    win = MainWindow(settings=settings)
+    errors: list[tuple[str, str]] = []
+    win.show_error = lambda title, msg: errors.append((title, msg))
+    win.errors = errors
+    win.ask_save_changes = lambda: QMessageBox.Discard
+    qtbot.addWidget(win)
+    win.resize(1400, 900)
+    win.show()
+    qtbot.waitExposed(win)
+    win.tabs.setCurrentWidget(win.tab_pages["Animate"])
+    return win
+
+
+def _drag(qtbot, widget, start: QPoint, end: QPoint) -> None:
+    qtbot.mousePress(widget, Qt.LeftButton, pos=start)
+    for k in range(1, 5):
+        qtbot.mouseMove(widget, start + (end - start) * (k / 4))
+    qtbot.mouseRelease(widget, Qt.LeftButton, pos=end)
+
+
+def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_dir):
+    from app.io.align import espeak_available
+
+    if not espeak_available():
+        pytest.skip("espeak-ng is not installed (scripts/setup.sh installs it)")
+    tab = window.tab_pages["Animate"]
+    stack = window.undo_stack
+    tab.text_edit.setText("Hello, my friend.")
+    tab.generate_from_text()
+    qtbot.waitUntil(lambda: tab.doc is not None, timeout=60_000)
+    assert not window.errors
+    assert tab.perf_combo.currentText() == "take 1" and stack.count() == 1
+    doc0 = tab.doc
+    curves0 = np.array(doc0.curves)
+    assert curves0.shape == (tab.playback.n_frames, 16)
+
+    # retime a viseme by dragging its clip (a vowel with touching neighbours)
+    inst = doc0.instances()
+    i = next(k for k in range(1, len(inst) - 1) if inst[k].viseme.startswith("vowel")
+             and inst[k].duration > 0.06)
+    tl = tab.timeline
+    tl.zoom(2.0, tl.x_of(inst[i].time))
+    c = tl.viseme_centre(i).toPoint()
+    _drag(qtbot, tl, c, c + QPoint(int(0.04 * tl.pps), 0))
+    moved = tab.doc.instances()[i]
+    assert moved.start > inst[i].start + 0.02 and abs(moved.duration - inst[i].duration) < 1e-6
+    assert abs(tab.doc.instances()[i - 1].end - moved.start) < 1e-9       # neighbour follows
+    assert stack.count() == 2 and "Retime" in stack.undoText()
+    assert np.abs(tab.doc.curves - curves0).max() > 1e-3, "the curve did not change"
+    stack.undo()
+    assert tab.doc.instances()[i] == inst[i]
+    np.testing.assert_allclose(tab.doc.curves, curves0, atol=1e-12)
+    stack.redo()
+    assert tab.doc.instances()[i] == moved
+
+    # edit one component of the selected instance: the face follows, one undo step per drag
+    assert tl.selected == [i]
+    frame = tab.playback.frame_of(moved.time)
+    tab.playback.set_time(moved.time)
+    skin_before = tab.clip.skin(frame)
+    tab.sliders[0].sliderPressed.emit()
+    for v in (30, 60, 90):
+        tab.sliders[0].setValue(v)
+    assert stack.count() == 3
+    assert abs(tab.doc.offsets()[i][0] - 90 / 300 * 3.0) < 1e-9
+    assert np.abs(tab.clip.skin(frame) - skin_before).max() > 0.05        # mm
+    assert tab._shown_frame == frame
+    stack.undo()
+    assert i not in tab.doc.offsets() and tab.sliders[0].value() == 0
+    stack.redo()
+    assert tab.sliders[0].value() == 90
+
+    # replace the viseme and pull harder, then an emotion at the playhead
+    tab.viseme_combo.setCurrentText("neutral")
+    tab.viseme_combo.activated.emit(tab.viseme_combo.currentIndex())
+    assert tab.doc.instances()[i].viseme == "neutral"
+    tab.weight_spin.setValue(4.0)
+    assert tab.doc.weights() == {i: 4.0}
+    n = stack.count()
+    tab.playback.set_time(0.2)
+    tab.emotion_combo.setCurrentText("joy")
+    tab.add_emotion_at_playhead()
+    assert stack.count() == n + 1 and tab.doc.emotions[0].name == "joy"
+    # move its peak key by dragging it on the emotion lane
+    lane = tl.emotion_rect(0)
+    t_key, v_key = tab.doc.emotions[0].keys[1]
+    p0 = tl._key_point(lane, t_key, v_key).toPoint()
+    _drag(qtbot, tl, p0, p0 + QPoint(int(0.08 * tl.pps), 6))
+    t_new, v_new = tab.doc.emotions[0].keys[1]
+    assert t_new > t_key + 0.04 and v_new < v_key
+    stack.undo()
+    assert tab.doc.emotions[0].keys[1] == (t_key, v_key)
+    stack.undo()
+    assert tab.doc.emotions == []
+    stack.redo()
+    stack.redo()
+    assert tab.doc.emotions[0].keys[1] == (t_new, v_new)
+
+    # refusals: a bad audio file, say so and change nothing
+    bad = tmp_path / "notes.wav"
+    bad.write_text("not a sound")
+    n = stack.count()
+    assert not tab.use_audio(str(bad)) and stack.count() == n and "Not used" in tab.status.text()
+
+    # play one second on the wall clock: the playhead and the face move together
+    tab.playback.set_time(0.0)
+    tab.frame_times_ms.clear()
+    shown = []
+    tab.playback.subscribe(lambda t, f: shown.append((f, tab._shown_frame)))
+    qtbot.keyClick(tl, Qt.Key_Space)
+    assert tab.playback.playing
+    qtbot.wait(1000)
+    qtbot.keyClick(tl, Qt.Key_Space)
+    assert not tab.playback.playing
+    frames = [f for f, _ in shown]
+    assert frames and all(f == s for f, s in shown), "the face lagged behind the playhead"
+    assert 0.7 * 25 <= tab.playback.frame <= 1.3 * 25 + 1
+    assert frames == sorted(frames)
+    qtbot.keyClick(tl, Qt.Key_Right)
+    assert tab._shown_frame == tab.playback.frame
+
+    # screenshots for the README, then a GLB of the edited performance
+    tab.playback.set_time(moved.time)
+    qtbot.wait(50)
+    window.grab().save(str(screenshot_dir / "animate_tab.png"))
+    tab.grab().save(str(screenshot_dir / "animate_timeline.png"))
+    assert (screenshot_dir / "animate_tab.png").stat().st_size > 20_000
+    out = tmp_path / "out" / "take.glb"
+    job = tab.export_to(out, show_dialog=False)
+    qtbot.waitUntil(lambda: not job.running, timeout=60_000)
+    assert not window.errors, window.errors
+    assert out.read_bytes()[:4] == b"glTF"
