@@ -119,6 +119,10 @@ class AnimateTab(QWidget):
         self._timer.setTimerType(Qt.PreciseTimer)
         self._timer.setInterval(4)
         self._timer.timeout.connect(self.playback.tick)
+        self._redraw = QTimer(self)                  # coalesces redraws of edits and drags
+        self._redraw.setSingleShot(True)
+        self._redraw.setInterval(0)
+        self._redraw.timeout.connect(lambda: self._show_frame(self.playback.frame))
         self.playback.subscribe(self._on_time_change, self._on_play_state)
         self._build_ui()
         self._build_shortcuts()
@@ -429,7 +433,7 @@ class AnimateTab(QWidget):
         self.playback.set_range(doc.start, doc.end, doc.fps)
         self._enable(True)
         self._shown_frame = -1
-        self._show_frame(self.playback.frame)
+        self._redraw.start()
         self._update_inspector()
 
     def _preview(self, doc) -> None:
@@ -441,9 +445,12 @@ class AnimateTab(QWidget):
         self.clip = clip
         self.timeline.edited_curves = doc.curves
         self._shown_frame = -1
-        self._show_frame(self.playback.frame)
+        self._redraw.start()
 
     def _show_frame(self, frame: int) -> None:
+        """The face of ``frame`` in the viewer (now; edits ask for it through ``_redraw``, so
+        that a burst of them draws once)."""
+        self._redraw.stop()
         if self.clip is None or frame == self._shown_frame:
             return
         t0 = time.perf_counter()

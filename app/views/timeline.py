@@ -159,9 +159,10 @@ class TimelineView(QWidget):
         return self.doc.start + round((t - self.doc.start) * fps) / fps
 
     def _on_time_change(self, t: float, frame: int) -> None:
-        if self.doc is not None and self.isVisible():
-            x = self.x_of(t)                         # keep the playhead in view while playing
-            if self.playback.playing and (x > self.width() - 20 or x < HEADER):
+        scrubbing = self._drag is not None and self._drag[0] == "scrub"
+        if self.doc is not None and not scrubbing:
+            x = self.x_of(t)                         # keep the playhead in view
+            if x > self.width() - 20 or x < HEADER:
                 self.t0 = t - 0.1 * (self.width() - HEADER) / self.pps
         self.update()
 

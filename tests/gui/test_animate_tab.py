@@ -109,7 +109,7 @@ def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_d
     assert stack.count() == 3
     assert abs(tab.doc.offsets()[i][0] - 90 / 300 * 3.0) < 1e-9
     assert np.abs(tab.clip.skin(frame) - skin_before).max() > 0.05        # mm
-    assert tab._shown_frame == frame
+    qtbot.waitUntil(lambda: tab._shown_frame == frame, timeout=5000)     # the face redrawn
     stack.undo()
     assert i not in tab.doc.offsets() and tab.sliders[0].value() == 0
     stack.redo()
