@@ -77,7 +77,8 @@ class PerformanceRig:
 def load_rig(project=None, character: str = "", *, progress: ProgressFn | None = None
              ) -> PerformanceRig:
     """The rig of ``character`` (a character of ``project``; "" or "default": the built-in
-    default face) with the cached default speech model, personalised."""
+    default face) with the project's Viseme Space when it has one, else the cached default
+    speech model; the visemes personalised to the character."""
     from app.io import speech_model
 
     report(progress, 0.0, "reference library")
@@ -94,8 +95,13 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
         raise UserError(f"character {ch.name!r} has no Face Space weights; project it onto the "
                         "reference persons first (Face Space tab)")
     report(progress, 0.1, "speech model")
-    space, vis = speech_model.default_speech_model(library,
-                                                   progress=sub_progress(progress, 0.1, 0.95))
+    from app.io.viseme_space_io import has_viseme_space, load_viseme_space
+
+    if project is not None and has_viseme_space(project):       # the project's own, as the CLI
+        space, vis, _ = load_viseme_space(project)
+    else:
+        space, vis = speech_model.default_speech_model(
+            library, progress=sub_progress(progress, 0.1, 0.95))
     if space.n_vertices != ch.template.n_vertices:
         raise UserError(f"character {ch.name!r} has {ch.template.n_vertices} skin vertices, the "
                         f"speech model {space.n_vertices}: not the same topology")
