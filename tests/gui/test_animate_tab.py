@@ -175,3 +175,41 @@ def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_d
     qtbot.waitUntil(lambda: not job.running, timeout=60_000)
     assert not window.errors, window.errors
     assert out.read_bytes()[:4] == b"glTF"
+
+
+def test_phoneme_file_regenerate_and_bad_input(window, qtbot, synthetic_model, tmp_path):
+    tab = window.tab_pages["Animate"]
+    bad = tmp_path / "broken.tsv"
+    bad.write_text("start\tend\tphone\n0.0\t0.2\tSIL\n0.3\toops\tM\n")
+    job = tab.generate(phonemes=str(bad), show_dialog=False)
+    qtbot.waitUntil(lambda: not job.running, timeout=30_000)
+    assert window.errors and "broken.tsv" in window.errors[-1][1]
+    assert tab.doc is None and window.undo_stack.count() == 0      # nothing added
+
+    tsv = tmp_path / "ma.tsv"
+    tsv.write_text("start\tend\tphone\n0.0\t0.2\tSIL\n0.2\t0.3\tM\n0.3\t0.5\tAA\n0.5\t0.6\tP\n"
+                   "0.6\t0.8\tIY\n0.8\t1.0\tSIL\n")
+    job = tab.generate(phonemes=str(tsv), show_dialog=False)
+    qtbot.waitUntil(lambda: tab.doc is not None, timeout=30_000)
+    aa = next(k for k, v in enumerate(tab.doc.instances()) if v.phoneme == "AA")
+    iy = next(k for k, v in enumerate(tab.doc.instances()) if v.phoneme == "IY")
+    tab.timeline.selected = [aa]
+    tab._update_inspector()
+    tab.sliders[2].setValue(100)
+    tab.timeline.selected = [iy]
+    tab._update_inspector()
+    tab.sliders[2].setValue(-100)
+    assert set(tab.doc.offsets()) == {aa, iy}
+    # a refused edit: an emotion key outside 0..1.5 is refused with a reason, nothing changes
+    n = window.undo_stack.count()
+    tab._edit(lambda d: __import__("app.model.timeline_edits", fromlist=["x"]).add_emotion(
+        d, "joy", 0.1, 0.5, 3.0), "bad")
+    assert window.undo_stack.count() == n and "intensity" in tab.status.text()
+    # the phoneme file is corrected (IY becomes UW): regenerating keeps the AA edit only
+    tsv.write_text(tsv.read_text().replace("IY", "UW"))
+    tab.regenerate()
+    assert "dropped 1" in tab.status.text() and "IY" in tab.status.text()
+    aa2 = next(k for k, v in enumerate(tab.doc.instances()) if v.phoneme == "AA")
+    assert list(tab.doc.offsets()) == [aa2]
+    window.undo_stack.undo()
+    assert set(tab.doc.offsets()) == {aa, iy}
