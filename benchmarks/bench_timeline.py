@@ -83,10 +83,13 @@ def _play(app, tab, seconds: float) -> dict:
     pb = tab.playback
     pb.set_time(pb.start)
     shown: list[int] = []
+    errors: list[float] = []
     tab.frame_times_ms.clear()
+    t0 = time.perf_counter()
 
-    def on_time(t, f):
+    def on_time(t, f):                 # the playhead against the wall clock, at every change
         shown.append(f)
+        errors.append(abs((time.perf_counter() - t0) - (t - pb.start)))
 
     pb.subscribe(on_time)
     t0 = time.perf_counter()
@@ -100,7 +103,7 @@ def _play(app, tab, seconds: float) -> dict:
     draw = np.array(tab.frame_times_ms) if tab.frame_times_ms else np.zeros(1)
     return {"shown": distinct, "expected": min(expected, pb.n_frames), "elapsed": elapsed,
             "fps": distinct / elapsed, "draw_ms": float(np.median(draw)),
-            "drift_ms": 1000 * abs(pb.time - min(pb.start + elapsed, pb.last_time))}
+            "drift_ms": 1000 * max(errors[1:], default=0.0)}
 
 
 def main(argv=None) -> int:
@@ -137,7 +140,7 @@ def main(argv=None) -> int:
     print(f"playback, built-in template, viewer {win.viewer.width()}x{win.viewer.height()}: "
           f"{r['fps']:.1f} frames/s shown of {tab.playback.fps:g} ({r['shown']} of "
           f"{r['expected']} frames in {r['elapsed']:.2f} s, {r['expected'] - r['shown']} dropped), "
-          f"draw {r['draw_ms']:.0f} ms/frame median, clock error {r['drift_ms']:.1f} ms")
+          f"draw {r['draw_ms']:.0f} ms/frame median, playhead vs wall clock within {r['drift_ms']:.1f} ms")
 
     i = len(tab.doc.instances()) // 2
     tab.timeline.selected = [i]
@@ -172,16 +175,17 @@ def main(argv=None) -> int:
     ict = dataset("ict-facekit")
     if ict is not None and (ict / "ict_face_model_light.npz").exists():
         from app.io.ict import load_ict_template
-        from app.model.emotions import expression_fields
 
         tpl = load_ict_template(ict / "ict_face_model_light.npz")
-        fields = expression_fields(tpl, ["joy", "surprise"])
         win.viewer.set_template(tpl)
         app.processEvents()
         n = int(args.seconds * 25)
         ts = np.arange(n) / 25.0
-        frames = [tpl.vertices + np.sin(2 * np.pi * t) ** 2 * fields["joy"]
-                  + np.cos(3 * t) ** 2 * fields["surprise"] for t in ts]
+        v = tpl.vertices
+        low = np.exp(-((v[:, 1] - v[:, 1].min()) / (0.3 * np.ptp(v[:, 1]))) ** 2)
+        field = np.zeros_like(v)
+        field[:, 1] = -0.05 * np.ptp(v[:, 1]) * low      # a smooth jaw-like drop (the viewer's
+        frames = [v + np.sin(np.pi * t) ** 2 * field for t in ts]   # cost ignores the shape)
         t0 = time.perf_counter()
         shown = 0
         while True:                                # wall clock, dropping late frames
