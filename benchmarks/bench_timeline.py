@@ -87,11 +87,11 @@ def _play(app, tab, seconds: float) -> dict:
     tab.frame_times_ms.clear()
     t0 = time.perf_counter()
 
-    def on_time(t, f):                 # the playhead against the wall clock, at every change
+    def on_time(t, f):                 # the playhead against the wall clock when a frame starts
         shown.append(f)
         errors.append(abs((time.perf_counter() - t0) - (t - pb.start)))
 
-    pb.subscribe(on_time)
+    pb._time_listeners.insert(0, on_time)       # before the tab draws the frame
     t0 = time.perf_counter()
     pb.play()
     _wait(app, lambda: not pb.playing or time.perf_counter() - t0 > seconds)

@@ -107,9 +107,15 @@ class TimelineView(QWidget):
     def content_height(self, n_emotions: int) -> int:
         return RULER_H + sum(h for _, _, h in LANES) + EMOTION_H * (n_emotions + 1) + 4
 
+    def _lanes(self):
+        """The lanes with their heights: the curves take the room the others leave."""
+        n = len(self.doc.emotions) if self.doc is not None else 0
+        spare = max(self.height() - self.content_height(n), 0)
+        return [(k, t, h + spare if k == "curves" else h) for k, t, h in LANES]
+
     def lane_rect(self, name: str) -> QRectF:
         y = RULER_H
-        for key, _, h in LANES:
+        for key, _, h in self._lanes():
             if key == name:
                 return QRectF(HEADER, y, self.width() - HEADER, h)
             y += h
@@ -117,7 +123,7 @@ class TimelineView(QWidget):
 
     def emotion_rect(self, i: int) -> QRectF:
         """Lane ``i`` of the emotion tracks (``len(doc.emotions)``: the empty 'add' lane)."""
-        y = RULER_H + sum(h for _, _, h in LANES) + i * EMOTION_H
+        y = RULER_H + sum(h for _, _, h in self._lanes()) + i * EMOTION_H
         return QRectF(HEADER, y, self.width() - HEADER, EMOTION_H)
 
     # --------------------------------------------------------------------------- x <-> time
@@ -367,7 +373,7 @@ class TimelineView(QWidget):
     def lane_at(self, y: float) -> str | tuple[str, int]:
         if y < RULER_H:
             return "ruler"
-        for key, _, _ in LANES:
+        for key, _, _ in self._lanes():
             r = self.lane_rect(key)
             if r.top() <= y < r.bottom():
                 return key
