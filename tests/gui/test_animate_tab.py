@@ -126,7 +126,9 @@ def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_d
     tab.emotion_combo.setCurrentText("joy")
     tab.add_emotion_at_playhead()
     assert stack.count() == n + 1 and tab.doc.emotions[0].name == "joy"
-    # move its peak key by dragging it on the emotion lane
+    # move its peak key by dragging it on the emotion lane (once the new lane is laid out)
+    qtbot.waitUntil(lambda: tl.height() >= tl.minimumHeight())
+    qtbot.wait(50)
     lane = tl.emotion_rect(0)
     t_key, v_key = tab.doc.emotions[0].keys[1]
     p0 = tl._key_point(lane, t_key, v_key).toPoint()
