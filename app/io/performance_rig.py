@@ -117,20 +117,31 @@ def speech_folder() -> Path:
 
 
 def new_performance(name: str, *, text: str | None = None, phonemes: str | Path | None = None,
-                    audio: str | Path | None = None, fps: float = 25.0, character: str = "",
+                    audio: str | Path | None = None, transcript: str | Path | None = None,
+                    fps: float = 25.0, character: str = "",
                     min_pause: float | None = None, bilabial_lead: float = 0.03,
                     progress: ProgressFn | None = None):
     """A :class:`PerformanceDoc` from ``text`` (synthesised with espeak-ng, aligned; the WAV is
-    kept in :func:`speech_folder`) or a ``phonemes`` file (TextGrid, lab, TSV/CSV, pho; with
-    an optional ``audio`` file whose time 0 is the phonemes' time 0)."""
+    kept in :func:`speech_folder`), from ``audio`` + ``transcript`` (aligned) or from a
+    ``phonemes`` file (TextGrid, lab, TSV/CSV, pho; with an optional ``audio`` file whose time
+    0 is the phonemes' time 0)."""
     from app.model.performance_doc import PerformanceDoc
     from app.model.trajectory import animation_defaults
     from app.model.transcription import transcribe
 
     defaults = animation_defaults()
-    if (text is None) == (phonemes is None):
-        raise UserError("give either a text or a phoneme file")
-    if text is not None:
+    if sum(x is not None for x in (text, phonemes, transcript)) != 1:
+        raise UserError("give a text, a phoneme file, or an audio file with its transcript")
+    if transcript is not None:
+        from app.io.align import align_files
+
+        if audio is None:
+            raise UserError("a transcript goes with the audio file it transcribes")
+        res = align_files(audio, transcript, progress=sub_progress(progress, 0.0, 0.9))
+        track = res.track
+        source = {"kind": "audio", "path": str(audio), "transcript": str(transcript)}
+        audio_path = str(audio)
+    elif text is not None:
         from app.io.align import text_to_track
 
         if not text.strip():

@@ -70,13 +70,14 @@ SHORTCUTS = (
 )
 
 
-def _generate(*, text, phonemes, audio, fps, name, character, rig, project, progress=None):
+def _generate(*, text, phonemes, audio, transcript, fps, name, character, rig, project,
+              progress=None):
     """Worker: a new performance and, when not loaded yet, the rig it plays on."""
     from app.io.performance_rig import load_rig, new_performance
     from app.model.progress import sub_progress
 
-    doc = new_performance(name, text=text, phonemes=phonemes, audio=audio, fps=fps,
-                          character=character, progress=sub_progress(progress, 0.0, 0.5))
+    doc = new_performance(name, text=text, phonemes=phonemes, audio=audio, transcript=transcript,
+                          fps=fps, character=character, progress=sub_progress(progress, 0.0, 0.5))
     if rig is None:
         rig = load_rig(project, character, progress=sub_progress(progress, 0.5, 1.0))
     return doc, rig
@@ -126,6 +127,7 @@ class AnimateTab(QWidget):
         self.playback.subscribe(self._on_time_change, self._on_play_state)
         self._build_ui()
         self._build_shortcuts()
+        QTimer.singleShot(0, self._add_help_entry)             # once the menus exist
         self.setAcceptDrops(True)
         self.attach_project(window.project)
 
@@ -147,6 +149,10 @@ class AnimateTab(QWidget):
         self.file_button.setToolTip("New performance from a TextGrid, HTK/Festival .lab, "
                                     "TSV/CSV (start, end, phone in s) or espeak .pho file")
         self.file_button.clicked.connect(self._ask_phoneme_file)
+        self.audio_button = QPushButton("Audio + transcript...")
+        self.audio_button.setToolTip("New performance from a recording (WAV/FLAC) and a text "
+                                     "file of the words spoken in it (aligned to phonemes)")
+        self.audio_button.clicked.connect(self._ask_audio_transcript)
         self.fps_spin = QDoubleSpinBox()
         self.fps_spin.setRange(1.0, 240.0)
         self.fps_spin.setValue(25.0)
@@ -155,6 +161,7 @@ class AnimateTab(QWidget):
         src.addWidget(self.text_edit, 1)
         src.addWidget(self.speak_button)
         src.addWidget(self.file_button)
+        src.addWidget(self.audio_button)
         src.addWidget(self.fps_spin)
         outer.addLayout(src)
 
@@ -305,6 +312,13 @@ class AnimateTab(QWidget):
         for w in (self.play_button, self.regen_button, self.export_button, self.inspector,
                   self.add_emotion_button):
             w.setEnabled(on)
+
+    def _add_help_entry(self) -> None:
+        """Help > Animate Shortcuts (the main window's menus are built after the tabs)."""
+        for act in self.window.menuBar().actions():
+            if act.menu() is not None and act.text().replace("&", "") == "Help":
+                act.menu().addAction("Animate &Shortcuts...", self.show_shortcuts)
+                return
 
     def show_shortcuts(self) -> None:
         rows = "".join(f"<tr><td><b>{k}</b></td><td>{v}</td></tr>" for k, v in SHORTCUTS)
@@ -671,8 +685,19 @@ class AnimateTab(QWidget):
         if path:
             self.generate(phonemes=path)
 
+    def _ask_audio_transcript(self) -> None:
+        audio, _ = QFileDialog.getOpenFileName(self, "Speech recording", "",
+                                               "Audio (*.wav *.flac *.ogg);;All files (*)")
+        if not audio:
+            return
+        text, _ = QFileDialog.getOpenFileName(self, "Transcript of the recording", "",
+                                              "Text (*.txt);;All files (*)")
+        if text:
+            self.generate(audio=audio, transcript=text)
+
     def generate(self, *, text: str | None = None, phonemes: str | None = None,
-                 audio: str | None = None, character: str = "", show_dialog: bool = True):
+                 audio: str | None = None, transcript: str | None = None, character: str = "",
+                 show_dialog: bool = True):
         """Make a new performance in a worker (progress, cancel); returns the job."""
         if self._job is not None and self._job.running:
             self._say("Still working on the previous request")
@@ -680,7 +705,8 @@ class AnimateTab(QWidget):
         rig = self.rig if self._rig_character == (character or "default") else None
         name = self._unique_name()
         return self._start_job("New performance", _generate, text=text, phonemes=phonemes,
-                               audio=audio, fps=self.fps_spin.value(), name=name,
+                               audio=audio, transcript=transcript, fps=self.fps_spin.value(),
+                               name=name,
                                character=character, rig=rig, project=self._project,
                                on_done=self._on_generated, show_dialog=show_dialog)
 

@@ -181,6 +181,9 @@ def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_d
 
 def test_phoneme_file_regenerate_and_bad_input(window, qtbot, synthetic_model, tmp_path):
     tab = window.tab_pages["Animate"]
+    helps = [a.text() for act in window.menuBar().actions() if act.menu() is not None
+             for a in act.menu().actions()]
+    assert "Animate &Shortcuts..." in helps
     bad = tmp_path / "broken.tsv"
     bad.write_text("start\tend\tphone\n0.0\t0.2\tSIL\n0.3\toops\tM\n")
     job = tab.generate(phonemes=str(bad), show_dialog=False)
