@@ -154,14 +154,23 @@ def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_d
     tab.frame_times_ms.clear()
     shown = []
     tab.playback.subscribe(lambda t, f: shown.append((f, tab._shown_frame)))
+    import time
+
     qtbot.keyClick(tl, Qt.Key_Space)
+    t_play = time.perf_counter()
     assert tab.playback.playing
     qtbot.wait(1000)
-    qtbot.keyClick(tl, Qt.Key_Space)
+    tab.playback.tick()
+    elapsed = time.perf_counter() - t_play
+    frame = tab.playback.frame
+    if tab.playback.playing:
+        qtbot.keyClick(tl, Qt.Key_Space)
     assert not tab.playback.playing
     frames = [f for f, _ in shown]
     assert frames and all(f == s for f, s in shown), "the face lagged behind the playhead"
-    assert 0.7 * 25 <= tab.playback.frame <= 1.3 * 25 + 1
+    expected = min(int(elapsed * 25), tab.playback.n_frames - 1)     # the wall clock's frame
+    assert expected - 2 <= frame <= expected + 1, (frame, elapsed)
+    assert frame >= 20                                 # a second of playback went by
     assert frames == sorted(frames)
     qtbot.keyClick(tl, Qt.Key_Right)
     assert tab._shown_frame == tab.playback.frame
