@@ -36,6 +36,27 @@ class PerformanceRig:
     space: object
     visemes: dict
     _fields: dict = field(default_factory=dict)
+    viseme_set: object = None              # every reference person's captured visemes
+    personalised: dict | None = None
+    viseme_source: str = ""                # "" personalised, else a reference person id
+
+    @property
+    def persons(self) -> list[str]:
+        """Reference persons whose captured visemes can stand in for the personalised ones."""
+        return list(getattr(self.viseme_set, "persons", {}) or {})
+
+    def use_visemes(self, person: str = "") -> None:
+        """Play on the visemes captured on reference ``person`` ("" : the personalised ones)."""
+        if self.personalised is None:
+            self.personalised = self.visemes
+        if not person:
+            self.visemes, self.viseme_source = self.personalised, ""
+            return
+        persons = getattr(self.viseme_set, "persons", {}) or {}
+        if person not in persons:
+            raise UserError(f"no visemes captured on {person!r}; the speech model has "
+                            f"{', '.join(persons) or 'none'}")
+        self.visemes, self.viseme_source = dict(persons[person]), person
 
     @property
     def template(self):
@@ -106,7 +127,8 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
         raise UserError(f"character {ch.name!r} has {ch.template.n_vertices} skin vertices, the "
                         f"speech model {space.n_vertices}: not the same topology")
     report(progress, 1.0, "visemes personalised")
-    return PerformanceRig(ch, space, dict(vis.personalise(ch.weights)))
+    own = dict(vis.personalise(ch.weights))
+    return PerformanceRig(ch, space, own, viseme_set=vis, personalised=own)
 
 
 def speech_folder() -> Path:

@@ -171,6 +171,11 @@ class AnimateTab(QWidget):
         self.perf_combo.setMinimumWidth(120)
         self.perf_combo.activated.connect(lambda i: self.open_performance(
             self.perf_combo.itemText(i)))
+        self.visemes_combo = QComboBox()
+        self.visemes_combo.setToolTip("Whose visemes the face speaks with: its own (personalised "
+                                      "from the reference persons) or those captured on one "
+                                      "reference person")
+        self.visemes_combo.activated.connect(self._on_visemes_source)
         self.play_button = QPushButton("Play")
         self.play_button.setToolTip("Play / pause at the performance's frame rate (Space)")
         self.play_button.clicked.connect(self.playback.toggle)
@@ -202,7 +207,8 @@ class AnimateTab(QWidget):
         self.help_button.setText("Shortcuts")
         self.help_button.setToolTip("Keyboard and mouse shortcuts of the timeline")
         self.help_button.clicked.connect(self.show_shortcuts)
-        for w in (QLabel("Performance"), self.perf_combo, self.play_button, self.time_label,
+        for w in (QLabel("Performance"), self.perf_combo, self.visemes_combo, self.play_button,
+                  self.time_label,
                   self.snap_button, self.regen_button, self.export_button, self.help_button):
             row.addWidget(w)
         row.addStretch(1)
@@ -369,6 +375,9 @@ class AnimateTab(QWidget):
             return
         if "/" not in key[len(PREFIX):]:
             self._refresh_list()
+        if self.key is not None and key == self.key + "/visemes" and self.doc is not None:
+            self._show(self.doc)
+            return
         if key == self.key:
             value = self._project.get_value(key)
             if value is None:                                   # undo of its creation
@@ -403,6 +412,10 @@ class AnimateTab(QWidget):
         self._rig_character = doc.character or "default"
         self.viseme_combo.clear()
         self.viseme_combo.addItems(rig.viseme_names)
+        self.visemes_combo.clear()
+        self.visemes_combo.addItem("own visemes", "")
+        for pid in rig.persons:
+            self.visemes_combo.addItem(f"visemes of {pid}", pid)
         self._show(doc, keep_view=False)
 
     _rig_character = None
@@ -434,6 +447,13 @@ class AnimateTab(QWidget):
         if self.rig is None:
             return
         try:
+            source = "" if self.key is None else \
+                str(self._project.get_value(self.key + "/visemes", "") or "")
+            if source != self.rig.viseme_source:
+                self.rig.use_visemes(source)
+                self._generated_key = None
+            i = self.visemes_combo.findData(source)
+            self.visemes_combo.setCurrentIndex(max(i, 0))
             clip = self.rig.bake(doc)
         except UserError as err:
             self._say(f"Cannot show the performance: {err}")
@@ -571,6 +591,16 @@ class AnimateTab(QWidget):
         self._edit(lambda d: te.set_component(d, i, j, value / SLIDER_STEPS * SLIDER_RANGE, dim),
                    f"Move viseme {i + 1} along component {j + 1}",
                    merge_id=f"vs-offset-{self._drag_id}-{i}-{j}")
+
+    def _on_visemes_source(self, index: int) -> None:
+        if self.doc is None:
+            return
+        pid = self.visemes_combo.itemData(index) or ""
+        if pid == self.rig.viseme_source:
+            return
+        push(self.window.undo_stack, SetValue(
+            self._project, self.key + "/visemes", pid,
+            text=f"Speak with the visemes of {pid}" if pid else "Speak with the own visemes"))
 
     def _on_viseme_replace(self, _index: int) -> None:
         i = self._current()
@@ -712,9 +742,9 @@ class AnimateTab(QWidget):
 
     def _on_generated(self, result) -> None:
         doc, rig = result
+        self.name = doc.name
         if self.rig is not rig:
             self._on_rig(rig, doc)
-        self.name = doc.name
         self.timeline.selected, self.timeline.selected_keys = [], []
         self.playback.set_loop(None)
         self.playback.set_time(doc.start)

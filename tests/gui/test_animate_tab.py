@@ -26,6 +26,9 @@ def synthetic_model(monkeypatch, template):
     space, vis = synthetic_speech(template)
 
     class _Set:
+        persons = {"ref00": {k: type(v)(mean=v.mean * 0.5, cov=v.cov, n_samples=v.n_samples)
+                             for k, v in vis.items()}}
+
         def personalise(self, weights):
             return vis
 
@@ -142,6 +145,14 @@ def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_d
     stack.redo()
     stack.redo()
     assert tab.doc.emotions[0].keys[1] == (t_new, v_new)
+
+    # speak with the visemes captured on a reference person, then back (one undo step)
+    before = np.array(tab.doc.curves)
+    tab.visemes_combo.setCurrentIndex(tab.visemes_combo.findData("ref00"))
+    tab.visemes_combo.activated.emit(tab.visemes_combo.currentIndex())
+    assert tab.rig.viseme_source == "ref00" and np.abs(tab.doc.curves - before).max() > 0.05
+    stack.undo()
+    assert tab.rig.viseme_source == "" and np.allclose(tab.doc.curves, before)
 
     # refusals: a bad audio file, say so and change nothing
     bad = tmp_path / "notes.wav"
