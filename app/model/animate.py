@@ -15,7 +15,7 @@ coordinates per frame (the spline of :mod:`app.model.trajectory`, or a baseline)
   2.3) times the bilabial closure curve;
 * the jaw angle that carries the lower teeth, gums and tongue, from the motion of the chin FP
   (2.10) of the final skin (the least-squares angle of :meth:`JawModel.angle_from_chin`,
-  vectorised through a fine table);
+  vectorised: a coarse table, then Newton steps on the roll-and-glide motion);
 * the tongue: the tip rises over the transcription's tongue intervals (l n d t), the back over
   k g ng.
 
@@ -250,7 +250,7 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     with the personalised ``visemes``: the animator's edits applied, the curves regenerated
     (and kept in ``doc.curves``), emotions and lip seal added. The one path the GUI and the
     CLI take."""
-    from app.model.trajectory import frame_times
+    from app.model.trajectory import animation_defaults, frame_times
 
     tr = doc.transcription
     instances = doc.instances()
@@ -260,7 +260,7 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],
-            "variant": doc.variant, "performance": doc.name}
+            "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name}
     return build_clip(character, space, curves, times, doc.fps, tongue=tongue_curves(tr, times),
                       closure=bilabial_closure(instances, times) if seal else None,
                       emotions=doc.emotions, emotion_fields=emotion_fields,

@@ -281,6 +281,23 @@ def test_read_only_folder(clip, tmp_path):
         ro.chmod(0o755)
 
 
+def test_unwritable_system_folder(clip):
+    """Works as root too: sysfs refuses new files to everyone."""
+    import tempfile
+    from pathlib import Path
+
+    try:
+        fd, name = tempfile.mkstemp(dir="/sys")
+    except OSError:
+        pass
+    else:  # pragma: no cover - an unusual /sys
+        os.close(fd)
+        os.unlink(name)
+        pytest.skip("/sys accepts new files here")
+    with pytest.raises(ExportError, match="permission denied"):
+        export_clip(clip, Path("/sys/take.glb"))
+
+
 def test_arkit_needs_the_ict_topology(clip, tmp_path, ict_dir):
     with pytest.raises(ExportError, match="ICT Face Model topology"):
         export_clip(clip, tmp_path / "a.arkit.csv")
@@ -315,3 +332,29 @@ def test_cancel_leaves_nothing_and_keeps_the_old_file(clip, tmp_path, name, opti
         assert target.read_bytes() == old
     else:
         assert not (tmp_path / target.stem).exists()
+
+
+def test_a_single_frame_without_targets(template, tmp_path):
+    c = AnimationClip(template, [0.0], 25, [], np.zeros((0, template.n_vertices, 3)),
+                      np.zeros((1, 0)), [0.1], [[0.5, 0.2]])
+    for name in ("z.glb", "z.csv", "z.curves.csv", "z.ply"):
+        assert export_clip(c, tmp_path / name).exists()
+    glb = Glb(export_clip(c, tmp_path / "b.glb", baked=True))
+    keys, _ = glb.channel("jaw", "rotation")
+    assert keys.tolist() == [0.0]
+
+
+def test_exporters_import_no_vtk_or_qt():
+    """app.io stays free of VTK and Qt at import time (the MP4 export loads the renderer
+    only when it runs)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, app.io.export, app.io.export.glb, app.io.export.video, "
+            "app.io.export.sequence, app.io.export.tables, app.io.export.arkit\n"
+            "print(','.join(sorted(k for k in sys.modules if k.split('.')[0] in "
+            "('pyvista', 'vtk', 'vtkmodules', 'PySide6'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == ""
