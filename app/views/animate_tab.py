@@ -18,6 +18,7 @@ as generated), Ctrl+C / Ctrl+V copy and paste a viseme's edit, F fit the timelin
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -50,52 +51,13 @@ from app.model import timeline_edits as te
 from app.model.commands import SetValue
 from app.model.performance_doc import PerformanceDoc
 from app.model.playback import Playback
+from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
 from app.views.timeline import TimelineView, component_colour
 from app.views.undo import push
 from app.views.workers import run_with_progress
 
 SLIDER_RANGE = 3.0           # Viseme Space units either side of the viseme's point
 SLIDER_STEPS = 300
-SHORTCUTS = (
-    ("Space", "Play / pause"), ("Left / Right", "One frame back / on"),
-    ("Shift+Left / Shift+Right", "Ten frames back / on"), ("Home / End", "First / last frame"),
-    ("L", "Loop the selected visemes (again: no loop)"), ("F", "Fit the whole performance"),
-    ("Delete", "Delete the selected emotion keys, or put the selected visemes back as "
-               "generated"),
-    ("Ctrl+C / Ctrl+V", "Copy a viseme's edit (position, viseme, weight) / paste it on the "
-                        "selected visemes"),
-    ("Wheel / Shift+wheel", "Zoom / pan the timeline"), ("Shift+drag on the ruler",
-                                                          "Set the loop range"),
-    ("Double-click an emotion lane", "Add a key there"),
-)
-
-
-def _generate(*, text, phonemes, audio, transcript, fps, name, character, rig, project,
-              progress=None):
-    """Worker: a new performance and, when not loaded yet, the rig it plays on."""
-    from app.io.performance_rig import load_rig, new_performance
-    from app.model.progress import sub_progress
-
-    doc = new_performance(name, text=text, phonemes=phonemes, audio=audio, transcript=transcript,
-                          fps=fps, character=character, progress=sub_progress(progress, 0.0, 0.5))
-    if rig is None:
-        rig = load_rig(project, character, progress=sub_progress(progress, 0.5, 1.0))
-    return doc, rig
-
-
-def _load_rig(project, character, progress=None):
-    from app.io.performance_rig import load_rig
-
-    return load_rig(project, character, progress=progress)
-
-
-def _export(rig, doc, path, progress=None):
-    from app.io.export import export_clip
-
-    clip = rig.bake(doc)
-    return export_clip(clip, path, progress=progress)
-
-
 class AnimateTab(QWidget):
     """The Animate tab of ``window`` (a MainWindow: ``viewer``, ``project``, ``undo_stack``)."""
 
@@ -401,7 +363,7 @@ class AnimateTab(QWidget):
         self.name = name
         self._refresh_list()
         if self.rig is None or self._rig_character != (doc.character or "default"):
-            self._start_job("Loading the character and speech model", _load_rig,
+            self._start_job("Loading the character and speech model", load_rig_job,
                             self._project, doc.character,
                             on_done=lambda rig, d=doc: self._on_rig(rig, d))
             return
@@ -734,7 +696,7 @@ class AnimateTab(QWidget):
             return None
         rig = self.rig if self._rig_character == (character or "default") else None
         name = self._unique_name()
-        return self._start_job("New performance", _generate, text=text, phonemes=phonemes,
+        return self._start_job("New performance", generate_job, text=text, phonemes=phonemes,
                                audio=audio, transcript=transcript, fps=self.fps_spin.value(),
                                name=name,
                                character=character, rig=rig, project=self._project,
@@ -771,7 +733,7 @@ class AnimateTab(QWidget):
         if self.doc is None or self.rig is None:
             return None
         doc = te.copy_doc(self.doc)
-        return self._start_job("Export", _export, self.rig, doc, Path(path),
+        return self._start_job("Export", export_job, self.rig, doc, Path(path),
                                on_done=lambda p: self._say(f"Exported {p}"),
                                show_dialog=show_dialog)
 
@@ -780,7 +742,7 @@ class AnimateTab(QWidget):
             msg = str(err) if isinstance(err, UserError) else f"{type(err).__name__}: {err}"
             self._say(msg)
             if not isinstance(err, UserError):
-                print(tb)
+                print(tb, file=sys.stderr)
             self.window.show_error(title, msg)
 
         self._job = run_with_progress(self, title, fn, *args, on_done=on_done, on_error=failed,
