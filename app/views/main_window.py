@@ -87,10 +87,12 @@ class MainWindow(QMainWindow):
         self.tabs = QTabWidget()
         self.tabs.setObjectName("pipelineTabs")
         self.tab_pages: dict[str, QWidget] = {}
+        from app.views.face_space_tab import FaceSpaceTab
         from app.views.viseme_space_tab import VisemeSpaceTab
 
         for title in TAB_TITLES:
-            page = VisemeSpaceTab(self) if title == "Viseme Space" else _not_built_tab(title)
+            page = (VisemeSpaceTab(self) if title == "Viseme Space"
+                    else FaceSpaceTab(self) if title == "Face Space" else _not_built_tab(title))
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
         from app.views.animate_tab import AnimateTab
@@ -208,8 +210,9 @@ class MainWindow(QMainWindow):
                 page.attach_project(project)
         self._on_project_change()
 
-    def _on_project_change(self, *args) -> None:
-        self._refresh_template()
+    def _on_project_change(self, key: str | None = None) -> None:
+        if key is None or key == "template":   # other keys belong to the tabs
+            self._refresh_template()
         self._update_title()
 
     def is_modified(self) -> bool:
