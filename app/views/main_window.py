@@ -87,17 +87,16 @@ class MainWindow(QMainWindow):
         self.tabs = QTabWidget()
         self.tabs.setObjectName("pipelineTabs")
         self.tab_pages: dict[str, QWidget] = {}
+        from app.views.animate_tab import AnimateTab
         from app.views.face_space_tab import FaceSpaceTab
         from app.views.viseme_space_tab import VisemeSpaceTab
 
         for title in TAB_TITLES:
             page = (VisemeSpaceTab(self) if title == "Viseme Space"
-                    else FaceSpaceTab(self) if title == "Face Space" else _not_built_tab(title))
+                    else FaceSpaceTab(self) if title == "Face Space"
+                    else AnimateTab(self) if title == "Animate" else _not_built_tab(title))
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
-        from app.views.animate_tab import AnimateTab
-
-        self._install_tab("Animate", AnimateTab(self))
 
         splitter = QSplitter(Qt.Horizontal)
         splitter.addWidget(self.viewer)
@@ -121,13 +120,6 @@ class MainWindow(QMainWindow):
 
         self._attach_project(self.project)
         self.resize(1280, 800)
-
-    def _install_tab(self, title: str, page: QWidget) -> None:
-        """Put a stage's tab in place of its placeholder."""
-        i = TAB_TITLES.index(title)
-        self.tabs.removeTab(i)
-        self.tabs.insertTab(i, page, title)
-        self.tab_pages[title] = page
 
     # ------------------------------------------------------------------ menus
     def _action(self, text: str, slot, shortcut=None, tip: str = "") -> QAction:
