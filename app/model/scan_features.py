@@ -1,0 +1,489 @@
+"""Facial features found on a cylindrical scan, each with a confidence (SPEC step 2a).
+
+Everything works on the scan's (height x angle) grid, the form a cylindrical scanner delivers:
+
+- the **nose tip** (FP 9.3) is the region of highest Gaussian curvature among the samples that
+  stand out of the head (radius above a heavily smoothed radius) and face the scanner;
+- the **pupils** (FP 3.5 / 3.6) are the darkest compact blobs of the texture in windows above the
+  nose, with a geometric fall-back (the cornea is the most protruding point of the eye socket);
+- the **mouth corners** (FP 8.3 / 8.4) are the ends of the red lip region of the texture below
+  the nose, with a geometric fall-back (the ends of the mouth crease, a line of negative mean
+  curvature);
+- the **subnasale** (9.15), **chin boss** (2.10) and **gnathion** (2.1) come from the midline
+  profile; the **eyebrows** (4.3 / 4.4) from the dark band above the pupils (fall-back: the brow
+  ridge).
+
+Confidences are in [0, 1]: how clearly the winning candidate stands out (contrast against its
+surroundings, margin over the runner-up, left/right agreement). A feature that cannot be found at
+all is left out; a feature found on a weak cue gets a low confidence so the tab can flag it.
+
+Units: millimetres and radians; positions are in the scan's frame (x to the person's left, y up,
+z forward, the scanner axis vertical).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from app.model.scan import CylindricalScan
+
+#: What each detected feature is, for people (tab, CLI).
+FEATURE_NAMES: dict[str, str] = {
+    "9.3": "nose tip", "9.15": "subnasale", "3.5": "left pupil", "3.6": "right pupil",
+    "8.3": "left mouth corner", "8.4": "right mouth corner", "2.10": "chin boss",
+    "2.1": "gnathion (bottom of the chin)", "4.3": "left eyebrow top", "4.4": "right eyebrow top",
+}
+
+
+@dataclass
+class Feature:
+    """One detected feature: ``position`` (3,) mm in the scan frame, ``confidence`` in [0, 1],
+    ``cue`` what found it ("curvature", "texture", "geometry", "user")."""
+
+    name: str
+    position: np.ndarray
+    confidence: float
+    cue: str
+
+    def to_json(self) -> dict:
+        return {"position": [round(float(c), 3) for c in self.position],
+                "confidence": round(float(self.confidence), 3), "cue": self.cue}
+
+
+class ScanSurface:
+    """Derived grids of a :class:`CylindricalScan`: hole-filled smoothed radius, 3D points,
+    normals, curvatures, luminance and lip redness (all (H, W)), computed once.
+
+    ``mm_per_col`` is the arc length of one column at the face's radius (mm).
+    """
+
+    def __init__(self, scan: CylindricalScan, smooth_mm: float = 1.5):
+        self.scan = scan
+        r = scan.radius.astype(np.float64)
+        self.valid = np.isfinite(r)
+        if not np.any(self.valid):
+            raise ValueError("the scan has no range data")
+        self.r_face = float(np.nanpercentile(r, 90))
+        self.mm_per_col = self.r_face * scan.angle_step
+        self.mm_per_row = scan.height_step
+        self.wrap = scan.full_circle
+        self.radius = self.smoothed(r, smooth_mm)
+        pts = self._points(self.radius)
+        self.points = pts
+        self.normals, self.gauss, self.mean_curv = _curvatures(pts, self.wrap)
+        tex = scan.texture.astype(np.float64)
+        lum = tex @ np.array([0.299, 0.587, 0.114])
+        self.luma = np.where(self.valid, lum, np.nan)
+        s = tex.sum(axis=-1) + 1.0
+        self.redness = np.where(self.valid, (tex[..., 0] - 0.5 * (tex[..., 1] + tex[..., 2])) / s,
+                                np.nan)
+        self.has_texture = bool(np.nanstd(lum[self.valid]) > 3.0)
+
+    # ---------------------------------------------------------------- helpers
+    def sigma_px(self, mm: float) -> tuple[float, float]:
+        return (mm / self.mm_per_row, mm / self.mm_per_col)
+
+    def smoothed(self, grid: np.ndarray, mm: float) -> np.ndarray:
+        """Normalised-convolution Gaussian smoothing (fills NaN holes) of an (H, W) grid."""
+        g = np.asarray(grid, dtype=np.float64)
+        ok = np.isfinite(g)
+        mode = ("nearest", "wrap" if self.wrap else "nearest")
+        num = ndimage.gaussian_filter(np.where(ok, g, 0.0), self.sigma_px(mm), mode=mode)
+        den = ndimage.gaussian_filter(ok.astype(np.float64), self.sigma_px(mm), mode=mode)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = num / den
+        return np.where(den > 1e-3, out, np.nan)
+
+    def _points(self, radius: np.ndarray) -> np.ndarray:
+        s = self.scan
+        a = s.angles[None, :]
+        x = s.axis_x + radius * np.sin(a)
+        z = s.axis_z + radius * np.cos(a)
+        y = np.broadcast_to(s.heights[:, None], radius.shape)
+        return np.stack([x, y, z], axis=-1)
+
+    def point(self, i: float, j: float) -> np.ndarray:
+        """(3,) mm point at fractional grid position (row i, column j) on the smoothed surface."""
+        s = self.scan
+        a = s.angle0 + j * s.angle_step
+        y = s.height0 - i * s.height_step
+        r = s.radius_at(np.array([a]), np.array([y]))[0]
+        if not np.isfinite(r):
+            ii = int(np.clip(round(i), 0, s.shape[0] - 1))
+            jj = int(np.clip(round(j), 0, s.shape[1] - 1))
+            r = self.radius[ii, jj]
+        return np.array([s.axis_x + r * np.sin(a), y, s.axis_z + r * np.cos(a)])
+
+    def index_of(self, p: np.ndarray) -> tuple[float, float]:
+        """Fractional (row, column) of a 3D point's cylindrical projection."""
+        s = self.scan
+        a, y, _ = s.cylindrical_coords(np.asarray(p).reshape(1, 3))[0]
+        j = (a - s.angle0) / s.angle_step
+        if self.wrap:
+            j = np.mod(j, s.shape[1])
+        return (s.height0 - y) / s.height_step, float(j)
+
+    def window(self, i: float, j: float, up_mm: float, down_mm: float, left_mm: float,
+               right_mm: float) -> tuple[slice, slice]:
+        """Row and column slices around (i, j): ``up_mm`` above ... ``right_mm`` towards +angle."""
+        H, W = self.scan.shape
+        i0 = int(np.clip(np.floor(i - up_mm / self.mm_per_row), 0, H - 1))
+        i1 = int(np.clip(np.ceil(i + down_mm / self.mm_per_row) + 1, 1, H))
+        j0 = int(np.clip(np.floor(j - left_mm / self.mm_per_col), 0, W - 1))
+        j1 = int(np.clip(np.ceil(j + right_mm / self.mm_per_col) + 1, 1, W))
+        return slice(i0, i1), slice(j0, j1)
+
+
+def _curvatures(p: np.ndarray, wrap: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Outward normals, Gaussian and mean curvature (1/mm, 1/mm; positive mean = convex) of an
+    (H, W, 3) parametric surface."""
+    if wrap:
+        pu = (np.roll(p, -1, axis=1) - np.roll(p, 1, axis=1)) / 2.0
+        puu = np.roll(p, -1, axis=1) - 2 * p + np.roll(p, 1, axis=1)
+    else:
+        pu = np.gradient(p, axis=1)
+        puu = np.gradient(pu, axis=1)
+    pv = np.gradient(p, axis=0)
+    pvv = np.gradient(pv, axis=0)
+    puv = np.gradient(pu, axis=0)
+    n = np.cross(pv, pu)          # rows go down, columns go towards +x at the front: outward
+    nl = np.linalg.norm(n, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / nl
+        E, F, G = (pu * pu).sum(-1), (pu * pv).sum(-1), (pv * pv).sum(-1)
+        L, M, N = (puu * n).sum(-1), (puv * n).sum(-1), (pvv * n).sum(-1)
+        den = E * G - F * F
+        K = (L * N - M * M) / den
+        Hc = -(E * N - 2 * F * M + G * L) / (2 * den)
+    return n, K, Hc
+
+
+# --------------------------------------------------------------------------------------- detect
+@dataclass
+class Detection:
+    """All features found on a scan plus what the tab needs to explain them."""
+
+    features: dict[str, Feature] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def positions(self) -> dict[str, np.ndarray]:
+        return {k: f.position for k, f in self.features.items()}
+
+    def confidences(self) -> dict[str, float]:
+        return {k: f.confidence for k, f in self.features.items()}
+
+
+def _peak_margin(score: np.ndarray, idx: tuple[int, int], exclude_px: tuple[float, float]) -> float:
+    """Ratio runner-up / best of ``score`` outside an ellipse around the best (0 = unrivalled)."""
+    H, W = score.shape
+    ii, jj = np.mgrid[0:H, 0:W]
+    far = ((ii - idx[0]) / exclude_px[0]) ** 2 + ((jj - idx[1]) / exclude_px[1]) ** 2 > 1.0
+    best = score[idx]
+    if best <= 0 or not np.any(far):
+        return 0.0
+    other = np.nanmax(np.where(far, score, -np.inf))
+    return float(np.clip(other / best, 0.0, 1.0))
+
+
+def _nose_tip(surf: ScanSurface) -> tuple[tuple[int, int], float]:
+    """Grid index of the nose tip and its confidence."""
+    r = surf.radius
+    protrude = r - surf.smoothed(surf.scan.radius, 25.0)
+    K = surf.smoothed(np.where(np.isfinite(surf.gauss), surf.gauss, np.nan), 3.0)
+    # the ray and the normal agree at the tip: it faces the scanner
+    s = surf.scan
+    a = s.angles[None, :]
+    ray = np.stack([np.sin(a) * np.ones_like(r), np.zeros_like(r), np.cos(a) * np.ones_like(r)], -1)
+    facing = np.clip((surf.normals * ray).sum(-1), 0.0, 1.0)
+    score = np.clip(K, 0.0, None) * np.clip(protrude, 0.0, None) * facing ** 2
+    score = np.where(surf.valid & np.isfinite(score), score, 0.0)
+    # the nose is on the head, not at the top or bottom rim of the scan
+    H = r.shape[0]
+    rim = max(2, int(15.0 / surf.mm_per_row))
+    score[:rim] = 0.0
+    score[H - rim:] = 0.0
+    # candidates: local maxima; the nose (unlike an ear) has a mirror-symmetric neighbourhood
+    size = tuple(max(3, int(round(2 * v))) for v in surf.sigma_px(10.0))
+    peaks = (score == ndimage.maximum_filter(score, size=size, mode="nearest")) & (score > 0)
+    pi, pj = np.nonzero(peaks)
+    if len(pi) == 0:
+        return (0, 0), 0.0
+    order = np.argsort(score[pi, pj])[::-1][:8]
+    best, best_s, scores = None, -1.0, []
+    for k in order:
+        asym = _asymmetry(surf, int(pi[k]), float(pj[k]))
+        s2 = float(score[pi[k], pj[k]]) * float(np.exp(-asym / 3.0))
+        scores.append(s2)
+        if s2 > best_s:
+            best, best_s = (int(pi[k]), int(pj[k])), s2
+    scores.sort(reverse=True)
+    margin = scores[1] / scores[0] if len(scores) > 1 and scores[0] > 0 else 0.0
+    idx = best
+    prom = float(protrude[idx]) if np.isfinite(protrude[idx]) else 0.0
+    conf = (1.0 - margin) * float(np.clip(prom / 12.0, 0.0, 1.0))
+    return (int(idx[0]), int(idx[1])), conf
+
+
+def _asymmetry(surf: ScanSurface, i: int, j: float, half_mm: float = 30.0) -> float:
+    """Mean |r(left) - r(right)| (mm) of the radius mirrored about column ``j`` over a window
+    of +-``half_mm`` around row ``i`` (NaN-free samples only; inf when there are too few)."""
+    H, W = surf.scan.shape
+    rows = np.arange(max(0, int(i - half_mm / surf.mm_per_row)),
+                     min(H, int(i + half_mm / surf.mm_per_row) + 1))
+    d = np.arange(1, int(half_mm / surf.mm_per_col) + 1)
+    jl, jr = j + d, j - d
+    if surf.wrap:
+        jl, jr = np.mod(jl, W), np.mod(jr, W)
+    elif jl.max() > W - 1 or jr.min() < 0:
+        return float("inf")
+    rl = _interp_cols(surf.radius[rows], jl)
+    rr = _interp_cols(surf.radius[rows], jr)
+    diff = np.abs(rl - rr)
+    ok = np.isfinite(diff)
+    if ok.sum() < 10:
+        return float("inf")
+    return float(np.mean(diff[ok]))
+
+
+def _interp_cols(grid: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(h, W) grid sampled at fractional (k,) columns (linear, wrapping) -> (h, k)."""
+    W = grid.shape[1]
+    c0 = np.floor(cols).astype(np.int64)
+    t = cols - c0
+    return (1 - t) * grid[:, np.mod(c0, W)] + t * grid[:, np.mod(c0 + 1, W)]
+
+
+def symmetry_column(surf: ScanSurface, i: int, j: float, search_mm: float = 6.0) -> float:
+    """The column (fractional) about which the face around (i, j) is most mirror-symmetric."""
+    steps = np.linspace(-search_mm, search_mm, 25) / surf.mm_per_col
+    vals = [_asymmetry(surf, i, j + s, 35.0) for s in steps]
+    k = int(np.argmin(vals))
+    return float(j + steps[k])
+
+
+def _midline_profile(surf: ScanSurface, i0: int, j_mid: float, top_mm: float, bottom_mm: float):
+    """Rows, heights (mm) and radii (mm) along the midline column from ``top_mm`` above row i0
+    to ``bottom_mm`` below it (the column averaged over +-1.5 mm)."""
+    H, W = surf.scan.shape
+    rows = np.arange(max(0, int(i0 - top_mm / surf.mm_per_row)),
+                     min(H, int(i0 + bottom_mm / surf.mm_per_row) + 1))
+    half = max(1, int(round(1.5 / surf.mm_per_col)))
+    cols = np.arange(int(round(j_mid)) - half, int(round(j_mid)) + half + 1)
+    cols = np.mod(cols, W) if surf.wrap else np.clip(cols, 0, W - 1)
+    rr = np.nanmean(surf.radius[np.ix_(rows, cols)], axis=1)
+    return rows, surf.scan.heights[rows], rr
+
+
+def detect_features(scan: CylindricalScan, surf: ScanSurface | None = None) -> Detection:
+    """Find the features of :data:`FEATURE_NAMES` on ``scan`` (see the module docstring).
+
+    Raises ``ValueError`` when the scan has no range data or no face region (no nose found).
+    """
+    surf = surf or ScanSurface(scan)
+    det = Detection()
+    (ni, nj), nconf = _nose_tip(surf)
+    if nconf < 0.05:
+        raise ValueError("no face found on the scan (no protruding, curved nose region)")
+    nose = surf.point(ni, nj)
+    det.features["9.3"] = Feature("9.3", nose, nconf, "curvature")
+    mmr = surf.mm_per_row
+    # a finer midline: the nose's column, refined by the symmetric centre of the nose ridge
+    j_mid = symmetry_column(surf, ni + int(20.0 / mmr), float(nj))
+    rows, ys, rr = _midline_profile(surf, ni, j_mid, 10.0, 110.0)
+    below = ys <= nose[1]
+
+    def prof_point(k: int) -> np.ndarray:
+        return surf.point(float(rows[k]), j_mid)
+
+    # subnasale: deepest point of the profile 6..28 mm below the tip
+    sel = np.nonzero(below & (nose[1] - ys > 6) & (nose[1] - ys < 28) & np.isfinite(rr))[0]
+    if len(sel):
+        k = sel[np.argmin(rr[sel])]
+        depth = float(np.nanmax(rr[sel]) - rr[k])
+        det.features["9.15"] = Feature("9.15", prof_point(k),
+                                       float(np.clip(depth / 8.0, 0, 1)), "geometry")
+    sub_y = det.features["9.15"].position[1] if "9.15" in det.features else nose[1] - 15
+
+    # ---- mouth corners
+    _mouth(surf, det, ni, nj, sub_y)
+    mouth_y = (0.5 * (det.features["8.3"].position[1] + det.features["8.4"].position[1])
+               if "8.3" in det.features and "8.4" in det.features else sub_y - 22.0)
+
+    # ---- chin: below the lip-chin groove (the deepest point 6..30 mm below the mouth line),
+    # the most protruding point of the profile
+    groove_sel = np.nonzero((ys < mouth_y - 6) & (ys > mouth_y - 30) & np.isfinite(rr))[0]
+    if len(groove_sel) > 3:
+        kg = groove_sel[np.argmin(rr[groove_sel])]
+        sel = np.nonzero((ys < ys[kg]) & (ys > ys[kg] - 30) & np.isfinite(rr))[0]
+    else:
+        sel = np.zeros(0, dtype=np.int64)
+    if len(sel) > 3:
+        k = sel[np.argmax(rr[sel])]
+        groove = float(rr[k] - rr[kg])
+        edge = k == sel[-1]               # still rising at the bottom: no chin boss in view
+        conf = 0.1 if edge else float(np.clip(0.3 + groove / 5.0, 0, 1))
+        det.features["2.10"] = Feature("2.10", prof_point(k), conf, "geometry")
+        # gnathion: below the boss, where the profile has turned 45 degrees under
+        lower = np.nonzero((ys < ys[k]) & (ys > ys[k] - 30) & np.isfinite(rr))[0]
+        if len(lower) > 2 and not edge:
+            slope = np.gradient(rr[lower], ys[lower])  # dr/dy: positive once the chin turns under
+            turned = np.nonzero(slope > 1.0)[0]
+            if len(turned):
+                k2 = lower[turned[0]]
+                det.features["2.1"] = Feature("2.1", prof_point(k2), 0.7 * conf, "geometry")
+        if "2.1" not in det.features:
+            det.warnings.append("bottom of the chin not found (the scan may be cut off there)")
+    else:
+        det.warnings.append("chin not found (the scan may be cut off below the mouth)")
+
+    # ---- pupils and eyebrows
+    _eyes(surf, det, ni, nj, nose)
+    return det
+
+
+def _mouth(surf: ScanSurface, det: Detection, ni: int, nj: int, sub_y: float) -> None:
+    mmr, mmc = surf.mm_per_row, surf.mm_per_col
+    i_sub = (surf.scan.height0 - sub_y) / mmr
+    rs, cs = surf.window(i_sub, nj, -3.0, 40.0, 45.0, 45.0)
+    red = surf.redness[rs, cs]
+    found = False
+    if surf.has_texture and np.isfinite(red).mean() > 0.5:
+        rv = np.where(np.isfinite(red), red, np.nanmedian(red))
+        rv = ndimage.gaussian_filter(rv, (0.7 / mmr, 0.7 / mmc))
+        skin = float(np.median(rv))
+        top = float(np.percentile(rv, 99.5))
+        if top - skin > 0.03:
+            mask = rv > skin + 0.3 * (top - skin)
+            lab, n = ndimage.label(mask)
+            if n:
+                # the component nearest the midline, weighted by size
+                jc = nj - cs.start
+                best, best_s = 0, -1.0
+                for k in range(1, n + 1):
+                    ii, jj = np.nonzero(lab == k)
+                    if len(ii) < 4:
+                        continue
+                    s = len(ii) / (1.0 + abs(jj.mean() - jc) * mmc / 10.0)
+                    if s > best_s:
+                        best, best_s = k, s
+                if best:
+                    ii, jj = np.nonzero(lab == best)
+                    width = (jj.max() - jj.min()) * mmc
+                    contrast = float(np.clip((top - skin) / 0.12, 0, 1))
+                    sym = abs((jj.max() + jj.min()) / 2 - jc) * mmc
+                    conf = contrast * float(np.clip(1.0 - sym / 10.0, 0, 1)) * float(
+                        np.clip((width - 20.0) / 15.0, 0, 1))
+                    if conf > 0.1:
+                        for name, jx in (("8.3", jj.max()), ("8.4", jj.min())):
+                            at = ii[jj == jx]
+                            det.features[name] = Feature(
+                                name, surf.point(rs.start + float(at.mean()), cs.start + float(jx)),
+                                conf, "texture")
+                        found = True
+    if found:
+        return
+    # geometric fall-back: the lips stand out of the midline profile; the seam between them is
+    # the deepest point between the two lip maxima. Corners from the usual mouth width.
+    rows, ys, rr = _midline_profile(surf, int(i_sub), float(nj), -4.0, 40.0)
+    ok = np.isfinite(rr)
+    if ok.sum() < 8:
+        det.warnings.append("mouth not found")
+        return
+    sm = ndimage.gaussian_filter1d(np.where(ok, rr, np.nanmedian(rr)), 1.0 / mmr)
+    mx = np.nonzero((sm[1:-1] >= sm[:-2]) & (sm[1:-1] >= sm[2:]))[0] + 1
+    if len(mx) >= 2:
+        k = mx[0] + int(np.argmin(sm[mx[0]:mx[1] + 1]))
+        conf = 0.2
+    else:
+        k = int(np.argmin(np.abs(ys - (sub_y - 20.0))))
+        conf = 0.05
+    half = 25.0 / mmc                    # the usual mouth: about 25 mm to each side
+    for name, sgn in (("8.3", 1), ("8.4", -1)):
+        det.features[name] = Feature(name, surf.point(float(rows[k]), nj + sgn * half), conf,
+                                     "geometry")
+    det.warnings.append("mouth corners guessed from the shape only (no lip colour)")
+
+
+def _eyes(surf: ScanSurface, det: Detection, ni: int, nj: int, nose: np.ndarray) -> None:
+    mmr, mmc = surf.mm_per_row, surf.mm_per_col
+    protrude = surf.radius - surf.smoothed(surf.scan.radius, 12.0)
+    found = {}
+    for name, side in (("3.5", +1), ("3.6", -1)):
+        # window: 15..50 mm above the tip, 15..50 mm to that side (+angle = person's left)
+        lat0, lat1 = 14.0, 52.0
+        left, right = (-lat0, lat1) if side > 0 else (lat1, -lat0)
+        rs, cs = surf.window(ni, nj, 52.0, -14.0, left, right)
+        if rs.stop <= rs.start or cs.stop <= cs.start:
+            continue
+        hit = None
+        if surf.has_texture:
+            lum = surf.luma[rs, cs]
+            if np.isfinite(lum).mean() > 0.3:
+                lv = np.where(np.isfinite(lum), lum, np.nanmedian(lum))
+                fine = ndimage.gaussian_filter(lv, (1.0 / mmr, 1.0 / mmc))
+                coarse = ndimage.gaussian_filter(lv, (5.0 / mmr, 5.0 / mmc))
+                dark = coarse - fine                     # compact dark blobs
+                # brows are elongated: penalise darkness that continues sideways
+                side_mean = ndimage.uniform_filter1d(fine, max(3, int(12.0 / mmc)), axis=1)
+                score = dark - 0.5 * np.clip(coarse - side_mean, 0, None)
+                k = np.unravel_index(int(np.argmax(score)), score.shape)
+                contrast = float(score[k])
+                margin = _peak_margin(score, k, (8.0 / mmr, 8.0 / mmc))
+                conf = float(np.clip(contrast / 25.0, 0, 1)) * (1.0 - 0.7 * margin)
+                if conf > 0.15:
+                    # sub-sample centre: darkness-weighted centroid within 3 mm of the peak
+                    wi, wj = int(3.0 / mmr) + 1, int(3.0 / mmc) + 1
+                    a0, a1 = max(0, k[0] - wi), min(lv.shape[0], k[0] + wi + 1)
+                    b0, b1 = max(0, k[1] - wj), min(lv.shape[1], k[1] + wj + 1)
+                    patch = lv[a0:a1, b0:b1]
+                    w = np.clip(np.percentile(patch, 60) - patch, 0, None)
+                    ii, jj = np.mgrid[a0:a1, b0:b1]
+                    ci = float((w * ii).sum() / w.sum()) if w.sum() > 0 else float(k[0])
+                    cj = float((w * jj).sum() / w.sum()) if w.sum() > 0 else float(k[1])
+                    hit = (rs.start + ci, cs.start + cj, conf, "texture")
+        if hit is None:
+            pr = protrude[rs, cs]
+            pr = np.where(np.isfinite(pr), pr, -np.inf)
+            k = np.unravel_index(int(np.argmax(pr)), pr.shape)
+            hit = (rs.start + k[0], cs.start + k[1], 0.3, "geometry")
+        found[name] = hit
+    if len(found) == 2:
+        (i5, j5, c5, cue5), (i6, j6, c6, cue6) = found["3.5"], found["3.6"]
+        # left and right should be at about the same height and mirror distance from the nose
+        dh = abs(i5 - i6) * mmr
+        dl = abs((j5 - nj) + (j6 - nj)) * mmc
+        agree = float(np.clip(1.0 - max(dh - 2.0, 0) / 8.0 - max(dl - 3.0, 0) / 12.0, 0.2, 1.0))
+        found["3.5"] = (i5, j5, c5 * agree, cue5)
+        found["3.6"] = (i6, j6, c6 * agree, cue6)
+    for name, (i, j, c, cue) in found.items():
+        det.features[name] = Feature(name, surf.point(i, j), c, cue)
+        if cue != "texture":
+            det.warnings.append(f"{FEATURE_NAMES[name]} found from the shape only")
+    # ---- eyebrows: above each pupil
+    for name, pup in (("4.3", "3.5"), ("4.4", "3.6")):
+        if pup not in found:
+            continue
+        i, j = found[pup][0], found[pup][1]
+        side = 1 if name == "4.3" else -1
+        jb = j + side * 4.5 / mmc
+        rs, cs = surf.window(i, jb, 42.0, -12.0, 3.0, 3.0)
+        col = None
+        if surf.has_texture:
+            lum = np.nanmean(surf.luma[rs, cs], axis=1)
+            if np.isfinite(lum).sum() > 5:
+                lum = ndimage.gaussian_filter1d(np.where(np.isfinite(lum), lum, np.nanmedian(lum)),
+                                                1.0 / mmr)
+                k = int(np.argmin(lum))
+                contrast = float(np.median(lum) - lum[k])
+                if contrast > 8.0:
+                    col = (rs.start + k, float(np.clip(contrast / 40.0, 0.2, 0.9)), "texture")
+        if col is None:
+            pr = np.nanmean(protrude[rs, cs], axis=1)
+            if np.isfinite(pr).any():
+                k = int(np.nanargmax(pr))
+                col = (rs.start + k, 0.3, "geometry")
+        if col is not None:
+            det.features[name] = Feature(name, surf.point(col[0], jb), col[1], col[2])
