@@ -1,0 +1,233 @@
+"""Scans for the Remesh stage: the library's cylindrical layout or any head mesh.
+
+:func:`load_any_scan` reads a cylindrical scan (``.npz`` or a range/texture folder, see
+:mod:`app.io.scan_io`) or a mesh (:mod:`app.io.mesh_io`). A mesh comes in any unit (metres,
+centimetres, millimetres, inches or none) and with any of the usual up axes; :func:`guess_frame`
+works them out from the head's size and shape and says how sure it is, so the tab can show the
+guess with a one-click fix; :func:`mesh_to_scan` then converts to millimetres in the head frame
+(x to the person's left, y up, z forward) and resamples the mesh into the cylindrical form
+around the head's vertical axis. :func:`coverage_report` tells where the scan has no data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import InputFileError
+from app.io.mesh_io import MESH_SUFFIXES, MeshData, read_mesh
+from app.model.scan import CylindricalScan, ScanGrid, mesh_to_cylindrical_scan
+
+#: unit name -> millimetres per file unit
+UNITS_MM = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
+#: axis names a user can pick (file axis that points up / towards the face's front)
+AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+_TYPICAL_HEAD_MM = 220.0     # the largest extent of a face or head mesh: 130..380 mm
+
+
+@dataclass
+class FrameGuess:
+    """How a mesh file's units and axes map to the head frame, with confidences in [0, 1]."""
+
+    unit: str
+    up: str
+    forward: str
+    unit_confidence: float
+    axes_confidence: float
+    size_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    notes: list[str] = field(default_factory=list)
+
+    def describe(self) -> str:
+        w, h, d = self.size_mm
+        return (f"units {self.unit} ({100 * self.unit_confidence:.0f}% sure), up {self.up}, "
+                f"face towards {self.forward} ({100 * self.axes_confidence:.0f}% sure); "
+                f"head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
+
+
+def _axis_vec(name: str) -> np.ndarray:
+    v = np.zeros(3)
+    v["xyz".index(name[1])] = 1.0 if name[0] == "+" else -1.0
+    return v
+
+
+def frame_matrix(up: str, forward: str) -> np.ndarray:
+    """(3, 3) rotation taking file coordinates to the head frame (rows: left, up, forward)."""
+    u, f = _axis_vec(up), _axis_vec(forward)
+    if abs(u @ f) > 0.5:
+        raise ValueError(f"the up axis {up} and the forward axis {forward} must differ")
+    left = np.cross(u, f)
+    return np.vstack([left, u, f])
+
+
+def guess_frame(mesh: MeshData) -> FrameGuess:
+    """Units from the head's size; axes from its shape (mirror symmetry gives the left-right
+    axis, the longer remaining extent is vertical, the nose side is the front, and the cranium is
+    wider than the chin and neck)."""
+    from scipy.spatial import cKDTree
+
+    v = mesh.vertices
+    ext = np.ptp(v, axis=0)
+    big = float(ext.max())
+    # unit: the candidate whose largest extent is nearest a typical head (in log scale)
+    best, best_d = "mm", np.inf
+    for name, k in UNITS_MM.items():
+        d = abs(np.log(big * k / _TYPICAL_HEAD_MM))
+        if d < best_d:
+            best, best_d = name, d
+    ucon = float(np.clip(1.0 - (best_d - np.log(1.7)) / np.log(2.0), 0.0, 1.0))
+    notes = []
+    if ucon < 0.5:
+        notes.append(f"the mesh's size ({big:g} file units) fits no usual unit well")
+    # left-right axis: the best mirror symmetry about the centroid plane
+    c = np.median(v, axis=0)
+    rng = np.random.default_rng(0)
+    sub = v[rng.choice(len(v), min(len(v), 4000), replace=False)]
+    tree = cKDTree(v)
+    asym = []
+    for ax in range(3):
+        m = sub.copy()
+        m[:, ax] = 2 * c[ax] - m[:, ax]
+        asym.append(float(np.median(tree.query(m)[0])))
+    lr = int(np.argmin(asym))
+    rest = [ax for ax in range(3) if ax != lr]
+    # up and front from the face itself: resample coarsely for each candidate up axis and look
+    # for the nose; it faces the scanner only with the right up axis, lies at angle 0 only
+    # with the right front, and (upright) drops quickly below the tip and slowly above it
+    cands = []
+    for up_ax in rest:
+        fw_ax = [ax for ax in rest if ax != up_ax][0]
+        for us in ("+", "-"):
+            up = us + "xyz"[up_ax]
+            for fs in ("+",):
+                fwd = fs + "xyz"[fw_ax]
+                try:
+                    frame_matrix(up, fwd)
+                except ValueError:
+                    continue
+                sc, ang = _nose_evidence(mesh, best, up, fwd)
+                # files are mostly y-up (OBJ, glTF) or z-up (CAD, photogrammetry)
+                sc *= {"+y": 1.0, "+z": 0.8}.get(up, 0.6)
+                cands.append((up, fwd, sc, ang))
+    cands.sort(key=lambda c: -c[2])
+    up, fwd, score, angle = cands[0][:4]
+    if abs(angle) > np.pi / 2:                 # the nose is at the back: the front is reversed
+        fwd = ("-" if fwd[0] == "+" else "+") + fwd[1]
+    runner = cands[1][2] if len(cands) > 1 else 0.0
+    acon = float(np.clip(score, 0, 1)) * float(np.clip(1.0 - runner / max(score, 1e-9), 0, 1)
+                                                * 2.0 if score > 0 else 0.0)
+    acon = float(np.clip(acon, 0.0, 1.0))
+    r = frame_matrix(up, fwd)
+    size = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[best])
+    if acon < 0.4:
+        notes.append("the orientation is a guess: check that the face looks forward and up is up")
+    return FrameGuess(best, up, fwd, ucon, acon, size, notes)
+
+
+def _nose_evidence(mesh: MeshData, unit: str, up: str, forward: str) -> tuple[float, float]:
+    """(score, angle of the nose in rad) of a coarse resample with these axes: the nose tip's
+    confidence times how upright its profile looks."""
+    from app.model.scan_features import ScanSurface, _midline_profile, _nose_tip
+
+    try:
+        scan = mesh_to_scan(mesh, unit, up, forward,
+                            grid=ScanGrid(n_angles=180, height_step=2.0))
+        surf = ScanSurface(scan, smooth_mm=2.5)
+        (i, j), conf = _nose_tip(surf)
+    except ValueError:
+        return 0.0, 0.0
+    rows, ys, rr = _midline_profile(surf, i, float(j), 14.0, 14.0)
+    y0 = scan.heights[i]
+    rel = (i + 0.5) / scan.shape[0]            # a nose sits well inside the head's height
+    conf *= float(np.clip((min(rel, 1.0 - rel) - 0.08) / 0.12, 0.0, 1.0))
+    r0 = surf.radius[i, j]
+    above = rr[(ys > y0 + 8) & (ys < y0 + 14)]
+    below = rr[(ys < y0 - 8) & (ys > y0 - 14)]
+    if not (np.isfinite(above).any() and np.isfinite(below).any()) or not np.isfinite(r0):
+        return conf * 0.5, float(scan.angles[j])
+    drop_a, drop_b = r0 - np.nanmean(above), r0 - np.nanmean(below)
+    upright = float(np.clip(0.5 + (drop_b - drop_a) / max(abs(drop_a) + abs(drop_b), 1e-6), 0, 1))
+    return conf * upright, float(np.angle(np.exp(1j * scan.angles[j])))
+
+
+def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
+                 grid: ScanGrid | None = None) -> CylindricalScan:
+    """Convert ``mesh`` to millimetres in the head frame and resample it into a cylindrical
+    scan around the head's vertical axis (through the centre of the head's horizontal extent,
+    taken above the mouth so that a neck or shoulders do not pull it)."""
+    if unit not in UNITS_MM:
+        raise ValueError(f"unknown unit {unit!r}; use one of {', '.join(UNITS_MM)}")
+    r = frame_matrix(up, forward)
+    v = (mesh.vertices @ r.T) * UNITS_MM[unit]
+    y0, y1 = v[:, 1].min(), v[:, 1].max()
+    upper = v[v[:, 1] > y0 + 0.45 * (y1 - y0)]
+    ax = (float((upper[:, 0].min() + upper[:, 0].max()) / 2),
+          float((upper[:, 2].min() + upper[:, 2].max()) / 2))
+    # a face-only mesh (a mask): put the axis behind the face, about a head's half depth
+    depth = np.ptp(upper[:, 2])
+    if depth < 0.45 * np.ptp(upper[:, 0]):
+        ax = (ax[0], float(upper[:, 2].max() - 95.0))
+    grid = grid or ScanGrid(n_angles=512, height_step=1.0)
+    return mesh_to_cylindrical_scan(
+        v, mesh.faces, mesh.uv, mesh.texture, face_uv=mesh.face_uv,
+        vertex_colors=mesh.vertex_colors if mesh.texture is None else None,
+        grid=grid, axis_xz=ax, uv_origin=mesh.uv_origin,
+        source=f"{mesh.source} (units {unit}, up {up}, forward {forward})")
+
+
+def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None = None,
+                  forward: str | None = None) -> tuple[CylindricalScan, FrameGuess | None]:
+    """A cylindrical scan from ``path``: a scan file/folder as is, or a mesh resampled (its
+    units and axes guessed unless given). Returns (scan, guess or None for scan files)."""
+    from app.io.scan_io import load_scan
+
+    path = Path(path)
+    if path.is_dir() or path.suffix.lower() == ".npz":
+        return load_scan(path), None
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputFileError(path, "not a scan: give a .scan.npz, a scan folder or a mesh "
+                                   f"({', '.join(MESH_SUFFIXES)})")
+    mesh = read_mesh(path)
+    g = guess_frame(mesh)
+    g.notes = mesh.notes + g.notes
+    if unit:
+        g.unit, g.unit_confidence = unit, 1.0
+    if up or forward:
+        g.up, g.forward = up or g.up, forward or g.forward
+        g.axes_confidence = 1.0
+    try:
+        scan = mesh_to_scan(mesh, g.unit, g.up, g.forward)
+    except ValueError as err:
+        raise InputFileError(path, str(err)) from None
+    return scan, g
+
+
+def coverage_report(scan: CylindricalScan) -> dict:
+    """Share of the grid with data overall and in the front (face) half; the largest hole in
+    the front half (mm^2), and a sentence for people."""
+    from scipy import ndimage
+
+    ok = scan.valid
+    a = np.abs(np.angle(np.exp(1j * scan.angles)))
+    front = a < np.pi / 2
+    face = ok[:, front]
+    lab, n = ndimage.label(~face)
+    sizes = np.bincount(lab.ravel())[1:] if n else np.zeros(0)
+    # holes touching the top or bottom rim are the scan's edge, not holes
+    rim = set(np.unique(lab[0])) | set(np.unique(lab[-1]))
+    inner = [s for k, s in enumerate(sizes, 1) if k not in rim]
+    r_face = float(np.nanpercentile(scan.radius, 90)) if ok.any() else 0.0
+    cell = scan.height_step * r_face * scan.angle_step
+    biggest = float(max(inner) * cell) if inner else 0.0
+    rep = {"coverage": float(ok.mean()), "front_coverage": float(face.mean()),
+           "largest_front_hole_mm2": biggest}
+    back = ok[:, ~front].mean() if (~front).any() else 0.0
+    msg = [f"{100 * rep['coverage']:.0f}% of the grid has range data "
+           f"({100 * rep['front_coverage']:.0f}% of the front half)"]
+    if back < 0.2:
+        msg.append("no data at the back of the head: it follows the template there")
+    if biggest > 400:
+        msg.append(f"a hole of {biggest:.0f} mm^2 in the face: unreliable there")
+    rep["message"] = "; ".join(msg)
+    return rep
