@@ -227,7 +227,7 @@ def coverage_report(scan: CylindricalScan) -> dict:
            f"({100 * rep['front_coverage']:.0f}% of the front half)"]
     if back < 0.2:
         msg.append("no data at the back of the head: it follows the template there")
-    if biggest > 400:
+    if biggest > 1500:
         msg.append(f"a hole of {biggest:.0f} mm^2 in the face: unreliable there")
     rep["message"] = "; ".join(msg)
     return rep

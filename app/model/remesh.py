@@ -221,7 +221,7 @@ def refine_alignment(al: Alignment, template, samples: np.ndarray, lookup, landm
         dr = np.where(np.isfinite(dr), np.clip(dr, -15.0, 15.0), 0.0)
         return np.concatenate([dr, ((pl - landmarks) * sw[:, None]).ravel()])
 
-    sol = least_squares(res, np.zeros(11), loss="soft_l1", f_scale=3.0, max_nfev=80,
+    sol = least_squares(res, np.zeros(11), loss="soft_l1", f_scale=3.0, max_nfev=40,
                         x_scale=np.array([0.05, 0.05, 0.05, 5, 5, 5, 0.05, 0.05, 0.05, 0.1, 0.1]),
                         bounds=(np.r_[[-0.5] * 3, [-50] * 3, [-0.3] * 3, -0.4, -1e-9],
                                 np.r_[[0.5] * 3, [50] * 3, [0.3] * 3, 0.4, 1e-9]))
@@ -317,6 +317,7 @@ class RemeshSession:
         self.normals = _vertex_normals(skin, template.triangles())
         # skin samples that anchor the surface-attraction morph: spread over the non-cavity skin
         self._samples = _spread_samples(skin, ~cav, 260, seed=0)
+        self._part_samples = _spread_samples(skin, np.ones(len(skin), dtype=bool), 160, seed=1)
 
     def features(self, overrides: Mapping[str, np.ndarray] | None = None) -> dict[str, Feature]:
         feats = dict(self.detection.features)
@@ -352,7 +353,7 @@ class RemeshSession:
         al = rough_alignment(tm, {k: f.position for k, f in use.items()},
                              {k: f.confidence for k, f in use.items()})
         lm_names = list(use)
-        al = refine_alignment(al, tm, self._samples, self._radial_offset,
+        al = refine_alignment(al, tm, self._samples[::2], self._radial_offset,
                               np.array([use[n].position for n in lm_names]),
                               np.array([fp[n] for n in lm_names]),
                               np.array([use[n].confidence for n in lm_names]))
@@ -447,7 +448,7 @@ class RemeshSession:
     def _parts(self, head0: np.ndarray, skin: np.ndarray, al: Alignment):
         """Parts and pivots: rough alignment, then a smooth warp of aligned skin -> fitted skin."""
         tm = self.template
-        idx = _spread_samples(head0, np.ones(len(head0), dtype=bool), 300, seed=1)
+        idx = self._part_samples
         warp = solve_morph(head0[idx], skin[idx] - head0[idx], 60.0, False, smoothing=0.02)
         parts = {}
         for name, p in tm.parts.items():
@@ -628,3 +629,30 @@ def vertex_errors(template, fitted_scan: np.ndarray, truth_scan: np.ndarray) -> 
     out["p95_pct"] = 100.0 * out["p95_mm"] / width
     out["fp"] = {k: float(d[i]) for k, i in template.feature_points.items() if k in FEATURE_NAMES}
     return out
+
+
+def landmarks_off_scan(scan: CylindricalScan, landmarks: Mapping[str, np.ndarray],
+                       tolerance_mm: float = 10.0) -> dict[str, float]:
+    """Landmarks (name -> (3,) mm, scan frame) farther than ``tolerance_mm`` from the scan
+    surface along their cylinder ray (inf where the scan has no data there)."""
+    out = {}
+    for k, p in landmarks.items():
+        a, y, r = scan.cylindrical_coords(np.asarray(p, dtype=np.float64).reshape(1, 3))[0]
+        rs = scan.radius_at(np.array([a]), np.array([y]))[0]
+        d = abs(rs - r) if np.isfinite(rs) else float("inf")
+        if d > tolerance_mm:
+            out[k] = float(d)
+    return out
+
+
+def fit_character(result: FitResult, template, name: str, *, source: str = ""):
+    """A :class:`app.model.character.Character` of the fitted head (no Face Space weights yet:
+    the Face Space stage projects it onto the reference persons)."""
+    from app.model.character import Character, template_with_skin
+
+    t = template_with_skin(template, result.skin, name=f"{template.name}:{name}",
+                           texture=result.texture, parts=result.parts,
+                           jaw_pivots=result.pivots, source=source or "fitted to a scan")
+    meta = {"fit": {k: v for k, v in result.summary().items() if k != "timings_s"},
+            "scan_from_head": np.round(result.scan_from_head, 9).tolist()}
+    return Character(name=name, template=t, weights=None, source=source, meta=meta)
