@@ -52,6 +52,27 @@ USER_CONFIDENCE = 1.0
 
 ProgressFn = Callable[[float, str], None]
 
+#: The pupils are found as the dark disc of the eye's pupil: they anchor on the template's
+#: pupil parts (their centre) rather than on the skin vertex named 3.5 / 3.6.
+PUPIL_PARTS = {"3.5": "pupil_l", "3.6": "pupil_r"}
+
+
+def anchor_positions(template, names, skin: np.ndarray | None = None,
+                     parts: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+    """(k, 3) where the template's landmark ``names`` are: the FP vertex on ``skin`` (default the
+    rest skin), or for the pupils the centre of the pupil part (``parts`` default the rest ones).
+    """
+    v = template.vertices if skin is None else skin
+    out = []
+    for n in names:
+        part = PUPIL_PARTS.get(n)
+        if part in template.parts:
+            pv = template.parts[part].vertices if parts is None else parts[part]
+            out.append(np.asarray(pv).mean(axis=0))
+        else:
+            out.append(v[template.feature_points[n]])
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
+
 
 class FitCancelled(Exception):
     """The fit was cancelled through its ``cancel`` callback."""
@@ -156,7 +177,7 @@ def rough_alignment(template, landmarks: Mapping[str, np.ndarray],
     names = [n for n in landmarks if n in fp and weights.get(n, 0.0) > 0]
     if len(names) < 3:
         raise ValueError(f"the rough alignment needs at least 3 landmarks, got {len(names)}")
-    src = np.array([template.vertices[fp[n]] for n in names])
+    src = anchor_positions(template, names)
     dst = np.array([landmarks[n] for n in names], dtype=np.float64)
     w = np.array([max(weights[n], 1e-3) for n in names])
     r, s, t = _weighted_similarity(src, dst, w)
@@ -182,19 +203,19 @@ def rough_alignment(template, landmarks: Mapping[str, np.ndarray],
 
 
 def refine_alignment(al: Alignment, template, samples: np.ndarray, lookup, landmarks: np.ndarray,
-                     fp_index: np.ndarray, weights: np.ndarray, *, landmark_weight: float = 2.0
+                     anchors: np.ndarray, weights: np.ndarray, *, landmark_weight: float = 2.0
                      ) -> Alignment:
     """Rotation, translation and anisotropic scale refined on the whole scan surface: the
     radial distances (robust loss) of the template ``samples`` (vertex indices) to the scan,
     plus the landmark offsets (``landmarks`` (k, 3) mm, scan frame, for template vertices
-    ``fp_index`` (k,), weights (k,) confidences). ``lookup(points (n, 3)) -> (dr (n,))`` gives
+    rest-template points ``anchors`` (k, 3), weights (k,) confidences). ``lookup(points (n, 3)) -> (dr (n,))`` gives
     the scan radius minus the point's radius along its ray (NaN: no data)."""
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
     base = template.vertices
     head_s = al.to_head(base[samples])
-    head_l = al.to_head(base[fp_index])
+    head_l = al.to_head(anchors)
     centre = head_l.mean(axis=0)
     sw = np.sqrt(np.maximum(weights, 1e-3)) * landmark_weight
 
@@ -355,14 +376,16 @@ class RemeshSession:
         lm_names = list(use)
         al = refine_alignment(al, tm, self._samples[::2], self._radial_offset,
                               np.array([use[n].position for n in lm_names]),
-                              np.array([fp[n] for n in lm_names]),
+                              anchor_positions(tm, lm_names),
                               np.array([use[n].confidence for n in lm_names]))
         head0 = al.to_head(tm.vertices)                      # aligned template, head frame
         times["align"] = time.perf_counter() - t
         t = time.perf_counter()
         step(0.55, "landmark morph")
         names = list(use)
-        c = np.array([head0[fp[n]] for n in names])
+        c = anchor_positions(tm, names, head0,
+                             {k: al.to_head(p.vertices) for k, p in tm.parts.items()
+                              if k in PUPIL_PARTS.values()})
         q = al.scan_to_head(np.array([use[n].position for n in names]))
         conf = np.array([max(use[n].confidence, 0.02) for n in names])
         sharp = np.array([n in SHARP_FPS for n in names])
@@ -383,7 +406,8 @@ class RemeshSession:
         parts, pivots = self._parts(head0, skin, al)
         times["parts"] = time.perf_counter() - t
         skin_scan = al.head_to_scan(skin)
-        err = {n: float(np.linalg.norm(skin_scan[fp[n]] - use[n].position)) for n in names}
+        fitted = al.head_to_scan(anchor_positions(tm, names, skin, parts))
+        err = {n: float(np.linalg.norm(fitted[k] - use[n].position)) for k, n in enumerate(names)}
         res = FitResult(skin=skin, skin_scan=skin_scan, parts=parts, pivots=pivots,
                         scan_from_head=al.scan_from_head, projected=projected, distance=dist,
                         landmarks=use, landmark_error=err, alignment=al,
@@ -481,13 +505,7 @@ def _check_scan(scan: CylindricalScan) -> None:
 def _projection_radius(surf: ScanSurface) -> np.ndarray:
     """The range image the skin is projected onto: spikes removed (3x3 median), holes up to a
     few samples filled, lightly smoothed; NaN where there is no data nearby."""
-    r = surf.scan.radius.astype(np.float64)
-    ok = np.isfinite(r)
-    filled = np.where(ok, r, surf.radius)
-    med = ndimage.median_filter(np.nan_to_num(filled, nan=0.0), size=3,
-                                mode="wrap" if surf.wrap else "nearest")
-    spike = ok & (np.abs(r - med) > 2.0)
-    r = np.where(spike, np.nan, r)
+    r = surf.clean_radius
     sm = surf.smoothed(r, 0.6)
     near = ndimage.binary_dilation(np.isfinite(r), iterations=2)
     return np.where(near, sm, np.nan)

@@ -63,22 +63,27 @@ class ScanSurface:
     def __init__(self, scan: CylindricalScan, smooth_mm: float = 1.5):
         self.scan = scan
         r = scan.radius.astype(np.float64)
-        self.valid = np.isfinite(r)
-        if not np.any(self.valid):
+        if not np.any(np.isfinite(r)):
             raise ValueError("the scan has no range data")
+        self.wrap = scan.full_circle
+        r = remove_spikes(r, self.wrap)
+        self.clean_radius = r
+        self.valid = np.isfinite(r)
         self.r_face = float(np.nanpercentile(r, 90))
         self.mm_per_col = self.r_face * scan.angle_step
         self.mm_per_row = scan.height_step
-        self.wrap = scan.full_circle
         self.radius = self.smoothed(r, smooth_mm)
         pts = self._points(self.radius)
         self.points = pts
         self.normals, self.gauss, self.mean_curv = _curvatures(pts, self.wrap)
         tex = scan.texture.astype(np.float64)
         lum = tex @ np.array([0.299, 0.587, 0.114])
-        self.luma = np.where(self.valid, lum, np.nan)
+        # colour stays meaningful where the range dropped out (dark pupils lose their range
+        # first); only samples that saw nothing at all (black, no range) are unknown
+        seen = self.valid | (tex.sum(axis=-1) > 0)
+        self.luma = np.where(seen, lum, np.nan)
         s = tex.sum(axis=-1) + 1.0
-        self.redness = np.where(self.valid, (tex[..., 0] - 0.5 * (tex[..., 1] + tex[..., 2])) / s,
+        self.redness = np.where(seen, (tex[..., 0] - 0.5 * (tex[..., 1] + tex[..., 2])) / s,
                                 np.nan)
         self.has_texture = bool(np.nanstd(lum[self.valid]) > 3.0)
 
@@ -110,7 +115,7 @@ class ScanSurface:
         s = self.scan
         a = s.angle0 + j * s.angle_step
         y = s.height0 - i * s.height_step
-        r = s.radius_at(np.array([a]), np.array([y]))[0]
+        r = _bilinear(self.clean_radius, i, j, self.wrap)
         if not np.isfinite(r):
             ii = int(np.clip(round(i), 0, s.shape[0] - 1))
             jj = int(np.clip(round(j), 0, s.shape[1] - 1))
@@ -135,6 +140,36 @@ class ScanSurface:
         j0 = int(np.clip(np.floor(j - left_mm / self.mm_per_col), 0, W - 1))
         j1 = int(np.clip(np.ceil(j + right_mm / self.mm_per_col) + 1, 1, W))
         return slice(i0, i1), slice(j0, j1)
+
+
+def remove_spikes(radius: np.ndarray, wrap: bool, tol_mm: float = 2.0) -> np.ndarray:
+    """(H, W) range image with isolated outliers (more than ``tol_mm`` from the 3x3 median of
+    their neighbourhood, holes filled first) set to NaN."""
+    ok = np.isfinite(radius)
+    fill = np.where(ok, radius, np.nanmedian(radius))
+    med = ndimage.median_filter(fill, size=3, mode="wrap" if wrap else "nearest")
+    return np.where(ok & (np.abs(radius - med) > tol_mm), np.nan, radius)
+
+
+def _bilinear(grid: np.ndarray, i: float, j: float, wrap: bool) -> float:
+    """Bilinear value of an (H, W) grid at fractional (i, j); NaN if a neighbour is NaN
+    (neighbours with zero weight are ignored)."""
+    H, W = grid.shape
+    i0, j0 = int(np.floor(i)), int(np.floor(j))
+    ti, tj = i - i0, j - j0
+    val, wsum = 0.0, 0.0
+    for di, wi in ((0, 1 - ti), (1, ti)):
+        for dj, wj in ((0, 1 - tj), (1, tj)):
+            w = wi * wj
+            if w < 1e-9:
+                continue
+            ii, jj = i0 + di, j0 + dj
+            jj = jj % W if wrap else jj
+            if not (0 <= ii < H and 0 <= jj < W) or not np.isfinite(grid[ii, jj]):
+                return float("nan")
+            val += w * grid[ii, jj]
+            wsum += w
+    return val / wsum if wsum > 0 else float("nan")
 
 
 def _curvatures(p: np.ndarray, wrap: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -298,13 +333,17 @@ def detect_features(scan: CylindricalScan, surf: ScanSurface | None = None) -> D
     def prof_point(k: int) -> np.ndarray:
         return surf.point(float(rows[k]), j_mid)
 
-    # subnasale: deepest point of the profile 6..28 mm below the tip
-    sel = np.nonzero(below & (nose[1] - ys > 6) & (nose[1] - ys < 28) & np.isfinite(rr))[0]
-    if len(sel):
-        k = sel[np.argmin(rr[sel])]
-        depth = float(np.nanmax(rr[sel]) - rr[k])
+    # subnasale: where the columella meets the upper lip, the sharpest concave bend of the
+    # profile (largest d2r/dy2) 5..28 mm below the tip
+    sel = np.nonzero(below & (nose[1] - ys > 5) & (nose[1] - ys < 28) & np.isfinite(rr))[0]
+    if len(sel) > 4:
+        sm = ndimage.gaussian_filter1d(np.where(np.isfinite(rr), rr, np.nanmedian(rr)),
+                                       0.8 / mmr)
+        bend = np.gradient(np.gradient(sm, ys), ys)
+        k = sel[np.argmax(bend[sel])]
+        depth = float(np.nanmax(rr[sel]) - np.nanmin(rr[sel]))
         det.features["9.15"] = Feature("9.15", prof_point(k),
-                                       float(np.clip(depth / 8.0, 0, 1)), "geometry")
+                                       float(np.clip(depth / 8.0, 0, 1)) * 0.8, "geometry")
     sub_y = det.features["9.15"].position[1] if "9.15" in det.features else nose[1] - 15
 
     # ---- mouth corners
@@ -377,11 +416,15 @@ def _mouth(surf: ScanSurface, det: Detection, ni: int, nj: int, sub_y: float) ->
                     conf = contrast * float(np.clip(1.0 - sym / 10.0, 0, 1)) * float(
                         np.clip((width - 20.0) / 15.0, 0, 1))
                     if conf > 0.1:
-                        for name, jx in (("8.3", jj.max()), ("8.4", jj.min())):
-                            at = ii[jj == jx]
-                            det.features[name] = Feature(
-                                name, surf.point(rs.start + float(at.mean()), cs.start + float(jx)),
-                                conf, "texture")
+                        hc = surf.smoothed(surf.mean_curv, 1.0)
+                        for name, jx, sgn in (("8.3", jj.max(), 1), ("8.4", jj.min(), -1)):
+                            i0 = rs.start + float(ii[jj == jx].mean())
+                            j0 = cs.start + float(jx)
+                            # the corner itself is the pit at the end of the lip seam: the most
+                            # concave point just beyond where the lip colour fades
+                            pi, pj = _corner_pit(surf, hc, i0, j0, sgn)
+                            det.features[name] = Feature(name, surf.point(pi, pj), conf,
+                                                         "texture")
                         found = True
     if found:
         return
@@ -407,6 +450,26 @@ def _mouth(surf: ScanSurface, det: Detection, ni: int, nj: int, sub_y: float) ->
     det.warnings.append("mouth corners guessed from the shape only (no lip colour)")
 
 
+def _corner_pit(surf: ScanSurface, hc: np.ndarray, i0: float, j0: float, sgn: int
+                ) -> tuple[float, float]:
+    """The most concave sample (lowest mean curvature) within 2.5 mm vertically and from 2 mm
+    inwards to 6 mm outwards (``sgn``: +1 towards +angle) of (i0, j0)."""
+    mmr, mmc = surf.mm_per_row, surf.mm_per_col
+    di = int(2.5 / mmr) + 1
+    jin, jout = int(2.0 / mmc) + 1, int(6.0 / mmc) + 1
+    rows = np.arange(int(round(i0)) - di, int(round(i0)) + di + 1)
+    cols = np.arange(int(round(j0)) - (jin if sgn > 0 else jout),
+                     int(round(j0)) + (jout if sgn > 0 else jin) + 1)
+    H, W = hc.shape
+    rows = rows[(rows >= 0) & (rows < H)]
+    cols = np.mod(cols, W) if surf.wrap else cols[(cols >= 0) & (cols < W)]
+    patch = np.where(surf.valid[np.ix_(rows, cols)], hc[np.ix_(rows, cols)], np.nan)
+    if not np.isfinite(patch).any():
+        return i0, j0
+    k = np.unravel_index(int(np.nanargmin(patch)), patch.shape)
+    return float(rows[k[0]]), float(cols[k[1]])
+
+
 def _eyes(surf: ScanSurface, det: Detection, ni: int, nj: int, nose: np.ndarray) -> None:
     mmr, mmc = surf.mm_per_row, surf.mm_per_col
     protrude = surf.radius - surf.smoothed(surf.scan.radius, 12.0)
@@ -423,7 +486,7 @@ def _eyes(surf: ScanSurface, det: Detection, ni: int, nj: int, nose: np.ndarray)
             lum = surf.luma[rs, cs]
             if np.isfinite(lum).mean() > 0.3:
                 lv = np.where(np.isfinite(lum), lum, np.nanmedian(lum))
-                fine = ndimage.gaussian_filter(lv, (1.0 / mmr, 1.0 / mmc))
+                fine = ndimage.gaussian_filter(lv, (1.5 / mmr, 1.5 / mmc))
                 coarse = ndimage.gaussian_filter(lv, (5.0 / mmr, 5.0 / mmc))
                 dark = coarse - fine                     # compact dark blobs
                 # brows are elongated: penalise darkness that continues sideways
@@ -434,16 +497,19 @@ def _eyes(surf: ScanSurface, det: Detection, ni: int, nj: int, nose: np.ndarray)
                 margin = _peak_margin(score, k, (8.0 / mmr, 8.0 / mmc))
                 conf = float(np.clip(contrast / 25.0, 0, 1)) * (1.0 - 0.7 * margin)
                 if conf > 0.15:
-                    # sub-sample centre: darkness-weighted centroid within 3 mm of the peak
-                    wi, wj = int(3.0 / mmr) + 1, int(3.0 / mmc) + 1
+                    # centre of the dark pupil: centroid of its connected dark region
+                    wi, wj = int(5.0 / mmr) + 1, int(5.0 / mmc) + 1
                     a0, a1 = max(0, k[0] - wi), min(lv.shape[0], k[0] + wi + 1)
                     b0, b1 = max(0, k[1] - wj), min(lv.shape[1], k[1] + wj + 1)
                     patch = lv[a0:a1, b0:b1]
-                    w = np.clip(np.percentile(patch, 60) - patch, 0, None)
-                    ii, jj = np.mgrid[a0:a1, b0:b1]
-                    ci = float((w * ii).sum() / w.sum()) if w.sum() > 0 else float(k[0])
-                    cj = float((w * jj).sum() / w.sum()) if w.sum() > 0 else float(k[1])
-                    hit = (rs.start + ci, cs.start + cj, conf, "texture")
+                    lo, mid = float(patch.min()), float(np.median(lv))
+                    lab, _n = ndimage.label(patch < lo + 0.35 * (mid - lo))
+                    comp = lab == lab[k[0] - a0, k[1] - b0]
+                    if not comp.any():
+                        comp = patch <= lo
+                    ii, jj = np.nonzero(comp)
+                    hit = (rs.start + a0 + float(ii.mean()), cs.start + b0 + float(jj.mean()),
+                           conf, "texture")
         if hit is None:
             pr = protrude[rs, cs]
             pr = np.where(np.isfinite(pr), pr, -np.inf)
