@@ -308,7 +308,9 @@ def _midline_profile(surf: ScanSurface, i0: int, j_mid: float, top_mm: float, bo
     half = max(1, int(round(1.5 / surf.mm_per_col)))
     cols = np.arange(int(round(j_mid)) - half, int(round(j_mid)) + half + 1)
     cols = np.mod(cols, W) if surf.wrap else np.clip(cols, 0, W - 1)
-    rr = np.nanmean(surf.radius[np.ix_(rows, cols)], axis=1)
+    block = surf.radius[np.ix_(rows, cols)]
+    cnt = np.isfinite(block).sum(axis=1)
+    rr = np.where(cnt > 0, np.nansum(block, axis=1) / np.maximum(cnt, 1), np.nan)
     return rows, surf.scan.heights[rows], rr
 
 
@@ -322,6 +324,12 @@ def detect_features(scan: CylindricalScan, surf: ScanSurface | None = None) -> D
     (ni, nj), nconf = _nose_tip(surf)
     if nconf < 0.05:
         raise ValueError("no face found on the scan (no protruding, curved nose region)")
+    # the tip itself: the most protruding sample within 5 mm of the curvature peak
+    rs, cs = surf.window(ni, nj, 5.0, 5.0, 5.0, 5.0)
+    loc = surf.radius[rs, cs]
+    if np.isfinite(loc).any():
+        k = np.unravel_index(int(np.nanargmax(loc)), loc.shape)
+        ni, nj = rs.start + int(k[0]), cs.start + int(k[1])
     nose = surf.point(ni, nj)
     det.features["9.3"] = Feature("9.3", nose, nconf, "curvature")
     mmr = surf.mm_per_row
@@ -331,10 +339,14 @@ def detect_features(scan: CylindricalScan, surf: ScanSurface | None = None) -> D
     below = ys <= nose[1]
 
     def prof_point(k: int) -> np.ndarray:
-        return surf.point(float(rows[k]), j_mid)
+        """The profile's k-th sample as a 3D point (its radius averaged over the midline)."""
+        a = scan.angle0 + j_mid * scan.angle_step
+        r = rr[k] if np.isfinite(rr[k]) else surf.point(float(rows[k]), j_mid)[2]
+        return np.array([scan.axis_x + r * np.sin(a), ys[k], scan.axis_z + r * np.cos(a)])
 
     # subnasale: where the columella meets the upper lip, the sharpest concave bend of the
-    # profile (largest d2r/dy2) 5..28 mm below the tip
+    # profile (largest d2r/dy2) 5..28 mm below the tip. The underside of the nose is often
+    # missing (grazing rays), so it is a weaker cue than the tip.
     sel = np.nonzero(below & (nose[1] - ys > 5) & (nose[1] - ys < 28) & np.isfinite(rr))[0]
     if len(sel) > 4:
         sm = ndimage.gaussian_filter1d(np.where(np.isfinite(rr), rr, np.nanmedian(rr)),
@@ -342,8 +354,9 @@ def detect_features(scan: CylindricalScan, surf: ScanSurface | None = None) -> D
         bend = np.gradient(np.gradient(sm, ys), ys)
         k = sel[np.argmax(bend[sel])]
         depth = float(np.nanmax(rr[sel]) - np.nanmin(rr[sel]))
-        det.features["9.15"] = Feature("9.15", prof_point(k),
-                                       float(np.clip(depth / 8.0, 0, 1)) * 0.8, "geometry")
+        gap = float(np.mean(~np.isfinite(rr[(ys < nose[1]) & (ys > ys[k])])))
+        conf = float(np.clip(depth / 8.0, 0, 1)) * 0.6 * (1.0 - 0.5 * gap)
+        det.features["9.15"] = Feature("9.15", prof_point(k), conf, "geometry")
     sub_y = det.features["9.15"].position[1] if "9.15" in det.features else nose[1] - 15
 
     # ---- mouth corners
@@ -528,28 +541,46 @@ def _eyes(surf: ScanSurface, det: Detection, ni: int, nj: int, nose: np.ndarray)
         det.features[name] = Feature(name, surf.point(i, j), c, cue)
         if cue != "texture":
             det.warnings.append(f"{FEATURE_NAMES[name]} found from the shape only")
-    # ---- eyebrows: above each pupil
+    # ---- eyebrows: the top edge of the dark brow band above each pupil, at the arch's
+    # highest point (fall-back: the brow ridge, the most protruding row)
     for name, pup in (("4.3", "3.5"), ("4.4", "3.6")):
         if pup not in found:
             continue
         i, j = found[pup][0], found[pup][1]
         side = 1 if name == "4.3" else -1
-        jb = j + side * 4.5 / mmc
-        rs, cs = surf.window(i, jb, 42.0, -12.0, 3.0, 3.0)
-        col = None
+        left, right = (6.0, 16.0) if side > 0 else (16.0, 6.0)
+        rs, cs = surf.window(i, j, 42.0, -10.0, left, right)
+        res = None
         if surf.has_texture:
-            lum = np.nanmean(surf.luma[rs, cs], axis=1)
-            if np.isfinite(lum).sum() > 5:
-                lum = ndimage.gaussian_filter1d(np.where(np.isfinite(lum), lum, np.nanmedian(lum)),
-                                                1.0 / mmr)
-                k = int(np.argmin(lum))
-                contrast = float(np.median(lum) - lum[k])
-                if contrast > 8.0:
-                    col = (rs.start + k, float(np.clip(contrast / 40.0, 0.2, 0.9)), "texture")
-        if col is None:
+            lum = surf.luma[rs, cs]
+            if np.isfinite(lum).mean() > 0.5:
+                lv = np.where(np.isfinite(lum), lum, np.nanmedian(lum))
+                lv = ndimage.gaussian_filter(lv, (0.8 / mmr, 0.8 / mmc))
+                skin = float(np.percentile(lv, 75))
+                dark = float(np.percentile(lv, 3))
+                contrast = skin - dark
+                if contrast > 10.0:
+                    band = lv < dark + 0.5 * contrast
+                    lab, n = ndimage.label(band)
+                    if n:
+                        sizes = np.bincount(lab.ravel())[1:]
+                        comp = lab == (1 + int(np.argmax(sizes)))
+                        ii, jj = np.nonzero(comp)
+                        width = (jj.max() - jj.min()) * mmc
+                        # the arch's top above the pupil's outer half (about 6 mm out from the
+                        # pupil in the template's proportions)
+                        jc = (j + side * 6.0 / mmc) - cs.start
+                        near = np.abs(jj - jc) <= max(1.0, 2.0 / mmc)
+                        if near.any():
+                            top = float(np.median([ii[near & (jj == c)].min()
+                                                   for c in np.unique(jj[near])]))
+                            conf = float(np.clip(contrast / 60.0, 0.2, 0.6)) * float(
+                                np.clip(width / 20.0, 0.3, 1.0))
+                            res = (rs.start + top, cs.start + jc, conf, "texture")
+        if res is None:
             pr = np.nanmean(protrude[rs, cs], axis=1)
             if np.isfinite(pr).any():
                 k = int(np.nanargmax(pr))
-                col = (rs.start + k, 0.3, "geometry")
-        if col is not None:
-            det.features[name] = Feature(name, surf.point(col[0], jb), col[1], col[2])
+                res = (rs.start + k, j + side * 4.5 / mmc, 0.25, "geometry")
+        if res is not None:
+            det.features[name] = Feature(name, surf.point(res[0], res[1]), res[2], res[3])
