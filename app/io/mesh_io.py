@@ -367,3 +367,34 @@ def _gltf_texture(g, material_index: int, buffer_bytes, path: Path) -> np.ndarra
     except (OSError, ValueError):
         return None
     return None
+
+
+# --------------------------------------------------------------------------------------- writing
+def write_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
+              vertex_colors: np.ndarray | None = None) -> Path:
+    """Binary little-endian PLY of (n, 3) ``vertices``, (m, 3|4) ``faces`` (a quad repeating its
+    last index is written as a triangle) and optional (n, 3) uint8 colours; atomic."""
+    from app.io.atomic import atomic_write_bytes
+
+    v = np.asarray(vertices, dtype="<f4")
+    f = np.asarray(faces, dtype=np.int64)
+    head = ["ply", "format binary_little_endian 1.0", f"element vertex {len(v)}",
+            "property float x", "property float y", "property float z"]
+    if vertex_colors is not None:
+        head += ["property uchar red", "property uchar green", "property uchar blue"]
+    head += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
+    dt = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if vertex_colors is not None:
+        dt += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    rec = np.zeros(len(v), dtype=dt)
+    rec["x"], rec["y"], rec["z"] = v[:, 0], v[:, 1], v[:, 2]
+    if vertex_colors is not None:
+        c = np.asarray(vertex_colors, dtype=np.uint8)
+        rec["red"], rec["green"], rec["blue"] = c[:, 0], c[:, 1], c[:, 2]
+    chunks = [("\n".join(head) + "\n").encode("ascii"), rec.tobytes()]
+    for row in f:
+        poly = row[:3] if (len(row) == 4 and row[3] == row[2]) or len(row) == 3 else row
+        chunks.append(np.uint8(len(poly)).tobytes() + np.asarray(poly, "<i4").tobytes())
+    path = Path(path)
+    atomic_write_bytes(path, b"".join(chunks))
+    return path

@@ -250,7 +250,10 @@ def _nose_tip(surf: ScanSurface) -> tuple[tuple[int, int], float]:
     best, best_s, scores = None, -1.0, []
     for k in order:
         asym = _asymmetry(surf, int(pi[k]), float(pj[k]))
-        s2 = float(score[pi[k], pj[k]]) * float(np.exp(-asym / 3.0))
+        pr = float(protrude[pi[k], pj[k]])
+        # a nose stands 8..35 mm out of the face, not more (a chin seen from below, a limb)
+        plausible = float(np.clip((45.0 - pr) / 10.0, 0.0, 1.0))
+        s2 = float(score[pi[k], pj[k]]) * float(np.exp(-asym / 3.0)) * plausible
         scores.append(s2)
         if s2 > best_s:
             best, best_s = (int(pi[k]), int(pj[k])), s2
@@ -258,7 +261,8 @@ def _nose_tip(surf: ScanSurface) -> tuple[tuple[int, int], float]:
     margin = scores[1] / scores[0] if len(scores) > 1 and scores[0] > 0 else 0.0
     idx = best
     prom = float(protrude[idx]) if np.isfinite(protrude[idx]) else 0.0
-    conf = (1.0 - margin) * float(np.clip(prom / 12.0, 0.0, 1.0))
+    conf = (1.0 - margin) * float(np.clip(prom / 12.0, 0.0, 1.0)) * float(
+        np.clip((45.0 - prom) / 10.0, 0.0, 1.0))
     return (int(idx[0]), int(idx[1])), conf
 
 
