@@ -26,7 +26,9 @@ class MeshData:
     ``vertices`` (n, 3) float64; ``faces`` (m, 3) or (m, 4) int64 (a triangle in a quad array
     repeats its last index); ``uv`` (n, 2) per vertex or (q, 2) indexed by ``face_uv`` (m, 3|4);
     ``texture`` (h, w, 3) uint8 or None; ``vertex_colors`` (n, 3) uint8 or None; ``uv_origin``
-    "bottom" (OBJ, PLY) or "top" (glTF).
+    "bottom" (OBJ, PLY) or "top" (glTF); ``textured`` (m,) bool, faces whose material uses the
+    texture (None: all of them when there is a texture), ``face_colors`` (m, 3) uint8, the plain
+    material colour of the other faces (eyes, teeth ... in a character file).
     """
 
     vertices: np.ndarray
@@ -36,6 +38,8 @@ class MeshData:
     texture: np.ndarray | None = None
     vertex_colors: np.ndarray | None = None
     uv_origin: str = "bottom"
+    textured: np.ndarray | None = None
+    face_colors: np.ndarray | None = None
     source: str = ""
     notes: list[str] = field(default_factory=list)
 
@@ -84,8 +88,8 @@ def _read_image(path: Path, where: Path) -> np.ndarray | None:
 
 # --------------------------------------------------------------------------------------- OBJ
 def _read_obj(path: Path) -> MeshData:
-    verts, cols, uvs, faces, fuv = [], [], [], [], []
-    mtllib = None
+    verts, cols, uvs, faces, fuv, fmat = [], [], [], [], [], []
+    mtllib, material = None, ""
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as err:
@@ -117,6 +121,7 @@ def _read_obj(path: Path) -> MeshData:
                     raise ValueError("a face needs three vertices")
                 # fan-triangulate polygons with more than four corners
                 for k in range(1, len(idx) - 1, 2 if len(idx) == 4 else 1):
+                    fmat.append(material)
                     if len(idx) == 4:
                         faces.append(idx)
                         fuv.append(tix if len(tix) == 4 else None)
@@ -124,6 +129,8 @@ def _read_obj(path: Path) -> MeshData:
                     faces.append([idx[0], idx[k], idx[k + 1], idx[k + 1]])
                     fuv.append([tix[0], tix[k], tix[k + 1], tix[k + 1]]
                                if len(tix) == len(idx) else None)
+            elif tag == "usemtl":
+                material = line.split(None, 1)[1].strip() if len(parts) > 1 else ""
             elif tag == "mtllib" and len(parts) > 1:
                 mtllib = line.split(None, 1)[1].strip()
         except (ValueError, IndexError) as err:
@@ -131,33 +138,58 @@ def _read_obj(path: Path) -> MeshData:
     v = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 4) if faces else np.zeros((0, 4), np.int64)
     m = MeshData(v, f)
-    if uvs and fuv and all(x is not None for x in fuv):
+    mats = _read_mtl(path.parent / mtllib) if mtllib else {}
+    if mtllib and not mats:
+        m.notes.append(f"material file {mtllib} not found or empty: untextured")
+    tex_name = next((mt["map_Kd"] for mt in mats.values() if mt.get("map_Kd")), None)
+    if tex_name:
+        m.texture = _read_image(path.parent / tex_name, path)
+        if m.texture is None:
+            m.notes.append(f"texture {tex_name} not found or unreadable: untextured")
+    has_uv = np.array([x is not None for x in fuv], dtype=bool)
+    textured = has_uv & np.array([bool(mats.get(n, {}).get("map_Kd")) or not mats
+                                  for n in fmat], dtype=bool)
+    if m.texture is not None and uvs and textured.any():
         m.uv = np.asarray(uvs, dtype=np.float64)
-        m.face_uv = np.asarray(fuv, dtype=np.int64)
+        m.face_uv = np.asarray([x if x is not None else [0, 0, 0, 0] for x in fuv],
+                               dtype=np.int64).reshape(-1, 4)
         if m.face_uv.max() >= len(m.uv) or m.face_uv.min() < 0:
             raise InputFileError(path, "texture coordinate indices out of range")
+        if not textured.all():
+            m.textured = textured
+    else:
+        m.texture = None
+    if mats:
+        kd = np.array([mats.get(n, {}).get("Kd", (0.8, 0.8, 0.8)) for n in fmat]).reshape(-1, 3)
+        m.face_colors = np.clip(np.rint(kd * 255.0), 0, 255).astype(np.uint8)
     if len(cols) == len(verts) and cols:
         c = np.asarray(cols)
         m.vertex_colors = np.clip(np.rint(c * (255.0 if c.max() <= 1.0 else 1.0)), 0,
                                   255).astype(np.uint8)
-    if mtllib:
-        tex = _obj_texture(path.parent / mtllib)
-        if tex is None:
-            m.notes.append(f"material file {mtllib} or its texture not found: untextured")
-        m.texture = tex
     return m
 
 
-def _obj_texture(mtl: Path) -> np.ndarray | None:
+def _read_mtl(mtl: Path) -> dict[str, dict]:
+    """Material name -> {"Kd": (r, g, b) in 0..1, "map_Kd": file name or None}."""
     if not mtl.is_file():
-        return None
+        return {}
+    mats: dict[str, dict] = {}
+    cur = None
     for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
         p = line.strip().split()
-        if len(p) >= 2 and p[0].lower() == "map_kd":
-            img = mtl.parent / p[-1]
-            if img.is_file():
-                return _read_image(img, mtl)
-    return None
+        if not p:
+            continue
+        key = p[0].lower()
+        if key == "newmtl":
+            cur = mats.setdefault(line.strip().split(None, 1)[1] if len(p) > 1 else "", {})
+        elif cur is not None and key == "kd" and len(p) >= 4:
+            try:
+                cur["Kd"] = tuple(float(x) for x in p[1:4])
+            except ValueError:
+                pass
+        elif cur is not None and key == "map_kd" and len(p) >= 2:
+            cur["map_Kd"] = p[-1]
+    return mats
 
 
 # --------------------------------------------------------------------------------------- PLY
@@ -306,7 +338,7 @@ def _read_gltf(path: Path) -> MeshData:
             arr = arr / float(np.iinfo(dt).max)
         return arr.astype(np.float64)
 
-    verts, faces, uvs, cols = [], [], [], []
+    verts, faces, uvs, cols, textured, fcols = [], [], [], [], [], []
     tex = None
     off = 0
     for mesh in g.meshes:
@@ -323,20 +355,39 @@ def _read_gltf(path: Path) -> MeshData:
             verts.append(v)
             uvs.append(accessor(at.TEXCOORD_0)[:, :2] if at.TEXCOORD_0 is not None
                        else np.zeros((n, 2)))
-            cols.append(accessor(at.COLOR_0)[:, :3] * 255.0 if at.COLOR_0 is not None
-                        else np.full((n, 3), np.nan))
+            vc = (accessor(at.COLOR_0)[:, :3] * 255.0 if at.COLOR_0 is not None
+                  else np.full((n, 3), np.nan))
+            cols.append(vc)
             off += n
-            if tex is None and prim.material is not None:
-                tex = _gltf_texture(g, prim.material, buffer_bytes, path)
+            ptex = None
+            factor = np.array([0.8, 0.8, 0.8])
+            if prim.material is not None:
+                pbr = g.materials[prim.material].pbrMetallicRoughness
+                if pbr is not None and pbr.baseColorFactor is not None:
+                    factor = np.asarray(pbr.baseColorFactor[:3], dtype=np.float64)
+                if tex is None:
+                    ptex = _gltf_texture(g, prim.material, buffer_bytes, path)
+                    tex = ptex
+                elif pbr is not None and pbr.baseColorTexture is not None:
+                    ptex = tex
+            is_tex = ptex is not None and at.TEXCOORD_0 is not None
+            textured.append(np.full(len(t), is_tex))
+            fc = (np.nanmean(vc[t - off + n], axis=1) if np.isfinite(vc).all()
+                  else np.tile(factor * 255.0, (len(t), 1)))
+            fcols.append(fc)
     if not verts:
         raise InputFileError(path, "no triangle primitives", field="meshes")
     m = MeshData(np.vstack(verts), np.vstack(faces).astype(np.int64), uv_origin="top")
     uv = np.vstack(uvs)
     c = np.vstack(cols)
-    if tex is not None:
+    tx = np.concatenate(textured)
+    if tex is not None and tx.any():
         m.texture, m.uv = tex, uv
+        if not tx.all():
+            m.textured = tx
     if np.isfinite(c).all():
         m.vertex_colors = np.clip(np.rint(c), 0, 255).astype(np.uint8)
+    m.face_colors = np.clip(np.rint(np.vstack(fcols)), 0, 255).astype(np.uint8)
     return m
 
 

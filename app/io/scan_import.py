@@ -107,17 +107,16 @@ def guess_frame(mesh: MeshData) -> FrameGuess:
                 except ValueError:
                     continue
                 sc, ang = _nose_evidence(mesh, best, up, fwd)
-                # files are mostly y-up (OBJ, glTF) or z-up (CAD, photogrammetry)
-                sc *= {"+y": 1.0, "+z": 0.8}.get(up, 0.6)
+                # a head (with or without neck) is taller than deep: prefer the longer axis
+                sc *= 1.0 if ext[up_ax] >= ext[fw_ax] else 0.8
                 cands.append((up, fwd, sc, ang))
     cands.sort(key=lambda c: -c[2])
     up, fwd, score, angle = cands[0][:4]
     if abs(angle) > np.pi / 2:                 # the nose is at the back: the front is reversed
         fwd = ("-" if fwd[0] == "+" else "+") + fwd[1]
     runner = cands[1][2] if len(cands) > 1 else 0.0
-    acon = float(np.clip(score, 0, 1)) * float(np.clip(1.0 - runner / max(score, 1e-9), 0, 1)
-                                                * 2.0 if score > 0 else 0.0)
-    acon = float(np.clip(acon, 0.0, 1.0))
+    # sure when the winner clearly beats the runner-up (a ratio of 1.3 or more)
+    acon = float(np.clip((score / max(runner, 1e-9) - 1.0) / 0.3, 0.0, 1.0)) if score > 0 else 0.0
     r = frame_matrix(up, fwd)
     size = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[best])
     if acon < 0.4:
@@ -126,29 +125,21 @@ def guess_frame(mesh: MeshData) -> FrameGuess:
 
 
 def _nose_evidence(mesh: MeshData, unit: str, up: str, forward: str) -> tuple[float, float]:
-    """(score, angle of the nose in rad) of a coarse resample with these axes: the nose tip's
-    confidence times how upright its profile looks."""
-    from app.model.scan_features import ScanSurface, _midline_profile, _nose_tip
+    """(score, angle of the nose in rad) of a coarse resample with these axes: the mean
+    confidence of the facial features found on it (a face upside down or lying on its back
+    shows a nose but no eyes above it and no mouth below it)."""
+    from app.model.scan_features import detect_features
 
     try:
         scan = mesh_to_scan(mesh, unit, up, forward,
-                            grid=ScanGrid(n_angles=180, height_step=2.0))
-        surf = ScanSurface(scan, smooth_mm=2.5)
-        (i, j), conf = _nose_tip(surf)
+                            grid=ScanGrid(n_angles=256, height_step=1.5))
+        det = detect_features(scan)
     except ValueError:
         return 0.0, 0.0
-    rows, ys, rr = _midline_profile(surf, i, float(j), 14.0, 14.0)
-    y0 = scan.heights[i]
-    rel = (i + 0.5) / scan.shape[0]            # a nose sits well inside the head's height
-    conf *= float(np.clip((min(rel, 1.0 - rel) - 0.08) / 0.12, 0.0, 1.0))
-    r0 = surf.radius[i, j]
-    above = rr[(ys > y0 + 8) & (ys < y0 + 14)]
-    below = rr[(ys < y0 - 8) & (ys > y0 - 14)]
-    if not (np.isfinite(above).any() and np.isfinite(below).any()) or not np.isfinite(r0):
-        return conf * 0.5, float(scan.angles[j])
-    drop_a, drop_b = r0 - np.nanmean(above), r0 - np.nanmean(below)
-    upright = float(np.clip(0.5 + (drop_b - drop_a) / max(abs(drop_a) + abs(drop_b), 1e-6), 0, 1))
-    return conf * upright, float(np.angle(np.exp(1j * scan.angles[j])))
+    conf = [f.confidence for f in det.features.values()]
+    nose = det.features["9.3"].position
+    angle = float(np.arctan2(nose[0] - scan.axis_x, nose[2] - scan.axis_z))
+    return float(np.mean(conf)) if conf else 0.0, angle
 
 
 def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
@@ -169,9 +160,31 @@ def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
     if depth < 0.45 * np.ptp(upper[:, 0]):
         ax = (ax[0], float(upper[:, 2].max() - 95.0))
     grid = grid or ScanGrid(n_angles=512, height_step=1.0)
+    faces, face_uv, extra = mesh.faces, mesh.face_uv, []
+    colors = mesh.vertex_colors
+    if mesh.texture is None and colors is None and mesh.face_colors is not None:
+        extra_mask = np.ones(len(faces), dtype=bool)       # plain materials only
+    elif mesh.texture is not None and mesh.textured is not None:
+        extra_mask = ~mesh.textured                        # eyes, teeth beside a textured skin
+    else:
+        extra_mask = np.zeros(len(faces), dtype=bool)
+    if extra_mask.any() and mesh.face_colors is not None:
+        # faces with a plain material colour: each corner of those faces gets the colour
+        ef = faces[extra_mask]
+        ev = v[ef.reshape(-1)]
+        ec = np.repeat(mesh.face_colors[extra_mask].astype(np.float64), ef.shape[1], axis=0)
+        extra.append((ev, np.arange(len(ev)).reshape(-1, ef.shape[1]), ec))
+        if extra_mask.all():
+            faces = np.zeros((0, faces.shape[1]), dtype=np.int64)
+        else:
+            faces = faces[~extra_mask]
+            face_uv = face_uv[~extra_mask] if face_uv is not None else None
+    if len(faces) == 0:                                    # everything is in ``extra``
+        ev, ef, ec = extra.pop()
+        v, faces, colors = ev, ef, ec
     return mesh_to_cylindrical_scan(
-        v, mesh.faces, mesh.uv, mesh.texture, face_uv=mesh.face_uv,
-        vertex_colors=mesh.vertex_colors if mesh.texture is None else None,
+        v, faces, mesh.uv, mesh.texture, face_uv=face_uv,
+        vertex_colors=colors if mesh.texture is None else None, extra=extra,
         grid=grid, axis_xz=ax, uv_origin=mesh.uv_origin,
         source=f"{mesh.source} (units {unit}, up {up}, forward {forward})")
 

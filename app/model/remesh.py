@@ -479,7 +479,8 @@ class RemeshSession:
             a = al.to_head(p.vertices)
             b = warp.apply(a)
             if name.split("_")[0] in ("eyeball", "iris", "pupil", "eye"):
-                b = _similarity_fit(a, b)
+                # eye parts move rigidly with one scale: eyeballs stay round
+                b = _similarity_fit(p.vertices, b)
             parts[name] = b
         piv = al.to_head(np.stack([tm.jaw.pivot_left, tm.jaw.pivot_right]))
         return parts, warp.apply(piv)
