@@ -374,7 +374,7 @@ class RemeshSession:
         al = rough_alignment(tm, {k: f.position for k, f in use.items()},
                              {k: f.confidence for k, f in use.items()})
         lm_names = list(use)
-        al = refine_alignment(al, tm, self._samples[::2], self._radial_offset,
+        al = refine_alignment(al, tm, self._samples[::2], self.radial_offset,
                               np.array([use[n].position for n in lm_names]),
                               anchor_positions(tm, lm_names),
                               np.array([use[n].confidence for n in lm_names]))
@@ -432,7 +432,7 @@ class RemeshSession:
                                 s.axis_z + r * np.cos(cyl[:, 0])])
         return pts, cyl, r, proj
 
-    def _radial_offset(self, pts: np.ndarray) -> np.ndarray:
+    def radial_offset(self, pts: np.ndarray) -> np.ndarray:
         """(n,) scan radius minus the radius of scan-frame points along their rays (mm)."""
         cyl = self.scan.cylindrical_coords(pts)
         return _lookup(self._proj_radius, self.scan, cyl[:, 0], cyl[:, 1]) - cyl[:, 2]

@@ -58,7 +58,7 @@ def test_landmarks_have_confidences_and_cavities_follow_the_morph(fitted):
     assert not res.projected[cav].any()
     assert res.projected.mean() > 0.75
     # projected vertices lie on the scan surface
-    d = np.abs(ses._radial_offset(res.skin_scan[res.projected]))
+    d = np.abs(ses.radial_offset(res.skin_scan[res.projected]))
     assert np.nanmedian(d) < 0.3
 
 

@@ -1,0 +1,159 @@
+"""What the Remesh tab draws in the 3D viewer: the scan, the fitted head (optionally as a heat
+map of its distance to the scan) and the landmarks (coloured by confidence, labelled, draggable).
+
+Everything is drawn in the scan's frame (mm). Fed from model objects
+(:class:`app.model.scan.CylindricalScan`, :class:`app.model.remesh.FitResult`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pyvista as pv
+
+from app.render.head import quad_polydata
+
+#: colour of a landmark by confidence: low red, middle amber, high green
+_LOW, _MID, _HIGH = np.array([0.9, 0.2, 0.15]), np.array([0.95, 0.7, 0.1]), np.array(
+    [0.2, 0.8, 0.3])
+
+
+def confidence_color(c: float) -> tuple[float, float, float]:
+    c = float(np.clip(c, 0.0, 1.0))
+    rgb = _LOW + (_MID - _LOW) * (c / 0.5) if c < 0.5 else _MID + (_HIGH - _MID) * ((c - 0.5)
+                                                                                   / 0.5)
+    return tuple(float(x) for x in rgb)
+
+
+class RemeshScene:
+    """Actors of the Remesh tab in ``plotter`` (add once; ``clear`` removes them)."""
+
+    def __init__(self, plotter):
+        self.plotter = plotter
+        self._actors: dict[str, object] = {}
+        self._scan_mesh: pv.PolyData | None = None
+        self.show_scan = True
+        self.show_fit = True
+        self.heat = True
+        self.drag_callback: Callable[[str, np.ndarray], None] | None = None
+        self._widget_names: list[str] = []
+
+    # ------------------------------------------------------------------ content
+    def set_scan(self, scan) -> None:
+        """Draw a cylindrical scan as a coloured surface (its own colours)."""
+        v, q, _uv = scan.to_mesh()
+        mesh = quad_polydata(v, q)
+        mesh.point_data["rgb"] = scan.texture[scan.valid].astype(np.uint8)
+        self._scan_mesh = mesh
+        self._replace("scan", lambda: self.plotter.add_mesh(
+            mesh, scalars="rgb", rgb=True, name="remesh-scan", pickable=True,
+            opacity=0.55 if self.show_fit else 1.0, smooth_shading=True))
+        self._set_visible("scan", self.show_scan)
+
+    def set_fit(self, template, skin_scan: np.ndarray, distance: np.ndarray | None) -> None:
+        """Draw the fitted skin (scan frame); with ``heat``, coloured by the signed distance (mm)
+        from each vertex to the scan along its ray (grey where the scan has no data)."""
+        mesh = quad_polydata(skin_scan, template.faces)
+        kw = {}
+        if self.heat and distance is not None:
+            d = np.where(np.isfinite(distance), distance, np.nan)
+            mesh.point_data["distance to scan (mm)"] = d
+            kw = dict(scalars="distance to scan (mm)", cmap="coolwarm", clim=(-3.0, 3.0),
+                      nan_color="lightgrey", scalar_bar_args={"title": "distance to scan (mm)"})
+        else:
+            kw = dict(color=(0.85, 0.72, 0.62))
+        self._replace("fit", lambda: self.plotter.add_mesh(
+            mesh, name="remesh-fit", pickable=False, smooth_shading=True, **kw))
+        self._set_visible("fit", self.show_fit)
+
+    def set_landmarks(self, landmarks: dict, errors: dict | None = None,
+                      selected: str | None = None) -> None:
+        """Landmarks name -> Feature (position, confidence, cue): spheres coloured by confidence,
+        labels with the name and confidence; the selected one larger."""
+        for k in [k for k in self._actors if k.startswith("lm:")]:
+            self.plotter.remove_actor(self._actors.pop(k), render=False)
+        pts, labels = [], []
+        for name, f in landmarks.items():
+            r = 2.2 if name == selected else 1.4
+            sphere = pv.Sphere(radius=r, center=np.asarray(f.position, dtype=float))
+            self._actors[f"lm:{name}"] = self.plotter.add_mesh(
+                sphere, color=confidence_color(f.confidence), name=f"remesh-lm-{name}",
+                pickable=False, render=False)
+            pts.append(f.position)
+            err = f" {errors[name]:.1f} mm" if errors and name in errors else ""
+            labels.append(f"{name} {f.confidence:.2f}{err}")
+        if pts:
+            self._actors["lm:labels"] = self.plotter.add_point_labels(
+                np.asarray(pts, dtype=float) + np.array([0.0, 2.5, 2.0]), labels,
+                font_size=11, point_size=1, shape_opacity=0.4, always_visible=True,
+                name="remesh-lm-labels", render=False)
+
+    def enable_dragging(self, landmarks: dict, callback: Callable[[str, np.ndarray], None]) -> None:
+        """Sphere widgets on the landmarks; dropping one calls ``callback(name, centre)``."""
+        self.disable_dragging()
+        names = list(landmarks)
+        if not names:
+            return
+        self._widget_names = names
+        centres = [np.asarray(landmarks[n].position, dtype=float) for n in names]
+        self._widget_centres = dict(zip(names, centres, strict=True))
+
+        def moved(centre, index=0):
+            self.drag_callback_fired(names[int(index)], np.asarray(centre, dtype=float))
+
+        self.drag_callback = callback
+        self.plotter.add_sphere_widget(moved, center=centres, radius=1.6, color="white",
+                                       style="wireframe", interaction_event="end",
+                                       pass_widget=False)
+
+    def drag_callback_fired(self, name: str, centre: np.ndarray) -> None:
+        """A sphere was dropped at ``centre``; one that did not move is no edit."""
+        before = getattr(self, "_widget_centres", {}).get(name)
+        if before is not None and np.linalg.norm(np.asarray(centre) - before) < 0.05:
+            return
+        if self.drag_callback is not None:
+            self.drag_callback(name, centre)
+
+    def disable_dragging(self) -> None:
+        if self._widget_names:
+            self.plotter.clear_sphere_widgets()
+            self._widget_names = []
+
+    # ------------------------------------------------------------------ visibility
+    def set_visibility(self, *, scan: bool | None = None, fit: bool | None = None,
+                       heat: bool | None = None) -> None:
+        if scan is not None:
+            self.show_scan = scan
+            self._set_visible("scan", scan)
+        if fit is not None:
+            self.show_fit = fit
+            self._set_visible("fit", fit)
+            if "scan" in self._actors:
+                self._actors["scan"].GetProperty().SetOpacity(0.55 if fit else 1.0)
+        if heat is not None:
+            self.heat = heat
+
+    def _set_visible(self, key: str, on: bool) -> None:
+        a = self._actors.get(key)
+        if a is not None:
+            a.SetVisibility(bool(on))
+
+    def _replace(self, key: str, make) -> None:
+        old = self._actors.pop(key, None)
+        if old is not None:
+            self.plotter.remove_actor(old, render=False)
+        self._actors[key] = make()
+
+    def clear(self) -> None:
+        self.disable_dragging()
+        for a in self._actors.values():
+            self.plotter.remove_actor(a, render=False)
+        self._actors.clear()
+
+    def pick_on_scan(self, point: np.ndarray) -> np.ndarray | None:
+        """The scan vertex nearest a picked 3D point (None without a scan)."""
+        if self._scan_mesh is None:
+            return None
+        i = self._scan_mesh.find_closest_point(np.asarray(point, dtype=float))
+        return np.asarray(self._scan_mesh.points[i], dtype=float)

@@ -1,0 +1,446 @@
+"""The Remesh tab: fit the head template to a 3D scan, correct landmarks by hand, accept the fit.
+
+A technician opens a scan (a cylindrical scan or a head mesh; the mesh's units and up axis are
+guessed and shown with a one-click fix), the fit runs in a worker, the landmarks appear in the
+viewer (coloured by confidence, labelled) and in a table (confidence, error). Dragging a
+landmark sphere, or selecting a landmark and pressing P over the scan, moves it onto the scan
+surface and re-fits at once; every move is an undo step (the landmarks are a project value,
+``remesh/landmarks``). *Accept* stores the fitted head as a character in the project.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import QEvent
+from PySide6.QtGui import QKeySequence, QShortcut
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QCheckBox,
+    QComboBox,
+    QFileDialog,
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QInputDialog,
+    QLabel,
+    QPushButton,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
+
+from app.io.project import register_value_schema
+from app.model.commands import Macro, SetArray, SetValue
+from app.model.scan_features import FEATURE_NAMES
+
+LANDMARKS_KEY = "remesh/landmarks"
+SCAN_KEY = "remesh/scan"
+AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def _check_landmarks(value) -> str | None:
+    if not isinstance(value, dict):
+        return "expected {feature point: [x, y, z]}"
+    for k, v in value.items():
+        if not isinstance(v, list) or len(v) != 3 or not all(
+                isinstance(c, int | float) and not isinstance(c, bool) and np.isfinite(c)
+                for c in v):
+            return f"{k}: expected three finite numbers (mm)"
+    return None
+
+
+register_value_schema(LANDMARKS_KEY, _check_landmarks)
+
+
+def _prepare(source, unit, up, forward, template, overrides, *, progress):
+    """Worker: load (a path) or take (a scan), detect, fit. Returns (scan, guess, session,
+    result)."""
+    from app.io.scan_import import load_any_scan
+    from app.model.remesh import RemeshSession
+
+    progress(0.05, "reading the scan")
+    if isinstance(source, str | Path):
+        scan, guess = load_any_scan(source, unit=unit, up=up, forward=forward)
+    else:
+        scan, guess = source, None
+    session = RemeshSession(template, scan, progress=progress)
+    result = session.fit(overrides, progress=progress, texture=True)
+    return scan, guess, session, result
+
+
+def _refit(session, overrides, *, progress):
+    return session.fit(overrides, progress=progress)
+
+
+class RemeshTab(QWidget):
+    """The Remesh page of the main window (see the module docstring)."""
+
+    def __init__(self, window):
+        super().__init__()
+        self.window = window
+        self.scan = None
+        self.guess = None
+        self.session = None
+        self.result = None
+        self.selected: str | None = None
+        self._job = None
+        self._pending = False
+        self._fitted_overrides: dict | None = None
+        self._source = None
+        self._project = None
+        from app.render.remesh_view import RemeshScene
+
+        self.scene = RemeshScene(window.viewer.plotter)
+        self._build()
+        self.attach_project(window.project)
+        # the sphere widgets must go before the window (and its render window) does
+        window.installEventFilter(self)
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt API
+        if obj is self.window and event.type() == QEvent.Close:
+            self.scene.disable_dragging()
+        return False
+
+    # ------------------------------------------------------------------ layout
+    def _build(self) -> None:
+        lay = QVBoxLayout(self)
+        row = QHBoxLayout()
+        self.btn_open = QPushButton("Open Scan...")
+        self.btn_open.setToolTip("Open a cylindrical scan (.scan.npz or a range/texture folder) "
+                                 "or a head mesh (OBJ, PLY, glTF/GLB) and fit the template "
+                                 "(Ctrl+Shift+O)")
+        self.btn_open.setShortcut(QKeySequence("Ctrl+Shift+O"))
+        self.btn_open.clicked.connect(self.open_scan_dialog)
+        self.btn_fit = QPushButton("Re-fit")
+        self.btn_fit.setToolTip("Fit again with the current landmarks (F5)")
+        self.btn_fit.setShortcut(QKeySequence("F5"))
+        self.btn_fit.clicked.connect(self.refit)
+        self.btn_accept = QPushButton("Accept as Character...")
+        self.btn_accept.setToolTip("Store the fitted head (skin, eyes, teeth, jaw pivots, "
+                                   "texture) as a character in the project; undoable")
+        self.btn_accept.clicked.connect(self.accept_dialog)
+        for b in (self.btn_open, self.btn_fit, self.btn_accept):
+            row.addWidget(b)
+        lay.addLayout(row)
+
+        # import guess with its one-click fix
+        box = QGroupBox("Scan")
+        g = QGridLayout(box)
+        self.lbl_scan = QLabel("No scan open.")
+        self.lbl_scan.setWordWrap(True)
+        g.addWidget(self.lbl_scan, 0, 0, 1, 4)
+        self.cmb_unit = QComboBox()
+        self.cmb_unit.addItems(["m", "cm", "mm", "in"])
+        self.cmb_unit.setToolTip("Units of the mesh file (guessed from the head's size)")
+        self.cmb_up = QComboBox()
+        self.cmb_up.addItems(AXES)
+        self.cmb_up.setToolTip("File axis that points up (guessed from the face)")
+        self.cmb_fwd = QComboBox()
+        self.cmb_fwd.addItems(AXES)
+        self.cmb_fwd.setToolTip("File axis the face looks along (guessed from the nose)")
+        self.btn_fix = QPushButton("Apply")
+        self.btn_fix.setToolTip("Re-import the mesh with these units and axes and fit again")
+        self.btn_fix.clicked.connect(self.apply_import_fix)
+        for k, (lbl, w) in enumerate((("units", self.cmb_unit), ("up", self.cmb_up),
+                                      ("front", self.cmb_fwd))):
+            g.addWidget(QLabel(lbl), 1, k)
+            g.addWidget(w, 2, k)
+        g.addWidget(self.btn_fix, 2, 3)
+        self._set_import_enabled(False)
+        lay.addWidget(box)
+
+        vis = QHBoxLayout()
+        self.chk_scan = QCheckBox("Scan")
+        self.chk_scan.setChecked(True)
+        self.chk_scan.setToolTip("Show the scan surface")
+        self.chk_fit = QCheckBox("Fit")
+        self.chk_fit.setChecked(True)
+        self.chk_fit.setToolTip("Show the fitted template")
+        self.chk_heat = QCheckBox("Heat map")
+        self.chk_heat.setChecked(True)
+        self.chk_heat.setToolTip("Colour the fit by its distance to the scan (mm, blue inside, "
+                                 "red outside, grey: no scan data)")
+        for c in (self.chk_scan, self.chk_fit, self.chk_heat):
+            c.toggled.connect(self._on_visibility_change)
+            vis.addWidget(c)
+        vis.addStretch(1)
+        lay.addLayout(vis)
+
+        self.table = QTableWidget(0, 5)
+        self.table.setHorizontalHeaderLabels(["point", "what", "found by", "confidence",
+                                              "error (mm)"])
+        self.table.setSelectionBehavior(QAbstractItemView.SelectRows)
+        self.table.setSelectionMode(QAbstractItemView.SingleSelection)
+        self.table.setEditTriggers(QAbstractItemView.NoEditTriggers)
+        self.table.setToolTip("Landmarks: select one, then drag its sphere in the view or press "
+                              "P over the scan to move it there")
+        self.table.itemSelectionChanged.connect(self._on_selection_change)
+        lay.addWidget(self.table, 1)
+        self.btn_reset = QPushButton("Reset Landmark")
+        self.btn_reset.setToolTip("Give the selected landmark back to the automatic detection")
+        self.btn_reset.clicked.connect(self.reset_selected)
+        lay.addWidget(self.btn_reset)
+        self.lbl_fit = QLabel("")
+        self.lbl_fit.setWordWrap(True)
+        lay.addWidget(self.lbl_fit)
+        self._pick = QShortcut(QKeySequence("P"), self.window.viewer)
+        self._pick.activated.connect(self._pick_under_cursor)
+
+    def _set_import_enabled(self, on: bool) -> None:
+        for w in (self.cmb_unit, self.cmb_up, self.cmb_fwd, self.btn_fix):
+            w.setEnabled(on)
+
+    # ------------------------------------------------------------------ project
+    def attach_project(self, project) -> None:
+        if self._project is not None:
+            try:
+                self._project.changed.disconnect(self._on_project_change)
+            except (TypeError, ValueError, RuntimeError):
+                pass
+        self._project = project
+        project.changed.connect(self._on_project_change)
+
+    def overrides(self) -> dict[str, np.ndarray]:
+        raw = self.window.project.get_value(LANDMARKS_KEY, {}) or {}
+        return {k: np.asarray(v, dtype=float) for k, v in raw.items()}
+
+    def _on_project_change(self, key: str = "") -> None:
+        if key == LANDMARKS_KEY and self.session is not None:
+            self.refit()
+
+    # ------------------------------------------------------------------ scan in
+    def open_scan_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(
+            self, "Open Scan", "", "Scans and meshes (*.npz *.obj *.ply *.gltf *.glb);;All (*)")
+        if path:
+            self.load_scan(path)
+
+    def load_scan(self, source, *, unit=None, up=None, forward=None):
+        """Open a scan file or mesh (``source`` a path) or take a CylindricalScan, then fit.
+        Landmarks placed on the previous scan are cleared (one undo step)."""
+        from app.views.undo import push
+        from app.views.workers import run_with_progress
+
+        self._source = source
+        self.session = None
+        self.scene.clear()
+        if self.window.project.get_value(LANDMARKS_KEY):
+            push(self.window.undo_stack, SetValue(self.window.project, LANDMARKS_KEY, {},
+                                                  text="Clear landmarks for a new scan"))
+        self._job = run_with_progress(
+            self, "Fitting the template", _prepare, source, unit, up, forward,
+            self.window.viewer.template, {}, on_done=self._on_prepared,
+            on_error=self._on_error, on_cancel=lambda: self.lbl_fit.setText("Fit cancelled."))
+        return self._job
+
+    def apply_import_fix(self) -> None:
+        if isinstance(self._source, str | Path):
+            self.load_scan(self._source, unit=self.cmb_unit.currentText(),
+                           up=self.cmb_up.currentText(), forward=self.cmb_fwd.currentText())
+
+    def _on_prepared(self, out) -> None:
+        self.scan, self.guess, self.session, self.result = out
+        self._job = None
+        self._fitted_overrides = {}
+        from app.io.scan_import import coverage_report
+
+        cov = coverage_report(self.scan)
+        text = f"{self.scan.shape[1]} angles x {self.scan.shape[0]} heights; {cov['message']}."
+        if self.guess is not None:
+            text = f"Mesh: {self.guess.describe()}. " + text
+            if self.guess.notes:
+                text += " " + " ".join(self.guess.notes)
+            for cmb, val in ((self.cmb_unit, self.guess.unit), (self.cmb_up, self.guess.up),
+                             (self.cmb_fwd, self.guess.forward)):
+                cmb.setCurrentText(val)
+        self._set_import_enabled(self.guess is not None)
+        self.lbl_scan.setText(text)
+        head = getattr(self.window.viewer, "head", None)
+        if head is not None:
+            head.set_skin_visible(False)
+            for name in self.window.viewer.template.parts:
+                head.set_part_visible(name, False)
+        self.scene.set_scan(self.scan)
+        self._show_result()
+        self.window.viewer.plotter.reset_camera()
+        self.window.viewer.plotter.render()
+
+    def _on_error(self, err, _tb: str) -> None:
+        self._job = None
+        self.window.show_error("Cannot fit the scan", str(err))
+        self.lbl_fit.setText(f"Fit failed: {err}")
+
+    # ------------------------------------------------------------------ fit
+    def refit(self, wait: bool = False) -> None:
+        """Fit again with the project's landmarks (in a worker; a newer request cancels an
+        older one). ``wait``: block until done (scripts and tests)."""
+        if self.session is None:
+            return
+        if self._job is not None and self._job.running:
+            self._pending = True
+            self._job.cancel()
+            return
+        from app.views.workers import run_with_progress
+
+        ov = self.overrides()
+        self.lbl_fit.setText("Fitting...")
+        self._job = run_with_progress(self, "Re-fitting", _refit, self.session, ov,
+                                      on_done=lambda r, ov=ov: self._on_refit(r, ov),
+                                      on_error=self._on_error,
+                                      on_cancel=self._on_refit_cancelled, show_dialog=False)
+
+    def _on_refit(self, result, ov) -> None:
+        self._job = None
+        self.result = result
+        self._fitted_overrides = ov
+        self._show_result()
+        if self._pending:
+            self._pending = False
+            self.refit()
+
+    def _on_refit_cancelled(self) -> None:
+        self._job = None
+        if self._pending:
+            self._pending = False
+            self.refit()
+
+    def busy(self) -> bool:
+        return self._job is not None and self._job.running
+
+    def _show_result(self) -> None:
+        res = self.result
+        if res is None:
+            return
+        dist = self.session.radial_offset(res.skin_scan)
+        self.scene.set_fit(self.window.viewer.template, res.skin_scan, dist)
+        self.scene.set_landmarks(res.landmarks, res.landmark_error, self.selected)
+        self.scene.enable_dragging(res.landmarks, self.move_landmark)
+        self._fill_table()
+        proj = res.projected
+        d = np.abs(dist[np.isfinite(dist)])
+        t = sum(v for k, v in res.timings.items() if k not in ("prepare", "features"))
+        self.lbl_fit.setText(
+            f"{100 * proj.mean():.0f}% of the skin on the scan; distance to the scan mean "
+            f"{d.mean():.2f} mm, 95% within {np.percentile(d, 95):.2f} mm; fit {t:.2f} s."
+            + (" " + "; ".join(res.warnings) if res.warnings else ""))
+        self.window.viewer.plotter.render()
+
+    def _fill_table(self) -> None:
+        res = self.result
+        names = sorted(res.landmarks, key=lambda n: [int(x) for x in n.split(".")])
+        self.table.blockSignals(True)
+        self.table.setRowCount(len(names))
+        for r, n in enumerate(names):
+            f = res.landmarks[n]
+            cells = [n, FEATURE_NAMES.get(n, ""), "you" if f.cue == "user" else f.cue,
+                     f"{f.confidence:.2f}", f"{res.landmark_error.get(n, 0.0):.2f}"]
+            for c, text in enumerate(cells):
+                item = QTableWidgetItem(text)
+                if c == 3:
+                    item.setToolTip("1 = certain; below 0.3 check this landmark")
+                self.table.setItem(r, c, item)
+            if n == self.selected:
+                self.table.selectRow(r)
+        self.table.blockSignals(False)
+
+    # ------------------------------------------------------------------ landmark edits
+    def _on_selection_change(self) -> None:
+        rows = self.table.selectionModel().selectedRows()
+        self.selected = self.table.item(rows[0].row(), 0).text() if rows else None
+        if self.result is not None:
+            self.scene.set_landmarks(self.result.landmarks, self.result.landmark_error,
+                                     self.selected)
+            self.window.viewer.plotter.render()
+
+    def snap(self, p: np.ndarray) -> np.ndarray:
+        """A point moved onto the scan surface along its cylinder ray (kept if no data there)."""
+        s = self.scan
+        a, y, _r = s.cylindrical_coords(np.asarray(p, dtype=float).reshape(1, 3))[0]
+        r = s.radius_at(np.array([a]), np.array([y]))[0]
+        if not np.isfinite(r):
+            near = self.scene.pick_on_scan(p)
+            return np.asarray(p, dtype=float) if near is None else near
+        return np.array([s.axis_x + r * np.sin(a), y, s.axis_z + r * np.cos(a)])
+
+    def move_landmark(self, name: str, position) -> None:
+        """Move landmark ``name`` to ``position`` (mm, scan frame; snapped onto the scan) as one
+        undo step; the fit updates."""
+        from app.views.undo import push
+
+        if self.scan is None:
+            return
+        p = self.snap(position)
+        cur = dict(self.window.project.get_value(LANDMARKS_KEY, {}) or {})
+        cur[name] = [round(float(c), 4) for c in p]
+        self.selected = name
+        push(self.window.undo_stack, SetValue(self.window.project, LANDMARKS_KEY, cur,
+                                              text=f"Move landmark {name}"))
+
+    def reset_selected(self) -> None:
+        from app.views.undo import push
+
+        cur = dict(self.window.project.get_value(LANDMARKS_KEY, {}) or {})
+        if self.selected in cur:
+            del cur[self.selected]
+            push(self.window.undo_stack, SetValue(self.window.project, LANDMARKS_KEY, cur,
+                                                  text=f"Reset landmark {self.selected}"))
+
+    def _pick_under_cursor(self) -> None:
+        if self.selected is None or self.scan is None:
+            return
+        plotter = self.window.viewer.plotter
+        pos = plotter.mapFromGlobal(plotter.cursor().pos())
+        picker = __import__("vtk").vtkCellPicker()
+        h = plotter.height()
+        if picker.Pick(pos.x(), h - pos.y(), 0, plotter.renderer):
+            self.move_landmark(self.selected, np.array(picker.GetPickPosition()))
+
+    def _on_visibility_change(self, *_args) -> None:
+        self.scene.set_visibility(scan=self.chk_scan.isChecked(), fit=self.chk_fit.isChecked(),
+                                  heat=self.chk_heat.isChecked())
+        self._show_result()
+
+    # ------------------------------------------------------------------ accept
+    def accept_dialog(self) -> None:
+        if self.result is None:
+            return
+        default = Path(str(self._source)).name.split(".")[0] if isinstance(
+            self._source, str | Path) else "scan"
+        name, ok = QInputDialog.getText(self, "Accept as Character", "Character name:",
+                                        text=default)
+        if ok and name:
+            self.accept(name)
+
+    def accept(self, name: str) -> None:
+        """Store the fit as character ``name`` in the project (one undo step)."""
+        from app.io.characters import character_entries, character_keys
+        from app.model.remesh import fit_character
+        from app.views.undo import push
+
+        res = self.result
+        if res is None:
+            return
+        if res.texture is None:
+            res.texture = self.session.fit(self.overrides(), texture=True).texture
+        try:
+            ch = fit_character(res, self.window.viewer.template, name,
+                               source=str(self._source) if isinstance(self._source, str | Path)
+                               else "scan")
+        except ValueError as err:
+            self.window.show_error("Cannot accept the fit", str(err))
+            return
+        project = self.window.project
+        entries = character_entries(ch)
+        cmds = []
+        from app.model.commands import DeleteKey
+
+        for k in character_keys(project, name):
+            if k not in entries:
+                cmds.append(DeleteKey(project, k))
+        for k, (kind, v) in entries.items():
+            cmds.append(SetValue(project, k, v) if kind == "value" else SetArray(project, k, v))
+        push(self.window.undo_stack, Macro(f"Accept fit as character {name}", cmds))
+        self.window.statusBar().showMessage(f"Character {name} stored in the project", 5000)

@@ -1,0 +1,96 @@
+"""The Remesh tab driven as a technician would: open a scan, auto-fit, drag two landmarks, undo
+one, accept the fit as a character, screenshot (shown in the README), then a broken file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QSettings
+from PySide6.QtWidgets import QMessageBox
+
+from app.views.main_window import MainWindow
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
+    win = MainWindow(settings=settings)
+    errors: list[tuple[str, str]] = []
+    win.show_error = lambda title, msg: errors.append((title, msg))
+    win.errors = errors
+    win.ask_save_changes = lambda: QMessageBox.Discard
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    return win
+
+
+def _wait_fit(qtbot, tab):
+    qtbot.waitUntil(lambda: tab.result is not None and not tab.busy(), timeout=60_000)
+
+
+def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
+    from app.io.library_io import build_default_library
+    from app.io.scan_io import save_scan
+    from app.model.scan import ScanGrid, simulate_neutral_scan
+
+    lib = build_default_library(small=True)
+    # a coarser scan than the library's default (256 angles, 1.5 mm rows) keeps the test short
+    scan_path = save_scan(simulate_neutral_scan(lib.person_template(lib.references[0].id),
+                                                seed=1, grid=ScanGrid(256, height_step=1.5)),
+                          tmp_path / "anna.scan.npz")
+    window.tabs.setCurrentIndex(0)
+    tab = window.tab_pages["Remesh"]
+    tab.load_scan(str(scan_path))
+    _wait_fit(qtbot, tab)
+    assert not window.errors
+    assert tab.table.rowCount() >= 8
+    assert "nose tip" in [tab.table.item(r, 1).text() for r in range(tab.table.rowCount())]
+    assert "of the skin on the scan" in tab.lbl_fit.text()
+    first = tab.result
+
+    # drag two landmarks: the mouth corner and the chin (as the sphere widget reports a drop)
+    corner = first.landmarks["8.3"].position + np.array([2.5, 1.5, 3.0])
+    tab.scene.drag_callback_fired("8.3", corner)
+    qtbot.waitUntil(lambda: tab.result is not first and not tab.busy(), timeout=30_000)
+    assert tab.result.landmarks["8.3"].cue == "user"
+    moved_corner = tab.result.landmarks["8.3"].position
+    # it snapped onto the scan surface
+    assert abs(float(tab.session.radial_offset(moved_corner[None])[0])) < 0.5
+    second = tab.result
+    tab.scene.drag_callback_fired("2.10", second.landmarks["2.10"].position + [0.0, -3.0, 0.0])
+    qtbot.waitUntil(lambda: tab.result is not second and not tab.busy(), timeout=30_000)
+    assert set(tab.overrides()) == {"8.3", "2.10"}
+    assert window.undo_stack.count() == 2
+
+    # undo the chin: the fit goes back to the automatic chin, the corner stays
+    third = tab.result
+    window.act_undo.trigger()
+    qtbot.waitUntil(lambda: tab.result is not third and not tab.busy(), timeout=30_000)
+    assert set(tab.overrides()) == {"8.3"}
+    assert tab.result.landmarks["2.10"].cue != "user"
+    assert np.allclose(tab.result.landmarks["8.3"].position, moved_corner)
+
+    # accept as a character
+    tab.accept("anna")
+    from app.io.characters import list_characters, load_character
+
+    assert list_characters(window.project) == ["anna"]
+    ch = load_character(window.project, "anna")
+    assert np.allclose(ch.skin, tab.result.skin)
+    window.act_undo.trigger()
+    assert list_characters(window.project) == []
+    window.act_redo.trigger()
+    assert list_characters(window.project) == ["anna"]
+
+    window.viewer.set_view("three_quarter")
+    window.grab().save(str(screenshot_dir / "remesh_tab.png"))
+    assert (screenshot_dir / "remesh_tab.png").stat().st_size > 10_000
+
+    # a broken mesh: a clear message, and the tab stays usable
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\n")
+    tab.load_scan(str(bad))
+    qtbot.waitUntil(lambda: not tab.busy(), timeout=30_000)
+    assert window.errors and "empty" in window.errors[-1][1]
+    assert tab.btn_open.isEnabled()
