@@ -563,8 +563,7 @@ def resample_texture(template, skin_scan: np.ndarray, scan: CylindricalScan,
         size = fallback.shape[:2] if fallback is not None else (512, 512)
     h, w = size
     tris = template.triangles()
-    uv = template.uv
-    pos, tri_id = _raster_uv(uv, tris, h, w)
+    pos, tri_id = _raster_uv_cached(template, h, w)
     hit = tri_id >= 0
     bary = pos[hit]
     t = tris[tri_id[hit]]
@@ -589,6 +588,22 @@ def resample_texture(template, skin_scan: np.ndarray, scan: CylindricalScan,
     rows, cols = np.nonzero(hit)
     out[rows[seen], cols[seen]] = col[seen]
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+_RASTER_CACHE: dict = {}
+
+
+def _raster_uv_cached(template, h: int, w: int):
+    """:func:`_raster_uv` of the template's triangles, kept per template and size (the layout
+    never changes, so a re-fit only samples)."""
+    key = (id(template), template.uv.shape, h, w)
+    hit = _RASTER_CACHE.get(key)
+    if hit is None or hit[0] is not template:
+        if len(_RASTER_CACHE) > 8:
+            _RASTER_CACHE.clear()
+        hit = (template, _raster_uv(template.uv, template.triangles(), h, w))
+        _RASTER_CACHE[key] = hit
+    return hit[1]
 
 
 def _raster_uv(uv: np.ndarray, tris: np.ndarray, h: int, w: int):
