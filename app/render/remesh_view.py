@@ -36,6 +36,8 @@ class RemeshScene:
         self.show_scan = True
         self.show_fit = True
         self.heat = True
+        #: (3,) mm the scan is drawn shifted by (side by side with the fit), zero = overlaid
+        self.scan_offset = np.zeros(3)
         self.drag_callback: Callable[[str, np.ndarray], None] | None = None
         self._widget_names: list[str] = []
 
@@ -43,12 +45,13 @@ class RemeshScene:
     def set_scan(self, scan) -> None:
         """Draw a cylindrical scan as a coloured surface (its own colours)."""
         v, q, _uv = scan.to_mesh()
-        mesh = quad_polydata(v, q)
+        self._scan_points = v
+        mesh = quad_polydata(v + self.scan_offset, q)
         mesh.point_data["rgb"] = scan.texture[scan.valid].astype(np.uint8)
         self._scan_mesh = mesh
         self._replace("scan", lambda: self.plotter.add_mesh(
             mesh, scalars="rgb", rgb=True, name="remesh-scan", pickable=True,
-            opacity=0.55 if self.show_fit else 1.0, smooth_shading=True))
+            opacity=0.55 if self._overlaid() else 1.0, smooth_shading=True))
         self._set_visible("scan", self.show_scan)
 
     def set_fit(self, template, skin_scan: np.ndarray, distance: np.ndarray | None) -> None:
@@ -130,9 +133,15 @@ class RemeshScene:
             self.show_fit = fit
             self._set_visible("fit", fit)
             if "scan" in self._actors:
-                self._actors["scan"].GetProperty().SetOpacity(0.55 if fit else 1.0)
+                self._actors["scan"].GetProperty().SetOpacity(0.55 if self._overlaid() else 1.0)
         if heat is not None:
             self.heat = heat
+
+    def _overlaid(self) -> bool:
+        return self.show_fit and not np.any(self.scan_offset)
+
+    def is_scan_actor(self, actor) -> bool:
+        return actor is not None and actor is self._actors.get("scan")
 
     def _set_visible(self, key: str, on: bool) -> None:
         a = self._actors.get(key)
@@ -155,5 +164,5 @@ class RemeshScene:
         """The scan vertex nearest a picked 3D point (None without a scan)."""
         if self._scan_mesh is None:
             return None
-        i = self._scan_mesh.find_closest_point(np.asarray(point, dtype=float))
-        return np.asarray(self._scan_mesh.points[i], dtype=float)
+        i = self._scan_mesh.find_closest_point(np.asarray(point, dtype=float) + self.scan_offset)
+        return np.asarray(self._scan_points[i], dtype=float)

@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QEvent
+from PySide6.QtCore import QEvent, Qt
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QAbstractItemView,
@@ -149,6 +149,12 @@ class RemeshTab(QWidget):
             g.addWidget(QLabel(lbl), 1, k)
             g.addWidget(w, 2, k)
         g.addWidget(self.btn_fix, 2, 3)
+        self._import_widgets = []
+        for r in (1, 2):
+            for c in range(4):
+                item = g.itemAtPosition(r, c)
+                if item is not None and item.widget() is not None:
+                    self._import_widgets.append(item.widget())
         self._set_import_enabled(False)
         lay.addWidget(box)
 
@@ -159,15 +165,23 @@ class RemeshTab(QWidget):
         self.chk_fit = QCheckBox("Fit")
         self.chk_fit.setChecked(True)
         self.chk_fit.setToolTip("Show the fitted template")
+        self.chk_side = QCheckBox("Side by side")
+        self.chk_side.setChecked(True)
+        self.chk_side.setToolTip("Draw the scan beside the fit instead of over it")
         self.chk_heat = QCheckBox("Heat map")
         self.chk_heat.setChecked(True)
         self.chk_heat.setToolTip("Colour the fit by its distance to the scan (mm, blue inside, "
                                  "red outside, grey: no scan data)")
-        for c in (self.chk_scan, self.chk_fit, self.chk_heat):
+        for c in (self.chk_scan, self.chk_fit, self.chk_side, self.chk_heat):
             c.toggled.connect(self._on_visibility_change)
             vis.addWidget(c)
         vis.addStretch(1)
         lay.addLayout(vis)
+        self.lbl_fit = QLabel("")
+        self.lbl_fit.setWordWrap(True)
+        self.lbl_fit.setMinimumHeight(48)
+        self.lbl_fit.setAlignment(Qt.AlignTop | Qt.AlignLeft)
+        lay.addWidget(self.lbl_fit)
 
         self.table = QTableWidget(0, 5)
         self.table.setHorizontalHeaderLabels(["point", "what", "found by", "confidence",
@@ -183,15 +197,13 @@ class RemeshTab(QWidget):
         self.btn_reset.setToolTip("Give the selected landmark back to the automatic detection")
         self.btn_reset.clicked.connect(self.reset_selected)
         lay.addWidget(self.btn_reset)
-        self.lbl_fit = QLabel("")
-        self.lbl_fit.setWordWrap(True)
-        lay.addWidget(self.lbl_fit)
         self._pick = QShortcut(QKeySequence("P"), self.window.viewer)
         self._pick.activated.connect(self._pick_under_cursor)
 
     def _set_import_enabled(self, on: bool) -> None:
-        for w in (self.cmb_unit, self.cmb_up, self.cmb_fwd, self.btn_fix):
-            w.setEnabled(on)
+        """The units/axes fix is for meshes only: hidden for cylindrical scans."""
+        for w in getattr(self, "_import_widgets", []):
+            w.setVisible(on)
 
     # ------------------------------------------------------------------ project
     def attach_project(self, project) -> None:
@@ -263,7 +275,7 @@ class RemeshTab(QWidget):
             head.set_skin_visible(False)
             for name in self.window.viewer.template.parts:
                 head.set_part_visible(name, False)
-        self.scene.set_scan(self.scan)
+        self._place_scan()
         self._show_result()
         self.window.viewer.plotter.reset_camera()
         self.window.viewer.plotter.render()
@@ -396,11 +408,23 @@ class RemeshTab(QWidget):
         picker = __import__("vtk").vtkCellPicker()
         h = plotter.height()
         if picker.Pick(pos.x(), h - pos.y(), 0, plotter.renderer):
-            self.move_landmark(self.selected, np.array(picker.GetPickPosition()))
+            p = np.array(picker.GetPickPosition())
+            if self.scene.is_scan_actor(picker.GetActor()):
+                p = p - self.scene.scan_offset
+            self.move_landmark(self.selected, p)
+
+    def _place_scan(self) -> None:
+        """Draw the scan, beside the fit (shifted towards the viewer's right) or over it."""
+        side = self.chk_side.isChecked() and self.chk_fit.isChecked()
+        width = float(np.ptp(self.result.skin_scan[:, 0])) if self.result is not None else 160.0
+        self.scene.scan_offset = np.array([1.25 * width, 0.0, 0.0]) if side else np.zeros(3)
+        self.scene.set_scan(self.scan)
 
     def _on_visibility_change(self, *_args) -> None:
         self.scene.set_visibility(scan=self.chk_scan.isChecked(), fit=self.chk_fit.isChecked(),
                                   heat=self.chk_heat.isChecked())
+        if self.scan is not None:
+            self._place_scan()
         self._show_result()
 
     # ------------------------------------------------------------------ accept

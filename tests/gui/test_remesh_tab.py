@@ -84,6 +84,8 @@ def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
     assert list_characters(window.project) == ["anna"]
 
     window.viewer.set_view("three_quarter")
+    window.viewer.plotter.reset_camera()
+    window.viewer.plotter.render()
     window.grab().save(str(screenshot_dir / "remesh_tab.png"))
     assert (screenshot_dir / "remesh_tab.png").stat().st_size > 10_000
 
