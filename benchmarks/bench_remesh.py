@@ -125,6 +125,18 @@ def library_part(n_persons: int, baseline: bool) -> None:
     if baseline:
         print(f"  ratio nricp / ours: error {avg(rows_b, 'mean_mm') / avg(rows, 'mean_mm'):.2f}, "
               f"time {np.mean(times_b) / np.mean(times):.1f}x (ours includes feature detection)")
+    # speed of an interactive re-fit (after a landmark move) and of the first fit
+    ses = RemeshSession(tmpl, scan)
+    moved = {"8.3": ses.detection.features["8.3"].position + np.array([2.0, 1.0, 0.0])}
+    t_re = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        ses.fit(moved)
+        t_re.append(time.perf_counter() - t0)
+    v, _q, _uv = scan.to_mesh()
+    print(f"  speed: first fit (features + fit) median {np.median(times):.2f} s on a scan of "
+          f"{len(v)} samples; re-fit after a landmark move median {np.median(t_re):.2f} s "
+          f"(load {os.getloadavg()[0]:.1f})")
     head = avg(rows, "head_width_mm")
     print(f"  head width (without ears) {head:.0f} mm; target: mean under 1 % "
           f"({head / 100:.2f} mm)")

@@ -203,13 +203,16 @@ def rough_alignment(template, landmarks: Mapping[str, np.ndarray],
 
 
 def refine_alignment(al: Alignment, template, samples: np.ndarray, lookup, landmarks: np.ndarray,
-                     anchors: np.ndarray, weights: np.ndarray, *, landmark_weight: float = 2.0
-                     ) -> Alignment:
+                     anchors: np.ndarray, weights: np.ndarray, *, landmark_weight: float = 2.0,
+                     x0: np.ndarray | None = None, max_nfev: int = 40
+                     ) -> tuple[Alignment, np.ndarray]:
     """Rotation, translation and anisotropic scale refined on the whole scan surface: the
     radial distances (robust loss) of the template ``samples`` (vertex indices) to the scan,
     plus the landmark offsets (``landmarks`` (k, 3) mm, scan frame, for template vertices
     rest-template points ``anchors`` (k, 3), weights (k,) confidences). ``lookup(points (n, 3)) -> (dr (n,))`` gives
-    the scan radius minus the point's radius along its ray (NaN: no data)."""
+    the scan radius minus the point's radius along its ray (NaN: no data). ``x0`` (11,) a
+    previous solution to start from (a re-fit after a small landmark move converges in a few
+    steps). Returns (alignment, solution vector)."""
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
@@ -242,7 +245,10 @@ def refine_alignment(al: Alignment, template, samples: np.ndarray, lookup, landm
         dr = np.where(np.isfinite(dr), np.clip(dr, -15.0, 15.0), 0.0)
         return np.concatenate([dr, ((pl - landmarks) * sw[:, None]).ravel()])
 
-    sol = least_squares(res, np.zeros(11), loss="soft_l1", f_scale=3.0, max_nfev=40,
+    start = np.zeros(11) if x0 is None else np.clip(np.asarray(x0, dtype=float), -0.29, 0.29)
+    start[3:6] = 0.0 if x0 is None else np.clip(np.asarray(x0, dtype=float)[3:6], -49, 49)
+    start[10] = 0.0
+    sol = least_squares(res, start, loss="soft_l1", f_scale=3.0, max_nfev=max_nfev,
                         x_scale=np.array([0.05, 0.05, 0.05, 5, 5, 5, 0.05, 0.05, 0.05, 0.1, 0.1]),
                         bounds=(np.r_[[-0.5] * 3, [-50] * 3, [-0.3] * 3, -0.4, -1e-9],
                                 np.r_[[0.5] * 3, [50] * 3, [0.3] * 3, 0.4, 1e-9]))
@@ -258,7 +264,7 @@ def refine_alignment(al: Alignment, template, samples: np.ndarray, lookup, landm
         tg = [tg[0] + 100.0 * tops[0]] + tg + [tg[-1] - 100.0 * tops[1]]
     lv = (np.array(lv) - centre[1]) * sc[1] + centre[1]
     tg = (np.array(tg) - centre[1]) * sc[1] + centre[1]
-    return Alignment(r, t, scale, offset, lv, tg)
+    return Alignment(r, t, scale, offset, lv, tg), sol.x
 
 
 # --------------------------------------------------------------------------------------- result
@@ -339,6 +345,8 @@ class RemeshSession:
         # skin samples that anchor the surface-attraction morph: spread over the non-cavity skin
         self._samples = _spread_samples(skin, ~cav, 260, seed=0)
         self._part_samples = _spread_samples(skin, np.ones(len(skin), dtype=bool), 160, seed=1)
+        self._last_x: np.ndarray | None = None
+        self._last_names: set[str] = set()
 
     def features(self, overrides: Mapping[str, np.ndarray] | None = None) -> dict[str, Feature]:
         feats = dict(self.detection.features)
@@ -357,6 +365,13 @@ class RemeshSession:
             progress: ProgressFn | None = None, cancel: Callable[[], bool] | None = None,
             texture: bool = False) -> FitResult:
         """Fit the template; ``texture`` also resamples the scan colour into the template UV."""
+        from threadpoolctl import threadpool_limits
+
+        # the linear systems here are small: BLAS threads only fight over the cores
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._fit(overrides, progress=progress, cancel=cancel, texture=texture)
+
+    def _fit(self, overrides, *, progress, cancel, texture) -> FitResult:
         tm = self.template
         times: dict[str, float] = dict(self.timings)
 
@@ -374,10 +389,13 @@ class RemeshSession:
         al = rough_alignment(tm, {k: f.position for k, f in use.items()},
                              {k: f.confidence for k, f in use.items()})
         lm_names = list(use)
-        al = refine_alignment(al, tm, self._samples[::2], self.radial_offset,
-                              np.array([use[n].position for n in lm_names]),
-                              anchor_positions(tm, lm_names),
-                              np.array([use[n].confidence for n in lm_names]))
+        warm = self._last_x is not None and set(lm_names) == self._last_names
+        al, self._last_x = refine_alignment(
+            al, tm, self._samples[::2], self.radial_offset,
+            np.array([use[n].position for n in lm_names]), anchor_positions(tm, lm_names),
+            np.array([use[n].confidence for n in lm_names]),
+            x0=self._last_x if warm else None, max_nfev=12 if warm else 40)
+        self._last_names = set(lm_names)
         head0 = al.to_head(tm.vertices)                      # aligned template, head frame
         times["align"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -474,16 +492,19 @@ class RemeshSession:
         tm = self.template
         idx = self._part_samples
         warp = solve_morph(head0[idx], skin[idx] - head0[idx], 60.0, False, smoothing=0.02)
-        parts = {}
-        for name, p in tm.parts.items():
-            a = al.to_head(p.vertices)
-            b = warp.apply(a)
+        names = list(tm.parts)
+        stack = [tm.parts[n].vertices for n in names]
+        stack.append(np.stack([tm.jaw.pivot_left, tm.jaw.pivot_right]))
+        moved = warp.apply(al.to_head(np.concatenate(stack)))      # one evaluation for all
+        parts, k = {}, 0
+        for name, rest in zip(names, stack[:-1], strict=True):
+            b = moved[k:k + len(rest)]
+            k += len(rest)
             if name.split("_")[0] in ("eyeball", "iris", "pupil", "eye"):
                 # eye parts move rigidly with one scale: eyeballs stay round
-                b = _similarity_fit(p.vertices, b)
+                b = _similarity_fit(rest, b)
             parts[name] = b
-        piv = al.to_head(np.stack([tm.jaw.pivot_left, tm.jaw.pivot_right]))
-        return parts, warp.apply(piv)
+        return parts, moved[k:k + 2]
 
 
 # --------------------------------------------------------------------------------------- helpers
