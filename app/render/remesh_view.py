@@ -51,7 +51,7 @@ class RemeshScene:
         self._scan_mesh = mesh
         self._replace("scan", lambda: self.plotter.add_mesh(
             mesh, scalars="rgb", rgb=True, name="remesh-scan", pickable=True,
-            opacity=0.55 if self._overlaid() else 1.0, smooth_shading=True))
+            opacity=0.55 if self._overlaid() else 1.0, smooth_shading=True, render=False))
         self._set_visible("scan", self.show_scan)
 
     def set_fit(self, template, skin_scan: np.ndarray, distance: np.ndarray | None) -> None:
@@ -67,7 +67,7 @@ class RemeshScene:
         else:
             kw = dict(color=(0.85, 0.72, 0.62))
         self._replace("fit", lambda: self.plotter.add_mesh(
-            mesh, name="remesh-fit", pickable=False, smooth_shading=True, **kw))
+            mesh, name="remesh-fit", pickable=False, smooth_shading=True, render=False, **kw))
         self._set_visible("fit", self.show_fit)
 
     def set_landmarks(self, landmarks: dict, errors: dict | None = None,
@@ -94,12 +94,23 @@ class RemeshScene:
 
     def enable_dragging(self, landmarks: dict, callback: Callable[[str, np.ndarray], None]) -> None:
         """Sphere widgets on the landmarks; dropping one calls ``callback(name, centre)``."""
-        self.disable_dragging()
         names = list(landmarks)
+        centres = [np.asarray(landmarks[n].position, dtype=float) for n in names]
+        if names and names == self._widget_names:
+            # the same landmarks: move the existing handles (switching widgets on and off
+            # renders the whole scene each time)
+            helper = getattr(self.plotter, "widgets", None)
+            widgets = helper.sphere_widgets if helper is not None and hasattr(
+                helper, "sphere_widgets") else self.plotter.sphere_widgets
+            for w, c in zip(widgets, centres, strict=False):
+                w.SetCenter(*c)
+            self._widget_centres = dict(zip(names, centres, strict=True))
+            self.drag_callback = callback
+            return
+        self.disable_dragging()
         if not names:
             return
         self._widget_names = names
-        centres = [np.asarray(landmarks[n].position, dtype=float) for n in names]
         self._widget_centres = dict(zip(names, centres, strict=True))
 
         def moved(centre, index=0):
