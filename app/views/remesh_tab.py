@@ -75,6 +75,28 @@ def _refit(session, overrides, *, progress):
     return session.fit(overrides, progress=progress)
 
 
+def _start(tab, title, fn, *args, **kwargs):
+    """Run ``fn`` in a worker with Python's cyclic garbage collector paused: collected in the
+    worker thread, garbage from closed windows (VTK render windows, Qt objects) would be
+    destroyed off the GUI thread while it renders. Collected here first, resumed when done."""
+    import gc
+
+    from app.views.workers import run_with_progress
+
+    gc.collect()
+    gc.disable()
+    done, error, cancel = kwargs.pop("on_done"), kwargs.pop("on_error"), kwargs.pop("on_cancel")
+
+    def resume(cb):
+        def call(*a):
+            gc.enable()
+            cb(*a)
+        return call
+
+    return run_with_progress(tab, title, fn, *args, on_done=resume(done), on_error=resume(error),
+                             on_cancel=resume(cancel), **kwargs)
+
+
 class RemeshTab(QWidget):
     """The Remesh page of the main window (see the module docstring)."""
 
@@ -234,7 +256,6 @@ class RemeshTab(QWidget):
         """Open a scan file or mesh (``source`` a path) or take a CylindricalScan, then fit.
         Landmarks placed on the previous scan are cleared (one undo step)."""
         from app.views.undo import push
-        from app.views.workers import run_with_progress
 
         self._source = source
         self.session = None
@@ -242,11 +263,15 @@ class RemeshTab(QWidget):
         if self.window.project.get_value(LANDMARKS_KEY):
             push(self.window.undo_stack, SetValue(self.window.project, LANDMARKS_KEY, {},
                                                   text="Clear landmarks for a new scan"))
-        self._job = run_with_progress(
+        self._job = _start(
             self, "Fitting the template", _prepare, source, unit, up, forward,
             self.window.viewer.template, {}, on_done=self._on_prepared,
-            on_error=self._on_error, on_cancel=lambda: self.lbl_fit.setText("Fit cancelled."))
+            on_error=self._on_error, on_cancel=self._on_prepare_cancelled)
         return self._job
+
+    def _on_prepare_cancelled(self) -> None:
+        self._job = None
+        self.lbl_fit.setText("Fit cancelled.")
 
     def apply_import_fix(self) -> None:
         if isinstance(self._source, str | Path):
@@ -295,11 +320,9 @@ class RemeshTab(QWidget):
             self._pending = True
             self._job.cancel()
             return
-        from app.views.workers import run_with_progress
-
         ov = self.overrides()
         self.lbl_fit.setText("Fitting...")
-        self._job = run_with_progress(self, "Re-fitting", _refit, self.session, ov,
+        self._job = _start(self, "Re-fitting", _refit, self.session, ov,
                                       on_done=lambda r, ov=ov: self._on_refit(r, ov),
                                       on_error=self._on_error,
                                       on_cancel=self._on_refit_cancelled, show_dialog=False)

@@ -13,6 +13,11 @@ from app.views.main_window import MainWindow
 
 @pytest.fixture
 def window(qtbot, tmp_path):
+    import gc
+
+    # windows of earlier tests (their VTK render windows) go first, on this thread
+    gc.collect()
+    qtbot.wait(50)
     settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
     win = MainWindow(settings=settings)
     errors: list[tuple[str, str]] = []
@@ -22,7 +27,9 @@ def window(qtbot, tmp_path):
     qtbot.addWidget(win)
     win.show()
     qtbot.waitExposed(win)
-    return win
+    yield win
+    win.tab_pages["Remesh"].scene.clear()
+    win.viewer.plotter.close()
 
 
 def _wait_fit(qtbot, tab):
