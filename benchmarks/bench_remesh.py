@@ -75,6 +75,7 @@ def library_part(n_persons: int, baseline: bool) -> None:
     lib = build_default_library()
     tmpl = lib.template
     rows, rows_o, rows_b, times, times_b = [], [], [], [], []
+    det_err: dict[str, list[float]] = {}
     print(f"Library scans ({n_persons} reference persons, seed 0; errors in mm, % of head width)")
     print(f"  {'person':<7} {'mean':>6} {'p95':>6} {'face':>6} {'FPs':>6} {'%':>5} {'time s':>7}"
           f" | true landmarks: {'mean':>6} {'%':>5}" + (" | nricp: mean   %   time s"
@@ -93,6 +94,9 @@ def library_part(n_persons: int, baseline: bool) -> None:
                                   anchor_positions(tm, names))
         eo = vertex_errors(tmpl, ses.fit(dict(zip(names, true_lm, strict=True))).skin_scan,
                            truth)
+        for k, n in enumerate(names):
+            det_err.setdefault(n, []).append(
+                float(np.linalg.norm(ses.detection.features[n].position - true_lm[k])))
         rows.append(e)
         rows_o.append(eo)
         times.append(dt)
@@ -125,6 +129,9 @@ def library_part(n_persons: int, baseline: bool) -> None:
     if baseline:
         print(f"  ratio nricp / ours: error {avg(rows_b, 'mean_mm') / avg(rows, 'mean_mm'):.2f}, "
               f"time {np.mean(times_b) / np.mean(times):.1f}x (ours includes feature detection)")
+    print("  detection error (mm, median over persons): " + ", ".join(
+        f"{n} {np.median(v):.2f}" for n, v in sorted(det_err.items(), key=lambda kv: [
+            int(x) for x in kv[0].split(".")])))
     # speed of an interactive re-fit (after a landmark move) and of the first fit
     ses = RemeshSession(tmpl, scan)
     moved = {"8.3": ses.detection.features["8.3"].position + np.array([2.0, 1.0, 0.0])}
