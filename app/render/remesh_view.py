@@ -117,9 +117,29 @@ class RemeshScene:
             self.drag_callback_fired(names[int(index)], np.asarray(centre, dtype=float))
 
         self.drag_callback = callback
-        self.plotter.add_sphere_widget(moved, center=centres, radius=1.6, color="white",
-                                       style="wireframe", interaction_event="end",
-                                       pass_widget=False)
+        with self._no_render():
+            self.plotter.add_sphere_widget(moved, center=centres, radius=1.6, color="white",
+                                           style="wireframe", interaction_event="end",
+                                           pass_widget=False)
+
+    def _no_render(self):
+        """Switching VTK widgets on or off renders the scene each time: hold that off (one
+        render follows when the tab redraws)."""
+        from contextlib import contextmanager
+
+        @contextmanager
+        def hold():
+            iren = getattr(getattr(self.plotter, "iren", None), "interactor", None)
+            if iren is None:
+                yield
+                return
+            iren.EnableRenderOff()
+            try:
+                yield
+            finally:
+                iren.EnableRenderOn()
+
+        return hold()
 
     def drag_callback_fired(self, name: str, centre: np.ndarray) -> None:
         """A sphere was dropped at ``centre``; one that did not move is no edit."""
@@ -131,7 +151,8 @@ class RemeshScene:
 
     def disable_dragging(self) -> None:
         if self._widget_names:
-            self.plotter.clear_sphere_widgets()
+            with self._no_render():
+                self.plotter.clear_sphere_widgets()
             self._widget_names = []
 
     # ------------------------------------------------------------------ visibility
