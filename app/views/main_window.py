@@ -89,12 +89,13 @@ class MainWindow(QMainWindow):
         self.tab_pages: dict[str, QWidget] = {}
         from app.views.animate_tab import AnimateTab
         from app.views.face_space_tab import FaceSpaceTab
+        from app.views.remesh_tab import RemeshTab
         from app.views.viseme_space_tab import VisemeSpaceTab
 
+        stage_tabs = {"Remesh": RemeshTab, "Face Space": FaceSpaceTab,
+                      "Viseme Space": VisemeSpaceTab, "Animate": AnimateTab}
         for title in TAB_TITLES:
-            page = (VisemeSpaceTab(self) if title == "Viseme Space"
-                    else FaceSpaceTab(self) if title == "Face Space"
-                    else AnimateTab(self) if title == "Animate" else _not_built_tab(title))
+            page = stage_tabs[title](self) if title in stage_tabs else _not_built_tab(title)
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
 
