@@ -1,0 +1,69 @@
+"""Tracking quality against a simulated recording's ground truth (pixels, millimetres, swaps)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from app.capture.track import FLAG_NAMES, PREDICTED, TRACKED, Tracks
+
+
+def evaluate_2d(tracks: Tracks, gt_2d: np.ndarray, gt_visible: np.ndarray) -> dict:
+    """Compare (T, K, 2) tracked pixels with the ground truth over the tracked frames.
+
+    Returns: median / p95 error (px) of tracked samples of visible dots, median / p95 error of
+    predicted samples (hidden dots, where the prediction is all there is), share of visible
+    samples that are tracked, share of hidden-then-reappearing dots tracked again within 2
+    frames, identity swaps (onsets of a tracked dot sitting on another dot's true position),
+    and the share of samples per flag.
+    """
+    s = tracks.start
+    T = tracks.n_frames
+    gt = np.asarray(gt_2d, dtype=np.float64)[s:s + T]
+    vis = np.asarray(gt_visible, dtype=bool)[s:s + T]
+    err = np.linalg.norm(tracks.positions - gt, axis=2)
+    tr = tracks.flags == TRACKED
+    pr = tracks.flags == PREDICTED
+    e_tr = err[tr & vis]
+    e_pr = err[pr]
+    # re-acquisition: dot hidden at r-1, visible at r (and stays visible for 3 frames)
+    events = hits = 0
+    for r in range(1, T - 2):
+        back = (~vis[r - 1]) & vis[r] & vis[r + 1] & vis[r + 2]
+        for i in np.flatnonzero(back):
+            events += 1
+            w = slice(r, min(r + 3, T))
+            if np.any(tr[w, i] & (err[w, i] < 2.0)):
+                hits += 1
+    # swaps: a tracked sample closer to another dot's true position than to its own
+    swaps_onsets = 0
+    on = np.zeros(gt.shape[1], bool)
+    for t in range(T):
+        tree = cKDTree(gt[t])
+        d, j = tree.query(np.nan_to_num(tracks.positions[t], nan=-1e6))
+        sw = tr[t] & (j != np.arange(gt.shape[1])) & (err[t] > d + 1.0)
+        swaps_onsets += int((sw & ~on).sum())
+        on = sw
+    def pct(a, q):
+        return float(np.percentile(a, q)) if a.size else float("nan")
+    return {"median_px": pct(e_tr, 50), "p95_px": pct(e_tr, 95),
+            "pred_median_px": pct(e_pr, 50), "pred_p95_px": pct(e_pr, 95),
+            "visible_tracked_share": float((tr & vis).sum() / max(vis.sum(), 1)),
+            "reacquired_share": hits / events if events else float("nan"),
+            "reappear_events": events, "swaps": swaps_onsets,
+            **{f"share_{FLAG_NAMES[f]}": float((tracks.flags == f).mean()) for f in FLAG_NAMES}}
+
+
+def evaluate_3d(points: np.ndarray, gt_3d: np.ndarray, gt_visible: np.ndarray, start: int = 0
+                ) -> dict:
+    """(T, K, 3) lifted dots (camera frame, mm, NaN = none) vs ground truth: median / p95 mm
+    over visible dots with a 3D point, and the share of visible samples that have one."""
+    T = points.shape[0]
+    gt = np.asarray(gt_3d, dtype=np.float64)[start:start + T]
+    vis = np.asarray(gt_visible, dtype=bool)[start:start + T]
+    e = np.linalg.norm(points - gt, axis=2)
+    ok = vis & np.isfinite(e)
+    v = e[ok]
+    return {"median_mm": float(np.median(v)) if v.size else float("nan"),
+            "p95_mm": float(np.percentile(v, 95)) if v.size else float("nan"),
+            "lifted_share": float(ok.sum() / max(vis.sum(), 1))}
