@@ -212,7 +212,22 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         good = np.zeros(k, bool)
         if idx.size:
             a = pos[t - 1, idx].astype(np.float32).reshape(-1, 1, 2)
-            b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, None, **lk)
+            init = None
+            if st.neighbours and t >= 2:
+                # motion prior: the median velocity of the dot and its neighbours at t-1
+                vel = pos[t - 1] - pos[t - 2]
+                vel[~((flags[t - 1] == TRACKED) & (flags[t - 2] == TRACKED))] = np.nan
+                grp = np.concatenate([vel[idx, None, :], vel[nbrs[idx]]], axis=1)
+                with np.errstate(all="ignore"):
+                    v = np.nanmedian(grp, axis=1) if np.isfinite(grp).any() else None
+                if v is not None:
+                    v = np.nan_to_num(v)
+                    init = (a.reshape(-1, 2) + v).astype(np.float32).reshape(-1, 1, 2)
+            if init is not None:
+                b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, init.copy(),
+                                                    flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+            else:
+                b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, None, **lk)
             c, s2, _ = cv2.calcOpticalFlowPyrLK(pyr, pyr_prev, b, None, **lk)
             fb = np.linalg.norm((c - a).reshape(-1, 2), axis=1)
             ok_lk = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < st.fb_px)
@@ -234,6 +249,8 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         else:
             score = np.zeros(k)
         good = _resolve_collisions(new, good, score, st.radius_px)
+        if st.neighbours:
+            good = _consistent(pos[t - 1], new, good, flags[t - 1] == TRACKED, nbrs)
         pos[t, good] = new[good]
         flags[t, good] = TRACKED
         last_good[good] = t
@@ -304,6 +321,27 @@ def _reacquire(meas, pos, flags, t, want, guess, ref_patch, ref_contrast, st, la
             pos[t, i] = best[j]
             flags[t, i] = TRACKED
             last_good[i] = t
+
+
+def _consistent(prev, new, good, was_tracked, nbrs, share: float = 0.45) -> np.ndarray:
+    """Reject tracked dots whose move from t-1 disagrees with the local affine motion of their
+    neighbours by more than ``share`` of the distance to the nearest neighbour (a jump onto a
+    look-alike dot)."""
+    out = good.copy()
+    both = good & was_tracked
+    for i in np.flatnonzero(good):
+        nb = nbrs[i]
+        ok = both[nb]
+        if ok.sum() < 4:
+            continue
+        M = _affine_fit(prev[nb[ok]], new[nb[ok]])
+        if M is None:
+            continue
+        pred = M[:, :2] @ prev[i] + M[:, 2]
+        spacing = np.min(np.linalg.norm(prev[nb[ok]] - prev[i], axis=1))
+        if np.linalg.norm(new[i] - pred) > share * spacing:
+            out[i] = False
+    return out
 
 
 def _resolve_collisions(new, good, score, radius_px) -> np.ndarray:
