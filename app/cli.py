@@ -669,7 +669,7 @@ def _cmd_render_template(args: argparse.Namespace) -> int:
 # function ``add_commands(sub)``, listed in ``_STAGE_MODULES`` (imported when the parser is
 # built, so it keeps its heavy imports inside the handlers).
 _STAGE_MODULES: tuple[str, ...] = ("app.cli_viseme_space", "app.cli_animate",
-                                  "app.cli_face_space")
+                                  "app.cli_face_space", "app.cli_track")
 
 # --------------------------------------------------------------------------------------- main
 

@@ -13,7 +13,7 @@ import numpy as np
 from app.capture.dot_detect import Assignment, assign_dots, detect_dots
 from app.capture.gaps import fill_gaps
 from app.capture.lift import STABLE_GROUPS, head_motion, lift_tracks, remove_head_motion
-from app.capture.track import FILLED, TRACKED, TrackerSettings, Tracks, track_dots
+from app.capture.track import FILLED, PREDICTED, TRACKED, TrackerSettings, Tracks, track_dots
 from app.errors import UserError
 
 
@@ -84,9 +84,9 @@ def run_tracking(source, *, settings: TrackerSettings | None = None, start: int 
         if source.camera is not None:
             f = filled & (tracks.flags == FILLED)
             tracks.positions[f] = source.camera.project(pts_f[f])
-        pts = np.where((valid | filled)[..., None], pts_f, np.nan)
-    else:
-        pts = np.where(valid[..., None], pts, np.nan)
+        pts = np.where(filled[..., None], pts_f, pts)
+    keep = np.isin(tracks.flags, (TRACKED, PREDICTED, FILLED))
+    pts = np.where(keep[..., None], pts, np.nan)
     stable = np.isin(groups, STABLE_GROUPS)
     motion = head_motion(pts, stable)
     head = remove_head_motion(pts, motion)

@@ -36,7 +36,7 @@ class MarkerSet:
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=np.float64)
-        self.flags = np.asarray(self.flags, dtype=np.uint8)
+        self.flags = np.array(self.flags, dtype=np.uint8)
         self.labels = [str(x) for x in self.labels]
         if self.points.ndim != 3 or self.points.shape[2] != 3:
             raise ValueError(f"points must be (T, K, 3), got {self.points.shape}")

@@ -1,0 +1,89 @@
+"""``viseme-studio track``: detect, assign and track the painted dots of a take, write markers.
+
+Calls the same model code as the Track tab (:mod:`app.capture.pipeline`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.errors import UserError
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser("track", help="track the painted dots of a recording and write C3D/CSV",
+                       description="Find the painted dots in the start frame, give each its "
+                                   "identity from the dot layout, track them through the take "
+                                   "(Lucas-Kanade with forward-backward and appearance checks; "
+                                   "lost dots predicted from their neighbours), lift them to 3D "
+                                   "through the depth frames, fill gaps and write labelled "
+                                   "marker trajectories. Prints the share of samples per state "
+                                   "and, for simulated takes, the error against the truth.")
+    p.add_argument("recording", type=Path, help="recording folder or video file")
+    p.add_argument("--out", type=Path, required=True,
+                   help="marker file to write: .c3d or .csv (3D, mm, camera frame)")
+    p.add_argument("--layout", type=Path, help="dot layout (dots.json) when the recording has "
+                                               "no groundtruth.npz naming its dots")
+    p.add_argument("--start", type=int, default=0, help="start frame, face neutral (default 0)")
+    p.add_argument("--frames", type=int, help="track only this many frames")
+    p.add_argument("--fill", choices=("relational", "spline", "linear", "none"),
+                   default="relational", help="gap filling (default relational)")
+    p.add_argument("--max-gap", type=int, default=50, help="longest gap to fill, frames")
+    p.add_argument("--no-neighbours", action="store_true",
+                   help="switch off the neighbour prediction of lost dots")
+    p.add_argument("--dot-radius", type=float, default=3.5, help="dot radius in the image, px")
+    p.add_argument("--head-frame", action="store_true",
+                   help="write the dots with the rigid head motion removed")
+    p.set_defaults(func=_cmd_track)
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    import time
+
+    import numpy as np
+
+    from app.capture.frames import open_source
+    from app.capture.pipeline import run_tracking
+    from app.capture.track import TrackerSettings
+    from app.capture.track_eval import evaluate_2d, evaluate_3d
+    from app.cli import _cli_progress
+    from app.io.markers import MarkerSet, write_c3d, write_csv
+
+    suffix = args.out.suffix.lower()
+    if suffix not in (".c3d", ".csv"):
+        raise UserError(f"{args.out}: the output must end in .c3d or .csv")
+    src = open_source(args.recording)
+    layout = None
+    if args.layout is not None:
+        from app.capture.dots import load_dot_layout
+        layout = load_dot_layout(args.layout)
+    if not 0 <= args.start < src.n_frames:
+        raise UserError(f"--start {args.start}: the take has frames 0..{src.n_frames - 1}")
+    stop = None if args.frames is None else args.start + max(2, args.frames)
+    st = TrackerSettings(neighbours=not args.no_neighbours, radius_px=args.dot_radius)
+    t0 = time.perf_counter()
+    res = run_tracking(src, settings=st, start=args.start, stop=stop,
+                       fill=None if args.fill == "none" else args.fill, max_gap=args.max_gap,
+                       layout=layout, progress=_cli_progress("track "))
+    dt = time.perf_counter() - t0
+    pts = res.points_head if args.head_frame else res.points_cam
+    ms = MarkerSet(list(res.names), pts, res.tracks.flags, src.fps)
+    (write_c3d if suffix == ".c3d" else write_csv)(ms, args.out)
+    a = res.assignment
+    T = res.tracks.n_frames
+    print(f"assigned {a.n_assigned} of {len(a.index)} dots in frame {args.start} "
+          f"(median confidence {np.median(a.confidence[a.index >= 0]):.2f})")
+    shares = res.tracks.flag_shares()
+    print(f"{T} frames in {dt:.1f} s ({T / dt:.1f} frames/s): "
+          + ", ".join(f"{k} {100 * v:.1f} %" for k, v in shares.items()))
+    gt = src.groundtruth
+    if gt is not None:
+        e2 = evaluate_2d(res.tracks, gt.dots_2d, gt.dots_visible)
+        e3 = evaluate_3d(res.points_cam, gt.dots_3d, gt.dots_visible, args.start)
+        print(f"vs ground truth: 2D median {e2['median_px']:.2f} px, 95th pct "
+              f"{e2['p95_px']:.2f} px; re-acquired within 2 frames "
+              f"{100 * e2['reacquired_share']:.0f} % of {e2['reappear_events']}; identity swaps "
+              f"{e2['swaps']}; 3D median {e3['median_mm']:.2f} mm, 95th pct {e3['p95_mm']:.2f} mm")
+    print(f"markers -> {args.out}")
+    return 0
