@@ -52,9 +52,9 @@ class MarkerSet:
 
 def write_c3d(ms: MarkerSet, path: str | Path) -> Path:
     """Write a C3D file (atomically: a temporary file renamed into place)."""
-    import ezc3d
-
     import tempfile
+
+    import ezc3d
 
     from app.io.atomic import atomic_write_bytes
 
