@@ -212,26 +212,35 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         good = np.zeros(k, bool)
         if idx.size:
             a = pos[t - 1, idx].astype(np.float32).reshape(-1, 1, 2)
-            init = None
+            guess = a.reshape(-1, 2).copy()
             if st.neighbours and t >= 2:
                 # motion prior: the median velocity of the dot and its neighbours at t-1
                 vel = pos[t - 1] - pos[t - 2]
                 vel[~((flags[t - 1] == TRACKED) & (flags[t - 2] == TRACKED))] = np.nan
                 grp = np.concatenate([vel[idx, None, :], vel[nbrs[idx]]], axis=1)
-                with np.errstate(all="ignore"):
-                    v = np.nanmedian(grp, axis=1) if np.isfinite(grp).any() else None
-                if v is not None:
-                    v = np.nan_to_num(v)
-                    init = (a.reshape(-1, 2) + v).astype(np.float32).reshape(-1, 1, 2)
-            if init is not None:
-                b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, init.copy(),
-                                                    flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-            else:
-                b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, None, **lk)
-            c, s2, _ = cv2.calcOpticalFlowPyrLK(pyr, pyr_prev, b, None, **lk)
-            fb = np.linalg.norm((c - a).reshape(-1, 2), axis=1)
-            ok_lk = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < st.fb_px)
-            new[idx] = b.reshape(-1, 2)
+                has = np.isfinite(grp[..., 0]).any(1)
+                if has.any():
+                    guess[has] += np.nanmedian(grp[has], axis=1)
+            # two hypotheses: the full pyramid from the last position (large motion), and a
+            # shallow pyramid from the motion prior (coarse levels can be pulled away by the
+            # mouth opening); the one nearer the prior that passes the round trip wins
+            hyps = []
+            for lv, init in ((st.levels, None), (1, guess.astype(np.float32).reshape(-1, 1, 2))):
+                kw = dict(lk, maxLevel=lv)
+                if init is None:
+                    b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, None, **kw)
+                else:
+                    b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, init.copy(),
+                                                        flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+                c, s2, _ = cv2.calcOpticalFlowPyrLK(pyr, pyr_prev, b, None, **kw)
+                fb = np.linalg.norm((c - a).reshape(-1, 2), axis=1)
+                ok_h = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < st.fb_px)
+                d = np.where(ok_h, np.linalg.norm(b.reshape(-1, 2) - guess, axis=1), np.inf)
+                hyps.append((b.reshape(-1, 2), ok_h, d))
+            pick = hyps[1][2] < hyps[0][2]
+            b = np.where(pick[:, None], hyps[1][0], hyps[0][0])
+            ok_lk = hyps[0][1] | hyps[1][1]
+            new[idx] = b
             good[idx] = ok_lk
         good &= np.isfinite(ref_contrast)
         # predicted dots: LK from a prediction is not evidence; they must be re-acquired
@@ -248,9 +257,9 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             score[gi] = ncc
         else:
             score = np.zeros(k)
-        good = _resolve_collisions(new, good, score, st.radius_px)
-        if st.neighbours:
-            good = _consistent(pos[t - 1], new, good, flags[t - 1] == TRACKED, nbrs)
+        # a collision is won by the dot that moved less (the other one jumped onto it)
+        move = np.linalg.norm(new - pos[t - 1], axis=1)
+        good = _resolve_collisions(new, good, -np.nan_to_num(move, nan=1e9), st.radius_px)
         pos[t, good] = new[good]
         flags[t, good] = TRACKED
         last_good[good] = t
@@ -323,29 +332,8 @@ def _reacquire(meas, pos, flags, t, want, guess, ref_patch, ref_contrast, st, la
             last_good[i] = t
 
 
-def _consistent(prev, new, good, was_tracked, nbrs, share: float = 0.45) -> np.ndarray:
-    """Reject tracked dots whose move from t-1 disagrees with the local affine motion of their
-    neighbours by more than ``share`` of the distance to the nearest neighbour (a jump onto a
-    look-alike dot)."""
-    out = good.copy()
-    both = good & was_tracked
-    for i in np.flatnonzero(good):
-        nb = nbrs[i]
-        ok = both[nb]
-        if ok.sum() < 4:
-            continue
-        M = _affine_fit(prev[nb[ok]], new[nb[ok]])
-        if M is None:
-            continue
-        pred = M[:, :2] @ prev[i] + M[:, 2]
-        spacing = np.min(np.linalg.norm(prev[nb[ok]] - prev[i], axis=1))
-        if np.linalg.norm(new[i] - pred) > share * spacing:
-            out[i] = False
-    return out
-
-
 def _resolve_collisions(new, good, score, radius_px) -> np.ndarray:
-    """Two tracked dots within a radius of each other: keep the one with the better NCC."""
+    """Two tracked dots within a radius of each other: keep the one with the higher score."""
     gi = np.flatnonzero(good)
     if gi.size < 2:
         return good
