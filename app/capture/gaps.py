@@ -9,11 +9,11 @@ frames are left alone.
 - ``cubic``: a cubic spline through all valid samples of the dot (global interpolation).
 - ``spline``: a cubic spline through ``context`` valid samples either side of the gap
   (local; follows the curvature at the gap's ends).
-- ``relational``: the dot rides on its neighbours. At each frame of the gap, the rigid motion
-  (Kabsch, D = 3; affine, D = 2) of the ``n_neighbours`` nearest dots present throughout the
-  gap, from the frame before the gap to that frame, carries the dot's last position forward;
-  the same from the frame after the gap carries its next position backward; the two are blended
-  linearly across the gap, so the fill meets both ends exactly.
+- ``relational``: the dot rides on its neighbours (the ``n_neighbours`` nearest dots present
+  throughout the gap): its coordinates in their moving frame (rigid, Kabsch, for D = 3; affine
+  for D = 2) are interpolated across the gap (cubic spline through ``context`` samples either
+  side for gaps up to 2 * context frames, linearly for longer ones) and carried by the neighbours' motion at each frame of the gap, so the fill
+  follows the face's motion and meets both ends exactly.
 """
 
 from __future__ import annotations
@@ -47,13 +47,45 @@ def find_gaps(valid: np.ndarray) -> list[tuple[int, int, int]]:
     return out
 
 
-def _motion_fit(src: np.ndarray, dst: np.ndarray):
+def _relational(p, v, k, a, b, nb, context):
+    """Fill dot k's gap a..b in the moving frame of its neighbours ``nb``: the dot's coordinates
+    relative to them (rigid for 3D, affine for 2D, fitted against frame a-1) are interpolated
+    across the gap (a cubic spline through ``context`` samples either side for gaps up to
+    2 * context frames, a straight line beyond, where a spline overshoots), then carried by the
+    neighbours' motion at each gap frame."""
+    T = p.shape[0]
+    lo, hi = max(0, a - context), min(T, b + 1 + context)
+    ref = p[a - 1, nb]
+    frames = [t for t in range(lo, hi) if v[t, nb].all() and (t < a or t > b) and v[t, k]]
+    local, ts = [], []
+    for t in frames:
+        fwd, inv = _motion_pair(ref, p[t, nb])
+        local.append(inv(p[t, k][None])[0])
+        ts.append(t)
+    ts = np.asarray(ts)
+    local = np.asarray(local)
+    idx = np.arange(a, b + 1)
+    if len(ts) >= 4 and (ts < a).any() and (ts > b).any() and len(idx) <= 2 * context:
+        loc = CubicSpline(ts, local, axis=0)(idx)
+    else:
+        loc = np.array([np.interp(idx, ts, local[:, c]) for c in range(local.shape[1])]).T
+    out = np.empty((len(idx), p.shape[2]))
+    for j, t in enumerate(idx):
+        fwd, _ = _motion_pair(ref, p[t, nb])
+        out[j] = fwd(loc[j][None])[0]
+    return out
+
+
+def _motion_pair(src: np.ndarray, dst: np.ndarray):
+    """Maps src-frame -> dst-frame and back for the neighbours' motion (rigid 3D, affine 2D)."""
     if src.shape[1] == 3:
         r, t = kabsch(src, dst)
-        return lambda p: p @ r.T + t
+        return (lambda q: q @ r.T + t), (lambda q: (q - t) @ r)
     X = np.hstack([src, np.ones((len(src), 1))])
-    sol = np.linalg.lstsq(X, dst, rcond=None)[0]
-    return lambda p: np.hstack([p, np.ones((len(p), 1))]) @ sol
+    sol = np.linalg.lstsq(X, dst, rcond=None)[0]              # (3, 2)
+    A, c = sol[:2].T, sol[2]
+    Ai = np.linalg.pinv(A)
+    return (lambda q: q @ A.T + c), (lambda q: (q - c) @ Ai.T)
 
 
 def fill_gaps(points: np.ndarray, valid: np.ndarray, method: str = "relational", *,
@@ -101,10 +133,6 @@ def fill_gaps(points: np.ndarray, valid: np.ndarray, method: str = "relational",
             else:
                 d = np.linalg.norm(rest[cand] - rest[k], axis=1)
                 nb = cand[np.argsort(d)[:n_neighbours]]
-                w = (idx - (a - 1)) / (n + 1.0)
-                for j, t in enumerate(idx):
-                    fa = _motion_fit(p[a - 1, nb], p[t, nb])(p[a - 1, k][None])[0]
-                    fb = _motion_fit(p[b + 1, nb], p[t, nb])(p[b + 1, k][None])[0]
-                    p[t, k] = (1.0 - w[j]) * fa + w[j] * fb
+                p[idx, k] = _relational(p, v, k, a, b, nb, context)
         filled[idx, k] = True
     return p, filled
