@@ -15,8 +15,8 @@ use into ``--work``, default a folder under the system temp dir; a few minutes o
   skipped when absent): gaps of 5 to 60 frames cut into real trajectories at seeded random
   places, filled by each method, RMS error (mm) against the real samples.
 
-The takes are person ref01 / sentence s02 and ref02 / s03; the tracker was developed on ref00 /
-s01, so these figures are not tuned on the data that judges them.
+The takes are person ref01 reading s02 then s01 and ref02 reading s02; the tracker was developed
+on ref00 / s01, so these figures are not tuned on the data that judges them.
 """
 
 from __future__ import annotations
@@ -38,12 +38,12 @@ from app.capture.pipeline import run_tracking  # noqa: E402
 from app.capture.track import TrackerSettings, track_dots  # noqa: E402
 from app.capture.track_eval import evaluate_2d, evaluate_3d  # noqa: E402
 
-TAKES = {"640x480": ("ref01", "s02", 100), "768x576": ("ref02", "s03", 50)}
+TAKES = {"640x480": ("ref01", "s02,s01", 100), "768x576": ("ref02", "s02", 50)}
 
 
 def _take(work: Path, size: str) -> Path:
     person, sentence, n = TAKES[size]
-    out = work / f"{person}_{sentence}_{size}_{n}"
+    out = work / f"{person}_{sentence.replace(',', '+')}_{size}_{n}"
     if not (out / "groundtruth.npz").exists():
         from app.cli import main
         main(["library", "render", "--small", "--person", person, "--sentence", sentence,

@@ -100,9 +100,9 @@ def fill_gaps(points: np.ndarray, valid: np.ndarray, method: str = "relational",
     T, K, D = p.shape
     filled = np.zeros((T, K), bool)
     if rest is None:
-        with np.errstate(all="ignore"):
-            rest = np.array([np.nanmean(np.where(v[:, k, None], p[:, k], np.nan), 0)
-                             for k in range(K)])
+        cnt = v.sum(0)[:, None]
+        rest = np.where(cnt > 0, np.where(v[..., None], p, 0.0).sum(0) / np.maximum(cnt, 1),
+                        np.nan)
     rest = np.nan_to_num(np.asarray(rest, dtype=np.float64), nan=1e9)
     for k, a, b in find_gaps(v):
         n = b - a + 1

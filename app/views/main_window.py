@@ -88,11 +88,13 @@ class MainWindow(QMainWindow):
         self.tabs.setObjectName("pipelineTabs")
         self.tab_pages: dict[str, QWidget] = {}
         from app.views.face_space_tab import FaceSpaceTab
+        from app.views.track_tab import TrackTab
         from app.views.viseme_space_tab import VisemeSpaceTab
 
         for title in TAB_TITLES:
             page = (VisemeSpaceTab(self) if title == "Viseme Space"
-                    else FaceSpaceTab(self) if title == "Face Space" else _not_built_tab(title))
+                    else FaceSpaceTab(self) if title == "Face Space"
+                    else TrackTab(self) if title == "Track" else _not_built_tab(title))
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
 

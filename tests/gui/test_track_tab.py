@@ -1,0 +1,96 @@
+"""The Track tab driven as a technician would: open a take, track, fix a lost dot by dragging,
+fill the gaps, export C3D and read it back, undo; a screenshot for the README."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QPoint, QSettings, Qt
+from PySide6.QtWidgets import QMessageBox
+
+from app.capture.track import FILLED, TRACKED
+from app.io.markers import read_c3d
+from app.views.main_window import MainWindow
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    from app.cli import main
+
+    out = tmp_path_factory.mktemp("tracktab") / "take"
+    assert main(["library", "render", "--small", "--out", str(out), "--frames", "14"]) == 0
+    return out
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
+    win = MainWindow(settings=settings)
+    win.errors = []
+    win.show_error = lambda title, msg: win.errors.append((title, msg))
+    win.ask_save_changes = lambda: QMessageBox.Discard
+    qtbot.addWidget(win)
+    win.resize(1400, 1000)
+    win.show()
+    qtbot.waitExposed(win)
+    return win
+
+
+def test_track_fix_fill_export(window, qtbot, take, tmp_path, screenshot_dir):
+    tab = window.tab_pages["Track"]
+    window.tabs.setCurrentWidget(tab)
+    assert not tab.track_button.isEnabled()
+    tab.open_take(take)
+    assert tab.track_button.isEnabled() and tab.slider.maximum() == 13
+    qtbot.mouseClick(tab.track_button, Qt.LeftButton)
+    qtbot.waitUntil(lambda: tab.tracks is not None, timeout=120_000)
+    assert not window.errors
+    assert "dots assigned" in tab.info.text()
+    tr = tab.tracks
+    orig_flags = tr.flags.copy()
+    assert (tr.flags == TRACKED).mean() > 0.8
+    gt = tab.source.groundtruth
+    # lose a dot on purpose at frame 6 onwards, then drag it back to its true place
+    k = int(np.flatnonzero(gt.dots_visible[6:].all(0) & (tr.flags[6] == TRACKED))[0])
+    pos, flags = tr.positions.copy(), tr.flags.copy()
+    flags[6:, k] = 0
+    pos[6:, k] = np.nan
+    from app.views.track_tab import TracksEdit
+    from app.views.undo import push
+    push(window.undo_stack, TracksEdit(tab, (pos, flags), "lose"))
+    assert tab.gaps.count() >= 1
+    tab.slider.setValue(6)
+    # the lost dot is not drawn; as if it were shown 3 px off, drag it onto the real dot
+    tab.view.points = tab.view.points.copy()
+    tab.view.points[k] = gt.dots_2d[6, k] + 3.0
+    start = tab.view.to_widget(tab.view.points[k])
+    end = tab.view.to_widget(gt.dots_2d[6, k])
+    qtbot.mousePress(tab.view, Qt.LeftButton, pos=QPoint(int(start.x()), int(start.y())))
+    qtbot.mouseMove(tab.view, QPoint(int(end.x()), int(end.y())))
+    qtbot.mouseRelease(tab.view, Qt.LeftButton, pos=QPoint(int(end.x()), int(end.y())))
+    fixed = tab.tracks
+    assert fixed.flags[6, k] == TRACKED
+    assert np.linalg.norm(fixed.positions[6, k] - gt.dots_2d[6, k]) < 1.0
+    assert (fixed.flags[6:, k] == TRACKED).sum() >= 4            # re-tracked forward
+    # fill gaps
+    n_gaps = tab.gaps.count()
+    qtbot.mouseClick(tab.fill_button, Qt.LeftButton)
+    assert (tab.tracks.flags == FILLED).any() or n_gaps == 0
+    # export and read back identically
+    out = tmp_path / "m.c3d"
+    tab.export(out)
+    qtbot.waitUntil(lambda: not tab.job.running, timeout=60_000)
+    assert not window.errors and out.exists()
+    back = read_c3d(out)
+    assert back.labels == list(tab.tracks.names)
+    from app.capture.lift import lift_tracks
+    pts = lift_tracks(tab.source, tab.tracks)
+    np.testing.assert_allclose(back.points, pts, atol=1e-3)
+    np.testing.assert_array_equal(back.flags, np.where(np.isfinite(pts).all(2), tab.tracks.flags,
+                                                       0))
+    window.grab().save(str(screenshot_dir / "track_tab.png"))
+    # undo the fill, the fix and the loss
+    window.undo_stack.undo()
+    window.undo_stack.undo()
+    window.undo_stack.undo()
+    np.testing.assert_array_equal(tab.tracks.flags, orig_flags)
