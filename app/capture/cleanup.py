@@ -9,8 +9,16 @@ import cv2
 import numpy as np
 
 from app.capture.gaps import fill_gaps, find_gaps
-from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, TrackerSettings, Tracks, \
-    _ncc, _Patches
+from app.capture.track import (
+    FILLED,
+    MISSING,
+    PREDICTED,
+    TRACKED,
+    TrackerSettings,
+    Tracks,
+    _ncc,
+    _Patches,
+)
 
 
 def retrack_dot(source, tracks: Tracks, dot: int, frame: int, uv, *,
