@@ -53,3 +53,14 @@ def espeak_mbrola_dir():
 def animface_dir():
     """``../shared/data/animface-facial-mocap`` or skip."""
     return _need("animface-facial-mocap")
+
+
+@pytest.fixture(scope="session")
+def track_take(tmp_path_factory):
+    """A 16-frame take of the small library with ground truth, rendered once per session
+    (the Track stage's model and GUI tests share it; read-only)."""
+    from app.cli import main
+
+    out = tmp_path_factory.mktemp("track") / "take"
+    assert main(["library", "render", "--small", "--out", str(out), "--frames", "16"]) == 0
+    return out

@@ -15,13 +15,8 @@ from app.io.markers import MarkerSet, read_c3d, read_csv, write_c3d, write_csv
 
 
 @pytest.fixture(scope="session")
-def take(tmp_path_factory):
-    """A 20-frame take of the small library (rendered once per session)."""
-    from app.cli import main
-
-    out = tmp_path_factory.mktemp("track") / "take"
-    assert main(["library", "render", "--small", "--out", str(out), "--frames", "20"]) == 0
-    return out
+def take(track_take):
+    return track_take
 
 
 @pytest.fixture(scope="session")

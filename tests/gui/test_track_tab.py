@@ -13,13 +13,9 @@ from app.io.markers import read_c3d
 from app.views.main_window import MainWindow
 
 
-@pytest.fixture(scope="module")
-def take(tmp_path_factory):
-    from app.cli import main
-
-    out = tmp_path_factory.mktemp("tracktab") / "take"
-    assert main(["library", "render", "--small", "--out", str(out), "--frames", "14"]) == 0
-    return out
+@pytest.fixture
+def take(track_take):
+    return track_take
 
 
 @pytest.fixture
@@ -41,7 +37,7 @@ def test_track_fix_fill_export(window, qtbot, take, tmp_path, screenshot_dir):
     window.tabs.setCurrentWidget(tab)
     assert not tab.track_button.isEnabled()
     tab.open_take(take)
-    assert tab.track_button.isEnabled() and tab.slider.maximum() == 13
+    assert tab.track_button.isEnabled() and tab.slider.maximum() == 15
     qtbot.mouseClick(tab.track_button, Qt.LeftButton)
     qtbot.waitUntil(lambda: tab.tracks is not None, timeout=120_000)
     assert not window.errors
