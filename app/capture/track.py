@@ -95,9 +95,20 @@ def _affine_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
 class _Patches:
     """Fast local measurements on one frame: dot centre refinement, contrast, NCC."""
 
-    def __init__(self, gray: np.ndarray, radius_px: float):
+    def __init__(self, gray: np.ndarray, radius_px: float, near: np.ndarray | None = None,
+                 margin: int = 40):
         self.gray = gray
-        self.bh = blackhat(gray, radius_px)
+        if near is None or not np.isfinite(near).any():
+            self.bh = blackhat(gray, radius_px)
+        else:       # only around the dots (the face): the rest of the frame is never looked at
+            f = near[np.isfinite(near).all(1)]
+            h, w = gray.shape
+            x0, y0 = np.maximum(np.floor(f.min(0)).astype(int) - margin, 0)
+            x1, y1 = np.ceil(f.max(0)).astype(int) + margin + 1
+            x1, y1 = min(x1, w), min(y1, h)
+            self.bh = np.zeros(gray.shape, np.float32)
+            if x1 > x0 and y1 > y0:
+                self.bh[y0:y1, x0:x1] = blackhat(gray[y0:y1, x0:x1], radius_px)
         self.r = radius_px
         h, w = gray.shape
         self.h, self.w = h, w
@@ -205,7 +216,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             raise Cancelled()
         g = get(start + t)
         pyr = g
-        meas = _Patches(g, st.radius_px)
+        meas = _Patches(g, st.radius_px, near=pos[t - 1])
         alive = flags[t - 1] == TRACKED
         idx = np.flatnonzero(alive)
         new = np.full((k, 2), np.nan)
@@ -221,25 +232,30 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                 has = np.isfinite(grp[..., 0]).any(1)
                 if has.any():
                     guess[has] += np.nanmedian(grp[has], axis=1)
-            # two hypotheses: the full pyramid from the last position (large motion), and a
-            # shallow pyramid from the motion prior (coarse levels can be pulled away by the
-            # mouth opening); the one nearer the prior that passes the round trip wins
-            hyps = []
-            for lv, init in ((st.levels, None), (1, guess.astype(np.float32).reshape(-1, 1, 2))):
+            # two hypotheses: a shallow pyramid from the motion prior first (coarse levels can
+            # be pulled away by the mouth opening), and for the dots it loses, the full pyramid
+            # from the last position (large motion); each must pass the round trip
+            b = guess.astype(np.float32).reshape(-1, 1, 2)
+            ok_lk = np.zeros(idx.size, bool)
+            todo = np.arange(idx.size)
+            for lv, from_prior in ((1, True), (st.levels, False)):
+                if todo.size == 0:
+                    break
                 kw = dict(lk, maxLevel=lv)
-                if init is None:
-                    b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, None, **kw)
+                a_s = a[todo]
+                if from_prior:
+                    b_s, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a_s, b[todo].copy(),
+                                                          flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                                          **kw)
                 else:
-                    b, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a, init.copy(),
-                                                        flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
-                c, s2, _ = cv2.calcOpticalFlowPyrLK(pyr, pyr_prev, b, None, **kw)
-                fb = np.linalg.norm((c - a).reshape(-1, 2), axis=1)
+                    b_s, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a_s, None, **kw)
+                c, s2, _ = cv2.calcOpticalFlowPyrLK(pyr, pyr_prev, b_s, None, **kw)
+                fb = np.linalg.norm((c - a_s).reshape(-1, 2), axis=1)
                 ok_h = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < st.fb_px)
-                d = np.where(ok_h, np.linalg.norm(b.reshape(-1, 2) - guess, axis=1), np.inf)
-                hyps.append((b.reshape(-1, 2), ok_h, d))
-            pick = hyps[1][2] < hyps[0][2]
-            b = np.where(pick[:, None], hyps[1][0], hyps[0][0])
-            ok_lk = hyps[0][1] | hyps[1][1]
+                b[todo[ok_h]] = b_s[ok_h]
+                ok_lk[todo[ok_h]] = True
+                todo = todo[~ok_h]
+            b = b.reshape(-1, 2).astype(np.float64)
             new[idx] = b
             good[idx] = ok_lk
         good &= np.isfinite(ref_contrast)
