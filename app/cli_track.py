@@ -36,6 +36,17 @@ def add_commands(sub) -> None:
     p.add_argument("--head-frame", action="store_true",
                    help="write the dots with the rigid head motion removed")
     p.set_defaults(func=_cmd_track)
+    f = sub.add_parser("fill-gaps", help="fill the gaps of marker trajectories (C3D or CSV)",
+                       description="Read labelled 3D marker trajectories (C3D, CSV, or an "
+                                   "AnimFace .npz with positions_cm), fill every gap up to "
+                                   "--max-gap frames and write C3D or CSV; filled samples are "
+                                   "marked (C3D residual 0, CSV flag 3).")
+    f.add_argument("markers", type=Path, help=".c3d, .csv or AnimFace .npz")
+    f.add_argument("--out", type=Path, required=True, help=".c3d or .csv to write")
+    f.add_argument("--method", choices=("relational", "spline", "cubic", "linear"),
+                   default="relational", help="gap filling (default relational)")
+    f.add_argument("--max-gap", type=int, default=120, help="longest gap to fill, frames")
+    f.set_defaults(func=_cmd_fill_gaps)
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
@@ -86,4 +97,56 @@ def _cmd_track(args: argparse.Namespace) -> int:
               f"{100 * e2['reacquired_share']:.0f} % of {e2['reappear_events']}; identity swaps "
               f"{e2['swaps']}; 3D median {e3['median_mm']:.2f} mm, 95th pct {e3['p95_mm']:.2f} mm")
     print(f"markers -> {args.out}")
+    return 0
+
+
+def read_markers(path: Path):
+    """C3D, CSV or an AnimFace-style .npz (markers, positions_cm[, time_frames]) -> MarkerSet."""
+    import numpy as np
+
+    from app.errors import InputFileError
+    from app.io.markers import MarkerSet, read_c3d, read_csv
+
+    suffix = path.suffix.lower()
+    if suffix == ".c3d":
+        return read_c3d(path)
+    if suffix == ".csv":
+        return read_csv(path)
+    if suffix == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                labels = [str(x) for x in z["markers"]]
+                pts = np.asarray(z["positions_cm"], dtype=np.float64) * 10.0
+        except (OSError, ValueError, KeyError) as err:
+            raise InputFileError(path, f"not a marker .npz with 'markers' and 'positions_cm' "
+                                 f"({err})") from None
+        if pts.ndim != 3 or pts.shape[1:] != (len(labels), 3):
+            raise InputFileError(path, f"positions_cm has shape {pts.shape}, expected "
+                                 f"(frames, {len(labels)}, 3)", field="positions_cm")
+        flags = np.isfinite(pts).all(2).astype(np.uint8)
+        return MarkerSet(labels, pts, flags, 25.0)
+    raise UserError(f"{path}: expected a .c3d, .csv or .npz marker file")
+
+
+def _cmd_fill_gaps(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from app.capture.gaps import fill_gaps, find_gaps
+    from app.capture.track import FILLED, MISSING
+    from app.io.markers import MarkerSet, write_c3d, write_csv
+
+    suffix = args.out.suffix.lower()
+    if suffix not in (".c3d", ".csv"):
+        raise UserError(f"{args.out}: the output must end in .c3d or .csv")
+    ms = read_markers(args.markers)
+    valid = ms.flags != MISSING
+    gaps = find_gaps(valid)
+    pts, filled = fill_gaps(ms.points, valid, args.method, max_gap=args.max_gap)
+    flags = np.where(filled, FILLED, ms.flags)
+    out = MarkerSet(ms.labels, np.where(filled[..., None], pts, ms.points), flags, ms.rate)
+    (write_c3d if suffix == ".c3d" else write_csv)(out, args.out)
+    n_long = sum(1 for _, a, b in gaps if b - a + 1 > args.max_gap)
+    print(f"{len(ms.labels)} markers, {ms.n_frames} frames: {len(gaps)} gaps, "
+          f"{int(filled.sum())} samples filled ({args.method}), {n_long} gaps longer than "
+          f"{args.max_gap} frames left open -> {args.out}")
     return 0

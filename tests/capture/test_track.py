@@ -113,3 +113,33 @@ def test_cli_track(take, tmp_path, capsys):
     assert "vs ground truth" in text and "identity swaps" in text
     assert read_c3d(out).n_frames == 10
     assert main(["track", str(take), "--out", str(tmp_path / "m.txt")]) == 2
+
+
+def test_cli_fill_gaps_round_trip(tmp_path, capsys):
+    from app.cli import main
+
+    T, K = 40, 6
+    rng = np.random.default_rng(1)
+    t = np.arange(T)[:, None, None]
+    pts = rng.normal(size=(1, K, 3)) * 30 + np.concatenate(
+        [np.sin(t / 5.0) * 4, t * 0.2, np.cos(t / 7.0) * 2], axis=2)
+    flags = np.ones((T, K), np.uint8)
+    flags[10:22, 2] = 0
+    pts_gap = pts.copy()
+    pts_gap[10:22, 2] = np.nan
+    write_c3d(MarkerSet([f"m{i}" for i in range(K)], pts_gap, flags, 100.0), tmp_path / "in.c3d")
+    assert main(["fill-gaps", str(tmp_path / "in.c3d"), "--out", str(tmp_path / "o.csv")]) == 0
+    assert "12 samples filled" in capsys.readouterr().out
+    back = read_csv(tmp_path / "o.csv")
+    assert (back.flags[10:22, 2] == FILLED).all() and (back.flags[:10] == TRACKED).all()
+    np.testing.assert_allclose(back.points[10:22, 2], pts[10:22, 2], atol=1e-3)   # rigid: exact
+    assert main(["fill-gaps", str(tmp_path / "none.c3d"), "--out", str(tmp_path / "o.c3d")]) == 2
+
+
+def test_fill_gaps_on_real_animface(animface_dir, tmp_path, capsys):
+    from app.cli import main
+
+    out = tmp_path / "jaw.c3d"
+    assert main(["fill-gaps", str(animface_dir / "JawMoCap.npz"), "--out", str(out)]) == 0
+    back = read_c3d(out)
+    assert back.n_frames == 1590 and len(back.labels) == 41
