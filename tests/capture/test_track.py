@@ -143,3 +143,22 @@ def test_fill_gaps_on_real_animface(animface_dir, tmp_path, capsys):
     assert main(["fill-gaps", str(animface_dir / "JawMoCap.npz"), "--out", str(out)]) == 0
     back = read_c3d(out)
     assert back.n_frames == 1590 and len(back.labels) == 41
+
+
+def test_video_source_reads_lazily(tmp_path):
+    import cv2
+
+    p = tmp_path / "v.avi"
+    w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (64, 48))
+    if not w.isOpened():
+        pytest.skip("OpenCV has no MJPG writer here")
+    for i in range(12):
+        img = np.full((48, 64, 3), 20 * i, np.uint8)
+        w.write(img)
+    w.release()
+    src = open_source(p)
+    assert src.n_frames == 12 and src.size == (64, 48) and abs(src.fps - 25.0) < 1e-6
+    assert abs(int(src.gray(7).mean()) - 140) <= 3            # seek forward
+    assert abs(int(src.gray(2).mean()) - 40) <= 3             # and back
+    with pytest.raises(IndexError):
+        src.gray(12)
