@@ -328,6 +328,15 @@ def _reacquire(meas, pos, flags, t, want, guess, ref_patch, ref_contrast, st, la
     tree = cKDTree(taken) if len(taken) else None
     # candidate starts on a small grid around the guess, refined to the nearest dark centre
     offs = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], float) * (st.search_px / 2)
+    # never further than 0.45 of the distance to the nearest other dot (at its last good frame)
+    limit = np.full(idx.size, st.search_px)
+    for j, i in enumerate(idx):
+        a = last_good[i]
+        if a >= 0:
+            dd = np.linalg.norm(pos[a] - pos[a, i], axis=1)
+            dd[i] = np.inf
+            dd[~np.isfinite(dd)] = np.inf
+            limit[j] = min(st.search_px, 0.45 * dd.min())
     best = np.full((idx.size, 2), np.nan)
     best_s = np.full(idx.size, -np.inf)
     for o in offs:
@@ -335,12 +344,24 @@ def _reacquire(meas, pos, flags, t, want, guess, ref_patch, ref_contrast, st, la
         ncc = _ncc(meas.patches(q), ref_patch[idx])
         d = np.linalg.norm(q - guess[idx], axis=1)
         passed = (okq & (con >= st.min_contrast_share * 1.2 * ref_contrast[idx])
-                  & (ncc >= st.min_ncc + 0.1) & (d <= st.search_px))
+                  & (ncc >= st.min_ncc + 0.1) & (d <= limit))
         if tree is not None:
             passed &= tree.query(q)[0] > 1.5 * st.radius_px
         better = passed & (ncc > best_s)
         best[better], best_s[better] = q[better], ncc[better]
     hit = np.isfinite(best_s)
+    # the blob must be nearer to this dot's guess than to any other dot's current place (tracked
+    # or predicted): otherwise it is most likely that other dot
+    others = pos[t].copy()
+    for j, i in enumerate(idx):
+        if not hit[j]:
+            continue
+        d_self = np.linalg.norm(best[j] - guess[i])
+        d = np.linalg.norm(others - best[j], axis=1)
+        d[i] = np.inf
+        d[~np.isfinite(d)] = np.inf
+        if d.min() < d_self:
+            hit[j] = False
     for j, i in enumerate(idx):
         if hit[j]:
             pos[t, i] = best[j]
