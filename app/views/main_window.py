@@ -90,9 +90,10 @@ class MainWindow(QMainWindow):
         from app.views.animate_tab import AnimateTab
         from app.views.face_space_tab import FaceSpaceTab
         from app.views.remesh_tab import RemeshTab
+        from app.views.track_tab import TrackTab
         from app.views.viseme_space_tab import VisemeSpaceTab
 
-        stage_tabs = {"Remesh": RemeshTab, "Face Space": FaceSpaceTab,
+        stage_tabs = {"Remesh": RemeshTab, "Track": TrackTab, "Face Space": FaceSpaceTab,
                       "Viseme Space": VisemeSpaceTab, "Animate": AnimateTab}
         for title in TAB_TITLES:
             page = stage_tabs[title](self) if title in stage_tabs else _not_built_tab(title)
