@@ -32,7 +32,9 @@ from app.model.articulation import PARAMETERS
 
 _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
-CLOSURE_RANGE = (0.25, 0.75)       # lip_close below: no effect; above: lips fully closed
+CLOSURE_RANGE = (0.2, 0.8)         # lip_close below: no effect; above: the lips touch
+CLOSURE_EASE = 0.4                 # share of the range over which the closing eases in
+FORCE_FULL = 1.0                   # lip_close at which the touching lips press fully
 _ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
 
 # Lip action fields of the built-in template, mm at activation 1 (see TemplateRig).
@@ -125,11 +127,22 @@ def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray | None = None
 
 
 def closure_amount(lip_close: np.ndarray) -> np.ndarray:
-    """Share of the lip gap closed for a ``lip_close`` activation: a smoothstep from 0 at
-    ``CLOSURE_RANGE[0]`` to 1 at ``CLOSURE_RANGE[1]`` (the lips touch and stay closed while the
-    closing gesture is strong; weak leakage from neighbouring bilabials has no effect)."""
+    """Share of the lip gap closed for a ``lip_close`` position: 0 up to ``CLOSURE_RANGE[0]``
+    (weak leakage from neighbouring bilabials has no effect), easing in (quadratic over the
+    first ``CLOSURE_EASE`` of the range), then linear up to 1 at ``CLOSURE_RANGE[1]``, where
+    the lips touch while still moving (they collide: a bilabial's target lies beyond contact,
+    see :func:`contact_force`)."""
     lo, hi = CLOSURE_RANGE
-    x = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    k = CLOSURE_EASE
+    n = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    return np.where(n < k, n * n / (k * (2.0 - k)), (2.0 * n - k) / (2.0 - k))
+
+
+def contact_force(lip_close: np.ndarray) -> np.ndarray:
+    """0..1: how hard touching lips are pushed together, from how far ``lip_close`` goes past
+    contact (``CLOSURE_RANGE[1]``) towards ``FORCE_FULL`` (a smoothstep)."""
+    hi = CLOSURE_RANGE[1]
+    x = np.clip((np.asarray(lip_close, dtype=float) - hi) / (FORCE_FULL - hi), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
@@ -310,10 +323,9 @@ def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lower lip under the upper teeth (f v) rolls the lower lip in.
     """
     p = np.atleast_2d(np.asarray(params, dtype=float))
-    # the lips roll in only once they touch: nothing until the closure is 80 % done
-    c = np.clip((closure_amount(p[:, _P["lip_close"]]) - 0.8) / 0.2, 0.0, 1.0)
+    # the lips roll in only once they touch, as hard as they are pushed together
     press = np.clip(CONTACT_ROLL + PRESS_ROLL_GAIN * p[:, _P["lip_press"]], 0.0, 1.0) \
-        * c * c * (3.0 - 2.0 * c)
+        * contact_force(p[:, _P["lip_close"]])
     # a lower lip tucked under the teeth unrolls as the lips close onto each other (f -> b)
     tuck = np.clip(p[:, _P["lip_tuck"]], 0.0, 1.0) * (1.0 - closure_amount(p[:, _P["lip_close"]]))
     return press, np.clip(press + tuck, 0.0, 1.0)

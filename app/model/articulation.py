@@ -28,10 +28,11 @@ The targets are data: ``resources/library/articulation.json``.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import lfilter
 
 from app.errors import InputFileError
 
@@ -39,6 +40,7 @@ PARAMETERS: tuple[str, ...] = ("jaw", "lip_close", "lip_press", "protrude", "rou
                                "lip_tuck", "upper_raise", "tongue_tip", "tongue_back")
 SILENCE = "sil"
 BILABIALS = frozenset({"P", "B", "M"})
+DEFAULT_TIME_CONSTANT_S = 0.02
 
 _RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "articulation.json"
 
@@ -70,6 +72,10 @@ class ArticulationTable:
     splits: dict[str, tuple[str, str]]
     exponent: float
     bilabial_lead_s: float
+    time_constants: np.ndarray = field(
+        default_factory=lambda: np.full(len(PARAMETERS), DEFAULT_TIME_CONSTANT_S))
+    command_lead: float = 2.0
+    internal_rate_hz: float = 500.0
 
     def spec(self, phone: str) -> PhoneTargets:
         if phone not in self.phones:
@@ -131,9 +137,30 @@ def load_articulation_table(path: str | Path | None = None) -> ArticulationTable
                                      field=f"phones.{name}.split")
     if SILENCE not in phones:
         raise InputFileError(path, "the table needs a 'sil' entry", field="phones")
+    dyn = data.get("dynamics", {})
+    if not isinstance(dyn, dict):
+        raise InputFileError(path, "expected an object", field="dynamics")
+    tcs = dyn.get("time_constant_s", {})
+    unknown = set(tcs) - set(PARAMETERS) if isinstance(tcs, dict) else {"?"}
+    if unknown:
+        raise InputFileError(path, f"unknown parameter(s) {sorted(unknown)}",
+                             field="dynamics.time_constant_s")
+    try:
+        tau = np.array([float(tcs.get(p, DEFAULT_TIME_CONSTANT_S)) for p in PARAMETERS])
+        lead = float(dyn.get("command_lead", 2.0))
+        rate = float(dyn.get("internal_rate_hz", 500.0))
+    except (TypeError, ValueError) as err:
+        raise InputFileError(path, f"non-numeric value: {err}", field="dynamics") from err
+    if np.any(tau <= 0) or np.any(tau > 0.5):
+        raise InputFileError(path, "time constants must be between 0 and 0.5 s",
+                             field="dynamics.time_constant_s")
+    if not 0 <= lead <= 5 or not 100 <= rate <= 5000:
+        raise InputFileError(path, "command_lead must be 0-5 time constants and "
+                             "internal_rate_hz 100-5000", field="dynamics")
     return ArticulationTable(phones=phones, splits=splits,
                              exponent=float(data.get("exponent", 1.0)),
-                             bilabial_lead_s=float(data.get("bilabial_lead_s", 0.02)))
+                             bilabial_lead_s=float(data.get("bilabial_lead_s", 0.02)),
+                             time_constants=tau, command_lead=lead, internal_rate_hz=rate)
 
 
 # --------------------------------------------------------------------------------------- style
@@ -257,7 +284,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     target[vowel_like, ip["jaw"]] += style.jaw_bias
     target[:, ip["jaw"]] = np.clip(target[:, ip["jaw"]], 0.0, 0.45)
     others = [i for i in range(len(PARAMETERS)) if i != ip["jaw"]]
-    target[:, others] = np.clip(target[:, others], 0.0, 1.2)
+    target[:, others] = np.clip(target[:, others], 0.0, 1.5)
     return Segments(labels=labels, centres=centres_arr, target=target, alpha=alpha,
                     theta_before=tb * style.speed, theta_after=ta * style.speed)
 
@@ -274,13 +301,56 @@ def parameter_curves(segments: Segments, times: np.ndarray, exponent: float = 1.
     return num / np.maximum(den, 1e-300)
 
 
+def second_order_response(command: np.ndarray, rate_hz: float,
+                          time_constants: np.ndarray) -> np.ndarray:
+    """(N, P) positions of critically damped articulators driven by ``command`` (N, P), sampled
+    at ``rate_hz`` from rest at the first command value: ``x'' = (u - x) / tau**2 - 2 x' / tau``
+    with one time constant ``tau`` (s) per parameter (``time_constants`` (P,)). Computed exactly
+    as two first-order lags in series (the same system), each discretised with the command held
+    over a sample."""
+    u = np.asarray(command, dtype=float)
+    a = np.exp(-1.0 / (rate_hz * np.asarray(time_constants, dtype=float)))      # (P,)
+    out = np.empty_like(u)
+    for p in range(u.shape[1]):
+        y = u[:, p]
+        for _ in range(2):
+            y = lfilter([1.0 - a[p]], [1.0, -a[p]], y, zi=[a[p] * y[0]])[0]
+        out[:, p] = y
+    return out
+
+
 def articulate(phones: list[tuple[str, float, float]], times: np.ndarray,
                table: ArticulationTable | None = None, style: Style | None = None, *,
                seed: int = 0) -> np.ndarray:
-    """(T, P) articulatory parameters for a phone list sampled at ``times`` (T,) s."""
+    """(T, P) articulatory parameters for a phone list sampled at ``times`` (T,) s.
+
+    The dominance-weighted targets (:func:`parameter_curves`) are the *motor command*; each
+    articulator follows it as a critically damped second-order system with its own time
+    constant (``dynamics`` of the table, divided by the person's ``speed``), simulated on an
+    internal grid of ``internal_rate_hz`` (multiples of its step, so every frame rate samples
+    the same motion). The command runs ``command_lead`` time constants ahead, which is the lag
+    of such a system behind a ramp: the movement arrives where the targets put it. Sampling the
+    smooth motion at 25 or 100 frames/s needs no further filter (the articulators pass little
+    above 8 Hz).
+    """
     table = table or load_articulation_table()
+    style = style or Style()
     seg = make_segments(phones, table, style, seed=seed)
-    return parameter_curves(seg, times, table.exponent)
+    t = np.asarray(times, dtype=float)
+    if t.size == 0:
+        return np.zeros((0, len(PARAMETERS)))
+    dt = 1.0 / table.internal_rate_hz
+    tau = table.time_constants / max(style.speed, 1e-3)
+    lead = table.command_lead * tau
+    lo = min(float(t.min()), float(seg.centres.min())) - 0.3
+    hi = max(float(t.max()), float(seg.centres.max())) + dt
+    grid = np.arange(np.floor(lo / dt), np.ceil(hi / dt) + 1) * dt
+    command = np.empty((grid.size, len(PARAMETERS)))
+    for value in np.unique(lead):
+        cols = lead == value
+        command[:, cols] = parameter_curves(seg, grid + value, table.exponent)[:, cols]
+    x = second_order_response(command, table.internal_rate_hz, tau)
+    return np.stack([np.interp(t, grid, x[:, p]) for p in range(len(PARAMETERS))], axis=1)
 
 
 # ---------------------------------------------------------------------------------- head motion

@@ -43,7 +43,7 @@ import numpy as np
 
 from app.model.articulation import normalise_phone
 
-CONTACT_MM = 0.5            # inner aperture below this: the lips touch
+CONTACT_MM = 0.2            # inner aperture below this: the lips touch (the rest gap is 0.4 mm)
 OPEN_MM = 3.0               # a closing/opening movement starts/ends at least this open
 MOVE_WINDOW_S = 0.2         # closing/opening movements are looked for this long before/after
 BILABIAL = frozenset({"P", "B", "M"})
