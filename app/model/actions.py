@@ -178,6 +178,9 @@ class TemplateRig(ActionRig):
         self._close_geo = _closure_weights(t, self._mouth, parts=True)
         self._jaw_w = np.asarray(t.jaw.weights, dtype=float)
         self._roll = lip_roll_geometry(t, self._mouth)
+        self._rigid = (RIGID_VERMILION * self._roll.tallest(True),
+                       RIGID_VERMILION * self._roll.tallest(False))
+        self._close_rigid = _closure_weights_rolled(self._close_geo, *self._rigid)
         self._tuck_drop = _incisal_drop(t, self._mouth)
         dx = np.abs(np.asarray(t.vertices, dtype=float)[:, 0] - self._mouth.centre[0]) \
             / max(self._mouth.half_width, 1e-6)
@@ -188,6 +191,31 @@ class TemplateRig(ActionRig):
         m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
         moved = skin @ m[:3, :3].T + m[:3, 3]
         return skin + self._jaw_w[:, None] * (moved - skin)
+
+    def _stretch_roll(self, skin: np.ndarray, params: np.ndarray, close: np.ndarray,
+                      scale: float) -> np.ndarray:
+        """(T, 2) stretch-roll activations of the upper / lower lip: ``ROLL_STRETCH`` mm of
+        roll per mm each lip travels to close the gap at the middle of the mouth (the gap the
+        jaw and the lip actions leave, times the closure) beyond what the lips' slack bridges
+        (``LIP_SLACK_MM`` of gap)."""
+        fps = self.template.feature_points
+        if "2.2" not in fps or "2.3" not in fps or not len(self._roll.index):
+            return np.zeros((len(params), 2))
+        iu, il = fps["2.2"], fps["2.3"]
+        gap = np.empty(len(params))
+        for k in range(len(params)):
+            if close[k] <= 0:
+                gap[k] = 0.0
+                continue
+            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            pts = skin[k, [iu, il]]
+            moved = pts + self._jaw_w[[iu, il], None] * (pts @ m[:3, :3].T + m[:3, 3] - pts)
+            gap[k] = max(moved[0, 1] - moved[1, 1], 0.0)
+        bridged = ROLL_STRETCH * close * np.clip(gap - LIP_SLACK_MM * scale, 0.0, None)
+        tall_u = max(ROLL_SHARE[0] * self._roll.tallest(True) * scale, 1e-6)
+        tall_l = max(ROLL_SHARE[1] * self._roll.tallest(False) * scale, 1e-6)
+        return np.clip(np.stack([UPPER_SHARE * bridged / tall_u,
+                                 (1 - UPPER_SHARE) * bridged / tall_l], axis=1), 0.0, 1.0)
 
     def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
         """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``."""
@@ -213,14 +241,16 @@ class TemplateRig(ActionRig):
         # rounding (o u w): the lips touch at the sides, leaving the central opening
         r = np.clip((params[:, _P["round"]] - 0.3) / 0.5, 0.0, 1.0)
         lateral = (r * r * (3.0 - 2.0 * r))[:, None] * self._lateral[None]      # (T, n)
-        rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index])
+        close = closure_amount(params[:, _P["lip_close"]])
+        stretch = self._stretch_roll(skin, params, close, scale)
+        rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index],
+                                         stretch=stretch)
         skin += rolled
         out = np.empty_like(skin)
         iu, il = self._mouth.upper_inner, self._mouth.lower_inner
         xu, xl = neutral[iu, 0], neutral[il, 0]
         x_all = neutral[:, 0]
-        close = closure_amount(params[:, _P["lip_close"]])
-        roll_u, roll_l = self._roll.reach(params, scale)                     # (T,), (T,) mm
+        roll_u, roll_l = self._roll.reach(params, scale, stretch)            # (T,), (T,) mm
         tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
         lat_max = lateral.max(axis=1)
         roll_u = np.maximum(roll_u, lat_max * ROLL_SHARE[0] * self._roll.tallest(True) * scale)
@@ -229,10 +259,13 @@ class TemplateRig(ActionRig):
             s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
             if close[k] > 0 or lat_max[k] > 0:
                 amount = np.maximum(close[k], lateral[k])[:, None]               # (n, 1)
-                w_u, w_l = self._close_u, self._close_l
+                # the red lip moves with the lip line as a whole (the skin around stretches),
+                # and so does a strip rolled in beyond it
+                w_u, w_l = self._close_rigid
                 if roll_u[k] > 0 or roll_l[k] > 0:
-                    # the rolled-in strip next to the lip line moves with the line as a whole
-                    w_u, w_l = _closure_weights_rolled(self._close_geo, roll_u[k], roll_l[k])
+                    w_u, w_l = _closure_weights_rolled(
+                        self._close_geo, max(roll_u[k], self._rigid[0]),
+                        max(roll_l[k], self._rigid[1]))
                 # gap vector (lower - upper inner contour) as a function of rest x
                 lower_at_u = np.stack([np.interp(xu, xl, s[il, d]) for d in range(3)], axis=1)
                 g_u = lower_at_u - s[iu]                                       # (nu, 3)
@@ -293,7 +326,7 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     f["lip_press"] = np.stack([z, -1.0 * u * w, -1.5 * w], axis=1)
     f["protrude"] = np.stack([z, z, 6.0 * w * (0.6 + 0.4 * central)], axis=1)
     dxc = np.clip(dx, -1.2, 1.2)
-    f["round"] = np.stack([-8.0 * dxc * w, 1.2 * u * central * w, 2.5 * w], axis=1)
+    f["round"] = np.stack([-8.0 * dxc * w, 0.4 * u * central * w, 1.5 * w], axis=1)
     spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w - 0.5 * u * w,
                        -1.5 * dxc ** 2 * w], axis=1)
     f["spread_l"] = spread * side_l[:, None]
@@ -311,7 +344,14 @@ ROLL_SHARE = (0.5, 0.6)   # share of the rest vermilion height (upper, lower lip
                           # at full activation
 CONTACT_ROLL = 0.4      # roll activation of lips that touch (the soft vermilion flattens)
 PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 rolls fully, /m/ 0.35 to 0.75)
-ROLL_BACK = (1.5, 1.5)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
+ROLL_ALONG = 0.0         # press roll: mm along the lip surface (towards the outer contour) per
+                         # mm of roll (0: the strip turns straight back into the mouth)
+RIGID_VERMILION = 1.0    # on closure the red lip moves with the lip line up to this share of
+                         # its height (the closure's fall-off starts beyond it)
+LIP_SLACK_MM = 4.0       # a gap the closing lips bridge with their slack, without rolling in
+ROLL_STRETCH = 1.4       # stretch roll: mm of roll per mm a lip travels beyond its slack
+STRETCH_BACK = 1.0       # ... and mm backwards per mm of that roll
+ROLL_BACK = (3.0, 3.0)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
                          # turns past edge-on)
 
 
@@ -356,17 +396,34 @@ class LipRoll:
         m = self.upper if upper else ~self.upper
         return float(self.height[m].max()) if m.any() else 0.0
 
-    def reach(self, params: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    def reach(self, params: np.ndarray, scale: float = 1.0,
+              stretch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(T,), (T,) mm: how far from the lip line the upper / lower lip rolls in (at its
-        tallest point)."""
+        tallest point); ``stretch`` (T, 2): the stretch-roll activations (see
+        :meth:`displacement`)."""
         up, low = lip_roll_amounts(params)
+        if stretch is not None:
+            up, low = np.maximum(up, stretch[:, 0]), np.maximum(low, stretch[:, 1])
         return (up * ROLL_SHARE[0] * self.tallest(True) * scale,
                 low * ROLL_SHARE[1] * self.tallest(False) * scale)
 
+    def _amount(self, act: np.ndarray, scale: float) -> np.ndarray:
+        share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
+        reach = act * (share * self.height)[None] * scale
+        return np.clip(reach - self.dist[None] * scale, 0.0, None)            # (T, n_l)
+
     def displacement(self, params: np.ndarray, scale: float = 1.0,
-                     lateral: np.ndarray | None = None) -> np.ndarray:
+                     lateral: np.ndarray | None = None,
+                     stretch: np.ndarray | None = None) -> np.ndarray:
         """(T, n, 3) displacement; zeros except on the lip vertices. ``lateral`` (T, n_l): a
-        further roll activation per lip vertex (the sides of rounded lips, which touch)."""
+        further roll activation per lip vertex (the sides of rounded lips, which touch).
+
+        Touching lips (the press roll of :func:`lip_roll_amounts`) turn the strip next to the
+        line mostly backwards, into the mouth (``ROLL_ALONG`` along the lip, ``ROLL_BACK``
+        back per mm): the strip faces the other lip while the red lip seen from the front loses
+        little height. ``stretch`` (T, 2) upper / lower activations: lips pulled over a gap
+        (closing over an open jaw) roll in over the teeth along the lip surface instead
+        (``STRETCH_BACK`` back per mm), so they look thinner."""
         up, low = lip_roll_amounts(params)
         T = len(up)
         out = np.zeros((T, int(self.n), 3))
@@ -375,12 +432,16 @@ class LipRoll:
         act = np.where(self.upper[None], up[:, None], low[:, None])           # (T, n_l)
         if lateral is not None:
             act = np.maximum(act, lateral)
-        share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
-        reach = act * (share * self.height)[None] * scale
-        amount = np.clip(reach - self.dist[None] * scale, 0.0, None)           # (T, n_l)
         back = np.zeros((len(self.index), 3))
         back[:, 2] = -np.where(self.upper, ROLL_BACK[0], ROLL_BACK[1])
-        out[:, self.index] = amount[..., None] * (self.direction + back)[None]
+        out[:, self.index] = self._amount(act, scale)[..., None] \
+            * (ROLL_ALONG * self.direction + back)[None]
+        if stretch is not None:
+            sa = np.where(self.upper[None], stretch[:, :1], stretch[:, 1:])
+            sb = np.zeros((len(self.index), 3))
+            sb[:, 2] = -STRETCH_BACK
+            out[:, self.index] += self._amount(sa, scale)[..., None] \
+                * (self.direction + sb)[None]
         return out
 
     n: int = 0

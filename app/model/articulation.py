@@ -41,6 +41,7 @@ PARAMETERS: tuple[str, ...] = ("jaw", "lip_close", "lip_press", "protrude", "rou
 SILENCE = "sil"
 BILABIALS = frozenset({"P", "B", "M"})
 DEFAULT_TIME_CONSTANT_S = 0.02
+ROUNDING_TOKEN_SD = 0.4        # relative s.d. of the per-token strength of rounding/protrusion
 
 _RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "articulation.json"
 
@@ -169,11 +170,14 @@ class Style:
     """How one person speaks (stored with the person; all dimensionless unless stated).
 
     amplitude: scales jaw and lip excursions (1 = average); speed: scales the dominance rates
-    theta (higher = crisper, less coarticulation); asymmetry: -1..1, left/right imbalance of the
-    lip actions (positive = the person's left side moves more); rounding: habitual rounding and
-    protrusion added to every segment; jaw_bias: rad added to the jaw target of vowels;
-    token_jitter: relative s.d. of the per-token target variation; timing_jitter_s: s.d. of the
-    per-token shift of segment centres (s).
+    theta and divides the articulators' time constants (higher = crisper, less
+    coarticulation); asymmetry: -1..1, left/right imbalance of the lip actions (positive = the
+    person's left side moves more); rounding: habitual rounding and protrusion added to every
+    segment; jaw_bias: rad added to the jaw target of vowels; token_jitter: relative s.d. of
+    the per-token target variation; timing_jitter_s: s.d. of the per-token shift of segment
+    centres (s); jaw_amplitude, rounding_amplitude, press_amplitude, spread_amplitude: further
+    factors on the jaw targets, the rounding and protrusion targets, the lip compression and
+    the lip spreading (how much a person uses the jaw, rounds, presses and spreads).
     """
 
     amplitude: float = 1.0
@@ -183,6 +187,10 @@ class Style:
     jaw_bias: float = 0.0
     token_jitter: float = 0.08
     timing_jitter_s: float = 0.008
+    jaw_amplitude: float = 1.0
+    rounding_amplitude: float = 1.0
+    press_amplitude: float = 1.0
+    spread_amplitude: float = 1.0
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
@@ -193,17 +201,52 @@ class Style:
         return cls(**{k: float(v) for k, v in d.items() if k in names})
 
 
-def sample_style(rng: np.random.Generator) -> Style:
-    """A plausible random speaking style."""
-    return Style(
+#: Style traits that may follow the face: trait -> (mean, s.d., lower, upper bound). The face
+#: predictor of each is in :data:`FACE_PREDICTORS`.
+STYLE_TRAITS: dict[str, tuple[float, float, float, float]] = {
+    "jaw_amplitude": (1.0, 0.25, 0.55, 1.5),
+    "rounding_amplitude": (1.0, 0.3, 0.4, 1.7),
+    "press_amplitude": (1.0, 0.2, 0.6, 1.4),
+    "spread_amplitude": (1.0, 0.2, 0.6, 1.4),
+}
+#: trait -> the face measures (of :func:`app.model.library.face_measures`) whose standardised
+#: sum predicts it: a long lower face and a wide jaw open the jaw more, thick lips protrude and
+#: press more, a wide mouth spreads more.
+FACE_PREDICTORS: dict[str, tuple[str, ...]] = {
+    "jaw_amplitude": ("lower_face_length", "jaw_width"),
+    "rounding_amplitude": ("lip_thickness",),
+    "press_amplitude": ("lip_thickness",),
+    "spread_amplitude": ("mouth_width",),
+}
+
+
+def sample_style(rng: np.random.Generator, face: dict[str, float] | None = None,
+                 face_share: float = 0.0) -> Style:
+    """A plausible random speaking style.
+
+    ``face``: standardised predictors (z-scores in the population) per trait of
+    :data:`STYLE_TRAITS`; ``face_share`` (0..1) of each such trait's variance follows the face,
+    the rest is individual: ``z = sqrt(share) * z_face + sqrt(1 - share) * z_individual``.
+    Share 0 (or no ``face``) draws every trait independently of the face.
+    """
+    if not 0.0 <= face_share <= 1.0:
+        raise ValueError(f"face share must be between 0 and 1, not {face_share}")
+    base = dict(
         amplitude=float(np.clip(rng.normal(1.0, 0.13), 0.75, 1.3)),
         speed=float(np.clip(rng.normal(1.0, 0.12), 0.75, 1.3)),
         asymmetry=float(np.clip(rng.normal(0.0, 0.15), -0.4, 0.4)),
-        rounding=float(np.clip(abs(rng.normal(0.0, 0.08)), 0.0, 0.25)),
-        jaw_bias=float(np.clip(rng.normal(0.0, 0.015), -0.03, 0.03)),
+        rounding=float(np.clip(abs(rng.normal(0.0, 0.05)), 0.0, 0.15)),
+        jaw_bias=float(np.clip(rng.normal(0.0, 0.01), -0.02, 0.02)),
         token_jitter=float(rng.uniform(0.05, 0.11)),
         timing_jitter_s=float(rng.uniform(0.004, 0.012)),
     )
+    face = face or {}
+    for trait, (mean, sd, lo, hi) in STYLE_TRAITS.items():
+        z = float(rng.normal())
+        if trait in face:
+            z = np.sqrt(face_share) * float(face[trait]) + np.sqrt(1.0 - face_share) * z
+        base[trait] = float(np.clip(mean + sd * z, lo, hi))
+    return Style(**base)
 
 
 # ------------------------------------------------------------------------------------ segments
@@ -278,9 +321,16 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     amp_params = [ip[p] for p in ("jaw", "lip_press", "protrude", "round", "spread",
                                   "lip_tuck", "upper_raise")]
     target[:, amp_params] *= np.where(speech[:, None], style.amplitude, 1.0)
+    # per token, rounding is strong or weak (context, stress): sometimes hardly any
+    rnd = [ip["round"], ip["protrude"]]
+    gain = np.clip(rng.normal(1.0, ROUNDING_TOKEN_SD, size=k), 0.1, 1.8)
+    target[:, rnd] *= np.where(speech, gain * style.rounding_amplitude, 1.0)[:, None]
+    target[:, ip["jaw"]] *= np.where(speech, style.jaw_amplitude, 1.0)
+    target[:, ip["lip_press"]] *= np.where(speech, style.press_amplitude, 1.0)
+    target[:, ip["spread"]] *= np.where(speech, style.spread_amplitude, 1.0)
     target[speech, ip["round"]] += style.rounding
     target[speech, ip["protrude"]] += 0.7 * style.rounding
-    vowel_like = speech & (target[:, ip["jaw"]] > 0.085)
+    vowel_like = speech & (target[:, ip["jaw"]] > 0.06)
     target[vowel_like, ip["jaw"]] += style.jaw_bias
     target[:, ip["jaw"]] = np.clip(target[:, ip["jaw"]], 0.0, 0.45)
     others = [i for i in range(len(PARAMETERS)) if i != ip["jaw"]]
