@@ -32,8 +32,8 @@ from app.model.articulation import PARAMETERS
 
 _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
-CLOSURE_RANGE = (0.2, 0.8)         # lip_close below: no effect; above: the lips touch
-CLOSURE_EASE = 0.4                 # share of the range over which the closing eases in
+CLOSURE_RANGE = (0.1, 0.9)         # lip_close below: no effect; above: the lips touch
+CLOSURE_EASE = (0.4, 0.5)          # shares of the range over which the closing eases in / out
 FORCE_FULL = 1.0                   # lip_close at which the touching lips press fully
 _ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
 
@@ -129,13 +129,16 @@ def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray | None = None
 def closure_amount(lip_close: np.ndarray) -> np.ndarray:
     """Share of the lip gap closed for a ``lip_close`` position: 0 up to ``CLOSURE_RANGE[0]``
     (weak leakage from neighbouring bilabials has no effect), easing in (quadratic over the
-    first ``CLOSURE_EASE`` of the range), then linear up to 1 at ``CLOSURE_RANGE[1]``, where
-    the lips touch while still moving (they collide: a bilabial's target lies beyond contact,
-    see :func:`contact_force`)."""
+    first ``CLOSURE_EASE[0]`` of the range), linear, then easing out over the last
+    ``CLOSURE_EASE[1]`` (the soft lips decelerate as they meet) to 1 at ``CLOSURE_RANGE[1]``,
+    where they touch (a bilabial's target lies beyond contact, see :func:`contact_force`)."""
     lo, hi = CLOSURE_RANGE
-    k = CLOSURE_EASE
+    k1, k2 = CLOSURE_EASE
+    m = 2.0 / (2.0 - k1 - k2)                  # slope of the linear part
     n = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
-    return np.where(n < k, n * n / (k * (2.0 - k)), (2.0 * n - k) / (2.0 - k))
+    top = 1.0 - m * (1.0 - n) ** 2 / (2.0 * max(k2, 1e-9))
+    return np.where(n < k1, m * n * n / (2.0 * k1),
+                    np.where(n > 1.0 - k2, top, m * (n - 0.5 * k1)))
 
 
 def contact_force(lip_close: np.ndarray) -> np.ndarray:
@@ -194,10 +197,10 @@ class TemplateRig(ActionRig):
 
     def _stretch_roll(self, skin: np.ndarray, params: np.ndarray, close: np.ndarray,
                       scale: float) -> np.ndarray:
-        """(T, 2) stretch-roll activations of the upper / lower lip: ``ROLL_STRETCH`` mm of
-        roll per mm each lip travels to close the gap at the middle of the mouth (the gap the
-        jaw and the lip actions leave, times the closure) beyond what the lips' slack bridges
-        (``LIP_SLACK_MM`` of gap)."""
+        """(T, 2) stretch-roll activations of the upper / lower lip: lips closing over a gap
+        at the middle of the mouth (the gap the jaw and the lip actions leave) wider than their
+        slack bridges (``LIP_SLACK_MM``) are pulled taut and roll in, the more the wider
+        (``excess ** 2 / STRETCH_MM`` mm, times the closure, shared like the closing gap)."""
         fps = self.template.feature_points
         if "2.2" not in fps or "2.3" not in fps or not len(self._roll.index):
             return np.zeros((len(params), 2))
@@ -211,7 +214,8 @@ class TemplateRig(ActionRig):
             pts = skin[k, [iu, il]]
             moved = pts + self._jaw_w[[iu, il], None] * (pts @ m[:3, :3].T + m[:3, 3] - pts)
             gap[k] = max(moved[0, 1] - moved[1, 1], 0.0)
-        bridged = ROLL_STRETCH * close * np.clip(gap - LIP_SLACK_MM * scale, 0.0, None)
+        excess = np.clip(gap - LIP_SLACK_MM * scale, 0.0, None)
+        bridged = close * excess ** 2 / (STRETCH_MM * scale)                  # (T,) mm
         tall_u = max(ROLL_SHARE[0] * self._roll.tallest(True) * scale, 1e-6)
         tall_l = max(ROLL_SHARE[1] * self._roll.tallest(False) * scale, 1e-6)
         return np.clip(np.stack([UPPER_SHARE * bridged / tall_u,
@@ -349,7 +353,8 @@ ROLL_ALONG = 0.0         # press roll: mm along the lip surface (towards the out
 RIGID_VERMILION = 1.0    # on closure the red lip moves with the lip line up to this share of
                          # its height (the closure's fall-off starts beyond it)
 LIP_SLACK_MM = 4.0       # a gap the closing lips bridge with their slack, without rolling in
-ROLL_STRETCH = 1.4       # stretch roll: mm of roll per mm a lip travels beyond its slack
+STRETCH_MM = 3.0         # stretch roll: excess ** 2 / STRETCH_MM mm of roll for a gap
+                         # ``excess`` mm wider than the slack (shared by the lips like the gap)
 STRETCH_BACK = 1.0       # ... and mm backwards per mm of that roll
 ROLL_BACK = (3.0, 3.0)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
                          # turns past edge-on)

@@ -334,7 +334,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     target[vowel_like, ip["jaw"]] += style.jaw_bias
     target[:, ip["jaw"]] = np.clip(target[:, ip["jaw"]], 0.0, 0.45)
     others = [i for i in range(len(PARAMETERS)) if i != ip["jaw"]]
-    target[:, others] = np.clip(target[:, others], 0.0, 1.5)
+    target[:, others] = np.clip(target[:, others], 0.0, 2.5)
     return Segments(labels=labels, centres=centres_arr, target=target, alpha=alpha,
                     theta_before=tb * style.speed, theta_after=ta * style.speed)
 
