@@ -32,7 +32,7 @@ from app.model.articulation import PARAMETERS
 
 _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
-CLOSURE_RANGE = (0.1, 0.9)         # lip_close below: no effect; above: the lips touch
+CLOSURE_RANGE = (0.0, 0.9)         # lip_close below: no effect; above: the lips touch
 CLOSURE_EASE = (0.4, 0.5)          # shares of the range over which the closing eases in / out
 FORCE_FULL = 1.0                   # lip_close at which the touching lips press fully
 _ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
@@ -304,7 +304,7 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     round       corners 8 mm inwards, 2.5 mm forward, a small central opening (funnel);
     spread_l/_r corners 5 mm outwards on that side, slightly back and up;
     lip_tuck    lower lip 3.5 mm up and 4.5 mm back (under the upper teeth, for f/v);
-    upper_raise_l/_r  upper lip 3 mm up on that side.
+    upper_raise_l/_r  upper lip 4 mm up on that side.
     """
     v = np.asarray(template.vertices, dtype=float)
     mouth = MouthFrame.of(template)
@@ -338,7 +338,7 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     tuck_w = w * low * np.exp(-0.5 * (dx / 0.8) ** 2)
     f["lip_tuck"] = np.stack([z, 3.5 * tuck_w, -4.5 * tuck_w], axis=1)
     raise_w = w * up * np.exp(-0.5 * (dx / 0.7) ** 2)
-    raise_f = np.stack([z, 3.0 * raise_w, 0.5 * raise_w], axis=1)
+    raise_f = np.stack([z, 4.0 * raise_w, 0.5 * raise_w], axis=1)
     f["upper_raise_l"] = raise_f * side_l[:, None]
     f["upper_raise_r"] = raise_f * side_r[:, None]
     return f

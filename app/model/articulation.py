@@ -57,12 +57,15 @@ def normalise_phone(label: str) -> str:
 
 @dataclass(frozen=True)
 class PhoneTargets:
-    """One phone's articulatory spec: ``target``, ``alpha`` (P,) arrays, theta before/after (1/s)."""
+    """One phone's articulatory spec: ``target``, ``alpha`` (P,) arrays, theta before/after
+    (1/s), ``hold``: the share of the phone's half duration over which its dominance stays at
+    full strength on either side of its centre (a held gesture, e.g. a lip closure)."""
 
     target: np.ndarray
     alpha: np.ndarray
     theta_before: float
     theta_after: float
+    hold: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -75,8 +78,9 @@ class ArticulationTable:
     bilabial_lead_s: float
     time_constants: np.ndarray = field(
         default_factory=lambda: np.full(len(PARAMETERS), DEFAULT_TIME_CONSTANT_S))
-    command_lead: float = 2.0
+    command_lead: np.ndarray | float = 2.0
     internal_rate_hz: float = 500.0
+    contact_goal: float = 0.0
 
     def spec(self, phone: str) -> PhoneTargets:
         if phone not in self.phones:
@@ -126,11 +130,14 @@ def load_articulation_table(path: str | Path | None = None) -> ArticulationTable
             alp = np.array([float(spec.get("alpha", {}).get(p, d_alpha[p])) for p in PARAMETERS])
             tb = float(spec.get("theta_before", d_tb))
             ta = float(spec.get("theta_after", d_ta))
+            hold = float(spec.get("hold", 0.0))
         except (TypeError, ValueError) as err:
             raise InputFileError(path, f"non-numeric value: {err}", field=where) from err
         if np.any(alp <= 0) or tb <= 0 or ta <= 0:
             raise InputFileError(path, "alpha and theta must be positive", field=where)
-        phones[name] = PhoneTargets(tgt, alp, tb, ta)
+        if not 0.0 <= hold <= 1.0:
+            raise InputFileError(path, "hold must be between 0 and 1", field=where + ".hold")
+        phones[name] = PhoneTargets(tgt, alp, tb, ta, hold)
     for name, (a, b) in splits.items():
         for part in (a, b):
             if part not in phones:
@@ -148,20 +155,27 @@ def load_articulation_table(path: str | Path | None = None) -> ArticulationTable
                              field="dynamics.time_constant_s")
     try:
         tau = np.array([float(tcs.get(p, DEFAULT_TIME_CONSTANT_S)) for p in PARAMETERS])
-        lead = float(dyn.get("command_lead", 2.0))
+        lead_all = float(dyn.get("command_lead", 2.0))
+        by_par = dyn.get("command_lead_by_parameter", {})
+        if not isinstance(by_par, dict) or set(by_par) - set(PARAMETERS):
+            raise InputFileError(path, "expected an object of parameter names",
+                                 field="dynamics.command_lead_by_parameter")
+        lead = np.array([float(by_par.get(p, lead_all)) for p in PARAMETERS])
         rate = float(dyn.get("internal_rate_hz", 500.0))
+        goal = float(dyn.get("contact_goal", 0.0))
     except (TypeError, ValueError) as err:
         raise InputFileError(path, f"non-numeric value: {err}", field="dynamics") from err
     if np.any(tau <= 0) or np.any(tau > 0.5):
         raise InputFileError(path, "time constants must be between 0 and 0.5 s",
                              field="dynamics.time_constant_s")
-    if not 0 <= lead <= 5 or not 100 <= rate <= 5000:
+    if np.any(lead < 0) or np.any(lead > 5) or not 100 <= rate <= 5000:
         raise InputFileError(path, "command_lead must be 0-5 time constants and "
                              "internal_rate_hz 100-5000", field="dynamics")
     return ArticulationTable(phones=phones, splits=splits,
                              exponent=float(data.get("exponent", 1.0)),
                              bilabial_lead_s=float(data.get("bilabial_lead_s", 0.02)),
-                             time_constants=tau, command_lead=lead, internal_rate_hz=rate)
+                             time_constants=tau, command_lead=lead, internal_rate_hz=rate,
+                             contact_goal=goal)
 
 
 # --------------------------------------------------------------------------------------- style
@@ -204,7 +218,7 @@ class Style:
 #: Style traits that may follow the face: trait -> (mean, s.d., lower, upper bound). The face
 #: predictor of each is in :data:`FACE_PREDICTORS`.
 STYLE_TRAITS: dict[str, tuple[float, float, float, float]] = {
-    "jaw_amplitude": (1.0, 0.25, 0.55, 1.5),
+    "jaw_amplitude": (1.0, 0.35, 0.45, 1.7),
     "rounding_amplitude": (1.0, 0.3, 0.4, 1.7),
     "press_amplitude": (1.0, 0.2, 0.6, 1.4),
     "spread_amplitude": (1.0, 0.2, 0.6, 1.4),
@@ -252,7 +266,8 @@ def sample_style(rng: np.random.Generator, face: dict[str, float] | None = None,
 # ------------------------------------------------------------------------------------ segments
 @dataclass(frozen=True)
 class Segments:
-    """Articulatory segments of one utterance: centres (K,) s, targets / alpha / theta (K, P)."""
+    """Articulatory segments of one utterance: centres (K,) s, targets / alpha / theta (K, P),
+    hold (K,) s: half-width of the plateau of each segment's dominance."""
 
     labels: list[str]
     centres: np.ndarray
@@ -260,6 +275,7 @@ class Segments:
     alpha: np.ndarray
     theta_before: np.ndarray
     theta_after: np.ndarray
+    hold: np.ndarray | None = None
 
 
 def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTable,
@@ -274,6 +290,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     labels: list[str] = []
     centres: list[float] = []
     specs: list[PhoneTargets] = []
+    holds: list[float] = []
     for label, start, end in phones:
         ph = normalise_phone(label)
         if end < start:
@@ -285,6 +302,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
                 labels.append(ph)
                 centres.append(0.5 * (s + e))
                 specs.append(table.spec(part))
+                holds.append(table.spec(part).hold * 0.5 * (e - s))
             continue
         spec = table.spec(ph)
         c = 0.5 * (start + end)
@@ -293,6 +311,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
         labels.append(ph)
         centres.append(c)
         specs.append(spec)
+        holds.append(spec.hold * 0.5 * (end - start))
     if phones:
         t0, t1 = phones[0][1], phones[-1][2]
     else:
@@ -301,6 +320,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     labels = [SILENCE] + labels + [SILENCE]
     centres = [t0 - 0.25] + centres + [t1 + 0.25]
     specs = [sil] + specs + [sil]
+    hold = np.array([0.0] + holds + [0.0])
     k = len(specs)
     target = np.array([s.target for s in specs], dtype=float)
     alpha = np.array([s.alpha for s in specs], dtype=float)
@@ -336,16 +356,20 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     others = [i for i in range(len(PARAMETERS)) if i != ip["jaw"]]
     target[:, others] = np.clip(target[:, others], 0.0, 2.5)
     return Segments(labels=labels, centres=centres_arr, target=target, alpha=alpha,
-                    theta_before=tb * style.speed, theta_after=ta * style.speed)
+                    theta_before=tb * style.speed, theta_after=ta * style.speed, hold=hold)
 
 
 def parameter_curves(segments: Segments, times: np.ndarray, exponent: float = 1.0) -> np.ndarray:
-    """(T, P) parameter values at ``times`` (T,) s: dominance-weighted targets (Cohen-Massaro)."""
+    """(T, P) parameter values at ``times`` (T,) s: dominance-weighted targets (Cohen-Massaro;
+    a segment's dominance is flat within ``hold`` of its centre)."""
     t = np.asarray(times, dtype=float)[None, :, None]                    # (1, T, 1)
     c = segments.centres[:, None, None]                                  # (K, 1, 1)
     dt = t - c                                                           # (K, T, 1)
     theta = np.where(dt < 0, segments.theta_before[:, None, :], segments.theta_after[:, None, :])
-    dom = segments.alpha[:, None, :] * np.exp(-theta * np.abs(dt) ** exponent)   # (K, T, P)
+    dist = np.abs(dt)
+    if segments.hold is not None:
+        dist = np.clip(dist - segments.hold[:, None, None], 0.0, None)
+    dom = segments.alpha[:, None, :] * np.exp(-theta * dist ** exponent)         # (K, T, P)
     num = np.einsum("ktp,kp->tp", dom, segments.target)
     den = dom.sum(axis=0)
     return num / np.maximum(den, 1e-300)
@@ -400,7 +424,36 @@ def articulate(phones: list[tuple[str, float, float]], times: np.ndarray,
         cols = lead == value
         command[:, cols] = parameter_curves(seg, grid + value, table.exponent)[:, cols]
     x = second_order_response(command, table.internal_rate_hz, tau)
+    _reach_lip_contact(seg, table, grid, lead, tau, x)
     return np.stack([np.interp(t, grid, x[:, p]) for p in range(len(PARAMETERS))], axis=1)
+
+
+def _reach_lip_contact(seg: Segments, table: ArticulationTable, grid: np.ndarray,
+                       lead: np.ndarray, tau: np.ndarray, x: np.ndarray) -> None:
+    """Bilabial closure is categorical: a speaker closes the lips even in a short or slow
+    bilabial by pushing harder. Where the simulated ``lip_close`` (column of ``x`` (N, P) on
+    ``grid``) does not reach ``table.contact_goal`` within a bilabial segment, that segment's
+    target is raised in proportion (the response is linear in it) and the channel simulated
+    again (in place)."""
+    ic = PARAMETERS.index("lip_close")
+    bil = [k for k, lab in enumerate(seg.labels) if lab in BILABIALS]
+    if not bil or table.contact_goal <= 0:
+        return
+    hold = seg.hold if seg.hold is not None else np.zeros(len(seg.labels))
+    for _ in range(3):
+        changed = False
+        for k in bil:
+            c, h = seg.centres[k], hold[k]
+            m = (grid >= c - h - 0.03) & (grid <= c + h + 0.05)
+            peak = float(x[m, ic].max()) if m.any() else 0.0
+            if 0 < peak < table.contact_goal:
+                seg.target[k, ic] = min(seg.target[k, ic] * table.contact_goal / peak * 1.03,
+                                        4.0)
+                changed = True
+        if not changed:
+            return
+        cmd = parameter_curves(seg, grid + lead[ic], table.exponent)[:, ic:ic + 1]
+        x[:, ic] = second_order_response(cmd, table.internal_rate_hz, tau[ic:ic + 1])[:, 0]
 
 
 # ---------------------------------------------------------------------------------- head motion

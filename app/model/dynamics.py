@@ -149,6 +149,17 @@ def incisor_point(lower_teeth: np.ndarray) -> np.ndarray:
     return front[np.argmax(front[:, 1])]
 
 
+def jaw_opening_mm(template, point: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """(T,) mm: how far ``point`` (3,) (the lower incisal edge) drops below its rest height
+    when the template's jaw opens by ``angles`` (T,) rad."""
+    p = np.asarray(point, dtype=float)
+    out = np.empty(len(angles))
+    for k, a in enumerate(np.asarray(angles, dtype=float)):
+        m = np.asarray(template.jaw.transform(float(a)))
+        out[k] = p[1] - (m[1, :3] @ p + m[1, 3])
+    return out
+
+
 def track_of(perf, library) -> Track:
     """The :class:`Track` of a :class:`app.model.library.Performance` of ``library``."""
     t = library.template
@@ -164,8 +175,7 @@ def track_of(perf, library) -> Track:
         p = np.asarray(rest[fp.get("2.10", fp.get("2.1"))], dtype=float)
     else:
         p = incisor_point(teeth)
-    jaw = np.array([p[1] - (t.jaw.transform(a)[:3, :3] @ p + t.jaw.transform(a)[:3, 3])[1]
-                    for a in perf.jaw_angle])
+    jaw = jaw_opening_mm(t, p, perf.jaw_angle)
     return Track(perf.person_id, perf.sentence_id, perf.fps, np.asarray(perf.times, float),
                  inner, outer, prot, jaw, list(library.sentence(perf.sentence_id).phones))
 
