@@ -41,7 +41,25 @@ PARAMETERS: tuple[str, ...] = ("jaw", "lip_close", "lip_press", "protrude", "rou
 SILENCE = "sil"
 BILABIALS = frozenset({"P", "B", "M"})
 DEFAULT_TIME_CONSTANT_S = 0.02
-ROUNDING_TOKEN_SD = 0.4        # relative s.d. of the per-token strength of rounding/protrusion
+ROUNDING_TOKEN_SD = 0.12       # relative s.d. of the per-take strength of rounding/protrusion
+FRONTING_CONTEXT = frozenset({"T", "D", "S", "Z", "N", "L", "TH", "DH", "Y", "IY", "IH", "EY",
+                              "EH", "AE"})
+
+
+def rounding_strength(labels: list[str], durations: list[float]) -> np.ndarray:
+    """(K,) strength factor of the rounding and protrusion of each segment from its context:
+    a token's duration (s) relative to 0.12 s (short, unstressed tokens are reduced; 0.25 at
+    40 ms or less, up to 1.3) times 0.7 for each neighbour that is a coronal consonant or a
+    front vowel (:data:`FRONTING_CONTEXT`: the tongue fronts the vowel and the lips spread)."""
+    k = len(labels)
+    out = np.ones(k)
+    for i in range(k):
+        d = durations[i]
+        out[i] = float(np.clip(0.25 + 0.75 * (d - 0.04) / 0.08, 0.25, 1.3)) if d > 0 else 1.0
+        for j in (i - 1, i + 1):
+            if 0 <= j < k and labels[j] in FRONTING_CONTEXT and labels[j] != labels[i]:
+                out[i] *= 0.7
+    return out
 
 _RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "articulation.json"
 
@@ -291,6 +309,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     centres: list[float] = []
     specs: list[PhoneTargets] = []
     holds: list[float] = []
+    durs: list[float] = []
     for label, start, end in phones:
         ph = normalise_phone(label)
         if end < start:
@@ -303,6 +322,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
                 centres.append(0.5 * (s + e))
                 specs.append(table.spec(part))
                 holds.append(table.spec(part).hold * 0.5 * (e - s))
+                durs.append(end - start)
             continue
         spec = table.spec(ph)
         c = 0.5 * (start + end)
@@ -312,6 +332,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
         centres.append(c)
         specs.append(spec)
         holds.append(spec.hold * 0.5 * (end - start))
+        durs.append(end - start)
     if phones:
         t0, t1 = phones[0][1], phones[-1][2]
     else:
@@ -341,9 +362,11 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     amp_params = [ip[p] for p in ("jaw", "lip_press", "protrude", "round", "spread",
                                   "lip_tuck", "upper_raise")]
     target[:, amp_params] *= np.where(speech[:, None], style.amplitude, 1.0)
-    # per token, rounding is strong or weak (context, stress): sometimes hardly any
+    # per token, rounding is strong or weak: short (unstressed) tokens and tokens next to
+    # coronals or front vowels round less (sometimes hardly at all), plus a little per take
     rnd = [ip["round"], ip["protrude"]]
-    gain = np.clip(rng.normal(1.0, ROUNDING_TOKEN_SD, size=k), 0.1, 1.8)
+    gain = rounding_strength(labels, [0.0] + durs + [0.0]) \
+        * np.clip(rng.normal(1.0, ROUNDING_TOKEN_SD, size=k), 0.6, 1.4)
     target[:, rnd] *= np.where(speech, gain * style.rounding_amplitude, 1.0)[:, None]
     target[:, ip["jaw"]] *= np.where(speech, style.jaw_amplitude, 1.0)
     target[:, ip["lip_press"]] *= np.where(speech, style.press_amplitude, 1.0)
@@ -387,8 +410,8 @@ def second_order_response(command: np.ndarray, rate_hz: float,
     out = np.empty_like(u)
     for p in range(u.shape[1]):
         y = u[:, p]
-        for _ in range(2):
-            y = lfilter([1.0 - a[p]], [1.0, -a[p]], y, zi=[a[p] * y[0]])[0]
+        for _ in range(2):       # y[n] = a y[n-1] + (1 - a) u[n-1], from rest at u[0]
+            y = lfilter([0.0, 1.0 - a[p]], [1.0, -a[p]], y, zi=[y[0]])[0]
         out[:, p] = y
     return out
 
