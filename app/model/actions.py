@@ -301,8 +301,9 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     s.d. 7 mm), so cheeks and chin follow a little and the rest of the head stays still:
 
     lip_press   lips pressed: 1.5 mm back, 1 mm thinner each;  protrude  6 mm forward (centre);
-    round       corners 8 mm inwards, 2.5 mm forward, a small central opening (funnel);
-    spread_l/_r corners 5 mm outwards on that side, slightly back and up;
+    round       corners 8 mm inwards, 1.5 mm forward, the middle 1.2 mm closer (each lip);
+    spread_l/_r corners 5 mm outwards on that side, slightly back and up, the middle of the
+                lips 0.6 mm apart (each lip; spread lips part over the teeth);
     lip_tuck    lower lip 3.5 mm up and 4.5 mm back (under the upper teeth, for f/v);
     upper_raise_l/_r  upper lip 4 mm up on that side.
     """
@@ -330,8 +331,8 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     f["lip_press"] = np.stack([z, -1.0 * u * w, -1.5 * w], axis=1)
     f["protrude"] = np.stack([z, z, 6.0 * w * (0.6 + 0.4 * central)], axis=1)
     dxc = np.clip(dx, -1.2, 1.2)
-    f["round"] = np.stack([-8.0 * dxc * w, 0.4 * u * central * w, 1.5 * w], axis=1)
-    spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w - 0.5 * u * w,
+    f["round"] = np.stack([-8.0 * dxc * w, -1.2 * u * central * w, 1.5 * w], axis=1)
+    spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w + 0.6 * u * central * w,
                        -1.5 * dxc ** 2 * w], axis=1)
     f["spread_l"] = spread * side_l[:, None]
     f["spread_r"] = spread * side_r[:, None]
