@@ -150,11 +150,13 @@ def contact_force(lip_close: np.ndarray) -> np.ndarray:
 
 
 class ActionRig:
-    """Interface: ``apply(neutral, params, asymmetry=0.0) -> (T, n, 3)`` skin in mm."""
+    """Interface: ``apply(neutral, params, asymmetry=0.0, vertices=None) -> (T, n, 3)`` skin in
+    mm (``(T, m, 3)`` for the ``vertices`` (m,) indices only, when given)."""
 
     name = "rig"
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
         raise NotImplementedError
 
 
@@ -196,7 +198,7 @@ class TemplateRig(ActionRig):
         return skin + self._jaw_w[:, None] * (moved - skin)
 
     def _stretch_roll(self, skin: np.ndarray, params: np.ndarray, close: np.ndarray,
-                      scale: float) -> np.ndarray:
+                      scale: float, sel: np.ndarray) -> np.ndarray:
         """(T, 2) stretch-roll activations of the upper / lower lip: lips closing over a gap
         at the middle of the mouth (the gap the jaw and the lip actions leave) wider than their
         slack bridges (``LIP_SLACK_MM``) are pulled taut and roll in, the more the wider
@@ -205,13 +207,14 @@ class TemplateRig(ActionRig):
         if "2.2" not in fps or "2.3" not in fps or not len(self._roll.index):
             return np.zeros((len(params), 2))
         iu, il = fps["2.2"], fps["2.3"]
+        pu, pl = np.searchsorted(sel, [iu, il])          # ``skin`` holds the vertices ``sel``
         gap = np.empty(len(params))
         for k in range(len(params)):
             if close[k] <= 0:
                 gap[k] = 0.0
                 continue
             m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
-            pts = skin[k, [iu, il]]
+            pts = skin[k, [pu, pl]]
             moved = pts + self._jaw_w[[iu, il], None] * (pts @ m[:3, :3].T + m[:3, 3] - pts)
             gap[k] = max(moved[0, 1] - moved[1, 1], 0.0)
         excess = np.clip(gap - LIP_SLACK_MM * scale, 0.0, None)
@@ -221,13 +224,24 @@ class TemplateRig(ActionRig):
         return np.clip(np.stack([UPPER_SHARE * bridged / tall_u,
                                  (1 - UPPER_SHARE) * bridged / tall_l], axis=1), 0.0, 1.0)
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
-        """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``."""
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
+        """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``;
+        with ``vertices`` (m,) indices only those, ``(T, m, 3)`` (the same values, computed on
+        a small part of the skin: for measuring)."""
         neutral = np.asarray(neutral, dtype=float)
         params = np.atleast_2d(np.asarray(params, dtype=float))
         mouth = MouthFrame.of(self.template, neutral)
         scale = mouth.half_width / max(self._mouth.half_width, 1e-6)
         a = float(np.clip(asymmetry, -0.9, 0.9))
+        iu_g, il_g = self._mouth.upper_inner, self._mouth.lower_inner
+        fps = self.template.feature_points
+        if vertices is None:
+            sel = np.arange(len(neutral))
+        else:
+            mids = [fps[k] for k in ("2.2", "2.3") if k in fps]
+            sel = np.unique(np.concatenate([np.asarray(vertices, dtype=np.int64), iu_g, il_g,
+                                            np.asarray(mids, dtype=np.int64)]))
         act = {
             "lip_press": params[:, _P["lip_press"]],
             "protrude": params[:, _P["protrude"]],
@@ -240,36 +254,40 @@ class TemplateRig(ActionRig):
         }
         names = [n for n in LIP_ACTIONS if n in self.fields]
         w = np.stack([act[n] for n in names], axis=1)                       # (T, k)
-        f = np.stack([self.fields[n] for n in names], axis=0) * scale       # (k, n, 3)
-        skin = neutral[None] + np.einsum("tk,knd->tnd", w, f)
+        f = np.stack([self.fields[n][sel] for n in names], axis=0) * scale  # (k, m, 3)
+        skin = neutral[sel][None] + np.einsum("tk,knd->tnd", w, f)
         # rounding (o u w): the lips touch at the sides, leaving the central opening
         r = np.clip((params[:, _P["round"]] - 0.3) / 0.5, 0.0, 1.0)
         lateral = (r * r * (3.0 - 2.0 * r))[:, None] * self._lateral[None]      # (T, n)
         close = closure_amount(params[:, _P["lip_close"]])
-        stretch = self._stretch_roll(skin, params, close, scale)
+        stretch = self._stretch_roll(skin, params, close, scale, sel)
         rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index],
-                                         stretch=stretch)
-        skin += rolled
+                                         stretch=stretch)                   # (T, n, 3)
+        skin += rolled[:, sel]
+        lateral = lateral[:, sel]
         out = np.empty_like(skin)
-        iu, il = self._mouth.upper_inner, self._mouth.lower_inner
-        xu, xl = neutral[iu, 0], neutral[il, 0]
-        x_all = neutral[:, 0]
+        iu, il = np.searchsorted(sel, iu_g), np.searchsorted(sel, il_g)      # local indices
+        xu, xl = neutral[iu_g, 0], neutral[il_g, 0]
+        x_all = neutral[sel, 0]
+        jaw_w = self._jaw_w[sel][:, None]
+        rigid_u, rigid_l = self._close_rigid[0][sel], self._close_rigid[1][sel]
         roll_u, roll_l = self._roll.reach(params, scale, stretch)            # (T,), (T,) mm
         tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
-        lat_max = lateral.max(axis=1)
+        lat_max = lateral.max(axis=1) if lateral.size else np.zeros(len(params))
         roll_u = np.maximum(roll_u, lat_max * ROLL_SHARE[0] * self._roll.tallest(True) * scale)
         roll_l = np.maximum(roll_l, lat_max * ROLL_SHARE[1] * self._roll.tallest(False) * scale)
         for k in range(skin.shape[0]):
-            s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
+            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            s = skin[k] + jaw_w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k])
             if close[k] > 0 or lat_max[k] > 0:
-                amount = np.maximum(close[k], lateral[k])[:, None]               # (n, 1)
+                amount = np.maximum(close[k], lateral[k])[:, None]               # (m, 1)
                 # the red lip moves with the lip line as a whole (the skin around stretches),
                 # and so does a strip rolled in beyond it
-                w_u, w_l = self._close_rigid
+                w_u, w_l = rigid_u, rigid_l
                 if roll_u[k] > 0 or roll_l[k] > 0:
                     w_u, w_l = _closure_weights_rolled(
                         self._close_geo, max(roll_u[k], self._rigid[0]),
-                        max(roll_l[k], self._rigid[1]))
+                        max(roll_l[k], self._rigid[1]), sel)
                 # gap vector (lower - upper inner contour) as a function of rest x
                 lower_at_u = np.stack([np.interp(xu, xl, s[il, d]) for d in range(3)], axis=1)
                 g_u = lower_at_u - s[iu]                                       # (nu, 3)
@@ -277,8 +295,8 @@ class TemplateRig(ActionRig):
                     # rolled lips meet in height only: their rolled-in strips lie against
                     # each other, each lip as deep as it rolled (the lip line is not pulled
                     # forward or back by the other lip's roll)
-                    r = rolled[k, :, 2]
-                    g_u[:, 2] -= np.interp(xu, xl, r[il]) - r[iu]
+                    rz = rolled[k, :, 2]
+                    g_u[:, 2] -= np.interp(xu, xl, rz[il_g]) - rz[iu_g]
                 g = np.stack([np.interp(x_all, xu, g_u[:, d]) for d in range(3)], axis=1)
                 s = s + amount * (UPPER_SHARE * w_u[:, None]
                                   - (1 - UPPER_SHARE) * w_l[:, None]) * g
@@ -287,10 +305,12 @@ class TemplateRig(ActionRig):
                 # (``_tuck_drop`` below the upper lip line), whatever the jaw does
                 target = np.interp(xl, xu, s[iu, 1]) + self._tuck_drop + TUCK_CONTACT_MM
                 rise = np.clip(target - s[il, 1], 0.0, None)
-                w_l = _closure_weights_rolled(self._close_geo, 0.0, roll_l[k])[1]
+                w_l = _closure_weights_rolled(self._close_geo, 0.0, roll_l[k], sel)[1]
                 s = s.copy()
                 s[:, 1] += tuck[k] * np.interp(x_all, xl, rise) * w_l
             out[k] = s
+        if vertices is not None:
+            return out[:, np.searchsorted(sel, np.asarray(vertices, dtype=np.int64))]
         return out
 
 
@@ -549,10 +569,16 @@ def _incisal_drop(template, mouth: MouthFrame) -> float:
     return float(np.clip(front[:, 1].min() - line, -8.0, -1.0))
 
 
-def _closure_weights_rolled(geo, roll_u: float, roll_l: float) -> tuple[np.ndarray, np.ndarray]:
+def _closure_weights_rolled(geo, roll_u: float, roll_l: float,
+                            sel: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Closure weights when the lips are rolled in by ``roll_u`` / ``roll_l`` mm: the fall-off
-    starts that far from the lip line (see :func:`_closure_weights`)."""
+    starts that far from the lip line (see :func:`_closure_weights`); for the vertices ``sel``
+    (sorted indices) only, when given."""
     du, dl, u, cu, cl = geo
+    if sel is not None:
+        du, dl, u = du[sel], dl[sel], u[sel]
+        cu = np.searchsorted(sel, cu)
+        cl = np.searchsorted(sel, cl)
     wu = np.exp(-0.5 * (np.clip(du - roll_u, 0.0, None) / 7.0) ** 2) * 0.5 * (1 + u)
     wl = np.exp(-0.5 * (np.clip(dl - roll_l, 0.0, None) / 9.0) ** 2) * 0.5 * (1 - u)
     wu[cu], wl[cu] = 1.0, 0.0
@@ -631,7 +657,12 @@ class ArkitRig(ActionRig):
                 out[name] = out.get(name, 0.0) + wt * side * val
         return {k: np.clip(v, 0.0, 1.5) for k, v in out.items() if k in self.shapes}
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
+        skin = self._apply(neutral, params, asymmetry)
+        return skin if vertices is None else skin[:, np.asarray(vertices, dtype=np.int64)]
+
+    def _apply(self, neutral: np.ndarray, params: np.ndarray, asymmetry: float) -> np.ndarray:
         params = np.atleast_2d(np.asarray(params, dtype=float))
         wts = self.weights(params, asymmetry=asymmetry)
         exact = self.lip_mid is not None and "mouthClose" in self.shapes

@@ -382,18 +382,22 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
                     theta_before=tb * style.speed, theta_after=ta * style.speed, hold=hold)
 
 
-def parameter_curves(segments: Segments, times: np.ndarray, exponent: float = 1.0) -> np.ndarray:
+def parameter_curves(segments: Segments, times: np.ndarray, exponent: float = 1.0,
+                     columns: np.ndarray | None = None) -> np.ndarray:
     """(T, P) parameter values at ``times`` (T,) s: dominance-weighted targets (Cohen-Massaro;
-    a segment's dominance is flat within ``hold`` of its centre)."""
+    a segment's dominance is flat within ``hold`` of its centre). ``columns``: only these
+    parameter indices, (T, len(columns))."""
+    cols = np.arange(segments.target.shape[1]) if columns is None else np.asarray(columns)
     t = np.asarray(times, dtype=float)[None, :, None]                    # (1, T, 1)
     c = segments.centres[:, None, None]                                  # (K, 1, 1)
     dt = t - c                                                           # (K, T, 1)
-    theta = np.where(dt < 0, segments.theta_before[:, None, :], segments.theta_after[:, None, :])
+    theta = np.where(dt < 0, segments.theta_before[:, None, cols],
+                     segments.theta_after[:, None, cols])
     dist = np.abs(dt)
     if segments.hold is not None:
         dist = np.clip(dist - segments.hold[:, None, None], 0.0, None)
-    dom = segments.alpha[:, None, :] * np.exp(-theta * dist ** exponent)         # (K, T, P)
-    num = np.einsum("ktp,kp->tp", dom, segments.target)
+    dom = segments.alpha[:, None, cols] * np.exp(-theta * dist ** exponent)      # (K, T, C)
+    num = np.einsum("ktp,kp->tp", dom, segments.target[:, cols])
     den = dom.sum(axis=0)
     return num / np.maximum(den, 1e-300)
 
@@ -444,8 +448,8 @@ def articulate(phones: list[tuple[str, float, float]], times: np.ndarray,
     grid = np.arange(np.floor(lo / dt), np.ceil(hi / dt) + 1) * dt
     command = np.empty((grid.size, len(PARAMETERS)))
     for value in np.unique(lead):
-        cols = lead == value
-        command[:, cols] = parameter_curves(seg, grid + value, table.exponent)[:, cols]
+        cols = np.nonzero(lead == value)[0]
+        command[:, cols] = parameter_curves(seg, grid + value, table.exponent, cols)
     x = second_order_response(command, table.internal_rate_hz, tau)
     _reach_lip_contact(seg, table, grid, lead, tau, x)
     return np.stack([np.interp(t, grid, x[:, p]) for p in range(len(PARAMETERS))], axis=1)
@@ -475,7 +479,7 @@ def _reach_lip_contact(seg: Segments, table: ArticulationTable, grid: np.ndarray
                 changed = True
         if not changed:
             return
-        cmd = parameter_curves(seg, grid + lead[ic], table.exponent)[:, ic:ic + 1]
+        cmd = parameter_curves(seg, grid + lead[ic], table.exponent, np.array([ic]))
         x[:, ic] = second_order_response(cmd, table.internal_rate_hz, tau[ic:ic + 1])[:, 0]
 
 

@@ -160,24 +160,51 @@ def jaw_opening_mm(template, point: np.ndarray, angles: np.ndarray) -> np.ndarra
     return out
 
 
-def track_of(perf, library) -> Track:
-    """The :class:`Track` of a :class:`app.model.library.Performance` of ``library``."""
+SENSOR_POINTS = ("2.2", "2.3", "8.1", "8.2")      # the feature points a track measures
+
+
+def _track(library, person_id: str, sentence_id: str, fps: float, times: np.ndarray,
+           points: np.ndarray, jaw_angle: np.ndarray) -> Track:
+    """``points`` (T, 4, 3) mm: the skin at :data:`SENSOR_POINTS`."""
     t = library.template
-    person = library.person(perf.person_id)
+    person = library.person(person_id)
     fp = t.feature_points
-    s = perf.skin
     rest = person.shape
-    inner = np.clip(s[:, fp["2.2"], 1] - s[:, fp["2.3"], 1], 0.0, None)
-    outer = s[:, fp["8.1"], 1] - s[:, fp["8.2"], 1]
-    prot = s[:, fp["8.1"], 2] - rest[fp["8.1"], 2]
-    teeth = person.parts.get("lower_teeth") if hasattr(person, "parts") else None
+    inner = np.clip(points[:, 0, 1] - points[:, 1, 1], 0.0, None)
+    outer = points[:, 2, 1] - points[:, 3, 1]
+    prot = points[:, 2, 2] - rest[fp["8.1"], 2]
+    teeth = (person.parts or {}).get("lower_teeth")
     if teeth is None:
         p = np.asarray(rest[fp.get("2.10", fp.get("2.1"))], dtype=float)
     else:
         p = incisor_point(teeth)
-    jaw = jaw_opening_mm(t, p, perf.jaw_angle)
-    return Track(perf.person_id, perf.sentence_id, perf.fps, np.asarray(perf.times, float),
-                 inner, outer, prot, jaw, list(library.sentence(perf.sentence_id).phones))
+    jaw = jaw_opening_mm(t, p, jaw_angle)
+    return Track(person_id, sentence_id, fps, np.asarray(times, float), inner, outer, prot, jaw,
+                 list(library.sentence(sentence_id).phones))
+
+
+def track_of(perf, library) -> Track:
+    """The :class:`Track` of a :class:`app.model.library.Performance` of ``library``."""
+    fp = library.template.feature_points
+    idx = [fp[k] for k in SENSOR_POINTS]
+    return _track(library, perf.person_id, perf.sentence_id, perf.fps, perf.times,
+                  perf.skin[:, idx], perf.jaw_angle)
+
+
+def simulate_track(library, person_id: str, sentence_id: str, *, fps: float = 100.0,
+                   seed: int = 0) -> Track:
+    """The :class:`Track` of the reading :func:`app.model.library.simulate_performance` makes,
+    computed on the measured skin points only (the same values, much faster)."""
+    from app.model.library import performance_parameters
+
+    person = library.person(person_id)
+    times, params, _ = performance_parameters(library, person_id, sentence_id, fps=fps,
+                                              seed=seed)
+    fp = library.template.feature_points
+    idx = np.array([fp[k] for k in SENSOR_POINTS])
+    pts = library.rig.apply(person.shape, params, asymmetry=person.style.asymmetry,
+                            vertices=idx)
+    return _track(library, person_id, sentence_id, fps, times, pts, params[:, 0])
 
 
 # ------------------------------------------------------------------------------------ per token
@@ -380,7 +407,6 @@ def library_tracks(library, *, fps: float = 100.0, persons=None, sentences=None,
                    seed: int = 0, progress=None) -> list[Track]:
     """Tracks of the reference persons (or ``persons`` ids) reading every sentence (or
     ``sentences`` ids), take ``seed``, at ``fps``."""
-    from app.model.library import simulate_performance
     from app.model.progress import report
 
     pids = list(persons) if persons else [p.id for p in library.references]
@@ -389,8 +415,7 @@ def library_tracks(library, *, fps: float = 100.0, persons=None, sentences=None,
     n = len(pids) * len(sids)
     for i, pid in enumerate(pids):
         for j, sid in enumerate(sids):
-            perf = simulate_performance(library, pid, sid, fps=fps, seed=seed)
-            out.append(track_of(perf, library))
+            out.append(simulate_track(library, pid, sid, fps=fps, seed=seed))
             report(progress, (i * len(sids) + j + 1) / n, f"{pid} {sid} at {fps:g} fps")
     return out
 

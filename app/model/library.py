@@ -570,15 +570,10 @@ def _frame_labels(times: np.ndarray, intervals: list[tuple[str, float, float]],
     return out
 
 
-def simulate_performance(library: Library, person_id: str, sentence_id: str, *,
-                         fps: float = 25.0, seed: int = 0) -> Performance:
-    """Ground-truth performance of ``person_id`` reading ``sentence_id`` (deterministic).
-
-    ``seed`` selects the *take*: different seeds give different token variation and head motion
-    of the same person and sentence. Frames at ``i / fps`` for ``0 <= i / fps <= duration``.
-    """
-    from app.model.transcription import transcribe
-
+def performance_parameters(library: Library, person_id: str, sentence_id: str, *,
+                           fps: float = 25.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(times (T,) s, articulatory parameters (T, P), head-motion seed)`` of the reading
+    :func:`simulate_performance` makes (the same frames, seeds and curves, without the skin)."""
     if not fps > 0:
         raise ValueError(f"fps must be positive, not {fps}")
     person = library.person(person_id)
@@ -590,6 +585,22 @@ def simulate_performance(library: Library, person_id: str, sentence_id: str, *,
     n = int(np.floor(sentence.duration * fps + 1e-9)) + 1
     times = np.arange(n) / fps
     params = articulate(sentence.phones, times, library.table, person.style, seed=s_art)
+    return times, params, s_head
+
+
+def simulate_performance(library: Library, person_id: str, sentence_id: str, *,
+                         fps: float = 25.0, seed: int = 0) -> Performance:
+    """Ground-truth performance of ``person_id`` reading ``sentence_id`` (deterministic).
+
+    ``seed`` selects the *take*: different seeds give different token variation and head motion
+    of the same person and sentence. Frames at ``i / fps`` for ``0 <= i / fps <= duration``.
+    """
+    from app.model.transcription import transcribe
+
+    person = library.person(person_id)
+    sentence = library.sentence(sentence_id)
+    times, params, s_head = performance_parameters(library, person_id, sentence_id, fps=fps,
+                                                   seed=seed)
     skin = library.rig.apply(person.shape, params, asymmetry=person.style.asymmetry)
     pivot = _neck_pivot(library.template, person.shape)
     pose = head_motion(times, pivot, seed=s_head)
