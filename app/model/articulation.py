@@ -236,7 +236,7 @@ class Style:
 #: Style traits that may follow the face: trait -> (mean, s.d., lower, upper bound). The face
 #: predictor of each is in :data:`FACE_PREDICTORS`.
 STYLE_TRAITS: dict[str, tuple[float, float, float, float]] = {
-    "jaw_amplitude": (1.0, 0.35, 0.45, 1.7),
+    "jaw_amplitude": (1.05, 0.35, 0.65, 1.75),
     "rounding_amplitude": (1.0, 0.3, 0.4, 1.7),
     "press_amplitude": (1.0, 0.2, 0.6, 1.4),
     "spread_amplitude": (1.0, 0.2, 0.6, 1.4),

@@ -153,11 +153,13 @@ def jaw_opening_mm(template, point: np.ndarray, angles: np.ndarray) -> np.ndarra
     """(T,) mm: how far ``point`` (3,) (the lower incisal edge) drops below its rest height
     when the template's jaw opens by ``angles`` (T,) rad."""
     p = np.asarray(point, dtype=float)
-    out = np.empty(len(angles))
-    for k, a in enumerate(np.asarray(angles, dtype=float)):
-        m = np.asarray(template.jaw.transform(float(a)))
-        out[k] = p[1] - (m[1, :3] @ p + m[1, 3])
-    return out
+    a = np.asarray(angles, dtype=float)
+    jaw = template.jaw
+    k, c = jaw.axis, jaw.centre
+    v = p - c
+    # Rodrigues: R v = v cos a + (k x v) sin a + k (k . v)(1 - cos a); the glide is along z
+    y = v[1] * np.cos(a) + np.cross(k, v)[1] * np.sin(a) + k[1] * (k @ v) * (1 - np.cos(a))
+    return v[1] - y
 
 
 SENSOR_POINTS = ("2.2", "2.3", "8.1", "8.2")      # the feature points a track measures

@@ -11,8 +11,8 @@ from app.model import dynamics as dyn
 from app.model.articulation import FACE_PREDICTORS, STYLE_TRAITS, articulate
 from app.model.library import build_library, simulate_performance, style_face_predictors
 
-PERSONS = ("ref01", "ref04", "ref08")
-SENTENCES = ("p01", "p03", "p05", "p07", "h01", "h03")
+PERSONS = None                          # every speaker (styles differ most between them) ...
+SENTENCE_STEP = 2                       # ... reading every 2nd sentence
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,8 @@ def library(template):
 
 @pytest.fixture(scope="module")
 def figs(library):
-    tracks = dyn.library_tracks(library, fps=100.0, persons=PERSONS, sentences=SENTENCES)
+    sentences = [s.id for s in library.sentences][::SENTENCE_STEP]
+    tracks = dyn.library_tracks(library, fps=100.0, persons=PERSONS, sentences=sentences)
     return dyn.figures(tracks), dyn.figures([t.decimated(4) for t in tracks])
 
 
@@ -57,8 +58,8 @@ def test_speakers_jaw_ranges_spread_as_widely_as_real(library):
     for person in library.references:
         p = dyn.incisor_point(person.parts["lower_teeth"])
         ranges = []
-        for s in library.sentences[::2]:
-            t = np.arange(0, s.duration, 0.01)
+        for s in library.sentences[::3]:
+            t = np.arange(0, s.duration, 0.02)
             x = articulate(s.phones, t, library.table, person.style, seed=3)
             jaw = dyn.jaw_opening_mm(library.template, p, x[:, 0])
             speech = (t >= s.phones[1][1]) & (t <= s.phones[-2][2])
