@@ -34,7 +34,7 @@ _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
 CLOSURE_RANGE = (0.0, 0.9)         # lip_close below: no effect; above: the lips touch
 CLOSURE_EASE = (0.4, 0.5)          # shares of the range over which the closing eases in / out
-FORCE_FULL = 1.0                   # lip_close at which the touching lips press fully
+CONTACT_FROM = 0.95                # closure share from which the soft lips touch and flatten
 _ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
 
 # Lip action fields of the built-in template, mm at activation 1 (see TemplateRig).
@@ -142,10 +142,10 @@ def closure_amount(lip_close: np.ndarray) -> np.ndarray:
 
 
 def contact_force(lip_close: np.ndarray) -> np.ndarray:
-    """0..1: how hard touching lips are pushed together, from how far ``lip_close`` goes past
-    contact (``CLOSURE_RANGE[1]``) towards ``FORCE_FULL`` (a smoothstep)."""
-    hi = CLOSURE_RANGE[1]
-    x = np.clip((np.asarray(lip_close, dtype=float) - hi) / (FORCE_FULL - hi), 0.0, 1.0)
+    """0..1: how firmly the lips are pressed together: a smoothstep of the closure (see
+    :func:`closure_amount`) from ``CONTACT_FROM`` (the soft lips start to touch and flatten)
+    to 1 (closed, ``lip_close`` at ``CLOSURE_RANGE[1]`` or past it)."""
+    x = np.clip((closure_amount(lip_close) - CONTACT_FROM) / (1.0 - CONTACT_FROM), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
@@ -365,11 +365,11 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     return f
 
 
-ROLL_SHARE = (0.5, 0.6)   # share of the rest vermilion height (upper, lower lip) that rolls in
+ROLL_SHARE = (0.7, 0.84)   # share of the rest vermilion height (upper, lower lip) that rolls in
                           # at full activation
 CONTACT_ROLL = 0.4      # roll activation of lips that touch (the soft vermilion flattens)
 PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 rolls fully, /m/ 0.35 to 0.75)
-ROLL_ALONG = 0.0         # press roll: mm along the lip surface (towards the outer contour) per
+ROLL_ALONG = 0.2         # press roll: mm along the lip surface (towards the outer contour) per
                          # mm of roll (0: the strip turns straight back into the mouth)
 RIGID_VERMILION = 1.0    # on closure the red lip moves with the lip line up to this share of
                          # its height (the closure's fall-off starts beyond it)
@@ -377,7 +377,7 @@ LIP_SLACK_MM = 4.0       # a gap the closing lips bridge with their slack, witho
 STRETCH_MM = 3.0         # stretch roll: excess ** 2 / STRETCH_MM mm of roll for a gap
                          # ``excess`` mm wider than the slack (shared by the lips like the gap)
 STRETCH_BACK = 1.0       # ... and mm backwards per mm of that roll
-ROLL_BACK = (3.0, 3.0)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
+ROLL_BACK = (5.0, 5.0)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
                          # turns past edge-on)
 
 
