@@ -25,11 +25,11 @@ from app.errors import InputFileError
 from app.io.atomic import atomic_write_text
 from app.model.articulation import Style
 from app.model.library import (
+    STYLE_FACE_SHARE,
     AnatomyModel,
     IdentityModel,
     Library,
     Person,
-    STYLE_FACE_SHARE,
     Sentence,
     build_library,
 )
