@@ -192,11 +192,6 @@ class TemplateRig(ActionRig):
         x = np.clip((dx - LATERAL_CONTACT[0]) / (LATERAL_CONTACT[1] - LATERAL_CONTACT[0]), 0, 1)
         self._lateral = x * x * (3.0 - 2.0 * x)                             # (n,) 0 centre .. 1
 
-    def _jaw_apply(self, skin: np.ndarray, angle: float) -> np.ndarray:
-        m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
-        moved = skin @ m[:3, :3].T + m[:3, 3]
-        return skin + self._jaw_w[:, None] * (moved - skin)
-
     def _stretch_roll(self, skin: np.ndarray, params: np.ndarray, close: np.ndarray,
                       scale: float, sel: np.ndarray) -> np.ndarray:
         """(T, 2) stretch-roll activations of the upper / lower lip: lips closing over a gap

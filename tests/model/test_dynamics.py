@@ -95,6 +95,28 @@ def test_lips_follow_a_second_order_response(library):
     assert x[k, 1] < x[k, 0]
 
 
+def test_bad_dynamics_block_names_the_field(tmp_path):
+    import json
+    from pathlib import Path
+
+    from app.errors import InputFileError
+    from app.model.articulation import load_articulation_table
+
+    good = json.loads((Path(__file__).resolve().parents[2]
+                       / "resources/library/articulation.json").read_text())
+    for dyn_block, match in (({"time_constant_s": {"jaww": 0.04}}, "jaww"),
+                             ({"time_constant_s": {"jaw": -1}}, "time constants"),
+                             ({"command_lead_by_parameter": {"lips": 1.0}}, "parameter")):
+        p = tmp_path / "t.json"
+        p.write_text(json.dumps(dict(good, dynamics=dict(good["dynamics"], **dyn_block))))
+        with pytest.raises(InputFileError, match=match):
+            load_articulation_table(p)
+    bad = dict(good, phones=dict(good["phones"], P=dict(good["phones"]["P"], hold=2.0)))
+    p.write_text(json.dumps(bad))
+    with pytest.raises(InputFileError, match=r"phones\.P\.hold"):
+        load_articulation_table(p)
+
+
 def _trait_face_correlation(template, share: float) -> dict[str, float]:
     lib = build_library(template, n_faces=30, n_reference=30, seed=2, style_face_share=share)
     face = style_face_predictors(template, [p.shape for p in lib.persons])
