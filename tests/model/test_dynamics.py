@@ -130,11 +130,17 @@ def _trait_face_correlation(template, share: float) -> dict[str, float]:
 
 
 def test_part_of_the_style_follows_the_face(template):
+    """Correlation of each face-linked trait with its face score over 30 persons: about
+    sqrt(share) (0.71 at the default 0.5), none at share 0 (printed with -s)."""
     linked = _trait_face_correlation(template, 0.9)
+    default = _trait_face_correlation(template, 0.5)
     free = _trait_face_correlation(template, 0.0)
+    print("trait-face correlation at share 0.9 / 0.5 / 0:",
+          {k: (round(linked[k], 2), round(default[k], 2), round(free[k], 2)) for k in linked})
     assert set(linked) == set(STYLE_TRAITS)
     for trait in linked:
         assert linked[trait] > 0.7, (trait, linked[trait])
+        assert 0.4 < default[trait] < 0.92, (trait, default[trait])
         assert abs(free[trait]) < 0.45, (trait, free[trait])
     with pytest.raises(ValueError, match="share"):
         build_library(template, small=True, style_face_share=1.5)
