@@ -1,9 +1,13 @@
-"""pyvista adapter for a head :class:`~app.model.template.Template`: skin (textured or plain), its
-parts, optional feature-point spheres with labels; plus off-screen rendering to PNG.
+"""pyvista adapter for a head :class:`~app.model.template.Template`: skin (textured, plain or a
+per-vertex heat map), its parts, optional feature-point spheres with labels; plus off-screen
+rendering to PNG.
 
-``HeadActor(plotter, template)`` adds everything to a plotter (an off-screen ``pv.Plotter`` or
-a pyvistaqt ``QtInteractor``); ``update(vertices)`` moves the skin (and, with ``jaw_angle``, the
-jaw-driven parts) without rebuilding actors.
+``HeadActor(plotter, template)`` adds everything to a plotter (an off-screen ``pv.Plotter`` or a
+pyvistaqt ``QtInteractor``) once. Every later change is made in place on the existing VTK objects:
+a new shape (``update``, ``set_frame``) overwrites the point and normal arrays of the meshes, the
+feature-point spheres and the label anchors; a style toggle flips an actor property. No actor is
+ever rebuilt after construction, so redrawing a frame costs one render. Nothing here renders: the
+caller renders once per change.
 """
 
 from __future__ import annotations
@@ -12,12 +16,25 @@ from pathlib import Path
 
 import numpy as np
 import pyvista as pv
+import scipy.sparse as sp
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkCommonCore import vtkStringArray
+from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
+from vtkmodules.vtkRenderingCore import (
+    vtkActor,
+    vtkActor2D,
+    vtkPolyDataMapper,
+    vtkSelectVisiblePoints,
+)
+from vtkmodules.vtkRenderingLabel import vtkLabelPlacementMapper, vtkPointSetToLabelHierarchy
 
 from app.model.scan import eyeball_colors
 from app.model.template import Template
 
 SKIN_COLOR = (0.87, 0.69, 0.60)
 FP_COLOR = (0.1, 0.45, 0.95)
+EDGE_COLOR = (0.25, 0.25, 0.3)
+LABEL_OFFSET_MM = 2.0
 
 #: camera set-ups: (direction from the focal point to the camera, view up)
 VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
@@ -27,6 +44,7 @@ VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] 
     "right": ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
     "back": ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),
     "top": ((0.0, 1.0, 0.15), (0.0, 0.0, -1.0)),
+    "below": ((0.0, -1.0, 0.25), (0.0, 0.0, 1.0)),
 }
 
 
@@ -46,11 +64,143 @@ def quad_polydata(vertices: np.ndarray, faces: np.ndarray) -> pv.PolyData:
     return pv.PolyData(np.asarray(vertices, dtype=np.float64), flat)
 
 
-class HeadActor:
-    """A template drawn in a pyvista plotter.
+class VertexNormals:
+    """Area-weighted vertex normals of a fixed quad mesh, recomputed fast for new positions.
 
-    ``show_texture`` uses the template texture when it has one; ``feature_points`` draws a sphere
-    per FP (and ``labels`` their names); ``wireframe`` shows the mesh edges.
+    The face -> vertex incidence is a sparse (n, m) matrix built once; ``__call__(points)`` takes
+    (n, 3) positions and returns (n, 3) unit normals (zero for vertices no face uses).
+    """
+
+    def __init__(self, faces: np.ndarray, n_vertices: int):
+        f = np.asarray(faces, dtype=np.int64)
+        self._a, self._b, self._c, self._d = f[:, 0], f[:, 1], f[:, 2], f[:, 3]
+        tri = f[:, 2] == f[:, 3]
+        rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[~tri, 3]])
+        m = len(f)
+        cols = np.concatenate([np.arange(m)] * 3 + [np.arange(m)[~tri]])
+        self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, m))
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        p = points
+        # the cross product of a quad's diagonals is twice its vector area (for a triangle
+        # a, b, c, c it is the usual edge cross product)
+        fn = np.cross(p[self._c] - p[self._a], p[self._d] - p[self._b])
+        vn = self._incidence @ fn
+        length = np.linalg.norm(vn, axis=1, keepdims=True)
+        return vn / np.maximum(length, 1e-12)
+
+
+class _Surface:
+    """One mesh drawn by one actor whose points and normals are rewritten in place."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, *, smooth: bool = True):
+        self.mesh = quad_polydata(vertices, faces)
+        self._normals = VertexNormals(faces, self.mesh.n_points) if smooth else None
+        if self._normals is not None:
+            self.mesh.point_data["Normals"] = self._normals(self.mesh.points)
+            self.mesh.point_data.active_normals_name = "Normals"
+        self._points_view = vtk_to_numpy(self.mesh.GetPoints().GetData())
+        self.mapper = vtkPolyDataMapper()
+        self.mapper.SetInputData(self.mesh)
+        self.mapper.ScalarVisibilityOff()
+        self.actor = vtkActor()
+        self.actor.SetMapper(self.mapper)
+        self.prop = self.actor.GetProperty()
+        self.prop.SetInterpolationToPhong()
+        self.prop.SetSpecularPower(100.0)  # a tight highlight (VTK's default of 1 glows grey)
+
+    def set_points(self, points: np.ndarray) -> None:
+        """Move the (n, 3) points (mm) in place; normals follow."""
+        self._points_view[:] = points
+        self.mesh.GetPoints().Modified()
+        if self._normals is not None:
+            normals = self.mesh.GetPointData().GetNormals()
+            vtk_to_numpy(normals)[:] = self._normals(self._points_view)
+            normals.Modified()
+        self.mesh.Modified()
+
+    @property
+    def points(self) -> np.ndarray:
+        return self._points_view
+
+
+class _FeaturePoints:
+    """A small sphere at each feature point (one mesh) plus their MPEG-4 names as labels.
+
+    The labels sit ``LABEL_OFFSET_MM`` out along the skin normal and are depth-tested, so the
+    labels of points on the far side of the head (hidden by the skin) are not drawn over the near
+    side. Both follow the skin in place.
+    """
+
+    def __init__(self, renderer, names: list[str], radius: float):
+        self.names = names
+        sphere = pv.Sphere(radius=radius, theta_resolution=10, phi_resolution=8)
+        k, n = sphere.n_points, len(names)
+        self._offsets = np.asarray(sphere.points, dtype=np.float64)
+        faces = sphere.faces.reshape(-1, 4)[:, 1:]  # all triangles
+        cells = faces[None] + (np.arange(n) * k)[:, None, None]
+        flat = np.column_stack([np.full(n * len(faces), 3), cells.reshape(-1, 3)]).ravel()
+        self.glyphs = pv.PolyData(np.zeros((n * k, 3)), flat)
+        self.glyphs.point_data["Normals"] = np.tile(sphere.point_normals, (n, 1))
+        self.glyphs.point_data.active_normals_name = "Normals"
+        self._glyph_points = vtk_to_numpy(self.glyphs.GetPoints().GetData())
+        mapper = vtkPolyDataMapper()
+        mapper.SetInputData(self.glyphs)
+        mapper.ScalarVisibilityOff()
+        self.actor = vtkActor()
+        self.actor.SetMapper(mapper)
+        self.actor.GetProperty().SetColor(FP_COLOR)
+        self.actor.GetProperty().SetInterpolationToPhong()
+        self.actor.GetProperty().SetSpecularPower(100.0)
+        self.actor.PickableOff()
+
+        self.anchors = pv.PolyData(np.zeros((n, 3)))
+        text = vtkStringArray()
+        text.SetName("labels")
+        for name in names:
+            text.InsertNextValue(name)
+        self.anchors.GetPointData().AddArray(text)
+        self._anchor_points = vtk_to_numpy(self.anchors.GetPoints().GetData())
+        visible = vtkSelectVisiblePoints()
+        visible.SetInputData(self.anchors)
+        visible.SetRenderer(renderer)
+        visible.SetTolerance(0.001)
+        hierarchy = vtkPointSetToLabelHierarchy()
+        hierarchy.SetInputConnection(visible.GetOutputPort())
+        hierarchy.SetLabelArrayName("labels")
+        tp = hierarchy.GetTextProperty()
+        tp.SetFontSize(10)
+        tp.BoldOn()
+        tp.SetColor(1.0, 1.0, 1.0)
+        label_mapper = vtkLabelPlacementMapper()
+        label_mapper.SetInputConnection(hierarchy.GetOutputPort())
+        label_mapper.SetShapeToRoundedRect()
+        label_mapper.SetStyleToFilled()
+        label_mapper.SetBackgroundColor(0.5, 0.5, 0.5)
+        label_mapper.SetBackgroundOpacity(0.3)
+        label_mapper.SetMargin(3)
+        self.label_actor = vtkActor2D()
+        self.label_actor.SetMapper(label_mapper)
+        self.label_actor.PickableOff()
+
+    def set_positions(self, points: np.ndarray, normals: np.ndarray) -> None:
+        """(n_fp, 3) feature point positions and skin unit normals there."""
+        self._glyph_points[:] = (points[:, None, :] + self._offsets[None]).reshape(-1, 3)
+        self.glyphs.GetPoints().Modified()
+        self.glyphs.Modified()
+        self._anchor_points[:] = points + LABEL_OFFSET_MM * normals
+        self.anchors.GetPoints().Modified()
+        self.anchors.Modified()
+
+
+class HeadActor:
+    """A template drawn in a pyvista plotter, changed in place afterwards.
+
+    ``show_texture`` uses the template texture when it has one (:attr:`has_texture`);
+    ``feature_points`` draws a sphere per FP (and ``labels`` their names); ``wireframe`` shows the
+    mesh edges; ``parts`` False hides the separate objects. Attributes: ``skin`` (the skin
+    ``pv.PolyData``; its ``points`` are the drawn (n, 3) mm positions), ``part_meshes`` and
+    ``part_actors`` by part name, ``skin_actor``.
     """
 
     def __init__(self, plotter, template: Template, *, jaw_angle: float = 0.0,
@@ -60,106 +210,242 @@ class HeadActor:
         self.template = template
         self._jaw_angle = float(jaw_angle)
         self._skin_override: np.ndarray | None = None
+        self._show_texture = bool(show_texture)
+        self._wireframe = bool(wireframe)
+        self._fp_on = bool(feature_points)
+        self._labels_on = bool(labels)
+        self._visible = True
+        self._skin_visible = True
+        self._scalars_on = False
+        self._part_visible = {name: bool(parts) for name in template.parts}
         posed = template.posed(jaw_angle)
-        self.skin = quad_polydata(posed["skin"], template.faces)
+
+        self._skin = _Surface(posed["skin"], template.faces)
+        self.skin = self._skin.mesh
         self.skin.active_texture_coordinates = np.asarray(template.uv, dtype=np.float64)
-        self._texture = (pv.Texture(template.texture)
-                         if template.texture is not None else None)
-        if self._texture is not None:
+        self._texture = None
+        if template.texture is not None:
+            self._texture = pv.Texture(np.ascontiguousarray(template.texture))
             self._texture.interpolate = True
-        self.skin_actor = None
+        self.skin_actor = self._skin.actor
+        p = self._skin.prop
+        p.SetSpecular(0.08)
+        p.SetAmbient(0.12)
+        p.SetEdgeColor(EDGE_COLOR)
+        self._scalar_lut = None
+        self._scalar_lut_name = ""
+        self.scalar_bar = vtkScalarBarActor()
+        self.scalar_bar.SetNumberOfLabels(5)
+        self.scalar_bar.SetOrientationToVertical()
+        self.scalar_bar.SetPosition(0.86, 0.1)
+        self.scalar_bar.SetWidth(0.1)
+        self.scalar_bar.SetHeight(0.6)
+        self.scalar_bar.VisibilityOff()
+        self.scalar_bar.PickableOff()
+
+        self._parts: dict[str, _Surface] = {}
         self.part_meshes: dict[str, pv.PolyData] = {}
-        self.part_actors: dict[str, object] = {}
-        self._fp_actor = None
-        self._label_actor = None
-        self._fp_radius = fp_radius
-        self._show_texture = show_texture
-        self._wireframe = wireframe
-        self._add_skin()
+        self.part_actors: dict[str, vtkActor] = {}
+        no_pupils = not any(n.startswith("pupil") for n in template.parts)
         for name, part in template.parts.items():
-            mesh = quad_polydata(posed[name], part.faces)
-            self.part_meshes[name] = mesh
-            paint = name.startswith("eyeball") and not any(
-                n.startswith("pupil") for n in template.parts)
-            if paint:
+            surf = _Surface(posed[name], part.faces)
+            prop = surf.prop
+            if name.startswith("eyeball") and no_pupils:
                 # no pupil part (the ICT model: its iris lies behind an opaque-drawn cornea):
                 # pupil and iris painted on the eyeball, as the capture studio does
-                mesh.point_data["rgb"] = eyeball_colors(mesh.points).astype(np.uint8)
-            self.part_actors[name] = plotter.add_mesh(
-                mesh, color=None if paint else part.color, scalars="rgb" if paint else None,
-                rgb=paint, smooth_shading=True, name=f"part:{name}", show_edges=wireframe,
-                specular=0.3 if "eye" in name else 0.1, opacity=part.opacity)
-            if not parts:
-                self.part_actors[name].SetVisibility(False)
-        if feature_points:
-            self.set_feature_points(True, labels=labels)
+                surf.mesh.point_data["rgb"] = eyeball_colors(surf.mesh.points).astype(np.uint8)
+                surf.mapper.SetScalarModeToUsePointFieldData()
+                surf.mapper.SelectColorArray("rgb")
+                surf.mapper.SetColorModeToDirectScalars()
+                surf.mapper.ScalarVisibilityOn()
+            else:
+                prop.SetColor(part.color)
+            prop.SetSpecular(0.3 if "eye" in name else 0.1)
+            prop.SetOpacity(part.opacity)
+            prop.SetEdgeColor(EDGE_COLOR)
+            if part.opacity < 1.0:
+                # see-through cards (eyelashes) must not hide what lies behind them in depth
+                prop.BackfaceCullingOff()
+            self._parts[name] = surf
+            self.part_meshes[name] = surf.mesh
+            self.part_actors[name] = surf.actor
 
-    # ------------------------------------------------------------------ skin
-    def _add_skin(self) -> None:
-        if self.skin_actor is not None:
-            self.plotter.remove_actor(self.skin_actor)
-        use_tex = self._show_texture and self._texture is not None
-        self.skin_actor = self.plotter.add_mesh(
-            self.skin, texture=self._texture if use_tex else None,
-            color=None if use_tex else SKIN_COLOR, smooth_shading=True, name="skin",
-            show_edges=self._wireframe, edge_color=(0.25, 0.25, 0.3), specular=0.08,
-            ambient=0.12)
+        names = sorted(template.feature_points, key=_fp_key)
+        self._fp_index = np.array([template.feature_points[n] for n in names], dtype=np.int64)
+        self._fp = _FeaturePoints(plotter.renderer, names, fp_radius) if names else None
+
+        self._apply_style()
+        self._move_feature_points()
+        self._actors_added = False
+        self._add_actors()
+
+    # ------------------------------------------------------------------ actors
+    def _all_actors(self) -> list:
+        actors = [self.skin_actor, *self.part_actors.values()]
+        if self._fp is not None:
+            actors += [self._fp.actor, self._fp.label_actor]
+        return actors
+
+    def _add_actors(self) -> None:
+        ren = self.plotter.renderer
+        for a in [self.skin_actor, *self.part_actors.values()]:
+            ren.AddViewProp(a)
+        if self._fp is not None:
+            ren.AddViewProp(self._fp.actor)
+            ren.AddViewProp(self._fp.label_actor)
+        ren.AddViewProp(self.scalar_bar)
+        self._actors_added = True
+
+    def remove(self) -> None:
+        """Take every actor of this head out of the plotter (the object can be added back)."""
+        ren = self.plotter.renderer
+        for a in [self.skin_actor, *self.part_actors.values()]:
+            ren.RemoveViewProp(a)
+        if self._fp is not None:
+            ren.RemoveViewProp(self._fp.actor)
+            ren.RemoveViewProp(self._fp.label_actor)
+        ren.RemoveViewProp(self.scalar_bar)
+        self._actors_added = False
+
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide the whole head (skin, parts, feature points, labels, scalar bar)."""
+        self._visible = bool(visible)
+        if self._visible and not self._actors_added:
+            self._add_actors()
+        self._apply_style()
+
+    def _apply_style(self) -> None:
+        vis = self._visible
+        self.skin_actor.SetVisibility(vis and self._skin_visible)
+        tex = self._show_texture and self._texture is not None and not self._scalars_on
+        self.skin_actor.SetTexture(self._texture if tex else None)
+        sp_ = self._skin.prop
+        sp_.SetColor((1.0, 1.0, 1.0) if tex else SKIN_COLOR)
+        sp_.SetEdgeVisibility(self._wireframe)
+        self._skin.mapper.SetScalarVisibility(self._scalars_on)
+        self.scalar_bar.SetVisibility(vis and self._scalars_on)
+        for name, surf in self._parts.items():
+            surf.actor.SetVisibility(vis and self._part_visible[name])
+            surf.prop.SetEdgeVisibility(self._wireframe)
+        if self._fp is not None:
+            self._fp.actor.SetVisibility(vis and self._fp_on)
+            self._fp.label_actor.SetVisibility(vis and self._fp_on and self._labels_on)
+
+    # ------------------------------------------------------------------ style
+    @property
+    def has_texture(self) -> bool:
+        """True if the template carries a skin texture (the texture toggle has an effect)."""
+        return self._texture is not None
 
     def set_texture(self, on: bool) -> None:
         self._show_texture = bool(on)
-        self._add_skin()
+        self._apply_style()
 
     def set_wireframe(self, on: bool) -> None:
         self._wireframe = bool(on)
-        self._add_skin()
-        for actor in self.part_actors.values():
-            actor.GetProperty().SetEdgeVisibility(bool(on))
+        self._apply_style()
 
     def set_part_visible(self, name: str, visible: bool) -> None:
-        self.part_actors[name].SetVisibility(bool(visible))
+        if name not in self._part_visible:
+            raise KeyError(f"template {self.template.name!r} has no part {name!r}; it has "
+                           f"{sorted(self._part_visible)}")
+        self._part_visible[name] = bool(visible)
+        self._apply_style()
 
     def set_skin_visible(self, visible: bool) -> None:
-        self.skin_actor.SetVisibility(bool(visible))
+        self._skin_visible = bool(visible)
+        self._apply_style()
 
-    # ------------------------------------------------------------------ feature points
     def set_feature_points(self, on: bool, labels: bool = False) -> None:
-        for attr in ("_fp_actor", "_label_actor"):
-            a = getattr(self, attr)
-            if a is not None:
-                self.plotter.remove_actor(a)
-                setattr(self, attr, None)
-        if not on:
-            return
-        names = sorted(self.template.feature_points, key=_fp_key)
-        pts = self.skin.points[[self.template.feature_points[n] for n in names]]
-        cloud = pv.PolyData(np.asarray(pts))
-        glyphs = cloud.glyph(geom=pv.Sphere(radius=self._fp_radius), scale=False, orient=False)
-        self._fp_actor = self.plotter.add_mesh(glyphs, color=FP_COLOR, name="feature_points")
-        if labels:
-            # anchored 2 mm out along the skin normal and depth-tested, so the labels of points
-            # on the far side of the head (hidden by the skin) are not drawn over the near side
-            normals = self.skin.compute_normals(point_normals=True, cell_normals=False,
-                                                split_vertices=False, auto_orient_normals=False,
-                                                consistent_normals=False)["Normals"]
-            idx = [self.template.feature_points[n] for n in names]
-            anchors = np.asarray(pts) + 2.0 * np.asarray(normals)[idx]
-            self._label_actor = self.plotter.add_point_labels(
-                anchors, names, font_size=10, point_size=1, shape_opacity=0.3,
-                always_visible=False, name="fp_labels")
+        """Show the FP spheres (``on``) and their names (``labels``, only with ``on``)."""
+        self._fp_on = bool(on)
+        self._labels_on = bool(labels)
+        self._apply_style()
 
-    # ------------------------------------------------------------------ animation
+    def set_scalars(self, values: np.ndarray | None, *, cmap: str = "viridis",
+                    clim: tuple[float, float] | None = None, title: str = "") -> None:
+        """Colour the skin by (n,) per-vertex ``values`` through ``cmap`` with a scalar bar titled
+        ``title``; ``clim`` (lo, hi) fixes the colour range (default: the values' range). None
+        turns the heat map off (texture or plain skin back)."""
+        if values is None:
+            self._scalars_on = False
+            self._apply_style()
+            return
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        n = self.skin.n_points
+        if v.shape != (n,):
+            raise ValueError(f"skin scalars must have shape ({n},), got {np.shape(values)}")
+        finite = v[np.isfinite(v)]
+        if clim is None:
+            lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        else:
+            lo, hi = float(clim[0]), float(clim[1])
+        if clim is not None and not hi > lo:
+            raise ValueError(f"clim must be (low, high) with low < high, got {clim}")
+        if not hi > lo:  # constant values: any range containing them
+            lo, hi = lo - 0.5, lo + 0.5
+        pd = self.skin.GetPointData()
+        if pd.HasArray("heat") and self.skin.point_data["heat"].shape == (n,):
+            vtk_to_numpy(pd.GetArray("heat"))[:] = v
+            pd.GetArray("heat").Modified()
+        else:
+            self.skin.point_data.set_array(v, "heat")
+        if self._scalar_lut is None or self._scalar_lut_name != cmap:
+            self._scalar_lut = pv.LookupTable(cmap=cmap)
+            self._scalar_lut.SetNanColor(0.5, 0.5, 0.5, 1.0)
+            self._scalar_lut_name = cmap
+        self._scalar_lut.SetTableRange(lo, hi)
+        m = self._skin.mapper
+        m.SetLookupTable(self._scalar_lut)
+        m.SetScalarModeToUsePointFieldData()
+        m.SelectColorArray("heat")
+        m.SetColorModeToMapScalars()
+        m.UseLookupTableScalarRangeOff()
+        m.SetScalarRange(lo, hi)
+        m.InterpolateScalarsBeforeMappingOn()
+        self.scalar_bar.SetLookupTable(self._scalar_lut)
+        self.scalar_bar.SetTitle(title)
+        self._scalars_on = True
+        self._apply_style()
+
+    # ------------------------------------------------------------------ shape
+    def _move_feature_points(self) -> None:
+        if self._fp is None:
+            return
+        normals = vtk_to_numpy(self.skin.GetPointData().GetNormals())
+        self._fp.set_positions(self._skin.points[self._fp_index], normals[self._fp_index])
+
     def update(self, vertices: np.ndarray | None = None, jaw_angle: float | None = None) -> None:
-        """Move the skin to ``vertices`` ((n, 3), before the jaw) and/or open the jaw."""
+        """Move the skin to ``vertices`` ((n, 3) mm, before the jaw) and/or open the jaw
+        (``jaw_angle`` rad); parts that follow the jaw move with it. In place."""
         if vertices is not None:
             self._skin_override = np.asarray(vertices, dtype=np.float64)
         if jaw_angle is not None:
             self._jaw_angle = float(jaw_angle)
         posed = self.template.posed(self._jaw_angle, skin=self._skin_override)
-        self.skin.points = posed["skin"]
-        for name, mesh in self.part_meshes.items():
-            mesh.points = posed[name]
-        if self._fp_actor is not None:
-            self.set_feature_points(True, labels=self._label_actor is not None)
+        self._set_arrays(posed)
+
+    def set_frame(self, arrays: dict[str, np.ndarray]) -> None:
+        """Draw a whole posed frame ``{"skin": (n, 3), <part>: (k, 3), ...}`` (mm) as given (no
+        jaw applied on top; a part left out keeps its current position). In place."""
+        unknown = set(arrays) - {"skin"} - set(self._parts)
+        if unknown:
+            raise KeyError(f"frame has arrays the template {self.template.name!r} does not: "
+                           f"{sorted(unknown)}")
+        for name, arr in arrays.items():
+            want = self.skin.n_points if name == "skin" else self._parts[name].mesh.n_points
+            if np.shape(arr) != (want, 3):
+                raise ValueError(f"frame array {name!r} must have shape ({want}, 3), got "
+                                 f"{np.shape(arr)}")
+        self._set_arrays(arrays)
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        if "skin" in arrays:
+            self._skin.set_points(arrays["skin"])
+            self._move_feature_points()
+        for name, surf in self._parts.items():
+            if name in arrays:
+                surf.set_points(arrays[name])
 
 
 def _fp_key(name: str):

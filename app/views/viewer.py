@@ -1,15 +1,23 @@
 """The 3D viewer: a pyvistaqt ``QtInteractor`` showing the current head with its parts.
 
 Toolbar and View-menu actions (with shortcuts): wireframe (W), feature points (F), feature point
-labels (L), texture (T), reset camera (R), front (1), three-quarter (2) and side (3) views, and a
-jaw-opening slider (degrees) that previews the template's roll-and-glide jaw model. The Parts menu
-toggles each separate object (eyes, lashes, teeth, gums, tongue).
+labels (L), texture (T), reset camera (R), front (1), three-quarter (2) and side (3) views; under
+the view a jaw-opening slider (degrees) that previews the template's roll-and-glide jaw model.
+The Parts menu toggles each separate object (eyes, lashes, teeth, gums, tongue).
+
+Drawing is in place (:class:`app.render.head.HeadActor`): a new shape rewrites the point arrays of
+the existing actors, a toggle flips an actor property, a template seen before is shown from a
+cache; every change asks for one render, made when the event loop next runs (so several changes
+made together cost one render). Keys typed in the 3D view go to the application's shortcuts only,
+never to VTK's built-in key bindings.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QMenu, QSlider, QToolBar, QVBoxLayout, QWidget
 from pyvistaqt import QtInteractor
@@ -18,10 +26,49 @@ from app.model.template import Template
 from app.render.head import HeadActor, set_view
 
 MAX_JAW_DEG = 30
+#: how many templates keep their actors ready for an instant switch back
+TEMPLATE_CACHE_SIZE = 4
+
+
+class _Interactor(QtInteractor):
+    """The pyvistaqt widget without VTK's keyboard bindings.
+
+    VTK's interactor style and pyvista bind plain keys (``w``/``s`` wireframe/surface, ``3``
+    stereo, ``v`` isometric camera, ``q`` quit, ...) that bypass the application's actions and
+    leave its toolbar out of step. Key events are not forwarded to VTK; Qt passes them on to the
+    parent widgets and the window's shortcuts instead. Mouse interaction is unchanged.
+    """
+
+    def keyPressEvent(self, event) -> None:  # noqa: N802 - Qt API
+        event.ignore()
+
+    def keyReleaseEvent(self, event) -> None:  # noqa: N802 - Qt API
+        event.ignore()
 
 
 class HeadViewer(QWidget):
-    """Viewer widget. ``set_template(t)`` shows a template; ``set_skin(v)`` shows a deformed skin."""
+    """Viewer widget showing one head template, drawn in place.
+
+    Public API (what the tabs use; each call asks for one render, made when the event loop runs;
+    :meth:`flush` renders a pending change now):
+
+    * ``set_template(template)`` -- show a :class:`~app.model.template.Template` at rest; a
+      template shown before comes back from a cache (its actors are kept), no rebuild.
+    * ``set_skin(skin)`` -- show a deformed skin, (n, 3) mm in the template's vertex order, or
+      None for the rest shape; the jaw preview slider applies on top.
+    * ``set_frame(arrays)`` -- show a whole posed frame ``{"skin": (n, 3), <part name>: (k, 3),
+      ...}`` in mm, as :meth:`app.model.clip.AnimationClip.frame` returns (skin, jaw-driven
+      parts, tongue), drawn as given (the jaw preview is not added; moving the jaw slider goes
+      back to the ``set_skin`` shape). Arrays left out keep their current positions.
+    * ``set_skin_scalars(values, *, cmap="viridis", clim=None, title="")`` -- a per-vertex heat
+      map ((n,) values, e.g. an error in mm) on the skin with a scalar bar titled ``title``;
+      ``clim`` (low, high) fixes the colour range (default: the values' range); None turns it
+      off and the texture comes back. It stays on across shape changes until turned off.
+    * ``screenshot(path)`` -- render the current view (to ``path`` as PNG when given); returns
+      the (h, w, 3) uint8 image.
+    * ``set_view(name)`` ("front", "three_quarter", "side"), ``reset_camera()``,
+      ``jaw_angle()`` (rad); signal ``jaw_changed(float)`` (rad) when the slider moves.
+    """
 
     jaw_changed = Signal(float)
 
@@ -29,11 +76,21 @@ class HeadViewer(QWidget):
         super().__init__(parent)
         self.template: Template | None = None
         self.head: HeadActor | None = None
+        self._heads: OrderedDict[int, tuple[Template, HeadActor]] = OrderedDict()
         self._skin: np.ndarray | None = None
-        self._scalars_on = False
+        self._frame_shown = False
+        self._scalars: tuple | None = None
+        self.render_count = 0  # renders made (tests and benchmarks check one per change)
 
-        self.plotter = QtInteractor(self)
+        # no MSAA (4 samples cost 2.5x per frame with software OpenGL); FXAA smooths the edges
+        self.plotter = _Interactor(self, auto_update=False, multi_samples=0)
         self.plotter.set_background("#2b2d31", top="#4a4f57")
+        self.plotter.enable_lightkit()
+        self.plotter.renderer.SetUseFXAA(True)
+        self._render_timer = QTimer(self)
+        self._render_timer.setSingleShot(True)
+        self._render_timer.setInterval(0)
+        self._render_timer.timeout.connect(self.flush)
 
         self.toolbar = QToolBar("View")
         self.toolbar.setObjectName("viewerToolbar")
@@ -55,7 +112,6 @@ class HeadViewer(QWidget):
                                     "Look from the person's left side")
         for act in self.view_actions():
             self.toolbar.addAction(act)
-        self.toolbar.addSeparator()
         self.parts_menu = QMenu("&Parts", self)
         self.parts_menu.setToolTipsVisible(True)
         self._part_actions: dict[str, QAction] = {}
@@ -64,20 +120,23 @@ class HeadViewer(QWidget):
         self.jaw_slider.setRange(0, MAX_JAW_DEG * 10)
         self.jaw_slider.setToolTip("Jaw opening preview in degrees (roll about the hinge pivots "
                                    "plus forward glide)")
-        self.jaw_slider.setMaximumWidth(180)
         self.jaw_label = QLabel("Jaw 0.0°")
+        self.jaw_label.setMinimumWidth(self.jaw_label.fontMetrics().horizontalAdvance("Jaw 30.0°")
+                                       + 6)
         self.jaw_slider.valueChanged.connect(self._on_jaw_change)
-        jaw_box = QWidget()
-        jl = QHBoxLayout(jaw_box)
-        jl.setContentsMargins(4, 0, 4, 0)
+        self.jaw_bar = QWidget()
+        self.jaw_bar.setObjectName("jawBar")
+        jl = QHBoxLayout(self.jaw_bar)
+        jl.setContentsMargins(6, 2, 6, 2)
         jl.addWidget(self.jaw_label)
-        jl.addWidget(self.jaw_slider)
-        self.toolbar.addWidget(jaw_box)
+        jl.addWidget(self.jaw_slider, 1)
 
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(0)
         lay.addWidget(self.toolbar)
         lay.addWidget(self.plotter, 1)
+        lay.addWidget(self.jaw_bar)
 
     # ------------------------------------------------------------------ actions
     def _toggle(self, text, key, checked, slot, tip) -> QAction:
@@ -102,55 +161,83 @@ class HeadViewer(QWidget):
         return [self.act_wire, self.act_fp, self.act_labels, self.act_texture, self.act_reset,
                 self.act_front, self.act_three_quarter, self.act_side]
 
+    # ------------------------------------------------------------------ rendering
+    def _request_render(self) -> None:
+        if not self._render_timer.isActive():
+            self._render_timer.start()
+
+    def flush(self) -> None:
+        """Render a pending change now (otherwise it is rendered when the event loop runs)."""
+        self._render_timer.stop()
+        self.render_count += 1
+        self.plotter._render()
+
     # ------------------------------------------------------------------ model -> view
     def set_template(self, template: Template) -> None:
-        """Show ``template`` (rest pose), replacing whatever was shown."""
+        """Show ``template`` (rest pose), replacing whatever was shown; cached per template."""
+        if self.head is not None:
+            self.head.set_visible(False)
+        key = id(template)
+        if key in self._heads:
+            self._heads.move_to_end(key)
+            head = self._heads[key][1]
+            head.set_visible(True)
+        else:
+            head = HeadActor(self.plotter, template,
+                             show_texture=self.act_texture.isChecked(),
+                             wireframe=self.act_wire.isChecked(),
+                             feature_points=self.act_fp.isChecked(),
+                             labels=self.act_labels.isChecked())
+            self._heads[key] = (template, head)
+            while len(self._heads) > TEMPLATE_CACHE_SIZE:
+                _, (_, old) = self._heads.popitem(last=False)
+                old.remove()
         self.template = template
+        self.head = head
         self._skin = None
-        self._scalars_on = False
-        self.plotter.clear()
-        self.head = HeadActor(self.plotter, template,
-                              show_texture=self.act_texture.isChecked(),
-                              wireframe=self.act_wire.isChecked(),
-                              feature_points=self.act_fp.isChecked(),
-                              labels=self.act_labels.isChecked())
-        self.plotter.enable_lightkit()
+        self._frame_shown = False
+        self._scalars = None
+        # a cached head keeps its own style: bring it in line with the toolbar
+        head.set_texture(self.act_texture.isChecked())
+        head.set_wireframe(self.act_wire.isChecked())
+        head.set_feature_points(self.act_fp.isChecked(), labels=self.act_labels.isChecked())
+        head.set_scalars(None)
+        self.act_texture.setEnabled(head.has_texture)
+        self.act_texture.setToolTip(
+            "Show the skin texture (off: plain shaded skin) (T)" if head.has_texture
+            else "This template has no skin texture")
         self._rebuild_parts_menu()
         self._apply_pose()
-        self.set_view("front")
+        self._set_camera("front")
 
     def set_skin(self, skin: np.ndarray | None) -> None:
-        """Show a deformed skin ``(n, 3)`` (None: the rest shape); the jaw preview applies on top."""
-        self._skin = None if skin is None else np.asarray(skin, dtype=float)
+        """Show a deformed skin ``(n, 3)`` mm (None: the rest shape); the jaw preview applies on
+        top."""
+        if skin is not None:
+            skin = np.asarray(skin, dtype=float)
+            if self.template is not None and skin.shape != self.template.vertices.shape:
+                raise ValueError(f"skin must have shape {self.template.vertices.shape}, got "
+                                 f"{skin.shape}")
+        self._skin = skin
+        self._frame_shown = False
         self._apply_pose()
+
+    def set_frame(self, arrays: dict[str, np.ndarray]) -> None:
+        """Show a posed frame ``{"skin": (n, 3), <part>: (k, 3), ...}`` (mm) as given."""
+        if self.head is None:
+            raise RuntimeError("set_frame needs a template: call set_template first")
+        self.head.set_frame(arrays)
+        self._frame_shown = True
+        self._request_render()
 
     def set_skin_scalars(self, values: np.ndarray | None, *, cmap: str = "viridis",
                          clim: tuple[float, float] | None = None, title: str = "") -> None:
-        """Colour the skin by (n,) per-vertex ``values`` (e.g. an error in mm) with a scalar bar
-        titled ``title``; ``clim`` (low, high) fixes the colour range; None: back to the texture."""
-        head = self.head
-        if head is None:
-            return
-        if values is None:
-            if self._scalars_on:
-                self._scalars_on = False
-                if self.plotter.scalar_bars:
-                    self.plotter.remove_scalar_bar()
-                head._add_skin()
-                self.plotter.render()
-            return
-        v = np.asarray(values, dtype=float).reshape(-1)
-        head.skin.point_data["skin_scalars"] = v
-        self.plotter.remove_actor(head.skin_actor)
-        lo, hi = clim if clim is not None else (float(v.min()), float(v.max()))
-        if self.plotter.scalar_bars:
-            self.plotter.remove_scalar_bar()
-        head.skin_actor = self.plotter.add_mesh(
-            head.skin, scalars="skin_scalars", cmap=cmap, clim=(lo, hi), name="skin",
-            smooth_shading=True, show_edges=self.act_wire.isChecked(),
-            scalar_bar_args={"title": title or "value", "vertical": True})
-        self._scalars_on = True
-        self.plotter.render()
+        """Colour the skin by (n,) per-vertex ``values`` with a scalar bar; None turns it off."""
+        if self.head is None:
+            raise RuntimeError("set_skin_scalars needs a template: call set_template first")
+        self.head.set_scalars(values, cmap=cmap, clim=clim, title=title)
+        self._scalars = None if values is None else (cmap, clim, title)
+        self._request_render()
 
     def jaw_angle(self) -> float:
         """Current jaw preview angle in radians."""
@@ -161,7 +248,7 @@ class HeadViewer(QWidget):
             return
         self.head.update(self._skin if self._skin is not None else self.template.vertices,
                          jaw_angle=self.jaw_angle())
-        self.plotter.render()
+        self._request_render()
 
     def _rebuild_parts_menu(self) -> None:
         self.parts_menu.clear()
@@ -175,17 +262,19 @@ class HeadViewer(QWidget):
             act.setToolTip(f"Show or hide the {name.replace('_', ' ')}")
             act.toggled.connect(lambda on, n=name: self._on_part_toggle(n, on))
             self._part_actions[name] = act
+            if self.head is not None:
+                self.head.set_part_visible(name, True)
 
     def _on_part_toggle(self, name: str, on: bool) -> None:
         if self.head is not None:
             self.head.set_part_visible(name, on)
-            self.plotter.render()
+            self._request_render()
 
     def _restyle(self, apply) -> None:
-        """Apply one style change to the head (rebuilding only what it touches) and redraw."""
+        """Apply one style change to the head (an actor property, nothing rebuilt); redraw."""
         if self.head is not None:
             apply(self.head)
-            self.plotter.render()
+            self._request_render()
 
     def _on_wireframe_change(self, on: bool) -> None:
         self._restyle(lambda h: h.set_wireframe(on))
@@ -199,24 +288,30 @@ class HeadViewer(QWidget):
 
     def _on_jaw_change(self, value: int) -> None:
         self.jaw_label.setText(f"Jaw {value / 10.0:.1f}°")
+        self._frame_shown = False
         self._apply_pose()
         self.jaw_changed.emit(self.jaw_angle())
 
     # ------------------------------------------------------------------ camera
     def reset_camera(self) -> None:
-        self.plotter.reset_camera()
-        self.plotter.render()
+        self.plotter.renderer.ResetCamera()
+        self._request_render()
+
+    def _set_camera(self, name: str) -> None:
+        if self.template is not None:
+            set_view(self.plotter.renderer, self.template, name)
+        self._request_render()
 
     def set_view(self, name: str) -> None:
         """``"front"``, ``"three_quarter"`` or ``"side"``."""
-        if self.template is not None:
-            set_view(self.plotter, self.template, name)
-        self.plotter.render()
+        self._set_camera(name)
 
     def screenshot(self, path) -> np.ndarray:
         """Render the current view (to ``path`` as PNG when given); returns the (h, w, 3) image."""
+        self.flush()
         return self.plotter.screenshot(str(path) if path is not None else None)
 
     def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        self._render_timer.stop()
         self.plotter.close()
         super().closeEvent(event)
