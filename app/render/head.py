@@ -18,23 +18,18 @@ import numpy as np
 import pyvista as pv
 import scipy.sparse as sp
 from vtkmodules.util.numpy_support import vtk_to_numpy
-from vtkmodules.vtkCommonCore import vtkStringArray
 from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
-from vtkmodules.vtkRenderingCore import (
-    vtkActor,
-    vtkActor2D,
-    vtkPolyDataMapper,
-    vtkSelectVisiblePoints,
-)
-from vtkmodules.vtkRenderingLabel import vtkLabelPlacementMapper, vtkPointSetToLabelHierarchy
+from vtkmodules.vtkRenderingCore import vtkActor, vtkPolyDataMapper
 
 from app.model.scan import eyeball_colors
 from app.model.template import Template
+from app.render.fp_overlay import FP_COLOR, FeaturePointMarks
+
+__all__ = ["FP_COLOR", "HeadActor", "VIEWS", "quad_polydata", "render_template_png",
+           "set_view"]
 
 SKIN_COLOR = (0.87, 0.69, 0.60)
-FP_COLOR = (0.1, 0.45, 0.95)
 EDGE_COLOR = (0.25, 0.25, 0.3)
-LABEL_OFFSET_MM = 2.0
 
 #: camera set-ups: (direction from the focal point to the camera, view up)
 VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
@@ -124,75 +119,6 @@ class _Surface:
         return self._points_view
 
 
-class _FeaturePoints:
-    """A small sphere at each feature point (one mesh) plus their MPEG-4 names as labels.
-
-    The labels sit ``LABEL_OFFSET_MM`` out along the skin normal and are depth-tested, so the
-    labels of points on the far side of the head (hidden by the skin) are not drawn over the near
-    side. Both follow the skin in place.
-    """
-
-    def __init__(self, renderer, names: list[str], radius: float):
-        self.names = names
-        sphere = pv.Sphere(radius=radius, theta_resolution=10, phi_resolution=8)
-        k, n = sphere.n_points, len(names)
-        self._offsets = np.asarray(sphere.points, dtype=np.float64)
-        faces = sphere.faces.reshape(-1, 4)[:, 1:]  # all triangles
-        cells = faces[None] + (np.arange(n) * k)[:, None, None]
-        flat = np.column_stack([np.full(n * len(faces), 3), cells.reshape(-1, 3)]).ravel()
-        self.glyphs = pv.PolyData(np.zeros((n * k, 3)), flat)
-        self.glyphs.point_data["Normals"] = np.tile(sphere.point_normals, (n, 1))
-        self.glyphs.point_data.active_normals_name = "Normals"
-        self._glyph_points = vtk_to_numpy(self.glyphs.GetPoints().GetData())
-        mapper = vtkPolyDataMapper()
-        mapper.SetInputData(self.glyphs)
-        mapper.ScalarVisibilityOff()
-        self.actor = vtkActor()
-        self.actor.SetMapper(mapper)
-        self.actor.GetProperty().SetColor(FP_COLOR)
-        self.actor.GetProperty().SetInterpolationToPhong()
-        self.actor.GetProperty().SetSpecularPower(100.0)
-        self.actor.PickableOff()
-
-        self.anchors = pv.PolyData(np.zeros((n, 3)))
-        text = vtkStringArray()
-        text.SetName("labels")
-        for name in names:
-            text.InsertNextValue(name)
-        self.anchors.GetPointData().AddArray(text)
-        self._anchor_points = vtk_to_numpy(self.anchors.GetPoints().GetData())
-        visible = vtkSelectVisiblePoints()
-        visible.SetInputData(self.anchors)
-        visible.SetRenderer(renderer)
-        visible.SetTolerance(0.001)
-        hierarchy = vtkPointSetToLabelHierarchy()
-        hierarchy.SetInputConnection(visible.GetOutputPort())
-        hierarchy.SetLabelArrayName("labels")
-        tp = hierarchy.GetTextProperty()
-        tp.SetFontSize(10)
-        tp.BoldOn()
-        tp.SetColor(1.0, 1.0, 1.0)
-        label_mapper = vtkLabelPlacementMapper()
-        label_mapper.SetInputConnection(hierarchy.GetOutputPort())
-        label_mapper.SetShapeToRoundedRect()
-        label_mapper.SetStyleToFilled()
-        label_mapper.SetBackgroundColor(0.5, 0.5, 0.5)
-        label_mapper.SetBackgroundOpacity(0.3)
-        label_mapper.SetMargin(3)
-        self.label_actor = vtkActor2D()
-        self.label_actor.SetMapper(label_mapper)
-        self.label_actor.PickableOff()
-
-    def set_positions(self, points: np.ndarray, normals: np.ndarray) -> None:
-        """(n_fp, 3) feature point positions and skin unit normals there."""
-        self._glyph_points[:] = (points[:, None, :] + self._offsets[None]).reshape(-1, 3)
-        self.glyphs.GetPoints().Modified()
-        self.glyphs.Modified()
-        self._anchor_points[:] = points + LABEL_OFFSET_MM * normals
-        self.anchors.GetPoints().Modified()
-        self.anchors.Modified()
-
-
 class HeadActor:
     """A template drawn in a pyvista plotter, changed in place afterwards.
 
@@ -272,7 +198,7 @@ class HeadActor:
 
         names = sorted(template.feature_points, key=_fp_key)
         self._fp_index = np.array([template.feature_points[n] for n in names], dtype=np.int64)
-        self._fp = _FeaturePoints(plotter.renderer, names, fp_radius) if names else None
+        self._fp = FeaturePointMarks(plotter.renderer, names, fp_radius) if names else None
 
         self._apply_style()
         self._move_feature_points()
@@ -306,6 +232,12 @@ class HeadActor:
             ren.RemoveViewProp(self._fp.label_actor)
         ren.RemoveViewProp(self.scalar_bar)
         self._actors_added = False
+
+    def dispose(self) -> None:
+        """Remove the actors for good (the head is not used again)."""
+        self.remove()
+        if self._fp is not None:
+            self._fp.detach()
 
     def set_visible(self, visible: bool) -> None:
         """Show or hide the whole head (skin, parts, feature points, labels, scalar bar)."""

@@ -28,6 +28,8 @@ from app.render.head import HeadActor, set_view
 MAX_JAW_DEG = 30
 #: how many templates keep their actors ready for an instant switch back
 TEMPLATE_CACHE_SIZE = 4
+#: milliseconds without a change before the view is redrawn anti-aliased
+REFINE_MS = 300
 
 
 class _Interactor(QtInteractor):
@@ -39,11 +41,21 @@ class _Interactor(QtInteractor):
     parent widgets and the window's shortcuts instead. Mouse interaction is unchanged.
     """
 
+    interacted = Signal()  # a mouse drag or wheel step moved the camera
+
     def keyPressEvent(self, event) -> None:  # noqa: N802 - Qt API
         event.ignore()
 
     def keyReleaseEvent(self, event) -> None:  # noqa: N802 - Qt API
         event.ignore()
+
+    def mouseReleaseEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().mouseReleaseEvent(event)
+        self.interacted.emit()
+
+    def wheelEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().wheelEvent(event)
+        self.interacted.emit()
 
 
 class HeadViewer(QWidget):
@@ -82,15 +94,21 @@ class HeadViewer(QWidget):
         self._scalars: tuple | None = None
         self.render_count = 0  # renders made (tests and benchmarks check one per change)
 
-        # no MSAA (4 samples cost 2.5x per frame with software OpenGL); FXAA smooths the edges
+        # Frames drawn while something changes skip anti-aliasing (4x MSAA made every frame
+        # 2.5x dearer with software OpenGL, FXAA adds a third); once nothing has changed for
+        # REFINE_MS the view is drawn once more with FXAA, as are screenshots.
         self.plotter = _Interactor(self, auto_update=False, multi_samples=0)
         self.plotter.set_background("#2b2d31", top="#4a4f57")
         self.plotter.enable_lightkit()
-        self.plotter.renderer.SetUseFXAA(True)
         self._render_timer = QTimer(self)
         self._render_timer.setSingleShot(True)
         self._render_timer.setInterval(0)
         self._render_timer.timeout.connect(self.flush)
+        self._refine_timer = QTimer(self)
+        self._refine_timer.setSingleShot(True)
+        self._refine_timer.setInterval(REFINE_MS)
+        self._refine_timer.timeout.connect(self._render_refined)
+        self.plotter.interacted.connect(self._refine_timer.start)
 
         self.toolbar = QToolBar("View")
         self.toolbar.setObjectName("viewerToolbar")
@@ -171,6 +189,19 @@ class HeadViewer(QWidget):
         self._render_timer.stop()
         self.render_count += 1
         self.plotter._render()
+        self._refine_timer.start()
+
+    def _render_refined(self, force: bool = False) -> None:
+        """Draw the unchanged view once more, anti-aliased."""
+        self._refine_timer.stop()
+        if self.plotter.render_window is None or not (force or self.isVisible()):
+            return
+        ren = self.plotter.renderer
+        ren.SetUseFXAA(True)
+        try:
+            self.plotter._render()
+        finally:
+            ren.SetUseFXAA(False)
 
     # ------------------------------------------------------------------ model -> view
     def set_template(self, template: Template) -> None:
@@ -191,7 +222,7 @@ class HeadViewer(QWidget):
             self._heads[key] = (template, head)
             while len(self._heads) > TEMPLATE_CACHE_SIZE:
                 _, (_, old) = self._heads.popitem(last=False)
-                old.remove()
+                old.dispose()
         self.template = template
         self.head = head
         self._skin = None
@@ -308,10 +339,13 @@ class HeadViewer(QWidget):
 
     def screenshot(self, path) -> np.ndarray:
         """Render the current view (to ``path`` as PNG when given); returns the (h, w, 3) image."""
-        self.flush()
+        self._render_timer.stop()
+        self._render_refined(force=True)
+        self.render_count += 1
         return self.plotter.screenshot(str(path) if path is not None else None)
 
     def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
         self._render_timer.stop()
+        self._refine_timer.stop()
         self.plotter.close()
         super().closeEvent(event)
