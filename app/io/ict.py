@@ -5,7 +5,8 @@ looking along +z), so importing scales by 10. The parts listed in its README bec
 
 * skin: face, head and neck, mouth socket (region ``inner_mouth``) and eye sockets;
 * parts: ``eyeball_l/_r`` (sclera), ``iris_l/_r``, ``eyelashes_l/_r`` (cards meant for an alpha
-  texture: drawn opaque they look like dark bands, so they carry opacity 0.15), ``upper_teeth``,
+  texture: drawn opaque they look like dark bands, so they carry opacity 0.15 and start hidden,
+  ``shown=False``), ``upper_teeth``,
   ``lower_teeth``
   and the gums-and-tongue mesh split into ``upper_gums``, ``lower_gums`` and ``tongue`` by the
   position of each face (above the teeth gap; inside the lower dental arch);
@@ -250,17 +251,19 @@ def _build_template(path: Path, neutral: np.ndarray, faces: np.ndarray, lm: np.n
 
     parts: dict[str, Part] = {}
 
-    def add(name, rng, color, follows="skull", opacity=1.0):
+    def add(name, rng, color, follows="skull", opacity=1.0, shown=True):
         parts[name] = Part(name, neutral[rng[0]:rng[1]], _faces_in(faces, *rng), color, follows,
-                           opacity)
+                           opacity, shown)
 
     add("eyeball_l", _SCLERA_L, (0.93, 0.92, 0.9))
     add("eyeball_r", _SCLERA_R, (0.93, 0.92, 0.9))
     add("iris_l", _IRIS_L, (0.30, 0.22, 0.14))
     add("iris_r", _IRIS_R, (0.30, 0.22, 0.14))
-    # the lash cards lie in several layers and are meant for an alpha texture: drawn faint
-    add("eyelashes_l", _EYELASHES_L, (0.16, 0.11, 0.08), opacity=0.15)
-    add("eyelashes_r", _EYELASHES_R, (0.16, 0.11, 0.08), opacity=0.15)
+    # the lash cards lie in several layers and are meant for an alpha texture the model does not
+    # ship: without it they show as grey smudges under the eyes and a blob past the far eye, so
+    # viewers start with them hidden (faint when switched on)
+    add("eyelashes_l", _EYELASHES_L, (0.16, 0.11, 0.08), opacity=0.15, shown=False)
+    add("eyelashes_r", _EYELASHES_R, (0.16, 0.11, 0.08), opacity=0.15, shown=False)
     add("upper_teeth", _UPPER_TEETH, (0.93, 0.91, 0.84))
     add("lower_teeth", _LOWER_TEETH, (0.93, 0.91, 0.84), "jaw")
     # gums and tongue (one connected mesh): faces above the gap between the teeth rows are the

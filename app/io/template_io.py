@@ -5,7 +5,8 @@ Layout (format ``viseme-studio-template``, version 1):
 
 ``metadata``            0-d unicode array: JSON with ``format``, ``format_version``, ``name``,
                         ``units``, ``axes``, ``source``, ``feature_points`` (name -> index),
-                        ``regions`` (names), ``parts`` (name -> ``color``, ``follows``, ``opacity``),
+                        ``regions`` (names), ``parts`` (name -> ``color``, ``follows``, ``opacity``,
+                        ``shown``),
                         ``jaw`` (``glide_per_rad``)
 ``vertices`` ``faces`` ``uv`` ``texture`` (optional)
 ``region__<name>``      int64 indices
@@ -55,8 +56,9 @@ def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
         "source": t.source,
         "feature_points": {k: int(v) for k, v in t.feature_points.items()},
         "regions": sorted(t.regions),
+        # "shown" only when False: files of templates that show every part stay byte-identical
         "parts": {n: {"color": [float(c) for c in p.color], "follows": p.follows,
-                      "opacity": float(p.opacity)}
+                      "opacity": float(p.opacity), **({} if p.shown else {"shown": False})}
                   for n, p in t.parts.items()},
         "jaw": {"glide_per_rad": float(t.jaw.glide_per_rad)},
         "has_texture": t.texture is not None,
@@ -198,13 +200,17 @@ def _from_npz(path: Path, npz) -> Template:
         follows = pm.get("follows", "skull")
         if not isinstance(follows, str):
             raise InputFileError(path, "must be 'skull' or 'jaw'", field=f"parts.{name}.follows")
+        shown = pm.get("shown", True)
+        if not isinstance(shown, bool):
+            raise InputFileError(path, f"must be true or false, got {shown!r:.30}",
+                                 field=f"parts.{name}.shown")
         parts[name] = Part(name=name,
                            vertices=_get(path, npz, f"part__{name}__vertices",
                                          f"parts.{name}.vertices", shape=(None, 3)),
                            faces=_get(path, npz, f"part__{name}__faces", f"parts.{name}.faces",
                                       kind="index", ndim=2),
                            color=tuple(float(c) for c in color), follows=follows,
-                           opacity=float(opacity))
+                           opacity=float(opacity), shown=shown)
     glide = meta["jaw"].get("glide_per_rad")
     if isinstance(glide, bool) or not isinstance(glide, int | float) or not abs(glide) <= 1e3:
         raise InputFileError(path, "must be a number of mm per rad within +-1000",

@@ -169,7 +169,10 @@ class Part:
     ``vertices`` (n, 3) float64 mm in the head frame; ``faces`` (m, 4) int64 quads (a triangle
     repeats its last index); ``color`` display colour in 0..1; ``follows`` is ``"skull"`` or
     ``"jaw"`` (the lower teeth, lower gums and tongue move rigidly with the mandible);
-    ``opacity`` in (0, 1] how solid a viewer draws it (eyelash cards are see-through).
+    ``opacity`` in (0, 1] how solid a viewer draws it (eyelash cards are see-through);
+    ``shown`` whether a viewer shows it at first (False for a part that cannot look right without
+    a texture the template does not carry, e.g. the ICT model's alpha-textured lash cards; the
+    user can still switch it on).
     """
 
     name: str
@@ -178,12 +181,14 @@ class Part:
     color: tuple[float, float, float] = (0.8, 0.8, 0.8)
     follows: str = "skull"
     opacity: float = 1.0
+    shown: bool = True
 
     def __post_init__(self) -> None:
         self.vertices = np.asarray(self.vertices, dtype=np.float64)
         self.faces = np.asarray(self.faces, dtype=np.int64)
         self.color = tuple(float(c) for c in self.color)
         self.opacity = float(self.opacity)
+        self.shown = bool(self.shown)
 
 
 @dataclass(eq=False)

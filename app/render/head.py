@@ -124,7 +124,8 @@ class HeadActor:
 
     ``show_texture`` uses the template texture when it has one (:attr:`has_texture`);
     ``feature_points`` draws a sphere per FP (and ``labels`` their names); ``wireframe`` shows the
-    mesh edges; ``parts`` False hides the separate objects. Attributes: ``skin`` (the skin
+    mesh edges; ``parts`` False hides the separate objects (True shows those with
+    ``Part.shown``). Attributes: ``skin`` (the skin
     ``pv.PolyData``; its ``points`` are the drawn (n, 3) mm positions), ``part_meshes`` and
     ``part_actors`` by part name, ``skin_actor``.
     """
@@ -143,7 +144,8 @@ class HeadActor:
         self._visible = True
         self._skin_visible = True
         self._scalars_on = False
-        self._part_visible = {name: bool(parts) for name in template.parts}
+        self._part_visible = {name: bool(parts) and part.shown
+                              for name, part in template.parts.items()}
         posed = template.posed(jaw_angle)
 
         self._skin = _Surface(posed["skin"], template.faces)

@@ -286,15 +286,18 @@ class HeadViewer(QWidget):
         self._part_actions.clear()
         if self.template is None:
             return
-        for name in self.template.parts:
-            act = self.parts_menu.addAction(name.replace("_", " "))
+        for name, part in self.template.parts.items():
+            label = name.replace("_", " ")
+            act = self.parts_menu.addAction(label)
             act.setCheckable(True)
-            act.setChecked(True)
-            act.setToolTip(f"Show or hide the {name.replace('_', ' ')}")
+            act.setChecked(part.shown)
+            act.setToolTip(f"Show or hide the {label}" if part.shown else
+                           f"Show or hide the {label} (hidden at first: this template does not "
+                           "carry the texture they need, so they draw as plain see-through cards)")
             act.toggled.connect(lambda on, n=name: self._on_part_toggle(n, on))
             self._part_actions[name] = act
             if self.head is not None:
-                self.head.set_part_visible(name, True)
+                self.head.set_part_visible(name, part.shown)
 
     def _on_part_toggle(self, name: str, on: bool) -> None:
         if self.head is not None:

@@ -193,3 +193,21 @@ def test_cached_builtin_template_is_read_only():
     with pytest.raises(ValueError, match="read-only"):
         part.vertices[0, 0] = 1.0
     assert load_builtin_template() is t
+
+
+def test_part_shown_flag_round_trips(small, tmp_path):
+    """A part a viewer starts hidden (``Part.shown``) keeps that through save and load; files of
+    templates showing every part do not carry the key (the built-in file stays as it was)."""
+    import dataclasses
+
+    parts = dict(small.parts)
+    parts["eyelashes_l"] = dataclasses.replace(parts["eyelashes_l"], shown=False)
+    t = dataclasses.replace(small, parts=parts)
+    p = tmp_path / "hidden.npz"
+    save_template(t, p)
+    back = load_template(p)
+    assert back.parts["eyelashes_l"].shown is False
+    assert back.parts["eyelashes_r"].shown is True
+    save_template(small, tmp_path / "plain.npz")
+    with np.load(tmp_path / "plain.npz", allow_pickle=False) as z:
+        assert '"shown"' not in str(z["metadata"][()])
