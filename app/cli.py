@@ -122,6 +122,12 @@ def _cmd_project_info(args: argparse.Namespace) -> int:
     recovery = find_recovery(project.path)
     print(f"recovery: {recovery} (newer autosave; run 'viseme-studio project recover')"
           if recovery else "recovery: none")
+    from app.io.template_ref import template_problem
+
+    problem = template_problem(project)
+    if problem:
+        print(f"valid: no: {problem}")
+        return 1
     print("valid: yes")
     return 0
 

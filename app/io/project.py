@@ -375,13 +375,21 @@ class Project:
             target = self._path
         else:
             target = with_suffix(Path(path).expanduser())
+        old_auto = self.autosave_path  # before a rename: a never-saved project's depends on it
+        old_name, renamed = self._name, self._name_for(target)
+        if renamed is not None:
+            with self._lock:
+                self._name = renamed
         saved_at = time.time()
         header, arrays, rev = self._frozen_state(saved_at, autosave=False)
         try:
             _write_folder(target, header, arrays, progress)
-        except OSError as err:
-            raise UserError(f"{target}: cannot save ({err.strerror or err})") from err
-        old_auto = self.autosave_path
+        except BaseException as err:
+            with self._lock:
+                self._name = old_name  # not saved: keep the old name too
+            if isinstance(err, OSError):
+                raise UserError(f"{target}: cannot save ({err.strerror or err})") from err
+            raise
         with self._lock:
             self._path = target
             self._saved_at = saved_at
@@ -392,8 +400,22 @@ class Project:
             _remove_tree(auto)
         if clean:
             self.set_dirty(False)
+        if renamed is not None:
+            self.name_changed.emit(renamed)
         self.saved.emit(target)
         return target
+
+    def _name_for(self, target: Path) -> str | None:
+        """The one naming rule (``project new`` and Save As alike): a project is named after its
+        folder (without .vsproj) unless the user gave it another name. Saving to a new folder
+        renames a project still called "untitled" or after its old folder; None: keep it."""
+        stem = target.name.removesuffix(PROJECT_SUFFIX)
+        if target == self._path or not stem or stem == self._name:
+            return None
+        old_stem = self._path.name.removesuffix(PROJECT_SUFFIX) if self._path else None
+        if self._name == "untitled" or self._name == old_stem:
+            return stem
+        return None
 
     def autosave(self, force: bool = False, progress: ProgressFn | None = None) -> Path | None:
         """Write a full copy to :attr:`autosave_path` if dirty (or ``force``); returns it or None.

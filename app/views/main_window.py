@@ -22,6 +22,7 @@ from PySide6.QtWidgets import (
     QLabel,
     QMainWindow,
     QMessageBox,
+    QSizePolicy,
     QSplitter,
     QTabWidget,
     QVBoxLayout,
@@ -32,8 +33,21 @@ from app import __version__
 from app.errors import UserError
 from app.io.project import Project, find_recovery, list_autosaves
 from app.io.template_io import load_builtin_template, load_template
+from app.io.template_ref import (
+    BUILTIN,
+    TEMPLATE_KEY,
+    resolve_template,
+    stored_template,
+    template_value,
+)
 from app.model.commands import SetValue
 from app.model.template import Template
+from app.views.project_dialogs import (
+    TEMPLATE_FILTER,
+    OpenProjectDialog,
+    last_dir,
+    remember_dir,
+)
 from app.views.undo import push
 from app.views.viewer import HeadViewer
 
@@ -54,6 +68,10 @@ _NOT_BUILT = {
 AUTOSAVE_INTERVAL_MS = 120_000
 MAX_RECENT = 8
 PROJECT_SUFFIX = ".vsproj"
+#: the tabs' share of the window width at first (the viewer takes the rest and all growth), and
+#: the width they never go below: room for a panel of labelled sliders
+TABS_SHARE = 0.32
+TABS_MIN_WIDTH = 330
 
 
 def _not_built_tab(title: str) -> QWidget:
@@ -70,9 +88,14 @@ def _not_built_tab(title: str) -> QWidget:
 class MainWindow(QMainWindow):
     """Viseme Studio's main window.
 
-    ``template`` is shown when the project names none (the built-in generic head by default).
-    Dialogs that ask the user go through :meth:`ask_save_changes`, :meth:`ask_open_path` and
-    :meth:`show_error` so tests can answer them.
+    ``template`` replaces the built-in generic head (what a project naming no template, or
+    "Use Built-in Template", shows); to start with a template file use
+    :meth:`start_with_template`. Dialogs that ask the user go through :meth:`ask_save_changes`,
+    :meth:`ask_open_path`, :meth:`ask_save_path` and :meth:`show_error` so tests can answer them.
+
+    Layout: the viewer and the tabs share a splitter; the tabs start at ``TABS_SHARE`` of the
+    width (never under ``TABS_MIN_WIDTH`` px), the viewer takes the rest and every extra pixel
+    when the window grows; the split is remembered between sessions.
     """
 
     def __init__(self, template: Template | None = None, *, settings: QSettings | None = None):
@@ -80,7 +103,7 @@ class MainWindow(QMainWindow):
         self.settings = settings or QSettings("Viseme Studio", "viseme-studio")
         self.undo_stack = QUndoStack(self)
         self.project: Project = Project.new("untitled")
-        self._default_template = template
+        self._builtin_override = template
         self._template_cache: dict[str, Template] = {}
 
         self.viewer = HeadViewer(self)
@@ -97,15 +120,26 @@ class MainWindow(QMainWindow):
                     else AnimateTab(self) if title == "Animate" else _not_built_tab(title))
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
+        self.tabs.setMinimumWidth(TABS_MIN_WIDTH)
+        self.tabs.setSizePolicy(QSizePolicy.Preferred, QSizePolicy.Expanding)
+        self.viewer.setMinimumWidth(480)
 
         splitter = QSplitter(Qt.Horizontal)
+        splitter.setObjectName("mainSplitter")
         splitter.addWidget(self.viewer)
         splitter.addWidget(self.tabs)
-        splitter.setStretchFactor(0, 3)
-        splitter.setStretchFactor(1, 2)
-        splitter.setSizes([760, 520])
+        splitter.setCollapsible(0, False)
+        splitter.setCollapsible(1, False)
+        splitter.setStretchFactor(0, 1)  # the viewer takes the growth
+        splitter.setStretchFactor(1, 0)
+        splitter.setHandleWidth(6)
+        splitter.handle(1).setToolTip("Drag to share the width between the view and the tabs")
         self.splitter = splitter
         self.setCentralWidget(splitter)
+        self._split_restored = False
+        self._user_split = False  # True once the user drags the splitter (or it was restored)
+        splitter.splitterMoved.connect(self._on_splitter_moved)
+        self._rewriting_template = False
 
         self._template_label = QLabel()
         self.statusBar().addPermanentWidget(self._template_label)
@@ -119,7 +153,31 @@ class MainWindow(QMainWindow):
         self._autosave_timer.start()
 
         self._attach_project(self.project)
+        self.setMinimumSize(1024, 700)
         self.resize(1280, 800)
+        self._apply_default_split()
+        state = self.settings.value("window/splitter")
+        if state is not None:
+            self._split_restored = self._user_split = bool(splitter.restoreState(state))
+
+    def _on_splitter_moved(self, *_args) -> None:
+        self._user_split = True
+
+    def _apply_default_split(self, width: int | None = None) -> None:
+        w = width or self.width()
+        tabs = max(TABS_MIN_WIDTH, int(round(w * TABS_SHARE)))
+        self.splitter.setSizes([max(1, w - tabs), tabs])
+
+    def showEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().showEvent(event)
+        if not self._split_restored:  # the real width is known now
+            self._apply_default_split(self.centralWidget().width() or self.width())
+            self._split_restored = True
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().resizeEvent(event)
+        if not self._user_split:  # keep the default proportions until the user drags
+            self._apply_default_split(self.centralWidget().width() or self.width())
 
     # ------------------------------------------------------------------ menus
     def _action(self, text: str, slot, shortcut=None, tip: str = "") -> QAction:
@@ -166,7 +224,7 @@ class MainWindow(QMainWindow):
         self.act_undo = self.undo_stack.createUndoAction(self, "&Undo")
         self.act_undo.setShortcut(QKeySequence.Undo)
         self.act_redo = self.undo_stack.createRedoAction(self, "&Redo")
-        self.act_redo.setShortcuts([QKeySequence.Redo, QKeySequence("Ctrl+Shift+Z")])
+        self.act_redo.setShortcuts(_redo_shortcuts())
         edit_menu.addAction(self.act_undo)
         edit_menu.addAction(self.act_redo)
 
@@ -203,7 +261,9 @@ class MainWindow(QMainWindow):
         self._on_project_change()
 
     def _on_project_change(self, key: str | None = None) -> None:
-        if key is None or key == "template":   # other keys belong to the tabs
+        if self._rewriting_template:
+            return
+        if key is None or key == TEMPLATE_KEY:   # other keys belong to the tabs
             self._refresh_template()
         self._update_title()
 
@@ -243,7 +303,8 @@ class MainWindow(QMainWindow):
             self.show_error("Cannot open project", str(err))
             return False
         self._attach_project(project)
-        self._add_recent(path)
+        self._add_recent(project.path or path)
+        remember_dir(self.settings, "project", project.path or path)
         self.statusBar().showMessage(f"Opened {path}", 5000)
         return True
 
@@ -276,16 +337,42 @@ class MainWindow(QMainWindow):
         return self._save_to(path)
 
     def _save_to(self, path: Path | None) -> bool:
+        before = template_value(self.project)
+        if path is not None:
+            self._store_template_relative_to(path)
         try:
             self.project.save(path)
         except (UserError, OSError) as err:
+            self._set_template_value_quietly(before)
             self.show_error("Cannot save project", str(err))
             return False
         self.undo_stack.setClean()
         self._add_recent(self.project.path)
+        remember_dir(self.settings, "project", self.project.path)
         self._update_title()
         self.statusBar().showMessage(f"Saved {self.project.path}", 5000)
         return True
+
+    def _store_template_relative_to(self, target: Path) -> None:
+        """Before saving to a new folder: the template path relative to it (the same file)."""
+        from app.io.project import with_suffix
+
+        value = template_value(self.project)
+        self._set_template_value_quietly(
+            stored_template(value, self.project.path, with_suffix(target)))
+
+    def _set_template_value_quietly(self, value: str) -> None:
+        """Store the same template under another spelling: no redraw, no unsaved-work mark."""
+        if value == template_value(self.project):
+            return
+        was_dirty = self.project.dirty
+        self._rewriting_template = True
+        try:
+            self.project.set_value(TEMPLATE_KEY, value)
+        finally:
+            self._rewriting_template = False
+        if not was_dirty:
+            self.project.set_dirty(False)
 
     def autosave(self) -> None:
         """Write a recovery copy if there is unsaved work (never touches the real project)."""
@@ -311,6 +398,7 @@ class MainWindow(QMainWindow):
     def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
         if self.maybe_save():
             self._autosave_timer.stop()
+            self.settings.setValue("window/splitter", self.splitter.saveState())
             event.accept()
         else:
             event.ignore()
@@ -342,11 +430,19 @@ class MainWindow(QMainWindow):
 
     # ------------------------------------------------------------------ template
     def current_template_path(self) -> str:
-        return str(self.project.get_value("template", "builtin"))
+        """"builtin" or the absolute path of the template file the project uses."""
+        return resolve_template(template_value(self.project), self.project.path)
+
+    def _stored_value(self, path: str) -> str:
+        """How the project stores ``path``: relative to its folder once it has one."""
+        if path == BUILTIN or self.project.path is None:
+            return path
+        return stored_template(path, None, self.project.path)
 
     def set_template_path(self, path: str) -> bool:
         """Undoably make the project show the template at ``path`` ("builtin" for the built-in)."""
-        if path != "builtin":
+        if path != BUILTIN:
+            path = resolve_template(str(path), None)
             try:
                 self._load_template(path)
             except UserError as err:
@@ -354,20 +450,39 @@ class MainWindow(QMainWindow):
                 return False
         if path == self.current_template_path():
             return True
-        label = "built-in template" if path == "builtin" else Path(path).name
-        push(self.undo_stack, SetValue(self.project, "template", path, text=f"Use {label}"))
+        label = "built-in template" if path == BUILTIN else Path(path).name
+        push(self.undo_stack, SetValue(self.project, TEMPLATE_KEY, self._stored_value(path),
+                                       text=f"Use {label}"))
+        return True
+
+    def start_with_template(self, path: str | Path) -> bool:
+        """Make the (new, unsaved) project use the template file ``path`` from the start: not an
+        undo step and not unsaved work; it is saved with the project."""
+        path = resolve_template(str(path), None)
+        try:
+            self._load_template(path)
+        except UserError as err:
+            self.show_error("Cannot use template", str(err))
+            return False
+        was_dirty = self.project.dirty
+        self.project.set_value(TEMPLATE_KEY, self._stored_value(path))
+        if not was_dirty:
+            self.project.set_dirty(False)
+        self._update_title()
         return True
 
     def use_template_dialog(self) -> bool:
-        path, _ = QFileDialog.getOpenFileName(
-            self, "Use template", "", "Templates (*.npz);;All files (*)")
-        return self.set_template_path(path) if path else False
+        path = self.ask_template_path()
+        if not path:
+            return False
+        remember_dir(self.settings, "template", path)
+        return self.set_template_path(path)
 
     def _load_template(self, key: str) -> Template:
         if key in self._template_cache:
             return self._template_cache[key]
-        if key == "builtin":
-            t = self._default_template or load_builtin_template()
+        if key == BUILTIN:
+            t = self._builtin_override or load_builtin_template()
         else:
             t = _load_any_template(Path(key))
         self._template_cache[key] = t
@@ -379,7 +494,7 @@ class MainWindow(QMainWindow):
             template = self._load_template(key)
         except UserError as err:
             self.show_error("Cannot show template", str(err))
-            template = self._load_template("builtin")
+            template = self._load_template(BUILTIN)
         if self.viewer.template is not template:
             self.viewer.set_template(template)
         n_parts = len(template.parts)
@@ -401,17 +516,48 @@ class MainWindow(QMainWindow):
             "Recover the autosaved work?", QMessageBox.Yes | QMessageBox.No, QMessageBox.Yes)
         return answer == QMessageBox.Yes
 
+    def make_open_dialog(self) -> OpenProjectDialog:
+        """The Open Project dialog: recent projects and a browser starting in the last folder."""
+        return OpenProjectDialog(self, self.recent_paths(), last_dir(self.settings, "project"))
+
     def ask_open_path(self) -> str:
-        return QFileDialog.getExistingDirectory(self, "Open project (.vsproj folder)")
+        dlg = self.make_open_dialog()
+        return dlg.chosen if dlg.exec() else ""
+
+    def make_save_dialog(self) -> QFileDialog:
+        """Save As, starting in the last project folder with the project's name filled in."""
+        dlg = QFileDialog(self, "Save project as", last_dir(self.settings, "project"),
+                          "Viseme Studio project (*.vsproj)")
+        dlg.setAcceptMode(QFileDialog.AcceptSave)
+        dlg.setOption(QFileDialog.DontUseNativeDialog, True)
+        dlg.setDefaultSuffix(PROJECT_SUFFIX.lstrip("."))
+        dlg.selectFile(f"{self.project.name}{PROJECT_SUFFIX}")
+        return dlg
 
     def ask_save_path(self) -> str:
-        path, _ = QFileDialog.getSaveFileName(self, "Save project as", "",
-                                              "Viseme Studio project (*.vsproj)")
+        dlg = self.make_save_dialog()
+        return dlg.selectedFiles()[0] if dlg.exec() and dlg.selectedFiles() else ""
+
+    def ask_template_path(self) -> str:
+        path, _ = QFileDialog.getOpenFileName(self, "Use template",
+                                              last_dir(self.settings, "template"),
+                                              TEMPLATE_FILTER)
         return path
 
     def show_error(self, title: str, message: str) -> None:
         self.statusBar().showMessage(message, 10000)
         QMessageBox.critical(self, title, message)
+
+
+def _redo_shortcuts() -> list[QKeySequence]:
+    """The platform's Redo keys plus Ctrl+Shift+Z and Ctrl+Y, each once (a sequence listed twice
+    makes Qt report an ambiguous shortcut and do nothing)."""
+    keys: list[QKeySequence] = []
+    for k in [*QKeySequence.keyBindings(QKeySequence.Redo), QKeySequence("Ctrl+Shift+Z"),
+              QKeySequence("Ctrl+Y")]:
+        if not k.isEmpty() and all(k != other for other in keys):
+            keys.append(k)
+    return keys
 
 
 def _load_any_template(path: Path) -> Template:
@@ -439,11 +585,12 @@ def run_gui(project: Path | None = None, template: Path | None = None) -> int:
                         "xvfb-run -a -s '-screen 0 1280x1024x24' viseme-studio")
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("Viseme Studio")
-    t = _load_any_template(Path(template)) if template else None
-    win = MainWindow(template=t)
+    if template:
+        _load_any_template(Path(template))  # a bad file stops here with a clear message
+    win = MainWindow()
     win.show()
     if project:
         win.open_project(Path(project))
-    else:
-        win.offer_startup_recovery()
+    elif not win.offer_startup_recovery() and template:
+        win.start_with_template(template)
     return app.exec()

@@ -103,7 +103,32 @@ def test_round_trip_is_exact(tmp_path):
     a = {k: v for k, v in _tree_digest(out).items() if k != "project.json"}
     b = {k: v for k, v in _tree_digest(tmp_path / "copy.vsproj").items() if k != "project.json"}
     assert a == b
-    _assert_exact(p, Project.load(tmp_path / "copy.vsproj" / "project.json"))
+    copy = Project.load(tmp_path / "copy.vsproj" / "project.json")
+    assert copy.name == "copy"  # named after its new folder, as `project new` names one
+    copy.set_name(p.name)
+    _assert_exact(p, copy)
+
+
+def test_save_as_names_the_project_after_its_folder(tmp_path):
+    """One naming rule for `project new` and Save As: an "untitled" project, or one named after
+    its old folder, takes the new folder's name; a name the user chose stays."""
+    p = Project.new("untitled")
+    names = []
+    p.name_changed.connect(names.append)
+    p.save(tmp_path / "interview")
+    assert p.name == "interview" and names == ["interview"]
+    assert Project.load(tmp_path / "interview.vsproj").name == "interview"
+    p.save(tmp_path / "take2")  # still named after its folder: follows it
+    assert p.name == "take2"
+    p.set_name("Anna, session 3")
+    p.save(tmp_path / "take3")
+    assert p.name == "Anna, session 3"
+    q = Project.new("untitled")
+    bad = tmp_path / "file.txt"
+    bad.write_text("x")
+    with pytest.raises(UserError):
+        q.save(bad / "inside")  # cannot be written: the name stays
+    assert q.name == "untitled"
 
 
 def test_arrays_load_with_allow_pickle_false(tmp_path, monkeypatch):
