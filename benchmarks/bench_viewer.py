@@ -106,6 +106,13 @@ def main(argv=None) -> int:
                 "switch", lambda i: v.set_template(other if i % 2 == 0 else t))
         return c
 
+    cold = {}
+    if other is not None:  # the first time a template is shown (built, nothing cached)
+        for name, v in viewers.items():
+            w, c = _time(app, v, lambda i, v=v: v.set_template(other), 1, name == "new")
+            cold[name] = (w[0], c[0])
+            v.set_template(t)
+            app.processEvents()
     for v in viewers.values():  # warm up: shaders, label fonts, the ICT template's first build
         for _, action in cases(v, v is viewers["new"]).values():
             for i in range(2):
@@ -155,6 +162,10 @@ def main(argv=None) -> int:
               f"{cpu_cell:>15s}  {verdict}")
         if target is not None:
             worst[kind] = max(worst.get(kind, 0.0), new_med)
+    if cold:
+        (wo, co), (wn, cn) = cold["old"], cold["new"]
+        print(f"{'first show of the ICT template (cold)':38s} {wo:15.1f} {wn:15.1f} "
+              f"{wo / wn:6.1f}x {co:7.1f}/{cn:.1f}")
     rc = viewers["new"].render_count
     print(f"load average after: {os.getloadavg()[0]:.2f}; new viewer renders made: {rc}")
     for v in viewers.values():

@@ -136,6 +136,8 @@ class HeadActor:
         self.plotter = plotter
         self.template = template
         self._jaw_angle = float(jaw_angle)
+        # the jaw angle the parts are drawn at (None: placed by set_frame)
+        self._drawn_jaw: float | None = float(jaw_angle)
         self._skin_override: np.ndarray | None = None
         self._show_texture = bool(show_texture)
         self._wireframe = bool(wireframe)
@@ -357,6 +359,15 @@ class HeadActor:
         if jaw_angle is not None:
             self._jaw_angle = float(jaw_angle)
         posed = self.template.posed(self._jaw_angle, skin=self._skin_override)
+        if self._drawn_jaw is None:  # parts were placed by a frame: put every one back
+            pass
+        elif self._jaw_angle == self._drawn_jaw:
+            # the jaw stayed: only the skin moves (parts do not follow a skin change)
+            posed = {"skin": posed["skin"]}
+        else:  # parts on the skull never move with the jaw
+            posed = {k: a for k, a in posed.items()
+                     if k == "skin" or self.template.parts[k].follows == "jaw"}
+        self._drawn_jaw = self._jaw_angle
         self._set_arrays(posed)
 
     def set_frame(self, arrays: dict[str, np.ndarray]) -> None:
@@ -372,14 +383,16 @@ class HeadActor:
                 raise ValueError(f"frame array {name!r} must have shape ({want}, 3), got "
                                  f"{np.shape(arr)}")
         self._set_arrays(arrays)
+        self._drawn_jaw = None
 
     def _set_arrays(self, arrays: dict[str, np.ndarray]) -> None:
         if "skin" in arrays:
             self._skin.set_points(arrays["skin"])
             self._move_feature_points()
         for name, surf in self._parts.items():
-            if name in arrays:
-                surf.set_points(arrays[name])
+            new = arrays.get(name)
+            if new is not None and not np.array_equal(surf.points, new):
+                surf.set_points(new)
 
 
 def _fp_key(name: str):

@@ -223,3 +223,15 @@ def test_ict_model_starts_without_lash_cards_and_texture_toggle(viewer, ict_dir)
     assert v._part_actions["eyeball_l"].isChecked()
     v._part_actions["eyelashes_l"].setChecked(True)  # the user can still show them
     assert v.head.part_actors["eyelashes_l"].GetVisibility()
+
+
+def test_after_a_frame_the_pose_puts_every_part_back(viewer, template):
+    v = viewer
+    frame = template.posed(np.deg2rad(10.0))
+    frame["eyeball_l"] = frame["eyeball_l"] + np.array([0.0, 0.0, 4.0])
+    v.set_frame(frame)
+    v.set_skin(None)  # back to the rest pose with the (closed) jaw preview
+    rest = template.posed(0.0)
+    for name in ("eyeball_l", "lower_teeth", "tongue"):
+        np.testing.assert_allclose(v.head.part_meshes[name].points, rest[name], err_msg=name)
+    np.testing.assert_allclose(v.head.skin.points, rest["skin"])
