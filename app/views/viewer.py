@@ -32,6 +32,14 @@ TEMPLATE_CACHE_SIZE = 4
 REFINE_MS = 300
 
 
+def _drop_back_lights(renderer) -> None:
+    """Remove the light kit's back lights (positioned behind the head, -z)."""
+    lights = renderer.GetLights()
+    for light in [lights.GetItemAsObject(i) for i in range(lights.GetNumberOfItems())]:
+        if light.GetPosition()[2] < 0.0 and not light.LightTypeIsHeadlight():
+            renderer.RemoveLight(light)
+
+
 class _Interactor(QtInteractor):
     """The pyvistaqt widget without VTK's keyboard bindings.
 
@@ -97,9 +105,13 @@ class HeadViewer(QWidget):
         # Frames drawn while something changes skip anti-aliasing (4x MSAA made every frame
         # 2.5x dearer with software OpenGL, FXAA adds a third); once nothing has changed for
         # REFINE_MS the view is drawn once more with FXAA, as are screenshots.
+        # A plain background and three lights (the light kit without its two back lights, which
+        # only rim the silhouette): each extra full-window pass or per-pixel light costs a few
+        # milliseconds a frame with software OpenGL.
         self.plotter = _Interactor(self, auto_update=False, multi_samples=0)
-        self.plotter.set_background("#2b2d31", top="#4a4f57")
+        self.plotter.set_background("#35383e")
         self.plotter.enable_lightkit()
+        _drop_back_lights(self.plotter.renderer)
         self._render_timer = QTimer(self)
         self._render_timer.setSingleShot(True)
         self._render_timer.setInterval(0)
@@ -346,6 +358,10 @@ class HeadViewer(QWidget):
         self._render_refined(force=True)
         self.render_count += 1
         return self.plotter.screenshot(str(path) if path is not None else None)
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt API
+        super().resizeEvent(event)
+        self._refine_timer.start()  # the resized view was drawn without anti-aliasing
 
     def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
         self._render_timer.stop()
