@@ -400,6 +400,7 @@ class MainWindow(QMainWindow):
             self._autosave_timer.stop()
             self.settings.setValue("window/splitter", self.splitter.saveState())
             event.accept()
+            self.viewer.close()  # release its GL resources while the context is alive
         else:
             event.ignore()
 

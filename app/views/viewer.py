@@ -196,17 +196,25 @@ class HeadViewer(QWidget):
         if not self._render_timer.isActive():
             self._render_timer.start()
 
+    def _can_render(self) -> bool:
+        # never render a hidden or closed view: its GL context may be gone, and rendering it
+        # can crash the other views sharing the context (a shown view renders when it is shown)
+        return (self.plotter.render_window is not None
+                and not getattr(self.plotter, "_closed", False) and self.plotter.isVisible())
+
     def flush(self) -> None:
         """Render a pending change now (otherwise it is rendered when the event loop runs)."""
         self._render_timer.stop()
+        if not self._can_render():
+            return
         self.render_count += 1
         self.plotter._render()
         self._refine_timer.start()
 
-    def _render_refined(self, force: bool = False) -> None:
+    def _render_refined(self) -> None:
         """Draw the unchanged view once more, anti-aliased."""
         self._refine_timer.stop()
-        if self.plotter.render_window is None or not (force or self.isVisible()):
+        if not self._can_render():
             return
         ren = self.plotter.renderer
         ren.SetUseFXAA(True)
@@ -355,7 +363,7 @@ class HeadViewer(QWidget):
     def screenshot(self, path) -> np.ndarray:
         """Render the current view (to ``path`` as PNG when given); returns the (h, w, 3) image."""
         self._render_timer.stop()
-        self._render_refined(force=True)
+        self._render_refined()
         self.render_count += 1
         return self.plotter.screenshot(str(path) if path is not None else None)
 
