@@ -19,7 +19,7 @@ import pyvista as pv
 import scipy.sparse as sp
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
-from vtkmodules.vtkRenderingCore import vtkActor, vtkPolyDataMapper
+from vtkmodules.vtkRenderingCore import vtkPolyDataMapper
 
 from app.model.scan import eyeball_colors
 from app.model.template import Template
@@ -94,29 +94,34 @@ class _Surface:
         if self._normals is not None:
             self.mesh.point_data["Normals"] = self._normals(self.mesh.points)
             self.mesh.point_data.active_normals_name = "Normals"
-        self._points_view = vtk_to_numpy(self.mesh.GetPoints().GetData())
         self.mapper = vtkPolyDataMapper()
         self.mapper.SetInputData(self.mesh)
         self.mapper.ScalarVisibilityOff()
-        self.actor = vtkActor()
-        self.actor.SetMapper(self.mapper)
+        self.actor = pv.Actor(mapper=self.mapper)  # a vtkActor with pyvista's .mapper/.prop
         self.prop = self.actor.GetProperty()
         self.prop.SetInterpolationToPhong()
         self.prop.SetSpecularPower(100.0)  # a tight highlight (VTK's default of 1 glows grey)
 
     def set_points(self, points: np.ndarray) -> None:
         """Move the (n, 3) points (mm) in place; normals follow."""
-        self._points_view[:] = points
+        view = self.points
+        view[:] = points
         self.mesh.GetPoints().Modified()
         if self._normals is not None:
             normals = self.mesh.GetPointData().GetNormals()
-            vtk_to_numpy(normals)[:] = self._normals(self._points_view)
-            normals.Modified()
+            if normals is None or normals.GetNumberOfTuples() != len(view):
+                self.mesh.point_data["Normals"] = self._normals(view)
+                self.mesh.point_data.active_normals_name = "Normals"
+            else:
+                vtk_to_numpy(normals)[:] = self._normals(view)
+                normals.Modified()
         self.mesh.Modified()
 
     @property
     def points(self) -> np.ndarray:
-        return self._points_view
+        """(n, 3) view of the mesh's point array (fetched each time: someone may have replaced
+        the mesh's points object)."""
+        return vtk_to_numpy(self.mesh.GetPoints().GetData())
 
 
 class HeadActor:
@@ -175,7 +180,7 @@ class HeadActor:
 
         self._parts: dict[str, _Surface] = {}
         self.part_meshes: dict[str, pv.PolyData] = {}
-        self.part_actors: dict[str, vtkActor] = {}
+        self.part_actors: dict[str, pv.Actor] = {}
         no_pupils = not any(n.startswith("pupil") for n in template.parts)
         for name, part in template.parts.items():
             surf = _Surface(posed[name], part.faces)
