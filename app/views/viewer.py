@@ -98,8 +98,6 @@ class HeadViewer(QWidget):
         self.head: HeadActor | None = None
         self._heads: OrderedDict[int, tuple[Template, HeadActor]] = OrderedDict()
         self._skin: np.ndarray | None = None
-        self._frame_shown = False
-        self._scalars: tuple | None = None
         self.render_count = 0  # renders made (tests and benchmarks check one per change)
 
         # Frames drawn while something changes skip anti-aliasing (4x MSAA made every frame
@@ -246,8 +244,6 @@ class HeadViewer(QWidget):
         self.template = template
         self.head = head
         self._skin = None
-        self._frame_shown = False
-        self._scalars = None
         # a cached head keeps its own style: bring it in line with the toolbar
         head.set_texture(self.act_texture.isChecked())
         head.set_wireframe(self.act_wire.isChecked())
@@ -270,7 +266,6 @@ class HeadViewer(QWidget):
                 raise ValueError(f"skin must have shape {self.template.vertices.shape}, got "
                                  f"{skin.shape}")
         self._skin = skin
-        self._frame_shown = False
         self._apply_pose()
 
     def set_frame(self, arrays: dict[str, np.ndarray]) -> None:
@@ -278,7 +273,6 @@ class HeadViewer(QWidget):
         if self.head is None:
             raise RuntimeError("set_frame needs a template: call set_template first")
         self.head.set_frame(arrays)
-        self._frame_shown = True
         self._request_render()
 
     def set_skin_scalars(self, values: np.ndarray | None, *, cmap: str = "viridis",
@@ -287,7 +281,6 @@ class HeadViewer(QWidget):
         if self.head is None:
             raise RuntimeError("set_skin_scalars needs a template: call set_template first")
         self.head.set_scalars(values, cmap=cmap, clim=clim, title=title)
-        self._scalars = None if values is None else (cmap, clim, title)
         self._request_render()
 
     def jaw_angle(self) -> float:
@@ -342,7 +335,6 @@ class HeadViewer(QWidget):
 
     def _on_jaw_change(self, value: int) -> None:
         self.jaw_label.setText(f"Jaw {value / 10.0:.1f}°")
-        self._frame_shown = False
         self._apply_pose()
         self.jaw_changed.emit(self.jaw_angle())
 
