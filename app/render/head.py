@@ -175,6 +175,14 @@ class HeadActor:
         self.scalar_bar.SetPosition(0.86, 0.1)
         self.scalar_bar.SetWidth(0.1)
         self.scalar_bar.SetHeight(0.6)
+        self.scalar_bar.SetLabelFormat("%.3g")
+        for tp in (self.scalar_bar.GetLabelTextProperty(), self.scalar_bar.GetTitleTextProperty()):
+            tp.ItalicOff()
+            tp.ShadowOff()
+            tp.SetColor(0.92, 0.92, 0.92)
+        self.scalar_bar.GetTitleTextProperty().SetFontSize(12)
+        self.scalar_bar.UnconstrainedFontSizeOn()
+        self.scalar_bar.GetLabelTextProperty().SetFontSize(11)
         self.scalar_bar.VisibilityOff()
         self.scalar_bar.PickableOff()
 
