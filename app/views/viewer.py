@@ -88,6 +88,10 @@ class HeadViewer(QWidget):
       the (h, w, 3) uint8 image.
     * ``set_view(name)`` ("front", "three_quarter", "side"), ``reset_camera()``,
       ``jaw_angle()`` (rad); signal ``jaw_changed(float)`` (rad) when the slider moves.
+    * Own overlays (dots, landmarks): add them to ``plotter`` with ``render=False``, update
+      their arrays in place, then call ``request_render()`` (one render for everything changed
+      in this turn of the event loop). Do not call ``plotter.clear()``: it would drop the cached
+      heads' actors.
     """
 
     jaw_changed = Signal(float)
@@ -190,9 +194,12 @@ class HeadViewer(QWidget):
                 self.act_front, self.act_three_quarter, self.act_side]
 
     # ------------------------------------------------------------------ rendering
-    def _request_render(self) -> None:
+    def request_render(self) -> None:
+        """Ask for one render when the event loop next runs (calls made meanwhile share it)."""
         if not self._render_timer.isActive():
             self._render_timer.start()
+
+    _request_render = request_render
 
     def _can_render(self) -> bool:
         # never render a hidden or closed view: its GL context may be gone, and rendering it
