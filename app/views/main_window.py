@@ -153,7 +153,7 @@ class MainWindow(QMainWindow):
         self._autosave_timer.start()
 
         self._attach_project(self.project)
-        self.setMinimumSize(1024, 700)
+        self.setMinimumSize(840, 600)  # viewer 480 + tabs 330 + handle; all shown from 1024 x 700
         self.resize(1280, 800)
         self._apply_default_split()
         state = self.settings.value("window/splitter")
