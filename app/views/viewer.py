@@ -114,6 +114,10 @@ class HeadViewer(QWidget):
         self.plotter.set_background("#35383e")
         self.plotter.enable_lightkit()
         _drop_back_lights(self.plotter.renderer)
+        # The only see-through parts are thin lash strips: plain alpha blending draws them the
+        # same (pixel for pixel) as order-independent transparency, whose extra full-window
+        # passes cost about 9 ms a frame
+        self.plotter.renderer.SetUseOIT(False)
         self._render_timer = QTimer(self)
         self._render_timer.setSingleShot(True)
         self._render_timer.setInterval(0)
