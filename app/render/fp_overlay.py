@@ -8,7 +8,7 @@ quads in pixels. A label is shown when its anchor (``LABEL_OFFSET_MM`` out along
 faces the camera and lies in the view, nearest labels first, and a label that would overlap one
 already placed is left out, so the names stay readable. This costs a fraction of a millisecond of
 numpy per render instead of re-laying out text (VTK's label placement mapper and its depth-buffer
-read took 15-20 ms a frame with software OpenGL).
+read took a large share of every frame with software OpenGL).
 """
 
 from __future__ import annotations
