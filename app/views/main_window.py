@@ -94,7 +94,7 @@ class MainWindow(QMainWindow):
     :meth:`ask_open_path`, :meth:`ask_save_path` and :meth:`show_error` so tests can answer them.
 
     Layout: the viewer and the tabs share a splitter; the tabs start at ``TABS_SHARE`` of the
-    width (never under ``TABS_MIN_WIDTH`` px), the viewer takes the rest and every extra pixel
+    width (never under ``TABS_MIN_WIDTH`` px, nor narrower than their titles), the viewer takes the rest and every extra pixel
     when the window grows; the split is remembered between sessions.
     """
 
@@ -120,7 +120,10 @@ class MainWindow(QMainWindow):
                     else AnimateTab(self) if title == "Animate" else _not_built_tab(title))
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
-        self.tabs.setMinimumWidth(TABS_MIN_WIDTH)
+        # compact tab titles, so that all five fit in a third of a 1024 px window
+        self.tabs.tabBar().setStyleSheet("QTabBar::tab { padding: 4px 8px; }")
+        # wide enough for a slider panel and for every tab title (no scroll arrows hiding a tab)
+        self.tabs.setMinimumWidth(self._tabs_min_width())
         self.tabs.setSizePolicy(QSizePolicy.Preferred, QSizePolicy.Expanding)
         self.viewer.setMinimumWidth(480)
 
@@ -160,12 +163,15 @@ class MainWindow(QMainWindow):
         if state is not None:
             self._split_restored = self._user_split = bool(splitter.restoreState(state))
 
+    def _tabs_min_width(self) -> int:
+        return max(TABS_MIN_WIDTH, self.tabs.tabBar().sizeHint().width() + 8)
+
     def _on_splitter_moved(self, *_args) -> None:
         self._user_split = True
 
     def _apply_default_split(self, width: int | None = None) -> None:
         w = width or self.width()
-        tabs = max(TABS_MIN_WIDTH, int(round(w * TABS_SHARE)))
+        tabs = max(self._tabs_min_width(), int(round(w * TABS_SHARE)))
         self.splitter.setSizes([max(1, w - tabs), tabs])
 
     def showEvent(self, event) -> None:  # noqa: N802 - Qt API

@@ -128,6 +128,11 @@ def test_layout_at_1024_by_700_hides_nothing(window, qtbot):
     v = window.viewer
     assert v.width() >= 0.6 * window.width(), "the 3D view should get most of the width"
     assert window.tabs.width() >= TABS_MIN_WIDTH, "the tabs need room for a slider panel"
+    bar = window.tabs.tabBar()
+    for i in range(bar.count()):
+        r = bar.tabRect(i)
+        assert r.left() >= 0 and r.right() <= bar.width(), f"tab {bar.tabText(i)} is cut off"
+    assert not any(b.isVisible() for b in bar.findChildren(QToolButton)), "tab scroll arrows"
     ext = v.toolbar.findChild(QToolButton, "qt_toolbar_ext_button")
     assert ext is None or not ext.isVisible(), "toolbar actions fell into the overflow menu"
     for act in v.view_actions():
