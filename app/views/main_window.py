@@ -121,7 +121,11 @@ class MainWindow(QMainWindow):
             self.tab_pages[title] = page
             self.tabs.addTab(page, title)
         # compact tab titles, so that all five fit in a third of a 1024 px window
-        self.tabs.tabBar().setStyleSheet("QTabBar::tab { padding: 4px 8px; }")
+        self.tabs.tabBar().setStyleSheet(
+            "QTabBar::tab { padding: 4px 8px; margin-right: 1px; border: 1px solid palette(mid);"
+            " border-bottom: none; border-top-left-radius: 3px; border-top-right-radius: 3px;"
+            " background: palette(button); }"
+            " QTabBar::tab:selected { background: palette(base); }")
         # wide enough for a slider panel and for every tab title (no scroll arrows hiding a tab)
         self.tabs.setMinimumWidth(self._tabs_min_width())
         self.tabs.setSizePolicy(QSizePolicy.Preferred, QSizePolicy.Expanding)
