@@ -6,6 +6,7 @@ Usage: xvfb-run -a -s "-screen 0 1280x1024x24" python scripts/screenshot_gui.py 
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 from PySide6.QtCore import QSettings, QTimer
@@ -16,7 +17,9 @@ from app.views.main_window import MainWindow
 
 def main(out: str) -> int:
     app = QApplication(sys.argv[:1])
-    settings = QSettings(str(Path(out).with_suffix(".ini")), QSettings.IniFormat)
+    # settings (recent files, the window split) in a throw-away folder, never beside the picture
+    tmp = tempfile.TemporaryDirectory(prefix="viseme-shot-")
+    settings = QSettings(str(Path(tmp.name) / "settings.ini"), QSettings.IniFormat)
     win = MainWindow(settings=settings)
     win.ask_save_changes = lambda: QMessageBox.Discard
     win.show()
@@ -35,7 +38,8 @@ def main(out: str) -> int:
 
     QTimer.singleShot(1500, _shoot)
     app.exec()
-    Path(out).with_suffix(".ini").unlink(missing_ok=True)
+    settings.sync()
+    tmp.cleanup()
     return 0
 
 
