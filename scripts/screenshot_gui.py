@@ -15,11 +15,9 @@ from PySide6.QtWidgets import QApplication, QMessageBox
 from app.views.main_window import MainWindow
 
 
-def main(out: str) -> int:
-    app = QApplication(sys.argv[:1])
+def _shoot_window(app: QApplication, out: str, settings_dir: str) -> None:
     # settings (recent files, the window split) in a throw-away folder, never beside the picture
-    tmp = tempfile.TemporaryDirectory(prefix="viseme-shot-")
-    settings = QSettings(str(Path(tmp.name) / "settings.ini"), QSettings.IniFormat)
+    settings = QSettings(str(Path(settings_dir) / "settings.ini"), QSettings.IniFormat)
     win = MainWindow(settings=settings)
     win.ask_save_changes = lambda: QMessageBox.Discard
     win.show()
@@ -38,8 +36,13 @@ def main(out: str) -> int:
 
     QTimer.singleShot(1500, _shoot)
     app.exec()
-    settings.sync()
-    tmp.cleanup()
+    win.settings = None  # the window may outlive this call; its settings must not
+
+
+def main(out: str) -> int:
+    app = QApplication(sys.argv[:1])
+    with tempfile.TemporaryDirectory(prefix="viseme-shot-") as settings_dir:
+        _shoot_window(app, out, settings_dir)  # its settings object is gone before the cleanup
     return 0
 
 
