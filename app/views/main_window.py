@@ -22,6 +22,7 @@ from PySide6.QtWidgets import (
     QLabel,
     QMainWindow,
     QMessageBox,
+    QScrollArea,
     QSizePolicy,
     QSplitter,
     QTabWidget,
@@ -146,6 +147,7 @@ class MainWindow(QMainWindow):
         self._split_restored = False
         self._user_split = False  # True once the user drags the splitter (or it was restored)
         splitter.splitterMoved.connect(self._on_splitter_moved)
+        self.tabs.currentChanged.connect(self._on_tab_change)
         self._rewriting_template = False
 
         self._template_label = QLabel()
@@ -168,7 +170,32 @@ class MainWindow(QMainWindow):
             self._split_restored = self._user_split = bool(splitter.restoreState(state))
 
     def _tabs_min_width(self) -> int:
-        return max(TABS_MIN_WIDTH, self.tabs.tabBar().sizeHint().width() + 8)
+        """Room for the tab titles and for what the current tab needs (a page in a scroll area:
+        its content's minimum width, so it needs no sideways scrolling)."""
+        need = max(TABS_MIN_WIDTH, self.tabs.tabBar().sizeHint().width() + 8)
+        page = self.tabs.currentWidget()
+        if page is not None:
+            area = page if isinstance(page, QScrollArea) else page.findChild(QScrollArea)
+            if area is not None and area.widget() is not None:
+                inner = area.widget().minimumSizeHint().width()
+                extra = area.verticalScrollBar().sizeHint().width() + 2 * area.frameWidth()
+                outer = page.width() - area.width() if area is not page else 0
+                need = max(need, inner + extra + max(0, outer) + 8)
+            else:
+                need = max(need, page.minimumSizeHint().width() + 8)
+        return need
+
+    def _on_tab_change(self, *_args) -> None:
+        """A tab that needs more width than the tabs have gets it (from the viewer)."""
+        need = self._tabs_min_width()
+        self.tabs.setMinimumWidth(need)
+        sizes = self.splitter.sizes()
+        if len(sizes) == 2 and (sizes[1] < need or not self._user_split):
+            if self._user_split:
+                total = sum(sizes)
+                self.splitter.setSizes([max(1, total - need), need])
+            else:
+                self._apply_default_split(self.centralWidget().width() or self.width())
 
     def _on_splitter_moved(self, *_args) -> None:
         self._user_split = True

@@ -146,6 +146,10 @@ class HeadViewer(QWidget):
                                              "Three-quarter view")
         self.act_side = self._plain("Side", "3", lambda: self.set_view("side"),
                                     "Look from the person's left side")
+        # short toolbar texts (the View menu keeps the full ones), so the toolbar fits a
+        # 480 px wide view
+        self.act_fp.setIconText("Points")
+        self.act_reset.setIconText("Reset")
         for act in self.view_actions():
             self.toolbar.addAction(act)
         self.parts_menu = QMenu("&Parts", self)

@@ -141,6 +141,23 @@ def test_layout_at_1024_by_700_hides_nothing(window, qtbot):
         assert w.geometry().right() <= v.toolbar.width()
     assert v.jaw_slider.isVisible() and v.jaw_slider.width() >= 150
     assert v.jaw_slider.mapTo(window, v.jaw_slider.rect().bottomRight()).y() < window.height()
+    # every tab gets the width its controls need, and the toolbar still fits
+    from PySide6.QtWidgets import QScrollArea
+
+    for title, page in window.tab_pages.items():
+        window.tabs.setCurrentWidget(page)
+        qtbot.wait(30)
+        area = page if isinstance(page, QScrollArea) else page.findChild(QScrollArea)
+        if area is not None and area.widget() is not None:
+            assert not area.horizontalScrollBar().isVisible(), f"{title}: scrolls sideways"
+        else:
+            assert page.width() >= page.minimumSizeHint().width(), f"{title}: squeezed"
+        assert ext is None or not ext.isVisible(), f"{title}: toolbar overflows"
+        for act in v.view_actions():
+            assert v.toolbar.widgetForAction(act).geometry().right() <= v.toolbar.width()
+    window.tabs.setCurrentIndex(0)
+    qtbot.wait(30)
+    assert v.width() >= 0.6 * window.width()
     # the split can be changed by hand and comes back next time
     window.splitter.setSizes([500, 524])
     window.close()
