@@ -6,6 +6,7 @@ Usage: xvfb-run -a -s "-screen 0 1280x1024x24" python scripts/screenshot_gui.py 
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 from PySide6.QtCore import QSettings, QTimer
@@ -14,9 +15,9 @@ from PySide6.QtWidgets import QApplication, QMessageBox
 from app.views.main_window import MainWindow
 
 
-def main(out: str) -> int:
-    app = QApplication(sys.argv[:1])
-    settings = QSettings(str(Path(out).with_suffix(".ini")), QSettings.IniFormat)
+def _shoot_window(app: QApplication, out: str, settings_dir: str) -> None:
+    # settings (recent files, the window split) in a throw-away folder, never beside the picture
+    settings = QSettings(str(Path(settings_dir) / "settings.ini"), QSettings.IniFormat)
     win = MainWindow(settings=settings)
     win.ask_save_changes = lambda: QMessageBox.Discard
     win.show()
@@ -35,7 +36,13 @@ def main(out: str) -> int:
 
     QTimer.singleShot(1500, _shoot)
     app.exec()
-    Path(out).with_suffix(".ini").unlink(missing_ok=True)
+    win.settings = None  # the window may outlive this call; its settings must not
+
+
+def main(out: str) -> int:
+    app = QApplication(sys.argv[:1])
+    with tempfile.TemporaryDirectory(prefix="viseme-shot-") as settings_dir:
+        _shoot_window(app, out, settings_dir)  # its settings object is gone before the cleanup
     return 0
 
 
