@@ -60,7 +60,7 @@ import numpy as np
 from psygnal import Signal
 
 from app import __version__
-from app.errors import UserError
+from app.errors import InputFileError, UserError
 from app.io import project_schema as _schema
 from app.io.atomic import atomic_open  # noqa: F401  (re-exported; tests spy on writes)
 from app.io.project_autosave import (  # noqa: F401  (public API)
@@ -157,9 +157,25 @@ class Project:
         folder = _project_folder(path)
         if _peek_field(folder, "autosave") is True:
             return cls.recover(folder, progress)
-        proj = cls._read(folder, progress)
+        proj = cls._read_settled(folder, progress)
         proj._path = folder
         return proj
+
+    @classmethod
+    def _read_settled(cls, folder: Path, progress: ProgressFn | None) -> Project:
+        """Read the folder; when another process saved into it while we read (an array file
+        that the old project.json listed is gone and project.json changed), read it again."""
+        for attempt in range(5):
+            before = _manifest_stamp(folder)
+            try:
+                return cls._read(folder, progress)
+            except InputFileError as err:
+                superseded = (err.problem.startswith("missing array file")
+                              and _manifest_stamp(folder) != before)
+                if not superseded or attempt == 4:
+                    raise
+                time.sleep(0.02 * (attempt + 1))
+        raise AssertionError("unreachable")  # pragma: no cover
 
     @classmethod
     def _read(cls, folder: Path, progress: ProgressFn | None) -> Project:
@@ -470,3 +486,12 @@ __all__ = [
     "autosave_root", "describe", "find_recovery", "list_autosaves", "normalise_value",
     "register_array_schema", "register_value_schema", "with_suffix",
 ]
+
+
+def _manifest_stamp(folder: Path) -> tuple[int, int, int] | None:
+    """(inode, size, mtime in ns) of project.json, or None: changes whenever a save replaces it."""
+    try:
+        st = (folder / MANIFEST_NAME).stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_size, st.st_mtime_ns)

@@ -193,3 +193,43 @@ def test_two_processes_saving_one_project_100_times(tmp_path):
     assert [f.name for f in tmp_path.iterdir() if f.name.startswith(".")] == []
     print(f"\n200 saves by two processes: project always whole (seen {sorted(seen)}, "
           f"{transient} loads refused cleanly mid-save)")
+
+
+def test_load_reads_again_when_a_save_replaced_the_project_meanwhile(tmp_path, monkeypatch):
+    """A load that finds an array file gone because another process saved in between (the
+    project.json it read was replaced) reads the new state instead of failing."""
+    import app.io.project as project_mod
+
+    folder = tmp_path / "raced.vsproj"
+    p = Project.new("raced")
+    p.set_array("a", np.arange(3))
+    p.save(folder)
+    real = project_mod.read_folder
+    calls = {"n": 0}
+
+    def racing(f, progress=None):
+        calls["n"] += 1
+        if calls["n"] == 1:                      # a second saver replaces project.json now
+            p2 = Project.new("raced")
+            p2.set_array("a", np.arange(5))
+            p2.save(folder)
+            raise InputFileError(folder / "arrays" / "a-0.npz",
+                                 "missing array file listed in project.json", field="arrays.a")
+        return real(f, progress)
+
+    monkeypatch.setattr(project_mod, "read_folder", racing)
+    back = Project.load(folder)
+    assert calls["n"] == 2 and np.array_equal(back.get_array("a"), np.arange(5))
+
+    # the same error with project.json unchanged is a real damage: reported, not retried
+    calls["n"] = 10
+
+    def broken(f, progress=None):
+        calls["n"] += 1
+        raise InputFileError(folder / "arrays" / "a-0.npz",
+                             "missing array file listed in project.json", field="arrays.a")
+
+    monkeypatch.setattr(project_mod, "read_folder", broken)
+    with pytest.raises(InputFileError, match="missing array file"):
+        Project.load(folder)
+    assert calls["n"] == 11
