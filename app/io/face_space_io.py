@@ -150,8 +150,10 @@ def load_face_space(path: str | Path, *, template=None,
         raise InputFileError(path, "no such Face Space file (make one with 'face-space build "
                              "--out')")
     report(progress, 0.0, "reading the Face Space")
+    from app.guarded import NpzReader
+
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with NpzReader(path, "a Face Space file") as z:     # regular file, checked headers
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError) as err:
         raise InputFileError(path, f"not a Face Space file: {err}") from None

@@ -58,11 +58,12 @@ def save_speech_model(space, visemes, path: str | Path) -> Path:
 
 def load_speech_model(path: str | Path):
     """(VisemeSpace, VisemeSet) from a file written by :func:`save_speech_model`."""
+    from app.guarded import NpzReader
     from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
 
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with NpzReader(path, "a speech model") as z:        # regular file, checked headers
             if str(z["format"]) != FORMAT:
                 raise InputFileError(path, "not a viseme-studio speech model")
             space = VisemeSpace(components=z["components"], mean=z["mean"],
