@@ -35,3 +35,28 @@ def _isolated_settings(tmp_path, monkeypatch):
 def screenshot_dir() -> Path:
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     return ARTIFACTS
+
+
+@pytest.fixture
+def make_window(qtbot, tmp_path):
+    """A factory of main windows for tests: ``make_window(size=(w, h))`` returns a shown
+    :class:`MainWindow` with its own settings file in the test's tmp folder, errors collected in
+    ``win.errors`` instead of dialogs, and unsaved-work prompts answered with Discard."""
+    from PySide6.QtCore import QSettings
+    from PySide6.QtWidgets import QMessageBox
+
+    from app.views.main_window import MainWindow
+
+    def make(size: tuple[int, int] | None = None) -> MainWindow:
+        win = MainWindow(settings=QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat))
+        win.errors = []
+        win.show_error = lambda title, msg: win.errors.append((title, msg))
+        win.ask_save_changes = lambda: QMessageBox.Discard
+        qtbot.addWidget(win)
+        if size is not None:
+            win.resize(*size)
+        win.show()
+        qtbot.waitExposed(win)
+        return win
+
+    return make

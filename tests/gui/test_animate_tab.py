@@ -10,10 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QPoint, QSettings, Qt
-from PySide6.QtWidgets import QMessageBox
-
-from app.views.main_window import MainWindow
+from PySide6.QtCore import QPoint, Qt
 
 
 @pytest.fixture
@@ -43,18 +40,9 @@ def synthetic_model(monkeypatch, template):
 
 
 @pytest.fixture
-def window(qtbot, tmp_path, monkeypatch):
+def window(make_window, tmp_path, monkeypatch):
     monkeypatch.setenv("VISEME_STUDIO_CACHE", str(tmp_path / "cache"))
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
-    win = MainWindow(settings=settings)
-    errors: list[tuple[str, str]] = []
-    win.show_error = lambda title, msg: errors.append((title, msg))
-    win.errors = errors
-    win.ask_save_changes = lambda: QMessageBox.Discard
-    qtbot.addWidget(win)
-    win.resize(1400, 900)
-    win.show()
-    qtbot.waitExposed(win)
+    win = make_window(size=(1400, 900))
     win.tabs.setCurrentWidget(win.tab_pages["Animate"])
     return win
 

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QSettings, Qt
-from PySide6.QtWidgets import QMessageBox
+from PySide6.QtCore import Qt
 
 from app.io.characters import list_characters, load_character
 from app.io.project import Project
 from app.model.face_space import build_face_space, population_from_library
 from app.model.library import build_library
 from app.views import face_space_tab
-from app.views.main_window import MainWindow
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +24,7 @@ def small_space():
 
 
 @pytest.fixture
-def window(qtbot, tmp_path, monkeypatch, small_space):
+def window(make_window, monkeypatch, small_space):
     calls = []
 
     def fake_build(source, project, progress=None):
@@ -35,15 +33,8 @@ def window(qtbot, tmp_path, monkeypatch, small_space):
         return small_space
 
     monkeypatch.setattr(face_space_tab, "build_space", fake_build)
-    win = MainWindow(settings=QSettings(str(tmp_path / "s.ini"), QSettings.IniFormat))
-    win.errors = []
-    win.show_error = lambda title, msg: win.errors.append((title, msg))
-    win.ask_save_changes = lambda: QMessageBox.Discard
+    win = make_window(size=(900, 640))   # software GL under Xvfb: fewer pixels, faster renders
     win.build_calls = calls
-    qtbot.addWidget(win)
-    win.show()
-    win.resize(900, 640)             # software GL under Xvfb: fewer pixels, faster renders
-    qtbot.waitExposed(win)
     yield win
     # release the GL context now, not whenever the garbage collector gets to the window
     win.viewer.plotter.close()

@@ -19,17 +19,8 @@ def _non_blank(img: np.ndarray) -> float:
 
 
 @pytest.fixture
-def window(qtbot, tmp_path):
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
-    win = MainWindow(settings=settings)
-    errors: list[tuple[str, str]] = []
-    win.show_error = lambda title, msg: errors.append((title, msg))
-    win.errors = errors
-    win.ask_save_changes = lambda: QMessageBox.Discard
-    qtbot.addWidget(win)
-    win.show()
-    qtbot.waitExposed(win)
-    return win
+def window(make_window):
+    return make_window()
 
 
 def test_window_shows_template_and_tabs(window, qtbot, screenshot_dir):

@@ -5,28 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QSettings
-from PySide6.QtWidgets import QMessageBox
-
-from app.views.main_window import MainWindow
 
 
 @pytest.fixture
-def window(qtbot, tmp_path):
+def window(qtbot, make_window):
     import gc
 
     # windows of earlier tests (their VTK render windows) go first, on this thread
     gc.collect()
     qtbot.wait(50)
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
-    win = MainWindow(settings=settings)
-    errors: list[tuple[str, str]] = []
-    win.show_error = lambda title, msg: errors.append((title, msg))
-    win.errors = errors
-    win.ask_save_changes = lambda: QMessageBox.Discard
-    qtbot.addWidget(win)
-    win.show()
-    qtbot.waitExposed(win)
+    win = make_window()
     yield win
     win.tab_pages["Remesh"].scene.clear()
     win.viewer.plotter.close()

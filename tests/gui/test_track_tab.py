@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QPoint, QSettings, Qt
-from PySide6.QtWidgets import QMessageBox
+from PySide6.QtCore import QPoint, Qt
 
 from app.capture.track import FILLED, TRACKED
 from app.io.markers import read_c3d
-from app.views.main_window import MainWindow
 
 
 @pytest.fixture
@@ -19,17 +17,8 @@ def take(track_take):
 
 
 @pytest.fixture
-def window(qtbot, tmp_path):
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
-    win = MainWindow(settings=settings)
-    win.errors = []
-    win.show_error = lambda title, msg: win.errors.append((title, msg))
-    win.ask_save_changes = lambda: QMessageBox.Discard
-    qtbot.addWidget(win)
-    win.resize(1400, 1000)
-    win.show()
-    qtbot.waitExposed(win)
-    return win
+def window(make_window):
+    return make_window(size=(1400, 1000))
 
 
 def test_track_fix_fill_export(window, qtbot, take, tmp_path, screenshot_dir):

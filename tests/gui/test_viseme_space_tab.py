@@ -5,26 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QSettings, Qt
-from PySide6.QtWidgets import QMessageBox
+from PySide6.QtCore import Qt
 
 from app.io.library_io import save_library_to_project
-from app.views.main_window import MainWindow
 from tests.viseme_small import small_build
 
 
 @pytest.fixture
-def window(qtbot, tmp_path):
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
-    win = MainWindow(settings=settings)
-    win.errors = []
-    win.show_error = lambda title, msg: win.errors.append((title, msg))
-    win.ask_save_changes = lambda: QMessageBox.Discard
-    qtbot.addWidget(win)
-    win.resize(1400, 1000)
-    win.show()
-    qtbot.waitExposed(win)
-    return win
+def window(make_window):
+    return make_window(size=(1400, 1000))
 
 
 def test_build_sliders_scatter_and_visemes(window, qtbot, screenshot_dir):

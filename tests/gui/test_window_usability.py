@@ -8,8 +8,8 @@ import json
 import shutil
 
 import pytest
-from PySide6.QtCore import QSettings, Qt
-from PySide6.QtWidgets import QFileDialog, QMessageBox, QToolButton
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QFileDialog, QToolButton
 
 from app.io.template_io import save_template
 from app.model.commands import SetValue
@@ -19,17 +19,8 @@ from app.views.undo import push
 
 
 @pytest.fixture
-def window(qtbot, tmp_path):
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat)
-    win = MainWindow(settings=settings)
-    errors: list[tuple[str, str]] = []
-    win.show_error = lambda title, msg: errors.append((title, msg))
-    win.errors = errors
-    win.ask_save_changes = lambda: QMessageBox.Discard
-    qtbot.addWidget(win)
-    win.show()
-    qtbot.waitExposed(win)
-    return win
+def window(make_window):
+    return make_window()
 
 
 @pytest.fixture(scope="module")
