@@ -302,13 +302,7 @@ class AnimateTab(QWidget):
     # ----------------------------------------------------------------------------- project
     def attach_project(self, project) -> None:
         """Follow ``project`` (the main window calls this when it opens another one)."""
-        if self._project is not None:
-            try:
-                self._project.changed.disconnect(self._on_project_change)
-            except (TypeError, ValueError, RuntimeError):
-                pass
         self._project = project
-        project.changed.connect(self._on_project_change)
         self.playback.pause()
         self.doc, self.clip, self.name = None, None, None
         self._refresh_list()
@@ -332,7 +326,7 @@ class AnimateTab(QWidget):
             self.perf_combo.setCurrentText(self.name)
         self.perf_combo.blockSignals(False)
 
-    def _on_project_change(self, key: str = "") -> None:
+    def on_project_change(self, key: str = "") -> None:
         if not key.startswith(PREFIX):
             return
         if "/" not in key[len(PREFIX):]:

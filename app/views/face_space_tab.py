@@ -300,13 +300,7 @@ class FaceSpaceTab(QWidget):
     # ------------------------------------------------------------------ project
     def attach_project(self, project) -> None:
         """Follow ``project`` (called by the main window whenever it opens another one)."""
-        if self._project is not None:
-            try:
-                self._project.changed.disconnect(self._on_project_change)
-            except (TypeError, ValueError, RuntimeError):
-                pass
         self._project = project
-        project.changed.connect(self._on_project_change)
         self._refresh_start_list()
         if self.space is not None:
             self._apply_design(project.get_value(DESIGN_KEY))
@@ -315,7 +309,7 @@ class FaceSpaceTab(QWidget):
     def project(self):
         return self._project
 
-    def _on_project_change(self, key: str = "") -> None:
+    def on_project_change(self, key: str = "") -> None:
         if key == DESIGN_KEY:
             self._apply_design(self._project.get_value(DESIGN_KEY))
         elif key.startswith("characters/") and key.endswith("/meta"):

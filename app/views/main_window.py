@@ -285,12 +285,14 @@ class MainWindow(QMainWindow):
         if old is not None:
             try:
                 old.changed.disconnect(self._on_project_change)
+                old.changed.disconnect(self._forward_project_change)
                 old.dirty_changed.disconnect(self._update_title)
             except (TypeError, ValueError, RuntimeError):
                 pass
         self.project = project
         self._attached = project
         project.changed.connect(self._on_project_change)
+        project.changed.connect(self._forward_project_change)
         project.dirty_changed.connect(self._update_title)
         self.undo_stack.clear()
         self.undo_stack.setClean()
@@ -305,6 +307,13 @@ class MainWindow(QMainWindow):
         if key is None or key == TEMPLATE_KEY:   # other keys belong to the tabs
             self._refresh_template()
         self._update_title()
+
+    def _forward_project_change(self, key: str = "") -> None:
+        """Pass a change of the project's ``key`` to every tab that has ``on_project_change``."""
+        for page in self.tab_pages.values():
+            handler = getattr(page, "on_project_change", None)
+            if handler is not None:
+                handler(key)
 
     def is_modified(self) -> bool:
         return bool(self.project.dirty) or not self.undo_stack.isClean()

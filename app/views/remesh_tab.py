@@ -229,19 +229,13 @@ class RemeshTab(QWidget):
 
     # ------------------------------------------------------------------ project
     def attach_project(self, project) -> None:
-        if self._project is not None:
-            try:
-                self._project.changed.disconnect(self._on_project_change)
-            except (TypeError, ValueError, RuntimeError):
-                pass
         self._project = project
-        project.changed.connect(self._on_project_change)
 
     def overrides(self) -> dict[str, np.ndarray]:
         raw = self.window.project.get_value(LANDMARKS_KEY, {}) or {}
         return {k: np.asarray(v, dtype=float) for k, v in raw.items()}
 
-    def _on_project_change(self, key: str = "") -> None:
+    def on_project_change(self, key: str = "") -> None:
         if key == LANDMARKS_KEY and self.session is not None:
             self.refit()
 
