@@ -232,15 +232,20 @@ def _type_name(v: Any) -> str:
     return type(v).__name__
 
 
+def _absent(path: str | Path, field: str, default: Any) -> Any:
+    """The value of a field that is not there: ``default``, or an error when it is required."""
+    if default is _MISSING:
+        raise InputFileError(path, "missing", field=field)
+    return default
+
+
 def number(d: dict, name: str, path: str | Path, *, lo: float, hi: float,
            default: Any = _MISSING, prefix: str = "", lo_open: bool = False,
            hi_open: bool = False, unit: str = "") -> float:
     """``d[name]`` as a finite float in [lo, hi] (open ends with ``lo_open``/``hi_open``)."""
     f = _field(prefix, name)
     if name not in d:
-        if default is _MISSING:
-            raise InputFileError(path, "missing", field=f)
-        return default
+        return _absent(path, f, default)
     v = d[name]
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise InputFileError(path, f"expected a number, got {_type_name(v)}", field=f)
@@ -261,9 +266,7 @@ def integer(d: dict, name: str, path: str | Path, *, lo: int, hi: int, default: 
     """``d[name]`` as an int in [lo, hi]; a float with an integral value is accepted."""
     f = _field(prefix, name)
     if name not in d:
-        if default is _MISSING:
-            raise InputFileError(path, "missing", field=f)
-        return default
+        return _absent(path, f, default)
     v = d[name]
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise InputFileError(path, f"expected a whole number, got {_type_name(v)}", field=f)
@@ -280,9 +283,7 @@ def string(d: dict, name: str, path: str | Path, *, default: Any = _MISSING, pre
     """``d[name]`` as a string of at most ``max_len`` characters (one of ``choices``)."""
     f = _field(prefix, name)
     if name not in d:
-        if default is _MISSING:
-            raise InputFileError(path, "missing", field=f)
-        return default
+        return _absent(path, f, default)
     v = d[name]
     if not isinstance(v, str):
         raise InputFileError(path, f"expected a string, got {_type_name(v)}", field=f)
@@ -299,9 +300,7 @@ def obj(d: dict, name: str, path: str | Path, *, default: Any = _MISSING,
     """``d[name]`` as a JSON object."""
     f = _field(prefix, name)
     if name not in d:
-        if default is _MISSING:
-            raise InputFileError(path, "missing", field=f)
-        return default
+        return _absent(path, f, default)
     v = d[name]
     if not isinstance(v, dict):
         raise InputFileError(path, f"expected an object, got {_type_name(v)}", field=f)
@@ -313,9 +312,7 @@ def array(d: dict, name: str, path: str | Path, *, default: Any = _MISSING, pref
     """``d[name]`` as a JSON list of ``min_len``..``max_len`` items."""
     f = _field(prefix, name)
     if name not in d:
-        if default is _MISSING:
-            raise InputFileError(path, "missing", field=f)
-        return default
+        return _absent(path, f, default)
     v = d[name]
     if not isinstance(v, list):
         raise InputFileError(path, f"expected a list, got {_type_name(v)}", field=f)
