@@ -108,10 +108,53 @@ class DotWarp:
     neutral_dots: np.ndarray
     matrix: np.ndarray
     anchors: np.ndarray
+    #: inverse (m + 4, m + 4) of the RBF system (rows: the K dots, the anchors, the affine
+    #: term) and the evaluation matrix (n, m + 4) at the vertices; kept by :func:`make_dot_warp`
+    #: for :meth:`without` and :meth:`loo_residuals` (None on a warp made elsewhere)
+    system_inverse: np.ndarray | None = None
+    evaluation: np.ndarray | None = None
 
     @property
     def n_dots(self) -> int:
         return int(self.neutral_dots.shape[0])
+
+    def without(self, keep: np.ndarray) -> DotWarp:
+        """The warp of the dots ``keep`` ((K,) bool) only: the same RBF system with the other
+        dots' rows and columns removed (a block downdate of the stored inverse, no new solve), so
+        that lost dots can be left out of a frame. Its dots are ``neutral_dots[keep]``."""
+        keep = np.asarray(keep, dtype=bool).reshape(-1)
+        if keep.shape[0] != self.n_dots:
+            raise ValueError(f"keep has {keep.shape[0]} entries, the warp {self.n_dots} dots")
+        if self.system_inverse is None or self.evaluation is None:
+            raise ValueError("this warp keeps no RBF system (make it with make_dot_warp)")
+        if keep.all():
+            return self
+        if keep.sum() < 5:
+            raise UserError(f"only {int(keep.sum())} dots left: too few for a warp")
+        rows = np.concatenate([keep, np.ones(len(self.system_inverse) - self.n_dots, bool)])
+        inv = self.system_inverse
+        a, s = np.flatnonzero(rows), np.flatnonzero(~rows)
+        # (M without S)^-1 = Minv[a, a] - Minv[a, s] Minv[s, s]^-1 Minv[s, a]
+        red = inv[np.ix_(a, a)] - inv[np.ix_(a, s)] @ np.linalg.solve(inv[np.ix_(s, s)],
+                                                                      inv[np.ix_(s, a)])
+        ev = self.evaluation[:, a]
+        k = int(keep.sum())
+        return DotWarp(neutral=self.neutral, neutral_dots=self.neutral_dots[keep],
+                       matrix=ev @ red[:, :k], anchors=self.anchors, system_inverse=red,
+                       evaluation=ev)
+
+    def loo_residuals(self, dots: np.ndarray) -> np.ndarray:
+        """(..., K, 3) mm: each dot's displacement minus what the warp of all the other dots
+        (and the anchors) gives at its place -- the leave-one-out residual of the RBF
+        interpolation, in closed form (Rippa: coefficient over the inverse's diagonal). A dot
+        that moved unlike its neighbours (a tracking slip) has a large residual."""
+        if self.system_inverse is None:
+            raise ValueError("this warp keeps no RBF system (make it with make_dot_warp)")
+        d = np.asarray(dots, dtype=np.float64) - self.neutral_dots
+        k = self.n_dots
+        inv = self.system_inverse[:k, :k]
+        coef = np.einsum("ij,...jc->...ic", inv, d)
+        return coef / np.diag(inv)[:, None]
 
     def deformation(self, dots: np.ndarray) -> np.ndarray:
         """(..., K, 3) dots in the head frame -> (..., n, 3) mm vertex displacements from the
@@ -189,7 +232,10 @@ def make_dot_warp(template, neutral: np.ndarray, neutral_dots: np.ndarray,
     except np.linalg.LinAlgError as err:
         raise UserError(f"the dots do not define a warp ({err}); are several dots at the same "
                         "place?") from None
-    return DotWarp(neutral=v, neutral_dots=c, matrix=evaluation @ coef, anchors=anchors)
+    # the whole inverse (the first K columns are coef) for leaving dots out later
+    inverse = np.linalg.inv(system)
+    return DotWarp(neutral=v, neutral_dots=c, matrix=evaluation @ coef, anchors=anchors,
+                   system_inverse=inverse, evaluation=evaluation)
 
 
 # ----------------------------------------------------------------------------- head motion
@@ -212,7 +258,8 @@ def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray
 
 def remove_head_motion(dots: np.ndarray, neutral_dots: np.ndarray, *,
                        mouth_centre: np.ndarray | None = None, far_mm: float = 40.0,
-                       scale_mm: float = 1.0, iterations: int = 4) -> tuple[np.ndarray, np.ndarray]:
+                       scale_mm: float = 1.0, iterations: int = 4,
+                       valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rigidly align each frame's dots onto the neutral dots.
 
     Args:
@@ -221,6 +268,8 @@ def remove_head_motion(dots: np.ndarray, neutral_dots: np.ndarray, *,
         mouth_centre: (3,) mm; the first fit uses the dots farther than ``far_mm`` from it (the
             mouth moves most); default: all dots. Later fits use every dot with Geman-McClure
             weights of residual scale ``scale_mm``.
+        valid: (T, K) bool, the dots measured in each frame (default: all); the others have
+            no weight in the fit (their coordinates may be NaN) and come back as NaN.
     Returns:
         ``(aligned (T, K, 3) mm in the head frame, transforms (T, 4, 4) frame -> head)``.
     """
@@ -228,16 +277,26 @@ def remove_head_motion(dots: np.ndarray, neutral_dots: np.ndarray, *,
     ref = np.asarray(neutral_dots, dtype=np.float64)
     if x.ndim != 3 or x.shape[1:] != ref.shape:
         raise UserError(f"dots of shape {x.shape} do not match the {ref.shape[0]} neutral dots")
+    ok = np.ones(x.shape[:2], bool) if valid is None else \
+        np.asarray(valid, dtype=bool) & np.isfinite(x).all(-1)
+    if ok.shape != x.shape[:2]:
+        raise UserError(f"valid of shape {ok.shape} does not match the dots {x.shape[:2]}")
+    x = np.where(ok[..., None], x, 0.0)
     w = np.ones(x.shape[:2])
     if mouth_centre is not None:
         far = np.linalg.norm(ref - np.asarray(mouth_centre), axis=1) > far_mm
         if far.sum() >= 4:
             w = np.broadcast_to(far.astype(float), x.shape[:2]).copy()
+    w = w * ok
+    # a frame whose far dots are all lost starts from all its measured dots
+    w = np.where((w > 0).sum(axis=1, keepdims=True) >= 4, w, ok.astype(float))
     for _ in range(max(1, iterations)):
         r, t = _kabsch(x, ref, w)
         aligned = np.matmul(x, np.swapaxes(r, 1, 2)) + t[:, None]
         res2 = ((aligned - ref) ** 2).sum(-1)
-        w = (scale_mm ** 2 / (scale_mm ** 2 + res2)) ** 2
+        w = (scale_mm ** 2 / (scale_mm ** 2 + res2)) ** 2 * ok
+    if valid is not None:
+        aligned = np.where(ok[..., None], aligned, np.nan)
     mats = np.tile(np.eye(4), (len(x), 1, 1))
     mats[:, :3, :3], mats[:, :3, 3] = r, t
     return aligned, mats

@@ -1,0 +1,128 @@
+"""Tracked takes for Viseme Space: a recording folder (tracked here by the Track stage) or a
+marker file the Track stage wrote (C3D / CSV), with the take's phoneme timing.
+
+:func:`load_take` gives an :class:`app.model.tracked_training.TakeDots`:
+
+* a recording folder (docs/recording-format.md) is tracked by
+  :func:`app.capture.pipeline.run_tracking` (the dots in the camera frame, gaps filled);
+* a ``.c3d`` / ``.csv`` marker file is read by :mod:`app.io.markers` (mm; any rigid frame: the
+  camera frame ``track`` writes, or its ``--head-frame``);
+* the phonemes: a phoneme file any ``transcribe`` reader accepts (TextGrid, HTK/MFA .lab,
+  .tsv, MBROLA .pho), or a recording folder whose ``groundtruth.npz`` has the frames' visemes
+  (simulated takes); a recording tracked without a phoneme file uses its own.
+
+:func:`ground_truth_take` gives the same take with the simulator's true dots (for measuring what
+tracking costs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import InputFileError, UserError
+from app.model.tracked_training import TRACKED, TakeDots, frame_visemes
+
+MARKER_SUFFIXES = (".c3d", ".csv")
+
+
+def _recording(path: Path):
+    from app.capture.recording import open_recording
+
+    return open_recording(path)
+
+
+def recording_visemes(path: Path, n_frames: int, start: int = 0) -> list[str]:
+    """The frames' viseme labels from a simulated recording's ground truth."""
+    gt = _recording(path).groundtruth
+    if gt is None:
+        raise InputFileError(path, "no groundtruth.npz with the frames' phonemes: give a "
+                             "phoneme file for this take")
+    if start + n_frames > gt.n_frames:
+        raise InputFileError(path, f"its phonemes cover {gt.n_frames} frames, the take has "
+                             f"{start + n_frames}")
+    return [str(v) for v in gt.visemes[start:start + n_frames]]
+
+
+def take_visemes(phones: Path | None, take_name: str, n_frames: int, fps: float,
+                 start: int = 0) -> list[str]:
+    """(T,) viseme label per frame from ``phones`` (a phoneme file or a recording folder)."""
+    if phones is None:
+        raise UserError(f"{take_name}: the take has no phonemes (give a phoneme file: TextGrid, "
+                        ".lab, .tsv or .pho)")
+    phones = Path(phones)
+    if phones.is_dir():
+        return recording_visemes(phones, n_frames, start)
+    from app.io.phoneme_files import read_phonemes
+
+    track = read_phonemes(phones)
+    if track.end < (start + n_frames - 1) / fps - 0.5:
+        raise InputFileError(phones, f"the phonemes end at {track.end:.2f} s, the take "
+                             f"{take_name} lasts {(start + n_frames - 1) / fps:.2f} s")
+    return frame_visemes(track, n_frames, fps, start_frame=start)
+
+
+def _person_of(path: Path, person: str | None) -> str:
+    if person:
+        return person
+    if path.is_dir():
+        rec = _recording(path)
+        pid = (rec.meta or {}).get("person") or (rec.meta or {}).get("capture", {}).get("person")
+        if pid:
+            return str(pid)
+    raise UserError(f"{path}: which person reads this take? (write PERSON=PATH)")
+
+
+def load_take(path: str | Path, *, phones: str | Path | None = None, person: str | None = None,
+              layout=None, template=None, settings=None, fill: str | None = "relational",
+              truth: bool = True, progress: Callable[[float, str], None] | None = None,
+              cancelled: Callable[[], bool] | None = None) -> TakeDots:
+    """One tracked take (see the module docstring). ``layout``: the dot layout of the person
+    (needed to track a recording without ground truth); ``truth``: keep a simulated take's
+    true skin for measuring the warp."""
+    path = Path(path)
+    if path.is_dir():
+        from app.capture.frames import RecordingSource
+        from app.capture.pipeline import run_tracking
+
+        src = RecordingSource(_recording(path))
+        res = run_tracking(src, settings=settings, fill=fill, template=template, layout=layout,
+                           progress=progress, cancelled=cancelled)
+        T = res.tracks.n_frames
+        start = res.tracks.start
+        vis = take_visemes(Path(phones) if phones else path, str(path), T, src.fps, start)
+        gt = src.groundtruth
+        skin = gt.vertices[start:start + T] if (truth and gt is not None) else None
+        sentence = str((gt.meta or {}).get("sentence", "")) if gt is not None else ""
+        return TakeDots(str(path), list(res.names), res.points_cam, res.tracks.flags, vis,
+                        src.fps, _person_of(path, person), skin, sentence)
+    if path.suffix.lower() not in MARKER_SUFFIXES:
+        raise UserError(f"{path}: expected a recording folder or a .c3d / .csv marker file")
+    from app.io.markers import read_c3d, read_csv
+
+    ms = (read_c3d if path.suffix.lower() == ".c3d" else read_csv)(path)
+    vis = take_visemes(Path(phones) if phones else None, str(path), ms.n_frames, ms.rate)
+    skin, sentence = None, ""
+    if truth and phones is not None and Path(phones).is_dir():
+        gt = _recording(Path(phones)).groundtruth
+        skin = gt.vertices[:ms.n_frames] if gt is not None else None
+        sentence = str((gt.meta or {}).get("sentence", "")) if gt is not None else ""
+    if progress:
+        progress(1.0, f"read {path.name}")
+    return TakeDots(str(path), ms.labels, ms.points, ms.flags, vis, ms.rate,
+                    _person_of(path, person), skin, sentence)
+
+
+def ground_truth_take(path: str | Path) -> TakeDots:
+    """A simulated recording's true dots (camera frame, every sample tracked) as a take."""
+    path = Path(path)
+    gt = _recording(path).groundtruth
+    if gt is None:
+        raise InputFileError(path, "no groundtruth.npz: not a simulated recording")
+    T = gt.n_frames
+    return TakeDots(str(path), [str(n) for n in gt.dot_names], gt.dots_3d,
+                    np.full((T, gt.n_dots), TRACKED, np.uint8), [str(v) for v in gt.visemes],
+                    float(_recording(path).fps), str((gt.meta or {}).get("person", "")),
+                    gt.vertices, str((gt.meta or {}).get("sentence", "")))
