@@ -19,14 +19,34 @@ def add_commands(sub) -> None:
                                    "personalised to a character by its Face Space weights.")
     vsub = p.add_subparsers(title="actions", metavar="ACTION", required=True)
     b = vsub.add_parser("build", help="build Viseme Space and print its figures",
-                        description="Build from the reference library's train sentences (dots "
-                                    "-> RBF warp -> PCA 16 -> whitening -> FastICA) and print "
-                                    "the warp error, variance explained, held-out reconstruction "
-                                    "error, locality of the modes, build time and stored size.")
+                        description="Build from the reference library's train sentences, or "
+                                    "with --takes from tracked takes of the actors (dots -> "
+                                    "head motion removed -> RBF warp -> PCA 16 -> whitening -> "
+                                    "FastICA) and print the warp error, variance explained, "
+                                    "held-out reconstruction error, locality of the modes, "
+                                    "build time and stored size.")
     _add_source_args(b)
     b.add_argument("--source", choices=("dots", "skin"), default="dots",
                    help="train on the ground-truth 3D dots through the RBF warp (default) or on "
                         "the ground-truth skin")
+    b.add_argument("--takes", nargs="+", metavar="[PERSON=]TAKE",
+                   help="learn from tracked takes instead of the library's ground truth: "
+                        "recording folders (tracked now) or .c3d / .csv marker files written by "
+                        "'track'; PERSON= names the reader (a reference person of the library "
+                        "or an --actor; a recording folder names its own)")
+    b.add_argument("--phones", nargs="+", metavar="FILE",
+                   help="the phonemes of each take, in the order of --takes: a TextGrid, .lab, "
+                        ".tsv or .pho file, or a simulated recording folder (its ground truth); "
+                        "'-' for a recording folder's own")
+    b.add_argument("--actor", action="append", default=[], metavar="ID=NEUTRAL.obj,DOTS.json",
+                   help="a person outside the library: the template mesh fitted to their "
+                        "neutral face (OBJ on the template's topology) and their dot layout")
+    b.add_argument("--use-predicted", action="store_true",
+                   help="with --takes: also use samples the tracker predicted from the "
+                        "neighbours (default: only tracked and filled samples count)")
+    b.add_argument("--slip-mm", type=float, default=None, metavar="MM",
+                   help="with --takes: a dot whose motion differs from its neighbours' warp by "
+                        "more than this is left out of that frame (default 4 mm; 0 = off)")
     b.add_argument("--seed", type=int, default=0, help="FastICA seed (default 0)")
     b.add_argument("--no-heldout", action="store_true",
                    help="skip the reconstruction error of the held-out sentences")
@@ -104,32 +124,52 @@ def _cmd_build(args: argparse.Namespace) -> int:
     lib = _library(args)
     missing = "skip" if lib.small else "error"
     progress = _cli_progress("viseme space ")
-    werr = WarpErrors() if args.source == "dots" else None
+    source = "tracked" if args.takes else args.source
+    werr = WarpErrors() if source in ("dots", "tracked") else None
     t0 = time.perf_counter()
-    with one_blas_thread():
-        data = library_training_data(lib, source=args.source, warp_errors=werr,
-                                     progress=lambda f, m="": progress(0.7 * f, m))
+    if args.takes:
+        data, reports = _tracked_data(args, lib, werr, lambda f, m="": progress(0.7 * f, m))
+        missing = "skip"
+    else:
+        if args.phones or args.actor:
+            raise UserError("--phones and --actor go with --takes")
+        with one_blas_thread():
+            data = library_training_data(lib, source=args.source, warp_errors=werr,
+                                         progress=lambda f, m="": progress(0.7 * f, m))
     t_data = time.perf_counter() - t0
     space, vis = fit_viseme_space(data, lib.template, seed=args.seed, missing=missing,
                                   progress=lambda f, m="": progress(0.7 + 0.3 * f, m),
-                                  info={"source": args.source, "sentences": "train",
+                                  info={"source": source,
+                                        "sentences": "tracked takes" if args.takes else "train",
                                         "library_seed": int(lib.seed),
                                         "template": lib.template_name})
     t_total = time.perf_counter() - t0
     space.info.update(data_seconds=round(t_data, 3), build_seconds=round(t_total, 3))
-    n_train = len(lib.sentences_of("train"))
-    print(f"Viseme Space from {len(data)} reference persons x {n_train} train sentences, "
-          f"{space.info['frames']} frames (source: {args.source})")
-    if werr is not None:
+    if args.takes:
+        for r in reports:
+            print(r.summary())
+        space.info["takes"] = [{"take": r.name, "frames": r.frames, "kept": r.kept,
+                                "lost_share": round(r.lost_share, 4), "slips": r.slips}
+                               for r in reports]
+        print(f"Viseme Space from {len(data)} persons x {len(reports)} tracked takes, "
+              f"{space.info['frames']} frames (source: tracked)")
+    else:
+        n_train = len(lib.sentences_of("train"))
+        print(f"Viseme Space from {len(data)} reference persons x {n_train} train sentences, "
+              f"{space.info['frames']} frames (source: {args.source})")
+    if werr is not None and werr.face:
         w = werr.summary()
         print(f"dot warp vs ground-truth skin ({w['frames']} frames): {_fmt(w)}")
         space.info["warp"] = {k: round(v, 4) for k, v in w.items()}
     print(f"variance explained by {space.n_components} components: "
           f"{100 * space.info['variance_explained']:.2f} % (per component: "
           + " ".join(f"{100 * e:.1f}" for e in space.explained[:6]) + " ...)")
-    if not args.no_heldout and lib.sentences_of("heldout"):
+    lib_persons = all(_is_reference(lib, d.person_id) for d in data)
+    if not args.no_heldout and lib.sentences_of("heldout") and lib_persons:
         with one_blas_thread():
-            held = library_training_data(lib, sentences="heldout", source=args.source)
+            held = library_training_data(lib, persons=[d.person_id for d in data],
+                                         sentences="heldout",
+                                         source="dots" if args.takes else args.source)
         r = reconstruction_errors(space, held, lib.template)
         print(f"held-out sentences ({len(lib.sentences_of('heldout'))}, {r['frames']} frames), "
               f"reconstruction: {_fmt(r)}")
@@ -166,6 +206,61 @@ def _cmd_build(args: argparse.Namespace) -> int:
         save_viseme_space(tmp, space, vis, neutrals)
         print(f"stored size {stored_bytes(tmp) / 2**20:.2f} MiB (not saved: give --project)")
     return 0
+
+
+def _is_reference(lib, pid: str) -> bool:
+    try:
+        return bool(lib.person(pid).is_reference)
+    except KeyError:
+        return False
+
+
+def _tracked_data(args, lib, werr, progress):
+    """PersonFrames and take reports of ``build --takes``."""
+    from app.capture.dots import load_dot_layout
+    from app.capture.takes import split_take_arg, takes_training_data
+    from app.model.viseme_space import one_blas_thread
+    from app.model.viseme_training import person_dot_layout
+
+    phones = list(args.phones or [])
+    if phones and len(phones) != len(args.takes):
+        raise UserError(f"--phones: {len(phones)} files for {len(args.takes)} takes (give one "
+                        "per take, '-' for a recording's own)")
+    actors = {}
+    for spec in args.actor:
+        aid, sep, rest = spec.partition("=")
+        obj, comma, dots = rest.partition(",")
+        if not (sep and comma and aid and obj and dots):
+            raise UserError(f"--actor {spec!r}: expected ID=NEUTRAL.obj,DOTS.json")
+        _, neutral, _ = read_character(obj, lib)
+        layout = load_dot_layout(Path(dots), len(lib.template.triangles()))
+        actors[aid] = (neutral, layout)
+
+    def person_data(pid: str):
+        if pid in actors:
+            return actors[pid]
+        if not _is_reference(lib, pid):
+            raise UserError(f"{pid} is neither a reference person of the library nor an "
+                            "--actor ID=NEUTRAL.obj,DOTS.json")
+        return lib.person(pid).shape, person_dot_layout(lib, pid)
+
+    specs = []
+    for i, text in enumerate(args.takes):
+        person, path = split_take_arg(text)
+        ph = phones[i] if phones else None
+        specs.append((person, path, None if ph in (None, "-") else Path(ph)))
+    rule = {}
+    if args.use_predicted:
+        rule["use_predicted"] = True
+    if args.slip_mm is not None:
+        if not 0 <= args.slip_mm <= 100:
+            raise UserError(f"--slip-mm: expected 0 to 100 mm, got {args.slip_mm}")
+        rule["outlier_mm"] = args.slip_mm or None
+    reports: list = []
+    with one_blas_thread():
+        data = takes_training_data(specs, person_data, lib.template, warp_errors=werr,
+                                   reports=reports, rule=rule, progress=progress)
+    return data, reports
 
 
 def read_character(spec: str, lib):

@@ -126,3 +126,66 @@ def ground_truth_take(path: str | Path) -> TakeDots:
                     np.full((T, gt.n_dots), TRACKED, np.uint8), [str(v) for v in gt.visemes],
                     float(_recording(path).fps), str((gt.meta or {}).get("person", "")),
                     gt.vertices, str((gt.meta or {}).get("sentence", "")))
+
+
+def split_take_arg(text: str) -> tuple[str | None, Path]:
+    """``"PERSON=PATH"`` or ``"PATH"`` -> (person or None, path)."""
+    head, sep, tail = str(text).partition("=")
+    if sep and head and "/" not in head and "\\" not in head and tail:
+        return head, Path(tail)
+    return None, Path(text)
+
+
+def takes_training_data(specs: list, person_data: Callable, template, *,
+                        settings=None, warp_errors=None, reports: list | None = None,
+                        rule: dict | None = None,
+                        progress: Callable[[float, str], None] | None = None,
+                        cancelled: Callable[[], bool] | None = None) -> list:
+    """``list[PersonFrames]`` for Viseme Space from tracked takes.
+
+    ``specs``: ``(person or None, take path, phones or None)`` per take; ``person_data(pid)``
+    -> ``(neutral (n, 3) mm, DotLayout)`` of a person (raises :class:`UserError` for an
+    unknown one); ``rule``: keyword arguments of
+    :func:`app.model.tracked_training.tracked_person_frames` (the lost-sample rule). Recordings
+    are tracked (80 % of the progress when all takes are recordings), marker files read.
+    """
+    from dataclasses import replace
+
+    from app.model.tracked_training import tracked_person_frames
+
+    if not specs:
+        raise UserError("no takes given")
+    n = len(specs)
+    known: dict[str, tuple] = {}
+    by_person: dict[str, list[TakeDots]] = {}
+
+    def sub(a: float, b: float):
+        return (lambda f, m="": progress(a + (b - a) * f, m)) if progress else None
+
+    for i, (person, path, phones) in enumerate(specs):
+        path = Path(path)
+        if not path.exists():
+            raise InputFileError(path, "no such take (a recording folder or a .c3d / .csv "
+                                 "marker file)")
+        pid = _person_of(path, person)
+        if pid not in known:
+            known[pid] = person_data(pid)
+        neutral, layout = known[pid]
+        take = load_take(path, phones=phones, person=pid, layout=layout,
+                         template=replace(template, vertices=np.asarray(neutral)),
+                         settings=settings, progress=sub(0.8 * i / n, 0.8 * (i + 1) / n),
+                         cancelled=cancelled)
+        by_person.setdefault(pid, []).append(take)
+        if progress:
+            progress(0.8 * (i + 1) / n, f"{pid}: {path.name} ({take.n_frames} frames)")
+    if len(by_person) < 2:
+        raise UserError(f"Viseme Space needs takes of at least 2 persons, got "
+                        f"{len(by_person)} ({', '.join(by_person)})")
+    out = []
+    for j, (pid, takes) in enumerate(by_person.items()):
+        neutral, layout = known[pid]
+        out.append(tracked_person_frames(
+            pid, template, neutral, layout, takes, warp_errors=warp_errors, reports=reports,
+            progress=sub(0.8 + 0.2 * j / len(by_person), 0.8 + 0.2 * (j + 1) / len(by_person)),
+            **(rule or {})))
+    return out

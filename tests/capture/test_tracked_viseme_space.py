@@ -1,0 +1,165 @@
+"""Viseme Space from tracked takes: the tracked source against the ground-truth dots, the
+lost-sample rule, bad marker files and ``viseme-space build --takes``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.capture.takes import ground_truth_take, load_take
+from app.cli import main
+from app.errors import InputFileError, UserError
+from app.io.library_io import build_default_library
+from app.io.markers import MarkerSet, write_c3d
+from app.model.tracked_training import PREDICTED, TakeDots, tracked_person_frames
+from app.model.viseme_training import WarpErrors, library_training_data, person_dot_layout
+
+
+@pytest.fixture(scope="session")
+def lib():
+    return build_default_library(small=True)
+
+
+@pytest.fixture(scope="session")
+def tracked(track_take):
+    """The shared 16-frame take of ref00 reading s01, tracked once."""
+    return load_take(track_take, person="ref00")
+
+
+@pytest.fixture(scope="session")
+def ref01_take(tmp_path_factory):
+    """16 frames of ref01 reading s01 (a second person for building a space)."""
+    out = tmp_path_factory.mktemp("vstrack") / "ref01"
+    assert main(["library", "render", "--small", "--person", "ref01", "--out", str(out),
+                 "--frames", "16"]) == 0
+    return out
+
+
+def _frames(lib, take, **rule):
+    we = WarpErrors()
+    reps: list = []
+    pf = tracked_person_frames("ref00", lib.template, lib.person("ref00").shape,
+                               person_dot_layout(lib, "ref00"), [take], warp_errors=we,
+                               reports=reps, **rule)
+    return pf, we.summary(), reps[0]
+
+
+def test_ground_truth_take_matches_the_library_dot_path(lib, track_take):
+    """The camera-frame true dots through the takes path give the library's own dot warp."""
+    pf, _, rep = _frames(lib, ground_truth_take(track_take), outlier_mm=None)
+    ref = library_training_data(lib, persons=["ref00", "ref01"], sentences=["s01"])[0]
+    assert rep.kept == 16 and rep.lost_share == 0
+    assert np.abs(pf.deformations - ref.deformations[:16]).max() < 0.01     # mm
+    assert pf.visemes == ref.visemes[:16]
+
+
+def test_tracked_take_reproduces_the_ground_truth_warp(lib, track_take, tracked):
+    gt_pf, gt_err, _ = _frames(lib, ground_truth_take(track_take))
+    pf, err, rep = _frames(lib, tracked)
+    assert rep.kept >= 14 and rep.frames == 16
+    assert 0 < rep.lost_share < 0.25
+    # the tracked warp against the true skin, and against the ground-truth-dot warp
+    # (this take: face 0.48 / 0.28 mm, lips 2.05 / 1.14 mm, lip vertex error 5.7 / 3.6 mm;
+    # head motion left in the dots would be tens of mm)
+    assert err["face_mean_mm"] < gt_err["face_mean_mm"] + 0.4
+    assert err["lips_mean_mm"] < gt_err["lips_mean_mm"] + 1.5
+    assert err["lip_vertex_error_mm"] < gt_err["lip_vertex_error_mm"] + 3.5
+    keep = [i for i in range(16) if i not in rep.dropped]
+    lips = lib.template.regions["lips"]
+    diff = np.linalg.norm(pf.deformations - gt_pf.deformations[keep], axis=-1)
+    assert diff[:, lips].mean() < 1.5
+
+
+def test_lost_samples_rule(lib, tracked):
+    # predicted samples are lost by default: counting them leaves fewer dots out
+    _, _, rep = _frames(lib, tracked)
+    _, _, rep_p = _frames(lib, tracked, use_predicted=True)
+    if (tracked.flags == PREDICTED).any():
+        assert rep_p.lost_share < rep.lost_share
+    # a slip (one lip dot 8 mm off in one frame) is left out of that frame
+    pts = tracked.points.copy()
+    k = tracked.labels.index("lips_05")
+    pts[5, k, 1] += 8.0
+    flags = tracked.flags.copy()
+    flags[5, k] = 1
+    slipped = TakeDots(tracked.name, tracked.labels, pts, flags, tracked.visemes,
+                       truth_skin=tracked.truth_skin)
+    _, _, rep_s = _frames(lib, slipped)
+    assert rep_s.slips >= rep.slips + 1
+    # a frame with most dots lost is dropped, not warped
+    flags[7, :80] = 0
+    _, _, rep_d = _frames(lib, TakeDots(tracked.name, tracked.labels, pts, flags,
+                                        tracked.visemes))
+    assert 7 in rep_d.dropped and 7 not in rep_s.dropped
+
+
+def test_marker_file_with_wrong_labels_is_refused_naming_it(lib, tmp_path, tracked, track_take):
+    labels = list(tracked.labels)
+    labels[3] = "LeftCheek"
+    bad = write_c3d(MarkerSet(labels, tracked.points, tracked.flags, 25.0), tmp_path / "bad.c3d")
+    take = load_take(bad, phones=track_take, person="ref00")
+    with pytest.raises(InputFileError) as err:
+        _frames(lib, take)
+    msg = str(err.value)
+    assert "bad.c3d" in msg and "do not match the dot layout" in msg and "LeftCheek" in msg
+
+
+def _errors(capsys) -> list[str]:
+    """The error lines on stderr (progress lines aside)."""
+    return [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
+
+
+def test_build_takes_cli_errors_name_the_file(tmp_path, tracked, track_take, capsys):
+    good = write_c3d(MarkerSet(tracked.labels, tracked.points, tracked.flags, 25.0),
+                     tmp_path / "ref00_s01.c3d")
+    # a marker file without phonemes
+    assert main(["viseme-space", "build", "--small", "--takes", f"ref00={good}",
+                 f"ref01={good}"]) == 2
+    err = _errors(capsys)
+    assert len(err) == 1 and "ref00_s01.c3d" in err[0] and "phonemes" in err[0]
+    # too few frames
+    short = write_c3d(MarkerSet(tracked.labels, tracked.points[:3], tracked.flags[:3], 25.0),
+                      tmp_path / "short.c3d")
+    assert main(["viseme-space", "build", "--small", "--takes", f"ref00={short}",
+                 f"ref01={good}", "--phones", str(track_take), str(track_take)]) == 2
+    err = _errors(capsys)
+    assert len(err) == 1 and "short.c3d" in err[0] and "3 frames" in err[0]
+    # a person who is not in the library
+    assert main(["viseme-space", "build", "--small", "--takes", f"nobody={good}",
+                 f"ref01={good}", "--phones", str(track_take), str(track_take)]) == 2
+    assert "nobody is neither" in capsys.readouterr().err
+
+
+def test_build_from_tracked_takes_into_a_project(tmp_path, track_take, tracked, ref01_take,
+                                                capsys):
+    """Two persons' takes (a recording tracked on the fly, a C3D file) -> a stored space."""
+    from app.io.project import Project
+    from app.io.viseme_space_io import has_viseme_space, load_viseme_space
+
+    c3d = write_c3d(MarkerSet(tracked.labels, tracked.points, tracked.flags, 25.0),
+                    tmp_path / "t.c3d")
+    assert main(["track", str(ref01_take), "--out", str(tmp_path / "r1.csv")]) == 0
+    proj = tmp_path / "v.vsproj"
+    # each 16-frame take read twice (64 frames: enough for 16 modes)
+    takes = [str(track_take), f"ref00={c3d}", str(ref01_take), f"ref01={tmp_path / 'r1.csv'}"]
+    assert main(["viseme-space", "build", "--small", "--no-heldout", "--project", str(proj),
+                 "--takes", *takes, "--phones", "-", str(track_take), "-",
+                 str(ref01_take)]) == 0
+    out = capsys.readouterr().out
+    assert "2 persons x 4 tracked takes" in out and "dot warp vs ground-truth skin" in out
+    space, vis, neutrals = load_viseme_space(Project.load(proj))
+    assert has_viseme_space(Project.load(proj))
+    assert space.info["source"] == "tracked" and len(space.info["takes"]) == 4
+    assert vis.person_ids == ["ref00", "ref01"] and neutrals.shape[0] == 2
+
+
+def test_takes_of_one_person_are_refused(tmp_path, tracked, track_take):
+    from app.capture.takes import takes_training_data
+
+    lib = build_default_library(small=True)
+    c3d = write_c3d(MarkerSet(tracked.labels, tracked.points, tracked.flags, 25.0),
+                    tmp_path / "t.c3d")
+    with pytest.raises(UserError, match="at least 2 persons"):
+        takes_training_data([("ref00", c3d, track_take)],
+                            lambda p: (lib.person(p).shape, person_dot_layout(lib, p)),
+                            lib.template)
