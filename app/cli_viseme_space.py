@@ -31,9 +31,12 @@ def add_commands(sub) -> None:
                         "the ground-truth skin")
     b.add_argument("--takes", nargs="+", metavar="[PERSON=]TAKE",
                    help="learn from tracked takes instead of the library's ground truth: "
-                        "recording folders (tracked now) or .c3d / .csv marker files written by "
-                        "'track'; PERSON= names the reader (a reference person of the library "
-                        "or an --actor; a recording folder names its own)")
+                        "recording folders (tracked now), .c3d / .csv marker files written by "
+                        "'track', or folders of takes (NAME.c3d with NAME.TextGrid / .lab / "
+                        ".tsv / .pho or the recording NAME/ beside it); PERSON= names the "
+                        "reader (a reference person of the library or an --actor; a recording "
+                        "names its own, a marker file in a folder is read by the part of its "
+                        "name before the first '_')")
     b.add_argument("--phones", nargs="+", metavar="FILE",
                    help="the phonemes of each take, in the order of --takes: a TextGrid, .lab, "
                         ".tsv or .pho file, or a simulated recording folder (its ground truth); "
@@ -218,7 +221,12 @@ def _is_reference(lib, pid: str) -> bool:
 def _tracked_data(args, lib, werr, progress):
     """PersonFrames and take reports of ``build --takes``."""
     from app.capture.dots import load_dot_layout
-    from app.capture.takes import split_take_arg, takes_training_data
+    from app.capture.takes import (
+        is_recording,
+        scan_take_folder,
+        split_take_arg,
+        takes_training_data,
+    )
     from app.model.viseme_space import one_blas_thread
     from app.model.viseme_training import person_dot_layout
 
@@ -248,6 +256,12 @@ def _tracked_data(args, lib, werr, progress):
     for i, text in enumerate(args.takes):
         person, path = split_take_arg(text)
         ph = phones[i] if phones else None
+        if path.is_dir() and not is_recording(path):
+            if person or (ph not in (None, "-")):
+                raise UserError(f"{path}: a folder of takes names its persons and phonemes "
+                                "itself (no PERSON= or --phones for it)")
+            specs.extend(scan_take_folder(path))
+            continue
         specs.append((person, path, None if ph in (None, "-") else Path(ph)))
     rule = {}
     if args.use_predicted:

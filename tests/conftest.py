@@ -64,3 +64,15 @@ def track_take(tmp_path_factory):
     out = tmp_path_factory.mktemp("track") / "take"
     assert main(["library", "render", "--small", "--out", str(out), "--frames", "16"]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def ref01_take(tmp_path_factory):
+    """16 frames of ref01 reading s01 of the small library (a second person for building
+    Viseme Space from tracked takes), rendered once per session; read-only."""
+    from app.cli import main
+
+    out = tmp_path_factory.mktemp("track") / "ref01"
+    assert main(["library", "render", "--small", "--person", "ref01", "--out", str(out),
+                 "--frames", "16"]) == 0
+    return out

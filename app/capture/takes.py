@@ -64,14 +64,17 @@ def take_visemes(phones: Path | None, take_name: str, n_frames: int, fps: float,
     return frame_visemes(track, n_frames, fps, start_frame=start)
 
 
-def _person_of(path: Path, person: str | None) -> str:
+def _person_of(path: Path, person: str | None, phones: Path | None = None) -> str:
+    """The reader of a take: given, or named by its recording (the take's or its phonemes')."""
     if person:
         return person
-    if path.is_dir():
-        rec = _recording(path)
-        pid = (rec.meta or {}).get("person") or (rec.meta or {}).get("capture", {}).get("person")
-        if pid:
-            return str(pid)
+    for p in (path, phones):
+        if p is not None and Path(p).is_dir():
+            rec = _recording(Path(p))
+            meta = rec.meta or {}
+            pid = meta.get("person") or (meta.get("capture") or {}).get("person")
+            if pid:
+                return str(pid)
     raise UserError(f"{path}: which person reads this take? (write PERSON=PATH)")
 
 
@@ -112,7 +115,7 @@ def load_take(path: str | Path, *, phones: str | Path | None = None, person: str
     if progress:
         progress(1.0, f"read {path.name}")
     return TakeDots(str(path), ms.labels, ms.points, ms.flags, vis, ms.rate,
-                    _person_of(path, person), skin, sentence)
+                    _person_of(path, person, Path(phones) if phones else None), skin, sentence)
 
 
 def ground_truth_take(path: str | Path) -> TakeDots:
@@ -167,7 +170,7 @@ def takes_training_data(specs: list, person_data: Callable, template, *,
         if not path.exists():
             raise InputFileError(path, "no such take (a recording folder or a .c3d / .csv "
                                  "marker file)")
-        pid = _person_of(path, person)
+        pid = _person_of(path, person, phones)
         if pid not in known:
             known[pid] = person_data(pid)
         neutral, layout = known[pid]
@@ -188,4 +191,48 @@ def takes_training_data(specs: list, person_data: Callable, template, *,
             pid, template, neutral, layout, takes, warp_errors=warp_errors, reports=reports,
             progress=sub(0.8 + 0.2 * j / len(by_person), 0.8 + 0.2 * (j + 1) / len(by_person)),
             **(rule or {})))
+    return out
+
+
+PHONE_SUFFIXES = (".textgrid", ".lab", ".tsv", ".pho")
+
+
+def is_recording(path: Path) -> bool:
+    return Path(path).is_dir() and (Path(path) / "camera.json").is_file()
+
+
+def scan_take_folder(folder: str | Path) -> list[tuple[str | None, Path, Path | None]]:
+    """The takes in a folder, as ``(person or None, take, phones or None)``:
+
+    * ``NAME.c3d`` / ``NAME.csv``: a tracked take; its phonemes are ``NAME.TextGrid`` / ``.lab``
+      / ``.tsv`` / ``.pho`` beside it, or else the recording folder ``NAME/`` it was tracked
+      from (its ground truth); the person is that recording's, or else the part of ``NAME``
+      before the first ``_`` (``ref03_p02.c3d`` is read by ref03);
+    * a recording folder without such a marker file is tracked (its own phonemes).
+
+    Sorted by name; an empty folder is an error naming it.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputFileError(folder, "no such folder of takes")
+    entries = sorted(folder.iterdir(), key=lambda p: p.name)
+    markers = {p.stem: p for p in entries
+               if p.is_file() and p.suffix.lower() in MARKER_SUFFIXES}
+    out: list[tuple[str | None, Path, Path | None]] = []
+    for p in entries:
+        if p.is_file() and p.suffix.lower() in MARKER_SUFFIXES and markers.get(p.stem) == p:
+            phones = next((q for q in entries if q.is_file() and q.stem == p.stem
+                           and q.suffix.lower() in PHONE_SUFFIXES), None)
+            rec = folder / p.stem
+            person = None
+            if phones is None and is_recording(rec):
+                phones = rec
+            if not is_recording(rec):
+                person = p.stem.split("_", 1)[0] or None
+            out.append((person, p, phones))
+        elif is_recording(p) and p.name not in markers:
+            out.append((None, p, None))
+    if not out:
+        raise InputFileError(folder, "holds no takes (recording folders, or .c3d / .csv "
+                             "marker files with their phonemes)")
     return out

@@ -37,6 +37,7 @@ from PySide6.QtWidgets import (
 
 from app.model.viseme_space import VisemePoint
 
+TRACKED = "tracked takes"
 SLIDER_STEPS = 100          # slider units per SD
 SLIDER_SD = 3.0
 
@@ -195,9 +196,11 @@ class VisemeSpaceTab(QWidget):
                                      "sentences (dots -> RBF warp -> PCA -> ICA) (Ctrl+Shift+B)")
         self.build_button.clicked.connect(self.build)
         self.source = QComboBox()
-        self.source.addItems(["dots", "skin"])
+        self.source.addItems(["dots", "skin", TRACKED])
         self.source.setToolTip("Train on the ground-truth 3D dots through the RBF warp (as a "
-                               "capture measures it) or on the ground-truth skin")
+                               "capture measures it), on the ground-truth skin, or on tracked "
+                               "takes: a folder of recordings and C3D/CSV marker files with "
+                               "their phonemes (asked for when building)")
         top.addWidget(self.build_button)
         top.addWidget(QLabel("from"))
         top.addWidget(self.source)
@@ -570,11 +573,28 @@ class VisemeSpaceTab(QWidget):
         from app.views.workers import run_with_progress
 
         lib = self._lib()
+        if self.source.currentText() == TRACKED:
+            folder = self.ask_take_folder()
+            if not folder:
+                return
+            self.build_button.setEnabled(False)
+            self.job = run_with_progress(self, "Building Viseme Space from tracked takes",
+                                         _build_tracked_job, lib, folder,
+                                         on_done=self._on_built, on_error=self._on_build_error,
+                                         on_cancel=lambda: self.build_button.setEnabled(True))
+            return
         self.build_button.setEnabled(False)
         self.job = run_with_progress(self, "Building Viseme Space", _build_job, lib,
                                      self.source.currentText(), on_done=self._on_built,
                                      on_error=self._on_build_error,
                                      on_cancel=lambda: self.build_button.setEnabled(True))
+
+    def ask_take_folder(self) -> str:
+        """The folder of tracked takes to learn from ("" when the user cancels)."""
+        from PySide6.QtWidgets import QFileDialog
+
+        return QFileDialog.getExistingDirectory(
+            self, "Folder of tracked takes (recordings, C3D/CSV marker files with phonemes)")
 
     def _on_built(self, result) -> None:
         from app.io.viseme_space_io import KEY, viseme_space_entries
@@ -606,4 +626,42 @@ def _build_job(library, source: str, progress=None):
     if werr is not None:
         space.info["warp"] = {k: round(float(v), 4) for k, v in werr.summary().items()}
     neutrals = np.stack([library.person(p).shape for p in vis.person_ids])
+    return space, vis, neutrals
+
+
+def _build_tracked_job(library, folder: str, progress=None):
+    """Worker: Viseme Space from the tracked takes in ``folder`` (reference persons of the
+    library; see :func:`app.capture.takes.scan_take_folder`)."""
+    from app.capture.takes import scan_take_folder, takes_training_data
+    from app.errors import UserError
+    from app.model.progress import sub_progress
+    from app.model.viseme_space import fit_viseme_space, one_blas_thread
+    from app.model.viseme_training import WarpErrors, person_dot_layout
+
+    def person_data(pid: str):
+        try:
+            person = library.person(pid)
+        except KeyError:
+            person = None
+        if person is None or not person.is_reference:
+            raise UserError(f"{pid} is not a reference person of the project's library")
+        return person.shape, person_dot_layout(library, pid)
+
+    werr = WarpErrors()
+    reports: list = []
+    with one_blas_thread():
+        data = takes_training_data(scan_take_folder(folder), person_data, library.template,
+                                   warp_errors=werr, reports=reports,
+                                   progress=sub_progress(progress, 0.0, 0.8))
+    space, vis = fit_viseme_space(data, library.template, missing="skip",
+                                  progress=sub_progress(progress, 0.8, 1.0),
+                                  info={"source": "tracked", "sentences": "tracked takes",
+                                        "library_seed": int(library.seed),
+                                        "template": library.template_name})
+    if werr.face:
+        space.info["warp"] = {k: round(float(v), 4) for k, v in werr.summary().items()}
+    space.info["takes"] = [{"take": r.name, "frames": r.frames, "kept": r.kept,
+                            "lost_share": round(r.lost_share, 4), "slips": r.slips}
+                           for r in reports]
+    neutrals = np.stack([d.neutral for d in data])
     return space, vis, neutrals

@@ -26,15 +26,6 @@ def tracked(track_take):
     return load_take(track_take, person="ref00")
 
 
-@pytest.fixture(scope="session")
-def ref01_take(tmp_path_factory):
-    """16 frames of ref01 reading s01 (a second person for building a space)."""
-    out = tmp_path_factory.mktemp("vstrack") / "ref01"
-    assert main(["library", "render", "--small", "--person", "ref01", "--out", str(out),
-                 "--frames", "16"]) == 0
-    return out
-
-
 def _frames(lib, take, **rule):
     we = WarpErrors()
     reps: list = []

@@ -71,3 +71,41 @@ def test_build_sliders_scatter_and_visemes(window, qtbot, screenshot_dir):
     assert tab.space is None and not tab.sliders[0].isEnabled()
     window.undo_stack.redo()
     assert tab.space is not None
+
+
+def test_build_from_a_folder_of_tracked_takes(window, qtbot, tmp_path, track_take, ref01_take):
+    """'tracked takes': two recordings tracked in the worker and two marker files with
+    TextGrid phonemes, from one folder; cancel first, then build; one undo step."""
+    from app.capture.takes import load_take
+    from app.io.library_io import build_default_library
+    from app.io.markers import MarkerSet, write_c3d, write_csv
+    from app.io.phoneme_files import write_textgrid
+
+    lib = build_default_library(small=True)
+    save_library_to_project(lib, window.project)
+    folder = tmp_path / "takes"
+    folder.mkdir()
+    (folder / "ref00_a").symlink_to(track_take, target_is_directory=True)
+    (folder / "ref01_a").symlink_to(ref01_take, target_is_directory=True)
+    for name, rec, write in (("ref00_b.c3d", track_take, write_c3d),
+                             ("ref01_b.csv", ref01_take, write_csv)):
+        t = load_take(rec)
+        write(MarkerSet(t.labels, t.points, t.flags, 25.0), folder / name)
+        write_textgrid(lib.sentence("s01").phoneme_track(),
+                       folder / (name[:-4] + ".TextGrid"))
+    tab = window.tab_pages["Viseme Space"]
+    window.tabs.setCurrentWidget(tab)
+    tab.source.setCurrentText("tracked takes")
+    tab.ask_take_folder = lambda: str(folder)
+    tab.build()
+    tab.job.cancel()
+    qtbot.waitUntil(lambda: not tab.job.running, timeout=60_000)
+    assert window.project.get_value("viseme_space") is None and tab.build_button.isEnabled()
+    qtbot.mouseClick(tab.build_button, Qt.LeftButton)
+    qtbot.waitUntil(lambda: tab.space is not None or bool(window.errors), timeout=120_000)
+    assert not window.errors
+    info = tab.space.info
+    assert info["source"] == "tracked" and len(info["takes"]) == 4 and info["frames"] >= 60
+    assert "(tracked)" in tab.info.text() and "dot warp error" in tab.info.text()
+    window.undo_stack.undo()
+    assert window.project.get_value("viseme_space") is None
