@@ -22,7 +22,9 @@ components, the similarity of the ICA modes (cosine of the mode shapes, matched 
 the Hungarian method) and of the PCA subspaces (mean squared cosine of the principal angles), and
 the viseme error on the held-out sentences: each person's visemes decoded from the space against
 the mean true skin deformation of that viseme's frames in the held-out sentences (lip and face
-vertex means, mm; the held-out sentences are never rendered or used to build).
+vertex means, mm; the held-out sentences are never rendered or used to build), and the held-out
+frames' true skin through each space and back (reconstruction error). Variants of the lost-sample
+rule in the same run: slips kept (no leave-one-out check), predicted samples counted.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.capture.takes import ground_truth_take, load_take  # noqa: E402
 from app.io.library_io import build_default_library  # noqa: E402
 from app.model.tracked_training import tracked_person_frames  # noqa: E402
-from app.model.viseme_eval import true_visemes  # noqa: E402
+from app.model.viseme_eval import reconstruction_errors, true_visemes  # noqa: E402
 from app.model.viseme_space import fit_viseme_space  # noqa: E402
 from app.model.viseme_training import (  # noqa: E402
     WarpErrors,
@@ -145,13 +147,19 @@ def main(argv=None) -> int:
     res["render_s"] = float(sum(i.get("render_s") or 0 for i in track_info))
     res["track_s"] = float(sum(i.get("track_s") or 0 for i in track_info))
     spaces = {}
-    for src, per in takes.items():
+    variants = {"tracked": ("tracked", {}), "ground-truth dots": ("ground-truth dots", {}),
+                "tracked, slips kept": ("tracked", {"outlier_mm": None}),
+                "tracked, predicted samples counted": ("tracked", {"use_predicted": True})}
+    per_frame = {}
+    for src, (kind, rule) in variants.items():
+        per = takes[kind]
         t0 = time.perf_counter()
         we = WarpErrors()
         reps: list = []
         data = [tracked_person_frames(pid, t, lib.person(pid).shape, person_dot_layout(lib, pid),
-                                      per[pid], warp_errors=we, reports=reps)
+                                      per[pid], warp_errors=we, reports=reps, **rule)
                 for pid in persons]
+        per_frame[src] = (we, reps)
         space, vis = fit_viseme_space(data, t, missing="skip")
         spaces[src] = (space, vis)
         res[src] = {"warp": we.summary(), "variance_explained": float(space.explained.sum()),
@@ -160,6 +168,14 @@ def main(argv=None) -> int:
                                                             weights=[r.kept for r in reps])),
                     "slips": int(sum(r.slips for r in reps)),
                     "seconds": time.perf_counter() - t0}
+    # the ground-truth dots' warp on the frames the tracked build kept
+    we_gt, _ = per_frame["ground-truth dots"]
+    we_tr, reps_tr = per_frame["tracked"]
+    same = WarpErrors()
+    for i, rep in enumerate(reps_tr):
+        same.face.append(np.delete(we_gt.face[i], rep.dropped, axis=0))
+        same.lips.append(np.delete(we_gt.lips[i], rep.dropped, axis=0))
+    res["ground-truth dots"]["warp_on_tracked_kept_frames"] = same.summary()
     # the same persons and sentences through the library's own ground-truth path, and the skin
     for src in ("dots", "skin"):
         data = library_training_data(lib, persons=persons, sentences=sentences, source=src)
@@ -173,6 +189,7 @@ def main(argv=None) -> int:
     for name, (space, vis) in spaces.items():
         r = res.setdefault(name, {})
         r["visemes_heldout"] = viseme_errors(space, vis, heldout, t)
+        r["heldout_skin_reconstruction"] = reconstruction_errors(space, held, t)
         r["ica_vs_gt_dots"] = mode_similarity(space.components, ref_space.components)
         r["pca_subspace_vs_gt_dots"] = subspace_similarity(space.pca_components,
                                                            ref_space.pca_components)
