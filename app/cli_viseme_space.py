@@ -46,7 +46,10 @@ def add_commands(sub) -> None:
                         "neutral face (OBJ on the template's topology) and their dot layout")
     b.add_argument("--use-predicted", action="store_true",
                    help="with --takes: also use samples the tracker predicted from the "
-                        "neighbours (default: only tracked and filled samples count)")
+                        "neighbours (default: only tracked samples count)")
+    b.add_argument("--use-filled", action="store_true",
+                   help="with --takes: also use gap-filled samples (default: only tracked "
+                        "samples count)")
     b.add_argument("--slip-mm", type=float, default=None, metavar="MM",
                    help="with --takes: a dot whose motion differs from its neighbours' warp by "
                         "more than this is left out of that frame (default 4 mm; 0 = off)")
@@ -266,6 +269,8 @@ def _tracked_data(args, lib, werr, progress):
     rule = {}
     if args.use_predicted:
         rule["use_predicted"] = True
+    if args.use_filled:
+        rule["use_filled"] = True
     if args.slip_mm is not None:
         if not 0 <= args.slip_mm <= 100:
             raise UserError(f"--slip-mm: expected 0 to 100 mm, got {args.slip_mm}")

@@ -24,7 +24,8 @@ the viseme error on the held-out sentences: each person's visemes decoded from t
 the mean true skin deformation of that viseme's frames in the held-out sentences (lip and face
 vertex means, mm; the held-out sentences are never rendered or used to build), and the held-out
 frames' true skin through each space and back (reconstruction error). Variants of the lost-sample
-rule in the same run: slips kept (no leave-one-out check), predicted samples counted.
+rule in the same run: slips kept (no leave-one-out check), predicted samples counted, filled
+samples counted (with the default thresholds and with the first ones, 25 % / 60 %).
 """
 
 from __future__ import annotations
@@ -149,7 +150,10 @@ def main(argv=None) -> int:
     spaces = {}
     variants = {"tracked": ("tracked", {}), "ground-truth dots": ("ground-truth dots", {}),
                 "tracked, slips kept": ("tracked", {"outlier_mm": None}),
-                "tracked, predicted samples counted": ("tracked", {"use_predicted": True})}
+                "tracked, predicted samples counted": ("tracked", {"use_predicted": True}),
+                "tracked, filled samples counted": ("tracked", {"use_filled": True}),
+                "tracked, filled counted, first thresholds": (
+                    "tracked", {"use_filled": True, "max_lost": 0.25, "max_lost_lips": 0.6})}
     per_frame = {}
     for src, (kind, rule) in variants.items():
         per = takes[kind]

@@ -14,10 +14,13 @@ its dot layout).
 
 Lost samples, the rule (all thresholds are arguments):
 
-1. A sample counts when its state is *tracked* or *filled* (gap filling from the dot's own
-   trajectory and its neighbours). *Predicted* samples (a hidden dot guessed from its
+1. A sample counts when its state is *tracked*. *Filled* samples (a gap bridged from the dot's
+   own trajectory and its neighbours'), *predicted* ones (a hidden dot guessed from its
    neighbours' motion, 11-14 px off on the simulated takes) and *missing* ones are lost
-   (``use_predicted=True`` counts predicted samples too).
+   (``use_filled=True`` / ``use_predicted=True`` count them too): on the lips, where the gaps
+   are, a filled sample is often several mm off (median 5.5 mm on the take the rule was chosen
+   on), and leaving them out kept more frames *and* gave a smaller warp error there (5.67 vs
+   6.23 mm lip vertex error, 263 vs 250 of 274 frames).
 2. The rigid head motion of a frame is fitted on its counted dots only.
 3. Slips: a dot that moved unlike its neighbours -- its leave-one-out residual (its displacement
    minus the warp of all the other dots at its place, :meth:`DotWarp.loo_residuals`) larger
@@ -45,8 +48,8 @@ from app.model.progress import ProgressFn, report
 
 MISSING, TRACKED, PREDICTED, FILLED = 0, 1, 2, 3     # as app.capture.track
 
-MAX_LOST = 0.25          # share of all dots lost above which a frame is dropped
-MAX_LOST_LIPS = 0.6      # share of the lip dots lost above which a frame is dropped
+MAX_LOST = 0.4           # share of all dots lost above which a frame is dropped
+MAX_LOST_LIPS = 0.8      # share of the lip dots lost above which a frame is dropped
 OUTLIER_MM = 4.0         # leave-one-out residual above which a dot is a slip in that frame
 MAX_OUTLIERS = 12        # slips left out per frame at most
 MIN_TAKE_FRAMES = 5      # frames a take must keep
@@ -202,7 +205,8 @@ def _slips(dots: np.ndarray, nd: np.ndarray, keep: np.ndarray, reduced: _Reduced
 
 
 def tracked_person_frames(person_id: str, template, neutral: np.ndarray, layout, takes: list, *,
-                          use_predicted: bool = False, max_lost: float = MAX_LOST,
+                          use_predicted: bool = False, use_filled: bool = False,
+                          max_lost: float = MAX_LOST,
                           max_lost_lips: float = MAX_LOST_LIPS, outlier_mm: float | None =
                           OUTLIER_MM, max_outliers: int = MAX_OUTLIERS,
                           min_frames: int = MIN_TAKE_FRAMES, warp_options: dict | None = None,
@@ -239,7 +243,8 @@ def tracked_person_frames(person_id: str, template, neutral: np.ndarray, layout,
     face_t = np.asarray(template.regions.get("face", np.arange(template.n_vertices)))
     mouth = template.vertices[lips_t].mean(axis=0)
     lip_dot = np.asarray(layout.groups) == "lips"
-    ok_states = (TRACKED, FILLED, PREDICTED) if use_predicted else (TRACKED, FILLED)
+    ok_states = (TRACKED,) + ((FILLED,) if use_filled else ()) + \
+        ((PREDICTED,) if use_predicted else ())
     defs, labels, take_idx, take_ids = [], [], [], []
     for ti, take in enumerate(takes):
         take = take.in_layout_order(layout.names)
