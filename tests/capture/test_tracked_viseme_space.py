@@ -123,25 +123,34 @@ def test_build_takes_cli_errors_name_the_file(tmp_path, tracked, track_take, cap
 
 def test_build_from_tracked_takes_into_a_project(tmp_path, track_take, tracked, ref01_take,
                                                 capsys):
-    """Two persons' takes (a recording tracked on the fly, a C3D file) -> a stored space."""
+    """Three persons (two of the library, one --actor) from recordings tracked on the fly and
+    C3D / CSV files -> a stored space."""
+    from app.capture.dots import save_dot_layout
     from app.io.project import Project
     from app.io.viseme_space_io import has_viseme_space, load_viseme_space
 
+    lib = build_default_library(small=True)
     c3d = write_c3d(MarkerSet(tracked.labels, tracked.points, tracked.flags, 25.0),
                     tmp_path / "t.c3d")
     assert main(["track", str(ref01_take), "--out", str(tmp_path / "r1.csv")]) == 0
+    # an actor outside the library: ref00's neutral face as an OBJ and its dot layout
+    obj = tmp_path / "actor.obj"
+    obj.write_text("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in
+                           lib.person("ref00").shape))
+    save_dot_layout(person_dot_layout(lib, "ref00"), tmp_path / "dots.json")
     proj = tmp_path / "v.vsproj"
     # each 16-frame take read twice (64 frames: enough for 16 modes)
-    takes = [str(track_take), f"ref00={c3d}", str(ref01_take), f"ref01={tmp_path / 'r1.csv'}"]
+    takes = [str(track_take), f"actor1={c3d}", str(ref01_take), f"ref01={tmp_path / 'r1.csv'}"]
     assert main(["viseme-space", "build", "--small", "--no-heldout", "--project", str(proj),
-                 "--takes", *takes, "--phones", "-", str(track_take), "-",
-                 str(ref01_take)]) == 0
+                 "--takes", *takes, "--phones", "-", str(track_take), "-", str(ref01_take),
+                 "--actor", f"actor1={obj},{tmp_path / 'dots.json'}"]) == 0
     out = capsys.readouterr().out
-    assert "2 persons x 4 tracked takes" in out and "dot warp vs ground-truth skin" in out
+    assert "3 persons x 4 tracked takes" in out and "dot warp vs ground-truth skin" in out
     space, vis, neutrals = load_viseme_space(Project.load(proj))
     assert has_viseme_space(Project.load(proj))
     assert space.info["source"] == "tracked" and len(space.info["takes"]) == 4
-    assert vis.person_ids == ["ref00", "ref01"] and neutrals.shape[0] == 2
+    assert vis.person_ids == ["ref00", "actor1", "ref01"] and neutrals.shape[0] == 3
+    assert np.allclose(neutrals[1], lib.person("ref00").shape, atol=1e-5)
 
 
 def test_takes_of_one_person_are_refused(tmp_path, tracked, track_take):
