@@ -134,6 +134,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
     werr = WarpErrors() if source in ("dots", "tracked") else None
     t0 = time.perf_counter()
     if args.takes:
+        if args.source != "dots":
+            raise UserError("--source chooses the library's ground truth; with --takes the "
+                            "tracked dots are used")
         data, reports = _tracked_data(args, lib, werr, lambda f, m="": progress(0.7 * f, m))
         missing = "skip"
     else:

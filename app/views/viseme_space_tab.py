@@ -2,7 +2,10 @@
 
 * **Build** (Ctrl+Shift+B) runs :func:`app.model.viseme_space.build_viseme_space` on the
   project's reference library (the built-in one when the project has none) in a worker with
-  progress and cancel; the result is stored in the project as one undoable edit.
+  progress and cancel; the result is stored in the project as one undoable edit. With the source
+  "tracked takes" it asks for a folder of takes (recordings, C3D/CSV marker files with their
+  phonemes: :func:`app.capture.takes.scan_take_folder`) of the library's reference persons and
+  learns from the tracked dots instead.
 * **Character**: any face of the library; its Face Space weights on the reference persons give
   its personalised visemes.
 * **Modes**: one slider per component (-3..+3 SD) shows the point on the character in the 3D

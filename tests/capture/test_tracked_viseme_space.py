@@ -163,3 +163,15 @@ def test_takes_of_one_person_are_refused(tmp_path, tracked, track_take):
         takes_training_data([("ref00", c3d, track_take)],
                             lambda p: (lib.person(p).shape, person_dot_layout(lib, p)),
                             lib.template)
+
+
+def test_head_frame_markers_give_the_same_frames(lib, tmp_path, track_take, tracked):
+    """``track --head-frame`` writes the dots in another rigid frame: the build fits the head
+    motion again, so the frames are the same as from the camera-frame markers."""
+    out = tmp_path / "head.c3d"
+    assert main(["track", str(track_take), "--head-frame", "--out", str(out)]) == 0
+    head = load_take(out, phones=track_take, person="ref00")
+    a, _, rep_a = _frames(lib, tracked)
+    b, _, rep_b = _frames(lib, head)
+    assert rep_a.dropped == rep_b.dropped
+    assert np.abs(a.deformations - b.deformations).max() < 0.05        # mm (C3D is float32)
