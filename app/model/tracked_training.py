@@ -156,7 +156,9 @@ class TakeReport:
 
 
 class _Reduced:
-    """Inverses of the warp's RBF system without some dots (LRU cache by the kept set)."""
+    """The warp's RBF system without some dots: inverses by block downdate of the stored
+    inverse (LRU cache by the kept set), and warping with them (the same as
+    :meth:`DotWarp.without`, without forming its (n, k) matrix)."""
 
     def __init__(self, warp, size: int = 64):
         self.warp = warp
@@ -165,8 +167,8 @@ class _Reduced:
         self.cache: OrderedDict = OrderedDict()
         self.size = size
 
-    def dots_inverse(self, keep: np.ndarray) -> np.ndarray:
-        """(k, k) block of the reduced system's inverse over the kept dots."""
+    def _inverse(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rows kept, inverse of the reduced system over them)."""
         key = keep.tobytes()
         hit = self.cache.get(key)
         if hit is not None:
@@ -179,12 +181,26 @@ class _Reduced:
                 self.inv[np.ix_(s, s)], self.inv[np.ix_(s, a)])
         else:
             red = self.inv
-        k = int(keep.sum())
-        out = red[:k, :k]
-        self.cache[key] = out
+        self.cache[key] = (a, red)
         if len(self.cache) > self.size:
             self.cache.popitem(last=False)
-        return out
+        return a, red
+
+    def dots_inverse(self, keep: np.ndarray) -> np.ndarray:
+        """(k, k) block of the reduced system's inverse over the kept dots."""
+        k = int(keep.sum())
+        return self._inverse(keep)[1][:k, :k]
+
+    def deformation(self, keep: np.ndarray, dots: np.ndarray) -> np.ndarray:
+        """(F, k, 3) kept dots of F frames (head frame) -> (F, n, 3) mm vertex displacements."""
+        a, red = self._inverse(keep)
+        k = int(keep.sum())
+        disp = np.asarray(dots, dtype=np.float64) - self.warp.neutral_dots[keep]   # (F, k, 3)
+        F = disp.shape[0]
+        coef = np.zeros((len(self.inv), F * 3))
+        coef[a] = red[:, :k] @ np.moveaxis(disp, 0, 1).reshape(k, F * 3)
+        out = self.warp.evaluation @ coef                                        # (n, F * 3)
+        return np.moveaxis(out.reshape(-1, F, 3), 1, 0)
 
 
 def _slips(dots: np.ndarray, nd: np.ndarray, keep: np.ndarray, reduced: _Reduced,
@@ -276,8 +292,10 @@ def tracked_person_frames(person_id: str, template, neutral: np.ndarray, layout,
             patterns.setdefault(keep[t].tobytes(), []).append(j)
         for key, js in patterns.items():
             mask = np.frombuffer(key, dtype=bool)
-            w = warp.without(mask)
-            d[js] = w.deformation(aligned[kept[js]][:, mask])
+            if mask.all():
+                d[js] = warp.deformation(aligned[kept[js]])
+            else:
+                d[js] = reduced.deformation(mask, aligned[kept[js]][:, mask])
         if warp_errors is not None and take.truth_skin is not None:
             warp_errors.add(neutral + d, np.asarray(take.truth_skin)[kept], face_t, lips_t)
         defs.append(d.astype(np.float32))
