@@ -157,9 +157,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if args.takes:
         for r in reports:
             print(r.summary())
-        space.info["takes"] = [{"take": r.name, "frames": r.frames, "kept": r.kept,
-                                "lost_share": round(r.lost_share, 4), "slips": r.slips}
-                               for r in reports]
+        space.info["takes"] = [r.to_info() for r in reports]
         print(f"Viseme Space from {len(data)} persons x {len(reports)} tracked takes, "
               f"{space.info['frames']} frames (source: tracked)")
     else:

@@ -150,6 +150,11 @@ class TakeReport:
     slips: int                 # dots left out as slips (rule 3), over all frames
     dropped: list[int] = field(default_factory=list)      # frame indices dropped (rule 4)
 
+    def to_info(self) -> dict:
+        """JSON-able figures (stored in the space's ``info["takes"]``)."""
+        return {"take": self.name, "frames": self.frames, "kept": self.kept,
+                "lost_share": round(self.lost_share, 4), "slips": self.slips}
+
     def summary(self) -> str:
         return (f"{self.name}: {self.kept} of {self.frames} frames kept, "
                 f"{100 * self.lost_share:.1f} % of their dots left out, {self.slips} slips")

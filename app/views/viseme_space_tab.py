@@ -663,8 +663,6 @@ def _build_tracked_job(library, folder: str, progress=None):
                                         "template": library.template_name})
     if werr.face:
         space.info["warp"] = {k: round(float(v), 4) for k, v in werr.summary().items()}
-    space.info["takes"] = [{"take": r.name, "frames": r.frames, "kept": r.kept,
-                            "lost_share": round(r.lost_share, 4), "slips": r.slips}
-                           for r in reports]
+    space.info["takes"] = [r.to_info() for r in reports]
     neutrals = np.stack([d.neutral for d in data])
     return space, vis, neutrals
