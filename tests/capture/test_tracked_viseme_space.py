@@ -175,3 +175,17 @@ def test_head_frame_markers_give_the_same_frames(lib, tmp_path, track_take, trac
     b, _, rep_b = _frames(lib, head)
     assert rep_a.dropped == rep_b.dropped
     assert np.abs(a.deformations - b.deformations).max() < 0.05        # mm (C3D is float32)
+
+
+def test_frame_visemes_from_a_phoneme_file_match_the_library_labels(lib, tmp_path):
+    """A take's TextGrid gives the frames the same visemes as the library's own labelling."""
+    from app.capture.takes import take_visemes
+    from app.io.phoneme_files import write_textgrid
+    from app.model.library import simulate_performance
+
+    perf = simulate_performance(lib, "ref00", "s01")
+    tg = write_textgrid(lib.sentence("s01").phoneme_track(), tmp_path / "s01.TextGrid")
+    assert take_visemes(tg, "take", perf.n_frames, perf.fps) == list(perf.visemes)
+    assert take_visemes(tg, "take", 10, perf.fps, start=20) == list(perf.visemes[20:30])
+    with pytest.raises(InputFileError, match="the phonemes end at"):
+        take_visemes(tg, "take", 400, perf.fps)
