@@ -211,6 +211,9 @@ def _add_library_build(lsub) -> None:
     b.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     b.add_argument("--ict", action="store_true",
                    help="build on the ICT Face Model (needs ../shared/data/ict-facekit)")
+    b.add_argument("--style-face-share", type=float, default=None, metavar="S",
+                   help="share (0-1) of the speaking style that follows the face (default "
+                        "0.5; 0: styles independent of the faces)")
     b.set_defaults(func=_cmd_library_build)
 
 
@@ -221,6 +224,10 @@ def _cmd_library_build(args: argparse.Namespace) -> int:
 
     progress = _cli_progress("building ")
     t0 = time.perf_counter()
+    share = {} if args.style_face_share is None else {"style_face_share": args.style_face_share}
+    if share and not 0.0 <= args.style_face_share <= 1.0:
+        raise UserError(f"--style-face-share must be between 0 and 1, not "
+                        f"{args.style_face_share}")
     if args.ict:
         from app.datasets import dataset
 
@@ -228,10 +235,11 @@ def _cmd_library_build(args: argparse.Namespace) -> int:
         if d is None:
             raise UserError("ict-facekit data not found: set VISEME_STUDIO_DATA or place "
                             "../shared/data/ict-facekit beside the checkout")
-        lib = library_io.build_ict_library(d, small=args.small, seed=args.seed, progress=progress)
+        lib = library_io.build_ict_library(d, small=args.small, seed=args.seed, progress=progress,
+                                           **share)
     else:
         lib = library_io.build_default_library(small=args.small, seed=args.seed,
-                                               progress=progress)
+                                               progress=progress, **share)
     elapsed = time.perf_counter() - t0
     if args.project:
         from app.io.project import Project, with_suffix
@@ -531,6 +539,51 @@ def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
     print(f"  ... by phoneme    {', '.join(parts)}")
     print(f"  neutral scan      {t_scan:.2f} s, {scan.shape[1]}x{scan.shape[0]} samples, "
           f"{100 * scan.coverage():.1f}% with range data")
+    return 0
+
+
+# -------------------------------------------------------------------------------------- dynamics
+@_library_action
+def _add_library_dynamics(lsub) -> None:
+    dy = lsub.add_parser(
+        "dynamics", help="measure the speech dynamics against real articulography figures",
+        description="Simulate every reference person reading every sentence at 100 and at 25 "
+                    "frames/s, measure lip aperture, lip protrusion and jaw the way "
+                    "articulography does, and print each figure beside real speech and its "
+                    "target (see docs/library.md).")
+    _add_capture_source(dy)
+    dy.add_argument("--persons", metavar="IDS", help="comma-separated person ids (default: "
+                    "every reference person)")
+    dy.add_argument("--sentences", metavar="IDS", help="comma-separated sentence ids "
+                    "(default: every sentence)")
+    dy.add_argument("--take", type=int, default=0, help="take (seed) of the readings")
+    dy.set_defaults(func=_cmd_library_dynamics)
+
+
+def _cmd_library_dynamics(args: argparse.Namespace) -> int:
+    import time
+
+    from app.model.dynamics import measure_library, report_lines
+
+    lib = _capture_library(args)
+    persons = [p.strip() for p in args.persons.split(",")] if args.persons else None
+    sentences = [s.strip() for s in args.sentences.split(",")] if args.sentences else None
+    try:
+        for pid in persons or []:
+            lib.person(pid)
+        for sid in sentences or []:
+            lib.sentence(sid)
+    except KeyError as err:
+        raise UserError(str(err.args[0])) from None
+    t0 = time.perf_counter()
+    figs = measure_library(lib, persons=persons, sentences=sentences, seed=args.take,
+                           progress=_cli_progress("simulating "))
+    n_p = len(persons or lib.references)
+    n_s = len(sentences or lib.sentences)
+    print(f"speech dynamics of {n_p} persons x {n_s} sentences (take {args.take}, style face "
+          f"share {lib.meta.get('style_face_share', 'n/a')}), {time.perf_counter() - t0:.1f} s")
+    for line in report_lines(figs):
+        print(line)
     return 0
 
 

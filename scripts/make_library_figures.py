@@ -1,12 +1,13 @@
 """Make the README pictures of the reference library (part A).
 
-    python scripts/make_library_figures.py [--out docs/img] [--seed 0]
+    python scripts/make_library_figures.py [--out docs/img] [--seed 0] [--articulation-only]
 
 writes
 * ``library_faces.png``: a grid of faces from the population (front and three-quarter views,
   textured), labelled
   with id, gender and age; the first row(s) are the reference persons;
-* ``library_articulation.png``: jaw opening, lip aperture and mouth width over time for one
+* ``library_articulation.png``: jaw opening, lip aperture, upper-lip protrusion and mouth
+  width over time (100 frames/s line, 25 frames/s dots) for one
   reference person reading one prompt, with the phone labels; bilabials (p b m) shaded red,
   rounded sounds (o u w) blue, open vowels (a) green, so a reader can check that the lips close,
   round and open where they should.
@@ -20,7 +21,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
 
 BILABIAL = {"P", "B", "M"}
 ROUNDED = {"UW", "UH", "OW", "W", "AO", "OY"}
@@ -76,32 +76,41 @@ def faces_grid(lib, out: Path, n: int = 16, cols: int = 8, size=(300, 340),
 
 
 def articulation_plot(lib, out: Path, person_id: str, sentence_id: str) -> Path:
+    """Jaw opening, lip aperture, upper-lip protrusion and mouth width: the 100 frames/s motion
+    (line) and the 25 frames/s frames a take records (dots)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from app.model.actions import mouth_measures
+    from app.model.dynamics import track_of
     from app.model.library import simulate_performance
 
-    perf = simulate_performance(lib, person_id, sentence_id)
     person = lib.person(person_id)
     sent = lib.sentence(sentence_id)
-    m = mouth_measures(perf.skin, lib.template, person.shape)
-    t = perf.times
-    fig, axes = plt.subplots(3, 1, figsize=(11, 6.4), sharex=True)
-    series = [(np.degrees(perf.jaw_angle), "jaw opening (deg)"),
-              (m["aperture"], "lip aperture (mm)"),
-              (m["width"], "mouth width (mm)")]
-    for ax, (y, label) in zip(axes, series):
+    runs = {}
+    for fps in (100.0, 25.0):
+        perf = simulate_performance(lib, person_id, sentence_id, fps=fps)
+        tr = track_of(perf, lib)
+        m = mouth_measures(perf.skin, lib.template, person.shape)
+        runs[fps] = (perf.times, [tr.jaw, tr.inner, tr.upper_protrusion, m["width"]])
+    labels = ["jaw opening (mm)", "lip aperture (mm)", "upper-lip\nprotrusion (mm)",
+              "mouth width (mm)"]
+    fig, axes = plt.subplots(4, 1, figsize=(11, 7.6), sharex=True)
+    for k, (ax, label) in enumerate(zip(axes, labels)):
         for lab, s, e in sent.phones:
             c = ("#f4b6b0" if lab in BILABIAL else "#b9d3f2" if lab in ROUNDED
                  else "#c9e8c0" if lab in OPEN else None)
             if c:
                 ax.axvspan(s, e, color=c, lw=0)
-        ax.plot(t, y, "-o", ms=2.5, lw=1.4, color="#222222")
+        ax.plot(runs[100.0][0], runs[100.0][1][k], "-", lw=1.3, color="#222222",
+                label="100 frames/s")
+        ax.plot(runs[25.0][0], runs[25.0][1][k], "o", ms=3.0, color="#c0392b",
+                label="25 frames/s")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
     ax = axes[-1]
     lo = ax.get_ylim()[0]
     for lab, s, e in sent.phones:
@@ -110,7 +119,7 @@ def articulation_plot(lib, out: Path, person_id: str, sentence_id: str) -> Path:
                     transform=ax.transData, clip_on=False)
     ax.set_xlabel("time (s)   [red: p b m  blue: rounded o u w  green: open a]", labelpad=14)
     fig.suptitle(f'{person_id} ({person.gender_label}, {person.age:.0f}) reads {sentence_id}: '
-                 f'"{sent.text}"  ({perf.fps:.0f} frames/s)', fontsize=10)
+                 f'"{sent.text}"', fontsize=10)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
@@ -124,11 +133,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--person", default="ref00")
     ap.add_argument("--sentence", default="p04")
+    ap.add_argument("--articulation-only", action="store_true",
+                    help="only the articulation plot (the faces grid takes minutes to render)")
     args = ap.parse_args(argv)
     from app.io.library_io import build_default_library
 
     lib = build_default_library(seed=args.seed)
-    print(faces_grid(lib, args.out / "library_faces.png"))
+    if not args.articulation_only:
+        print(faces_grid(lib, args.out / "library_faces.png"))
     print(articulation_plot(lib, args.out / "library_articulation.png", args.person,
                             args.sentence))
     return 0

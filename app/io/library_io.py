@@ -25,6 +25,7 @@ from app.errors import InputFileError
 from app.io.atomic import atomic_write_text
 from app.model.articulation import Style
 from app.model.library import (
+    STYLE_FACE_SHARE,
     AnatomyModel,
     IdentityModel,
     Library,
@@ -132,20 +133,25 @@ def ict_inputs(ict_dir: str | Path):
 
 def build_ict_library(ict_dir: str | Path, *, n_faces: int = 40, n_reference: int = 10,
                       seed: int = 0, small: bool = False,
-                      progress: ProgressFn | None = None) -> Library:
+                      progress: ProgressFn | None = None,
+                      style_face_share: float = STYLE_FACE_SHARE) -> Library:
     """The same population built from the ICT Face Model (identity modes + ARKit expressions)."""
     report(progress, 0.0, "loading the ICT Face Model")
     template, model, rig = ict_inputs(ict_dir)
     lib = build_library(template, n_faces=n_faces, n_reference=n_reference, seed=seed,
                         small=small, progress=sub_progress(progress, 0.3, 1.0),
-                        shape_model=model, rig=rig, texture_size=(256, 256))
+                        shape_model=model, rig=rig, texture_size=(256, 256),
+                        style_face_share=style_face_share)
     lib.meta["template_ref"] = {"kind": "ict"}
     return lib
 
 
 def build_default_library(*, small: bool = False, seed: int = 0, template=None,
-                          progress: ProgressFn | None = None) -> Library:
-    """The built-in library on the built-in template (``small``: the test variant)."""
+                          progress: ProgressFn | None = None,
+                          style_face_share: float = STYLE_FACE_SHARE) -> Library:
+    """The built-in library on the built-in template (``small``: the test variant;
+    ``style_face_share``: how much of the speaking style follows the face, see
+    :func:`app.model.library.build_library`)."""
     from app.io.template_io import load_builtin_template
 
     builtin = load_builtin_template()
@@ -158,7 +164,8 @@ def build_default_library(*, small: bool = False, seed: int = 0, template=None,
         src = getattr(template, "source", "")
         ref = {"kind": "file", "path": src} if src and Path(src).exists() else {"kind": "file"}
     lib = build_library(template, small=small, seed=seed, progress=progress,
-                        texture_size=None if small else (512, 512))
+                        texture_size=None if small else (512, 512),
+                        style_face_share=style_face_share)
     lib.meta["template_ref"] = ref
     return lib
 
@@ -198,7 +205,8 @@ def library_to_json(lib: Library) -> dict:
         "axes": "x: person's left, y: up, z: forward (face looks along +z)",
         "persons": persons,
         "sentences": [s.to_json() for s in lib.sentences],
-        "build": {k: v for k, v in lib.meta.items() if k in ("n_faces", "n_reference")},
+        "build": {k: v for k, v in lib.meta.items()
+                  if k in ("n_faces", "n_reference", "style_face_share")},
     }
 
 

@@ -32,7 +32,9 @@ from app.model.articulation import PARAMETERS
 
 _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
-CLOSURE_RANGE = (0.25, 0.75)       # lip_close below: no effect; above: lips fully closed
+CLOSURE_RANGE = (0.0, 0.9)         # lip_close below: no effect; above: the lips touch
+CLOSURE_EASE = (0.4, 0.5)          # shares of the range over which the closing eases in / out
+CONTACT_FROM = 0.95                # closure share from which the soft lips touch and flatten
 _ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
 
 # Lip action fields of the built-in template, mm at activation 1 (see TemplateRig).
@@ -125,20 +127,36 @@ def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray | None = None
 
 
 def closure_amount(lip_close: np.ndarray) -> np.ndarray:
-    """Share of the lip gap closed for a ``lip_close`` activation: a smoothstep from 0 at
-    ``CLOSURE_RANGE[0]`` to 1 at ``CLOSURE_RANGE[1]`` (the lips touch and stay closed while the
-    closing gesture is strong; weak leakage from neighbouring bilabials has no effect)."""
+    """Share of the lip gap closed for a ``lip_close`` position: 0 up to ``CLOSURE_RANGE[0]``
+    (weak leakage from neighbouring bilabials has no effect), easing in (quadratic over the
+    first ``CLOSURE_EASE[0]`` of the range), linear, then easing out over the last
+    ``CLOSURE_EASE[1]`` (the soft lips decelerate as they meet) to 1 at ``CLOSURE_RANGE[1]``,
+    where they touch (a bilabial's target lies beyond contact, see :func:`contact_force`)."""
     lo, hi = CLOSURE_RANGE
-    x = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    k1, k2 = CLOSURE_EASE
+    m = 2.0 / (2.0 - k1 - k2)                  # slope of the linear part
+    n = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    top = 1.0 - m * (1.0 - n) ** 2 / (2.0 * max(k2, 1e-9))
+    return np.where(n < k1, m * n * n / (2.0 * k1),
+                    np.where(n > 1.0 - k2, top, m * (n - 0.5 * k1)))
+
+
+def contact_force(lip_close: np.ndarray) -> np.ndarray:
+    """0..1: how firmly the lips are pressed together: a smoothstep of the closure (see
+    :func:`closure_amount`) from ``CONTACT_FROM`` (the soft lips start to touch and flatten)
+    to 1 (closed, ``lip_close`` at ``CLOSURE_RANGE[1]`` or past it)."""
+    x = np.clip((closure_amount(lip_close) - CONTACT_FROM) / (1.0 - CONTACT_FROM), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
 class ActionRig:
-    """Interface: ``apply(neutral, params, asymmetry=0.0) -> (T, n, 3)`` skin in mm."""
+    """Interface: ``apply(neutral, params, asymmetry=0.0, vertices=None) -> (T, n, 3)`` skin in
+    mm (``(T, m, 3)`` for the ``vertices`` (m,) indices only, when given)."""
 
     name = "rig"
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
         raise NotImplementedError
 
 
@@ -165,24 +183,60 @@ class TemplateRig(ActionRig):
         self._close_geo = _closure_weights(t, self._mouth, parts=True)
         self._jaw_w = np.asarray(t.jaw.weights, dtype=float)
         self._roll = lip_roll_geometry(t, self._mouth)
+        self._rigid = (RIGID_VERMILION * self._roll.tallest(True),
+                       RIGID_VERMILION * self._roll.tallest(False))
+        self._close_rigid = _closure_weights_rolled(self._close_geo, *self._rigid)
         self._tuck_drop = _incisal_drop(t, self._mouth)
         dx = np.abs(np.asarray(t.vertices, dtype=float)[:, 0] - self._mouth.centre[0]) \
             / max(self._mouth.half_width, 1e-6)
         x = np.clip((dx - LATERAL_CONTACT[0]) / (LATERAL_CONTACT[1] - LATERAL_CONTACT[0]), 0, 1)
         self._lateral = x * x * (3.0 - 2.0 * x)                             # (n,) 0 centre .. 1
 
-    def _jaw_apply(self, skin: np.ndarray, angle: float) -> np.ndarray:
-        m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
-        moved = skin @ m[:3, :3].T + m[:3, 3]
-        return skin + self._jaw_w[:, None] * (moved - skin)
+    def _stretch_roll(self, skin: np.ndarray, params: np.ndarray, close: np.ndarray,
+                      scale: float, sel: np.ndarray) -> np.ndarray:
+        """(T, 2) stretch-roll activations of the upper / lower lip: lips closing over a gap
+        at the middle of the mouth (the gap the jaw and the lip actions leave) wider than their
+        slack bridges (``LIP_SLACK_MM``) are pulled taut and roll in, the more the wider
+        (``excess ** 2 / STRETCH_MM`` mm, times the closure, shared like the closing gap)."""
+        fps = self.template.feature_points
+        if "2.2" not in fps or "2.3" not in fps or not len(self._roll.index):
+            return np.zeros((len(params), 2))
+        iu, il = fps["2.2"], fps["2.3"]
+        pu, pl = np.searchsorted(sel, [iu, il])          # ``skin`` holds the vertices ``sel``
+        gap = np.empty(len(params))
+        for k in range(len(params)):
+            if close[k] <= 0:
+                gap[k] = 0.0
+                continue
+            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            pts = skin[k, [pu, pl]]
+            moved = pts + self._jaw_w[[iu, il], None] * (pts @ m[:3, :3].T + m[:3, 3] - pts)
+            gap[k] = max(moved[0, 1] - moved[1, 1], 0.0)
+        excess = np.clip(gap - LIP_SLACK_MM * scale, 0.0, None)
+        bridged = close * excess ** 2 / (STRETCH_MM * scale)                  # (T,) mm
+        tall_u = max(ROLL_SHARE[0] * self._roll.tallest(True) * scale, 1e-6)
+        tall_l = max(ROLL_SHARE[1] * self._roll.tallest(False) * scale, 1e-6)
+        return np.clip(np.stack([UPPER_SHARE * bridged / tall_u,
+                                 (1 - UPPER_SHARE) * bridged / tall_l], axis=1), 0.0, 1.0)
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
-        """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``."""
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
+        """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``;
+        with ``vertices`` (m,) indices only those, ``(T, m, 3)`` (the same values, computed on
+        a small part of the skin: for measuring)."""
         neutral = np.asarray(neutral, dtype=float)
         params = np.atleast_2d(np.asarray(params, dtype=float))
         mouth = MouthFrame.of(self.template, neutral)
         scale = mouth.half_width / max(self._mouth.half_width, 1e-6)
         a = float(np.clip(asymmetry, -0.9, 0.9))
+        iu_g, il_g = self._mouth.upper_inner, self._mouth.lower_inner
+        fps = self.template.feature_points
+        if vertices is None:
+            sel = np.arange(len(neutral))
+        else:
+            mids = [fps[k] for k in ("2.2", "2.3") if k in fps]
+            sel = np.unique(np.concatenate([np.asarray(vertices, dtype=np.int64), iu_g, il_g,
+                                            np.asarray(mids, dtype=np.int64)]))
         act = {
             "lip_press": params[:, _P["lip_press"]],
             "protrude": params[:, _P["protrude"]],
@@ -195,31 +249,40 @@ class TemplateRig(ActionRig):
         }
         names = [n for n in LIP_ACTIONS if n in self.fields]
         w = np.stack([act[n] for n in names], axis=1)                       # (T, k)
-        f = np.stack([self.fields[n] for n in names], axis=0) * scale       # (k, n, 3)
-        skin = neutral[None] + np.einsum("tk,knd->tnd", w, f)
+        f = np.stack([self.fields[n][sel] for n in names], axis=0) * scale  # (k, m, 3)
+        skin = neutral[sel][None] + np.einsum("tk,knd->tnd", w, f)
         # rounding (o u w): the lips touch at the sides, leaving the central opening
         r = np.clip((params[:, _P["round"]] - 0.3) / 0.5, 0.0, 1.0)
         lateral = (r * r * (3.0 - 2.0 * r))[:, None] * self._lateral[None]      # (T, n)
-        rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index])
-        skin += rolled
-        out = np.empty_like(skin)
-        iu, il = self._mouth.upper_inner, self._mouth.lower_inner
-        xu, xl = neutral[iu, 0], neutral[il, 0]
-        x_all = neutral[:, 0]
         close = closure_amount(params[:, _P["lip_close"]])
-        roll_u, roll_l = self._roll.reach(params, scale)                     # (T,), (T,) mm
+        stretch = self._stretch_roll(skin, params, close, scale, sel)
+        rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index],
+                                         stretch=stretch)                   # (T, n, 3)
+        skin += rolled[:, sel]
+        lateral = lateral[:, sel]
+        out = np.empty_like(skin)
+        iu, il = np.searchsorted(sel, iu_g), np.searchsorted(sel, il_g)      # local indices
+        xu, xl = neutral[iu_g, 0], neutral[il_g, 0]
+        x_all = neutral[sel, 0]
+        jaw_w = self._jaw_w[sel][:, None]
+        rigid_u, rigid_l = self._close_rigid[0][sel], self._close_rigid[1][sel]
+        roll_u, roll_l = self._roll.reach(params, scale, stretch)            # (T,), (T,) mm
         tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
-        lat_max = lateral.max(axis=1)
+        lat_max = lateral.max(axis=1) if lateral.size else np.zeros(len(params))
         roll_u = np.maximum(roll_u, lat_max * ROLL_SHARE[0] * self._roll.tallest(True) * scale)
         roll_l = np.maximum(roll_l, lat_max * ROLL_SHARE[1] * self._roll.tallest(False) * scale)
         for k in range(skin.shape[0]):
-            s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
+            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            s = skin[k] + jaw_w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k])
             if close[k] > 0 or lat_max[k] > 0:
-                amount = np.maximum(close[k], lateral[k])[:, None]               # (n, 1)
-                w_u, w_l = self._close_u, self._close_l
+                amount = np.maximum(close[k], lateral[k])[:, None]               # (m, 1)
+                # the red lip moves with the lip line as a whole (the skin around stretches),
+                # and so does a strip rolled in beyond it
+                w_u, w_l = rigid_u, rigid_l
                 if roll_u[k] > 0 or roll_l[k] > 0:
-                    # the rolled-in strip next to the lip line moves with the line as a whole
-                    w_u, w_l = _closure_weights_rolled(self._close_geo, roll_u[k], roll_l[k])
+                    w_u, w_l = _closure_weights_rolled(
+                        self._close_geo, max(roll_u[k], self._rigid[0]),
+                        max(roll_l[k], self._rigid[1]), sel)
                 # gap vector (lower - upper inner contour) as a function of rest x
                 lower_at_u = np.stack([np.interp(xu, xl, s[il, d]) for d in range(3)], axis=1)
                 g_u = lower_at_u - s[iu]                                       # (nu, 3)
@@ -227,8 +290,8 @@ class TemplateRig(ActionRig):
                     # rolled lips meet in height only: their rolled-in strips lie against
                     # each other, each lip as deep as it rolled (the lip line is not pulled
                     # forward or back by the other lip's roll)
-                    r = rolled[k, :, 2]
-                    g_u[:, 2] -= np.interp(xu, xl, r[il]) - r[iu]
+                    rz = rolled[k, :, 2]
+                    g_u[:, 2] -= np.interp(xu, xl, rz[il_g]) - rz[iu_g]
                 g = np.stack([np.interp(x_all, xu, g_u[:, d]) for d in range(3)], axis=1)
                 s = s + amount * (UPPER_SHARE * w_u[:, None]
                                   - (1 - UPPER_SHARE) * w_l[:, None]) * g
@@ -237,10 +300,12 @@ class TemplateRig(ActionRig):
                 # (``_tuck_drop`` below the upper lip line), whatever the jaw does
                 target = np.interp(xl, xu, s[iu, 1]) + self._tuck_drop + TUCK_CONTACT_MM
                 rise = np.clip(target - s[il, 1], 0.0, None)
-                w_l = _closure_weights_rolled(self._close_geo, 0.0, roll_l[k])[1]
+                w_l = _closure_weights_rolled(self._close_geo, 0.0, roll_l[k], sel)[1]
                 s = s.copy()
                 s[:, 1] += tuck[k] * np.interp(x_all, xl, rise) * w_l
             out[k] = s
+        if vertices is not None:
+            return out[:, np.searchsorted(sel, np.asarray(vertices, dtype=np.int64))]
         return out
 
 
@@ -251,10 +316,11 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     s.d. 7 mm), so cheeks and chin follow a little and the rest of the head stays still:
 
     lip_press   lips pressed: 1.5 mm back, 1 mm thinner each;  protrude  6 mm forward (centre);
-    round       corners 8 mm inwards, 2.5 mm forward, a small central opening (funnel);
-    spread_l/_r corners 5 mm outwards on that side, slightly back and up;
+    round       corners 8 mm inwards, 1.5 mm forward, the middle 1.2 mm closer (each lip);
+    spread_l/_r corners 5 mm outwards on that side, slightly back and up, the middle of the
+                lips 0.6 mm apart (each lip; spread lips part over the teeth);
     lip_tuck    lower lip 3.5 mm up and 4.5 mm back (under the upper teeth, for f/v);
-    upper_raise_l/_r  upper lip 3 mm up on that side.
+    upper_raise_l/_r  upper lip 4 mm up on that side.
     """
     v = np.asarray(template.vertices, dtype=float)
     mouth = MouthFrame.of(template)
@@ -280,25 +346,33 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     f["lip_press"] = np.stack([z, -1.0 * u * w, -1.5 * w], axis=1)
     f["protrude"] = np.stack([z, z, 6.0 * w * (0.6 + 0.4 * central)], axis=1)
     dxc = np.clip(dx, -1.2, 1.2)
-    f["round"] = np.stack([-8.0 * dxc * w, 1.2 * u * central * w, 2.5 * w], axis=1)
-    spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w - 0.5 * u * w,
+    f["round"] = np.stack([-8.0 * dxc * w, -1.2 * u * central * w, 1.5 * w], axis=1)
+    spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w + 0.6 * u * central * w,
                        -1.5 * dxc ** 2 * w], axis=1)
     f["spread_l"] = spread * side_l[:, None]
     f["spread_r"] = spread * side_r[:, None]
     tuck_w = w * low * np.exp(-0.5 * (dx / 0.8) ** 2)
     f["lip_tuck"] = np.stack([z, 3.5 * tuck_w, -4.5 * tuck_w], axis=1)
     raise_w = w * up * np.exp(-0.5 * (dx / 0.7) ** 2)
-    raise_f = np.stack([z, 3.0 * raise_w, 0.5 * raise_w], axis=1)
+    raise_f = np.stack([z, 4.0 * raise_w, 0.5 * raise_w], axis=1)
     f["upper_raise_l"] = raise_f * side_l[:, None]
     f["upper_raise_r"] = raise_f * side_r[:, None]
     return f
 
 
-ROLL_SHARE = (0.5, 0.6)   # share of the rest vermilion height (upper, lower lip) that rolls in
+ROLL_SHARE = (0.7, 0.84)   # share of the rest vermilion height (upper, lower lip) that rolls in
                           # at full activation
 CONTACT_ROLL = 0.4      # roll activation of lips that touch (the soft vermilion flattens)
 PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 rolls fully, /m/ 0.35 to 0.75)
-ROLL_BACK = (1.5, 1.5)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
+ROLL_ALONG = 0.2         # press roll: mm along the lip surface (towards the outer contour) per
+                         # mm of roll (0: the strip turns straight back into the mouth)
+RIGID_VERMILION = 1.0    # on closure the red lip moves with the lip line up to this share of
+                         # its height (the closure's fall-off starts beyond it)
+LIP_SLACK_MM = 4.0       # a gap the closing lips bridge with their slack, without rolling in
+STRETCH_MM = 3.0         # stretch roll: excess ** 2 / STRETCH_MM mm of roll for a gap
+                         # ``excess`` mm wider than the slack (shared by the lips like the gap)
+STRETCH_BACK = 1.0       # ... and mm backwards per mm of that roll
+ROLL_BACK = (5.0, 5.0)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
                          # turns past edge-on)
 
 
@@ -310,10 +384,9 @@ def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lower lip under the upper teeth (f v) rolls the lower lip in.
     """
     p = np.atleast_2d(np.asarray(params, dtype=float))
-    # the lips roll in only once they touch: nothing until the closure is 80 % done
-    c = np.clip((closure_amount(p[:, _P["lip_close"]]) - 0.8) / 0.2, 0.0, 1.0)
+    # the lips roll in only once they touch, as hard as they are pushed together
     press = np.clip(CONTACT_ROLL + PRESS_ROLL_GAIN * p[:, _P["lip_press"]], 0.0, 1.0) \
-        * c * c * (3.0 - 2.0 * c)
+        * contact_force(p[:, _P["lip_close"]])
     # a lower lip tucked under the teeth unrolls as the lips close onto each other (f -> b)
     tuck = np.clip(p[:, _P["lip_tuck"]], 0.0, 1.0) * (1.0 - closure_amount(p[:, _P["lip_close"]]))
     return press, np.clip(press + tuck, 0.0, 1.0)
@@ -344,17 +417,34 @@ class LipRoll:
         m = self.upper if upper else ~self.upper
         return float(self.height[m].max()) if m.any() else 0.0
 
-    def reach(self, params: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    def reach(self, params: np.ndarray, scale: float = 1.0,
+              stretch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(T,), (T,) mm: how far from the lip line the upper / lower lip rolls in (at its
-        tallest point)."""
+        tallest point); ``stretch`` (T, 2): the stretch-roll activations (see
+        :meth:`displacement`)."""
         up, low = lip_roll_amounts(params)
+        if stretch is not None:
+            up, low = np.maximum(up, stretch[:, 0]), np.maximum(low, stretch[:, 1])
         return (up * ROLL_SHARE[0] * self.tallest(True) * scale,
                 low * ROLL_SHARE[1] * self.tallest(False) * scale)
 
+    def _amount(self, act: np.ndarray, scale: float) -> np.ndarray:
+        share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
+        reach = act * (share * self.height)[None] * scale
+        return np.clip(reach - self.dist[None] * scale, 0.0, None)            # (T, n_l)
+
     def displacement(self, params: np.ndarray, scale: float = 1.0,
-                     lateral: np.ndarray | None = None) -> np.ndarray:
+                     lateral: np.ndarray | None = None,
+                     stretch: np.ndarray | None = None) -> np.ndarray:
         """(T, n, 3) displacement; zeros except on the lip vertices. ``lateral`` (T, n_l): a
-        further roll activation per lip vertex (the sides of rounded lips, which touch)."""
+        further roll activation per lip vertex (the sides of rounded lips, which touch).
+
+        Touching lips (the press roll of :func:`lip_roll_amounts`) turn the strip next to the
+        line mostly backwards, into the mouth (``ROLL_ALONG`` along the lip, ``ROLL_BACK``
+        back per mm): the strip faces the other lip while the red lip seen from the front loses
+        little height. ``stretch`` (T, 2) upper / lower activations: lips pulled over a gap
+        (closing over an open jaw) roll in over the teeth along the lip surface instead
+        (``STRETCH_BACK`` back per mm), so they look thinner."""
         up, low = lip_roll_amounts(params)
         T = len(up)
         out = np.zeros((T, int(self.n), 3))
@@ -363,12 +453,16 @@ class LipRoll:
         act = np.where(self.upper[None], up[:, None], low[:, None])           # (T, n_l)
         if lateral is not None:
             act = np.maximum(act, lateral)
-        share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
-        reach = act * (share * self.height)[None] * scale
-        amount = np.clip(reach - self.dist[None] * scale, 0.0, None)           # (T, n_l)
         back = np.zeros((len(self.index), 3))
         back[:, 2] = -np.where(self.upper, ROLL_BACK[0], ROLL_BACK[1])
-        out[:, self.index] = amount[..., None] * (self.direction + back)[None]
+        out[:, self.index] = self._amount(act, scale)[..., None] \
+            * (ROLL_ALONG * self.direction + back)[None]
+        if stretch is not None:
+            sa = np.where(self.upper[None], stretch[:, :1], stretch[:, 1:])
+            sb = np.zeros((len(self.index), 3))
+            sb[:, 2] = -STRETCH_BACK
+            out[:, self.index] += self._amount(sa, scale)[..., None] \
+                * (self.direction + sb)[None]
         return out
 
     n: int = 0
@@ -470,10 +564,16 @@ def _incisal_drop(template, mouth: MouthFrame) -> float:
     return float(np.clip(front[:, 1].min() - line, -8.0, -1.0))
 
 
-def _closure_weights_rolled(geo, roll_u: float, roll_l: float) -> tuple[np.ndarray, np.ndarray]:
+def _closure_weights_rolled(geo, roll_u: float, roll_l: float,
+                            sel: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Closure weights when the lips are rolled in by ``roll_u`` / ``roll_l`` mm: the fall-off
-    starts that far from the lip line (see :func:`_closure_weights`)."""
+    starts that far from the lip line (see :func:`_closure_weights`); for the vertices ``sel``
+    (sorted indices) only, when given."""
     du, dl, u, cu, cl = geo
+    if sel is not None:
+        du, dl, u = du[sel], dl[sel], u[sel]
+        cu = np.searchsorted(sel, cu)
+        cl = np.searchsorted(sel, cl)
     wu = np.exp(-0.5 * (np.clip(du - roll_u, 0.0, None) / 7.0) ** 2) * 0.5 * (1 + u)
     wl = np.exp(-0.5 * (np.clip(dl - roll_l, 0.0, None) / 9.0) ** 2) * 0.5 * (1 - u)
     wu[cu], wl[cu] = 1.0, 0.0
@@ -552,7 +652,12 @@ class ArkitRig(ActionRig):
                 out[name] = out.get(name, 0.0) + wt * side * val
         return {k: np.clip(v, 0.0, 1.5) for k, v in out.items() if k in self.shapes}
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
+        skin = self._apply(neutral, params, asymmetry)
+        return skin if vertices is None else skin[:, np.asarray(vertices, dtype=np.int64)]
+
+    def _apply(self, neutral: np.ndarray, params: np.ndarray, asymmetry: float) -> np.ndarray:
         params = np.atleast_2d(np.asarray(params, dtype=float))
         wts = self.weights(params, asymmetry=asymmetry)
         exact = self.lip_mid is not None and "mouthClose" in self.shapes

@@ -28,10 +28,11 @@ The targets are data: ``resources/library/articulation.json``.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import lfilter
 
 from app.errors import InputFileError
 
@@ -39,6 +40,26 @@ PARAMETERS: tuple[str, ...] = ("jaw", "lip_close", "lip_press", "protrude", "rou
                                "lip_tuck", "upper_raise", "tongue_tip", "tongue_back")
 SILENCE = "sil"
 BILABIALS = frozenset({"P", "B", "M"})
+DEFAULT_TIME_CONSTANT_S = 0.02
+ROUNDING_TOKEN_SD = 0.12       # relative s.d. of the per-take strength of rounding/protrusion
+FRONTING_CONTEXT = frozenset({"T", "D", "S", "Z", "N", "L", "TH", "DH", "Y", "IY", "IH", "EY",
+                              "EH", "AE"})
+
+
+def rounding_strength(labels: list[str], durations: list[float]) -> np.ndarray:
+    """(K,) strength factor of the rounding and protrusion of each segment from its context:
+    a token's duration (s) relative to 0.12 s (short, unstressed tokens are reduced; 0.25 at
+    40 ms or less, up to 1.3) times 0.7 for each neighbour that is a coronal consonant or a
+    front vowel (:data:`FRONTING_CONTEXT`: the tongue fronts the vowel and the lips spread)."""
+    k = len(labels)
+    out = np.ones(k)
+    for i in range(k):
+        d = durations[i]
+        out[i] = float(np.clip(0.25 + 0.75 * (d - 0.04) / 0.08, 0.25, 1.3)) if d > 0 else 1.0
+        for j in (i - 1, i + 1):
+            if 0 <= j < k and labels[j] in FRONTING_CONTEXT and labels[j] != labels[i]:
+                out[i] *= 0.7
+    return out
 
 _RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "articulation.json"
 
@@ -54,12 +75,15 @@ def normalise_phone(label: str) -> str:
 
 @dataclass(frozen=True)
 class PhoneTargets:
-    """One phone's articulatory spec: ``target``, ``alpha`` (P,) arrays, theta before/after (1/s)."""
+    """One phone's articulatory spec: ``target``, ``alpha`` (P,) arrays, theta before/after
+    (1/s), ``hold``: the share of the phone's half duration over which its dominance stays at
+    full strength on either side of its centre (a held gesture, e.g. a lip closure)."""
 
     target: np.ndarray
     alpha: np.ndarray
     theta_before: float
     theta_after: float
+    hold: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -70,6 +94,11 @@ class ArticulationTable:
     splits: dict[str, tuple[str, str]]
     exponent: float
     bilabial_lead_s: float
+    time_constants: np.ndarray = field(
+        default_factory=lambda: np.full(len(PARAMETERS), DEFAULT_TIME_CONSTANT_S))
+    command_lead: np.ndarray | float = 2.0
+    internal_rate_hz: float = 500.0
+    contact_goal: float = 0.0
 
     def spec(self, phone: str) -> PhoneTargets:
         if phone not in self.phones:
@@ -119,11 +148,14 @@ def load_articulation_table(path: str | Path | None = None) -> ArticulationTable
             alp = np.array([float(spec.get("alpha", {}).get(p, d_alpha[p])) for p in PARAMETERS])
             tb = float(spec.get("theta_before", d_tb))
             ta = float(spec.get("theta_after", d_ta))
+            hold = float(spec.get("hold", 0.0))
         except (TypeError, ValueError) as err:
             raise InputFileError(path, f"non-numeric value: {err}", field=where) from err
         if np.any(alp <= 0) or tb <= 0 or ta <= 0:
             raise InputFileError(path, "alpha and theta must be positive", field=where)
-        phones[name] = PhoneTargets(tgt, alp, tb, ta)
+        if not 0.0 <= hold <= 1.0:
+            raise InputFileError(path, "hold must be between 0 and 1", field=where + ".hold")
+        phones[name] = PhoneTargets(tgt, alp, tb, ta, hold)
     for name, (a, b) in splits.items():
         for part in (a, b):
             if part not in phones:
@@ -131,9 +163,37 @@ def load_articulation_table(path: str | Path | None = None) -> ArticulationTable
                                      field=f"phones.{name}.split")
     if SILENCE not in phones:
         raise InputFileError(path, "the table needs a 'sil' entry", field="phones")
+    dyn = data.get("dynamics", {})
+    if not isinstance(dyn, dict):
+        raise InputFileError(path, "expected an object", field="dynamics")
+    tcs = dyn.get("time_constant_s", {})
+    unknown = set(tcs) - set(PARAMETERS) if isinstance(tcs, dict) else {"?"}
+    if unknown:
+        raise InputFileError(path, f"unknown parameter(s) {sorted(unknown)}",
+                             field="dynamics.time_constant_s")
+    try:
+        tau = np.array([float(tcs.get(p, DEFAULT_TIME_CONSTANT_S)) for p in PARAMETERS])
+        lead_all = float(dyn.get("command_lead", 2.0))
+        by_par = dyn.get("command_lead_by_parameter", {})
+        if not isinstance(by_par, dict) or set(by_par) - set(PARAMETERS):
+            raise InputFileError(path, "expected an object of parameter names",
+                                 field="dynamics.command_lead_by_parameter")
+        lead = np.array([float(by_par.get(p, lead_all)) for p in PARAMETERS])
+        rate = float(dyn.get("internal_rate_hz", 500.0))
+        goal = float(dyn.get("contact_goal", 0.0))
+    except (TypeError, ValueError) as err:
+        raise InputFileError(path, f"non-numeric value: {err}", field="dynamics") from err
+    if np.any(tau <= 0) or np.any(tau > 0.5):
+        raise InputFileError(path, "time constants must be between 0 and 0.5 s",
+                             field="dynamics.time_constant_s")
+    if np.any(lead < 0) or np.any(lead > 5) or not 100 <= rate <= 5000:
+        raise InputFileError(path, "command_lead must be 0-5 time constants and "
+                             "internal_rate_hz 100-5000", field="dynamics")
     return ArticulationTable(phones=phones, splits=splits,
                              exponent=float(data.get("exponent", 1.0)),
-                             bilabial_lead_s=float(data.get("bilabial_lead_s", 0.02)))
+                             bilabial_lead_s=float(data.get("bilabial_lead_s", 0.02)),
+                             time_constants=tau, command_lead=lead, internal_rate_hz=rate,
+                             contact_goal=goal)
 
 
 # --------------------------------------------------------------------------------------- style
@@ -142,11 +202,14 @@ class Style:
     """How one person speaks (stored with the person; all dimensionless unless stated).
 
     amplitude: scales jaw and lip excursions (1 = average); speed: scales the dominance rates
-    theta (higher = crisper, less coarticulation); asymmetry: -1..1, left/right imbalance of the
-    lip actions (positive = the person's left side moves more); rounding: habitual rounding and
-    protrusion added to every segment; jaw_bias: rad added to the jaw target of vowels;
-    token_jitter: relative s.d. of the per-token target variation; timing_jitter_s: s.d. of the
-    per-token shift of segment centres (s).
+    theta and divides the articulators' time constants (higher = crisper, less
+    coarticulation); asymmetry: -1..1, left/right imbalance of the lip actions (positive = the
+    person's left side moves more); rounding: habitual rounding and protrusion added to every
+    segment; jaw_bias: rad added to the jaw target of vowels; token_jitter: relative s.d. of
+    the per-token target variation; timing_jitter_s: s.d. of the per-token shift of segment
+    centres (s); jaw_amplitude, rounding_amplitude, press_amplitude, spread_amplitude: further
+    factors on the jaw targets, the rounding and protrusion targets, the lip compression and
+    the lip spreading (how much a person uses the jaw, rounds, presses and spreads).
     """
 
     amplitude: float = 1.0
@@ -156,6 +219,10 @@ class Style:
     jaw_bias: float = 0.0
     token_jitter: float = 0.08
     timing_jitter_s: float = 0.008
+    jaw_amplitude: float = 1.0
+    rounding_amplitude: float = 1.0
+    press_amplitude: float = 1.0
+    spread_amplitude: float = 1.0
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
@@ -166,23 +233,59 @@ class Style:
         return cls(**{k: float(v) for k, v in d.items() if k in names})
 
 
-def sample_style(rng: np.random.Generator) -> Style:
-    """A plausible random speaking style."""
-    return Style(
+#: Style traits that may follow the face: trait -> (mean, s.d., lower, upper bound). The face
+#: predictor of each is in :data:`FACE_PREDICTORS`.
+STYLE_TRAITS: dict[str, tuple[float, float, float, float]] = {
+    "jaw_amplitude": (1.05, 0.35, 0.65, 1.75),
+    "rounding_amplitude": (1.0, 0.3, 0.4, 1.7),
+    "press_amplitude": (1.0, 0.2, 0.6, 1.4),
+    "spread_amplitude": (1.0, 0.2, 0.6, 1.4),
+}
+#: trait -> the face measures (of :func:`app.model.library.face_measures`) whose standardised
+#: sum predicts it: a long lower face and a wide jaw open the jaw more, thick lips protrude and
+#: press more, a wide mouth spreads more.
+FACE_PREDICTORS: dict[str, tuple[str, ...]] = {
+    "jaw_amplitude": ("lower_face_length", "jaw_width"),
+    "rounding_amplitude": ("lip_thickness",),
+    "press_amplitude": ("lip_thickness",),
+    "spread_amplitude": ("mouth_width",),
+}
+
+
+def sample_style(rng: np.random.Generator, face: dict[str, float] | None = None,
+                 face_share: float = 0.0) -> Style:
+    """A plausible random speaking style.
+
+    ``face``: standardised predictors (z-scores in the population) per trait of
+    :data:`STYLE_TRAITS`; ``face_share`` (0..1) of each such trait's variance follows the face,
+    the rest is individual: ``z = sqrt(share) * z_face + sqrt(1 - share) * z_individual``.
+    Share 0 (or no ``face``) draws every trait independently of the face.
+    """
+    if not 0.0 <= face_share <= 1.0:
+        raise ValueError(f"face share must be between 0 and 1, not {face_share}")
+    base = dict(
         amplitude=float(np.clip(rng.normal(1.0, 0.13), 0.75, 1.3)),
         speed=float(np.clip(rng.normal(1.0, 0.12), 0.75, 1.3)),
         asymmetry=float(np.clip(rng.normal(0.0, 0.15), -0.4, 0.4)),
-        rounding=float(np.clip(abs(rng.normal(0.0, 0.08)), 0.0, 0.25)),
-        jaw_bias=float(np.clip(rng.normal(0.0, 0.015), -0.03, 0.03)),
+        rounding=float(np.clip(abs(rng.normal(0.0, 0.05)), 0.0, 0.15)),
+        jaw_bias=float(np.clip(rng.normal(0.0, 0.01), -0.02, 0.02)),
         token_jitter=float(rng.uniform(0.05, 0.11)),
         timing_jitter_s=float(rng.uniform(0.004, 0.012)),
     )
+    face = face or {}
+    for trait, (mean, sd, lo, hi) in STYLE_TRAITS.items():
+        z = float(rng.normal())
+        if trait in face:
+            z = np.sqrt(face_share) * float(face[trait]) + np.sqrt(1.0 - face_share) * z
+        base[trait] = float(np.clip(mean + sd * z, lo, hi))
+    return Style(**base)
 
 
 # ------------------------------------------------------------------------------------ segments
 @dataclass(frozen=True)
 class Segments:
-    """Articulatory segments of one utterance: centres (K,) s, targets / alpha / theta (K, P)."""
+    """Articulatory segments of one utterance: centres (K,) s, targets / alpha / theta (K, P),
+    hold (K,) s: half-width of the plateau of each segment's dominance."""
 
     labels: list[str]
     centres: np.ndarray
@@ -190,6 +293,7 @@ class Segments:
     alpha: np.ndarray
     theta_before: np.ndarray
     theta_after: np.ndarray
+    hold: np.ndarray | None = None
 
 
 def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTable,
@@ -204,6 +308,8 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     labels: list[str] = []
     centres: list[float] = []
     specs: list[PhoneTargets] = []
+    holds: list[float] = []
+    durs: list[float] = []
     for label, start, end in phones:
         ph = normalise_phone(label)
         if end < start:
@@ -215,6 +321,8 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
                 labels.append(ph)
                 centres.append(0.5 * (s + e))
                 specs.append(table.spec(part))
+                holds.append(table.spec(part).hold * 0.5 * (e - s))
+                durs.append(end - start)
             continue
         spec = table.spec(ph)
         c = 0.5 * (start + end)
@@ -223,6 +331,8 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
         labels.append(ph)
         centres.append(c)
         specs.append(spec)
+        holds.append(spec.hold * 0.5 * (end - start))
+        durs.append(end - start)
     if phones:
         t0, t1 = phones[0][1], phones[-1][2]
     else:
@@ -231,6 +341,7 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     labels = [SILENCE] + labels + [SILENCE]
     centres = [t0 - 0.25] + centres + [t1 + 0.25]
     specs = [sil] + specs + [sil]
+    hold = np.array([0.0] + holds + [0.0])
     k = len(specs)
     target = np.array([s.target for s in specs], dtype=float)
     alpha = np.array([s.alpha for s in specs], dtype=float)
@@ -251,36 +362,125 @@ def make_segments(phones: list[tuple[str, float, float]], table: ArticulationTab
     amp_params = [ip[p] for p in ("jaw", "lip_press", "protrude", "round", "spread",
                                   "lip_tuck", "upper_raise")]
     target[:, amp_params] *= np.where(speech[:, None], style.amplitude, 1.0)
+    # per token, rounding is strong or weak: short (unstressed) tokens and tokens next to
+    # coronals or front vowels round less (sometimes hardly at all), plus a little per take
+    rnd = [ip["round"], ip["protrude"]]
+    gain = rounding_strength(labels, [0.0] + durs + [0.0]) \
+        * np.clip(rng.normal(1.0, ROUNDING_TOKEN_SD, size=k), 0.6, 1.4)
+    target[:, rnd] *= np.where(speech, gain * style.rounding_amplitude, 1.0)[:, None]
+    target[:, ip["jaw"]] *= np.where(speech, style.jaw_amplitude, 1.0)
+    target[:, ip["lip_press"]] *= np.where(speech, style.press_amplitude, 1.0)
+    target[:, ip["spread"]] *= np.where(speech, style.spread_amplitude, 1.0)
     target[speech, ip["round"]] += style.rounding
     target[speech, ip["protrude"]] += 0.7 * style.rounding
-    vowel_like = speech & (target[:, ip["jaw"]] > 0.085)
+    vowel_like = speech & (target[:, ip["jaw"]] > 0.06)
     target[vowel_like, ip["jaw"]] += style.jaw_bias
     target[:, ip["jaw"]] = np.clip(target[:, ip["jaw"]], 0.0, 0.45)
     others = [i for i in range(len(PARAMETERS)) if i != ip["jaw"]]
-    target[:, others] = np.clip(target[:, others], 0.0, 1.2)
+    target[:, others] = np.clip(target[:, others], 0.0, 2.5)
     return Segments(labels=labels, centres=centres_arr, target=target, alpha=alpha,
-                    theta_before=tb * style.speed, theta_after=ta * style.speed)
+                    theta_before=tb * style.speed, theta_after=ta * style.speed, hold=hold)
 
 
-def parameter_curves(segments: Segments, times: np.ndarray, exponent: float = 1.0) -> np.ndarray:
-    """(T, P) parameter values at ``times`` (T,) s: dominance-weighted targets (Cohen-Massaro)."""
+def parameter_curves(segments: Segments, times: np.ndarray, exponent: float = 1.0,
+                     columns: np.ndarray | None = None) -> np.ndarray:
+    """(T, P) parameter values at ``times`` (T,) s: dominance-weighted targets (Cohen-Massaro;
+    a segment's dominance is flat within ``hold`` of its centre). ``columns``: only these
+    parameter indices, (T, len(columns))."""
+    cols = np.arange(segments.target.shape[1]) if columns is None else np.asarray(columns)
     t = np.asarray(times, dtype=float)[None, :, None]                    # (1, T, 1)
     c = segments.centres[:, None, None]                                  # (K, 1, 1)
     dt = t - c                                                           # (K, T, 1)
-    theta = np.where(dt < 0, segments.theta_before[:, None, :], segments.theta_after[:, None, :])
-    dom = segments.alpha[:, None, :] * np.exp(-theta * np.abs(dt) ** exponent)   # (K, T, P)
-    num = np.einsum("ktp,kp->tp", dom, segments.target)
+    theta = np.where(dt < 0, segments.theta_before[:, None, cols],
+                     segments.theta_after[:, None, cols])
+    dist = np.abs(dt)
+    if segments.hold is not None:
+        dist = np.clip(dist - segments.hold[:, None, None], 0.0, None)
+    dom = segments.alpha[:, None, cols] * np.exp(-theta * dist ** exponent)      # (K, T, C)
+    num = np.einsum("ktp,kp->tp", dom, segments.target[:, cols])
     den = dom.sum(axis=0)
     return num / np.maximum(den, 1e-300)
+
+
+def second_order_response(command: np.ndarray, rate_hz: float,
+                          time_constants: np.ndarray) -> np.ndarray:
+    """(N, P) positions of critically damped articulators driven by ``command`` (N, P), sampled
+    at ``rate_hz`` from rest at the first command value: ``x'' = (u - x) / tau**2 - 2 x' / tau``
+    with one time constant ``tau`` (s) per parameter (``time_constants`` (P,)). Computed exactly
+    as two first-order lags in series (the same system), each discretised with the command held
+    over a sample."""
+    u = np.asarray(command, dtype=float)
+    a = np.exp(-1.0 / (rate_hz * np.asarray(time_constants, dtype=float)))      # (P,)
+    out = np.empty_like(u)
+    for p in range(u.shape[1]):
+        y = u[:, p]
+        for _ in range(2):       # y[n] = a y[n-1] + (1 - a) u[n-1], from rest at u[0]
+            y = lfilter([0.0, 1.0 - a[p]], [1.0, -a[p]], y, zi=[y[0]])[0]
+        out[:, p] = y
+    return out
 
 
 def articulate(phones: list[tuple[str, float, float]], times: np.ndarray,
                table: ArticulationTable | None = None, style: Style | None = None, *,
                seed: int = 0) -> np.ndarray:
-    """(T, P) articulatory parameters for a phone list sampled at ``times`` (T,) s."""
+    """(T, P) articulatory parameters for a phone list sampled at ``times`` (T,) s.
+
+    The dominance-weighted targets (:func:`parameter_curves`) are the *motor command*; each
+    articulator follows it as a critically damped second-order system with its own time
+    constant (``dynamics`` of the table, divided by the person's ``speed``), simulated on an
+    internal grid of ``internal_rate_hz`` (multiples of its step, so every frame rate samples
+    the same motion). The command runs ``command_lead`` time constants ahead, which is the lag
+    of such a system behind a ramp: the movement arrives where the targets put it. Sampling the
+    smooth motion at 25 or 100 frames/s needs no further filter (the articulators pass little
+    above 8 Hz).
+    """
     table = table or load_articulation_table()
+    style = style or Style()
     seg = make_segments(phones, table, style, seed=seed)
-    return parameter_curves(seg, times, table.exponent)
+    t = np.asarray(times, dtype=float)
+    if t.size == 0:
+        return np.zeros((0, len(PARAMETERS)))
+    dt = 1.0 / table.internal_rate_hz
+    tau = table.time_constants / max(style.speed, 1e-3)
+    lead = table.command_lead * tau
+    lo = min(float(t.min()), float(seg.centres.min())) - 0.3
+    hi = max(float(t.max()), float(seg.centres.max())) + dt
+    grid = np.arange(np.floor(lo / dt), np.ceil(hi / dt) + 1) * dt
+    command = np.empty((grid.size, len(PARAMETERS)))
+    for value in np.unique(lead):
+        cols = np.nonzero(lead == value)[0]
+        command[:, cols] = parameter_curves(seg, grid + value, table.exponent, cols)
+    x = second_order_response(command, table.internal_rate_hz, tau)
+    _reach_lip_contact(seg, table, grid, lead, tau, x)
+    return np.stack([np.interp(t, grid, x[:, p]) for p in range(len(PARAMETERS))], axis=1)
+
+
+def _reach_lip_contact(seg: Segments, table: ArticulationTable, grid: np.ndarray,
+                       lead: np.ndarray, tau: np.ndarray, x: np.ndarray) -> None:
+    """Bilabial closure is categorical: a speaker closes the lips even in a short or slow
+    bilabial by pushing harder. Where the simulated ``lip_close`` (column of ``x`` (N, P) on
+    ``grid``) does not reach ``table.contact_goal`` within a bilabial segment, that segment's
+    target is raised in proportion (the response is linear in it) and the channel simulated
+    again (in place)."""
+    ic = PARAMETERS.index("lip_close")
+    bil = [k for k, lab in enumerate(seg.labels) if lab in BILABIALS]
+    if not bil or table.contact_goal <= 0:
+        return
+    hold = seg.hold if seg.hold is not None else np.zeros(len(seg.labels))
+    for _ in range(3):
+        changed = False
+        for k in bil:
+            c, h = seg.centres[k], hold[k]
+            m = (grid >= c - h - 0.03) & (grid <= c + h + 0.05)
+            peak = float(x[m, ic].max()) if m.any() else 0.0
+            if 0 < peak < table.contact_goal:
+                seg.target[k, ic] = min(seg.target[k, ic] * table.contact_goal / peak * 1.03,
+                                        4.0)
+                changed = True
+        if not changed:
+            return
+        cmd = parameter_curves(seg, grid + lead[ic], table.exponent, np.array([ic]))
+        x[:, ic] = second_order_response(cmd, table.internal_rate_hz, tau[ic:ic + 1])[:, 0]
 
 
 # ---------------------------------------------------------------------------------- head motion

@@ -442,11 +442,65 @@ def _labels_for(n_faces: int, n_reference: int, rng: np.random.Generator):
     return labels, [i < n_reference for i in range(n_faces)]
 
 
+#: Default share of the variance of each face-linked style trait that the face explains.
+STYLE_FACE_SHARE = 0.5
+
+
+def face_measures(template, shape: np.ndarray) -> dict[str, float]:
+    """Face measures (mm) of a skin ``shape`` (n, 3) on ``template``'s feature points that a
+    speaking style may follow: ``lower_face_length`` (subnasale FP 9.15 to chin FP 2.1),
+    ``jaw_width`` (jaw corners FP 2.13 / 2.14), ``lip_thickness`` (red-lip heights, FP 8.1 to
+    2.2 plus 2.3 to 8.2), ``mouth_width`` (corners FP 8.3 / 8.4). Measures whose points the
+    template lacks are left out."""
+    fp = template.feature_points
+    v = np.asarray(shape, dtype=float)
+    out: dict[str, float] = {}
+
+    def has(*names):
+        return all(n in fp for n in names)
+
+    if has("9.15", "2.1"):
+        out["lower_face_length"] = float(v[fp["9.15"], 1] - v[fp["2.1"], 1])
+    if has("2.13", "2.14"):
+        out["jaw_width"] = float(abs(v[fp["2.13"], 0] - v[fp["2.14"], 0]))
+    if has("8.1", "2.2", "2.3", "8.2"):
+        out["lip_thickness"] = float(v[fp["8.1"], 1] - v[fp["2.2"], 1]
+                                     + v[fp["2.3"], 1] - v[fp["8.2"], 1])
+    if has("8.3", "8.4"):
+        out["mouth_width"] = float(np.linalg.norm(v[fp["8.3"]] - v[fp["8.4"]]))
+    return out
+
+
+def style_face_predictors(template, shapes: list[np.ndarray]) -> list[dict[str, float]]:
+    """Per face: the standardised face predictor of every trait of
+    :data:`app.model.articulation.FACE_PREDICTORS` (the sum of the z-scores of its measures in
+    this population, rescaled to unit s.d.)."""
+    from app.model.articulation import FACE_PREDICTORS
+
+    m = [face_measures(template, s) for s in shapes]
+    names = sorted(set.intersection(*(set(x) for x in m))) if m else []
+    z = {}
+    for n in names:
+        col = np.array([x[n] for x in m])
+        sd = col.std()
+        z[n] = (col - col.mean()) / sd if sd > 1e-9 else np.zeros_like(col)
+    out: list[dict[str, float]] = [{} for _ in shapes]
+    for trait, preds in FACE_PREDICTORS.items():
+        if not all(p in z for p in preds):
+            continue
+        total = np.sum([z[p] for p in preds], axis=0)
+        sd = total.std()
+        total = total / sd if sd > 1e-9 else total * 0.0
+        for i, v in enumerate(total):
+            out[i][trait] = float(v)
+    return out
+
+
 def build_library(template, *, n_faces: int = 40, n_reference: int = 10, seed: int = 0,
                   small: bool = False, progress: ProgressFn | None = None,
                   sentences: list[Sentence] | None = None, shape_model=None,
-                  rig: ActionRig | None = None, texture_size: tuple[int, int] | None = None
-                  ) -> Library:
+                  rig: ActionRig | None = None, texture_size: tuple[int, int] | None = None,
+                  style_face_share: float = STYLE_FACE_SHARE) -> Library:
     """Build a reference library on ``template`` deterministically from ``seed``.
 
     ``small=True``: 4 faces (all reference persons) and the prompts of set "small" (two short
@@ -454,7 +508,12 @@ def build_library(template, *, n_faces: int = 40, n_reference: int = 10, seed: i
     pass an :class:`IdentityModel` and an :class:`app.model.actions.ArkitRig` for the ICT Face
     Model (see :func:`app.io.library_io.build_ict_library`). ``texture_size`` (h, w) of the
     person textures (default: the template texture's size; 128 x 128 when ``small``).
+    ``style_face_share`` (0..1): the share of the variance of the face-linked style traits
+    (jaw use, rounding, lip compression, spreading) that each reference person's face explains
+    (see :func:`app.model.articulation.sample_style`); 0 draws styles independently of faces.
     """
+    if not 0.0 <= style_face_share <= 1.0:
+        raise ValueError(f"style face share must be between 0 and 1, not {style_face_share}")
     if small:
         n_faces, n_reference = 4, 4
         texture_size = texture_size or (128, 128)
@@ -477,19 +536,23 @@ def build_library(template, *, n_faces: int = 40, n_reference: int = 10, seed: i
     persons: list[Person] = []
     for i, ((gender, age), is_ref) in enumerate(zip(labels, refs)):
         sp = shape_model.sample(face_rngs[i], gender, age)
-        style = sample_style(rng_styles) if is_ref else Style()
         p = Person(id=f"{'ref' if is_ref else 'face'}{i:02d}", gender=gender, age=age,
-                   is_reference=is_ref, shape=np.zeros((0, 3)), style=style,
+                   is_reference=is_ref, shape=np.zeros((0, 3)), style=Style(),
                    coefficients=np.asarray(sp["coefficients"], dtype=float),
                    bumps=np.asarray(sp["bumps"], dtype=float), roundness=float(sp["roundness"]),
                    texture_params=dict(sp["texture"]))
         p.shape = shape_model.shape(p)
         persons.append(p)
         report(progress, 0.05 + 0.9 * (i + 1) / n_faces, f"face {i + 1}/{n_faces}")
+    predictors = style_face_predictors(template, [p.shape for p in persons])
+    for p, face in zip(persons, predictors):
+        if p.is_reference:
+            p.style = sample_style(rng_styles, face, style_face_share)
     lib = Library(template_name=getattr(template, "name", "template"), template=template,
                   shape_model=shape_model, rig=rig, persons=persons, sentences=chosen,
                   seed=int(seed), small=bool(small), texture_size=texture_size,
                   meta={"n_faces": n_faces, "n_reference": n_reference,
+                        "style_face_share": float(style_face_share),
                         "shape_model": shape_model.kind, "rig": rig.name})
     report(progress, 1.0, f"{n_faces} faces, {len(chosen)} sentences")
     return lib
@@ -507,15 +570,10 @@ def _frame_labels(times: np.ndarray, intervals: list[tuple[str, float, float]],
     return out
 
 
-def simulate_performance(library: Library, person_id: str, sentence_id: str, *,
-                         fps: float = 25.0, seed: int = 0) -> Performance:
-    """Ground-truth performance of ``person_id`` reading ``sentence_id`` (deterministic).
-
-    ``seed`` selects the *take*: different seeds give different token variation and head motion
-    of the same person and sentence. Frames at ``i / fps`` for ``0 <= i / fps <= duration``.
-    """
-    from app.model.transcription import transcribe
-
+def performance_parameters(library: Library, person_id: str, sentence_id: str, *,
+                           fps: float = 25.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(times (T,) s, articulatory parameters (T, P), head-motion seed)`` of the reading
+    :func:`simulate_performance` makes (the same frames, seeds and curves, without the skin)."""
     if not fps > 0:
         raise ValueError(f"fps must be positive, not {fps}")
     person = library.person(person_id)
@@ -527,6 +585,22 @@ def simulate_performance(library: Library, person_id: str, sentence_id: str, *,
     n = int(np.floor(sentence.duration * fps + 1e-9)) + 1
     times = np.arange(n) / fps
     params = articulate(sentence.phones, times, library.table, person.style, seed=s_art)
+    return times, params, s_head
+
+
+def simulate_performance(library: Library, person_id: str, sentence_id: str, *,
+                         fps: float = 25.0, seed: int = 0) -> Performance:
+    """Ground-truth performance of ``person_id`` reading ``sentence_id`` (deterministic).
+
+    ``seed`` selects the *take*: different seeds give different token variation and head motion
+    of the same person and sentence. Frames at ``i / fps`` for ``0 <= i / fps <= duration``.
+    """
+    from app.model.transcription import transcribe
+
+    person = library.person(person_id)
+    sentence = library.sentence(sentence_id)
+    times, params, s_head = performance_parameters(library, person_id, sentence_id, fps=fps,
+                                                   seed=seed)
     skin = library.rig.apply(person.shape, params, asymmetry=person.style.asymmetry)
     pivot = _neck_pivot(library.template, person.shape)
     pose = head_motion(times, pivot, seed=s_head)
