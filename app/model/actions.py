@@ -269,8 +269,10 @@ class TemplateRig(ActionRig):
         roll_u, roll_l = self._roll.reach(params, scale, stretch)            # (T,), (T,) mm
         tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
         lat_max = lateral.max(axis=1) if lateral.size else np.zeros(len(params))
-        roll_u = np.maximum(roll_u, lat_max * ROLL_SHARE[0] * self._roll.tallest(True) * scale)
-        roll_l = np.maximum(roll_l, lat_max * ROLL_SHARE[1] * self._roll.tallest(False) * scale)
+        roll_u = np.maximum(roll_u, self._roll.contact_reach(lat_max, self._roll.tallest(True),
+                                                             True, scale))
+        roll_l = np.maximum(roll_l, self._roll.contact_reach(lat_max, self._roll.tallest(False),
+                                                             False, scale))
         for k in range(skin.shape[0]):
             m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
             s = skin[k] + jaw_w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k])
@@ -360,20 +362,21 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     return f
 
 
-ROLL_SHARE = (0.7, 0.84)   # share of the rest vermilion height (upper, lower lip) that rolls in
-                          # at full activation
-CONTACT_ROLL = 0.4      # roll activation of lips that touch (the soft vermilion flattens)
-PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 rolls fully, /m/ 0.35 to 0.75)
-ROLL_ALONG = 0.2         # press roll: mm along the lip surface (towards the outer contour) per
-                         # mm of roll (0: the strip turns straight back into the mouth)
+ROLL_SHARE = (0.7, 0.84)   # stretch roll: share of the rest vermilion height (upper, lower lip)
+                          # that rolls in over the teeth at full activation
+CONTACT_ROLL = 0.4      # contact activation of lips that touch (the soft vermilion flattens)
+PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 presses fully, /m/ 0.35 to 0.75)
+CONTACT_SHARE = (0.6, 0.66)   # share of the local vermilion height (upper, lower lip) that the
+                              # contact flattens at full activation (see LipRoll.displacement)
+CONTACT_MAX_MM = 6.0    # ... and never more than this (template mm, scaled with the mouth)
+CONTACT_DEPTH = 1.0     # mm the flattened strip reaches back into the contact per mm of it
+                        # (1: it keeps its length)
 RIGID_VERMILION = 1.0    # on closure the red lip moves with the lip line up to this share of
                          # its height (the closure's fall-off starts beyond it)
 LIP_SLACK_MM = 4.0       # a gap the closing lips bridge with their slack, without rolling in
 STRETCH_MM = 3.0         # stretch roll: excess ** 2 / STRETCH_MM mm of roll for a gap
                          # ``excess`` mm wider than the slack (shared by the lips like the gap)
 STRETCH_BACK = 1.0       # ... and mm backwards per mm of that roll
-ROLL_BACK = (5.0, 5.0)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
-                         # turns past edge-on)
 
 
 def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -394,16 +397,16 @@ def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class LipRoll:
-    """Rolling the vermilion in at the lip line (the built-in template's lips).
+    """Pressing and rolling the vermilion at the lip line (the built-in template's lips).
 
     For every front lip vertex: ``dist`` (n_l,) mm its rest distance from its lip's inner contour,
     ``height`` (n_l,) mm its lip's rest vermilion height at that x, ``direction`` (n_l, 3) the
     unit vector from the contour towards the outer lip contour (along the lip surface),
-    ``upper`` (n_l,) bool. A roll of length ``R`` moves every vertex closer than ``R`` to the
-    lip line by ``R - dist`` along ``direction`` and as much backwards (into the mouth): the strip
-    next to the lip line turns into the mouth, so the red lip seen from the front gets narrower
-    and what was painted on that strip faces the other lip (or the teeth) instead of the camera.
-    The lip's lining inside the mouth (``dist`` 0) moves with the lip line.
+    ``upper`` (n_l,) bool. The lip's lining inside the mouth (``dist`` 0) moves with the lip line.
+
+    Two movements (see :meth:`displacement`): lips that touch flatten against each other (the
+    *contact*: the strip next to the line turns into the contact, facing the other lip), and
+    lips pulled taut over a gap roll in over the teeth (the *stretch roll*).
     """
 
     index: np.ndarray
@@ -417,16 +420,26 @@ class LipRoll:
         m = self.upper if upper else ~self.upper
         return float(self.height[m].max()) if m.any() else 0.0
 
+    def contact_reach(self, act: np.ndarray, height: np.ndarray, upper, scale: float = 1.0
+                      ) -> np.ndarray:
+        """mm of vermilion (from the lip line, along the lip) that the contact flattens for an
+        activation ``act`` on a lip of rest height ``height`` (template mm; broadcast), scaled
+        to the person's mouth: ``act * CONTACT_SHARE * height``, at most ``CONTACT_MAX_MM``."""
+        share = np.where(upper, CONTACT_SHARE[0], CONTACT_SHARE[1])
+        return np.minimum(act * share * height, CONTACT_MAX_MM) * scale
+
     def reach(self, params: np.ndarray, scale: float = 1.0,
               stretch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(T,), (T,) mm: how far from the lip line the upper / lower lip rolls in (at its
-        tallest point); ``stretch`` (T, 2): the stretch-roll activations (see
-        :meth:`displacement`)."""
+        """(T,), (T,) mm: how far from the lip line the upper / lower lip is pressed into the
+        contact or rolled in (at its tallest point); ``stretch`` (T, 2): the stretch-roll
+        activations (see :meth:`displacement`)."""
         up, low = lip_roll_amounts(params)
+        ru = self.contact_reach(up, self.tallest(True), True, scale)
+        rl = self.contact_reach(low, self.tallest(False), False, scale)
         if stretch is not None:
-            up, low = np.maximum(up, stretch[:, 0]), np.maximum(low, stretch[:, 1])
-        return (up * ROLL_SHARE[0] * self.tallest(True) * scale,
-                low * ROLL_SHARE[1] * self.tallest(False) * scale)
+            ru = np.maximum(ru, stretch[:, 0] * ROLL_SHARE[0] * self.tallest(True) * scale)
+            rl = np.maximum(rl, stretch[:, 1] * ROLL_SHARE[1] * self.tallest(False) * scale)
+        return ru, rl
 
     def _amount(self, act: np.ndarray, scale: float) -> np.ndarray:
         share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
@@ -437,12 +450,21 @@ class LipRoll:
                      lateral: np.ndarray | None = None,
                      stretch: np.ndarray | None = None) -> np.ndarray:
         """(T, n, 3) displacement; zeros except on the lip vertices. ``lateral`` (T, n_l): a
-        further roll activation per lip vertex (the sides of rounded lips, which touch).
+        further contact activation per lip vertex (the sides of rounded lips, which touch).
 
-        Touching lips (the press roll of :func:`lip_roll_amounts`) turn the strip next to the
-        line mostly backwards, into the mouth (``ROLL_ALONG`` along the lip, ``ROLL_BACK``
-        back per mm): the strip faces the other lip while the red lip seen from the front loses
-        little height. ``stretch`` (T, 2) upper / lower activations: lips pulled over a gap
+        *Contact* (lips that touch, :func:`lip_roll_amounts`; f/v: the lower lip against the
+        upper teeth): soft lips pressed together flatten where they meet, so the contact zone
+        spreads from the lip line onto the red lip. A reach of ``R`` mm
+        (:meth:`contact_reach`) turns the strip within ``R`` of the line into the contact: a
+        vertex ``d < R`` from the line comes to lie level with the line, ``CONTACT_DEPTH *
+        (R - d)`` behind it (the strip folds into the contact and keeps its length; its painted
+        side faces the other lip). The red lip beyond the strip follows towards the contact by
+        ``R (h - d) / (h - R)`` (the pressed tissue bulges into the contact), so the outer lip
+        contour stays where it was and the red lip seen from the front keeps its height, as
+        articulography of real closures shows (1-2 mm of squash, which the closure gives). No
+        vertex moves more than about ``R * sqrt(1 + CONTACT_DEPTH ** 2)``.
+
+        *Stretch roll* ``stretch`` (T, 2) upper / lower activations: lips pulled over a gap
         (closing over an open jaw) roll in over the teeth along the lip surface instead
         (``STRETCH_BACK`` back per mm), so they look thinner."""
         up, low = lip_roll_amounts(params)
@@ -453,10 +475,17 @@ class LipRoll:
         act = np.where(self.upper[None], up[:, None], low[:, None])           # (T, n_l)
         if lateral is not None:
             act = np.maximum(act, lateral)
-        back = np.zeros((len(self.index), 3))
-        back[:, 2] = -np.where(self.upper, ROLL_BACK[0], ROLL_BACK[1])
-        out[:, self.index] = self._amount(act, scale)[..., None] \
-            * (ROLL_ALONG * self.direction + back)[None]
+        d = self.dist[None] * scale
+        h = self.height[None] * scale
+        r = np.minimum(self.contact_reach(act, self.height[None], self.upper[None], scale),
+                       0.9 * h)                                              # (T, n_l) mm
+        band = d < r
+        toward = np.where(band, d, r * np.clip((h - d) / np.maximum(h - r, 1e-6), 0.0, 1.0))
+        depth = CONTACT_DEPTH * np.clip(r - d, 0.0, None)
+        back = np.zeros(3)
+        back[2] = -1.0
+        out[:, self.index] = -toward[..., None] * self.direction[None] \
+            + depth[..., None] * back
         if stretch is not None:
             sa = np.where(self.upper[None], stretch[:, :1], stretch[:, 1:])
             sb = np.zeros((len(self.index), 3))
