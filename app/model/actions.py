@@ -219,6 +219,28 @@ class TemplateRig(ActionRig):
         return np.clip(np.stack([UPPER_SHARE * bridged / tall_u,
                                  (1 - UPPER_SHARE) * bridged / tall_l], axis=1), 0.0, 1.0)
 
+    def _lip_rise(self, skin: np.ndarray, neutral: np.ndarray, sel: np.ndarray,
+                  params: np.ndarray) -> np.ndarray:
+        """(T, n_l) mm: how far each vertex of the lip roll lies above (+) or below its lip's
+        inner contour in the frames ``skin`` (T, m, 3) of the vertices ``sel``, with the lip
+        actions applied (rounding and spreading reshape the lips) and the jaw opened by
+        ``params`` (the middle of the upper lip follows the jaw a little)."""
+        roll = self._roll
+        if not len(roll.index):
+            return np.zeros((len(skin), 0))
+        iu_g, il_g = self._mouth.upper_inner, self._mouth.lower_inner
+        iu, il = np.searchsorted(sel, iu_g), np.searchsorted(sel, il_g)
+        pos = np.searchsorted(sel, roll.index)
+        xu, xl, x = neutral[iu_g, 0], neutral[il_g, 0], neutral[roll.index, 0]
+        w = self._jaw_w[sel][:, None]
+        out = np.empty((len(skin), len(roll.index)))
+        for k in range(len(skin)):
+            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            s = skin[k] + w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k])
+            line = np.where(roll.upper, np.interp(x, xu, s[iu, 1]), np.interp(x, xl, s[il, 1]))
+            out[k] = s[pos, 1] - line
+        return out
+
     def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
               vertices: np.ndarray | None = None) -> np.ndarray:
         """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``;
@@ -236,7 +258,8 @@ class TemplateRig(ActionRig):
         else:
             mids = [fps[k] for k in ("2.2", "2.3") if k in fps]
             sel = np.unique(np.concatenate([np.asarray(vertices, dtype=np.int64), iu_g, il_g,
-                                            np.asarray(mids, dtype=np.int64)]))
+                                            np.asarray(mids, dtype=np.int64),
+                                            self._roll.index]))
         act = {
             "lip_press": params[:, _P["lip_press"]],
             "protrude": params[:, _P["protrude"]],
@@ -257,8 +280,9 @@ class TemplateRig(ActionRig):
         close = closure_amount(params[:, _P["lip_close"]])
         stretch = self._stretch_roll(skin, params, close, scale, sel)
         rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index],
-                                         stretch=stretch)                   # (T, n, 3)
-        skin += rolled[:, sel]
+                                         stretch=stretch, neutral=neutral,
+                                         rise=self._lip_rise(skin, neutral, sel, params))
+        rolled = rolled[:, sel]     # added after the jaw: the contact lies level in the head
         lateral = lateral[:, sel]
         out = np.empty_like(skin)
         iu, il = np.searchsorted(sel, iu_g), np.searchsorted(sel, il_g)      # local indices
@@ -269,13 +293,12 @@ class TemplateRig(ActionRig):
         roll_u, roll_l = self._roll.reach(params, scale, stretch)            # (T,), (T,) mm
         tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
         lat_max = lateral.max(axis=1) if lateral.size else np.zeros(len(params))
-        roll_u = np.maximum(roll_u, self._roll.contact_reach(lat_max, self._roll.tallest(True),
-                                                             True, scale))
-        roll_l = np.maximum(roll_l, self._roll.contact_reach(lat_max, self._roll.tallest(False),
-                                                             False, scale))
+        tall_u, tall_l = self._roll.tallest(True) * scale, self._roll.tallest(False) * scale
+        roll_u = np.maximum(roll_u, self._roll.contact_reach(lat_max, tall_u, True, scale))
+        roll_l = np.maximum(roll_l, self._roll.contact_reach(lat_max, tall_l, False, scale))
         for k in range(skin.shape[0]):
             m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
-            s = skin[k] + jaw_w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k])
+            s = skin[k] + jaw_w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k]) + rolled[k]
             if close[k] > 0 or lat_max[k] > 0:
                 amount = np.maximum(close[k], lateral[k])[:, None]               # (m, 1)
                 # the red lip moves with the lip line as a whole (the skin around stretches),
@@ -293,7 +316,7 @@ class TemplateRig(ActionRig):
                     # each other, each lip as deep as it rolled (the lip line is not pulled
                     # forward or back by the other lip's roll)
                     rz = rolled[k, :, 2]
-                    g_u[:, 2] -= np.interp(xu, xl, rz[il_g]) - rz[iu_g]
+                    g_u[:, 2] -= np.interp(xu, xl, rz[il]) - rz[iu]
                 g = np.stack([np.interp(x_all, xu, g_u[:, d]) for d in range(3)], axis=1)
                 s = s + amount * (UPPER_SHARE * w_u[:, None]
                                   - (1 - UPPER_SHARE) * w_l[:, None]) * g
@@ -366,7 +389,7 @@ ROLL_SHARE = (0.7, 0.84)   # stretch roll: share of the rest vermilion height (u
                           # that rolls in over the teeth at full activation
 CONTACT_ROLL = 0.4      # contact activation of lips that touch (the soft vermilion flattens)
 PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 presses fully, /m/ 0.35 to 0.75)
-CONTACT_SHARE = (0.6, 0.66)   # share of the local vermilion height (upper, lower lip) that the
+CONTACT_SHARE = (0.6, 0.66)   # share of the local red-lip height (upper, lower lip) that the
                               # contact flattens at full activation (see LipRoll.displacement)
 CONTACT_MAX_MM = 6.0    # ... and never more than this (template mm, scaled with the mouth)
 CONTACT_DEPTH = 1.0     # mm the flattened strip reaches back into the contact per mm of it
@@ -415,6 +438,39 @@ class LipRoll:
     direction: np.ndarray
     upper: np.ndarray
 
+    def measure(self, vertices: np.ndarray, scale: float = 1.0
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``dist``, ``height``, ``direction`` (see the class) and ``rise`` (n_l,) mm, the height
+        of each vertex above (+) or below its lip line, measured on a person's neutral skin
+        ``vertices`` (n, 3) mm instead of the template's: the same lip vertices and contours
+        (persons' red lips differ in height, not only with the width of the mouth). Without
+        outer lip contours: the template's values times ``scale``."""
+        if self.contours is None or not len(self.index):
+            return (self.dist * scale, self.height * scale, self.direction,
+                    self.dist * scale * self.direction[:, 1])
+        v = np.asarray(vertices, dtype=float)
+        rise = np.zeros(len(self.index))
+        dist = np.zeros(len(self.index))
+        height = np.zeros(len(self.index))
+        direction = np.zeros((len(self.index), 3))
+        for upper, (inner, outer) in zip((True, False), self.contours):
+            sel = np.nonzero(self.upper == upper)[0]
+            if not sel.size:
+                continue
+            x = v[self.index[sel], 0]
+            c_at, o_at = _contour_at(v, inner, x), _contour_at(v, outer, x)
+            dv = o_at - c_at
+            dv[:, 0] = 0.0
+            height[sel] = np.linalg.norm(dv, axis=1)
+            direction[sel] = dv / np.maximum(height[sel, None], 1e-6)
+            rel = v[self.index[sel]] - c_at
+            rel[:, 0] = 0.0
+            dist[sel] = np.linalg.norm(rel, axis=1)
+            rise[sel] = rel[:, 1]
+        dist[self.lining] = 0.0
+        rise[self.lining] = 0.0
+        return dist, height, direction, rise
+
     def tallest(self, upper: bool) -> float:
         """The rest vermilion height (mm) of the upper or lower lip at its tallest point."""
         m = self.upper if upper else ~self.upper
@@ -422,11 +478,12 @@ class LipRoll:
 
     def contact_reach(self, act: np.ndarray, height: np.ndarray, upper, scale: float = 1.0
                       ) -> np.ndarray:
-        """mm of vermilion (from the lip line, along the lip) that the contact flattens for an
-        activation ``act`` on a lip of rest height ``height`` (template mm; broadcast), scaled
-        to the person's mouth: ``act * CONTACT_SHARE * height``, at most ``CONTACT_MAX_MM``."""
+        """mm of red lip (from the lip line, along the lip) that the contact flattens for an
+        activation ``act`` (clipped to 0..1) on a lip ``height`` mm tall there (broadcast):
+        ``act * CONTACT_SHARE * height``, at most ``CONTACT_MAX_MM * scale`` (``scale``: the
+        person's mouth width over the template's)."""
         share = np.where(upper, CONTACT_SHARE[0], CONTACT_SHARE[1])
-        return np.minimum(act * share * height, CONTACT_MAX_MM) * scale
+        return np.minimum(np.clip(act, 0.0, 1.0) * share * height, CONTACT_MAX_MM * scale)
 
     def reach(self, params: np.ndarray, scale: float = 1.0,
               stretch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -434,8 +491,8 @@ class LipRoll:
         contact or rolled in (at its tallest point); ``stretch`` (T, 2): the stretch-roll
         activations (see :meth:`displacement`)."""
         up, low = lip_roll_amounts(params)
-        ru = self.contact_reach(up, self.tallest(True), True, scale)
-        rl = self.contact_reach(low, self.tallest(False), False, scale)
+        ru = self.contact_reach(up, self.tallest(True) * scale, True, scale)
+        rl = self.contact_reach(low, self.tallest(False) * scale, False, scale)
         if stretch is not None:
             ru = np.maximum(ru, stretch[:, 0] * ROLL_SHARE[0] * self.tallest(True) * scale)
             rl = np.maximum(rl, stretch[:, 1] * ROLL_SHARE[1] * self.tallest(False) * scale)
@@ -448,9 +505,15 @@ class LipRoll:
 
     def displacement(self, params: np.ndarray, scale: float = 1.0,
                      lateral: np.ndarray | None = None,
-                     stretch: np.ndarray | None = None) -> np.ndarray:
+                     stretch: np.ndarray | None = None,
+                     neutral: np.ndarray | None = None,
+                     rise: np.ndarray | None = None) -> np.ndarray:
         """(T, n, 3) displacement; zeros except on the lip vertices. ``lateral`` (T, n_l): a
         further contact activation per lip vertex (the sides of rounded lips, which touch).
+        ``neutral`` (n, 3): the person's neutral skin, on which the lips are measured
+        (:meth:`measure`; default: the template's lips times ``scale``); ``rise`` (T, n_l) mm:
+        each lip vertex's height above its lip line in the frame the displacement is added to
+        (default: on ``neutral``), so the flattened strip comes to lie level with the line.
 
         *Contact* (lips that touch, :func:`lip_roll_amounts`; f/v: the lower lip against the
         upper teeth): soft lips pressed together flatten where they meet, so the contact zone
@@ -459,8 +522,8 @@ class LipRoll:
         vertex ``d < R`` from the line comes to lie level with the line, ``CONTACT_DEPTH *
         (R - d)`` behind it (the strip folds into the contact and keeps its length; its painted
         side faces the other lip). The red lip beyond the strip follows towards the contact by
-        ``R (h - d) / (h - R)`` (the pressed tissue bulges into the contact), so the outer lip
-        contour stays where it was and the red lip seen from the front keeps its height, as
+        ``R (h - d) / (h - R)`` along its height (the pressed tissue bulges into the contact),
+        so the outer lip contour stays where it was and the red lip seen from the front keeps its height, as
         articulography of real closures shows (1-2 mm of squash, which the closure gives). No
         vertex moves more than about ``R * sqrt(1 + CONTACT_DEPTH ** 2)``.
 
@@ -475,26 +538,45 @@ class LipRoll:
         act = np.where(self.upper[None], up[:, None], low[:, None])           # (T, n_l)
         if lateral is not None:
             act = np.maximum(act, lateral)
-        d = self.dist[None] * scale
-        h = self.height[None] * scale
-        r = np.minimum(self.contact_reach(act, self.height[None], self.upper[None], scale),
-                       0.9 * h)                                              # (T, n_l) mm
-        band = d < r
-        toward = np.where(band, d, r * np.clip((h - d) / np.maximum(h - r, 1e-6), 0.0, 1.0))
-        depth = CONTACT_DEPTH * np.clip(r - d, 0.0, None)
-        back = np.zeros(3)
-        back[2] = -1.0
-        out[:, self.index] = -toward[..., None] * self.direction[None] \
-            + depth[..., None] * back
+        if neutral is None:
+            dist, height, direction = self.dist * scale, self.height * scale, self.direction
+            rest_rise = dist * direction[:, 1]
+        else:
+            dist, height, direction, rest_rise = self.measure(neutral, scale)
+        if rise is None:
+            rise = rest_rise
+        rise = np.where(self.lining[None] if self.lining is not None else False, 0.0,
+                        np.broadcast_to(rise, act.shape))
+        d, h = dist[None], height[None]
+        r = np.minimum(self.contact_reach(act, h, self.upper[None], scale), 0.9 * h)  # (T, n_l)
         if stretch is not None:
             sa = np.where(self.upper[None], stretch[:, :1], stretch[:, 1:])
             sb = np.zeros((len(self.index), 3))
             sb[:, 2] = -STRETCH_BACK
-            out[:, self.index] += self._amount(sa, scale)[..., None] \
-                * (self.direction + sb)[None]
+            amount = self._amount(sa, scale)                                 # (T, n_l) mm
+            out[:, self.index] = amount[..., None] * (self.direction + sb)[None]
+            # the line rolled in further than the strip next to it: level with it, not above
+            line_amount = (sa * np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])[None]
+                           * self.height[None] * scale)
+            rise = rise + (amount - line_amount) * self.direction[None, :, 1]
+        band = d < r
+        # level with the line: along the lip's height only (the strip does not slide forward
+        # or back with the slope of the lip), then back into the contact
+        follow = r * np.clip((h - d) / np.maximum(h - r, 1e-6), 0.0, 1.0) * direction[None, :, 1]
+        out[:, self.index, 1] -= np.where(band, rise, follow)
+        out[:, self.index, 2] -= CONTACT_DEPTH * np.clip(r - d, 0.0, None)
         return out
 
     n: int = 0
+    lining: np.ndarray | None = None       # (n_l,) bool: the vertex lines the inside of the lip
+    contours: tuple | None = None          # ((inner, outer) vertex indices) of the upper, lower lip
+
+
+def _contour_at(v: np.ndarray, contour: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(m, 3) points of the polyline ``v[contour]`` (sorted by x here) interpolated at ``x``."""
+    c = v[contour]
+    c = c[np.argsort(c[:, 0], kind="stable")]
+    return np.stack([np.interp(x, c[:, 0], c[:, d]) for d in range(3)], axis=1)
 
 
 def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
@@ -503,7 +585,7 @@ def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
     v = np.asarray(template.vertices, dtype=float)
     n = len(v)
     inner_mouth = set(_region(template, "inner_mouth").tolist())
-    idx_all, dist_all, h_all, dir_all, up_all = [], [], [], [], []
+    idx_all, dist_all, h_all, dir_all, up_all, lin_all, contours = [], [], [], [], [], [], []
     side = _side(template, mouth)
     for upper, contour, outer_name, lip_name in (
             (True, mouth.upper_inner, "outer_lip_upper", "upper_lip"),
@@ -552,11 +634,15 @@ def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
         h_all.append(np.concatenate([height[front], l_h]))
         dir_all.append(np.concatenate([direction[front], l_dir]))
         up_all.append(np.full(int(front.sum()) + len(ln), upper))
+        lin_all.append(np.r_[np.zeros(int(front.sum()), bool), np.ones(len(ln), bool)])
+        contours.append((contour, outer) if outer.size >= 2 else None)
     if not idx_all:
         return LipRoll(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)),
                        np.zeros(0, bool), n)
+    both = len(contours) == 2 and all(c is not None for c in contours)
     return LipRoll(np.concatenate(idx_all), np.concatenate(dist_all), np.concatenate(h_all),
-                   np.concatenate(dir_all), np.concatenate(up_all), n)
+                   np.concatenate(dir_all), np.concatenate(up_all), n,
+                   lining=np.concatenate(lin_all), contours=tuple(contours) if both else None)
 
 
 def _side(template, mouth: MouthFrame) -> np.ndarray:
