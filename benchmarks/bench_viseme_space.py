@@ -12,7 +12,10 @@ Run: ``python benchmarks/bench_viseme_space.py`` (about 2-4 minutes on the 2-cor
 * variance explained by the 16 components; reconstruction error of held-out-sentence frames;
 * locality of the PCA and ICA modes (share of a mode's energy in its most-moved region);
 * personalisation, leaving one reference person out: the person's visemes predicted from the
-  other nine through its Face Space weights vs the mean of the nine and the most similar person;
+  other nine through its Face Space weights vs the mean of the nine and the most similar person,
+  on the default library (``style_face_share`` 0.5: half of each person's speaking style follows
+  the face) and on libraries built with the other shares of ``--face-shares`` (default 0: the
+  style independent of the face), so the benefit of physiognomy is measured, not assumed;
 * pictures of the 16 ICA and 16 PCA modes (+3 SD on the generic head, heat map of the
   displacement) into ``docs/img/`` (``--no-pictures`` to skip).
 
@@ -38,7 +41,7 @@ from app.io.project import Project  # noqa: E402
 from app.io.viseme_space_io import save_viseme_space, stored_bytes  # noqa: E402
 from app.model import dense_warp as dw  # noqa: E402
 from app.model.face_regions import face_regions, region_energy  # noqa: E402
-from app.model.library import simulate_performance  # noqa: E402
+from app.model.library import STYLE_FACE_SHARE, simulate_performance  # noqa: E402
 from app.model.viseme_eval import (  # noqa: E402
     locality_table,
     personalisation_loo,
@@ -115,12 +118,37 @@ def mode_pictures(space, template, out_dir: Path) -> list[Path]:
     return written
 
 
+def personalisation_pass(train, lib, persons, seed: int, share: float) -> dict:
+    """Leave-one-out personalisation on the training frames of ``lib`` (built with style face
+    share ``share``), printed; returns :func:`personalisation_loo`'s figures."""
+    t0 = time.perf_counter()
+    loo = personalisation_loo(train, lib.template, seed=seed)
+    m = loo["methods"]
+    base = m["mean of others"]
+    tag = " (the default)" if abs(share - STYLE_FACE_SHARE) < 1e-9 else ""
+    print(f"\npersonalisation at style face share {share:g}{tag}, leaving one of {len(persons)} "
+          f"persons out (mean vertex error of its 20 visemes; {time.perf_counter() - t0:.0f} s):")
+    for name, e in m.items():
+        print(f"  {name:16s} lips {e['lips_mm']:.2f} mm ({e['lips_mm'] / base['lips_mm']:.2f}x "
+              f"the mean of the others), face {e['face_mm']:.2f} mm "
+              f"({e['face_mm'] / base['face_mm']:.2f}x)")
+    print("  target: personalised <= 0.8x the mean of the others")
+    w_lo = min(x["weights_min"] for x in loo["per_person"])
+    w_hi = max(x["weights_max"] for x in loo["per_person"])
+    print(f"  Face Space weights of the left-out persons range {w_lo:+.2f} .. {w_hi:+.2f}")
+    loo["style_face_share"] = share
+    return loo
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-pictures", action="store_true")
     ap.add_argument("--pictures", type=Path, default=REPO / "docs" / "img")
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    ap.add_argument("--face-shares", default="0", metavar="S,S",
+                    help="personalisation also on libraries built with these style face "
+                         "shares (comma-separated, 0..1; '' for none; default: 0)")
     args = ap.parse_args(argv)
     t_all = time.perf_counter()
     load = os.getloadavg()[0]
@@ -214,22 +242,19 @@ def main(argv=None) -> int:
           f"{cos.min():.4f}")
     out["seed_cosine_min"] = float(cos.min())
 
-    # 5. personalisation, leave one out
-    t0 = time.perf_counter()
-    loo = personalisation_loo(train, lib.template, seed=args.seed)
-    m = loo["methods"]
-    base = m["mean of others"]
-    print(f"\npersonalisation, leaving one of {len(persons)} persons out (mean vertex error of "
-          f"its 20 visemes; {time.perf_counter() - t0:.0f} s):")
-    for name, e in m.items():
-        print(f"  {name:16s} lips {e['lips_mm']:.2f} mm ({e['lips_mm'] / base['lips_mm']:.2f}x "
-              f"the mean of the others), face {e['face_mm']:.2f} mm "
-              f"({e['face_mm'] / base['face_mm']:.2f}x)")
-    print("  target: personalised <= 0.8x the mean of the others")
-    w_lo = min(x["weights_min"] for x in loo["per_person"])
-    w_hi = max(x["weights_max"] for x in loo["per_person"])
-    print(f"  Face Space weights of the left-out persons range {w_lo:+.2f} .. {w_hi:+.2f}")
-    out["personalisation"] = loo
+    # 5. personalisation, leave one out, at the library's style face share and at the others
+    shares = [float(x) for x in args.face_shares.split(",") if x.strip()]
+    lib_share = float(lib.meta.get("style_face_share", STYLE_FACE_SHARE))
+    out["personalisation"] = personalisation_pass(train, lib, persons, args.seed, lib_share)
+    out["personalisation_by_share"] = {lib_share: out["personalisation"]}
+    for share in shares:
+        if abs(share - lib_share) < 1e-9:
+            continue
+        other_lib = build_default_library(style_face_share=share)
+        with one_blas_thread():
+            other_train = library_training_data(other_lib, persons=persons)
+        out["personalisation_by_share"][share] = personalisation_pass(
+            other_train, other_lib, persons, args.seed, share)
 
     if not args.no_pictures:
         paths = mode_pictures(space, lib.template, args.pictures)

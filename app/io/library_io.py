@@ -85,7 +85,7 @@ def ict_inputs(ict_dir: str | Path):
     from scipy.spatial import cKDTree
 
     from app.io.ict import load_ict_template
-    from app.model.actions import ArkitRig, jaw_full_angle, load_arkit_mapping
+    from app.model.arkit_rig import ArkitRig, jaw_full_angle, load_arkit_mapping
 
     ict_dir = Path(ict_dir)
     npz_path = ict_dir / "ict_face_model_light.npz" if ict_dir.is_dir() else ict_dir

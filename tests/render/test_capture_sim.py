@@ -326,8 +326,10 @@ class _Frames:
 
 
 def test_pressed_lips_hide_the_lip_line_dots(tmp_path):
-    """At a bilabial closure the lips press and roll in: the render's z-buffer hides the dots
-    painted next to the lip line on both lips; the silent face before shows them all."""
+    """At a bilabial closure the lips press together: the contact flattens the strip of red lip
+    next to the lip line into it (a few mm, see ``LipRoll.displacement``), so the dots painted
+    there face the other lip; the render's visibility test (z-buffer, and a dot seen edge-on
+    counts as hidden) hides them on both lips. The silent face before shows them all."""
     from app.io.library_io import build_default_library
     from app.model.library import simulate_performance
 
