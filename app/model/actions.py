@@ -217,11 +217,11 @@ class TemplateRig(ActionRig):
                                  (1 - UPPER_SHARE) * bridged / tall_l], axis=1), 0.0, 1.0)
 
     def _lip_rise(self, skin: np.ndarray, neutral: np.ndarray, sel: np.ndarray,
-                  params: np.ndarray) -> np.ndarray:
+                  jaw: list[np.ndarray]) -> np.ndarray:
         """(T, n_l) mm: how far each vertex of the lip roll lies above (+) or below its lip's
         inner contour in the frames ``skin`` (T, m, 3) of the vertices ``sel``, with the lip
-        actions applied (rounding and spreading reshape the lips) and the jaw opened by
-        ``params`` (the middle of the upper lip follows the jaw a little)."""
+        actions applied (rounding and spreading reshape the lips) and the jaw opened by the
+        frames' ``jaw`` transforms (4, 4) (the middle of the upper lip follows the jaw a little)."""
         roll = self._roll
         if not len(roll.index):
             return np.zeros((len(skin), 0))
@@ -232,7 +232,7 @@ class TemplateRig(ActionRig):
         w = self._jaw_w[sel][:, None]
         out = np.empty((len(skin), len(roll.index)))
         for k in range(len(skin)):
-            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            m = jaw[k]
             s = skin[k] + w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k])
             line = np.where(roll.upper, np.interp(x, xu, s[iu, 1]), np.interp(x, xl, s[il, 1]))
             out[k] = s[pos, 1] - line
@@ -276,9 +276,10 @@ class TemplateRig(ActionRig):
         lateral = (r * r * (3.0 - 2.0 * r))[:, None] * self._lateral[None]      # (T, n)
         close = closure_amount(params[:, _P["lip_close"]])
         stretch = self._stretch_roll(skin, params, close, scale, sel)
+        jaw = [np.asarray(self.template.jaw.transform(float(a))) for a in params[:, _P["jaw"]]]
         rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index],
                                          stretch=stretch, neutral=neutral,
-                                         rise=self._lip_rise(skin, neutral, sel, params))
+                                         rise=self._lip_rise(skin, neutral, sel, jaw))
         rolled = rolled[:, sel]     # added after the jaw: the contact lies level in the head
         lateral = lateral[:, sel]
         out = np.empty_like(skin)
@@ -294,7 +295,7 @@ class TemplateRig(ActionRig):
         roll_u = np.maximum(roll_u, self._roll.contact_reach(lat_max, tall_u, True, scale))
         roll_l = np.maximum(roll_l, self._roll.contact_reach(lat_max, tall_l, False, scale))
         for k in range(skin.shape[0]):
-            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            m = jaw[k]
             s = skin[k] + jaw_w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k]) + rolled[k]
             if close[k] > 0 or lat_max[k] > 0:
                 amount = np.maximum(close[k], lateral[k])[:, None]               # (m, 1)
