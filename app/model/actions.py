@@ -8,11 +8,12 @@ person's neutral skin. Two rigs share one interface (:class:`ActionRig`):
   action (protrusion, rounding, spreading, compression, lower-lip tuck, upper-lip raise), built
   from the template's lip regions and feature points; the jaw opens through the template's own
   jaw model (``JawModel.transform`` blended by ``JawModel.weights``); lip closure is applied last
-  and is exact: at ``lip_close >= 0.75`` the inner lip contours meet whatever the jaw does (the upper
+  and is exact: at ``lip_close >= 0.9`` the inner lip contours meet whatever the jaw does (the upper
   lip travels ``UPPER_SHARE`` of the gap, the lower lip the rest).
-* :class:`ArkitRig` for the ICT Face Model: the same parameters drive ARKit-named expression
-  shapes (``jawOpen``, ``mouthClose``, ``mouthFunnel``, ``mouthPucker``, ``mouthPress_L/R``,
-  ``mouthStretch_L/R``, ``mouthRollLower``, ``mouthUpperUp_L/R`` ...) through a data table.
+* :class:`app.model.arkit_rig.ArkitRig` for the ICT Face Model: the same parameters drive
+  ARKit-named expression shapes (``jawOpen``, ``mouthClose``, ``mouthFunnel``, ``mouthPucker``,
+  ``mouthPress_L/R``, ``mouthStretch_L/R``, ``mouthRollLower``, ``mouthUpperUp_L/R`` ...)
+  through a data table.
 
 The tongue parameters do not move the skin; :func:`posed_tongue` bends the tongue part.
 Coordinates: mm, x to the person's left, y up, z forward.
@@ -20,20 +21,18 @@ Coordinates: mm, x to the person's left, y up, z forward.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.errors import InputFileError
 from app.model.articulation import PARAMETERS
 
 _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure
-CLOSURE_RANGE = (0.25, 0.75)       # lip_close below: no effect; above: lips fully closed
-_ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
+CLOSURE_RANGE = (0.0, 0.9)         # lip_close below: no effect; above: the lips touch
+CLOSURE_EASE = (0.4, 0.5)          # shares of the range over which the closing eases in / out
+CONTACT_FROM = 0.95                # closure share from which the soft lips touch and flatten
 
 # Lip action fields of the built-in template, mm at activation 1 (see TemplateRig).
 LIP_ACTIONS = ("lip_press", "protrude", "round", "spread_l", "spread_r", "lip_tuck",
@@ -125,20 +124,36 @@ def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray | None = None
 
 
 def closure_amount(lip_close: np.ndarray) -> np.ndarray:
-    """Share of the lip gap closed for a ``lip_close`` activation: a smoothstep from 0 at
-    ``CLOSURE_RANGE[0]`` to 1 at ``CLOSURE_RANGE[1]`` (the lips touch and stay closed while the
-    closing gesture is strong; weak leakage from neighbouring bilabials has no effect)."""
+    """Share of the lip gap closed for a ``lip_close`` position: 0 up to ``CLOSURE_RANGE[0]``
+    (weak leakage from neighbouring bilabials has no effect), easing in (quadratic over the
+    first ``CLOSURE_EASE[0]`` of the range), linear, then easing out over the last
+    ``CLOSURE_EASE[1]`` (the soft lips decelerate as they meet) to 1 at ``CLOSURE_RANGE[1]``,
+    where they touch (a bilabial's target lies beyond contact, see :func:`contact_force`)."""
     lo, hi = CLOSURE_RANGE
-    x = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    k1, k2 = CLOSURE_EASE
+    m = 2.0 / (2.0 - k1 - k2)                  # slope of the linear part
+    n = np.clip((np.asarray(lip_close, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    top = 1.0 - m * (1.0 - n) ** 2 / (2.0 * max(k2, 1e-9))
+    return np.where(n < k1, m * n * n / (2.0 * k1),
+                    np.where(n > 1.0 - k2, top, m * (n - 0.5 * k1)))
+
+
+def contact_force(lip_close: np.ndarray) -> np.ndarray:
+    """0..1: how firmly the lips are pressed together: a smoothstep of the closure (see
+    :func:`closure_amount`) from ``CONTACT_FROM`` (the soft lips start to touch and flatten)
+    to 1 (closed, ``lip_close`` at ``CLOSURE_RANGE[1]`` or past it)."""
+    x = np.clip((closure_amount(lip_close) - CONTACT_FROM) / (1.0 - CONTACT_FROM), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
 class ActionRig:
-    """Interface: ``apply(neutral, params, asymmetry=0.0) -> (T, n, 3)`` skin in mm."""
+    """Interface: ``apply(neutral, params, asymmetry=0.0, vertices=None) -> (T, n, 3)`` skin in
+    mm (``(T, m, 3)`` for the ``vertices`` (m,) indices only, when given)."""
 
     name = "rig"
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
         raise NotImplementedError
 
 
@@ -165,24 +180,83 @@ class TemplateRig(ActionRig):
         self._close_geo = _closure_weights(t, self._mouth, parts=True)
         self._jaw_w = np.asarray(t.jaw.weights, dtype=float)
         self._roll = lip_roll_geometry(t, self._mouth)
+        self._rigid = (RIGID_VERMILION * self._roll.tallest(True),
+                       RIGID_VERMILION * self._roll.tallest(False))
+        self._close_rigid = _closure_weights_rolled(self._close_geo, *self._rigid)
         self._tuck_drop = _incisal_drop(t, self._mouth)
         dx = np.abs(np.asarray(t.vertices, dtype=float)[:, 0] - self._mouth.centre[0]) \
             / max(self._mouth.half_width, 1e-6)
         x = np.clip((dx - LATERAL_CONTACT[0]) / (LATERAL_CONTACT[1] - LATERAL_CONTACT[0]), 0, 1)
         self._lateral = x * x * (3.0 - 2.0 * x)                             # (n,) 0 centre .. 1
 
-    def _jaw_apply(self, skin: np.ndarray, angle: float) -> np.ndarray:
-        m = np.asarray(self.template.jaw.transform(float(angle)), dtype=float)
-        moved = skin @ m[:3, :3].T + m[:3, 3]
-        return skin + self._jaw_w[:, None] * (moved - skin)
+    def _stretch_roll(self, skin: np.ndarray, params: np.ndarray, close: np.ndarray,
+                      scale: float, sel: np.ndarray) -> np.ndarray:
+        """(T, 2) stretch-roll activations of the upper / lower lip: lips closing over a gap
+        at the middle of the mouth (the gap the jaw and the lip actions leave) wider than their
+        slack bridges (``LIP_SLACK_MM``) are pulled taut and roll in, the more the wider
+        (``excess ** 2 / STRETCH_MM`` mm, times the closure, shared like the closing gap)."""
+        fps = self.template.feature_points
+        if "2.2" not in fps or "2.3" not in fps or not len(self._roll.index):
+            return np.zeros((len(params), 2))
+        iu, il = fps["2.2"], fps["2.3"]
+        pu, pl = np.searchsorted(sel, [iu, il])          # ``skin`` holds the vertices ``sel``
+        gap = np.empty(len(params))
+        for k in range(len(params)):
+            if close[k] <= 0:
+                gap[k] = 0.0
+                continue
+            m = np.asarray(self.template.jaw.transform(float(params[k, _P["jaw"]])))
+            pts = skin[k, [pu, pl]]
+            moved = pts + self._jaw_w[[iu, il], None] * (pts @ m[:3, :3].T + m[:3, 3] - pts)
+            gap[k] = max(moved[0, 1] - moved[1, 1], 0.0)
+        excess = np.clip(gap - LIP_SLACK_MM * scale, 0.0, None)
+        bridged = close * excess ** 2 / (STRETCH_MM * scale)                  # (T,) mm
+        tall_u = max(ROLL_SHARE[0] * self._roll.tallest(True) * scale, 1e-6)
+        tall_l = max(ROLL_SHARE[1] * self._roll.tallest(False) * scale, 1e-6)
+        return np.clip(np.stack([UPPER_SHARE * bridged / tall_u,
+                                 (1 - UPPER_SHARE) * bridged / tall_l], axis=1), 0.0, 1.0)
 
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
-        """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``."""
+    def _lip_rise(self, skin: np.ndarray, neutral: np.ndarray, sel: np.ndarray,
+                  jaw: list[np.ndarray]) -> np.ndarray:
+        """(T, n_l) mm: how far each vertex of the lip roll lies above (+) or below its lip's
+        inner contour in the frames ``skin`` (T, m, 3) of the vertices ``sel``, with the lip
+        actions applied (rounding and spreading reshape the lips) and the jaw opened by the
+        frames' ``jaw`` transforms (4, 4) (the middle of the upper lip follows the jaw a little)."""
+        roll = self._roll
+        if not len(roll.index):
+            return np.zeros((len(skin), 0))
+        iu_g, il_g = self._mouth.upper_inner, self._mouth.lower_inner
+        iu, il = np.searchsorted(sel, iu_g), np.searchsorted(sel, il_g)
+        pos = np.searchsorted(sel, roll.index)
+        xu, xl, x = neutral[iu_g, 0], neutral[il_g, 0], neutral[roll.index, 0]
+        w = self._jaw_w[sel][:, None]
+        out = np.empty((len(skin), len(roll.index)))
+        for k in range(len(skin)):
+            m = jaw[k]
+            s = skin[k] + w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k])
+            line = np.where(roll.upper, np.interp(x, xu, s[iu, 1]), np.interp(x, xl, s[il, 1]))
+            out[k] = s[pos, 1] - line
+        return out
+
+    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0,
+              vertices: np.ndarray | None = None) -> np.ndarray:
+        """Skin ``(T, n, 3)`` for a person's ``neutral`` ``(n, 3)`` and ``params`` ``(T, P)``;
+        with ``vertices`` (m,) indices only those, ``(T, m, 3)`` (the same values, computed on
+        a small part of the skin: for measuring)."""
         neutral = np.asarray(neutral, dtype=float)
         params = np.atleast_2d(np.asarray(params, dtype=float))
         mouth = MouthFrame.of(self.template, neutral)
         scale = mouth.half_width / max(self._mouth.half_width, 1e-6)
         a = float(np.clip(asymmetry, -0.9, 0.9))
+        iu_g, il_g = self._mouth.upper_inner, self._mouth.lower_inner
+        fps = self.template.feature_points
+        if vertices is None:
+            sel = np.arange(len(neutral))
+        else:
+            mids = [fps[k] for k in ("2.2", "2.3") if k in fps]
+            sel = np.unique(np.concatenate([np.asarray(vertices, dtype=np.int64), iu_g, il_g,
+                                            np.asarray(mids, dtype=np.int64),
+                                            self._roll.index]))
         act = {
             "lip_press": params[:, _P["lip_press"]],
             "protrude": params[:, _P["protrude"]],
@@ -195,31 +269,43 @@ class TemplateRig(ActionRig):
         }
         names = [n for n in LIP_ACTIONS if n in self.fields]
         w = np.stack([act[n] for n in names], axis=1)                       # (T, k)
-        f = np.stack([self.fields[n] for n in names], axis=0) * scale       # (k, n, 3)
-        skin = neutral[None] + np.einsum("tk,knd->tnd", w, f)
+        f = np.stack([self.fields[n][sel] for n in names], axis=0) * scale  # (k, m, 3)
+        skin = neutral[sel][None] + np.einsum("tk,knd->tnd", w, f)
         # rounding (o u w): the lips touch at the sides, leaving the central opening
         r = np.clip((params[:, _P["round"]] - 0.3) / 0.5, 0.0, 1.0)
         lateral = (r * r * (3.0 - 2.0 * r))[:, None] * self._lateral[None]      # (T, n)
-        rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index])
-        skin += rolled
-        out = np.empty_like(skin)
-        iu, il = self._mouth.upper_inner, self._mouth.lower_inner
-        xu, xl = neutral[iu, 0], neutral[il, 0]
-        x_all = neutral[:, 0]
         close = closure_amount(params[:, _P["lip_close"]])
-        roll_u, roll_l = self._roll.reach(params, scale)                     # (T,), (T,) mm
+        stretch = self._stretch_roll(skin, params, close, scale, sel)
+        jaw = [np.asarray(self.template.jaw.transform(float(a))) for a in params[:, _P["jaw"]]]
+        rolled = self._roll.displacement(params, scale, lateral=lateral[:, self._roll.index],
+                                         stretch=stretch, neutral=neutral,
+                                         rise=self._lip_rise(skin, neutral, sel, jaw))
+        rolled = rolled[:, sel]     # added after the jaw: the contact lies level in the head
+        lateral = lateral[:, sel]
+        out = np.empty_like(skin)
+        iu, il = np.searchsorted(sel, iu_g), np.searchsorted(sel, il_g)      # local indices
+        xu, xl = neutral[iu_g, 0], neutral[il_g, 0]
+        x_all = neutral[sel, 0]
+        jaw_w = self._jaw_w[sel][:, None]
+        rigid_u, rigid_l = self._close_rigid[0][sel], self._close_rigid[1][sel]
+        roll_u, roll_l = self._roll.reach(params, scale, stretch)            # (T,), (T,) mm
         tuck = closure_amount(params[:, _P["lip_tuck"]]) * (1.0 - close)
-        lat_max = lateral.max(axis=1)
-        roll_u = np.maximum(roll_u, lat_max * ROLL_SHARE[0] * self._roll.tallest(True) * scale)
-        roll_l = np.maximum(roll_l, lat_max * ROLL_SHARE[1] * self._roll.tallest(False) * scale)
+        lat_max = lateral.max(axis=1) if lateral.size else np.zeros(len(params))
+        tall_u, tall_l = self._roll.tallest(True) * scale, self._roll.tallest(False) * scale
+        roll_u = np.maximum(roll_u, self._roll.contact_reach(lat_max, tall_u, True, scale))
+        roll_l = np.maximum(roll_l, self._roll.contact_reach(lat_max, tall_l, False, scale))
         for k in range(skin.shape[0]):
-            s = self._jaw_apply(skin[k], params[k, _P["jaw"]])
+            m = jaw[k]
+            s = skin[k] + jaw_w * (skin[k] @ m[:3, :3].T + m[:3, 3] - skin[k]) + rolled[k]
             if close[k] > 0 or lat_max[k] > 0:
-                amount = np.maximum(close[k], lateral[k])[:, None]               # (n, 1)
-                w_u, w_l = self._close_u, self._close_l
+                amount = np.maximum(close[k], lateral[k])[:, None]               # (m, 1)
+                # the red lip moves with the lip line as a whole (the skin around stretches),
+                # and so does a strip rolled in beyond it
+                w_u, w_l = rigid_u, rigid_l
                 if roll_u[k] > 0 or roll_l[k] > 0:
-                    # the rolled-in strip next to the lip line moves with the line as a whole
-                    w_u, w_l = _closure_weights_rolled(self._close_geo, roll_u[k], roll_l[k])
+                    w_u, w_l = _closure_weights_rolled(
+                        self._close_geo, max(roll_u[k], self._rigid[0]),
+                        max(roll_l[k], self._rigid[1]), sel)
                 # gap vector (lower - upper inner contour) as a function of rest x
                 lower_at_u = np.stack([np.interp(xu, xl, s[il, d]) for d in range(3)], axis=1)
                 g_u = lower_at_u - s[iu]                                       # (nu, 3)
@@ -227,8 +313,8 @@ class TemplateRig(ActionRig):
                     # rolled lips meet in height only: their rolled-in strips lie against
                     # each other, each lip as deep as it rolled (the lip line is not pulled
                     # forward or back by the other lip's roll)
-                    r = rolled[k, :, 2]
-                    g_u[:, 2] -= np.interp(xu, xl, r[il]) - r[iu]
+                    rz = rolled[k, :, 2]
+                    g_u[:, 2] -= np.interp(xu, xl, rz[il]) - rz[iu]
                 g = np.stack([np.interp(x_all, xu, g_u[:, d]) for d in range(3)], axis=1)
                 s = s + amount * (UPPER_SHARE * w_u[:, None]
                                   - (1 - UPPER_SHARE) * w_l[:, None]) * g
@@ -237,10 +323,12 @@ class TemplateRig(ActionRig):
                 # (``_tuck_drop`` below the upper lip line), whatever the jaw does
                 target = np.interp(xl, xu, s[iu, 1]) + self._tuck_drop + TUCK_CONTACT_MM
                 rise = np.clip(target - s[il, 1], 0.0, None)
-                w_l = _closure_weights_rolled(self._close_geo, 0.0, roll_l[k])[1]
+                w_l = _closure_weights_rolled(self._close_geo, 0.0, roll_l[k], sel)[1]
                 s = s.copy()
                 s[:, 1] += tuck[k] * np.interp(x_all, xl, rise) * w_l
             out[k] = s
+        if vertices is not None:
+            return out[:, np.searchsorted(sel, np.asarray(vertices, dtype=np.int64))]
         return out
 
 
@@ -251,10 +339,11 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     s.d. 7 mm), so cheeks and chin follow a little and the rest of the head stays still:
 
     lip_press   lips pressed: 1.5 mm back, 1 mm thinner each;  protrude  6 mm forward (centre);
-    round       corners 8 mm inwards, 2.5 mm forward, a small central opening (funnel);
-    spread_l/_r corners 5 mm outwards on that side, slightly back and up;
+    round       corners 8 mm inwards, 1.5 mm forward, the middle 1.2 mm closer (each lip);
+    spread_l/_r corners 5 mm outwards on that side, slightly back and up, the middle of the
+                lips 0.6 mm apart (each lip; spread lips part over the teeth);
     lip_tuck    lower lip 3.5 mm up and 4.5 mm back (under the upper teeth, for f/v);
-    upper_raise_l/_r  upper lip 3 mm up on that side.
+    upper_raise_l/_r  upper lip 4 mm up on that side.
     """
     v = np.asarray(template.vertices, dtype=float)
     mouth = MouthFrame.of(template)
@@ -280,26 +369,35 @@ def lip_action_fields(template) -> dict[str, np.ndarray]:
     f["lip_press"] = np.stack([z, -1.0 * u * w, -1.5 * w], axis=1)
     f["protrude"] = np.stack([z, z, 6.0 * w * (0.6 + 0.4 * central)], axis=1)
     dxc = np.clip(dx, -1.2, 1.2)
-    f["round"] = np.stack([-8.0 * dxc * w, 1.2 * u * central * w, 2.5 * w], axis=1)
-    spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w - 0.5 * u * w,
+    f["round"] = np.stack([-8.0 * dxc * w, -1.2 * u * central * w, 1.5 * w], axis=1)
+    spread = np.stack([5.0 * dxc * w, 1.2 * dxc ** 2 * w + 0.6 * u * central * w,
                        -1.5 * dxc ** 2 * w], axis=1)
     f["spread_l"] = spread * side_l[:, None]
     f["spread_r"] = spread * side_r[:, None]
     tuck_w = w * low * np.exp(-0.5 * (dx / 0.8) ** 2)
     f["lip_tuck"] = np.stack([z, 3.5 * tuck_w, -4.5 * tuck_w], axis=1)
     raise_w = w * up * np.exp(-0.5 * (dx / 0.7) ** 2)
-    raise_f = np.stack([z, 3.0 * raise_w, 0.5 * raise_w], axis=1)
+    raise_f = np.stack([z, 4.0 * raise_w, 0.5 * raise_w], axis=1)
     f["upper_raise_l"] = raise_f * side_l[:, None]
     f["upper_raise_r"] = raise_f * side_r[:, None]
     return f
 
 
-ROLL_SHARE = (0.5, 0.6)   # share of the rest vermilion height (upper, lower lip) that rolls in
-                          # at full activation
-CONTACT_ROLL = 0.4      # roll activation of lips that touch (the soft vermilion flattens)
-PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 rolls fully, /m/ 0.35 to 0.75)
-ROLL_BACK = (1.5, 1.5)   # mm backwards per mm of roll, upper / lower lip (the rolled strip
-                         # turns past edge-on)
+ROLL_SHARE = (0.7, 0.84)   # stretch roll: share of the rest vermilion height (upper, lower lip)
+                          # that rolls in over the teeth at full activation
+CONTACT_ROLL = 0.4      # contact activation of lips that touch (the soft vermilion flattens)
+PRESS_ROLL_GAIN = 1.0   # ... plus this per unit lip_press (/p/ 0.7 presses fully, /m/ 0.35 to 0.75)
+CONTACT_SHARE = (0.6, 0.66)   # share of the local red-lip height (upper, lower lip) that the
+                              # contact flattens at full activation (see LipRoll.displacement)
+CONTACT_MAX_MM = 6.0    # ... and never more than this (template mm, scaled with the mouth)
+CONTACT_DEPTH = 1.0     # mm the flattened strip reaches back into the contact per mm of it
+                        # (1: it keeps its length)
+RIGID_VERMILION = 1.0    # on closure the red lip moves with the lip line up to this share of
+                         # its height (the closure's fall-off starts beyond it)
+LIP_SLACK_MM = 4.0       # a gap the closing lips bridge with their slack, without rolling in
+STRETCH_MM = 3.0         # stretch roll: excess ** 2 / STRETCH_MM mm of roll for a gap
+                         # ``excess`` mm wider than the slack (shared by the lips like the gap)
+STRETCH_BACK = 1.0       # ... and mm backwards per mm of that roll
 
 
 def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,10 +408,9 @@ def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lower lip under the upper teeth (f v) rolls the lower lip in.
     """
     p = np.atleast_2d(np.asarray(params, dtype=float))
-    # the lips roll in only once they touch: nothing until the closure is 80 % done
-    c = np.clip((closure_amount(p[:, _P["lip_close"]]) - 0.8) / 0.2, 0.0, 1.0)
+    # the lips roll in only once they touch, as hard as they are pushed together
     press = np.clip(CONTACT_ROLL + PRESS_ROLL_GAIN * p[:, _P["lip_press"]], 0.0, 1.0) \
-        * c * c * (3.0 - 2.0 * c)
+        * contact_force(p[:, _P["lip_close"]])
     # a lower lip tucked under the teeth unrolls as the lips close onto each other (f -> b)
     tuck = np.clip(p[:, _P["lip_tuck"]], 0.0, 1.0) * (1.0 - closure_amount(p[:, _P["lip_close"]]))
     return press, np.clip(press + tuck, 0.0, 1.0)
@@ -321,16 +418,16 @@ def lip_roll_amounts(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class LipRoll:
-    """Rolling the vermilion in at the lip line (the built-in template's lips).
+    """Pressing and rolling the vermilion at the lip line (the built-in template's lips).
 
     For every front lip vertex: ``dist`` (n_l,) mm its rest distance from its lip's inner contour,
     ``height`` (n_l,) mm its lip's rest vermilion height at that x, ``direction`` (n_l, 3) the
     unit vector from the contour towards the outer lip contour (along the lip surface),
-    ``upper`` (n_l,) bool. A roll of length ``R`` moves every vertex closer than ``R`` to the
-    lip line by ``R - dist`` along ``direction`` and as much backwards (into the mouth): the strip
-    next to the lip line turns into the mouth, so the red lip seen from the front gets narrower
-    and what was painted on that strip faces the other lip (or the teeth) instead of the camera.
-    The lip's lining inside the mouth (``dist`` 0) moves with the lip line.
+    ``upper`` (n_l,) bool. The lip's lining inside the mouth (``dist`` 0) moves with the lip line.
+
+    Two movements (see :meth:`displacement`): lips that touch flatten against each other (the
+    *contact*: the strip next to the line turns into the contact, facing the other lip), and
+    lips pulled taut over a gap roll in over the teeth (the *stretch roll*).
     """
 
     index: np.ndarray
@@ -339,22 +436,98 @@ class LipRoll:
     direction: np.ndarray
     upper: np.ndarray
 
+    def measure(self, vertices: np.ndarray, scale: float = 1.0
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``dist``, ``height``, ``direction`` (see the class) and ``rise`` (n_l,) mm, the height
+        of each vertex above (+) or below its lip line, measured on a person's neutral skin
+        ``vertices`` (n, 3) mm instead of the template's: the same lip vertices and contours
+        (persons' red lips differ in height, not only with the width of the mouth). Without
+        outer lip contours: the template's values times ``scale``."""
+        if self.contours is None or not len(self.index):
+            return (self.dist * scale, self.height * scale, self.direction,
+                    self.dist * scale * self.direction[:, 1])
+        v = np.asarray(vertices, dtype=float)
+        rise = np.zeros(len(self.index))
+        dist = np.zeros(len(self.index))
+        height = np.zeros(len(self.index))
+        direction = np.zeros((len(self.index), 3))
+        for upper, (inner, outer) in zip((True, False), self.contours):
+            sel = np.nonzero(self.upper == upper)[0]
+            if not sel.size:
+                continue
+            x = v[self.index[sel], 0]
+            c_at, o_at = _contour_at(v, inner, x), _contour_at(v, outer, x)
+            dv = o_at - c_at
+            dv[:, 0] = 0.0
+            height[sel] = np.linalg.norm(dv, axis=1)
+            direction[sel] = dv / np.maximum(height[sel, None], 1e-6)
+            rel = v[self.index[sel]] - c_at
+            rel[:, 0] = 0.0
+            dist[sel] = np.linalg.norm(rel, axis=1)
+            rise[sel] = rel[:, 1]
+        dist[self.lining] = 0.0
+        rise[self.lining] = 0.0
+        return dist, height, direction, rise
+
     def tallest(self, upper: bool) -> float:
         """The rest vermilion height (mm) of the upper or lower lip at its tallest point."""
         m = self.upper if upper else ~self.upper
         return float(self.height[m].max()) if m.any() else 0.0
 
-    def reach(self, params: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """(T,), (T,) mm: how far from the lip line the upper / lower lip rolls in (at its
-        tallest point)."""
+    def contact_reach(self, act: np.ndarray, height: np.ndarray, upper, scale: float = 1.0
+                      ) -> np.ndarray:
+        """mm of red lip (from the lip line, along the lip) that the contact flattens for an
+        activation ``act`` (clipped to 0..1) on a lip ``height`` mm tall there (broadcast):
+        ``act * CONTACT_SHARE * height``, at most ``CONTACT_MAX_MM * scale`` (``scale``: the
+        person's mouth width over the template's)."""
+        share = np.where(upper, CONTACT_SHARE[0], CONTACT_SHARE[1])
+        return np.minimum(np.clip(act, 0.0, 1.0) * share * height, CONTACT_MAX_MM * scale)
+
+    def reach(self, params: np.ndarray, scale: float = 1.0,
+              stretch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(T,), (T,) mm: how far from the lip line the upper / lower lip is pressed into the
+        contact or rolled in (at its tallest point); ``stretch`` (T, 2): the stretch-roll
+        activations (see :meth:`displacement`)."""
         up, low = lip_roll_amounts(params)
-        return (up * ROLL_SHARE[0] * self.tallest(True) * scale,
-                low * ROLL_SHARE[1] * self.tallest(False) * scale)
+        ru = self.contact_reach(up, self.tallest(True) * scale, True, scale)
+        rl = self.contact_reach(low, self.tallest(False) * scale, False, scale)
+        if stretch is not None:
+            ru = np.maximum(ru, stretch[:, 0] * ROLL_SHARE[0] * self.tallest(True) * scale)
+            rl = np.maximum(rl, stretch[:, 1] * ROLL_SHARE[1] * self.tallest(False) * scale)
+        return ru, rl
+
+    def _amount(self, act: np.ndarray, scale: float) -> np.ndarray:
+        share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
+        reach = act * (share * self.height)[None] * scale
+        return np.clip(reach - self.dist[None] * scale, 0.0, None)            # (T, n_l)
 
     def displacement(self, params: np.ndarray, scale: float = 1.0,
-                     lateral: np.ndarray | None = None) -> np.ndarray:
+                     lateral: np.ndarray | None = None,
+                     stretch: np.ndarray | None = None,
+                     neutral: np.ndarray | None = None,
+                     rise: np.ndarray | None = None) -> np.ndarray:
         """(T, n, 3) displacement; zeros except on the lip vertices. ``lateral`` (T, n_l): a
-        further roll activation per lip vertex (the sides of rounded lips, which touch)."""
+        further contact activation per lip vertex (the sides of rounded lips, which touch).
+        ``neutral`` (n, 3): the person's neutral skin, on which the lips are measured
+        (:meth:`measure`; default: the template's lips times ``scale``); ``rise`` (T, n_l) mm:
+        each lip vertex's height above its lip line in the frame the displacement is added to
+        (default: on ``neutral``), so the flattened strip comes to lie level with the line.
+
+        *Contact* (lips that touch, :func:`lip_roll_amounts`; f/v: the lower lip against the
+        upper teeth): soft lips pressed together flatten where they meet, so the contact zone
+        spreads from the lip line onto the red lip. A reach of ``R`` mm
+        (:meth:`contact_reach`) turns the strip within ``R`` of the line into the contact: a
+        vertex ``d < R`` from the line comes to lie level with the line, ``CONTACT_DEPTH *
+        (R - d)`` behind it (the strip folds into the contact and keeps its length; its painted
+        side faces the other lip). The red lip beyond the strip follows towards the contact by
+        ``R (h - d) / (h - R)`` along its height (the pressed tissue bulges into the contact),
+        so the outer lip contour stays where it was and the red lip seen from the front keeps its height, as
+        articulography of real closures shows (1-2 mm of squash, which the closure gives). No
+        vertex moves more than about ``R * sqrt(1 + CONTACT_DEPTH ** 2)``.
+
+        *Stretch roll* ``stretch`` (T, 2) upper / lower activations: lips pulled over a gap
+        (closing over an open jaw) roll in over the teeth along the lip surface instead
+        (``STRETCH_BACK`` back per mm), so they look thinner."""
         up, low = lip_roll_amounts(params)
         T = len(up)
         out = np.zeros((T, int(self.n), 3))
@@ -363,15 +536,45 @@ class LipRoll:
         act = np.where(self.upper[None], up[:, None], low[:, None])           # (T, n_l)
         if lateral is not None:
             act = np.maximum(act, lateral)
-        share = np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])
-        reach = act * (share * self.height)[None] * scale
-        amount = np.clip(reach - self.dist[None] * scale, 0.0, None)           # (T, n_l)
-        back = np.zeros((len(self.index), 3))
-        back[:, 2] = -np.where(self.upper, ROLL_BACK[0], ROLL_BACK[1])
-        out[:, self.index] = amount[..., None] * (self.direction + back)[None]
+        if neutral is None:
+            dist, height, direction = self.dist * scale, self.height * scale, self.direction
+            rest_rise = dist * direction[:, 1]
+        else:
+            dist, height, direction, rest_rise = self.measure(neutral, scale)
+        if rise is None:
+            rise = rest_rise
+        rise = np.where(self.lining[None] if self.lining is not None else False, 0.0,
+                        np.broadcast_to(rise, act.shape))
+        d, h = dist[None], height[None]
+        r = np.minimum(self.contact_reach(act, h, self.upper[None], scale), 0.9 * h)  # (T, n_l)
+        if stretch is not None:
+            sa = np.where(self.upper[None], stretch[:, :1], stretch[:, 1:])
+            sb = np.zeros((len(self.index), 3))
+            sb[:, 2] = -STRETCH_BACK
+            amount = self._amount(sa, scale)                                 # (T, n_l) mm
+            out[:, self.index] = amount[..., None] * (self.direction + sb)[None]
+            # the line rolled in further than the strip next to it: level with it, not above
+            line_amount = (sa * np.where(self.upper, ROLL_SHARE[0], ROLL_SHARE[1])[None]
+                           * self.height[None] * scale)
+            rise = rise + (amount - line_amount) * self.direction[None, :, 1]
+        band = d < r
+        # level with the line: along the lip's height only (the strip does not slide forward
+        # or back with the slope of the lip), then back into the contact
+        follow = r * np.clip((h - d) / np.maximum(h - r, 1e-6), 0.0, 1.0) * direction[None, :, 1]
+        out[:, self.index, 1] -= np.where(band, rise, follow)
+        out[:, self.index, 2] -= CONTACT_DEPTH * np.clip(r - d, 0.0, None)
         return out
 
     n: int = 0
+    lining: np.ndarray | None = None       # (n_l,) bool: the vertex lines the inside of the lip
+    contours: tuple | None = None          # ((inner, outer) vertex indices) of the upper, lower lip
+
+
+def _contour_at(v: np.ndarray, contour: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(m, 3) points of the polyline ``v[contour]`` (sorted by x here) interpolated at ``x``."""
+    c = v[contour]
+    c = c[np.argsort(c[:, 0], kind="stable")]
+    return np.stack([np.interp(x, c[:, 0], c[:, d]) for d in range(3)], axis=1)
 
 
 def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
@@ -380,7 +583,7 @@ def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
     v = np.asarray(template.vertices, dtype=float)
     n = len(v)
     inner_mouth = set(_region(template, "inner_mouth").tolist())
-    idx_all, dist_all, h_all, dir_all, up_all = [], [], [], [], []
+    idx_all, dist_all, h_all, dir_all, up_all, lin_all, contours = [], [], [], [], [], [], []
     side = _side(template, mouth)
     for upper, contour, outer_name, lip_name in (
             (True, mouth.upper_inner, "outer_lip_upper", "upper_lip"),
@@ -429,11 +632,15 @@ def lip_roll_geometry(template, mouth: MouthFrame) -> LipRoll:
         h_all.append(np.concatenate([height[front], l_h]))
         dir_all.append(np.concatenate([direction[front], l_dir]))
         up_all.append(np.full(int(front.sum()) + len(ln), upper))
+        lin_all.append(np.r_[np.zeros(int(front.sum()), bool), np.ones(len(ln), bool)])
+        contours.append((contour, outer) if outer.size >= 2 else None)
     if not idx_all:
         return LipRoll(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)),
                        np.zeros(0, bool), n)
+    both = len(contours) == 2 and all(c is not None for c in contours)
     return LipRoll(np.concatenate(idx_all), np.concatenate(dist_all), np.concatenate(h_all),
-                   np.concatenate(dir_all), np.concatenate(up_all), n)
+                   np.concatenate(dir_all), np.concatenate(up_all), n,
+                   lining=np.concatenate(lin_all), contours=tuple(contours) if both else None)
 
 
 def _side(template, mouth: MouthFrame) -> np.ndarray:
@@ -470,10 +677,16 @@ def _incisal_drop(template, mouth: MouthFrame) -> float:
     return float(np.clip(front[:, 1].min() - line, -8.0, -1.0))
 
 
-def _closure_weights_rolled(geo, roll_u: float, roll_l: float) -> tuple[np.ndarray, np.ndarray]:
+def _closure_weights_rolled(geo, roll_u: float, roll_l: float,
+                            sel: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Closure weights when the lips are rolled in by ``roll_u`` / ``roll_l`` mm: the fall-off
-    starts that far from the lip line (see :func:`_closure_weights`)."""
+    starts that far from the lip line (see :func:`_closure_weights`); for the vertices ``sel``
+    (sorted indices) only, when given."""
     du, dl, u, cu, cl = geo
+    if sel is not None:
+        du, dl, u = du[sel], dl[sel], u[sel]
+        cu = np.searchsorted(sel, cu)
+        cl = np.searchsorted(sel, cl)
     wu = np.exp(-0.5 * (np.clip(du - roll_u, 0.0, None) / 7.0) ** 2) * 0.5 * (1 + u)
     wl = np.exp(-0.5 * (np.clip(dl - roll_l, 0.0, None) / 9.0) ** 2) * 0.5 * (1 - u)
     wu[cu], wl[cu] = 1.0, 0.0
@@ -496,93 +709,6 @@ def _closure_weights(template, mouth: MouthFrame, parts: bool = False):
     wu[mouth.upper_inner], wl[mouth.upper_inner] = 1.0, 0.0
     wu[mouth.lower_inner], wl[mouth.lower_inner] = 0.0, 1.0
     return wu, wl
-
-
-# ---------------------------------------------------------------------------------- ARKit rig
-def load_arkit_mapping(path: str | Path | None = None) -> dict[str, dict[str, float]]:
-    """``parameter -> {ARKit shape name: weight}`` from ``resources/library/arkit_mapping.json``."""
-    path = Path(path) if path is not None else _ARKIT_RESOURCE
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        mapping = {str(k): {str(n): float(w) for n, w in v.items()}
-                   for k, v in data["mapping"].items()}
-    except (OSError, json.JSONDecodeError, KeyError, AttributeError, TypeError, ValueError) as err:
-        raise InputFileError(path, f"cannot read the ARKit mapping: {err}", field="mapping") from err
-    unknown = set(mapping) - set(PARAMETERS)
-    if unknown:
-        raise InputFileError(path, f"unknown parameter(s) {sorted(unknown)}", field="mapping")
-    return mapping
-
-
-@dataclass
-class ArkitRig(ActionRig):
-    """Articulatory parameters -> ARKit-named expression shapes (the ICT Face Model).
-
-    ``shapes``: name -> ``(n, 3)`` mm offsets from neutral on the template's skin vertices.
-    ``jaw_full_rad``: the jaw angle that ``jawOpen = 1`` corresponds to. ``mouthClose`` closes
-    the lips over an open jaw (ARKit convention): with ``lip_mid`` (the vertex indices of the
-    inner upper and lower lip midpoints, FP 2.2 / 2.3) its weight is solved per frame so that at
-    full closure the midpoints meet exactly, whatever the other shapes did (the shapes are
-    linear); without it, it is weighted by the current ``jawOpen``. Asymmetry shifts weight
-    between the ``_L`` and ``_R`` shapes.
-    """
-
-    shapes: dict[str, np.ndarray]
-    jaw_full_rad: float
-    mapping: dict[str, dict[str, float]] = field(default_factory=load_arkit_mapping)
-    lip_mid: tuple[int, int] | None = None
-    name: str = "arkit"
-
-    def weights(self, params: np.ndarray, *, asymmetry: float = 0.0) -> dict[str, np.ndarray]:
-        """ARKit shape weights ``name -> (T,)`` for ``params`` (T, P)."""
-        params = np.atleast_2d(np.asarray(params, dtype=float))
-        jaw_open = np.clip(params[:, _P["jaw"]] / self.jaw_full_rad, 0.0, 1.0)
-        close = closure_amount(params[:, _P["lip_close"]])
-        out: dict[str, np.ndarray] = {}
-        for p, shapes in self.mapping.items():
-            if p == "jaw":
-                val = jaw_open
-            elif p == "lip_close":
-                val = close * jaw_open
-            else:
-                val = params[:, _P[p]]
-            for name, wt in shapes.items():
-                side = 1.0 + asymmetry if name.endswith("_L") else (
-                    1.0 - asymmetry if name.endswith("_R") else 1.0)
-                out[name] = out.get(name, 0.0) + wt * side * val
-        return {k: np.clip(v, 0.0, 1.5) for k, v in out.items() if k in self.shapes}
-
-    def apply(self, neutral: np.ndarray, params: np.ndarray, *, asymmetry: float = 0.0) -> np.ndarray:
-        params = np.atleast_2d(np.asarray(params, dtype=float))
-        wts = self.weights(params, asymmetry=asymmetry)
-        exact = self.lip_mid is not None and "mouthClose" in self.shapes
-        if exact:
-            wts.pop("mouthClose", None)
-        names = sorted(wts)
-        w = np.stack([wts[n] for n in names], axis=1)                       # (T, k)
-        d = np.stack([self.shapes[n] for n in names], axis=0)               # (k, n, 3)
-        skin = np.asarray(neutral, dtype=float)[None] + np.einsum("tk,knd->tnd", w, d)
-        if exact:
-            iu, il = self.lip_mid
-            c = self.shapes["mouthClose"]
-            per_unit = float(c[iu, 1] - c[il, 1])                 # change of the gap, < 0
-            if per_unit < -1e-3:
-                gap = np.clip(skin[:, iu, 1] - skin[:, il, 1], 0.0, None)
-                close = closure_amount(params[:, _P["lip_close"]])
-                wc = np.clip(close * gap / -per_unit, 0.0, 2.0)
-                skin += wc[:, None, None] * c[None]
-        return skin
-
-
-def jaw_full_angle(template, jaw_open_delta: np.ndarray) -> float:
-    """Jaw angle (rad) equivalent to a ``jawOpen`` shape ``(n, 3)`` mm: the rotation about the
-    template's jaw pivots that moves the chin (FP 2.10, else 2.1) by the same distance."""
-    chin_name = "2.10" if "2.10" in template.feature_points else "2.1"
-    i = template.feature_points[chin_name]
-    pivot = 0.5 * (np.asarray(template.jaw.pivot_left) + np.asarray(template.jaw.pivot_right))
-    r = float(np.linalg.norm(template.vertices[i] - pivot))
-    d = float(np.linalg.norm(jaw_open_delta[i]))
-    return float(2 * np.arcsin(min(0.99, d / (2 * max(r, 1e-6)))))
 
 
 # ------------------------------------------------------------------------------------- tongue
