@@ -139,16 +139,18 @@ def test_build_from_tracked_takes_into_a_project(tmp_path, track_take, tracked, 
                            lib.person("ref00").shape))
     save_dot_layout(person_dot_layout(lib, "ref00"), tmp_path / "dots.json")
     proj = tmp_path / "v.vsproj"
-    # each 16-frame take read twice (64 frames: enough for 16 modes)
+    # each 16-frame take read four times (128 frames, of which frames with most lip dots hidden
+    # are dropped: still enough for 16 modes)
     takes = [str(track_take), f"actor1={c3d}", str(ref01_take), f"ref01={tmp_path / 'r1.csv'}"]
+    phones = ["-", str(track_take), "-", str(ref01_take)]
     assert main(["viseme-space", "build", "--small", "--no-heldout", "--project", str(proj),
-                 "--takes", *takes, "--phones", "-", str(track_take), "-", str(ref01_take),
+                 "--takes", *takes, *takes, "--phones", *phones, *phones,
                  "--actor", f"actor1={obj},{tmp_path / 'dots.json'}"]) == 0
     out = capsys.readouterr().out
-    assert "3 persons x 4 tracked takes" in out and "dot warp vs ground-truth skin" in out
+    assert "3 persons x 8 tracked takes" in out and "dot warp vs ground-truth skin" in out
     space, vis, neutrals = load_viseme_space(Project.load(proj))
     assert has_viseme_space(Project.load(proj))
-    assert space.info["source"] == "tracked" and len(space.info["takes"]) == 4
+    assert space.info["source"] == "tracked" and len(space.info["takes"]) == 8
     assert vis.person_ids == ["ref00", "actor1", "ref01"] and neutrals.shape[0] == 3
     assert np.allclose(neutrals[1], lib.person("ref00").shape, atol=1e-5)
 
