@@ -74,7 +74,7 @@ def test_build_sliders_scatter_and_visemes(window, qtbot, screenshot_dir):
 
 
 def test_build_from_a_folder_of_tracked_takes(window, qtbot, tmp_path, track_take, ref01_take):
-    """'tracked takes': two recordings tracked in the worker and two marker files with
+    """'tracked takes': two recordings tracked in the worker and four marker files with
     TextGrid phonemes, from one folder; cancel first, then build; one undo step."""
     from app.capture.takes import load_take
     from app.io.library_io import build_default_library
@@ -87,8 +87,12 @@ def test_build_from_a_folder_of_tracked_takes(window, qtbot, tmp_path, track_tak
     folder.mkdir()
     (folder / "ref00_a").symlink_to(track_take, target_is_directory=True)
     (folder / "ref01_a").symlink_to(ref01_take, target_is_directory=True)
+    # six 16-frame takes: frames with most lip dots hidden at a press are dropped, and 16
+    # modes need 64 frames
     for name, rec, write in (("ref00_b.c3d", track_take, write_c3d),
-                             ("ref01_b.csv", ref01_take, write_csv)):
+                             ("ref01_b.csv", ref01_take, write_csv),
+                             ("ref00_c.csv", track_take, write_csv),
+                             ("ref01_c.c3d", ref01_take, write_c3d)):
         t = load_take(rec)
         write(MarkerSet(t.labels, t.points, t.flags, 25.0), folder / name)
         write_textgrid(lib.sentence("s01").phoneme_track(),
@@ -105,7 +109,7 @@ def test_build_from_a_folder_of_tracked_takes(window, qtbot, tmp_path, track_tak
     qtbot.waitUntil(lambda: tab.space is not None or bool(window.errors), timeout=120_000)
     assert not window.errors
     info = tab.space.info
-    assert info["source"] == "tracked" and len(info["takes"]) == 4 and info["frames"] >= 60
+    assert info["source"] == "tracked" and len(info["takes"]) == 6 and info["frames"] >= 80
     assert "(tracked)" in tab.info.text() and "dot warp error" in tab.info.text()
     window.undo_stack.undo()
     assert window.project.get_value("viseme_space") is None
