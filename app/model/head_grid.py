@@ -290,3 +290,40 @@ def _mouth_bag(g: _Grid, info: dict, start_index: int):
     # signed share of the floor (-1) or roof (+1), fading to 0 at the mouth corners
     ring_sign = np.concatenate([np.tile(sign * np.sqrt(lens), len(_BAG_RINGS)), [0.0]])
     return bag_vertices, np.array(faces, dtype=np.int64), ring_sign, rings
+
+
+# ----------------------------------------------------------------------------- neck base
+#: rings of the base that closes the neck cut: (inset from the neck surface mm, drop below the
+#: lowest row mm); a rounded edge, then a flat disc closed by a fan at the centre
+_CAP_RINGS = ((1.2, 2.0), (4.0, 3.4), (12.0, 3.8))
+_CAP_DROP = 3.8
+
+
+def _neck_cap(g: _Grid, start_index: int) -> tuple[np.ndarray, np.ndarray]:
+    """The skin-coloured base of the neck under the lowest grid row. Returns (vertices (k, 3),
+    quads (m, 4)); vertex ``start_index + i * nc + c`` is ring ``i`` at column ``c`` (the back
+    column is duplicated like the grid's, so the UV seam runs on to the centre), the last vertex
+    is the centre. Quads face down (outward), wound like the grid's."""
+    nc = g.nc
+    rim = g.pos[0]                                    # (nc, 3) the lowest row
+    centre = np.array([0.0, rim[0, 1] - _CAP_DROP, float(np.mean(rim[:-1, 2]))])
+    out = rim[:, [0, 2]] - centre[[0, 2]]
+    dist = np.linalg.norm(out, axis=1, keepdims=True)
+    rings = []
+    for inset, drop in _CAP_RINGS:
+        p = np.empty_like(rim)
+        p[:, [0, 2]] = centre[[0, 2]] + out * np.maximum(dist - inset, 0.0) / dist
+        p[:, 1] = rim[:, 1] - drop
+        rings.append(p)
+    verts = np.concatenate(rings + [centre[None, :]])
+    ring_idx = [g.idx(0, np.arange(nc))] + [start_index + i * nc + np.arange(nc)
+                                           for i in range(len(_CAP_RINGS))]
+    ctr = start_index + len(_CAP_RINGS) * nc
+    faces = []
+    for outer, inner in zip(ring_idx[:-1], ring_idx[1:], strict=True):
+        for c in range(nc - 1):       # the inner ring plays the grid's lower row
+            faces.append((inner[c], inner[c + 1], outer[c + 1], outer[c]))
+    last = ring_idx[-1]
+    for c in range(nc - 1):
+        faces.append((last[c + 1], last[c], ctr, ctr))
+    return verts, np.array(faces, dtype=np.int64)

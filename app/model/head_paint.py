@@ -10,15 +10,18 @@ from app.model.head_shape import P, _brow_y, _gauss, _smoothstep
 
 # ----------------------------------------------------------------------------- UVs + texture
 _V_GAP = 0.04  # texture space left between the two lip seam rows: the inside of the mouth
+_V_CAP = 0.012  # texture strip under the lowest row: the base of the neck
 
 
-def _uv(g: _Grid, info: dict, bag_sign: np.ndarray, n_rings: int
+def _uv(g: _Grid, info: dict, bag_sign: np.ndarray, n_rings: int, n_cap_rings: int
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cylinder map: u from the column angle, v from the nominal row height, with a gap of
-    ``_V_GAP`` between the lip seam rows that holds the mouth cavity (its rings map into it)."""
+    ``_V_GAP`` between the lip seam rows that holds the mouth cavity (its rings map into it) and
+    a strip ``_V_CAP`` under the lowest row for the base of the neck (rings, then the centre).
+    Order: grid, pole, cavity rings, cavity centre, neck base rings, neck base centre."""
     u_cols = (g.theta + np.pi) / (2 * np.pi)
     yn = g.y_nominal
-    v_rows = 0.002 + (1.0 - _V_GAP - 0.004) * (yn - yn[0]) / (P.y_top - yn[0])
+    v_rows = _V_CAP + (1.0 - _V_GAP - _V_CAP - 0.002) * (yn - yn[0]) / (P.y_top - yn[0])
     j_us = g.row("upper_seam")
     v_rows[j_us:] += _V_GAP
     uv = np.stack(np.meshgrid(u_cols, v_rows), axis=-1).reshape(-1, 2)
@@ -34,7 +37,13 @@ def _uv(g: _Grid, info: dict, bag_sign: np.ndarray, n_rings: int
         depth = 0.5 * _V_GAP * k / (n_rings + 1)
         rings.append(np.column_stack([u_loop, np.where(sign > 0, v_up - depth, v_lo + depth)]))
     centre = np.array([[0.5 * (u_cols[c_r] + u_cols[c_l]), mid]])
-    return np.concatenate([uv, pole] + rings + [centre]), u_cols, v_rows
+    # (kept a few texels off v = 0: a repeating texture would blend in the top row there)
+    v_in = 0.004
+    cap = [np.column_stack([u_cols, np.full(g.nc, v_in + (_V_CAP - v_in) * (1.0 - (i + 1)
+                                                                            / (n_cap_rings + 1)))])
+           for i in range(n_cap_rings)]
+    cap_centre = np.array([[0.5, v_in]])
+    return np.concatenate([uv, pole] + rings + [centre] + cap + [cap_centre]), u_cols, v_rows
 
 
 def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.ndarray:

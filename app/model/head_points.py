@@ -137,8 +137,8 @@ def _nearest_xy(verts, cand, x, y):
 
 
 # ----------------------------------------------------------------------------- regions
-def _regions(g: _Grid, info: dict, verts: np.ndarray, faces: np.ndarray, bag_rings,
-             weights: np.ndarray) -> dict[str, np.ndarray]:
+def _regions(g: _Grid, info: dict, verts: np.ndarray, faces: np.ndarray, bag: np.ndarray,
+             bag_rings, weights: np.ndarray) -> dict[str, np.ndarray]:
     nr, nc = g.nr, g.nc
     n_grid = nr * nc
     c_r, c_l = info["mouth"]
@@ -159,7 +159,7 @@ def _regions(g: _Grid, info: dict, verts: np.ndarray, faces: np.ndarray, bag_rin
     reg["inner_lip_lower"] = g.idx(rows["lower_seam"], cols)
     reg["outer_lip_upper"] = g.idx(rows["upper_border"], cols)
     reg["outer_lip_lower"] = g.idx(rows["lower_border"], cols)
-    reg["inner_mouth"] = np.arange(n_grid + 1, len(verts))
+    reg["inner_mouth"] = np.asarray(bag)
     # nostrils: the pits under the nose
     nostril = np.zeros(n_grid, bool)
     for sx in (1.0, -1.0):
@@ -202,8 +202,12 @@ def _regions(g: _Grid, info: dict, verts: np.ndarray, faces: np.ndarray, bag_rin
     neck = np.zeros(n_grid, bool)
     neck[: (j_jaw - 1) * nc] = True
     neck &= ~((np.abs(theta) < 0.8) & (y > P.y_menton - 12))
-    reg["neck"] = np.where(neck)[0]
-    reg["back_seam_right"] = g.idx(np.arange(nr), 0)
-    reg["back_seam_left"] = g.idx(np.arange(nr), nc - 1)
+    cap = np.arange(bag[-1] + 1, len(verts))         # the cap closing the neck
+    reg["neck_base"] = cap
+    reg["neck"] = np.concatenate([np.where(neck)[0], cap])
+    # the UV seam: the back column and its duplicate, from the cap of the neck to the crown
+    cap_rows = cap[0] + nc * np.arange((len(cap) - 1) // nc)
+    reg["back_seam_right"] = np.concatenate([cap_rows[::-1], g.idx(np.arange(nr), 0)])
+    reg["back_seam_left"] = np.concatenate([cap_rows[::-1] + nc - 1, g.idx(np.arange(nr), nc - 1)])
     reg["midline"] = g.idx(np.arange(nr), nc // 2)
     return {k: np.asarray(v, dtype=np.int64) for k, v in reg.items()}

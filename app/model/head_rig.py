@@ -10,7 +10,7 @@ from app.model.head_shape import P, _jaw_line, _sigmoid, _smoothstep
 
 
 # ----------------------------------------------------------------------------- jaw weights
-def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
+def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict, bag: np.ndarray,
                  bag_sign: np.ndarray) -> np.ndarray:
     """(n,) smooth weights: lower lip, chin, jaw line and the floor of the mouth follow the jaw."""
     x, y, z = verts[:n_grid, 0], verts[:n_grid, 1], verts[:n_grid, 2]
@@ -46,5 +46,5 @@ def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict,
     out[:n_grid] = np.clip(w, 0.0, 1.0)
     out[n_grid] = 0.0  # pole
     # mouth cavity: the floor follows the jaw, the roof the skull, blending towards the corners
-    out[n_grid + 1:] = 0.5 - 0.5 * bag_sign
+    out[bag] = 0.5 - 0.5 * bag_sign       # the base of the neck (after the cavity) stays at 0
     return out

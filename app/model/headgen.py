@@ -30,7 +30,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.model.head_grid import _BAG_RINGS, _build_grid, _grid_faces, _mouth_bag
+from app.model.head_grid import (
+    _BAG_RINGS,
+    _CAP_RINGS,
+    _build_grid,
+    _grid_faces,
+    _mouth_bag,
+    _neck_cap,
+)
 from app.model.head_paint import _texture, _uv
 from app.model.head_parts import _parts
 from app.model.head_points import _feature_points, _regions
@@ -56,15 +63,17 @@ def build_generic_head(texture_size: int = 512, seed: int = 0,
     pole = np.array([[0.0, P.y_top, float(np.mean(top[:, 2]))]])
     report(progress, 0.3, "mouth cavity")
     bag_v, bag_f, bag_sign, rings = _mouth_bag(g, info, n_grid + 1)
-    verts = np.concatenate([g.pos.reshape(-1, 3), pole, bag_v])
-    faces = np.concatenate([faces, bag_f])
+    cap_v, cap_f = _neck_cap(g, n_grid + 1 + len(bag_v))
+    verts = np.concatenate([g.pos.reshape(-1, 3), pole, bag_v, cap_v])
+    faces = np.concatenate([faces, bag_f, cap_f])
+    bag = np.arange(n_grid + 1, n_grid + 1 + len(bag_v))
     report(progress, 0.45, "parts")
     parts = _parts(g, info)
-    weights = _jaw_weights(verts, n_grid, g, info, bag_sign)
-    regions = _regions(g, info, verts, faces, rings, weights)
+    weights = _jaw_weights(verts, n_grid, g, info, bag, bag_sign)
+    regions = _regions(g, info, verts, faces, bag, rings, weights)
     fps = _feature_points(g, info, verts, faces, regions)
     report(progress, 0.6, "texture")
-    uv, u_cols, v_rows = _uv(g, info, bag_sign, len(_BAG_RINGS))
+    uv, u_cols, v_rows = _uv(g, info, bag_sign, len(_BAG_RINGS), len(_CAP_RINGS))
     tex = _texture(g, info, u_cols, v_rows, texture_size, seed)
     lx, ly, lz = P.condyle
     jaw = JawModel(pivot_left=np.array([lx, ly, lz]), pivot_right=np.array([-lx, ly, lz]),

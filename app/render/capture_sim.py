@@ -46,6 +46,7 @@ from app.capture.dots import (
     texture_scale_for_dots,
 )
 from app.capture.recording import GroundTruth, RecordingWriter
+from app.model.normals import weld_matrix
 from app.model.progress import ProgressFn, report
 from app.model.scan import eyeball_colors
 
@@ -202,6 +203,7 @@ class CaptureRenderer:
         self.skin = pv.PolyData(np.asarray(template.vertices, dtype=np.float64),
                                 np.column_stack([np.full(len(tris), 3), tris]).ravel())
         self.skin.active_texture_coordinates = np.asarray(template.uv, dtype=np.float64)
+        self._skin_weld = weld_matrix(template.vertices)   # UV seam copies share a normal
         tex = pv.Texture(np.ascontiguousarray(texture))
         tex.interpolate = True
         tex.mipmap = True
@@ -291,6 +293,11 @@ class CaptureRenderer:
         self.skin.points = geometry["skin"]
         self.skin.compute_normals(inplace=True, cell_normals=False, split_vertices=False,
                                   consistent_normals=False, auto_orient_normals=False)
+        if self._skin_weld is not None:
+            n = self._skin_weld @ np.asarray(self.skin.point_data["Normals"], dtype=np.float64)
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+            self.skin.point_data["Normals"] = n.astype(np.float32)
+            self.skin.point_data.active_normals_name = "Normals"
         if self.parts_mesh is not None:
             changed = False
             for name in self.part_names:

@@ -21,6 +21,7 @@ from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
 from vtkmodules.vtkRenderingCore import vtkPolyDataMapper
 
+from app.model.normals import weld_matrix
 from app.model.scan import eyeball_colors
 from app.model.template import Template
 from app.render.fp_overlay import FP_COLOR, FeaturePointMarks
@@ -63,10 +64,11 @@ class VertexNormals:
     """Area-weighted vertex normals of a fixed quad mesh, recomputed fast for new positions.
 
     The face -> vertex incidence is a sparse (n, m) matrix built once; ``__call__(points)`` takes
-    (n, 3) positions and returns (n, 3) unit normals (zero for vertices no face uses).
+    (n, 3) positions and returns (n, 3) unit normals (zero for vertices no face uses). Given
+    ``rest`` (n, 3) positions, vertices that coincide there (a UV seam) share one normal.
     """
 
-    def __init__(self, faces: np.ndarray, n_vertices: int):
+    def __init__(self, faces: np.ndarray, n_vertices: int, rest: np.ndarray | None = None):
         f = np.asarray(faces, dtype=np.int64)
         self._a, self._b, self._c, self._d = f[:, 0], f[:, 1], f[:, 2], f[:, 3]
         tri = f[:, 2] == f[:, 3]
@@ -74,6 +76,10 @@ class VertexNormals:
         m = len(f)
         cols = np.concatenate([np.arange(m)] * 3 + [np.arange(m)[~tri]])
         self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, m))
+        if rest is not None:
+            weld = weld_matrix(rest)
+            if weld is not None:          # a UV seam: its two copies share one normal
+                self._incidence = (weld @ self._incidence).tocsr()
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         p = points
@@ -90,7 +96,8 @@ class _Surface:
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, *, smooth: bool = True):
         self.mesh = quad_polydata(vertices, faces)
-        self._normals = VertexNormals(faces, self.mesh.n_points) if smooth else None
+        self._normals = (VertexNormals(faces, self.mesh.n_points, rest=self.mesh.points)
+                         if smooth else None)
         if self._normals is not None:
             self.mesh.point_data["Normals"] = self._normals(self.mesh.points)
             self.mesh.point_data.active_normals_name = "Normals"

@@ -47,7 +47,7 @@ def test_surface_is_oriented_manifold_with_three_holes(head):
     undirected = Counter(tuple(sorted(e)) for e in directed)
     assert max(undirected.values()) <= 2
     boundary = [e for e in directed if undirected[tuple(sorted(e))] == 1]
-    # walk the boundary loops: the neck cut and the two eye openings (the mouth is closed)
+    # walk the boundary loops: the UV seam and the two eye openings (mouth and neck are closed)
     nxt = {a: b for a, b in boundary}
     seen, loops = set(), []
     for a in nxt:
@@ -59,7 +59,8 @@ def test_surface_is_oriented_manifold_with_three_holes(head):
             loop.append(v)
             v = nxt[v]
         loops.append(loop)
-    # one loop runs round the neck cut and up and down the duplicated back (UV seam) column;
+    # one loop runs up and down the duplicated back (UV seam) column, from the centre of the
+    # base that closes the neck to the crown;
     # the other two are the eye openings
     assert len(loops) == 3
     loops.sort(key=len)
