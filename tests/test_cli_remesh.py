@@ -23,10 +23,10 @@ def test_remesh_to_template_file_and_project(scan_file, tmp_path, capsys):
     assert main(["remesh", str(scan_file), "--out", str(npz), "--report", str(report)]) == 0
     out = capsys.readouterr().out
     assert "nose tip" in out and "confidence" in out and "fit:" in out
-    from app.io.template_io import load_template
+    from app.io.template_io import load_builtin_template, load_template
 
     t = load_template(npz)
-    assert t.n_vertices == 2405 and np.isfinite(t.vertices).all()
+    assert t.n_vertices == load_builtin_template().n_vertices and np.isfinite(t.vertices).all()
     doc = json.loads(report.read_text())
     assert 0 < doc["landmarks"]["9.3"]["confidence"] <= 1
     # a character in a project, with one landmark fixed from a file

@@ -83,6 +83,14 @@ def _key(library) -> str:
     from app.io.library_io import dumps, library_to_json
 
     h = hashlib.sha1(dumps(library_to_json(library)).encode())
+    # the template's content too: the persons' shapes, lips and jaw come from it
+    t = getattr(library, "template", None)
+    if t is not None:
+        for a in (t.vertices, t.faces, t.jaw.weights, t.jaw.pivot_left, t.jaw.pivot_right):
+            h.update(np.ascontiguousarray(a).tobytes())
+        for name in sorted(t.regions):
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(t.regions[name]).tobytes())
     for rel in _CODE:
         p = _ROOT / rel
         if p.exists():

@@ -20,7 +20,9 @@ from app.model.head_shape import (
 def _column_angles(n_half: int) -> np.ndarray:
     """(2 n_half + 1,) angles from -pi to pi, symmetric, denser over the face and the ears."""
     t = np.linspace(0.0, np.pi, 4001)
-    dens = 5.0 + 18.0 * np.exp(-0.5 * (t / 0.42) ** 2) + 4.5 * np.exp(-0.5 * ((t - 1.55) / 0.3) ** 2)
+    # the nose (|x| < 17 mm, about 0.16 rad) gets columns 3-4 mm apart for its wings and nostrils
+    dens = 4.0 + 18.0 * np.exp(-0.5 * (t / 0.42) ** 2) + 4.5 * np.exp(-0.5 * ((t - 1.55) / 0.3) ** 2) \
+        + 16.0 * np.exp(-0.5 * (t / 0.13) ** 2)
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(t))])
     half = np.interp(np.linspace(0.0, cum[-1], n_half + 1), cum, t)
     half[0], half[-1] = 0.0, np.pi
@@ -197,6 +199,7 @@ def _build_grid() -> tuple[_Grid, dict]:
     both = 0.5 * (pos[j_us, c_r:c_l + 1][:, [0, 2]] + pos[j_ls, c_r:c_l + 1][:, [0, 2]])
     pos[j_us, c_r:c_l + 1, 0], pos[j_us, c_r:c_l + 1, 2] = both[:, 0], both[:, 1]
     pos[j_ls, c_r:c_l + 1, 0], pos[j_ls, c_r:c_l + 1, 2] = both[:, 0], both[:, 1]
+    _nostrils(pos, names)
     grid = _Grid(theta=theta, y_nominal=y_nom, row_names=names, pos=pos)
 
     # vertices of the pupil row inside the eye openings sit on the eyeball surface
@@ -213,6 +216,30 @@ def _build_grid() -> tuple[_Grid, dict]:
             dvec = p - c_eye
             pos[j_pu, c] = c_eye + dvec / np.linalg.norm(dvec) * P.eye_radius
     return grid, info
+
+
+def nostril_depth(x, z, z_front) -> np.ndarray:
+    """(k,) how far (mm) the nostril cavity lifts the underside of the nose at lateral position
+    ``x`` and depth ``z`` (mm); ``z_front`` is the depth of the nose tip. An oval opening on
+    each side of the columella, longer front to back than wide, deepest at its middle."""
+    u = (np.abs(x) - P.x_nostril) / 3.4
+    zc = z_front - 10.5
+    v = (z - zc) / 5.0
+    q = np.clip(1.0 - u * u - v * v, 0.0, 1.0)
+    return P.nostril_depth * q ** 0.7
+
+
+def _nostrils(pos: np.ndarray, names: list[str]) -> None:
+    """Lift the underside of the nose into two shallow cavities (in place on ``pos``): the rows
+    between the subnasale and the wings move up and a little back inside each oval opening."""
+    j_sub, j_ala = names.index("subnasale"), names.index("ala")
+    mid = pos.shape[1] // 2
+    z_tip = float(pos[:, mid, 2].max())
+    for j in range(j_sub + 1, j_ala):
+        p = pos[j]
+        lift = nostril_depth(p[:, 0], p[:, 2], z_tip) * (p[:, 2] > 60.0)
+        p[:, 1] += 0.85 * lift
+        p[:, 2] -= 0.5 * lift
 
 
 def _grid_faces(g: _Grid, info: dict) -> np.ndarray:

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
-from app.model.head_grid import _Grid
+from app.model.head_grid import _Grid, nostril_depth
 from app.model.head_shape import P, _brow_y, _gauss, _smoothstep
 
 # ----------------------------------------------------------------------------- UVs + texture
 _V_GAP = 0.04  # texture space left between the two lip seam rows: the inside of the mouth
 _V_CAP = 0.012  # texture strip under the lowest row: the base of the neck
+_CORNER_TIP_MM = 1.0  # the red lip ends this far beyond the inner mouth corner (FP 2.4/2.5)
 
 
 def _uv(g: _Grid, info: dict, bag_sign: np.ndarray, n_rings: int, n_cap_rings: int
@@ -46,6 +47,36 @@ def _uv(g: _Grid, info: dict, bag_sign: np.ndarray, n_rings: int, n_cap_rings: i
     return np.concatenate([uv, pole] + rings + [centre] + cap + [cap_centre]), u_cols, v_rows
 
 
+def vermilion_outline(g: _Grid, info: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                      np.ndarray]:
+    """The red lip's outline at rest from the grid: (xs, y_upper, y_lower, y_mid) (k,) mm,
+    sampled at the lip columns from the right mouth corner to the left one and at
+    ``_CORNER_TIP_MM`` beyond each corner, where upper and lower border meet the mid line."""
+    c_r, c_l = info["mouth"]
+    cols = np.arange(c_r, c_l + 1)
+    jb, jt = g.row("lower_border"), g.row("upper_border")
+    j_us, j_ls = g.row("upper_seam"), g.row("lower_seam")
+    xs = g.pos[j_us, cols, 0]
+    mid = 0.5 * (g.pos[j_us, cols, 1] + g.pos[j_ls, cols, 1])
+    yu, yl = g.pos[jt, cols, 1], g.pos[jb, cols, 1]
+    tip = np.array([xs[0] - _CORNER_TIP_MM, xs[-1] + _CORNER_TIP_MM])
+    return (np.concatenate([tip[:1], xs, tip[1:]]), np.concatenate([mid[:1], yu, mid[-1:]]),
+            np.concatenate([mid[:1], yl, mid[-1:]]), np.concatenate([mid[:1], mid, mid[-1:]]))
+
+
+def _vermilion_alpha(g: _Grid, info: dict, x, y, z) -> np.ndarray:
+    """Opacity of the lip colour at rest positions (x, y, z) mm: 1 inside the vermilion outline,
+    0 more than 0.5 mm outside it, only on the front of the face."""
+    xs, yu, yl, mid = vermilion_outline(g, info)
+    x_out = xs[-1]
+    ym = np.interp(x, xs, mid)
+    top = np.interp(x, xs, yu)
+    bot = np.interp(x, xs, yl)
+    inside = np.minimum(top - y, y - bot)              # mm, > 0 inside the outline
+    inside = np.where(np.abs(x) < x_out, inside, -(np.abs(x) - x_out) - np.abs(y - ym))
+    return _smoothstep(-0.5, 0.4, inside) * (z > 60.0)
+
+
 def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.ndarray:
     """(size, size, 3) uint8 default skin texture; image row 0 is v = 1 (top of the head)."""
     h = w = size
@@ -68,14 +99,12 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
     img += (_gauss(x, 10.0) * _gauss(y + 2.0, 10.0) * (z > 60))[..., None] * [6, -8, -8]
     img += (_smoothstep(0.9, 1.3, np.abs(theta)) * _gauss(y - 4.0, 30.0)
             * _smoothstep(1.9, 1.5, np.abs(theta)))[..., None] * [4, -8, -6]
-    # lips: the red part between the vermilion borders, between the mouth corners
-    c_r, c_l = info["mouth"]
-    jb, jt = g.row("lower_border"), g.row("upper_border")
-    lips = (R >= jb) & (R <= jt) & (C >= c_r - 0.6) & (C <= c_l + 0.6)
-    soft = np.clip(np.minimum(np.minimum(R - jb, jt - R) * 4.0, 1.0), 0, 1) * \
-        np.clip(np.minimum(C - (c_r - 0.6), (c_l + 0.6) - C) * 1.5, 0, 1)
+    # lips: the red part between the vermilion borders, tapering to a point at each mouth
+    # corner; a mask in 3D (mm) that follows the border rows, so no colour reaches the
+    # skin past the corners or above and below the borders
+    a = _vermilion_alpha(g, info, x, y, z)[..., None]
     lipcol = np.array([184.0, 96.0, 96.0])
-    a = (lips * np.maximum(soft, 0.35))[..., None]
+    c_r, c_l = info["mouth"]
     img = img * (1 - a) + lipcol * a
     # eyebrows
     by = _brow_y(ax)
@@ -94,9 +123,14 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
         # the corner pockets between the lid margins: moist pink
         m = (R > j_lo) & (R < j_up) & (((C >= lo) & (C <= lo + 1)) | ((C >= hi - 1) & (C <= hi)))
         img[m] = np.array([196.0, 120.0, 118.0])
-    for sx in (1.0, -1.0):
-        n = _gauss(x - sx * 6.0, 2.0) * _gauss(y + 13.5, 1.8) * (z > 80)
-        img = img * (1 - 0.6 * n[..., None]) + 0.6 * n[..., None] * np.array([90.0, 50, 45])
+    # the nostril cavities darken with depth (the vertices lifted into the nose)
+    z_tip = float(g.pos[:, g.nc // 2, 2].max())
+    j_sub, j_ala = g.row("subnasale"), g.row("ala")
+    band = (R > j_sub) & (R < j_ala)
+    # the rest position before the lift: the lift moved the underside up and back
+    deep = np.where(band, nostril_depth(x, z + 0.3 * P.nostril_depth, z_tip), 0.0) / P.nostril_depth
+    n = _smoothstep(0.25, 0.9, deep)
+    img = img * (1 - 0.7 * n[..., None]) + 0.7 * n[..., None] * np.array([118.0, 64.0, 58.0])
     # short hair on the scalp
     ath = np.abs(theta)
     hairline = np.interp(ath, [0.0, 0.5, 0.9, 1.2, 1.45, 1.75, 2.1, 2.5, np.pi],

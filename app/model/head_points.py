@@ -161,11 +161,15 @@ def _regions(g: _Grid, info: dict, verts: np.ndarray, faces: np.ndarray, bag: np
     reg["outer_lip_lower"] = g.idx(rows["lower_border"], cols)
     reg["inner_mouth"] = np.asarray(bag)
     # nostrils: the pits under the nose
-    nostril = np.zeros(n_grid, bool)
-    for sx in (1.0, -1.0):
-        dd = np.hypot(verts[:n_grid, 0] - sx * 6.0, verts[:n_grid, 1] + 13.0)
-        nostril |= (dd < 4.5) & (verts[:n_grid, 2] > 80)
-    reg["nostrils"] = np.where(nostril)[0]
+    # nostrils: the two cavities under the nose (the lifted vertices) and their rims
+    j_sub, j_ala = g.row("subnasale"), g.row("ala")
+    z_tip = float(g.pos[:, g.nc // 2, 2].max())
+    rows = np.arange(j_sub, j_ala + 1)
+    cand = g.idx(rows[:, None], np.arange(g.nc)[None, :]).ravel()
+    p = verts[cand]
+    u = (np.abs(p[:, 0]) - P.x_nostril) / 4.6
+    v = (p[:, 2] - (z_tip - 10.5)) / 6.5
+    reg["nostrils"] = np.sort(cand[(u * u + v * v < 1.0) & (p[:, 2] > 60.0)])
     # eyes
     j_lo, j_pu, j_up = g.row("lid_lower"), g.row("pupil"), g.row("lid_upper")
     surf, corners, up_l, lo_l = [], [], [], []

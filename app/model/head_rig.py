@@ -8,11 +8,43 @@ import numpy as np
 from app.model.head_grid import _Grid
 from app.model.head_shape import P, _jaw_line, _sigmoid, _smoothstep
 
-
 # ----------------------------------------------------------------------------- jaw weights
-def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict, bag: np.ndarray,
-                 bag_sign: np.ndarray) -> np.ndarray:
-    """(n,) smooth weights: lower lip, chin, jaw line and the floor of the mouth follow the jaw."""
+_CORNER_RELAX_MM = 16.0   # radius around each mouth corner over which the weights relax
+
+
+def _harmonic(w: np.ndarray, verts: np.ndarray, faces: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """``w`` with its ``free`` entries replaced by the harmonic interpolation of the others over
+    the mesh's edges (conductance 1/length): each free value the weighted mean of its neighbours."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    f = np.asarray(faces)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 3]], f[:, [3, 0]]])
+    e = e[e[:, 0] != e[:, 1]]
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    length = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
+    c = 1.0 / np.maximum(length, 1e-3)
+    n = len(verts)
+    a = sp.coo_matrix((np.concatenate([c, c]), (np.concatenate([e[:, 0], e[:, 1]]),
+                                                np.concatenate([e[:, 1], e[:, 0]]))),
+                      shape=(n, n)).tocsr()
+    lap = sp.diags(np.asarray(a.sum(axis=1)).ravel()) - a
+    fi = np.where(free)[0]
+    ki = np.where(~free)[0]
+    rhs = -(lap[fi][:, ki] @ w[ki])
+    out = w.copy()
+    out[fi] = spsolve(lap[fi][:, fi].tocsc(), rhs)
+    return np.clip(out, 0.0, 1.0)
+def _jaw_weights(verts: np.ndarray, faces: np.ndarray, n_grid: int, g: _Grid, info: dict,
+                 bag: np.ndarray, bag_sign: np.ndarray) -> np.ndarray:
+    """(n,) smooth weights: lower lip, chin, jaw line and the floor of the mouth follow the jaw.
+
+    A closed-form field (a sigmoid across a split line through the lip seam that runs on down
+    and back to the ear, faded under the jaw line) is kept on the lips away from the corners,
+    on the chin and far from the mouth; around the mouth corners and under the chin the weights
+    are relaxed to a harmonic field (a resistor network with conductance 1/length on the mesh
+    edges), so they fall off smoothly between the fixed parts: no step across the compressed
+    lip rows at a corner (a pinch when the jaw opens) and no fold under the chin."""
     x, y, z = verts[:n_grid, 0], verts[:n_grid, 1], verts[:n_grid, 2]
     ax = np.abs(x)
     theta = np.arctan2(x, z)
@@ -47,4 +79,16 @@ def _jaw_weights(verts: np.ndarray, n_grid: int, g: _Grid, info: dict, bag: np.n
     out[n_grid] = 0.0  # pole
     # mouth cavity: the floor follows the jaw, the roof the skull, blending towards the corners
     out[bag] = 0.5 - 0.5 * bag_sign       # the base of the neck (after the cavity) stays at 0
+    free = np.zeros(len(verts), bool)
+    xc = abs(float(g.pos[j_us, c_l, 0]))            # the corner as built (on a grid column)
+    free[:n_grid] = (np.hypot(ax - xc, y - P.y_stomion) < _CORNER_RELAX_MM) & (z > 40.0)
+    # under the chin, from the chin's front down to the throat (in front of the ramus)
+    free[:n_grid] |= (y < _jaw_line(theta) + 6.0) & (y > -126.0) & (np.abs(theta) < 1.3) & (z > 0)
+    # the lips between the corners keep their exact split (upper 0, lower 1)
+    band = (ax < xc - 5.0) & (np.abs(y - P.y_stomion) < 12.0) & (z > 60.0)
+    free[:n_grid] &= ~band
+    rows = np.repeat(np.arange(g.nr), g.nc)
+    out[:n_grid][band & (rows >= j_us)] = 0.0
+    out[:n_grid][band & (rows <= j_ls) & (rows >= g.row("lower_border"))] = 1.0
+    out = _harmonic(out, verts, faces, free)
     return out

@@ -34,6 +34,9 @@ class HeadParams:
     tip_protrusion: float = 24.5  # in front of the base face plane
     y_subnasale: float = -18.0
     x_alare: float = 16.5         # nose half-width (alae)
+    y_ala: float = -10.0          # height of the middle of the nose wings
+    x_nostril: float = 6.6        # centre of each nostril opening (mm from the midline)
+    nostril_depth: float = 4.0    # how far the nostrils reach up into the nose
     y_stomion: float = -40.0
     x_cheilion: float = 23.0      # inner lip corner (the outer one is a column further)
     upper_vermilion: float = 8.0  # height of the upper red lip at the midline
@@ -47,7 +50,7 @@ class HeadParams:
     ear_protrusion: float = 20.0
     condyle: tuple[float, float, float] = (50.0, -6.0, 12.0)  # (x, y, z) of the left pivot
     glide_per_rad: float = 16.0
-    n_half_columns: int = 25      # columns from the front to the back on one side
+    n_half_columns: int = 26      # columns from the front to the back on one side
 
 
 P = HeadParams()
@@ -176,17 +179,18 @@ def radius(theta, y, *, with_eyes: bool = True):
                      (1, 22.5), (P.y_tip, P.tip_protrusion), (-6, 22.5), (-10, 17.0),
                      (-14, 8.0), (P.y_subnasale, 1.0), (P.y_subnasale - 4, 0.0)])
     yy = np.clip(y, P.y_subnasale - 4, y_root)
-    width = _profile([(y_root, 9.0), (30, 8.5), (20, 9.5), (8, 10.5), (0, 11.5), (-8, 11.0),
-                      (P.y_subnasale - 4, 9.0)])(yy)
+    # (the tip lobule narrower than the wings beside it: a rounded tip, not a wedge)
+    width = _profile([(y_root, 9.0), (30, 8.5), (20, 9.5), (8, 10.0), (0, 9.0), (-8, 8.5),
+                      (P.y_subnasale - 4, 8.0)])(yy)
     inside = (y > P.y_subnasale - 4) & (y < y_root)
     d += np.where(inside, prot(yy), 0.0) * np.exp(-np.abs(x / width) ** 2.4) * front
     for sx in (1.0, -1.0):
-        # alae (nose wings)
-        d += 6.5 * _gauss(x - sx * (P.x_alare - 3.5), 4.5) * _gauss(y + 9.5, 5.0) * front
-        # alar groove above the wing
-        d -= 1.5 * _gauss(x - sx * (P.x_alare - 2.0), 2.5) * _gauss(y + 2.0, 3.0) * front
-        # nostril: a pit in the underside
-        d -= 4.0 * _gauss(x - sx * 6.0, 2.6) * _gauss(y + 13.0, 2.4) * front
+        # alae (nose wings): a rounded lobe on each side of the tip, its top edge a crease
+        # (the supra-alar groove) and its outer edge the deep alar-facial groove to the cheek
+        wing = _gauss(x - sx * (P.x_alare - 4.0), 3.6) * _gauss(y - P.y_ala, 4.2)
+        d += 9.0 * wing * front
+        d -= 1.8 * _gauss(x - sx * (P.x_alare - 3.0), 2.6) * _gauss(y - (P.y_ala + 6.5), 2.2) * front
+        d -= 2.6 * _gauss(np.abs(x) - (P.x_alare + 0.8), 1.5) * _gauss(y - P.y_ala, 4.5) * front
 
     # --- lips
     xc = P.x_cheilion
@@ -199,6 +203,10 @@ def radius(theta, y, *, with_eyes: bool = True):
                                                                           P.y_stomion + 0.2, y)
     d += 5.8 * lat ** 0.8 * _gauss(y - yl, 0.38 * hl + 1.2) * _smoothstep(P.y_stomion + 1.0,
                                                                           P.y_stomion - 0.2, y)
+    # the skin between the nose and the upper lip stands forward, the cheeks beside the nose
+    # lie back (both measured against the ICT face)
+    d += 3.4 * _gauss(x, 11.0) * _gauss(y + 26.0, 5.5) * front
+    d -= 2.4 * _gauss(np.abs(x) - 26.0, 5.0) * _gauss(y + 16.0, 5.0) * front
     # philtrum hollow and mouth-corner dimples
     d -= 0.8 * _gauss(x, 3.0) * _gauss(y + 26.0, 5.0) * front
     for sx in (1.0, -1.0):

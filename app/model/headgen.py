@@ -69,7 +69,7 @@ def build_generic_head(texture_size: int = 512, seed: int = 0,
     bag = np.arange(n_grid + 1, n_grid + 1 + len(bag_v))
     report(progress, 0.45, "parts")
     parts = _parts(g, info)
-    weights = _jaw_weights(verts, n_grid, g, info, bag, bag_sign)
+    weights = _jaw_weights(verts, faces, n_grid, g, info, bag, bag_sign)
     regions = _regions(g, info, verts, faces, bag, rings, weights)
     fps = _feature_points(g, info, verts, faces, regions)
     report(progress, 0.6, "texture")

@@ -418,6 +418,11 @@ def face_texture(template, params: FaceParams, size: tuple[int, int] | None = No
     red = float(tp.get("redness", 0.5))
     cheeks = win("cheek_l", (18, 16, 18)) + win("cheek_r", (18, 16, 18))
     lips = win("mouth", (20, 7, 12))
+    if tex0 is not None:
+        # only where the template paints the red lip: a window alone tints the skin around the
+        # mouth, which shows as lip colour spreading towards the chin when the lips move
+        red0 = t0[..., 0] - t0[..., 1]
+        lips = lips * np.clip((red0 - (skin_ref[0] - skin_ref[1]) - 15.0) / 20.0, 0.0, 1.0)
     tint = np.array([1.0, 0.82, 0.82])
     for m, s in ((cheeks, 0.10 * red), (lips, 0.22 + 0.1 * red)):
         img *= (1.0 + m[..., None] * s * (tint[None, None] - 1.0) / 0.18)

@@ -147,7 +147,7 @@ def test_template_forged_header_and_pickle(tmp_path, template_members):
               faces=_npy(np.array([{"x": 1}], dtype=object), allow_pickle=True))
     with pytest.raises(InputFileError, match="field 'faces'.*pickle"):
         load_template(p)
-    p = _with(tmp_path, template_members, uv=_npy(np.zeros((2405, 2)))[:90])
+    p = _with(tmp_path, template_members, uv=_npy(np.zeros((3000, 2)))[:90])
     with pytest.raises(InputFileError, match="field 'uv'"):
         load_template(p)
 
