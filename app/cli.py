@@ -704,7 +704,8 @@ def _add_render_template(sub) -> None:
     p.add_argument("--jaw-open", type=float, default=0.0, metavar="DEG",
                    help="open the jaw by this many degrees")
     p.add_argument("--views", default="front,three_quarter",
-                   help="comma-separated views: front, three_quarter, side, right, back, top")
+                   help="comma-separated views: front, three_quarter, side, right, back, top, below, "
+                        "below_front")
     p.add_argument("--size", type=_bounded(int, 16, 8192), nargs=2, default=(800, 800),
                    metavar=("W", "H"), help="image size in pixels (16..8192 each)")
     p.add_argument("--no-texture", action="store_true", help="plain skin colour")

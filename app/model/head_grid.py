@@ -106,6 +106,28 @@ def _eye_column_shift(theta: np.ndarray) -> np.ndarray:
     return np.where(np.arange(nc) >= mid, half, -half[::-1])
 
 
+def _mouth_row_weight(y):
+    """(k,) share of the mouth column shift at heights y: 1 over the lips, 0 at the nose and
+    the chin."""
+    return _smoothstep(-66.0, -54.0, y) * _smoothstep(-18.0, -30.0, y)
+
+
+def _mouth_column_shift(theta: np.ndarray) -> np.ndarray:
+    """(nc,) angle offsets (rad) that move the column nearest to each inner lip corner onto it at
+    mouth height (``P.x_corner``), spreading the columns between evenly and fading out over two
+    columns outside; antisymmetric in theta."""
+    nc = len(theta)
+    mid = nc // 2
+    t_fine = np.linspace(0.0, np.pi / 2, 4001)
+    x_fine = np.maximum.accumulate(
+        radius(t_fine, np.full_like(t_fine, P.y_stomion)) * np.sin(t_fine))
+    r_col = radius(theta, np.full(nc, P.y_stomion))
+    c = _nearest_column(theta, r_col, P.x_corner)
+    dc = float(np.interp(P.x_corner, x_fine, t_fine)) - theta[c]
+    half = np.interp(np.arange(nc), [mid, c, c + 2, nc - 1], [0.0, dc, 0.0, 0.0])
+    return np.where(np.arange(nc) >= mid, half, -half[::-1])
+
+
 def _build_grid() -> tuple[_Grid, dict]:
     theta = _column_angles(P.n_half_columns)
     y_nom, names = _row_heights()
@@ -119,12 +141,16 @@ def _build_grid() -> tuple[_Grid, dict]:
     shift = _eye_column_shift(theta)
     th += shift[None, :] * _eye_row_weight(y_nom)[:, None]
     theta_eye = theta + shift
+    # --- mouth columns: likewise one column on each inner lip corner
+    mshift = _mouth_column_shift(theta)
+    th += mshift[None, :] * _mouth_row_weight(y_nom)[:, None]
 
     # lateral position of every column at eye and mouth height
     r_eye = radius(theta_eye, np.full(nc, P.y_pupil), with_eyes=False)
-    r_mouth = radius(theta, np.full(nc, P.y_stomion))
+    theta_m = theta + mshift
+    r_mouth = radius(theta_m, np.full(nc, P.y_stomion))
     x_eye = r_eye * np.sin(theta_eye)
-    x_mouth = r_mouth * np.sin(theta)
+    x_mouth = r_mouth * np.sin(theta_m)
 
     # --- eyes: bend the three lid rows into the almond-shaped opening
     j_lo, j_pu, j_up = names.index("lid_lower"), names.index("pupil"), names.index("lid_upper")
@@ -157,8 +183,8 @@ def _build_grid() -> tuple[_Grid, dict]:
     info["eyes"] = eyes
 
     # --- mouth: the two seam rows meet at the corners and spread apart outside them
-    c_r = _nearest_column(theta, r_mouth, -P.x_cheilion)
-    c_l = _nearest_column(theta, r_mouth, P.x_cheilion)
+    c_r = _nearest_column(theta_m, r_mouth, -P.x_corner)
+    c_l = _nearest_column(theta_m, r_mouth, P.x_corner)
     xc_r, xc_l = x_mouth[c_r], x_mouth[c_l]
     lip_rows = {name: names.index(name) for name in
                 ("lower_border", "lower_front", "lower_seam", "upper_seam", "upper_front",

@@ -11,7 +11,7 @@ from app.model.head_shape import P, _brow_y, _gauss, _smoothstep
 # ----------------------------------------------------------------------------- UVs + texture
 _V_GAP = 0.04  # texture space left between the two lip seam rows: the inside of the mouth
 _V_CAP = 0.012  # texture strip under the lowest row: the base of the neck
-_CORNER_TIP_MM = 1.0  # the red lip ends this far beyond the inner mouth corner (FP 2.4/2.5)
+_CORNER_TIP_MM = 0.5  # the red lip ends this far beyond the inner mouth corner (FP 2.4/2.5)
 
 
 def _uv(g: _Grid, info: dict, bag_sign: np.ndarray, n_rings: int, n_cap_rings: int

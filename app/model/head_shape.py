@@ -38,7 +38,8 @@ class HeadParams:
     x_nostril: float = 6.6        # centre of each nostril opening (mm from the midline)
     nostril_depth: float = 4.0    # how far the nostrils reach up into the nose
     y_stomion: float = -40.0
-    x_cheilion: float = 23.0      # inner lip corner (the outer one is a column further)
+    x_cheilion: float = 23.0      # half-width of the lips' shape (the radius field)
+    x_corner: float = 21.3        # the inner lip corners are on the columns nearest to this
     upper_vermilion: float = 8.0  # height of the upper red lip at the midline
     lower_vermilion: float = 10.0
     y_menton: float = -84.0
@@ -180,7 +181,7 @@ def radius(theta, y, *, with_eyes: bool = True):
                      (-14, 8.0), (P.y_subnasale, 1.0), (P.y_subnasale - 4, 0.0)])
     yy = np.clip(y, P.y_subnasale - 4, y_root)
     # (the tip lobule narrower than the wings beside it: a rounded tip, not a wedge)
-    width = _profile([(y_root, 9.0), (30, 8.5), (20, 9.5), (8, 10.0), (0, 9.0), (-8, 8.5),
+    width = _profile([(y_root, 9.0), (30, 8.5), (20, 9.5), (8, 10.5), (0, 11.0), (-8, 10.0),
                       (P.y_subnasale - 4, 8.0)])(yy)
     inside = (y > P.y_subnasale - 4) & (y < y_root)
     d += np.where(inside, prot(yy), 0.0) * np.exp(-np.abs(x / width) ** 2.4) * front

@@ -41,6 +41,7 @@ VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] 
     "back": ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),
     "top": ((0.0, 1.0, 0.15), (0.0, 0.0, -1.0)),
     "below": ((0.0, -1.0, 0.25), (0.0, 0.0, 1.0)),
+    "below_front": ((0.0, -0.62, 0.78), (0.0, 0.78, 0.62)),
 }
 
 

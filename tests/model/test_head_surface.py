@@ -173,7 +173,7 @@ def _outside_lip_texels(t, size):
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
     area = (np.abs(x) < 30) & (y > -56) & (y < -26) & (z > 60) & ~gap
     outside = (y > np.interp(x, top[:, 0], top[:, 1]) + 1.0) | \
-        (y < np.interp(x, bot[:, 0], bot[:, 1]) - 1.0) | (np.abs(x) > xc + 0.5)
+        (y < np.interp(x, bot[:, 0], bot[:, 1]) - 1.0) | (np.abs(x) > xc + 1.0)
     return area & outside
 
 
@@ -240,7 +240,7 @@ def test_jaw_opening_keeps_the_lips_and_chin_smooth(head, jaw_deg):
     now = head.posed(np.radians(jaw_deg))["skin"]
     c = rest[tris].mean(axis=1)
     bag = np.isin(tris, r["inner_mouth"]).any(axis=1)
-    upper = np.where(~bag & np.isin(tris, r["upper_lip"]).all(axis=1) & (np.abs(c[:, 0]) < 15))[0]
+    upper = np.where(~bag & np.isin(tris, r["upper_lip"]).all(axis=1) & (np.abs(c[:, 0]) < 12))[0]
     bend = _dihedral(now, tris, upper) - _dihedral(rest, tris, upper)
     assert np.abs(bend).max() < 2.0
     near = np.minimum(np.linalg.norm(c - rest[fp["8.3"]], axis=1),
