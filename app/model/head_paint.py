@@ -110,7 +110,7 @@ def _texture(g: _Grid, info: dict, u_cols, v_rows, size: int, seed: int) -> np.n
     by = _brow_y(ax)
     thick = 2.8 + 1.2 * _gauss(ax - 18.0, 7.0) - 1.2 * _smoothstep(40.0, 56.0, ax)
     brow = _smoothstep(1.0, 0.45, np.abs(y - by - 0.8 * _gauss(ax - 14.0, 4.0)) / thick) \
-        * _smoothstep(7.0, 16.0, ax) * _smoothstep(58.0, 46.0, ax) * (z > 30)
+        * _smoothstep(6.0, 13.5, ax) * _smoothstep(58.0, 46.0, ax) * (z > 30)
     brow = brow * (0.75 + 0.25 * _smoothstep(30.0, 16.0, ax))
     img = img * (1 - 0.9 * brow[..., None]) + 0.9 * brow[..., None] * np.array([66.0, 47, 36])
     # lid margins a little darker, nostrils dark

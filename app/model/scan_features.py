@@ -249,7 +249,9 @@ def _nose_tip(surf: ScanSurface) -> tuple[tuple[int, int], float]:
     order = np.argsort(score[pi, pj])[::-1][:8]
     best, best_s, scores = None, -1.0, []
     for k in order:
-        asym = _asymmetry(surf, int(pi[k]), float(pj[k]))
+        # about the best mirror axis nearby: a peak a column or two off the midline (a nose
+        # with pronounced wings peaks beside it) must not count as asymmetric
+        asym = _asymmetry(surf, int(pi[k]), symmetry_column(surf, int(pi[k]), float(pj[k]), 4.0))
         pr = float(protrude[pi[k], pj[k]])
         # a nose stands 8..35 mm out of the face, not more (a chin seen from below, a limb)
         plausible = float(np.clip((45.0 - pr) / 10.0, 0.0, 1.0))

@@ -67,4 +67,9 @@ def test_face_surface_near_the_ict_face(ict_dir):
     dist = cKDTree(dense).query(t.vertices[face])[0]
     print(f"\ngeneric head vs ICT face surface: median {np.median(dist):.2f} mm, 90th percentile "
           f"{np.percentile(dist, 90):.2f} mm over {len(face)} front face vertices")
+    # the same without the cavities (inside of the mouth, nostrils, eye corners): their share of
+    # the vertices moves the 90th percentile whenever the grid's columns change
+    outer = ~np.isin(face, t.regions["cavities"])
+    print(f"without the cavities: median {np.median(dist[outer]):.2f} mm, 90th percentile "
+          f"{np.percentile(dist[outer], 90):.2f} mm over {int(outer.sum())} vertices")
     assert np.median(dist) < 2.0  # 2.23 before the nose, cheeks and chin were corrected

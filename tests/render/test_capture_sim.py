@@ -114,8 +114,10 @@ def test_hidden_dots_are_not_seen(recording):
     hidden = gt.dots_visible_fraction[i] == 0
     assert hidden.sum() >= 1, "the open mouth should hide some lip dots"
     assert gt.dots_visible[0].mean() > 0.97, "nearly all dots are visible on the neutral face"
-    lips = np.char.startswith(gt.dot_names, "lips")
-    assert (hidden & lips).sum() > (~gt.dots_visible[0] & lips).sum()
+    # the dots the opened mouth hides are around it: on the lips or on the chin under the
+    # lower lip (which stands out when the jaw drops); the neutral face hides none there
+    mouth = np.char.startswith(gt.dot_names, "lips") | np.char.startswith(gt.dot_names, "chin")
+    assert (hidden & mouth).sum() > (~gt.dots_visible[0] & mouth).sum()
     area = _expected_dot_area(rec, gt, i)
     blobs = _dark_blobs(rec.gray(i), 0.3 * area.min(), 2.5 * area.max())
     others = gt.dots_2d[i][gt.dots_visible[i]]
