@@ -149,3 +149,21 @@ def test_point_mesh_distance():
     t = np.array([[0, 1, 2]])
     p = np.array([[2, 2, 5], [20, 0, 0], [-3, -4, 0]], float)
     assert np.allclose(point_mesh_distance(p, v, t), [5, 10, 5])
+
+
+def test_the_nose_is_found_on_every_reference_persons_scan():
+    """On every library scan the nose tip is detected at the nose, not at a pointed chin
+    (ref01's chin out-scored its nose once: the tip was found 83 mm low and the fit failed)."""
+    from app.io.library_io import build_default_library
+    from app.model.remesh import anchor_positions
+    from app.model.scan_features import detect_features
+
+    lib = build_default_library()
+    for p in lib.references:
+        tm = lib.person_template(p.id)
+        scan = simulate_neutral_scan(tm, seed=0)
+        nose = detect_features(scan).features["9.3"]
+        true = apply_transform(np.array(scan.meta["head_to_scanner"]),
+                               anchor_positions(tm, ["9.3"]))[0]
+        assert np.linalg.norm(nose.position - true) < 6.0, p.id
+        assert nose.confidence > 0.3, p.id
