@@ -224,8 +224,29 @@ def hostile_array(arr: np.ndarray, rng: np.random.Generator) -> bytes:
     return bytes(raw)
 
 
+#: Decoded members of the .npz seeds: id(seed bytes) -> (seed, [(name, raw .npy, method)]).
+_NPZ_MEMBERS: dict[int, tuple[bytes, list[tuple[str, bytes, int]]]] = {}
+#: Members at least this large (bytes) are written uncompressed when an archive is rebuilt:
+#: recompressing the 17 MB of the ICT model's expressions took 0.2 s per input.
+_STORE_FROM = 1 << 20
+
+
+def _npz_members(data: bytes) -> list[tuple[str, bytes, int]]:
+    """The members of an .npz seed, decoded once per seed (seeds are long-lived bytes)."""
+    hit = _NPZ_MEMBERS.get(id(data))
+    if hit is not None and hit[0] is data:
+        return hit[1]
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        members = [(i.filename, zf.read(i), i.compress_type) for i in zf.infolist()]
+    _NPZ_MEMBERS[id(data)] = (data, members)
+    return members
+
+
 def mutate_npz(data: bytes, rng: np.random.Generator) -> bytes:
-    """A hostile version of an .npz: raw byte edits, truncation, or one member replaced."""
+    """A hostile version of an .npz: raw byte edits, truncation, or one member replaced.
+
+    A rebuilt archive keeps small members compressed as they were (level 1) and stores large
+    ones, so that a mutation of a big model costs milliseconds, not a recompression."""
     kind = int(rng.integers(0, 5))
     if kind == 0:
         b = bytearray(data)
@@ -234,8 +255,7 @@ def mutate_npz(data: bytes, rng: np.random.Generator) -> bytes:
         return bytes(b)
     if kind == 1:
         return data[: int(rng.integers(0, len(data)))]
-    with zipfile.ZipFile(io.BytesIO(data)) as zf:
-        members = {i.filename: zf.read(i) for i in zf.infolist()}
+    members = {n: (raw, method) for n, raw, method in _npz_members(data)}
     names = sorted(members)
     name = names[int(rng.integers(0, len(names)))]
     if kind == 2:  # drop or rename a member
@@ -244,16 +264,20 @@ def mutate_npz(data: bytes, rng: np.random.Generator) -> bytes:
         else:
             members["zz" + name] = members.pop(name)
     else:
-        arr = np.load(io.BytesIO(members[name]), allow_pickle=False)
+        raw, method = members[name]
+        arr = np.load(io.BytesIO(raw), allow_pickle=False)
         if kind == 3 and arr.dtype.kind == "U" and arr.size == 1:  # the JSON inside
             text = mutate_text(str(arr.reshape(())[()]).encode(), rng, json_like=True)
-            members[name] = _npy_bytes(np.array(text.decode("utf-8", errors="replace")))
+            members[name] = (_npy_bytes(np.array(text.decode("utf-8", errors="replace"))),
+                             method)
         else:
-            members[name] = hostile_array(arr, rng)
+            members[name] = (hostile_array(arr, rng), method)
     out = io.BytesIO()
-    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for n, raw in members.items():
-            zf.writestr(n, raw)
+    with zipfile.ZipFile(out, "w") as zf:
+        for n, (raw, method) in members.items():
+            if len(raw) >= _STORE_FROM:
+                method = zipfile.ZIP_STORED
+            zf.writestr(n, raw, compress_type=method, compresslevel=1)
     return out.getvalue()
 
 
