@@ -533,3 +533,71 @@ def json_text_array(z: NpzReader, name: str, field: str | None = None,
         return parse_json(text, z.path, max_depth=max_depth)
     except InputFileError as err:
         raise InputFileError(z.path, err.problem, field=field or name) from None
+
+
+# ------------------------------------------------------------------------------- streamed text
+def iter_text_lines(path: str | Path, what: str = "a text file", *,
+                    max_bytes: int = MAX_TEXT_BYTES, check_head=None) -> Iterator[tuple[int, str]]:
+    """(line number from 1, text without the line end) of a UTF-8 (or UTF-16 with a byte order
+    mark) text file, read line by line: the file is never held in memory whole.
+
+    Lines end at ``\\n``, ``\\r\\n`` or a lone ``\\r``; a UTF-8 byte order mark is dropped.
+    ``check_head(head: bytes) -> str | None`` sees the first bytes (up to 8 KiB) before any
+    line is given out and names why the file is not ``what`` (a binary format ...). A file without any
+    non-blank text is refused as empty. Every problem is an :class:`InputFileError`.
+    """
+    path = Path(path)
+    with open_regular(path, what, max_bytes=max_bytes) as fh:
+        try:
+            head = fh.peek(8192)[:8192]
+        except OSError as err:
+            raise InputFileError(path, f"cannot be read ({err.strerror or err})") from None
+        if check_head is not None:
+            problem = check_head(head)
+            if problem:
+                raise InputFileError(path, problem)
+        if head.startswith((b"\xff\xfe", b"\xfe\xff")):  # UTF-16: rare, decoded whole
+            yield from _utf16_lines(path, fh, max_bytes)
+            return
+        number, offset, seen_text = 0, 0, False
+        try:
+            for raw in fh:
+                if number == 0 and raw.startswith(b"\xef\xbb\xbf"):
+                    raw, offset = raw[3:], 3
+                body = raw[:-1] if raw.endswith(b"\n") else raw
+                pieces = body.split(b"\r") if b"\r" in body else (body,)
+                if len(pieces) > 1 and not pieces[-1]:
+                    pieces = pieces[:-1]  # "\r\n"
+                for piece in pieces:
+                    number += 1
+                    try:
+                        text = piece.decode("utf-8")
+                    except UnicodeDecodeError as err:
+                        raise InputFileError(
+                            path, f"not UTF-8 text (byte {offset + err.start}): a binary file, "
+                                  f"or text in another encoding; save it as UTF-8",
+                            line=number) from None
+                    offset += len(piece) + 1
+                    if not seen_text and text.strip():
+                        seen_text = True
+                    yield number, text
+                if len(pieces) > 1 and raw.endswith(b"\r\n"):
+                    offset += 1
+        except OSError as err:
+            raise InputFileError(path, f"cannot be read ({err.strerror or err})") from None
+        if not seen_text:
+            raise InputFileError(path, f"the file is empty{' (0 bytes)' if not offset else ''}:"
+                                       f" expected {what}")
+
+
+def _utf16_lines(path: Path, fh, max_bytes: int) -> Iterator[tuple[int, str]]:
+    raw = fh.read(max_bytes + 1)
+    try:
+        text = raw.decode("utf-16")
+    except UnicodeDecodeError as err:
+        raise InputFileError(path, f"damaged UTF-16 text (byte {err.start})") from None
+    del raw
+    if not text.strip():
+        raise InputFileError(path, "the file is empty: expected text")
+    for i, line in enumerate(text.splitlines()):
+        yield i + 1, line

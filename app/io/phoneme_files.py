@@ -25,7 +25,10 @@ import json
 import os
 import re
 import tempfile
+from array import array
 from pathlib import Path
+
+import numpy as np
 
 from app.errors import InputFileError
 from app.model.phonemes import (
@@ -37,8 +40,8 @@ from app.model.phonemes import (
     UnknownPhone,
     Word,
     arpabet_label,
-    expand_labels,
     guess_alphabet,
+    iter_expanded,
 )
 
 HTK_UNIT = 1e-7
@@ -89,24 +92,73 @@ def _read_raw(path: Path, what: str) -> bytes:
 
 
 def _read_text(path: Path, what: str = "a text file") -> str:
+    """The whole text of a small file (JSON); line formats use :func:`_lines` instead."""
     raw = _read_raw(path, what)
-    problem = _binary_problem(raw, what)
+    problem = _head_problem(raw, what) or _binary_problem(raw, what)
     if problem:
         raise InputFileError(path, problem)
-    encodings = ("utf-16",) if raw.startswith((b"\xff\xfe", b"\xfe\xff")) else ("utf-8-sig",)
-    for enc in encodings:
-        try:
-            text = raw.decode(enc)
-            if "ooTextFile" in text[:200] and "TextGrid" in text[:300]:
-                raise InputFileError(path, f"this is a Praat TextGrid, not {what}: read it as a "
-                                           f"TextGrid (transcribe --textgrid)")
-            return text
-        except UnicodeDecodeError as err:
-            line = raw[:err.start].count(b"\n") + 1 if enc != "utf-16" else None
-            raise InputFileError(path, f"not UTF-8 text (byte {err.start}): a binary file, or "
-                                       f"text in another encoding; save it as UTF-8",
-                                 line=line) from None
-    raise AssertionError("unreachable")
+    enc = "utf-16" if raw.startswith((b"\xff\xfe", b"\xfe\xff")) else "utf-8-sig"
+    try:
+        return raw.decode(enc)
+    except UnicodeDecodeError as err:
+        line = raw[:err.start].count(b"\n") + 1 if enc != "utf-16" else None
+        raise InputFileError(path, f"not UTF-8 text (byte {err.start}): a binary file, or "
+                                   f"text in another encoding; save it as UTF-8",
+                             line=line) from None
+
+
+def _head_problem(head: bytes, what: str) -> str | None:
+    """Why a file starting with ``head`` is not a ``what`` (a TextGrid, a known binary)."""
+    for magic, name in _MAGIC:
+        if head.startswith(magic):
+            return f"this is {name}, not {what}: pick the right file"
+    enc = "utf-16" if head.startswith((b"\xff\xfe", b"\xfe\xff")) else "utf-8"
+    text = head[:600].decode(enc, errors="replace")
+    if "ooTextFile" in text[:200] and "TextGrid" in text[:300]:
+        return f"this is a Praat TextGrid, not {what}: read it as a TextGrid (transcribe --textgrid)"
+    return None
+
+
+def _lines(path: Path, what: str):
+    """(line number, text) of a line-based file, streamed (a 50 MB label file is never held
+    whole, nor split into a list of lines)."""
+    from app.guarded import iter_text_lines
+
+    if path.is_dir():
+        raise InputFileError(path, f"this is a folder, not {what}")
+    return iter_text_lines(path, what, max_bytes=MAX_FILE_BYTES,
+                           check_head=lambda head: _head_problem(head, what))
+
+
+class _Items:
+    """(label, start s, end s) items read from a file and the line each came from, stored
+    compactly: labels shared (they repeat), times and line numbers in arrays."""
+
+    def __init__(self):
+        self.labels: list[str] = []
+        self.starts = array("d")
+        self.ends = array("d")
+        self.where = array("q")
+        self._known: dict[str, str] = {}
+
+    def append(self, label: str, start: float, end: float, line: int) -> None:
+        self.labels.append(self._known.setdefault(label, label))
+        self.starts.append(start)
+        self.ends.append(end)
+        self.where.append(line)
+
+    def scale(self, factor: float) -> None:
+        for a in (self.starts, self.ends):
+            np.frombuffer(a, dtype=np.float64)[:] *= factor
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def __getitem__(self, i: int) -> tuple[str, float, float]:
+        return self.labels[i], self.starts[i], self.ends[i]
+
+    def __iter__(self):
+        return zip(self.labels, self.starts, self.ends, strict=True)
 
 
 def _unknown_label_problem(label: str, alphabet: str) -> str:
@@ -127,11 +179,11 @@ def _unknown_label_problem(label: str, alphabet: str) -> str:
             f"to resources/speech/arpabet_aliases.tsv or ipa_arpabet.tsv")
 
 
-def _build(path: Path, items: list[tuple[str, float, float]], where: list[str | int],
-           alphabet: str, words: list[Word] | None = None,
+def _build(path: Path, items, where, alphabet: str, words: list[Word] | None = None,
            source: str | None = None, word_where: list[str] | None = None) -> PhonemeTrack:
-    """Items -> track; ``where[i]`` tells the user where item i is ("interval 3", or a line
-    number as an int); ``word_where[i]`` the same for word i."""
+    """Items (a sequence of (label, start s, end s), e.g. :class:`_Items`) -> track; ``where[i]``
+    tells the user where item i is ("interval 3", or a line number as an int); ``word_where[i]``
+    the same for word i."""
 
     def fail(place: str | int | None, problem: str):
         if isinstance(place, int):
@@ -146,17 +198,19 @@ def _build(path: Path, items: list[tuple[str, float, float]], where: list[str | 
         if len(label) > MAX_LABEL_LEN:
             fail(where[i], f"a phone label of {len(label)} characters (at most {MAX_LABEL_LEN}): "
                            f"this is not a phone label; fix the file")
+    phones, origin = [], array("q")  # origin[k]: the item phone k came from
     try:
-        phones = expand_labels(items, alphabet)
+        for ph, i in iter_expanded(items, alphabet):
+            phones.append(ph)
+            origin.append(i)
     except UnknownPhone as err:
         fail(where[err.index] if err.index is not None else None,
              _unknown_label_problem(err.label, alphabet))
-    if not phones or all(p.label == SILENCE for p, _ in phones):
+    if not phones or all(p.label == SILENCE for p in phones):
         fail(None, "only silence: no speech phones in the file; pick the file (or tier) with "
                    "the phones")
     try:
-        return PhonemeTrack([p for p, _ in phones], words=words or [],
-                            source=source or str(path))
+        return PhonemeTrack(phones, words=words or [], source=source or str(path))
     except TrackError as err:
         if err.index is None:
             fail(None, err.problem)
@@ -164,7 +218,7 @@ def _build(path: Path, items: list[tuple[str, float, float]], where: list[str | 
             w = (words or [])[err.index]
             place = word_where[err.index] if word_where else f"word {err.index + 1}"
             fail(place, f"word {w.text!r}: {err.detail}")
-        ph, idx = phones[err.index]
+        ph, idx = phones[err.index], origin[err.index]
         label = items[idx][0]
         times = "" if _place_has_times(where[idx]) else f" ({ph.start:.3f}-{ph.end:.3f} s)"
         fail(where[idx], f"phone {label!r}{times}: {err.detail}")
@@ -353,60 +407,71 @@ _NUMERIC = re.compile(r"[-+]?([\d.]+(e[-+]?\d+)?|nan|inf(inity)?)", re.I)
 
 def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
     """Read an HTK (``start end label``) or Festival (``end colour label`` after ``#``) label
-    file. HTK times are integers in 100 ns units; decimal times are read as seconds."""
+    file. HTK times are integers in 100 ns units; decimal times are read as seconds. The file
+    is streamed: memory grows with the phones read, not with the file's text."""
     path = Path(path)
-    lines = _read_text(path, "an HTK or Festival label file").splitlines()
-    hash_line = next((i for i, ln in enumerate(lines) if ln.strip() == "#"), None)
-    items: list[tuple[str, float, float]] = []
-    where: list[str | int] = []
-    if hash_line is not None:  # Festival
-        t = 0.0
-        for i in range(hash_line + 1, len(lines)):
-            cells = lines[i].split()
+    items = _Items()
+    festival = False
+    header_problem: InputFileError | None = None  # a bad line before the first row: a
+    # Festival header if a "#" line follows, else the error to report
+    integer, max_end, t = True, 0, 0.0
+    for number, ln in _lines(path, "an HTK or Festival label file"):
+        cells = ln.split()
+        if festival:
             if not cells:
                 continue
             if len(cells) < 3:
                 raise InputFileError(path, f"expected 'end-time colour label', got "
-                                           f"{lines[i].strip()!r} (truncated line?)", line=i + 1)
-            end = _num(path, cells[0], i + 1, "end time")
-            items.append((cells[2], t, end))
-            where.append(i + 1)
+                                           f"{ln.strip()!r} (truncated line?)", line=number)
+            end = _num(path, cells[0], number, "end time")
+            items.append(cells[2], t, end, number)
             t = end
-        return _build(path, items, where, alphabet)
-    rows: list[tuple[int, str, str, str]] = []   # (line, start, end, label): small per row
-    integer, max_end = True, 0
-    for i, ln in enumerate(lines):
-        cells = ln.split()
+            continue
+        if ln.strip() == "#" and not len(items):
+            festival, header_problem = True, None
+            continue
         if not cells or ln.lstrip().startswith(("#", "//")):
             continue
         if cells[0] == "///":  # HTK multiple-level separator: keep the first level
             break
-        if len(cells) < 3:
-            raise InputFileError(path, f"expected 'start end label', got {ln.strip()!r}"
-                                       + (" (a transcript, not a label file?)"
-                                          if len(cells) >= 1 and not re.match(r"^[\d.]+$", cells[0])
-                                          else " (truncated line?)"), line=i + 1)
-        for k, what in ((0, "start time"), (1, "end time")):
-            if len(cells[k]) > _MAX_NUMBER_LEN:
-                raise InputFileError(path, f"{what} {cells[k][:20]!r}... ({len(cells[k])} "
-                                           f"characters) is not a time: fix this line", line=i + 1)
-        if not _NUMERIC.fullmatch(cells[0]) and not _NUMERIC.fullmatch(cells[1]):
-            raise InputFileError(path, f"{cells[0]!r} is not a time: this looks like a "
-                                       f"transcript, not a label file (align it with its audio "
-                                       f"instead)", line=i + 1)
+        try:
+            start, end = _htk_times(path, cells, ln, number)
+        except InputFileError as err:
+            if len(items):
+                raise
+            header_problem = header_problem or err
+            continue
+        if header_problem is not None:
+            raise header_problem
         if integer:
             if cells[0].isdigit() and cells[1].isdigit():
                 max_end = max(max_end, int(cells[1]))
             else:
                 integer = False
-        rows.append((i + 1, cells[0], cells[1], cells[2]))
-    del lines
-    scale = HTK_UNIT if integer and rows and max_end > 10000 else 1.0
-    for line, start, end, label in rows:
-        items.append((label, _num(path, start, line, "start time") * scale,
-                      _num(path, end, line, "end time") * scale))
-        where.append(line)
-    return _build(path, items, where, alphabet)
+        items.append(cells[2], start, end, number)
+    if header_problem is not None:
+        raise header_problem
+    if integer and len(items) and max_end > 10000:
+        items.scale(HTK_UNIT)
+    return _build(path, items, items.where, alphabet)
+
+
+def _htk_times(path: Path, cells: list[str], ln: str, number: int) -> tuple[float, float]:
+    """(start, end) of an HTK row (in the file's units), or InputFileError."""
+    if len(cells) < 3:
+        raise InputFileError(path, f"expected 'start end label', got {ln.strip()!r}"
+                                   + (" (a transcript, not a label file?)"
+                                      if len(cells) >= 1 and not re.match(r"^[\d.]+$", cells[0])
+                                      else " (truncated line?)"), line=number)
+    for k, what in ((0, "start time"), (1, "end time")):
+        if len(cells[k]) > _MAX_NUMBER_LEN:
+            raise InputFileError(path, f"{what} {cells[k][:20]!r}... ({len(cells[k])} "
+                                       f"characters) is not a time: fix this line", line=number)
+    if not _NUMERIC.fullmatch(cells[0]) and not _NUMERIC.fullmatch(cells[1]):
+        raise InputFileError(path, f"{cells[0]!r} is not a time: this looks like a "
+                                   f"transcript, not a label file (align it with its audio "
+                                   f"instead)", line=number)
+    return (_num(path, cells[0], number, "start time"), _num(path, cells[1], number, "end time"))
 
 
 def write_lab(track: PhonemeTrack, path: str | Path, *, style: str = "htk") -> Path:
@@ -431,43 +496,42 @@ _LABEL = ("phone", "phoneme", "label", "text", "segment", "symbol")
 
 def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
     """Read a TSV/CSV table of (start, end, phone) in seconds; a header row may name the
-    columns (start/begin/xmin, end/stop/xmax, phone/label/text) in any order."""
+    columns (start/begin/xmin, end/stop/xmax, phone/label/text) in any order. Streamed."""
     path = Path(path)
-    text = _read_text(path, "a TSV/CSV table of start, end, phone")
-    first = next((ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")), "")
-    delim = "\t" if "\t" in first else "," if "," in first else ";" if ";" in first else None
-    rows: list[tuple[int, list[str]]] = []
-    for i, ln in enumerate(text.splitlines()):
+    items = _Items()
+    delim: str | None = None
+    cols: tuple[int, int, int] | None = None
+    for number, ln in _lines(path, "a TSV/CSV table of start, end, phone"):
         if not ln.strip() or ln.startswith("#"):
             continue
+        if cols is None:  # the first row: the delimiter, and a header or not
+            delim = "\t" if "\t" in ln else "," if "," in ln else ";" if ";" in ln else None
         try:
             cells = next(csv.reader(io.StringIO(ln), delimiter=delim)) if delim else ln.split()
         except (csv.Error, StopIteration) as err:
             raise InputFileError(path, f"not a table row ({err}): fix this line",
-                                 line=i + 1) from None
-        rows.append((i + 1, [c.strip() for c in cells]))
-    if not rows:
-        raise InputFileError(path, "empty table: no rows; expected start, end, phone rows")
-    cols = (0, 1, 2)
-    head = [c.lower() for c in rows[0][1]]
-    if not re.fullmatch(r"-?[\d.eE+-]+", head[0] if head else ""):
-        try:
-            cols = (next(i for i, c in enumerate(head) if c in _START),
-                    next(i for i, c in enumerate(head) if c in _END),
-                    next(i for i, c in enumerate(head) if c in _LABEL))
-        except StopIteration:
-            raise InputFileError(path, f"header {rows[0][1]} must name a start, an end and a "
-                                       f"phone column", line=rows[0][0]) from None
-        rows = rows[1:]
-    items, where = [], []
-    for line, cells in rows:
+                                 line=number) from None
+        cells = [c.strip() for c in cells]
+        if cols is None:
+            cols = (0, 1, 2)
+            head = [c.lower() for c in cells]
+            if not re.fullmatch(r"-?[\d.eE+-]+", head[0] if head else ""):
+                try:
+                    cols = (next(i for i, c in enumerate(head) if c in _START),
+                            next(i for i, c in enumerate(head) if c in _END),
+                            next(i for i, c in enumerate(head) if c in _LABEL))
+                except StopIteration:
+                    raise InputFileError(path, f"header {cells} must name a start, an end and a "
+                                               f"phone column", line=number) from None
+                continue
         if len(cells) <= max(cols):
             raise InputFileError(path, f"expected {max(cols) + 1} columns, got {len(cells)} "
-                                       f"(truncated row?)", line=line)
-        items.append((cells[cols[2]], _num(path, cells[cols[0]], line, "start time"),
-                      _num(path, cells[cols[1]], line, "end time")))
-        where.append(line)
-    return _build(path, items, where, alphabet)
+                                       f"(truncated row?)", line=number)
+        items.append(cells[cols[2]], _num(path, cells[cols[0]], number, "start time"),
+                     _num(path, cells[cols[1]], number, "end time"), number)
+    if cols is None:
+        raise InputFileError(path, "empty table: no rows; expected start, end, phone rows")
+    return _build(path, items, items.where, alphabet)
 
 
 def write_table(track: PhonemeTrack, path: str | Path) -> Path:
@@ -486,9 +550,10 @@ def read_pho(path: str | Path) -> PhonemeTrack:
     voice names (``resources/speech/mbrola_arpabet.tsv``), else espeak-ng mnemonics, else
     ARPAbet."""
     path = Path(path)
-    items, where = [], []
+    items = _Items()
     t = 0.0
-    for i, ln in enumerate(_read_text(path, "an MBROLA .pho file").splitlines()):
+    for number, ln in _lines(path, "an MBROLA .pho file"):
+        i = number - 1
         body = ln.split(";", 1)[0].strip()
         if not body:
             continue
@@ -504,10 +569,9 @@ def read_pho(path: str | Path) -> PhonemeTrack:
                                  line=i + 1)
         if dur == 0:
             continue
-        items.append((cells[0], t, t + dur / 1000.0))
-        where.append(i + 1)
+        items.append(cells[0], t, t + dur / 1000.0, number)
         t += dur / 1000.0
-    return _build(path, items, where, "mbrola")
+    return _build(path, items, items.where, "mbrola")
 
 
 def write_pho(track: PhonemeTrack, path: str | Path) -> Path:

@@ -14,6 +14,7 @@ the offending phone so that file readers can translate it to a line number.
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import cache, lru_cache
 from pathlib import Path
@@ -381,7 +382,14 @@ def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
     is first). Consecutive silences merge. Returns (phone, index of the item it came from).
     Raises :class:`UnknownPhone` with ``.index`` set to the offending item.
     """
-    out: list[tuple[Phone, int]] = []
+    return list(iter_expanded(items, alphabet))
+
+
+def iter_expanded(items: Iterable[tuple[str, float, float]], alphabet: str = "auto"
+                  ) -> Iterator[tuple[Phone, int]]:
+    """:func:`expand_labels` one phone at a time (for long tracks read from files: no list of
+    all items nor of all results is needed)."""
+    last: tuple[Phone, int] | None = None  # held back: the next item may extend it
     pending_start: float | None = None
     mapped: dict[str, tuple[str, ...]] = {}  # labels repeat: map each distinct one once
     for i, (label, start, end) in enumerate(items):
@@ -396,9 +404,8 @@ def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
             start = pending_start
             pending_start = None
         if not phones:
-            if out and abs(out[-1][0].end - start) <= TIME_EPS:
-                prev, j = out[-1]
-                out[-1] = (Phone(prev.label, prev.start, end), j)
+            if last is not None and abs(last[0].end - start) <= TIME_EPS:
+                last = (Phone(last[0].label, last[0].start, end), last[1])
             else:
                 pending_start = start
             continue
@@ -406,12 +413,15 @@ def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
         for k, lab in enumerate(phones):
             s = start + k * step
             e = end if k == len(phones) - 1 else start + (k + 1) * step
-            if (lab == SILENCE and out and out[-1][0].label == SILENCE
-                    and abs(out[-1][0].end - s) <= TIME_EPS):
-                out[-1] = (Phone(SILENCE, out[-1][0].start, e), out[-1][1])
+            if (lab == SILENCE and last is not None and last[0].label == SILENCE
+                    and abs(last[0].end - s) <= TIME_EPS):
+                last = (Phone(SILENCE, last[0].start, e), last[1])
             else:
-                out.append((Phone(lab, s, e), i))
-    return out
+                if last is not None:
+                    yield last
+                last = (Phone(lab, s, e), i)
+    if last is not None:
+        yield last
 
 
 # --------------------------------------------------------------------------------- comparison
