@@ -250,23 +250,10 @@ def _print_weights(weights: dict[str, float]) -> None:
 
 
 def _load_obj_vertices(path: Path, n: int):
-    import numpy as np
-
     from app.errors import InputFileError
+    from app.io.mesh_io import read_obj_vertices
 
-    verts = []
-    try:
-        with open(path, encoding="utf-8") as fh:
-            for line_no, line in enumerate(fh, 1):
-                if line.startswith("v "):
-                    parts = line.split()
-                    try:
-                        verts.append([float(x) for x in parts[1:4]])
-                    except ValueError:
-                        raise InputFileError(path, "bad vertex line", line=line_no) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputFileError(path, f"cannot read: {err}") from None
-    v = np.asarray(verts, dtype=float)
+    v = read_obj_vertices(path)
     if v.shape[0] < n:
         raise InputFileError(path, f"{v.shape[0]} vertices, the template's skin has {n}: "
                              "not the template topology")

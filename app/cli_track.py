@@ -102,10 +102,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
 def read_markers(path: Path):
     """C3D, CSV or an AnimFace-style .npz (markers, positions_cm[, time_frames]) -> MarkerSet."""
-    import numpy as np
 
-    from app.errors import InputFileError
-    from app.io.markers import MarkerSet, read_c3d, read_csv
+    from app.io.markers import read_c3d, read_csv, read_marker_npz
 
     suffix = path.suffix.lower()
     if suffix == ".c3d":
@@ -113,18 +111,7 @@ def read_markers(path: Path):
     if suffix == ".csv":
         return read_csv(path)
     if suffix == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                labels = [str(x) for x in z["markers"]]
-                pts = np.asarray(z["positions_cm"], dtype=np.float64) * 10.0
-        except (OSError, ValueError, KeyError) as err:
-            raise InputFileError(path, f"not a marker .npz with 'markers' and 'positions_cm' "
-                                 f"({err})") from None
-        if pts.ndim != 3 or pts.shape[1:] != (len(labels), 3):
-            raise InputFileError(path, f"positions_cm has shape {pts.shape}, expected "
-                                 f"(frames, {len(labels)}, 3)", field="positions_cm")
-        flags = np.isfinite(pts).all(2).astype(np.uint8)
-        return MarkerSet(labels, pts, flags, 25.0)
+        return read_marker_npz(path)
     raise UserError(f"{path}: expected a .c3d, .csv or .npz marker file")
 
 

@@ -289,25 +289,9 @@ def read_character(spec: str, lib):
 
     path = Path(spec)
     if path.suffix.lower() == ".obj":
-        if not path.is_file():
-            raise InputFileError(path, "no such file")
-        verts = []
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            raise InputFileError(path, f"cannot read: {err}") from None
-        for line_no, line in enumerate(text.splitlines(), 1):
-            if line.startswith("v "):
-                parts = line.split()
-                try:
-                    verts.append([float(x) for x in parts[1:4]])
-                except ValueError:
-                    raise InputFileError(path, "vertex with a non-numeric coordinate",
-                                         line=line_no) from None
-                if len(parts) < 4:
-                    raise InputFileError(path, "vertex with fewer than 3 coordinates",
-                                         line=line_no)
-        v = np.asarray(verts, dtype=np.float64)
+        from app.io.mesh_io import read_obj_vertices
+
+        v = read_obj_vertices(path)
         n = lib.template.n_vertices
         if v.shape != (n, 3):
             raise InputFileError(path, f"{len(v)} vertices; a character must be on the "

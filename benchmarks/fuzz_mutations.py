@@ -323,3 +323,84 @@ def special_file(path: Path, rng: np.random.Generator) -> str:
         return "empty"
     os.symlink(path.name, path)  # a symlink loop
     return "loop"
+
+
+def _flip(data: bytes, rng: np.random.Generator, lo: int = 0, hi: int | None = None) -> bytes:
+    b = bytearray(data)
+    hi = len(b) if hi is None else min(hi, len(b))
+    if hi <= lo:
+        return bytes(b)
+    for _ in range(int(rng.integers(1, 8))):
+        b[int(rng.integers(lo, hi))] ^= 1 << int(rng.integers(0, 8))
+    return bytes(b)
+
+
+def mutate_binary(data: bytes, rng: np.random.Generator, *, header: int = 512) -> bytes:
+    """A binary file with a header: flips in the header (counts, offsets), flips anywhere,
+    truncation, a header word forged to 0 / 1 / 0xFFFF / 0x7FFF, or a block repeated."""
+    kind = int(rng.integers(0, 5))
+    if kind == 0:
+        return _flip(data, rng, 0, header)
+    if kind == 1:
+        return _flip(data, rng)
+    if kind == 2:
+        return data[: int(rng.integers(0, len(data)))]
+    if kind == 3 and len(data) >= 24:
+        b = bytearray(data)
+        i = 2 * int(rng.integers(0, min(header, len(b)) // 2))
+        b[i:i + 2] = int(rng.choice([0, 1, 0xFFFF, 0x7FFF, 0x8000])).to_bytes(2, "little")
+        return bytes(b)
+    a = int(rng.integers(0, len(data)))
+    n = int(rng.integers(1, 4096))
+    return data[:a] + data[a:a + n] * int(rng.integers(2, 50)) + data[a:]
+
+
+def mutate_ply(data: bytes, rng: np.random.Generator) -> bytes:
+    """A PLY: its text header edited like a text file (counts, types, formats), or its binary
+    body flipped or cut; an ASCII PLY is edited as text throughout."""
+    end = data.find(b"end_header")
+    if end < 0 or b"format ascii" in data[:end]:
+        return mutate_text(data, rng)
+    cut = data.find(b"\n", end) + 1
+    r = rng.random()
+    if r < 0.45:
+        return mutate_text(data[:cut], rng) + data[cut:]
+    if r < 0.6:
+        return data[: int(rng.integers(0, len(data)))]
+    return data[:cut] + _flip(data[cut:], rng)
+
+
+def mutate_glb(data: bytes, rng: np.random.Generator) -> bytes:
+    """A GLB: its JSON chunk edited as JSON (accessor counts, offsets, buffer URIs ...) and the
+    container rebuilt, chunk lengths forged, flips in the binary chunk, truncation."""
+    import struct
+
+    if len(data) < 20 or data[:4] != b"glTF":
+        return mutate_binary(data, rng, header=64)
+    jlen = struct.unpack_from("<I", data, 12)[0]
+    js = data[20:20 + jlen]
+    rest = data[20 + jlen:]
+    r = rng.random()
+    if r < 0.55:
+        doc = js.rstrip(b" ")
+        if rng.random() < 0.25:  # an external or hostile buffer / image URI
+            uri = str(rng.choice(["/dev/zero", "../../etc/passwd", "missing.bin",
+                                  "data:application/octet-stream;base64,@@@", "data:", "x\x00y",
+                                  "fifo.bin", "input.glb"]))
+            doc = doc.replace(b'"byteLength"', b'"uri": ' + json.dumps(uri).encode()
+                              + b', "byteLength"', 1)
+        else:
+            doc = mutate_text(doc, rng, json_like=True)
+        doc += b" " * (-len(doc) % 4)
+        body = struct.pack("<I", len(doc)) + b"JSON" + doc + rest
+        return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+    if r < 0.7:
+        b = bytearray(data)
+        at = int(rng.choice([8, 12, 20 + jlen]))
+        if at + 4 <= len(b):
+            b[at:at + 4] = struct.pack("<I", int(rng.choice([0, 3, 2 ** 31, 2 ** 32 - 1,
+                                                             len(data) * 2])))
+        return bytes(b)
+    if r < 0.85:
+        return data[: int(rng.integers(0, len(data)))]
+    return data[:20 + jlen] + _flip(rest, rng)

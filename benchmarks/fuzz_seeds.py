@@ -35,7 +35,9 @@ class Reader:
 KINDS = {"textgrid": "text", "lab": "text", "tsv": "text", "pho": "text", "transcription": "text",
          "camera": "text", "dots": "text", "library": "text", "project": "binary",
          "recording": "binary", "groundtruth": "binary", "scan": "binary", "template": "binary",
-         "ict": "binary", "audio": "binary"}
+         "ict": "binary", "audio": "binary", "obj": "text", "ply": "binary", "gltf": "binary",
+         "mesh_import": "binary", "character_obj": "text", "markers_csv": "text",
+         "c3d": "binary", "markers_npz": "binary", "manifest": "text"}
 
 
 # The sanity checks are written here, independently of the readers' own limits.
@@ -204,6 +206,9 @@ def build_readers(root: Path) -> dict[str, Reader]:
                                       _library_check, cost=3)
     readers["audio"] = _file_reader("audio", ".wav", [_wav_seed(root)], _read_audio,
                                     _audio_check, kind="wav", cost=2)
+    from fuzz_seeds_more import more_readers
+
+    readers.update(more_readers(root / "more", seeds.data))
     return readers
 
 

@@ -24,6 +24,12 @@ import numpy as np
 from app.errors import InputFileError
 
 _FLAG_TO_RES = {0: -1.0, 1: 1.0, 2: 2.0, 3: 0.0}
+#: The largest marker file read (bytes), the most samples (frames x markers) and the largest
+#: coordinate (mm) and frame rate (Hz) accepted.
+MAX_MARKER_BYTES = 1 << 30
+MAX_SAMPLES = 100_000_000
+MAX_COORD_MM = 1e7
+MAX_RATE = 10_000.0
 _RES_TO_FLAG = {-1.0: 0, 1.0: 1, 2.0: 2, 0.0: 3}
 
 
@@ -80,20 +86,63 @@ def read_c3d(path: str | Path) -> MarkerSet:
     """Read a C3D file's labelled points (mm; metres and centimetres are converted)."""
     import ezc3d
 
+    from app.guarded import check_regular, read_regular_bytes
+
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(path, "no such C3D file")
+    st = check_regular(path, "a C3D file", max_bytes=MAX_MARKER_BYTES, missing="no such C3D file")
+    head = read_regular_bytes(path, "a C3D file", max_bytes=MAX_MARKER_BYTES)[:512 * 256]
+    _check_c3d_header(path, head, st.st_size)
     try:
         c = ezc3d.c3d(str(path))
+        pts = np.asarray(c["data"]["points"], dtype=np.float64)
+        params = c["parameters"]["POINT"]
+        labels = [str(x) for x in list(params["LABELS"]["value"])]
+        rate = float(params["RATE"]["value"][0])
+        res = np.asarray(c["data"]["meta_points"]["residuals"], dtype=np.float64)
     except Exception as err:  # ezc3d raises plain RuntimeError/ValueError on damaged files
-        raise InputFileError(path, f"not a readable C3D file ({err})") from None
-    pts = np.asarray(c["data"]["points"], dtype=np.float64)
+        raise InputFileError(path, f"not a readable C3D file ({_why(err)})") from None
+    try:
+        return _c3d_markers(path, c, pts, labels, rate, res)
+    except (KeyError, IndexError, TypeError, ValueError) as err:
+        raise InputFileError(path, f"damaged C3D parameters ({_why(err)})") from None
+
+
+def _why(err: BaseException) -> str:
+    text = str(err).splitlines()[0][:100] if str(err) else ""
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _check_c3d_header(path: Path, raw: bytes, size: int) -> None:
+    """The C3D header's counts must fit the file before ezc3d allocates for them (words 2-5:
+    points, analog samples, first and last frame; block 1 is the header, 512 bytes)."""
+    if len(raw) < 512 or raw[1] != 0x50:
+        raise InputFileError(path, "not a C3D file (no C3D header)")
+    at = (raw[0] - 1) * 512 + 3   # the parameter section's processor byte
+    proc = raw[at] if 0 <= at < len(raw) else 0
+    order = ">" if proc == 86 else "<"   # 84 Intel, 85 DEC, 86 MIPS (big-endian)
+    words = np.frombuffer(raw[:24], dtype=order + "u2")
+    n_points, n_analog, first, last = int(words[1]), int(words[2]), int(words[3]), int(words[4])
+    frames = last - first + 1
+    if frames < 1 or last == 0xFFFF:
+        return  # the frame count is in the parameters (long trials): ezc3d reads it there
+    # every point sample takes at least 8 bytes (integer format), every analog sample 2
+    need = frames * (n_points * 8 + n_analog * 2)
+    if need > size or frames * max(n_points, 1) > MAX_SAMPLES:
+        raise InputFileError(path, f"the header declares {frames} frames of {n_points} points "
+                                   f"and {n_analog} analog samples: more than the file holds "
+                                   f"(truncated or damaged)")
+
+
+def _c3d_markers(path: Path, c, pts: np.ndarray, labels: list[str], rate: float,
+                 res: np.ndarray) -> MarkerSet:
     if pts.ndim != 3 or pts.shape[1] == 0:
         raise InputFileError(path, "holds no 3D points", field="POINT")
     K = pts.shape[1]
-    labels = list(c["parameters"]["POINT"]["LABELS"]["value"])[:K]
+    labels = [lab.strip()[:100] for lab in labels[:K]]
     labels += [f"M{i:03d}" for i in range(len(labels), K)]
-    rate = float(c["parameters"]["POINT"]["RATE"]["value"][0])
+    if not (np.isfinite(rate) and 0 < rate <= MAX_RATE):
+        raise InputFileError(path, f"frame rate {rate:g} Hz is out of range (0, {MAX_RATE:g}]",
+                             field="POINT:RATE")
     unit = "mm"
     try:
         unit = str(c["parameters"]["POINT"]["UNITS"]["value"][0]).strip().lower()
@@ -104,7 +153,10 @@ def read_c3d(path: str | Path) -> MarkerSet:
         raise InputFileError(path, f"unknown point unit {unit!r} (expected mm, cm or m)",
                              field="POINT:UNITS")
     xyz = np.transpose(pts[:3], (2, 1, 0)) * scale                      # (T, K, 3)
-    res = np.asarray(c["data"]["meta_points"]["residuals"], dtype=np.float64)[0].T   # (T, K)
+    res = res[0].T                                                      # (T, K)
+    if res.shape != xyz.shape[:2]:
+        raise InputFileError(path, f"residuals {res.shape} for points {xyz.shape[:2]}",
+                             field="POINT")
     flags = np.ones(res.shape, np.uint8)
     for r, f in _RES_TO_FLAG.items():
         flags[res == r] = f
@@ -112,6 +164,9 @@ def read_c3d(path: str | Path) -> MarkerSet:
     bad = ~np.isfinite(xyz).all(2) | (flags == 0)
     xyz[bad] = np.nan
     flags[bad] = 0
+    if np.nanmax(np.abs(xyz), initial=0.0) > MAX_COORD_MM:
+        raise InputFileError(path, f"coordinates up to {np.nanmax(np.abs(xyz)):.3g} mm: not "
+                                   f"markers on a face", field="POINT")
     return MarkerSet(labels, xyz, flags, rate)
 
 
@@ -139,34 +194,87 @@ def write_csv(ms: MarkerSet, path: str | Path) -> Path:
 
 
 def read_csv(path: str | Path) -> MarkerSet:
+    """Read a marker CSV written by :func:`write_csv` (streamed; times must increase)."""
+    from app.guarded import iter_text_lines
+
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
-    except FileNotFoundError:
-        raise InputFileError(path, "no such CSV file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputFileError(path, f"cannot read ({err})") from None
-    if not rows or rows[0][:2] != ["frame", "time_s"] or (len(rows[0]) - 2) % 4:
-        raise InputFileError(path, "expected a header 'frame,time_s,LABEL_x,LABEL_y,LABEL_z,"
-                             "LABEL_flag,...'", line=1)
-    head = rows[0]
-    labels = [head[i][:-2] for i in range(2, len(head), 4)]
-    T, K = len(rows) - 1, len(labels)
-    pts = np.full((T, K, 3), np.nan)
-    flags = np.zeros((T, K), np.uint8)
-    times = np.zeros(T)
-    for t, row in enumerate(rows[1:]):
-        if len(row) != len(head):
-            raise InputFileError(path, f"expected {len(head)} columns, got {len(row)}", line=t + 2)
+    head: list[str] | None = None
+    rows_t: list[float] = []
+    pts_rows: list[np.ndarray] = []
+    flag_rows: list[np.ndarray] = []
+    for number, line in iter_text_lines(path, "a marker CSV", max_bytes=MAX_MARKER_BYTES):
+        if not line.strip():
+            continue
         try:
-            times[t] = float(row[1])
+            row = next(csv.reader([line]))
+        except (csv.Error, StopIteration) as err:
+            raise InputFileError(path, f"not a CSV row ({err})", line=number) from None
+        if head is None:
+            if row[:2] != ["frame", "time_s"] or (len(row) - 2) % 4 or len(row) < 6:
+                raise InputFileError(path, "expected a header 'frame,time_s,LABEL_x,LABEL_y,"
+                                           "LABEL_z,LABEL_flag,...'", line=number)
+            head = row
+            K = (len(row) - 2) // 4
+            continue
+        if len(row) != len(head):
+            raise InputFileError(path, f"expected {len(head)} columns, got {len(row)}",
+                                 line=number)
+        if (len(rows_t) + 1) * K > MAX_SAMPLES:
+            raise InputFileError(path, f"more than {MAX_SAMPLES} samples", line=number)
+        p = np.full((K, 3), np.nan)
+        f = np.zeros(K, np.uint8)
+        try:
+            t = float(row[1])
             for k in range(K):
                 c = row[2 + 4 * k: 6 + 4 * k]
                 if c[0] != "":
-                    pts[t, k] = [float(x) for x in c[:3]]
-                flags[t, k] = int(c[3])
+                    p[k] = [float(x) for x in c[:3]]
+                flag = int(c[3])
+                if not 0 <= flag <= 3:
+                    raise ValueError(f"flag {flag} is not 0..3")
+                f[k] = flag
         except ValueError as err:
-            raise InputFileError(path, f"not a number ({err})", line=t + 2) from None
-    rate = 1.0 / float(np.median(np.diff(times))) if T > 1 else 25.0
+            raise InputFileError(path, f"not a number ({str(err)[:80]})", line=number) from None
+        if not np.isfinite(t) or (rows_t and t <= rows_t[-1]) or not 0 <= t <= 86400:
+            raise InputFileError(path, f"time {row[1][:30]!r} s: times must be finite, in "
+                                       f"0..86400 s and increasing", line=number)
+        if np.nanmax(np.abs(p), initial=0.0) > MAX_COORD_MM:
+            raise InputFileError(path, "a coordinate beyond 1e7 mm: not markers on a face",
+                                 line=number)
+        rows_t.append(t)
+        pts_rows.append(p)
+        flag_rows.append(f)
+    if head is None:
+        raise InputFileError(path, "the file is empty: expected a marker CSV")
+    labels = [head[i][:-2] for i in range(2, len(head), 4)]
+    T = len(rows_t)
+    pts = np.stack(pts_rows) if T else np.zeros((0, len(labels), 3))
+    flags = np.stack(flag_rows) if T else np.zeros((0, len(labels)), np.uint8)
+    rate = 1.0 / float(np.median(np.diff(rows_t))) if T > 1 else 25.0
+    if not 0 < rate <= MAX_RATE:
+        raise InputFileError(path, f"the times give {rate:g} frames per second (at most "
+                                   f"{MAX_RATE:g})", field="time_s")
     return MarkerSet(labels, pts, flags, rate)
+
+
+def read_marker_npz(path: str | Path) -> MarkerSet:
+    """An AnimFace-style marker ``.npz``: ``markers`` (K,) names and ``positions_cm`` (T, K, 3)
+    centimetres (NaN where missing); 25 frames per second."""
+    from app.guarded import NpzReader
+
+    path = Path(path)
+    with NpzReader(path, "a marker .npz") as z:
+        for key in ("markers", "positions_cm"):
+            if key not in z:
+                raise InputFileError(path, "not a marker .npz with 'markers' and "
+                                           "'positions_cm'", field=key)
+        labels = [str(x)[:100] for x in z.get("markers", kinds="U", ndim=1)]
+        pts = z.get("positions_cm", kinds="fiu", ndim=3).astype(np.float64) * 10.0
+    if pts.shape[1:] != (len(labels), 3):
+        raise InputFileError(path, f"shape {pts.shape}, expected (frames, {len(labels)}, 3)",
+                             field="positions_cm")
+    if np.nanmax(np.abs(pts), initial=0.0) > MAX_COORD_MM:
+        raise InputFileError(path, "coordinates beyond 1e6 cm: not markers on a face",
+                             field="positions_cm")
+    flags = np.isfinite(pts).all(2).astype(np.uint8)
+    return MarkerSet(labels, pts, flags, 25.0)

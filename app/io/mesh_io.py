@@ -9,6 +9,8 @@ importer (:mod:`app.io.scan_import`) works out units and orientation. Problems r
 
 from __future__ import annotations
 
+import contextlib
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +19,14 @@ import numpy as np
 from app.errors import InputFileError
 
 MESH_SUFFIXES = (".obj", ".ply", ".gltf", ".glb")
+#: The largest mesh file (and side file: material, texture, external glTF buffer) read (bytes).
+MAX_MESH_BYTES = 1 << 30
+#: The most vertices or faces a mesh may declare (a dense photogrammetry head has a few million).
+MAX_ELEMENTS = 50_000_000
+#: The largest coordinate (file units) of a head mesh in any unit (micrometres included).
+MAX_COORD = 1e7
+#: The largest texture read (pixels): 8192 x 8192.
+MAX_TEXTURE_PIXELS = 8192 * 8192
 
 
 @dataclass
@@ -46,54 +56,149 @@ class MeshData:
 
 def read_mesh(path: str | Path) -> MeshData:
     """Read an OBJ, PLY, glTF or GLB file (see the module docstring)."""
+    from app.guarded import check_regular
+
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(path, "no such file")
     suf = path.suffix.lower()
-    if suf == ".obj":
-        m = _read_obj(path)
-    elif suf == ".ply":
-        m = _read_ply(path)
-    elif suf in (".gltf", ".glb"):
-        m = _read_gltf(path)
-    else:
+    readers = {".obj": _read_obj, ".ply": _read_ply, ".gltf": _read_gltf, ".glb": _read_gltf}
+    if suf not in readers:
         raise InputFileError(path, f"not a mesh file this program reads (use one of "
                                    f"{', '.join(MESH_SUFFIXES)})")
+    check_regular(path, "a mesh file", max_bytes=MAX_MESH_BYTES)
+    try:
+        m = readers[suf](path)
+    except InputFileError:
+        raise
+    except MemoryError:
+        raise InputFileError(path, "too large to read (out of memory)") from None
+    except RecursionError:
+        raise InputFileError(path, "damaged file: nested too deeply") from None
+    except Exception as err:  # IndexError, ValueError, TypeError ... from a damaged file
+        raise InputFileError(path, f"damaged or unsupported {suf[1:].upper()} file "
+                                   f"({_why(err)})") from None
     m.source = str(path)
     _validate(m, path)
     return m
 
 
+def _why(err: BaseException) -> str:
+    text = str(err).splitlines()[0][:100] if str(err) else ""
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _check_count(path: Path, what: str, count: int, available: int) -> None:
+    """A declared element count must be non-negative, under MAX_ELEMENTS and fit the data."""
+    if count < 0 or count > MAX_ELEMENTS:
+        raise InputFileError(path, f"declares {count} {what} (at most {MAX_ELEMENTS})")
+    if count > available:
+        raise InputFileError(path, f"declares {count} {what} but holds data for at most "
+                                   f"{available}: truncated or damaged")
+
+
 def _validate(m: MeshData, path: Path) -> None:
     v, f = m.vertices, m.faces
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] not in (3, 4):
+        raise InputFileError(path, f"vertices {v.shape} and faces {f.shape}: expected (n, 3) "
+                                   f"and (m, 3 or 4)")
     if len(v) == 0 or len(f) == 0:
         raise InputFileError(path, "the mesh is empty (no vertices or no faces)")
+    if len(v) > MAX_ELEMENTS or len(f) > MAX_ELEMENTS:
+        raise InputFileError(path, f"{len(v)} vertices and {len(f)} faces: more than this "
+                                   f"program reads ({MAX_ELEMENTS})")
     if not np.all(np.isfinite(v)):
         raise InputFileError(path, "vertex positions contain NaN or infinite values")
+    if np.abs(v).max() > MAX_COORD:
+        raise InputFileError(path, f"coordinates up to {np.abs(v).max():.3g}: not a head mesh "
+                                   f"in any unit")
     if f.min() < 0 or f.max() >= len(v):
         raise InputFileError(path, f"face indices out of range 0..{len(v) - 1}")
     if np.ptp(v, axis=0).max() <= 0:
         raise InputFileError(path, "all vertices coincide")
+    if m.uv is not None:
+        if m.uv.ndim != 2 or m.uv.shape[1] != 2 or not np.all(np.isfinite(m.uv)):
+            raise InputFileError(path, "texture coordinates must be finite (u, v) pairs")
+        rows = len(v) if m.face_uv is None else len(m.uv)
+        if m.face_uv is None and len(m.uv) != rows:
+            raise InputFileError(path, f"{len(m.uv)} texture coordinates for {len(v)} vertices")
+    if m.vertex_colors is not None and m.vertex_colors.shape != (len(v), 3):
+        raise InputFileError(path, f"{len(m.vertex_colors)} vertex colours for {len(v)} "
+                                   f"vertices")
 
 
 def _read_image(path: Path, where: Path) -> np.ndarray | None:
+    """A texture file as (h, w, 3) uint8, or None when it is missing, not a regular file, too
+    large or unreadable (the mesh is then read untextured, with a note)."""
+    from app.guarded import read_regular_bytes
+
+    try:
+        raw = read_regular_bytes(path, "a texture image", max_bytes=MAX_MESH_BYTES)
+    except InputFileError:
+        return None
+    return _decode_image(raw)
+
+
+def _decode_image(raw: bytes) -> np.ndarray | None:
+    import io
+    import warnings
+
     from PIL import Image
 
     try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"), dtype=np.uint8)
-    except (OSError, ValueError):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(io.BytesIO(raw)) as im:
+                if im.size[0] * im.size[1] > MAX_TEXTURE_PIXELS:
+                    return None
+                return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except Exception:  # PIL raises many kinds (OSError, SyntaxError, DecompressionBombError ...)
         return None
 
 
+def _text(path: Path, what: str) -> str:
+    """A text mesh file (regular, at most MAX_MESH_BYTES), undecodable bytes replaced."""
+    from app.guarded import read_regular_bytes
+
+    raw = read_regular_bytes(path, what, max_bytes=MAX_MESH_BYTES)
+    if not raw.strip():
+        raise InputFileError(path, f"the file is empty: expected {what}")
+    if b"\x00" in raw[:4096]:
+        raise InputFileError(path, f"a binary file, not {what} (text)")
+    return raw.decode("utf-8", errors="replace")
+
+
 # --------------------------------------------------------------------------------------- OBJ
+def read_obj_vertices(path: str | Path) -> np.ndarray:
+    """The ``v`` lines of an OBJ file in file order, (n, 3) float64 (faces and materials are not
+    read: for a character on a known topology). InputFileError naming the file and line."""
+    from app.guarded import check_regular
+
+    path = Path(path)
+    check_regular(path, "an OBJ mesh", max_bytes=MAX_MESH_BYTES)
+    verts = []
+    for ln, line in enumerate(_text(path, "an OBJ mesh").splitlines(), 1):
+        if not line.startswith("v "):
+            continue
+        parts = line.split()
+        if len(parts) < 4:
+            raise InputFileError(path, "a vertex with fewer than 3 coordinates", line=ln)
+        try:
+            xyz = [float(x) for x in parts[1:4]]
+        except ValueError:
+            raise InputFileError(path, "a vertex with a non-numeric coordinate",
+                                 line=ln) from None
+        if not all(abs(c) <= MAX_COORD for c in xyz):  # also NaN and infinity
+            raise InputFileError(path, f"a vertex at {parts[1][:20]} {parts[2][:20]} "
+                                       f"{parts[3][:20]}: not a finite head coordinate", line=ln)
+        verts.append(xyz)
+    if not verts:
+        raise InputFileError(path, "no vertices ('v x y z' lines): not an OBJ mesh")
+    return np.asarray(verts, dtype=np.float64)
+
+
 def _read_obj(path: Path) -> MeshData:
     verts, cols, uvs, faces, fuv, fmat = [], [], [], [], [], []
     mtllib, material = None, ""
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as err:
-        raise InputFileError(path, f"cannot read ({err.strerror})") from None
+    text = _text(path, "an OBJ mesh")
     for ln, line in enumerate(text.splitlines(), 1):
         if not line or line[0] == "#":
             continue
@@ -103,10 +208,14 @@ def _read_obj(path: Path) -> MeshData:
         tag = parts[0]
         try:
             if tag == "v":
+                if len(parts) < 4:
+                    raise ValueError("a vertex needs x, y and z")
                 verts.append([float(x) for x in parts[1:4]])
                 if len(parts) >= 7:
                     cols.append([float(x) for x in parts[4:7]])
             elif tag == "vt":
+                if len(parts) < 3:
+                    raise ValueError("a texture coordinate needs u and v")
                 uvs.append([float(x) for x in parts[1:3]])
             elif tag == "f":
                 idx, tix = [], []
@@ -134,15 +243,18 @@ def _read_obj(path: Path) -> MeshData:
             elif tag == "mtllib" and len(parts) > 1:
                 mtllib = line.split(None, 1)[1].strip()
         except (ValueError, IndexError) as err:
-            raise InputFileError(path, f"line {ln}: cannot read {tag!r} ({err})") from None
+            raise InputFileError(path, f"cannot read {tag[:20]!r} ({str(err)[:80]})",
+                                 line=ln) from None
+    if len(cols) not in (0, len(verts)):
+        cols = []
     v = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 4) if faces else np.zeros((0, 4), np.int64)
     m = MeshData(v, f)
-    mats = _read_mtl(path.parent / mtllib) if mtllib else {}
+    mats = _read_mtl(path.parent / mtllib) if mtllib and "\x00" not in mtllib else {}
     if mtllib and not mats:
         m.notes.append(f"material file {mtllib} not found or empty: untextured")
     tex_name = next((mt["map_Kd"] for mt in mats.values() if mt.get("map_Kd")), None)
-    if tex_name:
+    if tex_name and "\x00" not in tex_name:
         m.texture = _read_image(path.parent / tex_name, path)
         if m.texture is None:
             m.notes.append(f"texture {tex_name} not found or unreadable: untextured")
@@ -171,11 +283,16 @@ def _read_obj(path: Path) -> MeshData:
 
 def _read_mtl(mtl: Path) -> dict[str, dict]:
     """Material name -> {"Kd": (r, g, b) in 0..1, "map_Kd": file name or None}."""
-    if not mtl.is_file():
+    from app.guarded import read_regular_bytes
+
+    try:
+        text = read_regular_bytes(mtl, "a material file", max_bytes=64 << 20).decode(
+            "utf-8", errors="replace")
+    except InputFileError:
         return {}
     mats: dict[str, dict] = {}
     cur = None
-    for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
+    for line in text.splitlines():
         p = line.strip().split()
         if not p:
             continue
@@ -184,9 +301,11 @@ def _read_mtl(mtl: Path) -> dict[str, dict]:
             cur = mats.setdefault(line.strip().split(None, 1)[1] if len(p) > 1 else "", {})
         elif cur is not None and key == "kd" and len(p) >= 4:
             try:
-                cur["Kd"] = tuple(float(x) for x in p[1:4])
+                kd = tuple(float(x) for x in p[1:4])
             except ValueError:
-                pass
+                continue
+            if all(np.isfinite(kd)):
+                cur["Kd"] = kd
         elif cur is not None and key == "map_kd" and len(p) >= 2:
             cur["map_Kd"] = p[-1]
     return mats
@@ -200,56 +319,82 @@ _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
 
 
 def _read_ply(path: Path) -> MeshData:
-    data = path.read_bytes()
-    end = data.find(b"end_header")
+    from app.guarded import read_regular_bytes
+
+    data = read_regular_bytes(path, "a PLY mesh", max_bytes=MAX_MESH_BYTES)
+    end = data.find(b"end_header", 0, 1 << 20)
     if not data.startswith(b"ply") or end < 0:
         raise InputFileError(path, "not a PLY file (no 'ply' ... 'end_header' header)")
     nl = data.find(b"\n", end)
     header = data[:end].decode("ascii", errors="replace").splitlines()
-    body = data[nl + 1:]
+    body = memoryview(data)[nl + 1:] if nl >= 0 else memoryview(b"")
     fmt, elements = None, []
-    for line in header:
+    for number, line in enumerate(header, 1):
         p = line.split()
         if not p:
             continue
-        if p[0] == "format":
+        if p[0] == "format" and len(p) >= 2:
             fmt = p[1]
         elif p[0] == "element":
+            if len(p) < 3 or not p[2].isdigit() or len(p[2]) > 12:
+                raise InputFileError(path, f"header line {number}: expected 'element NAME "
+                                           f"COUNT', got {line.strip()[:60]!r}")
             elements.append([p[1], int(p[2]), []])
         elif p[0] == "property" and elements:
-            if p[1] == "list":
-                elements[-1][2].append((p[4], "list", _PLY_TYPES.get(p[2]), _PLY_TYPES.get(p[3])))
+            if len(p) >= 5 and p[1] == "list":
+                ct, it = _PLY_TYPES.get(p[2]), _PLY_TYPES.get(p[3])
+                if ct is None or it is None or ct[0] == "f":
+                    raise InputFileError(path, f"header line {number}: unknown list types "
+                                               f"{p[2][:20]!r} {p[3][:20]!r}")
+                elements[-1][2].append((p[4], "list", ct, it))
+            elif len(p) >= 3 and p[1] != "list":
+                if p[1] not in _PLY_TYPES:
+                    raise InputFileError(path, f"header line {number}: unknown property type "
+                                               f"{p[1][:20]!r}")
+                elements[-1][2].append((p[2], _PLY_TYPES[p[1]], None, None))
             else:
-                elements[-1][2].append((p[2], _PLY_TYPES.get(p[1]), None, None))
+                raise InputFileError(path, f"header line {number}: cannot read "
+                                           f"{line.strip()[:60]!r}")
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise InputFileError(path, f"unknown PLY format {fmt!r}", field="format")
+        raise InputFileError(path, f"unknown PLY format {str(fmt)[:30]!r}", field="format")
     out: dict[str, dict[str, np.ndarray]] = {}
     if fmt == "ascii":
-        tokens = body.decode("ascii", errors="replace").split()
+        tokens = bytes(body).split()
         pos = 0
         for name, count, props in elements:
+            _check_count(path, f"'{name[:30]}' elements", count,
+                         (len(tokens) - pos) // max(1, len(props)) if props else count)
             cols: dict[str, list] = {p[0]: [] for p in props}
             for _ in range(count):
                 for pname, typ, _ct, _it in props:
+                    if pos >= len(tokens):
+                        raise InputFileError(path, f"the data ends inside the '{name[:30]}' "
+                                                   f"elements: truncated file")
                     if typ == "list":
                         n = int(tokens[pos])
+                        if n < 0 or pos + 1 + n > len(tokens):
+                            raise InputFileError(path, f"a list of {n} items in '{name[:30]}' "
+                                                       f"runs past the end: truncated file")
                         cols[pname].append([float(x) for x in tokens[pos + 1:pos + 1 + n]])
                         pos += 1 + n
                     else:
                         cols[pname].append(float(tokens[pos]))
                         pos += 1
-            out[name] = {k: np.asarray(v, dtype=object if v and isinstance(v[0], list)
-                                        else np.float64) for k, v in cols.items()}
+            out[name] = {k: _column(v) for k, v in cols.items()}
     else:
         bo = "<" if fmt == "binary_little_endian" else ">"
         pos = 0
         for name, count, props in elements:
             if all(p[1] != "list" for p in props):
                 dt = np.dtype([(p[0], bo + p[1]) for p in props])
+                _check_count(path, f"'{name[:30]}' elements", count,
+                             (len(body) - pos) // max(1, dt.itemsize))
                 arr = np.frombuffer(body, dtype=dt, count=count, offset=pos)
                 pos += dt.itemsize * count
                 out[name] = {p[0]: arr[p[0]].astype(np.float64) for p in props}
                 continue
+            least = sum(np.dtype(p[2] if p[1] == "list" else p[1]).itemsize for p in props)
+            _check_count(path, f"'{name[:30]}' elements", count, (len(body) - pos) // least)
             cols = {p[0]: [] for p in props}
             for _ in range(count):
                 for pname, typ, ct, it in props:
@@ -261,8 +406,7 @@ def _read_ply(path: Path) -> MeshData:
                     else:
                         cols[pname].append(float(np.frombuffer(body, bo + typ, 1, pos)[0]))
                         pos += np.dtype(typ).itemsize
-            out[name] = {k: np.asarray(v, dtype=object if v and isinstance(v[0], list)
-                                        else np.float64) for k, v in cols.items()}
+            out[name] = {k: _column(v) for k, v in cols.items()}
     vx = out.get("vertex")
     if vx is None or not all(k in vx for k in "xyz"):
         raise InputFileError(path, "no vertex element with x, y, z", field="vertex")
@@ -285,6 +429,9 @@ def _read_ply(path: Path) -> MeshData:
     for rn, gn, bn in names:
         if rn in vx and gn in vx and bn in vx:
             c = np.column_stack([vx[rn], vx[gn], vx[bn]])
+            if not np.all(np.isfinite(c)):
+                m.notes.append("vertex colours that are not numbers: ignored")
+                break
             if c.max() <= 1.0:
                 c = c * 255.0
             m.vertex_colors = np.clip(np.rint(c), 0, 255).astype(np.uint8)
@@ -296,27 +443,36 @@ def _read_ply(path: Path) -> MeshData:
     return m
 
 
+def _column(values: list) -> np.ndarray:
+    """A PLY property column: floats, or an object array of index lists."""
+    if values and isinstance(values[0], list):
+        col = np.empty(len(values), dtype=object)
+        col[:] = values
+        return col
+    return np.asarray(values, dtype=np.float64)
+
+
 # --------------------------------------------------------------------------------------- glTF
 def _read_gltf(path: Path) -> MeshData:
+    import warnings
+
     import pygltflib
 
     try:
-        g = pygltflib.GLTF2().load(str(path))
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            g = pygltflib.GLTF2().load(str(path))
     except Exception as err:  # pygltflib raises many kinds on broken files
-        raise InputFileError(path, f"not a readable glTF file ({err})") from None
+        raise InputFileError(path, f"not a readable glTF file ({_why(err)})") from None
     if g is None or not g.meshes:
         raise InputFileError(path, "the file holds no mesh", field="meshes")
     blob = g.binary_blob() if path.suffix.lower() == ".glb" else None
+    buffers: dict[int, bytes] = {}
 
     def buffer_bytes(i: int) -> bytes:
-        b = g.buffers[i]
-        if b.uri is None:
-            return blob or b""
-        if b.uri.startswith("data:"):
-            import base64
-
-            return base64.b64decode(b.uri.split(",", 1)[1])
-        return (path.parent / b.uri).read_bytes()
+        if i not in buffers:
+            buffers[i] = _gltf_buffer(path, g.buffers[i], blob, i)
+        return buffers[i]
 
     comp = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
     ncomp = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
@@ -329,11 +485,15 @@ def _read_gltf(path: Path) -> MeshData:
         k = ncomp[a.type]
         start = (bv.byteOffset or 0) + (a.byteOffset or 0)
         stride = bv.byteStride or dt.itemsize * k
-        if stride == dt.itemsize * k:
-            arr = np.frombuffer(raw, dt, a.count * k, start).reshape(a.count, k)
-        else:
-            rows = [np.frombuffer(raw, dt, k, start + j * stride) for j in range(a.count)]
-            arr = np.array(rows)
+        count = int(a.count)
+        if count < 0 or count > MAX_ELEMENTS or stride < dt.itemsize * k or start < 0:
+            raise InputFileError(path, f"accessor {i}: {count} items of stride {stride} from "
+                                       f"byte {start}: damaged file", field="accessors")
+        if count and start + (count - 1) * stride + dt.itemsize * k > len(raw):
+            raise InputFileError(path, f"accessor {i} reads past the end of its buffer: "
+                                       f"truncated or damaged file", field="accessors")
+        arr = np.ndarray((count, k), dt, buffer=raw, offset=start,
+                         strides=(stride, dt.itemsize))
         if a.normalized and dt.kind in "ui":
             arr = arr / float(np.iinfo(dt).max)
         return arr.astype(np.float64)
@@ -392,9 +552,7 @@ def _read_gltf(path: Path) -> MeshData:
 
 
 def _gltf_texture(g, material_index: int, buffer_bytes, path: Path) -> np.ndarray | None:
-    import io
 
-    from PIL import Image
 
     mat = g.materials[material_index]
     pbr = mat.pbrMetallicRoughness
@@ -405,19 +563,46 @@ def _gltf_texture(g, material_index: int, buffer_bytes, path: Path) -> np.ndarra
         if img.bufferView is not None:
             bv = g.bufferViews[img.bufferView]
             raw = buffer_bytes(bv.buffer)[(bv.byteOffset or 0):(bv.byteOffset or 0) + bv.byteLength]
-            with Image.open(io.BytesIO(raw)) as im:
-                return np.asarray(im.convert("RGB"), dtype=np.uint8)
+            return _decode_image(bytes(raw))
         if img.uri:
             if img.uri.startswith("data:"):
                 import base64
 
-                raw = base64.b64decode(img.uri.split(",", 1)[1])
-                with Image.open(io.BytesIO(raw)) as im:
-                    return np.asarray(im.convert("RGB"), dtype=np.uint8)
-            return _read_image(path.parent / img.uri, path)
-    except (OSError, ValueError):
+                return _decode_image(base64.b64decode(img.uri.split(",", 1)[1]))
+            rel = Path(img.uri)
+            if rel.is_absolute() or ".." in rel.parts or "\x00" in img.uri:
+                return None
+            return _read_image(path.parent / rel, path)
+    except Exception:  # a damaged image reference: the mesh is read untextured
         return None
     return None
+
+
+def _gltf_buffer(path: Path, b, blob: bytes | None, i: int) -> bytes:
+    """The bytes of glTF buffer ``i``: the GLB's own chunk, a data: URI, or a regular file in
+    the glTF's folder (at most MAX_MESH_BYTES; no absolute paths, no '..')."""
+    import base64
+    import binascii
+    from urllib.parse import unquote
+
+    from app.guarded import read_regular_bytes
+
+    if b.uri is None:
+        return blob or b""
+    uri = str(b.uri)
+    if uri.startswith("data:"):
+        if "," not in uri:
+            raise InputFileError(path, f"buffer {i}: a data URI without data", field="buffers")
+        try:
+            return base64.b64decode(uri.split(",", 1)[1], validate=False)
+        except (binascii.Error, ValueError):
+            raise InputFileError(path, f"buffer {i}: damaged base64 data",
+                                 field="buffers") from None
+    rel = Path(unquote(uri))
+    if rel.is_absolute() or ".." in rel.parts or "\x00" in uri or ":" in uri.split("/")[0]:
+        raise InputFileError(path, f"buffer {i}: {uri[:60]!r} is not a file beside the glTF",
+                             field="buffers")
+    return read_regular_bytes(path.parent / rel, "a glTF buffer", max_bytes=MAX_MESH_BYTES)
 
 
 # --------------------------------------------------------------------------------------- writing

@@ -25,6 +25,10 @@ UNITS_MM = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
 #: axis names a user can pick (file axis that points up / towards the face's front)
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 _TYPICAL_HEAD_MM = 220.0     # the largest extent of a face or head mesh: 130..380 mm
+#: The extent (mm) a mesh must have, in the chosen unit, to be resampled as a head: a face mask
+#: is about 100 mm, a bust with shoulders under 1 m; beyond these it is not a head (or not in
+#: that unit), and resampling at 1 mm would take gigabytes.
+MIN_HEAD_MM, MAX_HEAD_MM = 20.0, 3000.0
 
 
 @dataclass
@@ -151,6 +155,10 @@ def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
         raise ValueError(f"unknown unit {unit!r}; use one of {', '.join(UNITS_MM)}")
     r = frame_matrix(up, forward)
     v = (mesh.vertices @ r.T) * UNITS_MM[unit]
+    ext = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    if not MIN_HEAD_MM <= ext <= MAX_HEAD_MM:
+        raise ValueError(f"the mesh is {ext:.3g} mm across in {unit}: not a head in that unit "
+                         f"(a head is {MIN_HEAD_MM:g}..{MAX_HEAD_MM:g} mm); choose its unit")
     y0, y1 = v[:, 1].min(), v[:, 1].max()
     upper = v[v[:, 1] > y0 + 0.45 * (y1 - y0)]
     ax = (float((upper[:, 0].min() + upper[:, 0].max()) / 2),

@@ -157,12 +157,35 @@ def write_manifest(folder: Path, data: dict) -> None:
                                          encoding="utf-8")
 
 
+def read_manifest(folder: str | Path) -> dict:
+    """The :data:`MANIFEST` of an earlier export in ``folder``, checked (a regular JSON file of
+    at most 16 MiB with a ``format`` string; ``fps`` and ``n_frames`` in range when present).
+    Raises :class:`InputFileError` naming the file and the field."""
+    from app import guarded as g
+
+    path = Path(folder) / MANIFEST
+    doc = g.read_json(path, "a sequence export's manifest (JSON)", max_bytes=16 << 20,
+                      missing="no manifest: not a sequence export")
+    if not isinstance(doc, dict):
+        raise InputFileError(path, "expected a JSON object")
+    out = dict(doc)
+    out["format"] = g.string(doc, "format", path, max_len=40)
+    if "fps" in doc:
+        out["fps"] = g.number(doc, "fps", path, lo=0.0, hi=1000.0, lo_open=True)
+    if "n_frames" in doc:
+        out["n_frames"] = g.integer(doc, "n_frames", path, lo=0, hi=10 ** 8)
+    return out
+
+
 def audio_duration(path: str | Path | None) -> float | None:
     """Seconds of sound in ``path`` (None without audio); an unreadable file is an error."""
     if path is None:
         return None
     import soundfile as sf
 
+    from app.guarded import check_regular
+
+    check_regular(path, "an audio file")
     try:
         info = sf.info(str(path))
     except Exception as err:

@@ -19,12 +19,12 @@ sequence export (it holds ``sequence.json``).
 
 from __future__ import annotations
 
-import json
 import struct
 from pathlib import Path
 
 import numpy as np
 
+from app.errors import InputFileError
 from app.io.export._common import (
     MANIFEST,
     ExportError,
@@ -32,6 +32,7 @@ from app.io.export._common import (
     clip_summary,
     os_error,
     prepare_output,
+    read_manifest,
     write_manifest,
 )
 from app.model.progress import ProgressFn, report
@@ -93,9 +94,10 @@ def _check_same_format(folder: Path, fmt: str) -> None:
     if not manifest.is_file():
         return
     try:
-        old = json.loads(manifest.read_text(encoding="utf-8")).get("format")
-    except (OSError, ValueError, AttributeError):
-        old = None
+        old = read_manifest(folder)["format"]
+    except InputFileError as err:
+        raise ExportError(folder, f"holds an earlier export whose {MANIFEST} cannot be read "
+                                  f"({err}); choose another name") from None
     if old != fmt:
         raise ExportError(folder, f"holds an earlier {old or 'unknown'} sequence export; "
                                   f"choose another name for the {fmt} sequence")
