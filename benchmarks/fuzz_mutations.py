@@ -30,10 +30,31 @@ HOSTILE_TEXT = ["\n", "\r", "\x00", "\t", "\ufeff", "\u2028", "\x1b[2J", "é", "
 
 
 # ------------------------------------------------------------------------------- mutations
-def _num_spans(text: str) -> list[tuple[int, int]]:
-    return [m.span() for m in re.finditer(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", text)]
+_NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
 
+def _spans_near(pattern: re.Pattern, text: str, rng: np.random.Generator, k: int = 1,
+                group: int = 0) -> list[tuple[int, int]]:
+    """``k`` matches of ``pattern``, each the first after a random position (cheap on big
+    files: no list of every match); fewer when the text has fewer."""
+    if len(text) < 20_000:
+        spans = [m.span(group) for m in pattern.finditer(text)]
+        if len(spans) <= k:
+            return spans
+        pick = sorted(rng.choice(len(spans), k, replace=False))
+        return [spans[i] for i in pick]
+    out = []
+    for _ in range(k):
+        m = pattern.search(text, int(rng.integers(0, len(text))))
+        if m is None:
+            m = pattern.search(text)
+        if m is not None and m.span(group) not in out:
+            out.append(m.span(group))
+    return sorted(out)
+
+
+_JSON_VALUE = re.compile(r':\s*("[^"]*"|-?[\d.eE+-]+|true|false|null|\[)')
+_JSON_KEY = re.compile(r'"([A-Za-z_]+)"\s*:')
 _DEEP = object()
 HOSTILE_VALUES = [None, True, False, 0, -1, 1, 0.5, -0.5, 2.5e-8, 5e-324, 1e308, -1e308,
                   float("nan"), float("inf"), float("-inf"), 9 * 10 ** 18, 2 ** 70,
@@ -115,7 +136,7 @@ def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) ->
     if kind == 1:  # truncate
         return data[: int(rng.integers(0, n))]
     text = data.decode("utf-8", errors="surrogateescape")
-    lines = text.splitlines(keepends=True) or [text]
+    lines = (text.splitlines(keepends=True) or [text]) if kind in (2, 7, 9) else []
     if kind == 2:  # repeat, delete or move lines
         i = int(rng.integers(0, len(lines)))
         op = int(rng.integers(0, 3))
@@ -127,9 +148,9 @@ def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) ->
             lines.insert(int(rng.integers(0, len(lines))), lines.pop(i))
         text = "".join(lines)
     elif kind in (3, 4, 5):  # a number becomes a hostile one
-        spans = _num_spans(text)
+        spans = _spans_near(_NUMBER, text, rng)
         if spans:
-            a, b = spans[int(rng.integers(0, len(spans)))]
+            a, b = spans[0]
             pool = HOSTILE_JSON if json_like and kind == 5 else HOSTILE_NUMBERS
             text = text[:a] + pool[int(rng.integers(0, len(pool)))] + text[b:]
     elif kind == 6:  # hostile characters inserted
@@ -142,25 +163,23 @@ def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) ->
         lines.insert(i, str(filler) * (width // len(str(filler))) + "\n")
         text = "".join(lines)
     elif kind == 8 and json_like:  # a JSON value becomes a hostile one / wrong type
-        spans = [m.span(1) for m in re.finditer(r':\s*("[^"]*"|-?[\d.eE+-]+|true|false|null|\[)',
-                                                text)]
+        spans = _spans_near(_JSON_VALUE, text, rng, group=1)
         if spans:
-            a, b = spans[int(rng.integers(0, len(spans)))]
+            a, b = spans[0]
             text = text[:a] + HOSTILE_JSON[int(rng.integers(0, len(HOSTILE_JSON)))] + text[b:]
     elif kind == 9:  # many lines: a long track of consonants, a long run of one label
         i = int(rng.integers(0, len(lines)))
         reps = min(int(rng.integers(200, 3000)), MAX_INPUT_BYTES // max(1, len(lines[i])))
         text = "".join(lines[:i]) + lines[i] * reps + "".join(lines[i:])
     elif kind == 10:  # swap two numbers (reversed intervals)
-        spans = _num_spans(text)
-        if len(spans) >= 2:
-            i, j = sorted(rng.choice(len(spans), 2, replace=False))
-            (a, b), (c, d) = spans[i], spans[j]
+        spans = _spans_near(_NUMBER, text, rng, k=2)
+        if len(spans) == 2 and spans[0][1] <= spans[1][0]:
+            (a, b), (c, d) = spans
             text = text[:a] + text[c:d] + text[b:c] + text[a:b] + text[d:]
     else:  # a JSON key renamed or removed
-        keys = [m.span(1) for m in re.finditer(r'"([A-Za-z_]+)"\s*:', text)]
+        keys = _spans_near(_JSON_KEY, text, rng, group=1)
         if keys:
-            a, b = keys[int(rng.integers(0, len(keys)))]
+            a, b = keys[0]
             text = text[:a] + ("" if rng.random() < 0.5 else "zz" + text[a:b]) + text[b:]
     return text.encode("utf-8", errors="surrogateescape")
 

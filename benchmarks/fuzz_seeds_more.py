@@ -114,7 +114,7 @@ def _mesh_seeds(root: Path, data: Path | None) -> dict[str, list[tuple[Path, str
     if mp is not None and mp.is_file():
         d = _seed_dir(root, "mediapipe")
         shutil.copyfile(mp, d / mp.name)
-        out["obj"].append((d, mp.name, ()))
+        out["obj"] += [(d, mp.name, ())] * 2  # small and third-party: picked half the time
     return out
 
 
@@ -242,7 +242,7 @@ def more_readers(root: Path, data: Path | None) -> dict[str, Reader]:
     readers["gltf"] = _dir_reader("GLB / glTF mesh", meshes["glb"], read_mesh, _mesh_check,
                                   cost=2)
     # import as a scan (read, guess units and axes, resample): small meshes only, it is slow
-    small = [s for s in meshes["obj"] if s[1] == "canonical_face_model.obj"] + meshes["ply"][:1]
+    small = [s for s in meshes["obj"] if s[1] == "canonical_face_model.obj"][:1] + meshes["ply"][:1]
     readers["mesh_import"] = _dir_reader("mesh import as a scan", small, load_any_scan,
                                          _import_check, cost=1)
     readers["character_obj"] = _dir_reader("character OBJ (vertices)", meshes["obj"][:1],

@@ -1,4 +1,5 @@
-"""Labelled 3D marker trajectories: C3D (through ezc3d) and CSV, both ways.
+"""Labelled 3D marker trajectories: C3D (written through ezc3d, read by the checked parser of
+:mod:`app.io.c3d_reader`) and CSV, both ways.
 
 A :class:`MarkerSet` is T frames of K labelled markers, ``points`` (T, K, 3) mm (NaN where a
 marker has no sample) and ``flags`` (T, K) uint8 from :mod:`app.capture.track` (missing 0,
@@ -83,80 +84,29 @@ def write_c3d(ms: MarkerSet, path: str | Path) -> Path:
 
 
 def read_c3d(path: str | Path) -> MarkerSet:
-    """Read a C3D file's labelled points (mm; metres and centimetres are converted)."""
-    import ezc3d
-
-    from app.guarded import check_regular, read_regular_bytes
+    """Read a C3D file's labelled points (mm; metres and centimetres are converted), with the
+    checked parser of :mod:`app.io.c3d_reader` (ezc3d crashes on some damaged files)."""
+    from app.guarded import read_regular_bytes
+    from app.io.c3d_reader import read_c3d_points
 
     path = Path(path)
-    st = check_regular(path, "a C3D file", max_bytes=MAX_MARKER_BYTES, missing="no such C3D file")
-    head = read_regular_bytes(path, "a C3D file", max_bytes=MAX_MARKER_BYTES)[:512 * 256]
-    _check_c3d_header(path, head, st.st_size)
+    raw = read_regular_bytes(path, "a C3D file", max_bytes=MAX_MARKER_BYTES,
+                             missing="no such C3D file")
     try:
-        c = ezc3d.c3d(str(path))
-        pts = np.asarray(c["data"]["points"], dtype=np.float64)
-        params = c["parameters"]["POINT"]
-        labels = [str(x) for x in list(params["LABELS"]["value"])]
-        rate = float(params["RATE"]["value"][0])
-        res = np.asarray(c["data"]["meta_points"]["residuals"], dtype=np.float64)
-    except Exception as err:  # ezc3d raises plain RuntimeError/ValueError on damaged files
-        raise InputFileError(path, f"not a readable C3D file ({_why(err)})") from None
-    try:
-        return _c3d_markers(path, c, pts, labels, rate, res)
-    except (KeyError, IndexError, TypeError, ValueError) as err:
-        raise InputFileError(path, f"damaged C3D parameters ({_why(err)})") from None
-
-
-def _why(err: BaseException) -> str:
-    text = str(err).splitlines()[0][:100] if str(err) else ""
-    return f"{type(err).__name__}: {text}" if text else type(err).__name__
-
-
-def _check_c3d_header(path: Path, raw: bytes, size: int) -> None:
-    """The C3D header's counts must fit the file before ezc3d allocates for them (words 2-5:
-    points, analog samples, first and last frame; block 1 is the header, 512 bytes)."""
-    if len(raw) < 512 or raw[1] != 0x50:
-        raise InputFileError(path, "not a C3D file (no C3D header)")
-    at = (raw[0] - 1) * 512 + 3   # the parameter section's processor byte
-    proc = raw[at] if 0 <= at < len(raw) else 0
-    order = ">" if proc == 86 else "<"   # 84 Intel, 85 DEC, 86 MIPS (big-endian)
-    words = np.frombuffer(raw[:24], dtype=order + "u2")
-    n_points, n_analog, first, last = int(words[1]), int(words[2]), int(words[3]), int(words[4])
-    frames = last - first + 1
-    if frames < 1 or last == 0xFFFF:
-        return  # the frame count is in the parameters (long trials): ezc3d reads it there
-    # every point sample takes at least 8 bytes (integer format), every analog sample 2
-    need = frames * (n_points * 8 + n_analog * 2)
-    if need > size or frames * max(n_points, 1) > MAX_SAMPLES:
-        raise InputFileError(path, f"the header declares {frames} frames of {n_points} points "
-                                   f"and {n_analog} analog samples: more than the file holds "
-                                   f"(truncated or damaged)")
-
-
-def _c3d_markers(path: Path, c, pts: np.ndarray, labels: list[str], rate: float,
-                 res: np.ndarray) -> MarkerSet:
-    if pts.ndim != 3 or pts.shape[1] == 0:
-        raise InputFileError(path, "holds no 3D points", field="POINT")
-    K = pts.shape[1]
-    labels = [lab.strip()[:100] for lab in labels[:K]]
-    labels += [f"M{i:03d}" for i in range(len(labels), K)]
+        c = read_c3d_points(path, raw)
+    except (ValueError, IndexError, TypeError, OverflowError) as err:  # a damage not foreseen
+        text = str(err).splitlines()[0][:100] if str(err) else ""
+        raise InputFileError(path, f"damaged C3D file ({type(err).__name__}: {text})") from None
+    rate = c.rate
     if not (np.isfinite(rate) and 0 < rate <= MAX_RATE):
         raise InputFileError(path, f"frame rate {rate:g} Hz is out of range (0, {MAX_RATE:g}]",
                              field="POINT:RATE")
-    unit = "mm"
-    try:
-        unit = str(c["parameters"]["POINT"]["UNITS"]["value"][0]).strip().lower()
-    except (KeyError, IndexError):
-        pass
-    scale = {"mm": 1.0, "cm": 10.0, "m": 1000.0}.get(unit)
+    scale = {"mm": 1.0, "cm": 10.0, "m": 1000.0}.get(c.units)
     if scale is None:
-        raise InputFileError(path, f"unknown point unit {unit!r} (expected mm, cm or m)",
+        raise InputFileError(path, f"unknown point unit {c.units[:20]!r} (expected mm, cm or m)",
                              field="POINT:UNITS")
-    xyz = np.transpose(pts[:3], (2, 1, 0)) * scale                      # (T, K, 3)
-    res = res[0].T                                                      # (T, K)
-    if res.shape != xyz.shape[:2]:
-        raise InputFileError(path, f"residuals {res.shape} for points {xyz.shape[:2]}",
-                             field="POINT")
+    xyz = c.points * scale                                             # (T, K, 3)
+    res = c.residuals
     flags = np.ones(res.shape, np.uint8)
     for r, f in _RES_TO_FLAG.items():
         flags[res == r] = f
@@ -167,7 +117,7 @@ def _c3d_markers(path: Path, c, pts: np.ndarray, labels: list[str], rate: float,
     if np.nanmax(np.abs(xyz), initial=0.0) > MAX_COORD_MM:
         raise InputFileError(path, f"coordinates up to {np.nanmax(np.abs(xyz)):.3g} mm: not "
                                    f"markers on a face", field="POINT")
-    return MarkerSet(labels, xyz, flags, rate)
+    return MarkerSet(c.labels, xyz, flags, rate)
 
 
 def write_csv(ms: MarkerSet, path: str | Path) -> Path:

@@ -9,7 +9,6 @@ importer (:mod:`app.io.scan_import`) works out units and orientation. Problems r
 
 from __future__ import annotations
 
-import contextlib
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,7 +137,6 @@ def _read_image(path: Path, where: Path) -> np.ndarray | None:
 
 
 def _decode_image(raw: bytes) -> np.ndarray | None:
-    import io
     import warnings
 
     from PIL import Image
@@ -453,37 +451,105 @@ def _column(values: list) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------- glTF
+class _Node:
+    """Attribute access to a glTF JSON object (``prim.attributes.POSITION``); a missing key is
+    None, nested objects and lists of objects are wrapped too."""
+
+    __slots__ = ("_d",)
+
+    def __init__(self, d: dict):
+        self._d = d
+
+    def __getattr__(self, name: str):
+        return _wrap(self._d.get(name))
+
+
+def _wrap(v):
+    if isinstance(v, dict):
+        return _Node(v)
+    if isinstance(v, list):
+        return [_wrap(x) for x in v]
+    return v
+
+
+def _gltf_document(path: Path) -> tuple[dict, bytes | None]:
+    """(the glTF JSON, the GLB's binary chunk or None) of a .glb or .gltf file, with the JSON
+    limits of :mod:`app.guarded` (size, nesting, numbers)."""
+    import struct
+
+    from app.guarded import parse_json, read_regular_bytes
+
+    raw = read_regular_bytes(path, "a glTF file", max_bytes=MAX_MESH_BYTES)
+    blob = None
+    if raw[:4] == b"glTF":
+        if len(raw) < 20:
+            raise InputFileError(path, "truncated GLB file (no chunks)")
+        version, length = struct.unpack_from("<II", raw, 4)
+        if version != 2:
+            raise InputFileError(path, f"GLB version {version}: only glTF 2.0 is read")
+        if length > len(raw) or length < 20:
+            raise InputFileError(path, f"the GLB header declares {length} bytes, the file has "
+                                       f"{len(raw)}: truncated or damaged")
+        chunks, pos = [], 12
+        while pos + 8 <= length:
+            n, kind = struct.unpack_from("<II", raw, pos)
+            if pos + 8 + n > length:
+                raise InputFileError(path, f"a GLB chunk of {n} bytes runs past the end of the "
+                                           f"file: truncated or damaged")
+            chunks.append((kind, raw[pos + 8:pos + 8 + n]))
+            pos += 8 + n + (-n % 4 if pos + 8 + n + (-n % 4) <= length else 0)
+        if not chunks or chunks[0][0] != 0x4E4F534A:
+            raise InputFileError(path, "the GLB's first chunk is not its JSON")
+        text = chunks[0][1]
+        blob = next((c for k, c in chunks[1:] if k == 0x004E4942), None)
+    else:
+        text = raw
+    doc = parse_json(text, path)
+    if not isinstance(doc, dict):
+        raise InputFileError(path, "the glTF JSON is not an object")
+    return doc, blob
+
+
 def _read_gltf(path: Path) -> MeshData:
-    import warnings
-
-    import pygltflib
-
-    try:
-        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
-            warnings.simplefilter("ignore")
-            g = pygltflib.GLTF2().load(str(path))
-    except Exception as err:  # pygltflib raises many kinds on broken files
-        raise InputFileError(path, f"not a readable glTF file ({_why(err)})") from None
-    if g is None or not g.meshes:
+    doc, blob = _gltf_document(path)
+    g = _Node(doc)
+    if not g.meshes or not isinstance(doc.get("meshes"), list):
         raise InputFileError(path, "the file holds no mesh", field="meshes")
-    blob = g.binary_blob() if path.suffix.lower() == ".glb" else None
     buffers: dict[int, bytes] = {}
+
+    def item(what: str, i):
+        """``doc[what][i]`` (wrapped), or InputFileError: a reference to nothing."""
+        lst = doc.get(what)
+        if not isinstance(lst, list) or type(i) is not int or not 0 <= i < len(lst) \
+                or not isinstance(lst[i], dict):
+            raise InputFileError(path, f"refers to {what} {str(i)[:20]}, which does not exist",
+                                 field=what)
+        return _Node(lst[i])
 
     def buffer_bytes(i: int) -> bytes:
         if i not in buffers:
-            buffers[i] = _gltf_buffer(path, g.buffers[i], blob, i)
+            buffers[i] = _gltf_buffer(path, item("buffers", i), blob, i)
         return buffers[i]
 
     comp = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
     ncomp = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 
     def accessor(i: int) -> np.ndarray:
-        a = g.accessors[i]
-        bv = g.bufferViews[a.bufferView]
+        a = item("accessors", i)
+        bv = item("bufferViews", a.bufferView)
         raw = buffer_bytes(bv.buffer)
+        if a.componentType not in comp or a.type not in ncomp:
+            raise InputFileError(path, f"accessor {i}: unknown component type "
+                                       f"{str(a.componentType)[:20]} / {str(a.type)[:20]}",
+                                 field="accessors")
         dt = np.dtype("<" + comp[a.componentType])
         k = ncomp[a.type]
-        start = (bv.byteOffset or 0) + (a.byteOffset or 0)
+        view0, view_len = int(bv.byteOffset or 0), int(bv.byteLength or 0)
+        if view0 < 0 or view_len < 0 or view0 + view_len > len(raw):
+            raise InputFileError(path, f"buffer view {a.bufferView} lies beyond its buffer: "
+                                       f"truncated or damaged file", field="bufferViews")
+        raw = memoryview(raw)[view0:view0 + view_len]
+        start = int(a.byteOffset or 0)
         stride = bv.byteStride or dt.itemsize * k
         count = int(a.count)
         if count < 0 or count > MAX_ELEMENTS or stride < dt.itemsize * k or start < 0:
@@ -502,7 +568,7 @@ def _read_gltf(path: Path) -> MeshData:
     tex = None
     off = 0
     for mesh in g.meshes:
-        for prim in mesh.primitives:
+        for prim in mesh.primitives or []:
             if prim.mode not in (None, 4):
                 continue
             at = prim.attributes
@@ -522,7 +588,7 @@ def _read_gltf(path: Path) -> MeshData:
             ptex = None
             factor = np.array([0.8, 0.8, 0.8])
             if prim.material is not None:
-                pbr = g.materials[prim.material].pbrMetallicRoughness
+                pbr = item("materials", prim.material).pbrMetallicRoughness
                 if pbr is not None and pbr.baseColorFactor is not None:
                     factor = np.asarray(pbr.baseColorFactor[:3], dtype=np.float64)
                 if tex is None:
@@ -552,14 +618,12 @@ def _read_gltf(path: Path) -> MeshData:
 
 
 def _gltf_texture(g, material_index: int, buffer_bytes, path: Path) -> np.ndarray | None:
-
-
-    mat = g.materials[material_index]
-    pbr = mat.pbrMetallicRoughness
-    if pbr is None or pbr.baseColorTexture is None:
-        return None
-    img = g.images[g.textures[pbr.baseColorTexture.index].source]
+    """The base-colour texture of a material, or None (missing, damaged: read untextured)."""
     try:
+        pbr = g.materials[material_index].pbrMetallicRoughness
+        if pbr is None or pbr.baseColorTexture is None:
+            return None
+        img = g.images[g.textures[pbr.baseColorTexture.index].source]
         if img.bufferView is not None:
             bv = g.bufferViews[img.bufferView]
             raw = buffer_bytes(bv.buffer)[(bv.byteOffset or 0):(bv.byteOffset or 0) + bv.byteLength]
