@@ -130,14 +130,22 @@ def _load_space(z, prefix: str, attrs: dict, path: Path) -> LinearSpace:
     s = LinearSpace(mean=get("mean"), components=get("components"), sd=get("sd"),
                     explained=get("explained"))
     k = s.sd.size
+    if s.mean.ndim != 1 or s.sd.ndim != 1 or s.explained.shape != (k,) or s.mean.size == 0:
+        raise InputFileError(path, f"mean {s.mean.shape}, sd {s.sd.shape} and explained "
+                             f"{s.explained.shape} must be vectors, sd and explained of one "
+                             f"length", field=prefix + "mean")
     if s.components.shape != (k, s.mean.size):
         raise InputFileError(path, f"shape {s.components.shape} does not fit {k} components of "
                              f"dimension {s.mean.size}", field=prefix + "components")
     for n, d in (attrs or {}).items():
         spec = AttributeSpec(**d["spec"])
-        s.attributes[n] = Attribute(spec=spec, mean=float(d["mean"]), sd=float(d["sd"]),
-                                    direction=get(f"attr__{n}__direction"),
-                                    predictor=get(f"attr__{n}__predictor"))
+        a = Attribute(spec=spec, mean=float(d["mean"]), sd=float(d["sd"]),
+                      direction=get(f"attr__{n}__direction"),
+                      predictor=get(f"attr__{n}__predictor"))
+        if a.direction.shape != (k,) or a.predictor.shape != (k,):
+            raise InputFileError(path, f"attribute {str(n)[:40]!r}: direction and predictor "
+                                 f"must have {k} values", field=f"{prefix}attr__{n}")
+        s.attributes[str(n)] = a
     return s
 
 
@@ -150,30 +158,32 @@ def load_face_space(path: str | Path, *, template=None,
         raise InputFileError(path, "no such Face Space file (make one with 'face-space build "
                              "--out')")
     report(progress, 0.0, "reading the Face Space")
-    from app.guarded import NpzReader
+    from app.guarded import NpzReader, json_text_array
 
-    try:
-        with NpzReader(path, "a Face Space file") as z:     # regular file, checked headers
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as err:
-        raise InputFileError(path, f"not a Face Space file: {err}") from None
-    try:
-        meta = json.loads(str(data["metadata"]))
-    except (KeyError, json.JSONDecodeError) as err:
-        raise InputFileError(path, f"no readable metadata ({err})", field="metadata") from None
+    with NpzReader(path, "a Face Space file") as z:     # regular file, checked headers
+        if "metadata" not in z:
+            raise InputFileError(path, "not a Face Space file (no metadata)", field="metadata")
+        meta = json_text_array(z, "metadata")
+        data = {k: z.get(k, kinds="biuf", finite=True) for k in z.files if k != "metadata"}
+    if not isinstance(meta, dict):
+        raise InputFileError(path, "expected a JSON object", field="metadata")
     if meta.get("format") != FORMAT:
-        raise InputFileError(path, f"not a Face Space file (format {meta.get('format')!r})",
+        raise InputFileError(path, f"not a Face Space file (format {meta.get('format')!r:.40})",
                              field="format")
     if meta.get("format_version") != FORMAT_VERSION:
-        raise InputFileError(path, f"format_version {meta.get('format_version')!r} is not "
+        raise InputFileError(path, f"format_version {meta.get('format_version')!r:.40} is not "
                              f"supported (this program reads {FORMAT_VERSION})",
                              field="format_version")
+    ref = meta.get("template")
+    if not isinstance(ref, dict) or not isinstance(ref.get("n_vertices"), int):
+        raise InputFileError(path, "expected the template's reference (kind, n_vertices)",
+                             field="template")
     if template is None:
         from app.io.library_io import resolve_template
 
-        template = resolve_template(meta["template"], path)[0]
-    if int(meta["template"]["n_vertices"]) != template.n_vertices:
-        raise InputFileError(path, f"built on a template with {meta['template']['n_vertices']} "
+        template = resolve_template(ref, path)[0]
+    if ref["n_vertices"] != template.n_vertices:
+        raise InputFileError(path, f"built on a template with {ref['n_vertices']} "
                              f"vertices, the template has {template.n_vertices}",
                              field="template")
     try:
@@ -181,18 +191,33 @@ def load_face_space(path: str | Path, *, template=None,
         texture = (_load_space(data, "texture__", meta["texture_attributes"], path)
                    if meta.get("texture_size") else None)
         layout = [(str(n), int(k)) for n, k in meta["layout"]]
+        texture_size = None
+        if meta.get("texture_size"):
+            texture_size = tuple(int(x) for x in meta["texture_size"])
+            if len(texture_size) != 2 or not all(8 <= x <= 8192 for x in texture_size):
+                raise ValueError(f"texture_size {texture_size} (expected 2 sizes in 8..8192)")
+        ids = [str(i) for i in meta["ids"]]
+        reference_ids = [str(i) for i in meta["reference_ids"]]
+        coefficients = data["coefficients"]
+        reference_skins = data["reference_skins"]
+        if coefficients.ndim != 2 or coefficients.shape != (len(ids), shape.sd.size):
+            raise ValueError(f"coefficients {coefficients.shape} for {len(ids)} persons and "
+                             f"{shape.sd.size} components")
+        if reference_skins.shape != (len(reference_ids), template.n_vertices, 3):
+            raise ValueError(f"reference_skins {reference_skins.shape} for "
+                             f"{len(reference_ids)} persons of {template.n_vertices} vertices")
         space = FaceSpace(
-            template=template, ids=[str(i) for i in meta["ids"]], layout=layout, shape=shape,
-            texture=texture,
-            texture_size=tuple(meta["texture_size"]) if meta.get("texture_size") else None,
-            coefficients=data["coefficients"],
+            template=template, ids=ids, layout=layout, shape=shape,
+            texture=texture, texture_size=texture_size, coefficients=coefficients,
             texture_coefficients=data.get("texture_coefficients"),
-            reference_ids=[str(i) for i in meta["reference_ids"]],
-            reference_skins=data["reference_skins"],
+            reference_ids=reference_ids, reference_skins=reference_skins,
             labels={k[len("label__"):]: v for k, v in data.items() if k.startswith("label__")},
-            source=str(meta.get("source", "")))
-    except (KeyError, TypeError, ValueError) as err:
-        raise InputFileError(path, f"malformed Face Space: {err}") from None
+            source=str(meta.get("source", ""))[:1000])
+    except InputFileError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as err:
+        raise InputFileError(path, f"malformed Face Space: {type(err).__name__}: "
+                                   f"{str(err)[:120]}") from None
     if 3 * sum(k for _, k in layout) != shape.mean.size:
         raise InputFileError(path, "the shape layout does not fit the shape space", field="layout")
     space.template_ref = {k: v for k, v in meta["template"].items() if k in ("kind", "path")}

@@ -93,14 +93,17 @@ def ict_inputs(ict_dir: str | Path):
     if key in _ICT_CACHE:
         return _ICT_CACHE[key]
     template = load_ict_template(npz_path)
-    try:
-        with np.load(npz_path, allow_pickle=False) as z:
-            neutral = np.asarray(z["neutral"], dtype=np.float64) * 10.0
-            ident = z["identity_deltas"]
-            expr = z["expression_deltas"]
-            expr_names = [str(n) for n in z["expression_names"]]
-    except (OSError, KeyError, ValueError) as err:
-        raise InputFileError(npz_path, f"cannot read the ICT model arrays: {err}") from err
+    from app.guarded import NpzReader
+
+    with NpzReader(npz_path, "the ICT Face Model (.npz)", max_bytes=4 << 30) as z:
+        for k in ("neutral", "identity_deltas", "expression_deltas", "expression_names"):
+            if k not in z:
+                raise InputFileError(npz_path, "not an ICT Face Model file", field=k)
+        neutral = z.get("neutral", kinds="fiu", shape=(None, 3), finite=True) * 10.0
+        ident = z.get("identity_deltas", kinds="fiu", shape=(None, len(neutral), 3), finite=True)
+        expr_names = [str(n) for n in z.get("expression_names", kinds="U", ndim=1)]
+        expr = z.get("expression_deltas", kinds="fiu", shape=(len(expr_names), len(neutral), 3),
+                     finite=True)
     tree = cKDTree(neutral)
 
     def match(points: np.ndarray, what: str) -> np.ndarray:

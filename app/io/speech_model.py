@@ -58,22 +58,37 @@ def save_speech_model(space, visemes, path: str | Path) -> Path:
 
 def load_speech_model(path: str | Path):
     """(VisemeSpace, VisemeSet) from a file written by :func:`save_speech_model`."""
-    from app.guarded import NpzReader
+    from app.guarded import NpzReader, json_text_array
     from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
 
     path = Path(path)
     try:
         with NpzReader(path, "a speech model") as z:        # regular file, checked headers
-            if str(z["format"]) != FORMAT:
+            if "format" not in z or str(z.get("format", kinds="U")) != FORMAT:
                 raise InputFileError(path, "not a viseme-studio speech model")
-            space = VisemeSpace(components=z["components"], mean=z["mean"],
-                                names=tuple(str(s) for s in z["names"]),
-                                info=json.loads(str(z["info"])))
+            info = json_text_array(z, "info")
+            if not isinstance(info, dict):
+                raise InputFileError(path, "expected a JSON object", field="info")
+            space = VisemeSpace(components=z.get("components", kinds="f", finite=True),
+                                mean=z.get("mean", kinds="f", finite=True),
+                                names=tuple(str(s) for s in z.get("names", kinds="U", ndim=1)),
+                                info=info)
             persons = [str(s) for s in z["persons"]]
             names = [str(s) for s in z["visemes"]]
-            means, covs, counts = z["viseme_means"], z["viseme_covs"], z["viseme_counts"]
-    except (OSError, KeyError, ValueError) as err:
-        raise InputFileError(path, f"cannot read the speech model: {err}") from err
+            means = z.get("viseme_means", kinds="f", ndim=3, finite=True)
+            covs = z.get("viseme_covs", kinds="f", ndim=4, finite=True)
+            counts = z.get("viseme_counts", kinds="iu", ndim=2)
+        d = means.shape[2]
+        if means.shape[:2] != (len(persons), len(names)) or covs.shape != means.shape + (d,) \
+                or counts.shape != means.shape[:2]:
+            raise InputFileError(path, f"viseme arrays {means.shape}, {covs.shape}, "
+                                       f"{counts.shape} do not fit {len(persons)} persons and "
+                                       f"{len(names)} visemes", field="viseme_means")
+    except InputFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, IndexError) as err:
+        raise InputFileError(path, f"cannot read the speech model: {type(err).__name__}: "
+                                   f"{str(err)[:100]}") from None
     vis = VisemeSet({p: {v: VisemePoint(means[i, j], covs[i, j], int(counts[i, j]))
                          for j, v in enumerate(names)} for i, p in enumerate(persons)})
     return space, vis
@@ -156,14 +171,19 @@ def arkit_shapes_for(template) -> dict | None:
     folder = dataset("ict-facekit")
     if folder is None:
         return None
+    from app.guarded import NpzReader
+
     path = folder / "ict_face_model_light.npz"
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            neutral = np.asarray(z["neutral"], dtype=np.float64) * 10.0      # cm -> mm
-            expr = z["expression_deltas"]
-            names = [str(n) for n in z["expression_names"]]
-    except (OSError, KeyError, ValueError) as err:
-        raise InputFileError(path, f"cannot read the ICT expression shapes: {err}") from err
+    with NpzReader(path, "the ICT Face Model (.npz)", max_bytes=4 << 30) as z:
+        for key in ("neutral", "expression_deltas", "expression_names"):
+            if key not in z:
+                raise InputFileError(path, "not an ICT Face Model file with expressions",
+                                     field=key)
+        neutral = z.get("neutral", kinds="fiu", shape=(None, 3), finite=True)
+        neutral = neutral.astype(np.float64) * 10.0                                # cm -> mm
+        names = [str(n) for n in z.get("expression_names", kinds="U", ndim=1)]
+        expr = z.get("expression_deltas", kinds="fiu", shape=(len(names), len(neutral), 3),
+                     finite=True)
     dist, idx = cKDTree(neutral).query(np.asarray(template.vertices, dtype=np.float64))
     if float(dist.max()) > 0.05:
         return None                         # another face on the ICT topology: not matched
