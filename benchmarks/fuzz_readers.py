@@ -305,7 +305,7 @@ def run(readers: list[str] | None = None, *, seed: int = 0, n: int | dict[str, i
     with tempfile.TemporaryDirectory(prefix="viseme-fuzz-", dir=_work_root()) as tmp:
         root = Path(tmp)
         with _quiet():
-            table = build_readers(root / "seeds")
+            table = build_readers(root / "seeds", readers)
         names = [r for r in (readers or list(table)) if r in table]
         unknown = set(readers or []) - set(table)
         if unknown:

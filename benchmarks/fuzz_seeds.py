@@ -37,7 +37,8 @@ KINDS = {"textgrid": "text", "lab": "text", "tsv": "text", "pho": "text", "trans
          "recording": "binary", "groundtruth": "binary", "scan": "binary", "template": "binary",
          "ict": "binary", "audio": "binary", "obj": "text", "ply": "binary", "gltf": "binary",
          "mesh_import": "binary", "character_obj": "text", "markers_csv": "text",
-         "c3d": "binary", "markers_npz": "binary", "manifest": "text"}
+         "c3d": "binary", "markers_npz": "binary", "manifest": "text",
+         "face_space": "binary"}
 
 
 # The sanity checks are written here, independently of the readers' own limits.
@@ -163,8 +164,9 @@ def _folder_reader(name: str, seed_dir: Path, files: list[str], read, check, *,
     return Reader(name, make, read, check, cost)
 
 
-def build_readers(root: Path) -> dict[str, Reader]:
-    """Every reader of the program with its seeds (made in ``root``)."""
+def build_readers(root: Path, names=None) -> dict[str, Reader]:
+    """Every reader of the program with its seeds (made in ``root``); ``names``: the readers
+    wanted (None: all; readers with costly seeds are only built when wanted)."""
     from app.io import phoneme_files as pf
 
     seeds = Seeds(root)
@@ -208,7 +210,7 @@ def build_readers(root: Path) -> dict[str, Reader]:
                                     _audio_check, kind="wav", cost=2)
     from fuzz_seeds_more import more_readers
 
-    readers.update(more_readers(root / "more", seeds.data))
+    readers.update(more_readers(root / "more", seeds.data, names))
     return readers
 
 

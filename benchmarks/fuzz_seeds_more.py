@@ -226,8 +226,9 @@ def _char_check(v, target) -> str | None:
 
 
 # ------------------------------------------------------------------------------- readers
-def more_readers(root: Path, data: Path | None) -> dict[str, Reader]:
-    """The readers of this module, seeded in ``root`` (``data``: the shared data folder)."""
+def more_readers(root: Path, data: Path | None, names=None) -> dict[str, Reader]:
+    """The readers of this module, seeded in ``root`` (``data``: the shared data folder);
+    ``names``: the readers wanted (the Face Space's seed takes seconds to build)."""
     from app.io.export._common import read_manifest
     from app.io.markers import read_c3d, read_csv, read_marker_npz
     from app.io.mesh_io import read_mesh, read_obj_vertices
@@ -258,7 +259,32 @@ def more_readers(root: Path, data: Path | None) -> dict[str, Reader]:
             dirs.append((d, f"markers{suffix}", ()))
         readers[key] = _dir_reader(label, dirs, read, _markers_check)
     readers["manifest"] = _manifest_reader(root, read_manifest)
+    if names is None or "face_space" in names:
+        readers["face_space"] = _face_space_reader(root)
     return readers
+
+
+def _face_space_reader(root: Path) -> Reader:
+    from app.io.face_space_io import face_space_from_library, load_face_space, save_face_space
+    from app.io.library_io import build_default_library
+
+    space = face_space_from_library(build_default_library(small=True), texture_size=32)
+    d = _seed_dir(root, "face_space")
+    save_face_space(space, d / "space.npz")
+
+    def check(fs, target) -> str | None:
+        for name in ("coefficients", "reference_skins"):
+            a = np.asarray(getattr(fs, name))
+            if not np.all(np.isfinite(a)) or np.abs(a).max(initial=0) > 1e6:
+                return f"{name} values"
+        if fs.reference_skins.shape[1:] != (fs.template.n_vertices, 3):
+            return f"reference skins {fs.reference_skins.shape}"
+        s = fs.shape
+        if s.components.shape != (s.sd.size, s.mean.size) or np.any(s.sd < 0):
+            return "shape space"
+        return None
+
+    return _dir_reader("Face Space file", [(d, "space.npz", ())], load_face_space, check)
 
 
 def _manifest_reader(root: Path, read_manifest) -> Reader:
