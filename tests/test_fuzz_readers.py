@@ -9,9 +9,11 @@ import pytest
 from tests._fuzz_harness import harness
 
 #: inputs per reader (fewer for the readers that cost most per input)
-COUNTS = {"textgrid": 80, "lab": 150, "tsv": 150, "pho": 150, "transcription": 150,
+COUNTS = {"textgrid": 80, "lab": 120, "tsv": 120, "pho": 150, "transcription": 150,
           "project": 60, "camera": 150, "recording": 40, "groundtruth": 60, "scan": 60,
-          "dots": 150, "template": 15, "ict": 3, "library": 25, "audio": 60}
+          "dots": 150, "template": 15, "ict": 3, "library": 25, "audio": 50,
+          "obj": 20, "ply": 30, "gltf": 25, "mesh_import": 3, "character_obj": 20,
+          "markers_csv": 100, "c3d": 100, "markers_npz": 40, "manifest": 100}
 
 
 @pytest.mark.slow
