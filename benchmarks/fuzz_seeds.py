@@ -38,7 +38,7 @@ KINDS = {"textgrid": "text", "lab": "text", "tsv": "text", "pho": "text", "trans
          "ict": "binary", "audio": "binary", "obj": "text", "ply": "binary", "gltf": "binary",
          "mesh_import": "binary", "character_obj": "text", "markers_csv": "text",
          "c3d": "binary", "markers_npz": "binary", "manifest": "text",
-         "face_space": "binary"}
+         "face_space": "binary", "project_contents": "binary"}
 
 
 # The sanity checks are written here, independently of the readers' own limits.

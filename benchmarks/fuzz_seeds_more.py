@@ -261,6 +261,8 @@ def more_readers(root: Path, data: Path | None, names=None) -> dict[str, Reader]
     readers["manifest"] = _manifest_reader(root, read_manifest)
     if names is None or "face_space" in names:
         readers["face_space"] = _face_space_reader(root)
+    if names is None or "project_contents" in names:
+        readers["project_contents"] = project_contents_reader(root)
     return readers
 
 
@@ -303,3 +305,63 @@ def _manifest_reader(root: Path, read_manifest) -> Reader:
 
     return _dir_reader("sequence export manifest", [(d, "sequence.json", ())], read,
                        _manifest_check)
+
+
+def project_contents_reader(root: Path) -> Reader:
+    """A saved project holding a performance (the Animate tab's document and its curves) and a
+    character (the Characters tab's person): each file of the folder mutated in turn; read is
+    Project.load, then every performance and character loaded from it."""
+    from app.io.characters import list_characters, load_character, save_character
+    from app.io.performance_io import list_performances, load_performance, save_performance
+    from app.io.project import Project
+    from app.io.template_io import builtin_template_path, load_template
+    from app.model.character import character_from_person
+    from app.model.emotions import EmotionTrack
+    from app.model.library import build_library
+    from app.model.performance_doc import PerformanceDoc, VisemeEdit
+    from app.model.phonemes import Phone, PhonemeTrack
+    from app.model.transcription import transcribe
+
+    template = load_template(builtin_template_path())
+    lib = build_library(template, n_faces=3, n_reference=2, texture_size=(16, 16))
+    track = PhonemeTrack([Phone("SIL", 0, 0.2), Phone("M", 0.2, 0.3), Phone("AA", 0.3, 0.5),
+                          Phone("SIL", 0.5, 0.8)])
+    doc = PerformanceDoc("take1", {"kind": "text", "text": "ma"}, transcribe(track), fps=30.0,
+                         variant="radius", lam=1e-4, hold=0.05,
+                         edits=[VisemeEdit(2, start=0.32, offset=[0.1] * 16)],
+                         emotions=[EmotionTrack.span("joy", 0.1, 0.7, 0.6)],
+                         audio="speech.wav", curves=np.linspace(0, 1, 25 * 16).reshape(25, 16))
+    p = Project.new("contents")
+    save_performance(p, doc)
+    c = character_from_person(lib, lib.persons[0].id, name="Anna")
+    save_character(p, c)
+    folder = p.save(root / "contents.vsproj")
+    arrays = [f"arrays/{f.name}" for f in sorted((folder / "arrays").iterdir())]
+    files = ["project.json"] * (3 * len(arrays)) + arrays  # the values are in project.json
+
+    def read(target):
+        proj = Project.load(target)
+        perfs = [load_performance(proj, n) for n in list_performances(proj)]
+        chars = [load_character(proj, n, template) for n in list_characters(proj)]
+        return perfs, chars
+
+    def check(result, target) -> str | None:
+        perfs, chars = result
+        for d in perfs:
+            if d.curves is not None and not np.all(np.isfinite(d.curves)):
+                return "performance curves not finite"
+            if not (isinstance(d.fps, int | float) and 1 <= d.fps <= 1000):
+                return f"fps {d.fps!r:.30}"
+        for ch in chars:
+            v = ch.template.vertices
+            if not np.all(np.isfinite(v)) or np.abs(v).max() > 1e4:
+                return "character vertices"
+            w = np.asarray(list(ch.weights.values()) if isinstance(ch.weights, dict)
+                           else ch.weights, dtype=float)
+            if w.size and (not np.all(np.isfinite(w)) or abs(w.sum() - 1) > 1e-3):
+                return "character weights"
+        return None
+
+    from fuzz_seeds import _folder_reader
+
+    return _folder_reader("project: performances, characters", folder, files, read, check)
