@@ -29,6 +29,8 @@ from app.model.face_space import (
 )
 from app.model.progress import ProgressFn, report, sub_progress
 
+#: The largest coordinate (mm) of a face in a Face Space file.
+MAX_COORD_MM = 1e4
 FORMAT = "viseme-studio-face-space"
 FORMAT_VERSION = 1
 
@@ -206,6 +208,15 @@ def load_face_space(path: str | Path, *, template=None,
         if reference_skins.shape != (len(reference_ids), template.n_vertices, 3):
             raise ValueError(f"reference_skins {reference_skins.shape} for "
                              f"{len(reference_ids)} persons of {template.n_vertices} vertices")
+        for name, a, bound in (("coefficients", coefficients, 1e6),
+                               ("reference_skins", reference_skins, MAX_COORD_MM),
+                               ("shape__mean", shape.mean, MAX_COORD_MM),
+                               ("shape__sd", shape.sd, 1e6)):
+            if np.abs(a).max(initial=0.0) > bound:
+                raise InputFileError(path, f"values up to {np.abs(a).max():.3g}, beyond "
+                                           f"{bound:g}: damaged file", field=name)
+        if shape.sd.min(initial=0.0) < 0:
+            raise InputFileError(path, "a negative standard deviation", field="shape__sd")
         space = FaceSpace(
             template=template, ids=ids, layout=layout, shape=shape,
             texture=texture, texture_size=texture_size, coefficients=coefficients,
