@@ -126,6 +126,8 @@ def load_viseme_space(project) -> tuple[VisemeSpace, VisemeSet, np.ndarray]:
         a = project.get_array(f"{KEY}/{name}", None)
         if a is None:
             raise InputFileError(where, "missing", field=f"{KEY}/{name}")
+        if a.dtype.kind not in "fiu":
+            raise InputFileError(where, f"dtype {a.dtype}: expected numbers", field=f"{KEY}/{name}")
         if not np.all(np.isfinite(a)):
             raise InputFileError(where, "contains NaN or infinite values", field=f"{KEY}/{name}")
         arr[name] = np.asarray(a)
