@@ -198,9 +198,16 @@ def load_character(project: Project, name: str, template: Template | None = None
             if required:
                 raise InputFileError(where, "missing", field=what)
             return None
+        if a.dtype.kind not in ("u" if what == "texture" else "fiu"):
+            raise InputFileError(where, f"dtype {a.dtype}: expected "
+                                 f"{'8-bit colours' if what == 'texture' else 'numbers'}",
+                                 field=what)
         if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
             raise InputFileError(where, f"{int(np.count_nonzero(~np.isfinite(a)))} NaN or "
                                  "infinite values", field=what)
+        if what != "texture" and np.abs(a).max(initial=0) > 1e6:
+            raise InputFileError(where, f"values up to {np.abs(a).max():.3g}: not a face in mm",
+                                 field=what)
         return np.array(a)
 
     skin = arr("skin")
