@@ -356,6 +356,8 @@ def project_contents_reader(root: Path) -> Reader:
             v = ch.template.vertices
             if not np.all(np.isfinite(v)) or np.abs(v).max() > 1e4:
                 return "character vertices"
+            if ch.weights is None:  # a character without library weights (from a mesh)
+                continue
             w = np.asarray(list(ch.weights.values()) if isinstance(ch.weights, dict)
                            else ch.weights, dtype=float)
             if w.size and (not np.all(np.isfinite(w)) or abs(w.sum() - 1) > 1e-3):

@@ -230,8 +230,11 @@ def load_character(project: Project, name: str, template: Template | None = None
     t = template_with_skin(template, skin, name=f"{template.name}:{name}", texture=texture,
                            parts=parts, jaw_pivots=pivots,
                            source=str(meta.get("source", "")) or f"character {name}")
+    extra = meta.get("extra") or {}
+    if not isinstance(extra, dict):
+        raise InputFileError(where, "expected an object", field="meta.extra")
     try:
         return Character(name=name, template=t, weights=meta.get("weights"), coefficients=coef,
-                         source=str(meta.get("source", "")), meta=dict(meta.get("extra") or {}))
+                         source=str(meta.get("source", "")), meta=dict(extra))
     except ValueError as err:
         raise InputFileError(where, str(err), field="meta") from None

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.errors import UserError
+from app.errors import InputFileError, UserError
 from app.io.project import Project, register_array_schema, register_value_schema
 from app.model.performance_doc import PerformanceDoc, check_performance_json
 
@@ -52,7 +52,14 @@ def load_performance(project: Project, name: str) -> PerformanceDoc:
         raise UserError(f"the project has no performance {name!r}"
                         + (f"; it has {', '.join(have)}" if have else ""))
     curves = project.get_array(key + "/curves", None)
-    return PerformanceDoc.from_json(value, None if curves is None else np.array(curves))
+    if curves is not None and (curves.dtype.kind != "f" or curves.ndim != 2
+                               or not np.all(np.isfinite(curves))):
+        raise InputFileError(project.path or project.name, "expected finite (T, d) numbers",
+                             field=key + "/curves")
+    try:
+        return PerformanceDoc.from_json(value, None if curves is None else np.array(curves))
+    except UserError as err:
+        raise InputFileError(project.path or project.name, str(err), field=key) from None
 
 
 def delete_performance(project: Project, name: str) -> bool:

@@ -272,8 +272,13 @@ def _load_array(folder: Path, key: str, entry: dict) -> np.ndarray:
 
     path = folder / entry["file"]
     key = f"arrays.{key}"
-    if not path.exists():
-        raise InputFileError(path, "missing array file listed in project.json", field=key)
+    try:
+        os.stat(path)
+    except FileNotFoundError:
+        raise InputFileError(path, "missing array file listed in project.json",
+                             field=key) from None
+    except OSError as err:  # a name too long, a loop of links ...
+        raise InputFileError(path, f"cannot be read ({err.strerror or err})", field=key) from None
     try:
         with open(path, "rb", opener=_nonblocking) as fh:
             magic = fh.read(8)

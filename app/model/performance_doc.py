@@ -153,9 +153,10 @@ class PerformanceDoc:
     def from_json(cls, d: dict, curves: np.ndarray | None = None) -> PerformanceDoc:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise UserError("not a viseme-studio performance (missing format tag)")
-        if int(d.get("version", 0)) > VERSION:
-            raise UserError(f"performance version {d.get('version')} is newer than this program")
         try:
+            if int(d.get("version", 0)) > VERSION:
+                raise UserError(f"performance version {str(d.get('version'))[:20]} is newer than "
+                                f"this program")
             return cls(name=str(d["name"]), source=dict(d["source"]),
                        transcription=Transcription.from_json(d["transcription"]),
                        character=str(d.get("character", "")), fps=float(d.get("fps", 25.0)),
@@ -165,8 +166,9 @@ class PerformanceDoc:
                        edits=[VisemeEdit.from_json(e) for e in d.get("edits", [])],
                        emotions=[EmotionTrack.from_json(e) for e in d.get("emotions", [])],
                        audio=d.get("audio"), curves=curves)
-        except (KeyError, TypeError, ValueError) as err:
-            raise UserError(f"broken performance {d.get('name', '?')!r}: {err!r}") from err
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as err:
+            raise UserError(f"broken performance {str(d.get('name', '?'))[:60]!r}: "
+                            f"{type(err).__name__}: {str(err)[:120]!r}") from None
 
 
 def check_performance_json(value) -> str | None:

@@ -204,3 +204,31 @@ def test_sequence_manifest_and_face_space_metadata(tmp_path):
     with pytest.raises(InputFileError) as err:
         load_face_space(fs)
     _one_line(err, "space.npz")
+
+
+def test_performance_and_character_values_in_a_project(tmp_path):
+    """A performance value without its format tag, or with edits of the wrong type, and an
+    array file name too long for the file system: one line naming the project and the key."""
+    from app.io.performance_io import load_performance
+    from app.io.project import Project
+
+    folder = Project.new("hostile").save(tmp_path / "hostile.vsproj")
+    manifest = folder / "project.json"
+    base = json.loads(manifest.read_text())
+    values = {"a": {"name": "a"},
+              "b": {"format": "viseme-studio.performance", "name": "b", "edits": "xyz",
+                    "version": [1]}}
+    for name, value in values.items():
+        doc = json.loads(json.dumps(base))
+        doc.setdefault("values", {})[f"performances/{name}"] = value
+        manifest.write_text(json.dumps(doc))
+        with pytest.raises(InputFileError) as err:
+            load_performance(Project.load(folder), name)
+        assert "performances/" in _one_line(err, "hostile")
+    doc = json.loads(json.dumps(base))
+    doc.setdefault("arrays", {})["x"] = {"file": "arrays/" + "a" * 300 + "-0123456789ab.npz",
+                                         "dtype": "<f8", "shape": [1], "sha1": "0" * 40}
+    manifest.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError) as err:
+        Project.load(folder)
+    _one_line(err, "hostile.vsproj")
