@@ -298,10 +298,11 @@ def _work_root() -> str | None:
 
 def run(readers: list[str] | None = None, *, seed: int = 0, n: int | dict[str, int] | None = None,
         budget: float | None = None, timeout: float = 20.0, save_dir: Path | None = None,
-        log: Callable[[str], None] | None = None, shard: tuple[int, int] = (0, 1)
-        ) -> dict[str, Tally]:
+        log: Callable[[str], None] | None = None, shard: tuple[int, int] = (0, 1),
+        on_reader: Callable[[dict[str, Tally]], None] | None = None) -> dict[str, Tally]:
     """Fuzz the chosen readers (all by default): ``n`` inputs each (or ``n[name]``), or as many
-    as ``budget`` seconds allow, split by the readers' costs."""
+    as ``budget`` seconds allow, split by the readers' costs. ``on_reader(results so far)`` is
+    called after each reader (to keep partial results of a long run)."""
     with tempfile.TemporaryDirectory(prefix="viseme-fuzz-", dir=_work_root()) as tmp:
         root = Path(tmp)
         with _quiet():
@@ -318,6 +319,8 @@ def run(readers: list[str] | None = None, *, seed: int = 0, n: int | dict[str, i
             out[name] = run_reader(table[name], reader_id(name), seed=seed, n=count,
                                    budget=share, timeout=timeout, work=root / "work" / name,
                                    save_dir=save_dir, log=log, shard=shard)
+            if on_reader:
+                on_reader(out)
         return out
 
 
@@ -372,7 +375,10 @@ def _run_jobs(args, argv: list[str]) -> dict:
     with tempfile.TemporaryDirectory(prefix="viseme-fuzz-jobs-") as tmp:
         procs, files = [], []
         for j in range(args.jobs):
-            f = Path(tmp) / f"shard{j}.json"
+            # beside --json when given: a shard's results survive the run being stopped (each
+            # shard rewrites its file after every reader; --merge adds them up)
+            f = (Path(f"{args.json}.shard{j}of{args.jobs}") if args.json
+                 else Path(tmp) / f"shard{j}.json")
             cmd = [sys.executable, str(Path(__file__).resolve()), *_strip_jobs(argv),
                    "--shard", f"{j}/{args.jobs}", "--json", str(f), "--quiet-table"]
             procs.append(subprocess.Popen(cmd))
@@ -437,9 +443,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.shard:
             j, k = (int(x) for x in args.shard.split("/"))
             shard = (j, k)
+        def keep(partial: dict[str, Tally]) -> None:
+            if args.json:
+                args.json.parent.mkdir(parents=True, exist_ok=True)
+                args.json.write_text(json.dumps(results_json(partial, partial=True,
+                                                             seed=args.seed, date=date), indent=1))
+
         results = run(args.readers.split(",") if args.readers else None, seed=args.seed,
                       n=args.inputs, budget=args.budget, timeout=args.timeout,
-                      save_dir=args.save_dir, log=log, shard=shard)
+                      save_dir=args.save_dir, log=log, shard=shard, on_reader=keep)
     load1 = os.getloadavg()[0]
     meta = {"command": "python benchmarks/fuzz_readers.py " + " ".join(_strip_jobs(argv)
                                                                        if args.shard else argv),
