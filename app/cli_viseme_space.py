@@ -293,9 +293,10 @@ def read_character(spec: str, lib):
 
         v = read_obj_vertices(path)
         n = lib.template.n_vertices
-        if v.shape != (n, 3):
+        if len(v) < n:
             raise InputFileError(path, f"{len(v)} vertices; a character must be on the "
                                  f"template's topology ({n} vertices)")
+        v = v[:n]  # the skin comes first; a character export adds its parts after it
         from dataclasses import replace
 
         return replace(lib.template, vertices=v), v, path.stem
