@@ -116,8 +116,7 @@ def _validate(m: MeshData, path: Path) -> None:
     if m.uv is not None:
         if m.uv.ndim != 2 or m.uv.shape[1] != 2 or not np.all(np.isfinite(m.uv)):
             raise InputFileError(path, "texture coordinates must be finite (u, v) pairs")
-        rows = len(v) if m.face_uv is None else len(m.uv)
-        if m.face_uv is None and len(m.uv) != rows:
+        if m.face_uv is None and len(m.uv) != len(v):  # per-vertex coordinates
             raise InputFileError(path, f"{len(m.uv)} texture coordinates for {len(v)} vertices")
     if m.vertex_colors is not None and m.vertex_colors.shape != (len(v), 3):
         raise InputFileError(path, f"{len(m.vertex_colors)} vertex colours for {len(v)} "
