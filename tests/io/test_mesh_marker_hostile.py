@@ -232,3 +232,48 @@ def test_performance_and_character_values_in_a_project(tmp_path):
     with pytest.raises(InputFileError) as err:
         Project.load(folder)
     _one_line(err, "hostile.vsproj")
+
+
+def _cli_error(capsys, argv) -> str:
+    from app.cli import main
+
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "Traceback" not in err, (code, err)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len([ln for ln in lines if "error" in ln]) == 1, err
+    return lines[-1]
+
+
+def test_cli_gives_one_line_for_hostile_markers_and_meshes(tmp_path, capsys):
+    fifo = tmp_path / "m.c3d"
+    os.mkfifo(fifo)
+    assert "named pipe" in _cli_error(capsys, ["fill-gaps", fifo,
+                                               "--out", tmp_path / "o.csv"])
+    raw = write_c3d(_markers(), tmp_path / "ok.c3d").read_bytes()
+    bad = tmp_path / "bad.c3d"
+    bad.write_bytes(raw[:1200])  # cut inside the frames
+    assert "bad.c3d" in _cli_error(capsys, ["fill-gaps", bad,
+                                            "--out", tmp_path / "o.csv"])
+    mesh = tmp_path / "scan.obj"
+    os.mkfifo(mesh)
+    assert "named pipe" in _cli_error(capsys, ["remesh", mesh, "--out", tmp_path / "c.vsproj"])
+
+
+def test_a_character_export_reads_as_a_character_by_its_skin(tmp_path, template):
+    from types import SimpleNamespace
+
+    from app.cli_viseme_space import read_character
+    from app.io.character_export import write_obj
+
+    path = write_obj(template, tmp_path / "anna.obj")[0]
+    t, neutral, label = read_character(str(path), SimpleNamespace(template=template))
+    assert neutral.shape == template.vertices.shape and label == "anna"
+    assert np.allclose(neutral, template.vertices, atol=1e-4)
+    skinless = tmp_path / "few.obj"
+    skinless.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(InputFileError, match="topology"):
+        read_character(str(skinless), SimpleNamespace(template=template))
