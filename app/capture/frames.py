@@ -88,9 +88,10 @@ class VideoSource(FrameSource):
 
     def __init__(self, path: str | Path, camera: CameraIntrinsics | None = None,
                  cache: int = 8):
+        from app.guarded import check_regular
+
         self.path = Path(path)
-        if not self.path.is_file():
-            raise InputFileError(self.path, "no such video file")
+        check_regular(self.path, "a video file", missing="no such video file")  # never a FIFO
         self._cap = cv2.VideoCapture(str(self.path))
         if not self._cap.isOpened():
             raise InputFileError(self.path, "OpenCV cannot open this video (unknown codec or "
