@@ -60,6 +60,7 @@ for _p in (REPO, REPO / "benchmarks"):
 
 from fuzz_seeds import (  # noqa: E402  (the readers and their seeds, beside this file)
     KINDS,
+    LABELS,
     Reader,
     _recording_seed,  # noqa: F401  (used by tests/capture/test_readers_hostile.py)
     build_readers,
@@ -348,13 +349,19 @@ def merge(docs: list[dict]) -> tuple[dict[str, Tally], list[dict]]:
 
 
 def table_markdown(results: dict[str, Tally], labels: dict[str, str] | None = None) -> str:
+    order = {k: i for i, k in enumerate(KINDS)}
+    results = dict(sorted(results.items(), key=lambda kv: (KINDS.get(kv[0], "") != "text",
+                                                           order.get(kv[0], 99))))
     rows = ["| reader | kind | inputs | refused (one line) | read fine | unhandled exceptions | "
             "hangs | crashes | nonsense accepted |", "|---|---|---|---|---|---|---|---|---|"]
     for name, t in results.items():
-        label = (labels or {}).get(name, name)
+        label = (labels or LABELS).get(name, name)
         kind = KINDS.get(name, "")
-        rows.append(f"| {label} | {kind} | {t.inputs:,} | {t.refused:,} | {t.ok:,} | "
-                    f"{t.unhandled} | {t.hangs} | {t.crashes} | {t.nonsense} |".replace(",", " "))
+        def num(x: int) -> str:
+            return f"{x:,}".replace(",", " ")
+
+        rows.append(f"| {label} | {kind} | {num(t.inputs)} | {num(t.refused)} | {num(t.ok)} | "
+                    f"{t.unhandled} | {t.hangs} | {t.crashes} | {t.nonsense} |")
     return "\n".join(rows)
 
 

@@ -40,6 +40,20 @@ KINDS = {"textgrid": "text", "lab": "text", "tsv": "text", "pho": "text", "trans
          "c3d": "binary", "markers_npz": "binary", "manifest": "text",
          "face_space": "binary", "project_contents": "binary"}
 
+#: How the table names each reader.
+LABELS = {"textgrid": "TextGrid", "lab": "HTK .lab", "tsv": "TSV/CSV", "pho": ".pho",
+          "transcription": "transcription JSON", "camera": "camera.json", "dots": "dot layout",
+          "library": "library", "obj": "OBJ mesh (+ MTL, texture)",
+          "character_obj": "character OBJ (viseme-space, face-space)",
+          "markers_csv": "marker CSV", "manifest": "sequence export manifest",
+          "project": "project folder", "project_contents": "project: performances, characters",
+          "recording": "recording folder (frames, ground truth)",
+          "groundtruth": "ground-truth .npz", "scan": "scan (.npz and folder)",
+          "template": "template .npz", "ict": "ICT model .npz", "audio": "audio (WAV)",
+          "face_space": "Face Space .npz", "markers_npz": "marker .npz (AnimFace)",
+          "ply": "PLY mesh (binary, ASCII)", "gltf": "GLB / glTF mesh", "c3d": "marker C3D",
+          "mesh_import": "mesh import as a scan"}
+
 
 # The sanity checks are written here, independently of the readers' own limits.
 MAX_TIME = 24 * 3600.0
