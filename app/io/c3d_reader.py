@@ -167,7 +167,8 @@ def _labels(point: dict, n: int) -> list[str]:
         v = point.get(key)
         if isinstance(v, list):
             labels += v
-    labels = [lab.strip()[:100] for lab in labels[:n]]
+    labels = ["".join(c if c.isprintable() else "?" for c in lab.strip()[:100])
+              for lab in labels[:n]]  # no line breaks or control characters in a name
     return labels + [f"M{i:03d}" for i in range(len(labels), n)]
 
 

@@ -278,7 +278,10 @@ def _load_array(folder: Path, key: str, entry: dict) -> np.ndarray:
         raise InputFileError(path, "missing array file listed in project.json",
                              field=key) from None
     except OSError as err:  # a name too long, a loop of links ...
-        raise InputFileError(path, f"cannot be read ({err.strerror or err})", field=key) from None
+        name = str(entry["file"])
+        where = path if len(name) <= 255 else folder / f"{name[:40]}..."
+        raise InputFileError(where, f"cannot be read ({err.strerror or type(err).__name__}; "
+                                    f"a file name of {len(name)} characters)", field=key) from None
     try:
         with open(path, "rb", opener=_nonblocking) as fh:
             magic = fh.read(8)

@@ -158,6 +158,9 @@ def test_c3d_parser_agrees_with_ezc3d_and_refuses_impossible_headers(tmp_path):
     with pytest.raises(InputFileError, match="beyond the end") as err:
         read_c3d(bad)
     _one_line(err, "frames.c3d")
+    ms2 = _markers(K=2)
+    ms2.labels = ["lip\nleft", "x"]
+    assert read_c3d(write_c3d(ms2, tmp_path / "nl.c3d")).labels[0] == "lip?left"
     short = tmp_path / "short.c3d"
     short.write_bytes(p.read_bytes()[:700])
     with pytest.raises(InputFileError):
@@ -226,12 +229,12 @@ def test_performance_and_character_values_in_a_project(tmp_path):
             load_performance(Project.load(folder), name)
         assert "performances/" in _one_line(err, "hostile")
     doc = json.loads(json.dumps(base))
-    doc.setdefault("arrays", {})["x"] = {"file": "arrays/" + "a" * 300 + "-0123456789ab.npz",
+    doc.setdefault("arrays", {})["x"] = {"file": "arrays/" + "a" * 5000 + "-0123456789ab.npz",
                                          "dtype": "<f8", "shape": [1], "sha1": "0" * 40}
     manifest.write_text(json.dumps(doc))
     with pytest.raises(InputFileError) as err:
         Project.load(folder)
-    _one_line(err, "hostile.vsproj")
+    assert len(_one_line(err, "hostile.vsproj")) < 600  # the name is shortened, not quoted
 
 
 def _cli_error(capsys, argv) -> str:
