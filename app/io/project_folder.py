@@ -247,9 +247,10 @@ def _check_manifest_fields(manifest: Path, doc: dict) -> tuple[str, dict, dict]:
             raise InputFileError(manifest, f"not an array file name of this project: {file!r}",
                                  field=field + ".file")
         dtype = entry.get("dtype")
-        try:
-            ok = isinstance(dtype, str) and np.dtype(dtype).kind in ARRAY_KINDS
-        except TypeError:
+        try:  # numpy's dtype parser raises TypeError, ValueError, even SyntaxError
+            ok = (isinstance(dtype, str) and len(dtype) <= 16
+                  and np.dtype(dtype).kind in ARRAY_KINDS)
+        except Exception:
             ok = False
         if not ok:
             raise InputFileError(manifest, f"not a storable dtype: {dtype!r}",

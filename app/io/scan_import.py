@@ -221,6 +221,11 @@ def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None =
         scan = mesh_to_scan(mesh, g.unit, g.up, g.forward)
     except ValueError as err:
         raise InputFileError(path, str(err)) from None
+    r = scan.radius[np.isfinite(scan.radius)]
+    if r.size == 0 or r.max() > 5000.0:
+        raise InputFileError(path, f"resampled around its vertical axis ({g.describe()}) the "
+                                   f"mesh gives {'no range data' if r.size == 0 else 'radii beyond 5 m'}"
+                                   f": not a head, or wrong units or axes (choose them)")
     return scan, g
 
 

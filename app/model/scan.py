@@ -237,6 +237,10 @@ def _rasterize_cylindrical(vertices: np.ndarray, tris: np.ndarray, grid: ScanGri
     full = abs(grid.angle_span - TWO_PI) < 1e-9
     dx, dz = v[:, 0] - axis_x, v[:, 2] - axis_z
     theta = np.arctan2(dx, dz)
+    # no point of a triangle is farther from the axis than its farthest corner (the distance is
+    # convex): this bounds the ray-plane hit of a nearly edge-on triangle, which lies far
+    # outside the triangle (metres away) when the ray grazes its plane
+    r_max = np.hypot(dx, dz)[tris].max(axis=1)
     th = theta[tris]                                     # (k, 3)
     hy = v[tris, 1]                                      # (k, 3)
     span = th.max(1) - th.min(1)
@@ -310,6 +314,7 @@ def _rasterize_cylindrical(vertices: np.ndarray, tris: np.ndarray, grid: ScanGri
         with np.errstate(divide="ignore", invalid="ignore"):
             r = np.einsum("ij,ij->i", n, p0[t] - o) / nd
         good = np.isfinite(r) & (r > 0) & (np.abs(nd) > 1e-6)
+        r = np.minimum(r, r_max[t])
         if not np.any(good):
             continue
         cell = (ii * W + jj)[good]

@@ -280,3 +280,24 @@ def test_a_character_export_reads_as_a_character_by_its_skin(tmp_path, template)
     skinless.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     with pytest.raises(InputFileError, match="topology"):
         read_character(str(skinless), SimpleNamespace(template=template))
+
+
+def test_scrambled_faces_never_give_radii_beyond_the_mesh():
+    """Faces that join far-apart vertices (a vertex line repeated in an OBJ shifts every index
+    after it) make nearly edge-on slivers; a ray grazing one hit its plane metres away, so the
+    cylindrical resampling gave radii of kilometres for a 15 cm face (found by the mesh import
+    fuzz). No hit may lie farther from the axis than the farthest vertex."""
+    from app.model.scan import ScanGrid, mesh_to_cylindrical_scan
+
+    rng = np.random.default_rng(4)
+    ang = rng.uniform(-1.2, 1.2, 400)
+    y = rng.uniform(0, 150, 400)
+    rad = 80 + 10 * np.cos(ang)
+    v = np.column_stack([rad * np.sin(ang), y, rad * np.cos(ang)])
+    tris = rng.integers(0, len(v), (300, 3))
+    faces = np.column_stack([tris, tris[:, 2]])
+    scan = mesh_to_cylindrical_scan(v, faces, None, None,
+                                    grid=ScanGrid(n_angles=128, height_step=2.0),
+                                    axis_xz=(0.0, 0.0))
+    r = scan.radius[np.isfinite(scan.radius)]
+    assert r.size and r.max() <= np.hypot(v[:, 0], v[:, 2]).max() + 1e-6, r.max()
