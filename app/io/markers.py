@@ -163,7 +163,11 @@ def read_csv(path: str | Path) -> MarkerSet:
             if row[:2] != ["frame", "time_s"] or (len(row) - 2) % 4 or len(row) < 6:
                 raise InputFileError(path, "expected a header 'frame,time_s,LABEL_x,LABEL_y,"
                                            "LABEL_z,LABEL_flag,...'", line=number)
-            head = row
+            long = next((c for c in row[2:] if len(c) > 102), None)
+            if long is not None:
+                raise InputFileError(path, f"a marker name of {len(long) - 2} characters (at "
+                                           f"most 100)", line=number)
+            head = ["".join(c if c.isprintable() else "?" for c in cell) for cell in row]
             K = (len(row) - 2) // 4
             continue
         if len(row) != len(head):

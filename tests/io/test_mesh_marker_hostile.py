@@ -301,3 +301,16 @@ def test_scrambled_faces_never_give_radii_beyond_the_mesh():
                                     axis_xz=(0.0, 0.0))
     r = scan.radius[np.isfinite(scan.radius)]
     assert r.size and r.max() <= np.hypot(v[:, 0], v[:, 2]).max() + 1e-6, r.max()
+
+
+def test_marker_csv_names_are_short_and_printable(tmp_path):
+    p = write_csv(_markers(K=1), tmp_path / "m.csv")
+    text = p.read_text()
+    long = tmp_path / "long.csv"
+    long.write_text(text.replace("m0_x", "m" * 5000 + "_x", 1))
+    with pytest.raises(InputFileError, match="5000 characters") as err:
+        read_csv(long)
+    assert ":1:" in _one_line(err, "long.csv")
+    ctl = tmp_path / "ctl.csv"
+    ctl.write_text(text.replace("m0_", "m\x1b0_"))
+    assert read_csv(ctl).labels == ["m?0"]
