@@ -51,6 +51,8 @@ class InputFileError(UserError):
         if line is not None:
             where += f":{line}"
         if field is not None:
+            if len(field) > 120:  # a key quoted from a hostile file
+                field = field[:100] + "..."
             where += f": field '{field}'"
         super().__init__(f"{where}: {problem}")
 
