@@ -314,3 +314,8 @@ def test_marker_csv_names_are_short_and_printable(tmp_path):
     ctl = tmp_path / "ctl.csv"
     ctl.write_text(text.replace("m0_", "m\x1b0_"))
     assert read_csv(ctl).labels == ["m?0"]
+
+
+def test_a_field_name_from_a_hostile_file_is_shortened():
+    err = InputFileError("p/project.json", "too long", field="performances/" + "x" * 5000)
+    assert len(str(err)) < 200 and str(err).endswith("...': too long")
