@@ -47,9 +47,12 @@ def save_performance(project: Project, doc: PerformanceDoc) -> None:
 def load_performance(project: Project, name: str) -> PerformanceDoc:
     key = _key(name)
     value = project.get_value(key)
+    where = project.path or project.name
+    if value is None and key in project.value_keys():
+        raise InputFileError(where, "the performance is empty (null)", field=key)
     if value is None:
         have = list_performances(project)
-        raise UserError(f"the project has no performance {name!r}"
+        raise UserError(f"{where}: the project has no performance {name!r}"
                         + (f"; it has {', '.join(have)}" if have else ""))
     curves = project.get_array(key + "/curves", None)
     if curves is not None and (curves.dtype.kind != "f" or curves.ndim != 2

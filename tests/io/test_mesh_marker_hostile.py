@@ -319,3 +319,16 @@ def test_marker_csv_names_are_short_and_printable(tmp_path):
 def test_a_field_name_from_a_hostile_file_is_shortened():
     err = InputFileError("p/project.json", "too long", field="performances/" + "x" * 5000)
     assert len(str(err)) < 200 and str(err).endswith("...': too long")
+
+
+def test_a_null_performance_is_named_as_such(tmp_path):
+    from app.io.performance_io import load_performance
+    from app.io.project import Project
+
+    folder = Project.new("nulls").save(tmp_path / "nulls.vsproj")
+    doc = json.loads((folder / "project.json").read_text())
+    doc["values"]["performances/take1"] = None
+    (folder / "project.json").write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match="empty") as err:
+        load_performance(Project.load(folder), "take1")
+    assert "performances/take1" in _one_line(err, "nulls.vsproj")
