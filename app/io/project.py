@@ -183,9 +183,9 @@ class Project:
         proj = cls(name if name.strip() else "untitled")
         proj._values = values
         proj._arrays = arrays
-        t = doc.get("saved_at")
-        proj._saved_at = float(t) if isinstance(t, int | float) and not isinstance(t, bool) \
-            else None
+        t = doc.get("saved_at")  # informative only: a time that is no time is dropped
+        ok = isinstance(t, int | float) and not isinstance(t, bool) and 0 <= t < 1e11
+        proj._saved_at = float(t) if ok else None
         if doc.get("_migrated"):
             proj.migrated_from = original_version
             proj._dirty = True

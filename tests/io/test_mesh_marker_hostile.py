@@ -332,3 +332,14 @@ def test_a_null_performance_is_named_as_such(tmp_path):
     with pytest.raises(InputFileError, match="empty") as err:
         load_performance(Project.load(folder), "take1")
     assert "performances/take1" in _one_line(err, "nulls.vsproj")
+
+
+def test_a_saved_at_that_is_no_time_is_dropped(tmp_path):
+    from app.io.project import Project
+
+    folder = Project.new("when").save(tmp_path / "when.vsproj")
+    text = (folder / "project.json").read_text()
+    doc = json.loads(text)
+    text = text.replace(json.dumps(doc["saved_at"]), "1" + "0" * 3000, 1)
+    (folder / "project.json").write_text(text)
+    assert Project.load(folder).name == "when"  # was OverflowError from float(10**3000)
