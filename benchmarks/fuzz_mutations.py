@@ -30,10 +30,31 @@ HOSTILE_TEXT = ["\n", "\r", "\x00", "\t", "\ufeff", "\u2028", "\x1b[2J", "é", "
 
 
 # ------------------------------------------------------------------------------- mutations
-def _num_spans(text: str) -> list[tuple[int, int]]:
-    return [m.span() for m in re.finditer(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", text)]
+_NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
 
+def _spans_near(pattern: re.Pattern, text: str, rng: np.random.Generator, k: int = 1,
+                group: int = 0) -> list[tuple[int, int]]:
+    """``k`` matches of ``pattern``, each the first after a random position (cheap on big
+    files: no list of every match); fewer when the text has fewer."""
+    if len(text) < 20_000:
+        spans = [m.span(group) for m in pattern.finditer(text)]
+        if len(spans) <= k:
+            return spans
+        pick = sorted(rng.choice(len(spans), k, replace=False))
+        return [spans[i] for i in pick]
+    out = []
+    for _ in range(k):
+        m = pattern.search(text, int(rng.integers(0, len(text))))
+        if m is None:
+            m = pattern.search(text)
+        if m is not None and m.span(group) not in out:
+            out.append(m.span(group))
+    return sorted(out)
+
+
+_JSON_VALUE = re.compile(r':\s*("[^"]*"|-?[\d.eE+-]+|true|false|null|\[)')
+_JSON_KEY = re.compile(r'"([A-Za-z_]+)"\s*:')
 _DEEP = object()
 HOSTILE_VALUES = [None, True, False, 0, -1, 1, 0.5, -0.5, 2.5e-8, 5e-324, 1e308, -1e308,
                   float("nan"), float("inf"), float("-inf"), 9 * 10 ** 18, 2 ** 70,
@@ -115,7 +136,7 @@ def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) ->
     if kind == 1:  # truncate
         return data[: int(rng.integers(0, n))]
     text = data.decode("utf-8", errors="surrogateescape")
-    lines = text.splitlines(keepends=True) or [text]
+    lines = (text.splitlines(keepends=True) or [text]) if kind in (2, 7, 9) else []
     if kind == 2:  # repeat, delete or move lines
         i = int(rng.integers(0, len(lines)))
         op = int(rng.integers(0, 3))
@@ -127,9 +148,9 @@ def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) ->
             lines.insert(int(rng.integers(0, len(lines))), lines.pop(i))
         text = "".join(lines)
     elif kind in (3, 4, 5):  # a number becomes a hostile one
-        spans = _num_spans(text)
+        spans = _spans_near(_NUMBER, text, rng)
         if spans:
-            a, b = spans[int(rng.integers(0, len(spans)))]
+            a, b = spans[0]
             pool = HOSTILE_JSON if json_like and kind == 5 else HOSTILE_NUMBERS
             text = text[:a] + pool[int(rng.integers(0, len(pool)))] + text[b:]
     elif kind == 6:  # hostile characters inserted
@@ -142,25 +163,23 @@ def _mutate_text_once(data: bytes, rng: np.random.Generator, json_like: bool) ->
         lines.insert(i, str(filler) * (width // len(str(filler))) + "\n")
         text = "".join(lines)
     elif kind == 8 and json_like:  # a JSON value becomes a hostile one / wrong type
-        spans = [m.span(1) for m in re.finditer(r':\s*("[^"]*"|-?[\d.eE+-]+|true|false|null|\[)',
-                                                text)]
+        spans = _spans_near(_JSON_VALUE, text, rng, group=1)
         if spans:
-            a, b = spans[int(rng.integers(0, len(spans)))]
+            a, b = spans[0]
             text = text[:a] + HOSTILE_JSON[int(rng.integers(0, len(HOSTILE_JSON)))] + text[b:]
     elif kind == 9:  # many lines: a long track of consonants, a long run of one label
         i = int(rng.integers(0, len(lines)))
         reps = min(int(rng.integers(200, 3000)), MAX_INPUT_BYTES // max(1, len(lines[i])))
         text = "".join(lines[:i]) + lines[i] * reps + "".join(lines[i:])
     elif kind == 10:  # swap two numbers (reversed intervals)
-        spans = _num_spans(text)
-        if len(spans) >= 2:
-            i, j = sorted(rng.choice(len(spans), 2, replace=False))
-            (a, b), (c, d) = spans[i], spans[j]
+        spans = _spans_near(_NUMBER, text, rng, k=2)
+        if len(spans) == 2 and spans[0][1] <= spans[1][0]:
+            (a, b), (c, d) = spans
             text = text[:a] + text[c:d] + text[b:c] + text[a:b] + text[d:]
     else:  # a JSON key renamed or removed
-        keys = [m.span(1) for m in re.finditer(r'"([A-Za-z_]+)"\s*:', text)]
+        keys = _spans_near(_JSON_KEY, text, rng, group=1)
         if keys:
-            a, b = keys[int(rng.integers(0, len(keys)))]
+            a, b = keys[0]
             text = text[:a] + ("" if rng.random() < 0.5 else "zz" + text[a:b]) + text[b:]
     return text.encode("utf-8", errors="surrogateescape")
 
@@ -224,8 +243,29 @@ def hostile_array(arr: np.ndarray, rng: np.random.Generator) -> bytes:
     return bytes(raw)
 
 
+#: Decoded members of the .npz seeds: id(seed bytes) -> (seed, [(name, raw .npy, method)]).
+_NPZ_MEMBERS: dict[int, tuple[bytes, list[tuple[str, bytes, int]]]] = {}
+#: Members at least this large (bytes) are written uncompressed when an archive is rebuilt:
+#: recompressing the 17 MB of the ICT model's expressions took 0.2 s per input.
+_STORE_FROM = 1 << 20
+
+
+def _npz_members(data: bytes) -> list[tuple[str, bytes, int]]:
+    """The members of an .npz seed, decoded once per seed (seeds are long-lived bytes)."""
+    hit = _NPZ_MEMBERS.get(id(data))
+    if hit is not None and hit[0] is data:
+        return hit[1]
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        members = [(i.filename, zf.read(i), i.compress_type) for i in zf.infolist()]
+    _NPZ_MEMBERS[id(data)] = (data, members)
+    return members
+
+
 def mutate_npz(data: bytes, rng: np.random.Generator) -> bytes:
-    """A hostile version of an .npz: raw byte edits, truncation, or one member replaced."""
+    """A hostile version of an .npz: raw byte edits, truncation, or one member replaced.
+
+    A rebuilt archive keeps small members compressed as they were (level 1) and stores large
+    ones, so that a mutation of a big model costs milliseconds, not a recompression."""
     kind = int(rng.integers(0, 5))
     if kind == 0:
         b = bytearray(data)
@@ -234,8 +274,7 @@ def mutate_npz(data: bytes, rng: np.random.Generator) -> bytes:
         return bytes(b)
     if kind == 1:
         return data[: int(rng.integers(0, len(data)))]
-    with zipfile.ZipFile(io.BytesIO(data)) as zf:
-        members = {i.filename: zf.read(i) for i in zf.infolist()}
+    members = {n: (raw, method) for n, raw, method in _npz_members(data)}
     names = sorted(members)
     name = names[int(rng.integers(0, len(names)))]
     if kind == 2:  # drop or rename a member
@@ -244,16 +283,20 @@ def mutate_npz(data: bytes, rng: np.random.Generator) -> bytes:
         else:
             members["zz" + name] = members.pop(name)
     else:
-        arr = np.load(io.BytesIO(members[name]), allow_pickle=False)
+        raw, method = members[name]
+        arr = np.load(io.BytesIO(raw), allow_pickle=False)
         if kind == 3 and arr.dtype.kind == "U" and arr.size == 1:  # the JSON inside
             text = mutate_text(str(arr.reshape(())[()]).encode(), rng, json_like=True)
-            members[name] = _npy_bytes(np.array(text.decode("utf-8", errors="replace")))
+            members[name] = (_npy_bytes(np.array(text.decode("utf-8", errors="replace"))),
+                             method)
         else:
-            members[name] = hostile_array(arr, rng)
+            members[name] = (hostile_array(arr, rng), method)
     out = io.BytesIO()
-    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for n, raw in members.items():
-            zf.writestr(n, raw)
+    with zipfile.ZipFile(out, "w") as zf:
+        for n, (raw, method) in members.items():
+            if len(raw) >= _STORE_FROM:
+                method = zipfile.ZIP_STORED
+            zf.writestr(n, raw, compress_type=method, compresslevel=1)
     return out.getvalue()
 
 
@@ -299,3 +342,84 @@ def special_file(path: Path, rng: np.random.Generator) -> str:
         return "empty"
     os.symlink(path.name, path)  # a symlink loop
     return "loop"
+
+
+def _flip(data: bytes, rng: np.random.Generator, lo: int = 0, hi: int | None = None) -> bytes:
+    b = bytearray(data)
+    hi = len(b) if hi is None else min(hi, len(b))
+    if hi <= lo:
+        return bytes(b)
+    for _ in range(int(rng.integers(1, 8))):
+        b[int(rng.integers(lo, hi))] ^= 1 << int(rng.integers(0, 8))
+    return bytes(b)
+
+
+def mutate_binary(data: bytes, rng: np.random.Generator, *, header: int = 512) -> bytes:
+    """A binary file with a header: flips in the header (counts, offsets), flips anywhere,
+    truncation, a header word forged to 0 / 1 / 0xFFFF / 0x7FFF, or a block repeated."""
+    kind = int(rng.integers(0, 5))
+    if kind == 0:
+        return _flip(data, rng, 0, header)
+    if kind == 1:
+        return _flip(data, rng)
+    if kind == 2:
+        return data[: int(rng.integers(0, len(data)))]
+    if kind == 3 and len(data) >= 24:
+        b = bytearray(data)
+        i = 2 * int(rng.integers(0, min(header, len(b)) // 2))
+        b[i:i + 2] = int(rng.choice([0, 1, 0xFFFF, 0x7FFF, 0x8000])).to_bytes(2, "little")
+        return bytes(b)
+    a = int(rng.integers(0, len(data)))
+    n = int(rng.integers(1, 4096))
+    return data[:a] + data[a:a + n] * int(rng.integers(2, 50)) + data[a:]
+
+
+def mutate_ply(data: bytes, rng: np.random.Generator) -> bytes:
+    """A PLY: its text header edited like a text file (counts, types, formats), or its binary
+    body flipped or cut; an ASCII PLY is edited as text throughout."""
+    end = data.find(b"end_header")
+    if end < 0 or b"format ascii" in data[:end]:
+        return mutate_text(data, rng)
+    cut = data.find(b"\n", end) + 1
+    r = rng.random()
+    if r < 0.45:
+        return mutate_text(data[:cut], rng) + data[cut:]
+    if r < 0.6:
+        return data[: int(rng.integers(0, len(data)))]
+    return data[:cut] + _flip(data[cut:], rng)
+
+
+def mutate_glb(data: bytes, rng: np.random.Generator) -> bytes:
+    """A GLB: its JSON chunk edited as JSON (accessor counts, offsets, buffer URIs ...) and the
+    container rebuilt, chunk lengths forged, flips in the binary chunk, truncation."""
+    import struct
+
+    if len(data) < 20 or data[:4] != b"glTF":
+        return mutate_binary(data, rng, header=64)
+    jlen = struct.unpack_from("<I", data, 12)[0]
+    js = data[20:20 + jlen]
+    rest = data[20 + jlen:]
+    r = rng.random()
+    if r < 0.55:
+        doc = js.rstrip(b" ")
+        if rng.random() < 0.25:  # an external or hostile buffer / image URI
+            uri = str(rng.choice(["/dev/zero", "../../etc/passwd", "missing.bin",
+                                  "data:application/octet-stream;base64,@@@", "data:", "x\x00y",
+                                  "fifo.bin", "input.glb"]))
+            doc = doc.replace(b'"byteLength"', b'"uri": ' + json.dumps(uri).encode()
+                              + b', "byteLength"', 1)
+        else:
+            doc = mutate_text(doc, rng, json_like=True)
+        doc += b" " * (-len(doc) % 4)
+        body = struct.pack("<I", len(doc)) + b"JSON" + doc + rest
+        return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+    if r < 0.7:
+        b = bytearray(data)
+        at = int(rng.choice([8, 12, 20 + jlen]))
+        if at + 4 <= len(b):
+            b[at:at + 4] = struct.pack("<I", int(rng.choice([0, 3, 2 ** 31, 2 ** 32 - 1,
+                                                             len(data) * 2])))
+        return bytes(b)
+    if r < 0.85:
+        return data[: int(rng.integers(0, len(data)))]
+    return data[:20 + jlen] + _flip(rest, rng)

@@ -198,9 +198,16 @@ def load_character(project: Project, name: str, template: Template | None = None
             if required:
                 raise InputFileError(where, "missing", field=what)
             return None
+        if a.dtype.kind not in ("u" if what == "texture" else "fiu"):
+            raise InputFileError(where, f"dtype {a.dtype}: expected "
+                                 f"{'8-bit colours' if what == 'texture' else 'numbers'}",
+                                 field=what)
         if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
             raise InputFileError(where, f"{int(np.count_nonzero(~np.isfinite(a)))} NaN or "
                                  "infinite values", field=what)
+        if what != "texture" and np.abs(a).max(initial=0) > 1e6:
+            raise InputFileError(where, f"values up to {np.abs(a).max():.3g}: not a face in mm",
+                                 field=what)
         return np.array(a)
 
     skin = arr("skin")
@@ -223,8 +230,11 @@ def load_character(project: Project, name: str, template: Template | None = None
     t = template_with_skin(template, skin, name=f"{template.name}:{name}", texture=texture,
                            parts=parts, jaw_pivots=pivots,
                            source=str(meta.get("source", "")) or f"character {name}")
+    extra = meta.get("extra") or {}
+    if not isinstance(extra, dict):
+        raise InputFileError(where, "expected an object", field="meta.extra")
     try:
         return Character(name=name, template=t, weights=meta.get("weights"), coefficients=coef,
-                         source=str(meta.get("source", "")), meta=dict(meta.get("extra") or {}))
+                         source=str(meta.get("source", "")), meta=dict(extra))
     except ValueError as err:
         raise InputFileError(where, str(err), field="meta") from None

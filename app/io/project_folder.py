@@ -247,9 +247,10 @@ def _check_manifest_fields(manifest: Path, doc: dict) -> tuple[str, dict, dict]:
             raise InputFileError(manifest, f"not an array file name of this project: {file!r}",
                                  field=field + ".file")
         dtype = entry.get("dtype")
-        try:
-            ok = isinstance(dtype, str) and np.dtype(dtype).kind in ARRAY_KINDS
-        except TypeError:
+        try:  # numpy's dtype parser raises TypeError, ValueError, even SyntaxError
+            ok = (isinstance(dtype, str) and len(dtype) <= 16
+                  and np.dtype(dtype).kind in ARRAY_KINDS)
+        except Exception:
             ok = False
         if not ok:
             raise InputFileError(manifest, f"not a storable dtype: {dtype!r}",
@@ -272,8 +273,16 @@ def _load_array(folder: Path, key: str, entry: dict) -> np.ndarray:
 
     path = folder / entry["file"]
     key = f"arrays.{key}"
-    if not path.exists():
-        raise InputFileError(path, "missing array file listed in project.json", field=key)
+    try:
+        os.stat(path)
+    except FileNotFoundError:
+        raise InputFileError(path, "missing array file listed in project.json",
+                             field=key) from None
+    except OSError as err:  # a name too long, a loop of links ...
+        name = str(entry["file"])
+        where = path if len(name) <= 255 else folder / f"{name[:40]}..."
+        raise InputFileError(where, f"cannot be read ({err.strerror or type(err).__name__}; "
+                                    f"a file name of {len(name)} characters)", field=key) from None
     try:
         with open(path, "rb", opener=_nonblocking) as fh:
             magic = fh.read(8)
