@@ -57,15 +57,13 @@ PERSONS = "ref01,ref02,ref03,ref04"
 SENTENCES = "p02,p03,p04,p05,p06"
 
 
-def _take_stamp(pid: str, sid: str) -> str:
+def _take_stamp(lib, pid: str, sid: str) -> str:
     """Fingerprint of what a take renders: the person's head and the simulated performance, so a
     take rendered before a change of the library, its simulator or the template is not reused."""
     import hashlib
 
-    from app.io.library_io import build_default_library
     from app.model.library import simulate_performance
 
-    lib = _STAMP_LIB.setdefault("lib", build_default_library())
     perf = simulate_performance(lib, pid, sid)
     h = hashlib.sha1(np.ascontiguousarray(lib.person_template(pid).vertices, dtype=np.float64))
     h.update(np.ascontiguousarray(perf.actions, dtype=np.float64))
@@ -73,10 +71,7 @@ def _take_stamp(pid: str, sid: str) -> str:
     return h.hexdigest()
 
 
-_STAMP_LIB: dict = {}
-
-
-def _take(work: Path, pid: str, sid: str) -> tuple[Path, Path, dict]:
+def _take(lib, work: Path, pid: str, sid: str) -> tuple[Path, Path, dict]:
     """Render (once) and track (once) one take; (recording, markers, tracking figures)."""
     from app.cli import main
 
@@ -84,7 +79,7 @@ def _take(work: Path, pid: str, sid: str) -> tuple[Path, Path, dict]:
     c3d = work / f"{pid}_{sid}.c3d"
     info = work / f"{pid}_{sid}.json"
     figures = json.loads(info.read_text()) if info.exists() else {}
-    stamp = _take_stamp(pid, sid)
+    stamp = _take_stamp(lib, pid, sid)
     if figures.get("stamp") != stamp:      # the library or the head changed since: render again
         (rec / "groundtruth.npz").unlink(missing_ok=True)
         figures = {}
@@ -159,7 +154,7 @@ def main(argv=None) -> int:
     track_info = []
     for pid in persons:
         for sid in sentences:
-            rec, c3d, info = _take(args.work, pid, sid)
+            rec, c3d, info = _take(lib, args.work, pid, sid)
             track_info.append(info)
             takes["tracked"].setdefault(pid, []).append(
                 load_take(c3d, phones=rec, person=pid))
