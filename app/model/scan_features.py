@@ -247,7 +247,7 @@ def _nose_tip(surf: ScanSurface) -> tuple[tuple[int, int], float]:
     if len(pi) == 0:
         return (0, 0), 0.0
     order = np.argsort(score[pi, pj])[::-1][:8]
-    best, best_s, scores, cands = None, -1.0, [], []
+    cands = []
     for k in order:
         # about the best mirror axis nearby: a peak a column or two off the midline (a nose
         # with pronounced wings peaks beside it) must not count as asymmetric
@@ -256,25 +256,22 @@ def _nose_tip(surf: ScanSurface) -> tuple[tuple[int, int], float]:
         # a nose stands 8..35 mm out of the face, not more (a chin seen from below, a limb)
         plausible = float(np.clip((45.0 - pr) / 10.0, 0.0, 1.0))
         s2 = float(score[pi[k], pj[k]]) * float(np.exp(-asym / 3.0)) * plausible
-        scores.append(s2)
         cands.append((int(pi[k]), int(pj[k]), s2))
-        if s2 > best_s:
-            best, best_s = (int(pi[k]), int(pj[k])), s2
+
+    def chin_of(nose, c) -> bool:
+        """Candidate ``c`` lies 40-110 mm below ``nose`` on the same midline (the chin)."""
+        return (40.0 <= (c[0] - nose[0]) * surf.mm_per_row <= 110.0
+                and abs(c[1] - nose[1]) * surf.mm_per_col <= 20.0)
+
+    top = max(cands, key=lambda c: c[2])
     # a pointed chin can out-score the nose; the nose is the symmetric peak 40-110 mm above it
     # on the same midline (what lies that far above a nose is the brow ridge, not symmetric)
-    above = [c for c in cands if c[2] >= 0.25 * best_s
-             and 40.0 <= (best[0] - c[0]) * surf.mm_per_row <= 110.0
-             and abs(c[1] - best[1]) * surf.mm_per_col <= 20.0]
+    above = [c for c in cands if c[2] >= 0.25 * top[2] and chin_of(c, top)]
     if above:
         top = max(above, key=lambda c: c[2])
-        best, best_s = (top[0], top[1]), top[2]
-
-    def below_nose(c) -> bool:       # the chin's peaks do not make the nose ambiguous
-        return (40.0 <= (c[0] - best[0]) * surf.mm_per_row <= 110.0
-                and abs(c[1] - best[1]) * surf.mm_per_col <= 20.0)
-
-    others = sorted((c[2] for c in cands if (c[0], c[1]) != best and not below_nose(c)),
-                    reverse=True)
+    best, best_s = (top[0], top[1]), top[2]
+    # the chin's peaks do not make the nose ambiguous
+    others = sorted((c[2] for c in cands if c is not top and not chin_of(top, c)), reverse=True)
     margin = others[0] / best_s if others and best_s > 0 else 0.0
     margin = min(margin, 1.0)
     idx = best
