@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 
 from app.model.headgen import build_generic_head
 from app.model.normals import vertex_normals
+from tests.model.test_template import _edges
 
 
 @pytest.fixture(scope="module")
@@ -19,10 +20,7 @@ def head():
 
 
 def _boundary_loops(faces):
-    directed = []
-    for f in faces:
-        ring = [f[0], f[1], f[2]] if f[2] == f[3] else list(f)
-        directed += [(ring[i], ring[(i + 1) % len(ring)]) for i in range(len(ring))]
+    directed = _edges(faces)
     undirected = Counter(tuple(sorted(e)) for e in directed)
     nxt = {a: b for a, b in directed if undirected[tuple(sorted((a, b)))] == 1}
     seen, loops = set(), []
