@@ -100,7 +100,7 @@ def _add_project(sub) -> None:
 
 
 def _cmd_project_new(args: argparse.Namespace) -> int:
-    from app.io.project import PROJECT_SUFFIX, Project, with_suffix
+    from app.io.project.document import PROJECT_SUFFIX, Project, with_suffix
 
     path = with_suffix(args.path)
     if path.exists():
@@ -114,7 +114,7 @@ def _cmd_project_new(args: argparse.Namespace) -> int:
 
 
 def _cmd_project_info(args: argparse.Namespace) -> int:
-    from app.io.project import Project, describe, find_recovery
+    from app.io.project.document import Project, describe, find_recovery
 
     project = Project.load(args.path, progress=_cli_progress("loading "))
     for line in describe(project):
@@ -122,7 +122,7 @@ def _cmd_project_info(args: argparse.Namespace) -> int:
     recovery = find_recovery(project.path)
     print(f"recovery: {recovery} (newer autosave; run 'viseme-studio project recover')"
           if recovery else "recovery: none")
-    from app.io.template_ref import template_problem
+    from app.io.project.template_ref import template_problem
 
     problem = template_problem(project)
     if problem:
@@ -133,7 +133,7 @@ def _cmd_project_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_project_recover(args: argparse.Namespace) -> int:
-    from app.io.project import Project, list_autosaves
+    from app.io.project.document import Project, list_autosaves
 
     if args.list:
         autosaves = list_autosaves()
@@ -191,7 +191,7 @@ def _open_library(args: argparse.Namespace):
     from app.io import library_io
 
     if getattr(args, "project", None):
-        from app.io.project import Project
+        from app.io.project.document import Project
 
         return library_io.load_library_from_project(Project.load(args.project))
     return library_io.load_library(args.library or library_io.default_library_dir())
@@ -242,7 +242,7 @@ def _cmd_library_build(args: argparse.Namespace) -> int:
                                                progress=progress, **share)
     elapsed = time.perf_counter() - t0
     if args.project:
-        from app.io.project import Project, with_suffix
+        from app.io.project.document import Project, with_suffix
 
         path = with_suffix(args.project)
         project = Project.load(path) if path.exists() else Project.new(path.stem)
@@ -348,7 +348,7 @@ def _capture_performance(lib, person_id: str, sentences: str | None, take: int,
                          min_seconds: float = 0.0):
     """One sentence, several (comma-separated, read one after the other), or as many of the
     library's sentences as needed to last ``min_seconds``."""
-    from app.model.library import simulate_performance
+    from app.model.studio.library import simulate_performance
     from app.render.capture_sim import ConcatenatedPerformance
 
     if sentences:
@@ -448,8 +448,8 @@ def _add_library_export_scan(lsub) -> None:
 def _cmd_library_export_scan(args: argparse.Namespace) -> int:
     import time
 
-    from app.io.scan_io import save_scan, save_scan_preview
-    from app.model.scan import ScanGrid, ScannerDefects, simulate_neutral_scan
+    from app.io.scans.cylindrical import save_scan, save_scan_preview
+    from app.model.remesh.scan import ScanGrid, ScannerDefects, simulate_neutral_scan
 
     if not 16 <= args.angles <= 8192 or not 0.05 <= args.height_step <= 20:
         raise UserError("--angles must be within 16..8192 and --height-step within 0.05..20 mm")
@@ -495,7 +495,7 @@ def _cmd_library_capture_stats(args: argparse.Namespace) -> int:
     import tempfile
     import time
 
-    from app.model.scan import simulate_neutral_scan
+    from app.model.remesh.scan import simulate_neutral_scan
     from app.render.capture_sim import render_capture
 
     size = _parse_size(args.size)
@@ -563,7 +563,7 @@ def _add_library_dynamics(lsub) -> None:
 def _cmd_library_dynamics(args: argparse.Namespace) -> int:
     import time
 
-    from app.model.dynamics import measure_library, report_lines
+    from app.model.studio.dynamics import measure_library, report_lines
 
     lib = _capture_library(args)
     persons = [p.strip() for p in args.persons.split(",")] if args.persons else None
@@ -628,7 +628,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
     import tempfile
 
     from app.io import phoneme_files as pf
-    from app.model.transcription import transcribe
+    from app.model.speech.transcription import transcribe
 
     notes: list[str] = []
     meta: dict = {}
@@ -637,7 +637,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
     if args.audio is not None:
         if args.transcript is None:
             raise UserError("--audio needs --transcript (the words spoken in it)")
-        from app.io.align import align_files
+        from app.model.speech.align import align_files
 
         res = align_files(args.audio, args.transcript, progress=_cli_progress("align "),
                           strict=not args.allow_mismatch)
@@ -646,7 +646,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
         notes.append(f"aligned {track.end:.1f} s of audio in {res.seconds:.1f} s "
                      f"(real-time factor {res.real_time_factor:.3f})")
     elif args.text is not None:
-        from app.io.align import text_to_track
+        from app.model.speech.align import text_to_track
 
         wav = args.wav_out or Path(tempfile.mkdtemp(prefix="viseme-tts-")) / "speech.wav"
         res, _ = text_to_track(args.text, wav, progress=_cli_progress("align "))
@@ -662,7 +662,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
     else:
         track = pf.read_pho(args.pho)
     if args.min_pause is None:
-        from app.model.trajectory import animation_defaults
+        from app.model.animation.trajectory import animation_defaults
 
         args.min_pause = float(animation_defaults()["min_pause"])
     notes = [*track.warnings, *notes]

@@ -70,7 +70,7 @@ def _phoneme_track(args, progress, tmp: Path):
     if args.audio is None and args.transcript is not None:
         raise UserError("--transcript goes with --audio")
     if args.text is not None:
-        from app.io.align import text_to_track
+        from app.model.speech.align import text_to_track
 
         if not args.text.strip():
             raise UserError("--text is empty")
@@ -80,7 +80,7 @@ def _phoneme_track(args, progress, tmp: Path):
     if args.audio is not None:
         if args.transcript is None:
             raise UserError("--audio needs --transcript (the words spoken in it)")
-        from app.io.align import align_files
+        from app.model.speech.align import align_files
 
         res = align_files(args.audio, args.transcript, progress=progress)
         return (res.track, args.audio, {"kind": "audio", "path": str(args.audio),
@@ -107,17 +107,17 @@ def _check_audio(audio: Path | None, end: float) -> None:
 def _character(args, library):
     """(Character, project or None)."""
     from app.io.speech_model import default_character
-    from app.model.character import character_from_person
+    from app.model.face_space.character import character_from_person
 
     project = None
     if args.project is not None:
-        from app.io.project import Project
+        from app.io.project.document import Project
 
         project = Project.load(args.project)
     if args.character is None:
         return default_character(library), project
     if project is not None:
-        from app.io.characters import list_characters, load_character
+        from app.io.project.characters import list_characters, load_character
 
         if args.character in list_characters(project):
             return load_character(project, args.character), project
@@ -130,7 +130,7 @@ def _character(args, library):
 
 
 def _project_has_space(project) -> bool:
-    from app.io.viseme_space_io import has_viseme_space
+    from app.io.project.viseme_space import has_viseme_space
 
     return has_viseme_space(project)
 
@@ -139,7 +139,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     import tempfile
 
     from app.cli import _cli_progress
-    from app.model.emotions import load_emotions, parse_emotion_spec
+    from app.model.animation.emotions import load_emotions, parse_emotion_spec
 
     if args.list_emotions:
         for e in load_emotions().expressions.values():
@@ -151,12 +151,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                for k in ("text", "audio", "textgrid", "lab", "tsv", "pho")):
         raise UserError("give a phoneme source: --text, --audio with --transcript, --textgrid, "
                         "--lab, --tsv or --pho")
-    from app.io.export import export_clip
+    from app.export import export_clip
     from app.io.speech_model import default_library, default_speech_model
-    from app.model.animate import animate_performance
-    from app.model.performance_doc import PerformanceDoc
-    from app.model.trajectory import animation_defaults
-    from app.model.transcription import transcribe
+    from app.model.animation.animate import animate_performance
+    from app.model.animation.performance import PerformanceDoc
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.transcription import transcribe
 
     if args.save_as and args.project is None:
         raise UserError("--save-as needs --project (the project to store the performance in)")
@@ -179,7 +179,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         raise UserError(f"character {character.name!r} has no Face Space weights; project it "
                         "onto the reference persons first")
     if project is not None and _project_has_space(project):
-        from app.io.viseme_space_io import load_viseme_space
+        from app.io.project.viseme_space import load_viseme_space
 
         space, vis, _ = load_viseme_space(project)
     else:
@@ -196,7 +196,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     fields = None
     if emotions:
         from app.io.speech_model import arkit_shapes_for
-        from app.model.emotions import expression_fields
+        from app.model.animation.emotions import expression_fields
 
         shapes = arkit_shapes_for(character.template)      # the ICT model: ARKit mixes
         if shapes is not None:
@@ -210,7 +210,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     out = export_clip(clip, args.out, progress=_cli_progress("export "))
     t_export = time.perf_counter() - t0
     if args.save_as:
-        from app.io.performance_io import save_performance
+        from app.io.project.performances import save_performance
 
         save_performance(project, doc)
         project.save()

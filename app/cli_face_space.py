@@ -1,7 +1,7 @@
 """``viseme-studio face-space build|design|project``: Face Space from the command line.
 
-The same model code as the Face Space tab (:mod:`app.model.face_space`, :mod:`app.model.character`,
-:mod:`app.io.face_space_io`, :mod:`app.io.characters`).
+The same model code as the Face Space tab (:mod:`app.model.face_space.space`, :mod:`app.model.face_space.character`,
+:mod:`app.io.face_space_io`, :mod:`app.io.project.characters`).
 """
 
 from __future__ import annotations
@@ -86,7 +86,7 @@ def _add_source(p, space: bool = True) -> None:
 
 
 def _project(args):
-    from app.io.project import Project, with_suffix
+    from app.io.project.document import Project, with_suffix
 
     if not getattr(args, "project", None):
         return None
@@ -186,7 +186,7 @@ def _start_face(space, args, project, library_ids):
         if args.start in space.ids:
             return space.person_coefficients(args.start)
         if project is not None:
-            from app.io.characters import list_characters, load_character
+            from app.io.project.characters import list_characters, load_character
 
             if args.start in list_characters(project):
                 ch = load_character(project, args.start)
@@ -197,7 +197,7 @@ def _start_face(space, args, project, library_ids):
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from app.io.character_export import export_character
+    from app.export.character import export_character
 
     if not args.out and not args.save_as:
         raise UserError("nothing to do: give --out FILE (.obj or .glb) and/or --save-as NAME")
@@ -222,7 +222,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         if space.texture is not None and not args.shape_only:
             ct = space.with_attribute(ct, name, value, texture=True)
     name = args.save_as or (args.out.stem if args.out else "designed")
-    from app.model.character import check_name
+    from app.model.face_space.character import check_name
 
     if check_name(name):
         name = "designed"
@@ -235,7 +235,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         for p in export_character(ch.template, args.out, name=name):
             print(f"wrote {p}")
     if args.save_as:
-        from app.io.characters import save_character
+        from app.io.project.characters import save_character
 
         save_character(project, ch)
         print(f"stored character {name!r} in {project.save()}")
@@ -251,7 +251,7 @@ def _print_weights(weights: dict[str, float]) -> None:
 
 def _load_obj_vertices(path: Path, n: int):
     from app.errors import InputFileError
-    from app.io.mesh_io import read_obj_vertices
+    from app.io.scans.meshes import read_obj_vertices
 
     v = read_obj_vertices(path)
     if v.shape[0] < n:
@@ -264,7 +264,7 @@ def _cmd_project(args: argparse.Namespace) -> int:
     import numpy as np
 
     from app.io import face_space_io as fio
-    from app.model.face_space import affine_projection
+    from app.model.face_space.space import affine_projection
 
     project = _project(args)
     lib = None
@@ -281,7 +281,7 @@ def _cmd_project(args: argparse.Namespace) -> int:
     name = args.character
     character = None
     if project is not None:
-        from app.io.characters import list_characters, load_character
+        from app.io.project.characters import list_characters, load_character
 
         if name in list_characters(project):
             character = load_character(project, name, template)
@@ -319,7 +319,7 @@ def _cmd_project(args: argparse.Namespace) -> int:
     if args.store:
         if character is None:
             raise UserError("--store works on a character of --project")
-        from app.io.characters import save_character
+        from app.io.project.characters import save_character
 
         character.weights = weights
         save_character(project, character)

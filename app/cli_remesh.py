@@ -62,10 +62,10 @@ def _cmd_remesh(args: argparse.Namespace) -> int:
     import numpy as np
 
     from app.cli import _cli_progress
-    from app.io.scan_import import coverage_report, load_any_scan
+    from app.io.scans.load import coverage_report, load_any_scan
     from app.io.template_io import load_builtin_template, load_template
-    from app.model.remesh import RemeshSession, landmarks_off_scan
-    from app.model.scan_features import FEATURE_NAMES
+    from app.model.remesh.features import FEATURE_NAMES
+    from app.model.remesh.fit import RemeshSession, landmarks_off_scan
 
     tmpl = load_template(args.template) if args.template else load_builtin_template()
     t0 = time.perf_counter()
@@ -113,9 +113,9 @@ def _cmd_remesh(args: argparse.Namespace) -> int:
         save_template(res.character_template(tmpl, name=f"{tmpl.name}:{name}"), out)
         print(f"fitted head -> {out}")
     else:
-        from app.io.characters import save_character
-        from app.io.project import Project
-        from app.model.remesh import fit_character
+        from app.io.project.characters import save_character
+        from app.io.project.document import Project
+        from app.model.remesh.fit import fit_character
 
         project = Project.load(out) if (out / "project.json").exists() or (
             out.with_suffix(".vsproj") / "project.json").exists() else Project.new(out.stem)

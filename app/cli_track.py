@@ -67,7 +67,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     src = open_source(args.recording)
     layout = None
     if args.layout is not None:
-        from app.capture.dots import load_dot_layout
+        from app.model.head.dot_layout import load_dot_layout
         layout = load_dot_layout(args.layout)
     if not 0 <= args.start < src.n_frames:
         raise UserError(f"--start {args.start}: the take has frames 0..{src.n_frames - 1}")

@@ -1,6 +1,6 @@
 """``viseme-space build`` and ``viseme-space show``: Viseme Space from the command line.
 
-Both call the same model code as the Viseme Space tab (:mod:`app.model.viseme_space`).
+Both call the same model code as the Viseme Space tab (:mod:`app.model.viseme_space.space`).
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def _library(args):
 
 
 def _project(args, *, must_exist: bool):
-    from app.io.project import Project, with_suffix
+    from app.io.project.document import Project, with_suffix
 
     if not getattr(args, "project", None):
         return None
@@ -121,11 +121,11 @@ def _cmd_build(args: argparse.Namespace) -> int:
     import numpy as np
 
     from app.cli import _cli_progress
-    from app.io.project import Project, with_suffix
-    from app.io.viseme_space_io import save_viseme_space, stored_bytes
-    from app.model.viseme_eval import locality_table, reconstruction_errors
-    from app.model.viseme_space import fit_viseme_space, one_blas_thread
-    from app.model.viseme_training import WarpErrors, library_training_data
+    from app.io.project.document import Project, with_suffix
+    from app.io.project.viseme_space import save_viseme_space, stored_bytes
+    from app.model.viseme_space.figures import locality_table, reconstruction_errors
+    from app.model.viseme_space.space import fit_viseme_space, one_blas_thread
+    from app.model.viseme_space.training import WarpErrors, library_training_data
 
     lib = _library(args)
     missing = "skip" if lib.small else "error"
@@ -224,15 +224,15 @@ def _is_reference(lib, pid: str) -> bool:
 
 def _tracked_data(args, lib, werr, progress):
     """PersonFrames and take reports of ``build --takes``."""
-    from app.capture.dots import load_dot_layout
-    from app.capture.takes import (
+    from app.io.takes import (
         is_recording,
         scan_take_folder,
         split_take_arg,
         takes_training_data,
     )
-    from app.model.viseme_space import one_blas_thread
-    from app.model.viseme_training import person_dot_layout
+    from app.model.head.dot_layout import load_dot_layout
+    from app.model.viseme_space.space import one_blas_thread
+    from app.model.viseme_space.training import person_dot_layout
 
     phones = list(args.phones or [])
     if phones and len(phones) != len(args.takes):
@@ -289,7 +289,7 @@ def read_character(spec: str, lib):
 
     path = Path(spec)
     if path.suffix.lower() == ".obj":
-        from app.io.mesh_io import read_obj_vertices
+        from app.io.scans.meshes import read_obj_vertices
 
         v = read_obj_vertices(path)
         n = lib.template.n_vertices
@@ -309,8 +309,8 @@ def read_character(spec: str, lib):
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from app.io.viseme_space_io import has_viseme_space, load_viseme_space
-    from app.model.viseme_space import build_viseme_space, face_space_weights, viseme_skin
+    from app.io.project.viseme_space import has_viseme_space, load_viseme_space
+    from app.model.viseme_space.space import build_viseme_space, face_space_weights, viseme_skin
 
     lib = _library(args)
     project = _project(args, must_exist=False)

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
-from app.model.scan import eyeball_colors
-from app.model.template import Template
+from app.model.remesh.scan import eyeball_colors
+from app.model.head.template import Template
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QMenu, QSlider, QToolBar, QVBoxLayout, QWidget

@@ -20,7 +20,7 @@ def component_plot(ev, person: str, sid: str, defaults: dict, out: Path, methods
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from app.model.library import simulate_performance
+    from app.model.studio.library import simulate_performance
 
     fold = ev.folds[person]
     perf = simulate_performance(ev.lib, person, sid)
@@ -66,8 +66,8 @@ def filmstrip(ev, person: str, sid: str, defaults: dict, out: Path, setting, n: 
     import pyvista as pv
     from PIL import Image, ImageDraw
 
-    from app.model.animate import bilabial_closure, build_clip, tongue_curves
-    from app.model.library import simulate_performance
+    from app.model.animation.animate import bilabial_closure, build_clip, tongue_curves
+    from app.model.studio.library import simulate_performance
     from app.render.head import HeadActor, set_view
 
     fold = ev.folds[person]

@@ -21,11 +21,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.datasets import dataset  # noqa: E402
-from app.io.align import align  # noqa: E402
 from app.io.audio import read_audio  # noqa: E402
 from app.io.phoneme_files import read_pho, read_textgrid  # noqa: E402
-from app.model.phonemes import Phone, PhonemeTrack, boundary_differences  # noqa: E402
-from app.model.transcription import transcribe  # noqa: E402
+from app.model.speech.align import align  # noqa: E402
+from app.model.speech.phonemes import Phone, PhonemeTrack, boundary_differences  # noqa: E402
+from app.model.speech.transcription import transcribe  # noqa: E402
 
 
 def _row(name, ref, res, audio_s):

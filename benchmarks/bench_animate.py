@@ -45,14 +45,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from app.model.animate import (  # noqa: E402
+from app.model.animation.animate import (  # noqa: E402
     bilabial_closure,
     lip_seal_field,
     speech_curves,
 )
-from app.model.evaluation import lip_and_face_errors  # noqa: E402
-from app.model.phonemes import Phone, PhonemeTrack  # noqa: E402
-from app.model.transcription import phone_rules, transcribe  # noqa: E402
+from app.model.animation.evaluation import lip_and_face_errors  # noqa: E402
+from app.model.speech.phonemes import Phone, PhonemeTrack  # noqa: E402
+from app.model.speech.transcription import phone_rules, transcribe  # noqa: E402
 
 OFX_MAP = {"sil": "neutral", "PP": "bilabial", "FF": "labiodental", "TH": "dental",
            "DD": "lingual", "kk": "lingual", "SS": "lingual", "nn": "lingual",
@@ -87,9 +87,9 @@ class Evaluator:
     """Ground truth, folds and a fast decoder restricted to the face vertices."""
 
     def __init__(self, lib, data, persons, progress=print):
-        from app.model.face_space import affine_projection
-        from app.model.library import simulate_performance
-        from app.model.viseme_space import fit_viseme_space
+        from app.model.face_space.space import affine_projection
+        from app.model.studio.library import simulate_performance
+        from app.model.viseme_space.space import fit_viseme_space
 
         self.lib = lib
         t = lib.template
@@ -298,10 +298,10 @@ def write_defaults(chosen: dict, path: Path) -> None:
 
 # ------------------------------------------------------------------------------------ speed
 def speed(lib, space, personal: dict, defaults: dict, log=print) -> dict:
-    from app.io.export import export_clip
-    from app.model.animate import build_clip, tongue_curves
-    from app.model.character import character_from_person
-    from app.model.trajectory import frame_times
+    from app.export import export_clip
+    from app.model.animation.animate import build_clip, tongue_curves
+    from app.model.animation.trajectory import frame_times
+    from app.model.face_space.character import character_from_person
 
     phones, t0 = [], 0.0
     held = lib.sentences_of("heldout") + lib.sentences_of("train")
@@ -407,8 +407,8 @@ def main(argv=None) -> int:
     # one BLAS thread: the many small products here only contend on the shared 2-core machine
     threadpool_limits(1, user_api="blas")
     from app.io.library_io import build_default_library
-    from app.model.trajectory import DEFAULTS_PATH, animation_defaults
-    from app.model.viseme_training import library_training_data
+    from app.model.animation.trajectory import DEFAULTS_PATH, animation_defaults
+    from app.model.viseme_space.training import library_training_data
 
     t_start = time.perf_counter()
     lib = build_default_library()

@@ -35,7 +35,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.io import face_space_io as fio  # noqa: E402
-from app.model.face_space import (  # noqa: E402
+from app.model.face_space.space import (  # noqa: E402
     build_face_space,
     fit_pca,
     load_attribute_specs,
@@ -163,7 +163,7 @@ def responsiveness(space, render: bool = True) -> dict:
         return out
     import pyvista as pv
 
-    from app.model.character import template_with_skin
+    from app.model.face_space.character import template_with_skin
     from app.render.head import HeadActor, set_view
 
     blocks = space.shape_parts(c)

@@ -33,7 +33,7 @@ print(f"{len(track.phones)} phones in {dt:.1f} s, peak RSS {peak / 1024:.0f} MB 
 def make_lab(path: Path, megabytes: float) -> int:
     """Write an HTK label file of about ``megabytes`` MB; returns its line count."""
     sys.path.insert(0, str(REPO))
-    from app.model.library import load_prompts
+    from app.model.studio.library import load_prompts
 
     labels = [p.label for s in load_prompts() for p in s.phoneme_track().phones]
     target = int(megabytes * 1e6)

@@ -32,18 +32,18 @@ import numpy as np  # noqa: E402
 
 from app.datasets import dataset  # noqa: E402
 from app.io.library_io import build_default_library  # noqa: E402
-from app.io.mesh_io import read_mesh, write_ply  # noqa: E402
-from app.io.scan_import import load_any_scan  # noqa: E402
+from app.io.scans.load import load_any_scan  # noqa: E402
+from app.io.scans.meshes import read_mesh, write_ply  # noqa: E402
 from app.io.template_io import load_builtin_template  # noqa: E402
-from app.model.remesh import (  # noqa: E402
+from app.model.head.template import FP_TO_MULTIPIE68, apply_transform  # noqa: E402
+from app.model.remesh.fit import (  # noqa: E402
     RemeshSession,
     _weighted_similarity,
     anchor_positions,
     vertex_errors,
 )
-from app.model.scan import simulate_neutral_scan  # noqa: E402
-from app.model.surface_distance import point_mesh_distance  # noqa: E402
-from app.model.template import FP_TO_MULTIPIE68, apply_transform  # noqa: E402
+from app.model.remesh.scan import simulate_neutral_scan  # noqa: E402
+from app.model.remesh.surface_distance import point_mesh_distance  # noqa: E402
 
 
 def _baseline(template, scan, names, targets, start):
@@ -155,7 +155,7 @@ def _ict_truth(mesh_v_mm: np.ndarray, names):
 
 
 def _surface_distance(points: np.ndarray, v: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    from app.model.template import quads_to_triangles
+    from app.model.head.template import quads_to_triangles
 
     return point_mesh_distance(points, v, quads_to_triangles(np.asarray(faces)))
 
@@ -183,7 +183,7 @@ def ict_part(baseline: bool) -> None:
                 scan, guess = load_any_scan(path)
                 t_imp = time.perf_counter() - t0
                 # ground truth in the scan frame: the file's vertices in mm, head frame
-                from app.io.scan_import import UNITS_MM, frame_matrix
+                from app.io.scans.load import UNITS_MM, frame_matrix
 
                 mv = read_mesh(path).vertices @ frame_matrix(guess.up, guess.forward).T * \
                     UNITS_MM[guess.unit]

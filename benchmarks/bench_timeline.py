@@ -52,7 +52,7 @@ def _patch_synthetic() -> None:
     from app.io import speech_model
     from app.io.library_io import build_default_library
     from app.io.template_io import load_builtin_template
-    from app.model.character import Character
+    from app.model.face_space.character import Character
     from tests.synthetic_speech import synthetic_speech
 
     template = load_builtin_template()

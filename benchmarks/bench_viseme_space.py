@@ -37,18 +37,18 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.io.library_io import build_default_library  # noqa: E402
-from app.io.project import Project  # noqa: E402
-from app.io.viseme_space_io import save_viseme_space, stored_bytes  # noqa: E402
-from app.model import dense_warp as dw  # noqa: E402
-from app.model.face_regions import face_regions, region_energy  # noqa: E402
-from app.model.library import STYLE_FACE_SHARE, simulate_performance  # noqa: E402
-from app.model.viseme_eval import (  # noqa: E402
+from app.io.project.document import Project  # noqa: E402
+from app.io.project.viseme_space import save_viseme_space, stored_bytes  # noqa: E402
+from app.model.studio.library import STYLE_FACE_SHARE, simulate_performance  # noqa: E402
+from app.model.viseme_space import warp as dw  # noqa: E402
+from app.model.viseme_space.figures import (  # noqa: E402
     locality_table,
     personalisation_loo,
     reconstruction_errors,
 )
-from app.model.viseme_space import fit_viseme_space, one_blas_thread  # noqa: E402
-from app.model.viseme_training import (  # noqa: E402
+from app.model.viseme_space.regions import face_regions, region_energy  # noqa: E402
+from app.model.viseme_space.space import fit_viseme_space, one_blas_thread  # noqa: E402
+from app.model.viseme_space.training import (  # noqa: E402
     PersonFrames,
     WarpErrors,
     library_training_data,

@@ -9,7 +9,7 @@ is rendered (``library render``: 640x480 RGB-D, 116 painted dots, camera defects
 (``track``: C3D in the camera frame, relational gap filling) and read back from the C3D file with
 the recording's phonemes -- the path a capture technician takes with ``viseme-space build
 --takes``. Viseme Space is then built twice on the same frames and persons, through the same
-code (:func:`app.model.tracked_training.tracked_person_frames`: head motion removed from the
+code (:func:`app.model.viseme_space.tracked.tracked_person_frames`: head motion removed from the
 dots, RBF warp, PCA 16 + ICA, visemes):
 
 * **tracked**: the tracked dots (lost samples handled by the documented rule);
@@ -42,12 +42,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.capture.takes import ground_truth_take, load_take  # noqa: E402
 from app.io.library_io import build_default_library  # noqa: E402
-from app.model.tracked_training import tracked_person_frames  # noqa: E402
-from app.model.viseme_eval import reconstruction_errors, true_visemes  # noqa: E402
-from app.model.viseme_space import fit_viseme_space  # noqa: E402
-from app.model.viseme_training import (  # noqa: E402
+from app.io.takes import ground_truth_take, load_take  # noqa: E402
+from app.model.viseme_space.figures import reconstruction_errors, true_visemes  # noqa: E402
+from app.model.viseme_space.space import fit_viseme_space  # noqa: E402
+from app.model.viseme_space.tracked import tracked_person_frames  # noqa: E402
+from app.model.viseme_space.training import (  # noqa: E402
     WarpErrors,
     library_training_data,
     person_dot_layout,
@@ -62,7 +62,7 @@ def _take_stamp(lib, pid: str, sid: str) -> str:
     take rendered before a change of the library, its simulator or the template is not reused."""
     import hashlib
 
-    from app.model.library import simulate_performance
+    from app.model.studio.library import simulate_performance
 
     perf = simulate_performance(lib, pid, sid)
     h = hashlib.sha1(np.ascontiguousarray(lib.person_template(pid).vertices, dtype=np.float64))

@@ -66,7 +66,7 @@ TEXTURE_BOUNDS = {"tone": (0.0, 1.0), "redness": (0.0, 1.0), "blotch": (0.0, 1.0
 
 
 def _phone_check(track, target) -> str | None:
-    from app.model.phonemes import PHONE_SET
+    from app.model.speech.phonemes import PHONE_SET
 
     lines = 1
     with contextlib.suppress(OSError):
@@ -91,7 +91,7 @@ class Seeds:
     """The seed files, made once per run in ``root``."""
 
     def __init__(self, root: Path):
-        from app.model.library import load_prompts
+        from app.model.studio.library import load_prompts
 
         self.root = root
         root.mkdir(parents=True, exist_ok=True)
@@ -230,7 +230,7 @@ def build_readers(root: Path, names=None) -> dict[str, Reader]:
 
 def _transcription_reader(root: Path, seeds: Seeds) -> Reader:
     from app.io import phoneme_files as pf
-    from app.model.transcription import transcribe
+    from app.model.speech.transcription import transcribe
 
     blobs = []
     for k, t in enumerate(seeds.tracks[:3]):
@@ -254,7 +254,7 @@ def _transcription_reader(root: Path, seeds: Seeds) -> Reader:
 
 
 def _project_reader(root: Path) -> Reader:
-    from app.io.project import Project
+    from app.io.project.document import Project
 
     p = Project.new("fuzz")
     p.set_value("settings", {"fps": 25, "name": "take 1", "weights": [0.25, 0.75],
@@ -376,8 +376,8 @@ def _gt_check(gt, target) -> str | None:
 
 
 def _scan_reader(root: Path) -> Reader:
-    from app.io.scan_io import load_scan, save_scan
-    from app.model.scan import CylindricalScan
+    from app.io.scans.cylindrical import load_scan, save_scan
+    from app.model.remesh.scan import CylindricalScan
 
     rng = np.random.default_rng(1)
     radius = rng.uniform(60, 110, (12, 16)).astype(np.float32)
@@ -410,7 +410,7 @@ def _scan_reader(root: Path) -> Reader:
 
 
 def _dots_seed(root: Path) -> bytes:
-    from app.capture.dots import DotLayout, save_dot_layout
+    from app.model.head.dot_layout import DotLayout, save_dot_layout
 
     layout = DotLayout(names=np.array(["lip_0", "lip_1", "cheek_l"]), triangles=np.array([3, 8, 40]),
                        bary=np.array([[0.2, 0.3, 0.5], [1 / 3, 1 / 3, 1 / 3], [1.0, 0.0, 0.0]]),
@@ -422,7 +422,7 @@ def _dots_seed(root: Path) -> bytes:
 
 
 def _read_dots(target):
-    from app.capture.dots import load_dot_layout
+    from app.model.head.dot_layout import load_dot_layout
 
     return load_dot_layout(target, n_triangles=5000)
 

@@ -76,11 +76,11 @@ def _mesh_seeds(root: Path, data: Path | None) -> dict[str, list[tuple[Path, str
     and MediaPipe's canonical face (OBJ) when the shared data is there."""
     import pygltflib
 
-    from app.io.character_export import write_glb, write_obj
-    from app.io.export import export_clip
-    from app.io.mesh_io import write_ply
+    from app.export import export_clip
+    from app.export.character import write_glb, write_obj
+    from app.io.scans.meshes import write_ply
     from app.io.template_io import builtin_template_path, load_template
-    from app.model.synthetic_clip import synthetic_clip
+    from app.model.studio.synthetic_clip import synthetic_clip
 
     t = load_template(builtin_template_path())
     out: dict[str, list] = {"obj": [], "ply": [], "glb": []}
@@ -229,10 +229,10 @@ def _char_check(v, target) -> str | None:
 def more_readers(root: Path, data: Path | None, names=None) -> dict[str, Reader]:
     """The readers of this module, seeded in ``root`` (``data``: the shared data folder);
     ``names``: the readers wanted (the Face Space's seed takes seconds to build)."""
-    from app.io.export._common import read_manifest
+    from app.export._common import read_manifest
     from app.io.markers import read_c3d, read_csv, read_marker_npz
-    from app.io.mesh_io import read_mesh, read_obj_vertices
-    from app.io.scan_import import load_any_scan
+    from app.io.scans.load import load_any_scan
+    from app.io.scans.meshes import read_mesh, read_obj_vertices
 
     meshes = _mesh_seeds(root / "meshes", data)
     readers: dict[str, Reader] = {}
@@ -290,9 +290,9 @@ def _face_space_reader(root: Path) -> Reader:
 
 
 def _manifest_reader(root: Path, read_manifest) -> Reader:
-    from app.io.export import export_clip
+    from app.export import export_clip
     from app.io.template_io import builtin_template_path, load_template
-    from app.model.synthetic_clip import synthetic_clip
+    from app.model.studio.synthetic_clip import synthetic_clip
 
     clip = synthetic_clip(load_template(builtin_template_path()), seconds=0.2, fps=25, seed=5)
     folder = export_clip(clip, root / "manifest" / "take.ply",)
@@ -311,16 +311,16 @@ def project_contents_reader(root: Path) -> Reader:
     """A saved project holding a performance (the Animate tab's document and its curves) and a
     character (the Characters tab's person): each file of the folder mutated in turn; read is
     Project.load, then every performance and character loaded from it."""
-    from app.io.characters import list_characters, load_character, save_character
-    from app.io.performance_io import list_performances, load_performance, save_performance
-    from app.io.project import Project
+    from app.io.project.characters import list_characters, load_character, save_character
+    from app.io.project.document import Project
+    from app.io.project.performances import list_performances, load_performance, save_performance
     from app.io.template_io import builtin_template_path, load_template
-    from app.model.character import character_from_person
-    from app.model.emotions import EmotionTrack
-    from app.model.library import build_library
-    from app.model.performance_doc import PerformanceDoc, VisemeEdit
-    from app.model.phonemes import Phone, PhonemeTrack
-    from app.model.transcription import transcribe
+    from app.model.animation.emotions import EmotionTrack
+    from app.model.animation.performance import PerformanceDoc, VisemeEdit
+    from app.model.face_space.character import character_from_person
+    from app.model.speech.phonemes import Phone, PhonemeTrack
+    from app.model.speech.transcription import transcribe
+    from app.model.studio.library import build_library
 
     template = load_template(builtin_template_path())
     lib = build_library(template, n_faces=3, n_reference=2, texture_size=(16, 16))

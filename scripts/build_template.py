@@ -14,7 +14,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.io.template_io import builtin_template_path, save_template  # noqa: E402
-from app.model.headgen import build_generic_head  # noqa: E402
+from app.model.head.generate import build_generic_head  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

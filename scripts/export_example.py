@@ -1,4 +1,4 @@
-"""Export a synthetic clip (not speech: smooth mouth motion, app/model/synthetic_clip.py) on the
+"""Export a synthetic clip (not speech: smooth mouth motion, app/model/studio/synthetic_clip.py) on the
 built-in template to every format, and print the time (wall clock, and CPU time of this
 process and its children such as ffmpeg) and size of each export with the machine's load. The README's export figures come from this script.
 
@@ -27,11 +27,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from app.export import export_clip  # noqa: E402
 from app.io.audio import write_wav  # noqa: E402
-from app.io.export import export_clip  # noqa: E402
 from app.io.template_io import load_builtin_template  # noqa: E402
-from app.model.clip import AnimationClip  # noqa: E402
-from app.model.synthetic_clip import synthetic_clip  # noqa: E402
+from app.model.animation.clip import AnimationClip  # noqa: E402
+from app.model.studio.synthetic_clip import synthetic_clip  # noqa: E402
 
 OUTPUTS = {"glb": "example.glb", "baked.glb": "example_baked.glb", "mp4": "example.mp4",
            "obj": "example_obj.obj", "ply": "example_ply.ply", "csv": "example.csv",

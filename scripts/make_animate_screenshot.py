@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     from PySide6.QtWidgets import QApplication, QMessageBox
 
     app = QApplication.instance() or QApplication([])
-    from app.model import timeline_edits as te
+    from app.model.animation import edits as te
     from app.views.main_window import MainWindow
 
     win = MainWindow()

@@ -28,8 +28,8 @@ def main(argv=None) -> int:
     from PIL import Image, ImageDraw
 
     from app.io.speech_model import default_character, default_library
-    from app.model.animate import jaw_angles
-    from app.model.emotions import expression_fields
+    from app.model.animation.animate import jaw_angles
+    from app.model.animation.emotions import expression_fields
     from app.render.head import HeadActor, set_view
 
     names = ["neutral"] + [n.strip() for n in args.names.split(",") if n.strip()]

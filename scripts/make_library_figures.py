@@ -83,9 +83,9 @@ def articulation_plot(lib, out: Path, person_id: str, sentence_id: str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from app.model.actions import mouth_measures
-    from app.model.dynamics import track_of
-    from app.model.library import simulate_performance
+    from app.model.studio.actions import mouth_measures
+    from app.model.studio.dynamics import track_of
+    from app.model.studio.library import simulate_performance
 
     person = lib.person(person_id)
     sent = lib.sentence(sentence_id)

@@ -8,14 +8,14 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from app.model.transcription import viseme_inventory
+from app.model.speech.transcription import viseme_inventory
 
 
 def synthetic_speech(template):
     """(space, {viseme: point}) with ``space.components`` (16, n, 3): jaw (0.2 rad per unit),
     round, spread left/right, protrude; the rest zero."""
-    from app.model.actions import lip_action_fields
-    from app.model.emotions import action_field, load_emotions
+    from app.model.animation.emotions import action_field, load_emotions
+    from app.model.studio.actions import lip_action_fields
 
     fields = lip_action_fields(template)
     jaw = action_field(template, load_emotions().actions["jaw_drop"]) / 0.12 * 0.2

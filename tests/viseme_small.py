@@ -10,8 +10,8 @@ from functools import lru_cache
 def small_build():
     """``(library, training data, space, visemes, warp errors)``."""
     from app.io.library_io import build_default_library
-    from app.model.viseme_space import fit_viseme_space
-    from app.model.viseme_training import WarpErrors, library_training_data
+    from app.model.viseme_space.space import fit_viseme_space
+    from app.model.viseme_space.training import WarpErrors, library_training_data
 
     lib = build_default_library(small=True)
     werr = WarpErrors()

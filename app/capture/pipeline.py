@@ -21,7 +21,7 @@ def layout_neutral_dots(source, template=None, layout=None) -> tuple[np.ndarray,
     """(K, 3) dot centres on the neutral face in the head frame (mm) and their (K,) names.
 
     From a simulated take's ground truth (the layout the dots were painted by), or from a
-    :class:`app.capture.dots.DotLayout` on ``template``'s neutral skin.
+    :class:`app.model.head.dot_layout.DotLayout` on ``template``'s neutral skin.
     """
     if layout is not None:
         if template is None:

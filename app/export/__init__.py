@@ -1,4 +1,4 @@
-"""Exporters of a baked performance (:class:`~app.model.clip.AnimationClip`).
+"""Exporters of a baked performance (:class:`~app.model.animation.clip.AnimationClip`).
 
 ``export_clip(clip, path, progress=..., **options)`` picks the format from the file name:
 
@@ -25,8 +25,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from app.io.export._common import ExportError, prepare_output
-from app.model.progress import ProgressFn
+from app.export._common import ExportError, prepare_output
+from app.model.common.progress import ProgressFn
 
 CSV_KINDS = ("feature_points", "curves", "arkit")
 
@@ -70,22 +70,22 @@ def export_clip(clip, path: str | Path, *, progress: ProgressFn | None = None,
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".glb":
-        from app.io.export.glb import export_glb as fn
+        from app.export.glb import export_glb as fn
     elif suffix == ".mp4":
-        from app.io.export.video import export_mp4 as fn
+        from app.export.video import export_mp4 as fn
     elif suffix in (".obj", ".ply"):
-        from app.io.export.sequence import export_sequence
+        from app.export.sequence import export_sequence
 
         def fn(clip, path, *, progress=None, parts=True):
             return export_sequence(clip, path, fmt=suffix[1:], progress=progress, parts=parts)
     elif suffix == ".csv":
         kind = csv_kind(path, options.pop("csv", None))
         if kind == "arkit":
-            from app.io.export.arkit import export_arkit_csv as fn
+            from app.export.arkit import export_arkit_csv as fn
         elif kind == "curves":
-            from app.io.export.tables import export_curves_csv as fn
+            from app.export.tables import export_curves_csv as fn
         else:
-            from app.io.export.tables import export_feature_points_csv as fn
+            from app.export.tables import export_feature_points_csv as fn
     elif suffix == ".gltf":
         raise ExportError(path, "write a .glb (binary glTF, one file with its data) instead "
                                 "of .gltf")

@@ -2,7 +2,7 @@
 binary glTF 2.0 (GLB, texture embedded).
 
 Both files hold the skin (with its UVs and texture) and every part as a separate object with its
-display colour. (Performances go out through :mod:`app.io.export`; the GLB here uses its
+display colour. (Performances go out through :mod:`app.export`; the GLB here uses its
 builder and materials.) OBJ keeps the template's millimetres and quads; glTF is in metres (its unit by
 specification), triangulated, with smooth vertex normals; the axes are glTF's as well (y up,
 +z forward: the template already uses them). Every file is written atomically.
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from app.io.atomic import atomic_write_bytes, atomic_write_text
-from app.model.template import Template, quads_to_triangles
+from app.model.head.template import Template, quads_to_triangles
 
 
 def png_bytes(image: np.ndarray) -> bytes:
@@ -82,9 +82,9 @@ def write_glb(template: Template, path: str | Path, *, name: str = "character") 
     as a performance GLB."""
     import pygltflib as gl
 
-    from app.io.export.glb import M_PER_MM, _part_material, _skin_material
-    from app.io.export.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GlbBuilder
-    from app.model.normals import vertex_normals
+    from app.export.glb import M_PER_MM, _part_material, _skin_material
+    from app.export.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GlbBuilder
+    from app.model.common.normals import vertex_normals
 
     path = Path(path)
     if path.suffix.lower() != ".glb":

@@ -1,4 +1,4 @@
-"""glTF 2.0 binary (``.glb``) export of an :class:`~app.model.clip.AnimationClip`.
+"""glTF 2.0 binary (``.glb``) export of an :class:`~app.model.animation.clip.AnimationClip`.
 
 Scene (units: metres, as glTF wants; our axes are glTF's: +y up, +z forward, +x the person's
 left)::
@@ -41,18 +41,18 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from app.io.atomic import atomic_write_bytes
-from app.io.export._common import audio_duration, clip_summary, jsonable, os_error, prepare_output
-from app.io.export.gltf_builder import (
+from app.export._common import audio_duration, clip_summary, jsonable, os_error, prepare_output
+from app.export.gltf_builder import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
     GlbBuilder,
     batch_vertex_normals,
     vertex_normals,
 )
-from app.model.actions import posed_tongue
-from app.model.progress import ProgressFn, report
-from app.model.template import quads_to_triangles
+from app.io.atomic import atomic_write_bytes
+from app.model.common.progress import ProgressFn, report
+from app.model.head.template import quads_to_triangles
+from app.model.studio.actions import posed_tongue
 
 M_PER_MM = 0.001
 SKIN_COLOR = (0.87, 0.69, 0.60)

@@ -12,7 +12,7 @@ import io
 import numpy as np
 import pygltflib as gl
 
-from app.model.normals import batch_vertex_normals, vertex_normals  # noqa: F401
+from app.model.common.normals import batch_vertex_normals, vertex_normals  # noqa: F401
 
 ARRAY_BUFFER = 34962
 ELEMENT_ARRAY_BUFFER = 34963

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError
-from app.io.export._common import (
+from app.export._common import (
     MANIFEST,
     ExportError,
     atomic_folder,
@@ -35,7 +35,7 @@ from app.io.export._common import (
     read_manifest,
     write_manifest,
 )
-from app.model.progress import ProgressFn, report
+from app.model.common.progress import ProgressFn, report
 
 SKIN_COLOR = (0.87, 0.69, 0.60)
 

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from app.export._common import ExportError, os_error, prepare_output
 from app.io.atomic import atomic_open
-from app.io.export._common import ExportError, os_error, prepare_output
-from app.model.progress import ProgressFn, report
+from app.model.common.progress import ProgressFn, report
 
 
 def fp_sort_key(name: str):

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from app.export._common import ExportError, audio_duration, os_error, prepare_output
 from app.io.atomic import default_mode, fsync_dir
-from app.io.export._common import ExportError, audio_duration, os_error, prepare_output
-from app.model.progress import ProgressFn, report
+from app.model.common.progress import ProgressFn, report
 
 
 def video_frame_map(clip, audio_seconds: float | None) -> np.ndarray:

@@ -19,7 +19,8 @@ import numpy as np
 
 from app.errors import InputFileError, UserError
 from app.io.atomic import atomic_write_bytes
-from app.model.face_space import (
+from app.model.common.progress import ProgressFn, report, sub_progress
+from app.model.face_space.space import (
     Attribute,
     AttributeSpec,
     FaceSpace,
@@ -27,7 +28,6 @@ from app.model.face_space import (
     build_face_space,
     population_from_library,
 )
-from app.model.progress import ProgressFn, report, sub_progress
 
 #: The largest coordinate (mm) of a face in a Face Space file.
 MAX_COORD_MM = 1e4

@@ -11,7 +11,7 @@ looking along +z), so importing scales by 10. The parts listed in its README bec
   and the gums-and-tongue mesh split into ``upper_gums``, ``lower_gums`` and ``tongue`` by the
   position of each face (above the teeth gap; inside the lower dental arch);
 * the 68 Multi-PIE landmarks become MPEG-4 FPs where they correspond
-  (:data:`app.model.template.FP_TO_MULTIPIE68`; an FP defined by several landmarks takes the skin
+  (:data:`app.model.head.template.FP_TO_MULTIPIE68`; an FP defined by several landmarks takes the skin
   vertex nearest to their mean); all 68 stay available, in order, as region
   ``landmarks_multipie68``;
 * the jaw: the ``jawOpen`` expression is explained as a rigid motion of the lower teeth (least
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError
-from app.model.template import FP_TO_MULTIPIE68, JawModel, Part, Template
+from app.model.head.template import FP_TO_MULTIPIE68, JawModel, Part, Template
 
 # vertex ranges of the ICT Face Model Light (UPSTREAM_README.md), end exclusive
 _SKIN_END = 14062           # face [0, 9409), head and neck, mouth socket, eye sockets

@@ -23,8 +23,9 @@ import numpy as np
 
 from app.errors import InputFileError
 from app.io.atomic import atomic_write_text
-from app.model.articulation import Style
-from app.model.library import (
+from app.model.common.progress import ProgressFn, report, sub_progress
+from app.model.studio.articulation import Style
+from app.model.studio.library import (
     STYLE_FACE_SHARE,
     AnatomyModel,
     IdentityModel,
@@ -33,7 +34,6 @@ from app.model.library import (
     Sentence,
     build_library,
 )
-from app.model.progress import ProgressFn, report, sub_progress
 
 FORMAT = "viseme-studio-library"
 FORMAT_VERSION = 1
@@ -85,7 +85,7 @@ def ict_inputs(ict_dir: str | Path):
     from scipy.spatial import cKDTree
 
     from app.io.ict import load_ict_template
-    from app.model.arkit_rig import ArkitRig, jaw_full_angle, load_arkit_mapping
+    from app.model.studio.arkit_rig import ArkitRig, jaw_full_angle, load_arkit_mapping
 
     ict_dir = Path(ict_dir)
     npz_path = ict_dir / "ict_face_model_light.npz" if ict_dir.is_dir() else ict_dir
@@ -154,7 +154,7 @@ def build_default_library(*, small: bool = False, seed: int = 0, template=None,
                           style_face_share: float = STYLE_FACE_SHARE) -> Library:
     """The built-in library on the built-in template (``small``: the test variant;
     ``style_face_share``: how much of the speaking style follows the face, see
-    :func:`app.model.library.build_library`)."""
+    :func:`app.model.studio.library.build_library`)."""
     from app.io.template_io import load_builtin_template
 
     builtin = load_builtin_template()
@@ -306,7 +306,7 @@ def library_from_json(doc: dict, where: Path | str = "<library>", *, template=No
                                  field="shape_model")
         shape_model = AnatomyModel(template)
     if rig is None:
-        from app.model.actions import TemplateRig
+        from app.model.studio.actions import TemplateRig
 
         rig = TemplateRig(template)
     persons: list[Person] = []
@@ -484,7 +484,7 @@ def measure_build(*, small: bool = False, seed: int = 0, template=None, tmp_dir=
     person (everything the compact document stands for, except the capture renders)."""
     import tempfile
 
-    from app.model.library import simulate_performance
+    from app.model.studio.library import simulate_performance
 
     if template is None:
         from app.io.template_io import load_builtin_template

@@ -2,8 +2,8 @@
 
 A :class:`PerformanceRig` bundles the character (its template), the Viseme Space and the
 character's personalised visemes; :meth:`PerformanceRig.bake` turns a
-:class:`~app.model.performance_doc.PerformanceDoc` into an
-:class:`~app.model.clip.AnimationClip` through the same :func:`app.model.animate.
+:class:`~app.model.animation.performance.PerformanceDoc` into an
+:class:`~app.model.animation.clip.AnimationClip` through the same :func:`app.model.animation.animate.
 animate_performance` the CLI uses, caching the expression fields so that an edit re-bakes in
 milliseconds. :func:`load_rig` finds the character (a project character, or the built-in
 default face) and the speech model (cached); :func:`new_performance` makes a document from
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import UserError
-from app.model.progress import ProgressFn, report, sub_progress
+from app.model.common.progress import ProgressFn, report, sub_progress
 
 PHONEME_SUFFIXES = {".textgrid": "textgrid", ".lab": "lab", ".tsv": "tsv", ".csv": "tsv",
                     ".pho": "pho"}
@@ -28,7 +28,7 @@ PHONEME_SUFFIXES = {".textgrid": "textgrid", ".lab": "lab", ".tsv": "tsv", ".csv
 
 @dataclass(eq=False)
 class PerformanceRig:
-    """``character`` a :class:`~app.model.character.Character`; ``space`` its Viseme Space
+    """``character`` a :class:`~app.model.face_space.character.Character`; ``space`` its Viseme Space
     (``components`` (16, n, 3)); ``visemes`` name -> personalised point (``.mean`` (16,),
     ``.cov`` (16, 16))."""
 
@@ -71,7 +71,7 @@ class PerformanceRig:
         return list(self.visemes)
 
     def _emotion_fields(self, doc) -> dict:
-        from app.model.emotions import expression_fields
+        from app.model.animation.emotions import expression_fields
 
         missing = sorted({e.name for e in doc.emotions} - set(self._fields))
         if missing:
@@ -80,15 +80,15 @@ class PerformanceRig:
 
     def bake(self, doc):
         """(AnimationClip) of ``doc`` with the animator's edits; fills ``doc.curves``."""
-        from app.model.animate import animate_performance
+        from app.model.animation.animate import animate_performance
 
         return animate_performance(doc, self.template, self.space, self.visemes,
                                    emotion_fields=self._emotion_fields(doc))
 
     def generated_curves(self, doc) -> np.ndarray:
         """(T, 16) the curves as generated, without the animator's viseme edits."""
-        from app.model.animate import speech_curves
-        from app.model.trajectory import frame_times
+        from app.model.animation.animate import speech_curves
+        from app.model.animation.trajectory import frame_times
 
         times = frame_times(doc.start, doc.end, doc.fps)
         return speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
@@ -107,7 +107,7 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
     if character in ("", "default"):
         ch = speech_model.default_character(library)
     else:
-        from app.io.characters import list_characters, load_character
+        from app.io.project.characters import list_characters, load_character
 
         if project is None or character not in list_characters(project):
             raise UserError(f"the project has no character {character!r}")
@@ -116,7 +116,7 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
         raise UserError(f"character {ch.name!r} has no Face Space weights; project it onto the "
                         "reference persons first (Face Space tab)")
     report(progress, 0.1, "speech model")
-    from app.io.viseme_space_io import has_viseme_space, load_viseme_space
+    from app.io.project.viseme_space import has_viseme_space, load_viseme_space
 
     if project is not None and has_viseme_space(project):       # the project's own, as the CLI
         space, vis, _ = load_viseme_space(project)
@@ -147,15 +147,15 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
     kept in :func:`speech_folder`), from ``audio`` + ``transcript`` (aligned) or from a
     ``phonemes`` file (TextGrid, lab, TSV/CSV, pho; with an optional ``audio`` file whose time
     0 is the phonemes' time 0)."""
-    from app.model.performance_doc import PerformanceDoc
-    from app.model.trajectory import animation_defaults
-    from app.model.transcription import transcribe
+    from app.model.animation.performance import PerformanceDoc
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.transcription import transcribe
 
     defaults = animation_defaults()
     if sum(x is not None for x in (text, phonemes, transcript)) != 1:
         raise UserError("give a text, a phoneme file, or an audio file with its transcript")
     if transcript is not None:
-        from app.io.align import align_files
+        from app.model.speech.align import align_files
 
         if audio is None:
             raise UserError("a transcript goes with the audio file it transcribes")
@@ -164,7 +164,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
         source = {"kind": "audio", "path": str(audio), "transcript": str(transcript)}
         audio_path = str(audio)
     elif text is not None:
-        from app.io.align import text_to_track
+        from app.model.speech.align import text_to_track
 
         if not text.strip():
             raise UserError("the text to speak is empty")
@@ -205,8 +205,8 @@ def reread_transcription(doc, *, min_pause: float | None = None,
                          bilabial_lead: float | None = None):
     """The transcription of ``doc``'s phonemes again: a phoneme file is read anew (it may have
     been corrected), other sources re-use the stored phoneme track."""
-    from app.model.trajectory import animation_defaults
-    from app.model.transcription import transcribe
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.transcription import transcribe
 
     track = doc.transcription.phonemes
     if doc.source.get("kind") in PHONEME_SUFFIXES.values() and doc.source.get("path"):

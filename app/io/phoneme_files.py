@@ -1,4 +1,4 @@
-"""Phoneme files to and from :class:`~app.model.phonemes.PhonemeTrack`.
+"""Phoneme files to and from :class:`~app.model.speech.phonemes.PhonemeTrack`.
 
 Formats (reader / writer):
 
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError
-from app.model.phonemes import (
+from app.model.speech.phonemes import (
     MAX_LABEL_LEN,
     MAX_TIME,
     SILENCE,
@@ -162,7 +162,7 @@ class _Items:
 
 
 def _unknown_label_problem(label: str, alphabet: str) -> str:
-    from app.model.phonemes import ipa_label
+    from app.model.speech.phonemes import ipa_label
 
     if alphabet == "mbrola":
         return (f"unknown phone label {label!r}: not an MBROLA English (us1/us2/us3/en1) or "
@@ -576,7 +576,7 @@ def read_pho(path: str | Path) -> PhonemeTrack:
 
 def write_pho(track: PhonemeTrack, path: str | Path) -> Path:
     """Write an MBROLA ``.pho`` with ARPAbet-mapped MBROLA us1 names (pitch points omitted)."""
-    from app.model.phonemes import label_table
+    from app.model.speech.phonemes import label_table
 
     reverse: dict[str, str] = {}
     for name, phones in label_table("mbrola").items():
@@ -623,7 +623,7 @@ def write_transcription_json(transcription, path: str | Path) -> Path:
 def read_transcription_json(path: str | Path):
     from app.errors import UserError
     from app.guarded import parse_json
-    from app.model.transcription import Transcription
+    from app.model.speech.transcription import Transcription
 
     path = Path(path)
     data = parse_json(_read_text(path, "a viseme-studio transcription (JSON)"), path)

@@ -20,11 +20,11 @@ import numpy as np
 
 from app.errors import InputFileError
 from app.io.atomic import atomic_open
-from app.model.progress import ProgressFn, report, sub_progress
+from app.model.common.progress import ProgressFn, report, sub_progress
 
 FORMAT = "viseme-studio.speech-model"
-_CODE = ("app/model/viseme_space.py", "app/model/viseme_training.py", "app/model/dense_warp.py",
-         "app/model/library.py", "app/model/articulation.py", "app/model/actions.py")
+_CODE = ("app/model/viseme_space/space.py", "app/model/viseme_space/training.py", "app/model/viseme_space/warp.py",
+         "app/model/studio/library.py", "app/model/studio/articulation.py", "app/model/studio/actions.py")
 _ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -59,7 +59,7 @@ def save_speech_model(space, visemes, path: str | Path) -> Path:
 def load_speech_model(path: str | Path):
     """(VisemeSpace, VisemeSet) from a file written by :func:`save_speech_model`."""
     from app.guarded import NpzReader, json_text_array
-    from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
+    from app.model.viseme_space.space import VisemePoint, VisemeSet, VisemeSpace
 
     path = Path(path)
     try:
@@ -124,7 +124,7 @@ def default_speech_model(library=None, *, progress: ProgressFn | None = None,
                          source: str = "dots"):
     """(VisemeSpace, VisemeSet) of ``library`` (default: the built-in one), built once and then
     read from the cache."""
-    from app.model.viseme_space import build_viseme_space
+    from app.model.viseme_space.space import build_viseme_space
 
     library = library or default_library()
     path = cache_dir() / f"speech-model-{source}-{_key(library)}.npz"
@@ -149,7 +149,7 @@ def default_character(library=None):
     """The built-in default face: the library's first face that is not a reference person (so
     its visemes are personalised, not copied), with its Face Space weights on the reference
     persons from the affine projection."""
-    from app.model.character import character_from_person
+    from app.model.face_space.character import character_from_person
 
     library = library or default_library()
     others = [p for p in library.persons if not p.is_reference]

@@ -1,7 +1,7 @@
 """Tracked takes for Viseme Space: a recording folder (tracked here by the Track stage) or a
 marker file the Track stage wrote (C3D / CSV), with the take's phoneme timing.
 
-:func:`load_take` gives an :class:`app.model.tracked_training.TakeDots`:
+:func:`load_take` gives an :class:`app.model.viseme_space.tracked.TakeDots`:
 
 * a recording folder (docs/recording-format.md) is tracked by
   :func:`app.capture.pipeline.run_tracking` (the dots in the camera frame, gaps filled);
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError, UserError
-from app.model.tracked_training import TRACKED, TakeDots, frame_visemes
+from app.model.viseme_space.tracked import TRACKED, TakeDots, frame_visemes
 
 MARKER_SUFFIXES = (".c3d", ".csv")
 
@@ -149,12 +149,12 @@ def takes_training_data(specs: list, person_data: Callable, template, *,
     ``specs``: ``(person or None, take path, phones or None)`` per take; ``person_data(pid)``
     -> ``(neutral (n, 3) mm, DotLayout)`` of a person (raises :class:`UserError` for an
     unknown one); ``rule``: keyword arguments of
-    :func:`app.model.tracked_training.tracked_person_frames` (the lost-sample rule). Recordings
+    :func:`app.model.viseme_space.tracked.tracked_person_frames` (the lost-sample rule). Recordings
     are tracked (80 % of the progress when all takes are recordings), marker files read.
     """
     from dataclasses import replace
 
-    from app.model.tracked_training import tracked_person_frames
+    from app.model.viseme_space.tracked import tracked_person_frames
 
     if not specs:
         raise UserError("no takes given")

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError
-from app.model.template import JawModel, Part, Template, TemplateInvalid
+from app.model.head.template import JawModel, Part, Template, TemplateInvalid
 
 FORMAT = "viseme-studio-template"
 FORMAT_VERSION = 1
@@ -85,7 +85,7 @@ def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
 def save_template(t: Template, path) -> None:
     """Write ``t`` to ``path`` (``.npz``) atomically and deterministically.
 
-    Raises :class:`app.model.template.TemplateInvalid` (a ValueError) if ``t`` is inconsistent;
+    Raises :class:`app.model.head.template.TemplateInvalid` (a ValueError) if ``t`` is inconsistent;
     nothing is written then.
     """
     t.validate()

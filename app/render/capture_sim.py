@@ -1,10 +1,10 @@
 """The simulated capture studio: renders an RGB-D recording of a speaking face with painted dots.
 
 A performance (per-frame skin and parts in the studio frame, e.g.
-:class:`app.model.library.Performance`) is rendered off-screen with VTK, frame by frame:
+:class:`app.model.studio.library.Performance`) is rendered off-screen with VTK, frame by frame:
 
 * the person's texture with the 116 dots painted into it in UV space
-  (:func:`app.capture.dots.paint_dots`), so the dots stretch with the skin and are hidden by the
+  (:func:`app.model.head.dot_layout.paint_dots`), so the dots stretch with the skin and are hidden by the
   lips, the teeth and the mouth corners where the geometry hides them;
 * eyes, teeth, gums and tongue (one mesh with per-vertex colours), and a studio backdrop (the
   background colour, at a known depth ``WALL_MM``);
@@ -38,17 +38,17 @@ import cv2
 import numpy as np
 
 from app.capture.camera import CameraIntrinsics
-from app.capture.dots import (
+from app.capture.recording import GroundTruth, RecordingWriter
+from app.model.common.normals import weld_matrix
+from app.model.common.progress import ProgressFn, report
+from app.model.head.dot_layout import (
     DotLayout,
     dot_samples,
     make_dot_layout,
     paint_dots,
     texture_scale_for_dots,
 )
-from app.capture.recording import GroundTruth, RecordingWriter
-from app.model.normals import weld_matrix
-from app.model.progress import ProgressFn, report
-from app.model.scan import eyeball_colors
+from app.model.remesh.scan import eyeball_colors
 
 BACKDROP_RGB = (92, 98, 108)
 WALL_MM = 1100.0   # z of the backdrop wall in the camera frame
@@ -415,7 +415,7 @@ def render_capture(
     """Render ``perf`` into a recording folder ``out`` (see :mod:`app.capture.recording`).
 
     Args:
-        perf: a performance (``app.model.library.Performance`` or :class:`PosedSequence`).
+        perf: a performance (``app.model.studio.library.Performance`` or :class:`PosedSequence`).
         template: the template of the person (``Library.person_template``), for triangles, UVs,
             parts and the neutral face the dots are placed on.
         texture: (h, w, 3) uint8 person texture in the template's UV layout (None: the

@@ -1,4 +1,4 @@
-"""Off-screen rendering of an :class:`~app.model.clip.AnimationClip`, frame by frame, in the
+"""Off-screen rendering of an :class:`~app.model.animation.clip.AnimationClip`, frame by frame, in the
 head style of :mod:`app.render.head` (same actors, lights and camera set-ups).
 
 ``ClipRenderer(clip, size=(640, 640), view="front")`` owns an off-screen plotter;
@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pyvista as pv
 
-from app.model.normals import vertex_normals
-from app.model.template import quads_to_triangles
+from app.model.common.normals import vertex_normals
+from app.model.head.template import quads_to_triangles
 from app.render.head import VIEWS, HeadActor, set_view
 
 BACKGROUND = (0.93, 0.94, 0.96)

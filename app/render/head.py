@@ -1,4 +1,4 @@
-"""pyvista adapter for a head :class:`~app.model.template.Template`: skin (textured, plain or a
+"""pyvista adapter for a head :class:`~app.model.head.template.Template`: skin (textured, plain or a
 per-vertex heat map), its parts, optional feature-point spheres with labels; plus off-screen
 rendering to PNG.
 
@@ -21,9 +21,9 @@ from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
 from vtkmodules.vtkRenderingCore import vtkPolyDataMapper
 
-from app.model.normals import weld_matrix
-from app.model.scan import eyeball_colors
-from app.model.template import Template
+from app.model.common.normals import weld_matrix
+from app.model.head.template import Template
+from app.model.remesh.scan import eyeball_colors
 from app.render.fp_overlay import FP_COLOR, FeaturePointMarks
 
 __all__ = ["FP_COLOR", "HeadActor", "VIEWS", "quad_polydata", "render_template_png",

@@ -2,7 +2,7 @@
 map of its distance to the scan) and the landmarks (coloured by confidence, labelled, draggable).
 
 Everything is drawn in the scan's frame (mm). Fed from model objects
-(:class:`app.model.scan.CylindricalScan`, :class:`app.model.remesh.FitResult`).
+(:class:`app.model.remesh.scan.CylindricalScan`, :class:`app.model.remesh.fit.FitResult`).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ def generate_job(*, text, phonemes, audio, transcript, fps, name, character, rig
               progress=None):
     """Worker: a new performance and, when not loaded yet, the rig it plays on."""
     from app.io.performance_rig import load_rig, new_performance
-    from app.model.progress import sub_progress
+    from app.model.common.progress import sub_progress
 
     doc = new_performance(name, text=text, phonemes=phonemes, audio=audio, transcript=transcript,
                           fps=fps, character=character, progress=sub_progress(progress, 0.0, 0.5))
@@ -36,7 +36,7 @@ def load_rig_job(project, character, progress=None):
 
 
 def export_job(rig, doc, path, progress=None):
-    from app.io.export import export_clip
+    from app.export import export_clip
 
     clip = rig.bake(doc)
     return export_clip(clip, path, progress=progress)

@@ -1,13 +1,13 @@
 """The Animate tab: make a performance, tweak its visemes and emotions on the timeline, play it.
 
 The performance is a project value (``performances/<name>``, a
-:class:`~app.model.performance_doc.PerformanceDoc` as JSON); every edit is one undoable
+:class:`~app.model.animation.performance.PerformanceDoc` as JSON); every edit is one undoable
 ``SetValue`` of it, and the tab redraws from the project whenever that value changes (an edit,
 undo, redo, opening a project), napari style. A drag previews live -- the face in the viewer and
 the curves follow the pointer -- and pushes one undo step on release; a slider drag pushes
 commands that merge into one step.
 
-One :class:`~app.model.playback.Playback` owns the current time; the viewer, the timeline and
+One :class:`~app.model.animation.playback.Playback` owns the current time; the viewer, the timeline and
 the inspector follow it. Playback runs on the wall clock (a timer polls it), so frames are
 dropped rather than the performance slowed down when drawing is late.
 
@@ -45,12 +45,12 @@ from PySide6.QtWidgets import (
 )
 
 from app.errors import UserError
-from app.io import performance_io  # noqa: F401  (registers the performance value schema)
-from app.io.performance_io import PREFIX, list_performances
-from app.model import timeline_edits as te
-from app.model.commands import SetValue
-from app.model.performance_doc import PerformanceDoc
-from app.model.playback import Playback
+from app.io.project import performances as performance_io  # noqa: F401  (registers the performance value schema)
+from app.io.project.performances import PREFIX, list_performances
+from app.model.animation import edits as te
+from app.model.animation.performance import PerformanceDoc
+from app.model.animation.playback import Playback
+from app.model.common.commands import SetValue
 from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
 from app.views.timeline import TimelineView, component_colour
 from app.views.undo import push
@@ -159,7 +159,7 @@ class AnimateTab(QWidget):
         self.export_button.setPopupMode(QToolButton.InstantPopup)
         self.export_button.setToolTip("Export the edited performance")
         menu = QMenu(self.export_button)
-        from app.io.export import FORMATS
+        from app.export import FORMATS
 
         for suffix, desc in FORMATS:
             act = menu.addAction(f"{desc} ({suffix})")
@@ -229,7 +229,7 @@ class AnimateTab(QWidget):
         emo = QGroupBox("Emotion")
         el = QGridLayout(emo)
         self.emotion_combo = QComboBox()
-        from app.model.emotions import load_emotions
+        from app.model.animation.emotions import load_emotions
 
         for e in load_emotions().expressions.values():
             self.emotion_combo.addItem(e.name)

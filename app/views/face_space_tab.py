@@ -34,7 +34,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.errors import UserError
-from app.model.commands import DeleteKey, Macro, SetArray, SetValue
+from app.model.common.commands import DeleteKey, Macro, SetArray, SetValue
 from app.views.undo import push
 
 DESIGN_KEY = "face_space/design"
@@ -348,7 +348,7 @@ class FaceSpaceTab(QWidget):
         self.summary_label.setText("Building cancelled.")
 
     def set_space(self, space, source: str = "builtin") -> None:
-        """Use ``space`` (a :class:`~app.model.face_space.FaceSpace`) for the sliders."""
+        """Use ``space`` (a :class:`~app.model.face_space.space.FaceSpace`) for the sliders."""
         self.space = space
         self.source = source
         self._shown_template = None
@@ -457,7 +457,7 @@ class FaceSpaceTab(QWidget):
     def _on_press(self) -> None:
         self._press_value = self._project.get_value(DESIGN_KEY)
         if self._press_value is None:
-            from app.model.commands import ABSENT
+            from app.model.common.commands import ABSENT
 
             self._press_value = ABSENT
 
@@ -532,7 +532,7 @@ class FaceSpaceTab(QWidget):
         self._push_design(cs, ct, "Face Space: reset")
 
     def _refresh_start_list(self) -> None:
-        from app.io.characters import list_characters
+        from app.io.project.characters import list_characters
 
         current = self.start_combo.currentData()
         self.start_combo.clear()
@@ -556,7 +556,7 @@ class FaceSpaceTab(QWidget):
         kind, _, name = start.partition(":")
         if kind == "person":
             return self.space.person_coefficients(name)
-        from app.io.characters import load_character
+        from app.io.project.characters import load_character
 
         ch = load_character(self._project, name, self.space.template)
         return self.space.encode(ch.template)
@@ -610,7 +610,7 @@ class FaceSpaceTab(QWidget):
             self._update_projection(blocks["skin"])
 
     def _show_template(self, blocks) -> None:
-        from app.model.character import template_with_skin
+        from app.model.face_space.character import template_with_skin
 
         sp = self.space
         viewer = self.window.viewer
@@ -650,14 +650,14 @@ class FaceSpaceTab(QWidget):
 
     # ------------------------------------------------------------------ characters
     def current_character(self, name: str | None = None):
-        """The design as a :class:`~app.model.character.Character`."""
+        """The design as a :class:`~app.model.face_space.character.Character`."""
         name = name if name is not None else self.name_edit.text().strip()
         return self.space.character(name, self._cs, self._ct,
                                     source=f"designed in Face Space ({self.space.source})")
 
     def save_character(self) -> bool:
         """Store the design as a character of the project: one undo step."""
-        from app.io.characters import character_entries, character_keys
+        from app.io.project.characters import character_entries, character_keys
 
         if self.space is None:
             return False
@@ -678,7 +678,7 @@ class FaceSpaceTab(QWidget):
 
     def export_to(self, path: str | Path) -> list[Path]:
         """Write the design's head to ``path`` (.glb, or .obj with .mtl and a texture PNG)."""
-        from app.io.character_export import export_character
+        from app.export.character import export_character
 
         ch = self.current_character(self.name_edit.text().strip() or "designed")
         return export_character(ch.template, path, name=ch.name)

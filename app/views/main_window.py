@@ -32,17 +32,17 @@ from PySide6.QtWidgets import (
 
 from app import __version__
 from app.errors import UserError
-from app.io.project import Project, find_recovery, list_autosaves
-from app.io.template_io import load_builtin_template, load_template
-from app.io.template_ref import (
+from app.io.project.document import Project, find_recovery, list_autosaves
+from app.io.project.template_ref import (
     BUILTIN,
     TEMPLATE_KEY,
     resolve_template,
     stored_template,
     template_value,
 )
-from app.model.commands import SetValue
-from app.model.template import Template
+from app.io.template_io import load_builtin_template, load_template
+from app.model.common.commands import SetValue
+from app.model.head.template import Template
 from app.views.project_dialogs import (
     TEMPLATE_FILTER,
     OpenProjectDialog,
@@ -403,7 +403,7 @@ class MainWindow(QMainWindow):
 
     def _store_template_relative_to(self, target: Path) -> None:
         """Before saving to a new folder: the template path relative to it (the same file)."""
-        from app.io.project import with_suffix
+        from app.io.project.document import with_suffix
 
         value = template_value(self.project)
         self._set_template_value_quietly(

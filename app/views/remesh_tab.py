@@ -32,9 +32,9 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.io.project import register_value_schema
-from app.model.commands import Macro, SetArray, SetValue
-from app.model.scan_features import FEATURE_NAMES
+from app.io.project.document import register_value_schema
+from app.model.common.commands import Macro, SetArray, SetValue
+from app.model.remesh.features import FEATURE_NAMES
 
 LANDMARKS_KEY = "remesh/landmarks"
 SCAN_KEY = "remesh/scan"
@@ -58,8 +58,8 @@ register_value_schema(LANDMARKS_KEY, _check_landmarks)
 def _prepare(source, unit, up, forward, template, overrides, *, progress):
     """Worker: load (a path) or take (a scan), detect, fit. Returns (scan, guess, session,
     result)."""
-    from app.io.scan_import import load_any_scan
-    from app.model.remesh import RemeshSession
+    from app.io.scans.load import load_any_scan
+    from app.model.remesh.fit import RemeshSession
 
     progress(0.05, "reading the scan")
     if isinstance(source, str | Path):
@@ -276,7 +276,7 @@ class RemeshTab(QWidget):
         self.scan, self.guess, self.session, self.result = out
         self._job = None
         self._fitted_overrides = {}
-        from app.io.scan_import import coverage_report
+        from app.io.scans.load import coverage_report
 
         cov = coverage_report(self.scan)
         text = f"{self.scan.shape[1]} angles x {self.scan.shape[0]} heights; {cov['message']}."
@@ -457,8 +457,8 @@ class RemeshTab(QWidget):
 
     def accept(self, name: str) -> None:
         """Store the fit as character ``name`` in the project (one undo step)."""
-        from app.io.characters import character_entries, character_keys
-        from app.model.remesh import fit_character
+        from app.io.project.characters import character_entries, character_keys
+        from app.model.remesh.fit import fit_character
         from app.views.undo import push
 
         res = self.result
@@ -476,7 +476,7 @@ class RemeshTab(QWidget):
         project = self.window.project
         entries = character_entries(ch)
         cmds = []
-        from app.model.commands import DeleteKey
+        from app.model.common.commands import DeleteKey
 
         for k in character_keys(project, name):
             if k not in entries:

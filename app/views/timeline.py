@@ -3,7 +3,7 @@
 Tracks from top to bottom: the time ruler (seconds and frames; drag to scrub, shift-drag to set
 the loop range), the audio waveform, words, phonemes, the viseme clips, the 16 Viseme Space
 component curves (generated dashed, edited solid) and one lane per emotion track with its keys
-and intensity curve. The playhead is drawn from the :class:`~app.model.playback.Playback`
+and intensity curve. The playhead is drawn from the :class:`~app.model.animation.playback.Playback`
 model; the widget only ever moves it through ``playback.set_time``.
 
 Mouse: wheel zooms about the pointer, shift+wheel or middle-drag pans; left-drag on the ruler,
@@ -25,7 +25,7 @@ from PySide6.QtGui import QBrush, QColor, QFont, QPainter, QPainterPath, QPen
 from PySide6.QtWidgets import QSizePolicy, QWidget
 
 from app.errors import UserError
-from app.model import timeline_edits as te
+from app.model.animation import edits as te
 
 HEADER = 92          # px, lane names on the left
 RULER_H = 26

@@ -30,7 +30,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, Tracks
-from app.model.commands import Command
+from app.model.common.commands import Command
 
 FLAG_COLOURS = {TRACKED: QColor(60, 220, 90), PREDICTED: QColor(255, 160, 30),
                 FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90)}

@@ -1,6 +1,6 @@
-"""Bridge between the Qt-free command objects of :mod:`app.model.commands` and ``QUndoStack``.
+"""Bridge between the Qt-free command objects of :mod:`app.model.common.commands` and ``QUndoStack``.
 
-Every user edit is a :class:`app.model.commands.Command`; the views push it through
+Every user edit is a :class:`app.model.common.commands.Command`; the views push it through
 :func:`push` so that Edit > Undo/Redo (and Ctrl+Z / Ctrl+Shift+Z) take one path. A live drag
 pushes many commands that merge (``Command.merge_with``) into one undo step.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from PySide6.QtGui import QUndoCommand, QUndoStack
 
-from app.model.commands import Command
+from app.model.common.commands import Command
 
 
 class QtCommand(QUndoCommand):

@@ -22,7 +22,7 @@ from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QMenu, QSlider, QToolBar, QVBoxLayout, QWidget
 from pyvistaqt import QtInteractor
 
-from app.model.template import Template
+from app.model.head.template import Template
 from app.render.head import HeadActor, set_view
 
 MAX_JAW_DEG = 30
@@ -72,12 +72,12 @@ class HeadViewer(QWidget):
     Public API (what the tabs use; each call asks for one render, made when the event loop runs;
     :meth:`flush` renders a pending change now):
 
-    * ``set_template(template)`` -- show a :class:`~app.model.template.Template` at rest; a
+    * ``set_template(template)`` -- show a :class:`~app.model.head.template.Template` at rest; a
       template shown before comes back from a cache (its actors are kept), no rebuild.
     * ``set_skin(skin)`` -- show a deformed skin, (n, 3) mm in the template's vertex order, or
       None for the rest shape; the jaw preview slider applies on top.
     * ``set_frame(arrays)`` -- show a whole posed frame ``{"skin": (n, 3), <part name>: (k, 3),
-      ...}`` in mm, as :meth:`app.model.clip.AnimationClip.frame` returns (skin, jaw-driven
+      ...}`` in mm, as :meth:`app.model.animation.clip.AnimationClip.frame` returns (skin, jaw-driven
       parts, tongue), drawn as given (the jaw preview is not added; moving the jaw slider goes
       back to the ``set_skin`` shape). Arrays left out keep their current positions.
     * ``set_skin_scalars(values, *, cmap="viridis", clim=None, title="")`` -- a per-vertex heat

@@ -1,10 +1,10 @@
 """The Viseme Space tab: build the space, move along its 16 modes, see the visemes.
 
-* **Build** (Ctrl+Shift+B) runs :func:`app.model.viseme_space.build_viseme_space` on the
+* **Build** (Ctrl+Shift+B) runs :func:`app.model.viseme_space.space.build_viseme_space` on the
   project's reference library (the built-in one when the project has none) in a worker with
   progress and cancel; the result is stored in the project as one undoable edit. With the source
   "tracked takes" it asks for a folder of takes (recordings, C3D/CSV marker files with their
-  phonemes: :func:`app.capture.takes.scan_take_folder`) of the library's reference persons and
+  phonemes: :func:`app.io.takes.scan_take_folder`) of the library's reference persons and
   learns from the tracked dots instead.
 * **Character**: any face of the library; its Face Space weights on the reference persons give
   its personalised visemes.
@@ -38,7 +38,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.model.viseme_space import VisemePoint
+from app.model.viseme_space.space import VisemePoint
 
 TRACKED = "tracked takes"
 SLIDER_STEPS = 100          # slider units per SD
@@ -350,7 +350,7 @@ class VisemeSpaceTab(QWidget):
 
     def _sync_project(self, *_args) -> None:
         """Follow the window's project: (re)load the stored Viseme Space when it changed."""
-        from app.io.viseme_space_io import KEY, has_viseme_space, load_viseme_space
+        from app.io.project.viseme_space import KEY, has_viseme_space, load_viseme_space
 
         project = self.window.project
         doc = project.get_value(KEY)
@@ -460,7 +460,7 @@ class VisemeSpaceTab(QWidget):
     def _on_character_change(self, *_args) -> None:
         if self._updating or self.space is None:
             return
-        from app.model.viseme_space import face_space_weights
+        from app.model.viseme_space.space import face_space_weights
 
         t = self._lib().template
         self.weights = face_space_weights(self.neutrals, self.visemes.person_ids,
@@ -600,8 +600,8 @@ class VisemeSpaceTab(QWidget):
             self, "Folder of tracked takes (recordings, C3D/CSV marker files with phonemes)")
 
     def _on_built(self, result) -> None:
-        from app.io.viseme_space_io import KEY, viseme_space_entries
-        from app.model.commands import Macro, SetArray, SetValue
+        from app.io.project.viseme_space import KEY, viseme_space_entries
+        from app.model.common.commands import Macro, SetArray, SetValue
         from app.views.undo import push
 
         self.build_button.setEnabled(True)
@@ -620,8 +620,8 @@ class VisemeSpaceTab(QWidget):
 
 def _build_job(library, source: str, progress=None):
     """Worker: build the space (+ warp errors when from dots) and the reference neutrals."""
-    from app.model.viseme_space import build_viseme_space
-    from app.model.viseme_training import WarpErrors
+    from app.model.viseme_space.space import build_viseme_space
+    from app.model.viseme_space.training import WarpErrors
 
     werr = WarpErrors() if source == "dots" else None
     space, vis = build_viseme_space(library, source=source, progress=progress, warp_errors=werr,
@@ -634,12 +634,12 @@ def _build_job(library, source: str, progress=None):
 
 def _build_tracked_job(library, folder: str, progress=None):
     """Worker: Viseme Space from the tracked takes in ``folder`` (reference persons of the
-    library; see :func:`app.capture.takes.scan_take_folder`)."""
-    from app.capture.takes import scan_take_folder, takes_training_data
+    library; see :func:`app.io.takes.scan_take_folder`)."""
     from app.errors import UserError
-    from app.model.progress import sub_progress
-    from app.model.viseme_space import fit_viseme_space, one_blas_thread
-    from app.model.viseme_training import WarpErrors, person_dot_layout
+    from app.io.takes import scan_take_folder, takes_training_data
+    from app.model.common.progress import sub_progress
+    from app.model.viseme_space.space import fit_viseme_space, one_blas_thread
+    from app.model.viseme_space.training import WarpErrors, person_dot_layout
 
     def person_data(pid: str):
         try:

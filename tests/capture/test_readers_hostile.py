@@ -10,9 +10,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from app.capture.dots import DotLayout, load_dot_layout, save_dot_layout
 from app.capture.recording import load_groundtruth, open_recording, read_camera_json
 from app.errors import InputFileError
+from app.model.head.dot_layout import DotLayout, load_dot_layout, save_dot_layout
 
 CAMERA = {"format": "viseme-studio-recording", "version": 1, "width": 32, "height": 24,
           "fx": 40.0, "fy": 40.0, "cx": 15.5, "cy": 11.5, "distortion": [0, 0, 0, 0, 0],

@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.capture.takes import ground_truth_take, load_take
 from app.cli import main
 from app.errors import InputFileError, UserError
 from app.io.library_io import build_default_library
 from app.io.markers import MarkerSet, write_c3d
-from app.model.tracked_training import PREDICTED, TakeDots, tracked_person_frames
-from app.model.viseme_training import WarpErrors, library_training_data, person_dot_layout
+from app.io.takes import ground_truth_take, load_take
+from app.model.viseme_space.tracked import PREDICTED, TakeDots, tracked_person_frames
+from app.model.viseme_space.training import WarpErrors, library_training_data, person_dot_layout
 
 
 @pytest.fixture(scope="session")
@@ -125,9 +125,9 @@ def test_build_from_tracked_takes_into_a_project(tmp_path, track_take, tracked, 
                                                 capsys):
     """Three persons (two of the library, one --actor) from recordings tracked on the fly and
     C3D / CSV files -> a stored space."""
-    from app.capture.dots import save_dot_layout
-    from app.io.project import Project
-    from app.io.viseme_space_io import has_viseme_space, load_viseme_space
+    from app.io.project.document import Project
+    from app.io.project.viseme_space import has_viseme_space, load_viseme_space
+    from app.model.head.dot_layout import save_dot_layout
 
     lib = build_default_library(small=True)
     c3d = write_c3d(MarkerSet(tracked.labels, tracked.points, tracked.flags, 25.0),
@@ -156,7 +156,7 @@ def test_build_from_tracked_takes_into_a_project(tmp_path, track_take, tracked, 
 
 
 def test_takes_of_one_person_are_refused(tmp_path, tracked, track_take):
-    from app.capture.takes import takes_training_data
+    from app.io.takes import takes_training_data
 
     lib = build_default_library(small=True)
     c3d = write_c3d(MarkerSet(tracked.labels, tracked.points, tracked.flags, 25.0),
@@ -181,9 +181,9 @@ def test_head_frame_markers_give_the_same_frames(lib, tmp_path, track_take, trac
 
 def test_frame_visemes_from_a_phoneme_file_match_the_library_labels(lib, tmp_path):
     """A take's TextGrid gives the frames the same visemes as the library's own labelling."""
-    from app.capture.takes import take_visemes
     from app.io.phoneme_files import write_textgrid
-    from app.model.library import simulate_performance
+    from app.io.takes import take_visemes
+    from app.model.studio.library import simulate_performance
 
     perf = simulate_performance(lib, "ref00", "s01")
     tg = write_textgrid(lib.sentence("s01").phoneme_track(), tmp_path / "s01.TextGrid")

@@ -24,7 +24,7 @@ def fake_model(monkeypatch, template):
                         lambda library=None, progress=None: (space, _Set()))
     # a small library and a plain default face keep the test fast (no texture to derive)
     from app.io.library_io import build_default_library
-    from app.model.character import Character
+    from app.model.face_space.character import Character
 
     small = build_default_library(small=True)
     refs = [p.id for p in small.references]
@@ -43,8 +43,8 @@ def tsv(tmp_path):
 
 
 def test_animate_writes_a_glb_and_stores_the_performance(tmp_path, tsv, fake_model, capsys):
-    from app.io.performance_io import list_performances, load_performance
-    from app.io.project import Project
+    from app.io.project.document import Project
+    from app.io.project.performances import list_performances, load_performance
 
     proj = tmp_path / "p.vsproj"
     Project.new("p").save(proj)
@@ -106,7 +106,7 @@ def test_animate_unwritable_output_and_missing_weights(tmp_path, tsv, fake_model
     assert main(["animate", "--tsv", str(tsv), "--out", str(blocker / "x.glb")]) == 2
     assert "file" in capsys.readouterr().err
     from app.io import speech_model
-    from app.model.character import Character
+    from app.model.face_space.character import Character
 
     monkeypatch.setattr(speech_model, "default_character",
                         lambda library=None: Character("plain", template, weights=None))
@@ -117,11 +117,11 @@ def test_animate_unwritable_output_and_missing_weights(tmp_path, tsv, fake_model
 
 def test_animate_uses_the_projects_viseme_space(tmp_path, tsv, fake_model, template, capsys):
     """A project with its own Viseme Space animates with it, not with the built-in model."""
-    from app.io.performance_io import load_performance
-    from app.io.project import Project
-    from app.io.viseme_space_io import save_viseme_space
-    from app.model.transcription import viseme_inventory
-    from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
+    from app.io.project.document import Project
+    from app.io.project.performances import load_performance
+    from app.io.project.viseme_space import save_viseme_space
+    from app.model.speech.transcription import viseme_inventory
+    from app.model.viseme_space.space import VisemePoint, VisemeSet, VisemeSpace
 
     comp = np.zeros((16, template.n_vertices, 3))
     comp[0, :, 1] = 0.5                       # one mode: the whole face up 0.5 mm per unit

@@ -3,8 +3,8 @@
 import pytest
 
 from app.cli import main
-from app.io.characters import list_characters, load_character
-from app.io.project import Project
+from app.io.project.characters import list_characters, load_character
+from app.io.project.document import Project
 
 
 @pytest.fixture(scope="module")

@@ -36,8 +36,8 @@ def test_remesh_to_template_file_and_project(scan_file, tmp_path, capsys):
     assert main(["remesh", str(scan_file), "--out", str(proj), "--name", "anna",
                  "--landmarks", str(lm)]) == 0
     assert "9.3" in capsys.readouterr().out
-    from app.io.characters import list_characters, load_character
-    from app.io.project import Project
+    from app.io.project.characters import list_characters, load_character
+    from app.io.project.document import Project
 
     p = Project.load(proj)
     assert list_characters(p) == ["anna"]

@@ -30,8 +30,8 @@ def test_unknown_viseme_and_character_are_one_line_errors(tmp_path, capsys, monk
     monkeypatch.setattr(cvs, "_library", lambda args: lib)
     import numpy as np
 
-    from app.io.project import Project
-    from app.io.viseme_space_io import save_viseme_space
+    from app.io.project.document import Project
+    from app.io.project.viseme_space import save_viseme_space
 
     p = Project.new("v")
     save_viseme_space(p, space, vis, np.stack([d.neutral for d in data]))

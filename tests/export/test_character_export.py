@@ -13,7 +13,7 @@ import pygltflib
 import pytest
 
 from app.errors import UserError
-from app.io.character_export import export_character
+from app.export.character import export_character
 
 REPO = Path(__file__).resolve().parents[2]
 VALIDATOR = REPO / ".tools" / "gltf-validator" / "node_modules" / "gltf-validator"

@@ -1,4 +1,4 @@
-"""Exporters (app/io/export): GLB round trips, CSV tables, OBJ/PLY sequences, bad input,
+"""Exporters (app/export): GLB round trips, CSV tables, OBJ/PLY sequences, bad input,
 atomic writes and cancel. Small synthetic clips on the built-in template."""
 
 from __future__ import annotations
@@ -12,12 +12,12 @@ import pygltflib
 import pytest
 
 from app.errors import Cancelled, UserError
+from app.export import ExportError, export_clip
+from app.export.glb import M_PER_MM, unit_range_targets
+from app.export.tables import fp_sort_key
 from app.io.audio import write_wav
-from app.io.export import ExportError, export_clip
-from app.io.export.glb import M_PER_MM, unit_range_targets
-from app.io.export.tables import fp_sort_key
-from app.model.clip import AnimationClip
-from app.model.synthetic_clip import synthetic_clip
+from app.model.animation.clip import AnimationClip
+from app.model.studio.synthetic_clip import synthetic_clip
 
 _NP = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
 _W = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
@@ -350,8 +350,8 @@ def test_exporters_import_no_vtk_or_qt():
     import subprocess
     import sys
 
-    code = ("import sys, app.io.export, app.io.export.glb, app.io.export.video, "
-            "app.io.export.sequence, app.io.export.tables, app.io.export.arkit\n"
+    code = ("import sys, app.export, app.export.glb, app.export.video, "
+            "app.export.sequence, app.export.tables, app.export.arkit\n"
             "print(','.join(sorted(k for k in sys.modules if k.split('.')[0] in "
             "('pyvista', 'vtk', 'vtkmodules', 'PySide6'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.io.export import export_clip
-from app.io.export.arkit import (
+from app.export import export_clip
+from app.export.arkit import (
     LIVE_LINK_BLENDSHAPES,
     LIVE_LINK_HEADER,
     arkit_weights,
     ict_names_for,
     live_link_timecode,
 )
-from app.model.clip import AnimationClip
-from app.model.synthetic_clip import synthetic_clip
+from app.model.animation.clip import AnimationClip
+from app.model.studio.synthetic_clip import synthetic_clip
 
 
 @pytest.fixture(scope="module")

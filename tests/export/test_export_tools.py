@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.export import export_clip
 from app.io.audio import write_wav
-from app.io.export import export_clip
-from app.model.clip import AnimationClip
-from app.model.synthetic_clip import synthetic_clip
+from app.model.animation.clip import AnimationClip
+from app.model.studio.synthetic_clip import synthetic_clip
 
 REPO = Path(__file__).resolve().parents[2]
 VALIDATOR = REPO / ".tools" / "gltf-validator" / "node_modules" / "gltf-validator"

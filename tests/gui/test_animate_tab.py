@@ -17,7 +17,7 @@ from PySide6.QtCore import QPoint, Qt
 def synthetic_model(monkeypatch, template):
     from app.io import speech_model
     from app.io.library_io import build_default_library
-    from app.model.character import Character
+    from app.model.face_space.character import Character
     from tests.synthetic_speech import synthetic_speech
 
     space, vis = synthetic_speech(template)
@@ -55,7 +55,7 @@ def _drag(qtbot, widget, start: QPoint, end: QPoint) -> None:
 
 
 def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_dir):
-    from app.io.align import espeak_available
+    from app.model.speech.align import espeak_available
 
     if not espeak_available():
         pytest.skip("espeak-ng is not installed (scripts/setup.sh installs it)")
@@ -215,7 +215,7 @@ def test_phoneme_file_regenerate_and_bad_input(window, qtbot, synthetic_model, t
     assert set(tab.doc.offsets()) == {aa, iy}
     # a refused edit: an emotion key outside 0..1.5 is refused with a reason, nothing changes
     n = window.undo_stack.count()
-    tab._edit(lambda d: __import__("app.model.timeline_edits", fromlist=["x"]).add_emotion(
+    tab._edit(lambda d: __import__("app.model.animation.edits", fromlist=["x"]).add_emotion(
         d, "joy", 0.1, 0.5, 3.0), "bad")
     assert window.undo_stack.count() == n and "intensity" in tab.status.text()
     # the phoneme file is corrected (IY becomes UW): regenerating keeps the AA edit only

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from PySide6.QtCore import Qt
 
-from app.io.characters import list_characters, load_character
-from app.io.project import Project
-from app.model.face_space import build_face_space, population_from_library
-from app.model.library import build_library
+from app.io.project.characters import list_characters, load_character
+from app.io.project.document import Project
+from app.model.face_space.space import build_face_space, population_from_library
+from app.model.studio.library import build_library
 from app.views import face_space_tab
 
 

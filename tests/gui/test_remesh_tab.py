@@ -26,8 +26,8 @@ def _wait_fit(qtbot, tab):
 
 def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
     from app.io.library_io import build_default_library
-    from app.io.scan_io import save_scan
-    from app.model.scan import ScanGrid, simulate_neutral_scan
+    from app.io.scans.cylindrical import save_scan
+    from app.model.remesh.scan import ScanGrid, simulate_neutral_scan
 
     lib = build_default_library(small=True)
     # a coarser scan than the library's default (256 angles, 1.5 mm rows) keeps the test short
@@ -68,7 +68,7 @@ def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
 
     # accept as a character
     tab.accept("anna")
-    from app.io.characters import list_characters, load_character
+    from app.io.project.characters import list_characters, load_character
 
     assert list_characters(window.project) == ["anna"]
     ch = load_character(window.project, "anna")

@@ -8,9 +8,9 @@ import pytest
 from PySide6.QtCore import QPoint, QPointF, Qt
 
 from app.io.phoneme_files import read_table
-from app.model.performance_doc import PerformanceDoc
-from app.model.playback import Playback
-from app.model.transcription import transcribe
+from app.model.animation.performance import PerformanceDoc
+from app.model.animation.playback import Playback
+from app.model.speech.transcription import transcribe
 from app.views.timeline import TimelineView
 
 

@@ -115,7 +115,7 @@ def test_set_frame_draws_a_posed_frame(viewer, template):
 
 
 def test_set_frame_takes_an_animation_clip_frame(viewer, template):
-    from app.model.clip import AnimationClip
+    from app.model.animation.clip import AnimationClip
 
     n = template.n_vertices
     lift = np.zeros((1, n, 3), np.float32)

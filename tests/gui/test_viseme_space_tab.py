@@ -76,10 +76,10 @@ def test_build_sliders_scatter_and_visemes(window, qtbot, screenshot_dir):
 def test_build_from_a_folder_of_tracked_takes(window, qtbot, tmp_path, track_take, ref01_take):
     """'tracked takes': two recordings tracked in the worker and four marker files with
     TextGrid phonemes, from one folder; cancel first, then build; one undo step."""
-    from app.capture.takes import load_take
     from app.io.library_io import build_default_library
     from app.io.markers import MarkerSet, write_c3d, write_csv
     from app.io.phoneme_files import write_textgrid
+    from app.io.takes import load_take
 
     lib = build_default_library(small=True)
     save_library_to_project(lib, window.project)

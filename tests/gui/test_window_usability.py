@@ -12,7 +12,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QFileDialog, QToolButton
 
 from app.io.template_io import save_template
-from app.model.commands import SetValue
+from app.model.common.commands import SetValue
 from app.views.main_window import TABS_MIN_WIDTH, MainWindow
 from app.views.project_dialogs import browser_result
 from app.views.undo import push

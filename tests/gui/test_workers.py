@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 import time
 
-from app.model.progress import report
+from app.model.common.progress import report
 from app.views.workers import run_with_progress
 
 

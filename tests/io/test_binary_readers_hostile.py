@@ -16,7 +16,7 @@ from app.errors import InputFileError
 
 # ------------------------------------------------------------------------------ scans
 def _scan():
-    from app.model.scan import CylindricalScan
+    from app.model.remesh.scan import CylindricalScan
 
     rng = np.random.default_rng(1)
     return CylindricalScan(radius=rng.uniform(60, 110, (8, 10)).astype(np.float32),
@@ -28,7 +28,7 @@ def _scan():
                                           ("angle_step", 1e-400 or 0.0), ("height_step", 1e9),
                                           ("axis_z", -1e7), ("width", 0.5)])
 def test_scan_grid_bounds(tmp_path, field, value):
-    from app.io.scan_io import load_scan, save_scan
+    from app.io.scans.cylindrical import load_scan, save_scan
 
     folder = save_scan(_scan(), tmp_path / "s")
     d = json.loads((folder / "scan.json").read_text())
@@ -39,7 +39,7 @@ def test_scan_grid_bounds(tmp_path, field, value):
 
 
 def test_scan_without_range_data_and_huge_radius(tmp_path):
-    from app.io.scan_io import load_scan, save_scan
+    from app.io.scans.cylindrical import load_scan, save_scan
 
     s = _scan()
     s.radius[:] = np.nan
@@ -54,7 +54,7 @@ def test_scan_without_range_data_and_huge_radius(tmp_path):
 
 def test_scan_npz_header_json_limits(tmp_path):
     from app.capture.recording import write_npz_deterministic
-    from app.io.scan_io import load_scan
+    from app.io.scans.cylindrical import load_scan
 
     s = _scan()
     header = '{"format": "viseme-studio-cylindrical-scan", "version": ' + "1" * 5000 + "}"

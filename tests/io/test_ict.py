@@ -8,7 +8,7 @@ import pytest
 from app.errors import InputFileError
 from app.io.ict import is_ict_file, load_ict_template
 from app.io.template_io import load_template, save_template
-from app.model.template import FP_TO_MULTIPIE68, REQUIRED_REGIONS
+from app.model.head.template import FP_TO_MULTIPIE68, REQUIRED_REGIONS
 
 
 @pytest.fixture(scope="module")

@@ -108,7 +108,7 @@ def test_unreadable_files(tmp_path, template):
 
 
 def test_library_in_a_project(tmp_path, template, small):
-    from app.io.project import Project
+    from app.io.project.document import Project
 
     proj = Project.new("studio")
     save_library_to_project(small, proj)
@@ -142,7 +142,7 @@ def test_cli_build_list_and_errors(tmp_path):
 
 
 def test_bad_prompts_file_names_the_sentence(tmp_path):
-    from app.model.library import PROMPTS_PATH, load_prompts
+    from app.model.studio.library import PROMPTS_PATH, load_prompts
 
     doc = json.loads(PROMPTS_PATH.read_text())
     doc["sentences"][2]["phones"][3][2] = doc["sentences"][2]["phones"][3][1]   # empty phone

@@ -13,7 +13,7 @@ import pytest
 
 from app.errors import InputFileError
 from app.io.markers import MarkerSet, read_c3d, read_csv, read_marker_npz, write_c3d, write_csv
-from app.io.mesh_io import read_mesh, read_obj_vertices
+from app.io.scans.meshes import read_mesh, read_obj_vertices
 
 QUAD_OBJ = "v 0 0 0\nv 100 0 0\nv 100 120 0\nv 0 120 40\nf 1 2 3 4\n"
 
@@ -122,7 +122,7 @@ def test_gltf_buffers_stay_beside_the_file_and_accessors_within_their_view(tmp_p
 
 
 def test_mesh_import_refuses_what_is_no_head_in_its_unit(tmp_path):
-    from app.io.scan_import import load_any_scan
+    from app.io.scans.load import load_any_scan
 
     p = tmp_path / "tower.obj"
     p.write_text(QUAD_OBJ.replace("120", "90000"))
@@ -188,8 +188,8 @@ def test_marker_csv_and_npz_are_checked(tmp_path):
 
 
 def test_sequence_manifest_and_face_space_metadata(tmp_path):
+    from app.export._common import read_manifest
     from app.guarded import MAX_JSON_DEPTH
-    from app.io.export._common import read_manifest
     from app.io.face_space_io import load_face_space
 
     (tmp_path / "sequence.json").write_text('{"format": "obj", "fps": 1e999}')
@@ -212,8 +212,8 @@ def test_sequence_manifest_and_face_space_metadata(tmp_path):
 def test_performance_and_character_values_in_a_project(tmp_path):
     """A performance value without its format tag, or with edits of the wrong type, and an
     array file name too long for the file system: one line naming the project and the key."""
-    from app.io.performance_io import load_performance
-    from app.io.project import Project
+    from app.io.project.document import Project
+    from app.io.project.performances import load_performance
 
     folder = Project.new("hostile").save(tmp_path / "hostile.vsproj")
     manifest = folder / "project.json"
@@ -270,7 +270,7 @@ def test_a_character_export_reads_as_a_character_by_its_skin(tmp_path, template)
     from types import SimpleNamespace
 
     from app.cli_viseme_space import read_character
-    from app.io.character_export import write_obj
+    from app.export.character import write_obj
 
     path = write_obj(template, tmp_path / "anna.obj")[0]
     t, neutral, label = read_character(str(path), SimpleNamespace(template=template))
@@ -287,7 +287,7 @@ def test_scrambled_faces_never_give_radii_beyond_the_mesh():
     after it) make nearly edge-on slivers; a ray grazing one hit its plane metres away, so the
     cylindrical resampling gave radii of kilometres for a 15 cm face (found by the mesh import
     fuzz). No hit may lie farther from the axis than the farthest vertex."""
-    from app.model.scan import ScanGrid, mesh_to_cylindrical_scan
+    from app.model.remesh.scan import ScanGrid, mesh_to_cylindrical_scan
 
     rng = np.random.default_rng(4)
     ang = rng.uniform(-1.2, 1.2, 400)
@@ -322,8 +322,8 @@ def test_a_field_name_from_a_hostile_file_is_shortened():
 
 
 def test_a_null_performance_is_named_as_such(tmp_path):
-    from app.io.performance_io import load_performance
-    from app.io.project import Project
+    from app.io.project.document import Project
+    from app.io.project.performances import load_performance
 
     folder = Project.new("nulls").save(tmp_path / "nulls.vsproj")
     doc = json.loads((folder / "project.json").read_text())
@@ -335,7 +335,7 @@ def test_a_null_performance_is_named_as_such(tmp_path):
 
 
 def test_a_saved_at_that_is_no_time_is_dropped(tmp_path):
-    from app.io.project import Project
+    from app.io.project.document import Project
 
     folder = Project.new("when").save(tmp_path / "when.vsproj")
     text = (folder / "project.json").read_text()

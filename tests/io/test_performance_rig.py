@@ -7,12 +7,12 @@ import pytest
 
 from app.errors import UserError
 from app.io import performance_rig as pr
-from app.model import timeline_edits as te
+from app.model.animation import edits as te
 
 
 @pytest.fixture
 def rig(template):
-    from app.model.character import Character
+    from app.model.face_space.character import Character
     from tests.synthetic_speech import synthetic_speech
 
     space, vis = synthetic_speech(template)

@@ -9,8 +9,8 @@ import pytest
 from app.errors import InputFileError
 from app.io import phoneme_files as pf
 from app.io.audio import read_audio
-from app.model.phonemes import PHONE_SET, SILENCE
-from app.model.transcription import transcribe, viseme_inventory
+from app.model.speech.phonemes import PHONE_SET, SILENCE
+from app.model.speech.transcription import transcribe, viseme_inventory
 
 MFA = ("acoustic_corpus", "cold_corpus", "cold_corpus3")
 
@@ -60,7 +60,7 @@ def test_pho_files_match_their_wavs(espeak_mbrola_dir):
 
 
 def test_espeak_x_mnemonics_match_the_pho(espeak_mbrola_dir):
-    from app.model.phonemes import espeak_label
+    from app.model.speech.phonemes import espeak_label
 
     x = (espeak_mbrola_dir / "s01.espeak_x.txt").read_text().split()
     phones = [p for tok in x for p in espeak_label(tok)]

@@ -10,8 +10,8 @@ import pytest
 
 from app.errors import InputFileError, UserError
 from app.io import phoneme_files as pf
-from app.model.phonemes import Phone, PhonemeTrack
-from app.model.transcription import Transcription, transcribe
+from app.model.speech.phonemes import Phone, PhonemeTrack
+from app.model.speech.transcription import Transcription, transcribe
 
 
 def _err(reader, path, *patterns) -> InputFileError:
@@ -155,7 +155,7 @@ def _lips_reference(units, i, rules):
 def test_consonant_lips_rules_unchanged():
     import numpy as np
 
-    from app.model.transcription import _consonant_lips, _units, phone_rules
+    from app.model.speech.transcription import _consonant_lips, _units, phone_rules
 
     rules = phone_rules()
     labels = sorted(rules)

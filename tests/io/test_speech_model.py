@@ -7,7 +7,7 @@ import pytest
 
 from app.errors import InputFileError
 from app.io.speech_model import load_speech_model, save_speech_model
-from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
+from app.model.viseme_space.space import VisemePoint, VisemeSet, VisemeSpace
 
 
 def _model(n=50, d=16, seed=0):
@@ -49,7 +49,7 @@ def test_broken_file_is_named(tmp_path):
 def test_default_model_is_built_once_then_cached(tmp_path, monkeypatch):
     from app.io import speech_model
     from app.io.library_io import build_default_library
-    from app.model import viseme_space
+    from app.model.viseme_space import space as viseme_space
 
     monkeypatch.setenv("VISEME_STUDIO_CACHE", str(tmp_path / "cache"))
     calls = []

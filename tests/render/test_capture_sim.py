@@ -234,7 +234,7 @@ def test_subframe_motion_blur_mode(template, tmp_path):
 # --------------------------------------------------------------------------------------- CLI
 def test_cli_render_and_export_scan(tmp_path, capsys):
     from app.cli import main
-    from app.io.scan_io import load_scan
+    from app.io.scans.cylindrical import load_scan
 
     out = tmp_path / "take"
     assert main(["library", "render", "--small", "--sentence", "s02", "--frames", "3",
@@ -269,8 +269,8 @@ def test_cli_render_and_export_scan(tmp_path, capsys):
 def test_ict_face_model_goes_through_the_same_studio(ict_dir, tmp_path):
     """A reference person of the ICT-based library (real artist-made face model)."""
     from app.io.library_io import build_ict_library
-    from app.model.library import simulate_performance
-    from app.model.scan import simulate_neutral_scan
+    from app.model.remesh.scan import simulate_neutral_scan
+    from app.model.studio.library import simulate_performance
 
     lib = build_ict_library(ict_dir, small=True)
     pid = lib.references[0].id
@@ -333,12 +333,12 @@ def test_pressed_lips_hide_the_lip_line_dots(tmp_path):
     there face the other lip; the render's visibility test (z-buffer, and a dot seen edge-on
     counts as hidden) hides them on both lips. The silent face before shows them all."""
     from app.io.library_io import build_default_library
-    from app.model.library import simulate_performance
+    from app.model.studio.library import simulate_performance
 
     lib = build_default_library(small=True)
     sent = lib.sentence("s01")                       # "Mama wants a blue boat."
     perf = simulate_performance(lib, "ref00", "s01")
-    from app.model.actions import lip_roll_amounts
+    from app.model.studio.actions import lip_roll_amounts
 
     b0, b1 = [(s, e) for lab, s, e in sent.phones if lab == "B"][-1]      # the b of "boat"
     inside = np.nonzero((perf.times >= b0 - 0.04) & (perf.times <= b1))[0]

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from app.errors import Cancelled
+from app.export import ExportError, export_clip
+from app.export.video import video_frame_map
 from app.io.audio import write_wav
-from app.io.export import ExportError, export_clip
-from app.io.export.video import video_frame_map
-from app.model.clip import AnimationClip
-from app.model.synthetic_clip import synthetic_clip
+from app.model.animation.clip import AnimationClip
+from app.model.studio.synthetic_clip import synthetic_clip
 from app.render.clip_video import ClipRenderer
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from app.io.project_folder import PROJECT_SUFFIX, _peek_saved_at, _project_folder, autosave_path_for
+from app.io.project.folder import PROJECT_SUFFIX, _peek_saved_at, _project_folder, autosave_path_for
 
 
 def _user_autosave_root() -> Path:

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError, UserError
-from app.io.project import Project, register_array_schema, register_value_schema
-from app.model.character import Character, check_name, check_weights, template_with_skin
-from app.model.template import Template
+from app.io.project.document import Project, register_array_schema, register_value_schema
+from app.model.face_space.character import Character, check_name, check_weights, template_with_skin
+from app.model.head.template import Template
 
 PREFIX = "characters/"
 FORMAT_VERSION = 1

@@ -38,11 +38,11 @@ project (or, for a project never saved, to ``$VISEME_STUDIO_AUTOSAVE_DIR`` or
 
 Events (psygnal, Qt-free): ``changed(key)`` after every set/delete, ``dirty_changed(bool)``,
 ``name_changed(str)``, ``saved(Path)``. The stored arrays are read-only: copy before editing and
-set the copy back (through an undoable command, see :mod:`app.model.commands`).
+set the copy back (through an undoable command, see :mod:`app.model.common.commands`).
 
-The code is split by responsibility: :mod:`app.io.project_schema` (keys, values, arrays,
-schemas, constants), :mod:`app.io.project_folder` (reading, validating and atomically writing a
-folder, with a lock per project), :mod:`app.io.project_autosave` (autosave places and
+The code is split by responsibility: :mod:`app.io.project.schema` (keys, values, arrays,
+schemas, constants), :mod:`app.io.project.folder` (reading, validating and atomically writing a
+folder, with a lock per project), :mod:`app.io.project.autosave` (autosave places and
 recovery); this module holds the :class:`Project` document and re-exports their public names.
 """
 
@@ -61,16 +61,16 @@ from psygnal import Signal
 
 from app import __version__
 from app.errors import InputFileError, UserError
-from app.io import project_schema as _schema
 from app.io.atomic import atomic_open  # noqa: F401  (re-exported; tests spy on writes)
-from app.io.project_autosave import (  # noqa: F401  (public API)
+from app.io.project import schema as _schema
+from app.io.project.autosave import (  # noqa: F401  (public API)
     _is_user_autosave,
     _user_autosave_root,
     autosave_root,
     find_recovery,
     list_autosaves,
 )
-from app.io.project_folder import (  # noqa: F401  (public API)
+from app.io.project.folder import (  # noqa: F401  (public API)
     _peek_field,
     _peek_saved_at,
     _project_folder,
@@ -81,7 +81,7 @@ from app.io.project_folder import (  # noqa: F401  (public API)
     read_folder,
     with_suffix,
 )
-from app.io.project_schema import (  # noqa: F401  (public API)
+from app.io.project.schema import (  # noqa: F401  (public API)
     ARRAY_KINDS,
     ARRAY_MEMBER,
     ARRAY_SCHEMAS,
@@ -106,7 +106,7 @@ from app.io.project_schema import (  # noqa: F401  (public API)
     register_array_schema,
     register_value_schema,
 )
-from app.model.progress import ProgressFn
+from app.model.common.progress import ProgressFn
 
 # ----------------------------------------------------------------------------------- document
 _MISSING = object()

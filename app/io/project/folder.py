@@ -1,6 +1,6 @@
 """Project folders on disk: reading and validating them, and writing them atomically.
 
-Part of the project document (:mod:`app.io.project` is the public face; the layout is in
+Part of the project document (:mod:`app.io.project.document` is the public face; the layout is in
 ``docs/project-format.md``). Reading never writes anything and turns every problem into an
 :class:`~app.errors.InputFileError` naming the file and the field. Writing
 (:func:`write_folder`) is atomic for the whole folder and guarded:
@@ -32,9 +32,9 @@ import numpy as np
 
 from app import __version__
 from app.errors import InputFileError, UserError
-from app.io import project_schema as _schema
 from app.io.atomic import atomic_open, default_mode, fsync_dir, is_temp_name
-from app.io.project_schema import (
+from app.io.project import schema as _schema
+from app.io.project.schema import (
     _ARRAY_FILE_RE,
     _SHA1_RE,
     ARRAY_KINDS,
@@ -52,7 +52,7 @@ from app.io.project_schema import (
     array_digest,
     normalise_value,
 )
-from app.model.progress import ProgressFn, report
+from app.model.common.progress import ProgressFn, report
 
 # Test hook: called with a step name ("array", "arrays", "manifest", "renamed", "cleaned") while
 # saving, so the crash tests can kill the process at a known point. None in normal use.
@@ -129,7 +129,7 @@ def _remove_tree(folder: Path) -> None:
 MAX_MANIFEST_BYTES = 512 * 1024 * 1024
 #: The deepest nesting of lists and objects in project.json (values included).
 MAX_MANIFEST_DEPTH = 100
-#: The longest integer in project.json (digits); see :func:`app.io.project_schema.normalise_value`.
+#: The longest integer in project.json (digits); see :func:`app.io.project.schema.normalise_value`.
 MAX_INT_DIGITS = _schema.MAX_INT_DIGITS
 
 

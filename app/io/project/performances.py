@@ -1,6 +1,6 @@
 """Performances in a project: several per project, each a JSON value plus its curves array.
 
-Keys: ``performances/<name>`` (the :class:`~app.model.performance_doc.PerformanceDoc` as JSON,
+Keys: ``performances/<name>`` (the :class:`~app.model.animation.performance.PerformanceDoc` as JSON,
 validated by a registered value schema) and ``performances/<name>/curves`` (the generated
 Viseme Space curves, float64 (T, d)). Saving the project is atomic, so a performance is never
 half-written.
@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from app.errors import InputFileError, UserError
-from app.io.project import Project, register_array_schema, register_value_schema
-from app.model.performance_doc import PerformanceDoc, check_performance_json
+from app.io.project.document import Project, register_array_schema, register_value_schema
+from app.model.animation.performance import PerformanceDoc, check_performance_json
 
 PREFIX = "performances/"
 

@@ -1,6 +1,6 @@
 """The project store's data model: constants, keys, JSON values, arrays and their schemas.
 
-Part of the project document (:mod:`app.io.project` is the public face): what a key, a value and
+Part of the project document (:mod:`app.io.project.document` is the public face): what a key, a value and
 an array may be (:func:`normalise_value`, :func:`array_digest`), the registries of schemas that
 later stages add (:func:`register_array_schema`, :func:`register_value_schema`) and the format
 constants of ``project.json``.

@@ -27,8 +27,8 @@ from __future__ import annotations
 import numpy as np
 
 from app.errors import InputFileError
-from app.io.project import register_value_schema
-from app.model.viseme_space import VisemePoint, VisemeSet, VisemeSpace
+from app.io.project.document import register_value_schema
+from app.model.viseme_space.space import VisemePoint, VisemeSet, VisemeSpace
 
 KEY = "viseme_space"
 VERSION = 1

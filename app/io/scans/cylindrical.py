@@ -26,7 +26,7 @@ import numpy as np
 
 from app.capture.recording import write_npz_deterministic
 from app.errors import InputFileError, read_json_file
-from app.model.scan import CylindricalScan
+from app.model.remesh.scan import CylindricalScan
 
 FORMAT = "viseme-studio-cylindrical-scan"
 VERSION = 1

@@ -1,7 +1,7 @@
 """Scans for the Remesh stage: the library's cylindrical layout or any head mesh.
 
 :func:`load_any_scan` reads a cylindrical scan (``.npz`` or a range/texture folder, see
-:mod:`app.io.scan_io`) or a mesh (:mod:`app.io.mesh_io`). A mesh comes in any unit (metres,
+:mod:`app.io.scans.cylindrical`) or a mesh (:mod:`app.io.scans.meshes`). A mesh comes in any unit (metres,
 centimetres, millimetres, inches or none) and with any of the usual up axes; :func:`guess_frame`
 works them out from the head's size and shape and says how sure it is, so the tab can show the
 guess with a one-click fix; :func:`mesh_to_scan` then converts to millimetres in the head frame
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError
-from app.io.mesh_io import MESH_SUFFIXES, MeshData, read_mesh
-from app.model.scan import CylindricalScan, ScanGrid, mesh_to_cylindrical_scan
+from app.io.scans.meshes import MESH_SUFFIXES, MeshData, read_mesh
+from app.model.remesh.scan import CylindricalScan, ScanGrid, mesh_to_cylindrical_scan
 
 #: unit name -> millimetres per file unit
 UNITS_MM = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
@@ -132,7 +132,7 @@ def _nose_evidence(mesh: MeshData, unit: str, up: str, forward: str) -> tuple[fl
     """(score, angle of the nose in rad) of a coarse resample with these axes: the mean
     confidence of the facial features found on it (a face upside down or lying on its back
     shows a nose but no eyes above it and no mouth below it)."""
-    from app.model.scan_features import detect_features
+    from app.model.remesh.features import detect_features
 
     try:
         scan = mesh_to_scan(mesh, unit, up, forward,
@@ -201,7 +201,7 @@ def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None =
                   forward: str | None = None) -> tuple[CylindricalScan, FrameGuess | None]:
     """A cylindrical scan from ``path``: a scan file/folder as is, or a mesh resampled (its
     units and axes guessed unless given). Returns (scan, guess or None for scan files)."""
-    from app.io.scan_io import load_scan
+    from app.io.scans.cylindrical import load_scan
 
     path = Path(path)
     if path.is_dir() or path.suffix.lower() == ".npz":

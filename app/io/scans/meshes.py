@@ -3,7 +3,7 @@
 texture or vertex colours).
 
 :func:`read_mesh` returns a :class:`MeshData` in the file's own units and axes; the Remesh
-importer (:mod:`app.io.scan_import`) works out units and orientation. Problems raise
+importer (:mod:`app.io.scans.load`) works out units and orientation. Problems raise
 :class:`app.errors.InputFileError` naming the file (and the line or field).
 """
 

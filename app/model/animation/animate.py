@@ -1,13 +1,13 @@
 """The Animation tool (SPEC step 8): visemes on a time line -> a baked performance on a character.
 
 :func:`speech_curves` turns viseme instances and personalised viseme points into Viseme Space
-coordinates per frame (the spline of :mod:`app.model.trajectory`, or a baseline);
-:func:`build_clip` decodes them on a character into an :class:`~app.model.clip.AnimationClip`:
+coordinates per frame (the spline of :mod:`app.model.animation.trajectory`, or a baseline);
+:func:`build_clip` decodes them on a character into an :class:`~app.model.animation.clip.AnimationClip`:
 
 * the skin: ``neutral + mean + sum_j c_j(t) mode_j`` -- the 16 Viseme Space modes are morph
   targets whose weights are the coordinates, and the Viseme Space mean is one more target at
   weight 1;
-* emotions: one morph target per expression (:mod:`app.model.emotions`), weighted by its
+* emotions: one morph target per expression (:mod:`app.model.animation.emotions`), weighted by its
   intensity curve, added on top of the speech;
 * the lip seal: during p b m the lips close whatever the emotions and the spline did -- a morph
   target that closes the gap between the inner lip contours (upper lip 35 %, lower 65 %, as the
@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import UserError
-from app.model.clip import AnimationClip
-from app.model.trajectory import fit_trajectory, keys_from_instances, linear_trajectory
+from app.model.animation.clip import AnimationClip
+from app.model.animation.trajectory import fit_trajectory, keys_from_instances, linear_trajectory
 
 MEAN_TARGET = "viseme_mean"
 SEAL_TARGET = "lip_seal"
@@ -53,10 +53,10 @@ def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.
     ``method``: "spline" (the smoothing spline with attraction; ``variant`` "full", "radius" or
     "equal", ``lam`` its smoothing weight; ``None``: the evaluated defaults) or "linear"
     (straight lines between the viseme points, a baseline). ``hold``: see
-    :func:`app.model.trajectory.keys_from_instances`; ``offsets`` the animator's per-instance
+    :func:`app.model.animation.trajectory.keys_from_instances`; ``offsets`` the animator's per-instance
     point offsets, ``weights`` their attraction factors.
     """
-    from app.model.trajectory import animation_defaults
+    from app.model.animation.trajectory import animation_defaults
 
     keys = keys_from_instances(instances, visemes, hold=hold, offsets=offsets, weights=weights)
     if method == "linear":
@@ -108,7 +108,7 @@ def lip_seal_field(template) -> np.ndarray | None:
     contours (the simulator's closure weights) and towards the mouth corners. None when the
     template has no inner lip contours or lip FPs. Cached per template object (templates are
     not changed in place); the array is read-only."""
-    from app.model.actions import MouthFrame, _closure_weights
+    from app.model.studio.actions import MouthFrame, _closure_weights
 
     fps = template.feature_points
     if "2.2" not in fps or "2.3" not in fps:
@@ -188,7 +188,7 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
     ``space``: a Viseme Space (``components`` (d, n, 3), ``mean`` (n, 3), ``names``);
     ``curves`` (T, d) its coordinates at ``times`` (T,) s; ``tongue`` (T, 2) (default zeros);
     ``closure`` (T,) the bilabial closure curve that drives the lip seal (None: no seal);
-    ``emotions``: :class:`~app.model.emotions.EmotionTrack` s, with their fields in
+    ``emotions``: :class:`~app.model.animation.emotions.EmotionTrack` s, with their fields in
     ``emotion_fields`` (name -> (n, 3) mm; default: computed on the character).
     """
     times = np.asarray(times, dtype=np.float64)
@@ -206,7 +206,7 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
     names.append(MEAN_TARGET)
     emotions = list(emotions)
     if emotions:
-        from app.model.emotions import expression_fields
+        from app.model.animation.emotions import expression_fields
 
         wanted = sorted({e.name for e in emotions})
         fields = dict(emotion_fields or {})
@@ -246,11 +246,11 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
 def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
                         seal: bool = True, emotion_fields: Mapping[str, np.ndarray] | None = None,
                         audio: Path | None = None) -> AnimationClip:
-    """Bake a :class:`~app.model.performance_doc.PerformanceDoc` on ``character`` (a Template)
+    """Bake a :class:`~app.model.animation.performance.PerformanceDoc` on ``character`` (a Template)
     with the personalised ``visemes``: the animator's edits applied, the curves regenerated
     (and kept in ``doc.curves``), emotions and lip seal added. The one path the GUI and the
     CLI take."""
-    from app.model.trajectory import animation_defaults, frame_times
+    from app.model.animation.trajectory import animation_defaults, frame_times
 
     tr = doc.transcription
     instances = doc.instances()

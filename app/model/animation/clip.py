@@ -3,7 +3,7 @@
 The skin of frame ``i`` is ``neutral + sum_k weights[i, k] * target_deltas[k]`` (linear morph
 targets: the 16 Viseme Space modes, emotion shapes, ...); the jaw motion of the skin is inside
 the targets, while the parts that follow the jaw (lower teeth, lower gums, tongue) move rigidly
-by ``jaw_angle`` through the character's :class:`~app.model.template.JawModel`, and the tongue
+by ``jaw_angle`` through the character's :class:`~app.model.head.template.JawModel`, and the tongue
 bends by its two cues. Units: millimetres, seconds, radians; axes as the template.
 """
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from app.model.actions import posed_tongue
-from app.model.template import Template, apply_transform
+from app.model.head.template import Template, apply_transform
+from app.model.studio.actions import posed_tongue
 
 
 @dataclass(eq=False)

@@ -1,6 +1,6 @@
 """The timeline editor's edits of a performance (SPEC step 9), Qt-free.
 
-Every function takes a :class:`~app.model.performance_doc.PerformanceDoc` and returns an edited
+Every function takes a :class:`~app.model.animation.performance.PerformanceDoc` and returns an edited
 copy (the input is left alone), so that a view can turn ``(before, after)`` into one undoable
 command (a ``SetValue`` of the performance's project value). An edit that the performance
 cannot take -- a viseme that would overlap its neighbour, an intensity outside 0..1.5 -- raises
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.errors import UserError
-from app.model.emotions import EmotionTrack
-from app.model.performance_doc import PerformanceDoc, VisemeEdit
+from app.model.animation.emotions import EmotionTrack
+from app.model.animation.performance import PerformanceDoc, VisemeEdit
 
 MIN_LENGTH = 0.01          # s, the shortest a viseme instance may become
 MAX_INTENSITY = 1.5

@@ -24,7 +24,7 @@ import numpy as np
 
 from app.errors import InputFileError, UserError, read_json_file
 
-EMOTIONS_PATH = Path(__file__).resolve().parents[2] / "resources" / "emotions" / "emotions.json"
+EMOTIONS_PATH = Path(__file__).resolve().parents[3] / "resources" / "emotions" / "emotions.json"
 BASIC_EMOTIONS = ("joy", "sadness", "anger", "fear", "disgust", "surprise")
 _DIRS = {"out": 0, "up": 1, "forward": 2}
 

@@ -6,19 +6,19 @@ never the baked vertices:
 * ``source``: where the phonemes came from (``{"kind": "text"|"audio"|"textgrid"|"lab"|"tsv"|
   "pho"|"library", ...}`` with the text or file path);
 * ``transcription``: the phoneme track, viseme instances and tongue track
-  (:class:`app.model.transcription.Transcription`);
+  (:class:`app.model.speech.transcription.Transcription`);
 * ``character``: the name of the character (a project character, or "" for the built-in
   default face), ``fps`` and the trajectory settings (``variant``, ``lam``, ``hold``; None: the
   evaluated defaults of ``resources/animation/defaults.json``);
 * ``edits``: the animator's layer on top of the generated performance, one :class:`VisemeEdit`
   per changed viseme instance (new timing, an offset of its point in Viseme Space), filled by
   the timeline editor;
-* ``emotions``: :class:`~app.model.emotions.EmotionTrack` s (keyed intensity curves);
+* ``emotions``: :class:`~app.model.animation.emotions.EmotionTrack` s (keyed intensity curves);
 * ``audio``: the sound file whose time 0 is the performance's time 0, or None;
 * ``curves``: the generated Viseme Space curves (T, 16) at ``fps`` (derived, kept so that the
   timeline can show the generated and the edited curve together; regenerated on demand).
 
-Qt-free; :mod:`app.io.performance_io` stores several of them in a project.
+Qt-free; :mod:`app.io.project.performances` stores several of them in a project.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from app.errors import UserError
-from app.model.emotions import EmotionTrack
-from app.model.transcription import Transcription, VisemeInstance
+from app.model.animation.emotions import EmotionTrack
+from app.model.speech.transcription import Transcription, VisemeInstance
 
 FORMAT = "viseme-studio.performance"
 VERSION = 1

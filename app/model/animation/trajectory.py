@@ -44,7 +44,7 @@ from threadpoolctl import threadpool_limits
 from app.errors import UserError
 
 VARIANTS = ("full", "radius", "equal")
-DEFAULTS_PATH = Path(__file__).resolve().parents[2] / "resources" / "animation" / "defaults.json"
+DEFAULTS_PATH = Path(__file__).resolve().parents[3] / "resources" / "animation" / "defaults.json"
 _MERGE_EPS = 1e-4        # keys closer than this (s) are merged into one
 _RIDGE = 1e-3            # least covariance regularisation: S + ridge * (trace(S) / d) * I
 

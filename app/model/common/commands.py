@@ -14,7 +14,7 @@ old=value_at_press)`` on release, or push a ``SetValue(..., merge_id="slider-x")
 consecutive commands with the same ``merge_id`` and key merge into one. A string merge id is
 stored as a stable int (:func:`merge_number`), so ``int(command.merge_id)`` is always valid.
 
-The document is anything with the store methods of :class:`app.io.project.Project`
+The document is anything with the store methods of :class:`app.io.project.document.Project`
 (``kind``, ``get_value``, ``set_value``, ``get_array``, ``set_array``, ``delete``); see
 :class:`Document`.
 """
@@ -30,7 +30,7 @@ import numpy as np
 
 
 class Document(Protocol):
-    """What commands need from a document (``app.io.project.Project`` provides it)."""
+    """What commands need from a document (``app.io.project.document.Project`` provides it)."""
 
     def kind(self, key: str) -> str | None: ...
     def get_value(self, key: str, default: Any = None) -> Any: ...

@@ -1,14 +1,14 @@
 """A character: one face on the template topology, ready to speak (SPEC steps 3 and 6).
 
-A :class:`Character` carries its face as a full :class:`~app.model.template.Template` (skin as
+A :class:`Character` carries its face as a full :class:`~app.model.head.template.Template` (skin as
 ``template.vertices``, the separate parts and jaw pivots moved to fit that skin, its texture),
 the Face Space projection ``weights`` on the reference persons (which drive its personalised
 visemes) and, when it was designed in Face Space, its ``coefficients`` there.
 
 Characters are built from a reference-library person (:func:`character_from_person`), from any
 skin on the template topology (:func:`character_from_skin`: parts and jaw pivots follow the skin
-by a smooth warp), or decoded from Face Space (:mod:`app.model.face_space`). They are stored in
-the project by :mod:`app.io.characters`.
+by a smooth warp), or decoded from Face Space (:mod:`app.model.face_space.space`). They are stored in
+the project by :mod:`app.io.project.characters`.
 
 Units: millimetres; axes as the template (x to the person's left, y up, z forward).
 """
@@ -20,8 +20,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from app.model.face_space import AffineProjection, affine_projection
-from app.model.template import Template
+from app.model.face_space.space import AffineProjection, affine_projection
+from app.model.head.template import Template
 
 #: Allowed character names: letters, digits, space, ``_ . -``; 1..60 characters, no leading space.
 NAME_RE = re.compile(r"^[A-Za-z0-9_.\-][A-Za-z0-9_. \-]{0,59}$")

@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import UserError
-from app.model.progress import ProgressFn, report
+from app.model.common.progress import ProgressFn, report
 
-ATTRIBUTES_PATH = (Path(__file__).resolve().parents[2] / "resources" / "face_space"
+ATTRIBUTES_PATH = (Path(__file__).resolve().parents[3] / "resources" / "face_space"
                    / "attributes.json")
 VARIANCE_TARGET = 0.98
 
@@ -597,9 +597,9 @@ class FaceSpace:
 
     def character(self, name: str, shape_coefficients: np.ndarray | None,
                   texture_coefficients: np.ndarray | None = None, *, source: str = ""):
-        """A :class:`~app.model.character.Character` decoded from coefficients: skin, parts,
+        """A :class:`~app.model.face_space.character.Character` decoded from coefficients: skin, parts,
         jaw pivots and texture from the space, weights from the projection."""
-        from app.model.character import Character, template_with_skin
+        from app.model.face_space.character import Character, template_with_skin
 
         cs = self._coef(shape_coefficients, self.n_shape)
         ct = self._coef(texture_coefficients, self.n_texture) if self.texture is not None \

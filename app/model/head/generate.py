@@ -22,7 +22,7 @@ Distances between features are round numbers after published adult anthropometri
 (Farkas, *Anthropometry of the Head and Face*, 1994: intercanthal ~33 mm, biocular ~90 mm,
 mouth width ~50 mm, nose width ~34 mm, upper lip height sn-sto ~22 mm, nasion-menton ~113 mm,
 head width ~150 mm, head length ~190 mm, ear length ~60 mm). Units mm; axes as in
-:mod:`app.model.template`. Everything is deterministic; the only random numbers (skin texture
+:mod:`app.model.head.template`. Everything is deterministic; the only random numbers (skin texture
 grain) come from a seeded generator.
 """
 
@@ -30,7 +30,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.model.head_grid import (
+from app.model.common.progress import ProgressFn, report
+from app.model.head.grid import (
     _BAG_RINGS,
     _CAP_RINGS,
     _build_grid,
@@ -38,13 +39,12 @@ from app.model.head_grid import (
     _mouth_bag,
     _neck_cap,
 )
-from app.model.head_paint import _texture, _uv
-from app.model.head_parts import _parts
-from app.model.head_points import _feature_points, _regions
-from app.model.head_rig import _jaw_weights
-from app.model.head_shape import HeadParams, P, radius
-from app.model.progress import ProgressFn, report
-from app.model.template import JawModel, Template
+from app.model.head.jaw import _jaw_weights
+from app.model.head.paint import _texture, _uv
+from app.model.head.parts import _parts
+from app.model.head.points import _feature_points, _regions
+from app.model.head.shape import HeadParams, P, radius
+from app.model.head.template import JawModel, Template
 
 __all__ = ["GENERATOR_VERSION", "HeadParams", "P", "build_generic_head", "radius"]
 
@@ -80,7 +80,7 @@ def build_generic_head(texture_size: int = 512, seed: int = 0,
                    glide_per_rad=P.glide_per_rad, weights=weights)
     t = Template(name="generic head", vertices=verts, faces=faces, uv=uv, texture=tex,
                  feature_points=fps, regions=regions, parts=parts, jaw=jaw,
-                 source=f"{GENERATOR_VERSION} (app.model.headgen, seed {seed}, "
+                 source=f"{GENERATOR_VERSION} (app.model.head.generate, seed {seed}, "
                         f"texture {texture_size}px)")
     t.validate()
     report(progress, 1.0, "done")

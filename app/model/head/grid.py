@@ -1,5 +1,5 @@
 """The skin grid of the generic head: rows and columns, the eye and lip rows bent into the
-openings, the quads, the mouth cavity behind the lip seam (see :mod:`app.model.headgen`)."""
+openings, the quads, the mouth cavity behind the lip seam (see :mod:`app.model.head.generate`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.model.head_shape import (
+from app.model.head.shape import (
     P,
     _eye_centres,
     _gauss,

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.model.head_grid import _Grid
-from app.model.head_shape import P, _jaw_line, _sigmoid, _smoothstep
+from app.model.head.grid import _Grid
+from app.model.head.shape import P, _jaw_line, _sigmoid, _smoothstep
 
 # ----------------------------------------------------------------------------- jaw weights
 _CORNER_RELAX_MM = 16.0   # radius around each mouth corner over which the weights relax

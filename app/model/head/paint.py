@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
-from app.model.head_grid import _Grid, nostril_depth
-from app.model.head_shape import P, _brow_y, _gauss, _smoothstep
+from app.model.head.grid import _Grid, nostril_depth
+from app.model.head.shape import P, _brow_y, _gauss, _smoothstep
 
 # ----------------------------------------------------------------------------- UVs + texture
 _V_GAP = 0.04  # texture space left between the two lip seam rows: the inside of the mouth

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.model.head_grid import _Grid
-from app.model.head_shape import P, _eye_centres
-from app.model.template import Part
+from app.model.head.grid import _Grid
+from app.model.head.shape import P, _eye_centres
+from app.model.head.template import Part
 
 
 # ----------------------------------------------------------------------------- parts

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.model.head_grid import _Grid
-from app.model.head_shape import P, _brow_y, radius
-from app.model.template import MPEG4_FP_PAIRS
+from app.model.head.grid import _Grid
+from app.model.head.shape import P, _brow_y, radius
+from app.model.head.template import MPEG4_FP_PAIRS
 
 
 # ----------------------------------------------------------------------------- feature points

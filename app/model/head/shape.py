@@ -1,10 +1,10 @@
 """Shape of the built-in generic head: anthropometric parameters and the skin radius field.
 
-The skin of the generic head (:mod:`app.model.headgen`) is a grid in cylinder coordinates; every
+The skin of the generic head (:mod:`app.model.head.generate`) is a grid in cylinder coordinates; every
 vertex sits at the distance :func:`radius` from the vertical axis: a superellipse cross-section
 whose depth, width and squareness vary with height, plus smooth feature bumps (brow ridge, eye
 sockets wrapped around the eyeballs, nose, lips, chin, cheek bones, ears) and a jaw line that
-overhangs the neck. Units mm, axes as in :mod:`app.model.template`.
+overhangs the neck. Units mm, axes as in :mod:`app.model.head.template`.
 """
 
 from __future__ import annotations

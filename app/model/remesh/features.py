@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from app.model.scan import CylindricalScan
+from app.model.remesh.scan import CylindricalScan
 
 #: What each detected feature is, for people (tab, CLI).
 FEATURE_NAMES: dict[str, str] = {

@@ -2,13 +2,13 @@
 
 Steps (each a function, :class:`RemeshSession` chains them and caches what a re-fit reuses):
 
-1. **Features** (:mod:`app.model.scan_features`): nose tip, pupils, mouth corners, subnasale,
+1. **Features** (:mod:`app.model.remesh.features`): nose tip, pupils, mouth corners, subnasale,
    chin, eyebrows, each with a confidence; the user may fix any of them (``landmarks``).
 2. **Rough alignment** (:func:`rough_alignment`): a confidence-weighted similarity (rotation,
    translation, scale) of the template's feature points onto the landmarks, then anisotropic
    scale in the head frame, then a piecewise-constant vertical stretch of four bands: above the
    eyebrows, eyebrows to eyes, eyes to the base of the nose, nose base to chin.
-3. **Local morph** (:mod:`app.model.rbf`): an RBF network anchored on the landmarks, exponential
+3. **Local morph** (:mod:`app.model.remesh.rbf`): an RBF network anchored on the landmarks, exponential
    kernels with a small support at high-curvature anchors and Hermite-type compact kernels with a
    large support at the smooth ones; then a second, smooth RBF that pulls the whole skin to the
    scan surface (anchored on skin samples and their cylindrical projection), so that vertices
@@ -37,9 +37,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import ndimage
 
-from app.model.rbf import solve_morph
-from app.model.scan import CylindricalScan
-from app.model.scan_features import FEATURE_NAMES, Detection, Feature, ScanSurface, detect_features
+from app.model.remesh.features import (
+    FEATURE_NAMES,
+    Detection,
+    Feature,
+    ScanSurface,
+    detect_features,
+)
+from app.model.remesh.rbf import solve_morph
+from app.model.remesh.scan import CylindricalScan
 
 #: Anchors at high-curvature places: exponential kernels with a small support.
 SHARP_FPS = frozenset({"9.3", "9.15", "8.3", "8.4", "3.5", "3.6", "2.10", "2.1", "3.7", "3.8",
@@ -701,9 +707,9 @@ def landmarks_off_scan(scan: CylindricalScan, landmarks: Mapping[str, np.ndarray
 
 
 def fit_character(result: FitResult, template, name: str, *, source: str = ""):
-    """A :class:`app.model.character.Character` of the fitted head (no Face Space weights yet:
+    """A :class:`app.model.face_space.character.Character` of the fitted head (no Face Space weights yet:
     the Face Space stage projects it onto the reference persons)."""
-    from app.model.character import Character, template_with_skin
+    from app.model.face_space.character import Character, template_with_skin
 
     t = template_with_skin(template, result.skin, name=f"{template.name}:{name}",
                            texture=result.texture, parts=result.parts,

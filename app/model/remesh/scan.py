@@ -544,7 +544,7 @@ def simulate_neutral_scan(template, shape: np.ndarray | None = None,
     """A cylindrical scan of a person with the template's topology, as a scanner would take it.
 
     Args:
-        template: an ``app.model.template.Template`` (its faces, uv, parts, regions).
+        template: an ``app.model.head.template.Template`` (its faces, uv, parts, regions).
         shape: (n, 3) the person's neutral skin (default: the template's own vertices).
         texture: (h, w, 3) uint8 the person's texture on the template uv (default: the template's).
         seed: drives the sitting pose and the scanner noise.

@@ -42,7 +42,8 @@ import numpy as np
 from app.errors import InputFileError, UserError
 from app.io.audio import ALIGN_RATE, Audio, find_pauses, read_audio, resample, to_pcm16
 from app.io.phoneme_files import _MAGIC
-from app.model.phonemes import (
+from app.model.common.progress import ProgressFn, report
+from app.model.speech.phonemes import (
     ARPABET,
     SILENCE,
     Phone,
@@ -51,7 +52,6 @@ from app.model.phonemes import (
     Word,
     espeak_label,
 )
-from app.model.progress import ProgressFn, report
 
 FRAME_RATE = 100  # pocketsphinx frames per second
 #: Wide beams: the default ones lose the path on long utterances ("Final result does not match

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from app.errors import UserError
 
-RESOURCES = Path(__file__).resolve().parents[2] / "resources" / "speech"
+RESOURCES = Path(__file__).resolve().parents[3] / "resources" / "speech"
 
 #: The 39 CMU ARPAbet phones, without stress.
 ARPABET: tuple[str, ...] = (

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 from app.errors import UserError
-from app.model.phonemes import (
+from app.model.speech.phonemes import (
     MAX_TIME,
     RESOURCES,
     SILENCE,
@@ -174,7 +174,7 @@ class Transcription:
         """The inverse of :meth:`to_json`, validating every field: :class:`UserError` naming it.
 
         Viseme and tongue intervals must be finite, non-negative, at most
-        :data:`~app.model.phonemes.MAX_TIME`, end after they start and be sorted; the bilabial
+        :data:`~app.model.speech.phonemes.MAX_TIME`, end after they start and be sorted; the bilabial
         lead and the minimum pause must lie in the ranges :func:`transcribe` accepts.
         """
         if not isinstance(data, dict) or data.get("format") != "viseme-studio.transcription":

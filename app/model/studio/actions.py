@@ -1,6 +1,6 @@
 """Articulatory actions -> skin deformation (the "rigs" of the reference-library simulator).
 
-An *action rig* turns the articulatory parameter curves of :mod:`app.model.articulation`
+An *action rig* turns the articulatory parameter curves of :mod:`app.model.studio.articulation`
 (``(T, P)`` with ``P = len(PARAMETERS)``) into skin vertex positions ``(T, n, 3)`` mm for one
 person's neutral skin. Two rigs share one interface (:class:`ActionRig`):
 
@@ -10,7 +10,7 @@ person's neutral skin. Two rigs share one interface (:class:`ActionRig`):
   jaw model (``JawModel.transform`` blended by ``JawModel.weights``); lip closure is applied last
   and is exact: at ``lip_close >= 0.9`` the inner lip contours meet whatever the jaw does (the upper
   lip travels ``UPPER_SHARE`` of the gap, the lower lip the rest).
-* :class:`app.model.arkit_rig.ArkitRig` for the ICT Face Model: the same parameters drive
+* :class:`app.model.studio.arkit_rig.ArkitRig` for the ICT Face Model: the same parameters drive
   ARKit-named expression shapes (``jawOpen``, ``mouthClose``, ``mouthFunnel``, ``mouthPucker``,
   ``mouthPress_L/R``, ``mouthStretch_L/R``, ``mouthRollLower``, ``mouthUpperUp_L/R`` ...)
   through a data table.
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.model.articulation import PARAMETERS
+from app.model.studio.articulation import PARAMETERS
 
 _P = {p: i for i, p in enumerate(PARAMETERS)}
 UPPER_SHARE = 0.35                 # share of the lip gap the upper lip travels on closure

@@ -1,7 +1,7 @@
 """The ARKit rig of the reference-library simulator: articulatory parameters drive ARKit-named
 expression shapes (the ICT Face Model) through a data table (``resources/library/arkit_mapping.json``).
 
-Same interface as :class:`app.model.actions.TemplateRig` (:class:`app.model.actions.ActionRig`).
+Same interface as :class:`app.model.studio.actions.TemplateRig` (:class:`app.model.studio.actions.ActionRig`).
 Coordinates: mm, x to the person's left, y up, z forward.
 """
 
@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError
-from app.model.actions import _P, ActionRig, closure_amount
-from app.model.articulation import PARAMETERS
+from app.model.studio.actions import _P, ActionRig, closure_amount
+from app.model.studio.articulation import PARAMETERS
 
-_ARKIT_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "arkit_mapping.json"
+_ARKIT_RESOURCE = Path(__file__).resolve().parents[3] / "resources" / "library" / "arkit_mapping.json"
 
 
 # ---------------------------------------------------------------------------------- ARKit rig

@@ -19,7 +19,7 @@ variation (target, timing and dominance jitter) make every reading different, de
 from a seed. :func:`head_motion` gives a small smooth rigid head motion.
 
 Parameters (``PARAMETERS``; jaw in radians, the rest activations 0..1 of the action fields of
-:mod:`app.model.actions`): jaw, lip_close, lip_press, protrude, round, spread, lip_tuck,
+:mod:`app.model.studio.actions`): jaw, lip_close, lip_press, protrude, round, spread, lip_tuck,
 upper_raise, tongue_tip, tongue_back.
 
 The targets are data: ``resources/library/articulation.json``.
@@ -61,7 +61,7 @@ def rounding_strength(labels: list[str], durations: list[float]) -> np.ndarray:
                 out[i] *= 0.7
     return out
 
-_RESOURCE = Path(__file__).resolve().parents[2] / "resources" / "library" / "articulation.json"
+_RESOURCE = Path(__file__).resolve().parents[3] / "resources" / "library" / "articulation.json"
 
 
 def normalise_phone(label: str) -> str:
@@ -241,7 +241,7 @@ STYLE_TRAITS: dict[str, tuple[float, float, float, float]] = {
     "press_amplitude": (1.0, 0.2, 0.6, 1.4),
     "spread_amplitude": (1.0, 0.2, 0.6, 1.4),
 }
-#: trait -> the face measures (of :func:`app.model.library.face_measures`) whose standardised
+#: trait -> the face measures (of :func:`app.model.studio.library.face_measures`) whose standardised
 #: sum predicts it: a long lower face and a wide jaw open the jaw more, thick lips protrude and
 #: press more, a wide mouth spreads more.
 FACE_PREDICTORS: dict[str, tuple[str, ...]] = {

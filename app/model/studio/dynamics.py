@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.model.articulation import normalise_phone
+from app.model.studio.articulation import normalise_phone
 
 CONTACT_MM = 0.2            # inner aperture below this: the lips touch (the rest gap is 0.4 mm)
 OPEN_MM = 3.0               # a closing/opening movement starts/ends at least this open
@@ -186,7 +186,7 @@ def _track(library, person_id: str, sentence_id: str, fps: float, times: np.ndar
 
 
 def track_of(perf, library) -> Track:
-    """The :class:`Track` of a :class:`app.model.library.Performance` of ``library``."""
+    """The :class:`Track` of a :class:`app.model.studio.library.Performance` of ``library``."""
     fp = library.template.feature_points
     idx = [fp[k] for k in SENSOR_POINTS]
     return _track(library, perf.person_id, perf.sentence_id, perf.fps, perf.times,
@@ -195,9 +195,9 @@ def track_of(perf, library) -> Track:
 
 def simulate_track(library, person_id: str, sentence_id: str, *, fps: float = 100.0,
                    seed: int = 0) -> Track:
-    """The :class:`Track` of the reading :func:`app.model.library.simulate_performance` makes,
+    """The :class:`Track` of the reading :func:`app.model.studio.library.simulate_performance` makes,
     computed on the measured skin points only (the same values, much faster)."""
-    from app.model.library import performance_parameters
+    from app.model.studio.library import performance_parameters
 
     person = library.person(person_id)
     times, params, _ = performance_parameters(library, person_id, sentence_id, fps=fps,
@@ -409,7 +409,7 @@ def library_tracks(library, *, fps: float = 100.0, persons=None, sentences=None,
                    seed: int = 0, progress=None) -> list[Track]:
     """Tracks of the reference persons (or ``persons`` ids) reading every sentence (or
     ``sentences`` ids), take ``seed``, at ``fps``."""
-    from app.model.progress import report
+    from app.model.common.progress import report
 
     pids = list(persons) if persons else [p.id for p in library.references]
     sids = list(sentences) if sentences else [s.id for s in library.sentences]
@@ -425,7 +425,7 @@ def library_tracks(library, *, fps: float = 100.0, persons=None, sentences=None,
 def measure_library(library, *, persons=None, sentences=None, seed: int = 0,
                     progress=None) -> dict[float, Figures]:
     """The calibration figures at 100 and at 25 frames/s (each simulated at its own rate)."""
-    from app.model.progress import sub_progress
+    from app.model.common.progress import sub_progress
 
     out = {}
     for k, fps in enumerate((100.0, 25.0)):

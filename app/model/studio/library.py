@@ -8,12 +8,12 @@ template they live on. It is stored compactly (seeds, coefficients, styles, timi
 load, textures and performances are derived on demand.
 
 :func:`simulate_performance` is the ground truth of a reading: articulatory curves from
-:mod:`app.model.articulation` (Cohen-Massaro coarticulation, per-person style, per-token
-variation), mapped to the skin by the library's action rig (:mod:`app.model.actions`), plus a
+:mod:`app.model.studio.articulation` (Cohen-Massaro coarticulation, per-person style, per-token
+variation), mapped to the skin by the library's action rig (:mod:`app.model.studio.actions`), plus a
 small rigid head motion. The product's own animation model is *not* used here.
 
 Two shape models share the code: ``"anatomy"`` (the built-in template, anatomical fields of
-:mod:`app.model.population`) and ``"identity-modes"`` (a linear morphable model such as the ICT
+:mod:`app.model.studio.population`) and ``"identity-modes"`` (a linear morphable model such as the ICT
 Face Model's 100 identity modes; see :class:`IdentityModel`).
 
 Units: mm, seconds, radians. Axes: x to the person's left, y up, z forward.
@@ -30,9 +30,10 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError
-from app.model import population as pop
-from app.model.actions import ActionRig, TemplateRig, posed_tongue
-from app.model.articulation import (
+from app.model.common.progress import ProgressFn, report
+from app.model.studio import population as pop
+from app.model.studio.actions import ActionRig, TemplateRig, posed_tongue
+from app.model.studio.articulation import (
     PARAMETERS,
     ArticulationTable,
     Style,
@@ -42,9 +43,8 @@ from app.model.articulation import (
     normalise_phone,
     sample_style,
 )
-from app.model.progress import ProgressFn, report
 
-PROMPTS_PATH = Path(__file__).resolve().parents[2] / "resources" / "library" / "prompts.json"
+PROMPTS_PATH = Path(__file__).resolve().parents[3] / "resources" / "library" / "prompts.json"
 SIL = "SIL"
 
 
@@ -67,8 +67,8 @@ class Sentence:
         return float(self.phones[-1][2]) if self.phones else 0.0
 
     def phoneme_track(self):
-        """The sentence as an :class:`app.model.phonemes.PhonemeTrack`."""
-        from app.model.phonemes import Phone, PhonemeTrack, Word
+        """The sentence as an :class:`app.model.speech.phonemes.PhonemeTrack`."""
+        from app.model.speech.phonemes import Phone, PhonemeTrack, Word
 
         return PhonemeTrack([Phone(lab, s, e) for lab, s, e in self.phones],
                             words=[Word(w, s, e) for w, s, e in self.words],
@@ -204,7 +204,7 @@ def split_words(text: str) -> tuple[list[str], set[int]]:
 
 # ---------------------------------------------------------------------------------- shape models
 class AnatomyModel:
-    """Faces on a template by anatomical fields (:mod:`app.model.population`)."""
+    """Faces on a template by anatomical fields (:mod:`app.model.studio.population`)."""
 
     kind = "anatomy"
 
@@ -473,9 +473,9 @@ def face_measures(template, shape: np.ndarray) -> dict[str, float]:
 
 def style_face_predictors(template, shapes: list[np.ndarray]) -> list[dict[str, float]]:
     """Per face: the standardised face predictor of every trait of
-    :data:`app.model.articulation.FACE_PREDICTORS` (the sum of the z-scores of its measures in
+    :data:`app.model.studio.articulation.FACE_PREDICTORS` (the sum of the z-scores of its measures in
     this population, rescaled to unit s.d.)."""
-    from app.model.articulation import FACE_PREDICTORS
+    from app.model.studio.articulation import FACE_PREDICTORS
 
     m = [face_measures(template, s) for s in shapes]
     names = sorted(set.intersection(*(set(x) for x in m))) if m else []
@@ -505,12 +505,12 @@ def build_library(template, *, n_faces: int = 40, n_reference: int = 10, seed: i
 
     ``small=True``: 4 faces (all reference persons) and the prompts of set "small" (two short
     sentences) for tests. ``shape_model`` defaults to :class:`AnatomyModel` (anatomical fields);
-    pass an :class:`IdentityModel` and an :class:`app.model.actions.ArkitRig` for the ICT Face
+    pass an :class:`IdentityModel` and an :class:`app.model.studio.actions.ArkitRig` for the ICT Face
     Model (see :func:`app.io.library_io.build_ict_library`). ``texture_size`` (h, w) of the
     person textures (default: the template texture's size; 128 x 128 when ``small``).
     ``style_face_share`` (0..1): the share of the variance of the face-linked style traits
     (jaw use, rounding, lip compression, spreading) that each reference person's face explains
-    (see :func:`app.model.articulation.sample_style`); 0 draws styles independently of faces.
+    (see :func:`app.model.studio.articulation.sample_style`); 0 draws styles independently of faces.
     """
     if not 0.0 <= style_face_share <= 1.0:
         raise ValueError(f"style face share must be between 0 and 1, not {style_face_share}")
@@ -595,7 +595,7 @@ def simulate_performance(library: Library, person_id: str, sentence_id: str, *,
     ``seed`` selects the *take*: different seeds give different token variation and head motion
     of the same person and sentence. Frames at ``i / fps`` for ``0 <= i / fps <= duration``.
     """
-    from app.model.transcription import transcribe
+    from app.model.speech.transcription import transcribe
 
     person = library.person(person_id)
     sentence = library.sentence(sentence_id)

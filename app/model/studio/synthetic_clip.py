@@ -1,8 +1,8 @@
-"""A deterministic synthetic :class:`~app.model.clip.AnimationClip` for exporter tests, demos and
+"""A deterministic synthetic :class:`~app.model.animation.clip.AnimationClip` for exporter tests, demos and
 export benchmarks: not speech, only smooth mouth motion with the right shapes and units.
 
 Morph targets on the character: ``jaw_open`` (the skin moved by the jaw model for
-:data:`JAW_REF` rad) and the lip action fields of :mod:`app.model.actions` (press, protrude,
+:data:`JAW_REF` rad) and the lip action fields of :mod:`app.model.studio.actions` (press, protrude,
 round, spread, tuck, upper raise). Weights are smooth sums of sinusoids (seeded), the jaw angle
 follows the ``jaw_open`` weight, the tongue tip and back rise and fall. ``meta`` carries what the
 animation engine provides: ``curves`` (T, 16) and ``curve_names``, ``visemes`` and ``words``
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from app.model.actions import lip_action_fields
-from app.model.clip import AnimationClip
+from app.model.animation.clip import AnimationClip
+from app.model.studio.actions import lip_action_fields
 
 JAW_REF = 0.25  # rad of jaw opening that the jaw_open target holds
 

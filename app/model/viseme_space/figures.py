@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.model.face_regions import face_regions, mode_locality
-from app.model.progress import ProgressFn, report, sub_progress
-from app.model.viseme_space import (
+from app.model.common.progress import ProgressFn, report, sub_progress
+from app.model.viseme_space.regions import face_regions, mode_locality
+from app.model.viseme_space.space import (
     VisemeSpace,
     face_space_weights,
     fit_viseme_space,
@@ -59,7 +59,7 @@ def reconstruction_errors(space: VisemeSpace, data: list, template) -> dict[str,
 
 def true_visemes(frames) -> dict[str, np.ndarray]:
     """A person's visemes measured directly: the mean deformation (n, 3) mm of the frames each
-    viseme point is made of (:func:`app.model.viseme_space.viseme_frames`)."""
+    viseme point is made of (:func:`app.model.viseme_space.space.viseme_frames`)."""
     sel = viseme_frames(frames.visemes, frames.takes)
     return {v: frames.deformations[i].astype(np.float64).mean(axis=0) for v, i in sel.items()
             if len(i)}

@@ -4,7 +4,7 @@ Building (:func:`build_viseme_space`, or :func:`fit_viseme_space` on prepared fr
 
 1. Deformations ``p_ij = shape_ij - neutral_j`` of every frame ``i`` of every reference person
    ``j`` (from the ground-truth dots through the RBF warp by default; see
-   :mod:`app.model.viseme_training`), as vectors of ``3n`` mm.
+   :mod:`app.model.viseme_space.training`), as vectors of ``3n`` mm.
 2. Centred per person (each person's mean deformation removed, so the modes describe how people
    articulate rather than how their resting mouths differ) and globally: the space's origin
    ``mean`` is the average of the persons' means (each person counts once).
@@ -20,7 +20,7 @@ Building (:func:`build_viseme_space`, or :func:`fit_viseme_space` on prepared fr
    (no deformation) on the negative side, so that positive means moving away from rest ("jaw
    opening" rather than "jaw closing"); a component whose rest coordinate is within 0.1 SD of
    zero is signed so that its frames are skewed to the positive side. Each is named by its most-moved face region and direction
-   (:func:`app.model.face_regions.mode_name`); a component that carries more than half of its
+   (:func:`app.model.viseme_space.regions.mode_name`); a component that carries more than half of its
    energy in one person's frames gets that person's id in brackets ("jaw opening (ref06)"):
    ICA happily finds one person's way of moving as a source of its own.
 
@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.errors import UserError
-from app.model.progress import ProgressFn, report, sub_progress
+from app.model.common.progress import ProgressFn, report, sub_progress
 
 N_COMPONENTS = 16
 PRIOR_FRAMES = 4.0      # shrinkage of a viseme's covariance towards the person's pooled one
@@ -170,7 +170,7 @@ class VisemeSet:
 
     def viseme_names(self) -> list[str]:
         """Visemes every person has (in inventory order when they come from the inventory)."""
-        from app.model.transcription import viseme_inventory
+        from app.model.speech.transcription import viseme_inventory
 
         common = set.intersection(*(set(v) for v in self.persons.values())) if self.persons \
             else set()
@@ -179,7 +179,7 @@ class VisemeSet:
 
     def personalise(self, weights: dict[str, float]) -> dict[str, VisemePoint]:
         """Visemes of a novel face: ``mean = sum_j w_j * mean_j`` with its Face Space weights
-        ``w_j`` (``app.model.face_space.affine_projection`` onto the reference persons' neutral
+        ``w_j`` (``app.model.face_space.space.affine_projection`` onto the reference persons' neutral
         faces; they sum to one and may be negative).
 
         The covariance is the convex mixture ``sum_j a_j cov_j`` with ``a_j = |w_j| / sum_k
@@ -248,7 +248,7 @@ def viseme_points(coords: np.ndarray, visemes: list[str], takes: np.ndarray, *,
     ``names``: the visemes wanted (default: the 20 of the inventory). A viseme with fewer than
     ``min_frames`` frames is an error naming it (``missing="skip"``: it is left out instead).
     """
-    from app.model.transcription import viseme_inventory
+    from app.model.speech.transcription import viseme_inventory
 
     names = list(names) if names is not None else viseme_inventory()
     frames = viseme_frames(visemes, takes)
@@ -368,7 +368,7 @@ def fit_viseme_space(data: list, template, *, n_components: int = N_COMPONENTS, 
 
 
 def _fit(data, template, *, n_components, seed, progress, min_frames, missing, info):
-    from app.model.face_regions import face_regions, mode_name, unique_names
+    from app.model.viseme_space.regions import face_regions, mode_name, unique_names
 
     t0 = time.perf_counter()
     if len(data) < 2:
@@ -468,13 +468,13 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
     ground-truth 3D dots through the RBF warp) or ``"skin"`` (the ground-truth skin);
     ``missing="skip"`` leaves out visemes with fewer than ``min_frames`` frames instead of
     failing (for small test libraries); ``warp_errors``: a
-    :class:`app.model.viseme_training.WarpErrors` that collects the warp's errors;
+    :class:`app.model.viseme_space.training.WarpErrors` that collects the warp's errors;
     ``cache_frames=True`` keeps each person's training frames with the library object, so that
     building again on a subset of the persons (leave one out) costs about a second instead of
     re-simulating and re-warping every frame.
     The callback ``progress`` may raise :class:`app.errors.Cancelled`.
     """
-    from app.model.viseme_training import library_training_data
+    from app.model.viseme_space.training import library_training_data
 
     t0 = time.perf_counter()
     with one_blas_thread():
@@ -500,9 +500,9 @@ __all__ = ["VisemeSpace", "VisemePoint", "VisemeSet", "build_viseme_space", "fit
 def face_space_weights(reference_neutrals: np.ndarray, person_ids: list[str], neutral: np.ndarray,
                        *, vertices: np.ndarray | None = None) -> dict[str, float]:
     """Face Space weights of a face (n, 3) mm on the reference persons' neutral faces
-    (P, n, 3): the affine projection (:func:`app.model.face_space.affine_projection`), fitted
+    (P, n, 3): the affine projection (:func:`app.model.face_space.space.affine_projection`), fitted
     on ``vertices`` (e.g. the template's ``face`` region). They sum to one."""
-    from app.model.face_space import affine_projection
+    from app.model.face_space.space import affine_projection
 
     refs = np.asarray(reference_neutrals, dtype=np.float64)
     if len(person_ids) != refs.shape[0]:

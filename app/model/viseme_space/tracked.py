@@ -5,11 +5,11 @@ A :class:`TakeDots` is one take of one person: the 3D dots of every frame in any
 (the camera frame the Track stage writes, or its head frame), each sample's state
 (:mod:`app.capture.track`: tracked, predicted, filled, missing) and the viseme under every frame
 (from the take's phoneme timing, :func:`frame_visemes`). :func:`tracked_person_frames` turns a
-person's takes into the :class:`app.model.viseme_training.PersonFrames` that
-:func:`app.model.viseme_space.fit_viseme_space` learns from, on the same path as the library's
+person's takes into the :class:`app.model.viseme_space.training.PersonFrames` that
+:func:`app.model.viseme_space.space.fit_viseme_space` learns from, on the same path as the library's
 ground-truth dots: head motion removed from the dots
-(:func:`app.model.dense_warp.remove_head_motion`), then the person's RBF warp
-(:func:`app.model.dense_warp.make_dot_warp`, fixed on the neutral face fitted to the actor and
+(:func:`app.model.viseme_space.warp.remove_head_motion`), then the person's RBF warp
+(:func:`app.model.viseme_space.warp.make_dot_warp`, fixed on the neutral face fitted to the actor and
 its dot layout).
 
 Lost samples, the rule (all thresholds are arguments):
@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.errors import InputFileError, UserError
-from app.model.progress import ProgressFn, report
+from app.model.common.progress import ProgressFn, report
 
 MISSING, TRACKED, PREDICTED, FILLED = 0, 1, 2, 3     # as app.capture.track
 
@@ -123,9 +123,9 @@ class TakeDots:
 
 def frame_visemes(track, n_frames: int, fps: float, *, start_frame: int = 0) -> list[str]:
     """(T,) viseme label of every frame ``i`` at ``(start_frame + i) / fps`` s, from a
-    :class:`app.model.phonemes.PhonemeTrack` through :func:`app.model.transcription.transcribe`
+    :class:`app.model.speech.phonemes.PhonemeTrack` through :func:`app.model.speech.transcription.transcribe`
     (as the reference library labels its frames); ``"neutral"`` outside every viseme."""
-    from app.model.transcription import NEUTRAL, transcribe
+    from app.model.speech.transcription import NEUTRAL, transcribe
 
     tr = transcribe(track)
     starts = np.array([v.start for v in tr.visemes])
@@ -233,21 +233,21 @@ def tracked_person_frames(person_id: str, template, neutral: np.ndarray, layout,
                           min_frames: int = MIN_TAKE_FRAMES, warp_options: dict | None = None,
                           warp_errors=None, reports: list | None = None,
                           progress: ProgressFn | None = None):
-    """:class:`app.model.viseme_training.PersonFrames` of one person from tracked takes.
+    """:class:`app.model.viseme_space.training.PersonFrames` of one person from tracked takes.
 
     Args:
         template: the template (topology, regions, jaw weights of the lip side field).
         neutral: (n, 3) mm the neutral template mesh fitted to the person (where the dots sit).
-        layout: the person's :class:`app.capture.dots.DotLayout` (names, triangles).
+        layout: the person's :class:`app.model.head.dot_layout.DotLayout` (names, triangles).
         takes: :class:`TakeDots` of this person (any dot order; matched to the layout by name).
-        warp_errors: a :class:`app.model.viseme_training.WarpErrors`; takes with a
+        warp_errors: a :class:`app.model.viseme_space.training.WarpErrors`; takes with a
             ``truth_skin`` add the warp's errors of their kept frames to it.
         reports: a list that gets one :class:`TakeReport` per take.
     The rule for lost samples is in the module docstring. Raises :class:`UserError` naming the
     take when one is unusable.
     """
-    from app.model.dense_warp import dot_side, make_dot_warp, remove_head_motion
-    from app.model.viseme_training import PersonFrames
+    from app.model.viseme_space.training import PersonFrames
+    from app.model.viseme_space.warp import dot_side, make_dot_warp, remove_head_motion
 
     if not takes:
         raise UserError(f"person {person_id} has no takes")

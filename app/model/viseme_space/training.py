@@ -1,16 +1,16 @@
 """Training data for Viseme Space from the reference library (SPEC steps 4-5).
 
 For every reference person and every chosen sentence, the library's ground truth gives the skin
-of every frame (:func:`app.model.library.simulate_performance`). With ``source="dots"`` (the
+of every frame (:func:`app.model.studio.library.simulate_performance`). With ``source="dots"`` (the
 default, what a capture session measures) only the 116 painted dots are used: the dot layout the
-capture studio paints on that person (:func:`app.capture.dots.make_dot_layout` on the person's
+capture studio paints on that person (:func:`app.model.head.dot_layout.make_dot_layout` on the person's
 face and texture, as :func:`app.render.capture_sim.render_capture` does), the dots' 3D positions
 in the studio frame (head motion included), the head motion removed again from the dots alone
-(:func:`app.model.dense_warp.remove_head_motion`), then the RBF warp of the template
-(:func:`app.model.dense_warp.make_dot_warp`) fixed on the person's neutral face. With
+(:func:`app.model.viseme_space.warp.remove_head_motion`), then the RBF warp of the template
+(:func:`app.model.viseme_space.warp.make_dot_warp`) fixed on the person's neutral face. With
 ``source="skin"`` the ground-truth skin itself is used (an upper bound for comparison).
 
-:class:`PersonFrames` is the input of :func:`app.model.viseme_space.fit_viseme_space`; tracked
+:class:`PersonFrames` is the input of :func:`app.model.viseme_space.space.fit_viseme_space`; tracked
 recordings (the Track stage) can build it the same way from tracked dots.
 
 Units: mm, seconds.
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.errors import UserError
-from app.model.progress import ProgressFn, report
+from app.model.common.progress import ProgressFn, report
 
 SOURCES = ("dots", "skin")
 
@@ -104,7 +104,7 @@ _FRAMES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def person_dot_layout(library, person_id: str):
     """The dots the capture studio paints on this person (on bare skin of their texture), as
     :func:`app.render.capture_sim.render_capture` places them; kept per library object."""
-    from app.capture.dots import make_dot_layout
+    from app.model.head.dot_layout import make_dot_layout
 
     cache = _LAYOUTS.setdefault(library, {})
     if person_id not in cache:
@@ -160,8 +160,8 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     next call with the same sentences and source (a leave-one-out evaluation builds ten spaces
     from the same persons; about 26 MiB per person on the built-in library).
     """
-    from app.model.dense_warp import dot_side, make_dot_warp, remove_head_motion
-    from app.model.library import simulate_performance
+    from app.model.studio.library import simulate_performance
+    from app.model.viseme_space.warp import dot_side, make_dot_warp, remove_head_motion
 
     if source not in SOURCES:
         raise UserError(f"unknown source {source!r}; choose one of {', '.join(SOURCES)}")

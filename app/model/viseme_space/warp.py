@@ -62,7 +62,7 @@ def lip_side(template) -> np.ndarray:
 
 
 def dot_side(template, layout) -> np.ndarray:
-    """(K,) side value of each dot of a :class:`app.capture.dots.DotLayout`: that of the vertices
+    """(K,) side value of each dot of a :class:`app.model.head.dot_layout.DotLayout`: that of the vertices
     of its triangle (barycentric blend), rounded to 0 / 1 on the lips."""
     side = lip_side(template)
     tris = template.triangles()[layout.triangles]                     # (K, 3)

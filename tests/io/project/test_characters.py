@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from app.errors import InputFileError, UserError
-from app.io.characters import list_characters, load_character, save_character
-from app.io.project import Project
-from app.model.character import character_from_person
-from app.model.library import build_library
+from app.io.project.characters import list_characters, load_character, save_character
+from app.io.project.document import Project
+from app.model.face_space.character import character_from_person
+from app.model.studio.library import build_library
 
 
 @pytest.fixture(scope="module")

@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 
 from app.errors import UserError
-from app.io.performance_io import (
+from app.io.project.document import Project
+from app.io.project.performances import (
     delete_performance,
     list_performances,
     load_performance,
     save_performance,
 )
-from app.io.project import Project
-from app.model.emotions import EmotionTrack
-from app.model.performance_doc import PerformanceDoc, VisemeEdit
-from app.model.phonemes import Phone, PhonemeTrack
-from app.model.transcription import transcribe
+from app.model.animation.emotions import EmotionTrack
+from app.model.animation.performance import PerformanceDoc, VisemeEdit
+from app.model.speech.phonemes import Phone, PhonemeTrack
+from app.model.speech.transcription import transcribe
 
 
 def _doc(name: str) -> PerformanceDoc:

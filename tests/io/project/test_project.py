@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from app.errors import Cancelled, InputFileError, UserError
-from app.io import project as projmod
-from app.io import project_schema
 from app.io.atomic import is_temp_name
-from app.io.project import (
+from app.io.project import document as projmod
+from app.io.project import schema as project_schema
+from app.io.project.document import (
     MIGRATIONS,
     SCHEMA_VERSION,
     Project,
@@ -615,7 +615,9 @@ def test_stale_autosave_older_than_project_is_ignored(tmp_path):
     auto = p.autosave()
     other = Project.load(out)  # e.g. a second window saves the project later
     other.set_value("y", 2)
-    from app.io.project import _write_folder  # keep the autosave: write like a save elsewhere
+    from app.io.project.document import (
+        _write_folder,  # keep the autosave: write like a save elsewhere
+    )
     header, arrays, _ = other._frozen_state(other._saved_at + 10, autosave=False)
     _write_folder(out, header, arrays)
     assert auto.exists() and find_recovery(out) is None

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from app.io import atomic, project_folder
-from app.io import project as projmod
 from app.io.atomic import (
     atomic_open,
     atomic_write_bytes,
@@ -22,8 +21,9 @@ from app.io.atomic import (
     is_temp_name,
     remove_stale_temps,
 )
+from app.io.project import document as projmod
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def test_write_replace_and_text(tmp_path):

@@ -20,9 +20,9 @@ import pytest
 
 from app.errors import InputFileError
 from app.io.atomic import is_temp_name
-from app.io.project import Project
+from app.io.project.document import Project
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs POSIX SIGKILL")
 
 
@@ -47,9 +47,9 @@ def expected(which: str, n: int = 2000) -> Project:
 CHILD = r"""
 import os, sys, time
 sys.path.insert(0, {repo!r})
-from app.io import project_folder as pm
-from app.io.project import Project
-from tests.io.test_project_crash import make_state
+from app.io.project import folder as pm
+from app.io.project.document import Project
+from tests.io.project.test_project_crash import make_state
 
 mode, path, arg, n = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 

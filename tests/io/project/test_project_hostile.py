@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from app.errors import InputFileError, UserError
-from app.io import project_folder
-from app.io.project import Project
+from app.io.project import folder as project_folder
+from app.io.project.document import Project
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def _saved(tmp_path: Path, name: str = "p") -> Path:
@@ -138,7 +138,7 @@ CHILD = r"""
 import sys
 sys.path.insert(0, {repo!r})
 import numpy as np
-from app.io.project import Project
+from app.io.project.document import Project
 
 path, which, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3])
 p = Project.load(path)
@@ -198,7 +198,7 @@ def test_two_processes_saving_one_project_100_times(tmp_path):
 def test_load_reads_again_when_a_save_replaced_the_project_meanwhile(tmp_path, monkeypatch):
     """A load that finds an array file gone because another process saved in between (the
     project.json it read was replaced) reads the new state instead of failing."""
-    import app.io.project as project_mod
+    import app.io.project.document as project_mod
 
     folder = tmp_path / "raced.vsproj"
     p = Project.new("raced")

@@ -6,8 +6,8 @@ import shutil
 from pathlib import Path
 
 from app.cli import main
-from app.io.project import Project
-from app.io.template_ref import resolve_template, stored_template, template_problem
+from app.io.project.document import Project
+from app.io.project.template_ref import resolve_template, stored_template, template_problem
 
 
 def test_relative_paths_resolve_against_the_project(tmp_path):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from app.errors import InputFileError
-from app.io.project import Project
-from app.io.viseme_space_io import has_viseme_space, load_viseme_space, save_viseme_space
+from app.io.project.document import Project
+from app.io.project.viseme_space import has_viseme_space, load_viseme_space, save_viseme_space
 from tests.viseme_small import small_build
 
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from app.errors import InputFileError
-from app.io.mesh_io import MeshData, read_mesh, write_ply
-from app.io.scan_import import coverage_report, guess_frame, load_any_scan
+from app.io.scans.load import coverage_report, guess_frame, load_any_scan
+from app.io.scans.meshes import MeshData, read_mesh, write_ply
 
 #: y up -> z up (the face then looks along -y)
 _Z_UP = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
@@ -59,7 +59,7 @@ def test_mediapipe_face_is_unitless_and_upright():
 
 def test_character_obj_and_glb_round_trip(tmp_path):
     """A library face exported as textured OBJ (mm) and GLB (metres) comes back upright."""
-    from app.io.character_export import write_glb, write_obj
+    from app.export.character import write_glb, write_obj
     from app.io.library_io import build_default_library
 
     lib = build_default_library(small=True)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.errors import UserError
-from app.model.animate import (
+from app.model.animation.animate import (
     SEAL_TARGET,
     animate_performance,
     bilabial_closure,
@@ -15,9 +15,9 @@ from app.model.animate import (
     speech_curves,
     tongue_curves,
 )
-from app.model.emotions import EmotionTrack, load_emotions
-from app.model.phonemes import Phone, PhonemeTrack
-from app.model.transcription import transcribe
+from app.model.animation.emotions import EmotionTrack, load_emotions
+from app.model.speech.phonemes import Phone, PhonemeTrack
+from app.model.speech.transcription import transcribe
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_lip_seal_closes_p_b_m_under_every_emotion(template, speech):
     inside = np.zeros(times.size, bool)
     for v in held:
         inside |= (times >= v.start) & (times <= v.end)
-    from app.model.emotions import expression_fields
+    from app.model.animation.emotions import expression_fields
 
     fields = expression_fields(template)
     assert SEAL_TARGET not in build_clip(template, space, c, times, 50.0).target_names
@@ -95,7 +95,7 @@ def test_jaw_angles_match_the_jaw_model(template):
 
 @pytest.mark.parametrize("fps", [24.0, 60.0, 120.0])
 def test_performance_doc_bakes_at_any_rate_with_edits(template, speech, fps):
-    from app.model.performance_doc import PerformanceDoc, VisemeEdit
+    from app.model.animation.performance import PerformanceDoc, VisemeEdit
 
     space, vis = speech
     doc = PerformanceDoc("take 1", {"kind": "tsv", "path": "x.tsv"}, transcribe(_track()),

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.model.clip import AnimationClip
+from app.model.animation.clip import AnimationClip
 
 
 def _clip(template, t=5):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.errors import InputFileError, UserError
-from app.model.emotions import (
+from app.model.animation.emotions import (
     BASIC_EMOTIONS,
     EmotionTrack,
     expression_fields,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.model.playback import Playback
+from app.model.animation.playback import Playback
 
 
 class FakeClock:

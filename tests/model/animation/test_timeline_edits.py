@@ -8,9 +8,9 @@ import pytest
 
 from app.errors import UserError
 from app.io.phoneme_files import read_table
-from app.model import timeline_edits as te
-from app.model.performance_doc import PerformanceDoc
-from app.model.transcription import transcribe
+from app.model.animation import edits as te
+from app.model.animation.performance import PerformanceDoc
+from app.model.speech.transcription import transcribe
 
 TSV = ("start\tend\tphone\n0.0\t0.2\tSIL\n0.2\t0.3\tM\n0.3\t0.5\tAA\n0.5\t0.6\tP\n"
        "0.6\t0.8\tIY\n0.8\t1.0\tSIL\n")
@@ -59,8 +59,8 @@ def test_edge_offset_replace_weight_and_prune(doc):
 
 def test_weight_pulls_the_curve_towards_the_viseme(doc):
     from app.io.template_io import load_builtin_template
-    from app.model.animate import speech_curves
-    from app.model.trajectory import frame_times
+    from app.model.animation.animate import speech_curves
+    from app.model.animation.trajectory import frame_times
     from tests.synthetic_speech import synthetic_speech
 
     _, vis = synthetic_speech(load_builtin_template())

@@ -7,7 +7,7 @@ import pytest
 from scipy.interpolate import make_smoothing_spline
 
 from app.errors import UserError
-from app.model.trajectory import (
+from app.model.animation.trajectory import (
     Key,
     _regularised,
     fit_trajectory,
@@ -163,7 +163,11 @@ def test_frame_times_at_any_rate(fps):
 
 
 def test_realism_metrics():
-    from app.model.evaluation import lip_and_face_errors, lip_vertex_error, mean_vertex_error
+    from app.model.animation.evaluation import (
+        lip_and_face_errors,
+        lip_vertex_error,
+        mean_vertex_error,
+    )
 
     truth = np.zeros((2, 4, 3))
     synth = truth.copy()

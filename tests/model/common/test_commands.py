@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.io.project import Project
-from app.model.commands import (
+from app.io.project.document import Project
+from app.model.common.commands import (
     ABSENT,
     CallbackCommand,
     Command,

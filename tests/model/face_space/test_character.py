@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from app.model.character import Character, character_from_person, character_from_skin
-from app.model.library import build_library
+from app.model.face_space.character import Character, character_from_person, character_from_skin
+from app.model.studio.library import build_library
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from app.errors import UserError
-from app.model.face_space import build_face_space, population_from_library
-from app.model.library import build_library
+from app.model.face_space.space import build_face_space, population_from_library
+from app.model.studio.library import build_library
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,7 @@ def test_designed_face_is_a_valid_character(space, lib):
     assert np.allclose(cs2, cs, atol=1e-6)
     assert np.allclose(ct2, ct, atol=0.05)       # texture rounded to grey levels
     # a skin-only face (parts off the space) is encoded from its skin alone
-    from app.model.character import template_with_skin
+    from app.model.face_space.character import template_with_skin
     t = template_with_skin(lib.template, space.skin(cs))
     assert np.allclose(space.encode(t)[0], cs, atol=1e-6)
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.model.face_space import affine_projection
+from app.model.face_space.space import affine_projection
 
 
 def _refs(seed=0, n_ref=6, n=50):

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from app.capture.dots import (
+from app.errors import InputFileError
+from app.model.head.dot_layout import (
     MID_TOL_MM,
     MIN_SPACING_MM,
     N_DOTS,
@@ -19,7 +20,6 @@ from app.capture.dots import (
     paint_dots,
     save_dot_layout,
 )
-from app.errors import InputFileError
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +177,7 @@ def test_json_round_trip_and_errors(layout, tmp_path):
 
 
 def test_front_visibility_and_dots_seen_from_the_front(layout, template):
-    from app.capture.dots import front_visible
+    from app.model.head.dot_layout import front_visible
 
     # two parallel squares: the one behind is hidden where the front one covers it
     sq = np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]], float)

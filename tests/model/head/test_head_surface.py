@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from app.model.headgen import build_generic_head
-from app.model.normals import vertex_normals
-from tests.model.test_template import _edges
+from app.model.common.normals import vertex_normals
+from app.model.head.generate import build_generic_head
+from tests.model.head.test_template import _edges
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +160,7 @@ def _outside_lip_texels(t, size):
     """Texels of the mouth area (|x| < 30, y -56..-26 mm, front) whose rest 3D position lies
     more than 1 mm outside the red lip's outline (above the upper or below the lower border, or
     past the mouth corners), and the texels of the inside of the mouth (excluded)."""
-    from app.model.population import texel_positions
+    from app.model.studio.population import texel_positions
 
     h, w = size
     p = texel_positions(t, (h, w)).reshape(-1, 3)
@@ -195,7 +195,7 @@ def test_library_faces_tint_only_the_lips():
     out = _outside_lip_texels(t, p.texture.shape[:2])
     tex = p.texture.reshape(-1, 3).astype(float)
     ratio = tex[:, 1] / np.maximum(tex[:, 0], 1.0)          # green / red: lower is redder
-    from app.model.population import texel_positions
+    from app.model.studio.population import texel_positions
     pos = texel_positions(t, p.texture.shape[:2]).reshape(-1, 3)
     ref = (np.abs(pos[:, 0]) < 30) & (pos[:, 1] > -75) & (pos[:, 1] < -62) & (pos[:, 2] > 60)
     assert ref.sum() > 20 and out.sum() > 40

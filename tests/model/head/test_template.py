@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from app.model.headgen import P, build_generic_head, radius
-from app.model.template import (
+from app.model.head.generate import P, build_generic_head, radius
+from app.model.head.template import (
     REQUIRED_REGIONS,
     JawModel,
     TemplateInvalid,

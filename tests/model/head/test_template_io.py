@@ -21,9 +21,9 @@ from app.io.template_io import (
     save_template,
     template_to_arrays,
 )
-from app.model.headgen import build_generic_head
+from app.model.head.generate import build_generic_head
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.io.template_io import load_builtin_template
-from app.model.template import FP_TO_MULTIPIE68, fp_landmark_rms, similarity_align
+from app.model.head.template import FP_TO_MULTIPIE68, fp_landmark_rms, similarity_align
 
 
 def test_fp_rms_to_ict_landmarks(ict_dir):
@@ -43,7 +43,7 @@ def test_face_surface_near_the_ict_face(ict_dir):
     from scipy.spatial import cKDTree
 
     from app.io.ict import load_ict_template
-    from app.model.template import quads_to_triangles
+    from app.model.head.template import quads_to_triangles
 
     raw = np.load(ict_dir / "ict_face_model_light.npz")
     lm = raw["neutral"][raw["landmarks_multipie68"]].astype(np.float64) * 10.0

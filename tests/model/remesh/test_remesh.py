@@ -5,17 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.model.rbf import kernel, solve_morph
-from app.model.remesh import (
+from app.model.head.template import apply_transform
+from app.model.remesh.fit import (
     FitCancelled,
     RemeshSession,
     anchor_positions,
     landmarks_off_scan,
     vertex_errors,
 )
-from app.model.scan import CylindricalScan, simulate_neutral_scan
-from app.model.surface_distance import point_mesh_distance
-from app.model.template import apply_transform
+from app.model.remesh.rbf import kernel, solve_morph
+from app.model.remesh.scan import CylindricalScan, simulate_neutral_scan
+from app.model.remesh.surface_distance import point_mesh_distance
 
 
 @pytest.fixture(scope="session")
@@ -155,8 +155,8 @@ def test_the_nose_is_found_on_every_reference_persons_scan():
     """On every library scan the nose tip is detected at the nose, not at a pointed chin
     (ref01's chin out-scored its nose once: the tip was found 83 mm low and the fit failed)."""
     from app.io.library_io import build_default_library
-    from app.model.remesh import anchor_positions
-    from app.model.scan_features import detect_features
+    from app.model.remesh.features import detect_features
+    from app.model.remesh.fit import anchor_positions
 
     lib = build_default_library()
     for p in lib.references:

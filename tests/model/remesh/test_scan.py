@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from app.errors import InputFileError
-from app.io.scan_io import load_scan, save_scan
-from app.model.scan import (
+from app.io.scans.cylindrical import load_scan, save_scan
+from app.model.remesh.scan import (
     CylindricalScan,
     ScanGrid,
     mesh_to_cylindrical_scan,
@@ -221,7 +221,7 @@ def test_scan_dataclass_checks():
 # --------------------------------------------------------------------------------------- a person
 @pytest.fixture(scope="module")
 def head_scan(template):
-    from app.model.scan import simulate_neutral_scan
+    from app.model.remesh.scan import simulate_neutral_scan
 
     return simulate_neutral_scan(template, seed=11)
 
@@ -260,7 +260,7 @@ def test_neutral_scan_drops_cavities_and_shows_pupils(head_scan, template):
 
 
 def test_neutral_scan_deterministic(head_scan, template, tmp_path):
-    from app.model.scan import simulate_neutral_scan
+    from app.model.remesh.scan import simulate_neutral_scan
 
     again = simulate_neutral_scan(template, seed=11)
     assert save_scan(again, tmp_path / "a.npz").read_bytes() == \

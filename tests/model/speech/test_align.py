@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from app.errors import Cancelled, InputFileError, UserError
-from app.io import align as al
 from app.io.audio import find_pauses, level_problems, read_audio, write_wav
 from app.io.phoneme_files import read_pho
-from app.model.phonemes import PHONE_SET, boundary_differences
-from app.model.transcription import transcribe
+from app.model.speech import align as al
+from app.model.speech.phonemes import PHONE_SET, boundary_differences
+from app.model.speech.transcription import transcribe
 
 needs_espeak = pytest.mark.skipif(not al.espeak_available(), reason="espeak-ng not installed")
 
@@ -168,7 +168,7 @@ def test_windowed_word_pass_on_concatenated_sentences(espeak_mbrola_dir):
     """Three sentences in a row, aligned with a 3 s window: the grammar-with-exits path, cut at
     detected pauses, must keep every word in order and the boundaries accurate."""
     from app.io.audio import Audio
-    from app.model.phonemes import Phone, PhonemeTrack
+    from app.model.speech.phonemes import Phone, PhonemeTrack
 
     samples, phones, texts, t = [], [], [], 0.0
     for name in ("s01", "s04", "s06"):
@@ -235,7 +235,7 @@ def test_cancel_stops_the_worker():
 
 # ------------------------------------------------------------------------------- mismatch checks
 def test_uncovered_speech_measures_speech_outside_words():
-    from app.model.phonemes import Word
+    from app.model.speech.phonemes import Word
 
     pauses = [(0.0, 1.0), (3.0, 4.0)]                # speech 1-3 s and 4-6 s
     words = [Word("a", 1.0, 3.0)]

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from app.errors import UserError
-from app.model.phonemes import (
+from app.model.speech.phonemes import (
     ARPABET,
     Phone,
     PhonemeTrack,
@@ -19,7 +19,7 @@ from app.model.phonemes import (
     expand_labels,
     to_arpabet,
 )
-from app.model.transcription import (
+from app.model.speech.transcription import (
     Transcription,
     phone_rules,
     tongue_phones,

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from app.cli import main
-from app.model.transcription import viseme_inventory
+from app.model.speech.transcription import viseme_inventory
 
 
 def test_transcribe_pho_to_json_and_tsv(tmp_path, espeak_mbrola_dir, capsys):
@@ -43,7 +43,7 @@ def test_transcribe_textgrid_and_errors(mfa_dir, tmp_path, capsys):
 
 
 def test_transcribe_text_keeps_the_wav(tmp_path, capsys):
-    from app.io.align import espeak_available
+    from app.model.speech.align import espeak_available
 
     if not espeak_available():
         pytest.skip("espeak-ng not installed")

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from app.errors import InputFileError
-from app.model.actions import TemplateRig, lip_action_fields, mouth_measures
-from app.model.articulation import (
+from app.model.studio.actions import TemplateRig, lip_action_fields, mouth_measures
+from app.model.studio.articulation import (
     PARAMETERS,
     Style,
     articulate,
@@ -22,9 +22,9 @@ from app.model.articulation import (
     make_segments,
     parameter_curves,
 )
-from app.model.library import build_library, load_prompts, simulate_performance
+from app.model.studio.library import build_library, load_prompts, simulate_performance
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 IP = {p: i for i, p in enumerate(PARAMETERS)}
 
 
@@ -48,7 +48,7 @@ def _frames_at(times, ts):
 
 # ------------------------------------------------------------------------------ table and curves
 def test_table_covers_every_arpabet_phone(table):
-    from app.model.phonemes import ARPABET
+    from app.model.speech.phonemes import ARPABET
 
     for ph in ARPABET:
         assert ph in table.phones or ph in table.splits, ph
@@ -206,7 +206,7 @@ def test_performance_is_deterministic_and_labelled(library):
 
 # ------------------------------------------------------------------------------------- prompts
 def test_prompts_cover_every_viseme_several_times():
-    from app.model.transcription import transcribe, viseme_inventory
+    from app.model.speech.transcription import transcribe, viseme_inventory
 
     prompts = [s for s in load_prompts() if "default" in s.sets]
     train = [s for s in prompts if s.split == "train"]

@@ -1,5 +1,5 @@
 """Speech dynamics of the reference library against the articulography calibration table
-(app/model/dynamics.py): every target holds with a margin on a subset of the default library;
+(app/model/studio/dynamics.py): every target holds with a margin on a subset of the default library;
 25 frames/s samples the same motion as 100; part of the style follows the face."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.model import dynamics as dyn
-from app.model.articulation import FACE_PREDICTORS, STYLE_TRAITS, articulate
-from app.model.library import build_library, simulate_performance, style_face_predictors
+from app.model.studio import dynamics as dyn
+from app.model.studio.articulation import FACE_PREDICTORS, STYLE_TRAITS, articulate
+from app.model.studio.library import build_library, simulate_performance, style_face_predictors
 
 PERSONS = None                          # every speaker (styles differ most between them) ...
 SENTENCE_STEP = 2                       # ... reading every 2nd sentence
@@ -82,7 +82,7 @@ def test_25_fps_samples_the_100_fps_motion(library):
 
 def test_lips_follow_a_second_order_response(library):
     """A step of the command: the lips move smoothly (no jump) and do not overshoot."""
-    from app.model.articulation import second_order_response
+    from app.model.studio.articulation import second_order_response
 
     u = np.zeros((200, 2))
     u[50:, :] = 1.0
@@ -100,9 +100,9 @@ def test_bad_dynamics_block_names_the_field(tmp_path):
     from pathlib import Path
 
     from app.errors import InputFileError
-    from app.model.articulation import load_articulation_table
+    from app.model.studio.articulation import load_articulation_table
 
-    good = json.loads((Path(__file__).resolve().parents[2]
+    good = json.loads((Path(__file__).resolve().parents[3]
                        / "resources/library/articulation.json").read_text())
     for dyn_block, match in (({"time_constant_s": {"jaww": 0.04}}, "jaww"),
                              ({"time_constant_s": {"jaw": -1}}, "time constants"),

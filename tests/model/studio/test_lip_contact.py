@@ -1,14 +1,14 @@
 """Pressed lips (p b m) on the built-in template: the contact flattens a few millimetres of red
 lip next to the lip line and turns them into the contact; no lip vertex travels implausibly far
-(app/model/actions.py, ``LipRoll.displacement``)."""
+(app/model/studio/actions.py, ``LipRoll.displacement``)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from app.model import actions
-from app.model.library import performance_parameters
+from app.model.studio import actions
+from app.model.studio.library import performance_parameters
 
 BILABIAL = {"P", "B", "M"}
 MAX_MM = 9.0      # the largest displacement any lip vertex may have (see docs/library.md)

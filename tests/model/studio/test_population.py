@@ -11,8 +11,8 @@ from sklearn.model_selection import StratifiedKFold, cross_val_predict
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from app.model import population as pop
-from app.model.library import build_library, simulate_performance
+from app.model.studio import population as pop
+from app.model.studio.library import build_library, simulate_performance
 
 
 @pytest.fixture(scope="module")
@@ -208,7 +208,7 @@ def test_ict_speech_uses_arkit_shapes(ict_library):
     moved = np.linalg.norm(perf.skin - lib.references[0].shape[None], axis=-1).max(axis=1)
     assert moved.max() > 5.0 and moved.min() < moved.max() / 3
     # the ground truth holds on the ICT face too: lips meet at p/b/m, open at a
-    from app.model.actions import mouth_measures
+    from app.model.studio.actions import mouth_measures
 
     m = mouth_measures(perf.skin, lib.template, lib.references[0].shape)
     lead = lib.table.bilabial_lead_s

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from app.errors import UserError
-from app.model import dense_warp as dw
-from app.model.face_regions import REGIONS, face_regions, mode_name
-from app.model.viseme_space import (
+from app.model.viseme_space import warp as dw
+from app.model.viseme_space.regions import REGIONS, face_regions, mode_name
+from app.model.viseme_space.space import (
     VisemePoint,
     VisemeSet,
     face_space_weights,
@@ -26,7 +26,7 @@ def built():
 
 # ------------------------------------------------------------------------------------- warp
 def _open_frame(lib, person_id):
-    from app.model.library import simulate_performance
+    from app.model.studio.library import simulate_performance
 
     perf = simulate_performance(lib, person_id, lib.sentences_of("train")[0].id)
     i = int(np.argmax(perf.jaw_angle))
@@ -36,7 +36,7 @@ def _open_frame(lib, person_id):
 def test_warp_keeps_the_lips_apart_where_the_dots_say_so(built):
     """An open-mouth frame: the lower lip's seam row follows the lower lip's dots; a plain 3D
     warp (no lip separation) drags it towards the upper lip."""
-    from app.model.viseme_training import person_dot_layout
+    from app.model.viseme_space.training import person_dot_layout
 
     lib = built[0]
     t = lib.template
@@ -60,7 +60,7 @@ def test_warp_keeps_the_lips_apart_where_the_dots_say_so(built):
 
 
 def test_warp_of_the_neutral_dots_is_the_neutral_face(built):
-    from app.model.viseme_training import person_dot_layout
+    from app.model.viseme_space.training import person_dot_layout
 
     lib = built[0]
     t = lib.template
@@ -207,7 +207,7 @@ def test_viseme_point_radius():
 
 def test_bad_training_data_is_named(built):
     lib, data, _, _, _ = built
-    from app.model.viseme_training import PersonFrames
+    from app.model.viseme_space.training import PersonFrames
 
     d = data[0]
     broken = PersonFrames("refXX", None, d.deformations, d.visemes, d.takes)
@@ -215,7 +215,7 @@ def test_bad_training_data_is_named(built):
         fit_viseme_space([broken, data[1]], lib.template, missing="skip")
     with pytest.raises(UserError, match="at least 2 reference persons"):
         fit_viseme_space(data[:1], lib.template)
-    from app.model.viseme_training import resolve_persons
+    from app.model.viseme_space.training import resolve_persons
 
     with pytest.raises(UserError, match="no person 'nobody'"):
         resolve_persons(lib, ["ref00", "nobody"])
@@ -225,7 +225,7 @@ def test_bad_training_data_is_named(built):
 
 def test_cancel_stops_the_build_and_returns_nothing(built):
     from app.errors import Cancelled
-    from app.model.viseme_space import build_viseme_space
+    from app.model.viseme_space.space import build_viseme_space
 
     lib = built[0]
     seen = []
@@ -243,7 +243,7 @@ def test_cancel_stops_the_build_and_returns_nothing(built):
 def test_cached_frames_make_a_leave_one_out_build_cheap(built):
     import time
 
-    from app.model.viseme_space import build_viseme_space
+    from app.model.viseme_space.space import build_viseme_space
 
     lib = built[0]
     a, _ = build_viseme_space(lib, missing="skip", cache_frames=True)
