@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.io import atomic, project_folder
+from app.io import atomic
 from app.io.atomic import (
     atomic_open,
     atomic_write_bytes,
@@ -22,6 +22,7 @@ from app.io.atomic import (
     remove_stale_temps,
 )
 from app.io.project import document as projmod
+from app.io.project import folder as project_folder
 
 REPO = Path(__file__).resolve().parents[3]
 
