@@ -637,7 +637,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
     if args.audio is not None:
         if args.transcript is None:
             raise UserError("--audio needs --transcript (the words spoken in it)")
-        from app.model.speech.align import align_files
+        from app.io.speech_input import align_files
 
         res = align_files(args.audio, args.transcript, progress=_cli_progress("align "),
                           strict=not args.allow_mismatch)
@@ -646,7 +646,7 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
         notes.append(f"aligned {track.end:.1f} s of audio in {res.seconds:.1f} s "
                      f"(real-time factor {res.real_time_factor:.3f})")
     elif args.text is not None:
-        from app.model.speech.align import text_to_track
+        from app.io.speech_input import text_to_track
 
         wav = args.wav_out or Path(tempfile.mkdtemp(prefix="viseme-tts-")) / "speech.wav"
         res, _ = text_to_track(args.text, wav, progress=_cli_progress("align "))

@@ -70,7 +70,7 @@ def _phoneme_track(args, progress, tmp: Path):
     if args.audio is None and args.transcript is not None:
         raise UserError("--transcript goes with --audio")
     if args.text is not None:
-        from app.model.speech.align import text_to_track
+        from app.io.speech_input import text_to_track
 
         if not args.text.strip():
             raise UserError("--text is empty")
@@ -80,7 +80,7 @@ def _phoneme_track(args, progress, tmp: Path):
     if args.audio is not None:
         if args.transcript is None:
             raise UserError("--audio needs --transcript (the words spoken in it)")
-        from app.model.speech.align import align_files
+        from app.io.speech_input import align_files
 
         res = align_files(args.audio, args.transcript, progress=progress)
         return (res.track, args.audio, {"kind": "audio", "path": str(args.audio),

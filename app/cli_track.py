@@ -74,7 +74,10 @@ def _cmd_track(args: argparse.Namespace) -> int:
     stop = None if args.frames is None else args.start + max(2, args.frames)
     st = TrackerSettings(neighbours=not args.no_neighbours, radius_px=args.dot_radius)
     t0 = time.perf_counter()
-    res = run_tracking(src, settings=st, start=args.start, stop=stop,
+    from app.io.template_io import load_builtin_template
+
+    res = run_tracking(src, template=load_builtin_template(), settings=st, start=args.start,
+                       stop=stop,
                        fill=None if args.fill == "none" else args.fill, max_gap=args.max_gap,
                        layout=layout, progress=_cli_progress("track "))
     dt = time.perf_counter() - t0

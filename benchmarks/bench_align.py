@@ -74,7 +74,7 @@ def bench_long(root: Path, repeat: int = 1):
 
     import numpy as np
 
-    from app.io.audio import Audio
+    from app.model.speech.signal import Audio
 
     samples, phones, texts, t = [], [], [], 0.0
     for _ in range(repeat):

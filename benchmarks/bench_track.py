@@ -37,6 +37,7 @@ from app.capture.gaps import fill_gaps  # noqa: E402
 from app.capture.pipeline import run_tracking  # noqa: E402
 from app.capture.track import TrackerSettings, track_dots  # noqa: E402
 from app.capture.track_eval import evaluate_2d, evaluate_3d  # noqa: E402
+from app.io.template_io import load_builtin_template  # noqa: E402
 
 TAKES = {"640x480": ("ref01", "s02,s01", 100), "768x576": ("ref02", "s02", 50)}
 
@@ -65,7 +66,8 @@ def accuracy(path: Path) -> dict:
     gt = src.groundtruth
     out = {}
     for label, nb in (("neighbours_on", True), ("neighbours_off", False)):
-        r = run_tracking(src, settings=TrackerSettings(neighbours=nb), fill="relational")
+        r = run_tracking(src, template=load_builtin_template(),
+                         settings=TrackerSettings(neighbours=nb), fill="relational")
         e2 = evaluate_2d(r.tracks, gt.dots_2d, gt.dots_visible)
         e3 = evaluate_3d(r.points_cam, gt.dots_3d, gt.dots_visible)
         a = r.assignment

@@ -17,24 +17,22 @@ from app.capture.track import FILLED, PREDICTED, TRACKED, TrackerSettings, Track
 from app.errors import UserError
 
 
-def layout_neutral_dots(source, template=None, layout=None) -> tuple[np.ndarray, np.ndarray]:
+def layout_neutral_dots(source, template, layout=None) -> tuple[np.ndarray, np.ndarray]:
     """(K, 3) dot centres on the neutral face in the head frame (mm) and their (K,) names.
 
     From a simulated take's ground truth (the layout the dots were painted by), or from a
-    :class:`app.model.head.dot_layout.DotLayout` on ``template``'s neutral skin.
+    :class:`app.model.head.dot_layout.DotLayout` on ``template``'s neutral skin. ``template``:
+    the head template the take's skin and dots are on (the caller loads it: capture code does
+    not read template files).
     """
+    if template is None:
+        raise ValueError("layout_neutral_dots needs the template the take is on")
     if layout is not None:
-        if template is None:
-            from app.io.template_io import load_builtin_template
-            template = load_builtin_template()
         return layout.positions(template.vertices, template.triangles()), layout.names
     gt = source.groundtruth
     if gt is None:
         raise UserError(f"{source.path}: no dot layout given and the recording has no "
                         f"groundtruth.npz naming its dots (pass --layout DOTS.json)")
-    if template is None:
-        from app.io.template_io import load_builtin_template
-        template = load_builtin_template()
     tris = template.triangles()
     corners = np.asarray(gt.neutral_vertices, dtype=np.float64)[tris[gt.dot_triangles]]
     return np.einsum("kj,kjc->kc", gt.dot_bary, corners), np.asarray(gt.dot_names).astype(str)
@@ -58,9 +56,9 @@ class TrackResult:
     names: np.ndarray
 
 
-def run_tracking(source, *, settings: TrackerSettings | None = None, start: int = 0,
+def run_tracking(source, *, template, settings: TrackerSettings | None = None, start: int = 0,
                  stop: int | None = None, fill: str | None = "relational", max_gap: int = 50,
-                 template=None, layout=None,
+                 layout=None,
                  progress: Callable[[float, str], None] | None = None,
                  cancelled: Callable[[], bool] | None = None) -> TrackResult:
     st = settings or TrackerSettings()

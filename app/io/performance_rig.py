@@ -155,7 +155,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
     if sum(x is not None for x in (text, phonemes, transcript)) != 1:
         raise UserError("give a text, a phoneme file, or an audio file with its transcript")
     if transcript is not None:
-        from app.model.speech.align import align_files
+        from app.io.speech_input import align_files
 
         if audio is None:
             raise UserError("a transcript goes with the audio file it transcribes")
@@ -164,7 +164,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
         source = {"kind": "audio", "path": str(audio), "transcript": str(transcript)}
         audio_path = str(audio)
     elif text is not None:
-        from app.model.speech.align import text_to_track
+        from app.io.speech_input import text_to_track
 
         if not text.strip():
             raise UserError("the text to speak is empty")

@@ -91,6 +91,9 @@ def load_take(path: str | Path, *, phones: str | Path | None = None, person: str
         from app.capture.pipeline import run_tracking
 
         src = RecordingSource(_recording(path))
+        if template is None:
+            from app.io.template_io import load_builtin_template
+            template = load_builtin_template()
         res = run_tracking(src, settings=settings, fill=fill, template=template, layout=layout,
                            progress=progress, cancelled=cancelled)
         T = res.tracks.n_frames

@@ -374,7 +374,10 @@ class TrackTab(QWidget):
 
 
 def _track_job(source, start, run_tracking, progress=None):
-    return run_tracking(source, start=start, fill=None, progress=progress)
+    from app.io.template_io import load_builtin_template
+
+    return run_tracking(source, template=load_builtin_template(), start=start, fill=None,
+                        progress=progress)
 
 
 def _export_job(source, tracks, path, progress=None):

@@ -12,6 +12,7 @@ from app.capture.track import FILLED, TRACKED, TrackerSettings
 from app.capture.track_eval import evaluate_2d, evaluate_3d
 from app.errors import InputFileError, UserError
 from app.io.markers import MarkerSet, read_c3d, read_csv, write_c3d, write_csv
+from app.io.template_io import load_builtin_template
 
 
 @pytest.fixture(scope="session")
@@ -21,7 +22,7 @@ def take(track_take):
 
 @pytest.fixture(scope="session")
 def result(take):
-    return run_tracking(open_source(take))
+    return run_tracking(open_source(take), template=load_builtin_template())
 
 
 def test_assignment_and_tracking_accuracy(take, result):
@@ -47,8 +48,10 @@ def test_head_motion_removed(take, result):
 
 def test_neighbours_help_reacquire(take):
     src = open_source(take)
-    on = run_tracking(src, settings=TrackerSettings(neighbours=True), fill=None)
-    off = run_tracking(src, settings=TrackerSettings(neighbours=False), fill=None)
+    on = run_tracking(src, template=load_builtin_template(),
+                      settings=TrackerSettings(neighbours=True), fill=None)
+    off = run_tracking(src, template=load_builtin_template(),
+                       settings=TrackerSettings(neighbours=False), fill=None)
     assert (off.tracks.flags == 2).sum() == 0
     assert (on.tracks.flags == 0).mean() <= (off.tracks.flags == 0).mean()
 

@@ -14,14 +14,14 @@ How an alignment runs (each step answers one of the known failure modes of pocke
 3. Word pass, in windows: the audio is decoded window by window (``window`` s). Each window is
    aligned against a grammar that starts at the next unaligned word and may end after any word;
    only the words before the last *pause* in the window's first three quarters are kept (pauses
-   come from voice-activity detection on the audio, :func:`app.io.audio.find_pauses`), and the
+   come from voice-activity detection on the audio, :func:`app.model.speech.signal.find_pauses`), and the
    next window starts in that pause. The last window must take all remaining words.
 4. Phone pass, per utterance: the words are grouped into utterances at the detected pauses that
    fall between words, and each utterance is aligned again at phone level (``set_alignment``).
    An utterance whose phone pass fails falls back on its word times with its phones spread
    evenly, with a warning.
 
-``synthesize(text, wav)`` speaks a text with espeak-ng; :func:`text_to_track` aligns that WAV.
+``synthesize(text, wav)`` speaks a text with espeak-ng; :func:`app.io.speech_input.text_to_track` aligns that WAV.
 """
 
 from __future__ import annotations
@@ -40,8 +40,6 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import InputFileError, UserError
-from app.io.audio import ALIGN_RATE, Audio, find_pauses, read_audio, resample, to_pcm16
-from app.io.phoneme_files import _MAGIC
 from app.model.common.progress import ProgressFn, report
 from app.model.speech.phonemes import (
     ARPABET,
@@ -52,6 +50,7 @@ from app.model.speech.phonemes import (
     Word,
     espeak_label,
 )
+from app.model.speech.signal import ALIGN_RATE, Audio, find_pauses, resample, to_pcm16
 
 FRAME_RATE = 100  # pocketsphinx frames per second
 #: Wide beams: the default ones lose the path on long utterances ("Final result does not match
@@ -619,7 +618,7 @@ def uncovered_speech(pauses: list[tuple[float, float]], words: list[Word], durat
                      pad: float = 0.05) -> tuple[float, float, tuple[float, float]]:
     """How much detected speech no word covers.
 
-    ``pauses``: (start, end) s from :func:`app.io.audio.find_pauses`; speech is the rest of
+    ``pauses``: (start, end) s from :func:`app.model.speech.signal.find_pauses`; speech is the rest of
     ``[0, duration]``. A word covers its interval widened by ``pad`` s. Returns (share of the
     speech time not covered, speech time s, (start, end) s of the longest uncovered stretch).
     """
@@ -644,29 +643,6 @@ def uncovered_speech(pauses: list[tuple[float, float]], words: list[Word], durat
     return float(loose.sum()) / FRAME_RATE / max(total, 1e-9), total, longest
 
 
-def align_files(wav: str | Path, transcript: str | Path, *, progress: ProgressFn | None = None,
-                strict: bool = True) -> AlignResult:
-    """Read a sound file and a transcript file (UTF-8 text) and align them (``strict``: see
-    :func:`align`)."""
-    audio = read_audio(wav)
-    from app.guarded import read_regular_bytes
-
-    tpath = Path(transcript)
-    raw = read_regular_bytes(tpath, "a transcript (UTF-8 text)", max_bytes=16 * 1024 * 1024,
-                             missing="no such transcript file")
-    kind = next((name for magic, name in _MAGIC if raw.startswith(magic)), None)
-    if kind:
-        raise InputFileError(tpath, f"this is {kind}, not a transcript (UTF-8 text): pick the "
-                                    f"right file")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise InputFileError(tpath, f"transcript is not UTF-8 text ({err.reason} at byte "
-                                    f"{err.start}): save it as UTF-8",
-                             line=raw[:err.start].count(b"\n") + 1) from err
-    return align(audio, text, transcript_path=tpath, progress=progress, strict=strict)
-
-
 # ------------------------------------------------------------------------------ text input
 def synthesize(text: str, wav_path: str | Path, *, voice: str = "en-us", speed: int = 160
                ) -> Path:
@@ -682,14 +658,6 @@ def synthesize(text: str, wav_path: str | Path, *, voice: str = "en-us", speed: 
     return wav_path
 
 
-def text_to_track(text: str, wav_path: str | Path, *, voice: str = "en-us",
-                  progress: ProgressFn | None = None) -> tuple[AlignResult, Audio]:
-    """Text -> espeak-ng speech (kept at ``wav_path`` as the performance's audio) -> alignment."""
-    synthesize(text, wav_path, voice=voice)
-    audio = read_audio(wav_path)
-    return align(audio, text, progress=progress, check_match=False), audio
-
-
-__all__ = ["AlignResult", "AlignmentError", "UnknownPhone", "align", "align_files",
+__all__ = ["AlignResult", "AlignmentError", "UnknownPhone", "align",
            "dictionary_words", "espeak_available", "normalize_transcript", "phonemise",
-           "synthesize", "text_to_track"]
+           "synthesize"]

@@ -14,10 +14,12 @@ import numpy as np
 import pytest
 
 from app.errors import Cancelled, InputFileError, UserError
-from app.io.audio import find_pauses, level_problems, read_audio, write_wav
+from app.io import speech_input as si
+from app.io.audio import read_audio, write_wav
 from app.io.phoneme_files import read_pho
 from app.model.speech import align as al
 from app.model.speech.phonemes import PHONE_SET, boundary_differences
+from app.model.speech.signal import find_pauses, level_problems
 from app.model.speech.transcription import transcribe
 
 needs_espeak = pytest.mark.skipif(not al.espeak_available(), reason="espeak-ng not installed")
@@ -110,7 +112,7 @@ def test_align_mbrola_sentence_against_exact_timings(tmp_path, espeak_mbrola_dir
     sf.write(wav, np.stack([hi, hi], axis=1), 44100)
     text = (espeak_mbrola_dir / "s03.txt").read_text()
     seen = []
-    res = al.align_files(wav, espeak_mbrola_dir / "s03.txt",
+    res = si.align_files(wav, espeak_mbrola_dir / "s03.txt",
                          progress=lambda f, m: seen.append(f))
     track = res.track
     assert track.start == 0 and track.end == pytest.approx(audio.duration, abs=0.02)
@@ -130,7 +132,7 @@ def test_align_mbrola_sentence_against_exact_timings(tmp_path, espeak_mbrola_dir
 def test_text_to_speech_alignment_keeps_the_wav(tmp_path):
     wav = tmp_path / "speech.wav"
     text = "Peter picked a zorblax of pickled peppers."
-    res, audio = al.text_to_track(text, wav)
+    res, audio = si.text_to_track(text, wav)
     assert wav.is_file() and audio.rate == 16000
     with wave.open(str(wav)) as w:  # espeak-ng's own file, kept as the performance's audio
         assert w.getnchannels() == 1
@@ -167,8 +169,8 @@ def test_wrong_transcript_is_reported(espeak_mbrola_dir):
 def test_windowed_word_pass_on_concatenated_sentences(espeak_mbrola_dir):
     """Three sentences in a row, aligned with a 3 s window: the grammar-with-exits path, cut at
     detected pauses, must keep every word in order and the boundaries accurate."""
-    from app.io.audio import Audio
     from app.model.speech.phonemes import Phone, PhonemeTrack
+    from app.model.speech.signal import Audio
 
     samples, phones, texts, t = [], [], [], 0.0
     for name in ("s01", "s04", "s06"):
@@ -192,12 +194,12 @@ def test_align_files_errors(tmp_path, espeak_mbrola_dir):
     t = tmp_path / "t.txt"
     t.write_text("The quick brown fox\nнеправильно\n")
     with pytest.raises(InputFileError, match="Cyrillic") as e:
-        al.align_files(espeak_mbrola_dir / "s01.wav", t)
+        si.align_files(espeak_mbrola_dir / "s01.wav", t)
     assert e.value.line == 2 and str(t) in str(e.value)
     b = tmp_path / "b.txt"
     b.write_bytes(b"\xff\xfe\x00broken\xc3")
     with pytest.raises(InputFileError):
-        al.align_files(espeak_mbrola_dir / "s01.wav", b)
+        si.align_files(espeak_mbrola_dir / "s01.wav", b)
 
 
 # ------------------------------------------------------------------------------- worker process
@@ -248,7 +250,7 @@ def test_uncovered_speech_measures_speech_outside_words():
 
 def test_transcript_of_only_part_of_the_audio_is_an_error(espeak_mbrola_dir):
     """Three sentences of audio, the transcript of the first only: no silent success."""
-    from app.io.audio import Audio
+    from app.model.speech.signal import Audio
 
     parts = []
     for name in ("s01", "s04", "s06"):
@@ -283,9 +285,9 @@ def test_audio_and_transcript_file_errors(tmp_path, espeak_mbrola_dir):
     with pytest.raises(InputFileError, match="PNG image, not audio"):
         read_audio(png)
     with pytest.raises(InputFileError, match="PNG image, not a transcript"):
-        al.align_files(espeak_mbrola_dir / "s01.wav", png)
+        si.align_files(espeak_mbrola_dir / "s01.wav", png)
     with pytest.raises(InputFileError, match="does not belong") as e:
-        al.align_files(espeak_mbrola_dir / "s06.wav", _write(tmp_path / "long.txt",
+        si.align_files(espeak_mbrola_dir / "s06.wav", _write(tmp_path / "long.txt",
                                                               "banana " * 80))
     assert str(tmp_path / "long.txt") in str(e.value)
 
@@ -305,7 +307,7 @@ def test_text_with_numbers_and_signs_aligns(tmp_path):
     """espeak-ng reads '$42.50' as 'dollar forty two point five zero': the transcript must
     follow its reading (this text used to fail: 'audio does not match the transcript')."""
     text = "Mr. Smith paid $42.50 for the CD on 3/4/2021!"
-    res, audio = al.text_to_track(text, tmp_path / "s.wav")
+    res, audio = si.text_to_track(text, tmp_path / "s.wav")
     assert [w.text for w in res.track.words] == al.normalize_transcript(text)
     assert "$42.50" in res.oov and res.oov["$42.50"][:3] == ["D", "AA", "L"]
     money = next(w for w in res.track.words if w.text == "$42.50")
@@ -324,6 +326,6 @@ def test_noise_and_constant_audio(tmp_path, espeak_mbrola_dir):
     rng = np.random.default_rng(0)
     sf.write(noise, (0.03 * rng.standard_normal(48000)).astype(np.float32), 16000)
     with pytest.raises(al.AlignmentError, match="does not match") as e:
-        al.align_files(noise, espeak_mbrola_dir / "s03.txt")
+        si.align_files(noise, espeak_mbrola_dir / "s03.txt")
     msg = str(e.value)
     assert msg.startswith(str(noise)) and "\n" not in msg
