@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from app.cli.options import add_project_option
 from app.errors import UserError
 
 
@@ -35,9 +36,9 @@ def add_commands(sub) -> None:
                         "NAME.curves.csv, NAME.arkit.csv, NAME.obj or NAME.ply (sequences)")
     p.add_argument("--character", help="character name in --project, or a reference library "
                                        "face id (e.g. face12, ref03); default: the built-in face")
-    p.add_argument("--project", type=Path, metavar="P.vsproj",
-                   help="project with the character and, if it has one, its Viseme Space "
-                        "(else the built-in speech model); --save-as stores the performance there")
+    add_project_option(p, "project with the character and, if it has one, its Viseme Space "
+                          "(else the built-in speech model); --save-as stores the performance "
+                          "there")
     p.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25; "
                                                            "24-120 typical)")
     p.add_argument("--emotion", action="append", default=[], metavar="NAME[:I]@T0-T1",
@@ -138,7 +139,7 @@ def _project_has_space(project) -> bool:
 def _cmd_animate(args: argparse.Namespace) -> int:
     import tempfile
 
-    from app.cli import _cli_progress
+    from app.cli.options import cli_progress
     from app.model.animation.emotions import load_emotions, parse_emotion_spec
 
     if args.list_emotions:
@@ -165,7 +166,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     defaults = animation_defaults()
     emotions = [parse_emotion_spec(s) for s in args.emotion]
     tmp = Path(tempfile.mkdtemp(prefix="viseme-animate-"))
-    track, audio, source, notes = _phoneme_track(args, _cli_progress("align "), tmp)
+    track, audio, source, notes = _phoneme_track(args, cli_progress("align "), tmp)
     _check_audio(audio, track.end)
     for e in emotions:
         if e.keys[0][0] >= track.end:
@@ -183,7 +184,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
         space, vis, _ = load_viseme_space(project)
     else:
-        space, vis = default_speech_model(library, progress=_cli_progress("speech model "))
+        space, vis = default_speech_model(library, progress=cli_progress("speech model "))
     if space.n_vertices != character.template.n_vertices:
         raise UserError(f"character {character.name!r} is on a template with "
                         f"{character.template.n_vertices} vertices; the speech model on "
@@ -207,7 +208,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                                emotion_fields=fields)
     t_synth = time.perf_counter() - t0
     t0 = time.perf_counter()
-    out = export_clip(clip, args.out, progress=_cli_progress("export "))
+    out = export_clip(clip, args.out, progress=cli_progress("export "))
     t_export = time.perf_counter() - t0
     if args.save_as:
         from app.io.project.performances import save_performance

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from app.cli.options import add_library_options, open_project
 from app.errors import UserError
 
 
@@ -72,12 +73,8 @@ def add_commands(sub) -> None:
 
 
 def _add_source(p, space: bool = True) -> None:
-    p.add_argument("--project", type=Path, metavar="P.vsproj",
-                   help="project: its library (if it holds one) and its characters")
-    p.add_argument("--library", type=Path, metavar="DIR", help="a stored library folder")
-    p.add_argument("--ict", action="store_true",
-                   help="the ICT Face Model population (needs ../shared/data/ict-facekit)")
-    p.add_argument("--small", action="store_true", help="the 4-person test library")
+    add_library_options(p, project="project: its library (if it holds one) and its characters",
+                        small="the 4-person test library", ict=True)
     p.add_argument("--texture-size", type=int, default=256, metavar="PX",
                    help="texture resolution of the texture space (default 256; 0: shape only)")
     if space:
@@ -86,16 +83,11 @@ def _add_source(p, space: bool = True) -> None:
 
 
 def _project(args):
-    from app.io.project.document import Project, with_suffix
-
-    if not getattr(args, "project", None):
-        return None
-    path = with_suffix(args.project)
-    return Project.load(path)
+    return open_project(args)
 
 
 def _space(args, project, library=None):
-    from app.cli import _cli_progress
+    from app.cli.options import cli_progress
     from app.io import face_space_io as fio
 
     if getattr(args, "space", None):
@@ -106,7 +98,7 @@ def _space(args, project, library=None):
         lib, texture_size=args.texture_size or None,
         n_components=getattr(args, "components", None),
         n_texture_components=getattr(args, "texture_components", None),
-        progress=_cli_progress("face space "))
+        progress=cli_progress("face space "))
 
 
 def _cmd_build(args: argparse.Namespace) -> int:

@@ -61,7 +61,7 @@ def _cmd_remesh(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from app.cli import _cli_progress
+    from app.cli.options import cli_progress
     from app.io.scans.load import coverage_report, load_any_scan
     from app.io.template_io import load_builtin_template, load_template
     from app.model.remesh.features import FEATURE_NAMES
@@ -85,7 +85,7 @@ def _cmd_remesh(args: argparse.Namespace) -> int:
             raise InputFileError(args.landmarks, "lies off the scan surface by "
                                  + ", ".join(f"{k}: {d:.1f} mm" for k, d in off.items()),
                                  field=next(iter(off)))
-    progress = _cli_progress("remesh ")
+    progress = cli_progress("remesh ")
     t1 = time.perf_counter()
     try:
         session = RemeshSession(tmpl, scan, progress=progress)

@@ -58,7 +58,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from app.capture.pipeline import run_tracking
     from app.capture.track import TrackerSettings
     from app.capture.track_eval import evaluate_2d, evaluate_3d
-    from app.cli import _cli_progress
+    from app.cli.options import cli_progress
     from app.io.markers import MarkerSet, write_c3d, write_csv
 
     suffix = args.out.suffix.lower()
@@ -79,7 +79,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     res = run_tracking(src, template=load_builtin_template(), settings=st, start=args.start,
                        stop=stop,
                        fill=None if args.fill == "none" else args.fill, max_gap=args.max_gap,
-                       layout=layout, progress=_cli_progress("track "))
+                       layout=layout, progress=cli_progress("track "))
     dt = time.perf_counter() - t0
     pts = res.points_head if args.head_frame else res.points_cam
     ms = MarkerSet(list(res.names), pts, res.tracks.flags, src.fps)

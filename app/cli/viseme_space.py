@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from app.cli.options import add_library_options, open_project
 from app.errors import InputFileError, UserError
 
 
@@ -75,12 +76,11 @@ def add_commands(sub) -> None:
 
 
 def _add_source_args(p) -> None:
-    p.add_argument("--project", type=Path, metavar="P.vsproj",
-                   help="project: its reference library is used (else the built-in one) and "
-                        "Viseme Space is stored in it (build) or read from it (show)")
-    p.add_argument("--library", type=Path, metavar="DIR", help="a stored reference library folder")
-    p.add_argument("--small", action="store_true",
-                   help="the small test library (visemes it lacks are left out)")
+    add_library_options(p, project="project: its reference library is used (else the built-in "
+                                   "one) and Viseme Space is stored in it (build) or read from it "
+                                   "(show)",
+                        library="a stored reference library folder",
+                        small="the small test library (visemes it lacks are left out)")
 
 
 def _library(args):
@@ -95,18 +95,7 @@ def _library(args):
 
 
 def _project(args, *, must_exist: bool):
-    from app.io.project.document import Project, with_suffix
-
-    if not getattr(args, "project", None):
-        return None
-    path = with_suffix(args.project)
-    if path.exists():
-        if not hasattr(args, "_project_obj"):
-            args._project_obj = Project.load(path)
-        return args._project_obj
-    if must_exist:
-        raise UserError(f"{path}: no such project")
-    return None
+    return open_project(args, must_exist=must_exist)
 
 
 def _fmt(e: dict) -> str:
@@ -120,7 +109,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from app.cli import _cli_progress
+    from app.cli.options import cli_progress
     from app.io.project.document import Project, with_suffix
     from app.io.project.viseme_space import save_viseme_space, stored_bytes
     from app.model.viseme_space.figures import locality_table, reconstruction_errors
@@ -129,7 +118,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
     lib = _library(args)
     missing = "skip" if lib.small else "error"
-    progress = _cli_progress("viseme space ")
+    progress = cli_progress("viseme space ")
     source = "tracked" if args.takes else args.source
     werr = WarpErrors() if source in ("dots", "tracked") else None
     t0 = time.perf_counter()
@@ -319,10 +308,10 @@ def _cmd_show(args: argparse.Namespace) -> int:
     else:
         import numpy as np
 
-        from app.cli import _cli_progress
+        from app.cli.options import cli_progress
 
         print("no Viseme Space in a project: building it from the library's train sentences")
-        space, vis = build_viseme_space(lib, progress=_cli_progress("viseme space "),
+        space, vis = build_viseme_space(lib, progress=cli_progress("viseme space "),
                                         missing="skip" if lib.small else "error")
         neutrals = np.stack([lib.person(p).shape for p in vis.person_ids])
     names = vis.viseme_names()

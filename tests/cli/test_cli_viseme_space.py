@@ -23,7 +23,7 @@ def test_build_then_show_from_the_project(tmp_path, capsys):
 
 
 def test_unknown_viseme_and_character_are_one_line_errors(tmp_path, capsys, monkeypatch):
-    import app.cli_viseme_space as cvs
+    import app.cli.viseme_space as cvs
     from tests.viseme_small import small_build
 
     lib, data, space, vis, _ = small_build()

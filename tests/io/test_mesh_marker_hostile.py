@@ -269,7 +269,7 @@ def test_cli_gives_one_line_for_hostile_markers_and_meshes(tmp_path, capsys):
 def test_a_character_export_reads_as_a_character_by_its_skin(tmp_path, template):
     from types import SimpleNamespace
 
-    from app.cli_viseme_space import read_character
+    from app.cli.viseme_space import read_character
     from app.export.character import write_obj
 
     path = write_obj(template, tmp_path / "anna.obj")[0]
