@@ -1,9 +1,10 @@
 """Viseme Studio: realistic 3D speech animation of faces.
 
-Layers (imports only point down): ``app.model`` (numpy/scipy core) -> ``app.capture``
-(recordings, trackers; adds OpenCV) -> ``app.io`` (file formats, project document) ->
-``app.render`` (pyvista adapters) -> ``app.views`` (PySide6 widgets). ``app.cli`` is the
-command line and calls the same model code as the GUI.
+Layers (imports only point down; ``tests/test_layering.py`` checks the order): ``app.model``
+(numpy/scipy core, one folder per pipeline stage) -> ``app.capture`` (recordings, trackers; adds
+OpenCV) -> ``app.io`` (file formats, project document) -> ``app.render`` (pyvista adapters) ->
+``app.export`` (GLB, MP4, CSV, sequences) -> ``app.views`` (PySide6 widgets) and ``app.cli`` (the
+command line, calling the same model code as the GUI). README "Layout" lists every folder.
 """
 
 from pathlib import Path
