@@ -566,36 +566,49 @@ def _read_gltf(path: Path) -> MeshData:
     verts, faces, uvs, cols, textured, fcols = [], [], [], [], [], []
     tex = None
     off = 0
-    for mesh in g.meshes:
+    for mesh_index, world in _gltf_instances(doc, path):
+        mesh = item("meshes", mesh_index)
         for prim in mesh.primitives or []:
             if prim.mode not in (None, 4):
                 continue
             at = prim.attributes
             v = accessor(at.POSITION)
+            if world is not None:
+                v = v @ world[:3, :3].T + world[:3, 3]
             n = len(v)
             idx = accessor(prim.indices).astype(np.int64).ravel() if prim.indices is not None \
                 else np.arange(n)
             t = idx.reshape(-1, 3) + off
+            if world is not None and np.linalg.det(world[:3, :3]) < 0:
+                t = t[:, ::-1]
             faces.append(np.column_stack([t, t[:, 2]]))
             verts.append(v)
-            uvs.append(accessor(at.TEXCOORD_0)[:, :2] if at.TEXCOORD_0 is not None
-                       else np.zeros((n, 2)))
+            ptex = None
+            factor = np.array([0.8, 0.8, 0.8])
+            tref = None
+            if prim.material is not None:
+                mat = item("materials", prim.material)
+                pbr = mat.pbrMetallicRoughness
+                if pbr is not None and pbr.baseColorFactor is not None:
+                    factor = np.asarray(pbr.baseColorFactor[:3], dtype=np.float64)
+                tref = _base_color_ref(mat)
+                if tex is None and tref is not None:
+                    ptex = _gltf_texture(g, tref, buffer_bytes, path)
+                    tex = ptex
+                elif tref is not None and tex is not None:
+                    ptex = tex
+            set_k = int(tref.texCoord or 0) if tref is not None and type(tref.texCoord) is int \
+                else 0
+            uv_acc = getattr(at, f"TEXCOORD_{set_k}") if set_k < 8 else None
+            puv = accessor(uv_acc)[:, :2] if uv_acc is not None else np.zeros((n, 2))
+            if tref is not None and uv_acc is not None:
+                puv = _texture_transform(puv, tref)
+            uvs.append(puv)
             vc = (accessor(at.COLOR_0)[:, :3] * 255.0 if at.COLOR_0 is not None
                   else np.full((n, 3), np.nan))
             cols.append(vc)
             off += n
-            ptex = None
-            factor = np.array([0.8, 0.8, 0.8])
-            if prim.material is not None:
-                pbr = item("materials", prim.material).pbrMetallicRoughness
-                if pbr is not None and pbr.baseColorFactor is not None:
-                    factor = np.asarray(pbr.baseColorFactor[:3], dtype=np.float64)
-                if tex is None:
-                    ptex = _gltf_texture(g, prim.material, buffer_bytes, path)
-                    tex = ptex
-                elif pbr is not None and pbr.baseColorTexture is not None:
-                    ptex = tex
-            is_tex = ptex is not None and at.TEXCOORD_0 is not None
+            is_tex = ptex is not None and uv_acc is not None
             textured.append(np.full(len(t), is_tex))
             fc = (np.nanmean(vc[t - off + n], axis=1) if np.isfinite(vc).all()
                   else np.tile(factor * 255.0, (len(t), 1)))
@@ -616,13 +629,114 @@ def _read_gltf(path: Path) -> MeshData:
     return m
 
 
-def _gltf_texture(g, material_index: int, buffer_bytes, path: Path) -> np.ndarray | None:
-    """The base-colour texture of a material, or None (missing, damaged: read untextured)."""
+def _base_color_ref(mat):
+    """A material's base-colour texture reference (``{index, texCoord, extensions}``): the
+    metallic-roughness ``baseColorTexture`` or, in files written with the older
+    specular-glossiness extension, its ``diffuseTexture``; None when untextured."""
     try:
-        pbr = g.materials[material_index].pbrMetallicRoughness
-        if pbr is None or pbr.baseColorTexture is None:
-            return None
-        img = g.images[g.textures[pbr.baseColorTexture.index].source]
+        pbr = mat.pbrMetallicRoughness
+        if pbr is not None and pbr.baseColorTexture is not None:
+            return pbr.baseColorTexture
+        ext = mat.extensions
+        sg = ext.KHR_materials_pbrSpecularGlossiness if ext is not None else None
+        if sg is not None and sg.diffuseTexture is not None:
+            return sg.diffuseTexture
+    except AttributeError:   # a damaged material (a list where an object belongs): untextured
+        return None
+    return None
+
+
+def _texture_transform(uv: np.ndarray, ref) -> np.ndarray:
+    """Texture coordinates through a ``KHR_texture_transform`` (offset, rotation, scale) of
+    the texture reference, if it has one."""
+    try:
+        ext = ref.extensions
+        tt = ext.KHR_texture_transform if ext is not None else None
+        if tt is None:
+            return uv
+        off = np.asarray(tt.offset if tt.offset is not None else (0.0, 0.0), dtype=np.float64)
+        sc = np.asarray(tt.scale if tt.scale is not None else (1.0, 1.0), dtype=np.float64)
+        rot = float(tt.rotation or 0.0)
+    except (AttributeError, TypeError, ValueError):
+        return uv
+    if off.shape != (2,) or sc.shape != (2,) or not np.all(np.isfinite(np.r_[off, sc, rot])):
+        return uv
+    c, s = np.cos(rot), np.sin(rot)
+    u, v = uv[:, 0] * sc[0], uv[:, 1] * sc[1]
+    return np.column_stack([c * u + s * v + off[0], -s * u + c * v + off[1]])
+
+
+def _node_matrix(node: dict) -> np.ndarray:
+    """A glTF node's local (4, 4) transform: ``matrix`` (column-major) or T * R * S."""
+    m = node.get("matrix")
+    if m is not None:
+        a = np.asarray(m, dtype=np.float64)
+        if a.shape != (16,) or not np.all(np.isfinite(a)):
+            raise ValueError("a node matrix must be 16 finite numbers")
+        return a.reshape(4, 4).T
+    out = np.eye(4)
+    t = np.asarray(node.get("translation", (0.0, 0.0, 0.0)), dtype=np.float64)
+    q = np.asarray(node.get("rotation", (0.0, 0.0, 0.0, 1.0)), dtype=np.float64)
+    sc = np.asarray(node.get("scale", (1.0, 1.0, 1.0)), dtype=np.float64)
+    if t.shape != (3,) or q.shape != (4,) or sc.shape != (3,) \
+            or not np.all(np.isfinite(np.r_[t, q, sc])):
+        raise ValueError("a node's translation, rotation or scale is not 3, 4, 3 numbers")
+    x, y, z, w = q / max(np.linalg.norm(q), 1e-12)
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    out[:3, :3] = r * sc[None, :]
+    out[:3, 3] = t
+    return out
+
+
+def _gltf_instances(doc: dict, path: Path) -> list[tuple[int, np.ndarray | None]]:
+    """(mesh index, world transform) of every mesh the default scene shows, the node
+    transforms applied as a viewer would (a file made in a Z-up app usually carries its turn to
+    Y-up, and often a scale, in a root node). A file without nodes: every mesh, untransformed."""
+    nodes = doc.get("nodes")
+    if not isinstance(nodes, list) or not nodes:
+        return [(k, None) for k in range(len(doc["meshes"]))]
+    scenes = doc.get("scenes")
+    scene = doc.get("scene", 0)
+    roots = None
+    if isinstance(scenes, list) and scenes and type(scene) is int and 0 <= scene < len(scenes) \
+            and isinstance(scenes[scene], dict):
+        roots = scenes[scene].get("nodes")
+    if not isinstance(roots, list):               # no scene: the nodes nobody parents
+        kids = {c for n in nodes if isinstance(n, dict)
+                for c in (n.get("children") or []) if type(c) is int}
+        roots = [k for k in range(len(nodes)) if k not in kids]
+    out: list[tuple[int, np.ndarray | None]] = []
+    stack = [(r, np.eye(4), 0) for r in reversed(roots) if type(r) is int]   # in file order
+    seen = 0
+    while stack:
+        k, parent, depth = stack.pop()
+        seen += 1
+        if not 0 <= k < len(nodes) or not isinstance(nodes[k], dict) or depth > 64 \
+                or seen > 100_000:
+            raise InputFileError(path, f"node {str(k)[:20]}: missing, or the node tree is "
+                                       f"cyclic or too deep", field="nodes")
+        node = nodes[k]
+        try:
+            world = parent @ _node_matrix(node)
+        except (TypeError, ValueError) as err:
+            raise InputFileError(path, f"node {k}: {err}", field="nodes") from None
+        mesh = node.get("mesh")
+        if type(mesh) is int:
+            out.append((mesh, None if np.allclose(world, np.eye(4)) else world))
+        kids = node.get("children") or []
+        for c in reversed(kids if isinstance(kids, list) else []):
+            stack.append((c, world, depth + 1))
+    if not out:                                   # nodes without meshes: read the meshes
+        return [(k, None) for k in range(len(doc["meshes"]))]
+    return out
+
+
+def _gltf_texture(g, ref, buffer_bytes, path: Path) -> np.ndarray | None:
+    """The image of a texture reference, or None (missing, damaged: read untextured)."""
+    try:
+        img = g.images[g.textures[ref.index].source]
         if img.bufferView is not None:
             bv = g.bufferViews[img.bufferView]
             raw = buffer_bytes(bv.buffer)[(bv.byteOffset or 0):(bv.byteOffset or 0) + bv.byteLength]
