@@ -18,12 +18,13 @@ import numpy as np
 
 from app.errors import InputFileError
 from app.io.scans.meshes import MESH_SUFFIXES, MeshData, read_mesh
+from app.model.remesh.orient import AXES, frame_matrix  # noqa: F401 (re-exported)
 from app.model.remesh.scan import CylindricalScan, ScanGrid, mesh_to_cylindrical_scan
 
 #: unit name -> millimetres per file unit
 UNITS_MM = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
-#: axis names a user can pick (file axis that points up / towards the face's front)
-AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+#: Below this orientation confidence the import says the axes are a guess.
+ORIENTATION_FLOOR = 0.5
 _TYPICAL_HEAD_MM = 220.0     # the largest extent of a face or head mesh: 130..380 mm
 #: The extent (mm) a mesh must have, in the chosen unit, to be resampled as a head: a face mask
 #: is about 100 mm, a bust with shoulders under 1 m; beyond these it is not a head (or not in
@@ -50,26 +51,11 @@ class FrameGuess:
                 f"head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
 
 
-def _axis_vec(name: str) -> np.ndarray:
-    v = np.zeros(3)
-    v["xyz".index(name[1])] = 1.0 if name[0] == "+" else -1.0
-    return v
-
-
-def frame_matrix(up: str, forward: str) -> np.ndarray:
-    """(3, 3) rotation taking file coordinates to the head frame (rows: left, up, forward)."""
-    u, f = _axis_vec(up), _axis_vec(forward)
-    if abs(u @ f) > 0.5:
-        raise ValueError(f"the up axis {up} and the forward axis {forward} must differ")
-    left = np.cross(u, f)
-    return np.vstack([left, u, f])
-
-
-def guess_frame(mesh: MeshData) -> FrameGuess:
-    """Units from the head's size; axes from its shape (mirror symmetry gives the left-right
-    axis, the longer remaining extent is vertical, the nose side is the front, and the cranium is
-    wider than the chin and neck)."""
-    from scipy.spatial import cKDTree
+def guess_frame(mesh: MeshData, template=None) -> FrameGuess:
+    """Units from the head's size; up and front from its shape: the head template fitted in each
+    of the 24 axis-aligned orientations (:func:`app.model.remesh.orient.orient_head`), the
+    confidence from the winner's margin over the best other orientation."""
+    from app.model.remesh.orient import orient_head, surface_samples
 
     v = mesh.vertices
     ext = np.ptp(v, axis=0)
@@ -84,66 +70,24 @@ def guess_frame(mesh: MeshData) -> FrameGuess:
     notes = []
     if ucon < 0.5:
         notes.append(f"the mesh's size ({big:g} file units) fits no usual unit well")
-    # left-right axis: the best mirror symmetry about the centroid plane
-    c = np.median(v, axis=0)
-    rng = np.random.default_rng(0)
-    sub = v[rng.choice(len(v), min(len(v), 4000), replace=False)]
-    tree = cKDTree(v)
-    asym = []
-    for ax in range(3):
-        m = sub.copy()
-        m[:, ax] = 2 * c[ax] - m[:, ax]
-        asym.append(float(np.median(tree.query(m)[0])))
-    lr = int(np.argmin(asym))
-    rest = [ax for ax in range(3) if ax != lr]
-    # up and front from the face itself: resample coarsely for each candidate up axis and look
-    # for the nose; it faces the scanner only with the right up axis, lies at angle 0 only
-    # with the right front, and (upright) drops quickly below the tip and slowly above it
-    cands = []
-    for up_ax in rest:
-        fw_ax = [ax for ax in rest if ax != up_ax][0]
-        for us in ("+", "-"):
-            up = us + "xyz"[up_ax]
-            for fs in ("+",):
-                fwd = fs + "xyz"[fw_ax]
-                try:
-                    frame_matrix(up, fwd)
-                except ValueError:
-                    continue
-                sc, ang = _nose_evidence(mesh, best, up, fwd)
-                # a head (with or without neck) is taller than deep: prefer the longer axis
-                sc *= 1.0 if ext[up_ax] >= ext[fw_ax] else 0.8
-                cands.append((up, fwd, sc, ang))
-    cands.sort(key=lambda c: -c[2])
-    up, fwd, score, angle = cands[0][:4]
-    if abs(angle) > np.pi / 2:                 # the nose is at the back: the front is reversed
-        fwd = ("-" if fwd[0] == "+" else "+") + fwd[1]
-    runner = cands[1][2] if len(cands) > 1 else 0.0
-    # sure when the winner clearly beats the runner-up (a ratio of 1.3 or more)
-    acon = float(np.clip((score / max(runner, 1e-9) - 1.0) / 0.3, 0.0, 1.0)) if score > 0 else 0.0
-    r = frame_matrix(up, fwd)
+    if template is None:
+        from app.io.template_io import load_builtin_template
+
+        template = load_builtin_template()
+    pts = surface_samples(v * UNITS_MM[best], mesh.faces, 6000)
+    o = orient_head(pts, template)
+    r = frame_matrix(o.up, o.forward)
     size = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[best])
-    if acon < 0.4:
-        notes.append("the orientation is a guess: check that the face looks forward and up is up")
-    return FrameGuess(best, up, fwd, ucon, acon, size, notes)
-
-
-def _nose_evidence(mesh: MeshData, unit: str, up: str, forward: str) -> tuple[float, float]:
-    """(score, angle of the nose in rad) of a coarse resample with these axes: the mean
-    confidence of the facial features found on it (a face upside down or lying on its back
-    shows a nose but no eyes above it and no mouth below it)."""
-    from app.model.remesh.features import detect_features
-
-    try:
-        scan = mesh_to_scan(mesh, unit, up, forward,
-                            grid=ScanGrid(n_angles=256, height_step=1.5))
-        det = detect_features(scan)
-    except ValueError:
-        return 0.0, 0.0
-    conf = [f.confidence for f in det.features.values()]
-    nose = det.features["9.3"].position
-    angle = float(np.arctan2(nose[0] - scan.axis_x, nose[2] - scan.axis_z))
-    return float(np.mean(conf)) if conf else 0.0, angle
+    if o.confidence < ORIENTATION_FLOOR:
+        notes.append(f"the orientation is a guess (the best other way up fits only "
+                     f"{100 * (1 - o.runner_up / max(o.score, 1e-9)):.0f}% worse): check that "
+                     f"the face looks forward and up is up")
+    if o.tilt_deg > 12.0:
+        notes.append(f"the head is turned {o.tilt_deg:.0f} degrees from the file's axes")
+    if o.scale <= 0.71 or o.scale >= 1.39:
+        notes.append(f"the head is {o.scale:.1f} times the template's size in {best}: check "
+                     f"the units")
+    return FrameGuess(best, o.up, o.forward, ucon, o.confidence, size, notes)
 
 
 def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
@@ -198,7 +142,8 @@ def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
 
 
 def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None = None,
-                  forward: str | None = None) -> tuple[CylindricalScan, FrameGuess | None]:
+                  forward: str | None = None, template=None
+                  ) -> tuple[CylindricalScan, FrameGuess | None]:
     """A cylindrical scan from ``path``: a scan file/folder as is, or a mesh resampled (its
     units and axes guessed unless given). Returns (scan, guess or None for scan files)."""
     from app.io.scans.cylindrical import load_scan
@@ -210,7 +155,12 @@ def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None =
         raise InputFileError(path, "not a scan: give a .scan.npz, a scan folder or a mesh "
                                    f"({', '.join(MESH_SUFFIXES)})")
     mesh = read_mesh(path)
-    g = guess_frame(mesh)
+    if unit and up and forward:
+        g = FrameGuess(unit, up, forward, 1.0, 1.0)
+        g.size_mm = tuple(float(x) for x in np.abs(frame_matrix(up, forward))
+                          @ np.ptp(mesh.vertices, axis=0) * UNITS_MM[unit])
+    else:
+        g = guess_frame(mesh, template)
     g.notes = mesh.notes + g.notes
     if unit:
         g.unit, g.unit_confidence = unit, 1.0

@@ -28,9 +28,12 @@ import numpy as np
 
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: The relative score margin over the runner-up frame that counts as sure (confidence 1).
-SURE_MARGIN = 0.15
+SURE_MARGIN = 0.25
 #: Width (mm) of the Gaussian weight that turns a mesh point's distance into its score.
 MATCH_MM = 6.0
+#: The most an alignment may turn away from its candidate frame (rad): 30 degrees, so that
+#: every frame is scored as itself (a symmetric blob then scores alike in several frames).
+MAX_TURN_RAD = np.radians(30.0)
 _TRIM = 0.75                 # share of the closest correspondences an ICP step uses
 
 
@@ -140,35 +143,42 @@ def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, float, np
     return r, s, md - s * r @ ms
 
 
-def _icp(p: np.ndarray, shape: TemplateShape, t0: np.ndarray, iters: int
-         ) -> tuple[np.ndarray, float, np.ndarray, float]:
-    """Trimmed similarity ICP of points ``p`` (head frame guess) onto the template, starting
-    from translation ``t0``. Returns (R, s, t, score) with ``s R p + t`` near the template."""
-    r, s, t = np.eye(3), 1.0, np.asarray(t0, dtype=np.float64)
+def _angle(r: np.ndarray) -> float:
+    return float(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def _icp(p: np.ndarray, shape: TemplateShape, pose: tuple, iters: int) -> tuple:
+    """Trimmed similarity ICP of points ``p`` (head frame guess) onto the template from
+    ``pose`` (R, s, t). Returns (R, s, t, score) with ``s R p + t`` near the template."""
+    r, s, t = pose
     for _ in range(iters):
-        q = s * p @ r.T + t
-        d, k = shape.tree.query(q)
+        d, k = shape.tree.query(s * p @ r.T + t)
         keep = d <= np.quantile(d, _TRIM)
-        r2, s2, t2 = _similarity(q[keep], shape.points[k[keep]])
-        # compose, keeping the scale plausible and the rotation moderate
-        r, s, t = r2 @ r, s2 * s, s2 * r2 @ t + t2
-        if not 0.7 <= s <= 1.4:
-            c = float(np.clip(s, 0.7, 1.4))
-            t = t * (c / s)
-            s = c
+        src, dst = p[keep], shape.points[k[keep]]
+        r, s, t = _similarity(src, dst)
+        ang = _angle(r)
+        if ang > MAX_TURN_RAD or not 0.7 <= s <= 1.4:
+            # stay in this candidate's frame (a turn of at most MAX_TURN_RAD) and size
+            if ang > MAX_TURN_RAD:
+                from scipy.spatial.transform import Rotation
+
+                r = Rotation.from_rotvec(Rotation.from_matrix(r).as_rotvec()
+                                         * (MAX_TURN_RAD / ang)).as_matrix()
+            s = float(np.clip(s, 0.7, 1.4))
+            t = dst.mean(axis=0) - s * r @ src.mean(axis=0)
     d, _k = shape.tree.query(s * p @ r.T + t)
     score = float(np.mean(np.exp(-(d / MATCH_MM) ** 2)))
     return r, s, t, score
 
 
-def orient_head(points_mm: np.ndarray, template, *, coarse_iters: int = 12,
-                fine_iters: int = 30, keep: int = 4) -> Orientation:
+def orient_head(points_mm: np.ndarray, template, *, coarse_iters: int = 8,
+                fine_iters: int = 20, keep: int = 3) -> Orientation:
     """Up and front of a head or face whose surface samples ``points_mm`` (n, 3) are in
     millimetres in the file's axes (see the module docstring)."""
     shape = template_shape(template)
     pts = np.asarray(points_mm, dtype=np.float64)
     rng = np.random.default_rng(0)
-    coarse = pts[rng.choice(len(pts), min(len(pts), 1200), replace=False)]
+    coarse = pts[rng.choice(len(pts), min(len(pts), 600), replace=False)]
     runs = []
     for up, fwd in candidate_frames():
         m = frame_matrix(up, fwd)
@@ -179,28 +189,30 @@ def orient_head(points_mm: np.ndarray, template, *, coarse_iters: int = 12,
         band = np.abs(p[:, 0] - mid[0]) < 0.15 * (hi[0] - lo[0])
         tip = p[band][np.argmax(p[band, 2])] if band.any() else p[np.argmax(p[:, 2])]
         for t0 in (shape.nose - tip, shape.centre - mid):
-            r, s, t, sc = _icp(p, shape, t0, coarse_iters)
-            runs.append((sc, up, fwd, t0))
+            r, s, t, sc = _icp(p, shape, (np.eye(3), 1.0, t0), coarse_iters)
+            runs.append((sc, up, fwd, (r, s, t)))
     runs.sort(key=lambda x: -x[0])
-    fine = pts[rng.choice(len(pts), min(len(pts), 3000), replace=False)]
+    # refine the best frames, and the winner's partners that a symmetric shape confuses it
+    # with (facing backwards, upside down), each from both of its starts
+    top = []
+    for _sc, up, fwd, _pose in runs:
+        if (up, fwd) not in top:
+            top.append((up, fwd))
+    up0, fwd0 = top[0]
+    flip = {"+": "-", "-": "+"}
+    chosen = top[:keep]
+    for partner in ((up0, flip[fwd0[0]] + fwd0[1]), (flip[up0[0]] + up0[1], fwd0)):
+        if partner not in chosen:
+            chosen.append(partner)
+    fine = pts[rng.choice(len(pts), min(len(pts), 2000), replace=False)]
     best: dict[tuple[str, str], tuple] = {}
-    tried = 0
-    for sc0, up, fwd, t0 in runs:
-        if tried >= keep:
-            break
-        if (up, fwd) in best:
+    for _sc0, up, fwd, pose in runs:
+        if (up, fwd) not in chosen:
             continue
-        tried += 1
         m = frame_matrix(up, fwd)
-        r, s, t, sc = _icp(fine @ m.T, shape, t0, fine_iters)
-        # the frame the alignment ended in (it may have turned to a neighbouring one)
-        full = r @ m
-        up2, fwd2 = _snap(full)
-        tilt = float(np.degrees(np.arccos(np.clip((np.trace(
-            frame_matrix(up2, fwd2) @ full.T) - 1) / 2, -1, 1))))
-        key = (up2, fwd2)
-        if key not in best or sc > best[key][0]:
-            best[key] = (sc, s, tilt)
+        r, s, t, sc = _icp(fine @ m.T, shape, pose, fine_iters)
+        if (up, fwd) not in best or sc > best[(up, fwd)][0]:
+            best[(up, fwd)] = (sc, s, float(np.degrees(_angle(r))))
     scores = {k: v[0] for k, v in best.items()}
     for _sc, up, fwd, _t0 in runs:                   # coarse scores of the frames not refined
         scores.setdefault((up, fwd), 0.0)
@@ -212,14 +224,3 @@ def orient_head(points_mm: np.ndarray, template, *, coarse_iters: int = 12,
     margin = (s1 - s2) / s1 if s1 > 0 else 0.0
     conf = float(np.clip(margin / SURE_MARGIN, 0.0, 1.0))
     return Orientation(win[0], win[1], conf, s1, s2, best[win][1], best[win][2], scores)
-
-
-def _snap(rot: np.ndarray) -> tuple[str, str]:
-    """The axis-aligned (up, forward) nearest a file -> head rotation."""
-    up_file, fwd_file = rot[1], rot[2]             # head up / forward in file coordinates
-    ku = int(np.argmax(np.abs(up_file)))
-    f = fwd_file.copy()
-    f[ku] = 0.0
-    kf = int(np.argmax(np.abs(f)))
-    return (("+" if up_file[ku] > 0 else "-") + "xyz"[ku],
-            ("+" if f[kf] > 0 else "-") + "xyz"[kf])
