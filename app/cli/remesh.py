@@ -14,6 +14,9 @@ from pathlib import Path
 
 from app.errors import InputFileError, UserError
 
+#: Exit status of ``remesh`` when the fit is poor and was not written.
+POOR_FIT_EXIT = 3
+
 
 def add_commands(sub) -> None:
     p = sub.add_parser("remesh", help="fit the head template to a 3D scan",
@@ -34,6 +37,10 @@ def add_commands(sub) -> None:
                    help="mesh axis the face looks along (default: guess)")
     p.add_argument("--template", type=Path, help="template file (default: the built-in head)")
     p.add_argument("--report", type=Path, metavar="JSON", help="also write the figures as JSON")
+    p.add_argument("--accept-poor", action="store_true",
+                   help="write the fit even when it is poor (face coverage under 80%% or a "
+                        "landmark below the confidence floor); by default a poor fit is "
+                        "reported and not written")
     p.set_defaults(func=_cmd_remesh)
 
 
@@ -94,17 +101,39 @@ def _cmd_remesh(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UserError(f"{args.scan}: {err}") from None
     t_fit = time.perf_counter() - t1
+    verdict = res.verdict
+    # worst first when the fit is poor: those are the ones to drag (or fix in --landmarks)
+    order = ([k for k, _c in verdict.worst] if not verdict.ok else
+             sorted(res.landmarks, key=lambda n: [int(x) for x in n.split(".")]))
     print(f"{'landmark':<8} {'what':<30} {'cue':<10} {'confidence':>10} {'error mm':>9}")
-    for k in sorted(res.landmarks, key=lambda n: [int(x) for x in n.split(".")]):
+    for k in order:
         f = res.landmarks[k]
+        flag = "  <- check" if k in verdict.weak else ""
         print(f"{k:<8} {FEATURE_NAMES.get(k, ''):<30} {f.cue:<10} {f.confidence:>10.2f} "
-              f"{res.landmark_error.get(k, 0.0):>9.2f}")
+              f"{res.landmark_error.get(k, 0.0):>9.2f}{flag}")
     for w in res.warnings:
         print(f"warning: {w}")
     summ = res.summary()
-    print(f"fit: {100 * summ['projected_share']:.0f}% of the skin on the scan surface, mean "
+    print(f"fit: {100 * verdict.face_coverage:.0f}% of the face and "
+          f"{100 * summ['projected_share']:.0f}% of the skin on the scan surface, mean "
           f"distance to the scan before projection {summ['mean_surface_distance_mm']:.2f} mm; "
           f"load {t_load:.2f} s, fit {t_fit:.2f} s")
+    print(verdict.message(FEATURE_NAMES))
+    if args.report:
+        from app.io.atomic import atomic_write_text
+
+        summ["coverage"] = cov
+        summ["time_s"] = {"load": t_load, "fit": t_fit}
+        if guess is not None:
+            summ["import"] = {"unit": guess.unit, "up": guess.up, "forward": guess.forward,
+                              "unit_confidence": guess.unit_confidence,
+                              "axes_confidence": guess.axes_confidence}
+        atomic_write_text(args.report, json.dumps(summ, indent=1) + "\n")
+    if not verdict.ok and not args.accept_poor:
+        print(f"not written: fix the landmarks marked '<- check' (--landmarks FILE, or drag "
+              f"them in the Remesh tab){', or choose --unit/--up/--forward' if guess else ''}; "
+              f"--accept-poor writes it anyway")
+        return POOR_FIT_EXIT
     name = args.name or args.scan.name.split(".")[0] or "scan"
     out = args.out
     if out.suffix.lower() == ".npz":
@@ -126,10 +155,4 @@ def _cmd_remesh(args: argparse.Namespace) -> int:
         save_character(project, character)
         where = project.save(out)
         print(f"character {name!r} -> {where}")
-    if args.report:
-        from app.io.atomic import atomic_write_text
-
-        summ["coverage"] = cov
-        summ["time_s"] = {"load": t_load, "fit": t_fit}
-        atomic_write_text(args.report, json.dumps(summ, indent=1) + "\n")
     return 0

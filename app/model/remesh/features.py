@@ -47,6 +47,7 @@ class Feature:
     position: np.ndarray
     confidence: float
     cue: str
+    raw_confidence: float | None = None     # the detector's own score, before calibration
 
     def to_json(self) -> dict:
         return {"position": [round(float(c), 3) for c in self.position],
@@ -412,7 +413,48 @@ def detect_features(scan: CylindricalScan, surf: ScanSurface | None = None) -> D
 
     # ---- pupils and eyebrows
     _eyes(surf, det, ni, nj, nose)
+    for k in [k for k, f in det.features.items() if not np.all(np.isfinite(f.position))]:
+        del det.features[k]                  # on a hole of the scan: better not found
+        det.warnings.append(f"{FEATURE_NAMES[k]} not found (no scan data there)")
+    for f in det.features.values():
+        f.raw_confidence = f.confidence
+        f.confidence = calibrated(f.name, f.cue, f.confidence)
     return det
+
+
+#: The error (mm) within which a landmark counts as found, for the calibration.
+CALIBRATION_MM = 5.0
+#: (feature group, cue) -> (reliability, usual score): the share of the development set's
+#: landmarks of that group found by that cue that lay within CALIBRATION_MM of the truth
+#: (Laplace-smoothed, (k + 0.5) / (n + 1), at most 0.95), and the median detector score there.
+#: Read from ``python benchmarks/calibrate_landmarks.py --set dev`` (ICT neutral and identities
+#: 0..5 as GLB/PLY, full, face crop, holes; MediaPipe; library persons 10..13); the held-out
+#: figures are in the README. Pairs not listed keep the detector's score.
+RELIABILITY: dict[tuple[str, str], tuple[float, float]] = {
+    ("nose", "curvature"): (0.95, 0.85),
+    ("subnasale", "geometry"): (0.94, 0.60),
+    ("gnathion", "geometry"): (0.95, 0.49),
+    ("pupil", "texture"): (0.85, 0.52),
+    ("pupil", "geometry"): (0.01, 0.28),
+    ("brow", "texture"): (0.70, 0.60),
+    ("brow", "geometry"): (0.01, 0.25),
+    ("mouth", "texture"): (0.94, 0.91),
+    ("mouth", "geometry"): (0.66, 0.20),
+}
+_GROUP = {"9.3": "nose", "9.15": "subnasale", "2.1": "gnathion", "3.5": "pupil", "3.6": "pupil",
+          "4.3": "brow", "4.4": "brow", "8.3": "mouth", "8.4": "mouth"}
+
+
+def calibrated(name: str, cue: str, raw: float) -> float:
+    """The confidence shown and judged: about the chance that the landmark lies within
+    CALIBRATION_MM of the true point. The reliability of its feature group and cue on the
+    development set (:data:`RELIABILITY`), lowered in proportion where the detector's score is
+    below its usual one (a weak detection of a usually reliable cue)."""
+    r = RELIABILITY.get((_GROUP.get(name, ""), cue))
+    if r is None:
+        return float(raw)
+    rel, usual = r
+    return float(rel * min(1.0, raw / usual)) if usual > 0 else float(rel)
 
 
 def _mouth(surf: ScanSurface, det: Detection, ni: int, nj: int, sub_y: float) -> None:

@@ -299,10 +299,12 @@ class FitResult:
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     texture: np.ndarray | None = None
+    verdict: object = None              # app.model.remesh.verdict.FitVerdict
 
     def summary(self) -> dict:
         d = self.distance[self.projected]
         return {"projected_share": float(self.projected.mean()),
+                "verdict": self.verdict.to_json() if self.verdict is not None else None,
                 "landmarks": {k: f.to_json() | {"error_mm": round(self.landmark_error.get(k, 0.0),
                                                                   3)}
                               for k, f in self.landmarks.items()},
@@ -393,13 +395,13 @@ class RemeshSession:
         use = {k: f for k, f in feats.items() if k in fp}
         step(0.4, "rough alignment")
         al = rough_alignment(tm, {k: f.position for k, f in use.items()},
-                             {k: f.confidence for k, f in use.items()})
+                             {k: _weight(f) for k, f in use.items()})
         lm_names = list(use)
         warm = self._last_x is not None and set(lm_names) == self._last_names
         al, self._last_x = refine_alignment(
             al, tm, self._samples[::2], self.radial_offset,
             np.array([use[n].position for n in lm_names]), anchor_positions(tm, lm_names),
-            np.array([use[n].confidence for n in lm_names]),
+            np.array([_weight(use[n]) for n in lm_names]),
             x0=self._last_x if warm else None, max_nfev=12 if warm else 40)
         self._last_names = set(lm_names)
         head0 = al.to_head(tm.vertices)                      # aligned template, head frame
@@ -411,7 +413,7 @@ class RemeshSession:
                              {k: al.to_head(p.vertices) for k, p in tm.parts.items()
                               if k in PUPIL_PARTS.values()})
         q = al.scan_to_head(np.array([use[n].position for n in names]))
-        conf = np.array([max(use[n].confidence, 0.02) for n in names])
+        conf = np.array([max(_weight(use[n]), 0.02) for n in names])
         sharp = np.array([n in SHARP_FPS for n in names])
         supp = np.where(sharp, SHARP_SUPPORT_MM, SMOOTH_SUPPORT_MM)
         m1 = solve_morph(c, q - c, supp, sharp, smoothing=0.15 * (1.0 - conf) / conf)
@@ -436,6 +438,9 @@ class RemeshSession:
                         scan_from_head=al.scan_from_head, projected=projected, distance=dist,
                         landmarks=use, landmark_error=err, alignment=al,
                         warnings=list(self.detection.warnings), timings=times)
+        from app.model.remesh.verdict import judge_fit
+
+        res.verdict = judge_fit(tm, projected, use)
         if texture:
             t = time.perf_counter()
             step(0.95, "texture")
@@ -514,6 +519,12 @@ class RemeshSession:
 
 
 # --------------------------------------------------------------------------------------- helpers
+def _weight(f: Feature) -> float:
+    """A landmark's weight in the fit: the detector's own score (the calibrated confidence is
+    for people and the verdict; the fit's weights were tuned on the scores)."""
+    return float(f.confidence if f.raw_confidence is None else f.raw_confidence)
+
+
 def _fp_key(name: str) -> tuple[int, ...]:
     try:
         return tuple(int(x) for x in name.split("."))
