@@ -13,6 +13,12 @@ Run: ``python benchmarks/bench_remesh.py [--persons N] [--no-baseline]`` (the IC
   against the ICT model's 68 landmarks, and the mean distance of the fitted face to the ICT
   surface, after the automatic fit and after correcting the three worst landmarks as the tab would
   (moved to the true landmark, snapped onto the scan).
+* **Real scans from other sources** (issue 26, ``--real``): orientation found / total over every
+  signed axis permutation (48: 24 turns, 24 mirror images) of the development heads (ICT
+  neutral: full, face crop, holes; MediaPipe face) and of held-out ICT identities (100, 101:
+  the 24 turns), the unit guessed in m / cm / mm / in; then, upright, landmark detection error
+  and face coverage with the painted texture (GLB) and without (bare PLY), and how many fits the
+  verdict calls good (development: ICT neutral, identities 0..2; held-out: identities 100..103).
 * **Baseline**: ``trimesh.registration.nricp_amberg`` from the same start (the landmarks'
   similarity alignment) with the same landmarks on the same scans: error and time, and the ratio.
 """
@@ -242,13 +248,86 @@ def _snap(scan, p):
     return np.array([scan.axis_x + r * np.sin(a), y, scan.axis_z + r * np.cos(a)])
 
 
+def real_part() -> None:
+    from app.io.scans.load import guess_unit
+    from app.model.remesh.orient import orient_head, surface_samples
+    from tests import scan_variants as sv
+
+    if sv.ict_head() is None:
+        print("real-scan part skipped: ../shared/data/ict-facekit not found")
+        return
+    tmpl = load_builtin_template()
+    perms = sv.signed_permutations()
+    neutral = sv.ict_head()
+    sets = {"development": [neutral, sv.crop_face(neutral), sv.punch_holes(neutral, 5, 10.0),
+                            sv.mediapipe_face()],
+            "held-out": [sv.ict_head(100), sv.ict_head(101)]}
+    print("\nReal scans from other sources: orientation (up and front) without help")
+    for label, heads in sets.items():
+        found = total = unit_ok = unit_total = 0
+        confs = []
+        t0 = time.perf_counter()
+        for h in heads:
+            if h is None:
+                continue
+            pts = surface_samples(h.vertices, h.faces, 6000)
+            use = perms if label == "development" else [p for p in perms if "mirror" not in p[0]]
+            for _name, rot in use:
+                o = orient_head(pts @ rot.T, tmpl)
+                ok = (o.up, o.forward) == (sv.axis_name(rot[:, 1]), sv.axis_name(rot[:, 2]))
+                found += ok
+                total += 1
+                confs.append((o.confidence, ok))
+                for unit, k in sv.UNITS_MM.items():       # the unit guess (from the size)
+                    g_unit = guess_unit(h.vertices @ rot.T / k)[0]
+                    unit_ok += g_unit == unit
+                    unit_total += 1
+        c = np.array(confs)
+        wrong = c[c[:, 1] == 0, 0]
+        print(f"  {label}: oriented right {found} / {total} ({len(heads)} heads); units right "
+              f"{unit_ok} / {unit_total}; confidence min {c[c[:, 1] == 1, 0].min():.2f} on "
+              f"the right ones" + (f", max {wrong.max():.2f} on the wrong ones" if len(wrong)
+                                   else "") + f"; {time.perf_counter() - t0:.0f} s", flush=True)
+    print("  landmark detection error (median mm) and face coverage, upright, with the painted "
+          "texture (GLB) and without (PLY)")
+    groups = {"pupils": ("3.5", "3.6"), "mouth corners": ("8.3", "8.4"),
+              "brows": ("4.3", "4.4"), "nose, chin": ("9.3", "2.1")}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, seeds in (("development", [None, 0, 1, 2]), ("held-out", [100, 101, 102, 103])):
+            for fmt, colour in ((".glb", True), (".ply", False)):
+                errs: dict[str, list[float]] = {g: [] for g in groups}
+                covs, good = [], 0
+                for s in seeds:
+                    h = sv.ict_head(s)
+                    p = sv.write_variant(h, Path(tmp) / f"h{fmt}", np.eye(3), "cm", colour)
+                    scan, _g = load_any_scan(p, unit="cm", up="+y", forward="+z")
+                    ses = RemeshSession(tmpl, scan)
+                    res = ses.fit()
+                    for gname, names in groups.items():
+                        for n in names:
+                            f = ses.detection.features.get(n)
+                            errs[gname].append(np.inf if f is None else
+                                               float(np.linalg.norm(f.position - h.truth[n])))
+                    covs.append(res.verdict.face_coverage)
+                    good += res.verdict.ok
+                print(f"    {label:<11} {'texture' if colour else 'bare':<8}: " + ", ".join(
+                    f"{g} {np.median(v):.1f}" for g, v in errs.items())
+                    + f"; face coverage {np.mean(covs):.2f}; good fits {good} / {len(seeds)}",
+                    flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--persons", type=int, default=10)
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--no-ict", action="store_true")
+    ap.add_argument("--real", action="store_true",
+                    help="only the real-scan part (orientation, texture cues, coverage)")
     args = ap.parse_args()
     baseline = not args.no_baseline
+    if args.real:
+        real_part()
+        return
     if baseline:
         try:
             import trimesh  # noqa: F401

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import QEvent, Qt
-from PySide6.QtGui import QKeySequence, QShortcut
+from PySide6.QtGui import QColor, QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QAbstractItemView,
     QCheckBox,
@@ -351,15 +351,24 @@ class RemeshTab(QWidget):
         proj = res.projected
         d = np.abs(dist[np.isfinite(dist)])
         t = sum(v for k, v in res.timings.items() if k not in ("prepare", "features"))
-        self.lbl_fit.setText(
-            f"{100 * proj.mean():.0f}% of the skin on the scan; distance to the scan mean "
-            f"{d.mean():.2f} mm, 95% within {np.percentile(d, 95):.2f} mm; fit {t:.2f} s."
-            + (" " + "; ".join(res.warnings) if res.warnings else ""))
+        verdict = res.verdict
+        text = (f"{100 * proj.mean():.0f}% of the skin on the scan; distance to the scan mean "
+                f"{d.mean():.2f} mm, 95% within {np.percentile(d, 95):.2f} mm; fit {t:.2f} s."
+                + (" " + "; ".join(res.warnings) if res.warnings else ""))
+        if verdict is not None:
+            # a poor fit says so first, in red, with the landmarks to drag (worst first)
+            text = f"{verdict.message(FEATURE_NAMES)}.\n{text}"
+            self.lbl_fit.setStyleSheet("" if verdict.ok else "color: #b00020;")
+        self.lbl_fit.setText(text)
         self.window.viewer.plotter.render()
 
     def _fill_table(self) -> None:
         res = self.result
+        verdict = res.verdict
         names = sorted(res.landmarks, key=lambda n: [int(x) for x in n.split(".")])
+        if verdict is not None and not verdict.ok:
+            names = [k for k, _c in verdict.worst]          # worst first: drag these
+        weak = set(verdict.weak) if verdict is not None else set()
         self.table.blockSignals(True)
         self.table.setRowCount(len(names))
         for r, n in enumerate(names):
@@ -369,7 +378,10 @@ class RemeshTab(QWidget):
             for c, text in enumerate(cells):
                 item = QTableWidgetItem(text)
                 if c == 3:
-                    item.setToolTip("1 = certain; below 0.3 check this landmark")
+                    item.setToolTip("about the chance that the landmark is within 5 mm of the "
+                                    "true point; below 0.5 check it")
+                if n in weak:
+                    item.setBackground(QColor(255, 214, 214))
                 self.table.setItem(r, c, item)
             if n == self.selected:
                 self.table.selectRow(r)
@@ -448,6 +460,15 @@ class RemeshTab(QWidget):
     def accept_dialog(self) -> None:
         if self.result is None:
             return
+        verdict = self.result.verdict
+        if verdict is not None and not verdict.ok:
+            from PySide6.QtWidgets import QMessageBox
+
+            answer = QMessageBox.question(
+                self, "Poor fit", f"{verdict.message(FEATURE_NAMES)}.\n\nAccept it anyway?",
+                QMessageBox.Yes | QMessageBox.No, QMessageBox.No)
+            if answer != QMessageBox.Yes:
+                return
         default = Path(str(self._source)).name.split(".")[0] if isinstance(
             self._source, str | Path) else "scan"
         name, ok = QInputDialog.getText(self, "Accept as Character", "Character name:",

@@ -51,6 +51,18 @@ class FrameGuess:
                 f"head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
 
 
+def guess_unit(vertices: np.ndarray) -> tuple[str, float]:
+    """(unit, confidence): the unit in which the mesh's largest extent is nearest a typical
+    head (in log scale); sure within a factor 1.7 of it."""
+    big = float(np.ptp(vertices, axis=0).max())
+    best, best_d = "mm", np.inf
+    for name, k in UNITS_MM.items():
+        d = abs(np.log(big * k / _TYPICAL_HEAD_MM))
+        if d < best_d:
+            best, best_d = name, d
+    return best, float(np.clip(1.0 - (best_d - np.log(1.7)) / np.log(2.0), 0.0, 1.0))
+
+
 def guess_frame(mesh: MeshData, template=None) -> FrameGuess:
     """Units from the head's size; up and front from its shape: the head template fitted in each
     of the 24 axis-aligned orientations (:func:`app.model.remesh.orient.orient_head`), the
@@ -60,13 +72,7 @@ def guess_frame(mesh: MeshData, template=None) -> FrameGuess:
     v = mesh.vertices
     ext = np.ptp(v, axis=0)
     big = float(ext.max())
-    # unit: the candidate whose largest extent is nearest a typical head (in log scale)
-    best, best_d = "mm", np.inf
-    for name, k in UNITS_MM.items():
-        d = abs(np.log(big * k / _TYPICAL_HEAD_MM))
-        if d < best_d:
-            best, best_d = name, d
-    ucon = float(np.clip(1.0 - (best_d - np.log(1.7)) / np.log(2.0), 0.0, 1.0))
+    best, ucon = guess_unit(v)
     notes = []
     if ucon < 0.5:
         notes.append(f"the mesh's size ({big:g} file units) fits no usual unit well")

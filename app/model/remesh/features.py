@@ -445,6 +445,11 @@ _GROUP = {"9.3": "nose", "9.15": "subnasale", "2.1": "gnathion", "3.5": "pupil",
           "4.3": "brow", "4.4": "brow", "8.3": "mouth", "8.4": "mouth"}
 
 
+def is_calibrated(name: str, cue: str) -> bool:
+    """True when :data:`RELIABILITY` holds the landmark's feature group and cue."""
+    return (_GROUP.get(name, ""), cue) in RELIABILITY
+
+
 def calibrated(name: str, cue: str, raw: float) -> float:
     """The confidence shown and judged: about the chance that the landmark lies within
     CALIBRATION_MM of the true point. The reliability of its feature group and cue on the

@@ -177,6 +177,8 @@ def orient_head(points_mm: np.ndarray, template, *, coarse_iters: int = 8,
     millimetres in the file's axes (see the module docstring)."""
     shape = template_shape(template)
     pts = np.asarray(points_mm, dtype=np.float64)
+    # about the centroid: a turned copy of a symmetric shape then starts where the shape did
+    pts = pts - pts.mean(axis=0)
     rng = np.random.default_rng(0)
     coarse = pts[rng.choice(len(pts), min(len(pts), 600), replace=False)]
     runs = []
@@ -192,27 +194,32 @@ def orient_head(points_mm: np.ndarray, template, *, coarse_iters: int = 8,
             r, s, t, sc = _icp(p, shape, (np.eye(3), 1.0, t0), coarse_iters)
             runs.append((sc, up, fwd, (r, s, t)))
     runs.sort(key=lambda x: -x[0])
-    # refine the best frames, and the winner's partners that a symmetric shape confuses it
-    # with (facing backwards, upside down), each from both of its starts
+    # refine the best frames, then the fine winner's partners that a symmetric shape confuses
+    # it with (facing backwards, upside down), also started where the winner ended (size and
+    # place, unturned): a shape that looks the same that way round then scores the same
     top = []
     for _sc, up, fwd, _pose in runs:
         if (up, fwd) not in top:
             top.append((up, fwd))
-    up0, fwd0 = top[0]
-    flip = {"+": "-", "-": "+"}
-    chosen = top[:keep]
-    for partner in ((up0, flip[fwd0[0]] + fwd0[1]), (flip[up0[0]] + up0[1], fwd0)):
-        if partner not in chosen:
-            chosen.append(partner)
     fine = pts[rng.choice(len(pts), min(len(pts), 2000), replace=False)]
     best: dict[tuple[str, str], tuple] = {}
-    for _sc0, up, fwd, pose in runs:
-        if (up, fwd) not in chosen:
-            continue
-        m = frame_matrix(up, fwd)
-        r, s, t, sc = _icp(fine @ m.T, shape, pose, fine_iters)
-        if (up, fwd) not in best or sc > best[(up, fwd)][0]:
-            best[(up, fwd)] = (sc, s, float(np.degrees(_angle(r))))
+
+    def refine(frames, extra=None):
+        starts = [(u, f, pose) for _sc, u, f, pose in runs if (u, f) in frames]
+        if extra is not None:
+            starts += [(u, f, extra) for u, f in frames]
+        for up, fwd, pose in starts:
+            r, s, t, sc = _icp(fine @ frame_matrix(up, fwd).T, shape, pose, fine_iters)
+            if (up, fwd) not in best or sc > best[(up, fwd)][0]:
+                best[(up, fwd)] = (sc, s, float(np.degrees(_angle(r))), t)
+
+    refine(top[:keep])
+    up0, fwd0 = max(best, key=lambda k: best[k][0])
+    flip = {"+": "-", "-": "+"}
+    partners = [(up0, flip[fwd0[0]] + fwd0[1]), (flip[up0[0]] + up0[1], fwd0),
+                (flip[up0[0]] + up0[1], flip[fwd0[0]] + fwd0[1])]
+    lead = best[(up0, fwd0)]
+    refine(partners, (np.eye(3), lead[1], lead[3]))
     scores = {k: v[0] for k, v in best.items()}
     for _sc, up, fwd, _t0 in runs:                   # coarse scores of the frames not refined
         scores.setdefault((up, fwd), 0.0)

@@ -21,6 +21,8 @@ import numpy as np
 COVERAGE_FLOOR = 0.8
 #: The confidence every automatically found landmark must reach.
 CONFIDENCE_FLOOR = 0.5
+#: Landmarks a fit must have (found or placed): nose, pupils, mouth corners, chin.
+REQUIRED = ("9.3", "3.5", "3.6", "8.3", "8.4", "2.1")
 
 
 @dataclass
@@ -57,7 +59,12 @@ class FitVerdict:
 
 def judge_fit(template, projected: np.ndarray, landmarks: dict) -> FitVerdict:
     """The verdict of a fit: ``projected`` (n,) bool skin vertices on the scan, ``landmarks``
-    name -> :class:`app.model.remesh.features.Feature` (cue "user" for placed ones)."""
+    name -> :class:`app.model.remesh.features.Feature` (cue "user" for placed ones). Only
+    calibrated confidences are held against the floor (a landmark without a calibration, e.g.
+    the chin boss, is shown but not judged); a missing :data:`REQUIRED` landmark makes the fit
+    poor."""
+    from app.model.remesh.features import is_calibrated
+
     n = len(projected)
     face = np.zeros(n, dtype=bool)
     face[template.regions.get("face", np.arange(n))] = True
@@ -68,8 +75,13 @@ def judge_fit(template, projected: np.ndarray, landmarks: dict) -> FitVerdict:
     skin_cov = float(np.mean(projected)) if n else 0.0
     worst = sorted(((k, float(f.confidence)) for k, f in landmarks.items()),
                    key=lambda kv: (landmarks[kv[0]].cue == "user", kv[1]))
-    weak = [k for k, c in worst if landmarks[k].cue != "user" and c < CONFIDENCE_FLOOR]
+    weak = [k for k, c in worst if landmarks[k].cue != "user" and c < CONFIDENCE_FLOOR
+            and is_calibrated(k, landmarks[k].cue)]
+    missing = [k for k in REQUIRED if k not in landmarks
+               and k in getattr(template, "feature_points", {k: 0})]
     reasons = []
+    if missing:
+        reasons.append("not found: " + ", ".join(missing))
     if face_cov < COVERAGE_FLOOR:
         reasons.append(f"only {100 * face_cov:.0f}% of the face lies on the scan (needs "
                        f"{100 * COVERAGE_FLOOR:.0f}%)")
