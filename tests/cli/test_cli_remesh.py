@@ -57,3 +57,24 @@ def test_remesh_bad_input(scan_file, tmp_path, capsys):
     assert "off the scan" in capsys.readouterr().err
     assert main(["remesh", str(tmp_path / "none.obj"), "--out", str(tmp_path / "x.npz")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_remesh_reports_a_poor_fit_and_does_not_write_it(scan_file, tmp_path, capsys):
+    """Without colour the pupils and brows come from the shape only (calibrated confidence
+    near 0): the fit is reported poor, worst landmarks first, and only written on request."""
+    from dataclasses import replace
+
+    from app.cli.remesh import POOR_FIT_EXIT
+    from app.io.scans.cylindrical import load_scan, save_scan
+
+    scan = load_scan(scan_file)
+    grey = save_scan(replace(scan, texture=np.full_like(scan.texture, 170)),
+                     tmp_path / "grey.scan.npz")
+    out = tmp_path / "grey.npz"
+    assert main(["remesh", str(grey), "--out", str(out)]) == POOR_FIT_EXIT
+    text = capsys.readouterr().out
+    assert "POOR FIT, not done" in text and "not written" in text and not out.exists()
+    table = text.split("error mm")[1].splitlines()[1:]
+    assert table[0].split()[0] in ("3.5", "3.6", "4.3", "4.4") and "<- check" in table[0]
+    assert main(["remesh", str(grey), "--out", str(out), "--accept-poor"]) == 0
+    assert out.exists()

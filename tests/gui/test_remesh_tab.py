@@ -91,3 +91,24 @@ def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
     qtbot.waitUntil(lambda: not tab.busy(), timeout=30_000)
     assert window.errors and "empty" in window.errors[-1][1]
     assert tab.btn_open.isEnabled()
+
+
+def test_a_poor_fit_is_shown_as_poor(window, qtbot, tmp_path):
+    """A scan without colour: the tab says the fit is poor (in red) and lists the weak
+    landmarks first, for a drag."""
+    from dataclasses import replace
+
+    from app.io.library_io import build_default_library
+    from app.model.remesh.scan import ScanGrid, simulate_neutral_scan
+
+    lib = build_default_library(small=True)
+    scan = simulate_neutral_scan(lib.person_template(lib.references[0].id), seed=2,
+                                 grid=ScanGrid(256, height_step=1.5))
+    tab = window.tab_pages["Remesh"]
+    tab.load_scan(replace(scan, texture=np.full_like(scan.texture, 170)))
+    _wait_fit(qtbot, tab)
+    assert not tab.result.verdict.ok
+    assert tab.lbl_fit.text().startswith("POOR FIT, not done")
+    assert "b00020" in tab.lbl_fit.styleSheet()
+    first = tab.table.item(0, 0).text()
+    assert first in tab.result.verdict.weak
