@@ -99,3 +99,28 @@ def test_holed_and_mediapipe_meshes(tmp_path, template):
     res = RemeshSession(template, scan).fit()
     assert res.verdict.skin_coverage < 0.6
     assert res.verdict.face_coverage > res.verdict.skin_coverage
+
+
+def test_glb_node_transform_is_applied(tmp_path):
+    """A GLB whose root node turns a Z-up mesh to Y-up and scales it (as Z-up apps export):
+    the vertices come out as a viewer shows them."""
+    import pygltflib as gl
+
+    from app.export.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GlbBuilder
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float32)
+    tris = np.array([0, 1, 2, 0, 2, 3, 0, 3, 1], dtype=np.uint32)
+    b = GlbBuilder()
+    attrs = gl.Attributes(POSITION=b.accessor(v, gl.VEC3, target=ARRAY_BUFFER, minmax=True))
+    b.add("meshes", gl.Mesh(primitives=[gl.Primitive(
+        attributes=attrs, indices=b.accessor(tris, gl.SCALAR, target=ELEMENT_ARRAY_BUFFER))]))
+    s = np.sqrt(0.5)                       # -90 degrees about x: z up -> y up
+    b.add("nodes", gl.Node(mesh=0, rotation=[-s, 0.0, 0.0, s], scale=[2.0, 2.0, 2.0],
+                           translation=[0.0, 0.0, 5.0]))
+    b.add("scenes", gl.Scene(nodes=[0]))
+    b.gltf.scene = 0
+    path = tmp_path / "zup.glb"
+    path.write_bytes(b.to_bytes())
+    m = read_mesh(path)
+    rot = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=float)
+    assert np.allclose(m.vertices, 2.0 * v @ rot.T + [0, 0, 5], atol=1e-5)
