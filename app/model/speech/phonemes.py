@@ -368,9 +368,35 @@ def to_arpabet(label: str, alphabet: str = "auto") -> tuple[str, ...]:
     return out
 
 
+#: Labels that stand for a pause or an unknown stretch, not a phone (other aligners' and
+#: annotators' placeholders); labels made only of punctuation count too (``#``, ``_``, ``...``).
+PLACEHOLDERS: frozenset[str] = frozenset({
+    "spn", "<unk>", "unk", "<p>", "<eps>", "<spn>", "<noise>", "<nsn>", "<v-noise>", "<vocnoise>",
+    "[noise]", "[laughter]", "[laugh]", "[unk]", "<laugh>", "<breath>", "<cough>", "{lg}",
+    "{ns}", "{br}", "+spn+", "+nsn+", "+breath+", "+cough+", "+laugh+", "xxx", "null", "nil",
+})
+#: Silence labels that are no placeholder (read as silence without a warning).
+_PLAIN_SILENCE = frozenset({"sil", "sp", "pau", "h#", "<sil>", "<sp>", "silence"})
+
+
+def is_placeholder(label: str) -> bool:
+    """True for a label that is a pause or unknown placeholder rather than a phone: one of
+    :data:`PLACEHOLDERS`, a bracketed annotation (``<...>``, ``[...]``, ``{...}``) or only
+    punctuation and symbols. The empty label and plain silence labels (``sil``, ``sp``, ``pau``,
+    ``h#`` ...) are silence, not placeholders."""
+    s = label.strip()
+    if not s or s.lower() in _PLAIN_SILENCE:
+        return False
+    if s.lower() in PLACEHOLDERS or re.fullmatch(r"<[^<>]*>|\[[^\[\]]*\]|\{[^{}]*\}", s):
+        return True
+    return not any(ch.isalnum() for ch in s)
+
+
 def guess_alphabet(labels: list[str]) -> str:
-    """``"arpabet"`` if every label reads as ARPAbet (or silence), else ``"ipa"``."""
-    return "arpabet" if all(arpabet_label(lab) is not None for lab in labels) else "ipa"
+    """``"arpabet"`` if every label reads as ARPAbet (or silence), else ``"ipa"``; placeholders
+    (:func:`is_placeholder`) do not count."""
+    return "arpabet" if all(arpabet_label(lab) is not None for lab in labels
+                            if not is_placeholder(lab)) else "ipa"
 
 
 def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
@@ -385,13 +411,16 @@ def expand_labels(items: list[tuple[str, float, float]], alphabet: str = "auto"
     return list(iter_expanded(items, alphabet))
 
 
-def iter_expanded(items: Iterable[tuple[str, float, float]], alphabet: str = "auto"
+def iter_expanded(items: Iterable[tuple[str, float, float]], alphabet: str = "auto",
+                  overrides: dict[str, tuple[str, ...]] | None = None
                   ) -> Iterator[tuple[Phone, int]]:
     """:func:`expand_labels` one phone at a time (for long tracks read from files: no list of
-    all items nor of all results is needed)."""
+    all items nor of all results is needed). ``overrides``: label -> internal phones, taken
+    before the alphabet's tables (a user's phone map, placeholders read as silence)."""
     last: tuple[Phone, int] | None = None  # held back: the next item may extend it
     pending_start: float | None = None
-    mapped: dict[str, tuple[str, ...]] = {}  # labels repeat: map each distinct one once
+    # labels repeat: map each distinct one once
+    mapped: dict[str, tuple[str, ...]] = dict(overrides or {})
     for i, (label, start, end) in enumerate(items):
         phones = mapped.get(label)
         if phones is None:

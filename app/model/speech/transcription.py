@@ -372,3 +372,27 @@ def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03,
             else:
                 tongue.append((p.start, p.end))
     return Transcription(visemes, tongue, track, bilabial_lead, min_pause=min_pause)
+
+
+def frame_visemes(transcription: Transcription, times) -> list[str]:
+    """The viseme at each of ``times`` (s): the instance covering it, ``neutral`` elsewhere."""
+    import bisect
+
+    vis = transcription.visemes
+    starts = [v.start for v in vis]
+    out = []
+    for t in times:
+        k = bisect.bisect_right(starts, t) - 1
+        out.append(vis[k].viseme if k >= 0 and t < vis[k].end else NEUTRAL)
+    return out
+
+
+def viseme_agreement(reference: Transcription, other: Transcription, fps: float = 100.0,
+                     end: float | None = None) -> float:
+    """The share of frames (at ``fps``, from 0 to ``end``, default the later of the two ends)
+    whose viseme is the same in both transcriptions."""
+    end = max(reference.phonemes.end, other.phonemes.end) if end is None else end
+    n = max(1, int(end * fps))
+    times = [(i + 0.5) / fps for i in range(n)]
+    a, b = frame_visemes(reference, times), frame_visemes(other, times)
+    return sum(x == y for x, y in zip(a, b)) / n
