@@ -9,13 +9,20 @@ import time
 from pathlib import Path
 
 from app.cli.options import add_project_option
+from app.cli.speech import (
+    add_speech_options,
+    audio_only_track,
+    check_speech_options,
+    phone_map_of,
+)
 from app.errors import UserError
 
 
 def add_commands(sub) -> None:
     p = sub.add_parser(
         "animate",
-        help="make a face speak: text, audio + transcript or a phoneme file -> GLB/MP4/CSV",
+        help="make a face speak: text, audio (with or without a transcript) or a phoneme file "
+             "-> GLB/MP4/CSV",
         description="Transcribe the phonemes to visemes, fit the spline trajectory through the "
                     "character's personalised visemes in Viseme Space, add emotions, and export. "
                     "Without --character and --project it animates the built-in default face "
@@ -23,12 +30,15 @@ def add_commands(sub) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--text", help="text to speak (espeak-ng speech, aligned; the sound goes "
                                     "into the MP4)")
-    src.add_argument("--audio", type=Path, help="speech audio (WAV/FLAC); needs --transcript")
+    src.add_argument("--audio", type=Path, help="speech audio (WAV/FLAC); with --transcript it "
+                                                "is aligned to the words, without one the words "
+                                                "(or phones) are recognised first (English)")
     src.add_argument("--textgrid", type=Path, help="Praat TextGrid (Montreal Forced Aligner)")
     src.add_argument("--lab", type=Path, help="HTK or Festival label file")
     src.add_argument("--tsv", type=Path, help="TSV/CSV table: start, end, phone (s)")
     src.add_argument("--pho", type=Path, help="espeak-ng/MBROLA .pho file")
-    p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio")
+    p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio (optional)")
+    add_speech_options(p)
     p.add_argument("--with-audio", type=Path, metavar="WAV",
                    help="with a phoneme file: the sound to put in the MP4 (time 0 = phoneme 0)")
     p.add_argument("--out", type=Path,
@@ -70,6 +80,7 @@ def _phoneme_track(args, progress, tmp: Path):
 
     if args.audio is None and args.transcript is not None:
         raise UserError("--transcript goes with --audio")
+    check_speech_options(args)
     if args.text is not None:
         from app.io.speech_input import text_to_track
 
@@ -78,19 +89,25 @@ def _phoneme_track(args, progress, tmp: Path):
         wav = tmp / "speech.wav"
         res, _ = text_to_track(args.text, wav, progress=progress)
         return res.track, wav, {"kind": "text", "text": args.text}, list(res.warnings)
+    if args.audio is not None and args.transcript is None:
+        track, notes, meta = audio_only_track(args, progress)
+        return track, args.audio, {"kind": "audio", "path": str(args.audio), **meta}, notes
     if args.audio is not None:
-        if args.transcript is None:
-            raise UserError("--audio needs --transcript (the words spoken in it)")
         from app.io.speech_input import align_files
 
         res = align_files(args.audio, args.transcript, progress=progress)
         return (res.track, args.audio, {"kind": "audio", "path": str(args.audio),
                                          "transcript": str(args.transcript)}, list(res.warnings))
+    phone_map = phone_map_of(args)
     for kind, reader in (("textgrid", pf.read_textgrid), ("lab", pf.read_lab),
                          ("tsv", pf.read_table), ("pho", pf.read_pho)):
         path = getattr(args, kind)
         if path is not None:
-            return reader(path), args.with_audio, {"kind": kind, "path": str(path)}, []
+            track = reader(path, phone_map=phone_map)
+            source = {"kind": kind, "path": str(path)}
+            if args.phone_map is not None:
+                source["phone_map"] = str(args.phone_map)
+            return track, args.with_audio, source, list(track.warnings)
     raise UserError("give a phoneme source")          # argparse makes this unreachable
 
 
@@ -150,8 +167,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         raise UserError("--out is required: NAME.glb, NAME.mp4, NAME.csv, ...")
     if not any(getattr(args, k) is not None
                for k in ("text", "audio", "textgrid", "lab", "tsv", "pho")):
-        raise UserError("give a phoneme source: --text, --audio with --transcript, --textgrid, "
-                        "--lab, --tsv or --pho")
+        raise UserError("give a phoneme source: --text, --audio (with or without --transcript), "
+                        "--textgrid, --lab, --tsv or --pho")
     from app.export import export_clip
     from app.io.speech_model import default_library, default_speech_model
     from app.model.animation.animate import animate_performance

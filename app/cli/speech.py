@@ -21,9 +21,12 @@ def _add_transcribe(sub) -> None:
     src.add_argument("--lab", type=Path, help="HTK or Festival label file")
     src.add_argument("--tsv", type=Path, help="TSV/CSV table: start, end, phone (s)")
     src.add_argument("--pho", type=Path, help="espeak-ng/MBROLA .pho file")
-    src.add_argument("--audio", type=Path, help="speech audio (WAV/FLAC); needs --transcript")
+    src.add_argument("--audio", type=Path, help="speech audio (WAV/FLAC); with --transcript it "
+                                                "is aligned to the words, without one the words "
+                                                "(or phones) are recognised first (English)")
     src.add_argument("--text", help="text to speak with espeak-ng and align")
-    p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio")
+    p.add_argument("--transcript", type=Path, help="UTF-8 transcript of --audio (optional)")
+    add_speech_options(p)
     p.add_argument("--tier", help="TextGrid phone tier (default: the one named 'phones')")
     p.add_argument("--bilabial-lead", type=float, default=0.03,
                    help="seconds by which p/b/m visemes start early (default 0.03)")
@@ -55,9 +58,11 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
     meta: dict = {}
     if args.audio is None and args.transcript is not None:
         raise UserError("--transcript goes with --audio")
-    if args.audio is not None:
-        if args.transcript is None:
-            raise UserError("--audio needs --transcript (the words spoken in it)")
+    check_speech_options(args)
+    if args.audio is not None and args.transcript is None:
+        track, notes, meta = audio_only_track(args, cli_progress("recognise "))
+        meta = {"audio": str(args.audio), **meta}
+    elif args.audio is not None:
         from app.io.speech_input import align_files
 
         res = align_files(args.audio, args.transcript, progress=cli_progress("align "),
@@ -75,13 +80,13 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
         meta = {"audio": str(wav), "text": args.text, "oov": res.oov}
         notes.append(f"speech written to {wav}")
     elif args.textgrid is not None:
-        track = pf.read_textgrid(args.textgrid, tier=args.tier)
+        track = pf.read_textgrid(args.textgrid, tier=args.tier, phone_map=phone_map_of(args))
     elif args.lab is not None:
-        track = pf.read_lab(args.lab)
+        track = pf.read_lab(args.lab, phone_map=phone_map_of(args))
     elif args.tsv is not None:
-        track = pf.read_table(args.tsv)
+        track = pf.read_table(args.tsv, phone_map=phone_map_of(args))
     else:
-        track = pf.read_pho(args.pho)
+        track = pf.read_pho(args.pho, phone_map=phone_map_of(args))
     if args.min_pause is None:
         from app.model.animation.trajectory import animation_defaults
 
@@ -109,6 +114,57 @@ def _cmd_transcribe(args: argparse.Namespace) -> int:
             suffix, pf.write_table)
         writer(track, args.phones_out)
     return 0
+
+
+def add_speech_options(p) -> None:
+    """The options of audio-only input and of foreign phone sets (transcribe and animate)."""
+    p.add_argument("--recognition", choices=("auto", "words", "phones"), default="auto",
+                   help="--audio without --transcript: recognise words, then align them "
+                        "('words'), recognise phones with pocketsphinx's phone loop ('phones'), "
+                        "or words with the phone loop where word recognition is unsure "
+                        "('auto', the default)")
+    p.add_argument("--words-out", type=Path, metavar="TXT",
+                   help="--audio without --transcript: write the recognised words here, to "
+                        "correct and pass back as --transcript")
+    p.add_argument("--phone-map", type=Path, metavar="TSV",
+                   help="phone file labels outside ARPAbet and IPA: a table 'label<TAB>ARPAbet "
+                        "phones or viseme name' (e.g. German or Mandarin phone sets)")
+
+
+def check_speech_options(args) -> None:
+    """One clear error for an option without the input it goes with."""
+    audio_only = args.audio is not None and args.transcript is None
+    phone_file = any(getattr(args, k, None) is not None for k in ("textgrid", "lab", "tsv", "pho"))
+    if args.phone_map is not None and not phone_file:
+        raise UserError("--phone-map goes with a phone file (--textgrid, --lab, --tsv, --pho)")
+    if args.words_out is not None and not audio_only:
+        raise UserError("--words-out goes with --audio without --transcript (the recognised "
+                        "words)")
+
+
+def phone_map_of(args) -> dict | None:
+    """The ``--phone-map`` table (read once), or None."""
+    if getattr(args, "phone_map", None) is None:
+        return None
+    if not hasattr(args, "_phone_map"):
+        from app.io.phone_map import read_phone_map
+
+        args._phone_map = read_phone_map(args.phone_map)
+    return args._phone_map
+
+
+def audio_only_track(args, progress):
+    """``--audio`` without ``--transcript``: (track, notes, source metadata)."""
+    from app.io.speech_input import recognise_file, recognition_notes, write_words
+
+    res = recognise_file(args.audio, mode=args.recognition, progress=progress)
+    notes = recognition_notes(res)
+    if args.words_out is not None:
+        write_words(res, args.words_out)
+        notes.append(f"recognised words written to {args.words_out}")
+    meta = {"recognition": res.path, "recognised": res.text,
+            "phone_loop_spans": [list(s) for s in res.phone_loop_spans]}
+    return res.track, notes, meta
 
 
 def add_commands(sub) -> None:

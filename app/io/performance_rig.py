@@ -144,17 +144,30 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
                     min_pause: float | None = None, bilabial_lead: float = 0.03,
                     progress: ProgressFn | None = None):
     """A :class:`PerformanceDoc` from ``text`` (synthesised with espeak-ng, aligned; the WAV is
-    kept in :func:`speech_folder`), from ``audio`` + ``transcript`` (aligned) or from a
+    kept in :func:`speech_folder`), from ``audio`` + ``transcript`` (aligned), from ``audio``
+    alone (words recognised, then aligned; the phone loop where unsure), or from a
     ``phonemes`` file (TextGrid, lab, TSV/CSV, pho; with an optional ``audio`` file whose time
-    0 is the phonemes' time 0)."""
+    0 is the phonemes' time 0). What the user should know (the recognition path and words,
+    placeholder labels) is in ``doc.transcription.meta["notes"]``."""
     from app.model.animation.performance import PerformanceDoc
     from app.model.animation.trajectory import animation_defaults
     from app.model.speech.transcription import transcribe
 
     defaults = animation_defaults()
-    if sum(x is not None for x in (text, phonemes, transcript)) != 1:
-        raise UserError("give a text, a phoneme file, or an audio file with its transcript")
-    if transcript is not None:
+    if sum(x is not None for x in (text, phonemes, transcript)) > 1 or (
+            text is None and phonemes is None and audio is None):
+        raise UserError("give a text, a phoneme file, or an audio file (with or without its "
+                        "transcript)")
+    notes: list[str] = []
+    if audio is not None and text is None and phonemes is None and transcript is None:
+        from app.io.speech_input import recognise_file, recognition_notes
+
+        res = recognise_file(audio, progress=sub_progress(progress, 0.0, 0.9))
+        track, notes = res.track, recognition_notes(res)
+        source = {"kind": "audio", "path": str(audio), "recognition": res.path,
+                  "recognised": res.text}
+        audio_path = str(audio)
+    elif transcript is not None:
         from app.io.speech_input import align_files
 
         if audio is None:
@@ -183,6 +196,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
             raise UserError(f"{p}: not a phoneme file (use .TextGrid, .lab, .tsv, .csv or .pho)")
         report(progress, 0.2, f"reading {p.name}")
         track = read_phonemes(p)
+        notes = list(track.warnings)
         source, audio_path = {"kind": kind, "path": str(p)}, None
         if audio is not None:
             from app.io.audio import read_audio
@@ -197,6 +211,8 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
                     min_pause=defaults["min_pause"] if min_pause is None else min_pause)
     doc = PerformanceDoc(name=name, source=source, transcription=tr, character=character,
                          fps=fps, variant=defaults["variant"], audio=audio_path)
+    if notes:
+        tr.meta["notes"] = notes
     report(progress, 1.0, "performance ready")
     return doc
 
@@ -212,7 +228,12 @@ def reread_transcription(doc, *, min_pause: float | None = None,
     if doc.source.get("kind") in PHONEME_SUFFIXES.values() and doc.source.get("path"):
         from app.io.phoneme_files import read_phonemes
 
-        track = read_phonemes(Path(doc.source["path"]))
+        phone_map = None
+        if doc.source.get("phone_map"):
+            from app.io.phone_map import read_phone_map
+
+            phone_map = read_phone_map(doc.source["phone_map"])
+        track = read_phonemes(Path(doc.source["path"]), phone_map=phone_map)
     mp = (animation_defaults()["min_pause"] if min_pause is None else min_pause)
     bl = doc.transcription.bilabial_lead if bilabial_lead is None else bilabial_lead
     return transcribe(track, bilabial_lead=bl, min_pause=mp)

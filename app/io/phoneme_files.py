@@ -41,6 +41,7 @@ from app.model.speech.phonemes import (
     Word,
     arpabet_label,
     guess_alphabet,
+    is_placeholder,
     iter_expanded,
 )
 
@@ -166,8 +167,8 @@ def _unknown_label_problem(label: str, alphabet: str) -> str:
 
     if alphabet == "mbrola":
         return (f"unknown phone label {label!r}: not an MBROLA English (us1/us2/us3/en1) or "
-                f"espeak-ng phoneme name; fix the label or add it to "
-                f"resources/speech/mbrola_arpabet.tsv")
+                f"espeak-ng phoneme name; fix the label, add it to "
+                f"resources/speech/mbrola_arpabet.tsv, or map it with --phone-map FILE.tsv")
     is_arpa, is_ipa = arpabet_label(label) is not None, ipa_label(label) is not None
     if alphabet == "ipa" and is_arpa:
         return (f"phone label {label!r} is ARPAbet but the other labels are IPA: use one "
@@ -176,14 +177,46 @@ def _unknown_label_problem(label: str, alphabet: str) -> str:
         return (f"phone label {label!r} is IPA but the other labels are ARPAbet: use one "
                 f"alphabet for the whole tier")
     return (f"unknown phone label {label!r}: neither ARPAbet nor IPA; fix the label, or add it "
-            f"to resources/speech/arpabet_aliases.tsv or ipa_arpabet.tsv")
+            f"to resources/speech/arpabet_aliases.tsv or ipa_arpabet.tsv, or map it with "
+            f"--phone-map FILE.tsv (label TAB ARPAbet or viseme)")
+
+
+def _overrides(path: Path, labels, alphabet: str, phone_map: dict | None
+               ) -> tuple[dict[str, tuple[str, ...]], str | None]:
+    """Label -> phones taken before the alphabet's tables: the user's ``phone_map``, and the
+    placeholder and punctuation labels (:func:`~app.model.speech.phonemes.is_placeholder`) read
+    as pauses. Returns them and the one warning line naming the file, each placeholder and how
+    often it occurs (None without placeholders)."""
+    from collections import Counter
+
+    from app.model.speech.phonemes import is_placeholder, mbrola_label
+
+    over = dict(phone_map or {})
+    counts = Counter(labels)
+    found = {}
+    for lab, n in counts.items():
+        if lab in over or lab.strip() in over:
+            over.setdefault(lab, over[lab.strip()])
+            continue
+        if alphabet == "mbrola" and mbrola_label(lab) is not None:
+            continue                                   # MBROLA's own "_", "#", "{", "@" ...
+        if is_placeholder(lab):
+            found[lab] = n
+            over[lab] = (SILENCE,)
+    if not found:
+        return over, None
+    parts = ", ".join(f"{lab!r} {n} time{'s' if n != 1 else ''}" for lab, n in
+                      sorted(found.items(), key=lambda kv: -kv[1]))
+    return over, (f"{path.name}: placeholder or punctuation labels read as pauses (not phones): "
+                  f"{parts}")
 
 
 def _build(path: Path, items, where, alphabet: str, words: list[Word] | None = None,
-           source: str | None = None, word_where: list[str] | None = None) -> PhonemeTrack:
+           source: str | None = None, word_where: list[str] | None = None,
+           phone_map: dict | None = None) -> PhonemeTrack:
     """Items (a sequence of (label, start s, end s), e.g. :class:`_Items`) -> track; ``where[i]``
     tells the user where item i is ("interval 3", or a line number as an int); ``word_where[i]``
-    the same for word i."""
+    the same for word i; ``phone_map``: the user's label -> phones (:mod:`app.io.phone_map`)."""
 
     def fail(place: str | int | None, problem: str):
         if isinstance(place, int):
@@ -198,9 +231,10 @@ def _build(path: Path, items, where, alphabet: str, words: list[Word] | None = N
         if len(label) > MAX_LABEL_LEN:
             fail(where[i], f"a phone label of {len(label)} characters (at most {MAX_LABEL_LEN}): "
                            f"this is not a phone label; fix the file")
+    overrides, note = _overrides(path, (lab for lab, _, _ in items), alphabet, phone_map)
     phones, origin = [], array("q")  # origin[k]: the item phone k came from
     try:
-        for ph, i in iter_expanded(items, alphabet):
+        for ph, i in iter_expanded(items, alphabet, overrides):
             phones.append(ph)
             origin.append(i)
     except UnknownPhone as err:
@@ -210,7 +244,10 @@ def _build(path: Path, items, where, alphabet: str, words: list[Word] | None = N
         fail(None, "only silence: no speech phones in the file; pick the file (or tier) with "
                    "the phones")
     try:
-        return PhonemeTrack(phones, words=words or [], source=source or str(path))
+        track = PhonemeTrack(phones, words=words or [], source=source or str(path))
+        if note:
+            track.warnings.append(note)
+        return track
     except TrackError as err:
         if err.index is None:
             fail(None, err.problem)
@@ -259,8 +296,8 @@ def _pick_tier(path: Path, tg, tier: str | None):
     return cands[0]
 
 
-def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = "auto"
-                  ) -> PhonemeTrack:
+def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = "auto",
+                  phone_map: dict | None = None) -> PhonemeTrack:
     """Read the phone tier (and the words tier, if any) of a Praat TextGrid.
 
     ``tier``: the phone tier's name (default: the first tier whose name contains "phone").
@@ -316,7 +353,7 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
         items.append(("", items[-1][2], tier_end))
         where.append(f"tier {name!r} end ({items[-2][2]:.3f}-{tier_end:.3f} s)")
     if alphabet == "auto":
-        alphabet = guess_alphabet([lab for lab, _, _ in items])
+        alphabet = guess_alphabet([lab for lab, _, _ in items if lab not in (phone_map or {})])
     words: list[Word] = []
     word_where: list[str] = []
     wnames = [n for n in tg.tierNames if "word" in n.lower()]
@@ -324,11 +361,12 @@ def read_textgrid(path: str | Path, *, tier: str | None = None, alphabet: str = 
         wt = tg.getTier(wnames[0])
         for k, e in enumerate(getattr(wt, "entries", [])):
             lab = e.label.strip()
-            if lab and arpabet_label(lab) != (SILENCE,) and lab.lower() not in ("<eps>", "<unk>"):
+            if lab and arpabet_label(lab) != (SILENCE,) and not is_placeholder(lab):
                 words.append(Word(lab, float(e.start), float(e.end)))
                 word_where.append(f"tier {wnames[0]!r} interval {k + 1} "
                                   f"({e.start:.3f}-{e.end:.3f} s)")
-    track = _build(path, items, where, alphabet, words, word_where=word_where)
+    track = _build(path, items, where, alphabet, words, word_where=word_where,
+                   phone_map=phone_map)
     track.warnings.extend(notes)
     return track
 
@@ -405,7 +443,8 @@ def write_textgrid(track: PhonemeTrack, path: str | Path) -> Path:
 _NUMERIC = re.compile(r"[-+]?([\d.]+(e[-+]?\d+)?|nan|inf(inity)?)", re.I)
 
 
-def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
+def read_lab(path: str | Path, *, alphabet: str = "auto", phone_map: dict | None = None
+             ) -> PhonemeTrack:
     """Read an HTK (``start end label``) or Festival (``end colour label`` after ``#``) label
     file. HTK times are integers in 100 ns units; decimal times are read as seconds. The file
     is streamed: memory grows with the phones read, not with the file's text."""
@@ -453,7 +492,7 @@ def read_lab(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
         raise header_problem
     if integer and len(items) and max_end > 10000:
         items.scale(HTK_UNIT)
-    return _build(path, items, items.where, alphabet)
+    return _build(path, items, items.where, alphabet, phone_map=phone_map)
 
 
 def _htk_times(path: Path, cells: list[str], ln: str, number: int) -> tuple[float, float]:
@@ -494,7 +533,8 @@ _END = ("end", "stop", "xmax", "tmax", "offset", "end_s", "end_time")
 _LABEL = ("phone", "phoneme", "label", "text", "segment", "symbol")
 
 
-def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
+def read_table(path: str | Path, *, alphabet: str = "auto", phone_map: dict | None = None
+               ) -> PhonemeTrack:
     """Read a TSV/CSV table of (start, end, phone) in seconds; a header row may name the
     columns (start/begin/xmin, end/stop/xmax, phone/label/text) in any order. Streamed."""
     path = Path(path)
@@ -531,7 +571,7 @@ def read_table(path: str | Path, *, alphabet: str = "auto") -> PhonemeTrack:
                      _num(path, cells[cols[1]], number, "end time"), number)
     if cols is None:
         raise InputFileError(path, "empty table: no rows; expected start, end, phone rows")
-    return _build(path, items, items.where, alphabet)
+    return _build(path, items, items.where, alphabet, phone_map=phone_map)
 
 
 def write_table(track: PhonemeTrack, path: str | Path) -> Path:
@@ -544,7 +584,7 @@ def write_table(track: PhonemeTrack, path: str | Path) -> Path:
 
 
 # ----------------------------------------------------------------------------------- MBROLA .pho
-def read_pho(path: str | Path) -> PhonemeTrack:
+def read_pho(path: str | Path, *, phone_map: dict | None = None) -> PhonemeTrack:
     """Read an MBROLA ``.pho`` file (espeak-ng ``--pho`` output): phoneme name, duration in ms,
     then optional (position %, pitch Hz) pairs; ``;`` starts a comment. Names are MBROLA English
     voice names (``resources/speech/mbrola_arpabet.tsv``), else espeak-ng mnemonics, else
@@ -571,7 +611,7 @@ def read_pho(path: str | Path) -> PhonemeTrack:
             continue
         items.append(cells[0], t, t + dur / 1000.0, number)
         t += dur / 1000.0
-    return _build(path, items, items.where, "mbrola")
+    return _build(path, items, items.where, "mbrola", phone_map=phone_map)
 
 
 def write_pho(track: PhonemeTrack, path: str | Path) -> Path:
@@ -596,15 +636,17 @@ READERS = {".textgrid": read_textgrid, ".lab": read_lab, ".htk": read_lab, ".rec
            ".tsv": read_table, ".csv": read_table, ".txt": read_table, ".pho": read_pho}
 
 
-def read_phonemes(path: str | Path, kind: str | None = None) -> PhonemeTrack:
+def read_phonemes(path: str | Path, kind: str | None = None, *, phone_map: dict | None = None
+                  ) -> PhonemeTrack:
     """Read any supported phoneme file; ``kind`` overrides the extension
-    (``"textgrid"``, ``"lab"``, ``"tsv"``, ``"pho"``)."""
+    (``"textgrid"``, ``"lab"``, ``"tsv"``, ``"pho"``); ``phone_map``: label -> phones of
+    :func:`app.io.phone_map.read_phone_map`, looked up before the built-in tables."""
     path = Path(path)
     key = f".{kind.lower()}" if kind else path.suffix.lower()
     if key not in READERS:
         raise InputFileError(path, f"unknown phoneme file type {key!r}; use one of "
                                    f"{', '.join(sorted(READERS))}")
-    return READERS[key](path)
+    return READERS[key](path, phone_map=phone_map)
 
 
 def write_visemes_tsv(transcription, path: str | Path) -> Path:

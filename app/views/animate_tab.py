@@ -111,9 +111,10 @@ class AnimateTab(QWidget):
         self.file_button.setToolTip("New performance from a TextGrid, HTK/Festival .lab, "
                                     "TSV/CSV (start, end, phone in s) or espeak .pho file")
         self.file_button.clicked.connect(self._ask_phoneme_file)
-        self.audio_button = QPushButton("Audio + transcript...")
-        self.audio_button.setToolTip("New performance from a recording (WAV/FLAC) and a text "
-                                     "file of the words spoken in it (aligned to phonemes)")
+        self.audio_button = QPushButton("Audio...")
+        self.audio_button.setToolTip("New performance from a recording (WAV/FLAC): with a text "
+                                     "file of the words spoken in it they are aligned; without "
+                                     "one (Cancel) the words are recognised from the audio")
         self.audio_button.clicked.connect(self._ask_audio_transcript)
         self.fps_spin = QDoubleSpinBox()
         self.fps_spin.setRange(1.0, 240.0)
@@ -676,10 +677,10 @@ class AnimateTab(QWidget):
                                                "Audio (*.wav *.flac *.ogg);;All files (*)")
         if not audio:
             return
-        text, _ = QFileDialog.getOpenFileName(self, "Transcript of the recording", "",
-                                              "Text (*.txt);;All files (*)")
-        if text:
-            self.generate(audio=audio, transcript=text)
+        text, _ = QFileDialog.getOpenFileName(
+            self, "Transcript of the recording (Cancel: recognise the words from the audio)", "",
+            "Text (*.txt);;All files (*)")
+        self.generate(audio=audio, transcript=text or None)
 
     def generate(self, *, text: str | None = None, phonemes: str | None = None,
                  audio: str | None = None, transcript: str | None = None, character: str = "",
@@ -709,8 +710,9 @@ class AnimateTab(QWidget):
         self._refresh_list()
         self.timeline.doc = None                    # fit the new one
         self._show(doc, keep_view=False)
+        notes = doc.transcription.meta.get("notes") or []
         self._say(f"{doc.name}: {len(doc.transcription.visemes)} visemes, "
-                  f"{doc.end - doc.start:.2f} s")
+                  f"{doc.end - doc.start:.2f} s" + "".join(f"; {n}" for n in notes[:2]))
 
     def _ask_export(self, suffix: str) -> None:
         if self.doc is None:

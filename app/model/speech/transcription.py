@@ -396,3 +396,20 @@ def viseme_agreement(reference: Transcription, other: Transcription, fps: float 
     times = [(i + 0.5) / fps for i in range(n)]
     a, b = frame_visemes(reference, times), frame_visemes(other, times)
     return sum(x == y for x, y in zip(a, b)) / n
+
+
+def phone_for_viseme(name: str) -> str | None:
+    """The internal phone that stands for viseme (or consonant class) ``name``: its first member
+    phone (``bilabial_widened`` and ``bilabial`` -> P, ``vowel_open`` -> AA, ``neutral`` ->
+    SIL), or None for an unknown name. A consonant's rounded or widened lips still come from
+    the vowel context (rule 3), as for every consonant."""
+    key = name.strip().lower()
+    if key == NEUTRAL:
+        return "SIL"
+    for rule in phone_rules().values():
+        if rule.kind == "vowel" and rule.cls == key:
+            return rule.phone
+        if rule.kind == "consonant" and key in (rule.cls, f"{rule.cls}_rounded",
+                                                f"{rule.cls}_widened"):
+            return rule.phone
+    return None
