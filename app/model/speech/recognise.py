@@ -191,14 +191,14 @@ def _unsure_spans(aligned: dict, dur: float) -> tuple[list[tuple[float, float]],
     unsure = np.zeros(n, bool)
     poor = [(s, e) for s, e, fit, _ in aligned["fits"] if fit < POOR_UTTERANCE_FIT]
     for s, e in poor:
-        unsure[int(s * FRAME_RATE):int(np.ceil(e * FRAME_RATE))] = True
+        unsure[int(round(s * FRAME_RATE)):int(round(e * FRAME_RATE))] = True
     covered = np.zeros(n, bool)
     for _, s, e in aligned["words"]:
         covered[max(0, int((s - 0.05) * FRAME_RATE)):int(np.ceil((e + 0.05) * FRAME_RATE))] = True
     loose = [(a, b) for a, b in _runs(_speech_mask(aligned["pauses"], dur) & ~covered)
              if b - a >= UNCOVERED_SPEECH]
     for a, b in loose:
-        unsure[int(a * FRAME_RATE):int(b * FRAME_RATE)] = True
+        unsure[int(round(a * FRAME_RATE)):int(round(b * FRAME_RATE))] = True
     reasons = []
     if poor:
         reasons.append(f"{len(poor)} utterance{'s' if len(poor) != 1 else ''} fitting the "
