@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -139,3 +141,40 @@ def test_animate_uses_the_projects_viseme_space(tmp_path, tsv, fake_model, templ
     assert rc == 0, capsys.readouterr().err
     doc = load_performance(Project.load(path), "own")
     assert np.allclose(doc.curves, 2.0, atol=1e-6)           # every viseme sits at 2.0
+
+
+@pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng not installed")
+def test_animate_from_audio_alone_writes_an_mp4(tmp_path, fake_model, capsys):
+    """A fresh clone's case: a WAV and nothing else (the test speaks it with espeak-ng)."""
+    from app.model.speech.align import synthesize
+
+    wav = synthesize("Bob bought blue balloons for mom.", tmp_path / "x.wav")
+    out, words = tmp_path / "x.mp4", tmp_path / "words.txt"
+    rc = main(["animate", "--audio", str(wav), "--out", str(out), "--fps", "12",
+               "--words-out", str(words)])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert out.stat().st_size > 1000 and out.read_bytes()[4:8] == b"ftyp"
+    assert "audio only: words recognised by pocketsphinx" in err
+    said = words.read_text(encoding="utf-8").split()
+    assert said and f"recognised words (correct them" in err and " ".join(said) in err
+
+
+def test_animate_phone_map_and_option_errors(tmp_path, fake_model, capsys):
+    tsv = tmp_path / "de.tsv"
+    tsv.write_text("0\t0.2\t<p:>\n0.2\t0.4\tpf\n0.4\t0.6\ty:\n0.6\t0.8\t#\n", encoding="utf-8")
+    assert main(["animate", "--tsv", str(tsv), "--out", str(tmp_path / "x.csv")]) == 2
+    assert "de.tsv:3: unknown phone label 'y:'" in capsys.readouterr().err
+    mp = tmp_path / "de_map.tsv"
+    mp.write_text("pf\tP F\ny:\tvowel_close_rounded\n", encoding="utf-8")
+    assert main(["animate", "--tsv", str(tsv), "--phone-map", str(mp),
+                 "--out", str(tmp_path / "x.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "de.tsv: placeholder or punctuation labels read as pauses (not phones): '<p:>' 1 " \
+           "time, '#' 1 time" in err
+    assert main(["animate", "--text", "hi", "--phone-map", str(mp),
+                 "--out", str(tmp_path / "y.csv")]) == 2
+    assert "--phone-map goes with a phone file" in capsys.readouterr().err
+    assert main(["animate", "--tsv", str(tsv), "--words-out", str(tmp_path / "w.txt"),
+                 "--out", str(tmp_path / "y.csv")]) == 2
+    assert "--words-out goes with --audio without --transcript" in capsys.readouterr().err

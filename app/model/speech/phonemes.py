@@ -382,14 +382,17 @@ _PLAIN_SILENCE = frozenset({"sil", "sp", "pau", "h#", "<sil>", "<sp>", "silence"
 def is_placeholder(label: str) -> bool:
     """True for a label that is a pause or unknown placeholder rather than a phone: one of
     :data:`PLACEHOLDERS`, a bracketed annotation (``<...>``, ``[...]``, ``{...}``) or only
-    punctuation and symbols. The empty label and plain silence labels (``sil``, ``sp``, ``pau``,
+    punctuation and symbols (except the SAMPA / MBROLA phones ``@`` and ``{``). The empty label and plain silence labels (``sil``, ``sp``, ``pau``,
     ``h#`` ...) are silence, not placeholders."""
     s = label.strip()
     if not s or s.lower() in _PLAIN_SILENCE:
         return False
     if s.lower() in PLACEHOLDERS or re.fullmatch(r"<[^<>]*>|\[[^\[\]]*\]|\{[^{}]*\}", s):
         return True
-    return not any(ch.isalnum() for ch in s)
+    if any(ch.isalnum() for ch in s):
+        return False
+    # SAMPA / MBROLA phones written in punctuation (``@`` schwa, ``{`` ae) are real phones
+    return label_table("mbrola").get(s, (SILENCE,)) in ((SILENCE,), ())
 
 
 def guess_alphabet(labels: list[str]) -> str:
