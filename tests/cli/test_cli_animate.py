@@ -157,7 +157,7 @@ def test_animate_from_audio_alone_writes_an_mp4(tmp_path, fake_model, capsys):
     assert out.stat().st_size > 1000 and out.read_bytes()[4:8] == b"ftyp"
     assert "audio only: words recognised by pocketsphinx" in err
     said = words.read_text(encoding="utf-8").split()
-    assert said and f"recognised words (correct them" in err and " ".join(said) in err
+    assert said and "recognised words (correct them" in err and " ".join(said) in err
 
 
 def test_animate_phone_map_and_option_errors(tmp_path, fake_model, capsys):
