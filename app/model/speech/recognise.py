@@ -50,6 +50,13 @@ from app.model.speech.signal import ALIGN_RATE, Audio, find_pauses, resample, to
 MODES = ("auto", "words", "phones")
 #: Detected speech at least this long (s) that no recognised word covers goes to the phone loop.
 UNCOVERED_SPEECH = 0.25
+#: Word recognition: pocketsphinx's defaults with the bundled model (language model
+#: ``en-us.lm.bin``, the CMU dictionary, batch CMN from the model's ``feat.params``) without
+#: the second (flat-lexicon) pass: on the espeak-mbrola development sentences it made the
+#: visemes no better (61.8 % of frames agreeing with the exact ones with it, 63.9 % without)
+#: and took 35 % longer. Wider beams (59.3 %, twice the time) and other language-model weights
+#: (lw 4: 59.3 %, lw 10: 51.4 %) did worse there.
+WORD_OPTIONS: dict = dict(loglevel="FATAL", fwdflat=False)
 #: Phone-loop settings of the CMUSphinx phoneme-recognition tutorial.
 PHONE_LOOP_OPTIONS = dict(lm=None, loglevel="FATAL", beam=1e-20, pbeam=1e-20, lw=2.0)
 
@@ -122,7 +129,7 @@ def _recognise_in_process(pcm: np.ndarray, mode: str, window: float, send) -> di
     dur = len(pcm) / ALIGN_RATE
     pauses = find_pauses(pcm.astype(np.float32) / 32768.0, ALIGN_RATE, min_pause=0.2)
     chunks = _chunks(dur, pauses, window)
-    words_dec = Decoder(samprate=ALIGN_RATE, loglevel="FATAL") if mode != "phones" else None
+    words_dec = Decoder(samprate=ALIGN_RATE, **WORD_OPTIONS) if mode != "phones" else None
     phones_dec = None
     if mode != "words":
         phones_dec = Decoder(samprate=ALIGN_RATE, allphone=str(_model_dir() / "en-us-phone.lm.bin"),
