@@ -8,6 +8,8 @@ does not depend on the minute-long build of the default model on a fresh machine
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from PySide6.QtCore import QPoint, Qt
@@ -226,3 +228,22 @@ def test_phoneme_file_regenerate_and_bad_input(window, qtbot, synthetic_model, t
     assert list(tab.doc.offsets()) == [aa2]
     window.undo_stack.undo()
     assert set(tab.doc.offsets()) == {aa, iy}
+
+
+@pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng not installed")
+def test_audio_button_without_a_transcript_recognises_the_words(window, qtbot, synthetic_model,
+                                                               tmp_path, monkeypatch):
+    from PySide6.QtWidgets import QFileDialog
+
+    from app.model.speech.align import synthesize
+
+    tab = window.tab_pages["Animate"]
+    wav = synthesize("Bob bought blue balloons.", tmp_path / "bob.wav")
+    answers = iter([(str(wav), ""), ("", "")])            # the recording; the transcript: Cancel
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: next(answers))
+    tab._ask_audio_transcript()
+    qtbot.waitUntil(lambda: tab.doc is not None, timeout=120_000)
+    assert tab.doc.source["kind"] == "audio" and tab.doc.source["recognition"] in (
+        "words", "words+phones", "phones")
+    assert tab.doc.audio == str(wav) and len(tab.doc.transcription.visemes) > 3
+    assert "audio only:" in tab.status.text()
