@@ -155,7 +155,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
 
     defaults = animation_defaults()
     if sum(x is not None for x in (text, phonemes, transcript)) > 1 or (
-            text is None and phonemes is None and audio is None):
+            text is None and phonemes is None and audio is None and transcript is None):
         raise UserError("give a text, a phoneme file, or an audio file (with or without its "
                         "transcript)")
     notes: list[str] = []
