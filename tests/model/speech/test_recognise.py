@@ -116,3 +116,16 @@ def test_viseme_agreement_counts_frames():
     b = transcribe(PhonemeTrack([Phone("SIL", 0, 0.75), Phone("AA", 0.75, 1.0)]))
     assert viseme_agreement(a, a) == 1.0
     assert viseme_agreement(a, b) == pytest.approx(0.75)
+
+
+def test_noise_is_no_speech(tmp_path):
+    import numpy as np
+
+    from app.io.audio import write_wav
+
+    rng = np.random.default_rng(0)
+    wav = write_wav(tmp_path / "hiss.wav", 0.1 * rng.standard_normal(16000 * 2).astype(
+        np.float32), 16000)
+    with pytest.raises(al.AlignmentError, match=r"hiss.wav: neither words nor phones "
+                                                r"recognised"):
+        rc.recognise(read_audio(wav))
