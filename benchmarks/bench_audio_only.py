@@ -70,7 +70,17 @@ def main() -> int:
     ap.add_argument("--mode", action="append", choices=("auto", "words", "phones"),
                     help="audio-only modes to measure (default: auto)")
     ap.add_argument("--dev", action="store_true", help="the espeak-mbrola development set")
+    ap.add_argument("--word-option", action="append", default=[], metavar="KEY=VALUE",
+                    help="a pocketsphinx setting of the word recogniser over the defaults, e.g. "
+                         "fwdflat=yes, lw=10 or beam=1e-80 (repeatable)")
     args = ap.parse_args()
+    word_options = {}
+    for opt in args.word_option:
+        key, _, value = opt.partition("=")
+        word_options[key] = ({"yes": True, "no": False}.get(value.lower()) if value.lower() in
+                             ("yes", "no") else float(value) if key != "loglevel" else value)
+    if word_options:
+        print(f"word recogniser settings over the defaults: {word_options}")
     modes = args.mode or ["auto"]
     mp = float(animation_defaults()["min_pause"])
     vis = lambda track: transcribe(track, min_pause=mp)  # noqa: E731
@@ -105,7 +115,7 @@ def main() -> int:
               f"{base.seconds / audio.duration:6.3f} {cpu / audio.duration:6.3f}", flush=True)
         for mode in modes:
             c0 = _child_cpu()
-            res = recognise(audio, mode=mode)
+            res = recognise(audio, mode=mode, word_options=word_options)
             cpu = _child_cpu() - c0
             tr = vis(res.track)
             m = boundary_differences(ref, res.track)

@@ -123,13 +123,15 @@ def _decode_segments(d, pcm: np.ndarray, offset: float) -> list[tuple[str, float
              offset + (s.end_frame + 1) / FRAME_RATE) for s in d.seg()]
 
 
-def _recognise_in_process(pcm: np.ndarray, mode: str, window: float, send) -> dict:
+def _recognise_in_process(pcm: np.ndarray, mode: str, window: float, send,
+                          word_options: dict | None = None) -> dict:
     from pocketsphinx import Decoder
 
     dur = len(pcm) / ALIGN_RATE
     pauses = find_pauses(pcm.astype(np.float32) / 32768.0, ALIGN_RATE, min_pause=0.2)
     chunks = _chunks(dur, pauses, window)
-    words_dec = Decoder(samprate=ALIGN_RATE, **WORD_OPTIONS) if mode != "phones" else None
+    options = {**WORD_OPTIONS, **(word_options or {})}
+    words_dec = Decoder(samprate=ALIGN_RATE, **options) if mode != "phones" else None
     phones_dec = None
     if mode != "words":
         phones_dec = Decoder(samprate=ALIGN_RATE, allphone=str(_model_dir() / "en-us-phone.lm.bin"),
@@ -165,10 +167,10 @@ def _recognise_in_process(pcm: np.ndarray, mode: str, window: float, send) -> di
     return out
 
 
-def _worker_main(conn, pcm_file, mode, window):
+def _worker_main(conn, pcm_file, mode, window, word_options=None):
     try:
         pcm = np.load(pcm_file)
-        conn.send(("result", _recognise_in_process(pcm, mode, window, conn.send)))
+        conn.send(("result", _recognise_in_process(pcm, mode, window, conn.send, word_options)))
     except UserError as err:
         conn.send(("error", str(err)))
     except Exception as err:  # noqa: BLE001 - everything must reach the parent as a message
@@ -240,8 +242,10 @@ def _splice(word_phones, loop_phones, spans):
 
 
 def recognise(audio: Audio, *, mode: str = "auto", progress: ProgressFn | None = None,
-              window: float = 30.0, timeout: float | None = None) -> RecognitionResult:
+              window: float = 30.0, timeout: float | None = None,
+              word_options: dict | None = None) -> RecognitionResult:
     """Phonemes of ``audio`` (any rate) without a transcript; see the module's docstring.
+    ``word_options``: pocketsphinx settings over :data:`WORD_OPTIONS` (for measurements).
 
     Raises :class:`AlignmentError` when the recogniser crashed or (``mode="words"``) found no
     words or could not align them, :class:`app.errors.Cancelled` when ``progress`` raises it.
@@ -256,7 +260,8 @@ def recognise(audio: Audio, *, mode: str = "auto", progress: ProgressFn | None =
         pcm_file = str(Path(tmp) / "speech.npy")
         np.save(pcm_file, pcm)
         try:
-            res = run_in_worker(_worker_main, (pcm_file, mode, window), progress=progress,
+            res = run_in_worker(_worker_main, (pcm_file, mode, window, word_options),
+                                progress=progress,
                                 timeout=timeout, t_start=t_start)
         except AlignmentError as err:
             if audio.path is None:
