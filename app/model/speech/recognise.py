@@ -53,9 +53,10 @@ UNCOVERED_SPEECH = 0.25
 #: Word recognition: pocketsphinx's defaults with the bundled model (language model
 #: ``en-us.lm.bin``, the CMU dictionary, batch CMN from the model's ``feat.params``) without
 #: the second (flat-lexicon) pass: on the espeak-mbrola development sentences it made the
-#: visemes no better (61.8 % of frames agreeing with the exact ones with it, 63.9 % without)
-#: and took 35 % longer. Wider beams (59.3 %, twice the time) and other language-model weights
-#: (lw 4: 59.3 %, lw 10: 51.4 %) did worse there.
+#: visemes no better (61.8 % of frames agreeing with the exact ones with it, 63.9 % without;
+#: ``benchmarks/bench_audio_only.py --dev --mode words [--word-option fwdflat=yes]``) and costs
+#: time. Wider beams (beam 1e-80, wbeam 1e-60, pbeam 1e-80: 59.3 %, twice the time) and other
+#: language-model weights (lw 4: 59.3 %, lw 10: 51.4 %) did worse there.
 WORD_OPTIONS: dict = dict(loglevel="FATAL", fwdflat=False)
 #: Phone-loop settings of the CMUSphinx phoneme-recognition tutorial.
 PHONE_LOOP_OPTIONS = dict(lm=None, loglevel="FATAL", beam=1e-20, pbeam=1e-20, lw=2.0)
