@@ -428,22 +428,31 @@ def _align_in_process(pcm: np.ndarray, words: list[str], extra: dict[str, list[s
         Path(noise_dict).unlink(missing_ok=True)
 
 
+def send_outcome(conn, what: str, compute) -> None:
+    """In a worker: send ``("result", compute())``, or ``("error", message)`` for any exception
+    (``what`` names the failing part), then close the pipe."""
+    try:
+        conn.send(("result", compute()))
+    except UserError as err:
+        conn.send(("error", str(err)))
+    except Exception as err:  # noqa: BLE001 - everything must reach the parent as a message
+        conn.send(("error", f"{what} failed: {type(err).__name__}: {err}"))
+    finally:
+        conn.close()
+
+
 def _worker_main(conn, pcm_file, words, extra, window):
     """Entry point of the worker process: sends ("progress", f, msg) ... then ("result", dict)
     or ("error", message). ``pcm_file``: .npy of int16 16 kHz samples (a file, so that starting
     the process never blocks on a large argument)."""
-    try:
+
+    def compute():
         t0 = time.perf_counter()
-        pcm = np.load(pcm_file)
-        res = _align_in_process(pcm, words, extra, window, conn.send)
+        res = _align_in_process(np.load(pcm_file), words, extra, window, conn.send)
         res["worker_seconds"] = time.perf_counter() - t0
-        conn.send(("result", res))
-    except UserError as err:
-        conn.send(("error", str(err)))
-    except Exception as err:  # noqa: BLE001 - everything must reach the parent as a message
-        conn.send(("error", f"aligner failed: {type(err).__name__}: {err}"))
-    finally:
-        conn.close()
+        return res
+
+    send_outcome(conn, "aligner", compute)
 
 
 # ------------------------------------------------------------------------------ the caller side
@@ -614,6 +623,14 @@ def _check_match(res: AlignResult, result: dict, transcript_path, strict: bool) 
         warnings.append(msg)
 
 
+def speech_frames(pauses: list[tuple[float, float]], duration: float) -> np.ndarray:
+    """(n,) bool per 10 ms frame of ``[0, duration]``: True outside the ``pauses``."""
+    speech = np.ones(int(round(duration * FRAME_RATE)), bool)
+    for a, b in pauses:
+        speech[max(0, int(round(a * FRAME_RATE))):max(0, int(round(b * FRAME_RATE)))] = False
+    return speech
+
+
 def uncovered_speech(pauses: list[tuple[float, float]], words: list[Word], duration: float,
                      pad: float = 0.05) -> tuple[float, float, tuple[float, float]]:
     """How much detected speech no word covers.
@@ -625,9 +642,7 @@ def uncovered_speech(pauses: list[tuple[float, float]], words: list[Word], durat
     n = int(round(duration * FRAME_RATE))
     if n <= 0:
         return 0.0, 0.0, (0.0, 0.0)
-    speech = np.ones(n, bool)
-    for a, b in pauses:
-        speech[max(0, int(round(a * FRAME_RATE))):max(0, int(round(b * FRAME_RATE)))] = False
+    speech = speech_frames(pauses, duration)
     covered = np.zeros(n, bool)
     for w in words:
         covered[max(0, int((w.start - pad) * FRAME_RATE)):max(0, int(np.ceil((w.end + pad)

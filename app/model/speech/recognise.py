@@ -43,6 +43,8 @@ from app.model.speech.align import (
     _model_dir,
     _tidy,
     run_in_worker,
+    send_outcome,
+    speech_frames,
 )
 from app.model.speech.phonemes import ARPABET, SILENCE, PhonemeTrack
 from app.model.speech.signal import ALIGN_RATE, Audio, find_pauses, resample, to_pcm16
@@ -169,24 +171,11 @@ def _recognise_in_process(pcm: np.ndarray, mode: str, window: float, send,
 
 
 def _worker_main(conn, pcm_file, mode, window, word_options=None):
-    try:
-        pcm = np.load(pcm_file)
-        conn.send(("result", _recognise_in_process(pcm, mode, window, conn.send, word_options)))
-    except UserError as err:
-        conn.send(("error", str(err)))
-    except Exception as err:  # noqa: BLE001 - everything must reach the parent as a message
-        conn.send(("error", f"recogniser failed: {type(err).__name__}: {err}"))
-    finally:
-        conn.close()
+    send_outcome(conn, "recogniser", lambda: _recognise_in_process(
+        np.load(pcm_file), mode, window, conn.send, word_options))
 
 
 # ------------------------------------------------------------------------------ caller side
-def _speech_mask(pauses, dur: float) -> np.ndarray:
-    n = int(round(dur * FRAME_RATE))
-    speech = np.ones(n, bool)
-    for a, b in pauses:
-        speech[max(0, int(round(a * FRAME_RATE))):max(0, int(round(b * FRAME_RATE)))] = False
-    return speech
 
 
 def _runs(mask: np.ndarray) -> list[tuple[float, float]]:
@@ -205,7 +194,7 @@ def _unsure_spans(aligned: dict, dur: float) -> tuple[list[tuple[float, float]],
     covered = np.zeros(n, bool)
     for _, s, e in aligned["words"]:
         covered[max(0, int((s - 0.05) * FRAME_RATE)):int(np.ceil((e + 0.05) * FRAME_RATE))] = True
-    loose = [(a, b) for a, b in _runs(_speech_mask(aligned["pauses"], dur) & ~covered)
+    loose = [(a, b) for a, b in _runs(speech_frames(aligned["pauses"], dur) & ~covered)
              if b - a >= UNCOVERED_SPEECH]
     for a, b in loose:
         unsure[int(round(a * FRAME_RATE)):int(round(b * FRAME_RATE))] = True
