@@ -36,8 +36,11 @@ def test_transcribe_textgrid_and_errors(mfa_dir, tmp_path, capsys):
     bad.write_text("0\t0.1\tAA\n0.05\t0.2\tB\n")
     assert main(["transcribe", "--tsv", str(bad)]) == 2
     assert "bad.tsv:2: " in capsys.readouterr().err
-    assert main(["transcribe", "--audio", str(mfa_dir / "cold_corpus.wav")]) == 2
-    assert "--transcript" in capsys.readouterr().err
+    # audio alone is recognised (tests/model/speech/test_recognise.py); a phone map goes with
+    # phone files only, and that is said before any recognition starts
+    assert main(["transcribe", "--audio", str(mfa_dir / "cold_corpus.wav"), "--phone-map",
+                 str(bad)]) == 2
+    assert "--phone-map goes with a phone file" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["transcribe", "--pho", "a.pho", "--tsv", "b.tsv"])   # one source only
 
