@@ -139,3 +139,19 @@ def test_phone_for_viseme():
     assert phone_for_viseme("vowel_open") == "AA"
     assert phone_for_viseme("neutral") == SILENCE
     assert phone_for_viseme("nothing") is None
+
+
+def test_rereading_a_phone_file_uses_its_phone_map(tmp_path):
+    from types import SimpleNamespace
+
+    from app.io.performance_rig import reread_transcription
+
+    tsv, mp = tmp_path / "de.tsv", tmp_path / "de_map.tsv"
+    tsv.write_text(GERMAN, encoding="utf-8")
+    mp.write_text(GERMAN_MAP, encoding="utf-8")
+    first = transcribe(pf.read_table(tsv, phone_map=read_phone_map(mp)))
+    doc = SimpleNamespace(source={"kind": "tsv", "path": str(tsv), "phone_map": str(mp)},
+                          transcription=first)
+    tsv.write_text(GERMAN.replace("aU", "ts"), encoding="utf-8")     # corrected: no AW now
+    again = reread_transcription(doc)
+    assert "AW" in first.phonemes.labels() and "AW" not in again.phonemes.labels()
