@@ -288,6 +288,17 @@ def real_part() -> None:
               f"{unit_ok} / {unit_total}; confidence min {c[c[:, 1] == 1, 0].min():.2f} on "
               f"the right ones" + (f", max {wrong.max():.2f} on the wrong ones" if len(wrong)
                                    else "") + f"; {time.perf_counter() - t0:.0f} s", flush=True)
+    texture_part(tmpl)
+
+
+def texture_part(tmpl=None) -> None:
+    """Landmark detection error, face coverage and the verdict, with and without colour."""
+    from tests import scan_variants as sv
+
+    if sv.ict_head() is None:
+        print("texture part skipped: ../shared/data/ict-facekit not found")
+        return
+    tmpl = tmpl or load_builtin_template()
     print("  landmark detection error (median mm) and face coverage, upright, with the painted "
           "texture (GLB) and without (PLY)")
     groups = {"pupils": ("3.5", "3.6"), "mouth corners": ("8.3", "8.4"),
@@ -321,12 +332,13 @@ def main() -> None:
     ap.add_argument("--persons", type=int, default=10)
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--no-ict", action="store_true")
-    ap.add_argument("--real", action="store_true",
-                    help="only the real-scan part (orientation, texture cues, coverage)")
+    ap.add_argument("--real", choices=["all", "texture"], nargs="?", const="all",
+                    help="only the real-scan part (orientation, texture cues, coverage), or "
+                         "only its texture cues and coverage")
     args = ap.parse_args()
     baseline = not args.no_baseline
     if args.real:
-        real_part()
+        real_part() if args.real == "all" else texture_part()
         return
     if baseline:
         try:
