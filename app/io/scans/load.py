@@ -80,8 +80,19 @@ def guess_frame(mesh: MeshData, template=None) -> FrameGuess:
         from app.io.template_io import load_builtin_template
 
         template = load_builtin_template()
-    pts = surface_samples(v * UNITS_MM[best], mesh.faces, 6000)
-    o = orient_head(pts, template)
+    pts = surface_samples(v, mesh.faces, 6000)
+    o = orient_head(pts * UNITS_MM[best], template)
+    if not 0.75 <= o.scale <= 1.33:
+        # the template wanted a very different size: a unit 2.54 times off (a large head in
+        # inches reads as centimetres by its size) fits better in the other one
+        for alt, k in UNITS_MM.items():
+            ratio = k / UNITS_MM[best]
+            if alt != best and 1 / 3 < ratio < 3:
+                o2 = orient_head(pts * k, template)
+                if o2.score > o.score and 0.75 <= o2.scale <= 1.33:
+                    best, o = alt, o2
+                    ucon = min(ucon, 0.6)
+                    notes.append(f"units {alt}: the size alone suggested otherwise")
     r = frame_matrix(o.up, o.forward)
     size = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[best])
     if o.confidence < ORIENTATION_FLOOR:
