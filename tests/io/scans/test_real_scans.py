@@ -124,3 +124,19 @@ def test_glb_node_transform_is_applied(tmp_path):
     m = read_mesh(path)
     rot = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=float)
     assert np.allclose(m.vertices, 2.0 * v @ rot.T + [0, 0, 5], atol=1e-5)
+
+
+def test_a_large_head_in_inches_is_not_read_as_centimetres():
+    """ICT identity 100 is 352 mm tall with its neck: 13.9 inches, which by size alone reads
+    as 139 mm in centimetres; the template fit tells the units apart."""
+    from app.io.scans.load import guess_frame, guess_unit
+    from app.io.scans.meshes import MeshData
+
+    h = sv.ict_head(100)
+    if h is None:
+        pytest.skip("third-party data 'ict-facekit' not found")
+    rot = PERMS["up+z_front-y"]
+    v = h.vertices @ rot.T / 25.4
+    assert guess_unit(v)[0] == "cm"                # the size rule alone is fooled
+    g = guess_frame(MeshData(v, h.faces))
+    assert (g.unit, g.up, g.forward) == ("in", "+z", "-y") and g.axes_confidence > 0.9
