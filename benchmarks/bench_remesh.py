@@ -285,10 +285,34 @@ def real_part() -> None:
         c = np.array(confs)
         wrong = c[c[:, 1] == 0, 0]
         print(f"  {label}: oriented right {found} / {total} ({len(heads)} heads); units right "
-              f"{unit_ok} / {unit_total}; confidence min {c[c[:, 1] == 1, 0].min():.2f} on "
+              f"by size alone {unit_ok} / {unit_total}; confidence min {c[c[:, 1] == 1, 0].min():.2f} on "
               f"the right ones" + (f", max {wrong.max():.2f} on the wrong ones" if len(wrong)
                                    else "") + f"; {time.perf_counter() - t0:.0f} s", flush=True)
     texture_part(tmpl)
+
+
+def units_part(seeds=(100, 101, 104, 105)) -> None:
+    """The whole import guess (size, then the template fit's check of a unit 2.54 times off)
+    on held-out ICT identities in two turns and every unit."""
+    from app.io.scans.load import guess_frame
+    from app.io.scans.meshes import MeshData
+    from tests import scan_variants as sv
+
+    perms = dict(sv.signed_permutations())
+    ok = total = 0
+    for s in seeds:
+        h = sv.ict_head(s)
+        if h is None:
+            print("units part skipped: ../shared/data/ict-facekit not found")
+            return
+        for frame in ("up+z_front-y", "up-x_front+z"):
+            rot = perms[frame]
+            for unit, k in sv.UNITS_MM.items():
+                g = guess_frame(MeshData(h.vertices @ rot.T / k, h.faces))
+                ok += (g.unit, g.up, g.forward) == (unit, sv.axis_name(rot[:, 1]),
+                                                    sv.axis_name(rot[:, 2]))
+                total += 1
+    print(f"  units and axes by the whole import guess, ICT identities {seeds}: {ok} / {total}")
 
 
 def texture_part(tmpl=None) -> None:
@@ -332,13 +356,13 @@ def main() -> None:
     ap.add_argument("--persons", type=int, default=10)
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--no-ict", action="store_true")
-    ap.add_argument("--real", choices=["all", "texture"], nargs="?", const="all",
+    ap.add_argument("--real", choices=["all", "texture", "units"], nargs="?", const="all",
                     help="only the real-scan part (orientation, texture cues, coverage), or "
                          "only its texture cues and coverage")
     args = ap.parse_args()
     baseline = not args.no_baseline
     if args.real:
-        real_part() if args.real == "all" else texture_part()
+        {"all": real_part, "texture": texture_part, "units": units_part}[args.real]()
         return
     if baseline:
         try:
