@@ -24,6 +24,7 @@ from app.model.progress import ProgressFn, report, sub_progress
 
 FORMAT = "viseme-studio.speech-model"
 _CODE = ("app/model/viseme_space.py", "app/model/viseme_training.py", "app/model/dense_warp.py",
+         "app/model/phone_targets.py",
          "app/model/library.py", "app/model/articulation.py", "app/model/actions.py")
 _ROOT = Path(__file__).resolve().parents[2]
 
@@ -45,6 +46,14 @@ def save_speech_model(space, visemes, path: str | Path) -> Path:
         for j, v in enumerate(names):
             pt = visemes.persons[p][v]
             means[i, j], covs[i, j], counts[i, j] = pt.mean, pt.cov, pt.n_samples
+    keys = visemes.target_names()
+    t_means = np.zeros((len(persons), len(keys), d))
+    t_covs = np.zeros((len(persons), len(keys), d, d), dtype=np.float32)
+    t_counts = np.zeros((len(persons), len(keys)), dtype=np.int64)
+    for i, p in enumerate(persons):
+        for j, k in enumerate(keys):
+            pt = visemes.targets[p][k]
+            t_means[i, j], t_covs[i, j], t_counts[i, j] = pt.mean, pt.cov, pt.n_samples
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "wb") as f:
@@ -52,7 +61,9 @@ def save_speech_model(space, visemes, path: str | Path) -> Path:
                             mean=space.mean, names=np.array(space.names),
                             info=np.array(json.dumps(space.info, default=str)),
                             persons=np.array(persons), visemes=np.array(names),
-                            viseme_means=means, viseme_covs=covs, viseme_counts=counts)
+                            viseme_means=means, viseme_covs=covs, viseme_counts=counts,
+                            target_names=np.array(keys, dtype="U32"), target_means=t_means,
+                            target_covs=t_covs, target_counts=t_counts)
     return path
 
 
@@ -78,6 +89,20 @@ def load_speech_model(path: str | Path):
             means = z.get("viseme_means", kinds="f", ndim=3, finite=True)
             covs = z.get("viseme_covs", kinds="f", ndim=4, finite=True)
             counts = z.get("viseme_counts", kinds="iu", ndim=2)
+            targets = None
+            if "target_names" in z:                       # phoneme targets (issue 20)
+                keys = [str(s) for s in z["target_names"]]
+                t_means = z.get("target_means", kinds="f", ndim=3, finite=True)
+                t_covs = z.get("target_covs", kinds="f", ndim=4, finite=True)
+                t_counts = z.get("target_counts", kinds="iu", ndim=2)
+                if t_means.shape[:2] != (len(persons), len(keys)) \
+                        or t_covs.shape[:2] != t_means.shape[:2] \
+                        or t_counts.shape != t_means.shape[:2]:
+                    raise InputFileError(path, "target arrays do not fit the persons",
+                                         field="target_means")
+                targets = {p: {k: VisemePoint(t_means[i, j], t_covs[i, j].astype(np.float64),
+                                              int(t_counts[i, j]))
+                               for j, k in enumerate(keys)} for i, p in enumerate(persons)}
         d = means.shape[2]
         if means.shape[:2] != (len(persons), len(names)) or covs.shape != means.shape + (d,) \
                 or counts.shape != means.shape[:2]:
@@ -90,7 +115,8 @@ def load_speech_model(path: str | Path):
         raise InputFileError(path, f"cannot read the speech model: {type(err).__name__}: "
                                    f"{str(err)[:100]}") from None
     vis = VisemeSet({p: {v: VisemePoint(means[i, j], covs[i, j], int(counts[i, j]))
-                         for j, v in enumerate(names)} for i, p in enumerate(persons)})
+                         for j, v in enumerate(names)} for i, p in enumerate(persons)},
+                    targets or {})
     return space, vis
 
 

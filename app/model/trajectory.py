@@ -308,8 +308,19 @@ def keys_from_instances(instances: Sequence, visemes: Mapping[str, object], *,
     """
     hold = float(animation_defaults().get("hold", 0.0)) if hold is None else float(hold)
     keys: list[Key] = []
+    targets = getattr(visemes, "targets", None) or {}
+    if targets:
+        from app.model.phone_targets import instance_keys
+
+        candidates = instance_keys(instances)
     for k, inst in enumerate(instances):
         v = visemes.get(inst.viseme)
+        if targets and v is not None:
+            # the finest target the data support: phoneme in context, phoneme, else viseme;
+            # an instance whose viseme the animator changed pulls towards that viseme
+            ph_vis = [c for c in candidates[k] if c in targets]
+            if ph_vis and not (inst.phoneme and _changed_viseme(inst)):
+                v = targets[ph_vis[0]]
         if v is None:
             raise UserError(f"viseme instance {k + 1} ({inst.viseme} at {inst.start:.3f} s) has "
                             "no data in Viseme Space")
@@ -334,6 +345,24 @@ def keys_from_instances(instances: Sequence, visemes: Mapping[str, object], *,
         else:
             keys.append(Key(0.5 * (inst.start + inst.end), mean, cov, inst.viseme))
     return keys
+
+
+def _changed_viseme(inst) -> bool:
+    """True when the instance's viseme is not the one its phoneme gives (an animator's edit)."""
+    from app.model.phone_targets import unit_phone
+    from app.model.transcription import phone_rules
+
+    r = phone_rules().get(inst.phoneme)
+    if r is None:
+        return True
+    if r.kind == "vowel":
+        return inst.viseme != r.cls
+    if r.kind == "consonant":
+        return not inst.viseme.startswith(r.cls + "_")
+    if r.kind == "diphthong":
+        return unit_phone(inst.phoneme, inst.viseme) is None or \
+            inst.viseme not in {phone_rules()[p].cls for p, _ in r.parts}
+    return True
 
 
 def frame_times(start: float, end: float, fps: float) -> np.ndarray:

@@ -158,11 +158,42 @@ class VisemePoint:
         return float(1.0 / np.sqrt(d @ np.linalg.solve(self.cov, d)))
 
 
+class VisemeMap(dict):
+    """A character's visemes (viseme name -> :class:`VisemePoint`) and, in ``targets``, its
+    finer phoneme and phoneme-in-context targets (:mod:`app.model.phone_targets`; key ->
+    :class:`VisemePoint`), which the synthesis prefers where they exist."""
+
+    def __init__(self, visemes=(), targets=None):
+        super().__init__(visemes)
+        self.targets: dict[str, VisemePoint] = dict(targets or {})
+
+
+#: Personalisation keeps this share of a face's deviation of its Face Space weights from
+#: uniform ones (issue 20): the affine weights of a face on ten others reach -0.8..+1.0 and
+#: turned the default face into its smallest speaker; see ``personalise``.
+PERSONAL_SHRINK = 0.5
+
+
+def regularised_weights(weights: dict[str, float], shrink: float = PERSONAL_SHRINK
+                        ) -> dict[str, float]:
+    """``u + shrink * (w - u)`` with ``u`` the uniform weights over the persons of ``weights``
+    (they still sum to one): the population's articulation, moved towards what the face
+    predicts by ``shrink`` (1: the affine projection as it is, 0: the mean person)."""
+    w = {str(k): float(v) for k, v in weights.items()}
+    if not w:
+        return w
+    u = 1.0 / len(w)
+    return {k: u + float(shrink) * (v - u) for k, v in w.items()}
+
+
 @dataclass(eq=False)
 class VisemeSet:
-    """The visemes of every reference person: ``persons[person_id][viseme] -> VisemePoint``."""
+    """The visemes of every reference person: ``persons[person_id][viseme] -> VisemePoint``;
+    ``targets[person_id][key] -> VisemePoint`` the phoneme and phoneme-in-context targets
+    (empty when the frames came without phones)."""
 
     persons: dict[str, dict[str, VisemePoint]]
+    targets: dict[str, dict[str, VisemePoint]] = field(default_factory=dict)
 
     @property
     def person_ids(self) -> list[str]:
@@ -177,17 +208,35 @@ class VisemeSet:
         inv = [v for v in viseme_inventory() if v in common]
         return inv + sorted(common - set(inv))
 
-    def personalise(self, weights: dict[str, float]) -> dict[str, VisemePoint]:
+    def target_names(self) -> list[str]:
+        """Target keys every person has (sorted)."""
+        if not self.targets or set(self.targets) != set(self.persons):
+            return []
+        return sorted(set.intersection(*(set(v) for v in self.targets.values())))
+
+    @staticmethod
+    def _mix(w: dict[str, float], used: list[str], points: list) -> VisemePoint:
+        total_abs = sum(abs(w[k]) for k in used)
+        mean = sum(w[k] * p.mean for k, p in zip(used, points))
+        a = [abs(w[k]) / total_abs for k in used]
+        cov = sum(ai * p.cov for ai, p in zip(a, points))
+        n = int(round(sum(ai * p.n_samples for ai, p in zip(a, points))))
+        return VisemePoint(mean, cov, n)
+
+    def personalise(self, weights: dict[str, float], *,
+                    shrink: float | None = PERSONAL_SHRINK) -> VisemeMap:
         """Visemes of a novel face: ``mean = sum_j w_j * mean_j`` with its Face Space weights
         ``w_j`` (``app.model.face_space.affine_projection`` onto the reference persons' neutral
-        faces; they sum to one and may be negative).
+        faces; they sum to one and may be negative), regularised towards uniform weights by
+        ``shrink`` (:func:`regularised_weights`; None: as given). Persons not in ``weights``
+        weigh zero (and take no part in the regularisation).
 
         The covariance is the convex mixture ``sum_j a_j cov_j`` with ``a_j = |w_j| / sum_k
         |w_k|``: a plain weighted sum with a negative weight could lose positive definiteness,
         and ``sum_j w_j^2 cov_j`` (the spread of a weighted mean of independent estimates) would
         shrink the ellipsoids far below any person's observed spread. ``n_samples`` is the
-        ``a``-weighted mean sample count. Persons not in ``weights`` weigh zero; an unknown
-        person is an error. Only visemes every weighted person has are returned.
+        ``a``-weighted mean sample count. An unknown person is an error. Only visemes (and
+        targets) every weighted person has are returned; the targets in ``.targets``.
         """
         w = {str(k): float(v) for k, v in weights.items()}
         unknown = [k for k in w if k not in self.persons]
@@ -196,28 +245,33 @@ class VisemeSet:
                             f"{self.person_ids}")
         if not w or not np.isfinite(list(w.values())).all():
             raise UserError("personalising needs finite Face Space weights")
-        used = [k for k, v in w.items() if v != 0.0]
-        total_abs = sum(abs(w[k]) for k in used)
-        if not used or total_abs == 0:
+        if not any(v != 0.0 for v in w.values()):
             raise UserError("all Face Space weights are zero")
+        one_hot = sorted(w.values())[-1] == 1.0 and sum(v != 0.0 for v in w.values()) == 1
+        if shrink is not None and not one_hot:          # a reference person keeps its own
+            w = regularised_weights({k: v for k, v in w.items() if v != 0.0}, shrink)
+        used = [k for k, v in w.items() if v != 0.0]
         names = set.intersection(*(set(self.persons[k]) for k in used))
-        out = {}
+        out = VisemeMap()
         for name in [v for v in self.viseme_names() if v in names] or sorted(names):
-            pts = [self.persons[k][name] for k in used]
-            mean = sum(w[k] * p.mean for k, p in zip(used, pts))
-            a = [abs(w[k]) / total_abs for k in used]
-            cov = sum(ai * p.cov for ai, p in zip(a, pts))
-            n = int(round(sum(ai * p.n_samples for ai, p in zip(a, pts))))
-            out[name] = VisemePoint(mean, cov, n)
+            out[name] = self._mix(w, used, [self.persons[k][name] for k in used])
+        if self.targets and all(k in self.targets for k in used):
+            keys = set.intersection(*(set(self.targets[k]) for k in used))
+            out.targets = {key: self._mix(w, used, [self.targets[k][key] for k in used])
+                           for key in sorted(keys)}
         return out
 
-    def copy_from(self, person_id: str) -> dict[str, VisemePoint]:
-        """One reference person's visemes, to put on another face (for comparison)."""
+    def copy_from(self, person_id: str) -> VisemeMap:
+        """One reference person's visemes (and targets), to put on another face (for
+        comparison)."""
         if person_id not in self.persons:
             raise UserError(f"no visemes for person {person_id!r}; this Viseme Space has "
                             f"{self.person_ids}")
-        return {k: VisemePoint(v.mean.copy(), v.cov.copy(), v.n_samples)
-                for k, v in self.persons[person_id].items()}
+
+        def cp(d):
+            return {k: VisemePoint(v.mean.copy(), v.cov.copy(), v.n_samples) for k, v in d.items()}
+
+        return VisemeMap(cp(self.persons[person_id]), cp(self.targets.get(person_id, {})))
 
 
 def viseme_frames(visemes: list[str], takes: np.ndarray) -> dict[str, np.ndarray]:
@@ -430,13 +484,18 @@ def _fit(data, template, *, n_components, seed, progress, min_frames, missing, i
                           for k, nm in enumerate(names)])
     report(progress, 0.8, "visemes")
     # coordinates of the training frames: per-person centring is undone (global origin)
-    vis = {}
+    vis, targets = {}, {}
     row = 0
     for d, m in zip(data, person_means):
         c = coords[row:row + d.n_frames] + (m - mean) @ unmixing.T
         row += d.n_frames
         vis[d.person_id] = viseme_points(c, d.visemes, d.takes, min_frames=min_frames,
                                          person=d.person_id, missing=missing)
+        if getattr(d, "phones", None) is not None:
+            from app.model.phone_targets import target_points
+
+            targets[d.person_id] = {k: VisemePoint(mu, cov, n) for k, (mu, cov, n, _) in
+                                    target_points(c, d.phones, d.visemes, d.takes).items()}
     space = VisemeSpace(components=ica_modes, mean=mean.reshape(n, 3), names=names,
                         unmixing=unmixing, pca_components=pca_modes, pca_sd=sd,
                         explained=explained, rotation=r,
@@ -452,7 +511,9 @@ def _fit(data, template, *, n_components, seed, progress, min_frames, missing, i
                               "fit_seconds": round(time.perf_counter() - t0, 3)})
     report(progress, 1.0, f"{n_components} components, {float(explained.sum()) * 100:.1f}% "
                           "of the variance")
-    return space, VisemeSet(vis)
+    if set(targets) != set(vis):
+        targets = {}                      # some persons without phones: visemes alone
+    return space, VisemeSet(vis, targets)
 
 
 def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 0,
@@ -492,7 +553,7 @@ def build_viseme_space(library, *, persons=None, sentences="train", seed: int = 
     return space, vis
 
 
-__all__ = ["VisemeSpace", "VisemePoint", "VisemeSet", "build_viseme_space", "fit_viseme_space",
+__all__ = ["VisemeSpace", "VisemePoint", "VisemeSet", "VisemeMap", "regularised_weights", "build_viseme_space", "fit_viseme_space",
            "viseme_points", "viseme_frames"]
 
 

@@ -44,6 +44,9 @@ class PersonFrames:
     visemes: list[str]
     takes: np.ndarray
     take_ids: list[str] = field(default_factory=list)
+    #: (T,) ARPAbet phone label per frame ("SIL" in pauses), or None when the takes came
+    #: without phones (then the synthesis backs off to the visemes alone)
+    phones: list[str] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -60,6 +63,9 @@ class PersonFrames:
         if d.ndim != 3 or d.shape[1:] != (n_vertices, 3):
             raise UserError(f"person {self.person_id}: frames of shape {d.shape}, expected "
                             f"(T, {n_vertices}, 3)")
+        if self.phones is not None and len(self.phones) != d.shape[0]:
+            raise UserError(f"person {self.person_id}: {d.shape[0]} frames but "
+                            f"{len(self.phones)} phone labels")
         if len(self.visemes) != d.shape[0] or len(self.takes) != d.shape[0]:
             raise UserError(f"person {self.person_id}: {d.shape[0]} frames but "
                             f"{len(self.visemes)} viseme labels")
@@ -193,7 +199,7 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
             warp = make_dot_warp(t, neutral, nd, dot_side(t, layout), **(warp_options or {}))
             done += 1
             report(progress, done / steps, f"{pid}: dots and warp")
-        defs, labels, takes, take_ids = [], [], [], []
+        defs, labels, takes, take_ids, phones = [], [], [], [], []
         for k, s in enumerate(chosen):
             perf = simulate_performance(library, pid, s.id)
             if source == "dots":
@@ -209,12 +215,13 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
                 d = perf.skin - neutral
             defs.append(d.astype(np.float32))
             labels.extend(perf.visemes)
+            phones.extend(perf.phones)
             takes.append(np.full(perf.n_frames, k))
             take_ids.append(s.id)
             done += 1
             report(progress, done / steps, f"{pid}: {s.id}")
         out.append(PersonFrames(pid, neutral, np.concatenate(defs), labels,
-                                np.concatenate(takes), take_ids))
+                                np.concatenate(takes), take_ids, phones))
         if cache:
             store[key] = out[-1]
     return out

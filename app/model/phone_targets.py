@@ -1,0 +1,158 @@
+"""Targets per phoneme, and per phoneme in its context, beside the 20 visemes (issue 20).
+
+The paper attracts the trajectory by one point per viseme. Twenty visemes pool phones that a
+viewer sees apart: AA and AH share ``vowel_open`` (AA's target became 69 % of AA's own mean),
+and the lingual class holds /s/ (jaw high) as well as /k/ and /l/ (jaw where the vowels leave
+it). So the synthesis attracts each viseme instance by the most specific target the data
+support, backing off:
+
+1. the phoneme in its context: ``"AA|labial_other"``, the unit phone (a diphthong's part is its
+   monophthong: AY = AA + IH) with the classes of the phones before and after it
+   (:data:`NEIGHBOUR_CLASSES`), when every reference person has at least
+   :data:`MIN_CONTEXT_TOKENS` tokens of it;
+2. the phoneme: ``"AA"``, with at least :data:`MIN_PHONE_TOKENS` tokens per person;
+3. the viseme of the instance (the paper's point).
+
+Each target is, like a viseme, the mean of the Viseme Space coordinates of the frames in the
+middle third of each token, with its own covariance (shrunk towards the person's pooled
+within-token covariance), which the spline's attraction uses. The 20 visemes stay what the
+animator sees and edits on the timeline: an instance keeps its viseme name; only the point it
+pulls towards is the finer one, and an animator's change of viseme uses that viseme's point.
+
+Units: Viseme Space coordinates (SD).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+MIN_PHONE_TOKENS = 2
+MIN_CONTEXT_TOKENS = 4
+PRIOR_FRAMES = 4.0
+COV_FLOOR = 1e-3
+SEP = "|"
+
+_VOWEL_CLASS = {"AA": "open", "AE": "open", "AH": "open", "AO": "open", "AW": "open",
+                "AY": "open", "EH": "open", "UW": "round", "UH": "round", "OW": "round",
+                "OY": "round", "ER": "round", "IY": "close", "IH": "close", "EY": "close"}
+_LABIAL = frozenset({"P", "B", "M", "F", "V", "W"})
+NEIGHBOUR_CLASSES = ("sil", "open", "round", "close", "labial", "other")
+
+
+def neighbour_class(phone: str) -> str:
+    """The coarse class of a neighbouring phone: silence, open / rounded / close vowel, labial
+    consonant (p b m f v w) or another consonant."""
+    p = str(phone).upper().rstrip("012")
+    if p in ("", "SIL", "SP"):
+        return "sil"
+    if p in _VOWEL_CLASS:
+        return _VOWEL_CLASS[p]
+    return "labial" if p in _LABIAL else "other"
+
+
+def unit_phone(phone: str, viseme: str) -> str | None:
+    """The phone whose target an instance (or frame) of ``viseme`` from ``phone`` takes: the
+    phone itself, for a diphthong the part whose viseme is ``viseme``; None for silence."""
+    from app.model.transcription import phone_rules
+
+    rules = phone_rules()
+    p = str(phone).upper().rstrip("012")
+    r = rules.get(p)
+    if r is None or r.kind == "silence" or viseme == "neutral":
+        return None
+    if r.kind == "diphthong":
+        for part, _ in r.parts:
+            if rules[part].cls == viseme:
+                return part
+        return r.parts[0][0]
+    return p
+
+
+def context_key(unit: str, left: str, right: str) -> str:
+    return f"{unit}{SEP}{neighbour_class(left)}_{neighbour_class(right)}"
+
+
+def _edge(phone: str, side: int) -> str:
+    """The part of a diphthong that touches a neighbour (``side`` -1: its end, 0: its start)."""
+    from app.model.transcription import phone_rules
+
+    r = phone_rules().get(str(phone).upper().rstrip("012"))
+    return r.parts[side][0] if r is not None and r.kind == "diphthong" else phone
+
+
+def _tokens(phones: Sequence[str], visemes: Sequence[str], takes: np.ndarray):
+    """Runs of one phone within one take: ``[(unit phone or None, phone, start, end)]``."""
+    out = []
+    n = len(phones)
+    start = 0
+    tk = np.asarray(takes)
+    for i in range(1, n + 1):
+        if i == n or phones[i] != phones[start] or tk[i] != tk[start]:
+            mid = (start + i - 1) // 2
+            out.append((unit_phone(phones[start], visemes[mid]), phones[start], start, i, tk[start]))
+            start = i
+    return out
+
+
+def target_points(coords: np.ndarray, phones: Sequence[str], visemes: Sequence[str],
+                  takes: np.ndarray, *, prior_frames: float = PRIOR_FRAMES) -> dict:
+    """One person's targets ``key -> (mean (d,), cov (d, d), frames, tokens)`` from the (T, d)
+    coordinates of its frames, with their phone and viseme labels and takes."""
+    c = np.asarray(coords, dtype=np.float64)
+    toks = _tokens(list(phones), list(visemes), takes)
+    groups: dict[str, list[np.ndarray]] = {}
+    for k, (unit, _, s, e, take) in enumerate(toks):
+        if unit is None:
+            continue
+        length = e - s
+        centre = s + 0.5 * (length - 1)
+        half = max(0.5, (length - 1) / 6.0)
+        idx = np.array([j for j in range(s, e) if abs(j - centre) <= half + 1e-9])
+        left = _edge(toks[k - 1][1], -1) if k > 0 and toks[k - 1][4] == take else "SIL"
+        right = _edge(toks[k + 1][1], 0) if k + 1 < len(toks) and toks[k + 1][4] == take \
+            else "SIL"
+        groups.setdefault(unit, []).append(idx)
+        groups.setdefault(context_key(unit, left, right), []).append(idx)
+    keep = {key: toks_ for key, toks_ in groups.items()
+            if len(toks_) >= (MIN_CONTEXT_TOKENS if SEP in key else MIN_PHONE_TOKENS)}
+    if not keep:
+        return {}
+    d = c.shape[1]
+    phone_keys = [k for k in keep if SEP not in k]
+    dev = [c[np.concatenate(keep[k])] - c[np.concatenate(keep[k])].mean(0) for k in phone_keys]
+    dev = np.concatenate(dev) if dev else np.zeros((0, d))
+    pooled = dev.T @ dev / max(len(dev) - len(phone_keys), 1)
+    out = {}
+    for key, idx_list in keep.items():
+        x = c[np.concatenate(idx_list)]
+        m = len(x)
+        if m < 2:
+            continue
+        s = (x - x.mean(0)).T @ (x - x.mean(0)) / m
+        cov = (m * s + prior_frames * pooled) / (m + prior_frames) + COV_FLOOR * np.eye(d)
+        out[key] = (x.mean(axis=0), cov, m, len(idx_list))
+    return out
+
+
+def instance_keys(instances: Sequence) -> list[list[str]]:
+    """For each viseme instance (``.viseme``, ``.phoneme``) the target keys to try, most
+    specific first (context, phone); the caller falls back on the viseme."""
+    units = [unit_phone(v.phoneme, v.viseme) if v.phoneme else None for v in instances]
+    phones = [v.phoneme if u is not None else "SIL" for v, u in zip(instances, units)]
+    out = []
+    for k, u in enumerate(units):
+        if u is None:
+            out.append([])
+            continue
+        # the neighbour of a diphthong part is the other part's monophthong
+        left = units[k - 1] if k > 0 and units[k - 1] else (phones[k - 1] if k > 0 else "SIL")
+        right = units[k + 1] if k + 1 < len(units) and units[k + 1] else \
+            (phones[k + 1] if k + 1 < len(units) else "SIL")
+        if k > 0 and instances[k].start - instances[k - 1].end > 1e-6:
+            left = "SIL"                                   # a gap before it is a pause
+        if k + 1 < len(units) and instances[k + 1].start - instances[k].end > 1e-6:
+            right = "SIL"
+        out.append([context_key(u, left, right), u])
+    return out
