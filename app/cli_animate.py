@@ -56,6 +56,10 @@ def add_commands(sub) -> None:
                         "value)")
     p.add_argument("--bilabial-lead", type=float, default=0.03,
                    help="seconds by which p/b/m visemes start early (default 0.03)")
+    p.add_argument("--articulation", type=float, default=1.0, metavar="S",
+                   help="articulation strength 0.5..1.5: how far the jaw drops and the lips "
+                        "open, round and close, as a share of the natural amplitude (default 1; "
+                        "on top of the character's own, stored with --save-as)")
     p.add_argument("--no-seal", action="store_true",
                    help="do not force the lips shut during p b m")
     p.add_argument("--save-as", metavar="NAME",
@@ -70,13 +74,13 @@ def _phoneme_track(args, progress, tmp: Path):
     if args.audio is None and args.transcript is not None:
         raise UserError("--transcript goes with --audio")
     if args.text is not None:
-        from app.io.align import text_to_track
+        from app.io.espeak_timing import text_track
 
         if not args.text.strip():
             raise UserError("--text is empty")
         wav = tmp / "speech.wav"
-        res, _ = text_to_track(args.text, wav, progress=progress)
-        return res.track, wav, {"kind": "text", "text": args.text}, list(res.warnings)
+        track, warnings = text_track(args.text, wav, progress=progress)
+        return track, wav, {"kind": "text", "text": args.text}, warnings
     if args.audio is not None:
         if args.transcript is None:
             raise UserError("--audio needs --transcript (the words spoken in it)")
@@ -162,7 +166,10 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         raise UserError("--save-as needs --project (the project to store the performance in)")
     if not 1.0 <= args.fps <= 240.0:
         raise UserError(f"--fps {args.fps}: give a frame rate between 1 and 240")
+    from app.model.animate import check_articulation
+
     defaults = animation_defaults()
+    check_articulation(args.articulation, "--articulation")
     emotions = [parse_emotion_spec(s) for s in args.emotion]
     tmp = Path(tempfile.mkdtemp(prefix="viseme-animate-"))
     track, audio, source, notes = _phoneme_track(args, _cli_progress("align "), tmp)
@@ -192,7 +199,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     doc = PerformanceDoc(name=args.save_as or args.out.stem.split(".")[0] or "performance",
                          source=source, transcription=tr, character=character.name,
                          fps=args.fps, variant=args.variant or defaults["variant"], lam=args.lam,
-                         emotions=emotions, audio=str(audio) if audio else None)
+                         emotions=emotions, audio=str(audio) if audio else None,
+                         articulation=args.articulation)
     fields = None
     if emotions:
         from app.io.speech_model import arkit_shapes_for
@@ -204,7 +212,10 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                                        arkit_shapes=shapes)
     t0 = time.perf_counter()
     clip = animate_performance(doc, character.template, space, visemes, seal=not args.no_seal,
-                               emotion_fields=fields)
+                               emotion_fields=fields,
+                               articulation=check_articulation(
+                                   (character.meta or {}).get("articulation", 1.0),
+                                   f"character {character.name}: articulation"))
     t_synth = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = export_clip(clip, args.out, progress=_cli_progress("export "))

@@ -56,7 +56,7 @@ class PerformanceRig:
         if person not in persons:
             raise UserError(f"no visemes captured on {person!r}; the speech model has "
                             f"{', '.join(persons) or 'none'}")
-        self.visemes, self.viseme_source = dict(persons[person]), person
+        self.visemes, self.viseme_source = self.viseme_set.copy_from(person), person
 
     @property
     def template(self):
@@ -83,16 +83,27 @@ class PerformanceRig:
         from app.model.animate import animate_performance
 
         return animate_performance(doc, self.template, self.space, self.visemes,
-                                   emotion_fields=self._emotion_fields(doc))
+                                   emotion_fields=self._emotion_fields(doc),
+                                   articulation=self.articulation)
+
+    @property
+    def articulation(self) -> float:
+        """The character's articulation strength (``meta["articulation"]``, default 1)."""
+        from app.model.animate import check_articulation
+
+        meta = getattr(self.character, "meta", None) or {}
+        return check_articulation(meta.get("articulation", 1.0), "character articulation")
 
     def generated_curves(self, doc) -> np.ndarray:
         """(T, 16) the curves as generated, without the animator's viseme edits."""
-        from app.model.animate import speech_curves
+        from app.model.animate import apply_articulation, rest_coordinates, speech_curves
         from app.model.trajectory import frame_times
 
         times = frame_times(doc.start, doc.end, doc.fps)
-        return speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
-                             lam=doc.lam, hold=doc.hold)
+        c = speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
+                          lam=doc.lam, hold=doc.hold)
+        return apply_articulation(c, rest_coordinates(self.space),
+                                  self.articulation * float(doc.articulation))
 
 
 def load_rig(project=None, character: str = "", *, progress: ProgressFn | None = None
@@ -127,7 +138,7 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
         raise UserError(f"character {ch.name!r} has {ch.template.n_vertices} skin vertices, the "
                         f"speech model {space.n_vertices}: not the same topology")
     report(progress, 1.0, "visemes personalised")
-    own = dict(vis.personalise(ch.weights))
+    own = vis.personalise(ch.weights)            # keeps its phoneme targets (.targets)
     return PerformanceRig(ch, space, own, viseme_set=vis, personalised=own)
 
 
@@ -164,7 +175,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
         source = {"kind": "audio", "path": str(audio), "transcript": str(transcript)}
         audio_path = str(audio)
     elif text is not None:
-        from app.io.align import text_to_track
+        from app.io.espeak_timing import text_track
 
         if not text.strip():
             raise UserError("the text to speak is empty")
@@ -172,8 +183,8 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
         folder.mkdir(parents=True, exist_ok=True)
         digest = hashlib.sha1(text.strip().encode("utf-8")).hexdigest()[:12]
         wav = folder / f"{digest}.wav"
-        res, _ = text_to_track(text.strip(), wav, progress=sub_progress(progress, 0.0, 0.9))
-        track, source, audio_path = res.track, {"kind": "text", "text": text.strip()}, str(wav)
+        track, _ = text_track(text.strip(), wav, progress=sub_progress(progress, 0.0, 0.9))
+        source, audio_path = {"kind": "text", "text": text.strip()}, str(wav)
     else:
         from app.io.phoneme_files import read_phonemes
 

@@ -41,6 +41,36 @@ TONGUE_RAMP = 0.04     # s, rise and fall of the tongue tip around an l n d t in
 SEAL_RAMP = 0.03       # s, how far outside a p b m viseme the lip seal fades
 VELARS = frozenset({"K", "G", "NG"})
 UPPER_SHARE = 0.35     # share of the lip gap the upper lip travels (as the simulator)
+ARTICULATION_RANGE = (0.5, 1.5)   # the articulation strength an animator may set (1: natural)
+
+
+def check_articulation(value, what: str = "articulation strength") -> float:
+    """``value`` as a float in :data:`ARTICULATION_RANGE`, else :class:`UserError`."""
+    lo, hi = ARTICULATION_RANGE
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{what} must be a number from {lo} to {hi}, not {str(value)[:20]!r}") \
+            from None
+    if not (np.isfinite(v) and lo - 1e-9 <= v <= hi + 1e-9):
+        raise UserError(f"{what} must be from {lo} to {hi} (1 = natural), not {v:g}")
+    return v
+
+
+def rest_coordinates(space) -> np.ndarray:
+    """(d,) the Viseme Space coordinates of the face at rest (no deformation)."""
+    return np.asarray(space.encode(np.zeros(np.asarray(space.mean).shape)), dtype=np.float64)
+
+
+def apply_articulation(curves: np.ndarray, rest: np.ndarray, strength: float) -> np.ndarray:
+    """Curves (T, d) with every deformation scaled by ``strength`` about the rest face:
+    ``rest + strength * (curves - rest)`` (decoding is linear, so the skin's motion away from
+    the neutral face -- jaw drop, lip opening, rounding -- scales by exactly that factor)."""
+    c = np.asarray(curves, dtype=np.float64)
+    if strength == 1.0:
+        return c
+    r = np.asarray(rest, dtype=np.float64)
+    return r + float(strength) * (c - r)
 
 
 def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.ndarray, *,
@@ -245,11 +275,13 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
 
 def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
                         seal: bool = True, emotion_fields: Mapping[str, np.ndarray] | None = None,
-                        audio: Path | None = None) -> AnimationClip:
+                        audio: Path | None = None, articulation: float = 1.0) -> AnimationClip:
     """Bake a :class:`~app.model.performance_doc.PerformanceDoc` on ``character`` (a Template)
     with the personalised ``visemes``: the animator's edits applied, the curves regenerated
-    (and kept in ``doc.curves``), emotions and lip seal added. The one path the GUI and the
-    CLI take."""
+    (and kept in ``doc.curves``), emotions and lip seal added. ``articulation``: the
+    character's articulation strength, multiplied with the performance's own
+    (``doc.articulation``; 1 = the natural amplitude). The one path the GUI and the CLI
+    take."""
     from app.model.trajectory import animation_defaults, frame_times
 
     tr = doc.transcription
@@ -257,10 +289,13 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     times = frame_times(doc.start, doc.end, doc.fps)
     curves = speech_curves(instances, visemes, times, variant=doc.variant, lam=doc.lam,
                            hold=doc.hold, offsets=doc.offsets(), weights=doc.weights())
+    strength = float(articulation) * float(getattr(doc, "articulation", 1.0))
+    curves = apply_articulation(curves, rest_coordinates(space), strength)
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],
-            "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name}
+            "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name,
+            "articulation": strength}
     return build_clip(character, space, curves, times, doc.fps, tongue=tongue_curves(tr, times),
                       closure=bilabial_closure(instances, times) if seal else None,
                       emotions=doc.emotions, emotion_fields=emotion_fields,

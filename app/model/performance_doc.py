@@ -14,6 +14,8 @@ never the baked vertices:
   per changed viseme instance (new timing, an offset of its point in Viseme Space), filled by
   the timeline editor;
 * ``emotions``: :class:`~app.model.emotions.EmotionTrack` s (keyed intensity curves);
+* ``articulation``: how strongly the face articulates (0.5..1.5, 1 = natural), on top of the
+  character's own strength;
 * ``audio``: the sound file whose time 0 is the performance's time 0, or None;
 * ``curves``: the generated Viseme Space curves (T, 16) at ``fps`` (derived, kept so that the
   timeline can show the generated and the edited curve together; regenerated on demand).
@@ -82,8 +84,15 @@ class PerformanceDoc:
     emotions: list[EmotionTrack] = field(default_factory=list)
     audio: str | None = None
     curves: np.ndarray | None = None
+    #: articulation strength of this performance (0.5..1.5; 1 = the natural amplitude), on
+    #: top of the character's own
+    articulation: float = 1.0
 
     def __post_init__(self) -> None:
+        from app.model.animate import check_articulation
+
+        self.articulation = check_articulation(self.articulation,
+                                               f"performance {self.name}: articulation")
         if not self.name or "/" in self.name:
             raise UserError(f"performance name {self.name!r} must be non-empty and without '/'")
         if self.source.get("kind") not in SOURCE_KINDS:
@@ -147,6 +156,7 @@ class PerformanceDoc:
             "fps": float(self.fps), "variant": self.variant, "lam": self.lam, "hold": self.hold,
             "edits": [e.to_json() for e in self.edits],
             "emotions": [e.to_json() for e in self.emotions], "audio": self.audio,
+            "articulation": float(self.articulation),
         }
 
     @classmethod
@@ -165,7 +175,8 @@ class PerformanceDoc:
                        hold=None if d.get("hold") is None else float(d["hold"]),
                        edits=[VisemeEdit.from_json(e) for e in d.get("edits", [])],
                        emotions=[EmotionTrack.from_json(e) for e in d.get("emotions", [])],
-                       audio=d.get("audio"), curves=curves)
+                       audio=d.get("audio"), curves=curves,
+                       articulation=d.get("articulation", 1.0))
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as err:
             raise UserError(f"broken performance {str(d.get('name', '?'))[:60]!r}: "
                             f"{type(err).__name__}: {str(err)[:120]!r}") from None

@@ -194,6 +194,15 @@ def replace_viseme(doc: PerformanceDoc, index: int, viseme: str,
     return out
 
 
+def set_articulation(doc: PerformanceDoc, strength: float) -> PerformanceDoc:
+    """The performance with articulation strength ``strength`` (0.5..1.5, 1 = natural)."""
+    from app.model.animate import check_articulation
+
+    out = copy_doc(doc)
+    out.articulation = check_articulation(strength)
+    return out
+
+
 def set_weight(doc: PerformanceDoc, index: int, weight: float) -> PerformanceDoc:
     """The attraction of instance ``index`` times ``weight`` (> 0; 1 = as generated)."""
     w = float(weight)

@@ -138,6 +138,18 @@ class AnimateTab(QWidget):
                                       "from the reference persons) or those captured on one "
                                       "reference person")
         self.visemes_combo.activated.connect(self._on_visemes_source)
+        self.artic_slider = QSlider(Qt.Horizontal)
+        self.artic_slider.setRange(50, 150)
+        self.artic_slider.setValue(100)
+        self.artic_slider.setMaximumWidth(140)
+        self.artic_slider.setToolTip(
+            "Articulation strength of this performance: how far the jaw drops and the lips "
+            "open, round and close, as a share of the natural amplitude measured on the "
+            "reference speakers (50-150 %, 100 % = natural; on top of the character's own). "
+            "One undo step per change")
+        self.artic_slider.sliderPressed.connect(self._on_slider_press)
+        self.artic_slider.valueChanged.connect(self._on_articulation_change)
+        self.artic_label = QLabel("articulation 100 %")
         self.play_button = QPushButton("Play")
         self.play_button.setToolTip("Play / pause at the performance's frame rate (Space)")
         self.play_button.clicked.connect(self.playback.toggle)
@@ -169,7 +181,8 @@ class AnimateTab(QWidget):
         self.help_button.setText("Shortcuts")
         self.help_button.setToolTip("Keyboard and mouse shortcuts of the timeline")
         self.help_button.clicked.connect(self.show_shortcuts)
-        for w in (QLabel("Performance"), self.perf_combo, self.visemes_combo, self.play_button,
+        for w in (QLabel("Performance"), self.perf_combo, self.visemes_combo, self.artic_label,
+                  self.artic_slider, self.play_button,
                   self.time_label,
                   self.snap_button, self.regen_button, self.export_button, self.help_button):
             row.addWidget(w)
@@ -278,7 +291,7 @@ class AnimateTab(QWidget):
 
     def _enable(self, on: bool) -> None:
         for w in (self.play_button, self.regen_button, self.export_button, self.inspector,
-                  self.add_emotion_button):
+                  self.add_emotion_button, self.artic_slider):
             w.setEnabled(on)
 
     def _add_help_entry(self) -> None:
@@ -392,7 +405,8 @@ class AnimateTab(QWidget):
         return self._audio_cache[doc.audio]
 
     def _generated_curves(self, doc) -> np.ndarray:
-        key = (repr(doc.transcription.to_json()), doc.fps, doc.variant, doc.lam, doc.hold)
+        key = (repr(doc.transcription.to_json()), doc.fps, doc.variant, doc.lam, doc.hold,
+               doc.articulation)
         if key != self._generated_key:
             self._generated = self.rig.generated_curves(doc)
             self._generated_key = key
@@ -425,6 +439,7 @@ class AnimateTab(QWidget):
         self._shown_frame = -1
         self._redraw.start()
         self._update_inspector()
+        self._sync_articulation()
 
     def _preview(self, doc) -> None:
         """A drag in progress: the face and the curves follow without touching the project."""
@@ -547,6 +562,25 @@ class AnimateTab(QWidget):
         self._edit(lambda d: te.set_component(d, i, j, value / SLIDER_STEPS * SLIDER_RANGE, dim),
                    f"Move viseme {i + 1} along component {j + 1}",
                    merge_id=f"vs-offset-{self._drag_id}-{i}-{j}")
+
+    def _on_articulation_change(self, value: int) -> None:
+        self.artic_label.setText(f"articulation {value} %")
+        if self.doc is None or abs(self.doc.articulation - value / 100.0) < 1e-9:
+            return
+        # a drag is one undo step (merged while the slider is held), a click or key one each
+        held = self.artic_slider.isSliderDown()
+        self._edit(lambda d: te.set_articulation(d, value / 100.0),
+                   f"Articulation {value} %",
+                   merge_id=f"articulation-{self._drag_id}" if held else None)
+
+    def _sync_articulation(self) -> None:
+        if self.doc is None:
+            return
+        v = int(round(self.doc.articulation * 100))
+        self.artic_slider.blockSignals(True)
+        self.artic_slider.setValue(v)
+        self.artic_slider.blockSignals(False)
+        self.artic_label.setText(f"articulation {v} %")
 
     def _on_visemes_source(self, index: int) -> None:
         if self.doc is None:
