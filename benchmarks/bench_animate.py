@@ -50,6 +50,12 @@ from app.model.animate import (  # noqa: E402
     lip_seal_field,
     speech_curves,
 )
+
+try:
+    from app.model.animate import seal_weights  # noqa: E402
+except ImportError:                      # the code before issue 20 (for the "before" figures)
+    def seal_weights(gap, closure):
+        return closure * np.clip(gap, 0.0, None)
 from app.model.evaluation import lip_and_face_errors  # noqa: E402
 from app.model.phonemes import Phone, PhonemeTrack  # noqa: E402
 from app.model.transcription import phone_rules, transcribe  # noqa: E402
@@ -69,6 +75,9 @@ class Fold:
     copied: dict
     nearest: str
     neutral: np.ndarray
+    visemes: object = None            # the VisemeSet of the other nine
+    weights: dict | None = None       # the affine Face Space weights on them
+    farthest: str = ""                # the least similar face of the nine (Fig. 16)
 
 
 @dataclass
@@ -78,9 +87,11 @@ class Setting:
     lam: float | None = None
     hold: float = 0.0
     min_pause: float = 0.0
-    visemes: str = "personal"    # personal | copied
+    visemes: str = "personal"    # personal | copied | farthest | visemes-only (no targets)
     seal: bool = True
     aligner_style: bool = False
+    shrink: float | str | None = "default"   # personalisation towards uniform weights
+    articulation: float = 1.0
 
 
 class Evaluator:
@@ -96,8 +107,12 @@ class Evaluator:
         self.face = np.asarray(t.regions["face"])
         lips = set(np.asarray(t.regions["lips"]).tolist())
         fp = t.feature_points
-        self.idx = np.array(sorted(set(self.face.tolist()) | lips | {fp["2.2"], fp["2.3"]}))
+        from app.model.speech_measures import mouth_indices
+
+        mouth = mouth_indices(t)
+        self.idx = np.array(sorted(set(self.face.tolist()) | lips | set(mouth.values())))
         pos = {v: k for k, v in enumerate(self.idx)}
+        self.mouth = {k: pos[v] for k, v in mouth.items()}
         self.lips_local = np.array([pos[v] for v in sorted(lips)])
         self.face_local = np.array([pos[v] for v in self.face])
         self.iu, self.il = pos[fp["2.2"]], pos[fp["2.3"]]
@@ -113,8 +128,9 @@ class Evaluator:
             proj = affine_projection(shapes, me)
             rms = np.sqrt(((shapes - me[None]) ** 2).sum(-1).mean(-1))
             nearest = others[int(np.argmin(rms))]
-            self.folds[p] = Fold(p, space, vs.personalise(dict(zip(others, proj.weights))),
-                                 vs.copy_from(nearest), nearest, me)
+            weights = dict(zip(others, proj.weights))
+            self.folds[p] = Fold(p, space, vs.personalise(weights), vs.copy_from(nearest),
+                                 nearest, me, vs, weights, others[int(np.argmax(rms))])
             progress(f"  fold {p}: Viseme Space of {len(others)} persons in "
                      f"{time.perf_counter() - t0:.1f} s, nearest face {nearest}, weights "
                      f"{' '.join(f'{w:+.2f}' for w in proj.weights)}")
@@ -124,6 +140,7 @@ class Evaluator:
                 perf = simulate_performance(lib, p, s.id)
                 self.truth[(p, s.id)] = (perf.times, perf.skin[:, self.idx].astype(np.float64))
         self._ofx: dict = {}
+        self._personal: dict = {}
         self._tracks: dict = {}
         self._trn: dict = {}
         self._decoder = {id(f.space): (f.space.components[:, self.idx].reshape(f.space.n_components, -1),
@@ -147,13 +164,35 @@ class Evaluator:
     def curves(self, fold: Fold, sid: str, times: np.ndarray, st: Setting):
         track = self.track(sid, st.aligner_style)
         trn = self.transcription(sid, st)
-        vis = fold.personal if st.visemes == "personal" else fold.copied
+        vis = self.visemes_of(fold, st)
         if st.method == "ofx":
             c = self.ofx_curves(track, trn, vis, times)
         else:
             c = speech_curves(trn.visemes, vis, times, method=st.method, variant=st.variant,
                               lam=st.lam, hold=st.hold)
+        if st.articulation != 1.0:
+            from app.model.animate import apply_articulation, rest_coordinates
+
+            c = apply_articulation(c, rest_coordinates(fold.space), st.articulation)
         return c, trn
+
+    def visemes_of(self, fold: Fold, st: Setting):
+        if st.visemes == "copied":
+            return fold.copied
+        if st.visemes == "farthest":
+            return fold.visemes.copy_from(fold.farthest)
+        key = (fold.person, st.shrink, st.visemes)
+        if key not in self._personal:
+            import inspect
+
+            if "shrink" in inspect.signature(fold.visemes.personalise).parameters:
+                v = fold.visemes.personalise(fold.weights, shrink=st.shrink)
+            else:                                 # the code before issue 20
+                v = fold.visemes.personalise(fold.weights)
+            if st.visemes == "visemes-only":
+                v = dict(v)                       # the paper's 20 points, no phoneme targets
+            self._personal[key] = v
+        return self._personal[key]
 
     def ofx_curves(self, track, trn, vis, times):
         from openfacefx import CoartParams, PhonemeSegment, build_viseme_curves
@@ -188,16 +227,23 @@ class Evaluator:
             rest = fold.neutral[self.idx] + fold.space.mean[self.idx]
         skin = rest[None] + (curves @ comp).reshape(times.size, -1, 3)
         if seal:
-            gap = np.clip(skin[:, self.iu, 1] - skin[:, self.il, 1], 0.0, None)
-            sw = bilabial_closure(trn.visemes, times) * gap
+            gap = skin[:, self.iu, 1] - skin[:, self.il, 1]
+            sw = seal_weights(gap, bilabial_closure(trn.visemes, times))
             skin = skin + sw[:, None, None] * self.seal[None]
         return skin
 
-    def score(self, st: Setting, persons, split: str) -> dict:
+    def score(self, st: Setting, persons, split: str, amplitude: bool = True) -> dict:
+        from app.model import speech_measures as sm
+
         lips, face, per_person = [], [], {}
+        ratios = {m: [] for m in sm.MEASURES}
+        r_ap = []
+        classes = {c: {m: [] for m in sm.MEASURES} for c in sm.CLASSES}
+        truth_classes = {c: {m: [] for m in sm.MEASURES} for c in sm.CLASSES}
         for p in persons:
             fold = self.folds[p]
             lp = []
+            rest = fold.neutral[self.idx]
             for s in self.lib.sentences_of(split):
                 times, truth = self.truth[(p, s.id)]
                 c, trn = self.curves(fold, s.id, times, st)
@@ -206,9 +252,42 @@ class Evaluator:
                 lips.append(le)
                 lp.append(le)
                 face.append(fe)
+                if not amplitude:
+                    continue
+                ms = sm.mouth_measures(skin, rest, self.mouth)
+                mt = self.truth_measures(p, s.id, rest)
+                for m in sm.MEASURES:
+                    ratios[m].append(sm.range_ratio(ms[m], mt[m]))
+                r_ap.append(sm.correlation(ms["aperture"], mt["aperture"]))
+                for c_, d in sm.class_means(times, ms, s.phones).items():
+                    for m in sm.MEASURES:
+                        classes[c_][m].extend(d[m])
+                for c_, d in sm.class_means(times, mt, s.phones).items():
+                    for m in sm.MEASURES:
+                        truth_classes[c_][m].extend(d[m])
             per_person[p] = float(np.mean(lp))
-        return {"lip": float(np.mean(lips)), "face": float(np.mean(face)),
-                "per_person": per_person}
+        out = {"lip": float(np.mean(lips)), "face": float(np.mean(face)),
+               "per_person": per_person}
+        if amplitude:
+            def avg(tab):
+                return {c: {m: float(np.mean(v)) if v else float("nan") for m, v in d.items()}
+                        for c, d in tab.items()}
+
+            out.update({"ratio": {m: float(np.median(v)) for m, v in ratios.items()},
+                        "ratio_p10_p90": {m: [float(np.percentile(v, 10)),
+                                              float(np.percentile(v, 90))]
+                                          for m, v in ratios.items()},
+                        "r_aperture": float(np.median(r_ap)), "classes": avg(classes),
+                        "truth_classes": avg(truth_classes)})
+        return out
+
+    def truth_measures(self, p: str, sid: str, rest: np.ndarray) -> dict:
+        from app.model.speech_measures import mouth_measures
+
+        key = ("measures", p, sid)
+        if key not in self._trn:
+            self._trn[key] = mouth_measures(self.truth[(p, sid)][1], rest, self.mouth)
+        return self._trn[key]
 
 
 def frame_lips(trn, times) -> list[str]:
@@ -250,38 +329,72 @@ def aligner_gaps(track: PhonemeTrack, *, seed: int) -> PhonemeTrack:
 
 
 # ------------------------------------------------------------------------------------ choosing
-LAM_GRID = [10.0 ** e for e in np.arange(-7.0, -1.49, 0.5)]
+LAM_GRID = [10.0 ** e for e in np.arange(-7.0, -2.99, 0.5)]
+HOLDS = [0.0, 0.03, 0.1]
+SHRINKS = [0.0, 0.5, 1.0]
+RATIO_BAND = (0.9, 1.1)
+
+
+def _feasible(r: dict) -> bool:
+    """All three range ratios (median over the sentences) inside RATIO_BAND."""
+    return all(RATIO_BAND[0] <= v <= RATIO_BAND[1] for v in r["ratio"].values())
+
+
+def _ratio_miss(r: dict) -> float:
+    """How far the worst range ratio is from 1 (in log terms)."""
+    return max(abs(np.log(max(v, 1e-6))) for v in r["ratio"].values())
+
+
+def pick(results: list[tuple[tuple, dict]]) -> tuple:
+    """The rule that combines the lip vertex error with the range ratio (issue 20): the setting
+    with the smallest lip vertex error among those whose aperture, jaw and protrusion range
+    ratios (median over the train sentences) all lie in RATIO_BAND; when none does, the one
+    whose worst ratio is nearest to 1. The error alone rewards a mouth that barely moves."""
+    ok = [(k, r) for k, r in results if _feasible(r)]
+    if ok:
+        return min(ok, key=lambda kr: kr[1]["lip"])[0]
+    return min(results, key=lambda kr: _ratio_miss(kr[1]))[0]
 
 
 def choose(ev: Evaluator, persons, log=print) -> dict:
-    """Defaults from the TRAIN sentences only."""
-    best: dict = {}
-    table = {}
-    for variant in ("full", "radius", "equal"):
-        scores = []
-        for lam in LAM_GRID:
-            r = ev.score(Setting(variant=variant, lam=lam), persons, "train")
-            scores.append(r["lip"])
-        k = int(np.argmin(scores))
-        best[variant] = LAM_GRID[k]
-        table[variant] = scores
-        log(f"  {variant:<7} lambda " + " ".join(f"{lam:.0e}:{s:.2f}" for lam, s in
-                                              zip(LAM_GRID, scores)) + f"  -> {LAM_GRID[k]:.0e}")
-    variant = min(("full", "radius"), key=lambda v: min(table[v]))
-    holds = [0.0, 0.03, 0.06, 0.1]
-    hs = [ev.score(Setting(variant=variant, lam=best[variant], hold=h), persons, "train")["lip"]
-          for h in holds]
-    hold = holds[int(np.argmin(hs))]
-    log("  hold " + " ".join(f"{h:g}:{s:.3f}" for h, s in zip(holds, hs)) + f"  -> {hold:g}")
+    """Defaults from the TRAIN sentences only (see :func:`pick`)."""
+    grid = []
+    for shrink in SHRINKS:
+        for hold in HOLDS:
+            for lam in LAM_GRID:
+                r = ev.score(Setting(variant="full", lam=lam, hold=hold, shrink=shrink),
+                             persons, "train")
+                grid.append(((lam, hold, shrink), r))
+                log(f"  full lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
+                    f"{r['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
+                                                             r["ratio"].items())
+                    + (" *" if _feasible(r) else ""))
+    lam_f, hold, shrink = pick(grid)
+    best = {"full": lam_f}
+    table = {"full": [[k[0], k[1], k[2], r["lip"], r["ratio"]] for k, r in grid]}
+    for variant in ("radius", "equal"):
+        rs = [((lam,), ev.score(Setting(variant=variant, lam=lam, hold=hold, shrink=shrink),
+                                persons, "train")) for lam in LAM_GRID]
+        best[variant] = pick(rs)[0]
+        table[variant] = [[k[0], r["lip"], r["ratio"]] for k, r in rs]
+        log(f"  {variant:<7} lambda " + " ".join(f"{k[0]:.0e}:{r['lip']:.2f}/"
+                                              f"{r['ratio']['aperture']:.2f}" for k, r in rs)
+            + f"  -> {best[variant]:.0e}")
+    variant = "full"
     pauses = [0.0, 0.04, 0.08, 0.12, 0.16, 0.25]
-    ps = [ev.score(Setting(variant=variant, lam=best[variant], hold=hold, min_pause=m,
-                           aligner_style=True), persons, "train")["lip"] for m in pauses]
+    ps = [ev.score(Setting(variant=variant, lam=best[variant], hold=hold, shrink=shrink,
+                           min_pause=m, aligner_style=True), persons, "train",
+                   amplitude=False)["lip"] for m in pauses]
     min_pause = pauses[int(np.argmin(ps))]
     log("  min-pause (aligner-style tracks) " + " ".join(f"{m:g}:{s:.3f}"
                                                         for m, s in zip(pauses, ps))
         + f"  -> {min_pause:g}")
+    log(f"  chosen: lambda {lam_f:.0e}, hold {hold:g} s, shrink {shrink:g}, "
+        f"min-pause {min_pause:g} s")
     return {"variant": variant, "lam": best, "hold": hold, "min_pause": min_pause,
-            "train_lip_mm": {"lambda_grid": LAM_GRID, **table, "hold": dict(zip(map(str, holds), hs)),
+            "personal_shrink": shrink,
+            "train_lip_mm": {"rule": "least lip vertex error with all range ratios in "
+                                     f"{RATIO_BAND}", **table,
                              "min_pause": dict(zip(map(str, pauses), ps))}}
 
 
@@ -292,7 +405,8 @@ def write_defaults(chosen: dict, path: Path) -> None:
            "note": "chosen on the train sentences by benchmarks/bench_animate.py --choose (never on "
                    "the held-out sentences it reports)",
            "variant": chosen["variant"], "lam": chosen["lam"], "hold": chosen["hold"],
-           "min_pause": chosen["min_pause"], "train_lip_mm": chosen["train_lip_mm"]}
+           "min_pause": chosen["min_pause"], "personal_shrink": chosen["personal_shrink"],
+           "train_lip_mm": chosen["train_lip_mm"]}
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
 
 
@@ -362,6 +476,66 @@ def speed(lib, space, personal: dict, defaults: dict, log=print) -> dict:
     return out
 
 
+# ------------------------------------------------------------------------------------ amplitude
+def print_classes(table: dict, log=print) -> None:
+    """Per phone class: inner-lip aperture / jaw drop / protrusion (mm), middle third of each
+    phone, ground truth and every method."""
+    from app.model.speech_measures import CLASSES
+
+    first = next(iter(table.values()))
+    log("  per phone class, middle third of each phone: aperture / jaw drop / protrusion (mm)")
+    log("  " + f"{'':<44}" + "".join(f"{c:>20}" for c in CLASSES))
+    rows = [("ground truth", first["truth_classes"])] + [(k, r["classes"]) for k, r in
+                                                         table.items()]
+    for name, cl in rows:
+        log("  " + f"{name:<44}" + "".join(
+            f"{cl[c]['aperture']:6.1f} /{cl[c]['jaw']:5.1f} /{cl[c]['protrusion']:5.1f}"
+            for c in CLASSES))
+
+
+def default_face_ranges(lib, ev, log=print) -> dict:
+    """The built-in default face speaking the held-out sentences with the full speech model:
+    its 5-95 % spans of aperture, jaw and protrusion (median over the sentences) against the
+    library's median reference speaker (the median over the persons of their own medians)."""
+    from app.io.speech_model import default_character, default_speech_model
+    from app.model import speech_measures as sm
+    from app.model.animate import animate_performance
+    from app.model.performance_doc import PerformanceDoc
+    from app.model.trajectory import animation_defaults
+
+    space, vis = default_speech_model(lib)
+    ch = default_character(lib)
+    visemes = vis.personalise(ch.weights)
+    idx = sm.mouth_indices(ch.template)
+    mine = {m: [] for m in sm.MEASURES}
+    for s in lib.sentences_of("heldout"):
+        trn = transcribe(s.phoneme_track(), min_pause=animation_defaults()["min_pause"])
+        doc = PerformanceDoc(name="x", source={"kind": "library"}, transcription=trn)
+        clip = animate_performance(doc, ch.template, space, visemes)
+        ms = sm.mouth_measures(clip.skins(), ch.template.vertices, idx)
+        for m in sm.MEASURES:
+            mine[m].append(sm.span(ms[m]))
+    persons = {m: [] for m in sm.MEASURES}
+    for p in ev.folds:
+        rest = ev.folds[p].neutral[ev.idx]
+        spans = {m: [] for m in sm.MEASURES}
+        for s in lib.sentences_of("heldout"):
+            mt = ev.truth_measures(p, s.id, rest)
+            for m in sm.MEASURES:
+                spans[m].append(sm.span(mt[m]))
+        for m in sm.MEASURES:
+            persons[m].append(float(np.median(spans[m])))
+    out = {}
+    for m in sm.MEASURES:
+        face, med = float(np.median(mine[m])), float(np.median(persons[m]))
+        out[m] = {"default_face_mm": face, "median_speaker_mm": med, "ratio": face / med,
+                  "speakers_mm": [float(np.min(persons[m])), float(np.max(persons[m]))]}
+        log(f"  {m:<11} default face span {face:5.2f} mm, median speaker {med:5.2f} mm "
+            f"(speakers {np.min(persons[m]):.2f}-{np.max(persons[m]):.2f}): ratio "
+            f"{face / med:.2f}")
+    return out
+
+
 # ------------------------------------------------------------------------------------ main
 def _load() -> str:
     import os
@@ -385,6 +559,12 @@ METHODS = {
                                                      lam=d["lam"][d["variant"]], hold=d["hold"],
                                                      min_pause=d["min_pause"], visemes="copied"),
     "(e) OpenFaceFX curves": lambda d: Setting(method="ofx", min_pause=d["min_pause"]),
+    "(f) default, copied from the least similar": lambda d: Setting(
+        variant=d["variant"], lam=d["lam"][d["variant"]], hold=d["hold"],
+        min_pause=d["min_pause"], visemes="farthest"),
+    "(g) default, the 20 viseme points only": lambda d: Setting(
+        variant=d["variant"], lam=d["lam"][d["variant"]], hold=d["hold"],
+        min_pause=d["min_pause"], visemes="visemes-only"),
 }
 
 
@@ -438,24 +618,34 @@ def main(argv=None) -> int:
         print(f"  wrote {DEFAULTS_PATH}", flush=True)
     d = animation_defaults()
     print(f"defaults: variant {d['variant']}, lambda {d['lam']}, hold {d['hold']} s, "
-          f"min-pause {d['min_pause']} s", flush=True)
+          f"min-pause {d['min_pause']} s, personal shrink {d.get('personal_shrink', '-')}",
+          flush=True)
     print(f"\nheld-out sentences, leave one person out ({len(persons)} folds):", flush=True)
     print(f"  {'method':<30} {'lip vertex error':>17} {'face vertex error':>18}")
     table = {}
     for name, make in METHODS.items():
         r = ev.score(make(d), persons, "heldout")
         table[name] = r
-        print(f"  {name:<30} {r['lip']:14.3f} mm {r['face']:15.3f} mm", flush=True)
+        print(f"  {name:<44} {r['lip']:7.3f} mm {r['face']:7.3f} mm   range ratio "
+              + " ".join(f"{m} {v:.2f}" for m, v in r["ratio"].items())
+              + f"   r(aperture) {r['r_aperture']:.2f}", flush=True)
+    print_classes(table)
     default = "(a) spline, full W=S^-1" if d["variant"] == "full" else "(a) spline, radius 1/r"
     a_lip = table[default]["lip"]
     ratios = {"(a)/(b)": a_lip / table["(b) linear interpolation"]["lip"],
               "(a)/(e)": a_lip / table["(e) OpenFaceFX curves"]["lip"],
-              "personalised/copied (a)/(d)": a_lip / table["(d) default, copied visemes"]["lip"]}
-    targets = {"(a)/(b)": 0.75, "(a)/(e)": 0.85, "personalised/copied (a)/(d)": 0.8}
+              "personalised/copied (a)/(d)": a_lip / table["(d) default, copied visemes"]["lip"],
+              "personalised/least-similar (a)/(f)":
+                  a_lip / table["(f) default, copied from the least similar"]["lip"]}
+    targets = {"(a)/(b)": 0.75, "(a)/(e)": 0.85, "personalised/copied (a)/(d)": 0.8,
+               "personalised/least-similar (a)/(f)": 1.0}
     print("  ratios on the lips (target):")
     for k, v in ratios.items():
-        print(f"    {k:<30} {v:.3f} (<= {targets[k]}) {'met' if v <= targets[k] else 'MISSED'}")
+        print(f"    {k:<36} {v:.3f} (<= {targets[k]}) {'met' if v <= targets[k] else 'MISSED'}")
     results.update({"heldout": table, "ratios": ratios, "default": default})
+    print("\nthe default face (no ground truth) against the library's median speaker, held-out "
+          "sentences:", flush=True)
+    results["default_face"] = default_face_ranges(lib, ev)
     if not args.no_speed:
         print(f"\nspeed (load {_load()}):", flush=True)
         fold = next(iter(ev.folds.values()))

@@ -12,7 +12,8 @@ coordinates per frame (the spline of :mod:`app.model.trajectory`, or a baseline)
 * the lip seal: during p b m the lips close whatever the emotions and the spline did -- a morph
   target that closes the gap between the inner lip contours (upper lip 35 %, lower 65 %, as the
   simulator's closure), weighted per frame by the remaining gap at the lip midpoints (FP 2.2 /
-  2.3) times the bilabial closure curve;
+  2.3) times the bilabial closure curve; the same target pushes lips that would cross back to
+  contact (:func:`seal_weights`);
 * the jaw angle that carries the lower teeth, gums and tongue, from the motion of the chin FP
   (2.10) of the final skin (the least-squares angle of :meth:`JawModel.angle_from_chin`,
   vectorised: a coarse table, then Newton steps on the roll-and-glide motion);
@@ -113,6 +114,16 @@ def _window(times: np.ndarray, intervals: Sequence[tuple[float, float]], ramp: f
         x = np.clip(x, 0.0, 1.0)
         out[lo:hi] = np.maximum(out[lo:hi], x * x * (3.0 - 2.0 * x))
     return out
+
+
+def seal_weights(gap: np.ndarray, closure: np.ndarray) -> np.ndarray:
+    """(T,) weights of the lip seal target (1 closes the lips by 1 mm at their midpoints) from
+    the remaining inner-lip ``gap`` (T,) mm and the bilabial ``closure`` curve (T,): during
+    p b m the gap is closed; wherever the lips would cross (a negative gap: the dot warp and
+    the decoded modes do not know that the lips are solid) they are pushed back to contact."""
+    g = np.asarray(gap, dtype=np.float64).reshape(-1)
+    return np.asarray(closure, dtype=np.float64).reshape(-1) * np.clip(g, 0.0, None) + \
+        np.clip(g, None, 0.0)
 
 
 def tongue_curves(transcription, times: np.ndarray) -> np.ndarray:
@@ -255,7 +266,7 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
         iu, il = fps_idx["2.2"], fps_idx["2.3"]
         gap = (character.vertices[iu, 1] - character.vertices[il, 1]
                + w @ (deltas[:, iu, 1] - deltas[:, il, 1]).astype(np.float64))
-        sw = np.asarray(closure, dtype=np.float64).reshape(-1) * np.clip(gap, 0.0, None)
+        sw = seal_weights(gap, closure)
         deltas = np.concatenate([deltas, seal.astype(np.float32)[None]], axis=0)
         w = np.concatenate([w, sw[:, None]], axis=1)
         names.append(SEAL_TARGET)

@@ -224,11 +224,12 @@ class VisemeSet:
         return VisemePoint(mean, cov, n)
 
     def personalise(self, weights: dict[str, float], *,
-                    shrink: float | None = PERSONAL_SHRINK) -> VisemeMap:
+                    shrink: float | str | None = "default") -> VisemeMap:
         """Visemes of a novel face: ``mean = sum_j w_j * mean_j`` with its Face Space weights
         ``w_j`` (``app.model.face_space.affine_projection`` onto the reference persons' neutral
         faces; they sum to one and may be negative), regularised towards uniform weights by
-        ``shrink`` (:func:`regularised_weights`; None: as given). Persons not in ``weights``
+        ``shrink`` (:func:`regularised_weights`; ``"default"``: the evaluated share,
+        ``personal_shrink`` of ``resources/animation/defaults.json``; None: as given). Persons not in ``weights``
         weigh zero (and take no part in the regularisation).
 
         The covariance is the convex mixture ``sum_j a_j cov_j`` with ``a_j = |w_j| / sum_k
@@ -247,6 +248,10 @@ class VisemeSet:
             raise UserError("personalising needs finite Face Space weights")
         if not any(v != 0.0 for v in w.values()):
             raise UserError("all Face Space weights are zero")
+        if shrink == "default":
+            from app.model.trajectory import animation_defaults
+
+            shrink = float(animation_defaults().get("personal_shrink", PERSONAL_SHRINK))
         one_hot = sorted(w.values())[-1] == 1.0 and sum(v != 0.0 for v in w.values()) == 1
         if shrink is not None and not one_hot:          # a reference person keeps its own
             w = regularised_weights({k: v for k, v in w.items() if v != 0.0}, shrink)
