@@ -102,8 +102,9 @@ class PerformanceRig:
         times = frame_times(doc.start, doc.end, doc.fps)
         c = speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
                           lam=doc.lam, hold=doc.hold)
-        return apply_articulation(c, rest_coordinates(self.space),
-                                  self.articulation * float(doc.articulation))
+        strength = self.articulation * float(doc.articulation)
+        return c if strength == 1.0 else apply_articulation(c, rest_coordinates(self.space),
+                                                            strength)
 
 
 def load_rig(project=None, character: str = "", *, progress: ProgressFn | None = None

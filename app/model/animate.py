@@ -59,8 +59,14 @@ def check_articulation(value, what: str = "articulation strength") -> float:
 
 
 def rest_coordinates(space) -> np.ndarray:
-    """(d,) the Viseme Space coordinates of the face at rest (no deformation)."""
-    return np.asarray(space.encode(np.zeros(np.asarray(space.mean).shape)), dtype=np.float64)
+    """(d,) the Viseme Space coordinates of the face at rest (no deformation): the least-squares
+    solution of ``mean + components^T c = 0``."""
+    if hasattr(space, "encode"):
+        return np.asarray(space.encode(np.zeros(np.asarray(space.mean).shape)), dtype=np.float64)
+    comp = np.asarray(space.components, dtype=np.float64)
+    a = comp.reshape(comp.shape[0], -1).T
+    return np.linalg.lstsq(a, -np.asarray(space.mean, dtype=np.float64).reshape(-1),
+                           rcond=None)[0]
 
 
 def apply_articulation(curves: np.ndarray, rest: np.ndarray, strength: float) -> np.ndarray:
@@ -301,7 +307,8 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     curves = speech_curves(instances, visemes, times, variant=doc.variant, lam=doc.lam,
                            hold=doc.hold, offsets=doc.offsets(), weights=doc.weights())
     strength = float(articulation) * float(getattr(doc, "articulation", 1.0))
-    curves = apply_articulation(curves, rest_coordinates(space), strength)
+    if strength != 1.0:
+        curves = apply_articulation(curves, rest_coordinates(space), strength)
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],

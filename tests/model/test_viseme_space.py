@@ -178,10 +178,14 @@ def test_personalise_weights_and_copy(built):
     for v, p in one.items():
         assert np.allclose(p.mean, copy[v].mean) and np.allclose(p.cov, copy[v].cov)
     w = {ids[0]: 1.6, ids[1]: -0.9, ids[2]: 0.3}
-    mixed = vis.personalise(w)
+    mixed = vis.personalise(w, shrink=None)                    # the projection as it is
     v = vis.viseme_names()[0]
     expect = sum(wi * vis.persons[k][v].mean for k, wi in w.items())
     assert np.allclose(mixed[v].mean, expect)
+    # regularised halfway to uniform weights (issue 20): u + 0.5 (w - u), still summing to 1
+    half = vis.personalise(w, shrink=0.5)
+    expect = sum((1 / 3 + 0.5 * (wi - 1 / 3)) * vis.persons[k][v].mean for k, wi in w.items())
+    assert np.allclose(half[v].mean, expect)
     assert np.all(np.linalg.eigvalsh(mixed[v].cov) > 0)        # negative weight, still SPD
     with pytest.raises(UserError, match="nobody"):
         vis.personalise({"nobody": 1.0})
