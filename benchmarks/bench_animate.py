@@ -356,25 +356,57 @@ def pick(results: list[tuple[tuple, dict]]) -> tuple:
     return min(results, key=lambda kr: _ratio_miss(kr[1]))[0]
 
 
+def gain_band(r: dict) -> tuple[float, float] | None:
+    """The articulation gains that bring every range ratio of ``r`` (measured at gain 1) into
+    RATIO_BAND (the spans scale with the gain), or None when no gain does."""
+    lo = max(RATIO_BAND[0] / max(v, 1e-9) for v in r["ratio"].values())
+    hi = min(RATIO_BAND[1] / max(v, 1e-9) for v in r["ratio"].values())
+    return (lo, hi) if lo <= hi else None
+
+
 def choose(ev: Evaluator, persons, log=print) -> dict:
-    """Defaults from the TRAIN sentences only (see :func:`pick`)."""
+    """Defaults from the TRAIN sentences only.
+
+    1. Every (lambda, hold, personalisation shrink) of the grid at gain 1.
+    2. Each setting's articulation gain: the one nearest to 1 that puts all three range ratios
+       (median over the sentences) in RATIO_BAND (a gain scales every deformation about the
+       rest face, so every span by the same factor); settings no gain brings into the band
+       are out.
+    3. The five with the least lip vertex error at gain 1 are scored again at their gain; of
+       those, the least lip vertex error wins (:func:`pick`). When no setting can be brought
+       into the band, the one whose worst ratio is nearest to 1 (at gain 1).
+    """
     grid = []
     for shrink in SHRINKS:
         for hold in HOLDS:
             for lam in LAM_GRID:
                 r = ev.score(Setting(variant="full", lam=lam, hold=hold, shrink=shrink),
                              persons, "train")
-                grid.append(((lam, hold, shrink), r))
+                grid.append(((lam, hold, shrink, 1.0), r))
+                band = gain_band(r)
                 log(f"  full lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
                     f"{r['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
                                                              r["ratio"].items())
-                    + (" *" if _feasible(r) else ""))
-    lam_f, hold, shrink = pick(grid)
+                    + (f", gain {band[0]:.2f}-{band[1]:.2f}" if band else ""))
+    candidates = sorted([(k, r) for k, r in grid if gain_band(r)], key=lambda kr: kr[1]["lip"])
+    rescored = []
+    for (lam, hold, shrink, _), r in candidates[:5]:
+        lo, hi = gain_band(r)
+        gain = float(np.clip(1.0, lo, hi))
+        r2 = ev.score(Setting(variant="full", lam=lam, hold=hold, shrink=shrink,
+                              articulation=gain), persons, "train")
+        rescored.append(((lam, hold, shrink, gain), r2))
+        log(f"  at gain {gain:.3f}: lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
+            f"{r2['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
+                                                     r2["ratio"].items()))
+    lam_f, hold, shrink, gain = pick(rescored) if rescored else pick(grid)
     best = {"full": lam_f}
-    table = {"full": [[k[0], k[1], k[2], r["lip"], r["ratio"]] for k, r in grid]}
+    table = {"full": [[k[0], k[1], k[2], r["lip"], r["ratio"]] for k, r in grid],
+             "rescored": [[*k, r["lip"], r["ratio"]] for k, r in rescored]}
     for variant in ("radius", "equal"):
-        rs = [((lam,), ev.score(Setting(variant=variant, lam=lam, hold=hold, shrink=shrink),
-                                persons, "train")) for lam in LAM_GRID]
+        rs = [((lam,), ev.score(Setting(variant=variant, lam=lam, hold=hold, shrink=shrink,
+                                        articulation=gain), persons, "train"))
+              for lam in LAM_GRID]
         best[variant] = pick(rs)[0]
         table[variant] = [[k[0], r["lip"], r["ratio"]] for k, r in rs]
         log(f"  {variant:<7} lambda " + " ".join(f"{k[0]:.0e}:{r['lip']:.2f}/"
@@ -383,19 +415,19 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
     variant = "full"
     pauses = [0.0, 0.04, 0.08, 0.12, 0.16, 0.25]
     ps = [ev.score(Setting(variant=variant, lam=best[variant], hold=hold, shrink=shrink,
-                           min_pause=m, aligner_style=True), persons, "train",
-                   amplitude=False)["lip"] for m in pauses]
+                           articulation=gain, min_pause=m, aligner_style=True), persons,
+                   "train", amplitude=False)["lip"] for m in pauses]
     min_pause = pauses[int(np.argmin(ps))]
     log("  min-pause (aligner-style tracks) " + " ".join(f"{m:g}:{s:.3f}"
                                                         for m, s in zip(pauses, ps))
         + f"  -> {min_pause:g}")
-    log(f"  chosen: lambda {lam_f:.0e}, hold {hold:g} s, shrink {shrink:g}, "
+    log(f"  chosen: lambda {lam_f:.0e}, hold {hold:g} s, shrink {shrink:g}, gain {gain:.3f}, "
         f"min-pause {min_pause:g} s")
     return {"variant": variant, "lam": best, "hold": hold, "min_pause": min_pause,
-            "personal_shrink": shrink,
+            "personal_shrink": shrink, "articulation_gain": gain,
             "train_lip_mm": {"rule": "least lip vertex error with all range ratios in "
-                                     f"{RATIO_BAND}", **table,
-                             "min_pause": dict(zip(map(str, pauses), ps))}}
+                                     f"{RATIO_BAND} (gain nearest 1 that puts them there)",
+                             **table, "min_pause": dict(zip(map(str, pauses), ps))}}
 
 
 def write_defaults(chosen: dict, path: Path) -> None:
@@ -406,6 +438,7 @@ def write_defaults(chosen: dict, path: Path) -> None:
                    "the held-out sentences it reports)",
            "variant": chosen["variant"], "lam": chosen["lam"], "hold": chosen["hold"],
            "min_pause": chosen["min_pause"], "personal_shrink": chosen["personal_shrink"],
+           "articulation_gain": chosen["articulation_gain"],
            "train_lip_mm": chosen["train_lip_mm"]}
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
 
@@ -543,28 +576,32 @@ def _load() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
+def _g(d: dict) -> float:
+    return float(d.get("articulation_gain", 1.0))
+
+
 METHODS = {
     "(a) spline, full W=S^-1": lambda d: Setting(variant="full", lam=d["lam"]["full"],
-                                                 hold=d["hold"], min_pause=d["min_pause"]),
+                                                 hold=d["hold"], min_pause=d["min_pause"], articulation=_g(d)),
     "(a) spline, radius 1/r": lambda d: Setting(variant="radius", lam=d["lam"]["radius"],
-                                                hold=d["hold"], min_pause=d["min_pause"]),
+                                                hold=d["hold"], min_pause=d["min_pause"], articulation=_g(d)),
     "(a) default, no lip seal": lambda d: Setting(variant=d["variant"],
                                                   lam=d["lam"][d["variant"]], hold=d["hold"],
-                                                  min_pause=d["min_pause"], seal=False),
+                                                  min_pause=d["min_pause"], seal=False, articulation=_g(d)),
     "(b) linear interpolation": lambda d: Setting(method="linear", hold=d["hold"],
-                                                  min_pause=d["min_pause"]),
+                                                  min_pause=d["min_pause"], articulation=_g(d)),
     "(c) spline, equal weights": lambda d: Setting(variant="equal", lam=d["lam"]["equal"],
-                                                   hold=d["hold"], min_pause=d["min_pause"]),
+                                                   hold=d["hold"], min_pause=d["min_pause"], articulation=_g(d)),
     "(d) default, copied visemes": lambda d: Setting(variant=d["variant"],
                                                      lam=d["lam"][d["variant"]], hold=d["hold"],
-                                                     min_pause=d["min_pause"], visemes="copied"),
-    "(e) OpenFaceFX curves": lambda d: Setting(method="ofx", min_pause=d["min_pause"]),
+                                                     min_pause=d["min_pause"], visemes="copied", articulation=_g(d)),
+    "(e) OpenFaceFX curves": lambda d: Setting(method="ofx", min_pause=d["min_pause"], articulation=_g(d)),
     "(f) default, copied from the least similar": lambda d: Setting(
         variant=d["variant"], lam=d["lam"][d["variant"]], hold=d["hold"],
-        min_pause=d["min_pause"], visemes="farthest"),
+        min_pause=d["min_pause"], visemes="farthest", articulation=_g(d)),
     "(g) default, the 20 viseme points only": lambda d: Setting(
         variant=d["variant"], lam=d["lam"][d["variant"]], hold=d["hold"],
-        min_pause=d["min_pause"], visemes="visemes-only"),
+        min_pause=d["min_pause"], visemes="visemes-only", articulation=_g(d)),
 }
 
 

@@ -96,13 +96,18 @@ class PerformanceRig:
 
     def generated_curves(self, doc) -> np.ndarray:
         """(T, 16) the curves as generated, without the animator's viseme edits."""
-        from app.model.animate import apply_articulation, rest_coordinates, speech_curves
+        from app.model.animate import (
+            apply_articulation,
+            natural_gain,
+            rest_coordinates,
+            speech_curves,
+        )
         from app.model.trajectory import frame_times
 
         times = frame_times(doc.start, doc.end, doc.fps)
         c = speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
                           lam=doc.lam, hold=doc.hold)
-        strength = self.articulation * float(doc.articulation)
+        strength = natural_gain() * self.articulation * float(doc.articulation)
         return c if strength == 1.0 else apply_articulation(c, rest_coordinates(self.space),
                                                             strength)
 

@@ -58,6 +58,16 @@ def check_articulation(value, what: str = "articulation strength") -> float:
     return v
 
 
+def natural_gain() -> float:
+    """The articulation gain that strength 1 stands for: measured on the train sentences of the
+    reference library (``articulation_gain`` of ``resources/animation/defaults.json``, chosen by
+    ``benchmarks/bench_animate.py --choose`` so that the synthesis moves over the same range as
+    the speakers; a mean target per phoneme alone moves less than the tokens it averages)."""
+    from app.model.trajectory import animation_defaults
+
+    return float(animation_defaults().get("articulation_gain", 1.0))
+
+
 def rest_coordinates(space) -> np.ndarray:
     """(d,) the Viseme Space coordinates of the face at rest (no deformation): the least-squares
     solution of ``mean + components^T c = 0``."""
@@ -306,14 +316,14 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     times = frame_times(doc.start, doc.end, doc.fps)
     curves = speech_curves(instances, visemes, times, variant=doc.variant, lam=doc.lam,
                            hold=doc.hold, offsets=doc.offsets(), weights=doc.weights())
-    strength = float(articulation) * float(getattr(doc, "articulation", 1.0))
+    strength = natural_gain() * float(articulation) * float(getattr(doc, "articulation", 1.0))
     if strength != 1.0:
         curves = apply_articulation(curves, rest_coordinates(space), strength)
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],
             "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name,
-            "articulation": strength}
+            "articulation": strength / natural_gain()}
     return build_clip(character, space, curves, times, doc.fps, tongue=tongue_curves(tr, times),
                       closure=bilabial_closure(instances, times) if seal else None,
                       emotions=doc.emotions, emotion_fields=emotion_fields,
