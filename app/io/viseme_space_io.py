@@ -19,6 +19,11 @@ key                                 shape           meaning
 ``viseme_space/viseme_counts``      (P, V) int64    frames per viseme (0: the person lacks it)
 ``viseme_space/reference_neutrals`` (P, n, 3)       mm, the reference persons' neutral faces
                                                     (for Face Space weights of a character)
+``viseme_space/target_means``       (P, K, 16)      SD, phoneme and phoneme-in-context targets
+                                                    (optional; their keys in the value's
+                                                    ``targets``; :mod:`app.model.phone_targets`)
+``viseme_space/target_covs``        (P, K, 16, 16)  SD^2, their covariances
+``viseme_space/target_counts``      (P, K) int64    frames per target
 ==================================  ==============  ===========================================
 """
 
@@ -34,6 +39,7 @@ KEY = "viseme_space"
 VERSION = 1
 _ARRAYS = ("mixing", "unmixing", "mean", "pca_mixing", "pca_sd", "explained", "rotation",
            "viseme_means", "viseme_covs", "viseme_counts", "reference_neutrals")
+_TARGET_ARRAYS = ("target_means", "target_covs", "target_counts")
 
 
 def _check_doc(doc) -> str | None:
@@ -47,6 +53,9 @@ def _check_doc(doc) -> str | None:
             return f"'{k}' must be a non-empty list of strings"
     if not isinstance(doc.get("info", {}), dict):
         return "'info' must be an object"
+    t = doc.get("targets", [])
+    if not isinstance(t, list) or not all(isinstance(x, str) for x in t):
+        return "'targets' must be a list of strings"
     return None
 
 
@@ -90,8 +99,16 @@ def viseme_space_entries(space: VisemeSpace, visemes: VisemeSet, reference_neutr
               "explained": space.explained, "rotation": space.rotation,
               "viseme_means": means, "viseme_covs": covs, "viseme_counts": counts,
               "reference_neutrals": neutrals}
+    keys = visemes.target_names()
+    if keys:
+        arrays["target_means"] = np.array([[visemes.targets[p][t].mean for t in keys]
+                                           for p in persons])
+        arrays["target_covs"] = np.array([[visemes.targets[p][t].cov for t in keys]
+                                          for p in persons])
+        arrays["target_counts"] = np.array([[visemes.targets[p][t].n_samples for t in keys]
+                                            for p in persons], dtype=np.int64)
     value = {"version": VERSION, "names": list(space.names), "persons": persons,
-             "visemes": names, "info": _json_info(space.info)}
+             "visemes": names, "info": _json_info(space.info), "targets": keys}
     return value, {f"{KEY}/{name}": np.asarray(arr) for name, arr in arrays.items()}
 
 
@@ -155,13 +172,33 @@ def load_viseme_space(project) -> tuple[VisemeSpace, VisemeSet, np.ndarray]:
         sets[pid] = {v: VisemePoint(arr["viseme_means"][i, j], arr["viseme_covs"][i, j],
                                     int(arr["viseme_counts"][i, j]))
                      for j, v in enumerate(vis) if arr["viseme_counts"][i, j] > 0}
-    return space, VisemeSet(sets), arr["reference_neutrals"].astype(np.float64)
+    targets = {}
+    keys = doc.get("targets", [])
+    if keys:
+        t = {}
+        for name in _TARGET_ARRAYS:
+            a = project.get_array(f"{KEY}/{name}", None)
+            if a is None or a.dtype.kind not in "fiu" or not np.all(np.isfinite(a)):
+                raise InputFileError(where, "missing or not finite numbers",
+                                     field=f"{KEY}/{name}")
+            t[name] = np.asarray(a)
+        shapes = {"target_means": (len(persons), len(keys), k),
+                  "target_covs": (len(persons), len(keys), k, k),
+                  "target_counts": (len(persons), len(keys))}
+        for name, shape in shapes.items():
+            if t[name].shape != shape:
+                raise InputFileError(where, f"shape {t[name].shape}, expected {shape}",
+                                     field=f"{KEY}/{name}")
+        targets = {pid: {key: VisemePoint(t["target_means"][i, j], t["target_covs"][i, j],
+                                          int(t["target_counts"][i, j]))
+                         for j, key in enumerate(keys)} for i, pid in enumerate(persons)}
+    return space, VisemeSet(sets, targets), arr["reference_neutrals"].astype(np.float64)
 
 
 def stored_bytes(project) -> int:
     """Bytes of the Viseme Space arrays (uncompressed)."""
     total = 0
-    for name in _ARRAYS:
+    for name in _ARRAYS + _TARGET_ARRAYS:
         a = project.get_array(f"{KEY}/{name}", None)
         if a is not None:
             total += a.nbytes

@@ -21,7 +21,10 @@ def _model(n=50, d=16, seed=0):
             a = rng.normal(size=(d, d))
             pts[v] = VisemePoint(rng.normal(size=d), a @ a.T + np.eye(d), int(rng.integers(3, 9)))
         persons[p] = pts
-    return space, VisemeSet(persons)
+    targets = {p: {"AA": VisemePoint(rng.normal(size=d), np.eye(d), 4),
+                   "AA|labial_sil": VisemePoint(rng.normal(size=d), 2 * np.eye(d), 5)}
+               for p in persons}
+    return space, VisemeSet(persons, targets)
 
 
 def test_round_trip(tmp_path):
@@ -37,6 +40,9 @@ def test_round_trip(tmp_path):
             assert q.n_samples == pt.n_samples
     w = {"ref00": 0.25, "ref01": 0.75}
     assert np.allclose(v2.personalise(w)["vowel_open"].mean, vis.personalise(w)["vowel_open"].mean)
+    assert v2.target_names() == ["AA", "AA|labial_sil"]
+    assert np.allclose(v2.personalise(w).targets["AA"].mean, vis.personalise(w).targets["AA"].mean)
+    assert np.allclose(v2.targets["ref01"]["AA|labial_sil"].cov, 2 * np.eye(16))
 
 
 def test_broken_file_is_named(tmp_path):

@@ -41,6 +41,12 @@ def test_round_trip_through_a_saved_project(built, tmp_path):
             assert np.array_equal(vis2.persons[pid][v].cov, pt.cov)
             assert vis2.persons[pid][v].n_samples == pt.n_samples
     assert np.array_equal(neutrals, np.stack([d.neutral for d in data]))
+    # the phoneme targets (issue 20) come back too
+    assert vis.target_names() and vis2.target_names() == vis.target_names()
+    key = vis.target_names()[0]
+    for pid in vis.person_ids:
+        assert np.array_equal(vis2.targets[pid][key].mean, vis.targets[pid][key].mean)
+        assert np.array_equal(vis2.targets[pid][key].cov, vis.targets[pid][key].cov)
     x = data[0].deformations[:3].astype(np.float64)
     assert np.allclose(space2.encode(x), space.encode(x))
 
