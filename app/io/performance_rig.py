@@ -56,7 +56,9 @@ class PerformanceRig:
         if person not in persons:
             raise UserError(f"no visemes captured on {person!r}; the speech model has "
                             f"{', '.join(persons) or 'none'}")
-        self.visemes, self.viseme_source = self.viseme_set.copy_from(person), person
+        copy = getattr(self.viseme_set, "copy_from", None)       # keeps the phoneme targets
+        self.visemes = copy(person) if copy is not None else dict(persons[person])
+        self.viseme_source = person
 
     @property
     def template(self):

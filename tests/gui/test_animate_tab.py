@@ -226,3 +226,36 @@ def test_phoneme_file_regenerate_and_bad_input(window, qtbot, synthetic_model, t
     assert list(tab.doc.offsets()) == [aa2]
     window.undo_stack.undo()
     assert set(tab.doc.offsets()) == {aa, iy}
+
+
+def test_articulation_slider_is_one_undo_step_per_change(window, qtbot, synthetic_model,
+                                                         tmp_path):
+    """Issue 20: the articulation strength of the performance, 50-150 %, stored in the
+    document; a click is one undo step, a drag one step in all; the motion scales."""
+    tab = window.tab_pages["Animate"]
+    stack = window.undo_stack
+    tsv = tmp_path / "ma.tsv"
+    tsv.write_text("start\tend\tphone\n0.0\t0.2\tSIL\n0.2\t0.3\tM\n0.3\t0.5\tAA\n0.5\t0.6\tP\n"
+                   "0.6\t0.8\tIY\n0.8\t1.0\tSIL\n")
+    tab.generate(phonemes=str(tsv), show_dialog=False)
+    qtbot.waitUntil(lambda: tab.doc is not None, timeout=30_000)
+    assert tab.artic_slider.value() == 100 and tab.artic_slider.isEnabled()
+    assert "natural" in tab.artic_slider.toolTip() and "undo" in tab.artic_slider.toolTip()
+    n = stack.count()
+    rest = tab.clip.character.vertices
+    motion0 = np.abs(tab.clip.skins() - rest).max()
+    tab.artic_slider.setValue(140)                              # a click: one step
+    assert tab.doc.articulation == pytest.approx(1.4) and stack.count() == n + 1
+    assert "Articulation 140 %" in stack.undoText()
+    assert np.abs(tab.clip.skins() - rest).max() > 1.2 * motion0
+    tab.artic_slider.sliderPressed.emit()                        # a drag: one step in all
+    tab.artic_slider.setSliderDown(True)
+    for v in (120, 90, 70):
+        tab.artic_slider.setValue(v)
+    tab.artic_slider.setSliderDown(False)
+    assert stack.count() == n + 2 and tab.doc.articulation == pytest.approx(0.7)
+    stack.undo()
+    assert tab.doc.articulation == pytest.approx(1.4) and tab.artic_slider.value() == 140
+    stack.undo()
+    assert tab.doc.articulation == 1.0 and tab.artic_slider.value() == 100
+    assert "articulation 100 %" in tab.artic_label.text()
