@@ -33,7 +33,6 @@ from PySide6.QtWidgets import (
     QGroupBox,
     QHBoxLayout,
     QLabel,
-    QLineEdit,
     QMenu,
     QMessageBox,
     QPushButton,
@@ -51,6 +50,7 @@ from app.model import timeline_edits as te
 from app.model.commands import SetValue
 from app.model.performance_doc import PerformanceDoc
 from app.model.playback import Playback
+from app.views.animate_controls import build_articulation, build_source_row
 from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
 from app.views.timeline import TimelineView, component_colour
 from app.views.undo import push
@@ -98,34 +98,7 @@ class AnimateTab(QWidget):
         outer = QVBoxLayout(self)
         outer.setContentsMargins(4, 4, 4, 4)
 
-        src = QHBoxLayout()
-        self.text_edit = QLineEdit()
-        self.text_edit.setPlaceholderText("Text to speak, e.g. Hello there, my friend.")
-        self.text_edit.setToolTip("English text: spoken with espeak-ng, aligned to phonemes, "
-                                  "turned into visemes (Enter)")
-        self.text_edit.returnPressed.connect(self.generate_from_text)
-        self.speak_button = QPushButton("New from text")
-        self.speak_button.setToolTip("Make a new performance that speaks the text")
-        self.speak_button.clicked.connect(self.generate_from_text)
-        self.file_button = QPushButton("Phoneme file...")
-        self.file_button.setToolTip("New performance from a TextGrid, HTK/Festival .lab, "
-                                    "TSV/CSV (start, end, phone in s) or espeak .pho file")
-        self.file_button.clicked.connect(self._ask_phoneme_file)
-        self.audio_button = QPushButton("Audio + transcript...")
-        self.audio_button.setToolTip("New performance from a recording (WAV/FLAC) and a text "
-                                     "file of the words spoken in it (aligned to phonemes)")
-        self.audio_button.clicked.connect(self._ask_audio_transcript)
-        self.fps_spin = QDoubleSpinBox()
-        self.fps_spin.setRange(1.0, 240.0)
-        self.fps_spin.setValue(25.0)
-        self.fps_spin.setSuffix(" fps")
-        self.fps_spin.setToolTip("Frame rate of new performances (frames per second)")
-        src.addWidget(self.text_edit, 1)
-        src.addWidget(self.speak_button)
-        src.addWidget(self.file_button)
-        src.addWidget(self.audio_button)
-        src.addWidget(self.fps_spin)
-        outer.addLayout(src)
+        outer.addLayout(build_source_row(self))
 
         row = QHBoxLayout()
         self.perf_combo = QComboBox()
@@ -138,18 +111,7 @@ class AnimateTab(QWidget):
                                       "from the reference persons) or those captured on one "
                                       "reference person")
         self.visemes_combo.activated.connect(self._on_visemes_source)
-        self.artic_slider = QSlider(Qt.Horizontal)
-        self.artic_slider.setRange(50, 150)
-        self.artic_slider.setValue(100)
-        self.artic_slider.setMaximumWidth(140)
-        self.artic_slider.setToolTip(
-            "Articulation strength of this performance: how far the jaw drops and the lips "
-            "open, round and close, as a share of the natural amplitude measured on the "
-            "reference speakers (50-150 %, 100 % = natural; on top of the character's own). "
-            "One undo step per change")
-        self.artic_slider.sliderPressed.connect(self._on_slider_press)
-        self.artic_slider.valueChanged.connect(self._on_articulation_change)
-        self.artic_label = QLabel("articulation 100 %")
+        build_articulation(self)
         self.play_button = QPushButton("Play")
         self.play_button.setToolTip("Play / pause at the performance's frame rate (Space)")
         self.play_button.clicked.connect(self.playback.toggle)
