@@ -329,9 +329,9 @@ def aligner_gaps(track: PhonemeTrack, *, seed: int) -> PhonemeTrack:
 
 
 # ------------------------------------------------------------------------------------ choosing
-LAM_GRID = [10.0 ** e for e in np.arange(-7.0, -2.99, 0.5)]
-HOLDS = [0.0, 0.03, 0.1]
-SHRINKS = [0.0, 0.5, 1.0]
+LAM_GRID = [1e-6, 1e-5, 3e-5, 1e-4, 3e-4]
+HOLDS = [0.0, 0.1]
+SHRINKS = [0.0, 0.25, 0.5, 1.0]
 RATIO_BAND = (0.9, 1.1)
 
 

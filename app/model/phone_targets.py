@@ -13,6 +13,15 @@ support, backing off:
 2. the phoneme: ``"AA"``, with at least :data:`MIN_PHONE_TOKENS` tokens per person;
 3. the viseme of the instance (the paper's point).
 
+Beside the context, a token's *duration* decides how far it gets (short, unstressed tokens fall
+short of their target: Lindblom's undershoot): each phone's tokens are split at the median
+duration of that phone over all the reference persons (``"AA>0.16"``: tokens of more than
+0.16 s, ``"AA<0.16"`` the others; the threshold is in the key, so that the synthesis can sort
+an instance the same way). The order of preference is context with duration
+(``"AA|labial_other>0.16"``), duration, context, phoneme, viseme. Without the duration split a
+target per phoneme averages long and short tokens, and the face moves over a smaller range
+than the speakers (the 5-95 % span of protrusion 0.72x, aperture 0.84x).
+
 Each target is, like a viseme, the mean of the Viseme Space coordinates of the frames in the
 middle third of each token, with its own covariance (shrunk towards the person's pooled
 within-token covariance), which the spline's attraction uses. The 20 visemes stay what the
@@ -74,6 +83,31 @@ def context_key(unit: str, left: str, right: str) -> str:
     return f"{unit}{SEP}{neighbour_class(left)}_{neighbour_class(right)}"
 
 
+def duration_key(key: str, duration: float, threshold: float) -> str:
+    """``key`` with the token's duration class at ``threshold`` s (in the key)."""
+    return f"{key}{'>' if duration > threshold else '<'}{threshold:.2f}"
+
+
+def _base(key: str) -> str:
+    """The phone or context key without its duration class."""
+    for c in "<>":
+        if c in key:
+            return key[:key.index(c)]
+    return key
+
+
+def duration_thresholds(persons: Sequence, fps: float = 25.0) -> dict[str, float]:
+    """unit phone -> the median duration (s, to 0.01 s) of its tokens over the persons'
+    frames (``.phones``, ``.visemes``, ``.takes``, ``.fps``)."""
+    durs: dict[str, list[float]] = {}
+    for d in persons:
+        rate = float(getattr(d, "fps", fps) or fps)
+        for unit, _, s, e, _ in _tokens(list(d.phones), list(d.visemes), d.takes):
+            if unit is not None:
+                durs.setdefault(unit, []).append((e - s) / rate)
+    return {u: round(float(np.median(v)), 2) for u, v in durs.items()}
+
+
 def _edge(phone: str, side: int) -> str:
     """The part of a diphthong that touches a neighbour (``side`` -1: its end, 0: its start)."""
     from app.model.transcription import phone_rules
@@ -97,9 +131,11 @@ def _tokens(phones: Sequence[str], visemes: Sequence[str], takes: np.ndarray):
 
 
 def target_points(coords: np.ndarray, phones: Sequence[str], visemes: Sequence[str],
-                  takes: np.ndarray, *, prior_frames: float = PRIOR_FRAMES) -> dict:
+                  takes: np.ndarray, *, prior_frames: float = PRIOR_FRAMES,
+                  thresholds: dict[str, float] | None = None, fps: float = 25.0) -> dict:
     """One person's targets ``key -> (mean (d,), cov (d, d), frames, tokens)`` from the (T, d)
-    coordinates of its frames, with their phone and viseme labels and takes."""
+    coordinates of its frames, with their phone and viseme labels and takes; ``thresholds``
+    (unit phone -> s, :func:`duration_thresholds`) adds the duration classes."""
     c = np.asarray(coords, dtype=np.float64)
     toks = _tokens(list(phones), list(visemes), takes)
     groups: dict[str, list[np.ndarray]] = {}
@@ -113,14 +149,19 @@ def target_points(coords: np.ndarray, phones: Sequence[str], visemes: Sequence[s
         left = _edge(toks[k - 1][1], -1) if k > 0 and toks[k - 1][4] == take else "SIL"
         right = _edge(toks[k + 1][1], 0) if k + 1 < len(toks) and toks[k + 1][4] == take \
             else "SIL"
+        ctx = context_key(unit, left, right)
         groups.setdefault(unit, []).append(idx)
-        groups.setdefault(context_key(unit, left, right), []).append(idx)
+        groups.setdefault(ctx, []).append(idx)
+        if thresholds and unit in thresholds:
+            dur = length / float(fps)
+            groups.setdefault(duration_key(unit, dur, thresholds[unit]), []).append(idx)
+            groups.setdefault(duration_key(ctx, dur, thresholds[unit]), []).append(idx)
     keep = {key: toks_ for key, toks_ in groups.items()
             if len(toks_) >= (MIN_CONTEXT_TOKENS if SEP in key else MIN_PHONE_TOKENS)}
     if not keep:
         return {}
     d = c.shape[1]
-    phone_keys = [k for k in keep if SEP not in k]
+    phone_keys = [k for k in keep if SEP not in k and _base(k) == k]
     dev = [c[np.concatenate(keep[k])] - c[np.concatenate(keep[k])].mean(0) for k in phone_keys]
     dev = np.concatenate(dev) if dev else np.zeros((0, d))
     pooled = dev.T @ dev / max(len(dev) - len(phone_keys), 1)
@@ -136,9 +177,11 @@ def target_points(coords: np.ndarray, phones: Sequence[str], visemes: Sequence[s
     return out
 
 
-def instance_keys(instances: Sequence) -> list[list[str]]:
-    """For each viseme instance (``.viseme``, ``.phoneme``) the target keys to try, most
-    specific first (context, phone); the caller falls back on the viseme."""
+def instance_keys(instances: Sequence, thresholds: dict[str, float] | None = None
+                  ) -> list[list[str]]:
+    """For each viseme instance (``.viseme``, ``.phoneme``, ``.start``, ``.end``) the target
+    keys to try, most specific first (context with duration, duration, context, phone; the
+    duration classes when ``thresholds`` has the phone); the caller falls back on the viseme."""
     units = [unit_phone(v.phoneme, v.viseme) if v.phoneme else None for v in instances]
     phones = [v.phoneme if u is not None else "SIL" for v, u in zip(instances, units)]
     out = []
@@ -154,5 +197,21 @@ def instance_keys(instances: Sequence) -> list[list[str]]:
             left = "SIL"                                   # a gap before it is a pause
         if k + 1 < len(units) and instances[k + 1].start - instances[k].end > 1e-6:
             right = "SIL"
-        out.append([context_key(u, left, right), u])
+        ctx = context_key(u, left, right)
+        if thresholds and u in thresholds:
+            dur = float(instances[k].end - instances[k].start)
+            out.append([duration_key(ctx, dur, thresholds[u]), duration_key(u, dur, thresholds[u]),
+                        ctx, u])
+        else:
+            out.append([ctx, u])
+    return out
+
+
+def thresholds_of(keys) -> dict[str, float]:
+    """unit phone -> duration threshold (s), read back from target keys (``"AA>0.16"``)."""
+    out = {}
+    for k in keys:
+        for c in "<>":
+            if c in k and SEP not in k:
+                out[k[:k.index(c)]] = float(k[k.index(c) + 1:])
     return out

@@ -310,9 +310,9 @@ def keys_from_instances(instances: Sequence, visemes: Mapping[str, object], *,
     keys: list[Key] = []
     targets = getattr(visemes, "targets", None) or {}
     if targets:
-        from app.model.phone_targets import instance_keys
+        from app.model.phone_targets import instance_keys, thresholds_of
 
-        candidates = instance_keys(instances)
+        candidates = instance_keys(instances, thresholds_of(targets))
     for k, inst in enumerate(instances):
         v = visemes.get(inst.viseme)
         if targets and v is not None:

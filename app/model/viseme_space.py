@@ -490,6 +490,11 @@ def _fit(data, template, *, n_components, seed, progress, min_frames, missing, i
     report(progress, 0.8, "visemes")
     # coordinates of the training frames: per-person centring is undone (global origin)
     vis, targets = {}, {}
+    thresholds = None
+    if all(getattr(d, "phones", None) is not None for d in data):
+        from app.model.phone_targets import duration_thresholds
+
+        thresholds = duration_thresholds(data)
     row = 0
     for d, m in zip(data, person_means):
         c = coords[row:row + d.n_frames] + (m - mean) @ unmixing.T
@@ -499,8 +504,10 @@ def _fit(data, template, *, n_components, seed, progress, min_frames, missing, i
         if getattr(d, "phones", None) is not None:
             from app.model.phone_targets import target_points
 
-            targets[d.person_id] = {k: VisemePoint(mu, cov, n) for k, (mu, cov, n, _) in
-                                    target_points(c, d.phones, d.visemes, d.takes).items()}
+            targets[d.person_id] = {
+                k: VisemePoint(mu, cov, n) for k, (mu, cov, n, _) in target_points(
+                    c, d.phones, d.visemes, d.takes, thresholds=thresholds,
+                    fps=float(getattr(d, "fps", 25.0))).items()}
     space = VisemeSpace(components=ica_modes, mean=mean.reshape(n, 3), names=names,
                         unmixing=unmixing, pca_components=pca_modes, pca_sd=sd,
                         explained=explained, rotation=r,

@@ -47,6 +47,8 @@ class PersonFrames:
     #: (T,) ARPAbet phone label per frame ("SIL" in pauses), or None when the takes came
     #: without phones (then the synthesis backs off to the visemes alone)
     phones: list[str] | None = None
+    #: frame rate of the takes (frames/s), for the phone durations of the targets
+    fps: float = 25.0
 
     @property
     def n_frames(self) -> int:
@@ -152,6 +154,11 @@ def resolve_persons(library, persons) -> list[str]:
     return ids
 
 
+def library_fps(library) -> float:
+    """The frame rate the library's performances are simulated at (frames/s)."""
+    return 25.0
+
+
 def library_training_data(library, *, persons=None, sentences="train", source: str = "dots",
                           progress: ProgressFn | None = None, warp_errors: WarpErrors | None = None,
                           warp_options: dict | None = None, layouts: dict | None = None,
@@ -221,7 +228,8 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
             done += 1
             report(progress, done / steps, f"{pid}: {s.id}")
         out.append(PersonFrames(pid, neutral, np.concatenate(defs), labels,
-                                np.concatenate(takes), take_ids, phones))
+                                np.concatenate(takes), take_ids, phones,
+                                float(library_fps(library))))
         if cache:
             store[key] = out[-1]
     return out
