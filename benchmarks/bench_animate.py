@@ -369,11 +369,12 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
 
     1. Every (lambda, hold, personalisation shrink) of the grid at gain 1.
     2. Each setting's articulation gain: the one nearest to 1 that puts all three range ratios
-       (median over the sentences) in RATIO_BAND (a gain scales every deformation about the
-       rest face, so every span by the same factor); settings no gain brings into the band
-       are out.
-    3. The five with the least lip vertex error at gain 1 are scored again at their gain; of
-       those, the least lip vertex error wins (:func:`pick`). When no setting can be brought
+       (median over the sentences) in RATIO_BAND, a tenth of the band inside its edge (a gain
+       scales every deformation about the rest face, so every span by nearly the same factor;
+       the lip contact makes it not exactly so); settings no gain brings into the band are out.
+    3. The five with the least lip vertex error at gain 1 are scored again at their gain (up to
+       three times, the gain corrected by the measured ratios); of those, the least lip vertex
+       error among the ones in the band wins (:func:`pick`). When no setting can be brought
        into the band, the one whose worst ratio is nearest to 1 (at gain 1).
     """
     grid = []
@@ -391,14 +392,21 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
     candidates = sorted([(k, r) for k, r in grid if gain_band(r)], key=lambda kr: kr[1]["lip"])
     rescored = []
     for (lam, hold, shrink, _), r in candidates[:5]:
-        lo, hi = gain_band(r)
-        gain = float(np.clip(1.0, lo, hi))
-        r2 = ev.score(Setting(variant="full", lam=lam, hold=hold, shrink=shrink,
-                              articulation=gain), persons, "train")
+        band = gain_band(r)
+        for _ in range(3):                 # the spans are nearly, not exactly, linear in it
+            lo, hi = band
+            gain = float(np.clip(1.0, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
+            r2 = ev.score(Setting(variant="full", lam=lam, hold=hold, shrink=shrink,
+                                  articulation=gain), persons, "train")
+            log(f"  at gain {gain:.3f}: lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
+                f"{r2['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
+                                                         r2["ratio"].items()))
+            if _feasible(r2):
+                break
+            band = gain_band({"ratio": {m: v / gain for m, v in r2["ratio"].items()}})
+            if band is None:
+                break
         rescored.append(((lam, hold, shrink, gain), r2))
-        log(f"  at gain {gain:.3f}: lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
-            f"{r2['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
-                                                     r2["ratio"].items()))
     lam_f, hold, shrink, gain = pick(rescored) if rescored else pick(grid)
     best = {"full": lam_f}
     table = {"full": [[k[0], k[1], k[2], r["lip"], r["ratio"]] for k, r in grid],

@@ -57,8 +57,9 @@ def animate(face, track, articulation=1.0):
 
     ch, space, visemes = face
     trn = transcribe(track, min_pause=animation_defaults()["min_pause"])
+    extra = {} if articulation == 1.0 else {"articulation": articulation}
     doc = PerformanceDoc(name="t", source={"kind": "text", "text": "t"}, transcription=trn,
-                         articulation=articulation)
+                         **extra)
     clip = animate_performance(doc, ch.template, space, visemes)
     m = sm.mouth_measures(clip.skins(), ch.template.vertices, sm.mouth_indices(ch.template))
     return clip.times, m
