@@ -75,7 +75,7 @@ def unit_phone(phone: str, viseme: str) -> str | None:
         for part, _ in r.parts:
             if rules[part].cls == viseme:
                 return part
-        return r.parts[0][0]
+        return None                 # a frame the bilabial lead gave to the next viseme
     return p
 
 
@@ -117,13 +117,19 @@ def _edge(phone: str, side: int) -> str:
 
 
 def _tokens(phones: Sequence[str], visemes: Sequence[str], takes: np.ndarray):
-    """Runs of one phone within one take: ``[(unit phone or None, phone, start, end)]``."""
+    """Runs of one phone within one take, a diphthong split into its parts by the frames'
+    visemes: ``[(unit phone or None, phone, start, end, take)]``."""
+    from app.model.transcription import phone_rules
+
+    rules = phone_rules()
+    diph = {p for p, r in rules.items() if r.kind == "diphthong"}
     out = []
     n = len(phones)
     start = 0
     tk = np.asarray(takes)
     for i in range(1, n + 1):
-        if i == n or phones[i] != phones[start] or tk[i] != tk[start]:
+        if i == n or phones[i] != phones[start] or tk[i] != tk[start] or \
+                (phones[i] in diph and visemes[i] != visemes[start]):
             mid = (start + i - 1) // 2
             out.append((unit_phone(phones[start], visemes[mid]), phones[start], start, i, tk[start]))
             start = i

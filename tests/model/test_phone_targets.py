@@ -19,6 +19,7 @@ from app.model.viseme_space import VisemeMap, VisemePoint
 def test_units_and_neighbour_classes():
     assert unit_phone("AY", "vowel_open") == "AA" and unit_phone("AY", "vowel_close_front") == "IH"
     assert unit_phone("S", "lingual_widened") == "S" and unit_phone("SIL", "neutral") is None
+    assert unit_phone("AY", "bilabial_widened") is None        # not one of its parts
     assert [neighbour_class(p) for p in ("SIL", "AA", "UW", "IY", "B", "K")] == [
         "sil", "open", "round", "close", "labial", "other"]
     assert context_key("S", "SIL", "AA") == "S|sil_open"
@@ -47,6 +48,11 @@ def test_targets_from_frames_back_off_and_are_used():
     assert {"S", "AA"} <= set(pts)
     assert pts["AA"][0][0] > 4.0 and pts["S"][0][0] < 1.0
     assert "AA|other_other" in pts and "AA|other_sil" not in pts   # one token only: backed off
+    # a diphthong's frames make two tokens, one per part
+    ph = ["SIL", "AY", "AY", "AY", "AY", "SIL"] * 3
+    vi = ["neutral"] + ["vowel_open"] * 2 + ["vowel_close_front"] * 2 + ["neutral"]
+    pts = target_points(rng.normal(size=(18, 4)), ph, vi * 3, np.zeros(18))
+    assert pts["AA"][3] == 3 and pts["IH"][3] == 3            # tokens
     vis = VisemeMap({"vowel_open": VisemePoint(np.zeros(4), np.eye(4), 5),
                      "lingual_widened": VisemePoint(np.ones(4), np.eye(4), 5)},
                     {"AA": VisemePoint(np.full(4, 7.0), np.eye(4), 5)})
