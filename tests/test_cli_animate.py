@@ -138,4 +138,7 @@ def test_animate_uses_the_projects_viseme_space(tmp_path, tsv, fake_model, templ
                "--project", str(path), "--save-as", "own"])
     assert rc == 0, capsys.readouterr().err
     doc = load_performance(Project.load(path), "own")
-    assert np.allclose(doc.curves, 2.0, atol=1e-6)           # every viseme sits at 2.0
+    from app.model.animate import natural_gain
+
+    # every viseme sits at 2.0; the rest face at 0 (mean 0): the natural gain scales about it
+    assert np.allclose(doc.curves, 2.0 * natural_gain(), atol=1e-6)
