@@ -9,16 +9,8 @@ import cv2
 import numpy as np
 
 from app.capture.gaps import fill_gaps, find_gaps
-from app.capture.track import (
-    FILLED,
-    MISSING,
-    PREDICTED,
-    TRACKED,
-    TrackerSettings,
-    Tracks,
-    _ncc,
-    _Patches,
-)
+from app.capture.patches import FrameMeasure, ncc
+from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, TrackerSettings, Tracks
 
 
 def retrack_dot(source, tracks: Tracks, dot: int, frame: int, uv, *,
@@ -34,7 +26,7 @@ def retrack_dot(source, tracks: Tracks, dot: int, frame: int, uv, *,
     T = tracks.n_frames
     get = (lambda i: frames[i]) if frames is not None else source.gray
     g = get(tracks.start + frame)
-    meas = _Patches(g, st.radius_px)
+    meas = FrameMeasure(g, st.radius_px)
     q, con, ok = meas.refine(np.asarray(uv, dtype=np.float64).reshape(1, 2), iters=3)
     if not ok[0]:
         q = np.asarray(uv, dtype=np.float64).reshape(1, 2)
@@ -56,10 +48,10 @@ def retrack_dot(source, tracks: Tracks, dot: int, frame: int, uv, *,
             c, s2, _ = cv2.calcOpticalFlowPyrLK(cur, prev_g, b, None, **lk)
             if not (s1[0, 0] and s2[0, 0]) or np.linalg.norm(c - p) > st.fb_px:
                 break
-            m = _Patches(cur, st.radius_px)
+            m = FrameMeasure(cur, st.radius_px)
             r, cn, okr = m.refine(b.reshape(1, 2).astype(np.float64))
             if not okr[0] or cn[0] < st.min_contrast_share * ref_con or \
-                    _ncc(m.patches(r), ref)[0] < st.min_ncc:
+                    ncc(m.patches(r), ref)[0] < st.min_ncc:
                 break
             if flags[t, dot] == TRACKED and np.linalg.norm(pos[t, dot] - r[0]) < 1.0:
                 break                                   # joined the existing good track

@@ -13,7 +13,15 @@ import numpy as np
 from app.capture.dot_detect import Assignment, assign_dots, detect_dots
 from app.capture.gaps import fill_gaps
 from app.capture.lift import STABLE_GROUPS, head_motion, lift_tracks, remove_head_motion
-from app.capture.track import FILLED, PREDICTED, TRACKED, TrackerSettings, Tracks, track_dots
+from app.capture.track import (
+    DOUBTFUL,
+    FILLED,
+    PREDICTED,
+    TRACKED,
+    TrackerSettings,
+    Tracks,
+    track_dots,
+)
 from app.errors import UserError
 
 
@@ -77,13 +85,14 @@ def run_tracking(source, *, template, settings: TrackerSettings | None = None, s
     valid = (tracks.flags == TRACKED) & np.isfinite(pts).all(2)
     if fill:
         pts_f, filled = fill_gaps(pts, valid, fill, max_gap=max_gap, rest=neutral)
+        filled &= tracks.flags != DOUBTFUL          # doubtful samples stay (and are shown)
         tracks.flags[filled & (tracks.flags != TRACKED)] = FILLED
         # the filled 3D sample also gives the dot's pixel
         if source.camera is not None:
             f = filled & (tracks.flags == FILLED)
             tracks.positions[f] = source.camera.project(pts_f[f])
         pts = np.where(filled[..., None], pts_f, pts)
-    keep = np.isin(tracks.flags, (TRACKED, PREDICTED, FILLED))
+    keep = np.isin(tracks.flags, (TRACKED, PREDICTED, FILLED, DOUBTFUL))
     pts = np.where(keep[..., None], pts, np.nan)
     stable = np.isin(groups, STABLE_GROUPS)
     motion = head_motion(pts, stable)

@@ -1,25 +1,37 @@
-"""Neighbour-assisted dot tracking: pyramidal Lucas-Kanade with forward-backward and appearance
-checks, dot-centre refinement, prediction of lost dots from their neighbours, re-acquisition.
+"""Neighbour-assisted dot tracking: pyramidal Lucas-Kanade with appearance checks, dot-centre
+refinement, identity checks and their repair, prediction of lost dots from their neighbours,
+re-acquisition.
 
 Per frame t (K dots, positions in px, (u, v)):
 
-1. every dot that was tracked or predicted at t-1 is followed by ``cv2.calcOpticalFlowPyrLK``
-   from its t-1 position; the result is tracked backwards, and a dot whose round trip misses by
+1. every dot that was tracked (or doubtful) at t-1 is followed by ``cv2.calcOpticalFlowPyrLK``:
+   first a shallow pyramid from a motion prior (the median velocity of the dot and its
+   neighbours), then, for the dots that one loses, the full pyramid from the last position;
+   with ``fb_px`` set, the result is tracked backwards and a dot whose round trip misses by
    more than ``fb_px`` fails;
-2. the new position is snapped to the dot's dark centre (black-hat-weighted centroid on a disc,
-   twice), which removes the slow drift of template tracking; a dot whose centre is not dark
-   enough (``min_contrast_share`` of its start contrast) or whose patch no longer looks like its
-   start patch (normalised cross-correlation below ``min_ncc``) fails: it is hidden (rolled-in
-   lips), blurred or out of view;
-3. with neighbour help on, a failed dot is *predicted*: the affine map that carries its
+2. the new position is snapped to the dot's dark centre (darkness-weighted centroid on a disc,
+   twice; :mod:`app.capture.patches`), which removes the slow drift of template tracking; a dot
+   whose centre is not dark enough (``min_contrast_share`` of its start contrast) or whose patch
+   no longer looks like its start patch (normalised cross-correlation below ``min_ncc``) fails:
+   it is hidden (rolled-in lips), blurred or out of view;
+3. with ``check`` on, the dots are checked against the layout (:mod:`app.capture.identity`: a
+   jump against the neighbours' motion, a turned-over triangle of the layout, two dots on one
+   blob); a dot that fails is *doubtful*, and stays so while it is followed from a doubtful
+   sample. With ``repair`` on too, the doubtful dots are re-assigned to the frame's blobs under
+   their neighbours' motion (nearest first, one blob each); the ones without a blob are lost.
+   With ``check`` off, of two dots closer than a radius the one that moved more fails;
+4. with neighbour help on, a failed dot is *predicted*: the affine map that carries its
    neighbours (the ``n_neighbours`` nearest dots on the neutral face, tracked both at the dot's
    last good frame and now) from that frame to t, applied to the dot's last good position;
    without neighbour help it is *missing*;
-4. a predicted or missing dot is looked for near its predicted (or last) position every frame;
-   a dark blob there that matches its patch makes it *tracked* again;
-5. two tracked dots closer than a dot radius: the weaker one (lower NCC) fails (no identity swaps).
+5. a predicted or missing dot is looked for near its predicted (or last) position every frame:
+   the darkest dot-sized blob within reach (never further than 0.45 of the distance to its
+   nearest dot), not on another dot, nearer to this dot's guess than to any other dot, that
+   matches its patch makes it *tracked* again (one blob per dot).
 
-Flags: ``MISSING`` 0, ``TRACKED`` 1, ``PREDICTED`` 2, ``FILLED`` 3 (set later by gap filling).
+Flags: ``MISSING`` 0, ``TRACKED`` 1, ``PREDICTED`` 2, ``FILLED`` 3 (set later by gap filling),
+``DOUBTFUL`` 4 (a position whose identity is in doubt; left out of Viseme Space like the others
+that are not tracked).
 """
 
 from __future__ import annotations
@@ -31,11 +43,13 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.capture.dot_detect import blackhat
+from app.capture.identity import IdentityChecker
+from app.capture.patches import FrameMeasure, ncc
 from app.errors import Cancelled
 
-MISSING, TRACKED, PREDICTED, FILLED = 0, 1, 2, 3
-FLAG_NAMES = {MISSING: "missing", TRACKED: "tracked", PREDICTED: "predicted", FILLED: "filled"}
+MISSING, TRACKED, PREDICTED, FILLED, DOUBTFUL = 0, 1, 2, 3, 4
+FLAG_NAMES = {MISSING: "missing", TRACKED: "tracked", PREDICTED: "predicted", FILLED: "filled",
+              DOUBTFUL: "doubtful"}
 
 
 @dataclass
@@ -43,12 +57,14 @@ class TrackerSettings:
     radius_px: float = 3.5          # dot radius in the image
     win: int = 15                   # Lucas-Kanade window, px
     levels: int = 3                 # pyramid levels above the full image
-    fb_px: float = 1.0              # forward-backward round-trip tolerance, px
+    fb_px: float | None = 1.0       # forward-backward round-trip tolerance, px (None: no trip)
     min_ncc: float = 0.5            # appearance check against the dot's start patch
     min_contrast_share: float = 0.35
     neighbours: bool = True         # neighbour assistance on/off
     n_neighbours: int = 6
     search_px: float = 6.0          # re-acquisition radius around the predicted position, px
+    check: bool = True              # identity check: doubtful samples are flagged
+    repair: bool = True             # doubtful dots re-assigned to the frame's blobs
 
 
 @dataclass
@@ -56,7 +72,7 @@ class Tracks:
     """Tracking result for T frames and K dots.
 
     positions: (T, K, 2) float64 px (u, v), NaN where missing.
-    flags: (T, K) uint8, MISSING / TRACKED / PREDICTED / FILLED.
+    flags: (T, K) uint8, MISSING / TRACKED / PREDICTED / FILLED / DOUBTFUL.
     names: (K,) str; fps: frames per second; start: the frame detection ran on.
     """
 
@@ -81,94 +97,21 @@ def neighbour_graph(neutral: np.ndarray, k: int = 6) -> np.ndarray:
     return cKDTree(pts).query(pts, k=k + 1)[1][:, 1:]
 
 
-def _affine_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
-    """Least-squares (2, 3) affine map src -> dst ((n, 2) each, n >= 3); None when degenerate."""
-    if src.shape[0] < 3:
-        return None
-    X = np.hstack([src, np.ones((src.shape[0], 1))])
-    sol, _, rank, _ = np.linalg.lstsq(X, dst, rcond=None)
-    if rank < 3:
-        return None
-    return sol.T
+def _row_median(a: np.ndarray) -> np.ndarray:
+    """(n, m, 2) with NaN rows -> (n, 2) median over m of the finite entries (NaN if none)."""
+    cnt = np.isfinite(a[..., 0]).sum(1)
+    s = np.sort(a, axis=1)
+    out = np.full((a.shape[0], 2), np.nan)
+    ok = cnt > 0
+    r = np.flatnonzero(ok)
+    c = cnt[ok]
+    out[ok] = 0.5 * (s[r, (c - 1) // 2] + s[r, c // 2])
+    return out
 
 
-class _Patches:
-    """Fast local measurements on one frame: dot centre refinement, contrast, NCC."""
-
-    def __init__(self, gray: np.ndarray, radius_px: float, near: np.ndarray | None = None,
-                 margin: int = 40):
-        self.gray = gray
-        if near is None or not np.isfinite(near).any():
-            self.bh = blackhat(gray, radius_px)
-        else:       # only around the dots (the face): the rest of the frame is never looked at
-            f = near[np.isfinite(near).all(1)]
-            h, w = gray.shape
-            x0, y0 = np.maximum(np.floor(f.min(0)).astype(int) - margin, 0)
-            x1, y1 = np.ceil(f.max(0)).astype(int) + margin + 1
-            x1, y1 = min(x1, w), min(y1, h)
-            self.bh = np.zeros(gray.shape, np.float32)
-            if x1 > x0 and y1 > y0:
-                self.bh[y0:y1, x0:x1] = blackhat(gray[y0:y1, x0:x1], radius_px)
-        self.r = radius_px
-        h, w = gray.shape
-        self.h, self.w = h, w
-        rr = int(np.ceil(1.3 * radius_px)) + 1
-        dv, du = np.mgrid[-rr:rr + 1, -rr:rr + 1]
-        self.rr, self.du, self.dv = rr, du, dv
-        pr = int(np.ceil(2 * radius_px))
-        self.pr = pr
-        pv, pu = np.mgrid[-pr:pr + 1, -pr:pr + 1]
-        self.pu, self.pv = pu, pv
-
-    def _inside(self, p: np.ndarray, margin: int) -> np.ndarray:
-        return (np.isfinite(p).all(1) & (p[:, 0] >= margin) & (p[:, 1] >= margin)
-                & (p[:, 0] < self.w - 1 - margin) & (p[:, 1] < self.h - 1 - margin))
-
-    def refine(self, p: np.ndarray, iters: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(n, 2) -> refined (n, 2), contrast (n,) grey levels, ok (n,) bool (inside image)."""
-        p = np.array(p, dtype=np.float64)
-        ok = self._inside(p, max(self.rr, self.pr) + 1)
-        contrast = np.zeros(len(p))
-        if not ok.any():
-            return p, contrast, ok
-        q = p[ok]
-        for _ in range(iters):
-            iu, iv = np.round(q[:, 0]).astype(int), np.round(q[:, 1]).astype(int)
-            patch = self.bh[iv[:, None, None] + self.dv[None], iu[:, None, None] + self.du[None]]
-            fu = self.du[None] - (q[:, 0] - iu)[:, None, None]
-            fv = self.dv[None] - (q[:, 1] - iv)[:, None, None]
-            disc = (fu ** 2 + fv ** 2) <= (1.2 * self.r) ** 2
-            wts = patch * disc
-            s = wts.sum(axis=(1, 2))
-            good = s > 1e-6
-            du_ = np.where(good, (wts * fu).sum(axis=(1, 2)) / np.maximum(s, 1e-9), 0.0)
-            dv_ = np.where(good, (wts * fv).sum(axis=(1, 2)) / np.maximum(s, 1e-9), 0.0)
-            q = q + np.stack([du_, dv_], 1)
-            q[:, 0] = np.clip(q[:, 0], self.rr + 1, self.w - self.rr - 2)
-            q[:, 1] = np.clip(q[:, 1], self.rr + 1, self.h - self.rr - 2)
-        iu, iv = np.round(q[:, 0]).astype(int), np.round(q[:, 1]).astype(int)
-        core = self.bh[iv[:, None, None] + np.array([-1, 0, 1])[None, :, None],
-                       iu[:, None, None] + np.array([-1, 0, 1])[None, None, :]]
-        contrast[ok] = core.mean(axis=(1, 2))
-        p[ok] = q
-        return p, contrast, ok
-
-    def patches(self, p: np.ndarray) -> np.ndarray:
-        """(n, 2) -> (n, S, S) float32 grey patches around the rounded positions (0 outside)."""
-        out = np.zeros((len(p), 2 * self.pr + 1, 2 * self.pr + 1), np.float32)
-        ok = self._inside(p, self.pr + 1)
-        if ok.any():
-            iu, iv = np.round(p[ok, 0]).astype(int), np.round(p[ok, 1]).astype(int)
-            out[ok] = self.gray[iv[:, None, None] + self.pv[None], iu[:, None, None] + self.pu[None]]
-        return out
-
-
-def _ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n, S, S) x (n, S, S) -> (n,) normalised cross-correlation."""
-    a = a.reshape(len(a), -1) - a.reshape(len(a), -1).mean(1, keepdims=True)
-    b = b.reshape(len(b), -1) - b.reshape(len(b), -1).mean(1, keepdims=True)
-    den = np.sqrt((a * a).sum(1) * (b * b).sum(1))
-    return np.where(den > 1e-6, (a * b).sum(1) / np.maximum(den, 1e-6), 0.0)
+def _lk_settings(st: TrackerSettings) -> dict:
+    return dict(winSize=(st.win, st.win), maxLevel=st.levels,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03))
 
 
 def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarray | None = None,
@@ -181,7 +124,8 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     ``start_positions`` (K, 2) px, NaN for dots not found at the start (they are looked for
     from their neighbours' motion); ``neutral`` (K, 2|3) dot positions on the neutral face for
     the neighbourhood graph (default: the start positions). ``frames`` (optional) are grey
-    frames already in memory (benchmarks). ``cancelled()`` true -> :class:`Cancelled`.
+    frames already in memory, indexed like the source. ``cancelled()`` true -> :class:`Cancelled`.
+    Each frame is read once.
     """
     st = settings or TrackerSettings()
     p0 = np.asarray(start_positions, dtype=np.float64)
@@ -192,13 +136,14 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     get = (lambda i: frames[i]) if frames is not None else source.gray
     pos = np.full((T, k, 2), np.nan)
     flags = np.zeros((T, k), np.uint8)
+    doubt_log = np.zeros((T, k), bool)            # check without repair: flags set at the end
     graph_pts = neutral if neutral is not None else np.where(np.isfinite(p0), p0, 0.0)
     nbrs = neighbour_graph(graph_pts, min(st.n_neighbours, k - 1))
-    lk = dict(winSize=(st.win, st.win), maxLevel=st.levels,
-              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03))
+    lk = _lk_settings(st)
+    r = st.radius_px
 
     g = get(start)
-    meas = _Patches(g, st.radius_px)
+    meas = FrameMeasure(g, r)
     found = np.isfinite(p0).all(1)
     p, contrast, ok = meas.refine(np.where(found[:, None], p0, 0.0))
     found &= ok
@@ -206,80 +151,65 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     flags[0, found] = TRACKED
     ref_patch = meas.patches(np.where(found[:, None], p, 0.0))
     ref_contrast = np.where(found, np.maximum(contrast, 1.0), np.nan)
+    checker = IdentityChecker.from_start(np.where(found[:, None], p, np.nan), nbrs, r)
+    reach = np.minimum(st.search_px, 0.45 * checker.spacing)
     last_good = np.where(found, 0, -1)
     if st.neighbours and (~found).any():
         _predict(pos, flags, 0, ~found, nbrs, last_good)
     prev_g = g
-    pyr_prev = prev_g
+
+    def accept(ix, q):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok."""
+        qq, con, okq = meas.refine(q)
+        nc = ncc(meas.patches(qq), ref_patch[ix])
+        return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc)
+
     for t in range(1, T):
         if cancelled is not None and cancelled():
             raise Cancelled()
         g = get(start + t)
-        pyr = g
-        meas = _Patches(g, st.radius_px, near=pos[t - 1])
-        alive = flags[t - 1] == TRACKED
-        idx = np.flatnonzero(alive)
+        meas = FrameMeasure(g, r)
+        fl = flags[t - 1]
+        alive = ((fl == TRACKED) | (fl == DOUBTFUL)) & np.isfinite(ref_contrast)
         new = np.full((k, 2), np.nan)
         good = np.zeros(k, bool)
+        idx = np.flatnonzero(alive)
         if idx.size:
-            a = pos[t - 1, idx].astype(np.float32).reshape(-1, 1, 2)
-            guess = a.reshape(-1, 2).copy()
-            if st.neighbours and t >= 2:
-                # motion prior: the median velocity of the dot and its neighbours at t-1
-                vel = pos[t - 1] - pos[t - 2]
-                vel[~((flags[t - 1] == TRACKED) & (flags[t - 2] == TRACKED))] = np.nan
-                grp = np.concatenate([vel[idx, None, :], vel[nbrs[idx]]], axis=1)
-                has = np.isfinite(grp[..., 0]).any(1)
-                if has.any():
-                    guess[has] += np.nanmedian(grp[has], axis=1)
-            # two hypotheses: a shallow pyramid from the motion prior first (coarse levels can
-            # be pulled away by the mouth opening), and for the dots it loses, the full pyramid
-            # from the last position (large motion); each must pass the round trip
-            b = guess.astype(np.float32).reshape(-1, 1, 2)
-            ok_lk = np.zeros(idx.size, bool)
-            todo = np.arange(idx.size)
-            for lv, from_prior in ((1, True), (st.levels, False)):
-                if todo.size == 0:
-                    break
-                kw = dict(lk, maxLevel=lv)
-                a_s = a[todo]
-                if from_prior:
-                    b_s, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a_s, b[todo].copy(),
-                                                          flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-                                                          **kw)
-                else:
-                    b_s, s1, _ = cv2.calcOpticalFlowPyrLK(pyr_prev, pyr, a_s, None, **kw)
-                c, s2, _ = cv2.calcOpticalFlowPyrLK(pyr, pyr_prev, b_s, None, **kw)
-                fb = np.linalg.norm((c - a_s).reshape(-1, 2), axis=1)
-                ok_h = (s1.ravel() == 1) & (s2.ravel() == 1) & (fb < st.fb_px)
-                b[todo[ok_h]] = b_s[ok_h]
-                ok_lk[todo[ok_h]] = True
-                todo = todo[~ok_h]
-            b = b.reshape(-1, 2).astype(np.float64)
+            b, ok_lk = _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk)
             new[idx] = b
             good[idx] = ok_lk
-        good &= np.isfinite(ref_contrast)
-        # predicted dots: LK from a prediction is not evidence; they must be re-acquired
-        good &= flags[t - 1] == TRACKED
         if good.any():
             gi = np.flatnonzero(good)
-            q, con, okq = meas.refine(new[gi])
-            ncc = _ncc(meas.patches(q), ref_patch[gi])
-            passed = okq & (con >= st.min_contrast_share * ref_contrast[gi]) & (ncc >= st.min_ncc)
-            passed &= np.linalg.norm(q - new[gi], axis=1) < 1.5 * st.radius_px
+            q, passed = accept(gi, new[gi])
+            passed &= np.linalg.norm(q - new[gi], axis=1) < 1.5 * r
             new[gi] = q
             good[gi] = passed
-            score = np.zeros(k)
-            score[gi] = ncc
+        unsure = np.zeros(k, bool)
+        if st.check:
+            # where the dots lost at t-1 should be now: moved with their neighbours
+            ghosts = None
+            was_lost = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
+            if was_lost.any():
+                _, med = checker.residuals(pos[t - 1], new, good)
+                ghosts = np.where(was_lost[:, None], pos[t - 1] + np.nan_to_num(med), np.nan)
+            doubt, _ = checker.check(pos[t - 1], new, good, ghosts)
+            doubt |= good & (flags[t - 1] == DOUBTFUL if st.repair else doubt_log[t - 1])
+        if st.check and st.repair:
+            pred = _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker)
+            new, fixed, unsure = checker.repair(meas, pred, new, good, doubt, accept, ghosts,
+                                                sticky=flags[t - 1] == DOUBTFUL)
+            good = (good & ~doubt) | fixed | unsure
         else:
-            score = np.zeros(k)
-        # a collision is won by the dot that moved less (the other one jumped onto it)
-        move = np.linalg.norm(new - pos[t - 1], axis=1)
-        good = _resolve_collisions(new, good, -np.nan_to_num(move, nan=1e9), st.radius_px)
+            move = np.linalg.norm(new - pos[t - 1], axis=1)
+            good = _resolve_collisions(new, good, -np.nan_to_num(move, nan=1e9), r)
+            if st.check:
+                doubt_log[t] = doubt & good
         pos[t, good] = new[good]
         flags[t, good] = TRACKED
-        last_good[good] = t
+        flags[t, unsure] = DOUBTFUL
+        last_good[good & ~unsure] = t
         lost = ~good
+        last_before = last_good.copy()
         if lost.any():
             if st.neighbours:
                 _predict(pos, flags, t, lost, nbrs, last_good)
@@ -288,85 +218,164 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                 guess = np.full((k, 2), np.nan)
                 seen = last_good >= 0
                 guess[seen] = pos[last_good[seen], np.flatnonzero(seen)]
-            _reacquire(meas, pos, flags, t, lost & np.isfinite(guess).all(1), guess, ref_patch,
-                       ref_contrast, st, last_good)
-        prev_g, pyr_prev = g, pyr
+            back = _reacquire(meas, pos, flags, t, lost & np.isfinite(guess).all(1), guess,
+                              accept, reach, r, last_good)
+            if st.check and st.repair and back.any():
+                # a re-acquired dot must not turn the layout over or sit on another dot
+                have = (flags[t] == TRACKED) | (flags[t] == DOUBTFUL)
+                _, why = checker.check(pos[t], pos[t], have)
+                bad = back & (why["fold"] | why["merge"])
+                if bad.any():
+                    flags[t, bad] = PREDICTED
+                    pos[t, bad] = guess[bad]
+                    last_good[bad] = last_before[bad]
+        prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")
-    return Tracks(pos, flags, np.asarray(names).astype(str), float(getattr(source, "fps", 25.0)
-                                                                     if source is not None
-                                                                     else 25.0), start)
+    flags[doubt_log & (flags == TRACKED)] = DOUBTFUL
+    fps = float(getattr(source, "fps", 25.0)) if source is not None else 25.0
+    return Tracks(pos, flags, np.asarray(names).astype(str), fps, start)
+
+
+def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk) -> tuple[np.ndarray, np.ndarray]:
+    """Lucas-Kanade for dots ``idx`` from t-1 to t: (n, 2) new positions and (n,) success."""
+    a = pos[t - 1, idx].astype(np.float32).reshape(-1, 1, 2)
+    guess = a.reshape(-1, 2).copy()
+    if st.neighbours and t >= 2:
+        # motion prior: the median velocity of the dot and its neighbours at t-1
+        vel = pos[t - 1] - pos[t - 2]
+        vel[~((flags[t - 1] == TRACKED) & (flags[t - 2] == TRACKED))] = np.nan
+        grp = np.concatenate([vel[idx, None, :], vel[nbrs[idx]]], axis=1)
+        m = _row_median(grp)
+        has = np.isfinite(m[:, 0])
+        guess[has] += m[has].astype(np.float32)
+    # two hypotheses: a shallow pyramid from the motion prior first (coarse levels can be
+    # pulled away by the mouth opening), and for the dots it loses, the full pyramid from the
+    # last position (large motion)
+    b = guess.reshape(-1, 1, 2).copy()
+    ok_lk = np.zeros(idx.size, bool)
+    todo = np.arange(idx.size)
+    for lv, from_prior in ((1, True), (st.levels, False)):
+        if todo.size == 0:
+            break
+        kw = dict(lk, maxLevel=lv)
+        a_s = a[todo]
+        if from_prior:
+            b_s, s1, _ = cv2.calcOpticalFlowPyrLK(prev_g, g, a_s, b[todo].copy(),
+                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+        else:
+            b_s, s1, _ = cv2.calcOpticalFlowPyrLK(prev_g, g, a_s, None, **kw)
+        ok_h = s1.ravel() == 1
+        if st.fb_px is not None and ok_h.any():
+            c, s2, _ = cv2.calcOpticalFlowPyrLK(g, prev_g, b_s, None, **kw)
+            fb = np.linalg.norm((c - a_s).reshape(-1, 2), axis=1)
+            ok_h &= (s2.ravel() == 1) & (fb < st.fb_px)
+        b[todo[ok_h]] = b_s[ok_h]
+        ok_lk[todo[ok_h]] = True
+        todo = todo[~ok_h]
+    return b.reshape(-1, 2).astype(np.float64), ok_lk
+
+
+def _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker) -> np.ndarray:
+    """Where the doubtful dots should be at t by their trusted neighbours: the median move of
+    the neighbours since t-1 for a dot tracked at t-1, the neighbours' affine motion since the
+    dot's last good frame for one that was already doubtful (its t-1 place is in doubt)."""
+    trusted = good & ~doubt
+    _, med = checker.residuals(pos[t - 1], new, good, trusted)
+    out = pos[t - 1] + med
+    was = doubt & (flags[t - 1] == DOUBTFUL)
+    if was.any():           # _predict works on row t: fill it with the trusted dots for now
+        save_p, save_f = pos[t].copy(), flags[t].copy()
+        pos[t] = np.where(trusted[:, None], new, np.nan)
+        flags[t] = np.where(trusted, TRACKED, MISSING)
+        _predict(pos, flags, t, was, nbrs, last_good)
+        got = was & (flags[t] == PREDICTED)
+        out[got] = pos[t, got]
+        pos[t], flags[t] = save_p, save_f
+    return out
 
 
 def _predict(pos, flags, t, lost, nbrs, last_good) -> None:
-    """Predict lost dots at frame t from their neighbours' motion since the dot's last good frame."""
-    for i in np.flatnonzero(lost):
-        a = last_good[i]
-        if a < 0:
-            continue
-        nb = nbrs[i]
-        ok = (flags[a, nb] == TRACKED) & (flags[t, nb] == TRACKED)
-        if ok.sum() >= 3:
-            M = _affine_fit(pos[a, nb[ok]], pos[t, nb[ok]])
-        else:
-            M = None
-        if M is None:
-            if ok.sum() >= 1:           # translation of whatever neighbours remain
-                pos[t, i] = pos[a, i] + (pos[t, nb[ok]] - pos[a, nb[ok]]).mean(0)
-                flags[t, i] = PREDICTED
-            continue
-        pos[t, i] = M[:, :2] @ pos[a, i] + M[:, 2]
-        flags[t, i] = PREDICTED
-
-
-def _reacquire(meas, pos, flags, t, want, guess, ref_patch, ref_contrast, st, last_good) -> None:
-    """Look for lost dots near ``guess`` (K, 2) in frame t; found ones become TRACKED."""
-    idx = np.flatnonzero(want & np.isfinite(ref_contrast))
-    if idx.size == 0:
+    """Predict lost dots at frame t from their neighbours' motion since the dot's last good
+    frame (an affine map fitted to the neighbours tracked at both frames, batched; a
+    translation with one or two of them)."""
+    L = np.flatnonzero(lost & (last_good >= 0))
+    if L.size == 0:
         return
-    taken = pos[t][flags[t] == TRACKED]
-    tree = cKDTree(taken) if len(taken) else None
-    # candidate starts on a small grid around the guess, refined to the nearest dark centre
-    offs = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], float) * (st.search_px / 2)
-    # never further than 0.45 of the distance to the nearest other dot (at its last good frame)
-    limit = np.full(idx.size, st.search_px)
-    for j, i in enumerate(idx):
-        a = last_good[i]
-        if a >= 0:
-            dd = np.linalg.norm(pos[a] - pos[a, i], axis=1)
-            dd[i] = np.inf
-            dd[~np.isfinite(dd)] = np.inf
-            limit[j] = min(st.search_px, 0.45 * dd.min())
-    best = np.full((idx.size, 2), np.nan)
-    best_s = np.full(idx.size, -np.inf)
-    for o in offs:
-        q, con, okq = meas.refine(guess[idx] + o, iters=3)
-        ncc = _ncc(meas.patches(q), ref_patch[idx])
-        d = np.linalg.norm(q - guess[idx], axis=1)
-        passed = (okq & (con >= st.min_contrast_share * 1.2 * ref_contrast[idx])
-                  & (ncc >= st.min_ncc + 0.1) & (d <= limit))
-        if tree is not None:
-            passed &= tree.query(q)[0] > 1.5 * st.radius_px
-        better = passed & (ncc > best_s)
-        best[better], best_s[better] = q[better], ncc[better]
-    hit = np.isfinite(best_s)
-    # the blob must be nearer to this dot's guess than to any other dot's current place (tracked
-    # or predicted): otherwise it is most likely that other dot
-    others = pos[t].copy()
-    for j, i in enumerate(idx):
-        if not hit[j]:
-            continue
-        d_self = np.linalg.norm(best[j] - guess[i])
-        d = np.linalg.norm(others - best[j], axis=1)
+    a = last_good[L]
+    nb = nbrs[L]                                                        # (n, m)
+    ok = (flags[a[:, None], nb] == TRACKED) & (flags[t, nb] == TRACKED)
+    src = pos[a[:, None], nb]                                           # (n, m, 2)
+    dst = pos[t, nb]
+    src = np.where(ok[..., None], src, 0.0)
+    dst = np.where(ok[..., None], dst, 0.0)
+    w = ok.astype(np.float64)
+    cnt = ok.sum(1)
+    X = np.concatenate([src, np.ones(src.shape[:2] + (1,))], axis=2)    # (n, m, 3)
+    Xw = X * w[..., None]
+    XtX = Xw.transpose(0, 2, 1) @ X
+    XtY = Xw.transpose(0, 2, 1) @ dst
+    det = np.linalg.det(XtX)
+    # a well-conditioned fit: at least 3 neighbours, not on a line
+    scale = np.maximum(np.einsum("nii->n", XtX[:, :2, :2]), 1e-9)
+    aff = (cnt >= 3) & (np.abs(det) > 1e-6 * scale ** 2)
+    p_a = pos[a, L]
+    out = np.full((L.size, 2), np.nan)
+    if aff.any():
+        M = np.linalg.solve(XtX[aff], XtY[aff])                         # (n, 3, 2)
+        out[aff] = np.einsum("ni,nij->nj", np.concatenate([p_a[aff], np.ones((aff.sum(), 1))],
+                                                          1), M)
+    tr = ~aff & (cnt >= 1)
+    if tr.any():
+        d = (dst[tr] - src[tr]).sum(1) / cnt[tr, None]
+        out[tr] = p_a[tr] + d
+    have = np.isfinite(out).all(1)
+    pos[t, L[have]] = out[have]
+    flags[t, L[have]] = PREDICTED
+
+
+def _reacquire(meas, pos, flags, t, want, guess, accept, reach, radius_px, last_good
+               ) -> np.ndarray:
+    """Look for lost dots near ``guess`` (K, 2) in frame t; found ones become TRACKED.
+    Returns the (K,) bool mask of the dots found."""
+    back = np.zeros(len(want), bool)
+    idx = np.flatnonzero(want)
+    if idx.size == 0:
+        return back
+    cand = meas.find_blob(guess[idx], reach[idx])
+    got = np.isfinite(cand).all(1)
+    if not got.any():
+        return back
+    idx, cand = idx[got], cand[got]
+    q, ok = accept(idx, cand)
+    ok &= np.isfinite(q).all(1)
+    d_self = np.linalg.norm(q - guess[idx], axis=1)
+    ok &= d_self <= reach[idx]
+    occupied = (flags[t] == TRACKED) | (flags[t] == DOUBTFUL)
+    sep = 1.5 * radius_px
+    if occupied.any() and ok.any():
+        d, _ = cKDTree(pos[t, occupied]).query(q)
+        ok &= d > sep
+    # the blob must be nearer to this dot's guess than to any other dot's current place
+    # (tracked or predicted): otherwise it is most likely that other dot
+    others = np.where(np.isfinite(pos[t]), pos[t], 1e9)
+    placed: list[np.ndarray] = []
+    for j in np.argsort(np.where(ok, d_self, np.inf)):
+        if not ok[j]:
+            break
+        i = idx[j]
+        d = np.linalg.norm(others - q[j], axis=1)
         d[i] = np.inf
-        d[~np.isfinite(d)] = np.inf
-        if d.min() < d_self:
-            hit[j] = False
-    for j, i in enumerate(idx):
-        if hit[j]:
-            pos[t, i] = best[j]
-            flags[t, i] = TRACKED
-            last_good[i] = t
+        if d.min() < d_self[j]:
+            continue
+        if placed and np.min(np.linalg.norm(np.asarray(placed) - q[j], axis=1)) <= sep:
+            continue
+        placed.append(q[j])
+        pos[t, i] = q[j]
+        flags[t, i] = TRACKED
+        last_good[i] = t
+        back[i] = True
+    return back
 
 
 def _resolve_collisions(new, good, score, radius_px) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.capture.track import FLAG_NAMES, PREDICTED, TRACKED, Tracks
+from app.capture.track import DOUBTFUL, FLAG_NAMES, PREDICTED, TRACKED, Tracks
 
 
 def evaluate_2d(tracks: Tracks, gt_2d: np.ndarray, gt_visible: np.ndarray) -> dict:
@@ -35,15 +35,7 @@ def evaluate_2d(tracks: Tracks, gt_2d: np.ndarray, gt_visible: np.ndarray) -> di
             w = slice(r, min(r + 3, T))
             if np.any(tr[w, i] & (err[w, i] < 2.0)):
                 hits += 1
-    # swaps: a tracked sample closer to another dot's true position than to its own
-    swaps_onsets = 0
-    on = np.zeros(gt.shape[1], bool)
-    for t in range(T):
-        tree = cKDTree(gt[t])
-        d, j = tree.query(np.nan_to_num(tracks.positions[t], nan=-1e6))
-        sw = tr[t] & (j != np.arange(gt.shape[1])) & (err[t] > d + 1.0)
-        swaps_onsets += int((sw & ~on).sum())
-        on = sw
+    swaps_onsets = int(swap_onsets(swap_samples(tracks, gt_2d), tr).sum())
     def pct(a, q):
         return float(np.percentile(a, q)) if a.size else float("nan")
     return {"median_px": pct(e_tr, 50), "p95_px": pct(e_tr, 95),
@@ -51,6 +43,8 @@ def evaluate_2d(tracks: Tracks, gt_2d: np.ndarray, gt_visible: np.ndarray) -> di
             "visible_tracked_share": float((tr & vis).sum() / max(vis.sum(), 1)),
             "reacquired_share": hits / events if events else float("nan"),
             "reappear_events": events, "swaps": swaps_onsets,
+            "swaps_incl_doubtful": int(swap_onsets(swap_samples(tracks, gt_2d),
+                                                   tr | (tracks.flags == DOUBTFUL)).sum()),
             **{f"share_{FLAG_NAMES[f]}": float((tracks.flags == f).mean()) for f in FLAG_NAMES}}
 
 
@@ -67,3 +61,55 @@ def evaluate_3d(points: np.ndarray, gt_3d: np.ndarray, gt_visible: np.ndarray, s
     return {"median_mm": float(np.median(v)) if v.size else float("nan"),
             "p95_mm": float(np.percentile(v, 95)) if v.size else float("nan"),
             "lifted_share": float(ok.sum() / max(vis.sum(), 1))}
+
+
+def swap_samples(tracks: Tracks, gt_2d: np.ndarray) -> np.ndarray:
+    """(T, K) bool: the sample sits on another dot's true position (nearer to it than to its
+    own by more than a pixel), whatever its flag."""
+    s, T = tracks.start, tracks.n_frames
+    gt = np.asarray(gt_2d, dtype=np.float64)[s:s + T]
+    K = gt.shape[1]
+    out = np.zeros((T, K), bool)
+    err = np.linalg.norm(tracks.positions - gt, axis=2)
+    for t in range(T):
+        d, j = cKDTree(gt[t]).query(np.nan_to_num(tracks.positions[t], nan=-1e6))
+        out[t] = (j != np.arange(K)) & (err[t] > d + 1.0)
+    return out
+
+
+def swap_onsets(swapped: np.ndarray, counted: np.ndarray) -> np.ndarray:
+    """(T, K) bool onsets of runs of ``swapped & counted`` samples (an identity swap starts)."""
+    sw = swapped & counted
+    prev = np.vstack([np.zeros((1, sw.shape[1]), bool), sw[:-1]])
+    return sw & ~prev
+
+
+def flag_quality(tracks: Tracks, gt_2d: np.ndarray) -> dict:
+    """How well the doubtful flags find identity swaps on a take tracked with the check on and
+    the repair off (the positions are then those of the unchecked tracker):
+
+    precision: share of doubtful samples that sit on another dot's true position;
+    recall: share of swap runs (consecutive swapped samples of a dot, tracked or doubtful)
+    with at least one doubtful sample; also the counts."""
+    sw = swap_samples(tracks, gt_2d)
+    doubt = tracks.flags == DOUBTFUL
+    shown = doubt | (tracks.flags == TRACKED)
+    runs = flagged = 0
+    T, K = sw.shape
+    for k in range(K):
+        col = sw[:, k] & shown[:, k]
+        t = 0
+        while t < T:
+            if col[t]:
+                a = t
+                while t < T and col[t]:
+                    t += 1
+                runs += 1
+                flagged += int(doubt[a:t, k].any())
+            else:
+                t += 1
+    n_d = int(doubt.sum())
+    return {"doubtful_samples": n_d, "doubtful_on_swaps": int((doubt & sw).sum()),
+            "precision": float((doubt & sw).sum() / n_d) if n_d else float("nan"),
+            "swap_runs": runs, "swap_runs_flagged": flagged,
+            "recall": flagged / runs if runs else float("nan")}

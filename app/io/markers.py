@@ -3,11 +3,11 @@
 
 A :class:`MarkerSet` is T frames of K labelled markers, ``points`` (T, K, 3) mm (NaN where a
 marker has no sample) and ``flags`` (T, K) uint8 from :mod:`app.capture.track` (missing 0,
-tracked 1, predicted 2, filled 3).
+tracked 1, predicted 2, filled 3, doubtful 4).
 
 C3D: POINT:LABELS, POINT:RATE, POINT:UNITS = "mm"; the per-sample state goes into the point
 residuals as mocap software reads them: -1 no sample, 0 filled (interpolated), 1 tracked,
-2 predicted from neighbours. C3D stores 32-bit floats, so coordinates come back to float32
+2 predicted from neighbours, 4 doubtful (the tracker's identity check flagged it). C3D stores 32-bit floats, so coordinates come back to float32
 precision.
 
 CSV: a header ``frame,time_s,LABEL_x,LABEL_y,LABEL_z,LABEL_flag,...``, one row per frame, empty
@@ -24,14 +24,14 @@ import numpy as np
 
 from app.errors import InputFileError
 
-_FLAG_TO_RES = {0: -1.0, 1: 1.0, 2: 2.0, 3: 0.0}
+_FLAG_TO_RES = {0: -1.0, 1: 1.0, 2: 2.0, 3: 0.0, 4: 4.0}
 #: The largest marker file read (bytes), the most samples (frames x markers) and the largest
 #: coordinate (mm) and frame rate (Hz) accepted.
 MAX_MARKER_BYTES = 1 << 30
 MAX_SAMPLES = 100_000_000
 MAX_COORD_MM = 1e7
 MAX_RATE = 10_000.0
-_RES_TO_FLAG = {-1.0: 0, 1.0: 1, 2.0: 2, 0.0: 3}
+_RES_TO_FLAG = {-1.0: 0, 1.0: 1, 2.0: 2, 0.0: 3, 4.0: 4}
 
 
 @dataclass
@@ -184,8 +184,8 @@ def read_csv(path: str | Path) -> MarkerSet:
                 if c[0] != "":
                     p[k] = [float(x) for x in c[:3]]
                 flag = int(c[3])
-                if not 0 <= flag <= 3:
-                    raise ValueError(f"flag {flag} is not 0..3")
+                if not 0 <= flag <= 4:
+                    raise ValueError(f"flag {flag} is not 0..4")
                 f[k] = flag
         except ValueError as err:
             raise InputFileError(path, f"not a number ({str(err)[:80]})", line=number) from None

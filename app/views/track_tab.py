@@ -29,11 +29,12 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, Tracks
+from app.capture.track import DOUBTFUL, FILLED, MISSING, PREDICTED, TRACKED, Tracks
 from app.model.common.commands import Command
 
 FLAG_COLOURS = {TRACKED: QColor(60, 220, 90), PREDICTED: QColor(255, 160, 30),
-                FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90)}
+                FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90),
+                DOUBTFUL: QColor(235, 40, 200)}
 
 
 class FrameView(QWidget):
@@ -119,7 +120,8 @@ class FrameView(QWidget):
         i = self.dot_at(ev.position())
         if i is not None and self.flags is not None:
             state = {TRACKED: "tracked", PREDICTED: "predicted from its neighbours",
-                     FILLED: "gap filled", MISSING: "missing"}[int(self.flags[i])]
+                     FILLED: "gap filled", MISSING: "missing",
+                     DOUBTFUL: "doubtful identity (check it)"}[int(self.flags[i])]
             u, v = self.points[i]
             self.setToolTip(f"{self.names[i]}: {state} at ({u:.1f}, {v:.1f}) px")
         else:
@@ -142,7 +144,8 @@ class QualityStrip(QWidget):
         super().__init__(parent)
         self.setMinimumHeight(90)
         self.setToolTip("Per-dot quality over time: green tracked, orange predicted from the "
-                        "neighbours, blue filled, grey missing")
+                        "neighbours, blue filled, grey missing, magenta doubtful (the identity "
+                        "check flagged it; N jumps to the next one)")
         self.flags: np.ndarray | None = None
         self.frame = 0
         self._img: QImage | None = None
@@ -150,7 +153,7 @@ class QualityStrip(QWidget):
     def set_flags(self, flags: np.ndarray | None) -> None:
         self.flags = flags
         if flags is not None:
-            lut = np.zeros((4, 3), np.uint8)
+            lut = np.zeros((len(FLAG_COLOURS), 3), np.uint8)
             for f, c in FLAG_COLOURS.items():
                 lut[f] = (c.red(), c.green(), c.blue())
             self._rgb = np.ascontiguousarray(lut[flags.T])         # (K, T, 3)

@@ -46,7 +46,7 @@ import numpy as np
 from app.errors import InputFileError, UserError
 from app.model.common.progress import ProgressFn, report
 
-MISSING, TRACKED, PREDICTED, FILLED = 0, 1, 2, 3     # as app.capture.track
+MISSING, TRACKED, PREDICTED, FILLED, DOUBTFUL = 0, 1, 2, 3, 4     # as app.capture.track
 
 MAX_LOST = 0.4           # share of all dots lost above which a frame is dropped
 MAX_LOST_LIPS = 0.8      # share of the lip dots lost above which a frame is dropped

@@ -1,0 +1,204 @@
+"""Identity checks of tracked dots without ground truth, and their repair.
+
+Painted dots all look alike, so Lucas-Kanade can follow a dot onto its neighbour's blob (the lips
+rolling in or parting fast), two dots can end on one blob (one of them hidden behind the other's
+surface), and a lost dot can be re-acquired on another dot's blob. Each frame, every dot that has
+a new position is checked against the layout:
+
+* **jump**: its move since the last frame differs from the median move of its neighbours (the
+  nearest dots on the neutral face) by more than ``jump_share`` of its distance to the nearest
+  other dot at the start frame;
+* **fold**: a triangle of the start frame's Delaunay triangulation (long, thin ones left out)
+  turned over, the dot being the one of its three corners that moved most against its
+  neighbours: the layout's topology on the face was violated;
+* **merge**: it is within ``merge_radii`` dot radii of another dot (two identities on one
+  blob).
+
+A dot that fails a check is *doubtful*. :func:`repair` then re-assigns the doubtful dots the way
+the start frame is assigned: each one's position is predicted from its trusted neighbours' motion,
+the darkest dot-sized blob near the prediction (within ``gate_share`` of the dot spacing) that
+no trusted dot sits on is its candidate, and the candidates are given out one-to-one, nearest
+first; a dot whose blob is not clearly nearer its own prediction than any other dot's (``clear_share``)
+stays doubtful (and a dot doubtful since an earlier frame needs twice that margin), a dot
+without a blob is lost (predicted from its neighbours, looked for again every frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+
+
+@dataclass
+class IdentityChecker:
+    """The layout-derived data the checks need, made once from the start frame."""
+
+    nbrs: np.ndarray               # (K, n) neighbour indices on the neutral face
+    spacing: np.ndarray            # (K,) px, distance to the nearest other dot at the start
+    tris: np.ndarray               # (M, 3) start-frame triangles
+    tri_sign: np.ndarray           # (M,) orientation at the start (+1 / -1)
+    radius_px: float
+    jump_share: float = 0.45
+    fold_share: float = 0.2
+    merge_radii: float = 1.6
+    gate_share: float = 0.45
+    clear_share: float = 0.35
+
+    @classmethod
+    def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw
+                   ) -> IdentityChecker:
+        p0 = np.asarray(p0, dtype=np.float64)
+        K = len(p0)
+        ok = np.isfinite(p0).all(1)
+        spacing = np.full(K, np.nan)
+        idx = np.flatnonzero(ok)
+        if idx.size >= 2:
+            d, _ = cKDTree(p0[idx]).query(p0[idx], k=2)
+            spacing[idx] = d[:, 1]
+        med = float(np.nanmedian(spacing)) if np.isfinite(spacing).any() else 10.0
+        spacing = np.where(np.isfinite(spacing), spacing, med)
+        tris = np.zeros((0, 3), np.int64)
+        sign = np.zeros(0)
+        if idx.size >= 3:
+            tri = idx[Delaunay(p0[idx]).simplices]
+            a, b, c = p0[tri[:, 0]], p0[tri[:, 1]], p0[tri[:, 2]]
+            e = np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                          np.linalg.norm(a - c, axis=1)], 1)
+            area2 = _cross(b - a, c - a)
+            # long edges span the mouth or the face's outline; thin triangles turn over when
+            # the skin just foreshortens
+            keep = (e.max(1) < 2.5 * med) & (np.abs(area2) > 0.25 * e.max(1) ** 2)
+            tris, sign = tri[keep], np.sign(area2[keep])
+        return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), **kw)
+
+    # ------------------------------------------------------------------ the checks
+    def residuals(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
+                  trusted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) move of each dot against the median move of its neighbours (px; NaN without
+        two moving neighbours) and (K, 2) that median move. ``have`` (K,) dots with a position
+        at both frames; ``trusted`` (K,) restricts the neighbours used (default ``have``)."""
+        disp = np.where(have[:, None], new - prev, np.nan)
+        use = have if trusted is None else (have & trusted)
+        nd = np.where(use[self.nbrs][..., None], disp[self.nbrs], np.nan)      # (K, n, 2)
+        cnt = use[self.nbrs].sum(1)
+        med = np.full((len(prev), 2), np.nan)
+        ok = cnt >= 2
+        if ok.any():
+            s = np.sort(nd[ok], axis=1)          # NaNs sort last
+            c = cnt[ok]
+            lo, hi = (c - 1) // 2, c // 2
+            r = np.arange(ok.sum())
+            med[ok] = 0.5 * (s[r, lo] + s[r, hi])
+        res = np.linalg.norm(disp - med, axis=1)
+        return res, med
+
+    def check(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
+              ghosts: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(K,) bool doubtful dots among ``have`` (a position at t-1 ``prev`` and at t
+        ``new``), and the (K,) bool mask of each check. ``ghosts`` (K, 2): where the dots that
+        are lost should be now (NaN for the others); a dot on a lost dot's place is doubtful
+        too (it may have taken that dot's blob)."""
+        K = len(prev)
+        res, _ = self.residuals(prev, new, have)
+        r = np.nan_to_num(res, nan=0.0)
+        jump = have & (r > self.jump_share * self.spacing)
+        fold = np.zeros(K, bool)
+        if len(self.tris):
+            t = self.tris
+            on = have[t].all(1)
+            if on.any():
+                tt = t[on]
+                p = new[tt]
+                s = np.sign(_cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
+                flip = s != self.tri_sign[on]
+                if flip.any():
+                    ft = tt[flip]
+                    worst = ft[np.arange(len(ft)), np.argmax(r[ft], axis=1)]
+                    fold[worst] = True
+                    fold &= r > self.fold_share * self.spacing
+        merge = np.zeros(K, bool)
+        hi = np.flatnonzero(have)
+        if hi.size >= 2:
+            pairs = cKDTree(new[hi]).query_pairs(self.merge_radii * self.radius_px,
+                                                 output_type="ndarray")
+            if len(pairs):
+                merge[hi[pairs.ravel()]] = True
+            if ghosts is not None:
+                gh = np.isfinite(ghosts).all(1) & ~have
+                if gh.any():
+                    d, _ = cKDTree(ghosts[gh]).query(new[hi])
+                    merge[hi[d < self.merge_radii * self.radius_px]] = True
+        return jump | fold | merge, {"jump": jump, "fold": fold, "merge": merge}
+
+    # ------------------------------------------------------------------ the repair
+    def repair(self, meas, predicted: np.ndarray, new: np.ndarray, have: np.ndarray,
+               doubt: np.ndarray, accept, ghosts: np.ndarray | None = None,
+               sticky: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Re-assign the ``doubt`` dots to blobs of the frame (``meas``, a FrameMeasure).
+
+        ``predicted`` (K, 2): where each doubtful dot should be by its trusted neighbours'
+        motion (the tracker's prediction); ``new`` (K, 2) the dots' positions now, ``have``
+        which of them have one; ``ghosts`` (K, 2) where the lost dots should be (a blob nearer
+        one of them than to the dot's prediction is not given out). ``accept(idx, q) ->
+        (q_refined, ok)`` runs the tracker's appearance checks on
+        candidate positions. Returns (positions (K, 2), re-assigned (K,) bool, still doubtful
+        (K,) bool): re-assigned dots sit on their blob, still doubtful ones on the blob they
+        could not be told apart from another dot's, the rest of ``doubt`` are lost.
+        """
+        pos = new.copy()
+        trusted = have & ~doubt
+        di = np.flatnonzero(doubt)
+        fixed = np.zeros(len(new), bool)
+        unsure = np.zeros(len(new), bool)
+        if di.size == 0:
+            return pos, fixed, unsure
+        pred = predicted[di]
+        # a dot already doubtful at t-1 is cleared only on a blob where LK followed it too
+        was_ok = np.ones(di.size, bool) if sticky is None else ~sticky[di]
+        gate = self.gate_share * self.spacing[di]
+        cand = meas.find_blob(pred, gate)
+        got = np.isfinite(cand).all(1) & np.isfinite(pred).all(1)
+        q = np.full_like(cand, np.nan)
+        if got.any():
+            qq, okq = accept(di[got], cand[got])
+            q[got] = np.where(okq[:, None], qq, np.nan)
+        got = np.isfinite(q).all(1)
+        taken = pos[trusted]
+        tree = cKDTree(taken) if len(taken) else None
+        min_sep = self.merge_radii * self.radius_px
+        if tree is not None and got.any():
+            d, _ = tree.query(q[got])
+            got[np.flatnonzero(got)[d < min_sep]] = False
+        # one blob per dot, nearest first; the blob must be nearer this dot's prediction than
+        # any other doubtful dot's prediction or trusted dot's place
+        d_own = np.linalg.norm(q - pred, axis=1)
+        placed: list[np.ndarray] = []
+        others_ref = np.concatenate([pred, taken]) if len(taken) else pred
+        if ghosts is not None:
+            gh = ghosts[np.isfinite(ghosts).all(1) & ~have & ~doubt]
+            others_ref = np.concatenate([others_ref, gh])
+        for j in np.argsort(np.where(got, d_own, np.inf)):
+            if not got[j]:
+                break
+            if placed and np.min(np.linalg.norm(np.asarray(placed) - q[j], axis=1)) < min_sep:
+                continue
+            d_o = np.linalg.norm(others_ref - q[j], axis=1)
+            d_o[j] = np.inf
+            if d_o.min() <= d_own[j]:
+                continue
+            i = di[j]
+            if not was_ok[j] and have[i] and np.linalg.norm(new[i] - q[j]) < self.radius_px:
+                was_ok[j] = d_own[j] <= 0.5 * self.clear_share * d_o.min()
+            pos[i] = q[j]
+            placed.append(q[j])
+            if d_own[j] > self.clear_share * d_o.min() or not was_ok[j]:
+                unsure[i] = True
+            else:
+                fixed[i] = True
+        return pos, fixed, unsure
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
