@@ -76,7 +76,7 @@ class FrameMeasure:
         A = self._A
         coef = ring @ self._pinv.T
         if self.robust and len(ring):
-            keep = (ring >= coef @ A.T).astype(np.float32)                   # brighter half
+            keep = (ring + 0.5 >= coef @ A.T).astype(np.float32)             # brighter half
             AtA = (keep @ self._AA).reshape(-1, 3, 3) + self._eps
             coef = np.linalg.solve(AtA, ((keep * ring) @ A)[..., None])[..., 0]
         return coef

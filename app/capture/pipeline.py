@@ -46,11 +46,19 @@ def layout_neutral_dots(source, template, layout=None) -> tuple[np.ndarray, np.n
     return np.einsum("kj,kjc->kc", gt.dot_bary, corners), np.asarray(gt.dot_names).astype(str)
 
 
+NO_DEPTH_NOTE = ("no depth frames: the dots are tracked in 2D only (pixels); lifting them to "
+                 "3D needs registered depth frames (a recording folder with depth/) or a second "
+                 "camera view")
+
+
 def dot_prior(source, neutral_3d: np.ndarray) -> np.ndarray:
-    """(K, 2) expected pixels of the neutral dots through the source's camera."""
+    """(K, 2) expected pixels of the neutral dots through the source's camera; without one (a
+    plain video) the layout seen from the front (x right, y up, any scale: the assignment
+    matches the scale and place to the dots it finds)."""
     cam = source.camera
     if cam is None:
-        raise UserError(f"{source.path}: camera intrinsics are needed to place the dot layout")
+        n = np.asarray(neutral_3d, dtype=np.float64)
+        return np.stack([n[:, 0], -n[:, 1]], 1)
     return cam.project(cam.to_camera(neutral_3d))
 
 
@@ -62,6 +70,7 @@ class TrackResult:
     head_motion: np.ndarray       # (T, 4, 4) rigid motion relative to the start frame
     points_head: np.ndarray       # (T, K, 3) head motion removed (start frame's pose), mm
     names: np.ndarray
+    notes: tuple[str, ...] = ()   # what the user should know (e.g. 2D only: no depth)
 
 
 def run_tracking(source, *, template, settings: TrackerSettings | None = None, start: int = 0,
@@ -73,14 +82,31 @@ def run_tracking(source, *, template, settings: TrackerSettings | None = None, s
     neutral, names = layout_neutral_dots(source, template, layout)
     groups = np.array([n.rsplit("_", 1)[0] for n in names])
     prior = dot_prior(source, neutral)
-    det = detect_dots(source.gray(start), st.radius_px)
+    first = source.gray(start)                  # decoded once: detection and tracking share it
+    det = detect_dots(first, st.radius_px)
     asg = assign_dots(det, prior, frame=start)
+    shared = _FirstFrame(source, start, first)
 
     def sub(a, b):
         return (lambda f, m="": progress(a + (b - a) * f, m)) if progress else None
 
-    tracks = track_dots(source, asg.positions, names, neutral=neutral, settings=st, start=start,
+    tracks = track_dots(shared, asg.positions, names, neutral=neutral, settings=st, start=start,
                         stop=stop, progress=sub(0.0, 0.8), cancelled=cancelled)
+    notes: tuple[str, ...] = ()
+    if not (source.has_depth and source.camera is not None):
+        notes = (NO_DEPTH_NOTE,)
+        if fill:                                # fill the gaps in the image instead
+            from app.capture.cleanup import fill_tracks_2d
+
+            tracks.positions, tracks.flags = fill_tracks_2d(
+                tracks, "linear" if fill == "linear" else "spline" if fill == "spline"
+                else "relational", max_gap=max_gap)
+        if progress:
+            progress(1.0, "done")
+        T, K = tracks.flags.shape
+        nan = np.full((T, K, 3), np.nan)
+        return TrackResult(asg, tracks, nan, np.repeat(np.eye(4)[None], T, 0), nan.copy(),
+                           names, notes)
     pts = lift_tracks(source, tracks, progress=sub(0.8, 0.95))
     valid = (tracks.flags == TRACKED) & np.isfinite(pts).all(2)
     if fill:
@@ -99,4 +125,15 @@ def run_tracking(source, *, template, settings: TrackerSettings | None = None, s
     head = remove_head_motion(pts, motion)
     if progress:
         progress(1.0, "done")
-    return TrackResult(asg, tracks, pts, motion, head, names)
+    return TrackResult(asg, tracks, pts, motion, head, names, notes)
+
+
+class _FirstFrame:
+    """The source with its start frame already decoded (the tracker reads every frame once)."""
+
+    def __init__(self, source, start: int, gray: np.ndarray):
+        self._src, self._start, self._gray = source, start, gray
+        self.n_frames, self.fps = source.n_frames, source.fps
+
+    def gray(self, i: int) -> np.ndarray:
+        return self._gray if i == self._start else self._src.gray(i)

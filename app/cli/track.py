@@ -22,7 +22,8 @@ def add_commands(sub) -> None:
                                    "and, for simulated takes, the error against the truth.")
     p.add_argument("recording", type=Path, help="recording folder or video file")
     p.add_argument("--out", type=Path, required=True,
-                   help="marker file to write: .c3d or .csv (3D, mm, camera frame)")
+                   help="marker file to write: .c3d or .csv (3D, mm, camera frame); a video "
+                        "without depth is tracked in 2D and written as .csv (pixels)")
     p.add_argument("--layout", type=Path, help="dot layout (dots.json) when the recording has "
                                                "no groundtruth.npz naming its dots")
     p.add_argument("--start", type=int, default=0, help="start frame, face neutral (default 0)")
@@ -32,6 +33,10 @@ def add_commands(sub) -> None:
     p.add_argument("--max-gap", type=int, default=50, help="longest gap to fill, frames")
     p.add_argument("--no-neighbours", action="store_true",
                    help="switch off the neighbour prediction of lost dots")
+    p.add_argument("--no-repair", action="store_true",
+                   help="flag doubtful identities (state 4) but do not re-assign them")
+    p.add_argument("--no-check", action="store_true",
+                   help="switch off the identity check (no doubtful flags, no repair)")
     p.add_argument("--dot-radius", type=float, default=3.5, help="dot radius in the image, px")
     p.add_argument("--head-frame", action="store_true",
                    help="write the dots with the rigid head motion removed")
@@ -65,6 +70,11 @@ def _cmd_track(args: argparse.Namespace) -> int:
     if suffix not in (".c3d", ".csv"):
         raise UserError(f"{args.out}: the output must end in .c3d or .csv")
     src = open_source(args.recording)
+    flat = not (src.has_depth and src.camera is not None)
+    if flat and suffix == ".c3d":
+        raise UserError(f"{args.recording}: no depth frames, so the dots can only be tracked in "
+                        f"2D (pixels); write them with --out FILE.csv (lifting them to 3D needs "
+                        f"registered depth frames or a second camera view)")
     layout = None
     if args.layout is not None:
         from app.model.head.dot_layout import load_dot_layout
@@ -72,7 +82,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     if not 0 <= args.start < src.n_frames:
         raise UserError(f"--start {args.start}: the take has frames 0..{src.n_frames - 1}")
     stop = None if args.frames is None else args.start + max(2, args.frames)
-    st = TrackerSettings(neighbours=not args.no_neighbours, radius_px=args.dot_radius)
+    st = TrackerSettings(neighbours=not args.no_neighbours, radius_px=args.dot_radius,
+                         check=not args.no_check, repair=not (args.no_check or args.no_repair))
     t0 = time.perf_counter()
     from app.io.template_io import load_builtin_template
 
@@ -81,9 +92,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
                        fill=None if args.fill == "none" else args.fill, max_gap=args.max_gap,
                        layout=layout, progress=cli_progress("track "))
     dt = time.perf_counter() - t0
-    pts = res.points_head if args.head_frame else res.points_cam
-    ms = MarkerSet(list(res.names), pts, res.tracks.flags, src.fps)
-    (write_c3d if suffix == ".c3d" else write_csv)(ms, args.out)
+    if flat:
+        from app.io.markers import write_csv_2d
+
+        write_csv_2d(list(res.names), res.tracks.positions, res.tracks.flags, src.fps, args.out)
+    else:
+        pts = res.points_head if args.head_frame else res.points_cam
+        ms = MarkerSet(list(res.names), pts, res.tracks.flags, src.fps)
+        (write_c3d if suffix == ".c3d" else write_csv)(ms, args.out)
     a = res.assignment
     T = res.tracks.n_frames
     print(f"assigned {a.n_assigned} of {len(a.index)} dots in frame {args.start} "
@@ -91,6 +107,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     shares = res.tracks.flag_shares()
     print(f"{T} frames in {dt:.1f} s ({T / dt:.1f} frames/s): "
           + ", ".join(f"{k} {100 * v:.1f} %" for k, v in shares.items()))
+    for note in res.notes:
+        print(f"note: {note}")
     gt = src.groundtruth
     if gt is not None:
         e2 = evaluate_2d(res.tracks, gt.dots_2d, gt.dots_visible)

@@ -232,3 +232,27 @@ def read_marker_npz(path: str | Path) -> MarkerSet:
                              field="positions_cm")
     flags = np.isfinite(pts).all(2).astype(np.uint8)
     return MarkerSet(labels, pts, flags, 25.0)
+
+
+def write_csv_2d(labels, positions: np.ndarray, flags: np.ndarray, rate: float,
+                 path: str | Path) -> Path:
+    """2D tracks (a video without depth): ``frame,time_s,LABEL_u,LABEL_v,LABEL_flag,...`` with
+    pixels (u right, v down), empty cells where a dot has no position; written atomically."""
+    import io
+
+    from app.io.atomic import atomic_write_bytes
+
+    path = Path(path)
+    pos = np.asarray(positions, dtype=np.float64)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["frame", "time_s"] + [f"{lab}_{c}" for lab in labels for c in ("u", "v", "flag")])
+    for t in range(pos.shape[0]):
+        row = [str(t), f"{t / rate:.6f}"]
+        for k in range(pos.shape[1]):
+            ok = np.isfinite(pos[t, k]).all()
+            row += ([f"{pos[t, k, 0]:.4f}", f"{pos[t, k, 1]:.4f}"] if ok else ["", ""]) + \
+                [str(int(flags[t, k]) if ok else 0)]
+        w.writerow(row)
+    atomic_write_bytes(path, buf.getvalue().encode())
+    return path

@@ -9,6 +9,9 @@
 * The quality strip (one row per dot, one column per frame) and the gap list show where dots
   were not tracked; **Fill gaps** (Ctrl+Shift+F) fills them from the neighbouring dots.
 * **Export C3D** (Ctrl+Shift+E): lift the dots to 3D through the depth frames, write C3D or CSV.
+* The clean-up row (:mod:`app.views.track_cleanup`): fix a start-frame assignment, swap two
+  dots from a frame on, delete and fill a stretch, jump to the next doubtful sample (N), import
+  C3D/CSV markers; the current frame's dots in 3D in the viewer.
 
 The tracks are tab state (undoable through the window's undo stack), not project data.
 """
@@ -249,6 +252,9 @@ class TrackTab(QWidget):
         for key, fn in (("Ctrl+Shift+O", self._ask_open), ("Ctrl+Shift+T", self.track),
                         ("Ctrl+Shift+F", self.fill), ("Ctrl+Shift+E", self._ask_export)):
             QShortcut(QKeySequence(key), self, fn, context=Qt.WidgetWithChildrenShortcut)
+        from app.views.track_cleanup import install_cleanup
+
+        self.cleanup = install_cleanup(self)        # fix start, swap, delete + fill, import
         self._update_enabled()
 
     # ------------------------------------------------------------------ state
@@ -286,9 +292,12 @@ class TrackTab(QWidget):
         self.gaps.blockSignals(False)
         self.show_frame(self.slider.value())
         self._update_enabled()
+        self.cleanup.refresh()
 
     def show_frame(self, i: int) -> None:
         if self.source is None:
+            if self.tracks is not None:             # imported markers: a front view
+                self.cleanup.show_markers(i)
             return
         self.frame_label.setText(f"frame {i} ({i / self.source.fps:.2f} s)")
         pts = flags = names = None
@@ -333,7 +342,7 @@ class TrackTab(QWidget):
         self.window.show_error("Tracking failed", str(err))
 
     def move_dot(self, dot: int, u: float, v: float) -> None:
-        if self.tracks is None:
+        if self.tracks is None or self.source is None or self.tracks.positions.shape[2] != 2:
             return
         from app.capture.cleanup import retrack_dot
         from app.views.undo import push
@@ -389,6 +398,9 @@ def _export_job(source, tracks, path, progress=None):
     from app.capture.lift import lift_tracks
     from app.io.markers import MarkerSet, write_c3d, write_csv
 
-    pts = lift_tracks(source, tracks, progress=progress)
+    if tracks.positions.shape[2] == 3:          # imported markers: already 3D
+        pts = tracks.positions
+    else:
+        pts = lift_tracks(source, tracks, progress=progress)
     ms = MarkerSet(list(tracks.names), pts, tracks.flags, source.fps)
     return (write_csv if Path(path).suffix.lower() == ".csv" else write_c3d)(ms, path)
