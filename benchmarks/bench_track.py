@@ -36,19 +36,25 @@ from app.capture.frames import open_source  # noqa: E402
 from app.capture.gaps import fill_gaps  # noqa: E402
 from app.capture.pipeline import run_tracking  # noqa: E402
 from app.capture.track import TrackerSettings, track_dots  # noqa: E402
-from app.capture.track_eval import evaluate_2d, evaluate_3d  # noqa: E402
+from app.capture.track_eval import evaluate_2d, evaluate_3d, flag_quality  # noqa: E402
 from app.io.template_io import load_builtin_template  # noqa: E402
 
 TAKES = {"640x480": ("ref01", "s02,s01", 100), "768x576": ("ref02", "s02", 50)}
+#: Takes never looked at while the identity check and repair were made (person, sentences,
+#: frames, size, library seed): run once for the README.
+HELD_OUT = {"held-out A": ("ref03", "s01,s02", 100, "640x480", 0),
+            "held-out B": ("ref01", "s02", 50, "768x576", 1)}
 
 
-def _take(work: Path, size: str) -> Path:
-    person, sentence, n = TAKES[size]
-    out = work / f"{person}_{sentence.replace(',', '+')}_{size}_{n}"
+def _take(work: Path, size: str, spec=None) -> Path:
+    person, sentence, n, size, seed = spec or (*TAKES[size], size, 0)
+    out = work / (f"{person}_{sentence.replace(',', '+')}_{size}_{n}" +
+                  (f"_seed{seed}" if seed else ""))
     if not (out / "groundtruth.npz").exists():
         from app.cli import main
         main(["library", "render", "--small", "--person", person, "--sentence", sentence,
-              "--frames", str(n), "--size", size, "--out", str(out), "--overwrite"])
+              "--frames", str(n), "--size", size, "--out", str(out), "--overwrite",
+              "--library-seed", str(seed)])
     return out
 
 
@@ -61,13 +67,20 @@ def _head_rot_err_deg(gt, motion) -> float:
     return worst
 
 
+CONFIGS = {"no check": dict(check=False, repair=False),
+           "check only": dict(check=True, repair=False),
+           "check + repair": dict(check=True, repair=True)}
+
+
 def accuracy(path: Path) -> dict:
+    """The take tracked without the identity check, with the check only (the flags' precision
+    and recall: the positions are the unchecked tracker's) and with check and repair."""
     src = open_source(path)
     gt = src.groundtruth
     out = {}
-    for label, nb in (("neighbours_on", True), ("neighbours_off", False)):
+    for label, kw in CONFIGS.items():
         r = run_tracking(src, template=load_builtin_template(),
-                         settings=TrackerSettings(neighbours=nb), fill="relational")
+                         settings=TrackerSettings(**kw), fill="relational")
         e2 = evaluate_2d(r.tracks, gt.dots_2d, gt.dots_visible)
         e3 = evaluate_3d(r.points_cam, gt.dots_3d, gt.dots_visible)
         a = r.assignment
@@ -75,6 +88,8 @@ def accuracy(path: Path) -> dict:
         out[label] = {**e2, **{f"3d_{k}": v for k, v in e3.items()},
                       "assigned": a.n_assigned, "assigned_wrong": int(np.sum(err0 > 3.0)),
                       "head_rot_err_max_deg": _head_rot_err_deg(gt, r.head_motion)}
+        if label == "check only":
+            out[label]["flags"] = flag_quality(r.tracks, gt.dots_2d)
     out["frames"] = src.n_frames
     out["hidden_share"] = float(1 - gt.dots_visible.mean())
     return out
@@ -143,6 +158,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "vs-bench-track")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON")
+    ap.add_argument("--held-out", action="store_true",
+                    help="also the two held-out takes (never used while developing)")
+    ap.add_argument("--no-gaps", action="store_true", help="skip the AnimFace gap filling")
     args = ap.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     import os
@@ -153,7 +171,10 @@ def main(argv=None) -> int:
     res["accuracy_768x576"] = accuracy(t768)
     res["speed_640x480"] = speed(t640)
     res["speed_768x576"] = speed(t768)
-    res["gap_filling_animface"] = gap_filling()
+    if args.held_out:
+        for name, spec in HELD_OUT.items():
+            res[f"accuracy_{name}"] = accuracy(_take(args.work, spec[3], spec))
+    res["gap_filling_animface"] = None if args.no_gaps else gap_filling()
     res["load_after"] = os.getloadavg()[0]
     text = json.dumps(res, indent=1, default=float)
     print(text)

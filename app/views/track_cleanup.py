@@ -86,13 +86,18 @@ class CleanupPanel(QWidget):
         self.next_button.clicked.connect(lambda: self.next_doubtful(False))
         self.import_button.clicked.connect(self._ask_import)
         self.dot_box.currentIndexChanged.connect(self._on_dot_box)
-        for key, fn in (("Ctrl+Shift+A", lambda: self.start_mode("fix_start")),
-                        ("Ctrl+Shift+W", lambda: self.start_mode("swap")),
-                        ("Ctrl+Shift+D", self.delete_stretch),
-                        ("N", lambda: self.next_doubtful(False)),
-                        ("Shift+N", lambda: self.next_doubtful(True)),
-                        ("Ctrl+Shift+I", self._ask_import)):
+        self.keys = {"Ctrl+Shift+A": lambda: self.start_mode("fix_start"),
+                     "Ctrl+Shift+W": lambda: self.start_mode("swap"),
+                     "Ctrl+Shift+D": self.delete_stretch,
+                     "N": lambda: self.next_doubtful(False),
+                     "Shift+N": lambda: self.next_doubtful(True),
+                     "Esc": self.cancel_mode,
+                     "Ctrl+Shift+I": self._ask_import}
+        for key, fn in self.keys.items():
             QShortcut(QKeySequence(key), tab, fn, context=Qt.WidgetWithChildrenShortcut)
+        # the same keys when they reach the tab unused (a child without them had the focus)
+        self._keys = _KeyFilter(self)
+        tab.installEventFilter(self._keys)
         self._filter = _ClickFilter(self)
         tab.view.installEventFilter(self._filter)
         tab.slider.valueChanged.connect(self._on_frame)
@@ -353,6 +358,25 @@ class _ClickFilter(QObject):
             u, v = view.to_image(ev.position())
             return self.panel.on_click(u, v, view.dot_at(ev.position()))
         return False
+
+
+class _KeyFilter(QObject):
+    """The panel's keys arriving at the tab as key presses (not taken as shortcuts)."""
+
+    def __init__(self, panel: CleanupPanel):
+        super().__init__(panel)
+        self.panel = panel
+
+    def eventFilter(self, obj, ev) -> bool:  # noqa: N802 - Qt API
+        if ev.type() != QEvent.KeyPress:
+            return False
+        mods = ev.modifiers() & (Qt.ControlModifier | Qt.ShiftModifier | Qt.AltModifier)
+        name = QKeySequence(ev.key() | mods.value).toString()
+        fn = self.panel.keys.get(name)
+        if fn is None:
+            return False
+        fn()
+        return True
 
 
 def install_cleanup(tab) -> CleanupPanel:

@@ -402,5 +402,6 @@ def _export_job(source, tracks, path, progress=None):
         pts = tracks.positions
     else:
         pts = lift_tracks(source, tracks, progress=progress)
-    ms = MarkerSet(list(tracks.names), pts, tracks.flags, source.fps)
+    ms = MarkerSet(list(tracks.names), pts, tracks.flags,
+                   source.fps if source is not None else tracks.fps)
     return (write_csv if Path(path).suffix.lower() == ".csv" else write_c3d)(ms, path)
