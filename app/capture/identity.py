@@ -11,16 +11,19 @@ a new position is checked against the layout:
 * **fold**: a triangle of the start frame's Delaunay triangulation (long, thin ones left out)
   turned over, the dot being the one of its three corners that moved most against its
   neighbours: the layout's topology on the face was violated;
-* **merge**: it is within ``merge_radii`` dot radii of another dot (two identities on one
-  blob).
+* **merge**: it is within ``merge_radii`` dot radii of another dot, or of where a lost dot
+  should be (two identities on one blob);
+* **slide**: it is more than ``drift_share`` of the dot spacing from where its neighbours'
+  affine motion over the last ``drift_frames`` frames carries it (a slow slide onto another dot
+  that no single frame's jump shows).
 
 A dot that fails a check is *doubtful*. :func:`repair` then re-assigns the doubtful dots the way
 the start frame is assigned: each one's position is predicted from its trusted neighbours' motion,
 the darkest dot-sized blob near the prediction (within ``gate_share`` of the dot spacing) that
 no trusted dot sits on is its candidate, and the candidates are given out one-to-one, nearest
 first; a dot whose blob is not clearly nearer its own prediction than any other dot's (``clear_share``)
-stays doubtful (and a dot doubtful since an earlier frame needs twice that margin), a dot
-without a blob is lost (predicted from its neighbours, looked for again every frame).
+stays doubtful (and a dot doubtful since an earlier frame needs twice that margin), as does a
+dot without a blob that Lucas-Kanade followed (it stays where it went); the rest are lost (predicted from its neighbours, looked for again every frame).
 """
 
 from __future__ import annotations
@@ -40,11 +43,15 @@ class IdentityChecker:
     tris: np.ndarray               # (M, 3) start-frame triangles
     tri_sign: np.ndarray           # (M,) orientation at the start (+1 / -1)
     radius_px: float
+    p0: np.ndarray | None = None   # (K, 2) start-frame positions (NaN: not found)
     jump_share: float = 0.45
     fold_share: float = 0.2
     merge_radii: float = 1.6
     gate_share: float = 0.45
     clear_share: float = 0.35
+    sticky_share: float = 0.0       # margin share for clearing a dot doubtful since before
+    drift_frames: int = 4
+    drift_share: float = 0.6
 
     @classmethod
     def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw
@@ -71,7 +78,17 @@ class IdentityChecker:
             # the skin just foreshortens
             keep = (e.max(1) < 2.5 * med) & (np.abs(area2) > 0.25 * e.max(1) ** 2)
             tris, sign = tri[keep], np.sign(area2[keep])
-        return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), **kw)
+        return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), p0.copy(), **kw)
+
+    def compression(self, now: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """(K,) area ratio of each dot's neighbourhood now against the start frame (the
+        determinant of the neighbours' affine motion; NaN where it cannot be fitted). A dot on
+        skin that turns away from the camera (about to be hidden behind the chin or a lip) has
+        a small one."""
+        nb = self.nbrs
+        w = ok[nb] & np.isfinite(self.p0[nb]).all(2)
+        M = affine_maps(self.p0[nb], now[nb], w)
+        return np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])
 
     # ------------------------------------------------------------------ the checks
     def residuals(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
@@ -94,8 +111,20 @@ class IdentityChecker:
         res = np.linalg.norm(disp - med, axis=1)
         return res, med
 
+    def drift(self, ref: np.ndarray, ref_ok: np.ndarray, new: np.ndarray, have: np.ndarray
+              ) -> np.ndarray:
+        """(K,) px: how far each dot is from where its neighbours' affine motion since a frame
+        ``drift_frames`` back (``ref`` (K, 2), ``ref_ok`` tracked there) puts it (NaN where it
+        cannot be told): a slow slide onto another dot that no single frame's jump shows."""
+        ok = ref_ok[self.nbrs] & have[self.nbrs]
+        pred = affine_carry(ref[self.nbrs], new[self.nbrs], ok, ref)
+        out = np.linalg.norm(new - pred, axis=1)
+        out[~(have & ref_ok)] = np.nan
+        return out
+
     def check(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
-              ghosts: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+              ghosts: np.ndarray | None = None, ref: np.ndarray | None = None,
+              ref_ok: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """(K,) bool doubtful dots among ``have`` (a position at t-1 ``prev`` and at t
         ``new``), and the (K,) bool mask of each check. ``ghosts`` (K, 2): where the dots that
         are lost should be now (NaN for the others); a dot on a lost dot's place is doubtful
@@ -130,7 +159,12 @@ class IdentityChecker:
                 if gh.any():
                     d, _ = cKDTree(ghosts[gh]).query(new[hi])
                     merge[hi[d < self.merge_radii * self.radius_px]] = True
-        return jump | fold | merge, {"jump": jump, "fold": fold, "merge": merge}
+        slide = np.zeros(K, bool)
+        if ref is not None:
+            dr = np.nan_to_num(self.drift(ref, ref_ok, new, have), nan=0.0)
+            slide = have & (dr > self.drift_share * self.spacing)
+        return jump | fold | merge | slide, {"jump": jump, "fold": fold, "merge": merge,
+                                             "slide": slide}
 
     # ------------------------------------------------------------------ the repair
     def repair(self, meas, predicted: np.ndarray, new: np.ndarray, have: np.ndarray,
@@ -176,9 +210,18 @@ class IdentityChecker:
         d_own = np.linalg.norm(q - pred, axis=1)
         placed: list[np.ndarray] = []
         others_ref = np.concatenate([pred, taken]) if len(taken) else pred
+        ref_idx = np.concatenate([di, np.flatnonzero(trusted)])
         if ghosts is not None:
-            gh = ghosts[np.isfinite(ghosts).all(1) & ~have & ~doubt]
-            others_ref = np.concatenate([others_ref, gh])
+            gi_ = np.flatnonzero(np.isfinite(ghosts).all(1) & ~have & ~doubt)
+            others_ref = np.concatenate([others_ref, ghosts[gi_]])
+            ref_idx = np.concatenate([ref_idx, gi_])
+        comp = comp_ref = None
+        if self.p0 is not None:
+            now = np.where(trusted[:, None], new, np.nan)
+            if ghosts is not None:
+                now = np.where(np.isfinite(now), now, ghosts)
+            c_all = self.compression(now, np.isfinite(now).all(1))
+            comp, comp_ref = c_all[di], c_all[ref_idx]
         for j in np.argsort(np.where(got, d_own, np.inf)):
             if not got[j]:
                 break
@@ -188,16 +231,74 @@ class IdentityChecker:
             d_o[j] = np.inf
             if d_o.min() <= d_own[j]:
                 continue
+            if comp is not None:
+                # another dot should be on this blob too: the one whose skin turns away from
+                # the camera (its neighbourhood shrinks) is the one hidden behind the other
+                near = d_o < 2 * min_sep
+                if near.any() and np.isfinite(comp_ref[near]).any() and np.isfinite(comp[j]) \
+                        and comp[j] < 0.7 * np.nanmax(comp_ref[near]):
+                    continue
             i = di[j]
             if not was_ok[j] and have[i] and np.linalg.norm(new[i] - q[j]) < self.radius_px:
-                was_ok[j] = d_own[j] <= 0.5 * self.clear_share * d_o.min()
+                was_ok[j] = d_own[j] <= self.sticky_share * self.clear_share * d_o.min()
             pos[i] = q[j]
             placed.append(q[j])
             if d_own[j] > self.clear_share * d_o.min() or not was_ok[j]:
                 unsure[i] = True
             else:
                 fixed[i] = True
+        # no blob for it: a dot that Lucas-Kanade followed stays where it went, in doubt (shown
+        # to the technician); one without a position is lost
+        left = doubt & have & ~fixed & ~unsure
+        unsure[left] = True
         return pos, fixed, unsure
+
+
+def affine_maps(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Batched least-squares affine maps (n, 3, 2) of ``src`` -> ``dst`` ((n, m, 2), mask or
+    weights ``w`` (n, m)), applied as ``[x, y, 1] @ M``; NaN where fewer than 3 points or
+    degenerate."""
+    w = np.asarray(w, dtype=np.float64)
+    src = np.where(w[..., None] > 0, src, 0.0)
+    dst = np.where(w[..., None] > 0, dst, 0.0)
+    X = np.concatenate([src, np.ones(src.shape[:2] + (1,))], axis=2)
+    Xw = X * w[..., None]
+    XtX = Xw.transpose(0, 2, 1) @ X
+    XtY = Xw.transpose(0, 2, 1) @ dst
+    det = np.linalg.det(XtX)
+    scale = np.maximum(np.einsum("nii->n", XtX[:, :2, :2]), 1e-9)
+    aff = ((w > 0).sum(1) >= 3) & (np.abs(det) > 1e-6 * scale ** 2)
+    out = np.full((len(src), 3, 2), np.nan)
+    if aff.any():
+        out[aff] = np.linalg.solve(XtX[aff], XtY[aff])
+    return out
+
+
+def affine_carry(src: np.ndarray, dst: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Batched: for each of n dots, the least-squares affine map of its neighbours ``src`` ->
+    ``dst`` ((n, m, 2), weights or a mask ``w`` (n, m)) applied to ``p`` (n, 2); a translation
+    with one or two neighbours (or points on a line), NaN with none."""
+    w = np.asarray(w, dtype=np.float64)
+    src = np.where(w[..., None] > 0, src, 0.0)
+    dst = np.where(w[..., None] > 0, dst, 0.0)
+    cnt = (w > 0).sum(1)
+    X = np.concatenate([src, np.ones(src.shape[:2] + (1,))], axis=2)
+    Xw = X * w[..., None]
+    XtX = Xw.transpose(0, 2, 1) @ X
+    XtY = Xw.transpose(0, 2, 1) @ dst
+    det = np.linalg.det(XtX)
+    scale = np.maximum(np.einsum("nii->n", XtX[:, :2, :2]), 1e-9)
+    aff = (cnt >= 3) & (np.abs(det) > 1e-6 * scale ** 2)
+    out = np.full(p.shape, np.nan)
+    if aff.any():
+        M = np.linalg.solve(XtX[aff], XtY[aff])
+        out[aff] = np.einsum("ni,nij->nj", np.concatenate([p[aff], np.ones((aff.sum(), 1))], 1),
+                             M)
+    tr = ~aff & (cnt >= 1)
+    if tr.any():
+        sw = np.maximum(w[tr].sum(1), 1e-12)[:, None]
+        out[tr] = p[tr] + ((dst[tr] - src[tr]) * w[tr][..., None]).sum(1) / sw
+    return out
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -90,8 +90,10 @@ def run_tracking(source, *, template, settings: TrackerSettings | None = None, s
     def sub(a, b):
         return (lambda f, m="": progress(a + (b - a) * f, m)) if progress else None
 
+    guess = prior @ asg.affine[:, :2].T + asg.affine[:, 2]        # the layout through the fit
     tracks = track_dots(shared, asg.positions, names, neutral=neutral, settings=st, start=start,
-                        stop=stop, progress=sub(0.0, 0.8), cancelled=cancelled)
+                        stop=stop, progress=sub(0.0, 0.8), cancelled=cancelled,
+                        start_guess=guess)
     notes: tuple[str, ...] = ()
     if not (source.has_depth and source.camera is not None):
         notes = (NO_DEPTH_NOTE,)

@@ -118,14 +118,17 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                settings: TrackerSettings | None = None, start: int = 0, stop: int | None = None,
                progress: Callable[[float, str], None] | None = None,
                cancelled: Callable[[], bool] | None = None,
-               frames: list[np.ndarray] | None = None) -> Tracks:
+               frames: list[np.ndarray] | None = None,
+               start_guess: np.ndarray | None = None) -> Tracks:
     """Track K dots forward from frame ``start`` of ``source`` (a FrameSource).
 
     ``start_positions`` (K, 2) px, NaN for dots not found at the start (they are looked for
     from their neighbours' motion); ``neutral`` (K, 2|3) dot positions on the neutral face for
     the neighbourhood graph (default: the start positions). ``frames`` (optional) are grey
-    frames already in memory, indexed like the source. ``cancelled()`` true -> :class:`Cancelled`.
-    Each frame is read once.
+    frames already in memory, indexed like the source. ``start_guess`` (K, 2): where the dots
+    not found at the start should be (the layout through the assignment's fit); they start as
+    predicted there, so that no other dot takes their blob unseen, and can be found later.
+    ``cancelled()`` true -> :class:`Cancelled`. Each frame is read once.
     """
     st = settings or TrackerSettings()
     p0 = np.asarray(start_positions, dtype=np.float64)
@@ -151,11 +154,19 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     flags[0, found] = TRACKED
     ref_patch = meas.patches(np.where(found[:, None], p, 0.0))
     ref_contrast = np.where(found, np.maximum(contrast, 1.0), np.nan)
+    if start_guess is not None and found.any() and (~found).any():
+        # dots not found at the start: the typical dot's look, placed where the layout says
+        g0 = np.asarray(start_guess, dtype=np.float64)
+        seen = ~found & np.isfinite(g0).all(1)
+        ref_patch[~found] = np.median(ref_patch[found], axis=0)
+        ref_contrast[~found] = float(np.median(ref_contrast[found]))
+        pos[0, seen] = g0[seen]
+        flags[0, seen] = PREDICTED
     checker = IdentityChecker.from_start(np.where(found[:, None], p, np.nan), nbrs, r)
     reach = np.minimum(st.search_px, 0.45 * checker.spacing)
-    last_good = np.where(found, 0, -1)
-    if st.neighbours and (~found).any():
-        _predict(pos, flags, 0, ~found, nbrs, last_good)
+    last_good = np.where(found | (flags[0] == PREDICTED), 0, -1)
+    if st.neighbours and (~found & (last_good < 0)).any():
+        _predict(pos, flags, 0, ~found & (last_good < 0), nbrs, last_good)
     prev_g = g
 
     def accept(ix, q):
@@ -192,7 +203,11 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             if was_lost.any():
                 _, med = checker.residuals(pos[t - 1], new, good)
                 ghosts = np.where(was_lost[:, None], pos[t - 1] + np.nan_to_num(med), np.nan)
-            doubt, _ = checker.check(pos[t - 1], new, good, ghosts)
+            L = checker.drift_frames
+            ref = ref_ok = None
+            if t > L:
+                ref, ref_ok = pos[t - L], flags[t - L] == TRACKED
+            doubt, _ = checker.check(pos[t - 1], new, good, ghosts, ref, ref_ok)
             doubt |= good & (flags[t - 1] == DOUBTFUL if st.repair else doubt_log[t - 1])
         if st.check and st.repair:
             pred = _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker)
@@ -219,7 +234,8 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                 seen = last_good >= 0
                 guess[seen] = pos[last_good[seen], np.flatnonzero(seen)]
             back = _reacquire(meas, pos, flags, t, lost & np.isfinite(guess).all(1), guess,
-                              accept, reach, r, last_good)
+                              accept, reach, r, last_good,
+                              checker.clear_share if st.check and st.repair else None)
             if st.check and st.repair and back.any():
                 # a re-acquired dot must not turn the layout over or sit on another dot
                 have = (flags[t] == TRACKED) | (flags[t] == DOUBTFUL)
@@ -334,10 +350,11 @@ def _predict(pos, flags, t, lost, nbrs, last_good) -> None:
     flags[t, L[have]] = PREDICTED
 
 
-def _reacquire(meas, pos, flags, t, want, guess, accept, reach, radius_px, last_good
-               ) -> np.ndarray:
-    """Look for lost dots near ``guess`` (K, 2) in frame t; found ones become TRACKED.
-    Returns the (K,) bool mask of the dots found."""
+def _reacquire(meas, pos, flags, t, want, guess, accept, reach, radius_px, last_good,
+               doubt_share: float | None = None) -> np.ndarray:
+    """Look for lost dots near ``guess`` (K, 2) in frame t; found ones become TRACKED (or
+    DOUBTFUL, with ``doubt_share``, when the blob is not that much nearer their guess than any
+    other dot's place: it may be the other dot's). Returns the (K,) bool mask of the dots found."""
     back = np.zeros(len(want), bool)
     idx = np.flatnonzero(want)
     if idx.size == 0:
@@ -372,8 +389,11 @@ def _reacquire(meas, pos, flags, t, want, guess, accept, reach, radius_px, last_
             continue
         placed.append(q[j])
         pos[t, i] = q[j]
-        flags[t, i] = TRACKED
-        last_good[i] = t
+        if doubt_share is not None and d_self[j] > doubt_share * d.min():
+            flags[t, i] = DOUBTFUL
+        else:
+            flags[t, i] = TRACKED
+            last_good[i] = t
         back[i] = True
     return back
 
