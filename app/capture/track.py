@@ -154,7 +154,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     flags[0, found] = TRACKED
     ref_patch = meas.patches(np.where(found[:, None], p, 0.0))
     ref_contrast = np.where(found, np.maximum(contrast, 1.0), np.nan)
-    if start_guess is not None and found.any() and (~found).any():
+    if start_guess is not None and st.neighbours and found.any() and (~found).any():
         # dots not found at the start: the typical dot's look, placed where the layout says
         g0 = np.asarray(start_guess, dtype=np.float64)
         seen = ~found & np.isfinite(g0).all(1)
