@@ -50,7 +50,7 @@ class IdentityChecker:
     gate_share: float = 0.45
     clear_share: float = 0.35
     sticky_share: float = 0.0       # margin share for clearing a dot doubtful since before
-    drift_frames: int = 4
+    drift_frames: int = 0           # the slide check (0: off; it flagged mostly good dots)
     drift_share: float = 0.6
 
     @classmethod
@@ -124,15 +124,22 @@ class IdentityChecker:
 
     def check(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
               ghosts: np.ndarray | None = None, ref: np.ndarray | None = None,
-              ref_ok: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+              ref_ok: np.ndarray | None = None, blame: np.ndarray | None = None
+              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """(K,) bool doubtful dots among ``have`` (a position at t-1 ``prev`` and at t
         ``new``), and the (K,) bool mask of each check. ``ghosts`` (K, 2): where the dots that
         are lost should be now (NaN for the others); a dot on a lost dot's place is doubtful
-        too (it may have taken that dot's blob)."""
+        too (it may have taken that dot's blob). ``blame`` (K,) bool: check only the layout
+        (no jumps), a turned-over triangle being blamed on its ``blame`` corner (re-acquired
+        dots)."""
         K = len(prev)
-        res, _ = self.residuals(prev, new, have)
-        r = np.nan_to_num(res, nan=0.0)
-        jump = have & (r > self.jump_share * self.spacing)
+        if blame is None:
+            res, _ = self.residuals(prev, new, have)
+            r = np.nan_to_num(res, nan=0.0)
+            jump = have & (r > self.jump_share * self.spacing)
+        else:
+            r = np.where(blame, np.inf, 0.0)
+            jump = np.zeros(K, bool)
         fold = np.zeros(K, bool)
         if len(self.tris):
             t = self.tris

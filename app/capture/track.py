@@ -205,7 +205,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                 ghosts = np.where(was_lost[:, None], pos[t - 1] + np.nan_to_num(med), np.nan)
             L = checker.drift_frames
             ref = ref_ok = None
-            if t > L:
+            if L and t > L:
                 ref, ref_ok = pos[t - L], flags[t - L] == TRACKED
             doubt, _ = checker.check(pos[t - 1], new, good, ghosts, ref, ref_ok)
             doubt |= good & (flags[t - 1] == DOUBTFUL if st.repair else doubt_log[t - 1])
@@ -239,7 +239,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             if st.check and st.repair and back.any():
                 # a re-acquired dot must not turn the layout over or sit on another dot
                 have = (flags[t] == TRACKED) | (flags[t] == DOUBTFUL)
-                _, why = checker.check(pos[t], pos[t], have)
+                _, why = checker.check(pos[t], pos[t], have, blame=back)
                 bad = back & (why["fold"] | why["merge"])
                 if bad.any():
                     flags[t, bad] = PREDICTED
