@@ -243,11 +243,13 @@ class CleanupPanel(QWidget):
 
         from app.capture.cleanup import markers_to_tracks
         from app.capture.edits import ReplaceTake
-        from app.cli.track import read_markers
         from app.errors import UserError
+        from app.io.markers import read_c3d, read_csv
         from app.views.undo import push
         try:
-            ms = read_markers(Path(path))
+            if Path(path).suffix.lower() not in (".c3d", ".csv"):
+                raise UserError(f"{path}: expected a .c3d or .csv marker file")
+            ms = (read_c3d if Path(path).suffix.lower() == ".c3d" else read_csv)(path)
         except UserError as err:
             self.tab.window.show_error("Cannot import the markers", str(err))
             return
