@@ -334,7 +334,9 @@ class TrackTab(QWidget):
         self.info.setText(f"{a.n_assigned} of {len(a.index)} dots assigned (median confidence "
                           f"{np.median(a.confidence[a.index >= 0]):.2f}); tracked "
                           f"{100 * sh['tracked']:.1f} %, predicted {100 * sh['predicted']:.1f} %, "
-                          f"missing {100 * sh['missing']:.1f} % of the samples")
+                          f"missing {100 * sh['missing']:.1f} %, doubtful "
+                          f"{100 * sh['doubtful']:.1f} % of the samples"
+                          + "".join(f". Note: {n}" for n in getattr(result, "notes", ())))
         self.refresh()
 
     def _on_error(self, err, _tb: str) -> None:
