@@ -124,17 +124,18 @@ class IdentityChecker:
 
     def check(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
               ghosts: np.ndarray | None = None, ref: np.ndarray | None = None,
-              ref_ok: np.ndarray | None = None, blame: np.ndarray | None = None
-              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+              ref_ok: np.ndarray | None = None, blame: np.ndarray | None = None,
+              res: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """(K,) bool doubtful dots among ``have`` (a position at t-1 ``prev`` and at t
         ``new``), and the (K,) bool mask of each check. ``ghosts`` (K, 2): where the dots that
         are lost should be now (NaN for the others); a dot on a lost dot's place is doubtful
         too (it may have taken that dot's blob). ``blame`` (K,) bool: check only the layout
         (no jumps), a turned-over triangle being blamed on its ``blame`` corner (re-acquired
-        dots)."""
+        dots). ``res``: :meth:`residuals` of these positions when already at hand."""
         K = len(prev)
         if blame is None:
-            res, _ = self.residuals(prev, new, have)
+            if res is None:
+                res, _ = self.residuals(prev, new, have)
             r = np.nan_to_num(res, nan=0.0)
             jump = have & (r > self.jump_share * self.spacing)
         else:

@@ -22,31 +22,8 @@ class FrameMeasure:
     def __init__(self, gray: np.ndarray, radius_px: float):
         self.gray = gray
         self.h, self.w = gray.shape
-        r = float(radius_px)
-        self.r = r
-        self.R = int(np.ceil(2.6 * r)) + 1                  # the ring's reach
-        rc = int(np.ceil(1.2 * r)) + 3                      # the core window (disc + shifts)
-        self.rc = rc
-        dv, du = np.mgrid[-rc:rc + 1, -rc:rc + 1]
-        self.du, self.dv = du.astype(np.float32), dv.astype(np.float32)
-        self._o = np.arange(-rc, rc + 1, dtype=np.float32)
-        self.disc_r2 = (1.2 * r) ** 2
-        self.max_shift = 2.5
-        R = self.R
-        rv, ru = np.mgrid[-R:R + 1, -R:R + 1]
-        dist = np.hypot(ru, rv)
-        ring = (dist >= 1.8 * r) & (dist <= 2.6 * r)
-        self.ring_u, self.ring_v = ru[ring], rv[ring]
-        A = np.stack([np.ones(ring.sum()), self.ring_u, self.ring_v], 1).astype(np.float32)
-        self._A = A
-        self._pinv = np.linalg.pinv(A).astype(np.float32)
-        self._AA = (A[:, :, None] * A[:, None, :]).reshape(-1, 9)
-        self._eps = np.float32(1e-3) * np.eye(3, dtype=np.float32)
         self._flat = gray.reshape(-1)
-        pr = int(np.ceil(2 * r))
-        self.pr = pr
-        pv, pu = np.mgrid[-pr:pr + 1, -pr:pr + 1]
-        self.pu, self.pv = pu, pv
+        self.__dict__.update(_geometry(float(radius_px)))
 
     # ------------------------------------------------------------------ helpers
     def inside(self, p: np.ndarray, margin: int) -> np.ndarray:
@@ -173,6 +150,39 @@ class FrameMeasure:
         res[found] = pos[found]
         out[ok] = res
         return out
+
+
+_GEOMETRY: dict[float, dict] = {}
+
+
+def _geometry(r: float) -> dict:
+    """The offsets, masks and ring fit of dots of radius ``r`` px (made once per radius)."""
+    if r in _GEOMETRY:
+        return _GEOMETRY[r]
+    g: dict = {"r": r, "R": int(np.ceil(2.6 * r)) + 1}              # the ring's reach
+    rc = int(np.ceil(1.2 * r)) + 3                                  # the core window
+    g["rc"] = rc
+    dv, du = np.mgrid[-rc:rc + 1, -rc:rc + 1]
+    g["du"], g["dv"] = du.astype(np.float32), dv.astype(np.float32)
+    g["_o"] = np.arange(-rc, rc + 1, dtype=np.float32)
+    g["disc_r2"] = (1.2 * r) ** 2
+    g["max_shift"] = 2.5
+    R = g["R"]
+    rv, ru = np.mgrid[-R:R + 1, -R:R + 1]
+    dist = np.hypot(ru, rv)
+    ring = (dist >= 1.8 * r) & (dist <= 2.6 * r)
+    g["ring_u"], g["ring_v"] = ru[ring], rv[ring]
+    A = np.stack([np.ones(ring.sum()), ru[ring], rv[ring]], 1).astype(np.float32)
+    g["_A"] = A
+    g["_pinv"] = np.linalg.pinv(A).astype(np.float32)
+    g["_AA"] = (A[:, :, None] * A[:, None, :]).reshape(-1, 9)
+    g["_eps"] = np.float32(1e-3) * np.eye(3, dtype=np.float32)
+    pr = int(np.ceil(2 * r))
+    g["pr"] = pr
+    pv, pu = np.mgrid[-pr:pr + 1, -pr:pr + 1]
+    g["pu"], g["pv"] = pu, pv
+    _GEOMETRY[r] = g
+    return g
 
 
 def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -199,15 +199,15 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
             ghosts = None
+            res, med = checker.residuals(pos[t - 1], new, good)
             was_lost = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
             if was_lost.any():
-                _, med = checker.residuals(pos[t - 1], new, good)
                 ghosts = np.where(was_lost[:, None], pos[t - 1] + np.nan_to_num(med), np.nan)
             L = checker.drift_frames
             ref = ref_ok = None
             if L and t > L:
                 ref, ref_ok = pos[t - L], flags[t - L] == TRACKED
-            doubt, _ = checker.check(pos[t - 1], new, good, ghosts, ref, ref_ok)
+            doubt, _ = checker.check(pos[t - 1], new, good, ghosts, ref, ref_ok, res=res)
             doubt |= good & (flags[t - 1] == DOUBTFUL if st.repair else doubt_log[t - 1])
         if st.check and st.repair:
             pred = _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker)
