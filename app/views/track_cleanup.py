@@ -12,7 +12,8 @@
 * **Import markers** (Ctrl+Shift+I): C3D or CSV trajectories from another system (3D, mm) to
   clean here; they are drawn from the front in the frame view and exported as they are.
 * The dots of the current frame in 3D in the main viewer, coloured by state like the frame view
-  (lifted through the depth frame when the take has depth; imported markers as they are).
+  (lifted through the depth frame when the take has depth and put on the head by a rigid fit of
+  the start frame's dots to the layout's; imported markers as they are).
 
 Clicking a dot (without dragging it) selects it. The edits are
 :mod:`app.capture.edits` commands; the work is :mod:`app.capture.cleanup`.
@@ -296,14 +297,48 @@ class CleanupPanel(QWidget):
         if src is None or not src.has_depth or src.camera is None:
             return None
         if t not in self._lift_cache:
-            from app.capture.lift import lift_tracks
-            from app.capture.track import Tracks
-
-            one = Tracks(tr.positions[t:t + 1], tr.flags[t:t + 1], tr.names, tr.fps,
-                         tr.start + t)
-            pts = lift_tracks(src, one)[0]
+            pts = self._lift(t)
+            if "to_head" not in self._lift_cache:
+                self._lift_cache["to_head"] = self._to_head()
+            M = self._lift_cache["to_head"]
+            if M is not None:
+                pts = pts @ M[0].T + M[1]
             self._lift_cache[t] = pts
         return self._lift_cache[t], tr.flags[t]
+
+    def _lift(self, t: int) -> np.ndarray:
+        from app.capture.lift import lift_tracks
+        from app.capture.track import Tracks
+
+        tr = self.tab.tracks
+        one = Tracks(tr.positions[t:t + 1], tr.flags[t:t + 1], tr.names, tr.fps, tr.start + t)
+        return lift_tracks(self.tab.source, one)[0]
+
+    def _to_head(self):
+        """(R, t): the camera frame -> the head template's frame, fitted (rigid, Kabsch) from
+        the start frame's lifted dots to the layout's dots on the neutral face, so that the
+        dots are drawn on the head in the viewer; None when the layout is not known."""
+        from app.capture.lift import kabsch
+        from app.capture.pipeline import layout_neutral_dots
+        from app.capture.track import TRACKED
+        from app.errors import UserError
+
+        viewer = getattr(self.tab.window, "viewer", None)
+        template = getattr(viewer, "template", None)
+        if template is None:
+            return None
+        try:
+            neutral, names = layout_neutral_dots(self.tab.source, template)
+        except (UserError, ValueError):
+            return None
+        tr = self.tab.tracks
+        if list(names) != list(tr.names):
+            return None
+        start = self._lift(0)
+        ok = np.isfinite(start).all(1) & (tr.flags[0] == TRACKED)
+        if ok.sum() < 4:
+            return None
+        return kabsch(start[ok], neutral[ok])
 
     def _show_3d(self) -> None:
         viewer = getattr(self.tab.window, "viewer", None)

@@ -181,7 +181,16 @@ def test_dots_in_3d_coloured_by_state(tab, qtbot):
     pts, flags = tab.cleanup.dots_3d()
     ok = np.isfinite(pts).all(1) & (flags == TRACKED) & gt.dots_visible[4]
     assert ok.sum() > 80
-    assert np.median(np.linalg.norm(pts[ok] - gt.dots_3d[4][ok], axis=1)) < 1.5     # mm
+    # on the head in the viewer: near the layout's dots on the template's neutral face (mm)
+    from app.capture.pipeline import layout_neutral_dots
+    neutral, _ = layout_neutral_dots(tab.source, tab.window.viewer.template)
+    assert np.median(np.linalg.norm(pts[ok] - neutral[ok], axis=1)) < 6.0
+    # and moving like the lifted dots (the same rigid map every frame)
+    cam = tab.cleanup._lift(4)
+    d_view = np.linalg.norm(pts[ok][:, None] - pts[ok][None], axis=2)
+    d_cam = np.linalg.norm(cam[ok][:, None] - cam[ok][None], axis=2)
+    np.testing.assert_allclose(d_view, d_cam, atol=1e-6)
+    assert np.median(np.linalg.norm(cam[ok] - gt.dots_3d[4][ok], axis=1)) < 1.5     # mm
     actor = tab.window.viewer.plotter.actors.get("track-dots")
     assert actor is not None and actor.GetVisibility()
     shown, shown_flags = tab.cleanup.shown_3d
