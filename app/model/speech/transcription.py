@@ -372,3 +372,44 @@ def transcribe(track: PhonemeTrack, *, bilabial_lead: float = 0.03,
             else:
                 tongue.append((p.start, p.end))
     return Transcription(visemes, tongue, track, bilabial_lead, min_pause=min_pause)
+
+
+def frame_visemes(transcription: Transcription, times) -> list[str]:
+    """The viseme at each of ``times`` (s): the instance covering it, ``neutral`` elsewhere."""
+    import bisect
+
+    vis = transcription.visemes
+    starts = [v.start for v in vis]
+    out = []
+    for t in times:
+        k = bisect.bisect_right(starts, t) - 1
+        out.append(vis[k].viseme if k >= 0 and t < vis[k].end else NEUTRAL)
+    return out
+
+
+def viseme_agreement(reference: Transcription, other: Transcription, fps: float = 100.0,
+                     end: float | None = None) -> float:
+    """The share of frames (at ``fps``, from 0 to ``end``, default the later of the two ends)
+    whose viseme is the same in both transcriptions."""
+    end = max(reference.phonemes.end, other.phonemes.end) if end is None else end
+    n = max(1, int(end * fps))
+    times = [(i + 0.5) / fps for i in range(n)]
+    a, b = frame_visemes(reference, times), frame_visemes(other, times)
+    return sum(x == y for x, y in zip(a, b)) / n
+
+
+def phone_for_viseme(name: str) -> str | None:
+    """The internal phone that stands for viseme (or consonant class) ``name``: its first member
+    phone (``bilabial_widened`` and ``bilabial`` -> P, ``vowel_open`` -> AA, ``neutral`` ->
+    SIL), or None for an unknown name. A consonant's rounded or widened lips still come from
+    the vowel context (rule 3), as for every consonant."""
+    key = name.strip().lower()
+    if key == NEUTRAL:
+        return "SIL"
+    for rule in phone_rules().values():
+        if rule.kind == "vowel" and rule.cls == key:
+            return rule.phone
+        if rule.kind == "consonant" and key in (rule.cls, f"{rule.cls}_rounded",
+                                                f"{rule.cls}_widened"):
+            return rule.phone
+    return None
