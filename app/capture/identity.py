@@ -284,28 +284,19 @@ def affine_maps(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def affine_carry(src: np.ndarray, dst: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Batched: for each of n dots, the least-squares affine map of its neighbours ``src`` ->
-    ``dst`` ((n, m, 2), weights or a mask ``w`` (n, m)) applied to ``p`` (n, 2); a translation
-    with one or two neighbours (or points on a line), NaN with none."""
+    ``dst`` ((n, m, 2), a mask ``w`` (n, m)) applied to ``p`` (n, 2); the neighbours' mean
+    translation with one or two of them (or points on a line), NaN with none."""
     w = np.asarray(w, dtype=np.float64)
-    src = np.where(w[..., None] > 0, src, 0.0)
-    dst = np.where(w[..., None] > 0, dst, 0.0)
-    cnt = (w > 0).sum(1)
-    X = np.concatenate([src, np.ones(src.shape[:2] + (1,))], axis=2)
-    Xw = X * w[..., None]
-    XtX = Xw.transpose(0, 2, 1) @ X
-    XtY = Xw.transpose(0, 2, 1) @ dst
-    det = np.linalg.det(XtX)
-    scale = np.maximum(np.einsum("nii->n", XtX[:, :2, :2]), 1e-9)
-    aff = (cnt >= 3) & (np.abs(det) > 1e-6 * scale ** 2)
+    M = affine_maps(src, dst, w)
+    aff = np.isfinite(M).all((1, 2))
     out = np.full(p.shape, np.nan)
     if aff.any():
-        M = np.linalg.solve(XtX[aff], XtY[aff])
         out[aff] = np.einsum("ni,nij->nj", np.concatenate([p[aff], np.ones((aff.sum(), 1))], 1),
-                             M)
-    tr = ~aff & (cnt >= 1)
+                             M[aff])
+    tr = ~aff & ((w > 0).sum(1) >= 1)
     if tr.any():
-        sw = np.maximum(w[tr].sum(1), 1e-12)[:, None]
-        out[tr] = p[tr] + ((dst[tr] - src[tr]) * w[tr][..., None]).sum(1) / sw
+        d = np.where(w[tr][..., None] > 0, dst[tr] - src[tr], 0.0)
+        out[tr] = p[tr] + (d * w[tr][..., None]).sum(1) / w[tr].sum(1)[:, None]
     return out
 
 

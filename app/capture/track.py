@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.capture.identity import IdentityChecker
+from app.capture.identity import IdentityChecker, affine_carry
 from app.capture.patches import FrameMeasure, ncc
 from app.errors import Cancelled
 
@@ -321,30 +321,7 @@ def _predict(pos, flags, t, lost, nbrs, last_good) -> None:
     a = last_good[L]
     nb = nbrs[L]                                                        # (n, m)
     ok = (flags[a[:, None], nb] == TRACKED) & (flags[t, nb] == TRACKED)
-    src = pos[a[:, None], nb]                                           # (n, m, 2)
-    dst = pos[t, nb]
-    src = np.where(ok[..., None], src, 0.0)
-    dst = np.where(ok[..., None], dst, 0.0)
-    w = ok.astype(np.float64)
-    cnt = ok.sum(1)
-    X = np.concatenate([src, np.ones(src.shape[:2] + (1,))], axis=2)    # (n, m, 3)
-    Xw = X * w[..., None]
-    XtX = Xw.transpose(0, 2, 1) @ X
-    XtY = Xw.transpose(0, 2, 1) @ dst
-    det = np.linalg.det(XtX)
-    # a well-conditioned fit: at least 3 neighbours, not on a line
-    scale = np.maximum(np.einsum("nii->n", XtX[:, :2, :2]), 1e-9)
-    aff = (cnt >= 3) & (np.abs(det) > 1e-6 * scale ** 2)
-    p_a = pos[a, L]
-    out = np.full((L.size, 2), np.nan)
-    if aff.any():
-        M = np.linalg.solve(XtX[aff], XtY[aff])                         # (n, 3, 2)
-        out[aff] = np.einsum("ni,nij->nj", np.concatenate([p_a[aff], np.ones((aff.sum(), 1))],
-                                                          1), M)
-    tr = ~aff & (cnt >= 1)
-    if tr.any():
-        d = (dst[tr] - src[tr]).sum(1) / cnt[tr, None]
-        out[tr] = p_a[tr] + d
+    out = affine_carry(pos[a[:, None], nb], pos[t, nb], ok, pos[a, L])
     have = np.isfinite(out).all(1)
     pos[t, L[have]] = out[have]
     flags[t, L[have]] = PREDICTED

@@ -32,8 +32,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app.capture.edits import EditTracks
 from app.capture.track import DOUBTFUL, FILLED, MISSING, PREDICTED, TRACKED, Tracks
-from app.model.common.commands import Command
 
 FLAG_COLOURS = {TRACKED: QColor(60, 220, 90), PREDICTED: QColor(255, 160, 30),
                 FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90),
@@ -175,25 +175,7 @@ class QualityStrip(QWidget):
         qp.drawLine(QPointF(x, 0), QPointF(x, self.height()))
 
 
-class TracksEdit(Command):
-    """Replace the tab's tracks (positions, flags) -- one undoable edit."""
-
-    def __init__(self, tab: TrackTab, new: tuple[np.ndarray, np.ndarray], text: str):
-        self.tab = tab
-        self.text = text
-        self.new = new
-        self.old = (tab.tracks.positions.copy(), tab.tracks.flags.copy())
-
-    def _apply(self, pf) -> None:
-        self.tab.tracks.positions = pf[0].copy()
-        self.tab.tracks.flags = pf[1].copy()
-        self.tab.refresh()
-
-    def do(self) -> None:
-        self._apply(self.new)
-
-    def undo(self) -> None:
-        self._apply(self.old)
+TracksEdit = EditTracks          # one undoable edit of the tab's tracks (app.capture.edits)
 
 
 class TrackTab(QWidget):
