@@ -45,20 +45,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from app.model.animate import (  # noqa: E402
+from app.model.animation.animate import (  # noqa: E402
     bilabial_closure,
     lip_seal_field,
     speech_curves,
 )
 
 try:
-    from app.model.animate import seal_weights  # noqa: E402
+    from app.model.animation.animate import seal_weights  # noqa: E402
 except ImportError:                      # the code before issue 20 (for the "before" figures)
     def seal_weights(gap, closure):
         return closure * np.clip(gap, 0.0, None)
-from app.model.evaluation import lip_and_face_errors  # noqa: E402
-from app.model.phonemes import Phone, PhonemeTrack  # noqa: E402
-from app.model.transcription import phone_rules, transcribe  # noqa: E402
+from app.model.animation.evaluation import lip_and_face_errors  # noqa: E402
+from app.model.speech.phonemes import Phone, PhonemeTrack  # noqa: E402
+from app.model.speech.transcription import phone_rules, transcribe  # noqa: E402
 
 OFX_MAP = {"sil": "neutral", "PP": "bilabial", "FF": "labiodental", "TH": "dental",
            "DD": "lingual", "kk": "lingual", "SS": "lingual", "nn": "lingual",
@@ -98,16 +98,16 @@ class Evaluator:
     """Ground truth, folds and a fast decoder restricted to the face vertices."""
 
     def __init__(self, lib, data, persons, progress=print):
-        from app.model.face_space import affine_projection
-        from app.model.library import simulate_performance
-        from app.model.viseme_space import fit_viseme_space
+        from app.model.face_space.space import affine_projection
+        from app.model.studio.library import simulate_performance
+        from app.model.viseme_space.space import fit_viseme_space
 
         self.lib = lib
         t = lib.template
         self.face = np.asarray(t.regions["face"])
         lips = set(np.asarray(t.regions["lips"]).tolist())
         fp = t.feature_points
-        from app.model.speech_measures import mouth_indices
+        from app.model.animation.measures import mouth_indices
 
         mouth = mouth_indices(t)
         self.idx = np.array(sorted(set(self.face.tolist()) | lips | set(mouth.values())))
@@ -171,7 +171,7 @@ class Evaluator:
             c = speech_curves(trn.visemes, vis, times, method=st.method, variant=st.variant,
                               lam=st.lam, hold=st.hold)
         if st.articulation != 1.0:
-            from app.model.animate import apply_articulation, rest_coordinates
+            from app.model.animation.animate import apply_articulation, rest_coordinates
 
             c = apply_articulation(c, rest_coordinates(fold.space), st.articulation)
         return c, trn
@@ -233,7 +233,7 @@ class Evaluator:
         return skin
 
     def score(self, st: Setting, persons, split: str, amplitude: bool = True) -> dict:
-        from app.model import speech_measures as sm
+        from app.model.animation import measures as sm
 
         lips, face, per_person = [], [], {}
         ratios = {m: [] for m in sm.MEASURES}
@@ -282,7 +282,7 @@ class Evaluator:
         return out
 
     def truth_measures(self, p: str, sid: str, rest: np.ndarray) -> dict:
-        from app.model.speech_measures import mouth_measures
+        from app.model.animation.measures import mouth_measures
 
         key = ("measures", p, sid)
         if key not in self._trn:
@@ -453,10 +453,10 @@ def write_defaults(chosen: dict, path: Path) -> None:
 
 # ------------------------------------------------------------------------------------ speed
 def speed(lib, space, personal: dict, defaults: dict, log=print) -> dict:
-    from app.io.export import export_clip
-    from app.model.animate import build_clip, tongue_curves
-    from app.model.character import character_from_person
-    from app.model.trajectory import frame_times
+    from app.export import export_clip
+    from app.model.animation.animate import build_clip, tongue_curves
+    from app.model.animation.trajectory import frame_times
+    from app.model.face_space.character import character_from_person
 
     phones, t0 = [], 0.0
     held = lib.sentences_of("heldout") + lib.sentences_of("train")
@@ -521,7 +521,7 @@ def speed(lib, space, personal: dict, defaults: dict, log=print) -> dict:
 def print_classes(table: dict, log=print) -> None:
     """Per phone class: inner-lip aperture / jaw drop / protrusion (mm), middle third of each
     phone, ground truth and every method."""
-    from app.model.speech_measures import CLASSES
+    from app.model.animation.measures import CLASSES
 
     first = next(iter(table.values()))
     log("  per phone class, middle third of each phone: aperture / jaw drop / protrusion (mm)")
@@ -539,10 +539,10 @@ def default_face_ranges(lib, ev, log=print) -> dict:
     its 5-95 % spans of aperture, jaw and protrusion (median over the sentences) against the
     library's median reference speaker (the median over the persons of their own medians)."""
     from app.io.speech_model import default_character, default_speech_model
-    from app.model import speech_measures as sm
-    from app.model.animate import animate_performance
-    from app.model.performance_doc import PerformanceDoc
-    from app.model.trajectory import animation_defaults
+    from app.model.animation import measures as sm
+    from app.model.animation.animate import animate_performance
+    from app.model.animation.performance import PerformanceDoc
+    from app.model.animation.trajectory import animation_defaults
 
     space, vis = default_speech_model(lib)
     ch = default_character(lib)
@@ -632,8 +632,8 @@ def main(argv=None) -> int:
     # one BLAS thread: the many small products here only contend on the shared 2-core machine
     threadpool_limits(1, user_api="blas")
     from app.io.library_io import build_default_library
-    from app.model.trajectory import DEFAULTS_PATH, animation_defaults
-    from app.model.viseme_training import library_training_data
+    from app.model.animation.trajectory import DEFAULTS_PATH, animation_defaults
+    from app.model.viseme_space.training import library_training_data
 
     t_start = time.perf_counter()
     lib = build_default_library()

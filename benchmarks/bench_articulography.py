@@ -38,7 +38,7 @@ MEASURES = ("lip_distance", "jaw")
 
 def read_sentence(folder: Path, name: str):
     """(PhonemeTrack, times (N,) s, {"lip_distance", "jaw"} (N,) mm) of one recording."""
-    from app.model.phonemes import Phone, PhonemeTrack
+    from app.model.speech.phonemes import Phone, PhonemeTrack
 
     rows = [ln.split("\t") for ln in (folder / f"{name}_phones.tsv").read_text().splitlines()[1:]
             if ln.strip()]
@@ -58,8 +58,8 @@ def read_sentence(folder: Path, name: str):
 def library_phone_means(lib) -> dict[str, dict[str, float]]:
     """measure -> phone -> the library's mean over the middle third of each token (reference
     persons, train sentences): the open-ness number of the baseline."""
-    from app.model import speech_measures as sm
-    from app.model.library import simulate_performance
+    from app.model.animation import measures as sm
+    from app.model.studio.library import simulate_performance
 
     idx = sm.mouth_indices(lib.template)
     acc: dict[str, dict[str, list[float]]] = {m: {} for m in MEASURES}
@@ -92,11 +92,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from app.datasets import dataset
     from app.io.speech_model import default_character, default_library, default_speech_model
-    from app.model import speech_measures as sm
-    from app.model.animate import animate_performance
-    from app.model.performance_doc import PerformanceDoc
-    from app.model.trajectory import animation_defaults
-    from app.model.transcription import transcribe
+    from app.model.animation import measures as sm
+    from app.model.animation.animate import animate_performance
+    from app.model.animation.performance import PerformanceDoc
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.transcription import transcribe
 
     folder = args.data or dataset("articulography-emu")
     if folder is None or not Path(folder).is_dir():

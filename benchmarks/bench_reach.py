@@ -30,10 +30,14 @@ def main(argv=None) -> int:
     ap.add_argument("--hold", type=float, default=None)
     args = ap.parse_args(argv)
     from app.io.speech_model import default_character, default_library, default_speech_model
-    from app.model.animate import rest_coordinates
-    from app.model.phone_targets import unit_phone
-    from app.model.trajectory import animation_defaults, fit_trajectory, keys_from_instances
-    from app.model.transcription import transcribe
+    from app.model.animation.animate import rest_coordinates
+    from app.model.animation.trajectory import (
+        animation_defaults,
+        fit_trajectory,
+        keys_from_instances,
+    )
+    from app.model.speech.transcription import transcribe
+    from app.model.viseme_space.targets import unit_phone
 
     d = animation_defaults()
     lib = default_library()

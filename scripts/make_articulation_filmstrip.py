@@ -32,17 +32,17 @@ def render(args) -> Path:
     from PIL import Image, ImageDraw
 
     from app.io.speech_model import default_character, default_library, default_speech_model
-    from app.model.animate import animate_performance
-    from app.model.performance_doc import PerformanceDoc
-    from app.model.phonemes import PhonemeTrack
-    from app.model.trajectory import animation_defaults
-    from app.model.transcription import transcribe
+    from app.model.animation.animate import animate_performance
+    from app.model.animation.performance import PerformanceDoc
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.phonemes import PhonemeTrack
+    from app.model.speech.transcription import transcribe
     from app.render.head import HeadActor
 
     if args.phones:
         track = PhonemeTrack.from_json(json.loads(Path(args.phones).read_text()))
     else:
-        from app.io.espeak_timing import text_track
+        from app.io.speech_input import text_track
 
         track, _ = text_track(args.text, Path(args.out).with_suffix(".wav"))
     lib = default_library()

@@ -2,8 +2,8 @@
 
 A :class:`PerformanceRig` bundles the character (its template), the Viseme Space and the
 character's personalised visemes; :meth:`PerformanceRig.bake` turns a
-:class:`~app.model.performance_doc.PerformanceDoc` into an
-:class:`~app.model.clip.AnimationClip` through the same :func:`app.model.animate.
+:class:`~app.model.animation.performance.PerformanceDoc` into an
+:class:`~app.model.animation.clip.AnimationClip` through the same :func:`app.model.animation.animate.
 animate_performance` the CLI uses, caching the expression fields so that an edit re-bakes in
 milliseconds. :func:`load_rig` finds the character (a project character, or the built-in
 default face) and the speech model (cached); :func:`new_performance` makes a document from
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import UserError
-from app.model.progress import ProgressFn, report, sub_progress
+from app.model.common.progress import ProgressFn, report, sub_progress
 
 PHONEME_SUFFIXES = {".textgrid": "textgrid", ".lab": "lab", ".tsv": "tsv", ".csv": "tsv",
                     ".pho": "pho"}
@@ -28,7 +28,7 @@ PHONEME_SUFFIXES = {".textgrid": "textgrid", ".lab": "lab", ".tsv": "tsv", ".csv
 
 @dataclass(eq=False)
 class PerformanceRig:
-    """``character`` a :class:`~app.model.character.Character`; ``space`` its Viseme Space
+    """``character`` a :class:`~app.model.face_space.character.Character`; ``space`` its Viseme Space
     (``components`` (16, n, 3)); ``visemes`` name -> personalised point (``.mean`` (16,),
     ``.cov`` (16, 16))."""
 
@@ -73,7 +73,7 @@ class PerformanceRig:
         return list(self.visemes)
 
     def _emotion_fields(self, doc) -> dict:
-        from app.model.emotions import expression_fields
+        from app.model.animation.emotions import expression_fields
 
         missing = sorted({e.name for e in doc.emotions} - set(self._fields))
         if missing:
@@ -82,7 +82,7 @@ class PerformanceRig:
 
     def bake(self, doc):
         """(AnimationClip) of ``doc`` with the animator's edits; fills ``doc.curves``."""
-        from app.model.animate import animate_performance
+        from app.model.animation.animate import animate_performance
 
         return animate_performance(doc, self.template, self.space, self.visemes,
                                    emotion_fields=self._emotion_fields(doc),
@@ -91,20 +91,20 @@ class PerformanceRig:
     @property
     def articulation(self) -> float:
         """The character's articulation strength (``meta["articulation"]``, default 1)."""
-        from app.model.animate import check_articulation
+        from app.model.animation.animate import check_articulation
 
         meta = getattr(self.character, "meta", None) or {}
         return check_articulation(meta.get("articulation", 1.0), "character articulation")
 
     def generated_curves(self, doc) -> np.ndarray:
         """(T, 16) the curves as generated, without the animator's viseme edits."""
-        from app.model.animate import (
+        from app.model.animation.animate import (
             apply_articulation,
             natural_gain,
             rest_coordinates,
             speech_curves,
         )
-        from app.model.trajectory import frame_times
+        from app.model.animation.trajectory import frame_times
 
         times = frame_times(doc.start, doc.end, doc.fps)
         c = speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
@@ -126,7 +126,7 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
     if character in ("", "default"):
         ch = speech_model.default_character(library)
     else:
-        from app.io.characters import list_characters, load_character
+        from app.io.project.characters import list_characters, load_character
 
         if project is None or character not in list_characters(project):
             raise UserError(f"the project has no character {character!r}")
@@ -135,7 +135,7 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
         raise UserError(f"character {ch.name!r} has no Face Space weights; project it onto the "
                         "reference persons first (Face Space tab)")
     report(progress, 0.1, "speech model")
-    from app.io.viseme_space_io import has_viseme_space, load_viseme_space
+    from app.io.project.viseme_space import has_viseme_space, load_viseme_space
 
     if project is not None and has_viseme_space(project):       # the project's own, as the CLI
         space, vis, _ = load_viseme_space(project)
@@ -163,18 +163,31 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
                     min_pause: float | None = None, bilabial_lead: float = 0.03,
                     progress: ProgressFn | None = None):
     """A :class:`PerformanceDoc` from ``text`` (synthesised with espeak-ng, aligned; the WAV is
-    kept in :func:`speech_folder`), from ``audio`` + ``transcript`` (aligned) or from a
+    kept in :func:`speech_folder`), from ``audio`` + ``transcript`` (aligned), from ``audio``
+    alone (words recognised, then aligned; the phone loop where unsure), or from a
     ``phonemes`` file (TextGrid, lab, TSV/CSV, pho; with an optional ``audio`` file whose time
-    0 is the phonemes' time 0)."""
-    from app.model.performance_doc import PerformanceDoc
-    from app.model.trajectory import animation_defaults
-    from app.model.transcription import transcribe
+    0 is the phonemes' time 0). What the user should know (the recognition path and words,
+    placeholder labels) is in ``doc.transcription.meta["notes"]``."""
+    from app.model.animation.performance import PerformanceDoc
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.transcription import transcribe
 
     defaults = animation_defaults()
-    if sum(x is not None for x in (text, phonemes, transcript)) != 1:
-        raise UserError("give a text, a phoneme file, or an audio file with its transcript")
-    if transcript is not None:
-        from app.io.align import align_files
+    if sum(x is not None for x in (text, phonemes, transcript)) > 1 or (
+            text is None and phonemes is None and audio is None and transcript is None):
+        raise UserError("give a text, a phoneme file, or an audio file (with or without its "
+                        "transcript)")
+    notes: list[str] = []
+    if audio is not None and text is None and phonemes is None and transcript is None:
+        from app.io.speech_input import recognise_file, recognition_notes
+
+        res = recognise_file(audio, progress=sub_progress(progress, 0.0, 0.9))
+        track, notes = res.track, recognition_notes(res)
+        source = {"kind": "audio", "path": str(audio), "recognition": res.path,
+                  "recognised": res.text}
+        audio_path = str(audio)
+    elif transcript is not None:
+        from app.io.speech_input import align_files
 
         if audio is None:
             raise UserError("a transcript goes with the audio file it transcribes")
@@ -183,7 +196,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
         source = {"kind": "audio", "path": str(audio), "transcript": str(transcript)}
         audio_path = str(audio)
     elif text is not None:
-        from app.io.espeak_timing import text_track
+        from app.io.speech_input import text_track
 
         if not text.strip():
             raise UserError("the text to speak is empty")
@@ -202,6 +215,7 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
             raise UserError(f"{p}: not a phoneme file (use .TextGrid, .lab, .tsv, .csv or .pho)")
         report(progress, 0.2, f"reading {p.name}")
         track = read_phonemes(p)
+        notes = list(track.warnings)
         source, audio_path = {"kind": kind, "path": str(p)}, None
         if audio is not None:
             from app.io.audio import read_audio
@@ -216,6 +230,8 @@ def new_performance(name: str, *, text: str | None = None, phonemes: str | Path 
                     min_pause=defaults["min_pause"] if min_pause is None else min_pause)
     doc = PerformanceDoc(name=name, source=source, transcription=tr, character=character,
                          fps=fps, variant=defaults["variant"], audio=audio_path)
+    if notes:
+        tr.meta["notes"] = notes
     report(progress, 1.0, "performance ready")
     return doc
 
@@ -224,14 +240,19 @@ def reread_transcription(doc, *, min_pause: float | None = None,
                          bilabial_lead: float | None = None):
     """The transcription of ``doc``'s phonemes again: a phoneme file is read anew (it may have
     been corrected), other sources re-use the stored phoneme track."""
-    from app.model.trajectory import animation_defaults
-    from app.model.transcription import transcribe
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.transcription import transcribe
 
     track = doc.transcription.phonemes
     if doc.source.get("kind") in PHONEME_SUFFIXES.values() and doc.source.get("path"):
         from app.io.phoneme_files import read_phonemes
 
-        track = read_phonemes(Path(doc.source["path"]))
+        phone_map = None
+        if doc.source.get("phone_map"):
+            from app.io.phone_map import read_phone_map
+
+            phone_map = read_phone_map(doc.source["phone_map"])
+        track = read_phonemes(Path(doc.source["path"]), phone_map=phone_map)
     mp = (animation_defaults()["min_pause"] if min_pause is None else min_pause)
     bl = doc.transcription.bilabial_lead if bilabial_lead is None else bilabial_lead
     return transcribe(track, bilabial_lead=bl, min_pause=mp)

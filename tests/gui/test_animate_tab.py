@@ -8,6 +8,8 @@ does not depend on the minute-long build of the default model on a fresh machine
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from PySide6.QtCore import QPoint, Qt
@@ -17,7 +19,7 @@ from PySide6.QtCore import QPoint, Qt
 def synthetic_model(monkeypatch, template):
     from app.io import speech_model
     from app.io.library_io import build_default_library
-    from app.model.character import Character
+    from app.model.face_space.character import Character
     from tests.synthetic_speech import synthetic_speech
 
     space, vis = synthetic_speech(template)
@@ -55,7 +57,7 @@ def _drag(qtbot, widget, start: QPoint, end: QPoint) -> None:
 
 
 def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_dir):
-    from app.io.align import espeak_available
+    from app.model.speech.align import espeak_available
 
     if not espeak_available():
         pytest.skip("espeak-ng is not installed (scripts/setup.sh installs it)")
@@ -215,7 +217,7 @@ def test_phoneme_file_regenerate_and_bad_input(window, qtbot, synthetic_model, t
     assert set(tab.doc.offsets()) == {aa, iy}
     # a refused edit: an emotion key outside 0..1.5 is refused with a reason, nothing changes
     n = window.undo_stack.count()
-    tab._edit(lambda d: __import__("app.model.timeline_edits", fromlist=["x"]).add_emotion(
+    tab._edit(lambda d: __import__("app.model.animation.edits", fromlist=["x"]).add_emotion(
         d, "joy", 0.1, 0.5, 3.0), "bad")
     assert window.undo_stack.count() == n and "intensity" in tab.status.text()
     # the phoneme file is corrected (IY becomes UW): regenerating keeps the AA edit only
@@ -226,6 +228,25 @@ def test_phoneme_file_regenerate_and_bad_input(window, qtbot, synthetic_model, t
     assert list(tab.doc.offsets()) == [aa2]
     window.undo_stack.undo()
     assert set(tab.doc.offsets()) == {aa, iy}
+
+
+@pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng not installed")
+def test_audio_button_without_a_transcript_recognises_the_words(window, qtbot, synthetic_model,
+                                                               tmp_path, monkeypatch):
+    from PySide6.QtWidgets import QFileDialog
+
+    from app.model.speech.align import synthesize
+
+    tab = window.tab_pages["Animate"]
+    wav = synthesize("Bob bought blue balloons.", tmp_path / "bob.wav")
+    answers = iter([(str(wav), ""), ("", "")])            # the recording; the transcript: Cancel
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: next(answers))
+    tab._ask_audio_transcript()
+    qtbot.waitUntil(lambda: tab.doc is not None, timeout=120_000)
+    assert tab.doc.source["kind"] == "audio" and tab.doc.source["recognition"] in (
+        "words", "words+phones", "phones")
+    assert tab.doc.audio == str(wav) and len(tab.doc.transcription.visemes) > 3
+    assert "audio only:" in tab.status.text()
 
 
 def test_articulation_slider_is_one_undo_step_per_change(window, qtbot, synthetic_model,
