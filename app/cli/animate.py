@@ -4,8 +4,10 @@ face exported as GLB, MP4, CSV, OBJ/PLY sequence (SPEC steps 7-8 and the exporte
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from app.cli.options import add_project_option
@@ -106,7 +108,7 @@ def _check_audio(audio: Path | None, end: float) -> None:
 
 
 def _character(args, library):
-    """(Character, project or None)."""
+    """(Character, project or None). ``library`` is built here only when needed (a callable)."""
     from app.io.speech_model import default_character
     from app.model.face_space.character import character_from_person
 
@@ -116,18 +118,19 @@ def _character(args, library):
 
         project = Project.load(args.project)
     if args.character is None:
-        return default_character(library), project
+        return default_character(library()), project
     if project is not None:
         from app.io.project.characters import list_characters, load_character
 
         if args.character in list_characters(project):
             return load_character(project, args.character), project
+    lib = library()
     try:
-        return character_from_person(library, args.character), project
+        return character_from_person(lib, args.character), project
     except KeyError:
         where = f" in {args.project} or" if project is not None else ""
         raise UserError(f"no character {args.character!r}{where} in the reference library "
-                        f"(faces {library.persons[0].id}..{library.persons[-1].id})") from None
+                        f"(faces {lib.persons[0].id}..{lib.persons[-1].id})") from None
 
 
 def _project_has_space(project) -> bool:
@@ -136,45 +139,32 @@ def _project_has_space(project) -> bool:
     return has_viseme_space(project)
 
 
-def _cmd_animate(args: argparse.Namespace) -> int:
-    import tempfile
+@dataclass(eq=False)
+class AnimateRig:
+    """What an ``animate`` item is played on: the character, its speech model (the project's
+    Viseme Space or the built-in one) and its personalised visemes; ``arkit_shapes`` the ARKit
+    expression shapes of an ICT character when emotions are asked for (else None). Resolved
+    once per character; a batch sends it to each worker once."""
 
-    from app.cli.options import cli_progress
-    from app.model.animation.emotions import load_emotions, parse_emotion_spec
+    character: object
+    space: object
+    visemes: dict
+    arkit_shapes: dict | None = None
 
-    if args.list_emotions:
-        for e in load_emotions().expressions.values():
-            print(f"{e.name:<18} {e.emotion:<18} intensity {e.intensity:.2f}")
-        return 0
-    if args.out is None:
-        raise UserError("--out is required: NAME.glb, NAME.mp4, NAME.csv, ...")
-    if not any(getattr(args, k) is not None
-               for k in ("text", "audio", "textgrid", "lab", "tsv", "pho")):
-        raise UserError("give a phoneme source: --text, --audio with --transcript, --textgrid, "
-                        "--lab, --tsv or --pho")
-    from app.export import export_clip
+
+def animate_rig(args: argparse.Namespace, *, emotions: bool | None = None, progress=None):
+    """(AnimateRig, project or None) for ``args.character`` in ``args.project`` (the built-in
+    default face without them); ``emotions``: whether the ARKit shapes are needed (default:
+    whether ``args.emotion`` has any)."""
     from app.io.speech_model import default_library, default_speech_model
-    from app.model.animation.animate import animate_performance
-    from app.model.animation.performance import PerformanceDoc
-    from app.model.animation.trajectory import animation_defaults
-    from app.model.speech.transcription import transcribe
 
-    if args.save_as and args.project is None:
-        raise UserError("--save-as needs --project (the project to store the performance in)")
-    if not 1.0 <= args.fps <= 240.0:
-        raise UserError(f"--fps {args.fps}: give a frame rate between 1 and 240")
-    defaults = animation_defaults()
-    emotions = [parse_emotion_spec(s) for s in args.emotion]
-    tmp = Path(tempfile.mkdtemp(prefix="viseme-animate-"))
-    track, audio, source, notes = _phoneme_track(args, cli_progress("align "), tmp)
-    _check_audio(audio, track.end)
-    for e in emotions:
-        if e.keys[0][0] >= track.end:
-            raise UserError(f"--emotion {e.name}: starts at {e.keys[0][0]:g} s, after the speech "
-                            f"ends ({track.end:.2f} s)")
-    min_pause = defaults["min_pause"] if args.min_pause is None else args.min_pause
-    tr = transcribe(track, bilabial_lead=args.bilabial_lead, min_pause=min_pause)
-    library = default_library()
+    built = []
+
+    def library():
+        if not built:
+            built.append(default_library())
+        return built[0]
+
     character, project = _character(args, library)
     if character.weights is None:
         raise UserError(f"character {character.name!r} has no Face Space weights; project it "
@@ -184,40 +174,121 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
         space, vis, _ = load_viseme_space(project)
     else:
-        space, vis = default_speech_model(library, progress=cli_progress("speech model "))
+        space, vis = default_speech_model(library(), progress=progress)
     if space.n_vertices != character.template.n_vertices:
         raise UserError(f"character {character.name!r} is on a template with "
                         f"{character.template.n_vertices} vertices; the speech model on "
                         f"{space.n_vertices}: not the same topology")
-    visemes = vis.personalise(character.weights)
-    doc = PerformanceDoc(name=args.save_as or args.out.stem.split(".")[0] or "performance",
-                         source=source, transcription=tr, character=character.name,
-                         fps=args.fps, variant=args.variant or defaults["variant"], lam=args.lam,
-                         emotions=emotions, audio=str(audio) if audio else None)
-    fields = None
-    if emotions:
+    shapes = None
+    if args.emotion if emotions is None else emotions:
         from app.io.speech_model import arkit_shapes_for
-        from app.model.animation.emotions import expression_fields
 
         shapes = arkit_shapes_for(character.template)      # the ICT model: ARKit mixes
-        if shapes is not None:
+    return AnimateRig(character, space, dict(vis.personalise(character.weights)), shapes), project
+
+
+def check_animate_args(args: argparse.Namespace) -> None:
+    """The checks of ``animate``'s options that need no file (raise :class:`UserError`)."""
+    if args.out is None:
+        raise UserError("--out is required: NAME.glb, NAME.mp4, NAME.csv, ...")
+    if not any(getattr(args, k) is not None
+               for k in ("text", "audio", "textgrid", "lab", "tsv", "pho")):
+        raise UserError("give a phoneme source: --text, --audio with --transcript, --textgrid, "
+                        "--lab, --tsv or --pho")
+    if args.save_as and args.project is None:
+        raise UserError("--save-as needs --project (the project to store the performance in)")
+    if not 1.0 <= args.fps <= 240.0:
+        raise UserError(f"--fps {args.fps}: give a frame rate between 1 and 240")
+
+
+@dataclass
+class AnimateResult:
+    doc: object
+    clip: object
+    character: str
+    outputs: list
+    notes: list
+    project: object = None
+    t_synth: float = 0.0
+    t_export: float = 0.0
+
+
+def animate_item(args: argparse.Namespace, rig: AnimateRig | None = None, outs=None, *,
+                 progress=None) -> AnimateResult:
+    """The work of one ``animate``: phoneme source -> transcription -> trajectory -> export to
+    ``outs`` (default ``[args.out]``). ``rig``: the character and speech model already resolved
+    (a batch resolves it once); None resolves it here from ``args``. ``progress``: a factory
+    ``prefix -> ProgressFn`` for the bars (None: quiet). ``viseme-studio animate`` and
+    ``viseme-studio batch animate`` both call this, so their outputs are the same bytes."""
+    import tempfile
+
+    from app.export import export_clip
+    from app.model.animation.animate import animate_performance
+    from app.model.animation.emotions import parse_emotion_spec
+    from app.model.animation.performance import PerformanceDoc
+    from app.model.animation.trajectory import animation_defaults
+    from app.model.speech.transcription import transcribe
+
+    check_animate_args(args)
+    bar = progress or (lambda prefix: None)
+    outs = [Path(o) for o in (outs or [args.out])]
+    defaults = animation_defaults()
+    emotions = [parse_emotion_spec(s) for s in args.emotion]
+    tmp = Path(tempfile.mkdtemp(prefix="viseme-animate-"))  # the speech of --text
+    try:
+        track, audio, source, notes = _phoneme_track(args, bar("align "), tmp)
+        _check_audio(audio, track.end)
+        for e in emotions:
+            if e.keys[0][0] >= track.end:
+                raise UserError(f"--emotion {e.name}: starts at {e.keys[0][0]:g} s, after the "
+                                f"speech ends ({track.end:.2f} s)")
+        min_pause = defaults["min_pause"] if args.min_pause is None else args.min_pause
+        tr = transcribe(track, bilabial_lead=args.bilabial_lead, min_pause=min_pause)
+        project = None
+        if rig is None:
+            rig, project = animate_rig(args, progress=bar("speech model "))
+        character = rig.character
+        doc = PerformanceDoc(name=args.save_as or outs[0].stem.split(".")[0] or "performance",
+                             source=source, transcription=tr, character=character.name,
+                             fps=args.fps, variant=args.variant or defaults["variant"],
+                             lam=args.lam, emotions=emotions, audio=str(audio) if audio else None)
+        fields = None
+        if emotions and rig.arkit_shapes is not None:
+            from app.model.animation.emotions import expression_fields
+
             fields = expression_fields(character.template, sorted({e.name for e in emotions}),
-                                       arkit_shapes=shapes)
-    t0 = time.perf_counter()
-    clip = animate_performance(doc, character.template, space, visemes, seal=not args.no_seal,
-                               emotion_fields=fields)
-    t_synth = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    out = export_clip(clip, args.out, progress=cli_progress("export "))
-    t_export = time.perf_counter() - t0
+                                       arkit_shapes=rig.arkit_shapes)
+        t0 = time.perf_counter()
+        clip = animate_performance(doc, character.template, rig.space, rig.visemes,
+                                   seal=not args.no_seal, emotion_fields=fields)
+        t_synth = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        written = [export_clip(clip, o, progress=bar("export ")) for o in outs]
+        t_export = time.perf_counter() - t0
+    finally:
+        if not args.save_as:       # a stored performance keeps its synthesised speech
+            shutil.rmtree(tmp, ignore_errors=True)
+    return AnimateResult(doc, clip, character.name, written, notes, project, t_synth, t_export)
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from app.cli.options import cli_progress
+    from app.model.animation.emotions import load_emotions
+
+    if args.list_emotions:
+        for e in load_emotions().expressions.values():
+            print(f"{e.name:<18} {e.emotion:<18} intensity {e.intensity:.2f}")
+        return 0
+    res = animate_item(args, progress=cli_progress)
+    doc, clip = res.doc, res.clip
     if args.save_as:
         from app.io.project.performances import save_performance
 
-        save_performance(project, doc)
-        project.save()
-    for n in notes:
+        save_performance(res.project, doc)
+        res.project.save()
+    for n in res.notes:
         print(f"note: {n}", file=sys.stderr)
-    print(f"{character.name}: {len(tr.visemes)} visemes, {clip.n_frames} frames at "
-          f"{clip.fps:g} fps ({clip.duration:.2f} s), variant {doc.variant}; synthesis "
-          f"{1000 * t_synth:.0f} ms, export {t_export:.1f} s -> {out}")
+    print(f"{res.character}: {len(doc.transcription.visemes)} visemes, {clip.n_frames} frames "
+          f"at {clip.fps:g} fps ({clip.duration:.2f} s), variant {doc.variant}; synthesis "
+          f"{1000 * res.t_synth:.0f} ms, export {res.t_export:.1f} s -> {res.outputs[0]}")
     return 0

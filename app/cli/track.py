@@ -11,18 +11,8 @@ from pathlib import Path
 from app.errors import UserError
 
 
-def add_commands(sub) -> None:
-    p = sub.add_parser("track", help="track the painted dots of a recording and write C3D/CSV",
-                       description="Find the painted dots in the start frame, give each its "
-                                   "identity from the dot layout, track them through the take "
-                                   "(Lucas-Kanade with forward-backward and appearance checks; "
-                                   "lost dots predicted from their neighbours), lift them to 3D "
-                                   "through the depth frames, fill gaps and write labelled "
-                                   "marker trajectories. Prints the share of samples per state "
-                                   "and, for simulated takes, the error against the truth.")
-    p.add_argument("recording", type=Path, help="recording folder or video file")
-    p.add_argument("--out", type=Path, required=True,
-                   help="marker file to write: .c3d or .csv (3D, mm, camera frame)")
+def add_track_options(p) -> None:
+    """The options of one take's tracking (``track`` and ``batch track`` share them)."""
     p.add_argument("--layout", type=Path, help="dot layout (dots.json) when the recording has "
                                                "no groundtruth.npz naming its dots")
     p.add_argument("--start", type=int, default=0, help="start frame, face neutral (default 0)")
@@ -35,6 +25,21 @@ def add_commands(sub) -> None:
     p.add_argument("--dot-radius", type=float, default=3.5, help="dot radius in the image, px")
     p.add_argument("--head-frame", action="store_true",
                    help="write the dots with the rigid head motion removed")
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser("track", help="track the painted dots of a recording and write C3D/CSV",
+                       description="Find the painted dots in the start frame, give each its "
+                                   "identity from the dot layout, track them through the take "
+                                   "(Lucas-Kanade with forward-backward and appearance checks; "
+                                   "lost dots predicted from their neighbours), lift them to 3D "
+                                   "through the depth frames, fill gaps and write labelled "
+                                   "marker trajectories. Prints the share of samples per state "
+                                   "and, for simulated takes, the error against the truth.")
+    p.add_argument("recording", type=Path, help="recording folder or video file")
+    p.add_argument("--out", type=Path, required=True,
+                   help="marker file to write: .c3d or .csv (3D, mm, camera frame)")
+    add_track_options(p)
     p.set_defaults(func=_cmd_track)
     f = sub.add_parser("fill-gaps", help="fill the gaps of marker trajectories (C3D or CSV)",
                        description="Read labelled 3D marker trajectories (C3D, CSV, or an "
@@ -49,16 +54,16 @@ def add_commands(sub) -> None:
     f.set_defaults(func=_cmd_fill_gaps)
 
 
-def _cmd_track(args: argparse.Namespace) -> int:
+def track_item(args: argparse.Namespace, template=None, *, progress=None):
+    """The work of one ``track``: ``args.recording`` -> the markers at ``args.out``.
+    ``template``: the built-in head template already loaded (a batch sends it to each worker
+    once); None loads it. ``progress``: a ProgressFn or None. Returns (TrackResult, source,
+    seconds). ``viseme-studio track`` and ``viseme-studio batch track`` both call this."""
     import time
-
-    import numpy as np
 
     from app.capture.frames import open_source
     from app.capture.pipeline import run_tracking
     from app.capture.track import TrackerSettings
-    from app.capture.track_eval import evaluate_2d, evaluate_3d
-    from app.cli.options import cli_progress
     from app.io.markers import MarkerSet, write_c3d, write_csv
 
     suffix = args.out.suffix.lower()
@@ -74,16 +79,27 @@ def _cmd_track(args: argparse.Namespace) -> int:
     stop = None if args.frames is None else args.start + max(2, args.frames)
     st = TrackerSettings(neighbours=not args.no_neighbours, radius_px=args.dot_radius)
     t0 = time.perf_counter()
-    from app.io.template_io import load_builtin_template
+    if template is None:
+        from app.io.template_io import load_builtin_template
 
-    res = run_tracking(src, template=load_builtin_template(), settings=st, start=args.start,
-                       stop=stop,
+        template = load_builtin_template()
+    res = run_tracking(src, template=template, settings=st, start=args.start, stop=stop,
                        fill=None if args.fill == "none" else args.fill, max_gap=args.max_gap,
-                       layout=layout, progress=cli_progress("track "))
+                       layout=layout, progress=progress)
     dt = time.perf_counter() - t0
     pts = res.points_head if args.head_frame else res.points_cam
     ms = MarkerSet(list(res.names), pts, res.tracks.flags, src.fps)
     (write_c3d if suffix == ".c3d" else write_csv)(ms, args.out)
+    return res, src, dt
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from app.capture.track_eval import evaluate_2d, evaluate_3d
+    from app.cli.options import cli_progress
+
+    res, src, dt = track_item(args, progress=cli_progress("track "))
     a = res.assignment
     T = res.tracks.n_frames
     print(f"assigned {a.n_assigned} of {len(a.index)} dots in frame {args.start} "
