@@ -88,3 +88,17 @@ def open_project(args: argparse.Namespace, *, must_exist: bool = True):
     if cached is None:
         cached = args._project_obj = Project.load(path)
     return cached
+
+
+def add_cluster_options(p) -> None:
+    """Where a batch runs and what it redoes (``batch animate``, ``batch track``)."""
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running dask scheduler, e.g. tcp://render-host:8786 (started with "
+                        "'dask scheduler'; workers with 'dask worker ADDRESS'); default: a "
+                        "local cluster of one worker per core")
+    p.add_argument("--workers", type=bounded(int, 1, 1024), metavar="N",
+                   help="workers of the local cluster (default: one per core)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="run again the items that failed on a bad input that has not changed")
+    p.add_argument("--redo", action="store_true",
+                   help="run every item again, even those done and current")
