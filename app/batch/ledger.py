@@ -17,7 +17,8 @@ possible damage) is dropped when the file is read, and the file is rewritten com
 line per item) at the start of each run.
 
 ``OUT/batch-failures.tsv`` lists the items that failed, one line each: id, kind (``bad input``
-or ``error``) and the one-line message; it is rewritten atomically as failures come in.
+or ``error``) and the one-line message; it is written atomically at the end of each run (also
+an interrupted one), and left alone when nothing changed.
 """
 
 from __future__ import annotations
@@ -152,8 +153,10 @@ class Ledger:
         self.path = self.folder / DONE_FILE
         self.records: dict[str, dict] = {}
         self.dropped = 0                   # lines that did not parse (a torn last line)
+        self.lines = 0
         if self.path.exists():
             for line in self.path.read_text(encoding="utf-8", errors="replace").splitlines():
+                self.lines += 1
                 try:
                     rec = json.loads(line)
                 except ValueError:
@@ -164,7 +167,9 @@ class Ledger:
         self._fd: int | None = None
 
     def compact(self) -> None:
-        """Rewrite the file with one line per item (atomic)."""
+        """Rewrite the file with one line per item (atomic), when it has more."""
+        if self.lines == len(self.records) and not self.dropped:
+            return
         text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in self.records.values())
         atomic_write_text(self.path, text)
 
@@ -221,5 +226,11 @@ def write_failures(folder: Path, failures: list[dict]) -> Path:
         f"{r['id']}\t{kinds.get(r.get('status'), 'error')}\t"
         f"{one_line(str(r.get('message', ''))).replace(chr(9), ' ')}\n"
         for r in sorted(failures, key=lambda r: r["id"])]
-    atomic_write_text(path, "".join(lines))
+    text = "".join(lines)
+    try:
+        if path.read_text(encoding="utf-8") == text:
+            return path                          # unchanged: a rerun touches nothing
+    except (OSError, UnicodeDecodeError):
+        pass
+    atomic_write_text(path, text)
     return path

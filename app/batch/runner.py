@@ -133,6 +133,26 @@ class ProgressBar:
         self.stream.flush()
 
 
+def _preload_plugin(modules: tuple[str, ...]):
+    """A worker plugin that imports ``modules`` when a worker starts (also a worker restarted
+    after a crash), so that the first item on each worker does not pay for the imports."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class Preload(WorkerPlugin):
+        name = "viseme-studio-preload"
+
+        def __init__(self, mods):
+            self.mods = tuple(mods)
+
+        def setup(self, worker):
+            import importlib
+
+            for m in self.mods:
+                importlib.import_module(m)
+
+    return Preload(modules)
+
+
 def _start_client(scheduler: str | None, workers: int | None):
     """(Client, cluster or None)."""
     import logging
@@ -154,10 +174,12 @@ def _start_client(scheduler: str | None, workers: int | None):
 def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str | Path, *,
               scheduler: str | None = None, workers: int | None = None,
               retry_failed: bool = False, redo: bool = False, label: str = "batch",
-              stream=None, on_start: Callable | None = None) -> BatchSummary:
+              stream=None, on_start: Callable | None = None,
+              preload: tuple[str, ...] = ()) -> BatchSummary:
     """Run ``fn(item.payload, shared[item.shared])`` for every item not current in the
     done-manifest of ``out_dir`` (see :mod:`app.batch.ledger`); ``redo`` runs every item again.
-    ``on_start(client)`` is called once the cluster is up (the benchmark and the tests use it).
+    ``on_start(client)`` is called once the cluster is up (the benchmark and the tests use it);
+    ``preload`` names modules each worker imports when it starts.
     Prints the dashboard address and the progress bar on ``stream`` (default stderr)."""
     out = Path(out_dir)
     stream = stream or sys.stderr
@@ -188,7 +210,7 @@ def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str
             summary.run = len(todo)
             if todo:
                 _run_on_cluster(todo, fn, shared or {}, out, ledger, summary, scheduler,
-                                workers, label, stream, on_start)
+                                workers, label, stream, on_start, preload)
         finally:
             ledger.close()
             summary.removed_temps += len(remove_temps(out))
@@ -199,7 +221,7 @@ def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str
 
 
 def _run_on_cluster(todo, fn, shared, out, ledger, summary, scheduler, workers, label, stream,
-                    on_start) -> None:
+                    on_start, preload) -> None:
     from distributed import as_completed
 
     t0 = time.perf_counter()
@@ -211,6 +233,8 @@ def _run_on_cluster(todo, fn, shared, out, ledger, summary, scheduler, workers, 
                      f"{'scheduler ' + scheduler if scheduler else 'local cluster'}); "
                      f"dashboard {summary.dashboard or 'not available'}\n")
         stream.flush()
+        if preload:
+            client.register_plugin(_preload_plugin(tuple(preload)))
         keys = sorted({it.shared for it in todo if it.shared is not None})
         sent = {k: client.scatter(shared[k], broadcast=True, hash=False) for k in keys}
         summary.startup = time.perf_counter() - t0

@@ -84,6 +84,14 @@ def add_commands(sub) -> None:
 
 
 # -------------------------------------------------------------------------- the item functions
+#: what the items import, loaded by each worker when it starts
+_ANIMATE_MODULES = ("app.cli.batch", "app.cli.animate", "app.export", "app.export.tables",
+                    "app.export.glb", "app.model.animation.animate",
+                    "app.model.animation.performance", "app.model.speech.transcription",
+                    "app.io.phoneme_files")
+_TRACK_MODULES = ("app.cli.batch", "app.cli.track", "app.capture.pipeline", "app.capture.frames",
+                  "app.io.markers")
+
 def _animate_one(payload, rig) -> None:
     """On a worker: one manifest line (its parsed ``animate`` arguments and output paths)."""
     from app.cli.animate import animate_item
@@ -339,7 +347,7 @@ def _cmd_batch_animate(args: argparse.Namespace) -> int:
     items, shared = animate_items(args.manifest, args.out, formats or ["glb"])
     s = run_batch(items, _animate_one, shared, args.out, scheduler=args.scheduler,
                   workers=args.workers, retry_failed=args.retry_failed, redo=args.redo,
-                  label="animate")
+                  label="animate", preload=_ANIMATE_MODULES)
     return _report("animate", s, args.out)
 
 
@@ -349,5 +357,5 @@ def _cmd_batch_track(args: argparse.Namespace) -> int:
     items, shared = track_items(args, args.out)
     s = run_batch(items, _track_one, shared, args.out, scheduler=args.scheduler,
                   workers=args.workers, retry_failed=args.retry_failed, redo=args.redo,
-                  label="track")
+                  label="track", preload=_TRACK_MODULES)
     return _report("track", s, args.out)
