@@ -19,7 +19,9 @@ outputs and, at worst, temporary files (removed at the next start) and resumes o
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import socket
 import sys
 import time
@@ -30,6 +32,10 @@ from pathlib import Path
 
 from app.batch.ledger import Ledger, file_digest, locked, remove_temps, write_failures
 from app.errors import UserError, one_line
+from app.io.atomic import atomic_write_text
+
+#: the folder of the workers' receipts inside the output folder, while a run lasts
+RECEIPTS = ".batch-receipts"
 
 
 @dataclass
@@ -86,6 +92,39 @@ def run_item(fn: Callable, payload, shared, out_dir: str, outputs: list[str]) ->
                     "seconds": seconds}
         digests[name] = file_digest(p)
     return {"status": "done", "outputs": digests, "worker": where, "seconds": seconds}
+
+
+def run_chunk(fn: Callable, entries: list[tuple], shared, out_dir: str) -> list[dict]:
+    """On a worker: the items ``entries`` (``(id, input_hash, payload, outputs)``) one after
+    the other. After each item that is done, a receipt (its result with the input hash) is
+    written atomically to ``out_dir/.batch-receipts/ID.json``; when a worker dies mid-chunk and
+    the scheduler runs the chunk again elsewhere, the items with a receipt whose input and
+    output hashes still hold are not run again, so the death costs only the item it was on."""
+    receipts = Path(out_dir) / RECEIPTS
+    results = []
+    for item_id, input_hash, payload, outputs in entries:
+        rec = _receipt(receipts / f"{item_id}.json", input_hash, out_dir)
+        if rec is None:
+            rec = run_item(fn, payload, shared, out_dir, outputs)
+            if rec["status"] == "done":
+                receipts.mkdir(exist_ok=True)
+                atomic_write_text(receipts / f"{item_id}.json",
+                                  json.dumps({**rec, "input": input_hash}), fsync=False)
+        results.append(rec)
+    return results
+
+
+def _receipt(path: Path, input_hash: str, out_dir: str) -> dict | None:
+    try:
+        rec = json.loads(path.read_text(encoding="utf-8"))
+        if rec.pop("input") != input_hash or rec.get("status") != "done":
+            return None
+        for name, digest in rec["outputs"].items():
+            if file_digest(Path(out_dir) / name) != digest:
+                return None
+        return rec
+    except (OSError, ValueError, KeyError, AttributeError, TypeError):
+        return None
 
 
 class ProgressBar:
@@ -175,11 +214,13 @@ def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str
               scheduler: str | None = None, workers: int | None = None,
               retry_failed: bool = False, redo: bool = False, label: str = "batch",
               stream=None, on_start: Callable | None = None,
-              preload: tuple[str, ...] = ()) -> BatchSummary:
+              preload: tuple[str, ...] = (), chunk: int = 1) -> BatchSummary:
     """Run ``fn(item.payload, shared[item.shared])`` for every item not current in the
     done-manifest of ``out_dir`` (see :mod:`app.batch.ledger`); ``redo`` runs every item again.
     ``on_start(client)`` is called once the cluster is up (the benchmark and the tests use it);
-    ``preload`` names modules each worker imports when it starts.
+    ``preload`` names modules each worker imports when it starts; ``chunk`` items go to a
+    worker as one task (fewer round trips for items of tens of milliseconds; a worker killed
+    mid-chunk still costs only its current item, see :func:`run_chunk`).
     Prints the dashboard address and the progress bar on ``stream`` (default stderr)."""
     out = Path(out_dir)
     stream = stream or sys.stderr
@@ -210,7 +251,7 @@ def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str
             summary.run = len(todo)
             if todo:
                 _run_on_cluster(todo, fn, shared or {}, out, ledger, summary, scheduler,
-                                workers, label, stream, on_start, preload)
+                                workers, label, stream, on_start, preload, max(1, chunk))
         finally:
             ledger.close()
             summary.removed_temps += len(remove_temps(out))
@@ -221,7 +262,7 @@ def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str
 
 
 def _run_on_cluster(todo, fn, shared, out, ledger, summary, scheduler, workers, label, stream,
-                    on_start, preload) -> None:
+                    on_start, preload, chunk) -> None:
     from distributed import as_completed
 
     t0 = time.perf_counter()
@@ -243,27 +284,35 @@ def _run_on_cluster(todo, fn, shared, out, ledger, summary, scheduler, workers, 
         token = uuid.uuid4().hex[:8]
         t1 = time.perf_counter()
         futures = {}
-        for it in todo:
-            f = client.submit(run_item, fn, it.payload, sent.get(it.shared), str(out),
-                              it.outputs, key=f"{label}-{it.id}-{token}", pure=False)
-            futures[f] = it
+        shutil.rmtree(out / RECEIPTS, ignore_errors=True)
+        for k in range(0, len(todo), chunk):
+            part = todo[k:k + chunk]
+            by_shared: dict = {}
+            for it in part:                      # a task runs on one shared input
+                by_shared.setdefault(it.shared, []).append(it)
+            for key, its in by_shared.items():
+                entries = [(it.id, it.input_hash, it.payload, it.outputs) for it in its]
+                f = client.submit(run_chunk, fn, entries, sent.get(key), str(out),
+                                  key=f"{label}-{its[0].id}-{len(its)}-{token}", pure=False)
+                futures[f] = its
         bar = ProgressBar(len(todo), label, stream)
         bar.draw()
-        for f in as_completed(futures):
-            it = futures.pop(f)
-            try:
-                res = f.result()
-            except Exception as err:  # noqa: BLE001 - KilledWorker, a lost connection ...
-                res = {"status": "error", "message": one_line(f"{type(err).__name__}: {err}")
-                       [:400], "seconds": 0.0, "worker": ""}
-            ledger.append({"id": it.id, "input": it.input_hash, **res})
-            status = res["status"]
-            summary.done += status == "done"
-            summary.failed += status == "failed"
-            summary.errors += status == "error"
-            summary.item_seconds.append(float(res.get("seconds", 0.0)))
-            bar.update(status, float(res.get("seconds", 0.0)))
+        for f, results in as_completed(futures, with_results=True, raise_errors=False):
+            its = futures.pop(f)
+            if f.status != "finished" or not isinstance(results, list):
+                err = results[1] if isinstance(results, tuple) and len(results) == 3 else results
+                results = [{"status": "error", "seconds": 0.0, "worker": "",   # KilledWorker ...
+                            "message": one_line(f"{type(err).__name__}: {err}")[:400]}] * len(its)
+            for it, res in zip(its, results):
+                ledger.append({"id": it.id, "input": it.input_hash, **res})
+                status = res["status"]
+                summary.done += status == "done"
+                summary.failed += status == "failed"
+                summary.errors += status == "error"
+                summary.item_seconds.append(float(res.get("seconds", 0.0)))
+                bar.update(status, float(res.get("seconds", 0.0)))
         summary.wall = time.perf_counter() - t1
+        shutil.rmtree(out / RECEIPTS, ignore_errors=True)
     finally:
         client.close()
         if cluster is not None:

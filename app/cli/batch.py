@@ -301,7 +301,7 @@ def track_items(args, out: Path):
     t_hash = content_digest(template.vertices, template.faces)
     opts = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(vars(args).items())
             if k not in ("func", "takes", "out", "format", "scheduler", "workers",
-                         "retry_failed", "redo")}
+                         "retry_failed", "redo", "chunk")}
     layout = None
     if args.layout is not None:
         try:
@@ -347,7 +347,7 @@ def _cmd_batch_animate(args: argparse.Namespace) -> int:
     items, shared = animate_items(args.manifest, args.out, formats or ["glb"])
     s = run_batch(items, _animate_one, shared, args.out, scheduler=args.scheduler,
                   workers=args.workers, retry_failed=args.retry_failed, redo=args.redo,
-                  label="animate", preload=_ANIMATE_MODULES)
+                  label="animate", preload=_ANIMATE_MODULES, chunk=args.chunk or 8)
     return _report("animate", s, args.out)
 
 
@@ -357,5 +357,5 @@ def _cmd_batch_track(args: argparse.Namespace) -> int:
     items, shared = track_items(args, args.out)
     s = run_batch(items, _track_one, shared, args.out, scheduler=args.scheduler,
                   workers=args.workers, retry_failed=args.retry_failed, redo=args.redo,
-                  label="track", preload=_TRACK_MODULES)
+                  label="track", preload=_TRACK_MODULES, chunk=args.chunk or 1)
     return _report("track", s, args.out)

@@ -252,3 +252,39 @@ def test_manifest_problems_are_items_that_fail(tmp_path, fake_model, capsys):
     (out / "batch-done.jsonl").write_text(json.dumps({"id": "x", "status": "done"}) + "\n{\"id")
     led = Ledger(out)
     assert list(led.records) == ["x"] and led.dropped == 1
+
+
+def _write_item(payload, shared):
+    path, text = payload
+    if text is None:
+        from app.errors import UserError
+
+        raise UserError(f"{path.name}: no text")
+    path.write_text(shared + text)
+    _write_item.calls.append(path.name)
+
+
+_write_item.calls = []
+
+
+def test_a_chunk_run_again_after_a_worker_death_skips_the_items_it_finished(tmp_path):
+    """What the scheduler does when a worker dies mid-chunk: it runs the whole chunk again
+    elsewhere; the receipts make that cost only the unfinished items."""
+    from app.batch.runner import RECEIPTS, run_chunk
+
+    entries = [(f"i{k}", f"h{k}", (tmp_path / f"i{k}.txt", None if k == 2 else str(k)),
+                [f"i{k}.txt"]) for k in range(4)]
+    _write_item.calls.clear()
+    first = run_chunk(_write_item, entries, "x", str(tmp_path))
+    assert [r["status"] for r in first] == ["done", "done", "failed", "done"]
+    assert _write_item.calls == ["i0.txt", "i1.txt", "i3.txt"]
+    (tmp_path / "i1.txt").write_text("changed")                # a broken output is redone
+    again = run_chunk(_write_item, entries, "x", str(tmp_path))
+    assert _write_item.calls[3:] == ["i1.txt"]
+    assert [r["outputs"] for r in again if r["status"] == "done"] == \
+        [r["outputs"] for r in first if r["status"] == "done"]
+    moved = [(i, "other", p, o) if i == "i3" else (i, h, p, o) for i, h, p, o in entries]
+    run_chunk(_write_item, moved, "x", str(tmp_path))          # a new input is redone
+    assert _write_item.calls[4:] == ["i3.txt"]
+    assert sorted(p.name for p in (tmp_path / RECEIPTS).iterdir()) == \
+        ["i0.json", "i1.json", "i3.json"]
