@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import logging
 import os
 import random
 import shutil
@@ -81,16 +80,13 @@ def _killer(lc, out: Path, n: int, rng: random.Random, record: dict) -> threadin
 
 def run_phase(name, items, shared, out: Path, n_workers: int, serial: dict, kill_rng=None,
               chunk: int = 8):
-    from distributed import LocalCluster
-
-    from app.batch.runner import run_batch
+    from app.batch.runner import local_cluster, run_batch
     from app.cli.batch import _ANIMATE_MODULES, _animate_one
 
     shutil.rmtree(out, ignore_errors=True)
     load0 = _load()
     t0 = time.perf_counter()
-    with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=logging.ERROR) as lc:
+    with local_cluster(n_workers, dashboard_address=":0") as lc:
         t_cluster = time.perf_counter() - t0
         record: dict = {}
         th = _killer(lc, out, len(items), kill_rng, record) if kill_rng else None

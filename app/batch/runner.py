@@ -194,9 +194,7 @@ def _preload_plugin(modules: tuple[str, ...]):
 
 def _start_client(scheduler: str | None, workers: int | None):
     """(Client, cluster or None)."""
-    import logging
-
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler:
         try:
@@ -204,10 +202,26 @@ def _start_client(scheduler: str | None, workers: int | None):
         except OSError as err:
             raise UserError(f"--scheduler {scheduler}: cannot reach the scheduler ({err})") from None
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    n = workers or cores or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":8787", silence_logs=logging.ERROR)
+    cluster = local_cluster(workers or cores or 1)
     return Client(cluster), cluster
+
+
+#: worker settings of the embedded cluster: the statistical profiler (a stack sample every
+#: 10 ms, for the dashboard's profile page) costs short items several per cent, so it is off
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
+def local_cluster(n_workers: int, dashboard_address: str = ":8787"):
+    """The embedded cluster: ``n_workers`` single-threaded worker processes (numpy work holds
+    the GIL; BLAS gets one thread per worker), logs below errors silenced."""
+    import logging
+
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(WORKER_CONFIG):
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                            dashboard_address=dashboard_address, silence_logs=logging.ERROR)
 
 
 def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str | Path, *,

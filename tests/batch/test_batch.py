@@ -27,12 +27,9 @@ ROOT = Path(__file__).resolve().parents[2]
 def cluster():
     """Two single-threaded worker processes (nannies restart a killed one). The test process
     holds no client of its own: the batch's client is the only one."""
-    import logging
+    from app.batch.runner import local_cluster
 
-    from distributed import LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=logging.ERROR) as lc:
+    with local_cluster(2, dashboard_address=":0") as lc:
         yield lc.scheduler_address, lc
 
 
