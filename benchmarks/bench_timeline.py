@@ -49,25 +49,9 @@ def _long_tsv(path: Path, seconds: float) -> Path:
 
 
 def _patch_synthetic() -> None:
-    from app.io import speech_model
-    from app.io.library_io import build_default_library
-    from app.io.template_io import load_builtin_template
-    from app.model.face_space.character import Character
-    from tests.synthetic_speech import synthetic_speech
+    from tests.synthetic_speech import install_synthetic_model
 
-    template = load_builtin_template()
-    space, vis = synthetic_speech(template)
-
-    class _Set:
-        def personalise(self, weights):
-            return vis
-
-    small = build_default_library(small=True)
-    refs = [p.id for p in small.references]
-    speech_model.default_speech_model = lambda library=None, progress=None: (space, _Set())
-    speech_model.default_library = lambda: small
-    speech_model.default_character = lambda library=None: Character(
-        "default", template, weights={r: 1.0 / len(refs) for r in refs})
+    install_synthetic_model()
 
 
 def _wait(app, cond, timeout=900.0) -> None:

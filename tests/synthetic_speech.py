@@ -34,3 +34,29 @@ def synthetic_speech(template):
         cov = np.eye(16) * (0.02 if "bilabial" in name or "vowel" in name else 0.3)
         vis[name] = SimpleNamespace(mean=mean, cov=cov, n_samples=10)
     return space, vis
+
+
+def install_synthetic_model(put=setattr) -> None:
+    """Make ``app.io.speech_model`` give the synthetic speech model on the built-in template
+    (milliseconds instead of a cached build), the small library and a plain default face; for a
+    test process, a benchmark, or a batch client a test starts in a subprocess.
+    ``put``: ``setattr``, or a test's ``monkeypatch.setattr`` to undo it afterwards."""
+    from app.io import speech_model
+    from app.io.library_io import build_default_library
+    from app.io.template_io import load_builtin_template
+    from app.model.face_space.character import Character
+
+    template = load_builtin_template()
+    space, vis = synthetic_speech(template)
+
+    class _Set:
+        def personalise(self, weights):
+            return vis
+
+    small = build_default_library(small=True)
+    refs = [p.id for p in small.references]
+    put(speech_model, "default_speech_model",
+        lambda library=None, progress=None, **kw: (space, _Set()))
+    put(speech_model, "default_library", lambda: small)
+    put(speech_model, "default_character", lambda library=None: Character(
+        "default", template, weights={r: 1.0 / len(refs) for r in refs}))

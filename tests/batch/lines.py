@@ -1,10 +1,8 @@
-"""Dialogue lines for batch tests and the batch benchmark, and a fast speech model for tests.
+"""Dialogue lines for batch tests and the batch benchmark.
 
 :func:`dialogue_lines` writes phoneme files made from the reference library's prompt sentences,
 varied (speaking rate 0.8-1.25, a sentence chosen at random, TSV / HTK lab / MBROLA pho in turn).
-:func:`install_fake_model` replaces the built-in library, speech model and default face by the
-synthetic ones of :mod:`tests.synthetic_speech` (milliseconds instead of a cached build), for a
-test process and for the batch client it starts in a subprocess.
+The tests replace the built-in speech model with :func:`tests.synthetic_speech.install_synthetic_model`.
 """
 
 from __future__ import annotations
@@ -37,29 +35,3 @@ def dialogue_lines(folder: str | Path, n: int, *, seed: int = 0) -> list[tuple[s
         {"tsv": write_table, "lab": write_lab, "pho": write_pho}[kind](track, path)
         out.append((f"line{i:04d}", path))
     return out
-
-
-def install_fake_model(put=setattr) -> None:
-    """Make ``app.io.speech_model`` give the synthetic speech model on the built-in template
-    (what ``tests/cli/test_cli_animate.py`` uses), the small library and a plain default face.
-    ``put``: ``setattr``, or a test's ``monkeypatch.setattr`` to undo it afterwards."""
-    from app.io import speech_model
-    from app.io.library_io import build_default_library
-    from app.io.template_io import load_builtin_template
-    from app.model.face_space.character import Character
-    from tests.synthetic_speech import synthetic_speech
-
-    template = load_builtin_template()
-    space, vis = synthetic_speech(template)
-
-    class _Set:
-        def personalise(self, weights):
-            return vis
-
-    small = build_default_library(small=True)
-    refs = [p.id for p in small.references]
-    face = Character("default", template, weights={r: 1.0 / len(refs) for r in refs})
-    put(speech_model, "default_speech_model",
-        lambda library=None, progress=None, **kw: (space, _Set()))
-    put(speech_model, "default_library", lambda: small)
-    put(speech_model, "default_character", lambda library=None: face)

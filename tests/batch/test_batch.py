@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 
 from app.cli import main
-from tests.batch.lines import dialogue_lines, install_fake_model
+from tests.batch.lines import dialogue_lines
+from tests.synthetic_speech import install_synthetic_model
 
 distributed = pytest.importorskip("distributed")
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,7 +49,7 @@ def _busy_workers(lc) -> list[str]:
 
 @pytest.fixture
 def fake_model(monkeypatch):
-    install_fake_model(monkeypatch.setattr)
+    install_synthetic_model(monkeypatch.setattr)
 
 
 def _ledger_lines(out: Path) -> int:
@@ -163,8 +164,8 @@ def test_a_client_killed_mid_batch_leaves_whole_files_and_resumes(tmp_path, clus
     address, _ = cluster
     manifest, lines = _manifest(tmp_path)
     out = tmp_path / "out"
-    code = ("import sys; from tests.batch.lines import install_fake_model; "
-            "install_fake_model(); from app.cli import main; sys.exit(main(sys.argv[1:]))")
+    code = ("import sys; from tests.synthetic_speech import install_synthetic_model; "
+            "install_synthetic_model(); from app.cli import main; sys.exit(main(sys.argv[1:]))")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get(
         "PYTHONPATH", "")])}
     proc = subprocess.Popen([sys.executable, "-c", code, "batch", "animate", str(manifest),
