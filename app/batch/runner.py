@@ -139,6 +139,7 @@ class ProgressBar:
         self.n = self.done = self.failed = 0
         self.seconds = 0.0
         self._last_decile = -1
+        self._width = 0
 
     def update(self, status: str, seconds: float) -> None:
         self.n += 1
@@ -162,7 +163,10 @@ class ProgressBar:
 
     def draw(self) -> None:
         if self.tty:
-            self.stream.write("\r" + self.text() + ("\n" if self.n >= self.total else ""))
+            text = self.text()
+            self.stream.write("\r" + text.ljust(self._width)
+                              + ("\n" if self.n >= self.total else ""))
+            self._width = len(text)
         else:
             decile = int(10 * self.n / max(self.total, 1))
             if decile == self._last_decile and self.n < self.total:
@@ -211,9 +215,10 @@ def _start_client(scheduler: str | None, workers: int | None):
 WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 
 
-def local_cluster(n_workers: int, dashboard_address: str = ":8787"):
+def local_cluster(n_workers: int, dashboard_address: str = "127.0.0.1:8787"):
     """The embedded cluster: ``n_workers`` single-threaded worker processes (numpy work holds
-    the GIL; BLAS gets one thread per worker), logs below errors silenced."""
+    the GIL; BLAS gets one thread per worker), logs below errors silenced, the scheduler and
+    the dashboard on this machine only (another free port when 8787 is taken)."""
     import logging
 
     import dask
