@@ -240,6 +240,11 @@ def animate_items(manifest: Path, out: Path, default_formats: list[str]):
     parser = _animate_parser()
     has_articulation = "--articulation" in parser.format_help()
     rows = read_manifest(manifest)
+    if manifest.suffix.lower() in (".csv", ".tsv") and rows:        # one header for every row
+        unknown = sorted(set(rows[0].fields) - set(COLUMNS) - set(_ALIASES))
+        if unknown:
+            raise UserError(f"{manifest}: unknown column {', '.join(unknown)}; the columns are "
+                            f"{', '.join(COLUMNS)}")
     lines: list[tuple] = []                  # (row, args or None, formats, problem)
     for row in rows:
         args, formats, problem = None, [], row.problem
