@@ -232,7 +232,7 @@ def _rig_digest(rig) -> str:
 def animate_items(manifest: Path, out: Path, default_formats: list[str]):
     """(items, shared rigs) of a manifest: each line parsed by the ``animate`` parser, each
     distinct (project, character) resolved once."""
-    from app.batch.ledger import content_digest
+    from app.batch.ledger import content_digest, file_signature
     from app.batch.manifest import ID_RE, read_manifest
     from app.batch.runner import Item
     from app.cli.animate import animate_rig, check_animate_args
@@ -288,9 +288,15 @@ def animate_items(manifest: Path, out: Path, default_formats: list[str]):
         argv = None if args is None else {k: (str(v) if isinstance(v, Path) else v)
                                            for k, v in sorted(vars(args).items())
                                            if k not in ("func", "out")}
+        project = None                      # a character not found: fixing the project is
+        if key in rig_problem and args.project is not None:       # a new input
+            try:
+                project = file_signature(args.project)
+            except OSError:
+                project = "unreadable"
         h = content_digest("animate", argv, outputs, row.fields if args is None else None,
                            _files_digest(_input_files(args)) if args is not None else None,
-                           rig_hash.get(key))
+                           rig_hash.get(key), project)
         items.append(Item(row.id, h, outputs, payload, key if problem is None else None,
                           problem))
     return items, shared
