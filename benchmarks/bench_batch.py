@@ -79,7 +79,7 @@ def _killer(lc, out: Path, n: int, rng: random.Random, record: dict) -> threadin
 
 
 def run_phase(name, items, shared, out: Path, n_workers: int, serial: dict, kill_rng=None,
-              chunk: int = 8):
+              chunk: int | None = None):
     from app.batch.runner import local_cluster, run_batch
     from app.cli.batch import _ANIMATE_MODULES, _animate_one
 
@@ -103,7 +103,11 @@ def run_phase(name, items, shared, out: Path, n_workers: int, serial: dict, kill
     row = {"phase": name, "workers": n_workers, "items": len(items), "seconds": s.wall,
            "items_per_s": len(items) / s.wall, "start_s": t_cluster + s.startup,
            "item_s_mean": sum(s.item_seconds) / len(s.item_seconds), "identical": ok,
-           "done": s.done, "failed": s.failed + s.errors, "load_before": load0,
+           "done": s.done, "failed": s.failed + s.errors, "chunk": s.chunk,
+           # the workers' time outside the item function, per item (scheduling, hashing,
+           # receipts, waiting for work; for 2 workers also the tail where one has none left)
+           "outside_item_ms": 1000 * (s.wall * n_workers - sum(s.item_seconds)) / len(items),
+           "load_before": load0,
            "load_after": _load()}
     if kill_rng is not None:
         row.update(killed=record.get("killed"), done_at_kill=record.get("done_at_kill"))
@@ -115,8 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--lines", type=int, default=300, help="dialogue lines (default 300)")
     ap.add_argument("--formats", default="curves.csv", help="output formats (default curves.csv)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--chunk", type=int, default=8, help="items per task (default 8, as the "
-                                                          "command)")
+    ap.add_argument("--chunk", type=int, default=None,
+                    help="items per task (default: as the command, app.batch.runner.auto_chunk)")
     ap.add_argument("--json", type=Path, help="write the figures here")
     args = ap.parse_args(argv)
 
@@ -164,7 +168,9 @@ def main(argv=None) -> int:
                             random.Random(args.seed) if kill else None, args.chunk)
             rows.append(row)
             print(f"{name}: {row['seconds']:.1f} s, {row['items_per_s']:.2f} items/s, "
-                  f"{t_serial / row['seconds']:.2f}x serial, start {row['start_s']:.1f} s, "
+                  f"{t_serial / row['seconds']:.2f}x serial, {row['item_s_mean'] * 1000:.0f} ms "
+                  f"in the item function + {row['outside_item_ms']:.1f} ms outside per item "
+                  f"(chunks of {row['chunk']}), start {row['start_s']:.1f} s, "
                   f"identical {row['identical']}"
                   + (f", killed {row.get('killed')} after {row.get('done_at_kill')} items"
                      if kill else "") + f"; load {row['load_before']} -> {row['load_after']}",

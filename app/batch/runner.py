@@ -69,6 +69,7 @@ class BatchSummary:
     dashboard: str = ""
     failures_file: Path | None = None
     removed_temps: int = 0
+    chunk: int = 1                       # items per task
 
 
 def run_item(fn: Callable, payload, shared, out_dir: str, outputs: list[str]) -> dict:
@@ -92,6 +93,11 @@ def run_item(fn: Callable, payload, shared, out_dir: str, outputs: list[str]) ->
                     "seconds": seconds}
         digests[name] = file_digest(p)
     return {"status": "done", "outputs": digests, "worker": where, "seconds": seconds}
+
+
+def auto_chunk(n_items: int, n_workers: int, most: int = 32) -> int:
+    """Items per task: as many as give each worker at least 8 tasks, at most ``most``."""
+    return max(1, min(most, n_items // (8 * max(1, n_workers))))
 
 
 def run_chunk(fn: Callable, entries: list[tuple], shared, out_dir: str) -> list[dict]:
@@ -233,13 +239,13 @@ def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str
               scheduler: str | None = None, workers: int | None = None,
               retry_failed: bool = False, redo: bool = False, label: str = "batch",
               stream=None, on_start: Callable | None = None,
-              preload: tuple[str, ...] = (), chunk: int = 1) -> BatchSummary:
+              preload: tuple[str, ...] = (), chunk: int | None = 1) -> BatchSummary:
     """Run ``fn(item.payload, shared[item.shared])`` for every item not current in the
     done-manifest of ``out_dir`` (see :mod:`app.batch.ledger`); ``redo`` runs every item again.
     ``on_start(client)`` is called once the cluster is up (the benchmark and the tests use it);
     ``preload`` names modules each worker imports when it starts; ``chunk`` items go to a
     worker as one task (fewer round trips for items of tens of milliseconds; a worker killed
-    mid-chunk still costs only its current item, see :func:`run_chunk`).
+    mid-chunk still costs only its current item, see :func:`run_chunk`); None: :func:`auto_chunk`.
     Prints the dashboard address and the progress bar on ``stream`` (default stderr)."""
     out = Path(out_dir)
     stream = stream or sys.stderr
@@ -270,7 +276,7 @@ def run_batch(items: list[Item], fn: Callable, shared: dict | None, out_dir: str
             summary.run = len(todo)
             if todo:
                 _run_on_cluster(todo, fn, shared or {}, out, ledger, summary, scheduler,
-                                workers, label, stream, on_start, preload, max(1, chunk))
+                                workers, label, stream, on_start, preload, chunk)
         finally:
             ledger.close()
             summary.removed_temps += len(remove_temps(out))
@@ -304,6 +310,8 @@ def _run_on_cluster(todo, fn, shared, out, ledger, summary, scheduler, workers, 
         t1 = time.perf_counter()
         futures = {}
         shutil.rmtree(out / RECEIPTS, ignore_errors=True)
+        chunk = auto_chunk(len(todo), summary.workers) if chunk is None else max(1, chunk)
+        summary.chunk = chunk
         for k in range(0, len(todo), chunk):
             part = todo[k:k + chunk]
             by_shared: dict = {}

@@ -358,7 +358,7 @@ def _cmd_batch_animate(args: argparse.Namespace) -> int:
     items, shared = animate_items(args.manifest, args.out, formats or ["glb"])
     s = run_batch(items, _animate_one, shared, args.out, scheduler=args.scheduler,
                   workers=args.workers, retry_failed=args.retry_failed, redo=args.redo,
-                  label="animate", preload=_ANIMATE_MODULES, chunk=args.chunk or 8)
+                  label="animate", preload=_ANIMATE_MODULES, chunk=args.chunk)
     return _report("animate", s, args.out)
 
 

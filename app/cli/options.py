@@ -99,9 +99,9 @@ def add_cluster_options(p) -> None:
     p.add_argument("--workers", type=bounded(int, 1, 1024), metavar="N",
                    help="workers of the local cluster (default: one per core)")
     p.add_argument("--chunk", type=bounded(int, 1, 10000), metavar="K",
-                   help="items sent to a worker as one task (default 8 for animate, 1 for "
-                        "track): fewer round trips for short items; a killed worker still "
-                        "costs only the item it was on")
+                   help="items sent to a worker as one task (default for animate: enough "
+                        "for 8 tasks per worker, at most 32; for track 1): fewer round trips "
+                        "for short items; a killed worker still costs only the item it was on")
     p.add_argument("--retry-failed", action="store_true",
                    help="run again the items that failed on a bad input that has not changed")
     p.add_argument("--redo", action="store_true",
