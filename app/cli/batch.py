@@ -26,7 +26,7 @@ COLUMNS = {
     "character": "a character of the project, or a library face id (default: the built-in face)",
     "project": "project folder with the character (and its Viseme Space, if it has one)",
     "text": "text to speak (espeak-ng speech, aligned)",
-    "audio": "speech audio (WAV/FLAC), with 'transcript'",
+    "audio": "speech audio (WAV/FLAC), with 'transcript' or alone (the words recognised)",
     "transcript": "UTF-8 transcript of 'audio'",
     "phonemes": "phoneme file: .TextGrid, .lab, .tsv/.csv or .pho (kind from the suffix)",
     "with_audio": "with 'phonemes': the sound for an MP4",
@@ -41,7 +41,7 @@ _PHONEME_OPTION = {".textgrid": "--textgrid", ".lab": "--lab", ".tsv": "--tsv", 
                    ".pho": "--pho"}
 _FORMATS = ("glb", "mp4", "csv", "curves.csv", "arkit.csv", "obj", "ply")
 _NOT_IN_OPTIONS = ("--out", "--save-as", "--list-emotions", "--project", "--character", "-h",
-                   "--help")
+                   "--help", "--words-out")
 
 
 def add_commands(sub) -> None:
@@ -153,15 +153,15 @@ def _line_argv(row, base: Path, default_formats: list[str], has_articulation: bo
     argv: list[str] = []
     sources = [k for k in ("text", "audio", "phonemes") if row.get(k) is not None]
     if len(sources) != 1:
-        raise UserError("give one phoneme source: 'text', 'audio' with 'transcript', or "
+        raise UserError("give one phoneme source: 'text', 'audio' (with or without "
+                        "'transcript'), or "
                         f"'phonemes' (this line has {', '.join(sources) or 'none'})")
     if row.get("text") is not None:
         argv += ["--text", str(row.get("text"))]
     elif row.get("audio") is not None:
         argv += ["--audio", path(row.get("audio"))]
-        if row.get("transcript") is None:
-            raise UserError("'audio' needs a 'transcript' (the words spoken in it)")
-        argv += ["--transcript", path(row.get("transcript"))]
+        if row.get("transcript") is not None:                  # else the words are recognised
+            argv += ["--transcript", path(row.get("transcript"))]
     else:
         p = path(row.get("phonemes"))
         opt = _PHONEME_OPTION.get(Path(p).suffix.lower())
@@ -202,7 +202,7 @@ def _line_argv(row, base: Path, default_formats: list[str], has_articulation: bo
 
 def _input_files(args) -> list[Path]:
     return [Path(getattr(args, k)) for k in ("tsv", "pho", "lab", "textgrid", "audio",
-                                             "transcript", "with_audio")
+                                             "transcript", "with_audio", "phone_map")
             if getattr(args, k, None) is not None]
 
 
