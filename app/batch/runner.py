@@ -8,8 +8,11 @@ single-threaded worker process per core; with ``scheduler="tcp://host:8786"`` it
 cluster started with ``dask scheduler`` / ``dask worker`` (the workers must see the input and
 output folders at the same paths, and have the same version of Viseme Studio).
 
-A worker killed mid-item costs that item's retry on another worker (the scheduler reschedules
-it; after ``distributed.scheduler.allowed-failures`` deaths it is reported as an error). An item
+Items go to the workers in chunks (one task runs several items one after the other, which saves
+the scheduler's round trips on items of tens of milliseconds). A worker killed mid-item costs
+that item's retry: the scheduler runs the chunk again on another worker, which skips the items
+that have a receipt (:func:`run_chunk`); after ``distributed.scheduler.allowed-failures`` deaths
+the chunk's items are reported as errors. An item
 that raises :class:`app.errors.UserError` is a *bad input*: reported in the failures file with
 its message, and not run again while its input is unchanged (``retry_failed`` runs it again).
 Outputs are written atomically by the item functions, and an item is recorded in the
