@@ -181,3 +181,23 @@ def test_animate_phone_map_and_option_errors(tmp_path, fake_model, capsys):
     assert main(["animate", "--tsv", str(tsv), "--words-out", str(tmp_path / "w.txt"),
                  "--out", str(tmp_path / "y.csv")]) == 2
     assert "--words-out goes with --audio without --transcript" in capsys.readouterr().err
+
+
+def test_animate_articulation_is_checked_and_stored(tmp_path, tsv, fake_model, capsys):
+    """Issue 20: --articulation 0.5..1.5 scales the motion and is kept in the performance."""
+    from app.io.project.document import Project
+    from app.io.project.performances import load_performance
+
+    assert main(["animate", "--tsv", str(tsv), "--out", str(tmp_path / "x.csv"),
+                 "--articulation", "2"]) == 2
+    assert "--articulation must be from 0.5 to 1.5" in capsys.readouterr().err
+    proj = tmp_path / "p.vsproj"
+    Project.new("p").save(proj)
+    for name, s in (("one", "1"), ("strong", "1.5")):
+        assert main(["animate", "--tsv", str(tsv), "--out", str(tmp_path / f"{name}.glb"),
+                     "--project", str(proj), "--save-as", name, "--articulation", s]) == 0
+    p = Project.load(proj)
+    one, strong = load_performance(p, "one"), load_performance(p, "strong")
+    assert one.articulation == 1.0 and strong.articulation == 1.5
+    assert np.ptp(strong.curves, axis=0).max() == pytest.approx(
+        1.5 * np.ptp(one.curves, axis=0).max(), rel=1e-6)
