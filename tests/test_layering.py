@@ -40,7 +40,7 @@ def test_layer_imports_no_qt_or_vtk(layer):
 #: The documented order (README, "Layout"): a module may import from its own layer and from the
 #: layers before it, never from a later one. ``app.errors``, ``app.guarded``, ``app.datasets`` and
 #: ``app`` itself are the base every layer may use.
-ORDER = ["base", "model", "capture", "io", "render", "export", "views", "cli"]
+ORDER = ["base", "model", "capture", "io", "render", "export", "demo", "views", "cli"]
 BASE = {"app", "app.errors", "app.guarded", "app.datasets"}
 APP = Path(app.__file__).resolve().parent
 

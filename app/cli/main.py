@@ -23,7 +23,8 @@ from app.errors import Cancelled, UserError
 #: The command groups, in the order ``--help`` lists them.
 GROUPS: tuple[str, ...] = ("app.cli.project", "app.cli.library", "app.cli.speech",
                            "app.cli.template", "app.cli.remesh", "app.cli.track",
-                           "app.cli.face_space", "app.cli.viseme_space", "app.cli.animate")
+                           "app.cli.face_space", "app.cli.viseme_space", "app.cli.animate",
+                           "app.cli.demo")
 
 
 def _cmd_gui(args: argparse.Namespace) -> int:

@@ -22,12 +22,13 @@ from app.demo.config import DemoConfig
 
 #: Source files whose change makes a stage run again (besides its inputs).
 STUDIO = ("app/model/studio", "app/model/head", "app/io/library_io.py")
+HERE = ("app/demo/capture_stages.py",)
 CODE = {
     "scan": STUDIO + ("app/model/remesh/scan.py", "app/io/scans/cylindrical.py"),
-    "remesh": STUDIO + ("app/model/remesh", "app/io/scans", "app/model/face_space/character.py"),
-    "face_space": STUDIO + ("app/model/face_space",),
+    "remesh": STUDIO + HERE + ("app/model/remesh", "app/io/scans", "app/model/face_space/character.py"),
+    "face_space": STUDIO + HERE + ("app/model/face_space",),
     "take": STUDIO + ("app/render/capture_sim.py", "app/capture", "app/io/markers.py"),
-    "viseme_space": STUDIO + ("app/model/viseme_space", "app/io/takes.py",
+    "viseme_space": STUDIO + HERE + ("app/model/viseme_space", "app/io/takes.py",
                               "app/io/speech_model.py"),
 }
 
@@ -141,9 +142,26 @@ def stage_remesh(ctx: Context):
 
 
 # ------------------------------------------------------------------------------- face space
+def rigid_onto(a: np.ndarray, b: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a`` (n, 3) moved by the rotation and translation (no scale: size is part of the face)
+    that best maps ``a[idx]`` onto ``b[idx]`` (Kabsch)."""
+    pa, pb = a[idx], b[idx]
+    ca, cb = pa.mean(axis=0), pb.mean(axis=0)
+    u, _s, vt = np.linalg.svd((pa - ca).T @ (pb - cb))
+    d = np.sign(np.linalg.det(u @ vt))
+    r = (u @ np.diag([1.0, 1.0, d]) @ vt).T
+    return (a - ca) @ r.T + cb
+
+
 def stage_face_space(ctx: Context):
     """Face Space weights of the fitted face: the affine projection onto the reference persons
-    who read the takes (``face-space project``), beside the weights of the true face."""
+    who read the takes (``face-space project``), beside the weights of the true face.
+
+    The remesh fit places the head in its own head frame (where its alignment put the
+    template), which is a few mm and degrees from the frame the reference persons are in; the
+    affine projection cannot absorb a rigid offset, so the face is first moved rigidly onto the
+    mean reference face (face region). Both projections are reported."""
+    from app.model.face_space.character import template_with_skin
     from app.model.face_space.space import affine_projection
 
     lib, cfg, face = ctx.library, ctx.cfg, ctx.face_id
@@ -152,17 +170,31 @@ def stage_face_space(ctx: Context):
 
     def make(tmp: Path) -> dict:
         refs = np.stack([lib.person(p).shape for p in cfg.persons])
-        proj = affine_projection(refs, fitted.template.vertices)
-        true = affine_projection(refs, lib.person(face).shape)
+        region = np.asarray(lib.template.regions["face"])
+        raw = affine_projection(refs, fitted.template.vertices, vertices=region)
+        skin = rigid_onto(fitted.template.vertices, refs.mean(axis=0), region)
+        proj = affine_projection(refs, skin, vertices=region)
+        true = affine_projection(refs, lib.person(face).shape, vertices=region)
         weights = dict(zip(cfg.persons, (float(w) for w in proj.weights), strict=True))
-        fitted.weights = weights
+        t = template_with_skin(fitted.template, skin, name=fitted.template.name,
+                               texture=fitted.template.texture, source=fitted.template.source)
+        fitted.template, fitted.weights = t, weights
         _character_project(tmp, fitted)
-        single = min(float(np.sqrt(np.mean(np.sum((fitted.template.vertices - r) ** 2, 1))))
-                     for r in refs)
+        truth = lib.person(face).shape
+
+        def rms(x):
+            return float(np.sqrt(np.mean(np.sum((x - truth)[region] ** 2, axis=1))))
+
+        single = min(float(np.sqrt(np.mean(np.sum((skin - r)[region] ** 2, 1)))) for r in refs)
         return {"weights": weights,
                 "true_face_weights": dict(zip(cfg.persons, map(float, true.weights),
                                               strict=True)),
+                "weights_without_alignment": dict(zip(cfg.persons, map(float, raw.weights),
+                                                      strict=True)),
                 "residual_rms_mm": float(proj.rms), "true_face_residual_rms_mm": float(true.rms),
+                "residual_rms_mm_without_alignment": float(raw.rms),
+                "fitted_vs_true_face_rms_mm": rms(skin),
+                "fitted_vs_true_face_rms_mm_without_alignment": rms(fitted_vertices_raw(ctx)),
                 "best_single_person_rms_mm": single, "hull_rank": int(proj.rank)}
 
     rec = ctx.cache.run("face_space", "the fitted face", inputs, make, code=CODE["face_space"])
@@ -170,6 +202,11 @@ def stage_face_space(ctx: Context):
                                                                 lib.template),
                               "figures": rec.figures, "folder": rec.folder}
     return rec
+
+
+def fitted_vertices_raw(ctx: Context) -> np.ndarray:
+    return load_stage_character(ctx.data["remesh"]["folder"], "new face",
+                                ctx.library.template).template.vertices
 
 
 # ------------------------------------------------------------------------------------ takes
@@ -282,7 +319,7 @@ def stage_viseme_space(ctx: Context, progress=None):
     lib, cfg = ctx.library, ctx.cfg
     recs = ctx.data["takes"]["records"]
     inputs = {"takes": [r.folder.name for r in recs], "seed": cfg.seed,
-              "min_frames": cfg.min_frames}
+              "min_frames": cfg.min_frames, "use_filled": cfg.use_filled}
     t = lib.template
 
     def build(kind: str, we, reps):
@@ -297,7 +334,8 @@ def stage_viseme_space(ctx: Context, progress=None):
                              if kind == "tracked" else ground_truth_take(rec_dir))
             data.append(tracked_person_frames(pid, t, lib.person(pid).shape,
                                               person_dot_layout(lib, pid), takes,
-                                              warp_errors=we, reports=reps))
+                                              warp_errors=we, reports=reps,
+                                              use_filled=cfg.use_filled and kind == "tracked"))
         return data
 
     def make(tmp: Path) -> dict:
