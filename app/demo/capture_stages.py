@@ -309,7 +309,6 @@ def stage_viseme_space(ctx: Context, progress=None):
     RBF warp, PCA 16, ICA, visemes), and from the same takes' ground-truth dots through the same
     code for comparison (bench_viseme_tracked); locality of the modes and held-out
     reconstruction (bench_viseme_space)."""
-    from app.io.speech_model import load_speech_model, save_speech_model
     from app.io.takes import ground_truth_take, load_take
     from app.model.viseme_space.figures import locality_table, reconstruction_errors
     from app.model.viseme_space.space import fit_viseme_space, one_blas_thread
@@ -365,9 +364,9 @@ def stage_viseme_space(ctx: Context, progress=None):
                 fig["heldout_reconstruction"] = reconstruction_errors(space, held, t)
             out[kind] = fig
             stem = "tracked" if kind == "tracked" else "truth"
-            save_speech_model(space, vis, tmp / f"{stem}.npz")
+            _space_project(tmp / f"{stem}.vsproj", space, vis,
+                           np.stack([d.neutral for d in data]))
             if kind == "tracked":
-                np.save(tmp / "neutrals.npy", np.stack([d.neutral for d in data]))
                 out["reports"] = [r.to_info() for r in reps]
         a, b = out["tracked"], out["ground-truth dots"]
         out["ratios_tracked_over_gt"] = {
@@ -378,13 +377,28 @@ def stage_viseme_space(ctx: Context, progress=None):
 
     rec = ctx.cache.run("viseme_space", f"{len(recs)} tracked takes", inputs, make,
                         code=CODE["viseme_space"])
-    space, vis = load_speech_model(rec.folder / "tracked.npz")
-    truth_space, truth_vis = load_speech_model(rec.folder / "truth.npz")
+    space, vis, neutrals = _load_space_project(rec.folder / "tracked.vsproj")
+    truth_space, truth_vis, _ = _load_space_project(rec.folder / "truth.vsproj")
     ctx.data["viseme_space"] = {"space": space, "visemes": vis, "truth_space": truth_space,
-                                "truth_visemes": truth_vis,
-                                "neutrals": np.load(rec.folder / "neutrals.npy"),
+                                "truth_visemes": truth_vis, "neutrals": neutrals,
                                 "figures": rec.figures, "folder": rec.folder}
     return rec
+
+
+def _space_project(path: Path, space, vis, neutrals) -> None:
+    from app.io.project.document import Project
+    from app.io.project.viseme_space import save_viseme_space
+
+    p = Project.new(path.stem)
+    save_viseme_space(p, space, vis, neutrals)
+    p.save(path)
+
+
+def _load_space_project(path: Path):
+    from app.io.project.document import Project
+    from app.io.project.viseme_space import load_viseme_space
+
+    return load_viseme_space(Project.load(path))
 
 
 def figures_json(rec) -> str:

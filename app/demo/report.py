@@ -303,6 +303,8 @@ def _evaluate(r: Report, ctx, s: dict) -> None:
             [[k, _mm(v["lip_mm"]), _mm(v["face_mm"]),
               "1" if k == default else f"{f['ratios_default_over'][k]:.2f}"]
              for k, v in m.items()])
+    for k, why in (f.get("skipped") or {}).items():
+        r.p(f"{k}: not run ({why}).", note=True)
     r.svg(_svg(ctx, "realism"), "realism", "the realism table as bars")
     tc = f["truth_classes"]
     classes = list(tc)

@@ -99,7 +99,7 @@ def run_demo(out: str | Path, *, quick: bool = False, face: str | None = None,
         "animate": lambda: [stage_animate(ctx, out, progress=prog("animate"))],
         "evaluate": lambda: [stage_evaluate(ctx)],
         "pictures": lambda: [stage_pictures(ctx, out)],
-        "project": lambda: [stage_project(ctx, out)],
+        "project": lambda: [_named("project", "the stages' results", stage_project, ctx, out)],
     }
     failed = None
     for k, (name, what) in enumerate(STAGES):
@@ -147,6 +147,18 @@ def run_demo(out: str | Path, *, quick: bool = False, face: str | None = None,
     if failed:
         raise failure
     return summary
+
+
+def _named(name: str, what: str, fn, *args):
+    """Run an uncached stage so that its failure names it, as the cached ones do."""
+    from app.errors import Cancelled
+
+    try:
+        return fn(*args)
+    except (KeyboardInterrupt, Cancelled, StageFailed):
+        raise
+    except Exception as err:
+        raise StageFailed(name, what, err) from err
 
 
 # ------------------------------------------------------------------------------ pictures

@@ -217,6 +217,8 @@ def _ofx_curves(track, trn, vis, times):
     out = np.zeros((times.size, len(next(iter(vis.values())).mean)))
     for j, name in enumerate(VISEMES):
         ours = OFX_MAP[name]
+        if not np.any(w[:, j] > 0):
+            continue                               # a curve that stays at zero needs no point
         if ours in CONSONANT_CLASSES:
             pts = np.stack([vis[f"{ours}_{lip}"].mean for lip in lips])
         else:
@@ -283,7 +285,7 @@ def stage_evaluate(ctx: Context):
         seal = lip_seal_field(t)
         fp = t.feature_points
         rows = {m: {"lip": [], "face": [], "classes": []} for m in methods}
-        truth_classes, curves_plot = [], {}
+        truth_classes, curves_plot, skipped = [], {}, {}
         for sid in cfg.eval_sentences:
             perf = simulate_performance(lib, face, sid)
             times, truth = perf.times, perf.skin.astype(np.float64)
@@ -292,8 +294,14 @@ def stage_evaluate(ctx: Context):
             truth_classes.append(_class_means(track, times, mouth_measures(truth, t, neutral)))
             for name, m in methods.items():
                 vis = pe["copied"] if m.get("copied") else pe["personal"]
+                if name in skipped:
+                    continue
                 if m.get("ofx"):
-                    c = _ofx_curves(track, trn, vis, times)
+                    try:
+                        c = _ofx_curves(track, trn, vis, times)
+                    except KeyError as err:     # its curves need a viseme this space lacks
+                        skipped[name] = f"needs viseme {err.args[0]}, which the takes lack"
+                        continue
                 else:
                     c = speech_curves(trn.visemes, vis, times, method=m.get("method", "spline"),
                                       variant=m.get("variant", "full"), lam=m.get("lam"),
@@ -317,13 +325,15 @@ def stage_evaluate(ctx: Context):
                 (tmp / "curves.json").write_text(json.dumps(list(curves_plot)))
         table = {}
         for name, r in rows.items():
+            if name in skipped:
+                continue
             table[name] = {"lip_mm": float(np.mean(r["lip"])), "face_mm": float(np.mean(r["face"])),
                            "classes": _merge_classes(r["classes"])}
         default = next(iter(methods))
         a = table[default]["lip_mm"]
         ratios = {k: a / v["lip_mm"] for k, v in table.items() if k != default}
         return {"methods": table, "truth_classes": _merge_classes(truth_classes),
-                "ratios_default_over": ratios, "default": default,
+                "ratios_default_over": ratios, "default": default, "skipped": skipped,
                 "sentences": list(cfg.eval_sentences)}
 
     rec = ctx.cache.run("evaluate", f"the new face reading {', '.join(cfg.eval_sentences)}",
