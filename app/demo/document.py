@@ -11,8 +11,7 @@ from pathlib import Path
 CSS = """body{font-family:sans-serif;max-width:1080px;margin:2em auto;padding:0 1em;color:#222;
 line-height:1.45}h1{font-size:1.7em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;
 margin-top:2em}table{border-collapse:collapse;margin:.8em 0}td,th{border:1px solid #ccc;
-padding:.25em .6em;text-align:right;font-size:.92em}th{background:#f2f2f2}td:first-child,
-th:first-child{text-align:left}img,svg,video{max-width:100%;height:auto;display:block;
+padding:.25em .6em;text-align:left;font-size:.92em}th{background:#f2f2f2}td.n{text-align:right}img,svg,video{max-width:100%;height:auto;display:block;
 margin:.6em 0}figcaption{font-size:.88em;color:#555;margin-bottom:1em}.note{color:#555;
 font-size:.92em}.failed{color:#b00;font-weight:bold}code{background:#f4f4f4;padding:0 .2em}"""
 

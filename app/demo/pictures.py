@@ -27,11 +27,10 @@ def fit_pictures(template, fit: dict, character, out_dir: Path, px: int) -> dict
 
     skin = character.template.vertices
     a = render_faces_png(character.template, [skin], out_dir / "fit_textured.png",
-                         titles=["the template fitted to the scan"], panel=(px, px),
+                         panel=(px, px),
                          view="three_quarter", height_mm=230.0)
     b = render_faces_png(character.template, [skin], out_dir / "fit_error.png",
                          heats=[np.clip(fit["error_mm"], 0, 6)], clim=(0.0, 6.0),
-                         titles=["error vs the true head, 0 (blue) .. 6 mm (red)"],
                          panel=(px, px), view="three_quarter", height_mm=230.0)
     return {"fit_textured": a, "fit_error": b}
 
@@ -63,6 +62,7 @@ def tracked_frame_picture(take_folder: Path, out: Path) -> tuple[Path, int, dict
     x0 = int(np.clip(c[0] - cw / 2, 0, w - cw))
     tile = img[y0:y0 + ch, x0:x0 + cw].copy()
     y = 18
+    cv2.rectangle(tile, (2, 4), (112, 8 + 16 * len(STATE_BGR)), (255, 255, 255), -1)
     for state, bgr in STATE_BGR.items():
         cv2.putText(tile, f"{state} {counts.get(state, 0)}", (6, y), cv2.FONT_HERSHEY_SIMPLEX,
                     0.45, bgr, 1, cv2.LINE_AA)
@@ -82,7 +82,8 @@ def modes_picture(space, template, out: Path, px: int) -> Path:
         d = space.mean + 3.0 * space.components[k]
         skins.append(template.vertices + d)
         heats.append(np.linalg.norm(3.0 * space.components[k], axis=1))
-        titles.append(f"{k + 1}. {space.names[k]}")
+        name = space.names[k]
+        titles.append(f"{k + 1}. {name if len(name) <= 22 else name[:21] + '.'}")
     return render_faces_png(template, skins, out, titles=titles, heats=heats, cols=4,
                             panel=(px, px), view="three_quarter", height_mm=150.0)
 

@@ -92,7 +92,8 @@ def line_chart(x, series: dict[str, np.ndarray], *, title: str, xlabel: str, yla
     for t, lab in marks or []:
         ax.parts.append(f'<text x="{float(ax.X(t)):.1f}" y="{ax.y0 - 4}" text-anchor="middle" '
                         f'font-size="9" fill="#555">{escape(lab)}</text>')
-    _legend(ax, list(series), colors, [dashes[k % len(dashes)] for k in range(len(series))])
+    if len(series) > 1:
+        _legend(ax, list(series), colors, [dashes[k % len(dashes)] for k in range(len(series))])
     return ax.svg()
 
 
