@@ -291,13 +291,13 @@ def _evaluate(r: Report, ctx, s: dict) -> None:
     r.p(f"The new face reads {', '.join(f['sentences'])} (sentences it never read for the model"
         + ("; in the quick run the one sentence the takes read, by other persons"
            if ctx.cfg.quick else "") +
-        f"); the simulator gives its true skin. Each method synthesises the same phoneme "
-        f"track on the new face's true neutral face (so the remesh error does not hide the "
-        f"motion's), as `benchmarks/bench_animate.py`: the lip vertex error (per frame the "
-        f"largest lip-vertex distance, averaged) and the mean face vertex error. The "
-        f"baselines: straight interpolation between the same viseme points, the spline "
-        f"without attraction, copied visemes, and OpenFaceFX's coarticulation curves driving "
-        f"the same points.")
+        "); the simulator gives its true skin. Each method synthesises the same phoneme "
+        "track on the new face's true neutral face (so the remesh error does not hide the "
+        "motion's), as `benchmarks/bench_animate.py`: the lip vertex error (per frame the "
+        "largest lip-vertex distance, averaged) and the mean face vertex error. The "
+        "baselines: straight interpolation between the same viseme points, the spline "
+        "without attraction, copied visemes, and OpenFaceFX's coarticulation curves driving "
+        "the same points.")
     default = f["default"]
     r.table(["method", "lip vertex error", "face vertex error", "default / method (lips)"],
             [[k, _mm(v["lip_mm"]), _mm(v["face_mm"]),

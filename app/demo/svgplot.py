@@ -84,7 +84,7 @@ def line_chart(x, series: dict[str, np.ndarray], *, title: str, xlabel: str, yla
     ax.frame(title, xlabel, ylabel)
     dashes = [None, None, "6 3", "2 3", "8 3 2 3"]
     colors = PALETTE
-    for k, (name, y) in enumerate(series.items()):
+    for k, y in enumerate(series.values()):
         pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(ax.X(x), ax.Y(y)))
         dash = f' stroke-dasharray="{dashes[k % len(dashes)]}"' if dashes[k % len(dashes)] else ""
         ax.parts.append(f'<polyline fill="none" stroke="{colors[k]}" stroke-width='
