@@ -21,7 +21,11 @@ def test_demo_project_opens_with_every_tab_populated(make_window, qtbot, tmp_pat
         assert t in titles, titles
 
     def tab(name):
-        return next(w for k, w in tabs.items() if name in k)
+        """The tab, shown (as a click on it would)."""
+        w = next(w for k, w in tabs.items() if name in k)
+        win.tabs.setCurrentWidget(w)
+        qtbot.wait(50)
+        return w
 
     # Face Space: the new face is a character of the project
     fs = tab("Face Space")
