@@ -3,8 +3,9 @@
 Layers (imports only point down; ``tests/test_layering.py`` checks the order): ``app.model``
 (numpy/scipy core, one folder per pipeline stage) -> ``app.capture`` (recordings, trackers; adds
 OpenCV) -> ``app.io`` (file formats, project document) -> ``app.render`` (pyvista adapters) ->
-``app.export`` (GLB, MP4, CSV, sequences) -> ``app.views`` (PySide6 widgets) and ``app.cli`` (the
-command line, calling the same model code as the GUI). README "Layout" lists every folder.
+``app.export`` (GLB, MP4, CSV, sequences) -> ``app.demo`` (the whole pipeline on a new face, its
+report and project) -> ``app.views`` (PySide6 widgets) and ``app.cli`` (the command line, calling
+the same model code as the GUI). README "Layout" lists every folder.
 """
 
 from pathlib import Path
