@@ -89,7 +89,7 @@ def modes_picture(space, template, out: Path, px: int) -> Path:
 
 
 def filmstrip(character, skins: np.ndarray, times: np.ndarray, visemes, out: Path, px: int,
-              title: str, n: int = 6) -> Path:
+              n: int = 6) -> Path:
     """``n`` frames of the performance, spread over its speech (not its silences)."""
     from app.render.viseme_render import render_faces_png
 
@@ -101,7 +101,7 @@ def filmstrip(character, skins: np.ndarray, times: np.ndarray, visemes, out: Pat
     titles = []
     for i in frames:
         k = int(np.clip(np.searchsorted(starts, times[i], "right") - 1, 0, len(visemes) - 1))
-        titles.append(f"{times[i]:.2f} s {visemes[k].phoneme.lower()} ({title})")
+        titles.append(f"{times[i]:.2f} s {visemes[k].phoneme.lower()}")
     t = character.template
     return render_faces_png(t, [skins[i].astype(np.float64) for i in frames], out,
                             titles=titles, neutral=t.vertices, cols=n,

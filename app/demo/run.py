@@ -188,10 +188,9 @@ def stage_pictures(ctx: Context, out: Path):
         sk = ctx.data["animate"]["skins"]
         vis = ctx.data["speech"]["transcription"].visemes
         character = ctx.data["face_space"]["character"]
-        pic.filmstrip(character, sk["personal"], sk["times"], vis, tmp / "film_personal.png",
-                      int(px * 0.7), "personalised")
-        pic.filmstrip(character, sk["copied"], sk["times"], vis, tmp / "film_copied.png",
-                      int(px * 0.7), f"copied from {ctx.data['personalise']['nearest']}")
+        for kind in ("personal", "copied"):
+            pic.filmstrip(character, sk[kind], sk["times"], vis, tmp / f"film_{kind}.png",
+                          int(px * 0.7))
         with np.load(ctx.data["evaluate"]["folder"] / "curves.npz") as z:
             names = json.loads((ctx.data["evaluate"]["folder"] / "curves.json").read_text())
             curves = {"times": z["times"], "truth": z["truth"],

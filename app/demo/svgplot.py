@@ -63,24 +63,30 @@ class _Axes:
                 + "".join(self.parts) + "</svg>")
 
 
+LEGEND_W = 250       # px right of the plot kept for the legend
+
+
 def _legend(ax: _Axes, names, colors, dashes=None) -> None:
-    x, y = ax.x1 - 8, ax.y0 + 14
+    """The legend in the margin right of the plot (see ``LEGEND_W``)."""
+    x, y = ax.x1 + 10, ax.y0 + 10
     for k, (n, c) in enumerate(zip(names, colors)):
-        yy = y + 14 * k
+        yy = y + 15 * k
         dash = f' stroke-dasharray="{dashes[k]}"' if dashes and dashes[k] else ""
-        ax.parts.append(f'<line x1="{x - 150}" x2="{x - 126}" y1="{yy - 4}" y2="{yy - 4}" '
-                        f'stroke="{c}" stroke-width="2"{dash}/>')
-        ax.parts.append(f'<text x="{x - 122}" y="{yy}">{escape(n)}</text>')
+        ax.parts.append(f'<line x1="{x}" x2="{x + 22}" y1="{yy - 4}" y2="{yy - 4}" '
+                        f'stroke="{c}" stroke-width="{2.6 if dashes else 6}"{dash}/>')
+        label = n if len(n) <= 38 else n[:37] + "."
+        ax.parts.append(f'<text x="{x + 27}" y="{yy}" font-size="10">{escape(label)}</text>')
 
 
 def line_chart(x, series: dict[str, np.ndarray], *, title: str, xlabel: str, ylabel: str,
-               w: int = 760, h: int = 260, marks: list[tuple[float, str]] | None = None) -> str:
+               w: int = 900, h: int = 260, marks: list[tuple[float, str]] | None = None) -> str:
     """Lines over ``x``; the first series drawn thick (the ground truth). ``marks``: (x, label)
     written along the top (e.g. phonemes)."""
     ys = np.concatenate([np.asarray(v, float).ravel() for v in series.values()])
     lo, hi = float(np.nanmin(ys)), float(np.nanmax(ys))
     pad = 0.08 * (hi - lo or 1)
-    ax = _Axes(w, h, (float(np.min(x)), float(np.max(x))), (lo - pad, hi + pad), top=34)
+    ax = _Axes(w, h, (float(np.min(x)), float(np.max(x))), (lo - pad, hi + pad), top=34,
+               right=12 + (LEGEND_W if len(series) > 1 else 0))
     ax.frame(title, xlabel, ylabel)
     dashes = [None, None, "6 3", "2 3", "8 3 2 3"]
     colors = PALETTE
@@ -98,11 +104,11 @@ def line_chart(x, series: dict[str, np.ndarray], *, title: str, xlabel: str, yla
 
 
 def bar_chart(groups: list[str], series: dict[str, list[float]], *, title: str, ylabel: str,
-              w: int = 760, h: int = 280) -> str:
+              w: int = 820, h: int = 280) -> str:
     """Grouped vertical bars: one group per label, one bar per series."""
     vals = np.array([v for v in series.values()], dtype=float)
     hi = float(np.nanmax(vals)) if vals.size else 1.0
-    ax = _Axes(w, h, (0, len(groups)), (0, hi * 1.15 or 1), bottom=48)
+    ax = _Axes(w, h, (0, len(groups)), (0, hi * 1.15 or 1), bottom=48, right=12 + LEGEND_W)
     ax.frame(title, "", ylabel, xticks=False)
     nb = len(series)
     bw = 0.8 / max(nb, 1)
