@@ -111,7 +111,12 @@ class StageCache:
                    "figures": figures, "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
             (tmp / "done.json").write_text(json.dumps(doc, indent=1, default=_jsonable) + "\n",
                                            encoding="utf-8")
-            os.replace(tmp, final)
+            try:
+                os.replace(tmp, final)
+            except OSError:
+                if not done.exists():          # not another run finishing the same stage
+                    raise
+                shutil.rmtree(tmp, ignore_errors=True)   # another run made it first: use that
         except (KeyboardInterrupt, Cancelled):
             shutil.rmtree(tmp, ignore_errors=True)
             raise
