@@ -80,8 +80,11 @@ def _intro(r: Report, ctx, s: dict) -> None:
         f"reference persons). Takes: {len(cfg.persons)} reference persons x "
         f"{len(cfg.sentences)} sentence(s) ({', '.join(cfg.sentences)}) at "
         f"{cfg.size[0]}x{cfg.size[1]}. " + (QUICK_NOTE if cfg.quick else "The full run."))
+    _glance(r, ctx, s)
     total = s["total_s"]
-    r.p(f"Run {s['started']} - {s.get('finished', '')}, {total:.0f} s in all on {s['cores']} "
+    when_run = sum(x.get("seconds_when_run", x["seconds"]) for x in s["stages"])
+    r.p(f"Run {s['started']} - {s.get('finished', '')}, {total:.0f} s in all (the stages' times "
+        f"when they ran, reused ones included: {when_run:.0f} s) on {s['cores']} "
         f"cores, load average {', '.join(map(str, s['load_start']))} at the start and "
         f"{', '.join(map(str, s.get('load_end') or []))} at the end (the machine is shared: "
         "times are pessimistic). A stage reused from an earlier run shows the time it took "
@@ -99,6 +102,36 @@ def _intro(r: Report, ctx, s: dict) -> None:
     r.table(["stage", "what it does", "this run", "time", "share"], rows)
     if s.get("failed"):
         r.p(f"The run stopped: {s['failed']['error']}", note=True)
+
+
+def _glance(r: Report, ctx, s: dict) -> None:
+    """The key picture and figures, before the details."""
+    d = ctx.data
+    r.image(_pic(ctx, "film_personal.png"), "the new face speaking \"" + ctx.cfg.text + "\" "
+            "with its personalised visemes (frames spread over the sentence)")
+    rows = []
+    if "remesh" in d:
+        e = d["remesh"]["figures"]["errors"]
+        rows.append(["remesh: mean vertex error against the true head",
+                     f"{e['mean_mm']:.2f} mm ({e['mean_pct']:.2f} % of the head width)"])
+    if "tracking" in s:
+        t = s["tracking"]
+        rows.append(["tracking: 2D error median / identity swaps",
+                     f"{t['median_px']:.2f} px / {t['swaps']} in {t['takes']} takes"])
+    if "viseme_space" in d:
+        a = d["viseme_space"]["figures"]["tracked"]
+        rows.append(["Viseme Space from tracked dots: variance explained by 16 components",
+                     _pct(a["variance_explained"])])
+    if "personalise" in d:
+        f = d["personalise"]["figures"]
+        rows.append(["visemes, lips error: personalised / copied from the nearest person",
+                     f"{f['personalised']['lips_mm']:.2f} / {f['copied']['lips_mm']:.2f} mm"])
+    if "evaluate" in d:
+        m = d["evaluate"]["figures"]["methods"]
+        rows.append(["speaking, lip vertex error: " + " / ".join(k.split(" ", 1)[0] for k in m),
+                     " / ".join(f"{v['lip_mm']:.2f}" for v in m.values()) + " mm"])
+    if rows:
+        r.table(["at a glance", "measured in this run"], rows)
 
 
 def _scan(r: Report, ctx, s: dict) -> None:
