@@ -38,7 +38,7 @@ def test_report_is_self_contained_with_every_picture(demo):
     assert srcs and all(s.startswith("data:") for s in srcs), srcs[:5]
     assert not re.search(r"(href|src)=['\"]https?:", html)
     pngs = html.count("data:image/png;base64,")
-    assert pngs == 7, pngs        # scan, fit x2, tracked frame, modes, two filmstrips
+    assert pngs == 8, pngs   # filmstrip (at a glance), scan, fit x2, tracked frame, modes, 2 filmstrips
     assert html.count("<svg") == 4  # variance, ellipses, realism bars, component curve
     assert html.count("data:video/mp4;base64,") == 1
     for heading in ("Remesh", "Face Space", "Capture", "Viseme Space", "Personalised",
