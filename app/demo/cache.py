@@ -36,11 +36,13 @@ class StageFailed(UserError):
 
 
 def code_digest(paths: tuple[str, ...]) -> str:
-    """sha1 of the source files (repository-relative paths or folders) a stage depends on."""
+    """sha1 of the files (repository-relative paths, or folders: every file in them but byte
+    code) a stage depends on: its source and data such as ``resources/animation``."""
     h = hashlib.sha1()
     for rel in paths:
         p = ROOT / rel
-        files = sorted(p.rglob("*.py")) if p.is_dir() else [p]
+        files = sorted(f for f in p.rglob("*") if f.is_file() and "__pycache__" not in f.parts
+                       and f.suffix != ".pyc") if p.is_dir() else [p]
         for f in files:
             if f.exists():
                 h.update(str(f.relative_to(ROOT)).encode())

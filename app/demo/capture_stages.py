@@ -10,7 +10,6 @@ computes its figures with the functions the stage benchmarks use (``bench_remesh
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -399,7 +398,3 @@ def _load_space_project(path: Path):
     from app.io.project.viseme_space import load_viseme_space
 
     return load_viseme_space(Project.load(path))
-
-
-def figures_json(rec) -> str:
-    return json.dumps(rec.figures, indent=1, default=float)
