@@ -9,6 +9,9 @@
 * The quality strip (one row per dot, one column per frame) and the gap list show where dots
   were not tracked; **Fill gaps** (Ctrl+Shift+F) fills them from the neighbouring dots.
 * **Export C3D** (Ctrl+Shift+E): lift the dots to 3D through the depth frames, write C3D or CSV.
+* The clean-up row (:mod:`app.views.track_cleanup`): fix a start-frame assignment, swap two
+  dots from a frame on, delete and fill a stretch, jump to the next doubtful sample (N), import
+  C3D/CSV markers; the current frame's dots in 3D in the viewer.
 
 The tracks are tab state (undoable through the window's undo stack), not project data.
 """
@@ -29,11 +32,12 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, Tracks
-from app.model.common.commands import Command
+from app.capture.edits import EditTracks
+from app.capture.track import DOUBTFUL, FILLED, MISSING, PREDICTED, TRACKED, Tracks
 
 FLAG_COLOURS = {TRACKED: QColor(60, 220, 90), PREDICTED: QColor(255, 160, 30),
-                FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90)}
+                FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90),
+                DOUBTFUL: QColor(235, 40, 200)}
 
 
 class FrameView(QWidget):
@@ -119,7 +123,8 @@ class FrameView(QWidget):
         i = self.dot_at(ev.position())
         if i is not None and self.flags is not None:
             state = {TRACKED: "tracked", PREDICTED: "predicted from its neighbours",
-                     FILLED: "gap filled", MISSING: "missing"}[int(self.flags[i])]
+                     FILLED: "gap filled", MISSING: "missing",
+                     DOUBTFUL: "doubtful identity (check it)"}[int(self.flags[i])]
             u, v = self.points[i]
             self.setToolTip(f"{self.names[i]}: {state} at ({u:.1f}, {v:.1f}) px")
         else:
@@ -142,7 +147,8 @@ class QualityStrip(QWidget):
         super().__init__(parent)
         self.setMinimumHeight(90)
         self.setToolTip("Per-dot quality over time: green tracked, orange predicted from the "
-                        "neighbours, blue filled, grey missing")
+                        "neighbours, blue filled, grey missing, magenta doubtful (the identity "
+                        "check flagged it; N jumps to the next one)")
         self.flags: np.ndarray | None = None
         self.frame = 0
         self._img: QImage | None = None
@@ -150,7 +156,7 @@ class QualityStrip(QWidget):
     def set_flags(self, flags: np.ndarray | None) -> None:
         self.flags = flags
         if flags is not None:
-            lut = np.zeros((4, 3), np.uint8)
+            lut = np.zeros((len(FLAG_COLOURS), 3), np.uint8)
             for f, c in FLAG_COLOURS.items():
                 lut[f] = (c.red(), c.green(), c.blue())
             self._rgb = np.ascontiguousarray(lut[flags.T])         # (K, T, 3)
@@ -169,25 +175,7 @@ class QualityStrip(QWidget):
         qp.drawLine(QPointF(x, 0), QPointF(x, self.height()))
 
 
-class TracksEdit(Command):
-    """Replace the tab's tracks (positions, flags) -- one undoable edit."""
-
-    def __init__(self, tab: TrackTab, new: tuple[np.ndarray, np.ndarray], text: str):
-        self.tab = tab
-        self.text = text
-        self.new = new
-        self.old = (tab.tracks.positions.copy(), tab.tracks.flags.copy())
-
-    def _apply(self, pf) -> None:
-        self.tab.tracks.positions = pf[0].copy()
-        self.tab.tracks.flags = pf[1].copy()
-        self.tab.refresh()
-
-    def do(self) -> None:
-        self._apply(self.new)
-
-    def undo(self) -> None:
-        self._apply(self.old)
+TracksEdit = EditTracks          # one undoable edit of the tab's tracks (app.capture.edits)
 
 
 class TrackTab(QWidget):
@@ -246,6 +234,9 @@ class TrackTab(QWidget):
         for key, fn in (("Ctrl+Shift+O", self._ask_open), ("Ctrl+Shift+T", self.track),
                         ("Ctrl+Shift+F", self.fill), ("Ctrl+Shift+E", self._ask_export)):
             QShortcut(QKeySequence(key), self, fn, context=Qt.WidgetWithChildrenShortcut)
+        from app.views.track_cleanup import install_cleanup
+
+        self.cleanup = install_cleanup(self)        # fix start, swap, delete + fill, import
         self._update_enabled()
 
     # ------------------------------------------------------------------ state
@@ -283,9 +274,12 @@ class TrackTab(QWidget):
         self.gaps.blockSignals(False)
         self.show_frame(self.slider.value())
         self._update_enabled()
+        self.cleanup.refresh()
 
     def show_frame(self, i: int) -> None:
         if self.source is None:
+            if self.tracks is not None:             # imported markers: a front view
+                self.cleanup.show_markers(i)
             return
         self.frame_label.setText(f"frame {i} ({i / self.source.fps:.2f} s)")
         pts = flags = names = None
@@ -322,7 +316,9 @@ class TrackTab(QWidget):
         self.info.setText(f"{a.n_assigned} of {len(a.index)} dots assigned (median confidence "
                           f"{np.median(a.confidence[a.index >= 0]):.2f}); tracked "
                           f"{100 * sh['tracked']:.1f} %, predicted {100 * sh['predicted']:.1f} %, "
-                          f"missing {100 * sh['missing']:.1f} % of the samples")
+                          f"missing {100 * sh['missing']:.1f} %, doubtful "
+                          f"{100 * sh['doubtful']:.1f} % of the samples"
+                          + "".join(f". Note: {n}" for n in getattr(result, "notes", ())))
         self.refresh()
 
     def _on_error(self, err, _tb: str) -> None:
@@ -330,7 +326,7 @@ class TrackTab(QWidget):
         self.window.show_error("Tracking failed", str(err))
 
     def move_dot(self, dot: int, u: float, v: float) -> None:
-        if self.tracks is None:
+        if self.tracks is None or self.source is None or self.tracks.positions.shape[2] != 2:
             return
         from app.capture.cleanup import retrack_dot
         from app.views.undo import push
@@ -386,6 +382,10 @@ def _export_job(source, tracks, path, progress=None):
     from app.capture.lift import lift_tracks
     from app.io.markers import MarkerSet, write_c3d, write_csv
 
-    pts = lift_tracks(source, tracks, progress=progress)
-    ms = MarkerSet(list(tracks.names), pts, tracks.flags, source.fps)
+    if tracks.positions.shape[2] == 3:          # imported markers: already 3D
+        pts = tracks.positions
+    else:
+        pts = lift_tracks(source, tracks, progress=progress)
+    ms = MarkerSet(list(tracks.names), pts, tracks.flags,
+                   source.fps if source is not None else tracks.fps)
     return (write_csv if Path(path).suffix.lower() == ".csv" else write_c3d)(ms, path)
