@@ -88,3 +88,21 @@ def open_project(args: argparse.Namespace, *, must_exist: bool = True):
     if cached is None:
         cached = args._project_obj = Project.load(path)
     return cached
+
+
+def add_cluster_options(p) -> None:
+    """Where a batch runs and what it redoes (``batch animate``, ``batch track``)."""
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running dask scheduler, e.g. tcp://render-host:8786 (started with "
+                        "'dask scheduler'; workers with 'dask worker ADDRESS'); default: a "
+                        "local cluster of one worker per core")
+    p.add_argument("--workers", type=bounded(int, 1, 1024), metavar="N",
+                   help="workers of the local cluster (default: one per core)")
+    p.add_argument("--chunk", type=bounded(int, 1, 10000), metavar="K",
+                   help="items sent to a worker as one task (default for animate: enough "
+                        "for 8 tasks per worker, at most 32; for track 1): fewer round trips "
+                        "for short items; a killed worker still costs only the item it was on")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="run again the items that failed on a bad input that has not changed")
+    p.add_argument("--redo", action="store_true",
+                   help="run every item again, even those done and current")

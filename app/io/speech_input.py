@@ -49,6 +49,18 @@ def text_to_track(text: str, wav_path: str | Path, *, voice: str = "en-us",
     return align(audio, text, progress=progress, check_match=False), audio
 
 
+def text_track(text: str, wav_path: str | Path, *, progress: ProgressFn | None = None):
+    """(PhonemeTrack, warnings) of ``text`` spoken into ``wav_path``: the synthesiser's own
+    phone timing (:func:`app.model.speech.espeak_timing.speak_with_timing`) when libespeak-ng is
+    there, else espeak-ng's speech aligned by pocketsphinx (:func:`text_to_track`)."""
+    from app.model.speech.espeak_timing import espeak_library, speak_with_timing
+
+    if espeak_library() is not None:
+        return speak_with_timing(text, wav_path), []
+    res, _ = text_to_track(text, wav_path, progress=progress)
+    return res.track, list(res.warnings)
+
+
 def recognise_file(wav: str | Path, *, mode: str = "auto", progress: ProgressFn | None = None
                    ) -> RecognitionResult:
     """Read a sound file and find its phonemes without a transcript

@@ -33,7 +33,6 @@ from PySide6.QtWidgets import (
     QGroupBox,
     QHBoxLayout,
     QLabel,
-    QLineEdit,
     QMenu,
     QMessageBox,
     QPushButton,
@@ -51,6 +50,7 @@ from app.model.animation import edits as te
 from app.model.animation.performance import PerformanceDoc
 from app.model.animation.playback import Playback
 from app.model.common.commands import SetValue
+from app.views.animate_controls import build_articulation, build_source_row
 from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
 from app.views.timeline import TimelineView, component_colour
 from app.views.undo import push
@@ -98,35 +98,7 @@ class AnimateTab(QWidget):
         outer = QVBoxLayout(self)
         outer.setContentsMargins(4, 4, 4, 4)
 
-        src = QHBoxLayout()
-        self.text_edit = QLineEdit()
-        self.text_edit.setPlaceholderText("Text to speak, e.g. Hello there, my friend.")
-        self.text_edit.setToolTip("English text: spoken with espeak-ng, aligned to phonemes, "
-                                  "turned into visemes (Enter)")
-        self.text_edit.returnPressed.connect(self.generate_from_text)
-        self.speak_button = QPushButton("New from text")
-        self.speak_button.setToolTip("Make a new performance that speaks the text")
-        self.speak_button.clicked.connect(self.generate_from_text)
-        self.file_button = QPushButton("Phoneme file...")
-        self.file_button.setToolTip("New performance from a TextGrid, HTK/Festival .lab, "
-                                    "TSV/CSV (start, end, phone in s) or espeak .pho file")
-        self.file_button.clicked.connect(self._ask_phoneme_file)
-        self.audio_button = QPushButton("Audio...")
-        self.audio_button.setToolTip("New performance from a recording (WAV/FLAC): with a text "
-                                     "file of the words spoken in it they are aligned; without "
-                                     "one (Cancel) the words are recognised from the audio")
-        self.audio_button.clicked.connect(self._ask_audio_transcript)
-        self.fps_spin = QDoubleSpinBox()
-        self.fps_spin.setRange(1.0, 240.0)
-        self.fps_spin.setValue(25.0)
-        self.fps_spin.setSuffix(" fps")
-        self.fps_spin.setToolTip("Frame rate of new performances (frames per second)")
-        src.addWidget(self.text_edit, 1)
-        src.addWidget(self.speak_button)
-        src.addWidget(self.file_button)
-        src.addWidget(self.audio_button)
-        src.addWidget(self.fps_spin)
-        outer.addLayout(src)
+        outer.addLayout(build_source_row(self))
 
         row = QHBoxLayout()
         self.perf_combo = QComboBox()
@@ -139,6 +111,7 @@ class AnimateTab(QWidget):
                                       "from the reference persons) or those captured on one "
                                       "reference person")
         self.visemes_combo.activated.connect(self._on_visemes_source)
+        build_articulation(self)
         self.play_button = QPushButton("Play")
         self.play_button.setToolTip("Play / pause at the performance's frame rate (Space)")
         self.play_button.clicked.connect(self.playback.toggle)
@@ -170,7 +143,8 @@ class AnimateTab(QWidget):
         self.help_button.setText("Shortcuts")
         self.help_button.setToolTip("Keyboard and mouse shortcuts of the timeline")
         self.help_button.clicked.connect(self.show_shortcuts)
-        for w in (QLabel("Performance"), self.perf_combo, self.visemes_combo, self.play_button,
+        for w in (QLabel("Performance"), self.perf_combo, self.visemes_combo, self.artic_label,
+                  self.artic_slider, self.play_button,
                   self.time_label,
                   self.snap_button, self.regen_button, self.export_button, self.help_button):
             row.addWidget(w)
@@ -279,7 +253,7 @@ class AnimateTab(QWidget):
 
     def _enable(self, on: bool) -> None:
         for w in (self.play_button, self.regen_button, self.export_button, self.inspector,
-                  self.add_emotion_button):
+                  self.add_emotion_button, self.artic_slider):
             w.setEnabled(on)
 
     def _add_help_entry(self) -> None:
@@ -393,7 +367,8 @@ class AnimateTab(QWidget):
         return self._audio_cache[doc.audio]
 
     def _generated_curves(self, doc) -> np.ndarray:
-        key = (repr(doc.transcription.to_json()), doc.fps, doc.variant, doc.lam, doc.hold)
+        key = (repr(doc.transcription.to_json()), doc.fps, doc.variant, doc.lam, doc.hold,
+               doc.articulation)
         if key != self._generated_key:
             self._generated = self.rig.generated_curves(doc)
             self._generated_key = key
@@ -426,6 +401,7 @@ class AnimateTab(QWidget):
         self._shown_frame = -1
         self._redraw.start()
         self._update_inspector()
+        self._sync_articulation()
 
     def _preview(self, doc) -> None:
         """A drag in progress: the face and the curves follow without touching the project."""
@@ -548,6 +524,25 @@ class AnimateTab(QWidget):
         self._edit(lambda d: te.set_component(d, i, j, value / SLIDER_STEPS * SLIDER_RANGE, dim),
                    f"Move viseme {i + 1} along component {j + 1}",
                    merge_id=f"vs-offset-{self._drag_id}-{i}-{j}")
+
+    def _on_articulation_change(self, value: int) -> None:
+        self.artic_label.setText(f"articulation {value} %")
+        if self.doc is None or abs(self.doc.articulation - value / 100.0) < 1e-9:
+            return
+        # a drag is one undo step (merged while the slider is held), a click or key one each
+        held = self.artic_slider.isSliderDown()
+        self._edit(lambda d: te.set_articulation(d, value / 100.0),
+                   f"Articulation {value} %",
+                   merge_id=f"articulation-{self._drag_id}" if held else None)
+
+    def _sync_articulation(self) -> None:
+        if self.doc is None:
+            return
+        v = int(round(self.doc.articulation * 100))
+        self.artic_slider.blockSignals(True)
+        self.artic_slider.setValue(v)
+        self.artic_slider.blockSignals(False)
+        self.artic_label.setText(f"articulation {v} %")
 
     def _on_visemes_source(self, index: int) -> None:
         if self.doc is None:

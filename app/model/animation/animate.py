@@ -12,7 +12,8 @@ coordinates per frame (the spline of :mod:`app.model.animation.trajectory`, or a
 * the lip seal: during p b m the lips close whatever the emotions and the spline did -- a morph
   target that closes the gap between the inner lip contours (upper lip 35 %, lower 65 %, as the
   simulator's closure), weighted per frame by the remaining gap at the lip midpoints (FP 2.2 /
-  2.3) times the bilabial closure curve;
+  2.3) times the bilabial closure curve; the same target pushes lips that would cross back to
+  contact (:func:`seal_weights`);
 * the jaw angle that carries the lower teeth, gums and tongue, from the motion of the chin FP
   (2.10) of the final skin (the least-squares angle of :meth:`JawModel.angle_from_chin`,
   vectorised: a coarse table, then Newton steps on the roll-and-glide motion);
@@ -41,6 +42,52 @@ TONGUE_RAMP = 0.04     # s, rise and fall of the tongue tip around an l n d t in
 SEAL_RAMP = 0.03       # s, how far outside a p b m viseme the lip seal fades
 VELARS = frozenset({"K", "G", "NG"})
 UPPER_SHARE = 0.35     # share of the lip gap the upper lip travels (as the simulator)
+ARTICULATION_RANGE = (0.5, 1.5)   # the articulation strength an animator may set (1: natural)
+
+
+def check_articulation(value, what: str = "articulation strength") -> float:
+    """``value`` as a float in :data:`ARTICULATION_RANGE`, else :class:`UserError`."""
+    lo, hi = ARTICULATION_RANGE
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{what} must be a number from {lo} to {hi}, not {str(value)[:20]!r}") \
+            from None
+    if not (np.isfinite(v) and lo - 1e-9 <= v <= hi + 1e-9):
+        raise UserError(f"{what} must be from {lo} to {hi} (1 = natural), not {v:g}")
+    return v
+
+
+def natural_gain() -> float:
+    """The articulation gain that strength 1 stands for: measured on the train sentences of the
+    reference library (``articulation_gain`` of ``resources/animation/defaults.json``, chosen by
+    ``benchmarks/bench_animate.py --choose`` so that the synthesis moves over the same range as
+    the speakers; a mean target per phoneme alone moves less than the tokens it averages)."""
+    from app.model.animation.trajectory import animation_defaults
+
+    return float(animation_defaults().get("articulation_gain", 1.0))
+
+
+def rest_coordinates(space) -> np.ndarray:
+    """(d,) the Viseme Space coordinates of the face at rest (no deformation): the least-squares
+    solution of ``mean + components^T c = 0``."""
+    if hasattr(space, "encode"):
+        return np.asarray(space.encode(np.zeros(np.asarray(space.mean).shape)), dtype=np.float64)
+    comp = np.asarray(space.components, dtype=np.float64)
+    a = comp.reshape(comp.shape[0], -1).T
+    return np.linalg.lstsq(a, -np.asarray(space.mean, dtype=np.float64).reshape(-1),
+                           rcond=None)[0]
+
+
+def apply_articulation(curves: np.ndarray, rest: np.ndarray, strength: float) -> np.ndarray:
+    """Curves (T, d) with every deformation scaled by ``strength`` about the rest face:
+    ``rest + strength * (curves - rest)`` (decoding is linear, so the skin's motion away from
+    the neutral face -- jaw drop, lip opening, rounding -- scales by exactly that factor)."""
+    c = np.asarray(curves, dtype=np.float64)
+    if strength == 1.0:
+        return c
+    r = np.asarray(rest, dtype=np.float64)
+    return r + float(strength) * (c - r)
 
 
 def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.ndarray, *,
@@ -83,6 +130,16 @@ def _window(times: np.ndarray, intervals: Sequence[tuple[float, float]], ramp: f
         x = np.clip(x, 0.0, 1.0)
         out[lo:hi] = np.maximum(out[lo:hi], x * x * (3.0 - 2.0 * x))
     return out
+
+
+def seal_weights(gap: np.ndarray, closure: np.ndarray) -> np.ndarray:
+    """(T,) weights of the lip seal target (1 closes the lips by 1 mm at their midpoints) from
+    the remaining inner-lip ``gap`` (T,) mm and the bilabial ``closure`` curve (T,): during
+    p b m the gap is closed; wherever the lips would cross (a negative gap: the dot warp and
+    the decoded modes do not know that the lips are solid) they are pushed back to contact."""
+    g = np.asarray(gap, dtype=np.float64).reshape(-1)
+    return np.asarray(closure, dtype=np.float64).reshape(-1) * np.clip(g, 0.0, None) + \
+        np.clip(g, None, 0.0)
 
 
 def tongue_curves(transcription, times: np.ndarray) -> np.ndarray:
@@ -225,7 +282,7 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
         iu, il = fps_idx["2.2"], fps_idx["2.3"]
         gap = (character.vertices[iu, 1] - character.vertices[il, 1]
                + w @ (deltas[:, iu, 1] - deltas[:, il, 1]).astype(np.float64))
-        sw = np.asarray(closure, dtype=np.float64).reshape(-1) * np.clip(gap, 0.0, None)
+        sw = seal_weights(gap, closure)
         deltas = np.concatenate([deltas, seal.astype(np.float32)[None]], axis=0)
         w = np.concatenate([w, sw[:, None]], axis=1)
         names.append(SEAL_TARGET)
@@ -245,11 +302,13 @@ def build_clip(character, space, curves: np.ndarray, times: np.ndarray, fps: flo
 
 def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
                         seal: bool = True, emotion_fields: Mapping[str, np.ndarray] | None = None,
-                        audio: Path | None = None) -> AnimationClip:
-    """Bake a :class:`~app.model.animation.performance.PerformanceDoc` on ``character`` (a Template)
-    with the personalised ``visemes``: the animator's edits applied, the curves regenerated
-    (and kept in ``doc.curves``), emotions and lip seal added. The one path the GUI and the
-    CLI take."""
+                        audio: Path | None = None, articulation: float = 1.0) -> AnimationClip:
+    """Bake a :class:`~app.model.animation.performance.PerformanceDoc` on ``character`` (a
+    Template) with the personalised ``visemes``: the animator's edits applied, the curves
+    regenerated (and kept in ``doc.curves``), emotions and lip seal added. ``articulation``: the
+    character's articulation strength, multiplied with the performance's own
+    (``doc.articulation``; 1 = the natural amplitude). The one path the GUI and the CLI
+    take."""
     from app.model.animation.trajectory import animation_defaults, frame_times
 
     tr = doc.transcription
@@ -257,10 +316,14 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     times = frame_times(doc.start, doc.end, doc.fps)
     curves = speech_curves(instances, visemes, times, variant=doc.variant, lam=doc.lam,
                            hold=doc.hold, offsets=doc.offsets(), weights=doc.weights())
+    strength = natural_gain() * float(articulation) * float(getattr(doc, "articulation", 1.0))
+    if strength != 1.0:
+        curves = apply_articulation(curves, rest_coordinates(space), strength)
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],
-            "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name}
+            "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name,
+            "articulation": strength / natural_gain()}
     return build_clip(character, space, curves, times, doc.fps, tongue=tongue_curves(tr, times),
                       closure=bilabial_closure(instances, times) if seal else None,
                       emotions=doc.emotions, emotion_fields=emotion_fields,
