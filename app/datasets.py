@@ -12,14 +12,14 @@ _REPO = Path(__file__).resolve().parent.parent
 
 
 def shared_data_dir() -> Path | None:
-    """The folder holding ``ict-facekit/``, ``mfa-aligned-speech/`` ... or None if absent."""
+    """The folder holding ``ict-facekit/``, ``mfa-aligned-speech/`` ... or None if absent.
+
+    ``$VISEME_STUDIO_DATA``, when set, is the only place looked at (an empty or missing folder
+    hides ``../shared/data``: how CI runs the tests as a fresh clone without the data would);
+    otherwise ``../shared/data`` beside the checkout."""
     env = os.environ.get("VISEME_STUDIO_DATA")
-    candidates = [Path(env)] if env else []
-    candidates.append(_REPO.parent / "shared" / "data")
-    for c in candidates:
-        if c.is_dir():
-            return c
-    return None
+    c = Path(env).expanduser() if env else _REPO.parent / "shared" / "data"
+    return c if c.is_dir() else None
 
 
 def dataset(name: str) -> Path | None:

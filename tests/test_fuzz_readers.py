@@ -18,10 +18,14 @@ COUNTS = {"textgrid": 80, "lab": 120, "tsv": 120, "pho": 150, "transcription": 1
 
 @pytest.mark.slow
 def test_short_fuzz_run_of_every_reader():
+    from app.datasets import dataset
+
     fz = harness()
-    results = fz.run(list(COUNTS), seed=2026, n=COUNTS, timeout=30.0)
+    # the ICT model's reader is built from the ICT data: without the data it is not fuzzed
+    names = [r for r in COUNTS if r != "ict" or dataset("ict-facekit") is not None]
+    results = fz.run(names, seed=2026, n=COUNTS, timeout=30.0)
     print("\n" + fz.table_markdown(results))
-    assert set(results) >= set(COUNTS) - {"ict"}  # the ICT model only with its data
+    assert set(results) == set(names)
     for name, t in results.items():
         assert t.inputs == COUNTS[name], name
         bad = {k: v[:3] for k, v in t.examples.items()}

@@ -51,13 +51,32 @@ def test_round_trip_is_exact(small, tmp_path):
     assert (tmp_path / "again.npz").read_bytes() == p.read_bytes()
 
 
+def _same_within_rounding(new: Path, committed: Path) -> None:
+    """The regenerated file holds the committed file's arrays: the same names, dtypes, shapes
+    and integer data, and floats equal to within rounding. Not the same bytes: OpenBLAS picks
+    its kernels per CPU, so sums of products differ in their last bits from machine to machine
+    (and a texture channel computed from them may land one step away)."""
+    stale = "resources/template/generic_head.npz is stale: run python scripts/build_template.py"
+    with np.load(new, allow_pickle=False) as a, np.load(committed, allow_pickle=False) as b:
+        assert sorted(a.files) == sorted(b.files), stale
+        for k in a.files:
+            x, y = a[k], b[k]
+            assert x.dtype == y.dtype and x.shape == y.shape, (k, stale)
+            if x.dtype.kind == "f":
+                np.testing.assert_allclose(x, y, rtol=1e-7, atol=1e-6, err_msg=f"{k}: {stale}")
+            elif x.dtype == np.uint8 and x.ndim == 3:          # texture: one step at most,
+                d = np.abs(x.astype(int) - y.astype(int))       # on few pixels
+                assert d.max() <= 1 and np.count_nonzero(d) <= 1e-3 * d.size, (k, stale)
+            else:
+                np.testing.assert_array_equal(x, y, err_msg=f"{k}: {stale}")
+
+
 def test_builtin_regenerates_identically(tmp_path):
     out = tmp_path / "generic_head.npz"
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "build_template.py"), "--out",
                         str(out)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert out.read_bytes() == builtin_template_path().read_bytes(), \
-        "resources/template/generic_head.npz is stale: run python scripts/build_template.py"
+    _same_within_rounding(out, builtin_template_path())
     assert out.stat().st_size < 2_000_000
     t = load_builtin_template()
     assert t is load_builtin_template()   # cached
