@@ -19,6 +19,10 @@ _LOW, _MID, _HIGH = np.array([0.9, 0.2, 0.15]), np.array([0.95, 0.7, 0.1]), np.a
     [0.2, 0.8, 0.3])
 
 
+#: the fit's heat map (and its scalar bar's title)
+FIT_SCALARS = "distance to scan (mm)"
+
+
 def confidence_color(c: float) -> tuple[float, float, float]:
     c = float(np.clip(c, 0.0, 1.0))
     rgb = _LOW + (_MID - _LOW) * (c / 0.5) if c < 0.5 else _MID + (_HIGH - _MID) * ((c - 0.5)
@@ -40,6 +44,8 @@ class RemeshScene:
         self.scan_offset = np.zeros(3)
         self.drag_callback: Callable[[str, np.ndarray], None] | None = None
         self._widget_names: list[str] = []
+        #: False while another tab has the shared view: nothing of this scene is drawn
+        self.shown = True
 
     # ------------------------------------------------------------------ content
     def set_scan(self, scan) -> None:
@@ -61,9 +67,9 @@ class RemeshScene:
         kw = {}
         if self.heat and distance is not None:
             d = np.where(np.isfinite(distance), distance, np.nan)
-            mesh.point_data["distance to scan (mm)"] = d
-            kw = dict(scalars="distance to scan (mm)", cmap="coolwarm", clim=(-3.0, 3.0),
-                      nan_color="lightgrey", scalar_bar_args={"title": "distance to scan (mm)"})
+            mesh.point_data[FIT_SCALARS] = d
+            kw = dict(scalars=FIT_SCALARS, cmap="coolwarm", clim=(-3.0, 3.0),
+                      nan_color="lightgrey", scalar_bar_args={"title": FIT_SCALARS})
         else:
             kw = dict(color=(0.85, 0.72, 0.62))
         self._replace("fit", lambda: self.plotter.add_mesh(
@@ -91,6 +97,10 @@ class RemeshScene:
                 np.asarray(pts, dtype=float) + np.array([0.0, 2.5, 2.0]), labels,
                 font_size=11, point_size=1, shape_opacity=0.4, always_visible=True,
                 name="remesh-lm-labels", render=False)
+        if not self.shown:
+            for k in self._actors:
+                if k.startswith("lm:"):
+                    self._actors[k].SetVisibility(False)
 
     def enable_dragging(self, landmarks: dict, callback: Callable[[str, np.ndarray], None]) -> None:
         """Sphere widgets on the landmarks; dropping one calls ``callback(name, centre)``."""
@@ -169,6 +179,22 @@ class RemeshScene:
         if heat is not None:
             self.heat = heat
 
+    def set_shown(self, on: bool) -> None:
+        """Show the whole scene (scan, fit and landmarks as their switches say) or nothing of
+        it, scalar bar included (another tab has the view)."""
+        self.shown = bool(on)
+        for k, a in self._actors.items():
+            if k == "scan":
+                a.SetVisibility(self.shown and self.show_scan)
+            elif k == "fit":
+                a.SetVisibility(self.shown and self.show_fit)
+            else:
+                a.SetVisibility(self.shown)
+        bars = getattr(self.plotter, "scalar_bars", None) or {}
+        for title in list(bars.keys()):
+            if title == FIT_SCALARS:
+                bars[title].SetVisibility(self.shown and self.show_fit and self.heat)
+
     def _overlaid(self) -> bool:
         return self.show_fit and not np.any(self.scan_offset)
 
@@ -178,7 +204,7 @@ class RemeshScene:
     def _set_visible(self, key: str, on: bool) -> None:
         a = self._actors.get(key)
         if a is not None:
-            a.SetVisibility(bool(on))
+            a.SetVisibility(bool(on) and self.shown)
 
     def _replace(self, key: str, make) -> None:
         old = self._actors.pop(key, None)

@@ -441,13 +441,12 @@ class AnimateTab(QWidget):
         """The face of ``frame`` in the viewer (now; edits ask for it through ``_redraw``, so
         that a burst of them draws once)."""
         self._redraw.stop()
-        if self.clip is None or frame == self._shown_frame:
+        if self.clip is None or frame == self._shown_frame or not self.window.owns_view(self):
             return
         t0 = time.perf_counter()
         frame = min(frame, self.clip.n_frames - 1)
         viewer = self.window.viewer
-        if viewer.template is None or viewer.template.n_vertices != \
-                self.clip.character.n_vertices:
+        if viewer.template is not self.clip.character:
             viewer.set_template(self.clip.character)
         set_frame = getattr(viewer, "set_frame", None)
         if set_frame is not None:
@@ -456,6 +455,16 @@ class AnimateTab(QWidget):
             viewer.set_skin(self.clip.skin(frame))
         self._shown_frame = frame
         self.frame_times_ms.append(1000 * (time.perf_counter() - t0))
+
+    def enter_view(self) -> None:
+        """This tab became current: the performance's face at the playhead comes back."""
+        self._shown_frame = -1
+        self._show_frame(self.playback.frame)
+
+    def leave_view(self) -> None:
+        """Another tab takes the view: playback stops (it would draw nowhere)."""
+        self.playback.pause()
+        self._shown_frame = -1
 
     def _on_time_change(self, t: float, frame: int) -> None:
         n = self.playback.n_frames

@@ -589,6 +589,9 @@ class FaceSpaceTab(QWidget):
         when not dragging the projection is recomputed too."""
         sp = self.space
         viewer = self.window.viewer
+        if not self.window.owns_view(self):     # drawn when this tab is shown (enter_view)
+            self._shown_template = None
+            return
         blocks = sp.live_blocks(self._cs) if live else self.current_blocks()
         frame = {k: v for k, v in blocks.items() if k != "jaw_pivots"}
         fresh = self._shown_template is None or viewer.template is not self._shown_template
@@ -608,6 +611,12 @@ class FaceSpaceTab(QWidget):
         self._shown_cs = self._cs.copy()
         if not live:
             self._update_projection(blocks["skin"])
+
+    def enter_view(self) -> None:
+        """This tab became current: the design comes back into the view."""
+        if self.space is not None:
+            self._shown_template = None
+            self._show(live=False)
 
     def _show_template(self, blocks) -> None:
         from app.model.character import template_with_skin
@@ -639,7 +648,8 @@ class FaceSpaceTab(QWidget):
 
     def _show_heatmap(self) -> None:
         viewer = self.window.viewer
-        if not hasattr(viewer, "set_skin_scalars") or self.last_projection is None:
+        if not hasattr(viewer, "set_skin_scalars") or self.last_projection is None \
+                or not self.window.owns_view(self):
             return
         if self.heatmap_check.isChecked():
             r = self.last_projection[1].residual

@@ -151,6 +151,9 @@ class MainWindow(QMainWindow):
         splitter.splitterMoved.connect(self._on_splitter_moved)
         self.tabs.currentChanged.connect(self._on_tab_change)
         self._rewriting_template = False
+        # the shared 3D view shows the current tab's scene: see show_scene()
+        self._scene_page: QWidget | None = None
+        self._cameras: dict[int, object] = {}
 
         self._template_label = QLabel()
         self.statusBar().addPermanentWidget(self._template_label)
@@ -164,6 +167,7 @@ class MainWindow(QMainWindow):
         self._autosave_timer.start()
 
         self._attach_project(self.project)
+        self.show_scene()
         self.setMinimumSize(840, 600)  # viewer 480 + tabs 330 + handle; all shown from 1024 x 700
         self.resize(1280, 800)
         self._apply_default_split()
@@ -188,7 +192,9 @@ class MainWindow(QMainWindow):
         return need
 
     def _on_tab_change(self, *_args) -> None:
-        """A tab that needs more width than the tabs have gets it (from the viewer)."""
+        """The view shows the new tab's scene; a tab that needs more width than the tabs have
+        gets it (from the viewer)."""
+        self.show_scene()
         need = self._tabs_min_width()
         self.tabs.setMinimumWidth(need)
         sizes = self.splitter.sizes()
@@ -217,6 +223,48 @@ class MainWindow(QMainWindow):
         super().resizeEvent(event)
         if not self._user_split:  # keep the default proportions until the user drags
             self._apply_default_split(self.centralWidget().width() or self.width())
+
+    # ------------------------------------------------------------------ the shared 3D view
+    def owns_view(self, page: QWidget) -> bool:
+        """Whether ``page`` (a tab) is the one the 3D view shows: a tab draws into the view only
+        then, and shows its scene again in :meth:`enter_view` when it becomes current."""
+        return self.tabs.currentWidget() is page
+
+    def show_scene(self, *, force: bool = False) -> None:
+        """Show the current tab's scene in the 3D view. The tab left behind takes its own
+        objects out (``leave_view``) and keeps its camera; the view is reset to the project's
+        template at rest (no deformation, heat map or hidden skin left over), then the new tab
+        draws what it has (``enter_view``) and gets its camera back."""
+        page = self.tabs.currentWidget()
+        old = self._scene_page
+        if page is old and not force:
+            return
+        plotter = self.viewer.plotter
+        if old is not None:
+            if hasattr(old, "leave_view"):
+                old.leave_view()
+            self._cameras[id(old)] = plotter.camera_position
+        self._scene_page = page
+        self._show_project_template()
+        if page is not None and hasattr(page, "enter_view"):
+            page.enter_view()
+        camera = self._cameras.get(id(page))
+        if camera is not None and not force:
+            plotter.camera_position = camera
+        self.viewer.request_render()
+
+    def _show_project_template(self) -> None:
+        template = self.project_template()
+        self.viewer.set_template(template)
+        self.viewer.set_skin(None)
+
+    def project_template(self) -> Template:
+        """The template the project works on (the built-in head when its file cannot be read:
+        the error is shown once, by :meth:`_refresh_template`)."""
+        try:
+            return self._load_template(self.current_template_path())
+        except UserError:
+            return self._load_template(BUILTIN)
 
     # ------------------------------------------------------------------ menus
     def _action(self, text: str, slot, shortcut=None, tip: str = "") -> QAction:
@@ -544,8 +592,11 @@ class MainWindow(QMainWindow):
         except UserError as err:
             self.show_error("Cannot show template", str(err))
             template = self._load_template(BUILTIN)
-        if self.viewer.template is not template:
-            self.viewer.set_template(template)
+        if self._scene_page is None or not hasattr(self._scene_page, "enter_view"):
+            if self.viewer.template is not template:
+                self.viewer.set_template(template)
+        else:                    # the tab's scene is drawn on the project's template: again
+            self.show_scene(force=True)
         n_parts = len(template.parts)
         self._template_label.setText(
             f"{template.name}: {template.n_vertices} skin vertices, {n_parts} parts, "

@@ -113,6 +113,7 @@ class RemeshTab(QWidget):
         self._fitted_overrides: dict | None = None
         self._source = None
         self._project = None
+        self._template = None          # the template the fit is made on (the project's)
         from app.render.remesh_view import RemeshScene
 
         self.scene = RemeshScene(window.viewer.plotter)
@@ -254,12 +255,13 @@ class RemeshTab(QWidget):
         self._source = source
         self.session = None
         self.scene.clear()
+        self._template = self.window.project_template()
         if self.window.project.get_value(LANDMARKS_KEY):
             push(self.window.undo_stack, SetValue(self.window.project, LANDMARKS_KEY, {},
                                                   text="Clear landmarks for a new scan"))
         self._job = _start(
             self, "Fitting the template", _prepare, source, unit, up, forward,
-            self.window.viewer.template, {}, on_done=self._on_prepared,
+            self._template, {}, on_done=self._on_prepared,
             on_error=self._on_error, on_cancel=self._on_prepare_cancelled)
         return self._job
 
@@ -289,15 +291,37 @@ class RemeshTab(QWidget):
                 cmb.setCurrentText(val)
         self._set_import_enabled(self.guess is not None)
         self.lbl_scan.setText(text)
-        head = getattr(self.window.viewer, "head", None)
-        if head is not None:
-            head.set_skin_visible(False)
-            for name in self.window.viewer.template.parts:
-                head.set_part_visible(name, False)
         self._place_scan()
         self._show_result()
-        self.window.viewer.plotter.reset_camera()
-        self.window.viewer.plotter.render()
+        if self.window.owns_view(self):
+            self._hide_head()
+            self.window.viewer.plotter.reset_camera()
+            self.window.viewer.request_render()
+
+    # ------------------------------------------------------------------ the shared 3D view
+    def _hide_head(self) -> None:
+        """The scan and the fit stand in for the head while this tab is shown."""
+        viewer = self.window.viewer
+        if viewer.head is not None:
+            viewer.head.set_skin_visible(False)
+            for name in viewer.template.parts:
+                viewer.head.set_part_visible(name, False)
+
+    def enter_view(self) -> None:
+        """This tab became current: its scan, fit and landmarks come back (the head hidden)."""
+        self._pick.setEnabled(True)
+        if self.scan is None:
+            return
+        self._hide_head()
+        self.scene.set_shown(True)
+        if self.result is not None:
+            self.scene.enable_dragging(self.result.landmarks, self.move_landmark)
+
+    def leave_view(self) -> None:
+        """Another tab takes the view: the scan, fit, landmarks and their handles go out."""
+        self._pick.setEnabled(False)
+        self.scene.disable_dragging()
+        self.scene.set_shown(False)
 
     def _on_error(self, err, _tb: str) -> None:
         self._job = None
@@ -344,9 +368,12 @@ class RemeshTab(QWidget):
         if res is None:
             return
         dist = self.session.radial_offset(res.skin_scan)
-        self.scene.set_fit(self.window.viewer.template, res.skin_scan, dist)
+        self.scene.set_fit(self._template, res.skin_scan, dist)
         self.scene.set_landmarks(res.landmarks, res.landmark_error, self.selected)
-        self.scene.enable_dragging(res.landmarks, self.move_landmark)
+        if self.window.owns_view(self):
+            self.scene.enable_dragging(res.landmarks, self.move_landmark)
+        else:
+            self.scene.set_shown(False)
         self._fill_table()
         proj = res.projected
         d = np.abs(dist[np.isfinite(dist)])
@@ -355,7 +382,7 @@ class RemeshTab(QWidget):
             f"{100 * proj.mean():.0f}% of the skin on the scan; distance to the scan mean "
             f"{d.mean():.2f} mm, 95% within {np.percentile(d, 95):.2f} mm; fit {t:.2f} s."
             + (" " + "; ".join(res.warnings) if res.warnings else ""))
-        self.window.viewer.plotter.render()
+        self.window.viewer.request_render()
 
     def _fill_table(self) -> None:
         res = self.result
@@ -467,7 +494,7 @@ class RemeshTab(QWidget):
         if res.texture is None:
             res.texture = self.session.fit(self.overrides(), texture=True).texture
         try:
-            ch = fit_character(res, self.window.viewer.template, name,
+            ch = fit_character(res, self._template, name,
                                source=str(self._source) if isinstance(self._source, str | Path)
                                else "scan")
         except ValueError as err:

@@ -259,7 +259,9 @@ class HeadViewer(QWidget):
         self.template = template
         self.head = head
         self._skin = None
-        # a cached head keeps its own style: bring it in line with the toolbar
+        # a cached head keeps its own style: bring it in line with the toolbar (and show its
+        # skin: a tab may have hidden it under its own objects)
+        head.set_skin_visible(True)
         head.set_texture(self.act_texture.isChecked())
         head.set_wireframe(self.act_wire.isChecked())
         head.set_feature_points(self.act_fp.isChecked(), labels=self.act_labels.isChecked())

@@ -450,6 +450,8 @@ class VisemeSpaceTab(QWidget):
         """The viewer shows the character itself (its texture, eyes and teeth placed for its
         face), so the skin the sliders move fits its parts; the viewer goes back to the
         project's template when the project changes."""
+        if not self.window.owns_view(self):
+            return
         lib = self._lib()
         pid = self.character.currentText()
         viewer = self.window.viewer
@@ -509,13 +511,20 @@ class VisemeSpaceTab(QWidget):
             return
         d = self.deformation(coords) if deformation is None else deformation
         neutral = self.character_neutral()
-        self.window.viewer.set_skin(neutral + d)
+        if self.window.owns_view(self):
+            self.window.viewer.set_skin(neutral + d)
         heat = np.linalg.norm(d - self.space.mean, axis=1)
         if self._heat_mesh is not None:
             self._heat_mesh.points = neutral + d
             self._heat_mesh.point_data["displacement (mm)"] = heat
             self.heat_view.render()
         self.heat_label.setText(f"largest displacement from the mean face: {heat.max():.1f} mm")
+
+    def enter_view(self) -> None:
+        """This tab became current: its character and point come back into the view."""
+        if self.space is not None:
+            self._show_character_in_viewer()
+            self._show_point(self.coords)
 
     def _show_neutral(self) -> None:
         if self.space is not None:

@@ -60,3 +60,43 @@ def make_window(qtbot, tmp_path):
         return win
 
     return make
+
+
+@pytest.fixture
+def synthetic_model(monkeypatch, template):
+    """The synthetic speech model of the engine tests in place of the default one (built in
+    milliseconds, so a test does not wait for the minute-long build on a fresh machine)."""
+    from app.io import speech_model
+    from app.io.library_io import build_default_library
+    from app.model.character import Character
+    from tests.synthetic_speech import synthetic_speech
+
+    space, vis = synthetic_speech(template)
+
+    class _Set:
+        persons = {"ref00": {k: type(v)(mean=v.mean * 0.5, cov=v.cov, n_samples=v.n_samples)
+                             for k, v in vis.items()}}
+
+        def personalise(self, weights):
+            return vis
+
+    small = build_default_library(small=True)
+    refs = [p.id for p in small.references]
+    monkeypatch.setattr(speech_model, "default_speech_model",
+                        lambda library=None, progress=None: (space, _Set()))
+    monkeypatch.setattr(speech_model, "default_library", lambda: small)
+    monkeypatch.setattr(speech_model, "default_character", lambda library=None: Character(
+        "default", template, weights={r: 1.0 / len(refs) for r in refs}))
+    return space
+
+
+@pytest.fixture(scope="session")
+def small_space():
+    """A small Face Space (10 faces of the built-in template, 32 px textures), built once."""
+    from app.io.template_io import load_builtin_template
+    from app.model.face_space import build_face_space, population_from_library
+    from app.model.library import build_library
+
+    lib = build_library(load_builtin_template(), n_faces=10, n_reference=4,
+                        texture_size=(32, 32))
+    return build_face_space(population_from_library(lib, texture_size=32))

@@ -14,32 +14,6 @@ from PySide6.QtCore import QPoint, Qt
 
 
 @pytest.fixture
-def synthetic_model(monkeypatch, template):
-    from app.io import speech_model
-    from app.io.library_io import build_default_library
-    from app.model.character import Character
-    from tests.synthetic_speech import synthetic_speech
-
-    space, vis = synthetic_speech(template)
-
-    class _Set:
-        persons = {"ref00": {k: type(v)(mean=v.mean * 0.5, cov=v.cov, n_samples=v.n_samples)
-                             for k, v in vis.items()}}
-
-        def personalise(self, weights):
-            return vis
-
-    small = build_default_library(small=True)
-    refs = [p.id for p in small.references]
-    monkeypatch.setattr(speech_model, "default_speech_model",
-                        lambda library=None, progress=None: (space, _Set()))
-    monkeypatch.setattr(speech_model, "default_library", lambda: small)
-    monkeypatch.setattr(speech_model, "default_character", lambda library=None: Character(
-        "default", template, weights={r: 1.0 / len(refs) for r in refs}))
-    return space
-
-
-@pytest.fixture
 def window(make_window, tmp_path, monkeypatch):
     monkeypatch.setenv("VISEME_STUDIO_CACHE", str(tmp_path / "cache"))
     win = make_window(size=(1400, 900))

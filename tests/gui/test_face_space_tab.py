@@ -9,18 +9,7 @@ from PySide6.QtCore import Qt
 
 from app.io.characters import list_characters, load_character
 from app.io.project import Project
-from app.model.face_space import build_face_space, population_from_library
-from app.model.library import build_library
 from app.views import face_space_tab
-
-
-@pytest.fixture(scope="module")
-def small_space():
-    from app.io.template_io import load_builtin_template
-
-    lib = build_library(load_builtin_template(), n_faces=10, n_reference=4,
-                        texture_size=(32, 32))
-    return build_face_space(population_from_library(lib, texture_size=32))
 
 
 @pytest.fixture
