@@ -1,8 +1,9 @@
 """The 3D viewer: a pyvistaqt ``QtInteractor`` showing the current head with its parts.
 
-Toolbar and View-menu actions (with shortcuts): wireframe (W), feature points (F), feature point
-labels (L), texture (T), reset camera (R), front (1), three-quarter (2) and side (3) views; under
-the view a jaw-opening slider (degrees) that previews the template's roll-and-glide jaw model.
+Toolbar and View-menu actions (with shortcuts): wireframe (W), feature points (Shift+F),
+feature point labels (Shift+L), texture (T), reset camera (R), front (1), three-quarter (2) and
+side (3) views (F and L alone belong to the Animate timeline: fit and loop); under the view a
+jaw-opening slider (degrees) that previews the template's roll-and-glide jaw model.
 The Parts menu toggles each separate object (eyes, lashes, teeth, gums, tongue).
 
 Drawing is in place (:class:`app.render.head.HeadActor`): a new shape rewrites the point arrays of
@@ -132,9 +133,9 @@ class HeadViewer(QWidget):
         self.toolbar.setObjectName("viewerToolbar")
         self.act_wire = self._toggle("Wireframe", "W", False, self._on_wireframe_change,
                                      "Show the quad mesh edges")
-        self.act_fp = self._toggle("Feature points", "F", False, self._on_points_change,
+        self.act_fp = self._toggle("Feature points", "Shift+F", False, self._on_points_change,
                                    "Show the MPEG-4 feature points")
-        self.act_labels = self._toggle("Labels", "L", False, self._on_points_change,
+        self.act_labels = self._toggle("Labels", "Shift+L", False, self._on_points_change,
                                        "Label the feature points with their MPEG-4 names")
         self.act_texture = self._toggle("Texture", "T", True, self._on_texture_change,
                                         "Show the skin texture (off: plain shaded skin)")
