@@ -307,15 +307,19 @@ class RegenerateReport:
 def regenerate(doc: PerformanceDoc, transcription) -> tuple[PerformanceDoc, RegenerateReport]:
     """``doc`` on a new ``transcription`` (e.g. after the phoneme track changed), with each edit
     moved to the new instance of the same phoneme whose span overlaps the old one most. Timing
-    edits that would now overlap a neighbour are dropped; so are edits whose phoneme is gone."""
+    edits that would now overlap a neighbour are dropped; so are edits whose phoneme is gone.
+
+    Edits of touching instances are placed together: a retime moves its neighbours' edges too
+    (a roll edit), and one of these edits alone overlaps the other's generated span."""
     old = doc.generated_instances
     out = copy_doc(doc)
     out.transcription = transcription
     out.edits = []
     out.curves = None
     new = transcription.visemes
-    kept, dropped = 0, []
+    dropped: list[str] = []
     used: set[int] = set()
+    mapped: list[tuple[VisemeEdit, str]] = []
     for e in doc.edits:
         o = old[e.index]
         best, overlap = None, 0.0
@@ -331,18 +335,36 @@ def regenerate(doc: PerformanceDoc, transcription) -> tuple[PerformanceDoc, Rege
             continue
         ne = VisemeEdit.from_json(e.to_json())
         ne.index = best
+        used.add(best)
+        mapped.append((ne, what))
+    mapped.sort(key=lambda x: x[0].index)
+    groups: list[list[tuple[VisemeEdit, str]]] = []       # runs of neighbouring instances
+    for item in mapped:
+        if groups and item[0].index == groups[-1][-1][0].index + 1:
+            groups[-1].append(item)
+        else:
+            groups.append([item])
+
+    def fits(edits: list[VisemeEdit]) -> PerformanceDoc | None:
         trial = copy_doc(out)
-        trial.edits.append(ne)
-        trial.edits.sort(key=lambda x: x.index)
+        trial.edits = sorted(trial.edits + edits, key=lambda x: x.index)
         try:
             trial.instances()
         except UserError:
-            ne.start = ne.end = None
-            trial.edits = [x for x in trial.edits if x.index != best] + [ne]
-            trial.edits.sort(key=lambda x: x.index)
-            dropped.append(f"the new timing of {what}: it would overlap its neighbours")
-        out = trial
-        used.add(best)
-        kept += 1
+            return None
+        return trial
+
+    for group in groups:
+        trial = fits([ne for ne, _ in group])
+        if trial is not None:
+            out = trial
+            continue
+        for ne, what in group:                    # the run does not fit: edit by edit
+            trial = fits([ne])
+            if trial is None:
+                ne.start = ne.end = None
+                trial = fits([ne]) or out
+                dropped.append(f"the new timing of {what}: it would overlap its neighbours")
+            out = trial
     _prune(out)
-    return out, RegenerateReport(kept, dropped)
+    return out, RegenerateReport(len(mapped), dropped)

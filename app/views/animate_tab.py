@@ -181,6 +181,7 @@ class AnimateTab(QWidget):
         self.timeline.previewed.connect(self._preview)
         self.timeline.failed.connect(self._say)
         self.timeline.selection_changed.connect(self._on_selection_change)
+        self.timeline.add_emotion_requested.connect(self.add_emotion_at)
         scroll = QScrollArea()
         scroll.setWidgetResizable(True)
         scroll.setWidget(self.timeline)
@@ -329,8 +330,13 @@ class AnimateTab(QWidget):
     def on_project_change(self, key: str = "") -> None:
         if not key.startswith(PREFIX):
             return
+        name = key[len(PREFIX):].split("/", 1)[0]
         if "/" not in key[len(PREFIX):]:
             self._refresh_list()
+        if name != self.name and self._project.get_value(PREFIX + name) is not None:
+            # an undo or redo changed another performance: show that one (what Export writes)
+            self.open_performance(name)
+            return
         if self.key is not None and key == self.key + "/visemes" and self.doc is not None:
             self._show(self.doc)
             return
@@ -354,6 +360,9 @@ class AnimateTab(QWidget):
         if value is None:
             return
         doc = PerformanceDoc.from_json(value)
+        if name != self.name:                 # the selection belonged to the other one
+            self.timeline.selected, self.timeline.selected_keys = [], []
+            self.playback.set_loop(None)
         self.name = name
         self._refresh_list()
         if self.rig is None or self._rig_character != (doc.character or "default"):
@@ -596,9 +605,14 @@ class AnimateTab(QWidget):
         self._edit(fn, "Emotion key intensity", merge_id="emotion-intensity")
 
     def add_emotion_at_playhead(self) -> None:
+        self.add_emotion_at(self.playback.time)
+
+    def add_emotion_at(self, t: float) -> None:
+        """The Emotion box's expression rising in from ``t`` s, held one second, easing out
+        (one undo step)."""
         if self.doc is None:
             return
-        t = self.playback.time
+        t = float(t)
         end = min(t + 1.0, self.doc.end)
         if end - t < 0.1:
             t, end = max(self.doc.start, end - 1.0), end

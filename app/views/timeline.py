@@ -52,6 +52,8 @@ class TimelineView(QWidget):
     edited = Signal(object, str)
     failed = Signal(str)
     selection_changed = Signal()
+    #: the "+ emotion" lane was clicked: add an emotion from this time (s)
+    add_emotion_requested = Signal(float)
 
     def __init__(self, playback, parent: QWidget | None = None):
         super().__init__(parent)
@@ -74,7 +76,8 @@ class TimelineView(QWidget):
         self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Expanding)
         self.setToolTip("Wheel: zoom · Shift+wheel or middle-drag: pan · drag a viseme to "
                         "retime it, its edge to move the boundary · double-click an emotion "
-                        "lane to add a key")
+                        "lane to add a key · click the '+ emotion' lane to add the emotion "
+                        "chosen in the Emotion box there")
         playback.subscribe(self._on_time_change)
 
     # ------------------------------------------------------------------------------ content
@@ -385,18 +388,28 @@ class TimelineView(QWidget):
         return "none"
 
     def viseme_at(self, x: float) -> tuple[int, str] | None:
-        """(instance, "start" | "end" | "body") under ``x``, or None."""
+        """(instance, "start" | "end" | "body") under ``x``, or None. The clip drawn under the
+        pointer wins: its body, or one of its edges when it is wide enough to have edges; a
+        short clip's middle is never its neighbour's edge. Off every clip, an edge within
+        ``EDGE_PX`` is still caught."""
         if self.doc is None:
             return None
-        for i, v in enumerate(self.doc.instances()):
-            x0, x1 = self.x_of(v.start), self.x_of(v.end)
-            if x0 - EDGE_PX <= x <= x1 + EDGE_PX:
-                if abs(x - x0) <= EDGE_PX and x1 - x0 > 3 * EDGE_PX:
+        spans = [(self.x_of(v.start), self.x_of(v.end)) for v in self.doc.instances()]
+        inside = [i for i, (x0, x1) in enumerate(spans) if x0 <= x <= x1]
+        if inside:       # on a shared boundary: the clip whose middle is nearer
+            i = min(inside, key=lambda k: abs(x - 0.5 * (spans[k][0] + spans[k][1])))
+            x0, x1 = spans[i]
+            if x1 - x0 > 3 * EDGE_PX:
+                if x - x0 <= EDGE_PX:
                     return i, "start"
-                if abs(x - x1) <= EDGE_PX and x1 - x0 > 3 * EDGE_PX:
+                if x1 - x <= EDGE_PX:
                     return i, "end"
-                if x0 <= x <= x1:
-                    return i, "body"
+            return i, "body"
+        for i, (x0, x1) in enumerate(spans):
+            if x0 - EDGE_PX <= x < x0:
+                return (i, "start") if x1 - x0 > 3 * EDGE_PX else (i, "body")
+            if x1 < x <= x1 + EDGE_PX:
+                return (i, "end") if x1 - x0 > 3 * EDGE_PX else (i, "body")
         return None
 
     def key_at(self, track: int, pos: QPointF) -> int | None:
@@ -432,9 +445,16 @@ class TimelineView(QWidget):
         if event.button() == Qt.MiddleButton:
             self._drag = ("pan", pos.x(), self.t0)
             return
-        if event.button() != Qt.LeftButton or pos.x() < HEADER:
+        if event.button() != Qt.LeftButton:
             return
         lane = self.lane_at(pos.y())
+        if isinstance(lane, tuple) and lane[1] == len(self.doc.emotions):
+            # the "+ emotion" lane: its title adds at the playhead, the lane where clicked
+            t = self.playback.time if pos.x() < HEADER else self.snap_time(self.t_of(pos.x()))
+            self.add_emotion_requested.emit(t)
+            return
+        if pos.x() < HEADER:
+            return
         shift = bool(event.modifiers() & Qt.ShiftModifier)
         if lane == "ruler" and shift:
             self._drag = ("loop", self.snap_time(self.t_of(pos.x())))

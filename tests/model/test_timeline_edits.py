@@ -101,3 +101,16 @@ def test_regenerate_keeps_edits_that_still_apply(doc, tmp_path):
     aa = [i for i, v in enumerate(new.instances()) if v.phoneme == "AA"][0]
     assert new.offsets()[aa][0] == 0.4
     assert "dropped 1" in rep.message()
+
+
+def test_regenerate_on_the_same_phonemes_keeps_retimes(doc):
+    """Regenerate on unchanged text keeps every retime (issue 25, item 8): a retime moves the
+    touching neighbours' edges too, so its edits are placed together, not one by one (one of
+    them alone overlapped the other's generated span and was dropped)."""
+    out = te.move(doc, 2, 0.03)                           # AA later: M and P follow
+    out = te.move_edge(out, 4, "end", 0.85)               # IY's end into the silence
+    before = out.instances()
+    new, rep = te.regenerate(out, doc.transcription)
+    assert rep.dropped == [], rep.message()
+    assert new.instances() == before
+    assert rep.message().startswith("kept all")
