@@ -434,12 +434,16 @@ class MainWindow(QMainWindow):
 
     def _save_to(self, path: Path | None) -> bool:
         before = template_value(self.project)
+        refs_before: dict[str, object] = {}
         if path is not None:
             self._store_template_relative_to(path)
+            refs_before = self._store_file_refs_relative_to(path)
         try:
             self.project.save(path)
         except (UserError, OSError) as err:
             self._set_template_value_quietly(before)
+            for key, value in refs_before.items():
+                self.set_value_quietly(key, value)
             self.show_error("Cannot save project", str(err))
             return False
         self.undo_stack.setClean()
@@ -456,6 +460,33 @@ class MainWindow(QMainWindow):
         value = template_value(self.project)
         self._set_template_value_quietly(
             stored_template(value, self.project.path, with_suffix(target)))
+
+    def _store_file_refs_relative_to(self, target: Path) -> dict[str, object]:
+        """Before saving to a new folder: the tabs' file references (a take, a scan) relative
+        to it. Returns the values before, to put back if the save fails."""
+        from app.io.file_refs import check_ref, rebase_ref
+        from app.io.project import with_suffix
+
+        before = {}
+        for page in self.tab_pages.values():
+            for key in getattr(page, "FILE_REF_KEYS", ()):
+                ref = self.project.get_value(key)
+                if ref is None or check_ref(ref) is not None:
+                    continue
+                before[key] = ref
+                self.set_value_quietly(key, rebase_ref(ref, self.project.path,
+                                                       with_suffix(target)))
+        return before
+
+    def set_value_quietly(self, key: str, value) -> None:
+        """Store the same thing under another spelling (a path made relative): not an undo
+        step and no unsaved-work mark of its own."""
+        if value == self.project.get_value(key):
+            return
+        was_dirty = self.project.dirty
+        self.project.set_value(key, value)
+        if not was_dirty:
+            self.project.set_dirty(False)
 
     def _set_template_value_quietly(self, value: str) -> None:
         """Store the same template under another spelling: no redraw, no unsaved-work mark."""

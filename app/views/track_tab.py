@@ -10,10 +10,15 @@
   were not tracked; **Fill gaps** (Ctrl+Shift+F) fills them from the neighbouring dots.
 * **Export C3D** (Ctrl+Shift+E): lift the dots to 3D through the depth frames, write C3D or CSV.
 
-The tracks are tab state (undoable through the window's undo stack), not project data.
+The tracking session is part of the project (saved with it, reopened in this tab): the take
+(``track/take``, a file reference relative to the project), the tracks (``track/positions``,
+``track/flags``) and how they were made (``track/session``: dot names, start frame, frame
+rate, summary). Tracking, a moved dot and filled gaps are each one undoable project edit.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import QPointF, Qt, Signal
@@ -30,7 +35,37 @@ from PySide6.QtWidgets import (
 )
 
 from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, Tracks
-from app.model.commands import Command
+from app.io.file_refs import check_ref, file_ref, resolve_ref
+from app.io.project import register_array_schema, register_value_schema
+from app.model.commands import DeleteKey, Macro, SetArray, SetValue
+
+TAKE_KEY = "track/take"
+SESSION_KEY = "track/session"
+POSITIONS_KEY = "track/positions"
+FLAGS_KEY = "track/flags"
+
+
+def _check_session(value) -> str | None:
+    if not isinstance(value, dict):
+        return "expected {names, start, fps, summary}"
+    names = value.get("names")
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        return "field 'names' must be the list of dot names"
+    if not isinstance(value.get("start"), int) or isinstance(value.get("start"), bool) \
+            or value["start"] < 0:
+        return "field 'start' must be a frame number"
+    fps = value.get("fps")
+    if not isinstance(fps, int | float) or isinstance(fps, bool) or not 0 < fps < 10_000:
+        return "field 'fps' must be a frame rate"
+    return None
+
+
+register_value_schema(TAKE_KEY, check_ref)
+register_value_schema(SESSION_KEY, _check_session)
+register_array_schema(POSITIONS_KEY, dtypes=["float64"], shape=[None, None, 2],
+                      description="tracked dots per frame (u, v) px, NaN where missing")
+register_array_schema(FLAGS_KEY, dtypes=["uint8"], shape=[None, None],
+                      description="state of each tracked dot per frame")
 
 FLAG_COLOURS = {TRACKED: QColor(60, 220, 90), PREDICTED: QColor(255, 160, 30),
                 FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90)}
@@ -169,28 +204,12 @@ class QualityStrip(QWidget):
         qp.drawLine(QPointF(x, 0), QPointF(x, self.height()))
 
 
-class TracksEdit(Command):
-    """Replace the tab's tracks (positions, flags) -- one undoable edit."""
-
-    def __init__(self, tab: TrackTab, new: tuple[np.ndarray, np.ndarray], text: str):
-        self.tab = tab
-        self.text = text
-        self.new = new
-        self.old = (tab.tracks.positions.copy(), tab.tracks.flags.copy())
-
-    def _apply(self, pf) -> None:
-        self.tab.tracks.positions = pf[0].copy()
-        self.tab.tracks.flags = pf[1].copy()
-        self.tab.refresh()
-
-    def do(self) -> None:
-        self._apply(self.new)
-
-    def undo(self) -> None:
-        self._apply(self.old)
-
-
 class TrackTab(QWidget):
+    """The Track page of the main window (see the module docstring)."""
+
+    #: project values that reference files (made relative to the project when it is saved)
+    FILE_REF_KEYS = (TAKE_KEY,)
+
     def __init__(self, window):
         super().__init__(window)
         self.window = window
@@ -198,6 +217,7 @@ class TrackTab(QWidget):
         self.result = None
         self.tracks: Tracks | None = None
         self.job = None
+        self._project = None
         lay = QVBoxLayout(self)
         row = QHBoxLayout()
         self.open_button = QPushButton("Open take...")
@@ -255,21 +275,89 @@ class TrackTab(QWidget):
         self.fill_button.setEnabled(self.tracks is not None and not busy)
         self.export_button.setEnabled(self.tracks is not None and not busy)
 
-    def open_take(self, path) -> None:
+    # ------------------------------------------------------------------ project
+    def attach_project(self, project) -> None:
+        """Follow ``project``: its tracking session (if any) comes back in the tab."""
+        self._project = project
+        self._sync_from_project()
+
+    def on_project_change(self, key: str = "") -> None:
+        if key.startswith("track/"):
+            self._sync_from_project()
+
+    def _sync_from_project(self) -> None:
+        """Redraw from the project: the take (opened again if it changed) and the tracks."""
+        project = self._project
+        ref = project.get_value(TAKE_KEY) if project is not None else None
+        if ref is None:
+            self.source, self.tracks, self.result = None, None, None
+            self.view.set_frame(None)
+            self.view.image = None
+            self.info.setText("")
+            self.refresh()
+            return
+        path = resolve_ref(ref, project.path)
+        if self.source is None or Path(self.source.path) != path:
+            if not self._open_source(path):
+                self.source, self.tracks = None, None
+                self.refresh()
+                return
+        session = project.get_value(SESSION_KEY)
+        pos, flags = project.get_array(POSITIONS_KEY, None), project.get_array(FLAGS_KEY, None)
+        if session is None or pos is None or flags is None:
+            self.tracks = None
+        else:
+            self.tracks = Tracks(np.array(pos, dtype=np.float64), np.array(flags, np.uint8),
+                                 np.array(session["names"]), float(session["fps"]),
+                                 int(session["start"]))
+            self.info.setText(str(session.get("summary", "")))
+        self.refresh()
+
+    def _open_source(self, path) -> bool:
         from app.capture.frames import open_source
         from app.errors import UserError
 
         try:
             src = open_source(path)
         except UserError as err:
-            self.window.show_error("Cannot open the take", str(err))
-            return
-        self.source, self.tracks, self.result = src, None, None
+            self.info.setText(f"The take of this project cannot be opened: {err}. Open it "
+                              "again where it is now (Open take...).")
+            return False
+        self.source, self.result = src, None
+        self.slider.blockSignals(True)
         self.slider.setRange(0, src.n_frames - 1)
         self.slider.setValue(0)
-        self.info.setText(f"{src.path.name}: {src.n_frames} frames at {src.fps:g} fps, "
-                          f"{src.size[0]}x{src.size[1]}" + (", depth" if src.has_depth else ""))
-        self.refresh()
+        self.slider.blockSignals(False)
+        self.info.setText(self._take_text())
+        return True
+
+    def _take_text(self) -> str:
+        src = self.source
+        return (f"{src.path.name}: {src.n_frames} frames at {src.fps:g} fps, "
+                f"{src.size[0]}x{src.size[1]}" + (", depth" if src.has_depth else ""))
+
+    def _push(self, text: str, values: dict, arrays: dict, delete=()) -> None:
+        from app.views.undo import push
+
+        cmds = [SetValue(self._project, k, v) for k, v in values.items()]
+        cmds += [SetArray(self._project, k, v) for k, v in arrays.items()]
+        cmds += [DeleteKey(self._project, k) for k in delete
+                 if self._project.kind(k) is not None]
+        push(self.window.undo_stack, Macro(text, cmds))
+
+    def open_take(self, path) -> None:
+        """Open the recording folder ``path`` (one undo step; tracks of another take go)."""
+        from app.capture.frames import open_source
+        from app.errors import UserError
+
+        try:
+            open_source(path)                      # refused here, with the reason, if broken
+        except UserError as err:
+            self.window.show_error("Cannot open the take", str(err))
+            return
+        self._push(f"Open take {Path(path).name}",
+                   {TAKE_KEY: file_ref(path, self._project.path)}, {},
+                   delete=(SESSION_KEY, POSITIONS_KEY, FLAGS_KEY))
 
     def refresh(self) -> None:
         self.strip.set_flags(self.tracks.flags if self.tracks is not None else None)
@@ -315,15 +403,19 @@ class TrackTab(QWidget):
         self._update_enabled()
 
     def _on_tracked(self, result) -> None:
-        self.result = result
-        self.tracks = result.tracks
+        tr = result.tracks
         a = result.assignment
-        sh = result.tracks.flag_shares()
-        self.info.setText(f"{a.n_assigned} of {len(a.index)} dots assigned (median confidence "
-                          f"{np.median(a.confidence[a.index >= 0]):.2f}); tracked "
-                          f"{100 * sh['tracked']:.1f} %, predicted {100 * sh['predicted']:.1f} %, "
-                          f"missing {100 * sh['missing']:.1f} % of the samples")
-        self.refresh()
+        sh = tr.flag_shares()
+        summary = (f"{a.n_assigned} of {len(a.index)} dots assigned (median confidence "
+                   f"{np.median(a.confidence[a.index >= 0]):.2f}); tracked "
+                   f"{100 * sh['tracked']:.1f} %, predicted {100 * sh['predicted']:.1f} %, "
+                   f"missing {100 * sh['missing']:.1f} % of the samples")
+        session = {"names": [str(n) for n in tr.names], "start": int(tr.start),
+                   "fps": float(tr.fps), "summary": summary}
+        self._push("Track dots", {SESSION_KEY: session},
+                   {POSITIONS_KEY: np.asarray(tr.positions, np.float64),
+                    FLAGS_KEY: np.asarray(tr.flags, np.uint8)})
+        self.result = result
 
     def _on_error(self, err, _tb: str) -> None:
         self._update_enabled()
@@ -333,21 +425,23 @@ class TrackTab(QWidget):
         if self.tracks is None:
             return
         from app.capture.cleanup import retrack_dot
-        from app.views.undo import push
 
         t = self.slider.value() - self.tracks.start
         if not 0 <= t < self.tracks.n_frames:
             return
-        new = retrack_dot(self.source, self.tracks, dot, t, (u, v))
-        push(self.window.undo_stack, TracksEdit(self, new, f"Move dot {self.tracks.names[dot]}"))
+        pos, flags = retrack_dot(self.source, self.tracks, dot, t, (u, v))
+        self._push(f"Move dot {self.tracks.names[dot]}", {},
+                   {POSITIONS_KEY: np.asarray(pos, np.float64),
+                    FLAGS_KEY: np.asarray(flags, np.uint8)})
 
     def fill(self) -> None:
         if self.tracks is None:
             return
         from app.capture.cleanup import fill_tracks_2d
-        from app.views.undo import push
 
-        push(self.window.undo_stack, TracksEdit(self, fill_tracks_2d(self.tracks), "Fill gaps"))
+        pos, flags = fill_tracks_2d(self.tracks)
+        self._push("Fill gaps", {}, {POSITIONS_KEY: np.asarray(pos, np.float64),
+                                     FLAGS_KEY: np.asarray(flags, np.uint8)})
 
     def _on_gap(self, row: int) -> None:
         if 0 <= row < len(self._gap_rows):

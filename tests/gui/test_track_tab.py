@@ -3,6 +3,8 @@ fill the gaps, export C3D and read it back, undo; a screenshot for the README.""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from PySide6.QtCore import QPoint, Qt
@@ -32,7 +34,6 @@ def test_track_fix_fill_export(window, qtbot, take, tmp_path, screenshot_dir):
     assert not window.errors
     assert "dots assigned" in tab.info.text()
     tr = tab.tracks
-    orig_flags = tr.flags.copy()
     assert (tr.flags == TRACKED).mean() > 0.8
     gt = tab.source.groundtruth
     # lose a dot on purpose at frame 6 onwards, then drag it back to its true place
@@ -40,9 +41,8 @@ def test_track_fix_fill_export(window, qtbot, take, tmp_path, screenshot_dir):
     pos, flags = tr.positions.copy(), tr.flags.copy()
     flags[6:, k] = 0
     pos[6:, k] = np.nan
-    from app.views.track_tab import TracksEdit
-    from app.views.undo import push
-    push(window.undo_stack, TracksEdit(tab, (pos, flags), "lose"))
+    from app.views.track_tab import FLAGS_KEY, POSITIONS_KEY
+    tab._push("lose", {}, {POSITIONS_KEY: pos, FLAGS_KEY: flags})
     assert tab.gaps.count() >= 1
     tab.slider.setValue(6)
     # the lost dot is not drawn; as if it were shown 3 px off, drag it onto the real dot
@@ -74,8 +74,62 @@ def test_track_fix_fill_export(window, qtbot, take, tmp_path, screenshot_dir):
     np.testing.assert_array_equal(back.flags, np.where(np.isfinite(pts).all(2), tab.tracks.flags,
                                                        0))
     window.grab().save(str(screenshot_dir / "track_tab.png"))
-    # undo the fill, the fix and the loss
+
+    # Save, reopen: the session comes back in the tab (take, tracks, the fix and the fill)
+    assert window.isWindowModified()
+    saved_pos, saved_flags = tab.tracks.positions.copy(), tab.tracks.flags.copy()
+    window.ask_save_path = lambda: str(tmp_path / "session.vsproj")
+    assert window.save_as() and not window.isWindowModified()
+    window.new_project()
+    assert tab.source is None and tab.tracks is None
+    assert window.open_project(tmp_path / "session.vsproj")
+    assert tab.source is not None and Path(tab.source.path) == Path(take)
+    np.testing.assert_array_equal(tab.tracks.flags, saved_flags)
+    np.testing.assert_allclose(tab.tracks.positions, saved_pos, equal_nan=True)
+    assert "dots assigned" in tab.info.text() and tab.gaps.count() == n_gaps_after(tab)
+    assert not window.isWindowModified()
+    # the project and its take moved together: the take is found beside it
+    import shutil
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    shutil.copytree(tmp_path / "session.vsproj", moved / "session.vsproj")
+    rel = window.project.get_value("track/take")["relative"]
+    shutil.copytree(take, (moved / "session.vsproj" / rel).resolve())
+    assert window.open_project(moved / "session.vsproj")
+    assert Path(tab.source.path) == (moved / "session.vsproj" / rel).resolve()
+    np.testing.assert_array_equal(tab.tracks.flags, saved_flags)
+
+
+
+def n_gaps_after(tab) -> int:
+    from app.capture.cleanup import gap_list
+
+    return min(len(gap_list(tab.tracks)), 2000)
+
+
+def test_undo_of_fix_fill_and_loss(window, qtbot, take):
+    from app.views.track_tab import FLAGS_KEY, POSITIONS_KEY
+
+    tab = window.tab_pages["Track"]
+    window.tabs.setCurrentWidget(tab)
+    tab.open_take(take)
+    qtbot.mouseClick(tab.track_button, Qt.LeftButton)
+    qtbot.waitUntil(lambda: tab.tracks is not None, timeout=120_000)
+    orig_flags = tab.tracks.flags.copy()
+    pos, flags = tab.tracks.positions.copy(), tab.tracks.flags.copy()
+    flags[5:9, 0] = 0
+    pos[5:9, 0] = np.nan
+    tab._push("lose", {}, {POSITIONS_KEY: pos, FLAGS_KEY: flags})
+    assert (tab.tracks.flags[5:9, 0] == 0).all()
+    qtbot.mouseClick(tab.fill_button, Qt.LeftButton)
+    assert (tab.tracks.flags[5:9, 0] == FILLED).all()
     window.undo_stack.undo()
     window.undo_stack.undo()
-    window.undo_stack.undo()
+    np.testing.assert_array_equal(tab.tracks.flags, orig_flags)
+    window.undo_stack.undo()                               # the tracking itself
+    assert tab.tracks is None and tab.source is not None
+    window.undo_stack.undo()                               # opening the take
+    assert tab.source is None
+    window.undo_stack.redo()
+    window.undo_stack.redo()
     np.testing.assert_array_equal(tab.tracks.flags, orig_flags)
