@@ -348,6 +348,25 @@ class RemeshSession:
         self._last_x: np.ndarray | None = None
         self._last_names: set[str] = set()
 
+    @property
+    def alignment_state(self) -> dict | None:
+        """Where the last fit's alignment ended (JSON data), to continue from it in another
+        session on the same scan (:meth:`warm_start`): the next fit then lands where this
+        one did instead of on a fresh start's slightly different optimum."""
+        if self._last_x is None:
+            return None
+        return {"x": [float(v) for v in self._last_x], "names": sorted(self._last_names)}
+
+    def warm_start(self, state: dict | None) -> None:
+        """Continue from :attr:`alignment_state` of an earlier session (None: start afresh)."""
+        if not state:
+            self._last_x, self._last_names = None, set()
+            return
+        x = np.asarray(state["x"], dtype=np.float64)
+        if x.ndim != 1 or not np.all(np.isfinite(x)):
+            raise ValueError("alignment state: expected finite numbers")
+        self._last_x, self._last_names = x, set(state["names"])
+
     def features(self, overrides: Mapping[str, np.ndarray] | None = None) -> dict[str, Feature]:
         feats = dict(self.detection.features)
         fp = self.template.feature_points

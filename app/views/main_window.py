@@ -474,8 +474,8 @@ class MainWindow(QMainWindow):
                 if ref is None or check_ref(ref) is not None:
                     continue
                 before[key] = ref
-                self.set_value_quietly(key, rebase_ref(ref, self.project.path,
-                                                       with_suffix(target)))
+                self.set_value_quietly(key, {**ref, **rebase_ref(ref, self.project.path,
+                                                                 with_suffix(target))})
         return before
 
     def set_value_quietly(self, key: str, value) -> None:

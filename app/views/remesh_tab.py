@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QEvent, Qt
+from PySide6.QtCore import QEvent, Qt, QTimer
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QAbstractItemView,
@@ -32,13 +32,17 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app.io.file_refs import check_ref, file_ref, resolve_ref
 from app.io.project import register_value_schema
-from app.model.commands import Macro, SetArray, SetValue
+from app.model.commands import DeleteKey, Macro, SetArray, SetValue
 from app.model.scan_features import FEATURE_NAMES
 
 LANDMARKS_KEY = "remesh/landmarks"
 SCAN_KEY = "remesh/scan"
+#: where the fit's alignment ended: with the scan and the landmarks it makes the same fit again
+FIT_STATE_KEY = "remesh/fit_state"
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+_UNSET = object()
 
 
 def _check_landmarks(value) -> str | None:
@@ -52,12 +56,35 @@ def _check_landmarks(value) -> str | None:
     return None
 
 
+def _check_scan(value) -> str | None:
+    problem = check_ref(value)
+    if problem:
+        return problem
+    for k, allowed in (("unit", ("m", "cm", "mm", "in")), ("up", AXES), ("forward", AXES)):
+        if value.get(k) is not None and value[k] not in allowed:
+            return f"field {k!r} must be one of {', '.join(allowed)} or null"
+    return None
+
+
 register_value_schema(LANDMARKS_KEY, _check_landmarks)
+register_value_schema(SCAN_KEY, _check_scan)
 
 
-def _prepare(source, unit, up, forward, template, overrides, *, progress):
-    """Worker: load (a path) or take (a scan), detect, fit. Returns (scan, guess, session,
-    result)."""
+def _check_fit_state(value) -> str | None:
+    if not isinstance(value, dict) or not isinstance(value.get("x"), list) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+            for v in value["x"]) or not isinstance(value.get("names"), list) or not all(
+            isinstance(n, str) for n in value["names"]):
+        return "expected {x: finite numbers, names: feature point names}"
+    return None
+
+
+register_value_schema(FIT_STATE_KEY, _check_fit_state)
+
+
+def _prepare(source, unit, up, forward, template, overrides, *, progress, warm=None):
+    """Worker: load (a path) or take (a scan), detect, fit (continuing from the alignment state
+    ``warm`` of an earlier fit of the same scan). Returns (scan, guess, session, result)."""
     from app.io.scan_import import load_any_scan
     from app.model.remesh import RemeshSession
 
@@ -67,6 +94,10 @@ def _prepare(source, unit, up, forward, template, overrides, *, progress):
     else:
         scan, guess = source, None
     session = RemeshSession(template, scan, progress=progress)
+    try:
+        session.warm_start(warm)
+    except (ValueError, KeyError, TypeError):
+        session.warm_start(None)                 # a damaged state: fit afresh
     result = session.fit(overrides, progress=progress, texture=True)
     return scan, guess, session, result
 
@@ -100,6 +131,9 @@ def _start(tab, title, fn, *args, **kwargs):
 class RemeshTab(QWidget):
     """The Remesh page of the main window (see the module docstring)."""
 
+    #: project values that reference files (made relative to the project when it is saved)
+    FILE_REF_KEYS = (SCAN_KEY,)
+
     def __init__(self, window):
         super().__init__()
         self.window = window
@@ -114,6 +148,12 @@ class RemeshTab(QWidget):
         self._source = None
         self._project = None
         self._template = None          # the template the fit is made on (the project's)
+        self._loaded = None            # the project's scan value shown now
+        self._resync = False           # the project's scan changed while a fit ran
+        self._sync_timer = QTimer(self)
+        self._sync_timer.setSingleShot(True)
+        self._sync_timer.setInterval(0)
+        self._sync_timer.timeout.connect(self._sync_from_project)
         from app.render.remesh_view import RemeshScene
 
         self.scene = RemeshScene(window.viewer.plotter)
@@ -230,15 +270,56 @@ class RemeshTab(QWidget):
 
     # ------------------------------------------------------------------ project
     def attach_project(self, project) -> None:
+        """Follow ``project``: its scan (if any) is opened again and fitted with its landmarks."""
         self._project = project
+        self._loaded = _UNSET                 # whatever the project holds: shown anew
+        self._sync_from_project()
 
     def overrides(self) -> dict[str, np.ndarray]:
         raw = self.window.project.get_value(LANDMARKS_KEY, {}) or {}
         return {k: np.asarray(v, dtype=float) for k, v in raw.items()}
 
     def on_project_change(self, key: str = "") -> None:
-        if key == LANDMARKS_KEY and self.session is not None:
+        if key == SCAN_KEY:
+            self._sync_timer.start()     # with the landmarks of the same edit (one macro)
+        elif key == LANDMARKS_KEY and self.session is not None and not self._sync_timer.isActive():
             self.refit()
+
+    def _sync_from_project(self) -> None:
+        """Show the project's scan: opened and fitted when it is another one than shown, gone
+        when the project has none (an undo of opening it)."""
+        self._sync_timer.stop()
+        value = self._project.get_value(SCAN_KEY) if self._project is not None else None
+        if value == self._loaded:
+            return
+        if self._job is not None and self._job.running:
+            self._resync = True
+            self._job.cancel()
+            return
+        self._loaded = value
+        if value is None:
+            if isinstance(self._source, str | Path) or self._source is None:
+                self._clear()
+            return
+        path = resolve_ref(value, self._project.path)
+        if not path.exists():
+            self._clear()
+            self.lbl_scan.setText(f"The scan of this project is missing: {path} (stored as "
+                                  f"{value.get('relative') or value['path']}). Open it again "
+                                  "where it is now (Open Scan...); its landmarks are kept.")
+            return
+        self._start_fit(str(path), value.get("unit"), value.get("up"), value.get("forward"))
+
+    def _clear(self) -> None:
+        self.scene.clear()
+        self.scan = self.guess = self.session = self.result = None
+        self._source = None
+        self.table.setRowCount(0)
+        self.lbl_scan.setText("No scan open.")
+        self.lbl_fit.setText("")
+        self._set_import_enabled(False)
+        if self.window.owns_view(self):
+            self.window.show_scene(force=True)
 
     # ------------------------------------------------------------------ scan in
     def open_scan_dialog(self) -> None:
@@ -248,36 +329,76 @@ class RemeshTab(QWidget):
             self.load_scan(path)
 
     def load_scan(self, source, *, unit=None, up=None, forward=None):
-        """Open a scan file or mesh (``source`` a path) or take a CylindricalScan, then fit.
-        Landmarks placed on the previous scan are cleared (one undo step)."""
+        """Open a scan file or mesh (``source`` a path: stored in the project, relative to it)
+        or take a CylindricalScan (not stored), then fit. Opening another scan clears the
+        landmarks placed on the previous one (the same undo step); the same scan again keeps
+        them."""
         from app.views.undo import push
 
+        if not isinstance(source, str | Path):
+            self._start_fit(source, unit, up, forward)
+            return self._job
+        project = self.window.project
+        value = {**file_ref(source, project.path), "unit": unit, "up": up, "forward": forward}
+        old = project.get_value(SCAN_KEY)
+        same = old is not None and resolve_ref(old, project.path) == Path(value["path"]) and all(
+            old.get(k) == value[k] for k in ("unit", "up", "forward"))
+        if same:
+            self._loaded = None                # fit it again, with the landmarks kept
+            self._sync_from_project()
+            return self._job
+        cmds = [SetValue(project, SCAN_KEY, value)]
+        if project.get_value(LANDMARKS_KEY):
+            cmds.append(SetValue(project, LANDMARKS_KEY, {}))
+        if project.get_value(FIT_STATE_KEY) is not None:
+            cmds.append(DeleteKey(project, FIT_STATE_KEY))
+        self.result = None
+        push(self.window.undo_stack, Macro(f"Open scan {Path(source).name}", cmds))
+        self._sync_from_project()              # now, not when the event loop runs
+        return self._job
+
+    def _start_fit(self, source, unit, up, forward) -> None:
         self._source = source
         self.session = None
+        self.result = None
         self.scene.clear()
         self._template = self.window.project_template()
-        if self.window.project.get_value(LANDMARKS_KEY):
-            push(self.window.undo_stack, SetValue(self.window.project, LANDMARKS_KEY, {},
-                                                  text="Clear landmarks for a new scan"))
+        stored = isinstance(source, str | Path)
+        ov = self.overrides() if stored else {}
+        warm = self.window.project.get_value(FIT_STATE_KEY) if stored else None
         self._job = _start(
             self, "Fitting the template", _prepare, source, unit, up, forward,
-            self._template, {}, on_done=self._on_prepared,
+            self._template, ov, warm=warm,
+            on_done=lambda out, ov=ov: self._on_prepared(out, ov),
             on_error=self._on_error, on_cancel=self._on_prepare_cancelled)
-        return self._job
 
     def _on_prepare_cancelled(self) -> None:
         self._job = None
         self.lbl_fit.setText("Fit cancelled.")
+        self._after_job()
+
+    def _after_job(self) -> None:
+        if self._resync:
+            self._resync = False
+            self._loaded = _UNSET              # whatever the project holds now: shown anew
+            self._sync_from_project()
 
     def apply_import_fix(self) -> None:
         if isinstance(self._source, str | Path):
             self.load_scan(self._source, unit=self.cmb_unit.currentText(),
                            up=self.cmb_up.currentText(), forward=self.cmb_fwd.currentText())
 
-    def _on_prepared(self, out) -> None:
+    def _on_prepared(self, out, ov=None) -> None:
         self.scan, self.guess, self.session, self.result = out
         self._job = None
-        self._fitted_overrides = {}
+        self._fitted_overrides = dict(ov or {})
+        if self._resync:
+            self._after_job()
+            return
+        now = self.overrides()
+        if ov is not None and (now.keys() != ov.keys() or any(
+                not np.allclose(now[k], ov[k]) for k in ov)):
+            QTimer.singleShot(0, self.refit)    # landmarks moved while this fit ran
         from app.io.scan_import import coverage_report
 
         cov = coverage_report(self.scan)
@@ -310,10 +431,10 @@ class RemeshTab(QWidget):
     def enter_view(self) -> None:
         """This tab became current: its scan, fit and landmarks come back (the head hidden)."""
         self._pick.setEnabled(True)
+        self.scene.set_shown(True)
         if self.scan is None:
             return
         self._hide_head()
-        self.scene.set_shown(True)
         if self.result is not None:
             self.scene.enable_dragging(self.result.landmarks, self.move_landmark)
 
@@ -327,6 +448,7 @@ class RemeshTab(QWidget):
         self._job = None
         self.window.show_error("Cannot fit the scan", str(err))
         self.lbl_fit.setText(f"Fit failed: {err}")
+        self._after_job()
 
     # ------------------------------------------------------------------ fit
     def refit(self, wait: bool = False) -> None:
@@ -367,6 +489,9 @@ class RemeshTab(QWidget):
         res = self.result
         if res is None:
             return
+        if isinstance(self._source, str | Path) and self.session.alignment_state is not None:
+            # kept with the project (not an edit): reopened, the same fit comes back
+            self.window.set_value_quietly(FIT_STATE_KEY, self.session.alignment_state)
         dist = self.session.radial_offset(res.skin_scan)
         self.scene.set_fit(self._template, res.skin_scan, dist)
         self.scene.set_landmarks(res.landmarks, res.landmark_error, self.selected)
@@ -503,7 +628,6 @@ class RemeshTab(QWidget):
         project = self.window.project
         entries = character_entries(ch)
         cmds = []
-        from app.model.commands import DeleteKey
 
         for k in character_keys(project, name):
             if k not in entries:

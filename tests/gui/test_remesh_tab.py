@@ -3,6 +3,8 @@ one, accept the fit as a character, screenshot (shown in the README), then a bro
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -56,7 +58,7 @@ def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
     tab.scene.drag_callback_fired("2.10", second.landmarks["2.10"].position + [0.0, -3.0, 0.0])
     qtbot.waitUntil(lambda: tab.result is not second and not tab.busy(), timeout=30_000)
     assert set(tab.overrides()) == {"8.3", "2.10"}
-    assert window.undo_stack.count() == 2
+    assert window.undo_stack.count() == 3            # open the scan, two moves
 
     # undo the chin: the fit goes back to the automatic chin, the corner stays
     third = tab.result
@@ -91,3 +93,67 @@ def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
     qtbot.waitUntil(lambda: not tab.busy(), timeout=30_000)
     assert window.errors and "empty" in window.errors[-1][1]
     assert tab.btn_open.isEnabled()
+
+
+def test_scan_and_fit_come_back_with_the_project(window, qtbot, tmp_path):
+    """Issue 25, item 4: the scan (its path relative to the project) and the fit are saved and
+    come back on reopen, with the corrected landmarks; opening the same scan again keeps them;
+    a missing scan is named."""
+    import shutil
+
+    from app.io.library_io import build_default_library
+    from app.io.scan_io import save_scan
+    from app.model.scan import ScanGrid, simulate_neutral_scan
+
+    lib = build_default_library(small=True)
+    scans = tmp_path / "work" / "scans"
+    scan_path = save_scan(simulate_neutral_scan(lib.person_template(lib.references[0].id),
+                                                seed=2, grid=ScanGrid(192, height_step=2.0)),
+                          scans / "ben.scan.npz")
+    tab = window.tab_pages["Remesh"]
+    tab.load_scan(str(scan_path))
+    _wait_fit(qtbot, tab)
+    first = tab.result
+    tab.scene.drag_callback_fired("8.3", first.landmarks["8.3"].position + [2.0, 1.0, 2.5])
+    qtbot.waitUntil(lambda: tab.result is not first and not tab.busy(), timeout=30_000)
+    fitted = tab.result.skin.copy()
+    corner = tab.result.landmarks["8.3"].position.copy()
+
+    # the same scan again: nothing to clear, no question, the landmark stays; the fit continues
+    # from where its alignment ended (kept in the project), so it is the same to 10 um
+    n = window.undo_stack.count()
+    tab.load_scan(str(scan_path))
+    _wait_fit(qtbot, tab)
+    assert window.undo_stack.count() == n and set(tab.overrides()) == {"8.3"}
+    np.testing.assert_allclose(tab.result.skin, fitted, atol=0.01)   # mm
+
+    project = tmp_path / "work" / "ben.vsproj"
+    window.ask_save_path = lambda: str(project)
+    assert window.save_as()
+    assert window.project.get_value("remesh/scan")["relative"] == "../scans/ben.scan.npz"
+    window.new_project()
+    qtbot.waitUntil(lambda: not tab.busy(), timeout=30_000)
+    assert tab.scan is None and tab.result is None and tab.lbl_scan.text() == "No scan open."
+
+    assert window.open_project(project)
+    _wait_fit(qtbot, tab)
+    assert not window.errors, window.errors
+    assert Path(tab._source) == scan_path
+    np.testing.assert_allclose(tab.result.skin, fitted, atol=0.01)   # mm
+    np.testing.assert_allclose(tab.result.landmarks["8.3"].position, corner, atol=0.01)
+    assert tab.result.landmarks["8.3"].cue == "user"
+    assert not window.isWindowModified() and window.undo_stack.count() == 0
+    assert {"scan", "fit"} <= {k for k, a in tab.scene._actors.items() if a.GetVisibility()}
+
+    # project and scans moved together: found beside it; the scan gone: named, landmarks kept
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(tmp_path / "work", moved)
+    shutil.rmtree(tmp_path / "work" / "scans")
+    assert window.open_project(moved / "ben.vsproj")
+    _wait_fit(qtbot, tab)
+    assert Path(tab._source) == moved / "scans" / "ben.scan.npz"
+    shutil.rmtree(moved / "scans")
+    assert window.open_project(moved / "ben.vsproj")
+    qtbot.waitUntil(lambda: not tab.busy(), timeout=30_000)
+    assert "missing" in tab.lbl_scan.text() and "ben.scan.npz" in tab.lbl_scan.text()
+    assert set(tab.overrides()) == {"8.3"}
