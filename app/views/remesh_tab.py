@@ -32,10 +32,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.io.file_refs import check_ref, file_ref, resolve_ref
-from app.io.project import register_value_schema
-from app.model.commands import DeleteKey, Macro, SetArray, SetValue
-from app.model.scan_features import FEATURE_NAMES
+from app.io.project.document import register_value_schema
+from app.io.project.file_refs import check_ref, file_ref, resolve_ref
+from app.model.common.commands import DeleteKey, Macro, SetArray, SetValue
+from app.model.remesh.features import FEATURE_NAMES
 
 LANDMARKS_KEY = "remesh/landmarks"
 SCAN_KEY = "remesh/scan"
@@ -85,8 +85,8 @@ register_value_schema(FIT_STATE_KEY, _check_fit_state)
 def _prepare(source, unit, up, forward, template, overrides, *, progress, warm=None):
     """Worker: load (a path) or take (a scan), detect, fit (continuing from the alignment state
     ``warm`` of an earlier fit of the same scan). Returns (scan, guess, session, result)."""
-    from app.io.scan_import import load_any_scan
-    from app.model.remesh import RemeshSession
+    from app.io.scans.load import load_any_scan
+    from app.model.remesh.fit import RemeshSession
 
     progress(0.05, "reading the scan")
     if isinstance(source, str | Path):
@@ -399,7 +399,7 @@ class RemeshTab(QWidget):
         if ov is not None and (now.keys() != ov.keys() or any(
                 not np.allclose(now[k], ov[k]) for k in ov)):
             QTimer.singleShot(0, self.refit)    # landmarks moved while this fit ran
-        from app.io.scan_import import coverage_report
+        from app.io.scans.load import coverage_report
 
         cov = coverage_report(self.scan)
         text = f"{self.scan.shape[1]} angles x {self.scan.shape[0]} heights; {cov['message']}."
@@ -609,8 +609,8 @@ class RemeshTab(QWidget):
 
     def accept(self, name: str) -> None:
         """Store the fit as character ``name`` in the project (one undo step)."""
-        from app.io.characters import character_entries, character_keys
-        from app.model.remesh import fit_character
+        from app.io.project.characters import character_entries, character_keys
+        from app.model.remesh.fit import fit_character
         from app.views.undo import push
 
         res = self.result

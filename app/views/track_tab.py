@@ -35,9 +35,9 @@ from PySide6.QtWidgets import (
 )
 
 from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, Tracks
-from app.io.file_refs import check_ref, file_ref, resolve_ref
-from app.io.project import register_array_schema, register_value_schema
-from app.model.commands import DeleteKey, Macro, SetArray, SetValue
+from app.io.project.document import register_array_schema, register_value_schema
+from app.io.project.file_refs import check_ref, file_ref, resolve_ref
+from app.model.common.commands import DeleteKey, Macro, SetArray, SetValue
 
 TAKE_KEY = "track/take"
 SESSION_KEY = "track/session"
@@ -468,7 +468,10 @@ class TrackTab(QWidget):
 
 
 def _track_job(source, start, run_tracking, progress=None):
-    return run_tracking(source, start=start, fill=None, progress=progress)
+    from app.io.template_io import load_builtin_template
+
+    return run_tracking(source, template=load_builtin_template(), start=start, fill=None,
+                        progress=progress)
 
 
 def _export_job(source, tracks, path, progress=None):

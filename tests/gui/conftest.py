@@ -68,7 +68,7 @@ def synthetic_model(monkeypatch, template):
     milliseconds, so a test does not wait for the minute-long build on a fresh machine)."""
     from app.io import speech_model
     from app.io.library_io import build_default_library
-    from app.model.character import Character
+    from app.model.face_space.character import Character
     from tests.synthetic_speech import synthetic_speech
 
     space, vis = synthetic_speech(template)
@@ -94,8 +94,8 @@ def synthetic_model(monkeypatch, template):
 def small_space():
     """A small Face Space (10 faces of the built-in template, 32 px textures), built once."""
     from app.io.template_io import load_builtin_template
-    from app.model.face_space import build_face_space, population_from_library
-    from app.model.library import build_library
+    from app.model.face_space.space import build_face_space, population_from_library
+    from app.model.studio.library import build_library
 
     lib = build_library(load_builtin_template(), n_faces=10, n_reference=4,
                         texture_size=(32, 32))

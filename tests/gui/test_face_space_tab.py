@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from PySide6.QtCore import Qt
 
-from app.io.characters import list_characters, load_character
-from app.io.project import Project
+from app.io.project.characters import list_characters, load_character
+from app.io.project.document import Project
 from app.views import face_space_tab
 
 

@@ -28,8 +28,8 @@ def _wait_fit(qtbot, tab):
 
 def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
     from app.io.library_io import build_default_library
-    from app.io.scan_io import save_scan
-    from app.model.scan import ScanGrid, simulate_neutral_scan
+    from app.io.scans.cylindrical import save_scan
+    from app.model.remesh.scan import ScanGrid, simulate_neutral_scan
 
     lib = build_default_library(small=True)
     # a coarser scan than the library's default (256 angles, 1.5 mm rows) keeps the test short
@@ -70,7 +70,7 @@ def test_technician_fits_a_scan(window, qtbot, tmp_path, screenshot_dir):
 
     # accept as a character
     tab.accept("anna")
-    from app.io.characters import list_characters, load_character
+    from app.io.project.characters import list_characters, load_character
 
     assert list_characters(window.project) == ["anna"]
     ch = load_character(window.project, "anna")
@@ -102,8 +102,8 @@ def test_scan_and_fit_come_back_with_the_project(window, qtbot, tmp_path):
     import shutil
 
     from app.io.library_io import build_default_library
-    from app.io.scan_io import save_scan
-    from app.model.scan import ScanGrid, simulate_neutral_scan
+    from app.io.scans.cylindrical import save_scan
+    from app.model.remesh.scan import ScanGrid, simulate_neutral_scan
 
     lib = build_default_library(small=True)
     scans = tmp_path / "work" / "scans"

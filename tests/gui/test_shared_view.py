@@ -35,8 +35,8 @@ def _remesh_visible(win) -> list[str]:
 
 def _open_scan(qtbot, win, tmp_path):
     from app.io.library_io import build_default_library
-    from app.io.scan_io import save_scan
-    from app.model.scan import ScanGrid, simulate_neutral_scan
+    from app.io.scans.cylindrical import save_scan
+    from app.model.remesh.scan import ScanGrid, simulate_neutral_scan
 
     lib = build_default_library(small=True)
     path = save_scan(simulate_neutral_scan(lib.person_template(lib.references[0].id), seed=1,

@@ -1,0 +1,259 @@
+"""Scans for the Remesh stage: the library's cylindrical layout or any head mesh.
+
+:func:`load_any_scan` reads a cylindrical scan (``.npz`` or a range/texture folder, see
+:mod:`app.io.scans.cylindrical`) or a mesh (:mod:`app.io.scans.meshes`). A mesh comes in any unit (metres,
+centimetres, millimetres, inches or none) and with any of the usual up axes; :func:`guess_frame`
+works them out from the head's size and shape and says how sure it is, so the tab can show the
+guess with a one-click fix; :func:`mesh_to_scan` then converts to millimetres in the head frame
+(x to the person's left, y up, z forward) and resamples the mesh into the cylindrical form
+around the head's vertical axis. :func:`coverage_report` tells where the scan has no data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import InputFileError
+from app.io.scans.meshes import MESH_SUFFIXES, MeshData, read_mesh
+from app.model.remesh.scan import CylindricalScan, ScanGrid, mesh_to_cylindrical_scan
+
+#: unit name -> millimetres per file unit
+UNITS_MM = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
+#: axis names a user can pick (file axis that points up / towards the face's front)
+AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+_TYPICAL_HEAD_MM = 220.0     # the largest extent of a face or head mesh: 130..380 mm
+#: The extent (mm) a mesh must have, in the chosen unit, to be resampled as a head: a face mask
+#: is about 100 mm, a bust with shoulders under 1 m; beyond these it is not a head (or not in
+#: that unit), and resampling at 1 mm would take gigabytes.
+MIN_HEAD_MM, MAX_HEAD_MM = 20.0, 3000.0
+
+
+@dataclass
+class FrameGuess:
+    """How a mesh file's units and axes map to the head frame, with confidences in [0, 1]."""
+
+    unit: str
+    up: str
+    forward: str
+    unit_confidence: float
+    axes_confidence: float
+    size_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    notes: list[str] = field(default_factory=list)
+
+    def describe(self) -> str:
+        w, h, d = self.size_mm
+        return (f"units {self.unit} ({100 * self.unit_confidence:.0f}% sure), up {self.up}, "
+                f"face towards {self.forward} ({100 * self.axes_confidence:.0f}% sure); "
+                f"head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
+
+
+def _axis_vec(name: str) -> np.ndarray:
+    v = np.zeros(3)
+    v["xyz".index(name[1])] = 1.0 if name[0] == "+" else -1.0
+    return v
+
+
+def frame_matrix(up: str, forward: str) -> np.ndarray:
+    """(3, 3) rotation taking file coordinates to the head frame (rows: left, up, forward)."""
+    u, f = _axis_vec(up), _axis_vec(forward)
+    if abs(u @ f) > 0.5:
+        raise ValueError(f"the up axis {up} and the forward axis {forward} must differ")
+    left = np.cross(u, f)
+    return np.vstack([left, u, f])
+
+
+def guess_frame(mesh: MeshData) -> FrameGuess:
+    """Units from the head's size; axes from its shape (mirror symmetry gives the left-right
+    axis, the longer remaining extent is vertical, the nose side is the front, and the cranium is
+    wider than the chin and neck)."""
+    from scipy.spatial import cKDTree
+
+    v = mesh.vertices
+    ext = np.ptp(v, axis=0)
+    big = float(ext.max())
+    # unit: the candidate whose largest extent is nearest a typical head (in log scale)
+    best, best_d = "mm", np.inf
+    for name, k in UNITS_MM.items():
+        d = abs(np.log(big * k / _TYPICAL_HEAD_MM))
+        if d < best_d:
+            best, best_d = name, d
+    ucon = float(np.clip(1.0 - (best_d - np.log(1.7)) / np.log(2.0), 0.0, 1.0))
+    notes = []
+    if ucon < 0.5:
+        notes.append(f"the mesh's size ({big:g} file units) fits no usual unit well")
+    # left-right axis: the best mirror symmetry about the centroid plane
+    c = np.median(v, axis=0)
+    rng = np.random.default_rng(0)
+    sub = v[rng.choice(len(v), min(len(v), 4000), replace=False)]
+    tree = cKDTree(v)
+    asym = []
+    for ax in range(3):
+        m = sub.copy()
+        m[:, ax] = 2 * c[ax] - m[:, ax]
+        asym.append(float(np.median(tree.query(m)[0])))
+    lr = int(np.argmin(asym))
+    rest = [ax for ax in range(3) if ax != lr]
+    # up and front from the face itself: resample coarsely for each candidate up axis and look
+    # for the nose; it faces the scanner only with the right up axis, lies at angle 0 only
+    # with the right front, and (upright) drops quickly below the tip and slowly above it
+    cands = []
+    for up_ax in rest:
+        fw_ax = [ax for ax in rest if ax != up_ax][0]
+        for us in ("+", "-"):
+            up = us + "xyz"[up_ax]
+            for fs in ("+",):
+                fwd = fs + "xyz"[fw_ax]
+                try:
+                    frame_matrix(up, fwd)
+                except ValueError:
+                    continue
+                sc, ang = _nose_evidence(mesh, best, up, fwd)
+                # a head (with or without neck) is taller than deep: prefer the longer axis
+                sc *= 1.0 if ext[up_ax] >= ext[fw_ax] else 0.8
+                cands.append((up, fwd, sc, ang))
+    cands.sort(key=lambda c: -c[2])
+    up, fwd, score, angle = cands[0][:4]
+    if abs(angle) > np.pi / 2:                 # the nose is at the back: the front is reversed
+        fwd = ("-" if fwd[0] == "+" else "+") + fwd[1]
+    runner = cands[1][2] if len(cands) > 1 else 0.0
+    # sure when the winner clearly beats the runner-up (a ratio of 1.3 or more)
+    acon = float(np.clip((score / max(runner, 1e-9) - 1.0) / 0.3, 0.0, 1.0)) if score > 0 else 0.0
+    r = frame_matrix(up, fwd)
+    size = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[best])
+    if acon < 0.4:
+        notes.append("the orientation is a guess: check that the face looks forward and up is up")
+    return FrameGuess(best, up, fwd, ucon, acon, size, notes)
+
+
+def _nose_evidence(mesh: MeshData, unit: str, up: str, forward: str) -> tuple[float, float]:
+    """(score, angle of the nose in rad) of a coarse resample with these axes: the mean
+    confidence of the facial features found on it (a face upside down or lying on its back
+    shows a nose but no eyes above it and no mouth below it)."""
+    from app.model.remesh.features import detect_features
+
+    try:
+        scan = mesh_to_scan(mesh, unit, up, forward,
+                            grid=ScanGrid(n_angles=256, height_step=1.5))
+        det = detect_features(scan)
+    except ValueError:
+        return 0.0, 0.0
+    conf = [f.confidence for f in det.features.values()]
+    nose = det.features["9.3"].position
+    angle = float(np.arctan2(nose[0] - scan.axis_x, nose[2] - scan.axis_z))
+    return float(np.mean(conf)) if conf else 0.0, angle
+
+
+def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
+                 grid: ScanGrid | None = None) -> CylindricalScan:
+    """Convert ``mesh`` to millimetres in the head frame and resample it into a cylindrical
+    scan around the head's vertical axis (through the centre of the head's horizontal extent,
+    taken above the mouth so that a neck or shoulders do not pull it)."""
+    if unit not in UNITS_MM:
+        raise ValueError(f"unknown unit {unit!r}; use one of {', '.join(UNITS_MM)}")
+    r = frame_matrix(up, forward)
+    v = (mesh.vertices @ r.T) * UNITS_MM[unit]
+    ext = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    if not MIN_HEAD_MM <= ext <= MAX_HEAD_MM:
+        raise ValueError(f"the mesh is {ext:.3g} mm across in {unit}: not a head in that unit "
+                         f"(a head is {MIN_HEAD_MM:g}..{MAX_HEAD_MM:g} mm); choose its unit")
+    y0, y1 = v[:, 1].min(), v[:, 1].max()
+    upper = v[v[:, 1] > y0 + 0.45 * (y1 - y0)]
+    ax = (float((upper[:, 0].min() + upper[:, 0].max()) / 2),
+          float((upper[:, 2].min() + upper[:, 2].max()) / 2))
+    # a face-only mesh (a mask): put the axis behind the face, about a head's half depth
+    depth = np.ptp(upper[:, 2])
+    if depth < 0.45 * np.ptp(upper[:, 0]):
+        ax = (ax[0], float(upper[:, 2].max() - 95.0))
+    grid = grid or ScanGrid(n_angles=512, height_step=1.0)
+    faces, face_uv, extra = mesh.faces, mesh.face_uv, []
+    colors = mesh.vertex_colors
+    if mesh.texture is None and colors is None and mesh.face_colors is not None:
+        extra_mask = np.ones(len(faces), dtype=bool)       # plain materials only
+    elif mesh.texture is not None and mesh.textured is not None:
+        extra_mask = ~mesh.textured                        # eyes, teeth beside a textured skin
+    else:
+        extra_mask = np.zeros(len(faces), dtype=bool)
+    if extra_mask.any() and mesh.face_colors is not None:
+        # faces with a plain material colour: each corner of those faces gets the colour
+        ef = faces[extra_mask]
+        ev = v[ef.reshape(-1)]
+        ec = np.repeat(mesh.face_colors[extra_mask].astype(np.float64), ef.shape[1], axis=0)
+        extra.append((ev, np.arange(len(ev)).reshape(-1, ef.shape[1]), ec))
+        if extra_mask.all():
+            faces = np.zeros((0, faces.shape[1]), dtype=np.int64)
+        else:
+            faces = faces[~extra_mask]
+            face_uv = face_uv[~extra_mask] if face_uv is not None else None
+    if len(faces) == 0:                                    # everything is in ``extra``
+        ev, ef, ec = extra.pop()
+        v, faces, colors = ev, ef, ec
+    return mesh_to_cylindrical_scan(
+        v, faces, mesh.uv, mesh.texture, face_uv=face_uv,
+        vertex_colors=colors if mesh.texture is None else None, extra=extra,
+        grid=grid, axis_xz=ax, uv_origin=mesh.uv_origin,
+        source=f"{mesh.source} (units {unit}, up {up}, forward {forward})")
+
+
+def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None = None,
+                  forward: str | None = None) -> tuple[CylindricalScan, FrameGuess | None]:
+    """A cylindrical scan from ``path``: a scan file/folder as is, or a mesh resampled (its
+    units and axes guessed unless given). Returns (scan, guess or None for scan files)."""
+    from app.io.scans.cylindrical import load_scan
+
+    path = Path(path)
+    if path.is_dir() or path.suffix.lower() == ".npz":
+        return load_scan(path), None
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputFileError(path, "not a scan: give a .scan.npz, a scan folder or a mesh "
+                                   f"({', '.join(MESH_SUFFIXES)})")
+    mesh = read_mesh(path)
+    g = guess_frame(mesh)
+    g.notes = mesh.notes + g.notes
+    if unit:
+        g.unit, g.unit_confidence = unit, 1.0
+    if up or forward:
+        g.up, g.forward = up or g.up, forward or g.forward
+        g.axes_confidence = 1.0
+    try:
+        scan = mesh_to_scan(mesh, g.unit, g.up, g.forward)
+    except ValueError as err:
+        raise InputFileError(path, str(err)) from None
+    r = scan.radius[np.isfinite(scan.radius)]
+    if r.size == 0 or r.max() > 5000.0:
+        raise InputFileError(path, f"resampled around its vertical axis ({g.describe()}) the "
+                                   f"mesh gives {'no range data' if r.size == 0 else 'radii beyond 5 m'}"
+                                   f": not a head, or wrong units or axes (choose them)")
+    return scan, g
+
+
+def coverage_report(scan: CylindricalScan) -> dict:
+    """Share of the grid with data overall and in the front (face) half; the largest hole in
+    the front half (mm^2), and a sentence for people."""
+    from scipy import ndimage
+
+    ok = scan.valid
+    a = np.abs(np.angle(np.exp(1j * scan.angles)))
+    front = a < np.pi / 2
+    face = ok[:, front]
+    lab, n = ndimage.label(~face)
+    sizes = np.bincount(lab.ravel())[1:] if n else np.zeros(0)
+    # holes touching the top or bottom rim are the scan's edge, not holes
+    rim = set(np.unique(lab[0])) | set(np.unique(lab[-1]))
+    inner = [s for k, s in enumerate(sizes, 1) if k not in rim]
+    r_face = float(np.nanpercentile(scan.radius, 90)) if ok.any() else 0.0
+    cell = scan.height_step * r_face * scan.angle_step
+    biggest = float(max(inner) * cell) if inner else 0.0
+    rep = {"coverage": float(ok.mean()), "front_coverage": float(face.mean()),
+           "largest_front_hole_mm2": biggest}
+    back = ok[:, ~front].mean() if (~front).any() else 0.0
+    msg = [f"{100 * rep['coverage']:.0f}% of the grid has range data "
+           f"({100 * rep['front_coverage']:.0f}% of the front half)"]
+    if back < 0.2:
+        msg.append("no data at the back of the head: it follows the template there")
+    if biggest > 1500:
+        msg.append(f"a hole of {biggest:.0f} mm^2 in the face: unreliable there")
+    rep["message"] = "; ".join(msg)
+    return rep
