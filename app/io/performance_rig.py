@@ -39,6 +39,8 @@ class PerformanceRig:
     viseme_set: object = None              # every reference person's captured visemes
     personalised: dict | None = None
     viseme_source: str = ""                # "" personalised, else a reference person id
+    #: the reference library's faces (id, is a reference person), each a possible character
+    library_faces: list = field(default_factory=list)
 
     @property
     def persons(self) -> list[str]:
@@ -97,9 +99,14 @@ class PerformanceRig:
 
 def load_rig(project=None, character: str = "", *, progress: ProgressFn | None = None
              ) -> PerformanceRig:
-    """The rig of ``character`` (a character of ``project``; "" or "default": the built-in
-    default face) with the project's Viseme Space when it has one, else the cached default
-    speech model; the visemes personalised to the character."""
+    """The rig of ``character`` with the project's Viseme Space when it has one, else the
+    cached default speech model; the visemes personalised to the character.
+
+    ``character``: "" or "default" the built-in default face; a character of ``project``
+    (designed in Face Space, fitted in Remesh); else a face of the reference library by its
+    id (as ``viseme-studio animate --character``). A character without Face Space weights (a
+    fitted scan) gets them from the affine projection of its skin onto the reference
+    persons, as a designed face does."""
     from app.io import speech_model
 
     report(progress, 0.0, "reference library")
@@ -109,12 +116,27 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
     else:
         from app.io.project.characters import list_characters, load_character
 
-        if project is None or character not in list_characters(project):
-            raise UserError(f"the project has no character {character!r}")
-        ch = load_character(project, character)
+        if project is not None and character in list_characters(project):
+            ch = load_character(project, character)
+        elif character in {p.id for p in library.persons}:
+            from app.model.face_space.character import character_from_person
+
+            ch = character_from_person(library, character)
+        else:
+            have = list_characters(project) if project is not None else []
+            raise UserError(f"no character {character!r}: the project has "
+                            f"{', '.join(have) or 'none'}, and it is no face of the reference "
+                            "library")
     if ch.weights is None:
-        raise UserError(f"character {ch.name!r} has no Face Space weights; project it onto the "
-                        "reference persons first (Face Space tab)")
+        from dataclasses import replace
+
+        from app.model.face_space.character import project_onto_references
+
+        if ch.template.n_vertices != library.template.n_vertices:
+            raise UserError(f"character {ch.name!r} has no Face Space weights and is not on the "
+                            "reference persons' template: it cannot be personalised")
+        weights, _ = project_onto_references(library, ch.template.vertices)
+        ch = replace(ch, weights=weights)
     report(progress, 0.1, "speech model")
     from app.io.project.viseme_space import has_viseme_space, load_viseme_space
 
@@ -128,7 +150,8 @@ def load_rig(project=None, character: str = "", *, progress: ProgressFn | None =
                         f"speech model {space.n_vertices}: not the same topology")
     report(progress, 1.0, "visemes personalised")
     own = dict(vis.personalise(ch.weights))
-    return PerformanceRig(ch, space, own, viseme_set=vis, personalised=own)
+    return PerformanceRig(ch, space, own, viseme_set=vis, personalised=own,
+                          library_faces=[(p.id, bool(p.is_reference)) for p in library.persons])
 
 
 def speech_folder() -> Path:

@@ -26,21 +26,8 @@ import numpy as np
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
-    QComboBox,
-    QDoubleSpinBox,
     QFileDialog,
-    QGridLayout,
-    QGroupBox,
-    QHBoxLayout,
-    QLabel,
-    QLineEdit,
-    QMenu,
     QMessageBox,
-    QPushButton,
-    QScrollArea,
-    QSlider,
-    QToolButton,
-    QVBoxLayout,
     QWidget,
 )
 
@@ -52,12 +39,11 @@ from app.model.animation.performance import PerformanceDoc
 from app.model.animation.playback import Playback
 from app.model.common.commands import SetValue
 from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
-from app.views.timeline import TimelineView, component_colour
+from app.views.animate_layout import SLIDER_RANGE, SLIDER_STEPS, build_ui
 from app.views.undo import push
 from app.views.workers import run_with_progress
 
-SLIDER_RANGE = 3.0           # Viseme Space units either side of the viseme's point
-SLIDER_STEPS = 300
+
 class AnimateTab(QWidget):
     """The Animate tab of ``window`` (a MainWindow: ``viewer``, ``project``, ``undo_stack``)."""
 
@@ -72,6 +58,7 @@ class AnimateTab(QWidget):
         self._project = None
         self._job = None
         self._audio_cache: dict[str, tuple[np.ndarray, int]] = {}
+        self._rigs: dict[str, object] = {}           # loaded rigs by character ("default")
         self._generated_key = None
         self._generated = None
         self._shown_frame = -1
@@ -87,176 +74,13 @@ class AnimateTab(QWidget):
         self._redraw.setInterval(0)
         self._redraw.timeout.connect(lambda: self._show_frame(self.playback.frame))
         self.playback.subscribe(self._on_time_change, self._on_play_state)
-        self._build_ui()
+        build_ui(self)
         self._build_shortcuts()
         QTimer.singleShot(0, self._add_help_entry)             # once the menus exist
         self.setAcceptDrops(True)
         self.attach_project(window.project)
 
     # ------------------------------------------------------------------------------ layout
-    def _build_ui(self) -> None:
-        outer = QVBoxLayout(self)
-        outer.setContentsMargins(4, 4, 4, 4)
-
-        src = QHBoxLayout()
-        self.text_edit = QLineEdit()
-        self.text_edit.setPlaceholderText("Text to speak, e.g. Hello there, my friend.")
-        self.text_edit.setToolTip("English text: spoken with espeak-ng, aligned to phonemes, "
-                                  "turned into visemes (Enter)")
-        self.text_edit.returnPressed.connect(self.generate_from_text)
-        self.speak_button = QPushButton("New from text")
-        self.speak_button.setToolTip("Make a new performance that speaks the text")
-        self.speak_button.clicked.connect(self.generate_from_text)
-        self.file_button = QPushButton("Phoneme file...")
-        self.file_button.setToolTip("New performance from a TextGrid, HTK/Festival .lab, "
-                                    "TSV/CSV (start, end, phone in s) or espeak .pho file")
-        self.file_button.clicked.connect(self._ask_phoneme_file)
-        self.audio_button = QPushButton("Audio + transcript...")
-        self.audio_button.setToolTip("New performance from a recording (WAV/FLAC) and a text "
-                                     "file of the words spoken in it (aligned to phonemes)")
-        self.audio_button.clicked.connect(self._ask_audio_transcript)
-        self.fps_spin = QDoubleSpinBox()
-        self.fps_spin.setRange(1.0, 240.0)
-        self.fps_spin.setValue(25.0)
-        self.fps_spin.setSuffix(" fps")
-        self.fps_spin.setToolTip("Frame rate of new performances (frames per second)")
-        src.addWidget(self.text_edit, 1)
-        src.addWidget(self.speak_button)
-        src.addWidget(self.file_button)
-        src.addWidget(self.audio_button)
-        src.addWidget(self.fps_spin)
-        outer.addLayout(src)
-
-        row = QHBoxLayout()
-        self.perf_combo = QComboBox()
-        self.perf_combo.setToolTip("The project's performances")
-        self.perf_combo.setMinimumWidth(120)
-        self.perf_combo.activated.connect(lambda i: self.open_performance(
-            self.perf_combo.itemText(i)))
-        self.visemes_combo = QComboBox()
-        self.visemes_combo.setToolTip("Whose visemes the face speaks with: its own (personalised "
-                                      "from the reference persons) or those captured on one "
-                                      "reference person")
-        self.visemes_combo.activated.connect(self._on_visemes_source)
-        self.play_button = QPushButton("Play")
-        self.play_button.setToolTip("Play / pause at the performance's frame rate (Space)")
-        self.play_button.clicked.connect(self.playback.toggle)
-        self.time_label = QLabel("no performance")
-        self.time_label.setMinimumWidth(190)
-        self.time_label.setToolTip("Current time in seconds and frame number")
-        self.snap_button = QToolButton()
-        self.snap_button.setText("Snap")
-        self.snap_button.setCheckable(True)
-        self.snap_button.setChecked(True)
-        self.snap_button.setToolTip("Snap dragged times to frames and to phoneme boundaries")
-        self.snap_button.toggled.connect(self._on_snap_change)
-        self.regen_button = QPushButton("Regenerate")
-        self.regen_button.setToolTip("Transcribe the phonemes again (a phoneme file is read "
-                                     "anew) and keep the edits that still apply")
-        self.regen_button.clicked.connect(self.regenerate)
-        self.export_button = QToolButton()
-        self.export_button.setText("Export")
-        self.export_button.setPopupMode(QToolButton.InstantPopup)
-        self.export_button.setToolTip("Export the edited performance")
-        menu = QMenu(self.export_button)
-        from app.export import FORMATS
-
-        for suffix, desc in FORMATS:
-            act = menu.addAction(f"{desc} ({suffix})")
-            act.triggered.connect(lambda _c=False, s=suffix: self._ask_export(s))
-        self.export_button.setMenu(menu)
-        self.help_button = QToolButton()
-        self.help_button.setText("Shortcuts")
-        self.help_button.setToolTip("Keyboard and mouse shortcuts of the timeline")
-        self.help_button.clicked.connect(self.show_shortcuts)
-        for w in (QLabel("Performance"), self.perf_combo, self.visemes_combo, self.play_button,
-                  self.time_label,
-                  self.snap_button, self.regen_button, self.export_button, self.help_button):
-            row.addWidget(w)
-        row.addStretch(1)
-        outer.addLayout(row)
-
-        self.timeline = TimelineView(self.playback)
-        self.timeline.edited.connect(self._on_timeline_edit)
-        self.timeline.previewed.connect(self._preview)
-        self.timeline.failed.connect(self._say)
-        self.timeline.selection_changed.connect(self._on_selection_change)
-        self.timeline.add_emotion_requested.connect(self.add_emotion_at)
-        scroll = QScrollArea()
-        scroll.setWidgetResizable(True)
-        scroll.setWidget(self.timeline)
-        scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
-        outer.addWidget(scroll, 3)
-
-        bottom = QHBoxLayout()
-        self.inspector = QGroupBox("Selected viseme")
-        grid = QGridLayout(self.inspector)
-        self.inst_label = QLabel("Click a viseme on the timeline")
-        grid.addWidget(self.inst_label, 0, 0, 1, 8)
-        self.viseme_combo = QComboBox()
-        self.viseme_combo.setToolTip("Show another viseme in this instance's place")
-        self.viseme_combo.activated.connect(self._on_viseme_replace)
-        self.weight_spin = QDoubleSpinBox()
-        self.weight_spin.setRange(0.05, 20.0)
-        self.weight_spin.setSingleStep(0.25)
-        self.weight_spin.setValue(1.0)
-        self.weight_spin.setPrefix("pull ×")
-        self.weight_spin.setToolTip("Attraction weight: how hard this viseme pulls the "
-                                    "trajectory (its ellipsoid shrinks by this factor; 1 = as "
-                                    "generated)")
-        self.weight_spin.valueChanged.connect(self._on_weight_change)
-        self.reset_button = QPushButton("Reset")
-        self.reset_button.setToolTip("Put the selected visemes back as generated (Delete)")
-        self.reset_button.clicked.connect(self.reset_selected)
-        grid.addWidget(QLabel("Viseme"), 1, 0)
-        grid.addWidget(self.viseme_combo, 1, 1, 1, 3)
-        grid.addWidget(self.weight_spin, 1, 4, 1, 2)
-        grid.addWidget(self.reset_button, 1, 6, 1, 2)
-        self.sliders: list[QSlider] = []
-        for j in range(16):
-            s = QSlider(Qt.Horizontal)
-            s.setRange(-SLIDER_STEPS, SLIDER_STEPS)
-            s.setToolTip(f"Viseme Space component {j + 1}: offset of this instance's point "
-                         f"(unitless, ±{SLIDER_RANGE:g}); the face follows while dragging")
-            s.sliderPressed.connect(self._on_slider_press)
-            s.valueChanged.connect(lambda v, j=j: self._on_slider_change(j, v))
-            lab = QLabel(f"c{j + 1}")
-            lab.setStyleSheet(f"color: {component_colour(j).name()}")
-            grid.addWidget(lab, 2 + j // 4, 2 * (j % 4))
-            grid.addWidget(s, 2 + j // 4, 2 * (j % 4) + 1)
-            self.sliders.append(s)
-        bottom.addWidget(self.inspector, 3)
-
-        emo = QGroupBox("Emotion")
-        el = QGridLayout(emo)
-        self.emotion_combo = QComboBox()
-        from app.model.animation.emotions import load_emotions
-
-        for e in load_emotions().expressions.values():
-            self.emotion_combo.addItem(e.name)
-        self.emotion_combo.setToolTip("Expression to add")
-        self.intensity_spin = QDoubleSpinBox()
-        self.intensity_spin.setRange(0.0, te.MAX_INTENSITY)
-        self.intensity_spin.setSingleStep(0.1)
-        self.intensity_spin.setValue(0.8)
-        self.intensity_spin.setToolTip("Intensity (0 none, 1 full, up to 1.5); with keys "
-                                       "selected it sets theirs")
-        self.intensity_spin.valueChanged.connect(self._on_intensity_change)
-        self.add_emotion_button = QPushButton("Add at playhead")
-        self.add_emotion_button.setToolTip("A new expression rising in from the playhead, held "
-                                           "for one second, easing out")
-        self.add_emotion_button.clicked.connect(self.add_emotion_at_playhead)
-        el.addWidget(self.emotion_combo, 0, 0, 1, 2)
-        el.addWidget(QLabel("Intensity"), 1, 0)
-        el.addWidget(self.intensity_spin, 1, 1)
-        el.addWidget(self.add_emotion_button, 2, 0, 1, 2)
-        bottom.addWidget(emo, 1)
-        outer.addLayout(bottom)
-        self.status = QLabel("")
-        self.status.setWordWrap(True)
-        outer.addWidget(self.status)
-        self._enable(False)
-
     def _build_shortcuts(self) -> None:
         def sc(keys, fn):
             s = QShortcut(QKeySequence(keys), self)
@@ -306,7 +130,11 @@ class AnimateTab(QWidget):
         self._project = project
         self.playback.pause()
         self.doc, self.clip, self.name = None, None, None
+        # rigs are the project's: its characters, its Viseme Space when it has one
+        self._rigs = {}
+        self.rig, self._rig_character = None, None
         self._refresh_list()
+        self._refresh_characters()
         names = list_performances(project)
         if names:
             self.open_performance(names[0])
@@ -328,6 +156,9 @@ class AnimateTab(QWidget):
         self.perf_combo.blockSignals(False)
 
     def on_project_change(self, key: str = "") -> None:
+        if key.startswith("characters/"):
+            self._on_characters_change(key.split("/")[1])
+            return
         if not key.startswith(PREFIX):
             return
         name = key[len(PREFIX):].split("/", 1)[0]
@@ -353,7 +184,11 @@ class AnimateTab(QWidget):
                 return
             if self.doc is not None and value == self.doc.to_json():
                 return
-            self._show(PerformanceDoc.from_json(value))
+            doc = PerformanceDoc.from_json(value)
+            if (doc.character or "default") != self._rig_character:
+                self.open_performance(self.name)           # another character speaks it
+                return
+            self._show(doc)
 
     def open_performance(self, name: str) -> None:
         value = self._project.get_value(PREFIX + name)
@@ -365,16 +200,77 @@ class AnimateTab(QWidget):
             self.playback.set_loop(None)
         self.name = name
         self._refresh_list()
-        if self.rig is None or self._rig_character != (doc.character or "default"):
+        who = doc.character or "default"
+        if self.rig is None or self._rig_character != who:
+            if who in self._rigs:
+                self._on_rig(self._rigs[who], doc)
+                return
             self._start_job("Loading the character and speech model", load_rig_job,
                             self._project, doc.character,
                             on_done=lambda rig, d=doc: self._on_rig(rig, d))
             return
         self._show(doc, keep_view=False)
 
+    # ---------------------------------------------------------------------------- characters
+    def _refresh_characters(self) -> None:
+        """The chooser: the default face, the project's characters, the library's faces."""
+        from app.io.project.characters import list_characters
+
+        combo = self.character_combo
+        current = combo.currentData() or "default"
+        combo.blockSignals(True)
+        combo.clear()
+        combo.addItem("default face", "default")
+        for n in list_characters(self._project) if self._project is not None else []:
+            combo.addItem(f"{n} (project)", n)
+        faces = self.rig.library_faces if self.rig is not None else []
+        for pid, ref in faces:
+            if combo.findData(pid) < 0:
+                combo.addItem(f"{pid} (library{', reference' if ref else ''})", pid)
+        combo.setCurrentIndex(max(combo.findData(current), 0))
+        combo.blockSignals(False)
+
+    def _show_character_choice(self, doc) -> None:
+        who = doc.character or "default"
+        i = self.character_combo.findData(who)
+        if i < 0:
+            self.character_combo.addItem(who, who)
+            i = self.character_combo.findData(who)
+        self.character_combo.blockSignals(True)
+        self.character_combo.setCurrentIndex(i)
+        self.character_combo.blockSignals(False)
+
+    def chosen_character(self) -> str:
+        """The character the chooser shows ("" for the default face): new performances use it."""
+        who = self.character_combo.currentData() or "default"
+        return "" if who == "default" else str(who)
+
+    def _on_character_chosen(self, index: int) -> None:
+        who = self.character_combo.itemData(index) or "default"
+        if self.doc is None:
+            self._say(f"New performances will be spoken by {self.character_combo.itemText(index)}")
+            return
+        if who == (self.doc.character or "default"):
+            return
+        new = te.copy_doc(self.doc)
+        new.character = "" if who == "default" else str(who)
+        self.commit(new, f"Speak as {self.character_combo.itemText(index)}")
+
+    def _on_characters_change(self, name: str) -> None:
+        """A project character was saved, changed or removed: the chooser follows, and a
+        performance it speaks is loaded anew."""
+        self._rigs.pop(name, None)
+        self._refresh_characters()
+        if self._rig_character == name and self.name is not None:
+            self.rig, self._rig_character = None, None
+            self.open_performance(self.name)
+
     def _on_rig(self, rig, doc) -> None:
         self.rig = rig
         self._rig_character = doc.character or "default"
+        self._rigs[self._rig_character] = rig
+        self._generated_key = None                 # the generated curves are the rig's
+        self._refresh_characters()
         self.viseme_combo.clear()
         self.viseme_combo.addItems(rig.viseme_names)
         self.visemes_combo.clear()
@@ -424,6 +320,7 @@ class AnimateTab(QWidget):
             self._say(f"Cannot show the performance: {err}")
             return
         self.doc, self.clip = doc, clip
+        self._show_character_choice(doc)
         audio, rate = self._audio(doc)
         if audio is None:
             self.timeline.clear_audio()
@@ -705,13 +602,15 @@ class AnimateTab(QWidget):
             self.generate(audio=audio, transcript=text)
 
     def generate(self, *, text: str | None = None, phonemes: str | None = None,
-                 audio: str | None = None, transcript: str | None = None, character: str = "",
-                 show_dialog: bool = True):
-        """Make a new performance in a worker (progress, cancel); returns the job."""
+                 audio: str | None = None, transcript: str | None = None,
+                 character: str | None = None, show_dialog: bool = True):
+        """Make a new performance in a worker (progress, cancel); returns the job. It is spoken
+        by ``character`` (default: the one the chooser shows)."""
         if self._job is not None and self._job.running:
             self._say("Still working on the previous request")
             return None
-        rig = self.rig if self._rig_character == (character or "default") else None
+        character = self.chosen_character() if character is None else character
+        rig = self._rigs.get(character or "default")
         name = self._unique_name()
         return self._start_job("New performance", generate_job, text=text, phonemes=phonemes,
                                audio=audio, transcript=transcript, fps=self.fps_spin.value(),

@@ -181,7 +181,9 @@ class MainWindow(QMainWindow):
         need = max(TABS_MIN_WIDTH, self.tabs.tabBar().sizeHint().width() + 8)
         page = self.tabs.currentWidget()
         if page is not None:
-            area = page if isinstance(page, QScrollArea) else page.findChild(QScrollArea)
+            # the page's own scroll area (a direct child), not one of its lists
+            area = page if isinstance(page, QScrollArea) else page.findChild(
+                QScrollArea, "", Qt.FindDirectChildrenOnly)
             if area is not None and area.widget() is not None:
                 inner = area.widget().minimumSizeHint().width()
                 extra = area.verticalScrollBar().sizeHint().width() + 2 * area.frameWidth()

@@ -192,7 +192,16 @@ class VisemeSpaceTab(QWidget):
         self.weights: dict[str, float] = {}
         self._updating = False
 
-        lay = QVBoxLayout(self)
+        # the page scrolls when the window is too short for it (nothing squeezed over another)
+        outer = QVBoxLayout(self)
+        outer.setContentsMargins(0, 0, 0, 0)
+        page = QScrollArea()
+        page.setWidgetResizable(True)
+        page.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+        outer.addWidget(page)
+        body = QWidget()
+        page.setWidget(body)
+        lay = QVBoxLayout(body)
         top = QHBoxLayout()
         self.build_button = QPushButton("Build Viseme Space")
         self.build_button.setToolTip("Learn the 16 components from the reference persons' train "

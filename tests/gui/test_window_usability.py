@@ -138,7 +138,8 @@ def test_layout_at_1024_by_700_hides_nothing(window, qtbot):
     for title, page in window.tab_pages.items():
         window.tabs.setCurrentWidget(page)
         qtbot.wait(30)
-        area = page if isinstance(page, QScrollArea) else page.findChild(QScrollArea)
+        area = page if isinstance(page, QScrollArea) else page.findChild(
+            QScrollArea, "", Qt.FindDirectChildrenOnly)
         if area is not None and area.widget() is not None:
             assert not area.horizontalScrollBar().isVisible(), f"{title}: scrolls sideways"
         else:
