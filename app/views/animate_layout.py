@@ -187,6 +187,7 @@ def build_ui(tab) -> None:
     grid.addWidget(tab.weight_spin, 1, 4, 1, 2)
     grid.addWidget(tab.reset_button, 1, 6, 1, 2)
     tab.sliders: list[QSlider] = []
+    tab.slider_labels: list[QLabel] = []
     for j in range(16):
         s = QSlider(Qt.Horizontal)
         s.setRange(-SLIDER_STEPS, SLIDER_STEPS)
@@ -194,10 +195,11 @@ def build_ui(tab) -> None:
                      f"(unitless, ±{SLIDER_RANGE:g}); the face follows while dragging")
         s.sliderPressed.connect(tab._on_slider_press)
         s.valueChanged.connect(lambda v, j=j: tab._on_slider_change(j, v))
-        lab = QLabel(f"c{j + 1}")
+        lab = QLabel(f"{j + 1}")          # named after the rig's components when loaded
         lab.setStyleSheet(f"color: {component_colour(j).name()}")
-        grid.addWidget(lab, 2 + j // 4, 2 * (j % 4))
-        grid.addWidget(s, 2 + j // 4, 2 * (j % 4) + 1)
+        tab.slider_labels.append(lab)
+        grid.addWidget(lab, 2 + j // 2, 4 * (j % 2), 1, 2)
+        grid.addWidget(s, 2 + j // 2, 4 * (j % 2) + 2, 1, 2)
         tab.sliders.append(s)
     bottom.addWidget(tab.inspector)
 

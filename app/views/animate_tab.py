@@ -211,6 +211,21 @@ class AnimateTab(QWidget):
             return
         self._show(doc, keep_view=False)
 
+    def _name_components(self, names: list[str]) -> None:
+        """The inspector's sliders and the curves' legend use the components' names."""
+        import re
+
+        self.timeline.component_names = names
+        for j, (lab, s) in enumerate(zip(self.slider_labels, self.sliders, strict=True)):
+            full = names[j] if j < len(names) else f"component {j + 1}"
+            short = re.sub(r" \([^)]*\)$", "", full)          # "jaw opening (ref06)"
+            lab.setText(f"{j + 1} {short}")
+            tip = (f"Viseme Space component {j + 1}: {full}. Moves this viseme's point along "
+                   f"it (unitless, ±{SLIDER_RANGE:g}; 1 = one standard deviation of the "
+                   "captured speech); the face follows while dragging")
+            lab.setToolTip(tip)
+            s.setToolTip(tip)
+
     # ---------------------------------------------------------------------------- characters
     def _refresh_characters(self) -> None:
         """The chooser: the default face, the project's characters, the library's faces."""
@@ -271,6 +286,7 @@ class AnimateTab(QWidget):
         self._rigs[self._rig_character] = rig
         self._generated_key = None                 # the generated curves are the rig's
         self._refresh_characters()
+        self._name_components(list(getattr(rig.space, "names", ()) or ()))
         self.viseme_combo.clear()
         self.viseme_combo.addItems(rig.viseme_names)
         self.visemes_combo.clear()

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtCore import QEvent, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QFont, QPainter, QPainterPath, QPen
-from PySide6.QtWidgets import QSizePolicy, QWidget
+from PySide6.QtWidgets import QSizePolicy, QToolTip, QWidget
 
 from app.errors import UserError
 from app.model.animation import edits as te
@@ -69,6 +69,8 @@ class TimelineView(QWidget):
         self.selected: list[int] = []
         self.selected_keys: list[tuple[int, int]] = []
         self.highlight: int | None = None
+        #: the Viseme Space components' names ("jaw opening", ...), for the curves' legend
+        self.component_names: list[str] = []
         self._drag = None
         self.setFocusPolicy(Qt.StrongFocus)
         self.setMouseTracking(True)
@@ -209,6 +211,11 @@ class TimelineView(QWidget):
         for key, title, _ in LANES:
             r = self.lane_rect(key)
             p.drawText(QRectF(6, r.top(), HEADER - 8, r.height()), Qt.AlignVCenter, title)
+            j = self.highlight
+            if key == "curves" and j is not None and j < len(self.component_names):
+                p.setPen(component_colour(j))             # the highlighted curve's name
+                p.drawText(QRectF(6, r.center().y() + 10, HEADER - 8, r.height() / 2 - 12),
+                           Qt.AlignTop | Qt.TextWordWrap, f"{j + 1} {self.component_names[j]}")
             p.setPen(QColor("#3a3e46"))
             p.drawLine(QPointF(0, r.bottom()), QPointF(self.width(), r.bottom()))
             p.setPen(QColor("#c8ccd4"))
@@ -493,6 +500,21 @@ class TimelineView(QWidget):
                 self._drag = ("key", track, k, self.doc, None)
                 self.selection_changed.emit()
         self.update()
+
+    def curves_legend(self) -> str:
+        """The legend of the curves lane (rich text): each component's number, colour, name."""
+        rows = "".join(f'<tr><td style="color:{component_colour(j).name()}">&#9632; {j + 1}'
+                       f"</td><td>{name}</td></tr>"
+                       for j, name in enumerate(self.component_names))
+        return ("<b>Viseme Space components</b> (generated dashed, edited solid)"
+                f"<table>{rows}</table>")
+
+    def event(self, ev) -> bool:  # noqa: D401 - Qt API
+        if ev.type() == QEvent.ToolTip and self.component_names and \
+                self.lane_at(ev.pos().y()) == "curves":
+            QToolTip.showText(ev.globalPos(), self.curves_legend(), self)
+            return True
+        return super().event(ev)
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802 - Qt API
         pos = event.position()

@@ -140,3 +140,15 @@ def test_the_add_emotion_lane_adds_an_emotion_where_clicked(tab, qtbot, tmp_path
     assert tab.doc.emotions[1].keys[0][0] == pytest.approx(1.0, abs=0.05)
     tab.window.undo_stack.undo()
     assert [e.name for e in tab.doc.emotions] == ["surprise"]
+
+
+def test_components_are_named_in_the_inspector_and_the_legend(tab, qtbot, tmp_path):
+    """Issue 25, item 12: the sliders and curves carry the components' names, not c1-c16."""
+    _new(qtbot, tab, _tsv(tmp_path / "one.tsv"))
+    names = list(tab.rig.space.names)
+    assert [lab.text() for lab in tab.slider_labels] == [f"{j + 1} {n}"
+                                                        for j, n in enumerate(names)]
+    assert names[3] in tab.sliders[3].toolTip() and "±3" in tab.sliders[3].toolTip()
+    legend = tab.timeline.curves_legend()
+    assert all(n in legend for n in names)
+    assert not any(lab.text().startswith("c") for lab in tab.slider_labels)

@@ -97,6 +97,11 @@ def test_no_control_cut_or_overlapping(make_window, qtbot, size):
     win = make_window(size=size)
     qtbot.wait(50)
     found = {}
+    # the Animate inspector as with a real speech model: its sliders carry long names
+    from app.model.viseme_space.regions import _NAMES
+
+    longest = max(_NAMES.values(), key=len)
+    win.tab_pages["Animate"]._name_components([f"{longest} (ref06)"] * 16)
     for title, page in win.tab_pages.items():
         win.tabs.setCurrentWidget(page)
         for w in page.findChildren(QWidget):          # laid out as in use (not greyed out)
