@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import errno
 import fcntl
 import json
 import os
@@ -392,6 +393,11 @@ def project_lock(folder: str | Path, timeout: float = LOCK_TIMEOUT) -> Iterator[
         try:
             fd = os.open(path, flags, 0o600)
         except OSError as err:
+            if isinstance(err, PermissionError) or err.errno in (errno.EACCES, errno.EPERM,
+                                                                  errno.EROFS):
+                raise UserError(f"{folder}: cannot save here: this folder is not writable "
+                                f"({err.strerror or err}); use File > Save As to save the "
+                                "project in a folder of yours") from err
             raise UserError(f"{folder}: cannot lock the project for saving ({path.name}: "
                             f"{err.strerror or err})") from err
         try:

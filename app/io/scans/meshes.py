@@ -502,6 +502,12 @@ def _gltf_document(path: Path) -> tuple[dict, bytes | None]:
         text = chunks[0][1]
         blob = next((c for k, c in chunks[1:] if k == 0x004E4942), None)
     else:
+        if path.suffix.lower() == ".glb":
+            # a .glb starts with the bytes "glTF": this one is something else (text, another
+            # format, renamed): say so and what to do, not that its JSON is broken
+            raise InputFileError(path, "not a GLB file: a binary glTF starts with 'glTF' "
+                                 f"(this one with {raw[:8]!r}); export the mesh again as glTF "
+                                 "binary (.glb), or as .gltf, .obj or .ply")
         text = raw
     doc = parse_json(text, path)
     if not isinstance(doc, dict):
