@@ -42,12 +42,15 @@ class FrameGuess:
     axes_confidence: float
     size_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     notes: list[str] = field(default_factory=list)
+    unit_given: bool = False         # chosen by the user, not guessed
+    axes_given: bool = False
 
     def describe(self) -> str:
         w, h, d = self.size_mm
-        return (f"units {self.unit} ({100 * self.unit_confidence:.0f}% sure), up {self.up}, "
-                f"face towards {self.forward} ({100 * self.axes_confidence:.0f}% sure); "
-                f"head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
+        unit = "as chosen" if self.unit_given else f"{100 * self.unit_confidence:.0f}% sure"
+        axes = "as chosen" if self.axes_given else f"{100 * self.axes_confidence:.0f}% sure"
+        return (f"units {self.unit} ({unit}), up {self.up}, face towards {self.forward} "
+                f"({axes}); head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
 
 
 def _axis_vec(name: str) -> np.ndarray:
@@ -63,6 +66,23 @@ def frame_matrix(up: str, forward: str) -> np.ndarray:
         raise ValueError(f"the up axis {up} and the forward axis {forward} must differ")
     left = np.cross(u, f)
     return np.vstack([left, u, f])
+
+
+_AXES_NOTE = "the orientation is a guess: check that the face looks forward and up is up"
+
+
+def _unit_note(big: float) -> str:
+    return f"the mesh's size ({big:g} file units) fits no usual unit well"
+
+
+class _UnitNotes:
+    """Matches the unit note of any size (``note in _UNIT_NOTES``)."""
+
+    def __contains__(self, note: str) -> bool:
+        return note.startswith("the mesh's size (") and note.endswith("fits no usual unit well")
+
+
+_UNIT_NOTES = _UnitNotes()
 
 
 def guess_frame(mesh: MeshData) -> FrameGuess:
@@ -83,7 +103,7 @@ def guess_frame(mesh: MeshData) -> FrameGuess:
     ucon = float(np.clip(1.0 - (best_d - np.log(1.7)) / np.log(2.0), 0.0, 1.0))
     notes = []
     if ucon < 0.5:
-        notes.append(f"the mesh's size ({big:g} file units) fits no usual unit well")
+        notes.append(_unit_note(big))
     # left-right axis: the best mirror symmetry about the centroid plane
     c = np.median(v, axis=0)
     rng = np.random.default_rng(0)
@@ -124,7 +144,7 @@ def guess_frame(mesh: MeshData) -> FrameGuess:
     r = frame_matrix(up, fwd)
     size = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[best])
     if acon < 0.4:
-        notes.append("the orientation is a guess: check that the face looks forward and up is up")
+        notes.append(_AXES_NOTE)
     return FrameGuess(best, up, fwd, ucon, acon, size, notes)
 
 
@@ -213,10 +233,19 @@ def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None =
     g = guess_frame(mesh)
     g.notes = mesh.notes + g.notes
     if unit:
-        g.unit, g.unit_confidence = unit, 1.0
+        g.unit, g.unit_confidence, g.unit_given = unit, 1.0, True
+        g.notes = [n for n in g.notes if n not in _UNIT_NOTES]
     if up or forward:
         g.up, g.forward = up or g.up, forward or g.forward
-        g.axes_confidence = 1.0
+        g.axes_confidence, g.axes_given = 1.0, True
+        g.notes = [n for n in g.notes if n != _AXES_NOTE]
+    if unit or up or forward:                # the size in the chosen units and axes
+        try:
+            r = frame_matrix(g.up, g.forward)
+        except ValueError as err:
+            raise InputFileError(path, str(err)) from None
+        ext = np.ptp(mesh.vertices, axis=0)
+        g.size_mm = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[g.unit])
     try:
         scan = mesh_to_scan(mesh, g.unit, g.up, g.forward)
     except ValueError as err:

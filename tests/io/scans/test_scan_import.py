@@ -111,3 +111,22 @@ def test_bad_mesh_files_are_named(tmp_path):
                   np.array([[0, 1, 2, 3]]))
     g = guess_frame(sq)
     assert g.axes_confidence < 0.5
+
+
+def test_a_chosen_unit_and_axes_are_described_as_chosen(tmp_path):
+    """Issue 25, item 17: after the one-click fix, the description gives the size in the chosen
+    unit and axes and no longer says the orientation (or unit) is a guess."""
+    from app.export.character import write_obj
+    from app.io.library_io import build_default_library
+
+    lib = build_default_library(small=True)
+    tm = lib.person_template(lib.references[0].id)
+    obj = write_obj(tm, tmp_path / "face.obj")[0]
+    _scan, g = load_any_scan(obj)
+    assert g.unit == "mm"
+    # pretend the guess was wrong: the file is "in cm", the face "looks along +x"
+    _scan, fixed = load_any_scan(obj, unit="cm", up="+y", forward="+z")
+    text = fixed.describe()
+    assert "as chosen" in text and "% sure" not in text
+    assert fixed.size_mm[1] == pytest.approx(10 * g.size_mm[1], rel=1e-6)   # in the chosen unit
+    assert not any("guess" in n or "fits no usual unit" in n for n in fixed.notes)
