@@ -323,7 +323,20 @@ class MainWindow(QMainWindow):
         view_menu.addMenu(self.viewer.parts_menu)
 
         help_menu = bar.addMenu("&Help")
+        self.act_guide = self._action("&User Guide", self.show_user_guide, QKeySequence.HelpContents,
+                                      "The user guide: the README and the documentation pages")
+        help_menu.addAction(self.act_guide)
         help_menu.addAction(self._action("&About Viseme Studio", self._about))
+
+    def show_user_guide(self):
+        """Help > User Guide (F1): the documentation pages, rendered; returns the window."""
+        from app.views.user_guide import UserGuide
+
+        if getattr(self, "_guide", None) is None:
+            self._guide = UserGuide(self)
+        self._guide.show()
+        self._guide.raise_()
+        return self._guide
 
     def _about(self) -> None:
         QMessageBox.about(self, "About Viseme Studio",

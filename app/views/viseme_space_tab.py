@@ -263,6 +263,8 @@ class VisemeSpaceTab(QWidget):
             s = QSlider(Qt.Horizontal)
             s.setRange(int(-SLIDER_SD * SLIDER_STEPS), int(SLIDER_SD * SLIDER_STEPS))
             s.valueChanged.connect(lambda v, k=k: self._on_slider_change(k, v))
+            s.setToolTip(f"Component {k + 1} of the Viseme Space, in standard deviations "
+                         f"(-{SLIDER_SD:g}..+{SLIDER_SD:g} SD); named once the space is built")
             val = QLabel("+0.00")
             val.setMinimumWidth(40)
             grid.addWidget(name, k, 0)
