@@ -223,6 +223,10 @@ class TrackTab(QWidget):
         self.open_button = QPushButton("Open take...")
         self.open_button.setToolTip("Open a recording folder: frames/, depth/, camera.json "
                                     "(Ctrl+Shift+O)")
+        self.library_button = QPushButton("Library take...")
+        self.library_button.setToolTip("Open a take of the built-in reference library (a "
+                                       "person reading a sentence), rendered on first use")
+        self.library_button.clicked.connect(self._ask_library_take)
         self.track_button = QPushButton("Track")
         self.track_button.setToolTip("Detect the dots in the current frame (face neutral), "
                                      "assign them to the layout and track them through the take "
@@ -233,8 +237,14 @@ class TrackTab(QWidget):
         self.export_button = QPushButton("Export C3D...")
         self.export_button.setToolTip("Lift the dots to 3D (mm, camera frame) through the depth "
                                       "frames and write C3D or CSV (Ctrl+Shift+E)")
-        for b in (self.open_button, self.track_button, self.fill_button, self.export_button):
+        for b in (self.open_button, self.library_button):
             row.addWidget(b)
+        row.addStretch(1)
+        lay.addLayout(row)
+        row = QHBoxLayout()
+        for b in (self.track_button, self.fill_button, self.export_button):
+            row.addWidget(b)
+        row.addStretch(1)
         lay.addLayout(row)
         self.view = FrameView()
         lay.addWidget(self.view, 1)
@@ -383,6 +393,42 @@ class TrackTab(QWidget):
         self.view.set_frame(self.source.color(i), pts, flags, names)
         self.strip.frame = i - (tr.start if tr is not None else 0)
         self.strip.update()
+
+    # ------------------------------------------------------------------ library takes
+    def make_library_dialog(self):
+        """The dialog choosing a library take (its person, sentence and length)."""
+        from app.views.track_library import LibraryTakeDialog
+
+        return LibraryTakeDialog(self)
+
+    def _ask_library_take(self) -> None:
+        dlg = self.make_library_dialog()
+        if dlg.exec():
+            self.open_library_take(*dlg.choice())
+
+    def open_library_take(self, person: str, sentence: str, frames: int | None = None, *,
+                          small: bool = False, show_dialog: bool = True):
+        """Render (once, in a worker) and open the library's ``person`` reading ``sentence``."""
+        from app.views.track_library import render_library_take
+        from app.views.workers import run_with_progress
+
+        if self.job is not None and self.job.running:
+            return None
+        self.job = run_with_progress(
+            self, f"Rendering {person} reading {sentence}", render_library_take, person,
+            sentence, frames, small=small, on_done=self._on_library_take,
+            on_error=lambda err, _tb: self._fail("Cannot render the take", err),
+            on_cancel=self._update_enabled, show_dialog=show_dialog)
+        self._update_enabled()
+        return self.job
+
+    def _on_library_take(self, path) -> None:
+        self._update_enabled()
+        self.open_take(path)
+
+    def _fail(self, title: str, err) -> None:
+        self._update_enabled()
+        self.window.show_error(title, str(err))
 
     # ------------------------------------------------------------------ actions
     def _ask_open(self) -> None:

@@ -133,3 +133,31 @@ def test_undo_of_fix_fill_and_loss(window, qtbot, take):
     window.undo_stack.redo()
     window.undo_stack.redo()
     np.testing.assert_array_equal(tab.tracks.flags, orig_flags)
+
+
+def test_a_library_take_without_the_command_line(window, qtbot, tmp_path, monkeypatch):
+    """Issue 25, item 19: the Track tab lists the library's takes and renders one to track."""
+    from app.views.track_library import library_takes
+
+    monkeypatch.setenv("VISEME_STUDIO_CACHE", str(tmp_path / "cache"))
+    tab = window.tab_pages["Track"]
+    window.tabs.setCurrentWidget(tab)
+    dlg = tab.make_library_dialog()
+    persons = [dlg.person.itemText(i) for i in range(dlg.person.count())]
+    assert len(persons) >= 4 and persons[0].startswith("ref")
+    assert dlg.sentence.count() >= 10 and "(rendered)" not in dlg.sentence.itemText(0)
+    dlg.person.setCurrentIndex(1)
+    dlg.sentence.setCurrentIndex(2)
+    dlg.frames.setValue(4)
+    person, sentence, frames = dlg.choice()
+    assert (person, frames) == (persons[1], 4)
+    job = tab.open_library_take(person, sentence, frames, show_dialog=False)
+    qtbot.waitUntil(lambda: not job.running and tab.source is not None, timeout=120_000)
+    assert not window.errors, window.errors
+    assert tab.source.n_frames == 4 and tab.track_button.isEnabled()
+    assert window.undo_stack.count() == 1                 # opening it is one undo step
+    listed = {(t["person"], t["sentence"]): t["rendered"] for t in library_takes()}
+    assert listed[(person, sentence)] is not None          # listed as rendered now
+    qtbot.mouseClick(tab.track_button, Qt.LeftButton)     # and it tracks
+    qtbot.waitUntil(lambda: tab.tracks is not None, timeout=120_000)
+    assert (tab.tracks.flags == TRACKED).mean() > 0.5
