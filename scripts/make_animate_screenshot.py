@@ -1,7 +1,7 @@
 """The README picture of the Animate tab: the default face speaking a sentence, one viseme
 edited, a smile keyed in (the cached default speech model; run under Xvfb).
 
-    xvfb-run -a -s "-screen 0 1600x1200x24" python scripts/make_animate_screenshot.py \
+    xvfb-run -a -s "-screen 0 1280x1024x24" python scripts/make_animate_screenshot.py \
         docs/img/animate_tab.png
 """
 
@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     from app.views.main_window import MainWindow
 
     win = MainWindow()
-    win.resize(1500, 900)
+    win.resize(1280, 800)              # the default window size
     win.show()
     tab = win.tab_pages["Animate"]
     win.tabs.setCurrentWidget(tab)

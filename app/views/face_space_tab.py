@@ -132,6 +132,29 @@ class SdSlider(QWidget):
         self.slider.sliderReleased.connect(lambda: self.released.emit(self.sd()))
         self.slider.valueChanged.connect(self._on_value_change)
         self._quiet = False
+        self._tip = tooltip
+        #: (low, high) SD the population spans: a value outside is beyond the data, marked
+        self.data_range: tuple[float, float] | None = None
+
+    def set_data_range(self, low: float, high: float) -> None:
+        self.data_range = (float(low), float(high))
+        self.slider.setToolTip(f"{self._tip}. The faces it was learned from span "
+                               f"{low:+.2f} to {high:+.2f} SD; beyond that the face is "
+                               "extrapolated (marked amber)")
+
+    def beyond_data(self, sd: float | None = None) -> bool:
+        """Whether ``sd`` (default: the slider's value) is outside what the population spans."""
+        sd = self.sd() if sd is None else sd
+        r = self.data_range
+        return r is not None and not (r[0] - 1e-9 <= sd <= r[1] + 1e-9)
+
+    def show_value(self, text: str, sd: float) -> None:
+        """The value text, amber and marked when it is beyond the data."""
+        beyond = self.beyond_data(sd)
+        self.value_label.setText(text + (" · beyond the data" if beyond else ""))
+        self.value_label.setStyleSheet("color: #d08a00; font-weight: bold" if beyond else "")
+        self.value_label.setToolTip("Extrapolated: no face of the population is this far along "
+                                    "this slider" if beyond else "")
 
     def sd(self) -> float:
         return self.slider.value() / TICKS_PER_SD
@@ -401,8 +424,29 @@ class FaceSpaceTab(QWidget):
         s.moved.connect(lambda v, k=key, t=texture: self._on_slider(k, t, v, live=True))
         s.released.connect(lambda v, k=key, t=texture, tt=title: self._on_release(k, t, v, tt))
         s.stepped.connect(lambda v, k=key, t=texture, tt=title: self._on_step(k, t, v, tt))
+        span = self._data_span(key, texture)
+        if span is not None:
+            s.set_data_range(*span)
         sliders[key] = s
         form.addRow(s)
+
+    def _data_span(self, key: str, texture: bool) -> tuple[float, float] | None:
+        """(low, high) SD the population spans along slider ``key``: its faces' coefficients
+        for a component, their labels for an attribute."""
+        sp = self.space
+        space = sp.texture if texture else sp.shape
+        coef = sp.texture_coefficients if texture else sp.coefficients
+        if key.startswith("pc"):
+            if coef is None or coef.shape[1] <= int(key[2:]):
+                return None
+            col = np.asarray(coef)[:, int(key[2:])]
+            return float(col.min()), float(col.max())
+        a = space.attributes.get(key)
+        lab = np.asarray(sp.labels.get(key, []), dtype=np.float64)
+        lab = lab[np.isfinite(lab)]
+        if a is None or lab.size == 0:
+            return None
+        return a.to_sd(float(lab.min())), a.to_sd(float(lab.max()))
 
     # ------------------------------------------------------------------ design state
     def design_value(self) -> dict:
@@ -491,12 +535,12 @@ class FaceSpaceTab(QWidget):
             for key, s in sliders.items():
                 if key.startswith("pc"):
                     v = float(c[int(key[2:])])
-                    s.value_label.setText(f"{v:+.2f} SD")
+                    s.show_value(f"{v:+.2f} SD", v)
                 else:
                     a = space.attributes[key]
                     value = a.predict(c)
                     v = a.to_sd(value)
-                    s.value_label.setText(_attribute_text(a, value, v))
+                    s.show_value(_attribute_text(a, value, v), v)
                 if skip != (key, texture):
                     s.set_sd(v)
 

@@ -160,3 +160,28 @@ def test_drag_undo_save_reopen(window, qtbot, tmp_path, screenshot_dir):
     tab.reset_face()
     assert np.allclose(tab._cs, cs)
 
+
+
+def test_sliders_say_when_they_go_past_the_data(window, qtbot):
+    """Issue 25, item 15: a slider past what the population spans is marked, with the span in
+    its tooltip."""
+    tab = window.tab_pages["Face Space"]
+    window.tabs.setCurrentWidget(tab)
+    tab.build("builtin")
+    qtbot.waitUntil(lambda: tab.space is not None, timeout=20000)
+    s = tab.shape_sliders["pc0"]
+    lo, hi = s.data_range
+    col = tab.space.coefficients[:, 0]
+    assert (lo, hi) == pytest.approx((col.min(), col.max()))
+    assert "span" in s.slider.toolTip()
+    assert "beyond" not in s.value_label.text()
+    _drag(qtbot, s, min(hi + 0.5, s.slider.maximum() / face_space_tab.TICKS_PER_SD))
+    assert s.sd() > hi and "beyond the data" in s.value_label.text()
+    assert "d08a00" in s.value_label.styleSheet()
+    age = tab.shape_sliders["age"]
+    alo, ahi = age.data_range
+    ages = tab.space.labels["age"]
+    a = tab.space.shape.attributes["age"]
+    assert a.from_sd(alo) == pytest.approx(ages.min()) and a.from_sd(ahi) == pytest.approx(ages.max())
+    window.undo_stack.undo()
+    assert "beyond" not in s.value_label.text() and s.value_label.styleSheet() == ""
