@@ -59,6 +59,11 @@ class AnimateTab(QWidget):
         self._job = None
         self._audio_cache: dict[str, tuple[np.ndarray, int]] = {}
         self._rigs: dict[str, object] = {}           # loaded rigs by character ("default")
+        self._changed_characters: set[str] = set()
+        self._characters_timer = QTimer(self)
+        self._characters_timer.setSingleShot(True)
+        self._characters_timer.setInterval(0)
+        self._characters_timer.timeout.connect(self._apply_characters_change)
         self._generated_key = None
         self._generated = None
         self._shown_frame = -1
@@ -272,11 +277,18 @@ class AnimateTab(QWidget):
         self.commit(new, f"Speak as {self.character_combo.itemText(index)}")
 
     def _on_characters_change(self, name: str) -> None:
-        """A project character was saved, changed or removed: the chooser follows, and a
-        performance it speaks is loaded anew."""
-        self._rigs.pop(name, None)
+        """A project character was saved, changed or removed (one key of many at a time):
+        once the edit is done, the chooser follows and a performance it speaks is loaded
+        anew."""
+        self._changed_characters.add(name)
+        self._characters_timer.start()
+
+    def _apply_characters_change(self) -> None:
+        names, self._changed_characters = self._changed_characters, set()
+        for name in names:
+            self._rigs.pop(name, None)
         self._refresh_characters()
-        if self._rig_character == name and self.name is not None:
+        if self._rig_character in names and self.name is not None:
             self.rig, self._rig_character = None, None
             self.open_performance(self.name)
 

@@ -55,7 +55,6 @@ def window(make_window, tmp_path, monkeypatch, personalising):
     save_character(win.project, designed)
     save_character(win.project, Character("scanned", scan_t, weights=None, source="remesh"))
     win.project.set_dirty(False)
-    win.tab_pages["Animate"]._refresh_characters()
     win.tabs.setCurrentWidget(win.tab_pages["Animate"])
     win.lib_ids = others or refs[-1:]
     return win
@@ -74,6 +73,8 @@ def _choose(qtbot, tab, data):
 
 def test_choose_a_character_per_performance(window, qtbot, tmp_path, personalising):
     tab = window.tab_pages["Animate"]
+    # the characters stored in the project appear in the chooser by themselves
+    qtbot.waitUntil(lambda: tab.character_combo.findData("scanned") >= 0, timeout=5000)
     tsv = tmp_path / "ma.tsv"
     tsv.write_text(TSV)
     job = tab.generate(phonemes=str(tsv), show_dialog=False)
