@@ -14,7 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-from PySide6.QtCore import QSettings, Qt, QTimer
+from PySide6.QtCore import QEvent, QSettings, Qt, QTimer
 from PySide6.QtGui import QAction, QKeySequence, QUndoStack
 from PySide6.QtWidgets import (
     QApplication,
@@ -168,6 +168,7 @@ class MainWindow(QMainWindow):
 
         self._attach_project(self.project)
         self.show_scene()
+        self._watch_tab_contents()
         self.setMinimumSize(840, 600)  # viewer 480 + tabs 330 + handle; all shown from 1024 x 700
         self.resize(1280, 800)
         self._apply_default_split()
@@ -197,7 +198,34 @@ class MainWindow(QMainWindow):
         """The view shows the new tab's scene; a tab that needs more width than the tabs have
         gets it (from the viewer)."""
         self.show_scene()
+        self._fit_tabs()
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt API
+        """A tab's content asked for a new layout (a longer label, more rows): the tabs get
+        the width it needs now, not at the next tab change."""
+        if event.type() == QEvent.LayoutRequest and obj in getattr(self, "_watched_contents", ()):
+            self._fit_timer.start()
+        return super().eventFilter(obj, event)
+
+    def _watch_tab_contents(self) -> None:
+        self._watched_contents = set()
+        for page in self.tab_pages.values():
+            area = page if isinstance(page, QScrollArea) else page.findChild(
+                QScrollArea, "", Qt.FindDirectChildrenOnly)
+            content = area.widget() if area is not None else page
+            if content is not None:
+                content.installEventFilter(self)
+                self._watched_contents.add(content)
+        self._fit_timer = QTimer(self)
+        self._fit_timer.setSingleShot(True)
+        self._fit_timer.setInterval(0)
+        self._fit_timer.timeout.connect(self._fit_tabs)
+
+    def _fit_tabs(self) -> None:
+        """The tabs at least as wide as the current tab needs (taken from the viewer)."""
         need = self._tabs_min_width()
+        if need == self.tabs.minimumWidth() and self.splitter.sizes()[-1] >= need:
+            return
         self.tabs.setMinimumWidth(need)
         sizes = self.splitter.sizes()
         if len(sizes) == 2 and (sizes[1] < need or not self._user_split):

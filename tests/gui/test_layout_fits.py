@@ -17,6 +17,7 @@ from PySide6.QtWidgets import (
     QLabel,
     QLineEdit,
     QScrollArea,
+    QScrollBar,
     QWidget,
 )
 
@@ -43,6 +44,21 @@ def _shown_rect(w: QWidget, window) -> QRect | None:
     return r
 
 
+def _cut_sideways(w: QWidget, window) -> bool:
+    """Whether a scroll area that does not scroll sideways (no horizontal scroll bar shown)
+    hides part of ``w``'s width: the control runs past the edge of its tab."""
+    r = QRect(w.mapTo(window, w.rect().topLeft()), w.size())
+    p = w.parentWidget()
+    while p is not None and p is not window:
+        if isinstance(p, QScrollArea) and not p.horizontalScrollBar().isVisible():
+            vp = p.viewport()
+            v = QRect(vp.mapTo(window, vp.rect().topLeft()), vp.size())
+            if r.left() < v.left() - 1 or r.right() > v.right() + 1:
+                return True
+        p = p.parentWidget()
+    return False
+
+
 def _inside_scroll_area(w: QWidget, window) -> bool:
     p = w.parentWidget()
     while p is not None and p is not window:
@@ -56,7 +72,8 @@ def problems(window, page) -> list[str]:
     out = []
     controls = []
     for w in page.findChildren(QWidget):
-        if not isinstance(w, CONTROLS) or not w.isVisibleTo(window):
+        if not isinstance(w, CONTROLS) or isinstance(w, QScrollBar) \
+                or not w.isVisibleTo(window):
             continue
         if w.parentWidget() is not None and isinstance(w.parentWidget(), QAbstractSpinBox | QComboBox):
             continue                          # the line edit inside a spin box or combo
@@ -74,6 +91,8 @@ def problems(window, page) -> list[str]:
             out.append(f"{type(w).__name__} {name!r} cut: {w.width()} px of {hint.width()}")
         if w.height() < min(hint.height(), 18) - 1:
             out.append(f"{type(w).__name__} {name!r} squashed: {w.height()} px high")
+        if _cut_sideways(w, window):
+            out.append(f"{type(w).__name__} {name!r} runs past the right edge of its tab")
         r = _shown_rect(w, window)
         if r is not None and not _inside_scroll_area(w, window):
             tabs = page.parentWidget()
@@ -97,13 +116,16 @@ def test_no_control_cut_or_overlapping(make_window, qtbot, size):
     win = make_window(size=size)
     qtbot.wait(50)
     found = {}
-    # the Animate inspector as with a real speech model: its sliders carry long names
     from app.model.viseme_space.regions import _NAMES
 
     longest = max(_NAMES.values(), key=len)
-    win.tab_pages["Animate"]._name_components([f"{longest} (ref06)"] * 16)
     for title, page in win.tab_pages.items():
         win.tabs.setCurrentWidget(page)
+        if title == "Animate":
+            # as when a speech model loads while the tab is shown: the sliders get long names
+            # (the real model's "lip rounding + lips forward" are as long)
+            page._name_components([f"{longest} + {longest} (ref06)"] * 16)
+            qtbot.wait(50)
         for w in page.findChildren(QWidget):          # laid out as in use (not greyed out)
             if isinstance(w, CONTROLS):
                 w.setEnabled(True)
