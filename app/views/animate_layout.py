@@ -87,6 +87,9 @@ def build_ui(tab) -> None:
     tab.perf_combo.activated.connect(lambda i: tab.open_performance(
         tab.perf_combo.itemText(i)))
     tab.visemes_combo = QComboBox()
+    # wide enough for "visemes of ref00" however the row is shared
+    tab.visemes_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
+    tab.visemes_combo.setMinimumContentsLength(16)
     tab.visemes_combo.setToolTip("Whose visemes the face speaks with: its own (personalised "
                                   "from the reference persons) or those captured on one "
                                   "reference person")
@@ -160,6 +163,7 @@ def build_ui(tab) -> None:
     scroll.setWidgetResizable(True)
     scroll.setWidget(tab.timeline)
     scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+    scroll.setMinimumHeight(230)           # ruler, audio, words, phonemes, visemes, curves
     outer.addWidget(scroll, 3)
 
     bottom = QVBoxLayout()
