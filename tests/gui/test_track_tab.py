@@ -20,7 +20,7 @@ def take(track_take):
 
 @pytest.fixture
 def window(make_window):
-    return make_window(size=(1400, 1000))
+    return make_window(size=(1280, 800))          # the default window (README picture)
 
 
 def test_track_fix_fill_export(window, qtbot, take, tmp_path, screenshot_dir):
