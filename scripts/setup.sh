@@ -7,7 +7,8 @@ cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(xvfb xauth libxcb-icccm4 libxcb-keysyms1 libgl1 libegl1 libxkbcommon-x11-0
               libxcb-cursor0 libxcb-shape0 libxcb-randr0 libxcb-render-util0 libxcb-image0
-              libxcb-xinerama0 libfontconfig1 libdbus-1-3 espeak-ng sox)
+              libxcb-xinerama0 libfontconfig1 libdbus-1-3 espeak-ng sox
+              libportaudio2 libasound2-plugins pulseaudio pulseaudio-utils)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -40,11 +40,12 @@ from app.model.animation.playback import Playback
 from app.model.common.commands import SetValue
 from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
 from app.views.animate_layout import SLIDER_RANGE, SLIDER_STEPS, build_ui
+from app.views.animate_sound import SoundFollower
 from app.views.undo import push
 from app.views.workers import run_with_progress
 
 
-class AnimateTab(QWidget):
+class AnimateTab(SoundFollower, QWidget):
     """The Animate tab of ``window`` (a MainWindow: ``viewer``, ``project``, ``undo_stack``)."""
 
     def __init__(self, window):
@@ -404,13 +405,17 @@ class AnimateTab(QWidget):
         n = self.playback.n_frames
         self.time_label.setText(f"{t:6.3f} s · frame {frame + 1} / {n}")
         self._show_frame(frame)
+        self._follow_with_sound(t)
 
     def _on_play_state(self, playing: bool) -> None:
         self.play_button.setText("Pause" if playing else "Play")
         if playing:
             self._timer.start()
+            self._start_sound(self.playback.time)
         else:
             self._timer.stop()
+            if self.sound is not None:
+                self.sound.stop()
 
     def _on_snap_change(self, on: bool) -> None:
         self.timeline.snap = on
@@ -747,4 +752,6 @@ class AnimateTab(QWidget):
 
     def closeEvent(self, event) -> None:  # noqa: N802 - Qt API
         self.playback.pause()
+        if self.sound is not None:
+            self.sound.stop()
         super().closeEvent(event)

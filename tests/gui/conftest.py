@@ -26,9 +26,11 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(autouse=True)
 def _isolated_settings(tmp_path, monkeypatch):
-    """Keep QSettings and recent files inside the test's tmp folder (autosaves: tests/conftest.py)."""
+    """Keep QSettings and recent files inside the test's tmp folder (autosaves: tests/conftest.py);
+    no sound unless a test asks for it (tests/gui/test_sound.py starts its own audio server)."""
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.setenv("VISEME_STUDIO_NO_SOUND", "1")
 
 
 @pytest.fixture
