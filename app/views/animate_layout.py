@@ -61,9 +61,10 @@ def build_ui(tab) -> None:
     tab.file_button.setToolTip("New performance from a TextGrid, HTK/Festival .lab, "
                                 "TSV/CSV (start, end, phone in s) or espeak .pho file")
     tab.file_button.clicked.connect(tab._ask_phoneme_file)
-    tab.audio_button = QPushButton("Audio + transcript...")
-    tab.audio_button.setToolTip("New performance from a recording (WAV/FLAC) and a text "
-                                 "file of the words spoken in it (aligned to phonemes)")
+    tab.audio_button = QPushButton("Audio...")
+    tab.audio_button.setToolTip("New performance from a recording (WAV/FLAC): with a text "
+                                "file of the words spoken in it they are aligned; without "
+                                "one (Cancel) the words are recognised from the audio")
     tab.audio_button.clicked.connect(tab._ask_audio_transcript)
     tab.fps_spin = QDoubleSpinBox()
     tab.fps_spin.setRange(1.0, 240.0)

@@ -629,10 +629,10 @@ class AnimateTab(SoundFollower, QWidget):
                                                "Audio (*.wav *.flac *.ogg);;All files (*)")
         if not audio:
             return
-        text, _ = QFileDialog.getOpenFileName(self, "Transcript of the recording", "",
-                                              "Text (*.txt);;All files (*)")
-        if text:
-            self.generate(audio=audio, transcript=text)
+        text, _ = QFileDialog.getOpenFileName(
+            self, "Transcript of the recording (Cancel: recognise the words from the audio)", "",
+            "Text (*.txt);;All files (*)")
+        self.generate(audio=audio, transcript=text or None)
 
     def generate(self, *, text: str | None = None, phonemes: str | None = None,
                  audio: str | None = None, transcript: str | None = None,
@@ -664,8 +664,9 @@ class AnimateTab(SoundFollower, QWidget):
         self._refresh_list()
         self.timeline.doc = None                    # fit the new one
         self._show(doc, keep_view=False)
+        notes = doc.transcription.meta.get("notes") or []
         self._say(f"{doc.name}: {len(doc.transcription.visemes)} visemes, "
-                  f"{doc.end - doc.start:.2f} s")
+                  f"{doc.end - doc.start:.2f} s" + "".join(f"; {n}" for n in notes[:2]))
 
     def _ask_export(self, suffix: str) -> None:
         if self.doc is None:
