@@ -9,6 +9,9 @@
 * The quality strip (one row per dot, one column per frame) and the gap list show where dots
   were not tracked; **Fill gaps** (Ctrl+Shift+F) fills them from the neighbouring dots.
 * **Export C3D** (Ctrl+Shift+E): lift the dots to 3D through the depth frames, write C3D or CSV.
+* The clean-up row (:mod:`app.views.track_cleanup`): fix a start-frame assignment, swap two
+  dots from a frame on, delete and fill a stretch, jump to the next doubtful sample (N), import
+  C3D/CSV markers; the current frame's dots in 3D in the viewer.
 
 The tracking session is part of the project (saved with it, reopened in this tab): the take
 (``track/take``, a file reference relative to the project), the tracks (``track/positions``,
@@ -34,7 +37,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.capture.track import FILLED, MISSING, PREDICTED, TRACKED, Tracks
+from app.capture.track import DOUBTFUL, FILLED, MISSING, PREDICTED, TRACKED, Tracks
 from app.io.project.document import register_array_schema, register_value_schema
 from app.io.project.file_refs import check_ref, file_ref, resolve_ref
 from app.model.common.commands import DeleteKey, Macro, SetArray, SetValue
@@ -62,13 +65,15 @@ def _check_session(value) -> str | None:
 
 register_value_schema(TAKE_KEY, check_ref)
 register_value_schema(SESSION_KEY, _check_session)
-register_array_schema(POSITIONS_KEY, dtypes=["float64"], shape=[None, None, 2],
-                      description="tracked dots per frame (u, v) px, NaN where missing")
+register_array_schema(POSITIONS_KEY, dtypes=["float64"], shape=[None, None, None],
+                      description="tracked dots per frame: (u, v) px, or (x, y, z) mm for "
+                                  "imported markers; NaN where missing")
 register_array_schema(FLAGS_KEY, dtypes=["uint8"], shape=[None, None],
                       description="state of each tracked dot per frame")
 
 FLAG_COLOURS = {TRACKED: QColor(60, 220, 90), PREDICTED: QColor(255, 160, 30),
-                FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90)}
+                FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90),
+                DOUBTFUL: QColor(235, 40, 200)}
 
 
 class FrameView(QWidget):
@@ -154,7 +159,8 @@ class FrameView(QWidget):
         i = self.dot_at(ev.position())
         if i is not None and self.flags is not None:
             state = {TRACKED: "tracked", PREDICTED: "predicted from its neighbours",
-                     FILLED: "gap filled", MISSING: "missing"}[int(self.flags[i])]
+                     FILLED: "gap filled", MISSING: "missing",
+                     DOUBTFUL: "doubtful identity (check it)"}[int(self.flags[i])]
             u, v = self.points[i]
             self.setToolTip(f"{self.names[i]}: {state} at ({u:.1f}, {v:.1f}) px")
         else:
@@ -177,7 +183,8 @@ class QualityStrip(QWidget):
         super().__init__(parent)
         self.setMinimumHeight(90)
         self.setToolTip("Per-dot quality over time: green tracked, orange predicted from the "
-                        "neighbours, blue filled, grey missing")
+                        "neighbours, blue filled, grey missing, magenta doubtful (the identity "
+                        "check flagged it; N jumps to the next one)")
         self.flags: np.ndarray | None = None
         self.frame = 0
         self._img: QImage | None = None
@@ -185,7 +192,7 @@ class QualityStrip(QWidget):
     def set_flags(self, flags: np.ndarray | None) -> None:
         self.flags = flags
         if flags is not None:
-            lut = np.zeros((4, 3), np.uint8)
+            lut = np.zeros((len(FLAG_COLOURS), 3), np.uint8)
             for f, c in FLAG_COLOURS.items():
                 lut[f] = (c.red(), c.green(), c.blue())
             self._rgb = np.ascontiguousarray(lut[flags.T])         # (K, T, 3)
@@ -218,6 +225,15 @@ class TrackTab(QWidget):
         self.tracks: Tracks | None = None
         self.job = None
         self._project = None
+        self._track_dirty = False
+        # redraw after an edit (push, undo, redo) is complete: the stack's index moved
+        from PySide6.QtCore import QTimer
+
+        self._sync_timer = QTimer(self)
+        self._sync_timer.setSingleShot(True)
+        self._sync_timer.setInterval(0)
+        self._sync_timer.timeout.connect(self._sync_if_dirty)
+        window.undo_stack.indexChanged.connect(self._sync_if_dirty)
         lay = QVBoxLayout(self)
         row = QHBoxLayout()
         self.open_button = QPushButton("Open take...")
@@ -276,6 +292,9 @@ class TrackTab(QWidget):
         for key, fn in (("Ctrl+Shift+O", self._ask_open), ("Ctrl+Shift+T", self.track),
                         ("Ctrl+Shift+F", self.fill), ("Ctrl+Shift+E", self._ask_export)):
             QShortcut(QKeySequence(key), self, fn, context=Qt.WidgetWithChildrenShortcut)
+        from app.views.track_cleanup import install_cleanup
+
+        self.cleanup = install_cleanup(self)        # fix start, swap, delete + fill, import
         self._update_enabled()
 
     # ------------------------------------------------------------------ state
@@ -292,36 +311,66 @@ class TrackTab(QWidget):
         self._sync_from_project()
 
     def on_project_change(self, key: str = "") -> None:
+        """A track key changed: redrawn once the whole edit is done (an edit sets several keys
+        one after the other, and the states in between do not go together)."""
         if key.startswith("track/"):
+            self._track_dirty = True
+            self._sync_timer.start()
+
+    def _sync_if_dirty(self, *_args) -> None:
+        if getattr(self, "_track_dirty", False):
             self._sync_from_project()
 
     def _sync_from_project(self) -> None:
         """Redraw from the project: the take (opened again if it changed) and the tracks."""
+        self._track_dirty = False
+        self._sync_timer.stop()
         project = self._project
         ref = project.get_value(TAKE_KEY) if project is not None else None
-        if ref is None:
+        session = project.get_value(SESSION_KEY) if project is not None else None
+        imported = isinstance(session, dict) and bool(session.get("imported"))
+        if ref is None and not imported:
             self.source, self.tracks, self.result = None, None, None
             self.view.set_frame(None)
             self.view.image = None
             self.info.setText("")
             self.refresh()
             return
-        path = resolve_ref(ref, project.path)
-        if self.source is None or Path(self.source.path) != path:
-            if not self._open_source(path):
-                self.source, self.tracks = None, None
-                self.refresh()
-                return
-        session = project.get_value(SESSION_KEY)
+        if ref is None:                       # markers imported from a file: no frames
+            self.source, self.result = None, None
+        else:
+            path = resolve_ref(ref, project.path)
+            if self.source is None or Path(self.source.path) != path:
+                if not self._open_source(path):
+                    self.source, self.tracks = None, None
+                    self.refresh()
+                    return
         pos, flags = project.get_array(POSITIONS_KEY, None), project.get_array(FLAGS_KEY, None)
         if session is None or pos is None or flags is None:
             self.tracks = None
         else:
             self.tracks = Tracks(np.array(pos, dtype=np.float64), np.array(flags, np.uint8),
                                  np.array(session["names"]), float(session["fps"]),
-                                 int(session["start"]))
+                                 int(session["start"]),
+                                 meta={"imported": True} if imported else {})
+            if imported:
+                self.slider.setRange(0, self.tracks.n_frames - 1)
             self.info.setText(str(session.get("summary", "")))
         self.refresh()
+
+    def push_tracks(self, new, text: str) -> None:
+        """One undoable project edit: the tracks' positions and flags become ``new``."""
+        pos, flags = new
+        self._push(text, {}, {POSITIONS_KEY: np.asarray(pos, np.float64),
+                              FLAGS_KEY: np.asarray(flags, np.uint8)})
+
+    def push_imported(self, tracks, path, summary: str) -> None:
+        """Markers imported from ``path`` become the project's session (no take): one step."""
+        session = {"names": [str(n) for n in tracks.names], "start": int(tracks.start),
+                   "fps": float(tracks.fps), "summary": summary, "imported": str(path)}
+        self._push(f"Import {Path(path).name}", {SESSION_KEY: session},
+                   {POSITIONS_KEY: np.asarray(tracks.positions, np.float64),
+                    FLAGS_KEY: np.asarray(tracks.flags, np.uint8)}, delete=(TAKE_KEY,))
 
     def _open_source(self, path) -> bool:
         from app.capture.frames import open_source
@@ -381,9 +430,12 @@ class TrackTab(QWidget):
         self.gaps.blockSignals(False)
         self.show_frame(self.slider.value())
         self._update_enabled()
+        self.cleanup.refresh()
 
     def show_frame(self, i: int) -> None:
         if self.source is None:
+            if self.tracks is not None:             # imported markers: a front view
+                self.cleanup.show_markers(i)
             return
         self.frame_label.setText(f"frame {i} ({i / self.source.fps:.2f} s)")
         pts = flags = names = None
@@ -455,7 +507,9 @@ class TrackTab(QWidget):
         summary = (f"{a.n_assigned} of {len(a.index)} dots assigned (median confidence "
                    f"{np.median(a.confidence[a.index >= 0]):.2f}); tracked "
                    f"{100 * sh['tracked']:.1f} %, predicted {100 * sh['predicted']:.1f} %, "
-                   f"missing {100 * sh['missing']:.1f} % of the samples")
+                   f"missing {100 * sh['missing']:.1f} %, doubtful "
+                   f"{100 * sh['doubtful']:.1f} % of the samples"
+                   + "".join(f". Note: {n}" for n in getattr(result, "notes", ())))
         session = {"names": [str(n) for n in tr.names], "start": int(tr.start),
                    "fps": float(tr.fps), "summary": summary}
         self._push("Track dots", {SESSION_KEY: session},
@@ -468,7 +522,7 @@ class TrackTab(QWidget):
         self.window.show_error("Tracking failed", str(err))
 
     def move_dot(self, dot: int, u: float, v: float) -> None:
-        if self.tracks is None:
+        if self.tracks is None or self.source is None or self.tracks.positions.shape[2] != 2:
             return
         from app.capture.cleanup import retrack_dot
 
@@ -526,6 +580,10 @@ def _export_job(source, tracks, path, progress=None):
     from app.capture.lift import lift_tracks
     from app.io.markers import MarkerSet, write_c3d, write_csv
 
-    pts = lift_tracks(source, tracks, progress=progress)
-    ms = MarkerSet(list(tracks.names), pts, tracks.flags, source.fps)
+    if tracks.positions.shape[2] == 3:          # imported markers: already 3D
+        pts = tracks.positions
+    else:
+        pts = lift_tracks(source, tracks, progress=progress)
+    ms = MarkerSet(list(tracks.names), pts, tracks.flags,
+                   source.fps if source is not None else tracks.fps)
     return (write_csv if Path(path).suffix.lower() == ".csv" else write_c3d)(ms, path)
