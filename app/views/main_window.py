@@ -14,7 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-from PySide6.QtCore import QSettings, Qt, QTimer
+from PySide6.QtCore import QEvent, QSettings, Qt, QTimer
 from PySide6.QtGui import QAction, QKeySequence, QUndoStack
 from PySide6.QtWidgets import (
     QApplication,
@@ -151,6 +151,9 @@ class MainWindow(QMainWindow):
         splitter.splitterMoved.connect(self._on_splitter_moved)
         self.tabs.currentChanged.connect(self._on_tab_change)
         self._rewriting_template = False
+        # the shared 3D view shows the current tab's scene: see show_scene()
+        self._scene_page: QWidget | None = None
+        self._cameras: dict[int, object] = {}
 
         self._template_label = QLabel()
         self.statusBar().addPermanentWidget(self._template_label)
@@ -164,6 +167,8 @@ class MainWindow(QMainWindow):
         self._autosave_timer.start()
 
         self._attach_project(self.project)
+        self.show_scene()
+        self._watch_tab_contents()
         self.setMinimumSize(840, 600)  # viewer 480 + tabs 330 + handle; all shown from 1024 x 700
         self.resize(1280, 800)
         self._apply_default_split()
@@ -177,7 +182,9 @@ class MainWindow(QMainWindow):
         need = max(TABS_MIN_WIDTH, self.tabs.tabBar().sizeHint().width() + 8)
         page = self.tabs.currentWidget()
         if page is not None:
-            area = page if isinstance(page, QScrollArea) else page.findChild(QScrollArea)
+            # the page's own scroll area (a direct child), not one of its lists
+            area = page if isinstance(page, QScrollArea) else page.findChild(
+                QScrollArea, "", Qt.FindDirectChildrenOnly)
             if area is not None and area.widget() is not None:
                 inner = area.widget().minimumSizeHint().width()
                 extra = area.verticalScrollBar().sizeHint().width() + 2 * area.frameWidth()
@@ -188,8 +195,37 @@ class MainWindow(QMainWindow):
         return need
 
     def _on_tab_change(self, *_args) -> None:
-        """A tab that needs more width than the tabs have gets it (from the viewer)."""
+        """The view shows the new tab's scene; a tab that needs more width than the tabs have
+        gets it (from the viewer)."""
+        self.show_scene()
+        self._fit_tabs()
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt API
+        """A tab's content asked for a new layout (a longer label, more rows): the tabs get
+        the width it needs now, not at the next tab change."""
+        if event.type() == QEvent.LayoutRequest and obj in getattr(self, "_watched_contents", ()):
+            self._fit_timer.start()
+        return super().eventFilter(obj, event)
+
+    def _watch_tab_contents(self) -> None:
+        self._watched_contents = set()
+        for page in self.tab_pages.values():
+            area = page if isinstance(page, QScrollArea) else page.findChild(
+                QScrollArea, "", Qt.FindDirectChildrenOnly)
+            content = area.widget() if area is not None else page
+            if content is not None:
+                content.installEventFilter(self)
+                self._watched_contents.add(content)
+        self._fit_timer = QTimer(self)
+        self._fit_timer.setSingleShot(True)
+        self._fit_timer.setInterval(0)
+        self._fit_timer.timeout.connect(self._fit_tabs)
+
+    def _fit_tabs(self) -> None:
+        """The tabs at least as wide as the current tab needs (taken from the viewer)."""
         need = self._tabs_min_width()
+        if need == self.tabs.minimumWidth() and self.splitter.sizes()[-1] >= need:
+            return
         self.tabs.setMinimumWidth(need)
         sizes = self.splitter.sizes()
         if len(sizes) == 2 and (sizes[1] < need or not self._user_split):
@@ -217,6 +253,48 @@ class MainWindow(QMainWindow):
         super().resizeEvent(event)
         if not self._user_split:  # keep the default proportions until the user drags
             self._apply_default_split(self.centralWidget().width() or self.width())
+
+    # ------------------------------------------------------------------ the shared 3D view
+    def owns_view(self, page: QWidget) -> bool:
+        """Whether ``page`` (a tab) is the one the 3D view shows: a tab draws into the view only
+        then, and shows its scene again in :meth:`enter_view` when it becomes current."""
+        return self.tabs.currentWidget() is page
+
+    def show_scene(self, *, force: bool = False) -> None:
+        """Show the current tab's scene in the 3D view. The tab left behind takes its own
+        objects out (``leave_view``) and keeps its camera; the view is reset to the project's
+        template at rest (no deformation, heat map or hidden skin left over), then the new tab
+        draws what it has (``enter_view``) and gets its camera back."""
+        page = self.tabs.currentWidget()
+        old = self._scene_page
+        if page is old and not force:
+            return
+        plotter = self.viewer.plotter
+        if old is not None:
+            if hasattr(old, "leave_view"):
+                old.leave_view()
+            self._cameras[id(old)] = plotter.camera_position
+        self._scene_page = page
+        self._show_project_template()
+        if page is not None and hasattr(page, "enter_view"):
+            page.enter_view()
+        camera = self._cameras.get(id(page))
+        if camera is not None and not force:
+            plotter.camera_position = camera
+        self.viewer.request_render()
+
+    def _show_project_template(self) -> None:
+        template = self.project_template()
+        self.viewer.set_template(template)
+        self.viewer.set_skin(None)
+
+    def project_template(self) -> Template:
+        """The template the project works on (the built-in head when its file cannot be read:
+        the error is shown once, by :meth:`_refresh_template`)."""
+        try:
+            return self._load_template(self.current_template_path())
+        except UserError:
+            return self._load_template(BUILTIN)
 
     # ------------------------------------------------------------------ menus
     def _action(self, text: str, slot, shortcut=None, tip: str = "") -> QAction:
@@ -273,7 +351,20 @@ class MainWindow(QMainWindow):
         view_menu.addMenu(self.viewer.parts_menu)
 
         help_menu = bar.addMenu("&Help")
+        self.act_guide = self._action("&User Guide", self.show_user_guide, QKeySequence.HelpContents,
+                                      "The user guide: the README and the documentation pages")
+        help_menu.addAction(self.act_guide)
         help_menu.addAction(self._action("&About Viseme Studio", self._about))
+
+    def show_user_guide(self):
+        """Help > User Guide (F1): the documentation pages, rendered; returns the window."""
+        from app.views.user_guide import UserGuide
+
+        if getattr(self, "_guide", None) is None:
+            self._guide = UserGuide(self)
+        self._guide.show()
+        self._guide.raise_()
+        return self._guide
 
     def _about(self) -> None:
         QMessageBox.about(self, "About Viseme Studio",
@@ -386,12 +477,16 @@ class MainWindow(QMainWindow):
 
     def _save_to(self, path: Path | None) -> bool:
         before = template_value(self.project)
+        refs_before: dict[str, object] = {}
         if path is not None:
             self._store_template_relative_to(path)
+            refs_before = self._store_file_refs_relative_to(path)
         try:
             self.project.save(path)
         except (UserError, OSError) as err:
             self._set_template_value_quietly(before)
+            for key, value in refs_before.items():
+                self.set_value_quietly(key, value)
             self.show_error("Cannot save project", str(err))
             return False
         self.undo_stack.setClean()
@@ -408,6 +503,33 @@ class MainWindow(QMainWindow):
         value = template_value(self.project)
         self._set_template_value_quietly(
             stored_template(value, self.project.path, with_suffix(target)))
+
+    def _store_file_refs_relative_to(self, target: Path) -> dict[str, object]:
+        """Before saving to a new folder: the tabs' file references (a take, a scan) relative
+        to it. Returns the values before, to put back if the save fails."""
+        from app.io.project.document import with_suffix
+        from app.io.project.file_refs import check_ref, rebase_ref
+
+        before = {}
+        for page in self.tab_pages.values():
+            for key in getattr(page, "FILE_REF_KEYS", ()):
+                ref = self.project.get_value(key)
+                if ref is None or check_ref(ref) is not None:
+                    continue
+                before[key] = ref
+                self.set_value_quietly(key, {**ref, **rebase_ref(ref, self.project.path,
+                                                                 with_suffix(target))})
+        return before
+
+    def set_value_quietly(self, key: str, value) -> None:
+        """Store the same thing under another spelling (a path made relative): not an undo
+        step and no unsaved-work mark of its own."""
+        if value == self.project.get_value(key):
+            return
+        was_dirty = self.project.dirty
+        self.project.set_value(key, value)
+        if not was_dirty:
+            self.project.set_dirty(False)
 
     def _set_template_value_quietly(self, value: str) -> None:
         """Store the same template under another spelling: no redraw, no unsaved-work mark."""
@@ -544,8 +666,11 @@ class MainWindow(QMainWindow):
         except UserError as err:
             self.show_error("Cannot show template", str(err))
             template = self._load_template(BUILTIN)
-        if self.viewer.template is not template:
-            self.viewer.set_template(template)
+        if self._scene_page is None or not hasattr(self._scene_page, "enter_view"):
+            if self.viewer.template is not template:
+                self.viewer.set_template(template)
+        else:                    # the tab's scene is drawn on the project's template: again
+            self.show_scene(force=True)
         n_parts = len(template.parts)
         self._template_label.setText(
             f"{template.name}: {template.n_vertices} skin vertices, {n_parts} parts, "

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtCore import QEvent, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QFont, QPainter, QPainterPath, QPen
-from PySide6.QtWidgets import QSizePolicy, QWidget
+from PySide6.QtWidgets import QSizePolicy, QToolTip, QWidget
 
 from app.errors import UserError
 from app.model.animation import edits as te
@@ -52,6 +52,8 @@ class TimelineView(QWidget):
     edited = Signal(object, str)
     failed = Signal(str)
     selection_changed = Signal()
+    #: the "+ emotion" lane was clicked: add an emotion from this time (s)
+    add_emotion_requested = Signal(float)
 
     def __init__(self, playback, parent: QWidget | None = None):
         super().__init__(parent)
@@ -67,6 +69,8 @@ class TimelineView(QWidget):
         self.selected: list[int] = []
         self.selected_keys: list[tuple[int, int]] = []
         self.highlight: int | None = None
+        #: the Viseme Space components' names ("jaw opening", ...), for the curves' legend
+        self.component_names: list[str] = []
         self._drag = None
         self.setFocusPolicy(Qt.StrongFocus)
         self.setMouseTracking(True)
@@ -74,7 +78,8 @@ class TimelineView(QWidget):
         self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Expanding)
         self.setToolTip("Wheel: zoom · Shift+wheel or middle-drag: pan · drag a viseme to "
                         "retime it, its edge to move the boundary · double-click an emotion "
-                        "lane to add a key")
+                        "lane to add a key · click the '+ emotion' lane to add the emotion "
+                        "chosen in the Emotion box there")
         playback.subscribe(self._on_time_change)
 
     # ------------------------------------------------------------------------------ content
@@ -206,6 +211,11 @@ class TimelineView(QWidget):
         for key, title, _ in LANES:
             r = self.lane_rect(key)
             p.drawText(QRectF(6, r.top(), HEADER - 8, r.height()), Qt.AlignVCenter, title)
+            j = self.highlight
+            if key == "curves" and j is not None and j < len(self.component_names):
+                p.setPen(component_colour(j))             # the highlighted curve's name
+                p.drawText(QRectF(6, r.center().y() + 10, HEADER - 8, r.height() / 2 - 12),
+                           Qt.AlignTop | Qt.TextWordWrap, f"{j + 1} {self.component_names[j]}")
             p.setPen(QColor("#3a3e46"))
             p.drawLine(QPointF(0, r.bottom()), QPointF(self.width(), r.bottom()))
             p.setPen(QColor("#c8ccd4"))
@@ -385,18 +395,28 @@ class TimelineView(QWidget):
         return "none"
 
     def viseme_at(self, x: float) -> tuple[int, str] | None:
-        """(instance, "start" | "end" | "body") under ``x``, or None."""
+        """(instance, "start" | "end" | "body") under ``x``, or None. The clip drawn under the
+        pointer wins: its body, or one of its edges when it is wide enough to have edges; a
+        short clip's middle is never its neighbour's edge. Off every clip, an edge within
+        ``EDGE_PX`` is still caught."""
         if self.doc is None:
             return None
-        for i, v in enumerate(self.doc.instances()):
-            x0, x1 = self.x_of(v.start), self.x_of(v.end)
-            if x0 - EDGE_PX <= x <= x1 + EDGE_PX:
-                if abs(x - x0) <= EDGE_PX and x1 - x0 > 3 * EDGE_PX:
+        spans = [(self.x_of(v.start), self.x_of(v.end)) for v in self.doc.instances()]
+        inside = [i for i, (x0, x1) in enumerate(spans) if x0 <= x <= x1]
+        if inside:       # on a shared boundary: the clip whose middle is nearer
+            i = min(inside, key=lambda k: abs(x - 0.5 * (spans[k][0] + spans[k][1])))
+            x0, x1 = spans[i]
+            if x1 - x0 > 3 * EDGE_PX:
+                if x - x0 <= EDGE_PX:
                     return i, "start"
-                if abs(x - x1) <= EDGE_PX and x1 - x0 > 3 * EDGE_PX:
+                if x1 - x <= EDGE_PX:
                     return i, "end"
-                if x0 <= x <= x1:
-                    return i, "body"
+            return i, "body"
+        for i, (x0, x1) in enumerate(spans):
+            if x0 - EDGE_PX <= x < x0:
+                return (i, "start") if x1 - x0 > 3 * EDGE_PX else (i, "body")
+            if x1 < x <= x1 + EDGE_PX:
+                return (i, "end") if x1 - x0 > 3 * EDGE_PX else (i, "body")
         return None
 
     def key_at(self, track: int, pos: QPointF) -> int | None:
@@ -432,9 +452,16 @@ class TimelineView(QWidget):
         if event.button() == Qt.MiddleButton:
             self._drag = ("pan", pos.x(), self.t0)
             return
-        if event.button() != Qt.LeftButton or pos.x() < HEADER:
+        if event.button() != Qt.LeftButton:
             return
         lane = self.lane_at(pos.y())
+        if isinstance(lane, tuple) and lane[1] == len(self.doc.emotions):
+            # the "+ emotion" lane: its title adds at the playhead, the lane where clicked
+            t = self.playback.time if pos.x() < HEADER else self.snap_time(self.t_of(pos.x()))
+            self.add_emotion_requested.emit(t)
+            return
+        if pos.x() < HEADER:
+            return
         shift = bool(event.modifiers() & Qt.ShiftModifier)
         if lane == "ruler" and shift:
             self._drag = ("loop", self.snap_time(self.t_of(pos.x())))
@@ -473,6 +500,21 @@ class TimelineView(QWidget):
                 self._drag = ("key", track, k, self.doc, None)
                 self.selection_changed.emit()
         self.update()
+
+    def curves_legend(self) -> str:
+        """The legend of the curves lane (rich text): each component's number, colour, name."""
+        rows = "".join(f'<tr><td style="color:{component_colour(j).name()}">&#9632; {j + 1}'
+                       f"</td><td>{name}</td></tr>"
+                       for j, name in enumerate(self.component_names))
+        return ("<b>Viseme Space components</b> (generated dashed, edited solid)"
+                f"<table>{rows}</table>")
+
+    def event(self, ev) -> bool:  # noqa: D401 - Qt API
+        if ev.type() == QEvent.ToolTip and self.component_names and \
+                self.lane_at(ev.pos().y()) == "curves":
+            QToolTip.showText(ev.globalPos(), self.curves_legend(), self)
+            return True
+        return super().event(ev)
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802 - Qt API
         pos = event.position()

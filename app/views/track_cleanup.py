@@ -181,10 +181,7 @@ class CleanupPanel(QWidget):
 
     # ------------------------------------------------------------------ the edits
     def _push(self, new, text: str) -> None:
-        from app.capture.edits import EditTracks
-        from app.views.undo import push
-
-        push(self.tab.window.undo_stack, EditTracks(self.tab, new, text))
+        self.tab.push_tracks(new, text)          # a project edit: saved with the session
 
     def fix_start(self, dot: int, uv) -> None:
         from app.capture.cleanup import fix_start_assignment
@@ -243,10 +240,8 @@ class CleanupPanel(QWidget):
         from pathlib import Path
 
         from app.capture.cleanup import markers_to_tracks
-        from app.capture.edits import ReplaceTake
         from app.errors import UserError
         from app.io.markers import read_c3d, read_csv
-        from app.views.undo import push
         try:
             if Path(path).suffix.lower() not in (".c3d", ".csv"):
                 raise UserError(f"{path}: expected a .c3d or .csv marker file")
@@ -256,10 +251,9 @@ class CleanupPanel(QWidget):
             return
         tracks = markers_to_tracks(ms)
         self.tab.slider.setRange(0, tracks.n_frames - 1)
-        push(self.tab.window.undo_stack, ReplaceTake(self.tab, tracks, None,
-                                                     f"Import {Path(path).name}"))
-        self.tab.info.setText(f"{Path(path).name}: {len(ms.labels)} markers, {ms.n_frames} "
-                              f"frames at {ms.rate:g} Hz (3D, mm; drawn from the front)")
+        self.tab.push_imported(tracks, path, f"{Path(path).name}: {len(ms.labels)} markers, "
+                               f"{ms.n_frames} frames at {ms.rate:g} Hz (3D, mm; drawn from the "
+                               "front)")
 
     # ------------------------------------------------------------------ drawing
     def show_markers(self, i: int) -> None:

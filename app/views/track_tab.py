@@ -13,10 +13,15 @@
   dots from a frame on, delete and fill a stretch, jump to the next doubtful sample (N), import
   C3D/CSV markers; the current frame's dots in 3D in the viewer.
 
-The tracks are tab state (undoable through the window's undo stack), not project data.
+The tracking session is part of the project (saved with it, reopened in this tab): the take
+(``track/take``, a file reference relative to the project), the tracks (``track/positions``,
+``track/flags``) and how they were made (``track/session``: dot names, start frame, frame
+rate, summary). Tracking, a moved dot and filled gaps are each one undoable project edit.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import QPointF, Qt, Signal
@@ -32,8 +37,39 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.capture.edits import EditTracks
 from app.capture.track import DOUBTFUL, FILLED, MISSING, PREDICTED, TRACKED, Tracks
+from app.io.project.document import register_array_schema, register_value_schema
+from app.io.project.file_refs import check_ref, file_ref, resolve_ref
+from app.model.common.commands import DeleteKey, Macro, SetArray, SetValue
+
+TAKE_KEY = "track/take"
+SESSION_KEY = "track/session"
+POSITIONS_KEY = "track/positions"
+FLAGS_KEY = "track/flags"
+
+
+def _check_session(value) -> str | None:
+    if not isinstance(value, dict):
+        return "expected {names, start, fps, summary}"
+    names = value.get("names")
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        return "field 'names' must be the list of dot names"
+    if not isinstance(value.get("start"), int) or isinstance(value.get("start"), bool) \
+            or value["start"] < 0:
+        return "field 'start' must be a frame number"
+    fps = value.get("fps")
+    if not isinstance(fps, int | float) or isinstance(fps, bool) or not 0 < fps < 10_000:
+        return "field 'fps' must be a frame rate"
+    return None
+
+
+register_value_schema(TAKE_KEY, check_ref)
+register_value_schema(SESSION_KEY, _check_session)
+register_array_schema(POSITIONS_KEY, dtypes=["float64"], shape=[None, None, None],
+                      description="tracked dots per frame: (u, v) px, or (x, y, z) mm for "
+                                  "imported markers; NaN where missing")
+register_array_schema(FLAGS_KEY, dtypes=["uint8"], shape=[None, None],
+                      description="state of each tracked dot per frame")
 
 FLAG_COLOURS = {TRACKED: QColor(60, 220, 90), PREDICTED: QColor(255, 160, 30),
                 FILLED: QColor(70, 150, 255), MISSING: QColor(90, 90, 90),
@@ -175,10 +211,12 @@ class QualityStrip(QWidget):
         qp.drawLine(QPointF(x, 0), QPointF(x, self.height()))
 
 
-TracksEdit = EditTracks          # one undoable edit of the tab's tracks (app.capture.edits)
-
-
 class TrackTab(QWidget):
+    """The Track page of the main window (see the module docstring)."""
+
+    #: project values that reference files (made relative to the project when it is saved)
+    FILE_REF_KEYS = (TAKE_KEY,)
+
     def __init__(self, window):
         super().__init__(window)
         self.window = window
@@ -186,11 +224,25 @@ class TrackTab(QWidget):
         self.result = None
         self.tracks: Tracks | None = None
         self.job = None
+        self._project = None
+        self._track_dirty = False
+        # redraw after an edit (push, undo, redo) is complete: the stack's index moved
+        from PySide6.QtCore import QTimer
+
+        self._sync_timer = QTimer(self)
+        self._sync_timer.setSingleShot(True)
+        self._sync_timer.setInterval(0)
+        self._sync_timer.timeout.connect(self._sync_if_dirty)
+        window.undo_stack.indexChanged.connect(self._sync_if_dirty)
         lay = QVBoxLayout(self)
         row = QHBoxLayout()
         self.open_button = QPushButton("Open take...")
         self.open_button.setToolTip("Open a recording folder: frames/, depth/, camera.json "
                                     "(Ctrl+Shift+O)")
+        self.library_button = QPushButton("Library take...")
+        self.library_button.setToolTip("Open a take of the built-in reference library (a "
+                                       "person reading a sentence), rendered on first use")
+        self.library_button.clicked.connect(self._ask_library_take)
         self.track_button = QPushButton("Track")
         self.track_button.setToolTip("Detect the dots in the current frame (face neutral), "
                                      "assign them to the layout and track them through the take "
@@ -201,8 +253,14 @@ class TrackTab(QWidget):
         self.export_button = QPushButton("Export C3D...")
         self.export_button.setToolTip("Lift the dots to 3D (mm, camera frame) through the depth "
                                       "frames and write C3D or CSV (Ctrl+Shift+E)")
-        for b in (self.open_button, self.track_button, self.fill_button, self.export_button):
+        for b in (self.open_button, self.library_button):
             row.addWidget(b)
+        row.addStretch(1)
+        lay.addLayout(row)
+        row = QHBoxLayout()
+        for b in (self.track_button, self.fill_button, self.export_button):
+            row.addWidget(b)
+        row.addStretch(1)
         lay.addLayout(row)
         self.view = FrameView()
         lay.addWidget(self.view, 1)
@@ -246,21 +304,119 @@ class TrackTab(QWidget):
         self.fill_button.setEnabled(self.tracks is not None and not busy)
         self.export_button.setEnabled(self.tracks is not None and not busy)
 
-    def open_take(self, path) -> None:
+    # ------------------------------------------------------------------ project
+    def attach_project(self, project) -> None:
+        """Follow ``project``: its tracking session (if any) comes back in the tab."""
+        self._project = project
+        self._sync_from_project()
+
+    def on_project_change(self, key: str = "") -> None:
+        """A track key changed: redrawn once the whole edit is done (an edit sets several keys
+        one after the other, and the states in between do not go together)."""
+        if key.startswith("track/"):
+            self._track_dirty = True
+            self._sync_timer.start()
+
+    def _sync_if_dirty(self, *_args) -> None:
+        if getattr(self, "_track_dirty", False):
+            self._sync_from_project()
+
+    def _sync_from_project(self) -> None:
+        """Redraw from the project: the take (opened again if it changed) and the tracks."""
+        self._track_dirty = False
+        self._sync_timer.stop()
+        project = self._project
+        ref = project.get_value(TAKE_KEY) if project is not None else None
+        session = project.get_value(SESSION_KEY) if project is not None else None
+        imported = isinstance(session, dict) and bool(session.get("imported"))
+        if ref is None and not imported:
+            self.source, self.tracks, self.result = None, None, None
+            self.view.set_frame(None)
+            self.view.image = None
+            self.info.setText("")
+            self.refresh()
+            return
+        if ref is None:                       # markers imported from a file: no frames
+            self.source, self.result = None, None
+        else:
+            path = resolve_ref(ref, project.path)
+            if self.source is None or Path(self.source.path) != path:
+                if not self._open_source(path):
+                    self.source, self.tracks = None, None
+                    self.refresh()
+                    return
+        pos, flags = project.get_array(POSITIONS_KEY, None), project.get_array(FLAGS_KEY, None)
+        if session is None or pos is None or flags is None:
+            self.tracks = None
+        else:
+            self.tracks = Tracks(np.array(pos, dtype=np.float64), np.array(flags, np.uint8),
+                                 np.array(session["names"]), float(session["fps"]),
+                                 int(session["start"]),
+                                 meta={"imported": True} if imported else {})
+            if imported:
+                self.slider.setRange(0, self.tracks.n_frames - 1)
+            self.info.setText(str(session.get("summary", "")))
+        self.refresh()
+
+    def push_tracks(self, new, text: str) -> None:
+        """One undoable project edit: the tracks' positions and flags become ``new``."""
+        pos, flags = new
+        self._push(text, {}, {POSITIONS_KEY: np.asarray(pos, np.float64),
+                              FLAGS_KEY: np.asarray(flags, np.uint8)})
+
+    def push_imported(self, tracks, path, summary: str) -> None:
+        """Markers imported from ``path`` become the project's session (no take): one step."""
+        session = {"names": [str(n) for n in tracks.names], "start": int(tracks.start),
+                   "fps": float(tracks.fps), "summary": summary, "imported": str(path)}
+        self._push(f"Import {Path(path).name}", {SESSION_KEY: session},
+                   {POSITIONS_KEY: np.asarray(tracks.positions, np.float64),
+                    FLAGS_KEY: np.asarray(tracks.flags, np.uint8)}, delete=(TAKE_KEY,))
+
+    def _open_source(self, path) -> bool:
         from app.capture.frames import open_source
         from app.errors import UserError
 
         try:
             src = open_source(path)
         except UserError as err:
-            self.window.show_error("Cannot open the take", str(err))
-            return
-        self.source, self.tracks, self.result = src, None, None
+            self.info.setText(f"The take of this project cannot be opened: {err}. Open it "
+                              "again where it is now (Open take...).")
+            return False
+        self.source, self.result = src, None
+        self.slider.blockSignals(True)
         self.slider.setRange(0, src.n_frames - 1)
         self.slider.setValue(0)
-        self.info.setText(f"{src.path.name}: {src.n_frames} frames at {src.fps:g} fps, "
-                          f"{src.size[0]}x{src.size[1]}" + (", depth" if src.has_depth else ""))
-        self.refresh()
+        self.slider.blockSignals(False)
+        self.info.setText(self._take_text())
+        return True
+
+    def _take_text(self) -> str:
+        src = self.source
+        return (f"{src.path.name}: {src.n_frames} frames at {src.fps:g} fps, "
+                f"{src.size[0]}x{src.size[1]}" + (", depth" if src.has_depth else ""))
+
+    def _push(self, text: str, values: dict, arrays: dict, delete=()) -> None:
+        from app.views.undo import push
+
+        cmds = [SetValue(self._project, k, v) for k, v in values.items()]
+        cmds += [SetArray(self._project, k, v) for k, v in arrays.items()]
+        cmds += [DeleteKey(self._project, k) for k in delete
+                 if self._project.kind(k) is not None]
+        push(self.window.undo_stack, Macro(text, cmds))
+
+    def open_take(self, path) -> None:
+        """Open the recording folder ``path`` (one undo step; tracks of another take go)."""
+        from app.capture.frames import open_source
+        from app.errors import UserError
+
+        try:
+            open_source(path)                      # refused here, with the reason, if broken
+        except UserError as err:
+            self.window.show_error("Cannot open the take", str(err))
+            return
+        self._push(f"Open take {Path(path).name}",
+                   {TAKE_KEY: file_ref(path, self._project.path)}, {},
+                   delete=(SESSION_KEY, POSITIONS_KEY, FLAGS_KEY))
 
     def refresh(self) -> None:
         self.strip.set_flags(self.tracks.flags if self.tracks is not None else None)
@@ -290,6 +446,42 @@ class TrackTab(QWidget):
         self.strip.frame = i - (tr.start if tr is not None else 0)
         self.strip.update()
 
+    # ------------------------------------------------------------------ library takes
+    def make_library_dialog(self):
+        """The dialog choosing a library take (its person, sentence and length)."""
+        from app.views.track_library import LibraryTakeDialog
+
+        return LibraryTakeDialog(self)
+
+    def _ask_library_take(self) -> None:
+        dlg = self.make_library_dialog()
+        if dlg.exec():
+            self.open_library_take(*dlg.choice())
+
+    def open_library_take(self, person: str, sentence: str, frames: int | None = None, *,
+                          small: bool = False, show_dialog: bool = True):
+        """Render (once, in a worker) and open the library's ``person`` reading ``sentence``."""
+        from app.views.track_library import render_library_take
+        from app.views.workers import run_with_progress
+
+        if self.job is not None and self.job.running:
+            return None
+        self.job = run_with_progress(
+            self, f"Rendering {person} reading {sentence}", render_library_take, person,
+            sentence, frames, small=small, on_done=self._on_library_take,
+            on_error=lambda err, _tb: self._fail("Cannot render the take", err),
+            on_cancel=self._update_enabled, show_dialog=show_dialog)
+        self._update_enabled()
+        return self.job
+
+    def _on_library_take(self, path) -> None:
+        self._update_enabled()
+        self.open_take(path)
+
+    def _fail(self, title: str, err) -> None:
+        self._update_enabled()
+        self.window.show_error(title, str(err))
+
     # ------------------------------------------------------------------ actions
     def _ask_open(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Open take (recording folder)")
@@ -309,17 +501,21 @@ class TrackTab(QWidget):
         self._update_enabled()
 
     def _on_tracked(self, result) -> None:
-        self.result = result
-        self.tracks = result.tracks
+        tr = result.tracks
         a = result.assignment
-        sh = result.tracks.flag_shares()
-        self.info.setText(f"{a.n_assigned} of {len(a.index)} dots assigned (median confidence "
-                          f"{np.median(a.confidence[a.index >= 0]):.2f}); tracked "
-                          f"{100 * sh['tracked']:.1f} %, predicted {100 * sh['predicted']:.1f} %, "
-                          f"missing {100 * sh['missing']:.1f} %, doubtful "
-                          f"{100 * sh['doubtful']:.1f} % of the samples"
-                          + "".join(f". Note: {n}" for n in getattr(result, "notes", ())))
-        self.refresh()
+        sh = tr.flag_shares()
+        summary = (f"{a.n_assigned} of {len(a.index)} dots assigned (median confidence "
+                   f"{np.median(a.confidence[a.index >= 0]):.2f}); tracked "
+                   f"{100 * sh['tracked']:.1f} %, predicted {100 * sh['predicted']:.1f} %, "
+                   f"missing {100 * sh['missing']:.1f} %, doubtful "
+                   f"{100 * sh['doubtful']:.1f} % of the samples"
+                   + "".join(f". Note: {n}" for n in getattr(result, "notes", ())))
+        session = {"names": [str(n) for n in tr.names], "start": int(tr.start),
+                   "fps": float(tr.fps), "summary": summary}
+        self._push("Track dots", {SESSION_KEY: session},
+                   {POSITIONS_KEY: np.asarray(tr.positions, np.float64),
+                    FLAGS_KEY: np.asarray(tr.flags, np.uint8)})
+        self.result = result
 
     def _on_error(self, err, _tb: str) -> None:
         self._update_enabled()
@@ -329,21 +525,23 @@ class TrackTab(QWidget):
         if self.tracks is None or self.source is None or self.tracks.positions.shape[2] != 2:
             return
         from app.capture.cleanup import retrack_dot
-        from app.views.undo import push
 
         t = self.slider.value() - self.tracks.start
         if not 0 <= t < self.tracks.n_frames:
             return
-        new = retrack_dot(self.source, self.tracks, dot, t, (u, v))
-        push(self.window.undo_stack, TracksEdit(self, new, f"Move dot {self.tracks.names[dot]}"))
+        pos, flags = retrack_dot(self.source, self.tracks, dot, t, (u, v))
+        self._push(f"Move dot {self.tracks.names[dot]}", {},
+                   {POSITIONS_KEY: np.asarray(pos, np.float64),
+                    FLAGS_KEY: np.asarray(flags, np.uint8)})
 
     def fill(self) -> None:
         if self.tracks is None:
             return
         from app.capture.cleanup import fill_tracks_2d
-        from app.views.undo import push
 
-        push(self.window.undo_stack, TracksEdit(self, fill_tracks_2d(self.tracks), "Fill gaps"))
+        pos, flags = fill_tracks_2d(self.tracks)
+        self._push("Fill gaps", {}, {POSITIONS_KEY: np.asarray(pos, np.float64),
+                                     FLAGS_KEY: np.asarray(flags, np.uint8)})
 
     def _on_gap(self, row: int) -> None:
         if 0 <= row < len(self._gap_rows):

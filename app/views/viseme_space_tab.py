@@ -192,7 +192,16 @@ class VisemeSpaceTab(QWidget):
         self.weights: dict[str, float] = {}
         self._updating = False
 
-        lay = QVBoxLayout(self)
+        # the page scrolls when the window is too short for it (nothing squeezed over another)
+        outer = QVBoxLayout(self)
+        outer.setContentsMargins(0, 0, 0, 0)
+        page = QScrollArea()
+        page.setWidgetResizable(True)
+        page.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+        outer.addWidget(page)
+        body = QWidget()
+        page.setWidget(body)
+        lay = QVBoxLayout(body)
         top = QHBoxLayout()
         self.build_button = QPushButton("Build Viseme Space")
         self.build_button.setToolTip("Learn the 16 components from the reference persons' train "
@@ -254,6 +263,8 @@ class VisemeSpaceTab(QWidget):
             s = QSlider(Qt.Horizontal)
             s.setRange(int(-SLIDER_SD * SLIDER_STEPS), int(SLIDER_SD * SLIDER_STEPS))
             s.valueChanged.connect(lambda v, k=k: self._on_slider_change(k, v))
+            s.setToolTip(f"Component {k + 1} of the Viseme Space, in standard deviations "
+                         f"(-{SLIDER_SD:g}..+{SLIDER_SD:g} SD); named once the space is built")
             val = QLabel("+0.00")
             val.setMinimumWidth(40)
             grid.addWidget(name, k, 0)
@@ -450,6 +461,8 @@ class VisemeSpaceTab(QWidget):
         """The viewer shows the character itself (its texture, eyes and teeth placed for its
         face), so the skin the sliders move fits its parts; the viewer goes back to the
         project's template when the project changes."""
+        if not self.window.owns_view(self):
+            return
         lib = self._lib()
         pid = self.character.currentText()
         viewer = self.window.viewer
@@ -509,13 +522,20 @@ class VisemeSpaceTab(QWidget):
             return
         d = self.deformation(coords) if deformation is None else deformation
         neutral = self.character_neutral()
-        self.window.viewer.set_skin(neutral + d)
+        if self.window.owns_view(self):
+            self.window.viewer.set_skin(neutral + d)
         heat = np.linalg.norm(d - self.space.mean, axis=1)
         if self._heat_mesh is not None:
             self._heat_mesh.points = neutral + d
             self._heat_mesh.point_data["displacement (mm)"] = heat
             self.heat_view.render()
         self.heat_label.setText(f"largest displacement from the mean face: {heat.max():.1f} mm")
+
+    def enter_view(self) -> None:
+        """This tab became current: its character and point come back into the view."""
+        if self.space is not None:
+            self._show_character_in_viewer()
+            self._show_point(self.coords)
 
     def _show_neutral(self) -> None:
         if self.space is not None:

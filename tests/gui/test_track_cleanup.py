@@ -40,10 +40,7 @@ def _two_tracked_dots(tab, min_apart=15.0):
 
 
 def _push(tab, pos, flags, text="setup"):
-    from app.capture.edits import EditTracks
-    from app.views.undo import push
-
-    push(tab.window.undo_stack, EditTracks(tab, (pos, flags), text))
+    tab.push_tracks((pos, flags), text)          # one undoable project edit
 
 
 def test_fix_start_assignment(tab, qtbot):
@@ -154,6 +151,7 @@ def test_import_markers_clean_and_export(tab, qtbot, tmp_path):
     gap[10:16, 2] = np.nan
     write_c3d(MarkerSet([f"m{i}" for i in range(K)], gap, flags, 100.0), tmp_path / "in.c3d")
     before = tab.tracks
+    before_flags = before.flags.copy()
     tab.cleanup.import_markers(tmp_path / "in.c3d")
     assert not tab.window.errors
     tr = tab.tracks
@@ -172,7 +170,8 @@ def test_import_markers_clean_and_export(tab, qtbot, tmp_path):
     assert back.labels == [f"m{i}" for i in range(K)] and (back.flags[10:16, 2] == FILLED).all()
     tab.window.undo_stack.undo()                                      # the fill
     tab.window.undo_stack.undo()                                      # the import
-    assert tab.tracks is before and tab.source is not None
+    assert tab.source is not None                                     # the take is back
+    np.testing.assert_array_equal(tab.tracks.flags, before_flags)
 
 
 def test_dots_in_3d_coloured_by_state(tab, qtbot):

@@ -43,12 +43,27 @@ class FrameGuess:
     axes_confidence: float
     size_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     notes: list[str] = field(default_factory=list)
+    unit_given: bool = False         # chosen by the user, not guessed
+    axes_given: bool = False
 
     def describe(self) -> str:
         w, h, d = self.size_mm
-        return (f"units {self.unit} ({100 * self.unit_confidence:.0f}% sure), up {self.up}, "
-                f"face towards {self.forward} ({100 * self.axes_confidence:.0f}% sure); "
-                f"head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
+        unit = "as chosen" if self.unit_given else f"{100 * self.unit_confidence:.0f}% sure"
+        axes = "as chosen" if self.axes_given else f"{100 * self.axes_confidence:.0f}% sure"
+        return (f"units {self.unit} ({unit}), up {self.up}, face towards {self.forward} "
+                f"({axes}); head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
+
+
+def _is_unit_note(note: str) -> bool:
+    """A note about the guessed unit (dropped when the user chooses the unit)."""
+    return ((note.startswith("the mesh's size (") and note.endswith("fits no usual unit well"))
+            or note.endswith(": the size alone suggested otherwise")
+            or "times the template's size in" in note)
+
+
+def _is_axes_note(note: str) -> bool:
+    """A note that the orientation is a guess (dropped when the user chooses the axes)."""
+    return note.startswith("the orientation is a guess")
 
 
 def guess_unit(vertices: np.ndarray) -> tuple[str, float]:
@@ -180,10 +195,19 @@ def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None =
         g = guess_frame(mesh, template)
     g.notes = mesh.notes + g.notes
     if unit:
-        g.unit, g.unit_confidence = unit, 1.0
+        g.unit, g.unit_confidence, g.unit_given = unit, 1.0, True
+        g.notes = [n for n in g.notes if not _is_unit_note(n)]
     if up or forward:
         g.up, g.forward = up or g.up, forward or g.forward
-        g.axes_confidence = 1.0
+        g.axes_confidence, g.axes_given = 1.0, True
+        g.notes = [n for n in g.notes if not _is_axes_note(n)]
+    if unit or up or forward:                # the size in the chosen units and axes
+        try:
+            r = frame_matrix(g.up, g.forward)
+        except ValueError as err:
+            raise InputFileError(path, str(err)) from None
+        ext = np.ptp(mesh.vertices, axis=0)
+        g.size_mm = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[g.unit])
     try:
         scan = mesh_to_scan(mesh, g.unit, g.up, g.forward)
     except ValueError as err:
