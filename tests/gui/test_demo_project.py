@@ -44,8 +44,7 @@ def test_demo_project_opens_with_every_tab_populated(make_window, qtbot, tmp_pat
     assert p.get_value("remesh/scan")["relative"] == "../demo-files/new-face.scan.npz"
     assert p.get_array("track/positions", None).shape[2] == 2
     rem, trk = tab("Remesh"), tab("Track")
-    if hasattr(rem, "FILE_REF_KEYS"):               # the tabs that read their session back
-        qtbot.waitUntil(lambda: getattr(rem, "result", None) is not None, timeout=60000)
-        qtbot.waitUntil(lambda: getattr(trk, "tracks", None) is not None, timeout=30000)
+    qtbot.waitUntil(lambda: getattr(rem, "result", None) is not None, timeout=60000)
+    qtbot.waitUntil(lambda: getattr(trk, "tracks", None) is not None, timeout=30000)
     tab("Animate")
     win.grab().save(str(screenshot_dir / "demo_project.png"))
