@@ -82,10 +82,6 @@ def _add_source(p, space: bool = True) -> None:
                        help="use a Face Space saved by 'face-space build --out'")
 
 
-def _project(args):
-    return open_project(args)
-
-
 def _space(args, project, library=None):
     from app.cli.options import cli_progress
     from app.io import face_space_io as fio
@@ -104,7 +100,7 @@ def _space(args, project, library=None):
 def _cmd_build(args: argparse.Namespace) -> int:
     from app.io import face_space_io as fio
 
-    project = _project(args)
+    project = open_project(args)
     space = _space(args, project)
     s = space.summary()
     print(f"Face Space of {s['faces']} faces ({s['reference_persons']} reference persons), "
@@ -195,7 +191,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         raise UserError("nothing to do: give --out FILE (.obj or .glb) and/or --save-as NAME")
     if args.save_as and not args.project:
         raise UserError("--save-as needs --project P.vsproj to store the character in")
-    project = _project(args)
+    project = open_project(args)
     space = _space(args, project)
     cs, ct = _start_face(space, args, project, space.ids)
     for i, v in _parse_components(args.component, space.n_shape, "component").items():
@@ -258,7 +254,7 @@ def _cmd_project(args: argparse.Namespace) -> int:
     from app.io import face_space_io as fio
     from app.model.face_space.space import affine_projection
 
-    project = _project(args)
+    project = open_project(args)
     lib = None
     if getattr(args, "space", None):
         space = fio.load_face_space(args.space)

@@ -88,14 +88,10 @@ def _library(args):
 
     if args.library:
         return library_io.load_library(args.library)
-    project = _project(args, must_exist=False)
+    project = open_project(args, must_exist=False)
     if project is not None and project.get_value(library_io.PROJECT_KEY) is not None:
         return library_io.load_library_from_project(project)
     return library_io.build_default_library(small=args.small)
-
-
-def _project(args, *, must_exist: bool):
-    return open_project(args, must_exist=must_exist)
 
 
 def _fmt(e: dict) -> str:
@@ -191,7 +187,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         from app.io import library_io
 
         path = with_suffix(args.project)
-        project = _project(args, must_exist=False) or Project.new(path.stem)
+        project = open_project(args, must_exist=False) or Project.new(path.stem)
         if project.get_value(library_io.PROJECT_KEY) is None:
             library_io.save_library_to_project(lib, project)
         save_viseme_space(project, space, vis, neutrals)
@@ -302,7 +298,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from app.model.viseme_space.space import build_viseme_space, face_space_weights, viseme_skin
 
     lib = _library(args)
-    project = _project(args, must_exist=False)
+    project = open_project(args, must_exist=False)
     if project is not None and has_viseme_space(project):
         space, vis, neutrals = load_viseme_space(project)
     else:

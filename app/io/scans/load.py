@@ -45,6 +45,10 @@ class FrameGuess:
     notes: list[str] = field(default_factory=list)
     unit_given: bool = False         # chosen by the user, not guessed
     axes_given: bool = False
+    #: the notes (of ``notes``) that doubt the guessed unit / axes: dropped when the user
+    #: chooses them
+    unit_notes: list[str] = field(default_factory=list)
+    axes_notes: list[str] = field(default_factory=list)
 
     def describe(self) -> str:
         w, h, d = self.size_mm
@@ -52,18 +56,6 @@ class FrameGuess:
         axes = "as chosen" if self.axes_given else f"{100 * self.axes_confidence:.0f}% sure"
         return (f"units {self.unit} ({unit}), up {self.up}, face towards {self.forward} "
                 f"({axes}); head {w:.0f} x {h:.0f} x {d:.0f} mm (width x height x depth)")
-
-
-def _is_unit_note(note: str) -> bool:
-    """A note about the guessed unit (dropped when the user chooses the unit)."""
-    return ((note.startswith("the mesh's size (") and note.endswith("fits no usual unit well"))
-            or note.endswith(": the size alone suggested otherwise")
-            or "times the template's size in" in note)
-
-
-def _is_axes_note(note: str) -> bool:
-    """A note that the orientation is a guess (dropped when the user chooses the axes)."""
-    return note.startswith("the orientation is a guess")
 
 
 def guess_unit(vertices: np.ndarray) -> tuple[str, float]:
@@ -88,9 +80,15 @@ def guess_frame(mesh: MeshData, template=None) -> FrameGuess:
     ext = np.ptp(v, axis=0)
     big = float(ext.max())
     best, ucon = guess_unit(v)
-    notes = []
+    unit_notes, axes_notes, notes = [], [], []
+
+    def note(text: str, about: list | None = None) -> None:
+        notes.append(text)
+        if about is not None:
+            about.append(text)
+
     if ucon < 0.5:
-        notes.append(f"the mesh's size ({big:g} file units) fits no usual unit well")
+        note(f"the mesh's size ({big:g} file units) fits no usual unit well", unit_notes)
     if template is None:
         from app.io.template_io import load_builtin_template
 
@@ -107,19 +105,20 @@ def guess_frame(mesh: MeshData, template=None) -> FrameGuess:
                 if o2.score > o.score and 0.75 <= o2.scale <= 1.33:
                     best, o = alt, o2
                     ucon = min(ucon, 0.6)
-                    notes.append(f"units {alt}: the size alone suggested otherwise")
+                    note(f"units {alt}: the size alone suggested otherwise", unit_notes)
     r = frame_matrix(o.up, o.forward)
     size = tuple(float(x) for x in np.abs(r) @ ext * UNITS_MM[best])
     if o.confidence < ORIENTATION_FLOOR:
-        notes.append(f"the orientation is a guess (the best other way up fits only "
-                     f"{100 * (1 - o.runner_up / max(o.score, 1e-9)):.0f}% worse): check that "
-                     f"the face looks forward and up is up")
+        note(f"the orientation is a guess (the best other way up fits only "
+             f"{100 * (1 - o.runner_up / max(o.score, 1e-9)):.0f}% worse): check that the face "
+             f"looks forward and up is up", axes_notes)
     if o.tilt_deg > 12.0:
-        notes.append(f"the head is turned {o.tilt_deg:.0f} degrees from the file's axes")
+        note(f"the head is turned {o.tilt_deg:.0f} degrees from the file's axes")
     if o.scale <= 0.71 or o.scale >= 1.39:
-        notes.append(f"the head is {o.scale:.1f} times the template's size in {best}: check "
-                     f"the units")
-    return FrameGuess(best, o.up, o.forward, ucon, o.confidence, size, notes)
+        note(f"the head is {o.scale:.1f} times the template's size in {best}: check the units",
+             unit_notes)
+    return FrameGuess(best, o.up, o.forward, ucon, o.confidence, size, notes,
+                      unit_notes=unit_notes, axes_notes=axes_notes)
 
 
 def mesh_to_scan(mesh: MeshData, unit: str, up: str, forward: str, *,
@@ -196,11 +195,11 @@ def load_any_scan(path: str | Path, *, unit: str | None = None, up: str | None =
     g.notes = mesh.notes + g.notes
     if unit:
         g.unit, g.unit_confidence, g.unit_given = unit, 1.0, True
-        g.notes = [n for n in g.notes if not _is_unit_note(n)]
+        g.notes = [n for n in g.notes if n not in g.unit_notes]
     if up or forward:
         g.up, g.forward = up or g.up, forward or g.forward
         g.axes_confidence, g.axes_given = 1.0, True
-        g.notes = [n for n in g.notes if not _is_axes_note(n)]
+        g.notes = [n for n in g.notes if n not in g.axes_notes]
     if unit or up or forward:                # the size in the chosen units and axes
         try:
             r = frame_matrix(g.up, g.forward)
