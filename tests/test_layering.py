@@ -1,9 +1,9 @@
-"""app.model and app.capture must stay free of Qt and VTK (ARCHITECTURE.md)."""
+"""The layers (ARCHITECTURE.md, README "Layout"): app.model and app.capture stay free of Qt and
+VTK, every import follows the layer order, and the method's stages do not call the studio."""
 
 from __future__ import annotations
 
 import ast
-import pkgutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,7 +18,8 @@ FORBIDDEN = ("PySide6", "vtk", "vtkmodules", "pyvista", "pyvistaqt", "shiboken6"
 
 
 def _modules(pkg) -> list[str]:
-    return [pkg.__name__] + [m.name for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".")]
+    """Every module of the package ``pkg``, itself included."""
+    return [m for m, _ in _all_modules() if m == pkg.__name__ or m.startswith(pkg.__name__ + ".")]
 
 
 @pytest.mark.parametrize("layer", [app.model, app.capture], ids=["model", "capture"])
