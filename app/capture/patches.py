@@ -24,6 +24,16 @@ class FrameMeasure:
         self.h, self.w = gray.shape
         self._flat = gray.reshape(-1)
         self.__dict__.update(_geometry(float(radius_px)))
+        self._offs = _offsets(float(radius_px), self.w)
+
+    def _square(self, R: int) -> np.ndarray:
+        """(2R+1, 2R+1) flat index offsets of the square of half-side R (cached)."""
+        key = ("sq", R)
+        o = self._offs.get(key)
+        if o is None:
+            v, u = np.mgrid[-R:R + 1, -R:R + 1]
+            o = self._offs[key] = (v * self.w + u).astype(np.int64)
+        return o
 
     # ------------------------------------------------------------------ helpers
     def inside(self, p: np.ndarray, margin: int) -> np.ndarray:
@@ -36,26 +46,27 @@ class FrameMeasure:
         """Grey levels at integer centres ``c`` (n, 2) plus offsets (any shape, the same for
         ``ou`` and ``ov``) -> (n, *offsets.shape) float32. The centres must be inside the
         frame by the offsets' reach (callers check with :meth:`inside`)."""
-        base = (c[:, 1] * self.w + c[:, 0]).reshape((-1,) + (1,) * ou.ndim)
-        return self._flat.take(base + (ov * self.w + ou)[None]).astype(np.float32)
+        return self._at(c, ov * self.w + ou)
+
+    def _at(self, c: np.ndarray, offs: np.ndarray) -> np.ndarray:
+        """Grey levels at integer centres ``c`` (n, 2) plus flat index offsets ``offs``."""
+        base = (c[:, 1] * self.w + c[:, 0]).reshape((-1,) + (1,) * offs.ndim)
+        return self._flat.take(base + offs).astype(np.float32)
 
     def _gather(self, c: np.ndarray, R: int) -> np.ndarray:
-        """(n, 2) int centres -> (n, 2R+1, 2R+1) float32 grey patches (indices clipped)."""
-        o = np.arange(-R, R + 1)
-        return self._take(c, np.broadcast_to(o[None, :], (2 * R + 1, 2 * R + 1)),
-                          np.broadcast_to(o[:, None], (2 * R + 1, 2 * R + 1)))
+        """(n, 2) int centres -> (n, 2R+1, 2R+1) float32 grey patches."""
+        return self._at(c, self._square(R))
 
     def background(self, c: np.ndarray) -> np.ndarray:
         """(n, 2) int centres -> (n, 3) plane ``a + b du + c dv`` of the skin's shading around
         them, fitted to the ring of 1.8-2.6 radii (least squares, refitted on the brighter
         half of the ring so that a lip line or a neighbouring dot crossing it does not pull)."""
-        ring = self._take(c, self.ring_u, self.ring_v)                         # (n, Nr)
+        ring = self._at(c, self._offs["ring"])                                # (n, Nr)
         A = self._A
         coef = ring @ self._pinv.T
         if self.robust and len(ring):
             keep = (ring + 0.5 >= coef @ A.T).astype(np.float32)             # brighter half
-            AtA = (keep @ self._AA).reshape(-1, 3, 3) + self._eps
-            coef = np.linalg.solve(AtA, ((keep * ring) @ A)[..., None])[..., 0]
+            coef = _solve_sym3((keep @ self._AA6) + self._eps6, (keep * ring) @ A)
         return coef
 
     def darkness(self, c: np.ndarray, R: int) -> np.ndarray:
@@ -113,7 +124,7 @@ class FrameMeasure:
         out = np.zeros((len(p), 2 * self.pr + 1, 2 * self.pr + 1), np.float32)
         ok = self.inside(p, self.pr + 1)
         if ok.any():
-            out[ok] = self._take(np.round(p[ok]).astype(np.int64), self.pu, self.pv)
+            out[ok] = self._at(np.round(p[ok]).astype(np.int64), self._square(self.pr))
         return out
 
     def find_blob(self, guess: np.ndarray, limit: np.ndarray) -> np.ndarray:
@@ -175,14 +186,46 @@ def _geometry(r: float) -> dict:
     A = np.stack([np.ones(ring.sum()), ru[ring], rv[ring]], 1).astype(np.float32)
     g["_A"] = A
     g["_pinv"] = np.linalg.pinv(A).astype(np.float32)
-    g["_AA"] = (A[:, :, None] * A[:, None, :]).reshape(-1, 9)
-    g["_eps"] = np.float32(1e-3) * np.eye(3, dtype=np.float32)
+    # the upper triangle of A^T A per ring pixel: xx, xy, xz, yy, yz, zz
+    iu = np.triu_indices(3)
+    g["_AA6"] = (A[:, :, None] * A[:, None, :])[:, iu[0], iu[1]]
+    g["_eps6"] = np.float32(1e-3) * np.array([1, 0, 0, 1, 0, 1], np.float32)
     pr = int(np.ceil(2 * r))
     g["pr"] = pr
     pv, pu = np.mgrid[-pr:pr + 1, -pr:pr + 1]
     g["pu"], g["pv"] = pu, pv
     _GEOMETRY[r] = g
     return g
+
+
+_OFFSETS: dict[tuple[float, int], dict] = {}
+
+
+def _offsets(r: float, w: int) -> dict:
+    """Flat index offsets of the ring (and, filled on use, the squares) in frames of width w."""
+    key = (r, w)
+    if key not in _OFFSETS:
+        g = _geometry(r)
+        _OFFSETS[key] = {"ring": (g["ring_v"] * w + g["ring_u"]).astype(np.int64)}
+    return _OFFSETS[key]
+
+
+def _solve_sym3(m: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched solve of symmetric 3 x 3 systems: ``m`` (n, 6) upper triangles (xx, xy, xz, yy,
+    yz, zz), ``b`` (n, 3) -> (n, 3), by the adjugate (a few array operations instead of a
+    LAPACK call per system)."""
+    a, b_, c, d, e, f = m.T
+    A0 = d * f - e * e
+    A1 = c * e - b_ * f
+    A2 = b_ * e - c * d
+    A4 = a * f - c * c
+    A5 = b_ * c - a * e
+    A8 = a * d - b_ * b_
+    det = a * A0 + b_ * A1 + c * A2
+    x, y, z = b.T
+    inv = 1.0 / det
+    return np.stack([(A0 * x + A1 * y + A2 * z) * inv, (A1 * x + A4 * y + A5 * z) * inv,
+                     (A2 * x + A5 * y + A8 * z) * inv], 1)
 
 
 def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -186,15 +186,8 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         good = np.zeros(k, bool)
         idx = np.flatnonzero(alive)
         if idx.size:
-            b, ok_lk = _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk)
-            new[idx] = b
-            good[idx] = ok_lk
-        if good.any():
-            gi = np.flatnonzero(good)
-            q, passed = accept(gi, new[gi])
-            passed &= np.linalg.norm(q - new[gi], axis=1) < 1.5 * r
-            new[gi] = q
-            good[gi] = passed
+            new[idx], good[idx] = _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept,
+                                          checker, r)
         unsure = np.zeros(k, bool)
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
@@ -253,8 +246,17 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     return Tracks(pos, flags, np.asarray(names).astype(str), fps, start)
 
 
-def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk) -> tuple[np.ndarray, np.ndarray]:
-    """Lucas-Kanade for dots ``idx`` from t-1 to t: (n, 2) new positions and (n,) success."""
+def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept, checker, r
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Lucas-Kanade for dots ``idx`` from t-1 to t, refined and checked (``accept``): (n, 2)
+    new positions and (n,) success.
+
+    Two hypotheses: a shallow pyramid from the motion prior first (coarse levels can be pulled
+    away by the mouth opening), and for the dots it loses, the full pyramid from the last
+    position (large motion). The round trip (``fb_px``) runs for the dots whose forward result
+    is in any doubt by a cheap test: Lucas-Kanade's residual (``err``) high, the result off the
+    prior, off the neighbours' median move or snapped far to the dot's centre, or failing the
+    appearance checks (``_sure`` below); the rest passed it on the benchmark takes."""
     a = pos[t - 1, idx].astype(np.float32).reshape(-1, 1, 2)
     guess = a.reshape(-1, 2).copy()
     if st.neighbours and t >= 2:
@@ -265,31 +267,100 @@ def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk) -> tuple[np.ndarray, np
         m = _row_median(grp)
         has = np.isfinite(m[:, 0])
         guess[has] += m[has].astype(np.float32)
-    # two hypotheses: a shallow pyramid from the motion prior first (coarse levels can be
-    # pulled away by the mouth opening), and for the dots it loses, the full pyramid from the
-    # last position (large motion)
-    b = guess.reshape(-1, 1, 2).copy()
-    ok_lk = np.zeros(idx.size, bool)
-    todo = np.arange(idx.size)
+    n = idx.size
+    out = np.full((n, 2), np.nan)
+    ok = np.zeros(n, bool)
+    todo = np.arange(n)
     for lv, from_prior in ((1, True), (st.levels, False)):
         if todo.size == 0:
             break
         kw = dict(lk, maxLevel=lv)
         a_s = a[todo]
-        if from_prior:
-            b_s, s1, _ = cv2.calcOpticalFlowPyrLK(prev_g, g, a_s, b[todo].copy(),
-                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
-        else:
-            b_s, s1, _ = cv2.calcOpticalFlowPyrLK(prev_g, g, a_s, None, **kw)
-        ok_h = s1.ravel() == 1
-        if st.fb_px is not None and ok_h.any():
-            c, s2, _ = cv2.calcOpticalFlowPyrLK(g, prev_g, b_s, None, **kw)
-            fb = np.linalg.norm((c - a_s).reshape(-1, 2), axis=1)
-            ok_h &= (s2.ravel() == 1) & (fb < st.fb_px)
-        b[todo[ok_h]] = b_s[ok_h]
-        ok_lk[todo[ok_h]] = True
-        todo = todo[~ok_h]
-    return b.reshape(-1, 2).astype(np.float64), ok_lk
+        b_s, s1, err = lk_crop(prev_g, g, a_s, guess[todo].reshape(-1, 1, 2) if from_prior
+                               else None, kw)
+        b2 = b_s.reshape(-1, 2).astype(np.float64)
+        q = np.full_like(b2, np.nan)
+        passed = np.zeros(todo.size, bool)
+        if s1.any():
+            q[s1], passed[s1] = accept(idx[todo[s1]], b2[s1])
+            passed[s1] &= np.linalg.norm(q[s1] - b2[s1], axis=1) < 1.5 * r
+        fb_ok = s1.copy()
+        if st.fb_px is not None and s1.any():
+            trip = s1 & ~_sure(pos, t, idx, todo, passed, q, b2, guess, err, checker, r,
+                               from_prior)
+            if trip.any():
+                c, s2, _ = lk_crop(g, prev_g, b_s[trip], None, kw)
+                fb = np.linalg.norm((c - a_s[trip]).reshape(-1, 2), axis=1)
+                fb_ok[trip] = s2 & (fb < st.fb_px)
+        # a result that failed the appearance checks after a good round trip is lost (no
+        # second hypothesis); one that failed the trip gets the next hypothesis
+        done = fb_ok & passed
+        out[todo[done]] = q[done]
+        ok[todo[done]] = True
+        todo = todo[~fb_ok]
+    return out, ok
+
+
+#: the cheap test of a forward result that skips the round trip: Lucas-Kanade's mean residual
+#: (grey levels), and the result's distance from the motion prior, from the neighbours' median
+#: move and to the dot's refined centre (shares of the dot radius). On the two benchmark takes
+#: it let through none of the 124 results that failed the round trip and sent 25-30 % of the
+#: results to it.
+SURE_ERR, SURE_PRIOR, SURE_RES, SURE_SNAP = 4.0, 0.17, 0.11, 0.14
+
+
+def _sure(pos, t, idx, todo, passed, q, b, guess, err, checker, r, from_prior) -> np.ndarray:
+    """(len(todo),) bool: forward results clearly good without a round trip (see above)."""
+    if not from_prior:
+        return np.zeros(todo.size, bool)
+    K = pos.shape[1]
+    new = np.full((K, 2), np.nan)
+    have = np.zeros(K, bool)
+    ii = idx[todo[passed]]
+    new[ii] = q[passed]
+    have[ii] = True
+    res, _ = checker.residuals(pos[t - 1], new, have)
+    res = res[idx[todo]]
+    with np.errstate(invalid="ignore"):
+        return (passed & (err <= SURE_ERR)
+                & (np.linalg.norm(b - guess[todo], axis=1) <= SURE_PRIOR * r)
+                & (res <= SURE_RES * r)
+                & (np.linalg.norm(q - b, axis=1) <= SURE_SNAP * r))
+
+
+def lk_crop(img0: np.ndarray, img1: np.ndarray, p: np.ndarray, init: np.ndarray | None,
+            kw: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.calcOpticalFlowPyrLK`` of points ``p`` (n, 1, 2) float32 from ``img0`` to ``img1``
+    (``init``: initial guesses, or None) on the part of the frames around the points: the
+    bounding box of the points and guesses with a margin of the window's reach at the top
+    pyramid level (the origin on the coarsest grid, so the pyramid levels are the frame's
+    own). Returns (new positions (n, 1, 2) float32, status (n,) bool, residual (n,)).
+
+    Lucas-Kanade's work is mostly the pyramids and image gradients of the frames it is given
+    (the OpenCV Python binding does not take prebuilt pyramids), so for the face's dots, or a
+    few lost ones, the crop is what saves time."""
+    h, w = img0.shape[:2]
+    lv = int(kw.get("maxLevel", 3))
+    step = 1 << lv
+    pts = p.reshape(-1, 2) if init is None else np.concatenate([p.reshape(-1, 2),
+                                                                 init.reshape(-1, 2)])
+    lo = np.nanmin(pts, axis=0)
+    hi = np.nanmax(pts, axis=0)
+    m = (kw["winSize"][0] + 8) * step
+    x0 = max(0, int(lo[0] - m) // step * step)
+    y0 = max(0, int(lo[1] - m) // step * step)
+    x1 = min(w, int(hi[0] + m) + 1)
+    y1 = min(h, int(hi[1] + m) + 1)
+    off = np.array([x0, y0], np.float32)
+    q0 = (p - off).astype(np.float32)
+    if init is None:
+        q, st, err = cv2.calcOpticalFlowPyrLK(img0[y0:y1, x0:x1], img1[y0:y1, x0:x1], q0,
+                                              None, **kw)
+    else:
+        q, st, err = cv2.calcOpticalFlowPyrLK(img0[y0:y1, x0:x1], img1[y0:y1, x0:x1], q0,
+                                              (init - off).astype(np.float32),
+                                            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+    return q + off, st.ravel() == 1, err.ravel()
 
 
 def _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker) -> np.ndarray:
