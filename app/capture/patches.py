@@ -25,6 +25,7 @@ class FrameMeasure:
         self._flat = gray.reshape(-1)
         self.__dict__.update(_geometry(float(radius_px)))
         self._offs = _offsets(float(radius_px), self.w)
+        self._blobs: dict[bytes, np.ndarray] = {}
 
     def _square(self, R: int) -> np.ndarray:
         """(2R+1, 2R+1) flat index offsets of the square of half-side R (cached)."""
@@ -48,10 +49,11 @@ class FrameMeasure:
         frame by the offsets' reach (callers check with :meth:`inside`)."""
         return self._at(c, ov * self.w + ou)
 
-    def _at(self, c: np.ndarray, offs: np.ndarray) -> np.ndarray:
+    def _at(self, c: np.ndarray, offs: np.ndarray, clip: bool = False) -> np.ndarray:
         """Grey levels at integer centres ``c`` (n, 2) plus flat index offsets ``offs``."""
         base = (c[:, 1] * self.w + c[:, 0]).reshape((-1,) + (1,) * offs.ndim)
-        return self._flat.take(base + offs).astype(np.float32)
+        return self._flat.take(base + offs, mode="clip" if clip else "raise"
+                               ).astype(np.float32)
 
     def _gather(self, c: np.ndarray, R: int) -> np.ndarray:
         """(n, 2) int centres -> (n, 2R+1, 2R+1) float32 grey patches."""
@@ -69,9 +71,11 @@ class FrameMeasure:
             coef = _solve_sym3((keep @ self._AA6) + self._eps6, (keep * ring) @ A)
         return coef
 
-    def darkness(self, c: np.ndarray, R: int) -> np.ndarray:
-        """(n, 2R+1, 2R+1) darkness ``max(0, background - grey)`` around integer centres."""
-        G = self._gather(c, R)
+    def darkness(self, c: np.ndarray, R: int, clip: bool = False) -> np.ndarray:
+        """(n, 2R+1, 2R+1) darkness ``max(0, background - grey)`` around integer centres
+        (``clip``: indices past the frame's ends clipped, for windows wider than a centre's
+        own margin; their values are then not the pixels around it and must not be used)."""
+        G = self._at(c, self._square(R), clip)
         coef = self.background(c)
         o = np.arange(-R, R + 1, dtype=np.float32)
         plane = coef[:, 0, None, None] + coef[:, 1, None, None] * o[None, None, :] + \
@@ -129,38 +133,66 @@ class FrameMeasure:
 
     def find_blob(self, guess: np.ndarray, limit: np.ndarray) -> np.ndarray:
         """(n, 2) guesses, (n,) search radii px -> (n, 2) the darkest dot-sized blob within
-        ``limit`` of each guess (the disc-summed darkness peak), NaN when there is none."""
+        ``limit`` of each guess (the disc-summed darkness peak), NaN when there is none.
+
+        Each answer depends on its own guess and radius only (not on the others asked with
+        it), and is kept for the frame: a later question with the same guess and radius is
+        answered without work, so that one call can serve the searches of several steps."""
         g = np.asarray(guess, dtype=np.float64).reshape(-1, 2)
-        out = np.full(g.shape, np.nan)
         lim = np.asarray(limit, dtype=np.float64).reshape(-1)
-        S = int(np.ceil(lim.max())) + 1 if len(g) else 0
-        R = S + int(np.ceil(self.r)) + 1
-        ok = self.inside(g, max(R, self.R) + 2)
+        out = np.full(g.shape, np.nan)
+        if not len(g):
+            return out
+        keys = [k.tobytes() for k in np.concatenate([g, lim[:, None]], 1)]
+        memo = self._blobs
+        miss = [i for i, k in enumerate(keys) if k not in memo]
+        if miss:
+            mi = np.asarray(miss)
+            res = self._find_blob(g[mi], lim[mi])
+            for i, v in zip(miss, res):
+                memo[keys[i]] = v
+        for i, k in enumerate(keys):
+            out[i] = memo[k]
+        return out
+
+    def _find_blob(self, g: np.ndarray, lim: np.ndarray) -> np.ndarray:
+        out = np.full(g.shape, np.nan)
+        rb = int(np.ceil(self.r)) + 1
+        R_own = np.ceil(np.nan_to_num(lim, nan=0.0)).astype(np.int64) + 1 + rb
+        ok = self.inside(g, 0) & np.isfinite(lim)
+        if ok.any():
+            ok[ok] = _inside_by(g[ok], np.maximum(R_own[ok], self.R) + 2, self.w, self.h)
         if not ok.any():
             return out
+        R = int(R_own[ok].max())
         c = np.round(g[ok]).astype(np.int64)
-        D = self.darkness(c, R)                                       # (m, 2R+1, 2R+1)
+        D = self.darkness(c, R, clip=True)                             # (m, 2R+1, 2R+1)
         # disc-summed darkness by a box sum of side 2 ceil(r) + 1 (integral image)
         b = int(np.ceil(self.r))
-        ii = np.pad(D.cumsum(1).cumsum(2), ((0, 0), (1, 0), (1, 0)))
+        m, N = D.shape[0], D.shape[1]
+        ii = np.zeros((m, N + 1, N + 1), np.float32)
+        np.cumsum(D, axis=1, out=ii[:, 1:, 1:])
+        np.cumsum(ii[:, 1:, 1:], axis=2, out=ii[:, 1:, 1:])
         k = 2 * b + 1
         box = ii[:, k:, k:] - ii[:, :-k, k:] - ii[:, k:, :-k] + ii[:, :-k, :-k]   # centred at b..
         n_side = box.shape[1]
-        cv_, cu_ = np.mgrid[0:n_side, 0:n_side]
-        du = cu_ + b - R - (g[ok, 0] - c[:, 0])[:, None, None]
-        dv = cv_ + b - R - (g[ok, 1] - c[:, 1])[:, None, None]
-        far = (du * du + dv * dv) > lim[ok, None, None] ** 2
-        box = np.where(far, -1.0, box)
-        flat = box.reshape(len(c), -1).argmax(1)
-        best = box.reshape(len(c), -1)[np.arange(len(c)), flat]
-        bu = flat % n_side + b - R
-        bv = flat // n_side + b - R
-        found = best > 0
-        pos = np.stack([c[:, 0] + bu, c[:, 1] + bv], 1).astype(np.float64)
-        res = np.full((len(c), 2), np.nan)
-        res[found] = pos[found]
+        grid = np.arange(n_side) + (b - R)
+        du = grid[None, :] - (g[ok, 0] - c[:, 0])[:, None]                       # (m, n_side)
+        dv = grid[None, :] - (g[ok, 1] - c[:, 1])[:, None]
+        far = (du[:, None, :] ** 2 + dv[:, :, None] ** 2) > (lim[ok] ** 2)[:, None, None]
+        box[far] = -1.0
+        flat = box.reshape(m, -1).argmax(1)
+        best = box.reshape(m, -1)[np.arange(m), flat]
+        pos = np.stack([c[:, 0] + grid[flat % n_side], c[:, 1] + grid[flat // n_side]], 1)
+        res = np.where((best > 0)[:, None], pos.astype(np.float64), np.nan)
         out[ok] = res
         return out
+
+
+def _inside_by(p: np.ndarray, margin: np.ndarray, w: int, h: int) -> np.ndarray:
+    """(n, 2) finite points, (n,) margins -> inside the frame by each one's margin."""
+    return ((p[:, 0] >= margin) & (p[:, 1] >= margin) & (p[:, 0] < w - 1 - margin)
+            & (p[:, 1] < h - 1 - margin))
 
 
 _GEOMETRY: dict[float, dict] = {}
@@ -171,7 +203,8 @@ def _geometry(r: float) -> dict:
     if r in _GEOMETRY:
         return _GEOMETRY[r]
     g: dict = {"r": r, "R": int(np.ceil(2.6 * r)) + 1}              # the ring's reach
-    rc = int(np.ceil(1.2 * r)) + 3                                  # the core window
+    # the core window: the disc of 1.2 radii around a centre up to max_shift from the start
+    rc = int(np.ceil(1.2 * r + 2.5))
     g["rc"] = rc
     dv, du = np.mgrid[-rc:rc + 1, -rc:rc + 1]
     g["du"], g["dv"] = du.astype(np.float32), dv.astype(np.float32)

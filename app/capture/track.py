@@ -169,10 +169,18 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         _predict(pos, flags, 0, ~found & (last_good < 0), nbrs, last_good)
     prev_g = g
 
-    def accept(ix, q):
-        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok."""
-        qq, con, okq = meas.refine(q)
-        nc = ncc(meas.patches(qq), ref_patch[ix])
+    memo: dict[bytes, tuple] = {}
+
+    def accept(ix, q, keep=True):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok. With
+        ``keep`` the measurements of each position are kept for the frame (a blob that repair
+        and re-acquisition both look at is measured once)."""
+        if keep:
+            qq, con, okq, P = _measure_kept(meas, memo, q)
+        else:
+            qq, con, okq = meas.refine(q)
+            P = meas.patches(qq)
+        nc = ncc(P, ref_patch[ix])
         return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc)
 
     for t in range(1, T):
@@ -180,6 +188,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             raise Cancelled()
         g = get(start + t)
         meas = FrameMeasure(g, r)
+        memo.clear()
         fl = flags[t - 1]
         alive = ((fl == TRACKED) | (fl == DOUBTFUL)) & np.isfinite(ref_contrast)
         new = np.full((k, 2), np.nan)
@@ -203,7 +212,20 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             doubt, _ = checker.check(pos[t - 1], new, good, ghosts, ref, ref_ok, res=res)
             doubt |= good & (flags[t - 1] == DOUBTFUL if st.repair else doubt_log[t - 1])
         if st.check and st.repair:
-            pred = _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker)
+            pred, later = _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good,
+                                         checker, ~good if st.neighbours else None)
+            di = np.flatnonzero(doubt)
+            li = np.flatnonzero(np.isfinite(later).all(1))
+            if di.size and li.size:
+                # one search and one measurement for the blobs of the doubtful dots (repair)
+                # and of the lost ones where they will most likely be looked for (their
+                # neighbours' motion as far as it is known before the repair; re-acquisition
+                # asks again with the same guess unless a repaired dot changed it)
+                cand = meas.find_blob(np.concatenate([pred[di], later[li]]), np.concatenate(
+                    [checker.gate_share * checker.spacing[di], reach[li]]))
+                cand = cand[np.isfinite(cand).all(1)]
+                if len(cand):
+                    _measure_kept(meas, memo, cand)
             new, fixed, unsure = checker.repair(meas, pred, new, good, doubt, accept, ghosts,
                                                 sticky=flags[t - 1] == DOUBTFUL)
             good = (good & ~doubt) | fixed | unsure
@@ -363,23 +385,48 @@ def lk_crop(img0: np.ndarray, img1: np.ndarray, p: np.ndarray, init: np.ndarray 
     return q + off, st.ravel() == 1, err.ravel()
 
 
-def _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker) -> np.ndarray:
+def _predicted_for(pos, flags, t, new, good, doubt, nbrs, last_good, checker, also=None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Where the doubtful dots should be at t by their trusted neighbours: the median move of
     the neighbours since t-1 for a dot tracked at t-1, the neighbours' affine motion since the
-    dot's last good frame for one that was already doubtful (its t-1 place is in doubt)."""
+    dot's last good frame for one that was already doubtful (its t-1 place is in doubt).
+    ``also`` (K,) bool: dots whose prediction from the trusted neighbours is wanted too (the
+    second array, NaN for the others)."""
     trusted = good & ~doubt
     _, med = checker.residuals(pos[t - 1], new, good, trusted)
     out = pos[t - 1] + med
     was = doubt & (flags[t - 1] == DOUBTFUL)
-    if was.any():           # _predict works on row t: fill it with the trusted dots for now
+    want = was if also is None else (was | also)
+    extra = np.full_like(out, np.nan)
+    if want.any():          # _predict works on row t: fill it with the trusted dots for now
         save_p, save_f = pos[t].copy(), flags[t].copy()
         pos[t] = np.where(trusted[:, None], new, np.nan)
         flags[t] = np.where(trusted, TRACKED, MISSING)
-        _predict(pos, flags, t, was, nbrs, last_good)
-        got = was & (flags[t] == PREDICTED)
-        out[got] = pos[t, got]
+        _predict(pos, flags, t, want, nbrs, last_good)
+        got = flags[t] == PREDICTED
+        out[was & got] = pos[t, was & got]
+        if also is not None:
+            extra[also & got] = pos[t, also & got]
         pos[t], flags[t] = save_p, save_f
-    return out
+    return out, extra
+
+
+def _measure_kept(meas, memo: dict, q: np.ndarray):
+    """Refinement (refined, contrast, ok) and patch of positions q (n, 2), each position
+    measured once per frame (``memo``, emptied every frame)."""
+    keys = [row.tobytes() for row in np.ascontiguousarray(q, dtype=np.float64)]
+    miss = [i for i, key in enumerate(keys) if key not in memo]
+    if miss:
+        qq, con, okq = meas.refine(q[miss])
+        P = meas.patches(qq)
+        for j, i in enumerate(miss):
+            memo[keys[i]] = (qq[j], con[j], okq[j], P[j])
+    got = [memo[key] for key in keys]
+    if not got:
+        return (np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool),
+                np.zeros((0,) + meas.patches(np.zeros((0, 2))).shape[1:], np.float32))
+    return (np.array([v[0] for v in got]), np.array([v[1] for v in got]),
+            np.array([v[2] for v in got], bool), np.stack([v[3] for v in got]))
 
 
 def _predict(pos, flags, t, lost, nbrs, last_good) -> None:
