@@ -198,6 +198,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             new[idx], good[idx] = _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept,
                                           checker, r)
         unsure = np.zeros(k, bool)
+        later = None
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
             ghosts = None
@@ -242,7 +243,18 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         last_before = last_good.copy()
         if lost.any():
             if st.neighbours:
-                _predict(pos, flags, t, lost, nbrs, last_good)
+                redo = lost
+                if later is not None and fixed.any():
+                    # the predictions made before the repair stand unless a neighbour of the
+                    # dot was repaired (it is tracked now and joins the fit)
+                    redo = lost & ~np.isfinite(later).all(1) | lost & fixed[nbrs].any(1)
+                elif later is not None:
+                    redo = lost & ~np.isfinite(later).all(1)
+                if later is not None:
+                    keep = lost & ~redo
+                    pos[t, keep] = later[keep]
+                    flags[t, keep] = PREDICTED
+                _predict(pos, flags, t, redo, nbrs, last_good)
                 guess = pos[t].copy()
             else:
                 guess = np.full((k, 2), np.nan)
@@ -304,7 +316,7 @@ def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept, checker, r
         q = np.full_like(b2, np.nan)
         passed = np.zeros(todo.size, bool)
         if s1.any():
-            q[s1], passed[s1] = accept(idx[todo[s1]], b2[s1])
+            q[s1], passed[s1] = accept(idx[todo[s1]], b2[s1], False)
             passed[s1] &= np.linalg.norm(q[s1] - b2[s1], axis=1) < 1.5 * r
         fb_ok = s1.copy()
         if st.fb_px is not None and s1.any():
