@@ -52,6 +52,8 @@ class IdentityChecker:
     sticky_share: float = 0.0       # margin share for clearing a dot doubtful since before
     drift_frames: int = 0           # the slide check (0: off; it flagged mostly good dots)
     drift_share: float = 0.6
+    rescue_ncc: float = 0.75         # a followed dot that looks less like its start patch...
+    rescue_gain: float = 0.15        # ...moves to a blob that looks this much more like it
 
     @classmethod
     def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw
@@ -173,6 +175,57 @@ class IdentityChecker:
             slide = have & (dr > self.drift_share * self.spacing)
         return jump | fold | merge | slide, {"jump": jump, "fold": fold, "merge": merge,
                                              "slide": slide}
+
+    # ------------------------------------------------------------------ appearance
+    def rescue(self, meas, prev: np.ndarray, new: np.ndarray, good: np.ndarray,
+               nc: np.ndarray, appearance, ref_patch: np.ndarray,
+               ghosts: np.ndarray | None = None) -> np.ndarray:
+        """Dots that Lucas-Kanade followed onto something that no longer looks like their dot
+        (NCC against the start patch below ``rescue_ncc``: a lip or teeth edge pulled the
+        window while the dot moved on with the skin) are looked for where their neighbours'
+        median move puts them: the place within ``gate_share`` of the dot spacing that looks
+        most like the dot's start patch replaces the position when it looks like the dot (NCC
+        at least ``rescue_ncc`` and ``rescue_gain`` better than where Lucas-Kanade went, after
+        the appearance checks), sits on no other dot (tracked, or lost and where ``ghosts``
+        puts it) and is nearer this dot's prediction than any other dot's place.
+        ``nc`` (K,) NCC of the ``good`` dots at ``new``; ``appearance(idx, q) -> (q_refined,
+        ok, ncc)``. Returns the (K,) bool mask of the dots moved (``new`` is updated)."""
+        moved = np.zeros(len(new), bool)
+        low = good & (nc < self.rescue_ncc)
+        ci = np.flatnonzero(low)
+        if ci.size == 0:
+            return moved
+        _, med = self.residuals(prev, new, good, trusted=good & ~low)
+        pred = prev[ci] + med[ci]
+        has = np.isfinite(pred).all(1)
+        ci, pred = ci[has], pred[has]
+        if ci.size == 0:
+            return moved
+        cand, score = meas.best_match(pred, self.gate_share * self.spacing[ci], ref_patch[ci])
+        got = np.isfinite(cand).all(1) & (score >= self.rescue_ncc)
+        if not got.any():
+            return moved
+        ci, cand, pred = ci[got], cand[got], pred[got]
+        q, ok, ncq = appearance(ci, cand)
+        ok &= np.isfinite(q).all(1) & (ncq >= self.rescue_ncc) & (ncq >= nc[ci] + self.rescue_gain)
+        # every other dot's place now: the followed ones where they went, the lost ones where
+        # their neighbours carry them
+        place = np.where(good[:, None], new, np.nan)
+        if ghosts is not None:
+            place = np.where(np.isfinite(place), place, ghosts)
+        # the new place must agree better with the neighbours' motion than Lucas-Kanade's
+        d_lk = np.linalg.norm(new[ci] - pred, axis=1)
+        ok &= np.linalg.norm(q - pred, axis=1) + 0.5 <= d_lk
+        for j in np.flatnonzero(ok):
+            i = ci[j]
+            d = np.linalg.norm(place - q[j], axis=1)
+            d[i] = np.inf
+            d = np.nan_to_num(d, nan=np.inf)
+            if d.min() < max(self.merge_radii * self.radius_px, np.linalg.norm(q[j] - pred[j])):
+                ok[j] = False
+        new[ci[ok]] = q[ok]
+        moved[ci[ok]] = True
+        return moved
 
     # ------------------------------------------------------------------ the repair
     def repair(self, meas, predicted: np.ndarray, new: np.ndarray, have: np.ndarray,

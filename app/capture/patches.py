@@ -152,6 +152,35 @@ class FrameMeasure:
         return out
 
 
+    def best_match(self, guess: np.ndarray, limit: np.ndarray, ref: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 2) guesses, (n,) search radii px, (n, S, S) reference patches (:meth:`patches`)
+        -> (n, 2) the integer position within ``limit`` of each guess where the patch looks
+        most like its reference (normalised cross-correlation), and (n,) that NCC (NaN / -1
+        where the window leaves the frame). Meant for a few dots a frame."""
+        import cv2
+
+        g = np.asarray(guess, dtype=np.float64).reshape(-1, 2)
+        lim = np.asarray(limit, dtype=np.float64).reshape(-1)
+        out = np.full(g.shape, np.nan)
+        score = np.full(len(g), -1.0)
+        pr = self.pr
+        for i in range(len(g)):
+            L = int(np.ceil(lim[i]))
+            if not self.inside(g[i], L + pr + 1)[0]:
+                continue
+            c = np.round(g[i]).astype(np.int64)
+            win = self.gray[c[1] - L - pr:c[1] + L + pr + 1, c[0] - L - pr:c[0] + L + pr + 1]
+            m = cv2.matchTemplate(win.astype(np.float32), ref[i].astype(np.float32),
+                                  cv2.TM_CCOEFF_NORMED)                 # (2L+1, 2L+1)
+            dv, du = np.mgrid[-L:L + 1, -L:L + 1]
+            far = (c[0] + du - g[i, 0]) ** 2 + (c[1] + dv - g[i, 1]) ** 2 > lim[i] ** 2
+            m = np.where(far | ~np.isfinite(m), -1.0, m)
+            j = int(np.argmax(m))
+            score[i] = float(m.flat[j])
+            out[i] = (c[0] + du.flat[j], c[1] + dv.flat[j])
+        return out, score
+
 _GEOMETRY: dict[float, dict] = {}
 
 

@@ -169,11 +169,15 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         _predict(pos, flags, 0, ~found & (last_good < 0), nbrs, last_good)
     prev_g = g
 
-    def accept(ix, q):
-        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok."""
+    def appearance(ix, q):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok, NCC."""
         qq, con, okq = meas.refine(q)
         nc = ncc(meas.patches(qq), ref_patch[ix])
-        return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc)
+        return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc), nc
+
+    def accept(ix, q):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok."""
+        return appearance(ix, q)[:2]
 
     for t in range(1, T):
         if cancelled is not None and cancelled():
@@ -191,10 +195,17 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             good[idx] = ok_lk
         if good.any():
             gi = np.flatnonzero(good)
-            q, passed = accept(gi, new[gi])
+            q, passed, nc = appearance(gi, new[gi])
             passed &= np.linalg.norm(q - new[gi], axis=1) < 1.5 * r
             new[gi] = q
             good[gi] = passed
+            if st.check and st.repair:      # a dot pulled off by an edge: back onto its blob
+                nc_all = np.ones(k)
+                nc_all[gi] = nc
+                _, med0 = checker.residuals(pos[t - 1], new, good)
+                lost0 = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
+                checker.rescue(meas, pos[t - 1], new, good, nc_all, appearance, ref_patch,
+                               np.where(lost0[:, None], pos[t - 1] + np.nan_to_num(med0), np.nan))
         unsure = np.zeros(k, bool)
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
