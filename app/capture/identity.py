@@ -54,6 +54,7 @@ class IdentityChecker:
     drift_share: float = 0.6
     rescue_ncc: float = 0.75         # a followed dot that looks less like its start patch...
     rescue_gain: float = 0.15        # ...moves to a blob that looks this much more like it
+    doubt_ncc: float = 0.65          # a tracked sample that looks less like its dot: doubtful
 
     @classmethod
     def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw

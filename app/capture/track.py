@@ -140,6 +140,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     pos = np.full((T, k, 2), np.nan)
     flags = np.zeros((T, k), np.uint8)
     doubt_log = np.zeros((T, k), bool)            # check without repair: flags set at the end
+    doubt_look = np.zeros((T, k), bool)           # tracked, but not looking like the dot
     graph_pts = neutral if neutral is not None else np.where(np.isfinite(p0), p0, 0.0)
     nbrs = neighbour_graph(graph_pts, min(st.n_neighbours, k - 1))
     lk = _lk_settings(st)
@@ -256,10 +257,15 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                     flags[t, bad] = PREDICTED
                     pos[t, bad] = guess[bad]
                     last_good[bad] = last_before[bad]
+        if st.check:
+            # a tracked dot whose patch no longer looks like its start patch (a lip or teeth
+            # edge, the mouth's gap) is shown doubtful; the tracker goes on following it
+            ti = np.flatnonzero(flags[t] == TRACKED)
+            doubt_look[t, ti] = ncc(meas.patches(pos[t, ti]), ref_patch[ti]) < checker.doubt_ncc
         prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")
-    flags[doubt_log & (flags == TRACKED)] = DOUBTFUL
+    flags[(doubt_log | doubt_look) & (flags == TRACKED)] = DOUBTFUL
     fps = float(getattr(source, "fps", 25.0)) if source is not None else 25.0
     return Tracks(pos, flags, np.asarray(names).astype(str), fps, start)
 
