@@ -15,8 +15,13 @@ use into ``--work``, default a folder under the system temp dir; a few minutes o
   skipped when absent): gaps of 5 to 60 frames cut into real trajectories at seeded random
   places, filled by each method, RMS error (mm) against the real samples.
 
-The takes are person ref01 reading s02 then s01 and ref02 reading s02; the tracker was developed
-on ref00 / s01, so these figures are not tuned on the data that judges them.
+The benchmark takes are person ref01 reading s02 then s01 and ref02 reading s02 (the tracker
+was first developed on ref00 / s01; the identity check and repair on these takes and, in their
+second round, on held-out A and B too). ``--held-out`` adds A and B and the true held-out takes
+C and D (other library seeds, so other faces; rendered for the second round and not looked at
+before the final run). 2D figures are given twice: with the recorded visibility and with
+:func:`app.capture.track_eval.strict_visibility` (``strict_*``: a dot another skin surface lies
+in front of counts as hidden); the swap counts do not depend on visibility.
 """
 
 from __future__ import annotations
@@ -36,14 +41,23 @@ from app.capture.frames import open_source  # noqa: E402
 from app.capture.gaps import fill_gaps  # noqa: E402
 from app.capture.pipeline import run_tracking  # noqa: E402
 from app.capture.track import TrackerSettings, track_dots  # noqa: E402
-from app.capture.track_eval import evaluate_2d, evaluate_3d, flag_quality  # noqa: E402
+from app.capture.track_eval import (  # noqa: E402
+    evaluate_2d,
+    evaluate_3d,
+    flag_quality,
+    strict_visibility,
+)
 from app.io.template_io import load_builtin_template  # noqa: E402
 
 TAKES = {"640x480": ("ref01", "s02,s01", 100), "768x576": ("ref02", "s02", 50)}
-#: Takes never looked at while the identity check and repair were made (person, sentences,
-#: frames, size, library seed): run once for the README.
+#: Takes beside the development ones (person, sentences, frames, size, library seed). A and B
+#: were held out from the first identity check and repair, then looked at once (their swaps
+#: were studied for the second round, so they are development takes now); C and D were
+#: rendered for the second round and never looked at before the final run: the true held-out.
 HELD_OUT = {"held-out A": ("ref03", "s01,s02", 100, "640x480", 0),
-            "held-out B": ("ref01", "s02", 50, "768x576", 1)}
+            "held-out B": ("ref01", "s02", 50, "768x576", 1),
+            "fresh C": ("ref02", "s01,s02", 100, "640x480", 2),
+            "fresh D": ("ref00", "s02,s01", 60, "768x576", 3)}
 
 
 def _take(work: Path, size: str, spec=None) -> Path:
@@ -77,11 +91,17 @@ def accuracy(path: Path) -> dict:
     and recall: the positions are the unchecked tracker's) and with check and repair."""
     src = open_source(path)
     gt = src.groundtruth
+    strict = strict_visibility(gt, load_builtin_template().triangles())
     out = {}
     for label, kw in CONFIGS.items():
         r = run_tracking(src, template=load_builtin_template(),
                          settings=TrackerSettings(**kw), fill="relational")
         e2 = evaluate_2d(r.tracks, gt.dots_2d, gt.dots_visible)
+        # the same figures with the occlusion-checked visibility (swaps do not depend on it)
+        e2s = evaluate_2d(r.tracks, gt.dots_2d, strict)
+        e2.update({f"strict_{k}": e2s[k] for k in ("median_px", "p95_px",
+                                                    "visible_tracked_share", "reacquired_share",
+                                                    "reappear_events")})
         e3 = evaluate_3d(r.points_cam, gt.dots_3d, gt.dots_visible)
         a = r.assignment
         err0 = np.linalg.norm(a.positions - gt.dots_2d[0], axis=1)
@@ -92,6 +112,8 @@ def accuracy(path: Path) -> dict:
             out[label]["flags"] = flag_quality(r.tracks, gt.dots_2d)
     out["frames"] = src.n_frames
     out["hidden_share"] = float(1 - gt.dots_visible.mean())
+    out["strict_hidden_share"] = float(1 - strict.mean())
+    out["samples_hidden_by_strict_rule"] = int((gt.dots_visible & ~strict).sum())
     return out
 
 
@@ -159,7 +181,8 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "vs-bench-track")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON")
     ap.add_argument("--held-out", action="store_true",
-                    help="also the two held-out takes (never used while developing)")
+                    help="also the held-out takes (A, B: seen once; C, D: never used while "
+                         "developing)")
     ap.add_argument("--no-gaps", action="store_true", help="skip the AnimFace gap filling")
     args = ap.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
