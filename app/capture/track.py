@@ -140,6 +140,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     pos = np.full((T, k, 2), np.nan)
     flags = np.zeros((T, k), np.uint8)
     doubt_log = np.zeros((T, k), bool)            # check without repair: flags set at the end
+    doubt_look = np.zeros((T, k), bool)           # tracked, but not looking like the dot
     graph_pts = neutral if neutral is not None else np.where(np.isfinite(p0), p0, 0.0)
     nbrs = neighbour_graph(graph_pts, min(st.n_neighbours, k - 1))
     lk = _lk_settings(st)
@@ -171,17 +172,21 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
 
     memo: dict[bytes, tuple] = {}
 
-    def accept(ix, q, keep=True):
-        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok. With
-        ``keep`` the measurements of each position are kept for the frame (a blob that repair
-        and re-acquisition both look at is measured once)."""
+    def appearance(ix, q, keep=True):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok, NCC.
+        With ``keep`` the measurements of each position are kept for the frame (a blob that
+        repair and re-acquisition both look at is measured once)."""
         if keep:
             qq, con, okq, P = _measure_kept(meas, memo, q)
         else:
             qq, con, okq = meas.refine(q)
             P = meas.patches(qq)
         nc = ncc(P, ref_patch[ix])
-        return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc)
+        return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc), nc
+
+    def accept(ix, q, keep=True):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok."""
+        return appearance(ix, q, keep)[:2]
 
     for t in range(1, T):
         if cancelled is not None and cancelled():
@@ -193,16 +198,28 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         alive = ((fl == TRACKED) | (fl == DOUBTFUL)) & np.isfinite(ref_contrast)
         new = np.full((k, 2), np.nan)
         good = np.zeros(k, bool)
+        nc_f = np.full(k, np.nan)
         idx = np.flatnonzero(alive)
         if idx.size:
-            new[idx], good[idx] = _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept,
-                                          checker, r)
+            new[idx], good[idx], nc_f[idx] = _follow(prev_g, g, pos, flags, t, idx, nbrs, st,
+                                                     lk, appearance, checker, r)
+        res0 = None
+        if good.any() and st.check and st.repair:   # a dot pulled off by an edge: onto its blob
+            res0 = checker.residuals(pos[t - 1], new, good)
+            lost0 = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
+            moved = checker.rescue(meas, pos[t - 1], new, good, np.where(good, nc_f, 1.0),
+                                   appearance, ref_patch,
+                                   np.where(lost0[:, None], pos[t - 1] + np.nan_to_num(res0[1]),
+                                            np.nan))
+            if moved.any():
+                res0 = None
+        at_f = new.copy()            # where the follow step put the dots (NCC nc_f there)
         unsure = np.zeros(k, bool)
         later = None
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
             ghosts = None
-            res, med = checker.residuals(pos[t - 1], new, good)
+            res, med = res0 if res0 is not None else checker.residuals(pos[t - 1], new, good)
             was_lost = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
             if was_lost.any():
                 ghosts = np.where(was_lost[:, None], pos[t - 1] + np.nan_to_num(med), np.nan)
@@ -272,18 +289,28 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                     flags[t, bad] = PREDICTED
                     pos[t, bad] = guess[bad]
                     last_good[bad] = last_before[bad]
+        if st.check:
+            # a tracked dot whose patch no longer looks like its start patch (a lip or teeth
+            # edge, the mouth's gap) is shown doubtful; the tracker goes on following it
+            # (the follow step's NCC where the dot stayed where it put it)
+            ti = np.flatnonzero(flags[t] == TRACKED)
+            nc_t = nc_f[ti]
+            re = ~(pos[t, ti] == at_f[ti]).all(1) | ~np.isfinite(nc_t)
+            if re.any():
+                nc_t[re] = ncc(meas.patches(pos[t, ti[re]]), ref_patch[ti[re]])
+            doubt_look[t, ti] = nc_t < checker.doubt_ncc
         prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")
-    flags[doubt_log & (flags == TRACKED)] = DOUBTFUL
+    flags[(doubt_log | doubt_look) & (flags == TRACKED)] = DOUBTFUL
     fps = float(getattr(source, "fps", 25.0)) if source is not None else 25.0
     return Tracks(pos, flags, np.asarray(names).astype(str), fps, start)
 
 
-def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept, checker, r
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Lucas-Kanade for dots ``idx`` from t-1 to t, refined and checked (``accept``): (n, 2)
-    new positions and (n,) success.
+def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, appearance, checker, r
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lucas-Kanade for dots ``idx`` from t-1 to t, refined and checked (``appearance``):
+    (n, 2) new positions, (n,) success and (n,) NCC against the start patch there.
 
     Two hypotheses: a shallow pyramid from the motion prior first (coarse levels can be pulled
     away by the mouth opening), and for the dots it loses, the full pyramid from the last
@@ -304,6 +331,7 @@ def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept, checker, r
     n = idx.size
     out = np.full((n, 2), np.nan)
     ok = np.zeros(n, bool)
+    nc = np.full(n, np.nan)
     todo = np.arange(n)
     for lv, from_prior in ((1, True), (st.levels, False)):
         if todo.size == 0:
@@ -315,8 +343,9 @@ def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept, checker, r
         b2 = b_s.reshape(-1, 2).astype(np.float64)
         q = np.full_like(b2, np.nan)
         passed = np.zeros(todo.size, bool)
+        nc_h = np.full(todo.size, np.nan)
         if s1.any():
-            q[s1], passed[s1] = accept(idx[todo[s1]], b2[s1], False)
+            q[s1], passed[s1], nc_h[s1] = appearance(idx[todo[s1]], b2[s1], False)
             passed[s1] &= np.linalg.norm(q[s1] - b2[s1], axis=1) < 1.5 * r
         fb_ok = s1.copy()
         if st.fb_px is not None and s1.any():
@@ -331,8 +360,9 @@ def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, accept, checker, r
         done = fb_ok & passed
         out[todo[done]] = q[done]
         ok[todo[done]] = True
+        nc[todo[done]] = nc_h[done]
         todo = todo[~fb_ok]
-    return out, ok
+    return out, ok, nc
 
 
 #: the cheap test of a forward result that skips the round trip: Lucas-Kanade's mean residual
