@@ -117,7 +117,12 @@ def accuracy(path: Path) -> dict:
     return out
 
 
-def speed(path: Path, repeats: int = 2) -> dict:
+def speed(path: Path, repeats: int = 3) -> dict:
+    """Frames per second of the whole tracker (defaults: check and repair on) and of bare
+    ``cv2.calcOpticalFlowPyrLK`` (forward only, same window and pyramid, the same frames in
+    memory), interleaved ``repeats`` times, best of each. ``ratio`` is by wall-clock time (the
+    figure the targets are stated in), ``cpu_ratio`` by this process's CPU time, which the
+    other sessions on a shared machine disturb much less."""
     import cv2
 
     src = open_source(path)
@@ -127,19 +132,29 @@ def speed(path: Path, repeats: int = 2) -> dict:
     st = TrackerSettings()
     lk = dict(winSize=(st.win, st.win), maxLevel=st.levels,
               criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03))
-    best_t = best_b = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        track_dots(None, p0, gt.dot_names, frames=frames, settings=st)
-        best_t = min(best_t, time.perf_counter() - t0)
-        t0 = time.perf_counter()
+    best = {"t": [np.inf, np.inf], "b": [np.inf, np.inf]}
+
+    def timed(key, fn):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        b = best[key]
+        b[0] = min(b[0], time.perf_counter() - w)
+        b[1] = min(b[1], time.process_time() - c)
+
+    def bare():
         pts = p0.astype(np.float32).reshape(-1, 1, 2)
         for i in range(1, len(frames)):
             pts, _, _ = cv2.calcOpticalFlowPyrLK(frames[i - 1], frames[i], pts, None, **lk)
-        best_b = min(best_b, time.perf_counter() - t0)
+
+    for _ in range(repeats):
+        timed("t", lambda: track_dots(None, p0, gt.dot_names, frames=frames, settings=st))
+        timed("b", bare)
     n = len(frames) - 1
-    return {"tracker_fps": n / best_t, "bare_lk_fps": n / best_b,
-            "ratio": (n / best_t) / (n / best_b), "realtime_x": n / best_t / src.fps}
+    (wt, ct), (wb, cb) = best["t"], best["b"]
+    return {"tracker_fps": n / wt, "bare_lk_fps": n / wb, "ratio": wb / wt,
+            "realtime_x": n / wt / src.fps, "tracker_ms": 1e3 * wt / n, "bare_lk_ms": 1e3 * wb / n,
+            "cpu_tracker_ms": 1e3 * ct / n, "cpu_bare_lk_ms": 1e3 * cb / n, "cpu_ratio": cb / ct,
+            "cpu_realtime_x": n / ct / src.fps}
 
 
 def gap_filling(seed: int = 0, per_length: int = 40) -> dict | None:

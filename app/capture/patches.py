@@ -200,21 +200,27 @@ class FrameMeasure:
         lim = np.asarray(limit, dtype=np.float64).reshape(-1)
         out = np.full(g.shape, np.nan)
         score = np.full(len(g), -1.0)
+        if not len(g):
+            return out, score
         pr = self.pr
-        for i in range(len(g)):
-            L = int(np.ceil(lim[i]))
-            if not self.inside(g[i], L + pr + 1)[0]:
-                continue
-            c = np.round(g[i]).astype(np.int64)
-            win = self.gray[c[1] - L - pr:c[1] + L + pr + 1, c[0] - L - pr:c[0] + L + pr + 1]
-            m = cv2.matchTemplate(win.astype(np.float32), ref[i].astype(np.float32),
+        L = np.ceil(np.nan_to_num(lim, nan=0.0)).astype(np.int64)
+        ok = self.inside(g, 0) & np.isfinite(lim)
+        ok[ok] = _inside_by(g[ok], L[ok] + pr + 1, self.w, self.h)
+        c = np.round(np.where(ok[:, None], g, 0.0)).astype(np.int64)
+        ref32 = np.asarray(ref, dtype=np.float32)
+        for i in np.flatnonzero(ok):
+            Li = int(L[i])
+            u, v = int(c[i, 0]), int(c[i, 1])
+            win = self.gray[v - Li - pr:v + Li + pr + 1, u - Li - pr:u + Li + pr + 1]
+            m = cv2.matchTemplate(win.astype(np.float32), ref32[i],
                                   cv2.TM_CCOEFF_NORMED)                 # (2L+1, 2L+1)
-            dv, du = np.mgrid[-L:L + 1, -L:L + 1]
-            far = (c[0] + du - g[i, 0]) ** 2 + (c[1] + dv - g[i, 1]) ** 2 > lim[i] ** 2
-            m = np.where(far | ~np.isfinite(m), -1.0, m)
+            o = np.arange(-Li, Li + 1)
+            far = ((u + o[None, :] - g[i, 0]) ** 2 + (v + o[:, None] - g[i, 1]) ** 2
+                   > lim[i] ** 2)
+            m[far | ~np.isfinite(m)] = -1.0
             j = int(np.argmax(m))
             score[i] = float(m.flat[j])
-            out[i] = (c[0] + du.flat[j], c[1] + dv.flat[j])
+            out[i] = (u + o[j % (2 * Li + 1)], v + o[j // (2 * Li + 1)])
         return out, score
 
 
