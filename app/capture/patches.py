@@ -75,12 +75,21 @@ class FrameMeasure:
         """(n, 2R+1, 2R+1) darkness ``max(0, background - grey)`` around integer centres
         (``clip``: indices past the frame's ends clipped, for windows wider than a centre's
         own margin; their values are then not the pixels around it and must not be used)."""
-        G = self._at(c, self._square(R), clip)
-        coef = self.background(c)
-        o = np.arange(-R, R + 1, dtype=np.float32)
-        plane = coef[:, 0, None, None] + coef[:, 1, None, None] * o[None, None, :] + \
-            coef[:, 2, None, None] * o[None, :, None]
-        return np.maximum(plane - G, 0.0)
+        S = 2 * R + 1
+        G = self._at(c, self._square(R).reshape(-1), clip)                    # (n, S*S)
+        plane = self.background(c) @ self._plane(R)                           # (n, S*S)
+        np.subtract(plane, G, out=plane)
+        return np.maximum(plane, 0.0, out=plane).reshape(-1, S, S)
+
+    def _plane(self, R: int) -> np.ndarray:
+        """(3, (2R+1)^2) float32 rows 1, du, dv of the square of half-side R (cached)."""
+        key = ("plane", R)
+        P = self._offs.get(key)
+        if P is None:
+            v, u = np.mgrid[-R:R + 1, -R:R + 1]
+            P = self._offs[key] = np.stack([np.ones(u.size), u.ravel(), v.ravel()]
+                                           ).astype(np.float32)
+        return P
 
     # ------------------------------------------------------------------ measurements
     def refine(self, p: np.ndarray, iters: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -101,26 +110,35 @@ class FrameMeasure:
         D = self.darkness(c, self.rc)
         off = (q - c).astype(np.float32)
         o = self._o
+        r2 = np.float32(self.disc_r2)
+        ms = self.max_shift
         for _ in range(iters):
             fu = o[None, :] - off[:, 0, None]                                  # (n, S)
             fv = o[None, :] - off[:, 1, None]
-            wts = D * ((fu[:, None, :] ** 2 + fv[:, :, None] ** 2) <= self.disc_r2)
+            wts = D * ((fu * fu)[:, None, :] + (fv * fv)[:, :, None] <= r2)
             cols = wts.sum(1)                                                  # (n, S) over v
             rows_ = wts.sum(2)                                                 # (n, S) over u
             s = cols.sum(1)
-            good = s > 1e-6
-            sd = np.maximum(s, 1e-9)
-            step = np.stack([(cols * fu).sum(1) / sd, (rows_ * fv).sum(1) / sd], 1)
-            off = off + np.where(good[:, None], step, 0.0).astype(np.float32)
-            np.clip(off, -self.max_shift, self.max_shift, out=off)
+            sd = np.where(s > 1e-6, 1.0 / np.maximum(s, 1e-9), 0.0).astype(np.float32)
+            off[:, 0] += (cols * fu).sum(1) * sd
+            off[:, 1] += (rows_ * fv).sum(1) * sd
+            np.clip(off, -ms, ms, out=off)
         q = c + off.astype(np.float64)
+        S = D.shape[1]
         ic = np.round(off).astype(np.int64) + self.rc
-        rows = np.arange(len(q))[:, None, None]
-        core = D[rows, ic[:, 1, None, None] + np.array([-1, 0, 1])[None, :, None],
-                 ic[:, 0, None, None] + np.array([-1, 0, 1])[None, None, :]]
-        contrast[ok] = core.mean(axis=(1, 2))
+        core = np.take_along_axis(D.reshape(len(q), -1),
+                                  (ic[:, 1] * S + ic[:, 0])[:, None] + self._core_offs(S), 1)
+        contrast[ok] = core.mean(1)
         p[ok] = q
         return p, contrast, ok
+
+    def _core_offs(self, S: int) -> np.ndarray:
+        key = ("core", S)
+        o = self._offs.get(key)
+        if o is None:
+            v, u = np.mgrid[-1:2, -1:2]
+            o = self._offs[key] = (v * S + u).reshape(1, -1)
+        return o
 
     def patches(self, p: np.ndarray) -> np.ndarray:
         """(n, 2) -> (n, S, S) float32 grey patches around the rounded positions (0 outside)."""
