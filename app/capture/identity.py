@@ -179,7 +179,7 @@ class IdentityChecker:
 
     # ------------------------------------------------------------------ appearance
     def rescue(self, meas, prev: np.ndarray, new: np.ndarray, good: np.ndarray,
-               nc: np.ndarray, appearance, ref_patch: np.ndarray,
+               nc: np.ndarray, appearance, ref_patch: np.ndarray, med: np.ndarray,
                ghosts: np.ndarray | None = None) -> np.ndarray:
         """Dots that Lucas-Kanade followed onto something that no longer looks like their dot
         (NCC against the start patch below ``rescue_ncc``: a lip or teeth edge pulled the
@@ -190,23 +190,24 @@ class IdentityChecker:
         the appearance checks), sits on no other dot (tracked, or lost and where ``ghosts``
         puts it) and is nearer this dot's prediction than any other dot's place.
         ``nc`` (K,) NCC of the ``good`` dots at ``new``; ``appearance(idx, q) -> (q_refined,
-        ok, ncc)``. Returns the (K,) bool mask of the dots moved (``new`` is updated)."""
+        ok, ncc)``; ``med`` (K, 2) the median move of each dot's neighbours (:meth:`residuals`).
+        Returns the (K,) bool mask of the dots moved (``new`` is updated)."""
         moved = np.zeros(len(new), bool)
-        low = good & (nc < self.rescue_ncc)
-        ci = np.flatnonzero(low)
+        ci = np.flatnonzero(good & (nc < self.rescue_ncc))
         if ci.size == 0:
             return moved
-        _, med = self.residuals(prev, new, good, trusted=good & ~low)
         pred = prev[ci] + med[ci]
-        has = np.isfinite(pred).all(1)
-        ci, pred = ci[has], pred[has]
+        # only a dot that went elsewhere than its neighbours say can be put back
+        d_lk = np.linalg.norm(new[ci] - pred, axis=1)
+        has = np.isfinite(pred).all(1) & (d_lk >= 1.0)
+        ci, pred, d_lk = ci[has], pred[has], d_lk[has]
         if ci.size == 0:
             return moved
         cand, score = meas.best_match(pred, self.gate_share * self.spacing[ci], ref_patch[ci])
         got = np.isfinite(cand).all(1) & (score >= self.rescue_ncc)
         if not got.any():
             return moved
-        ci, cand, pred = ci[got], cand[got], pred[got]
+        ci, cand, pred, d_lk = ci[got], cand[got], pred[got], d_lk[got]
         q, ok, ncq = appearance(ci, cand)
         ok &= np.isfinite(q).all(1) & (ncq >= self.rescue_ncc) & (ncq >= nc[ci] + self.rescue_gain)
         # every other dot's place now: the followed ones where they went, the lost ones where
@@ -215,7 +216,6 @@ class IdentityChecker:
         if ghosts is not None:
             place = np.where(np.isfinite(place), place, ghosts)
         # the new place must agree better with the neighbours' motion than Lucas-Kanade's
-        d_lk = np.linalg.norm(new[ci] - pred, axis=1)
         ok &= np.linalg.norm(q - pred, axis=1) + 0.5 <= d_lk
         for j in np.flatnonzero(ok):
             i = ci[j]

@@ -205,7 +205,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                 nc_all[gi] = nc
                 _, med0 = checker.residuals(pos[t - 1], new, good)
                 lost0 = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
-                checker.rescue(meas, pos[t - 1], new, good, nc_all, appearance, ref_patch,
+                checker.rescue(meas, pos[t - 1], new, good, nc_all, appearance, ref_patch, med0,
                                np.where(lost0[:, None], pos[t - 1] + np.nan_to_num(med0), np.nan))
         unsure = np.zeros(k, bool)
         if st.check:
