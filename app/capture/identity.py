@@ -17,6 +17,17 @@ a new position is checked against the layout:
   affine motion over the last ``drift_frames`` frames carries it (a slow slide onto another dot
   that no single frame's jump shows).
 
+* **look**: a tracked dot whose patch looks less like its start patch than ``doubt_ncc``
+  (normalised cross-correlation) is doubtful too (:meth:`IdentityChecker.looks_doubtful`): the
+  tracker goes on following it, but it is shown in doubt rather than followed onto a lip or teeth
+  edge or the mouth's gap as if it were the dot.
+
+Before the checks, :meth:`IdentityChecker.rescue` puts back a dot that Lucas-Kanade followed
+onto such an edge (it looks less like its dot than ``rescue_ncc``, and went elsewhere than its
+neighbours' median move says): the place near that move where its start patch matches best
+(:meth:`app.capture.patches.FrameMeasure.best_match`), if it looks like the dot and no other dot
+sits there.
+
 A dot that fails a check is *doubtful*. :func:`repair` then re-assigns the doubtful dots the way
 the start frame is assigned: each one's position is predicted from its trusted neighbours' motion,
 the darkest dot-sized blob near the prediction (within ``gate_share`` of the dot spacing) that
@@ -32,6 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
+
+from app.capture.patches import ncc
 
 
 @dataclass
@@ -179,8 +192,8 @@ class IdentityChecker:
 
     # ------------------------------------------------------------------ appearance
     def rescue(self, meas, prev: np.ndarray, new: np.ndarray, good: np.ndarray,
-               nc: np.ndarray, appearance, ref_patch: np.ndarray, med: np.ndarray,
-               ghosts: np.ndarray | None = None) -> np.ndarray:
+               idx: np.ndarray, nc: np.ndarray, appearance, ref_patch: np.ndarray,
+               lost: np.ndarray | None = None) -> np.ndarray:
         """Dots that Lucas-Kanade followed onto something that no longer looks like their dot
         (NCC against the start patch below ``rescue_ncc``: a lip or teeth edge pulled the
         window while the dot moved on with the skin) are looked for where their neighbours'
@@ -189,13 +202,22 @@ class IdentityChecker:
         at least ``rescue_ncc`` and ``rescue_gain`` better than where Lucas-Kanade went, after
         the appearance checks), sits on no other dot (tracked, or lost and where ``ghosts``
         puts it) and is nearer this dot's prediction than any other dot's place.
-        ``nc`` (K,) NCC of the ``good`` dots at ``new``; ``appearance(idx, q) -> (q_refined,
-        ok, ncc)``; ``med`` (K, 2) the median move of each dot's neighbours (:meth:`residuals`).
-        Returns the (K,) bool mask of the dots moved (``new`` is updated)."""
+        ``nc`` (n,) NCC of the dots ``idx`` at ``new`` (the others count as looking right);
+        ``appearance(idx, q) -> (q_refined, ok, ncc)``; ``lost`` (K,) the dots lost at t-1
+        (predicted at ``prev``). Returns the (K,) bool mask of the dots moved (``new`` is
+        updated)."""
         moved = np.zeros(len(new), bool)
+        nc_all = np.ones(len(new))
+        nc_all[idx] = nc
+        nc = nc_all
         ci = np.flatnonzero(good & (nc < self.rescue_ncc))
         if ci.size == 0:
             return moved
+        _, med = self.residuals(prev, new, good)
+        ghosts = None
+        if lost is not None:
+            gl = lost & np.isfinite(prev).all(1)
+            ghosts = np.where(gl[:, None], prev + np.nan_to_num(med), np.nan)
         pred = prev[ci] + med[ci]
         # only a dot that went elsewhere than its neighbours say can be put back
         d_lk = np.linalg.norm(new[ci] - pred, axis=1)
@@ -227,6 +249,17 @@ class IdentityChecker:
         new[ci[ok]] = q[ok]
         moved[ci[ok]] = True
         return moved
+
+    def looks_doubtful(self, meas, pos: np.ndarray, which: np.ndarray, ref_patch: np.ndarray
+                       ) -> np.ndarray:
+        """(K,) bool: the ``which`` dots whose patch at ``pos`` looks less like their start
+        patch than ``doubt_ncc`` (NCC): a lip or teeth edge, the gap of the mouth, a dot half
+        rolled in. They are shown doubtful while the tracker goes on following them."""
+        out = np.zeros(len(pos), bool)
+        ti = np.flatnonzero(which)
+        if ti.size:
+            out[ti] = ncc(meas.patches(pos[ti]), ref_patch[ti]) < self.doubt_ncc
+        return out
 
     # ------------------------------------------------------------------ the repair
     def repair(self, meas, predicted: np.ndarray, new: np.ndarray, have: np.ndarray,

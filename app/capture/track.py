@@ -18,7 +18,10 @@ Per frame t (K dots, positions in px, (u, v)):
    jump against the neighbours' motion, a turned-over triangle of the layout, two dots on one
    blob); a dot that fails is *doubtful*, and stays so while it is followed from a doubtful
    sample. With ``repair`` on too, the doubtful dots are re-assigned to the frame's blobs under
-   their neighbours' motion (nearest first, one blob each); the ones without a blob are lost.
+   their neighbours' motion (nearest first, one blob each); the ones without a blob are lost;
+   before the checks, a dot that Lucas-Kanade pulled onto an edge is put back on its blob
+   (``IdentityChecker.rescue``), and a tracked sample whose patch no longer looks like its start
+   patch is shown doubtful (``IdentityChecker.looks_doubtful``).
    With ``check`` off, of two dots closer than a radius the one that moved more fails;
 4. with neighbour help on, a failed dot is *predicted*: the affine map that carries its
    neighbours (the ``n_neighbours`` nearest dots on the neutral face, tracked both at the dot's
@@ -201,12 +204,8 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             new[gi] = q
             good[gi] = passed
             if st.check and st.repair:      # a dot pulled off by an edge: back onto its blob
-                nc_all = np.ones(k)
-                nc_all[gi] = nc
-                _, med0 = checker.residuals(pos[t - 1], new, good)
-                lost0 = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
-                checker.rescue(meas, pos[t - 1], new, good, nc_all, appearance, ref_patch, med0,
-                               np.where(lost0[:, None], pos[t - 1] + np.nan_to_num(med0), np.nan))
+                checker.rescue(meas, pos[t - 1], new, good, gi, nc, appearance, ref_patch,
+                               lost=fl == PREDICTED)
         unsure = np.zeros(k, bool)
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
@@ -257,11 +256,8 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                     flags[t, bad] = PREDICTED
                     pos[t, bad] = guess[bad]
                     last_good[bad] = last_before[bad]
-        if st.check:
-            # a tracked dot whose patch no longer looks like its start patch (a lip or teeth
-            # edge, the mouth's gap) is shown doubtful; the tracker goes on following it
-            ti = np.flatnonzero(flags[t] == TRACKED)
-            doubt_look[t, ti] = ncc(meas.patches(pos[t, ti]), ref_patch[ti]) < checker.doubt_ncc
+        if st.check:                        # tracked, but no longer looking like its dot
+            doubt_look[t] = checker.looks_doubtful(meas, pos[t], flags[t] == TRACKED, ref_patch)
         prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")

@@ -61,8 +61,7 @@ def test_rescue_puts_a_dot_back_from_an_edge_and_leaves_good_ones():
     nc = np.ones(len(p0))
     nc[i] = ncc(meas.patches(new[[i]]), ref[[i]])[0]
     assert nc[i] < chk.rescue_ncc
-    moved_mask = chk.rescue(meas, p0, new, good, nc, appearance, ref,
-                            chk.residuals(p0, new, good)[1])
+    moved_mask = chk.rescue(meas, p0, new, good, np.arange(len(p0)), nc, appearance, ref)
     assert moved_mask[i] and moved_mask.sum() == 1
     assert np.linalg.norm(new[i] - moved[i]) < 0.6
     # a dot that went where its neighbours say is never moved away onto another blob, even
@@ -70,8 +69,8 @@ def test_rescue_puts_a_dot_back_from_an_edge_and_leaves_good_ones():
     new2 = moved.copy()
     nc2 = np.ones(len(p0))
     nc2[i] = 0.5
-    assert not chk.rescue(meas, p0, new2, good, nc2, appearance, ref,
-                         chk.residuals(p0, new2, good)[1]).any()
+    assert not chk.rescue(meas, p0, new2, good, np.arange(len(p0)), nc2, appearance,
+                         ref).any()
     assert np.allclose(new2, moved)
 
 
