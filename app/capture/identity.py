@@ -68,6 +68,8 @@ class IdentityChecker:
     rescue_ncc: float = 0.75         # a followed dot that looks less like its start patch...
     rescue_gain: float = 0.15        # ...moves to a blob that looks this much more like it
     doubt_ncc: float = 0.65          # a tracked sample that looks less like its dot: doubtful
+    carry_share: float = 0.25        # ...unless its neighbours carry it there (share of spacing)
+    _last_look: np.ndarray | None = None
 
     @classmethod
     def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw
@@ -250,15 +252,34 @@ class IdentityChecker:
         moved[ci[ok]] = True
         return moved
 
-    def looks_doubtful(self, meas, pos: np.ndarray, which: np.ndarray, ref_patch: np.ndarray
-                       ) -> np.ndarray:
-        """(K,) bool: the ``which`` dots whose patch at ``pos`` looks less like their start
-        patch than ``doubt_ncc`` (NCC): a lip or teeth edge, the gap of the mouth, a dot half
-        rolled in. They are shown doubtful while the tracker goes on following them."""
-        out = np.zeros(len(pos), bool)
-        ti = np.flatnonzero(which)
-        if ti.size:
-            out[ti] = ncc(meas.patches(pos[ti]), ref_patch[ti]) < self.doubt_ncc
+    def looks_doubtful(self, meas, pos: np.ndarray, flags: np.ndarray, t: int,
+                       ref_patch: np.ndarray, tracked: int = 1) -> np.ndarray:
+        """(K,) bool: the dots tracked at frame ``t`` (``flags[t] == tracked``; ``pos`` (T, K,
+        2), ``flags`` (T, K) the tracks so far) whose patch looks less like their start patch
+        than ``doubt_ncc`` (NCC: a lip or teeth edge, the gap of the mouth, a dot half rolled
+        in), unless the dot is where its neighbours' affine motion since the last frame it
+        looked like itself carries it (within ``carry_share`` of the dot spacing: the skin
+        around it changed, not its identity). They are shown doubtful while the tracker goes
+        on following them. Call once per frame, in order (it remembers when each dot last
+        looked like itself)."""
+        K = pos.shape[1]
+        if self._last_look is None or len(self._last_look) != K:
+            self._last_look = np.zeros(K, np.int64)
+        out = np.zeros(K, bool)
+        now = flags[t] == tracked
+        ti = np.flatnonzero(now)
+        if ti.size == 0:
+            return out
+        nc = ncc(meas.patches(pos[t, ti]), ref_patch[ti])
+        li = ti[nc < self.doubt_ncc]
+        self._last_look[ti[nc >= self.rescue_ncc]] = t
+        if li.size:
+            a = self._last_look[li]
+            nb = self.nbrs[li]
+            w = (flags[a[:, None], nb] == tracked) & now[nb]
+            pred = affine_carry(pos[a[:, None], nb], pos[t, nb], w, pos[a, li])
+            dev = np.linalg.norm(pos[t, li] - pred, axis=1)
+            out[li] = ~(dev <= self.carry_share * self.spacing[li])
         return out
 
     # ------------------------------------------------------------------ the repair

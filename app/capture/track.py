@@ -257,7 +257,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                     pos[t, bad] = guess[bad]
                     last_good[bad] = last_before[bad]
         if st.check:                        # tracked, but no longer looking like its dot
-            doubt_look[t] = checker.looks_doubtful(meas, pos[t], flags[t] == TRACKED, ref_patch)
+            doubt_look[t] = checker.looks_doubtful(meas, pos, flags, t, ref_patch, TRACKED)
         prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")

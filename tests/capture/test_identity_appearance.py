@@ -75,30 +75,39 @@ def test_rescue_puts_a_dot_back_from_an_edge_and_leaves_good_ones():
 
 
 def test_a_dot_that_turns_into_an_edge_is_not_reported_tracked():
+    # the skin moves 1.5 px a frame; from frame 5 dot 14 is gone (rolled in) and a dark edge
+    # that does not move with the skin (a teeth edge) lies where it was
     p0 = _grid()
-    n = 12
+    n = 14
     frames, truth = [], []
     i = 14
     for t in range(n):
-        p = p0 + [0.8 * t, 0.4 * t]
+        p = p0 + [1.2 * t, 0.9 * t]
         truth.append(p)
-        if t >= 5:                 # the dot is gone (rolled in); a dark line lies beside it
-            keep = np.delete(p, i, axis=0)
-            u, v = p[i]
-            frames.append(_frame(keep, bar=(int(u - 9), int(v - 2), int(u + 9), int(v - 2))))
+        if t >= 5:
+            u, v = truth[4][i]
+            frames.append(_frame(np.delete(p, i, axis=0),
+                                 bar=(int(u - 9), int(v - 1), int(u + 9), int(v - 1))))
         else:
             frames.append(_frame(p))
-    tr = track_dots(None, p0, [f"d{k}" for k in range(len(p0))], frames=frames,
-                    settings=TrackerSettings())
-    assert not np.any(tr.flags[5:, i] == TRACKED)
+    truth = np.asarray(truth)
+    names = [f"d{k}" for k in range(len(p0))]
+    tr = track_dots(None, p0, names, frames=frames, settings=TrackerSettings())
+    err = np.linalg.norm(tr.positions - truth, axis=2)
+    spacing = 20.0
+    # never reported tracked away from where the dot is (within the carry tolerance), and not
+    # tracked at all once the skin has moved on
+    assert np.all(err[5:, i][tr.flags[5:, i] == TRACKED] < 0.25 * spacing + 1.0)
+    assert not np.any(tr.flags[10:, i] == TRACKED)
     others = np.delete(np.arange(len(p0)), i)
-    err = np.linalg.norm(tr.positions[:, others] - np.asarray(truth)[:, others], axis=2)
     ok = tr.flags[:, others] == TRACKED
-    assert ok.mean() > 0.95 and np.median(err[ok]) < 0.5
-    # without the check nothing is doubtful
-    tr0 = track_dots(None, p0, [f"d{k}" for k in range(len(p0))], frames=frames,
+    assert ok.mean() > 0.95 and np.median(err[:, others][ok]) < 0.5
+    # without the check the dot is followed onto the edge as if it were the dot
+    tr0 = track_dots(None, p0, names, frames=frames,
                      settings=TrackerSettings(check=False, repair=False))
     assert not np.any(tr0.flags == DOUBTFUL)
+    stuck = (tr0.flags[10:, i] == TRACKED) & (err[10:, i] > 0.25 * spacing + 1.0)
+    assert stuck.any()
 
 
 def _plane(z, x0, x1, y0, y1, n=6, flip=False):
