@@ -17,6 +17,17 @@ a new position is checked against the layout:
   affine motion over the last ``drift_frames`` frames carries it (a slow slide onto another dot
   that no single frame's jump shows).
 
+* **look**: a tracked dot whose patch looks less like its start patch than ``doubt_ncc``
+  (normalised cross-correlation) is doubtful too (:meth:`IdentityChecker.looks_doubtful`): the
+  tracker goes on following it, but it is shown in doubt rather than followed onto a lip or teeth
+  edge or the mouth's gap as if it were the dot.
+
+Before the checks, :meth:`IdentityChecker.rescue` puts back a dot that Lucas-Kanade followed
+onto such an edge (it looks less like its dot than ``rescue_ncc``, and went elsewhere than its
+neighbours' median move says): the place near that move where its start patch matches best
+(:meth:`app.capture.patches.FrameMeasure.best_match`), if it looks like the dot and no other dot
+sits there.
+
 A dot that fails a check is *doubtful*. :func:`repair` then re-assigns the doubtful dots the way
 the start frame is assigned: each one's position is predicted from its trusted neighbours' motion,
 the darkest dot-sized blob near the prediction (within ``gate_share`` of the dot spacing) that
@@ -32,6 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
+
+from app.capture.patches import ncc
 
 
 @dataclass
@@ -55,6 +68,8 @@ class IdentityChecker:
     rescue_ncc: float = 0.75         # a followed dot that looks less like its start patch...
     rescue_gain: float = 0.15        # ...moves to a blob that looks this much more like it
     doubt_ncc: float = 0.65          # a tracked sample that looks less like its dot: doubtful
+    carry_share: float = 0.25        # ...unless its neighbours carry it there (share of spacing)
+    _last_look: np.ndarray | None = None
 
     @classmethod
     def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw
@@ -179,8 +194,8 @@ class IdentityChecker:
 
     # ------------------------------------------------------------------ appearance
     def rescue(self, meas, prev: np.ndarray, new: np.ndarray, good: np.ndarray,
-               nc: np.ndarray, appearance, ref_patch: np.ndarray,
-               ghosts: np.ndarray | None = None) -> np.ndarray:
+               idx: np.ndarray, nc: np.ndarray, appearance, ref_patch: np.ndarray,
+               lost: np.ndarray | None = None) -> np.ndarray:
         """Dots that Lucas-Kanade followed onto something that no longer looks like their dot
         (NCC against the start patch below ``rescue_ncc``: a lip or teeth edge pulled the
         window while the dot moved on with the skin) are looked for where their neighbours'
@@ -189,24 +204,34 @@ class IdentityChecker:
         at least ``rescue_ncc`` and ``rescue_gain`` better than where Lucas-Kanade went, after
         the appearance checks), sits on no other dot (tracked, or lost and where ``ghosts``
         puts it) and is nearer this dot's prediction than any other dot's place.
-        ``nc`` (K,) NCC of the ``good`` dots at ``new``; ``appearance(idx, q) -> (q_refined,
-        ok, ncc)``. Returns the (K,) bool mask of the dots moved (``new`` is updated)."""
+        ``nc`` (n,) NCC of the dots ``idx`` at ``new`` (the others count as looking right);
+        ``appearance(idx, q) -> (q_refined, ok, ncc)``; ``lost`` (K,) the dots lost at t-1
+        (predicted at ``prev``). Returns the (K,) bool mask of the dots moved (``new`` is
+        updated)."""
         moved = np.zeros(len(new), bool)
-        low = good & (nc < self.rescue_ncc)
-        ci = np.flatnonzero(low)
+        nc_all = np.ones(len(new))
+        nc_all[idx] = nc
+        nc = nc_all
+        ci = np.flatnonzero(good & (nc < self.rescue_ncc))
         if ci.size == 0:
             return moved
-        _, med = self.residuals(prev, new, good, trusted=good & ~low)
+        _, med = self.residuals(prev, new, good)
+        ghosts = None
+        if lost is not None:
+            gl = lost & np.isfinite(prev).all(1)
+            ghosts = np.where(gl[:, None], prev + np.nan_to_num(med), np.nan)
         pred = prev[ci] + med[ci]
-        has = np.isfinite(pred).all(1)
-        ci, pred = ci[has], pred[has]
+        # only a dot that went elsewhere than its neighbours say can be put back
+        d_lk = np.linalg.norm(new[ci] - pred, axis=1)
+        has = np.isfinite(pred).all(1) & (d_lk >= 1.0)
+        ci, pred, d_lk = ci[has], pred[has], d_lk[has]
         if ci.size == 0:
             return moved
         cand, score = meas.best_match(pred, self.gate_share * self.spacing[ci], ref_patch[ci])
         got = np.isfinite(cand).all(1) & (score >= self.rescue_ncc)
         if not got.any():
             return moved
-        ci, cand, pred = ci[got], cand[got], pred[got]
+        ci, cand, pred, d_lk = ci[got], cand[got], pred[got], d_lk[got]
         q, ok, ncq = appearance(ci, cand)
         ok &= np.isfinite(q).all(1) & (ncq >= self.rescue_ncc) & (ncq >= nc[ci] + self.rescue_gain)
         # every other dot's place now: the followed ones where they went, the lost ones where
@@ -215,7 +240,6 @@ class IdentityChecker:
         if ghosts is not None:
             place = np.where(np.isfinite(place), place, ghosts)
         # the new place must agree better with the neighbours' motion than Lucas-Kanade's
-        d_lk = np.linalg.norm(new[ci] - pred, axis=1)
         ok &= np.linalg.norm(q - pred, axis=1) + 0.5 <= d_lk
         for j in np.flatnonzero(ok):
             i = ci[j]
@@ -227,6 +251,36 @@ class IdentityChecker:
         new[ci[ok]] = q[ok]
         moved[ci[ok]] = True
         return moved
+
+    def looks_doubtful(self, meas, pos: np.ndarray, flags: np.ndarray, t: int,
+                       ref_patch: np.ndarray, tracked: int = 1) -> np.ndarray:
+        """(K,) bool: the dots tracked at frame ``t`` (``flags[t] == tracked``; ``pos`` (T, K,
+        2), ``flags`` (T, K) the tracks so far) whose patch looks less like their start patch
+        than ``doubt_ncc`` (NCC: a lip or teeth edge, the gap of the mouth, a dot half rolled
+        in), unless the dot is where its neighbours' affine motion since the last frame it
+        looked like itself carries it (within ``carry_share`` of the dot spacing: the skin
+        around it changed, not its identity). They are shown doubtful while the tracker goes
+        on following them. Call once per frame, in order (it remembers when each dot last
+        looked like itself)."""
+        K = pos.shape[1]
+        if self._last_look is None or len(self._last_look) != K:
+            self._last_look = np.zeros(K, np.int64)
+        out = np.zeros(K, bool)
+        now = flags[t] == tracked
+        ti = np.flatnonzero(now)
+        if ti.size == 0:
+            return out
+        nc = ncc(meas.patches(pos[t, ti]), ref_patch[ti])
+        li = ti[nc < self.doubt_ncc]
+        self._last_look[ti[nc >= self.rescue_ncc]] = t
+        if li.size:
+            a = self._last_look[li]
+            nb = self.nbrs[li]
+            w = (flags[a[:, None], nb] == tracked) & now[nb]
+            pred = affine_carry(pos[a[:, None], nb], pos[t, nb], w, pos[a, li])
+            dev = np.linalg.norm(pos[t, li] - pred, axis=1)
+            out[li] = ~(dev <= self.carry_share * self.spacing[li])
+        return out
 
     # ------------------------------------------------------------------ the repair
     def repair(self, meas, predicted: np.ndarray, new: np.ndarray, have: np.ndarray,

@@ -18,7 +18,10 @@ Per frame t (K dots, positions in px, (u, v)):
    jump against the neighbours' motion, a turned-over triangle of the layout, two dots on one
    blob); a dot that fails is *doubtful*, and stays so while it is followed from a doubtful
    sample. With ``repair`` on too, the doubtful dots are re-assigned to the frame's blobs under
-   their neighbours' motion (nearest first, one blob each); the ones without a blob are lost.
+   their neighbours' motion (nearest first, one blob each); the ones without a blob are lost;
+   before the checks, a dot that Lucas-Kanade pulled onto an edge is put back on its blob
+   (``IdentityChecker.rescue``), and a tracked sample whose patch no longer looks like its start
+   patch is shown doubtful (``IdentityChecker.looks_doubtful``).
    With ``check`` off, of two dots closer than a radius the one that moved more fails;
 4. with neighbour help on, a failed dot is *predicted*: the affine map that carries its
    neighbours (the ``n_neighbours`` nearest dots on the neutral face, tracked both at the dot's
@@ -203,23 +206,16 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         if idx.size:
             new[idx], good[idx], nc_f[idx] = _follow(prev_g, g, pos, flags, t, idx, nbrs, st,
                                                      lk, appearance, checker, r)
-        res0 = None
         if good.any() and st.check and st.repair:   # a dot pulled off by an edge: onto its blob
-            res0 = checker.residuals(pos[t - 1], new, good)
-            lost0 = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
-            moved = checker.rescue(meas, pos[t - 1], new, good, np.where(good, nc_f, 1.0),
-                                   appearance, ref_patch,
-                                   np.where(lost0[:, None], pos[t - 1] + np.nan_to_num(res0[1]),
-                                            np.nan))
-            if moved.any():
-                res0 = None
-        at_f = new.copy()            # where the follow step put the dots (NCC nc_f there)
+            gi = np.flatnonzero(good)
+            checker.rescue(meas, pos[t - 1], new, good, gi, nc_f[gi], appearance, ref_patch,
+                           lost=fl == PREDICTED)
         unsure = np.zeros(k, bool)
         later = None
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
             ghosts = None
-            res, med = res0 if res0 is not None else checker.residuals(pos[t - 1], new, good)
+            res, med = checker.residuals(pos[t - 1], new, good)
             was_lost = (fl == PREDICTED) & np.isfinite(pos[t - 1]).all(1)
             if was_lost.any():
                 ghosts = np.where(was_lost[:, None], pos[t - 1] + np.nan_to_num(med), np.nan)
@@ -289,16 +285,8 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                     flags[t, bad] = PREDICTED
                     pos[t, bad] = guess[bad]
                     last_good[bad] = last_before[bad]
-        if st.check:
-            # a tracked dot whose patch no longer looks like its start patch (a lip or teeth
-            # edge, the mouth's gap) is shown doubtful; the tracker goes on following it
-            # (the follow step's NCC where the dot stayed where it put it)
-            ti = np.flatnonzero(flags[t] == TRACKED)
-            nc_t = nc_f[ti]
-            re = ~(pos[t, ti] == at_f[ti]).all(1) | ~np.isfinite(nc_t)
-            if re.any():
-                nc_t[re] = ncc(meas.patches(pos[t, ti[re]]), ref_patch[ti[re]])
-            doubt_look[t, ti] = nc_t < checker.doubt_ncc
+        if st.check:                        # tracked, but no longer looking like its dot
+            doubt_look[t] = checker.looks_doubtful(meas, pos, flags, t, ref_patch, TRACKED)
         prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")
