@@ -117,7 +117,7 @@ def accuracy(path: Path) -> dict:
     return out
 
 
-def speed(path: Path, repeats: int = 3) -> dict:
+def speed(path: Path, repeats: int = 5) -> dict:
     """Frames per second of the whole tracker (defaults: check and repair on) and of bare
     ``cv2.calcOpticalFlowPyrLK`` (forward only, same window and pyramid, the same frames in
     memory), interleaved ``repeats`` times, best of each. ``ratio`` is by wall-clock time (the

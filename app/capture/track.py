@@ -398,7 +398,7 @@ def lk_crop(img0: np.ndarray, img1: np.ndarray, p: np.ndarray, init: np.ndarray 
                                                                  init.reshape(-1, 2)])
     lo = np.nanmin(pts, axis=0)
     hi = np.nanmax(pts, axis=0)
-    m = (kw["winSize"][0] + 8) * step
+    m = (kw["winSize"][0] // 2 + 4) * step + 24      # the window, the border rows, motion
     x0 = max(0, int(lo[0] - m) // step * step)
     y0 = max(0, int(lo[1] - m) // step * step)
     x1 = min(w, int(hi[0] + m) + 1)
