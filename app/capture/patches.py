@@ -39,9 +39,8 @@ class FrameMeasure:
     # ------------------------------------------------------------------ helpers
     def inside(self, p: np.ndarray, margin: int) -> np.ndarray:
         p = np.asarray(p, dtype=np.float64).reshape(-1, 2)
-        with np.errstate(invalid="ignore"):
-            return (np.isfinite(p).all(1) & (p[:, 0] >= margin) & (p[:, 1] >= margin)
-                    & (p[:, 0] < self.w - 1 - margin) & (p[:, 1] < self.h - 1 - margin))
+        u, v = p[:, 0], p[:, 1]             # NaN and inf fail one of the comparisons
+        return (u >= margin) & (v >= margin) & (u < self.w - 1 - margin) & (v < self.h - 1 - margin)
 
     def _take(self, c: np.ndarray, ou: np.ndarray, ov: np.ndarray) -> np.ndarray:
         """Grey levels at integer centres ``c`` (n, 2) plus offsets (any shape, the same for
@@ -112,16 +111,18 @@ class FrameMeasure:
         o = self._o
         r2 = np.float32(self.disc_r2)
         ms = self.max_shift
+        P = self._plane(self.rc).T                                             # (S*S, 3)
+        n_ok = len(q)
         for _ in range(iters):
             fu = o[None, :] - off[:, 0, None]                                  # (n, S)
             fv = o[None, :] - off[:, 1, None]
             wts = D * ((fu * fu)[:, None, :] + (fv * fv)[:, :, None] <= r2)
-            cols = wts.sum(1)                                                  # (n, S) over v
-            rows_ = wts.sum(2)                                                 # (n, S) over u
-            s = cols.sum(1)
-            sd = np.where(s > 1e-6, 1.0 / np.maximum(s, 1e-9), 0.0).astype(np.float32)
-            off[:, 0] += (cols * fu).sum(1) * sd
-            off[:, 1] += (rows_ * fv).sum(1) * sd
+            # weight, and its first moments in u and v over the window: one product
+            m = wts.reshape(n_ok, -1) @ P                                      # (n, 3)
+            s = m[:, 0]
+            good = s > 1e-6
+            sd = np.where(good, 1.0 / np.maximum(s, 1e-9), 0.0).astype(np.float32)
+            off += np.where(good[:, None], m[:, 1:] * sd[:, None] - off, 0.0)
             np.clip(off, -ms, ms, out=off)
         q = c + off.astype(np.float64)
         S = D.shape[1]
