@@ -69,11 +69,13 @@ class IdentityChecker:
     rescue_gain: float = 0.15        # ...moves to a blob that looks this much more like it
     doubt_ncc: float = 0.65          # a tracked sample that looks less like its dot: doubtful
     carry_share: float = 0.25        # ...unless its neighbours carry it there (share of spacing)
+    wide: np.ndarray | None = None  # (K, n_wide) nearest dots at the start, for big steps
+    wide_step_share: float = 0.4     # the wide check when the face moved this much of a spacing
     _last_look: np.ndarray | None = None
 
     @classmethod
-    def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw
-                   ) -> IdentityChecker:
+    def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, n_wide: int = 16,
+                   **kw) -> IdentityChecker:
         p0 = np.asarray(p0, dtype=np.float64)
         K = len(p0)
         ok = np.isfinite(p0).all(1)
@@ -96,7 +98,12 @@ class IdentityChecker:
             # the skin just foreshortens
             keep = (e.max(1) < 2.5 * med) & (np.abs(area2) > 0.25 * e.max(1) ** 2)
             tris, sign = tri[keep], np.sign(area2[keep])
-        return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), p0.copy(), **kw)
+        wide = None
+        if idx.size > n_wide:
+            q = np.where(ok[:, None], p0, 1e9)
+            wide = idx[cKDTree(p0[idx]).query(q, k=n_wide + 1)[1][:, 1:]]
+        return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), p0.copy(), wide=wide,
+                   **kw)
 
     def compression(self, now: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """(K,) area ratio of each dot's neighbourhood now against the start frame (the
@@ -110,14 +117,17 @@ class IdentityChecker:
 
     # ------------------------------------------------------------------ the checks
     def residuals(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
-                  trusted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  trusted: np.ndarray | None = None, nbrs: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """(K,) move of each dot against the median move of its neighbours (px; NaN without
         two moving neighbours) and (K, 2) that median move. ``have`` (K,) dots with a position
-        at both frames; ``trusted`` (K,) restricts the neighbours used (default ``have``)."""
+        at both frames; ``trusted`` (K,) restricts the neighbours used (default ``have``);
+        ``nbrs`` (K, n) other neighbours than the layout's nearest."""
+        nb = self.nbrs if nbrs is None else nbrs
         disp = np.where(have[:, None], new - prev, np.nan)
         use = have if trusted is None else (have & trusted)
-        nd = np.where(use[self.nbrs][..., None], disp[self.nbrs], np.nan)      # (K, n, 2)
-        cnt = use[self.nbrs].sum(1)
+        nd = np.where(use[nb][..., None], disp[nb], np.nan)                    # (K, n, 2)
+        cnt = use[nb].sum(1)
         med = np.full((len(prev), 2), np.nan)
         ok = cnt >= 2
         if ok.any():
@@ -156,6 +166,16 @@ class IdentityChecker:
                 res, _ = self.residuals(prev, new, have)
             r = np.nan_to_num(res, nan=0.0)
             jump = have & (r > self.jump_share * self.spacing)
+            if self.wide is not None and have.sum() >= 3:
+                # the whole face moved far in one frame (a quick head movement): a small group
+                # of dots can land one dot over together, each agreeing with its nearest
+                # neighbours; against a wider neighbourhood they stand out
+                step = np.nanmedian(np.linalg.norm(new[have] - prev[have], axis=1))
+                if step > self.wide_step_share * float(np.median(self.spacing)):
+                    rw, _ = self.residuals(prev, new, have, nbrs=self.wide)
+                    wide_jump = have & (np.nan_to_num(rw, nan=0.0) > self.jump_share * self.spacing)
+                    r = np.maximum(r, np.nan_to_num(rw, nan=0.0))
+                    jump |= wide_jump
         else:
             r = np.where(blame, np.inf, 0.0)
             jump = np.zeros(K, bool)
