@@ -7,7 +7,10 @@ a new position is checked against the layout:
 
 * **jump**: its move since the last frame differs from the median move of its neighbours (the
   nearest dots on the neutral face) by more than ``jump_share`` of its distance to the nearest
-  other dot at the start frame;
+  other dot at the start frame; when the whole face moved more than ``wide_step_share`` of the
+  dot spacing in the frame (a quick head movement), also against its ``n_wide`` nearest dots at
+  the start (a small group that landed one dot over together agrees with its nearest
+  neighbours);
 * **fold**: a triangle of the start frame's Delaunay triangulation (long, thin ones left out)
   turned over, the dot being the one of its three corners that moved most against its
   neighbours: the layout's topology on the face was violated;

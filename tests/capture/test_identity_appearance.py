@@ -158,3 +158,24 @@ def test_strict_visibility_hides_a_dot_under_a_lip_close_in_front():
     flipped = tris.copy()
     flipped[:, [1, 2]] = flipped[:, [2, 1]]
     assert not strict_visibility(gt, flipped).any()
+
+
+def test_a_group_landing_one_dot_over_in_a_big_step_is_flagged():
+    p0 = _grid(n=9)
+    chk = IdentityChecker.from_start(p0, neighbour_graph(p0, 6), 3.5)
+    have = np.ones(len(p0), bool)
+    new = p0 + [12.0, 0.0]                      # the whole face moves 12 px in one frame
+    rc = np.stack(np.meshgrid(np.arange(9), np.arange(9)), -1).reshape(-1, 2)
+    group = np.flatnonzero((np.abs(rc[:, 0] - 4) <= 1) & (np.abs(rc[:, 1] - 4) <= 1))
+    new[group] += [20.0, 0.0]                   # a 3 x 3 group lands one dot over, together
+    _, why = chk.check(p0, new, have)
+    assert why["jump"][group].all()
+    assert why["jump"].sum() <= len(group) + 6
+    # against the nearest neighbours alone the group's centre agrees with its neighbours
+    narrow = IdentityChecker.from_start(p0, neighbour_graph(p0, 6), 3.5, n_wide=len(p0))
+    assert narrow.wide is None
+    _, why_n = narrow.check(p0, new, have)
+    assert not why_n["jump"][group].all()
+    # a small step of the whole face does not switch the wide check on
+    _, why_s = chk.check(p0, p0 + [2.0, 0.0], have)
+    assert not why_s["jump"].any()
