@@ -22,6 +22,7 @@ from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
 from vtkmodules.vtkRenderingCore import vtkPolyDataMapper
 
 from app.model.common.normals import weld_matrix
+from app.model.head.interior import interior_shading
 from app.model.head.template import Template
 from app.model.remesh.scan import eyeball_colors
 from app.render.fp_overlay import FP_COLOR, FeaturePointMarks
@@ -31,6 +32,10 @@ __all__ = ["FP_COLOR", "HeadActor", "VIEWS", "quad_polydata", "render_template_p
 
 SKIN_COLOR = (0.87, 0.69, 0.60)
 EDGE_COLOR = (0.25, 0.25, 0.3)
+#: material of the teeth (enamel: a little glossy, lifted out of the mouth's shade)
+TEETH_MATERIAL = {"ambient": 0.35, "diffuse": 1.0, "specular": 0.4, "specular_power": 40.0}
+#: material of the gums, tongue and the cavity walls (moist: a soft highlight)
+SOFT_MATERIAL = {"ambient": 0.08, "diffuse": 0.9, "specular": 0.15, "specular_power": 30.0}
 
 #: camera set-ups: (direction from the focal point to the camera, view up)
 VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
@@ -171,6 +176,11 @@ class HeadActor:
             self._texture = pv.Texture(np.ascontiguousarray(template.texture))
             self._texture.interpolate = True
         self.skin_actor = self._skin.actor
+        # the inside of the mouth: per-vertex colours (the cavity darkening towards the throat,
+        # the teeth off-white with a gum band) that multiply the texture or the plain colour
+        shading = interior_shading(template, SKIN_COLOR)
+        self.skin.point_data["shade_texture"] = _rgb8(shading.skin_shade)
+        self.skin.point_data["shade_plain"] = _rgb8(shading.skin_plain * np.asarray(SKIN_COLOR))
         p = self._skin.prop
         p.SetSpecular(0.08)
         p.SetAmbient(0.12)
@@ -209,11 +219,24 @@ class HeadActor:
                 surf.mapper.SelectColorArray("rgb")
                 surf.mapper.SetColorModeToDirectScalars()
                 surf.mapper.ScalarVisibilityOn()
+            elif name in shading.parts:
+                surf.mesh.point_data["rgb"] = _rgb8(shading.parts[name] * np.asarray(part.color))
+                surf.mapper.SetScalarModeToUsePointFieldData()
+                surf.mapper.SelectColorArray("rgb")
+                surf.mapper.SetColorModeToDirectScalars()
+                surf.mapper.ScalarVisibilityOn()
             else:
                 prop.SetColor(part.color)
             prop.SetSpecular(0.3 if "eye" in name else 0.1)
             prop.SetOpacity(part.opacity)
             prop.SetEdgeColor(EDGE_COLOR)
+            material = TEETH_MATERIAL if name.endswith("teeth") else (
+                SOFT_MATERIAL if name in shading.parts else None)
+            if material is not None:
+                prop.SetAmbient(material["ambient"])
+                prop.SetDiffuse(material["diffuse"])
+                prop.SetSpecular(material["specular"])
+                prop.SetSpecularPower(material["specular_power"])
             if part.opacity < 1.0:
                 # see-through cards (eyelashes) must not hide what lies behind them in depth
                 prop.BackfaceCullingOff()
@@ -279,7 +302,12 @@ class HeadActor:
         sp_ = self._skin.prop
         sp_.SetColor((1.0, 1.0, 1.0) if tex else SKIN_COLOR)
         sp_.SetEdgeVisibility(self._wireframe)
-        self._skin.mapper.SetScalarVisibility(self._scalars_on)
+        m = self._skin.mapper
+        if not self._scalars_on:  # the mouth's colours (a heat map sets its own array)
+            m.SetScalarModeToUsePointFieldData()
+            m.SelectColorArray("shade_texture" if tex else "shade_plain")
+            m.SetColorModeToDirectScalars()
+        m.SetScalarVisibility(True)
         self.scalar_bar.SetVisibility(vis and self._scalars_on)
         for name, surf in self._parts.items():
             surf.actor.SetVisibility(vis and self._part_visible[name])
@@ -414,6 +442,11 @@ class HeadActor:
             new = arrays.get(name)
             if new is not None and not np.array_equal(surf.points, new):
                 surf.set_points(new)
+
+
+def _rgb8(colors: np.ndarray) -> np.ndarray:
+    """(n, 3) colours 0..1 -> uint8 0..255 (a VTK direct-colour array)."""
+    return np.clip(np.round(np.asarray(colors) * 255.0), 0, 255).astype(np.uint8)
 
 
 def _fp_key(name: str):
