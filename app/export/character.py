@@ -82,9 +82,16 @@ def write_glb(template: Template, path: str | Path, *, name: str = "character") 
     as a performance GLB."""
     import pygltflib as gl
 
-    from app.export.glb import M_PER_MM, _part_material, _skin_material
+    from app.export.glb import (
+        M_PER_MM,
+        SKIN_COLOR,
+        _part_material,
+        _skin_material,
+        interior_colors,
+    )
     from app.export.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GlbBuilder
     from app.model.common.normals import vertex_normals
+    from app.model.head.interior import interior_shading
 
     path = Path(path)
     if path.suffix.lower() != ".glb":
@@ -92,6 +99,7 @@ def write_glb(template: Template, path: str | Path, *, name: str = "character") 
     path.parent.mkdir(parents=True, exist_ok=True)
     t = template
     b = GlbBuilder()
+    shading = interior_shading(t, SKIN_COLOR)
     nodes = []
     objects = [("skin", t.vertices, t.faces, None)] + [
         (n, p.vertices, p.faces, p) for n, p in t.parts.items()]
@@ -107,8 +115,12 @@ def write_glb(template: Template, path: str | Path, *, name: str = "character") 
             uv = np.column_stack([t.uv[:, 0], 1.0 - t.uv[:, 1]]).astype(np.float32)  # v down
             attrs.TEXCOORD_0 = b.accessor(uv, gl.VEC2, target=ARRAY_BUFFER, name="skin_uv")
             material = _skin_material(b, t, True)
+            attrs.COLOR_0 = interior_colors(b, shading.skin_shade if t.texture is not None
+                                            else shading.skin_plain, "skin")
         else:
             material = _part_material(b, part)
+            if n in shading.parts:
+                attrs.COLOR_0 = interior_colors(b, shading.parts[n], n)
         index_type = np.uint16 if v.shape[0] < 65535 else np.uint32
         prim = gl.Primitive(attributes=attrs, material=material, mode=gl.TRIANGLES,
                             indices=b.accessor(tri.astype(index_type).ravel(), gl.SCALAR,

@@ -28,6 +28,11 @@ Two layouts of the skin animation:
   or 8). The weights are a sparse accessor, so the file grows linearly with the frame count.
   Texture-based vertex animation (VAT) needs a custom shader per engine, so it is not used.
 
+Colours: the skin's texture (or plain colour) and each part's colour are the materials' base
+colours; the inside of the mouth (the cavity darkening towards the throat, the teeth with a gum
+band, the gums and tongue in shade) is a per-vertex ``COLOR_0`` of factors that glTF multiplies
+with them, as the app's renderer does (:mod:`app.model.head.interior`).
+
 Keys are at the clip's frame times (s); time 0 is the start of the audio. When the clip has
 audio longer than the frames, a last key at the end of the audio holds the final pose, so the
 animation lasts as long as the sound. The scene's ``extras`` hold fps, the audio file name and
@@ -51,6 +56,7 @@ from app.export.gltf_builder import (
 )
 from app.io.atomic import atomic_write_bytes
 from app.model.common.progress import ProgressFn, report
+from app.model.head.interior import interior_shading
 from app.model.head.template import quads_to_triangles
 from app.model.studio.actions import posed_tongue
 
@@ -90,6 +96,7 @@ def build_glb(clip, *, baked: bool = False, morph_normals: bool = True, texture:
 
     # ---------------------------------------------------------------- the skin
     skin_material = _skin_material(b, t, texture)
+    shading = interior_shading(t, SKIN_COLOR)
     attrs = gl.Attributes(
         POSITION=b.accessor((rest * M_PER_MM).astype(np.float32), gl.VEC3, target=ARRAY_BUFFER,
                             minmax=True, name="skin_position"),
@@ -98,6 +105,8 @@ def build_glb(clip, *, baked: bool = False, morph_normals: bool = True, texture:
     if t.uv is not None and len(t.uv) == t.n_vertices:
         uv = np.column_stack([t.uv[:, 0], 1.0 - t.uv[:, 1]]).astype(np.float32)  # glTF: v down
         attrs.TEXCOORD_0 = b.accessor(uv, gl.VEC2, target=ARRAY_BUFFER, name="skin_uv")
+    attrs.COLOR_0 = interior_colors(b, shading.skin_shade if texture and t.texture is not None
+                                    else shading.skin_plain, "skin")
     mesh_extras: dict = {}
     weights = None
     if baked:
@@ -135,6 +144,8 @@ def build_glb(clip, *, baked: bool = False, morph_normals: bool = True, texture:
                                 target=ARRAY_BUFFER, minmax=True, name=f"{name}_position"),
             NORMAL=b.accessor(pn.astype(np.float32), gl.VEC3, target=ARRAY_BUFFER,
                               name=f"{name}_normal"))
+        if name in shading.parts:
+            pattrs.COLOR_0 = interior_colors(b, shading.parts[name], name)
         ptargets, pnames = [], []
         if name == "tongue":
             for tname, tip, back in (("tongue_tip", 1.0, 0.0), ("tongue_back", 0.0, 1.0)):
@@ -241,6 +252,14 @@ def _baked_targets(b, clip, rest, rest_normals, tris, morph_normals, progress) -
 
 
 # --------------------------------------------------------------------------- materials
+def interior_colors(b: GlbBuilder, factors: np.ndarray, name: str) -> int:
+    """A ``COLOR_0`` accessor of (n, 3) colour factors in [0, 1] (the inside of the mouth, see
+    :mod:`app.model.head.interior`): glTF multiplies them with the material's base colour and
+    texture, as the app's renderer does."""
+    return b.accessor(np.clip(factors, 0.0, 1.0).astype(np.float32), gl.VEC3,
+                      target=ARRAY_BUFFER, name=f"{name}_color")
+
+
 def _skin_material(b: GlbBuilder, t, texture: bool) -> int:
     pbr = gl.PbrMetallicRoughness(metallicFactor=0.0, roughnessFactor=0.65)
     if texture and t.texture is not None:

@@ -36,6 +36,7 @@ from app.export._common import (
     write_manifest,
 )
 from app.model.common.progress import ProgressFn, report
+from app.model.head.interior import interior_shading
 
 SKIN_COLOR = (0.87, 0.69, 0.60)
 
@@ -167,14 +168,18 @@ class _PlyWriter:
         self.part_names = part_names
         n = t.n_vertices + sum(len(t.parts[p].vertices) for p in part_names)
         uv = [np.asarray(t.uv, dtype=np.float32)]
-        rgb = [np.tile(np.round(np.array(SKIN_COLOR) * 255), (t.n_vertices, 1))]
+        # vertex colours: the plain skin and part colours, with the inside of the mouth shaded
+        # (app.model.head.interior)
+        shading = interior_shading(t, SKIN_COLOR)
+        rgb = [np.round(np.array(SKIN_COLOR) * shading.skin_plain * 255)]
         faces = [np.asarray(t.faces, dtype=np.int64)]
         offset = t.n_vertices
         for name in part_names:
             p = t.parts[name]
             k = len(p.vertices)
             uv.append(np.zeros((k, 2), np.float32))
-            rgb.append(np.tile(np.round(np.array(p.color) * 255), (k, 1)))
+            factor = shading.parts.get(name, np.ones((k, 3)))
+            rgb.append(np.round(np.array(p.color) * factor * 255))
             faces.append(np.asarray(p.faces, dtype=np.int64) + offset)
             offset += k
         self.vdtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("s", "<f4"),
