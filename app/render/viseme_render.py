@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
-from app.render.head import SKIN_COLOR, VIEWS, quad_polydata
+from app.model.head.interior import interior_shading
+from app.render.head import SKIN_COLOR, SOFT_MATERIAL, TEETH_MATERIAL, VIEWS, quad_polydata
 
 HEAT_CMAP = "YlOrRd"   # light (no motion) to dark red (most motion)
 
@@ -35,6 +36,8 @@ def add_face(plotter, template, skin: np.ndarray, *, neutral: np.ndarray | None 
     angle = jaw_angle_for(template, neutral, skin)
     posed = template.posed(angle)
     mesh = quad_polydata(np.asarray(skin, dtype=np.float64), template.faces)
+    # the inside of the mouth in shade, as the viewer draws it (app.model.head.interior)
+    shading = interior_shading(template, SKIN_COLOR)
     if heat is not None:
         mesh.point_data["displacement (mm)"] = np.asarray(heat, dtype=np.float64)
         actor = plotter.add_mesh(mesh, scalars="displacement (mm)", cmap=HEAT_CMAP, clim=clim,
@@ -47,11 +50,33 @@ def add_face(plotter, template, skin: np.ndarray, *, neutral: np.ndarray | None 
             tex.interpolate = True
         actor = plotter.add_mesh(mesh, texture=tex, color=None if tex is not None else SKIN_COLOR,
                                  smooth_shading=True, specular=0.08, ambient=0.12)
+        _direct_colors(actor, mesh, shading.skin_shade if tex is not None
+                       else shading.skin_plain * np.asarray(SKIN_COLOR))
     if parts:
         for name, part in template.parts.items():
-            plotter.add_mesh(quad_polydata(posed[name], part.faces), color=part.color,
-                             smooth_shading=True, opacity=part.opacity)
+            pmesh = quad_polydata(posed[name], part.faces)
+            pactor = plotter.add_mesh(pmesh, color=part.color, smooth_shading=True,
+                                      opacity=part.opacity)
+            if name in shading.parts:
+                _direct_colors(pactor, pmesh, shading.parts[name] * np.asarray(part.color))
+                material = TEETH_MATERIAL if name.endswith("teeth") else SOFT_MATERIAL
+                prop = pactor.GetProperty()
+                prop.SetAmbient(material["ambient"])
+                prop.SetDiffuse(material["diffuse"])
+                prop.SetSpecular(material["specular"])
+                prop.SetSpecularPower(material["specular_power"])
     return {"skin": actor, "mesh": mesh}
+
+
+def _direct_colors(actor, mesh, colors: np.ndarray) -> None:
+    """Draw ``mesh`` in the (n, 3) per-vertex ``colors`` (0..1; a texture multiplies them)."""
+    mesh.point_data["mouth_rgb"] = np.clip(np.round(np.asarray(colors) * 255.0), 0,
+                                           255).astype(np.uint8)
+    m = actor.GetMapper()
+    m.SetScalarModeToUsePointFieldData()
+    m.SelectColorArray("mouth_rgb")
+    m.SetColorModeToDirectScalars()
+    m.ScalarVisibilityOn()
 
 
 def face_view(plotter, template, view: str = "front", height_mm: float = 170.0) -> None:
