@@ -163,3 +163,24 @@ def test_open_mouth_render_teeth_bright_cavity_dark_and_darker_deeper(template):
     ratio = lum[deep].mean() / unshaded[deep].mean()
     assert ratio < 0.35, ratio
     assert abs(ratio - cavity_shade(depth[deep]).mean()) < 0.12, ratio
+
+
+def test_ict_model_gets_the_same_mouth(ict_dir):
+    """The factors come from regions and part names every template has: the ICT Face Model's
+    mouth socket darkens towards its back and its teeth get crowns and gum bands too."""
+    from app.io.ict import load_ict_template
+
+    t = load_ict_template(ict_dir / "ict_face_model_light.npz")
+    s = interior_shading(t)
+    mouth = t.regions["inner_mouth"]
+    z_lip = t.vertices[np.concatenate([t.regions["inner_lip_upper"],
+                                       t.regions["inner_lip_lower"]]), 2].max()
+    depth = z_lip - t.vertices[mouth, 2]
+    f = s.skin_shade[mouth, 0]
+    assert f[depth > 40].mean() < 0.3 and f[depth < 10].mean() > 0.6
+    for name in ("upper_teeth", "lower_teeth"):
+        col = s.parts[name] * np.asarray(t.parts[name].color)
+        z = t.parts[name].vertices[:, 2]
+        front = col[z > z.max() - 5.0]
+        assert np.median(front.mean(axis=1)) > 0.8                        # off-white incisors
+        assert np.any(col[:, 0] - col[:, 1] > 0.25)                       # gum bands
