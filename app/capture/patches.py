@@ -315,6 +315,24 @@ def _solve_sym3(m: np.ndarray, b: np.ndarray) -> np.ndarray:
                      (A2 * x + A5 * y + A8 * z) * inv], 1)
 
 
+def unit_patches(b: np.ndarray) -> np.ndarray:
+    """(n, S, S) patches -> (n, S*S) float32, mean removed and scaled to unit length (0 for a
+    flat patch): the reference side of :func:`ncc_unit`, made once."""
+    b = b.reshape(len(b), -1).astype(np.float32)
+    b = b - b.mean(1, keepdims=True)
+    nb = np.sqrt((b * b).sum(1, keepdims=True))
+    return np.where(nb > 1e-3, b / np.maximum(nb, 1e-3), 0.0).astype(np.float32)
+
+
+def ncc_unit(a: np.ndarray, bu: np.ndarray) -> np.ndarray:
+    """(n, S, S) patches x (n, S*S) :func:`unit_patches` -> (n,) normalised cross-correlation
+    (what :func:`ncc` gives, 0 for a flat patch)."""
+    a = a.reshape(len(a), -1)
+    a = a - a.mean(1, keepdims=True)
+    na = np.sqrt(np.einsum("ij,ij->i", a, a))
+    return np.where(na > 1e-3, np.einsum("ij,ij->i", a, bu) / np.maximum(na, 1e-3), 0.0)
+
+
 def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(n, S, S) x (n, S, S) -> (n,) normalised cross-correlation."""
     a = a.reshape(len(a), -1)

@@ -47,7 +47,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from app.capture.identity import IdentityChecker, affine_carry
-from app.capture.patches import FrameMeasure, ncc
+from app.capture.patches import FrameMeasure, ncc_unit, unit_patches
 from app.errors import Cancelled
 
 MISSING, TRACKED, PREDICTED, FILLED, DOUBTFUL = 0, 1, 2, 3, 4
@@ -98,6 +98,11 @@ def neighbour_graph(neutral: np.ndarray, k: int = 6) -> np.ndarray:
     """(K, k) indices of each dot's k nearest other dots on the neutral face ((K, 2|3) points)."""
     pts = np.asarray(neutral, dtype=np.float64)
     return cKDTree(pts).query(pts, k=k + 1)[1][:, 1:]
+
+
+def _norm(d: np.ndarray) -> np.ndarray:
+    """(n, 2) -> (n,) lengths (``np.linalg.norm(d, axis=1)`` without its overhead)."""
+    return np.sqrt(np.einsum("ij,ij->i", d, d))
 
 
 def _row_median(a: np.ndarray) -> np.ndarray:
@@ -166,6 +171,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         ref_contrast[~found] = float(np.median(ref_contrast[found]))
         pos[0, seen] = g0[seen]
         flags[0, seen] = PREDICTED
+    ref_unit = unit_patches(ref_patch)
     checker = IdentityChecker.from_start(np.where(found[:, None], p, np.nan), nbrs, r)
     reach = np.minimum(st.search_px, 0.45 * checker.spacing)
     last_good = np.where(found | (flags[0] == PREDICTED), 0, -1)
@@ -184,7 +190,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         else:
             qq, con, okq = meas.refine(q)
             P = meas.patches(qq)
-        nc = ncc(P, ref_patch[ix])
+        nc = ncc_unit(P, ref_unit[ix])
         return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc), nc
 
     def accept(ix, q, keep=True):
@@ -244,7 +250,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                                                 sticky=flags[t - 1] == DOUBTFUL)
             good = (good & ~doubt) | fixed | unsure
         else:
-            move = np.linalg.norm(new - pos[t - 1], axis=1)
+            move = _norm(new - pos[t - 1])
             good = _resolve_collisions(new, good, -np.nan_to_num(move, nan=1e9), r)
             if st.check:
                 doubt_log[t] = doubt & good
@@ -334,14 +340,14 @@ def _follow(prev_g, g, pos, flags, t, idx, nbrs, st, lk, appearance, checker, r
         nc_h = np.full(todo.size, np.nan)
         if s1.any():
             q[s1], passed[s1], nc_h[s1] = appearance(idx[todo[s1]], b2[s1], False)
-            passed[s1] &= np.linalg.norm(q[s1] - b2[s1], axis=1) < 1.5 * r
+            passed[s1] &= _norm(q[s1] - b2[s1]) < 1.5 * r
         fb_ok = s1.copy()
         if st.fb_px is not None and s1.any():
             trip = s1 & ~_sure(pos, t, idx, todo, passed, q, b2, guess, err, checker, r,
                                from_prior)
             if trip.any():
                 c, s2, _ = lk_crop(g, prev_g, b_s[trip], None, kw)
-                fb = np.linalg.norm((c - a_s[trip]).reshape(-1, 2), axis=1)
+                fb = _norm((c - a_s[trip]).reshape(-1, 2))
                 fb_ok[trip] = s2 & (fb < st.fb_px)
         # a result that failed the appearance checks after a good round trip is lost (no
         # second hypothesis); one that failed the trip gets the next hypothesis
@@ -375,9 +381,9 @@ def _sure(pos, t, idx, todo, passed, q, b, guess, err, checker, r, from_prior) -
     res = res[idx[todo]]
     with np.errstate(invalid="ignore"):
         return (passed & (err <= SURE_ERR)
-                & (np.linalg.norm(b - guess[todo], axis=1) <= SURE_PRIOR * r)
+                & (_norm(b - guess[todo]) <= SURE_PRIOR * r)
                 & (res <= SURE_RES * r)
-                & (np.linalg.norm(q - b, axis=1) <= SURE_SNAP * r))
+                & (_norm(q - b) <= SURE_SNAP * r))
 
 
 def lk_crop(img0: np.ndarray, img1: np.ndarray, p: np.ndarray, init: np.ndarray | None,
@@ -491,7 +497,7 @@ def _reacquire(meas, pos, flags, t, want, guess, accept, reach, radius_px, last_
     idx, cand = idx[got], cand[got]
     q, ok = accept(idx, cand)
     ok &= np.isfinite(q).all(1)
-    d_self = np.linalg.norm(q - guess[idx], axis=1)
+    d_self = _norm(q - guess[idx])
     ok &= d_self <= reach[idx]
     occupied = (flags[t] == TRACKED) | (flags[t] == DOUBTFUL)
     sep = 1.5 * radius_px
@@ -506,11 +512,11 @@ def _reacquire(meas, pos, flags, t, want, guess, accept, reach, radius_px, last_
         if not ok[j]:
             break
         i = idx[j]
-        d = np.linalg.norm(others - q[j], axis=1)
+        d = _norm(others - q[j])
         d[i] = np.inf
         if d.min() < d_self[j]:
             continue
-        if placed and np.min(np.linalg.norm(np.asarray(placed) - q[j], axis=1)) <= sep:
+        if placed and np.min(_norm(np.asarray(placed) - q[j])) <= sep:
             continue
         placed.append(q[j])
         pos[t, i] = q[j]
