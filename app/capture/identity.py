@@ -108,15 +108,21 @@ class IdentityChecker:
         return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), p0.copy(), wide=wide,
                    **kw)
 
-    def compression(self, now: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    def compression(self, now: np.ndarray, ok: np.ndarray, idx: np.ndarray | None = None
+                    ) -> np.ndarray:
         """(K,) area ratio of each dot's neighbourhood now against the start frame (the
         determinant of the neighbours' affine motion; NaN where it cannot be fitted). A dot on
         skin that turns away from the camera (about to be hidden behind the chin or a lip) has
-        a small one."""
-        nb = self.nbrs
+        a small one. ``idx``: only these dots (NaN for the others)."""
+        nb = self.nbrs if idx is None else self.nbrs[idx]
         w = ok[nb] & np.isfinite(self.p0[nb]).all(2)
         M = affine_maps(self.p0[nb], now[nb], w)
-        return np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])
+        c = np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])
+        if idx is None:
+            return c
+        out = np.full(len(self.nbrs), np.nan)
+        out[idx] = c
+        return out
 
     # ------------------------------------------------------------------ the checks
     def residuals(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
@@ -276,7 +282,8 @@ class IdentityChecker:
         return moved
 
     def looks_doubtful(self, meas, pos: np.ndarray, flags: np.ndarray, t: int,
-                       ref_patch: np.ndarray, tracked: int = 1) -> np.ndarray:
+                       ref_patch: np.ndarray, tracked: int = 1,
+                       known: np.ndarray | None = None) -> np.ndarray:
         """(K,) bool: the dots tracked at frame ``t`` (``flags[t] == tracked``; ``pos`` (T, K,
         2), ``flags`` (T, K) the tracks so far) whose patch looks less like their start patch
         than ``doubt_ncc`` (NCC: a lip or teeth edge, the gap of the mouth, a dot half rolled
@@ -284,7 +291,8 @@ class IdentityChecker:
         looked like itself carries it (within ``carry_share`` of the dot spacing: the skin
         around it changed, not its identity). They are shown doubtful while the tracker goes
         on following them. Call once per frame, in order (it remembers when each dot last
-        looked like itself)."""
+        looked like itself). ``known`` (K,): the NCC of dots already measured at ``pos[t]``
+        (NaN for the others)."""
         K = pos.shape[1]
         if self._last_look is None or len(self._last_look) != K:
             self._last_look = np.zeros(K, np.int64)
@@ -293,7 +301,10 @@ class IdentityChecker:
         ti = np.flatnonzero(now)
         if ti.size == 0:
             return out
-        nc = ncc(meas.patches(pos[t, ti]), ref_patch[ti])
+        nc = np.full(ti.size, np.nan) if known is None else known[ti].astype(np.float64)
+        todo = ~np.isfinite(nc)
+        if todo.any():
+            nc[todo] = ncc(meas.patches(pos[t, ti[todo]]), ref_patch[ti[todo]])
         li = ti[nc < self.doubt_ncc]
         self._last_look[ti[nc >= self.rescue_ncc]] = t
         if li.size:
@@ -359,7 +370,15 @@ class IdentityChecker:
             now = np.where(trusted[:, None], new, np.nan)
             if ghosts is not None:
                 now = np.where(np.isfinite(now), now, ghosts)
-            c_all = self.compression(now, np.isfinite(now).all(1))
+            # only where the loop below can look: the candidates' dots and the dots whose
+            # places are near a candidate
+            gq = q[got]
+            near_any = np.zeros(len(others_ref), bool)
+            if len(gq):
+                dd = others_ref[:, None, :] - gq[None, :, :]
+                near_any = (np.einsum("rgk,rgk->rg", dd, dd) < (2 * min_sep) ** 2).any(1)
+            need = np.union1d(di[got], ref_idx[near_any])
+            c_all = self.compression(now, np.isfinite(now).all(1), need)
             comp, comp_ref = c_all[di], c_all[ref_idx]
         for j in np.argsort(np.where(got, d_own, np.inf)):
             if not got[j]:

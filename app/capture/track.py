@@ -212,6 +212,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         if idx.size:
             new[idx], good[idx], nc_f[idx] = _follow(prev_g, g, pos, flags, t, idx, nbrs, st,
                                                      lk, appearance, checker, r)
+        at_f = new.copy()            # where the follow step measured the dots (NCC nc_f)
         if good.any() and st.check and st.repair:   # a dot pulled off by an edge: onto its blob
             gi = np.flatnonzero(good)
             checker.rescue(meas, pos[t - 1], new, good, gi, nc_f[gi], appearance, ref_patch,
@@ -292,7 +293,9 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                     pos[t, bad] = guess[bad]
                     last_good[bad] = last_before[bad]
         if st.check:                        # tracked, but no longer looking like its dot
-            doubt_look[t] = checker.looks_doubtful(meas, pos, flags, t, ref_patch, TRACKED)
+            same = (pos[t] == at_f).all(1)
+            doubt_look[t] = checker.looks_doubtful(meas, pos, flags, t, ref_patch, TRACKED,
+                                                   known=np.where(same, nc_f, np.nan))
         prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")
