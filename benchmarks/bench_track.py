@@ -8,9 +8,11 @@ use into ``--work``, default a folder under the system temp dir; a few minutes o
   of hidden dots, share of hidden-then-reappearing dots tracked again within 2 frames, identity
   swaps, 3D error after lifting through the depth frames (mm), share of samples per state, the
   start-frame assignment, and the head rotation error against the true head motion;
-* speed: frames per second of the whole tracker (116 dots, frames in memory) at 640x480 and
-  768x576, against bare ``cv2.calcOpticalFlowPyrLK`` (forward only, same window and pyramid)
-  on the same frames in the same run;
+* speed: frames per second of the whole tracker (116 dots, frames in memory, check and repair
+  on) at 640x480 and 768x576, against bare ``cv2.calcOpticalFlowPyrLK`` (forward only, same
+  window and pyramid) on the same frames in the same run, interleaved, best of 5: the ratio by
+  wall-clock time and by this process's CPU time (all its threads; the other sessions on a
+  shared machine stretch the wall clock far more than the CPU time);
 * gap filling on the real AnimFace facial mocap (``../shared/data/animface-facial-mocap``,
   skipped when absent): gaps of 5 to 60 frames cut into real trajectories at seeded random
   places, filled by each method, RMS error (mm) against the real samples.

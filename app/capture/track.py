@@ -505,8 +505,8 @@ def _reacquire(meas, pos, flags, t, want, guess, accept, reach, radius_px, last_
     occupied = (flags[t] == TRACKED) | (flags[t] == DOUBTFUL)
     sep = 1.5 * radius_px
     if occupied.any() and ok.any():
-        d, _ = cKDTree(pos[t, occupied]).query(q)
-        ok &= d > sep
+        dd = pos[t, occupied][None, :, :] - q[:, None, :]       # a few blobs: all pairs
+        ok &= np.einsum("qok,qok->qo", dd, dd).min(1) > sep * sep
     # the blob must be nearer to this dot's guess than to any other dot's current place
     # (tracked or predicted): otherwise it is most likely that other dot
     others = np.where(np.isfinite(pos[t]), pos[t], 1e9)
