@@ -16,6 +16,12 @@ Run: ``python benchmarks/bench_face_space.py [--ict] [--plot docs/img/face_space
 * Projection onto the 10 reference persons: each reference person's weight on itself and the
   largest |weight| on another; for the 30 other faces, the RMS residual of the affine projection
   against the best single reference person and against the mean of the references.
+* Attribute sweep (issue 25 item 15): the average face moved along age (and gender) from the
+  youngest to the oldest label of the population, against the data's own change: the mean face of
+  the oldest third minus that of the youngest third, scaled to the same span of years (mm of
+  vertex displacement: largest, RMS over the skin, cosine between the two fields) and, where the
+  library's shape model knows it, the displacement the population was generated with; plus the
+  head height (skin's vertical extent) and lower face length (subnasale to chin) at both ends.
 * Responsiveness: a slider value change to updated vertices (attribute move + decoding skin,
   parts and jaw pivots in float32, the tab's drag path; float64 beside it), median of 200; and to a rendered frame in an off-screen 800 x 800 view
   (vertices moved in place + render), median of 20 (and the fastest: the machine is shared);
@@ -138,6 +144,54 @@ def projection(space, pop) -> dict:
             "single_best_rms_mm_median": float(np.median(r[:, 1])),
             "mean_reference_rms_mm_median": float(np.median(r[:, 2])),
             "affine_better_than_single_share": float(np.mean(r[:, 0] < r[:, 1]))}
+
+
+def _field_stats(d: np.ndarray) -> dict:
+    n = np.linalg.norm(d, axis=1)
+    return {"max_mm": float(n.max()), "rms_mm": float(np.sqrt(np.mean(n ** 2)))}
+
+
+def attribute_sweep(space, lib, name: str = "age") -> dict:
+    """The slider from the population's lowest to its highest label against the data's change."""
+    from app.model.studio import population as popmod
+    from app.model.studio.library import face_measures
+
+    a = space.shape.attributes[name]
+    lo, hi = space.label_range(name)
+    c0 = np.zeros(space.n_shape)
+    ends = [space.skin(space.with_attribute(c0, name, v)) for v in (lo, hi)]
+    sweep = space.attribute_sweep(name)
+    lab = np.asarray(space.labels[name], dtype=float)
+    skins = np.stack([space.skin(c) for c in space.coefficients])
+    low_third, high_third = lab <= np.quantile(lab, 1 / 3), lab >= np.quantile(lab, 2 / 3)
+    gap = lab[high_third].mean() - lab[low_third].mean()
+    data = (skins[high_third].mean(axis=0) - skins[low_third].mean(axis=0)) * (hi - lo) / gap
+    cos = float(np.sum(sweep * data) / (np.linalg.norm(sweep) * np.linalg.norm(data)))
+    out = {"label_range": [lo, hi], "old_slider_ends": [a.from_sd(-3.0), a.from_sd(3.0)],
+           "slider": _field_stats(sweep), "data_thirds": _field_stats(data),
+           "cosine_slider_data": cos}
+    model = getattr(lib, "shape_model", None)
+    weights = {"age": popmod.AGE, "gender": popmod.GENDER}.get(name)
+    unit = {"age": 20.0, "gender": 0.5}.get(name)
+    if weights is not None and getattr(model, "kind", "") == "anatomy":
+        vec = np.array([weights.get(n, 0.0) for n in popmod.FIELD_NAMES])
+        truth = np.einsum("f,fnd->nd", vec, model.basis) * (hi - lo) / unit
+        out["generated"] = _field_stats(truth)
+        out["cosine_slider_generated"] = float(np.sum(sweep * truth) / (
+            np.linalg.norm(sweep) * np.linalg.norm(truth)))
+    elif weights is not None and getattr(model, "kind", "") == "identity-modes":
+        row = {"gender": 0, "age": 1}[name]
+        truth = np.einsum("m,mnd->nd", model.directions[row], model.modes) * (hi - lo) / unit
+        out["generated"] = _field_stats(truth)
+        out["cosine_slider_generated"] = float(np.sum(sweep * truth) / (
+            np.linalg.norm(sweep) * np.linalg.norm(truth)))
+    t = space.template
+    for end, skin in zip(("low", "high"), ends):
+        m = face_measures(t, skin)
+        out[f"head_height_mm_{end}"] = float(np.ptp(skin[:, 1]))
+        if "lower_face_length" in m:
+            out[f"lower_face_length_mm_{end}"] = m["lower_face_length"]
+    return out
 
 
 def responsiveness(space, render: bool = True) -> dict:
@@ -276,7 +330,8 @@ def plot(results: dict, path: Path) -> None:
     print(f"wrote {path}")
 
 
-def run(name: str, lib, render: bool, viewer: bool = False, only_speed: bool = False) -> dict:
+def run(name: str, lib, render: bool, viewer: bool = False, only_speed: bool = False,
+        sweep_only: bool = False) -> dict:
     print(f"== {name}: {len(lib.persons)} faces, {lib.template.n_vertices} skin vertices")
     t0 = time.perf_counter()
     pop = population_from_library(lib, texture_size=256)
@@ -286,6 +341,10 @@ def run(name: str, lib, render: bool, viewer: bool = False, only_speed: bool = F
     print(json.dumps(out["summary"]))
     out["projection"] = projection(space, pop)
     print(json.dumps(out["projection"], indent=1))
+    out["sweep"] = {n: attribute_sweep(space, lib, n) for n in ("age", "gender")}
+    print(json.dumps(out["sweep"], indent=1))
+    if sweep_only:
+        return out
     out["responsiveness"] = responsiveness(space, render)
     if viewer:
         out["responsiveness"].update(viewer_timing(space, "ict" if "ICT" in name else "builtin"))
@@ -316,13 +375,16 @@ def main() -> int:
                     help="also time the main window's viewer through the tab (needs a display)")
     ap.add_argument("--speed-only", action="store_true",
                     help="only the projection and responsiveness figures")
+    ap.add_argument("--sweep-only", action="store_true",
+                    help="only the summary and the attribute sweep (age, gender)")
     args = ap.parse_args()
-    kw = {"render": not args.no_render, "viewer": args.viewer, "only_speed": args.speed_only}
+    kw = {"render": not args.no_render, "viewer": args.viewer, "only_speed": args.speed_only,
+          "sweep_only": args.sweep_only}
     results = {"built-in": run("built-in library", fio.open_population_library(), **kw)}
     if args.ict:
         results["ICT"] = run("ICT Face Model population", fio.open_population_library(ict=True),
                              **kw)
-    if args.plot and not args.speed_only:
+    if args.plot and not (args.speed_only or args.sweep_only):
         plot(results, args.plot)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

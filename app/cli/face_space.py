@@ -206,6 +206,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
         value = _parse_value(getattr(args, name, None), space.shape.attributes[name])
         if value is None:
             continue
+        span = space.label_range(name)
+        if span is not None and not span[0] <= value <= span[1]:
+            unit = space.shape.attributes[name].spec.unit
+            print(f"note: --{name} {value:g} is outside the faces the Face Space was learned "
+                  f"from ({span[0]:g} to {span[1]:g}{' ' + unit if unit else ''}): the face is "
+                  "extrapolated")
         cs = space.with_attribute(cs, name, value)
         if space.texture is not None and not args.shape_only:
             ct = space.with_attribute(ct, name, value, texture=True)

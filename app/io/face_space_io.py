@@ -140,7 +140,7 @@ def _load_space(z, prefix: str, attrs: dict, path: Path) -> LinearSpace:
         raise InputFileError(path, f"shape {s.components.shape} does not fit {k} components of "
                              f"dimension {s.mean.size}", field=prefix + "components")
     for n, d in (attrs or {}).items():
-        spec = AttributeSpec(**d["spec"])
+        spec = AttributeSpec.from_dict(d["spec"])
         a = Attribute(spec=spec, mean=float(d["mean"]), sd=float(d["sd"]),
                       direction=get(f"attr__{n}__direction"),
                       predictor=get(f"attr__{n}__predictor"))

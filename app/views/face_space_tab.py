@@ -101,7 +101,8 @@ class WeightBars(QWidget):
 
 
 class SdSlider(QWidget):
-    """A slider in standard deviations (0.01 SD steps) with its value text.
+    """A slider in standard deviations (0.01 SD steps) from ``low_sd`` to ``high_sd`` with its
+    value text.
 
     Signals: ``pressed()``, ``moved(float)`` while dragging, ``released(float)``, and
     ``stepped(float)`` for keyboard / wheel changes (not a drag).
@@ -112,10 +113,13 @@ class SdSlider(QWidget):
     released = Signal(float)
     stepped = Signal(float)
 
-    def __init__(self, title: str, range_sd: float, tooltip: str, parent=None):
+    def __init__(self, title: str, low_sd: float, high_sd: float, tooltip: str, parent=None):
         super().__init__(parent)
         self.slider = QSlider(Qt.Horizontal)
-        self.slider.setRange(-int(range_sd * TICKS_PER_SD), int(range_sd * TICKS_PER_SD))
+        #: the exact ends (SD): the end ticks stand for them, not for their rounded values
+        self.ends = (float(low_sd), float(high_sd))
+        self.slider.setRange(int(round(low_sd * TICKS_PER_SD)),
+                             int(round(high_sd * TICKS_PER_SD)))
         self.slider.setPageStep(TICKS_PER_SD // 4)
         self.slider.setSingleStep(5)
         self.slider.setToolTip(tooltip)
@@ -136,11 +140,13 @@ class SdSlider(QWidget):
         #: (low, high) SD the population spans: a value outside is beyond the data, marked
         self.data_range: tuple[float, float] | None = None
 
-    def set_data_range(self, low: float, high: float) -> None:
+    def set_data_range(self, low: float, high: float, text: str | None = None) -> None:
+        """The span of the population along this slider (SD); ``text``: the tooltip's sentence
+        about it (default: the span in SD)."""
         self.data_range = (float(low), float(high))
-        self.slider.setToolTip(f"{self._tip}. The faces it was learned from span "
-                               f"{low:+.2f} to {high:+.2f} SD; beyond that the face is "
-                               "extrapolated (marked amber)")
+        self.slider.setToolTip(f"{self._tip}. " + (text or (
+            f"The faces it was learned from span {low:+.2f} to {high:+.2f} SD; beyond that "
+            "the face is extrapolated (marked amber)")))
 
     def beyond_data(self, sd: float | None = None) -> bool:
         """Whether ``sd`` (default: the slider's value) is outside what the population spans."""
@@ -157,7 +163,12 @@ class SdSlider(QWidget):
                                     "this slider" if beyond else "")
 
     def sd(self) -> float:
-        return self.slider.value() / TICKS_PER_SD
+        v = self.slider.value()
+        if v == self.slider.minimum():
+            return self.ends[0]
+        if v == self.slider.maximum():
+            return self.ends[1]
+        return v / TICKS_PER_SD
 
     def set_sd(self, value: float) -> None:
         """Show ``value`` SD without emitting anything (the model drives the slider)."""
@@ -405,28 +416,29 @@ class FaceSpaceTab(QWidget):
             if space is None:
                 continue
             for name, a in space.attributes.items():
-                unit = f" ({a.spec.unit})" if a.spec.unit else ""
-                tip = (f"{a.spec.label}{unit}, in standard deviations of the population "
-                       f"(1 SD = {a.sd:.2f}{' ' + a.spec.unit if a.spec.unit else ''}); "
-                       f"{a.spec.low} to {a.spec.high}; the other attributes stay as they are")
-                self._add_slider(form, sliders, name, a.spec.label, a.spec.range_sd, tip,
-                                 texture)
+                span = sp.label_range(name)
+                if span is None:                # no labels stored: 3 SD either side
+                    span = (a.from_sd(-COMPONENT_RANGE_SD), a.from_sd(COMPONENT_RANGE_SD))
+                self._add_slider(form, sliders, name, a.spec.label, a.to_sd(span[0]),
+                                 a.to_sd(span[1]), _attribute_tip(a, span, len(sp.ids)),
+                                 texture, span_text=_attribute_span_text(a, span))
             for k in range(n):
                 share = 100 * space.explained[k]
                 tip = (f"Principal component {k + 1} ({share:.1f} % of the variance), in "
                        "standard deviations")
-                self._add_slider(form, sliders, f"pc{k}", f"PC {k + 1}", COMPONENT_RANGE_SD,
-                                 tip, texture)
+                self._add_slider(form, sliders, f"pc{k}", f"PC {k + 1}", -COMPONENT_RANGE_SD,
+                                 COMPONENT_RANGE_SD, tip, texture)
 
-    def _add_slider(self, form, sliders, key, title, range_sd, tip, texture) -> None:
-        s = SdSlider(title, range_sd, tip)
+    def _add_slider(self, form, sliders, key, title, low_sd, high_sd, tip, texture, *,
+                    span_text: str | None = None) -> None:
+        s = SdSlider(title, low_sd, high_sd, tip)
         s.pressed.connect(lambda: self._on_press())
         s.moved.connect(lambda v, k=key, t=texture: self._on_slider(k, t, v, live=True))
         s.released.connect(lambda v, k=key, t=texture, tt=title: self._on_release(k, t, v, tt))
         s.stepped.connect(lambda v, k=key, t=texture, tt=title: self._on_step(k, t, v, tt))
         span = self._data_span(key, texture)
         if span is not None:
-            s.set_data_range(*span)
+            s.set_data_range(*span, text=span_text)
         sliders[key] = s
         form.addRow(s)
 
@@ -442,11 +454,10 @@ class FaceSpaceTab(QWidget):
             col = np.asarray(coef)[:, int(key[2:])]
             return float(col.min()), float(col.max())
         a = space.attributes.get(key)
-        lab = np.asarray(sp.labels.get(key, []), dtype=np.float64)
-        lab = lab[np.isfinite(lab)]
-        if a is None or lab.size == 0:
+        span = sp.label_range(key)
+        if a is None or span is None:
             return None
-        return a.to_sd(float(lab.min())), a.to_sd(float(lab.max()))
+        return a.to_sd(span[0]), a.to_sd(span[1])
 
     # ------------------------------------------------------------------ design state
     def design_value(self) -> dict:
@@ -787,8 +798,29 @@ def _replace_texture(viewer, image: np.ndarray) -> bool:
 
 
 def _attribute_text(a, value: float, sd: float) -> str:
+    """The value beside an attribute slider: in the label's unit first (years), then in SD."""
     if a.spec.unit:
-        return f"{sd:+.2f} SD  {value:.0f} {a.spec.unit}"
+        return f"{value:.0f} {a.spec.unit}  ({sd:+.2f} SD)"
     if a.name == "gender":
-        return f"{sd:+.2f} SD  {value:.2f} (0 {a.spec.low}, 1 {a.spec.high})"
-    return f"{sd:+.2f} SD  {value:+.2f}"
+        return f"{value:.2f} (0 {a.spec.low}, 1 {a.spec.high})  ({sd:+.2f} SD)"
+    return f"{value:+.2f}  ({sd:+.2f} SD)"
+
+
+def _label(value: float, unit: str) -> str:
+    return f"{value:.1f}".rstrip("0").rstrip(".") + (f" {unit}" if unit else "")
+
+
+def _attribute_span_text(a, span: tuple[float, float]) -> str:
+    """The tooltip's sentence about the span of an attribute slider (label units)."""
+    return (f"The slider spans the faces it was learned from: {_label(span[0], a.spec.unit)} "
+            f"({a.spec.low}) to {_label(span[1], a.spec.unit)} ({a.spec.high}); a face the "
+            "model puts outside that is extrapolated (marked amber)")
+
+
+def _attribute_tip(a, span: tuple[float, float], n_faces: int) -> str:
+    """The tooltip of an attribute slider: what it is, in its unit, and the population's mean
+    and SD."""
+    unit = f" in {a.spec.unit}" if a.spec.unit else ""
+    return (f"{a.spec.label}{unit}, {a.spec.low} to {a.spec.high}, learned from the labels of "
+            f"{n_faces} faces (mean {_label(a.mean, a.spec.unit)}, 1 SD = "
+            f"{_label(a.sd, a.spec.unit)}); the other attributes stay as they are")

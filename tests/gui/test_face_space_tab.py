@@ -57,11 +57,11 @@ def test_drag_undo_save_reopen(window, qtbot, tmp_path, screenshot_dir):
     skin0 = _viewer_skin(window)
     assert np.allclose(skin0, space.skin(np.zeros(space.n_shape)), atol=1e-4)
 
-    # drag gender to +1.5 SD: the head is what the model says, age unchanged
+    # drag gender to 0.8 SD (male is +1 SD): the head is what the model says, age unchanged
     g = space.shape.attributes["gender"]
     age0 = space.attribute_value("age", np.zeros(space.n_shape))
-    _drag(qtbot, tab.shape_sliders["gender"], 1.5)
-    expect = space.with_attribute(np.zeros(space.n_shape), "gender", g.from_sd(1.5))
+    _drag(qtbot, tab.shape_sliders["gender"], 0.8)
+    expect = space.with_attribute(np.zeros(space.n_shape), "gender", g.from_sd(0.8))
     assert np.allclose(tab._cs, expect, atol=1e-9)
     window.viewer.flush() if hasattr(window.viewer, "flush") else None
     assert np.allclose(_viewer_skin(window), space.skin(expect), atol=1e-4)
@@ -69,12 +69,12 @@ def test_drag_undo_save_reopen(window, qtbot, tmp_path, screenshot_dir):
     assert tab.shape_sliders["age"].sd() == pytest.approx(0.0, abs=0.01)
     assert window.undo_stack.count() == 1             # one drag, one undo step
 
-    # then age to +2 SD
-    _drag(qtbot, tab.shape_sliders["age"], 2.0)
+    # then age to +1.5 SD (the oldest face is +1.6)
+    _drag(qtbot, tab.shape_sliders["age"], 1.5)
     assert window.undo_stack.count() == 2
     assert space.attribute_value("age", tab._cs) == pytest.approx(
-        space.shape.attributes["age"].from_sd(2.0))
-    assert space.attribute_value("gender", tab._cs) == pytest.approx(g.from_sd(1.5))
+        space.shape.attributes["age"].from_sd(1.5))
+    assert space.attribute_value("gender", tab._cs) == pytest.approx(g.from_sd(0.8))
     both = tab._cs.copy()
     window.viewer.screenshot(screenshot_dir / "face_space_tab_view.png")
     window.grab().save(str(screenshot_dir / "face_space_tab.png"))
@@ -185,3 +185,45 @@ def test_sliders_say_when_they_go_past_the_data(window, qtbot):
     assert a.from_sd(alo) == pytest.approx(ages.min()) and a.from_sd(ahi) == pytest.approx(ages.max())
     window.undo_stack.undo()
     assert "beyond" not in s.value_label.text() and s.value_label.styleSheet() == ""
+
+
+def test_attribute_sliders_span_the_data_in_years(window, qtbot):
+    """Issue 25, item 15: the age slider runs from the youngest to the oldest face the Face Space
+    was learned from (not 3 SD either side: -2 to 95 years on the built-in population), its
+    tooltip gives that range in years, and dragging it end to end moves the head by exactly the
+    population's age change."""
+    tab = window.tab_pages["Face Space"]
+    window.tabs.setCurrentWidget(tab)
+    tab.build("builtin")
+    qtbot.waitUntil(lambda: tab.space is not None, timeout=20000)
+    space = tab.space
+    ages = space.labels["age"]
+    a = space.shape.attributes["age"]
+    s = tab.shape_sliders["age"]
+    lo_sd, hi_sd = (s.slider.minimum() / face_space_tab.TICKS_PER_SD,
+                    s.slider.maximum() / face_space_tab.TICKS_PER_SD)
+    assert a.from_sd(lo_sd) == pytest.approx(ages.min(), abs=0.2)
+    assert a.from_sd(hi_sd) == pytest.approx(ages.max(), abs=0.2)
+    tip = s.slider.toolTip()
+    assert f"{ages.min():g} years" in tip and f"{ages.max():g} years" in tip
+    assert "in years" in tip
+    _drag(qtbot, s, lo_sd)
+    assert space.attribute_value("age", tab._cs) == pytest.approx(ages.min(), abs=1e-6)
+    assert s.value_label.text().startswith(f"{ages.min():.0f} years")
+    assert "beyond" not in s.value_label.text()
+    young = _viewer_skin(window)
+    _drag(qtbot, s, hi_sd)
+    assert space.attribute_value("age", tab._cs) == pytest.approx(ages.max(), abs=1e-6)
+    assert "beyond" not in s.value_label.text()
+    moved = _viewer_skin(window) - young
+    np.testing.assert_allclose(moved, space.attribute_sweep("age"), atol=1e-3)
+    # gender spans female (0) to male (1), the labels it was learned from
+    g = tab.shape_sliders["gender"]
+    gattr = space.shape.attributes["gender"]
+    assert gattr.from_sd(g.ends[0]) == pytest.approx(0.0)
+    assert gattr.from_sd(g.ends[1]) == pytest.approx(1.0)
+    # a face the model puts past the data (a far random face) is still marked
+    cs = space.with_attribute(np.zeros(space.n_shape), "age", ages.max() + 30.0)
+    tab._push_design(cs, tab._ct, "far")
+    assert "beyond the data" in s.value_label.text()
+    assert s.slider.value() == s.slider.maximum()

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -97,15 +97,23 @@ def affine_projection(references: np.ndarray, shape: np.ndarray, *,
 class AttributeSpec:
     """One high-level slider (from ``resources/face_space/attributes.json``): ``name`` the
     person label it is learned from, ``label`` shown to users, ``unit`` of the label ("years"),
-    ``low``/``high`` the words at the two ends, ``range_sd`` the slider range in SD."""
+    ``low``/``high`` the words at the two ends. A slider spans the population's labels
+    (:meth:`FaceSpace.label_range`), not a fixed number of SD: beyond them the model
+    extrapolates."""
 
     name: str
     label: str
     unit: str = ""
     low: str = ""
     high: str = ""
-    range_sd: float = 3.0
     description: str = ""
+
+    @classmethod
+    def from_dict(cls, d: dict) -> AttributeSpec:
+        """From a stored dict; keys it does not know (``range_sd`` of older files) are left
+        out."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
 
 
 def load_attribute_specs(path: str | Path | None = None) -> list[AttributeSpec]:
@@ -123,7 +131,6 @@ def load_attribute_specs(path: str | Path | None = None) -> list[AttributeSpec]:
             out.append(AttributeSpec(name=str(d["name"]), label=str(d.get("label", d["name"])),
                                      unit=str(d.get("unit", "")), low=str(d.get("low", "")),
                                      high=str(d.get("high", "")),
-                                     range_sd=float(d.get("range_sd", 3.0)),
                                      description=str(d.get("description", ""))))
         except (KeyError, TypeError, ValueError) as err:
             raise InputFileError(path, f"malformed attribute: {err}",
@@ -455,6 +462,14 @@ class FaceSpace:
     def attribute_names(self) -> list[str]:
         return list(self.shape.attributes)
 
+    def label_range(self, name: str) -> tuple[float, float] | None:
+        """(lowest, highest) value of label ``name`` over the population (label units: years
+        for age), what an attribute slider may span without extrapolating; None without such
+        labels."""
+        lab = np.asarray(self.labels.get(name, []), dtype=np.float64).reshape(-1)
+        lab = lab[np.isfinite(lab)]
+        return (float(lab.min()), float(lab.max())) if lab.size else None
+
     def summary(self) -> dict:
         """Figures users care about: faces, components, how many keep 98 % of the variance."""
         out = {"faces": len(self.ids), "reference_persons": len(self.reference_ids),
@@ -585,6 +600,21 @@ class FaceSpace:
                             f"{', '.join(space.attributes) or 'none'}")
         k = self.n_texture if texture else self.n_shape
         return space.set_attribute(self._coef(coefficients, k), name, value)
+
+    def attribute_sweep(self, name: str, low: float | None = None, high: float | None = None,
+                        coefficients: np.ndarray | None = None) -> np.ndarray:
+        """(n_skin, 3) mm, how the skin moves when attribute ``name`` goes from ``low`` to
+        ``high`` (label units; default: the population's lowest and highest label) on the face
+        of ``coefficients`` (default: the average face). The same for every face: the move is
+        linear."""
+        span = self.label_range(name)
+        if span is None and (low is None or high is None):
+            raise UserError(f"the Face Space has no '{name}' labels to take the range from")
+        lo = span[0] if low is None else float(low)
+        hi = span[1] if high is None else float(high)
+        c = self._coef(coefficients, self.n_shape)
+        return (self.skin(self.with_attribute(c, name, hi))
+                - self.skin(self.with_attribute(c, name, lo)))
 
     # ---------------------------------------------------------------- projection, characters
     def project(self, skin: np.ndarray) -> tuple[dict[str, float], AffineProjection]:

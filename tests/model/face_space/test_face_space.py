@@ -107,3 +107,42 @@ def test_live_preview_matches_the_exact_decoding(space):
     for k in exact:
         assert live[k].dtype == np.float32
         assert np.abs(live[k] - exact[k]).max() < 1e-3, k
+
+
+@pytest.fixture(scope="module")
+def space40(template):
+    """The built-in population's 40 faces (32 px textures: the shapes are what matter)."""
+    lib = build_library(template, n_faces=40, n_reference=10, texture_size=(32, 32))
+    return lib, build_face_space(population_from_library(lib, texture_size=32))
+
+
+def test_age_sweep_is_the_change_the_population_has(space40):
+    """Issue 25 item 15: moving age from the youngest to the oldest face of the population
+    moves the head as much as the population's own faces differ with age: against the mean of
+    the oldest third minus the youngest third (scaled to the same span of years) and against
+    the age fields the population was generated with."""
+    from app.model.studio import population as popmod
+
+    lib, space = space40
+    ages = np.array([p.age for p in lib.persons])
+    lo, hi = space.label_range("age")
+    assert (lo, hi) == (ages.min(), ages.max())
+    assert hi - lo > 45                                # adults, about 20 to 75
+    sweep = space.attribute_sweep("age")
+    cs = np.zeros(space.n_shape)
+    np.testing.assert_allclose(sweep, space.attribute_sweep("age", lo, hi, cs + 0.7), atol=1e-9)
+    skins = np.stack([space.skin(c) for c in space.coefficients])
+    young, old = ages <= np.quantile(ages, 1 / 3), ages >= np.quantile(ages, 2 / 3)
+    data = ((skins[old].mean(axis=0) - skins[young].mean(axis=0))
+            * (hi - lo) / (ages[old].mean() - ages[young].mean()))
+
+    def rms(d):
+        return float(np.sqrt(np.mean(np.sum(d ** 2, axis=1))))
+
+    cos = np.sum(sweep * data) / (np.linalg.norm(sweep) * np.linalg.norm(data))
+    assert cos > 0.9
+    assert 0.75 < rms(sweep) / rms(data) < 1.25
+    vec = np.array([popmod.AGE.get(n, 0.0) for n in popmod.FIELD_NAMES])
+    truth = np.einsum("f,fnd->nd", vec, lib.shape_model.basis) * (hi - lo) / 20.0
+    assert 0.8 < rms(sweep) / rms(truth) < 1.25
+    assert np.linalg.norm(sweep, axis=1).max() > 8.0   # jowls, nose and lips move by mm
