@@ -5,8 +5,9 @@ Usage (under a virtual X server for the tab)::
     xvfb-run -a -s "-screen 0 1280x1024x24" python scripts/make_face_space_figures.py
 
 drives the Face Space tab on the built-in population and writes
-``docs/img/face_space_attributes.png`` (the tab's viewer showing the average face moved along age
-and gender, shape and texture attributes together, each leaving the other unchanged) and
+``docs/img/face_space_attributes.png`` (the tab's viewer showing the average face moved along age,
+from the youngest face of the population through its mean to the oldest, and gender, shape and
+texture attributes together, each leaving the other unchanged) and
 ``docs/img/face_space_tab.png`` (the main window with the tab, residual heat map on when the
 viewer has one).
 """
@@ -22,18 +23,23 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-AGES_SD = (-1.5, 0.0, 1.5)
 GENDERS = (0.0, 1.0)
 
 
-def design(space, start: str, gender: float, age_sd: float):
+def ages(space) -> tuple[float, float, float]:
+    """The youngest, mean and oldest age of the population (the age slider's ends and middle)."""
+    lo, hi = space.label_range("age")
+    return lo, space.shape.attributes["age"].mean, hi
+
+
+def design(space, start: str, gender: float, age: float):
     cs, ct = (space.person_coefficients(start) if start != "average"
               else (np.zeros(space.n_shape), np.zeros(space.n_texture)))
-    age = space.shape.attributes["age"].from_sd(age_sd)
+    age_sd = space.shape.attributes["age"].to_sd(age)
     cs = space.with_attribute(space.with_attribute(cs, "gender", gender), "age", age)
     ct = space.with_attribute(space.with_attribute(ct, "gender", gender, texture=True), "age",
                               age, texture=True)
-    return cs, ct, age
+    return cs, ct, age_sd
 
 
 def _grid(tiles: list[list], out: Path) -> Path:
@@ -62,7 +68,7 @@ def tab_pictures(out_dir: Path) -> list[Path]:
     ini = Path(tempfile.mkdtemp()) / "s.ini"
     win = MainWindow(settings=QSettings(str(ini), QSettings.IniFormat))
     win.ask_save_changes = lambda: QMessageBox.Discard
-    win.resize(1280, 820)
+    win.resize(1280, 800)
     win.show()
     tab = win.tab_pages["Face Space"]
     win.tabs.setCurrentWidget(tab)
@@ -74,8 +80,8 @@ def tab_pictures(out_dir: Path) -> list[Path]:
         with tempfile.TemporaryDirectory() as d:
             for gender in GENDERS:
                 row = []
-                for age_sd in AGES_SD:
-                    cs, ct, age = design(sp, "average", gender, age_sd)
+                for age in ages(sp):
+                    cs, ct, age_sd = design(sp, "average", gender, age)
                     tab._push_design(cs, ct, "figure")
                     win.viewer.set_view("three_quarter")
                     app.processEvents()
@@ -85,12 +91,12 @@ def tab_pictures(out_dir: Path) -> list[Path]:
                     img = img.crop(_square(img.size)).resize((380, 380),
                                                              Image.Resampling.LANCZOS)
                     ImageDraw.Draw(img).text(
-                        (10, 8), f"{'female' if gender < 0.5 else 'male'}, age {age:.0f} "
+                        (10, 8), f"{'female' if gender < 0.5 else 'male'}, age {age:.3g} "
                         f"({age_sd:+.1f} SD)", fill=(240, 240, 240))
                     row.append(img)
                 tiles.append(row)
         written.append(_grid(tiles, out_dir / "face_space_attributes.png"))
-        cs, ct, _ = design(sp, "average", 1.0, 1.5)
+        cs, ct, _ = design(sp, "average", 1.0, ages(sp)[2])
         tab._push_design(cs, ct, "figure")
         tab.heatmap_check.setChecked(True)
         win.viewer.set_view("three_quarter")
