@@ -57,14 +57,9 @@ except ImportError:                      # the code before issue 20 (for the "be
     def seal_weights(gap, closure):
         return closure * np.clip(gap, 0.0, None)
 from app.model.animation.evaluation import lip_and_face_errors  # noqa: E402
+from app.model.animation.openfacefx_baseline import ofx_curves, ofx_weights  # noqa: E402
 from app.model.speech.phonemes import Phone, PhonemeTrack  # noqa: E402
-from app.model.speech.transcription import phone_rules, transcribe  # noqa: E402
-
-OFX_MAP = {"sil": "neutral", "PP": "bilabial", "FF": "labiodental", "TH": "dental",
-           "DD": "lingual", "kk": "lingual", "SS": "lingual", "nn": "lingual",
-           "CH": "postalveolar", "RR": "approximant", "aa": "vowel_open", "E": "vowel_mid_front",
-           "I": "vowel_close_front", "O": "vowel_mid_rounded", "U": "vowel_close_rounded"}
-CONSONANT_CLASSES = {"bilabial", "labiodental", "dental", "lingual", "postalveolar", "approximant"}
+from app.model.speech.transcription import transcribe  # noqa: E402
 
 
 @dataclass
@@ -195,28 +190,9 @@ class Evaluator:
         return self._personal[key]
 
     def ofx_curves(self, track, trn, vis, times):
-        from openfacefx import CoartParams, PhonemeSegment, build_viseme_curves
-        from openfacefx.visemes import VISEMES
-
-        key = id(track)
-        if key not in self._ofx:
-            segs = [PhonemeSegment("sil" if p.label == "SIL" else p.label, p.start, p.end)
-                    for p in track.phones]
-            t, m = build_viseme_curves(segs, fps=100.0, params=CoartParams(jali=True))
-            self._ofx[key] = (t, m)
-        t, m = self._ofx[key]
-        w = np.stack([np.interp(times, t, m[:, j]) for j in range(m.shape[1])], axis=1)
-        w /= np.maximum(w.sum(1, keepdims=True), 1e-9)
-        lips = frame_lips(trn, times)
-        out = np.zeros((times.size, len(next(iter(vis.values())).mean)))
-        for j, name in enumerate(VISEMES):
-            ours = OFX_MAP[name]
-            if ours in CONSONANT_CLASSES:
-                pts = np.stack([vis[f"{ours}_{lip}"].mean for lip in lips])
-            else:
-                pts = np.broadcast_to(vis[ours].mean, out.shape)
-            out += w[:, j:j + 1] * pts
-        return out
+        if id(track) not in self._ofx:
+            self._ofx[id(track)] = ofx_weights(track)
+        return ofx_curves(track, trn, vis, times, weights=self._ofx[id(track)])
 
     # ------------------------------------------------------------------ scoring
     def skins(self, fold: Fold, curves: np.ndarray, trn, times, seal: bool) -> np.ndarray:
@@ -288,25 +264,6 @@ class Evaluator:
         if key not in self._trn:
             self._trn[key] = mouth_measures(self.truth[(p, sid)][1], rest, self.mouth)
         return self._trn[key]
-
-
-def frame_lips(trn, times) -> list[str]:
-    """The lip variant (rounded/widened) of the transcription at each frame time."""
-    rules = phone_rules()
-    starts = np.array([v.start for v in trn.visemes])
-    out = []
-    for t in times:
-        k = int(np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(starts) - 1))
-        name = trn.visemes[k].viseme
-        if name.endswith("_rounded"):
-            out.append("rounded")
-        elif name.endswith("_widened"):
-            out.append("widened")
-        else:
-            ph = trn.visemes[k].phoneme
-            lip = rules[ph].lips if ph in rules else "widened"
-            out.append(lip if lip in ("rounded", "widened") else "widened")
-    return out
 
 
 def aligner_gaps(track: PhonemeTrack, *, seed: int) -> PhonemeTrack:

@@ -23,12 +23,6 @@ from app.demo.capture_stages import CODE, Context, load_stage_character
 CODE_SPEECH = CODE["viseme_space"] + ("app/demo/speech_stages.py", "app/model/animation",
                                       "app/model/speech", "resources/animation")
 
-#: OpenFaceFX's 15 visemes -> ours (the mapping of benchmarks/bench_animate.py, method (e)).
-OFX_MAP = {"sil": "neutral", "PP": "bilabial", "FF": "labiodental", "TH": "dental",
-           "DD": "lingual", "kk": "lingual", "SS": "lingual", "nn": "lingual",
-           "CH": "postalveolar", "RR": "approximant", "aa": "vowel_open", "E": "vowel_mid_front",
-           "I": "vowel_close_front", "O": "vowel_mid_rounded", "U": "vowel_close_rounded"}
-CONSONANT_CLASSES = {"bilabial", "labiodental", "dental", "lingual", "postalveolar", "approximant"}
 
 #: Phone classes of the aperture / jaw table (ARPAbet labels of the library's tracks).
 PHONE_CLASSES = {"p b m (lips shut)": {"P", "B", "M"},
@@ -189,44 +183,6 @@ def stage_animate(ctx: Context, out_dir: Path, progress=None):
 
 
 # -------------------------------------------------------------------------------- evaluation
-def _ofx_curves(track, trn, vis, times):
-    """OpenFaceFX's viseme-weight curves (JALI rules) driving our personalised points, as
-    bench_animate's method (e)."""
-    from openfacefx import CoartParams, PhonemeSegment, build_viseme_curves
-    from openfacefx.visemes import VISEMES
-
-    from app.model.speech.transcription import phone_rules
-
-    segs = [PhonemeSegment("sil" if p.label == "SIL" else p.label, p.start, p.end)
-            for p in track.phones]
-    t, m = build_viseme_curves(segs, fps=100.0, params=CoartParams(jali=True))
-    w = np.stack([np.interp(times, t, m[:, j]) for j in range(m.shape[1])], axis=1)
-    w /= np.maximum(w.sum(1, keepdims=True), 1e-9)
-    rules = phone_rules()
-    starts = np.array([v.start for v in trn.visemes])
-    lips = []
-    for tt in times:
-        k = int(np.clip(np.searchsorted(starts, tt, side="right") - 1, 0, len(starts) - 1))
-        name = trn.visemes[k].viseme
-        if name.endswith(("_rounded", "_widened")):
-            lips.append(name.rsplit("_", 1)[1])
-        else:
-            ph = trn.visemes[k].phoneme
-            lip = rules[ph].lips if ph in rules else "widened"
-            lips.append(lip if lip in ("rounded", "widened") else "widened")
-    out = np.zeros((times.size, len(next(iter(vis.values())).mean)))
-    for j, name in enumerate(VISEMES):
-        ours = OFX_MAP[name]
-        if not np.any(w[:, j] > 0):
-            continue                               # a curve that stays at zero needs no point
-        if ours in CONSONANT_CLASSES:
-            pts = np.stack([vis[f"{ours}_{lip}"].mean for lip in lips])
-        else:
-            pts = np.broadcast_to(vis[ours].mean, out.shape)
-        out += w[:, j:j + 1] * pts
-    return out
-
-
 def mouth_measures(skin: np.ndarray, template, neutral: np.ndarray) -> dict[str, np.ndarray]:
     """Per frame: inner lip aperture (FP 2.2 to 2.3, mm) and jaw drop (chin FP 2.1 below its
     neutral height, mm)."""
@@ -252,6 +208,7 @@ def stage_evaluate(ctx: Context):
     drop per phone class against the truth's."""
     from app.model.animation.animate import bilabial_closure, lip_seal_field, speech_curves
     from app.model.animation.evaluation import lip_and_face_errors
+    from app.model.animation.openfacefx_baseline import ofx_curves
     from app.model.animation.trajectory import animation_defaults
     from app.model.speech.transcription import transcribe
     from app.model.studio.library import simulate_performance
@@ -298,7 +255,7 @@ def stage_evaluate(ctx: Context):
                     continue
                 if m.get("ofx"):
                     try:
-                        c = _ofx_curves(track, trn, vis, times)
+                        c = ofx_curves(track, trn, vis, times)
                     except KeyError as err:     # its curves need a viseme this space lacks
                         skipped[name] = f"needs viseme {err.args[0]}, which the takes lack"
                         continue
