@@ -1,6 +1,7 @@
 """Face Space figures (issue 7): reconstruction, attribute independence, projection, speed.
 
-Run: ``python benchmarks/bench_face_space.py [--ict] [--plot docs/img/face_space_loo.png]``
+Run: ``python benchmarks/bench_face_space.py [--ict] [--plot docs/img/face_space_loo.png]
+[--speed-only | --sweep-only]``
 (``--ict`` adds the ICT Face Model population; needs ../shared/data/ict-facekit).
 
 * Leave-one-out reconstruction: for each of the 40 faces, the Face Space of the other 39 (the

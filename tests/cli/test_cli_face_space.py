@@ -48,3 +48,18 @@ def test_bad_input_exits_2(space_file, capsys):
     assert main(["face-space", "design", "--space", str(space_file), "--component", "7=1",
                  "--out", "x.obj"]) == 2
     assert "outside 1..3" in capsys.readouterr().err
+
+
+def test_design_notes_an_age_outside_the_data(space_file, tmp_path, capsys):
+    """Issue 25 item 15: the sliders span the population's labels; the command line still takes
+    any age but says when it is extrapolated."""
+    from app.io.face_space_io import load_face_space
+
+    lo, hi = load_face_space(space_file).label_range("age")
+    assert main(["face-space", "design", "--space", str(space_file), "--age", f"{hi + 20:g}",
+                 "--out", str(tmp_path / "old.obj")]) == 0
+    out = capsys.readouterr().out
+    assert "outside the faces" in out and f"{lo:g} to {hi:g} years" in out
+    assert main(["face-space", "design", "--space", str(space_file), "--age", f"{lo:g}",
+                 "--out", str(tmp_path / "young.obj")]) == 0
+    assert "outside" not in capsys.readouterr().out
