@@ -177,7 +177,7 @@ class FrameMeasure:
     def _find_blob(self, g: np.ndarray, lim: np.ndarray) -> np.ndarray:
         out = np.full(g.shape, np.nan)
         rb = int(np.ceil(self.r)) + 1
-        R_own = np.ceil(np.nan_to_num(lim, nan=0.0)).astype(np.int64) + 1 + rb
+        R_own = np.ceil(np.where(np.isfinite(lim), lim, 0.0)).astype(np.int64) + 1 + rb
         ok = self.inside(g, 0) & np.isfinite(lim)
         if ok.any():
             ok[ok] = _inside_by(g[ok], np.maximum(R_own[ok], self.R) + 2, self.w, self.h)
@@ -222,7 +222,7 @@ class FrameMeasure:
         if not len(g):
             return out, score
         pr = self.pr
-        L = np.ceil(np.nan_to_num(lim, nan=0.0)).astype(np.int64)
+        L = np.ceil(np.where(np.isfinite(lim), lim, 0.0)).astype(np.int64)
         ok = self.inside(g, 0) & np.isfinite(lim)
         ok[ok] = _inside_by(g[ok], L[ok] + pr + 1, self.w, self.h)
         c = np.round(np.where(ok[:, None], g, 0.0)).astype(np.int64)
