@@ -69,20 +69,23 @@ def place_labels(display_xy: np.ndarray, depth: np.ndarray, candidates: np.ndarr
     dropped. ``display_xy`` (n, 2) pixels of the label centres, ``depth`` (n,) any monotone
     distance, ``candidates`` (n,) bool, ``sizes`` (n, 2) pixel width and height. Returns the
     (n,) bool mask of labels to draw."""
-    shown = np.zeros(len(display_xy), dtype=bool)
-    order = [i for i in np.argsort(depth, kind="stable") if candidates[i]]
+    n = len(display_xy)
+    shown = np.zeros(n, dtype=bool)
+    order = np.argsort(depth, kind="stable")
+    order = order[np.asarray(candidates, dtype=bool)[order]]
+    if not len(order):
+        return shown
     lo = display_xy - sizes / 2.0
     hi = display_xy + sizes / 2.0
-    placed: list[int] = []
-    for i in order:
-        if placed:
-            p = np.asarray(placed)
-            overlap = (lo[i, 0] < hi[p, 0]) & (lo[p, 0] < hi[i, 0]) & \
-                      (lo[i, 1] < hi[p, 1]) & (lo[p, 1] < hi[i, 1])
-            if overlap.any():
-                continue
-        placed.append(i)
-        shown[i] = True
+    # every pair's overlap at once (the candidates only), then the greedy pass over rows
+    a = order
+    overlap = ((lo[a, None, 0] < hi[None, a, 0]) & (lo[None, a, 0] < hi[a, None, 0]) &
+               (lo[a, None, 1] < hi[None, a, 1]) & (lo[None, a, 1] < hi[a, None, 1]))
+    taken = np.zeros(len(a), dtype=bool)
+    for k in range(len(a)):
+        if not (overlap[k] & taken).any():
+            taken[k] = True
+    shown[a[taken]] = True
     return shown
 
 
@@ -145,6 +148,9 @@ class FeaturePointMarks:
         self.label_actor.SetTexture(texture)
         self.label_actor.PickableOff()
         self.shown = np.zeros(n, dtype=bool)  # labels drawn in the last render
+        self._moved = 0                        # set_positions calls (the layout follows them)
+        self._laid_out_for = None              # what the last layout was made for
+        self.layouts = 0                       # (tests) layouts made
         self._observer = renderer.AddObserver("StartEvent", self._before_render)
 
     def detach(self) -> None:
@@ -160,6 +166,7 @@ class FeaturePointMarks:
         self.glyphs.Modified()
         self.anchors = points + LABEL_OFFSET_MM * normals
         self.normals = np.asarray(normals, dtype=np.float64)
+        self._moved += 1
 
     def _before_render(self, *_args) -> None:
         if not self.label_actor.GetVisibility() or not len(self.names):
@@ -175,7 +182,15 @@ class FeaturePointMarks:
             return
         cam = ren.GetActiveCamera()
         m = cam.GetCompositeProjectionTransformMatrix(w / h, -1.0, 1.0)
-        proj = np.array([[m.GetElement(r, c) for c in range(4)] for r in range(4)])
+        proj = np.empty(16)
+        m.DeepCopy(proj, m)
+        proj = proj.reshape(4, 4)
+        key = (self._moved, w, h, ren.GetOrigin(), cam.GetParallelProjection(),
+               cam.GetPosition(), proj.tobytes())
+        if key == self._laid_out_for:     # nothing moved: the labels stay where they are
+            return
+        self._laid_out_for = key
+        self.layouts += 1
         p = self.anchors
         clip = np.column_stack([p, np.ones(len(p))]) @ proj.T
         wc = clip[:, 3]

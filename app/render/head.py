@@ -24,6 +24,7 @@ from vtkmodules.vtkRenderingCore import vtkPolyDataMapper
 from app.model.common.normals import weld_matrix
 from app.model.head.template import Template
 from app.model.remesh.scan import eyeball_colors
+from app.render.draw_order import FrontToBack
 from app.render.fp_overlay import FP_COLOR, FeaturePointMarks
 
 __all__ = ["FP_COLOR", "HeadActor", "VIEWS", "quad_polydata", "render_template_png",
@@ -224,6 +225,9 @@ class HeadActor:
         names = sorted(template.feature_points, key=_fp_key)
         self._fp_index = np.array([template.feature_points[n] for n in names], dtype=np.int64)
         self._fp = FeaturePointMarks(plotter.renderer, names, fp_radius) if names else None
+        self._fp_stale = True           # the marks lag the skin (moved only while shown)
+        # the skin's faces drawn nearest first (the same picture, less shading hidden away)
+        self._order = FrontToBack(plotter.renderer, self.skin, template.faces, template.vertices)
 
         self._apply_style()
         self._move_feature_points()
@@ -261,6 +265,7 @@ class HeadActor:
     def dispose(self) -> None:
         """Remove the actors for good (the head is not used again)."""
         self.remove()
+        self._order.detach()
         if self._fp is not None:
             self._fp.detach()
 
@@ -287,6 +292,8 @@ class HeadActor:
         if self._fp is not None:
             self._fp.actor.SetVisibility(vis and self._fp_on)
             self._fp.label_actor.SetVisibility(vis and self._fp_on and self._labels_on)
+            if self._fp_stale:
+                self._move_feature_points()
 
     # ------------------------------------------------------------------ style
     @property
@@ -367,8 +374,13 @@ class HeadActor:
 
     # ------------------------------------------------------------------ shape
     def _move_feature_points(self) -> None:
+        """Put the feature-point marks on the skin (left until shown while they are hidden)."""
         if self._fp is None:
             return
+        if not (self._visible and self._fp_on):
+            self._fp_stale = True
+            return
+        self._fp_stale = False
         normals = vtk_to_numpy(self.skin.GetPointData().GetNormals())
         self._fp.set_positions(self._skin.points[self._fp_index], normals[self._fp_index])
 

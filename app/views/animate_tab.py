@@ -8,8 +8,11 @@ the curves follow the pointer -- and pushes one undo step on release; a slider d
 commands that merge into one step.
 
 One :class:`~app.model.animation.playback.Playback` owns the current time; the viewer, the timeline and
-the inspector follow it. Playback runs on the wall clock (a timer polls it), so frames are
-dropped rather than the performance slowed down when drawing is late.
+the inspector follow it. Playback runs on the wall clock: a timer fires when the next frame is
+due, and the frame is drawn there and then (one render, and one window update together with the
+timeline's playhead), so a frame is dropped -- the latest one shown instead -- only when drawing
+took longer than a frame. ``frames_shown`` (drawn while playing) against ``playback.frames_due``
+(the frames the clock passed) counts the dropped ones.
 
 Shortcuts (also in the Shortcuts dialog): Space play/pause, Left/Right one frame, Shift+Left/
 Right ten frames, Home/End, L loop the selected visemes, Delete (emotion keys; visemes back to
@@ -18,6 +21,7 @@ as generated), Ctrl+C / Ctrl+V copy and paste a viseme's edit, F fit the timelin
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -71,10 +75,12 @@ class AnimateTab(SoundFollower, QWidget):
         self._drag_id = 0
         self._clipboard = None
         self.frame_times_ms: list[float] = []         # draw time per shown frame (benchmarks)
-        self._timer = QTimer(self)
+        self.frames_shown = 0                         # frames drawn since the last play
+        self._frames = None                           # the clip's frames, cached for playback
+        self._timer = QTimer(self)                   # fires when the next frame is due
         self._timer.setTimerType(Qt.PreciseTimer)
-        self._timer.setInterval(4)
-        self._timer.timeout.connect(self.playback.tick)
+        self._timer.setSingleShot(True)
+        self._timer.timeout.connect(self._tick)
         self._redraw = QTimer(self)                  # coalesces redraws of edits and drags
         self._redraw.setSingleShot(True)
         self._redraw.setInterval(0)
@@ -385,13 +391,32 @@ class AnimateTab(SoundFollower, QWidget):
         viewer = self.window.viewer
         if viewer.template is not self.clip.character:
             viewer.set_template(self.clip.character)
-        set_frame = getattr(viewer, "set_frame", None)
-        if set_frame is not None:
-            set_frame(self.clip.frame(frame))
-        else:
-            viewer.set_skin(self.clip.skin(frame))
+        frames = self._clip_frames()
+        playing = self.playback.playing
+        # while playing, the frames come from a cache filled a block at a time; an edit's
+        # single frame is posed on its own (no block computed for a frame seen once)
+        viewer.set_frame(frames.frame(frame, ahead=playing))
         self._shown_frame = frame
+        if playing and viewer.flush():
+            # drawn now, before Qt updates the window, so that the frame and the timeline's
+            # playhead reach the screen in one window update
+            self.frames_shown += 1
         self.frame_times_ms.append(1000 * (time.perf_counter() - t0))
+
+    def _clip_frames(self):
+        """The shown clip's frames for the viewer (cached per clip)."""
+        from app.render.clip_frames import ClipFrames
+
+        if self._frames is None or self._frames.clip is not self.clip:
+            self._frames = ClipFrames(self.clip)
+        return self._frames
+
+    def _tick(self) -> None:
+        """The clock's turn: draw the frame that is due, then wait for the next one."""
+        self.playback.tick()
+        if self.playback.playing:
+            wait = self.playback.seconds_to_next_frame()
+            self._timer.start(max(1, math.ceil(1000.0 * wait)))
 
     def enter_view(self) -> None:
         """This tab became current: the performance's face at the playhead comes back."""
@@ -412,7 +437,9 @@ class AnimateTab(SoundFollower, QWidget):
     def _on_play_state(self, playing: bool) -> None:
         self.play_button.setText("Pause" if playing else "Play")
         if playing:
-            self._timer.start()
+            self.frames_shown = 0
+            self._shown_frame = -1          # the first frame is drawn (and counted) again
+            self._timer.start(0)
             self._start_sound(self.playback.time)
         else:
             self._timer.stop()

@@ -20,8 +20,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from PySide6.QtCore import QEvent, QPointF, QRectF, Qt, Signal
-from PySide6.QtGui import QBrush, QColor, QFont, QPainter, QPainterPath, QPen
+from PySide6.QtCore import QEvent, QPointF, QRect, QRectF, Qt, Signal
+from PySide6.QtGui import QBrush, QColor, QFont, QPainter, QPainterPath, QPen, QPixmap
 from PySide6.QtWidgets import QSizePolicy, QToolTip, QWidget
 
 from app.errors import UserError
@@ -72,6 +72,11 @@ class TimelineView(QWidget):
         #: the Viseme Space components' names ("jaw opening", ...), for the curves' legend
         self.component_names: list[str] = []
         self._drag = None
+        self._static = None          # the lanes' cached picture (QPixmap), see paintEvent
+        self._static_dirty = True
+        self._static_key_drawn = None
+        self._playhead_x: float | None = None
+        self.lane_paints = 0         # times the lanes were drawn anew (tests)
         self.setFocusPolicy(Qt.StrongFocus)
         self.setMouseTracking(True)
         self.setMinimumHeight(self.content_height(1))
@@ -175,11 +180,60 @@ class TimelineView(QWidget):
             x = self.x_of(t)                         # keep the playhead in view
             if x > self.width() - 20 or x < HEADER:
                 self.t0 = t - 0.1 * (self.width() - HEADER) / self.pps
-        self.update()
+                self.update()
+                return
+        # only the playhead moved: repaint the strips under its old and new place (the
+        # lanes come from the cached picture)
+        for x in (self._playhead_x, self.x_of(t)):
+            if x is not None and math.isfinite(x):
+                QWidget.update(self, QRect(int(x) - 3, 0, 7, self.height()))
+
+    def update(self, *args) -> None:
+        """Repaint; without a rectangle the lanes are drawn anew (their content changed)."""
+        if not args:
+            self._static_dirty = True
+        super().update(*args)
 
     # ------------------------------------------------------------------------------ painting
+    def _static_key(self) -> tuple:
+        """What the lanes' picture depends on (besides the content, which calls update())."""
+        return (self.width(), self.height(), self.devicePixelRatioF(), self.t0, self.pps,
+                id(self._shown), id(self.doc), id(self.generated), id(self.edited_curves), id(self.envelope),
+                tuple(self.selected), tuple(self.selected_keys), self.highlight,
+                tuple(self.component_names), self.playback.loop, self.playback.fps)
+
     def paintEvent(self, event) -> None:  # noqa: N802 - Qt API
+        # The lanes are drawn into a cached picture only when they change (playback moves
+        # the playhead alone: that repaints a strip a few pixels wide from the picture)
+        key = self._static_key()
+        if self._static is None or self._static_dirty or key != self._static_key_drawn:
+            dpr = self.devicePixelRatioF()
+            pix = QPixmap(max(1, round(self.width() * dpr)), max(1, round(self.height() * dpr)))
+            pix.setDevicePixelRatio(dpr)
+            pc = QPainter(pix)
+            self._paint_lanes(pc)
+            pc.end()
+            self._static, self._static_key_drawn, self._static_dirty = pix, key, False
+            self.lane_paints += 1
         p = QPainter(self)
+        p.setClipRect(event.rect())
+        p.drawPixmap(0, 0, self._static)
+        p.setRenderHint(QPainter.Antialiasing, True)
+        p.setClipRect(QRectF(HEADER, 0, self.width() - HEADER, self.height()), Qt.IntersectClip)
+        if self._shown is not None:
+            x = self.x_of(self.playback.time)
+            p.setPen(QPen(QColor("#ff5050"), 1.5))
+            p.drawLine(QPointF(x, 0), QPointF(x, self.height()))
+            self._playhead_x = x
+        if self._drag is not None and self._drag[0] == "band":
+            _, x0, y0, x1, y1 = self._drag[:5]
+            p.setPen(QPen(QColor("#8ab4ff"), 1, Qt.DashLine))
+            p.setBrush(QColor(138, 180, 255, 40))
+            p.drawRect(QRectF(QPointF(x0, y0), QPointF(x1, y1)).normalized())
+        p.end()
+
+    def _paint_lanes(self, p: QPainter) -> None:
+        """Everything but the playhead and the rubber band."""
         p.setRenderHint(QPainter.Antialiasing, True)
         p.fillRect(self.rect(), QColor("#1f2125"))
         doc = self._shown
@@ -195,15 +249,6 @@ class TimelineView(QWidget):
             self._paint_visemes(p, doc)
             self._paint_curves(p)
             self._paint_emotions(p, doc)
-            x = self.x_of(self.playback.time)
-            p.setPen(QPen(QColor("#ff5050"), 1.5))
-            p.drawLine(QPointF(x, 0), QPointF(x, self.height()))
-        if self._drag is not None and self._drag[0] == "band":
-            _, x0, y0, x1, y1 = self._drag[:5]
-            p.setPen(QPen(QColor("#8ab4ff"), 1, Qt.DashLine))
-            p.setBrush(QColor(138, 180, 255, 40))
-            p.drawRect(QRectF(QPointF(x0, y0), QPointF(x1, y1)).normalized())
-        p.end()
 
     def _paint_headers(self, p: QPainter, doc) -> None:
         p.fillRect(QRectF(0, 0, HEADER, self.height()), QColor("#2a2d33"))

@@ -216,14 +216,16 @@ class HeadViewer(QWidget):
         return (self.plotter.render_window is not None
                 and not getattr(self.plotter, "_closed", False) and self.plotter.isVisible())
 
-    def flush(self) -> None:
-        """Render a pending change now (otherwise it is rendered when the event loop runs)."""
+    def flush(self) -> bool:
+        """Render a pending change now (otherwise it is rendered when the event loop runs).
+        Returns False when the view cannot render (hidden or closed)."""
         self._render_timer.stop()
         if not self._can_render():
-            return
+            return False
         self.render_count += 1
         self.plotter._render()
         self._refine_timer.start()
+        return True
 
     def _render_refined(self) -> None:
         """Draw the unchanged view once more, anti-aliased."""

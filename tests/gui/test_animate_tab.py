@@ -131,8 +131,8 @@ def test_animator_session(window, qtbot, synthetic_model, tmp_path, screenshot_d
     tab.playback.subscribe(lambda t, f: shown.append((f, tab._shown_frame)))
     import time
 
-    qtbot.keyClick(tl, Qt.Key_Space)
-    t_play = time.perf_counter()
+    t_play = time.perf_counter()           # the clock starts at the key (its first frame is
+    qtbot.keyClick(tl, Qt.Key_Space)       # drawn before the key press returns)
     assert tab.playback.playing
     qtbot.wait(1000)
     tab.playback.tick()

@@ -8,8 +8,11 @@ each other.
 Playback runs on a wall clock (there may be no audio device, as under CI): :meth:`play`
 remembers the clock reading and the media time at that instant, and every :meth:`tick` with a
 new clock reading sets the time to ``anchor + elapsed``. The time therefore never drifts, however
-late the ticks come; a slow frame is dropped (the next tick jumps to the right frame) instead
-of slowing the performance down. Units: seconds; frames count from 0 at ``start``.
+late the ticks come; a slow frame is dropped (the next tick jumps to the latest frame) instead
+of slowing the performance down. :attr:`frames_due` counts the frames the clock passed since
+:meth:`play` (a view counts those it drew: the two give the dropped ones), and
+:meth:`seconds_to_next_frame` tells a timer when to tick next. Units: seconds; frames count from
+0 at ``start``.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ class Playback:
         self.loop: tuple[float, float] | None = None
         self._anchor_clock = 0.0
         self._anchor_time = 0.0
+        #: frames the clock passed since the last play() (the first one included)
+        self.frames_due = 0
         self.time = float(start)
         self.set_range(start, end, fps)
 
@@ -121,6 +126,7 @@ class Playback:
         if self.time >= hi - 1e-9 or self.time < lo:
             self.time = lo                    # play from the start of the range again
         self.playing = True
+        self.frames_due = 1
         self._anchor_clock, self._anchor_time = self._clock(), self.time
         for fn in list(self._state_listeners):
             fn(True)
@@ -157,8 +163,21 @@ class Playback:
         else:
             self.time = t
         frame = self.frame
+        if frame > before:
+            self.frames_due += frame - before
+        elif frame < before:                  # wrapped around the loop range
+            lo, hi = self.loop if self.loop is not None else (self.start, self.last_time)
+            self.frames_due += (self.frame_of(hi - 1e-9) - before) + (frame - self.frame_of(lo)) + 1
         if frame != before or not self.playing:
             for fn in list(self._time_listeners):
                 fn(self.time, frame)
             return frame != before
         return False
+
+    def seconds_to_next_frame(self) -> float:
+        """While playing: seconds of clock until the next frame starts (0 when it is due)."""
+        if not self.playing:
+            return 0.0
+        t = self._anchor_time + (self._clock() - self._anchor_clock)
+        k = math.floor((t - self.start) * self.fps + 1e-6) + 1
+        return max(0.0, self.start + k / self.fps - t)
