@@ -149,6 +149,7 @@ class Playback:
             return False
         before = self.frame
         t = self._anchor_time + (self._clock() - self._anchor_clock)
+        ended = False
         if self.loop is not None:
             lo, hi = self.loop
             if t >= hi:
@@ -157,9 +158,7 @@ class Playback:
             self.time = t
         elif t >= self.last_time:
             self.time = self.last_time
-            self.playing = False
-            for fn in list(self._state_listeners):
-                fn(False)
+            ended = True
         else:
             self.time = t
         frame = self.frame
@@ -167,12 +166,16 @@ class Playback:
             self.frames_due += frame - before
         elif frame < before:                  # wrapped around the loop range
             lo, hi = self.loop if self.loop is not None else (self.start, self.last_time)
-            self.frames_due += (self.frame_of(hi - 1e-9) - before) + (frame - self.frame_of(lo)) + 1
-        if frame != before or not self.playing:
+            self.frames_due += self.frame_of(hi - 1e-9) - before + frame - self.frame_of(lo) + 1
+        if frame != before or ended:
+            # the last frame is still shown while playing; playback stops after it
             for fn in list(self._time_listeners):
                 fn(self.time, frame)
-            return frame != before
-        return False
+        if ended:
+            self.playing = False
+            for fn in list(self._state_listeners):
+                fn(False)
+        return frame != before
 
     def seconds_to_next_frame(self) -> float:
         """While playing: seconds of clock until the next frame starts (0 when it is due)."""
