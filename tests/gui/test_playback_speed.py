@@ -22,13 +22,11 @@ MAX_UPDATE_SHARE = 0.3
 
 
 def _phonemes(path, seconds: float):
-    """A phoneme table ``seconds`` long (one word said over and over)."""
-    rows, t, k = ["start\tend\tphone", f"0.000\t0.100\tSIL"], 0.1, 0
-    while t + 0.3 < seconds - 0.1:
-        for ph in (("M", "AA", "P")[k % 3],):
-            rows.append(f"{t:.3f}\t{t + 0.1:.3f}\t{ph}")
-            t += 0.1
-        k += 1
+    """A phoneme table ``seconds`` long (M, AA, P said over and over between two silences)."""
+    rows, t, k = ["start\tend\tphone", "0.000\t0.100\tSIL"], 0.1, 0
+    while t + 0.1 < seconds - 0.1:
+        rows.append(f"{t:.3f}\t{t + 0.1:.3f}\t{('M', 'AA', 'P')[k % 3]}")
+        t, k = t + 0.1, k + 1
     rows.append(f"{t:.3f}\t{seconds:.3f}\tSIL")
     path.write_text("\n".join(rows) + "\n")
     return path
