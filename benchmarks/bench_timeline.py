@@ -76,13 +76,17 @@ def _play(app, tab, seconds: float) -> dict:
         errors.append(abs((time.perf_counter() - t0) - (t - pb.start)))
 
     pb._time_listeners.insert(0, on_time)       # before the tab draws the frame
+    viewer = tab.window.viewer
+    renders = viewer.render_count
     t0 = time.perf_counter()
     pb.play()
     _wait(app, lambda: not pb.playing or time.perf_counter() - t0 > seconds)
     elapsed = time.perf_counter() - t0
     pb.pause()
     pb.unsubscribe(on_time)
-    distinct = len(set(shown))
+    # frames on screen: the viewer's renders (a frame set but not rendered before the next one
+    # came was never seen)
+    distinct = min(len(set(shown)), viewer.render_count - renders)
     expected = int(elapsed * pb.fps) + 1
     draw = np.array(tab.frame_times_ms) if tab.frame_times_ms else np.zeros(1)
     return {"shown": distinct, "expected": min(expected, pb.n_frames), "elapsed": elapsed,
