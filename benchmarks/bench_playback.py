@@ -4,7 +4,7 @@ Run under a virtual X server (software OpenGL, the CI set-up):
 
     xvfb-run -a -s "-screen 0 1280x1024x24" python benchmarks/bench_playback.py [--rounds 2]
 
-The older code (``--baseline``, default the commit before the playback work) is taken out of git
+The older code (``--baseline``, default main before the playback work) is taken out of git
 into a temporary folder; each round runs it and this tree in turn, each in a fresh process on the
 same X server, so both meet the same machine and load. Each process measures:
 
@@ -36,8 +36,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the commit before the playback work (issue 25, item 14)
-BASELINE = "857544a"
+#: main just before the playback work (issue 25, item 14) was merged: the same mouth shading,
+#: the older playback and viewer update (the work began on 857544a)
+BASELINE = "340b825"
 SENTENCE = [(0.00, 0.10, "SIL"), (0.10, 0.18, "HH"), (0.18, 0.30, "AH"), (0.30, 0.38, "L"),
             (0.38, 0.55, "OW"), (0.55, 0.62, "M"), (0.62, 0.75, "AY"), (0.75, 0.83, "F"),
             (0.83, 0.93, "R"), (0.93, 1.05, "EH"), (1.05, 1.12, "N"), (1.12, 1.18, "D"),
