@@ -14,7 +14,9 @@ same X server, so both meet the same machine and load. Each process measures:
   shown frame (all threads: llvmpipe renders in two) and the largest lag of a drawn frame
   behind the clock's frame at the moment it was drawn;
 * the viewer's jaw-slider step with feature points and labels on (800 x 700 px, three-quarter
-  view, as ``bench_viewer.py``): from the slider move until the frame is on screen, wall and CPU.
+  view, as ``bench_viewer.py``): from the slider move until the frame is on screen, wall and CPU;
+  once rendered by an explicit ``flush()`` (as ``bench_viewer.py``), once left to the event loop
+  (three turns of it, as in a slider drag).
 
 Prints the median of the rounds per figure and variant, old / new ratios and the load average.
 Targets: no dropped frame at low load, a jaw step under 40 ms.
@@ -126,8 +128,19 @@ def _jaw_steps(app, repeat: int) -> dict:
         app.processEvents()
         wall.append(1000.0 * (time.perf_counter() - t0))
         cpu.append(1000.0 * (time.process_time() - c0))
+    loop_wall, loop_cpu = [], []          # as a slider drag runs: the event loop renders
+    for i in range(repeat):
+        app.processEvents()
+        t0, c0 = time.perf_counter(), time.process_time()
+        v.jaw_slider.setValue(20 + 10 * (i % 10))
+        for _ in range(3):
+            app.processEvents()
+        loop_wall.append(1000.0 * (time.perf_counter() - t0))
+        loop_cpu.append(1000.0 * (time.process_time() - c0))
     v.close()
-    return {"jaw_wall_ms": float(np.median(wall)), "jaw_cpu_ms": float(np.median(cpu))}
+    return {"jaw_wall_ms": float(np.median(wall)), "jaw_cpu_ms": float(np.median(cpu)),
+            "jaw_loop_wall_ms": float(np.median(loop_wall)),
+            "jaw_loop_cpu_ms": float(np.median(loop_cpu))}
 
 
 def child(repeat: int) -> dict:
@@ -228,7 +241,9 @@ def main(argv=None) -> int:
             ("with points + labels: CPU ms per shown frame", ("points", "cpu_ms_per_frame"),
              "{:.1f}", True),
             ("jaw step, points + labels: wall ms", ("jaw_wall_ms",), "{:.1f}", True),
-            ("jaw step, points + labels: CPU ms", ("jaw_cpu_ms",), "{:.1f}", True)]
+            ("jaw step, points + labels: CPU ms", ("jaw_cpu_ms",), "{:.1f}", True),
+            ("jaw step through the event loop: wall ms", ("jaw_loop_wall_ms",), "{:.1f}", True),
+            ("jaw step through the event loop: CPU ms", ("jaw_loop_cpu_ms",), "{:.1f}", True)]
     print(f"\n{'median of the rounds':50s} {'old':>8s} {'new':>8s} {'old/new':>8s}")
     for label, path, fmt, ratio in rows:
         o, n = med("old", *path), med("new", *path)

@@ -397,9 +397,10 @@ class AnimateTab(SoundFollower, QWidget):
         # single frame is posed on its own (no block computed for a frame seen once)
         viewer.set_frame(frames.frame(frame, ahead=playing))
         self._shown_frame = frame
-        if playing and viewer.flush():
-            # drawn now, before Qt updates the window, so that the frame and the timeline's
-            # playhead reach the screen in one window update
+        # drawn now, before Qt updates the window, so that the frame, the timeline's playhead
+        # and the inspector reach the screen in one window update (a render left to the event
+        # loop would come after Qt has shown the rest: two updates)
+        if viewer.flush() and playing:
             self.frames_shown += 1
         self.frame_times_ms.append(1000 * (time.perf_counter() - t0))
 

@@ -356,6 +356,9 @@ class HeadViewer(QWidget):
     def _on_jaw_change(self, value: int) -> None:
         self.jaw_label.setText(f"Jaw {value / 10.0:.1f}°")
         self._apply_pose()
+        # drawn now: the new face and the new label reach the screen in one window update
+        # (a render left to the event loop comes after Qt has shown the label: two updates)
+        self.flush()
         self.jaw_changed.emit(self.jaw_angle())
 
     # ------------------------------------------------------------------ camera
