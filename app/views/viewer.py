@@ -218,7 +218,10 @@ class HeadViewer(QWidget):
 
     def flush(self) -> bool:
         """Render a pending change now (otherwise it is rendered when the event loop runs).
-        Returns False when the view cannot render (hidden or closed)."""
+        Returns True when it rendered (False: nothing was pending, or the view is hidden or
+        closed)."""
+        if not self._render_timer.isActive():
+            return False
         self._render_timer.stop()
         if not self._can_render():
             return False
