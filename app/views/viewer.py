@@ -9,8 +9,10 @@ The Parts menu toggles each separate object (eyes, lashes, teeth, gums, tongue).
 Drawing is in place (:class:`app.render.head.HeadActor`): a new shape rewrites the point arrays of
 the existing actors, a toggle flips an actor property, a template seen before is shown from a
 cache; every change asks for one render, made when the event loop next runs (so several changes
-made together cost one render). Keys typed in the 3D view go to the application's shortcuts only,
-never to VTK's built-in key bindings.
+made together cost one render) or at once by :meth:`HeadViewer.flush` -- the jaw slider and the
+Animate tab's frames do that, so that the face and the widgets changed with it reach the screen
+in one window update. Keys typed in the 3D view go to the application's shortcuts only, never to
+VTK's built-in key bindings.
 """
 
 from __future__ import annotations
