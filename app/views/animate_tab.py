@@ -21,9 +21,7 @@ as generated), Ctrl+C / Ctrl+V copy and paste a viseme's edit, F fit the timelin
 
 from __future__ import annotations
 
-import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -44,12 +42,13 @@ from app.model.animation.playback import Playback
 from app.model.common.commands import SetValue
 from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
 from app.views.animate_layout import SLIDER_RANGE, SLIDER_STEPS, build_ui
+from app.views.animate_playback import PlaybackDriver
 from app.views.animate_sound import SoundFollower
 from app.views.undo import push
 from app.views.workers import run_with_progress
 
 
-class AnimateTab(SoundFollower, QWidget):
+class AnimateTab(PlaybackDriver, SoundFollower, QWidget):
     """The Animate tab of ``window`` (a MainWindow: ``viewer``, ``project``, ``undo_stack``)."""
 
     def __init__(self, window):
@@ -75,8 +74,6 @@ class AnimateTab(SoundFollower, QWidget):
         self._drag_id = 0
         self._clipboard = None
         self.frame_times_ms: list[float] = []         # draw time per shown frame (benchmarks)
-        self.frames_shown = 0                         # frames drawn since the last play
-        self._frames = None                           # the clip's frames, cached for playback
         self._timer = QTimer(self)                   # fires when the next frame is due
         self._timer.setTimerType(Qt.PreciseTimer)
         self._timer.setSingleShot(True)
@@ -379,73 +376,6 @@ class AnimateTab(SoundFollower, QWidget):
         self.timeline.edited_curves = doc.curves
         self._shown_frame = -1
         self._redraw.start()
-
-    def _show_frame(self, frame: int) -> None:
-        """The face of ``frame`` in the viewer (now; edits ask for it through ``_redraw``, so
-        that a burst of them draws once)."""
-        self._redraw.stop()
-        if self.clip is None or frame == self._shown_frame or not self.window.owns_view(self):
-            return
-        t0 = time.perf_counter()
-        frame = min(frame, self.clip.n_frames - 1)
-        viewer = self.window.viewer
-        if viewer.template is not self.clip.character:
-            viewer.set_template(self.clip.character)
-        frames = self._clip_frames()
-        playing = self.playback.playing
-        # while playing, the frames come from a cache filled a block at a time; an edit's
-        # single frame is posed on its own (no block computed for a frame seen once)
-        viewer.set_frame(frames.frame(frame, ahead=playing))
-        self._shown_frame = frame
-        # drawn now, before Qt updates the window, so that the frame, the timeline's playhead
-        # and the inspector reach the screen in one window update (a render left to the event
-        # loop would come after Qt has shown the rest: two updates)
-        if viewer.flush() and playing:
-            self.frames_shown += 1
-        self.frame_times_ms.append(1000 * (time.perf_counter() - t0))
-
-    def _clip_frames(self):
-        """The shown clip's frames for the viewer (cached per clip)."""
-        from app.render.clip_frames import ClipFrames
-
-        if self._frames is None or self._frames.clip is not self.clip:
-            self._frames = ClipFrames(self.clip)
-        return self._frames
-
-    def _tick(self) -> None:
-        """The clock's turn: draw the frame that is due, then wait for the next one."""
-        self.playback.tick()
-        if self.playback.playing:
-            wait = self.playback.seconds_to_next_frame()
-            self._timer.start(max(1, math.ceil(1000.0 * wait)))
-
-    def enter_view(self) -> None:
-        """This tab became current: the performance's face at the playhead comes back."""
-        self._shown_frame = -1
-        self._show_frame(self.playback.frame)
-
-    def leave_view(self) -> None:
-        """Another tab takes the view: playback stops (it would draw nowhere)."""
-        self.playback.pause()
-        self._shown_frame = -1
-
-    def _on_time_change(self, t: float, frame: int) -> None:
-        n = self.playback.n_frames
-        self.time_label.setText(f"{t:6.3f} s · frame {frame + 1} / {n}")
-        self._show_frame(frame)
-        self._follow_with_sound(t)
-
-    def _on_play_state(self, playing: bool) -> None:
-        self.play_button.setText("Pause" if playing else "Play")
-        if playing:
-            self.frames_shown = 0
-            self._shown_frame = -1          # the first frame is drawn (and counted) again
-            self._timer.start(0)
-            self._start_sound(self.playback.time)
-        else:
-            self._timer.stop()
-            if self.sound is not None:
-                self.sound.stop()
 
     def _on_snap_change(self, on: bool) -> None:
         self.timeline.snap = on
