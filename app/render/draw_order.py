@@ -3,9 +3,10 @@
 With software OpenGL every fragment that is shaded and then covered is wasted work. A closed head
 drawn in its stored face order shades much of the back of the head before the face covers it;
 drawn nearest faces first, the depth test rejects the hidden fragments before they are shaded
-(the picture is the same: the depth test decides what is seen either way). Measured on the
-built-in head at 800 x 700 px: the skin's render took 16 % less CPU from the front and the
-three-quarter view (``benchmarks/bench_playback.py``).
+(the picture is the same: the depth test decides what is seen either way; the screenshots of
+the front, three-quarter and side views matched pixel for pixel). Profiled on the built-in head
+at 800 x 700 px (software OpenGL, load 10-12): the skin's render took 12 % less CPU from the
+front and 17 % less from the three-quarter view, the same from the side.
 
 :class:`FrontToBack` re-sorts the faces of one ``pv.PolyData`` (by their rest centroids along the
 viewing direction) before a render whose camera looks from a direction more than
