@@ -24,7 +24,8 @@ from app.model.common.progress import ProgressFn, report, sub_progress
 
 FORMAT = "viseme-studio.speech-model"
 _CODE = ("app/model/viseme_space/space.py", "app/model/viseme_space/training.py",
-         "app/model/viseme_space/warp.py", "app/model/viseme_space/targets.py",
+         "app/model/viseme_space/warp.py", "app/model/viseme_space/lip_model.py",
+         "app/model/viseme_space/targets.py",
          "app/model/studio/library.py", "app/model/studio/articulation.py",
          "app/model/studio/actions.py")
 _ROOT = Path(__file__).resolve().parents[2]

@@ -205,7 +205,8 @@ class _Reduced:
         coef = np.zeros((len(self.inv), F * 3))
         coef[a] = red[:, :k] @ np.moveaxis(disp, 0, 1).reshape(k, F * 3)
         out = self.warp.evaluation @ coef                                        # (n, F * 3)
-        return np.moveaxis(out.reshape(-1, F, 3), 1, 0)
+        out = np.moveaxis(out.reshape(-1, F, 3), 1, 0)
+        return out if self.warp.lips is None else self.warp.lips.apply(out)
 
 
 def _slips(dots: np.ndarray, nd: np.ndarray, keep: np.ndarray, reduced: _Reduced,
@@ -232,7 +233,7 @@ def tracked_person_frames(person_id: str, template, neutral: np.ndarray, layout,
                           OUTLIER_MM, max_outliers: int = MAX_OUTLIERS,
                           min_frames: int = MIN_TAKE_FRAMES, warp_options: dict | None = None,
                           warp_errors=None, reports: list | None = None,
-                          progress: ProgressFn | None = None):
+                          progress: ProgressFn | None = None, lip_correction=None):
     """:class:`app.model.viseme_space.training.PersonFrames` of one person from tracked takes.
 
     Args:
@@ -243,6 +244,10 @@ def tracked_person_frames(person_id: str, template, neutral: np.ndarray, layout,
         warp_errors: a :class:`app.model.viseme_space.training.WarpErrors`; takes with a
             ``truth_skin`` add the warp's errors of their kept frames to it.
         reports: a list that gets one :class:`TakeReport` per take.
+        lip_correction: the inner-lip correction added to the warp
+            (:class:`app.model.viseme_space.lip_model.LipCorrection`, e.g.
+            :func:`app.model.viseme_space.lip_model.library_lip_correction` of the reference
+            library without this person); None: the plain RBF warp.
     The rule for lost samples is in the module docstring. Raises :class:`UserError` naming the
     take when one is unusable.
     """
@@ -258,7 +263,7 @@ def tracked_person_frames(person_id: str, template, neutral: np.ndarray, layout,
     tris = template.triangles()
     nd = layout.positions(neutral, tris)
     warp = make_dot_warp(template, neutral, nd, dot_side(template, layout),
-                         **(warp_options or {}))
+                         **(warp_options or {})).with_lips(lip_correction)
     reduced = _Reduced(warp)
     lips_t = np.asarray(template.regions.get("lips", np.arange(template.n_vertices)))
     face_t = np.asarray(template.regions.get("face", np.arange(template.n_vertices)))

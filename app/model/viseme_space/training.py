@@ -81,17 +81,31 @@ class PersonFrames:
 class WarpErrors:
     """Errors of the dot warp against the ground-truth skin, accumulated over frames.
 
-    ``face`` / ``lips``: lists of (T, k) float32 per-vertex errors (mm); ``lip_max`` (T,) the
-    largest lip-vertex error per frame.
+    ``face`` / ``lips``: lists of (T, k) float32 per-vertex errors (mm), one entry per take.
+    With ``mouth`` (the vertex indices of the upper and lower inner lip midpoints, FP 2.2 and
+    2.3) also ``heights``: per take (4, T) mm the height (y) of the warped upper and lower point
+    and of the true ones (:meth:`apertures`).
     """
 
     face: list[np.ndarray] = field(default_factory=list)
     lips: list[np.ndarray] = field(default_factory=list)
+    mouth: tuple[int, int] | None = None
+    heights: list[np.ndarray] = field(default_factory=list)
+
+    def apertures(self) -> tuple[np.ndarray, np.ndarray]:
+        """(warped, true) inner-lip aperture of every frame (mm; the upper inner lip midpoint's
+        height above the lower one's), in the order the frames were added."""
+        h = np.concatenate(self.heights, axis=1) if self.heights else np.zeros((4, 0))
+        return h[0] - h[1], h[2] - h[3]
 
     def add(self, est: np.ndarray, truth: np.ndarray, face: np.ndarray, lips: np.ndarray) -> None:
         e = np.linalg.norm(est - truth, axis=-1).astype(np.float32)
         self.face.append(e[:, face])
         self.lips.append(e[:, lips])
+        if self.mouth is not None:
+            u, lo = self.mouth
+            self.heights.append(np.stack([est[:, u, 1], est[:, lo, 1], truth[:, u, 1],
+                                          truth[:, lo, 1]]).astype(np.float32))
 
     def summary(self) -> dict[str, float]:
         """Mean and 95th percentile (mm) on the face and the lips, and the lip vertex error."""
@@ -162,7 +176,7 @@ def library_fps(library) -> float:
 def library_training_data(library, *, persons=None, sentences="train", source: str = "dots",
                           progress: ProgressFn | None = None, warp_errors: WarpErrors | None = None,
                           warp_options: dict | None = None, layouts: dict | None = None,
-                          cache: bool = False) -> list[PersonFrames]:
+                          cache: bool = False, inner_lips: bool = True) -> list[PersonFrames]:
     """:class:`PersonFrames` of the chosen reference persons reading the chosen sentences.
 
     ``sentences``: ``"train"`` (default; held-out sentences are never used to build anything),
@@ -172,8 +186,18 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     ``cache=True`` keeps each person's frames with the library object and reuses them on the
     next call with the same sentences and source (a leave-one-out evaluation builds ten spaces
     from the same persons; about 26 MiB per person on the built-in library).
+    ``inner_lips`` (with ``source="dots"``): each person's warp gets the inner-lip correction
+    (:mod:`app.model.viseme_space.lip_model`) fitted on the library's *other* reference persons'
+    train sentences (False: the plain RBF warp, as before issue 20). Its statistics are
+    gathered on the way when the call covers every reference person's train sentences, else in
+    a pass of their own (once per library object).
     """
     from app.model.studio.library import simulate_performance
+    from app.model.viseme_space.lip_model import (
+        LipStatistics,
+        cached_lip_statistics,
+        library_lip_statistics,
+    )
     from app.model.viseme_space.warp import dot_side, make_dot_warp, remove_head_motion
 
     if source not in SOURCES:
@@ -189,8 +213,21 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     steps = len(ids) * (len(chosen) + (1 if source == "dots" else 0))
     done = 0
     store = _FRAMES.setdefault(library, {}) if cache else {}
+    lips_on = source == "dots" and inner_lips
+    stats = collect = None
+    if lips_on:
+        stats = cached_lip_statistics(library, warp_options=warp_options)
+        train = library.sentences_of("train")
+        if stats is None and layouts is None and [s.id for s in chosen] == [s.id for s in train] \
+                and set(ids) == {p.id for p in library.references}:
+            collect = LipStatistics.for_template(t)       # gathered on the way (see below)
+        elif stats is None:
+            report(progress, 0.0, "inner-lip model from the library's train sentences")
+            stats = library_lip_statistics(library, warp_options=warp_options)
+    pending = []                 # collect: (frames, take slices, truth at the targets, errors)
     for pid in ids:
-        key = (pid, tuple(s.id for s in chosen), source, repr(sorted((warp_options or {}).items())))
+        key = (pid, tuple(s.id for s in chosen), source,
+               repr(sorted((warp_options or {}).items())), lips_on)
         if key in store and warp_errors is None:
             out.append(store[key])
             done += len(chosen) + (1 if source == "dots" else 0)
@@ -204,9 +241,12 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
             layout = (layouts or {}).get(pid) or person_dot_layout(library, pid)
             nd = layout.positions(neutral, tris)
             warp = make_dot_warp(t, neutral, nd, dot_side(t, layout), **(warp_options or {}))
+            if stats is not None:
+                warp = warp.with_lips(stats.fit(exclude=(pid,)))
             done += 1
             report(progress, done / steps, f"{pid}: dots and warp")
         defs, labels, takes, take_ids, phones = [], [], [], [], []
+        truths, errs = [], []
         for k, s in enumerate(chosen):
             perf = simulate_performance(library, pid, s.id)
             if source == "dots":
@@ -216,8 +256,12 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
                 dots, _ = remove_head_motion(layout.positions(world, tris), nd,
                                              mouth_centre=mouth)
                 d = warp.deformation(dots)
+                if collect is not None:
+                    collect.add(pid, d, perf.skin - neutral)
+                    truths.append(perf.skin[:, collect.targets].astype(np.float32))
                 if warp_errors is not None:
                     warp_errors.add(neutral + d, perf.skin, face, lips)
+                    errs.append(len(warp_errors.face) - 1)
             else:
                 d = perf.skin - neutral
             defs.append(d.astype(np.float32))
@@ -230,6 +274,45 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
         out.append(PersonFrames(pid, neutral, np.concatenate(defs), labels,
                                 np.concatenate(takes), take_ids, phones,
                                 float(library_fps(library))))
-        if cache:
+        if collect is not None:
+            pending.append((out[-1], key, truths, errs))
+        elif cache:
             store[key] = out[-1]
+    if collect is not None:
+        _correct_collected(library, collect, pending, warp_options, warp_errors, face, lips,
+                           store if cache else None)
     return out
+
+
+def _correct_collected(library, stats, pending, warp_options, warp_errors, face, lips,
+                       store) -> None:
+    """The inner-lip correction of frames warped while its statistics were gathered: keeps the
+    statistics with the library, corrects each person's frames with the fit on the others (in
+    place) and their warp errors at the corrected vertices."""
+    from app.model.viseme_space.lip_model import keep_lip_statistics
+
+    keep_lip_statistics(library, stats, warp_options=warp_options)
+    tg = stats.targets
+    in_face = np.flatnonzero(np.isin(face, tg))
+    in_lips = np.flatnonzero(np.isin(lips, tg))
+    at_face = np.searchsorted(tg, face[in_face])
+    at_lips = np.searchsorted(tg, lips[in_lips])
+    for pf, key, truths, errs in pending:
+        corr = stats.fit(exclude=(pf.person_id,))
+        if corr is not None:
+            start = 0
+            for k, truth in enumerate(truths):
+                sl = slice(start, start + len(truth))
+                start += len(truth)
+                pf.deformations[sl] = corr.apply(pf.deformations[sl])
+                if warp_errors is not None and errs:
+                    e = np.linalg.norm(pf.neutral[tg] + pf.deformations[sl][:, tg] - truth,
+                                       axis=-1).astype(np.float32)
+                    warp_errors.face[errs[k]][:, in_face] = e[:, at_face]
+                    warp_errors.lips[errs[k]][:, in_lips] = e[:, at_lips]
+                    if warp_errors.mouth is not None and warp_errors.heights:
+                        ul = list(warp_errors.mouth)
+                        warp_errors.heights[errs[k]][:2] = \
+                            (pf.neutral[ul, 1] + pf.deformations[sl][:, ul, 1]).T
+        if store is not None:
+            store[key] = pf

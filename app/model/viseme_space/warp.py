@@ -22,6 +22,11 @@ The dots' centres are the same for every frame of a person, so the warp is one l
 ``(n, K)`` from dot displacements to vertex displacements, computed once per person
 (:class:`DotWarp`); warping a frame is a matrix product.
 
+No dot sits on the inner lip, so the warp alone misses how it rolls out as the mouth opens and
+folds into the contact as the lips press (the open-vowel aperture comes out 0.68-0.90x the true
+skin's); :attr:`DotWarp.lips` adds the inner-lip correction learned from the reference library
+(:mod:`app.model.viseme_space.lip_model`) to every warped frame.
+
 :func:`remove_head_motion` takes dots in the studio (or camera) frame to the head frame of the
 neutral face by a robust rigid alignment (iteratively reweighted Kabsch on the dots far from the
 mouth first, then on every dot with Geman-McClure weights).
@@ -31,7 +36,7 @@ Units: mm. Axes: x to the person's left, y up, z forward.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -113,6 +118,13 @@ class DotWarp:
     #: for :meth:`without` and :meth:`loo_residuals` (None on a warp made elsewhere)
     system_inverse: np.ndarray | None = None
     evaluation: np.ndarray | None = None
+    #: the inner-lip correction added to every warped frame
+    #: (:class:`app.model.viseme_space.lip_model.LipCorrection`), or None: the plain RBF warp
+    lips: object | None = None
+
+    def with_lips(self, correction) -> DotWarp:
+        """The same warp with the inner-lip ``correction`` (None: the plain RBF warp)."""
+        return replace(self, lips=correction)
 
     @property
     def n_dots(self) -> int:
@@ -141,7 +153,7 @@ class DotWarp:
         k = int(keep.sum())
         return DotWarp(neutral=self.neutral, neutral_dots=self.neutral_dots[keep],
                        matrix=ev @ red[:, :k], anchors=self.anchors, system_inverse=red,
-                       evaluation=ev)
+                       evaluation=ev, lips=self.lips)
 
     def loo_residuals(self, dots: np.ndarray) -> np.ndarray:
         """(..., K, 3) mm: each dot's displacement minus what the warp of all the other dots
@@ -172,8 +184,10 @@ class DotWarp:
         lead = disp.shape[:-2]
         flat = np.moveaxis(disp.reshape((-1,) + self.neutral_dots.shape), 0, 1)  # (K, F, 3)
         out = self.matrix @ flat.reshape(self.n_dots, -1)                 # one product
-        return np.moveaxis(out.reshape(len(self.matrix), -1, 3), 1, 0).reshape(
-            lead + (len(self.matrix), 3))
+        out = np.moveaxis(out.reshape(len(self.matrix), -1, 3), 1, 0)
+        if self.lips is not None:
+            out = self.lips.apply(out)
+        return out.reshape(lead + (len(self.matrix), 3))
 
     def skin(self, dots: np.ndarray) -> np.ndarray:
         """(..., K, 3) dots -> (..., n, 3) mm warped skin."""
