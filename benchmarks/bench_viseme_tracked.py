@@ -15,7 +15,11 @@ dots, RBF warp, PCA 16 + ICA, visemes):
 * **tracked**: the tracked dots (lost samples handled by the documented rule);
 * **ground-truth dots**: the simulator's true 3D dots of the same takes;
 
-and, as a ceiling, from the ground-truth skin of the same sentences. Reported, with the ratio
+and, as a ceiling, from the ground-truth skin of the same sentences. Each person's warp carries
+the inner-lip correction fitted on the library's *other* reference persons
+(:mod:`app.model.viseme_space.lip_model`; ``--plain-warp``: the RBF warp alone, as before it);
+``open_aperture_ratio`` is the warped over the true inner-lip aperture on the frames of
+``vowel_open``. Reported, with the ratio
 tracked / ground truth: the dot warp against the true skin (face and lip means, lip vertex
 error: mean over frames of the largest lip-vertex error), the variance explained by the 16
 components, the similarity of the ICA modes (cosine of the mode shapes, matched one-to-one by
@@ -45,11 +49,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.io.library_io import build_default_library  # noqa: E402
 from app.io.takes import ground_truth_take, load_take  # noqa: E402
 from app.model.viseme_space.figures import reconstruction_errors, true_visemes  # noqa: E402
+from app.model.viseme_space.lip_model import library_lip_corrections  # noqa: E402
 from app.model.viseme_space.space import fit_viseme_space  # noqa: E402
 from app.model.viseme_space.tracked import tracked_person_frames  # noqa: E402
 from app.model.viseme_space.training import (  # noqa: E402
     WarpErrors,
     library_training_data,
+    open_aperture_ratio,
     person_dot_layout,
 )
 
@@ -143,6 +149,8 @@ def main(argv=None) -> int:
     ap.add_argument("--persons", default=PERSONS)
     ap.add_argument("--sentences", default=SENTENCES)
     ap.add_argument("--json", type=Path, help="also write the figures as JSON")
+    ap.add_argument("--plain-warp", action="store_true",
+                    help="the RBF warp alone, without the inner-lip correction (as before it)")
     args = ap.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     persons = args.persons.split(",")
@@ -165,6 +173,11 @@ def main(argv=None) -> int:
                             enumerate(("missing", "tracked", "predicted", "filled"))}
     res["render_s"] = float(sum(i.get("render_s") or 0 for i in track_info))
     res["track_s"] = float(sum(i.get("track_s") or 0 for i in track_info))
+    lip_fix = {} if args.plain_warp else library_lip_corrections(
+        lib, {pid: person_dot_layout(lib, pid) for pid in persons})
+    fp = t.feature_points
+    mouth = (fp["2.2"], fp["2.3"])
+    res["inner_lips"] = not args.plain_warp
     spaces = {}
     variants = {"tracked": ("tracked", {}), "ground-truth dots": ("ground-truth dots", {}),
                 "tracked, slips kept": ("tracked", {"outlier_mm": None}),
@@ -176,15 +189,17 @@ def main(argv=None) -> int:
     for src, (kind, rule) in variants.items():
         per = takes[kind]
         t0 = time.perf_counter()
-        we = WarpErrors()
+        we = WarpErrors(mouth=mouth)
         reps: list = []
         data = [tracked_person_frames(pid, t, lib.person(pid).shape, person_dot_layout(lib, pid),
-                                      per[pid], warp_errors=we, reports=reps, **rule)
+                                      per[pid], warp_errors=we, reports=reps,
+                                      lip_correction=lip_fix.get(pid), **rule)
                 for pid in persons]
         per_frame[src] = (we, reps)
         space, vis = fit_viseme_space(data, t, missing="skip")
         spaces[src] = (space, vis)
         res[src] = {"warp": we.summary(), "variance_explained": float(space.explained.sum()),
+                    "open_aperture_ratio": open_aperture_ratio(data, we),
                     "frames_kept": int(sum(r.kept for r in reps)),
                     "dots_left_out_share": float(np.average([r.lost_share for r in reps],
                                                             weights=[r.kept for r in reps])),
@@ -200,7 +215,8 @@ def main(argv=None) -> int:
     res["ground-truth dots"]["warp_on_tracked_kept_frames"] = same.summary()
     # the same persons and sentences through the library's own ground-truth path, and the skin
     for src in ("dots", "skin"):
-        data = library_training_data(lib, persons=persons, sentences=sentences, source=src)
+        data = library_training_data(lib, persons=persons, sentences=sentences, source=src,
+                                     inner_lips=not args.plain_warp)
         spaces[f"library {src}"] = fit_viseme_space(data, t, missing="skip")
         res[f"library {src}"] = {"variance_explained":
                                  float(spaces[f"library {src}"][0].explained.sum())}

@@ -54,6 +54,10 @@ def add_commands(sub) -> None:
     b.add_argument("--slip-mm", type=float, default=None, metavar="MM",
                    help="with --takes: a dot whose motion differs from its neighbours' warp by "
                         "more than this is left out of that frame (default 4 mm; 0 = off)")
+    b.add_argument("--plain-warp", action="store_true",
+                   help="warp the dots with the RBF warp alone, without the inner-lip "
+                        "correction learned from the library's reference persons (the warp "
+                        "before issue 20; it loses 10-30 %% of the open-vowel aperture)")
     b.add_argument("--seed", type=int, default=0, help="FastICA seed (default 0)")
     b.add_argument("--no-heldout", action="store_true",
                    help="skip the reconstruction error of the held-out sentences")
@@ -110,13 +114,19 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from app.io.project.viseme_space import save_viseme_space, stored_bytes
     from app.model.viseme_space.figures import locality_table, reconstruction_errors
     from app.model.viseme_space.space import fit_viseme_space, one_blas_thread
-    from app.model.viseme_space.training import WarpErrors, library_training_data
+    from app.model.viseme_space.training import (
+        WarpErrors,
+        library_training_data,
+        open_aperture_ratio,
+    )
 
     lib = _library(args)
     missing = "skip" if lib.small else "error"
     progress = cli_progress("viseme space ")
     source = "tracked" if args.takes else args.source
-    werr = WarpErrors() if source in ("dots", "tracked") else None
+    fp = lib.template.feature_points
+    mouth = (fp["2.2"], fp["2.3"]) if "2.2" in fp and "2.3" in fp else None
+    werr = WarpErrors(mouth=mouth) if source in ("dots", "tracked") else None
     t0 = time.perf_counter()
     if args.takes:
         if args.source != "dots":
@@ -129,7 +139,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
             raise UserError("--phones and --actor go with --takes")
         with one_blas_thread():
             data = library_training_data(lib, source=args.source, warp_errors=werr,
-                                         progress=lambda f, m="": progress(0.7 * f, m))
+                                         progress=lambda f, m="": progress(0.7 * f, m),
+                                         inner_lips=not args.plain_warp)
     t_data = time.perf_counter() - t0
     space, vis = fit_viseme_space(data, lib.template, seed=args.seed, missing=missing,
                                   progress=lambda f, m="": progress(0.7 + 0.3 * f, m),
@@ -152,6 +163,12 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if werr is not None and werr.face:
         w = werr.summary()
         print(f"dot warp vs ground-truth skin ({w['frames']} frames): {_fmt(w)}")
+        ratio = open_aperture_ratio(data, werr)
+        if ratio is not None:
+            w["open_aperture_ratio"] = ratio
+            print(f"open-vowel inner-lip aperture, warped / true: {ratio:.2f} ("
+                  + ("the RBF warp alone" if args.plain_warp else "with the inner-lip "
+                     "correction") + ")")
         space.info["warp"] = {k: round(v, 4) for k, v in w.items()}
     print(f"variance explained by {space.n_components} components: "
           f"{100 * space.info['variance_explained']:.2f} % (per component: "
@@ -161,7 +178,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
         with one_blas_thread():
             held = library_training_data(lib, persons=[d.person_id for d in data],
                                          sentences="heldout",
-                                         source="dots" if args.takes else args.source)
+                                         source="dots" if args.takes else args.source,
+                                         inner_lips=not args.plain_warp)
         r = reconstruction_errors(space, held, lib.template)
         print(f"held-out sentences ({len(lib.sentences_of('heldout'))}, {r['frames']} frames), "
               f"reconstruction: {_fmt(r)}")
@@ -264,7 +282,8 @@ def _tracked_data(args, lib, werr, progress):
     reports: list = []
     with one_blas_thread():
         data = takes_training_data(specs, person_data, lib.template, warp_errors=werr,
-                                   reports=reports, rule=rule, progress=progress)
+                                   reports=reports, rule=rule, progress=progress,
+                                   library=None if args.plain_warp else lib)
     return data, reports
 
 

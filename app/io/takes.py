@@ -146,7 +146,7 @@ def takes_training_data(specs: list, person_data: Callable, template, *,
                         settings=None, warp_errors=None, reports: list | None = None,
                         rule: dict | None = None,
                         progress: Callable[[float, str], None] | None = None,
-                        cancelled: Callable[[], bool] | None = None) -> list:
+                        cancelled: Callable[[], bool] | None = None, library=None) -> list:
     """``list[PersonFrames]`` for Viseme Space from tracked takes.
 
     ``specs``: ``(person or None, take path, phones or None)`` per take; ``person_data(pid)``
@@ -154,6 +154,9 @@ def takes_training_data(specs: list, person_data: Callable, template, *,
     unknown one); ``rule``: keyword arguments of
     :func:`app.model.viseme_space.tracked.tracked_person_frames` (the lost-sample rule). Recordings
     are tracked (80 % of the progress when all takes are recordings), marker files read.
+    ``library``: the reference library whose persons' ground truth teaches the warp the inner
+    lips (:mod:`app.model.viseme_space.lip_model`: for each person's dot layout; a reference
+    person's takes are corrected by the fit on the other persons); None: the plain RBF warp.
     """
     from dataclasses import replace
 
@@ -187,12 +190,20 @@ def takes_training_data(specs: list, person_data: Callable, template, *,
     if len(by_person) < 2:
         raise UserError(f"Viseme Space needs takes of at least 2 persons, got "
                         f"{len(by_person)} ({', '.join(by_person)})")
+    corrections: dict = {}
+    if library is not None:
+        from app.model.viseme_space.lip_model import library_lip_corrections
+
+        corrections = library_lip_corrections(
+            library, {pid: known[pid][1] for pid in by_person},
+            warp_options=(rule or {}).get("warp_options"), progress=sub(0.8, 0.9))
     out = []
     for j, (pid, takes) in enumerate(by_person.items()):
         neutral, layout = known[pid]
         out.append(tracked_person_frames(
             pid, template, neutral, layout, takes, warp_errors=warp_errors, reports=reports,
-            progress=sub(0.8 + 0.2 * j / len(by_person), 0.8 + 0.2 * (j + 1) / len(by_person)),
+            progress=sub(0.9 + 0.1 * j / len(by_person), 0.9 + 0.1 * (j + 1) / len(by_person)),
+            lip_correction=corrections.get(pid),
             **(rule or {})))
     return out
 

@@ -675,7 +675,7 @@ def _build_tracked_job(library, folder: str, progress=None):
     with one_blas_thread():
         data = takes_training_data(scan_take_folder(folder), person_data, library.template,
                                    warp_errors=werr, reports=reports,
-                                   progress=sub_progress(progress, 0.0, 0.8))
+                                   progress=sub_progress(progress, 0.0, 0.8), library=library)
     space, vis = fit_viseme_space(data, library.template, missing="skip",
                                   progress=sub_progress(progress, 0.8, 1.0),
                                   info={"source": "tracked", "sentences": "tracked takes",

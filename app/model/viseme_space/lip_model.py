@@ -9,7 +9,7 @@ AA, train sentences, ``benchmarks/bench_lip_aperture.py``):
 * the lower inner lip (FP 2.3) drops 0.4-2.1 mm farther than the warp puts it (about 12 % of the
   jaw drop): the lip everts as the jaw opens, its dots on the vermilion follow the jaw only;
 * the upper inner lip (FP 2.2) stays or rises a little while its vermilion moves down, and the
-  warp drags it down with its dots and with the lower lip (0.1-0.6 mm; 1.2-3.0 mm on the two
+  warp drags it down with its dots and with the lower lip (0.1-1.1 mm; 1.2-3.0 mm on the two
   persons whose beard shadow leaves no dot on the middle of the upper red lip);
 * pressed lips (p b m), which meet in the truth, are warped 4-7 mm through each other.
 
@@ -26,22 +26,25 @@ lips and the mouth cavity) as a linear function of the warped displacement of th
 
 Linear and without a constant term, it is zero at rest and scales with the motion, so persons of
 different sizes share it; it is fitted by ridge regression (``LAMBDA`` times the frame count on
-the diagonal) on each frame and its mirror image (so it is mirror-symmetric). Because it reads the
-*warped* lips, not the dots, it does not depend on where a person's dots are: it works for any dot
-layout and for tracked dots with lost samples (after the reduced warp of the dots kept).
+the diagonal). It is fitted **for one dot layout**: the layout's dots are painted (by their
+barycentric anchors) on the other reference persons' true skin, warped with their warp, and the
+warped lips are compared with the truth. So a person whose beard leaves the middle of the upper
+lip without dots gets a correction for exactly that gap. Because it reads the *warped* lips, it
+also applies to tracked frames with lost dots (after the reduced warp of the dots kept).
 
-:class:`LipStatistics` keeps, per reference person, the sums the ridge fit needs (``X^T X``,
-``X^T Y``, frame count), so the fit on any subset of persons is one solve: the library's own
-Viseme Space build corrects each person with the fit on the *other* persons, never on its own
-ground truth, as for a new actor. :func:`library_lip_statistics` computes them from a library's
-train sentences (through the same dots, head-motion removal and warp as the build), once per
-library object and warp options.
+A reference person is never corrected by a fit on its own ground truth: its correction is fitted
+on the *other* reference persons, as for a new actor (:class:`LipTrainer` leaves a person out of
+the statistics of the layout with its own id). :func:`library_lip_corrections` does the whole pass
+over a library's train sentences for several layouts at once and keeps the results with the
+library object; :func:`app.model.viseme_space.training.library_training_data` gathers the same
+statistics on the way when it warps every reference person's train sentences anyway.
 
 Units: mm.
 """
 
 from __future__ import annotations
 
+import hashlib
 import weakref
 from dataclasses import dataclass, field
 
@@ -49,8 +52,10 @@ import numpy as np
 
 from app.model.common.progress import ProgressFn, report
 
-LAMBDA = 0.03          # ridge weight, mm^2 per frame (chosen leave one person out on train)
-_STATS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+LAMBDA = 0.003         # ridge weight, mm^2 per frame (conditioning; the noise term regularises)
+NOISE_MM = 0.5         # a tracked dot's 3D noise per axis (the Track stage: median error
+#                        0.35 mm, 95th percentile 1.0-1.5 mm on the simulated captures)
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def lip_vertex_sets(template) -> tuple[np.ndarray, np.ndarray] | None:
@@ -63,19 +68,6 @@ def lip_vertex_sets(template) -> tuple[np.ndarray, np.ndarray] | None:
     lips = np.unique(np.asarray(lips, dtype=np.int64))
     inner = np.asarray(regions.get("inner_mouth", []), dtype=np.int64)
     return lips, np.union1d(lips, inner)
-
-
-def mirror_order(vertices: np.ndarray, idx: np.ndarray, tol_mm: float = 0.05
-                 ) -> np.ndarray | None:
-    """(m,) positions into ``idx`` of each vertex's mirror image (x -> -x) among ``idx``, or None
-    when the set is not mirror-symmetric within ``tol_mm`` on the rest mesh ``vertices``."""
-    from scipy.spatial import cKDTree
-
-    p = np.asarray(vertices, dtype=np.float64)[idx]
-    d, j = cKDTree(p).query(p * np.array([-1.0, 1.0, 1.0]))
-    if not len(p) or float(d.max()) > tol_mm:
-        return None
-    return j.astype(np.int64)
 
 
 @dataclass(eq=False)
@@ -108,126 +100,165 @@ class LipCorrection:
 
 @dataclass(eq=False)
 class LipStatistics:
-    """Per-person sums of the ridge fit: ``sums[person] = (X^T X, X^T Y, frames)`` with ``X``
-    the warped lips (features) and ``Y`` the residual at the targets, each frame and its mirror
-    image (when ``mirror`` is given)."""
+    """The sums of the fit of one dot layout: ``X^T X``, ``X^T Y`` and the frame count, ``X``
+    the warped lips (features), ``Y`` the residual at the targets; ``persons`` whose frames went
+    in; and, for the dots' noise, the frame-weighted sums of ``M_f M_f^T`` and ``M_f M_t^T``
+    (``M_f``, ``M_t`` the warp's rows at the features and targets, per axis)."""
 
     features: np.ndarray
     targets: np.ndarray
-    mirror_features: np.ndarray | None = None
-    mirror_targets: np.ndarray | None = None
-    sums: dict = field(default_factory=dict)
+    xtx: np.ndarray | float = 0.0
+    xty: np.ndarray | float = 0.0
+    frames: int = 0
+    persons: list[str] = field(default_factory=list)
+    mff: np.ndarray | float = 0.0
+    mft: np.ndarray | float = 0.0
 
-    @classmethod
-    def for_template(cls, template) -> LipStatistics | None:
+    def add(self, person_id: str, x: np.ndarray, residual: np.ndarray,
+            matrix_f: np.ndarray, matrix_t: np.ndarray) -> None:
+        """Frames of one person: warped displacements ``x`` (T, f, 3) at the features and the
+        true minus warped displacements ``residual`` (T, t, 3) at the targets, mm, made by the
+        warp whose rows at the features and targets are ``matrix_f`` (f, K), ``matrix_t``
+        (t, K)."""
+        a = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+        b = np.asarray(residual, dtype=np.float64).reshape(len(residual), -1)
+        self.xtx = self.xtx + a.T @ a
+        self.xty = self.xty + a.T @ b
+        self.mff = self.mff + len(a) * (matrix_f @ matrix_f.T)
+        self.mft = self.mft + len(a) * (matrix_f @ matrix_t.T)
+        self.frames += len(a)
+        if person_id not in self.persons:
+            self.persons.append(person_id)
+
+    def fit(self, lam: float = LAMBDA, noise_mm: float = NOISE_MM) -> LipCorrection | None:
+        """The fit; None with fewer than two persons (one person's lips are no model of
+        another's).
+
+        The training dots are exact (painted on the true skin), a capture's are not: each dot's
+        measured position carries noise of ``noise_mm`` per axis, which reaches the warped lips
+        as ``M_f n`` and the residual as ``-M_t n``. The fit minimises the expected error under
+        that noise: ``(X^T X + N s^2 M_f M_f^T + lam N I) W = X^T Y - N s^2 M_f M_t^T``
+        (Tikhonov regularisation shaped by the warp), so the correction does not amplify what
+        the tracker adds to the dots."""
+        if len(self.persons) < 2:
+            return None
+        s2 = float(noise_mm) ** 2
+        eye3 = np.eye(3)
+        a = self.xtx + s2 * np.kron(self.mff, eye3) + lam * self.frames * np.eye(len(self.xtx))
+        b = self.xty - s2 * np.kron(self.mft, eye3)
+        return LipCorrection(self.features, self.targets, np.linalg.solve(a, b),
+                             tuple(self.persons))
+
+
+def layout_key(layout) -> str:
+    """Fingerprint of a dot layout's anchors (where its dots sit on the template)."""
+    h = hashlib.sha1(np.ascontiguousarray(layout.triangles, dtype=np.int64).tobytes())
+    h.update(np.ascontiguousarray(np.round(layout.bary, 9), dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
+
+
+class LipTrainer:
+    """Statistics of several dot layouts from the reference persons' true skin.
+
+    ``layouts`` maps a key (the person the layout belongs to: a reference person id, or an
+    actor's id) to a :class:`app.model.head.dot_layout.DotLayout`. :meth:`add` takes one
+    reference person's true frames and adds them to every layout but the one keyed by that
+    person: the layout's dots painted on this person's true skin (head frame), this person's
+    warp of them (:func:`app.model.viseme_space.warp.make_dot_warp` on its neutral face), and the
+    truth at the targets.
+    """
+
+    def __init__(self, template, layouts: dict, *, warp_options: dict | None = None):
         sets = lip_vertex_sets(template)
-        if sets is None:
-            return None
-        f, t = sets
-        v = np.asarray(template.vertices, dtype=np.float64)
-        mf, mt = mirror_order(v, f), mirror_order(v, t)
-        if mf is None or mt is None:
-            mf = mt = None
-        return cls(f, t, mf, mt)
+        self.template = template
+        self.layouts = dict(layouts)
+        self.warp_options = dict(warp_options or {})
+        self.ok = sets is not None
+        if not self.ok:
+            return
+        self.features, self.targets = sets
+        self.rows = np.union1d(self.features, self.targets)
+        self.at_f = np.searchsorted(self.rows, self.features)
+        self.at_t = np.searchsorted(self.rows, self.targets)
+        self.stats = {k: LipStatistics(self.features, self.targets) for k in self.layouts}
+        self._tris = template.triangles()
+        self._warps: dict = {}         # (person, key) -> (neutral dots, warp rows)
 
-    def add(self, person_id: str, warped: np.ndarray, truth: np.ndarray) -> None:
-        """Add frames of one person: ``warped`` and ``truth`` (T, n, 3) mm displacements from
-        the neutral face."""
-        w = np.asarray(warped, dtype=np.float64)
-        x = w[:, self.features]
-        y = np.asarray(truth, dtype=np.float64)[:, self.targets] - w[:, self.targets]
-        xs, ys = [x], [y]
-        if self.mirror_features is not None:
-            flip = np.array([-1.0, 1.0, 1.0])
-            xs.append(x[:, self.mirror_features] * flip)
-            ys.append(y[:, self.mirror_targets] * flip)
-        xtx, xty, n = self.sums.get(person_id, (0.0, 0.0, 0))
-        for a, b in zip(xs, ys, strict=True):
-            a = a.reshape(len(a), -1)
-            b = b.reshape(len(b), -1)
-            xtx = xtx + a.T @ a
-            xty = xty + a.T @ b
-            n += len(a)
-        self.sums[person_id] = (xtx, xty, n)
+    def add(self, person_id: str, neutral: np.ndarray, skin: np.ndarray) -> None:
+        """One reference person's frames: ``neutral`` (n, 3) mm and the true head-frame
+        ``skin`` (T, n, 3) mm."""
+        from app.model.viseme_space.warp import dot_side, make_dot_warp
 
-    @property
-    def persons(self) -> tuple[str, ...]:
-        return tuple(self.sums)
+        if not self.ok:
+            return
+        neutral = np.asarray(neutral, dtype=np.float64)
+        skin = np.asarray(skin, dtype=np.float64)
+        truth = skin[:, self.rows] - neutral[self.rows]
+        for key, layout in self.layouts.items():
+            if key == person_id:
+                continue
+            if (person_id, key) not in self._warps:
+                nd = layout.positions(neutral, self._tris)
+                warp = make_dot_warp(self.template, neutral, nd,
+                                     dot_side(self.template, layout), **self.warp_options)
+                self._warps[person_id, key] = (nd, warp.matrix[self.rows])
+            nd, matrix = self._warps[person_id, key]
+            disp = layout.positions(skin, self._tris) - nd                 # (T, K, 3)
+            est = np.einsum("rk,tkc->trc", matrix, disp)
+            self.stats[key].add(person_id, est[:, self.at_f],
+                                truth[:, self.at_t] - est[:, self.at_t],
+                                matrix[self.at_f], matrix[self.at_t])
 
-    def fit(self, exclude=(), lam: float = LAMBDA) -> LipCorrection | None:
-        """The ridge fit on every person but ``exclude``; None when fewer than two persons
-        remain (one person's lips are no model of another's)."""
-        use = [p for p in self.sums if p not in set(exclude)]
-        if len(use) < 2:
-            return None
-        xtx = sum(self.sums[p][0] for p in use)
-        xty = sum(self.sums[p][1] for p in use)
-        n = sum(self.sums[p][2] for p in use)
-        a = xtx + lam * n * np.eye(len(xtx))
-        return LipCorrection(self.features, self.targets, np.linalg.solve(a, xty), tuple(use))
-
-
-def _key(warp_options: dict | None) -> str:
-    return repr(sorted((warp_options or {}).items()))
+    def corrections(self, lam: float = LAMBDA, noise_mm: float = NOISE_MM) -> dict:
+        """key -> :class:`LipCorrection` (None where fewer than two persons went in)."""
+        if not self.ok:
+            return {k: None for k in self.layouts}
+        return {k: s.fit(lam, noise_mm) for k, s in self.stats.items()}
 
 
-def cached_lip_statistics(library, *, warp_options: dict | None = None
-                          ) -> LipStatistics | None:
-    """The statistics :func:`library_lip_statistics` keeps with ``library``, or None when
-    they have not been computed yet (nothing is computed here)."""
-    return _STATS.get(library, {}).get(_key(warp_options))
+def _key(person_key: str, layout, warp_options: dict | None) -> tuple:
+    return (str(person_key), layout_key(layout), repr(sorted((warp_options or {}).items())))
 
 
-def keep_lip_statistics(library, stats: LipStatistics, *,
-                        warp_options: dict | None = None) -> None:
-    """Keep ``stats`` (of every reference person's train sentences) with ``library``."""
-    _STATS.setdefault(library, {})[_key(warp_options)] = stats
-
-
-def library_lip_statistics(library, *, warp_options: dict | None = None,
-                           progress: ProgressFn | None = None) -> LipStatistics | None:
-    """:class:`LipStatistics` of every reference person of ``library`` reading its train
-    sentences: the dots the studio paints on them, in the studio frame with head motion, the
-    head motion removed from the dots and the person's warp (with ``warp_options``), against the
-    ground-truth skin. Kept with the library object (a second call is free); None when the
-    template has no lips or the library has no train sentences."""
-    from app.model.studio.library import simulate_performance
-    from app.model.viseme_space.training import person_dot_layout
-    from app.model.viseme_space.warp import dot_side, make_dot_warp, remove_head_motion
-
-    key = _key(warp_options)
-    store = _STATS.setdefault(library, {})
-    if key in store:
-        return store[key]
-    t = library.template
-    stats = LipStatistics.for_template(t)
-    sentences = library.sentences_of("train")
-    if stats is None or not sentences or len(library.references) < 2:
-        store[key] = None
+def cached_lip_corrections(library, layouts: dict, *, warp_options: dict | None = None
+                           ) -> dict | None:
+    """The corrections :func:`library_lip_corrections` keeps with ``library`` for every one of
+    ``layouts``, or None when any is missing (nothing is computed here)."""
+    store = _CACHE.get(library, {})
+    keys = {k: _key(k, lay, warp_options) for k, lay in layouts.items()}
+    if not all(v in store for v in keys.values()):
         return None
-    tris = t.triangles()
-    mouth = t.vertices[stats.features].mean(axis=0)
+    return {k: store[v] for k, v in keys.items()}
+
+
+def keep_lip_corrections(library, layouts: dict, corrections: dict, *,
+                         warp_options: dict | None = None) -> None:
+    """Keep ``corrections`` (key -> LipCorrection or None) of ``layouts`` with ``library``."""
+    store = _CACHE.setdefault(library, {})
+    for k, lay in layouts.items():
+        store[_key(k, lay, warp_options)] = corrections.get(k)
+
+
+def library_lip_corrections(library, layouts: dict, *, warp_options: dict | None = None,
+                            progress: ProgressFn | None = None) -> dict:
+    """key -> :class:`LipCorrection` (or None) for each of ``layouts`` (key: the person the
+    layout belongs to), fitted on the library's reference persons' train sentences (every
+    reference person but the key's own). Kept with the library object: asking again for the
+    same layouts costs nothing."""
+    from app.model.studio.library import simulate_performance
+
+    have = cached_lip_corrections(library, layouts, warp_options=warp_options)
+    if have is not None:
+        return have
+    trainer = LipTrainer(library.template, layouts, warp_options=warp_options)
     refs = [p.id for p in library.references]
-    for i, pid in enumerate(refs):
-        layout = person_dot_layout(library, pid)
-        neutral = np.asarray(library.person(pid).shape, dtype=np.float64)
-        nd = layout.positions(neutral, tris)
-        warp = make_dot_warp(t, neutral, nd, dot_side(t, layout), **(warp_options or {}))
-        for s in sentences:
-            perf = simulate_performance(library, pid, s.id)
-            pose = perf.head_pose
-            world = np.matmul(perf.skin, np.swapaxes(pose[:, :3, :3], 1, 2)) + \
-                pose[:, None, :3, 3]
-            dots, _ = remove_head_motion(layout.positions(world, tris), nd, mouth_centre=mouth)
-            stats.add(pid, warp.deformation(dots), perf.skin - neutral)
-        report(progress, (i + 1) / len(refs), f"inner-lip model: {pid}")
-    store[key] = stats
-    return stats
-
-
-def library_lip_correction(library, *, exclude=(), warp_options: dict | None = None,
-                           progress: ProgressFn | None = None) -> LipCorrection | None:
-    """The inner-lip correction fitted on the library's reference persons except ``exclude``
-    (a reference person's own takes are corrected by the fit on the others)."""
-    stats = library_lip_statistics(library, warp_options=warp_options, progress=progress)
-    return None if stats is None else stats.fit(exclude=exclude)
+    sentences = library.sentences_of("train")
+    if trainer.ok and sentences:
+        for i, pid in enumerate(refs):
+            neutral = np.asarray(library.person(pid).shape, dtype=np.float64)
+            for s in sentences:
+                trainer.add(pid, neutral, simulate_performance(library, pid, s.id).skin)
+            report(progress, (i + 1) / len(refs), f"inner-lip model: {pid}")
+    out = trainer.corrections()
+    keep_lip_corrections(library, layouts, out, warp_options=warp_options)
+    return out

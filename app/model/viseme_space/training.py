@@ -119,6 +119,22 @@ class WarpErrors:
                 "lip_vertex_error_mm": float(lp.max(axis=1).mean())}
 
 
+def open_aperture_ratio(data: list[PersonFrames], warp_errors: WarpErrors) -> float | None:
+    """Mean warped over mean true inner-lip aperture on the open vowel AA (the frames of
+    ``vowel_open`` when the frames have no phones), from ``warp_errors`` recorded with
+    ``mouth`` while ``data`` was made (the same frames in the same order); None without them."""
+    if warp_errors.mouth is None or not warp_errors.heights:
+        return None
+    warped, true = warp_errors.apertures()
+    if len(warped) != sum(d.n_frames for d in data):
+        return None
+    sel = np.concatenate([np.asarray(d.phones) == "AA" if d.phones is not None else
+                          np.asarray(d.visemes) == "vowel_open" for d in data])
+    if not sel.any() or true[sel].mean() <= 0:
+        return None
+    return float(warped[sel].mean() / true[sel].mean())
+
+
 _LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _FRAMES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -187,16 +203,16 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     next call with the same sentences and source (a leave-one-out evaluation builds ten spaces
     from the same persons; about 26 MiB per person on the built-in library).
     ``inner_lips`` (with ``source="dots"``): each person's warp gets the inner-lip correction
-    (:mod:`app.model.viseme_space.lip_model`) fitted on the library's *other* reference persons'
-    train sentences (False: the plain RBF warp, as before issue 20). Its statistics are
-    gathered on the way when the call covers every reference person's train sentences, else in
-    a pass of their own (once per library object).
+    (:mod:`app.model.viseme_space.lip_model`) for its dot layout, fitted on the library's
+    *other* reference persons' train sentences (False: the plain RBF warp, as before issue 20).
+    Its statistics are gathered on the way when the call covers every reference person's train
+    sentences, else in a pass of their own (once per library object and layouts).
     """
     from app.model.studio.library import simulate_performance
     from app.model.viseme_space.lip_model import (
-        LipStatistics,
-        cached_lip_statistics,
-        library_lip_statistics,
+        LipTrainer,
+        cached_lip_corrections,
+        library_lip_corrections,
     )
     from app.model.viseme_space.warp import dot_side, make_dot_warp, remove_head_motion
 
@@ -214,17 +230,20 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     done = 0
     store = _FRAMES.setdefault(library, {}) if cache else {}
     lips_on = source == "dots" and inner_lips
-    stats = collect = None
+    corrections = collect = None
     if lips_on:
-        stats = cached_lip_statistics(library, warp_options=warp_options)
+        lays = {pid: (layouts or {}).get(pid) or person_dot_layout(library, pid) for pid in ids}
+        corrections = cached_lip_corrections(library, lays, warp_options=warp_options)
         train = library.sentences_of("train")
-        if stats is None and layouts is None and [s.id for s in chosen] == [s.id for s in train] \
+        if corrections is None and [s.id for s in chosen] == [s.id for s in train] \
                 and set(ids) == {p.id for p in library.references}:
-            collect = LipStatistics.for_template(t)       # gathered on the way (see below)
-        elif stats is None:
+            # every reference person's train frames are simulated below anyway: the
+            # statistics are gathered on the way and the frames corrected at the end
+            collect = LipTrainer(t, lays, warp_options=warp_options)
+        elif corrections is None:
             report(progress, 0.0, "inner-lip model from the library's train sentences")
-            stats = library_lip_statistics(library, warp_options=warp_options)
-    pending = []                 # collect: (frames, take slices, truth at the targets, errors)
+            corrections = library_lip_corrections(library, lays, warp_options=warp_options)
+    pending = []                 # collect: (frames, cache key, truth at the targets, errors)
     for pid in ids:
         key = (pid, tuple(s.id for s in chosen), source,
                repr(sorted((warp_options or {}).items())), lips_on)
@@ -241,8 +260,8 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
             layout = (layouts or {}).get(pid) or person_dot_layout(library, pid)
             nd = layout.positions(neutral, tris)
             warp = make_dot_warp(t, neutral, nd, dot_side(t, layout), **(warp_options or {}))
-            if stats is not None:
-                warp = warp.with_lips(stats.fit(exclude=(pid,)))
+            if corrections is not None:
+                warp = warp.with_lips(corrections[pid])
             done += 1
             report(progress, done / steps, f"{pid}: dots and warp")
         defs, labels, takes, take_ids, phones = [], [], [], [], []
@@ -256,8 +275,8 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
                 dots, _ = remove_head_motion(layout.positions(world, tris), nd,
                                              mouth_centre=mouth)
                 d = warp.deformation(dots)
-                if collect is not None:
-                    collect.add(pid, d, perf.skin - neutral)
+                if collect is not None and collect.ok:
+                    collect.add(pid, neutral, perf.skin)
                     truths.append(perf.skin[:, collect.targets].astype(np.float32))
                 if warp_errors is not None:
                     warp_errors.add(neutral + d, perf.skin, face, lips)
@@ -284,21 +303,22 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     return out
 
 
-def _correct_collected(library, stats, pending, warp_options, warp_errors, face, lips,
+def _correct_collected(library, trainer, pending, warp_options, warp_errors, face, lips,
                        store) -> None:
     """The inner-lip correction of frames warped while its statistics were gathered: keeps the
-    statistics with the library, corrects each person's frames with the fit on the others (in
-    place) and their warp errors at the corrected vertices."""
-    from app.model.viseme_space.lip_model import keep_lip_statistics
+    corrections with the library, corrects each person's frames with its own (fitted on the
+    other persons; in place) and their warp errors at the corrected vertices."""
+    from app.model.viseme_space.lip_model import keep_lip_corrections
 
-    keep_lip_statistics(library, stats, warp_options=warp_options)
-    tg = stats.targets
+    corrections = trainer.corrections()
+    keep_lip_corrections(library, trainer.layouts, corrections, warp_options=warp_options)
+    tg = trainer.targets if trainer.ok else np.zeros(0, dtype=np.int64)
     in_face = np.flatnonzero(np.isin(face, tg))
     in_lips = np.flatnonzero(np.isin(lips, tg))
     at_face = np.searchsorted(tg, face[in_face])
     at_lips = np.searchsorted(tg, lips[in_lips])
     for pf, key, truths, errs in pending:
-        corr = stats.fit(exclude=(pf.person_id,))
+        corr = corrections.get(pf.person_id)
         if corr is not None:
             start = 0
             for k, truth in enumerate(truths):
