@@ -7,8 +7,10 @@ Run: ``python benchmarks/bench_viseme_space.py`` (about 2-4 minutes on the 2-cor
   in a project;
 * the RBF warp from the ground-truth 3D dots (head motion removed from the dots) against the
   ground-truth skin of the same frames, train and held-out sentences: mean and 95th percentile
-  vertex error on the face and on the lips, lip vertex error; baseline in the same run (held-out
-  sentences): the same warp without the upper/lower lip separation;
+  vertex error on the face and on the lips, lip vertex error (the build's warp: lips separate and
+  the inner-lip correction of :mod:`app.model.viseme_space.lip_model`, each person's fitted on
+  the other persons); in the same run (held-out sentences) the warp without the inner-lip
+  correction (before issue 20) and, as the baseline, without the upper/lower lip separation;
 * variance explained by the 16 components; reconstruction error of held-out-sentence frames;
 * locality of the PCA and ICA modes (share of a mode's energy in its most-moved region);
 * personalisation, leaving one reference person out: the person's visemes predicted from the
@@ -51,11 +53,15 @@ from app.model.viseme_space.space import fit_viseme_space, one_blas_thread  # no
 from app.model.viseme_space.training import (  # noqa: E402
     PersonFrames,
     WarpErrors,
+    library_lip_corrections,
     library_training_data,
     person_dot_layout,
 )
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+BUILD = "the build's warp (lips separate, inner-lip correction)"
 
 
 def _fmt(e: dict) -> str:
@@ -70,16 +76,20 @@ def warp_pass(lib, persons, split: str):
     tris = t.triangles()
     face, lips = t.regions["face"], t.regions["lips"]
     mouth = t.vertices[lips].mean(axis=0)
-    errs = {"lips separate": WarpErrors(), "no lip separation (baseline)": WarpErrors()}
+    names = (BUILD, "lips separate, no inner-lip correction", "no lip separation (baseline)")
+    errs = {name: WarpErrors() for name in names}
+    corrections = library_lip_corrections(lib, {pid: person_dot_layout(lib, pid)
+                                                for pid in persons})
     frames = []
     for pid in persons:
         p = lib.person(pid)
         lay = person_dot_layout(lib, pid)
         nd = lay.positions(p.shape, tris)
         side = dw.dot_side(t, lay)
-        warps = {"lips separate": dw.make_dot_warp(t, p.shape, nd, side),
-                 "no lip separation (baseline)": dw.make_dot_warp(t, p.shape, nd, side,
-                                                                  lip_gap_mm=0.0)}
+        plain = dw.make_dot_warp(t, p.shape, nd, side)
+        warps = dict(zip(names, (plain.with_lips(corrections[pid]), plain,
+                                 dw.make_dot_warp(t, p.shape, nd, side, lip_gap_mm=0.0)),
+                         strict=True))
         defs, labels, takes = [], [], []
         for k, s in enumerate(lib.sentences_of(split)):
             perf = simulate_performance(lib, pid, s.id)
@@ -89,7 +99,7 @@ def warp_pass(lib, persons, split: str):
             for name, w in warps.items():
                 d = w.deformation(dots)
                 errs[name].add(p.shape + d, perf.skin, face, lips)
-                if name == "lips separate":
+                if name == BUILD:
                     defs.append(d.astype(np.float32))
             labels += perf.visemes
             takes.append(np.full(perf.n_frames, k))
@@ -187,12 +197,12 @@ def main(argv=None) -> int:
         held, werr_held = warp_pass(lib, persons, "heldout")
     print("\nRBF warp from ground-truth dots vs ground-truth skin:")
     out["warp"] = {}
-    for split, errs in (("train", {"lips separate": werr}), ("held-out", werr_held)):
+    for split, errs in (("train", {BUILD: werr}), ("held-out", werr_held)):
         for name, e in errs.items():
             s = e.summary()
             out["warp"][f"{split}: {name}"] = s
             print(f"  {split:8s} {name:30s} ({s['frames']} frames): {_fmt(s)}")
-    a = out["warp"]["held-out: lips separate"]
+    a = out["warp"]["held-out: lips separate, no inner-lip correction"]
     b = out["warp"]["held-out: no lip separation (baseline)"]
     print(f"  ratio lips separate / baseline (held-out): lips mean "
           f"{a['lips_mean_mm'] / b['lips_mean_mm']:.2f}, lip vertex error "

@@ -49,11 +49,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.io.library_io import build_default_library  # noqa: E402
 from app.io.takes import ground_truth_take, load_take  # noqa: E402
 from app.model.viseme_space.figures import reconstruction_errors, true_visemes  # noqa: E402
-from app.model.viseme_space.lip_model import library_lip_corrections  # noqa: E402
 from app.model.viseme_space.space import fit_viseme_space  # noqa: E402
 from app.model.viseme_space.tracked import tracked_person_frames  # noqa: E402
 from app.model.viseme_space.training import (  # noqa: E402
     WarpErrors,
+    library_lip_corrections,
     library_training_data,
     open_aperture_ratio,
     person_dot_layout,

@@ -192,7 +192,7 @@ def takes_training_data(specs: list, person_data: Callable, template, *,
                         f"{len(by_person)} ({', '.join(by_person)})")
     corrections: dict = {}
     if library is not None:
-        from app.model.viseme_space.lip_model import library_lip_corrections
+        from app.model.viseme_space.training import library_lip_corrections
 
         corrections = library_lip_corrections(
             library, {pid: known[pid][1] for pid in by_person},

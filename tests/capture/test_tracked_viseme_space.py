@@ -36,8 +36,13 @@ def _frames(lib, take, **rule):
 
 
 def test_ground_truth_take_matches_the_library_dot_path(lib, track_take):
-    """The camera-frame true dots through the takes path give the library's own dot warp."""
-    pf, _, rep = _frames(lib, ground_truth_take(track_take), outlier_mm=None)
+    """The camera-frame true dots through the takes path give the library's own dot warp (with
+    the same inner-lip correction, fitted on the other reference persons)."""
+    from app.model.viseme_space.training import library_lip_corrections
+
+    corr = library_lip_corrections(lib, {"ref00": person_dot_layout(lib, "ref00")})["ref00"]
+    pf, _, rep = _frames(lib, ground_truth_take(track_take), outlier_mm=None,
+                         lip_correction=corr)
     ref = library_training_data(lib, persons=["ref00", "ref01"], sentences=["s01"])[0]
     assert rep.kept == 16 and rep.lost_share == 0
     assert np.abs(pf.deformations - ref.deformations[:16]).max() < 0.01     # mm

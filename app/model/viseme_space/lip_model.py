@@ -34,9 +34,10 @@ also applies to tracked frames with lost dots (after the reduced warp of the dot
 
 A reference person is never corrected by a fit on its own ground truth: its correction is fitted
 on the *other* reference persons, as for a new actor (:class:`LipTrainer` leaves a person out of
-the statistics of the layout with its own id). :func:`library_lip_corrections` does the whole pass
-over a library's train sentences for several layouts at once and keeps the results with the
-library object; :func:`app.model.viseme_space.training.library_training_data` gathers the same
+the statistics of the layout with its own id).
+:func:`app.model.viseme_space.training.library_lip_corrections` does the whole pass over a
+library's train sentences for several layouts at once and keeps the results with the library
+object; :func:`app.model.viseme_space.training.library_training_data` gathers the same
 statistics on the way when it warps every reference person's train sentences anyway.
 
 Units: mm.
@@ -49,8 +50,6 @@ import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from app.model.common.progress import ProgressFn, report
 
 LAMBDA = 0.003         # ridge weight, mm^2 per frame (conditioning; the noise term regularises)
 NOISE_MM = 0.5         # a tracked dot's 3D noise per axis (the Track stage: median error
@@ -222,7 +221,7 @@ def _key(person_key: str, layout, warp_options: dict | None) -> tuple:
 
 def cached_lip_corrections(library, layouts: dict, *, warp_options: dict | None = None
                            ) -> dict | None:
-    """The corrections :func:`library_lip_corrections` keeps with ``library`` for every one of
+    """The corrections :func:`keep_lip_corrections` kept with ``library`` for every one of
     ``layouts``, or None when any is missing (nothing is computed here)."""
     store = _CACHE.get(library, {})
     keys = {k: _key(k, lay, warp_options) for k, lay in layouts.items()}
@@ -237,28 +236,3 @@ def keep_lip_corrections(library, layouts: dict, corrections: dict, *,
     store = _CACHE.setdefault(library, {})
     for k, lay in layouts.items():
         store[_key(k, lay, warp_options)] = corrections.get(k)
-
-
-def library_lip_corrections(library, layouts: dict, *, warp_options: dict | None = None,
-                            progress: ProgressFn | None = None) -> dict:
-    """key -> :class:`LipCorrection` (or None) for each of ``layouts`` (key: the person the
-    layout belongs to), fitted on the library's reference persons' train sentences (every
-    reference person but the key's own). Kept with the library object: asking again for the
-    same layouts costs nothing."""
-    from app.model.studio.library import simulate_performance
-
-    have = cached_lip_corrections(library, layouts, warp_options=warp_options)
-    if have is not None:
-        return have
-    trainer = LipTrainer(library.template, layouts, warp_options=warp_options)
-    refs = [p.id for p in library.references]
-    sentences = library.sentences_of("train")
-    if trainer.ok and sentences:
-        for i, pid in enumerate(refs):
-            neutral = np.asarray(library.person(pid).shape, dtype=np.float64)
-            for s in sentences:
-                trainer.add(pid, neutral, simulate_performance(library, pid, s.id).skin)
-            report(progress, (i + 1) / len(refs), f"inner-lip model: {pid}")
-    out = trainer.corrections()
-    keep_lip_corrections(library, layouts, out, warp_options=warp_options)
-    return out

@@ -209,11 +209,7 @@ def library_training_data(library, *, persons=None, sentences="train", source: s
     sentences, else in a pass of their own (once per library object and layouts).
     """
     from app.model.studio.library import simulate_performance
-    from app.model.viseme_space.lip_model import (
-        LipTrainer,
-        cached_lip_corrections,
-        library_lip_corrections,
-    )
+    from app.model.viseme_space.lip_model import LipTrainer, cached_lip_corrections
     from app.model.viseme_space.warp import dot_side, make_dot_warp, remove_head_motion
 
     if source not in SOURCES:
@@ -336,3 +332,33 @@ def _correct_collected(library, trainer, pending, warp_options, warp_errors, fac
                             (pf.neutral[ul, 1] + pf.deformations[sl][:, ul, 1]).T
         if store is not None:
             store[key] = pf
+
+
+def library_lip_corrections(library, layouts: dict, *, warp_options: dict | None = None,
+                            progress: ProgressFn | None = None) -> dict:
+    """key -> :class:`LipCorrection` (or None) for each of ``layouts`` (key: the person the
+    layout belongs to), fitted on the library's reference persons' train sentences (every
+    reference person but the key's own). Kept with the library object: asking again for the
+    same layouts costs nothing."""
+    from app.model.studio.library import simulate_performance
+    from app.model.viseme_space.lip_model import (
+        LipTrainer,
+        cached_lip_corrections,
+        keep_lip_corrections,
+    )
+
+    have = cached_lip_corrections(library, layouts, warp_options=warp_options)
+    if have is not None:
+        return have
+    trainer = LipTrainer(library.template, layouts, warp_options=warp_options)
+    refs = [p.id for p in library.references]
+    sentences = library.sentences_of("train")
+    if trainer.ok and sentences:
+        for i, pid in enumerate(refs):
+            neutral = np.asarray(library.person(pid).shape, dtype=np.float64)
+            for s in sentences:
+                trainer.add(pid, neutral, simulate_performance(library, pid, s.id).skin)
+            report(progress, (i + 1) / len(refs), f"inner-lip model: {pid}")
+    out = trainer.corrections()
+    keep_lip_corrections(library, layouts, out, warp_options=warp_options)
+    return out
