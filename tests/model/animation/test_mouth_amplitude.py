@@ -5,7 +5,7 @@ text spoken by espeak-ng with its own phone timing:
 
 * in "sa sa sa sa", "ba ba ba ba", "la la la la" and "pa ta ka pa ta ka" every vowel's jaw drop
   and inner-lip aperture (its peak in the vowel) exceed the neighbouring consonants' (their
-  lowest value in the consonant) by at least 4 mm (five of the eight cases miss it and are
+  lowest value in the consonant) by at least 4 mm (four of the eight cases miss it and are
   marked strict xfail with the measured contrasts: they fail loudly once they pass);
 * p b m close the lips (inner-lip aperture at most 0.5 mm somewhere in each);
 * the open vowels (AA, AE) of a normal sentence reach an inner-lip aperture of at least 8 mm
@@ -72,11 +72,11 @@ def _missed(text, measure, measured):
                             "library's own speakers coarticulate /l/ /k/ /s/ with the vowel)"))
 
 
-CASES = [("sa sa sa sa", "jaw"), _missed("sa sa sa sa", "aperture", "3.2-4.4"),
+CASES = [("sa sa sa sa", "jaw"), ("sa sa sa sa", "aperture"),
          ("ba ba ba ba", "jaw"), ("ba ba ba ba", "aperture"),
-         _missed("la la la la", "jaw", "2.4-4.3"), _missed("la la la la", "aperture", "2.5-5.6"),
+         _missed("la la la la", "jaw", "2.4-4.3"), _missed("la la la la", "aperture", "2.9-6.0"),
          _missed("pa ta ka pa ta ka", "jaw", "2.7-5.2"),
-         _missed("pa ta ka pa ta ka", "aperture", "1.3-3.5")]
+         _missed("pa ta ka pa ta ka", "aperture", "2.2-4.5")]
 
 
 @pytest.mark.parametrize("text,measure", CASES)
