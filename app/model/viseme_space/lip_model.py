@@ -203,7 +203,7 @@ class LipTrainer:
                 self._warps[person_id, key] = (nd, warp.matrix[self.rows])
             nd, matrix = self._warps[person_id, key]
             disp = layout.positions(skin, self._tris) - nd                 # (T, K, 3)
-            est = np.einsum("rk,tkc->trc", matrix, disp)
+            est = np.matmul(matrix, disp)                                   # (T, r, 3)
             self.stats[key].add(person_id, est[:, self.at_f],
                                 truth[:, self.at_t] - est[:, self.at_t],
                                 matrix[self.at_f], matrix[self.at_t])

@@ -217,17 +217,19 @@ def make_dot_warp(template, neutral: np.ndarray, neutral_dots: np.ndarray,
         raise UserError(f"need at least 5 neutral dots with a side value each (got {c.shape})")
     if not (np.all(np.isfinite(v)) and np.all(np.isfinite(c))):
         raise UserError("the neutral face or its dots contain NaN or infinite coordinates")
+    from scipy.spatial.distance import cdist
+
     side = lip_side(template)
     K = c.shape[0]
     # fixed anchors: vertices far from every dot, spread out by farthest-point sampling
-    dist = np.sqrt(((v[:, None, :] - c[None, :, :]) ** 2).sum(-1)).min(axis=1)
+    dist = cdist(v, c).min(axis=1)
     far = np.nonzero(dist > anchor_distance_mm)[0]
     anchors = far[_farthest_points(v[far], n_anchors)] if len(far) and n_anchors > 0 else \
         np.zeros(0, dtype=np.int64)
     centres = np.vstack([np.column_stack([c, lip_gap_mm * s_dot]),
                          np.column_stack([v[anchors], lip_gap_mm * side[anchors]])])
     m = len(centres)
-    phi = _kernel(np.sqrt(((centres[:, None, :] - centres[None, :, :]) ** 2).sum(-1)), kernel)
+    phi = _kernel(cdist(centres, centres), kernel)
     phi[np.arange(K), np.arange(K)] += float(smoothing)
     poly = np.column_stack([np.ones(m), centres[:, :3]])             # (m, 4)
     q = poly.shape[1]
@@ -236,20 +238,18 @@ def make_dot_warp(template, neutral: np.ndarray, neutral_dots: np.ndarray,
     system[:m, m:] = poly
     system[m:, :m] = poly.T
     pts = np.column_stack([v, lip_gap_mm * side])
-    e = _kernel(np.sqrt(((pts[:, None, :] - centres[None, :, :]) ** 2).sum(-1)), kernel)  # (n, m)
+    e = _kernel(cdist(pts, centres), kernel)                                 # (n, m)
     evaluation = np.hstack([e, np.column_stack([np.ones(len(v)), v])])     # (n, m + q)
-    # matrix = evaluation @ inv(system)[:, :K]; solve the transposed system (system symmetric)
-    rhs = np.zeros((m + q, K))
-    rhs[np.arange(K), np.arange(K)] = 1.0
+    # matrix = evaluation @ inv(system)[:, :K]; the whole inverse is kept for leaving dots out
     try:
-        coef = np.linalg.solve(system, rhs)                             # (m + q, K)
+        inverse = np.linalg.inv(system)
     except np.linalg.LinAlgError as err:
         raise UserError(f"the dots do not define a warp ({err}); are several dots at the same "
                         "place?") from None
-    # the whole inverse (the first K columns are coef) for leaving dots out later
-    inverse = np.linalg.inv(system)
-    return DotWarp(neutral=v, neutral_dots=c, matrix=evaluation @ coef, anchors=anchors,
-                   system_inverse=inverse, evaluation=evaluation)
+    if not np.all(np.isfinite(inverse)):
+        raise UserError("the dots do not define a warp; are several dots at the same place?")
+    return DotWarp(neutral=v, neutral_dots=c, matrix=evaluation @ inverse[:, :K],
+                   anchors=anchors, system_inverse=inverse, evaluation=evaluation)
 
 
 # ----------------------------------------------------------------------------- head motion
