@@ -203,7 +203,9 @@ class LipTrainer:
                 self._warps[person_id, key] = (nd, warp.matrix[self.rows])
             nd, matrix = self._warps[person_id, key]
             disp = layout.positions(skin, self._tris) - nd                 # (T, K, 3)
-            est = np.matmul(matrix, disp)                                   # (T, r, 3)
+            k = disp.shape[1]
+            est = (matrix @ np.moveaxis(disp, 1, 0).reshape(k, -1)).reshape(
+                len(self.rows), len(skin), 3).transpose(1, 0, 2)            # (T, r, 3)
             self.stats[key].add(person_id, est[:, self.at_f],
                                 truth[:, self.at_t] - est[:, self.at_t],
                                 matrix[self.at_f], matrix[self.at_t])
