@@ -7,7 +7,10 @@ a new position is checked against the layout:
 
 * **jump**: its move since the last frame differs from the median move of its neighbours (the
   nearest dots on the neutral face) by more than ``jump_share`` of its distance to the nearest
-  other dot at the start frame;
+  other dot at the start frame; when the whole face moved more than ``wide_step_share`` of the
+  dot spacing in the frame (a quick head movement), also against its ``n_wide`` nearest dots at
+  the start (a small group that landed one dot over together agrees with its nearest
+  neighbours);
 * **fold**: a triangle of the start frame's Delaunay triangulation (long, thin ones left out)
   turned over, the dot being the one of its three corners that moved most against its
   neighbours: the layout's topology on the face was violated;
@@ -16,6 +19,17 @@ a new position is checked against the layout:
 * **slide**: it is more than ``drift_share`` of the dot spacing from where its neighbours'
   affine motion over the last ``drift_frames`` frames carries it (a slow slide onto another dot
   that no single frame's jump shows).
+
+* **look**: a tracked dot whose patch looks less like its start patch than ``doubt_ncc``
+  (normalised cross-correlation) is doubtful too (:meth:`IdentityChecker.looks_doubtful`): the
+  tracker goes on following it, but it is shown in doubt rather than followed onto a lip or teeth
+  edge or the mouth's gap as if it were the dot.
+
+Before the checks, :meth:`IdentityChecker.rescue` puts back a dot that Lucas-Kanade followed
+onto such an edge (it looks less like its dot than ``rescue_ncc``, and went elsewhere than its
+neighbours' median move says): the place near that move where its start patch matches best
+(:meth:`app.capture.patches.FrameMeasure.best_match`), if it looks like the dot and no other dot
+sits there.
 
 A dot that fails a check is *doubtful*. :func:`repair` then re-assigns the doubtful dots the way
 the start frame is assigned: each one's position is predicted from its trusted neighbours' motion,
@@ -32,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
+
+from app.capture.patches import ncc
 
 
 @dataclass
@@ -52,10 +68,17 @@ class IdentityChecker:
     sticky_share: float = 0.0       # margin share for clearing a dot doubtful since before
     drift_frames: int = 0           # the slide check (0: off; it flagged mostly good dots)
     drift_share: float = 0.6
+    rescue_ncc: float = 0.75         # a followed dot that looks less like its start patch...
+    rescue_gain: float = 0.15        # ...moves to a blob that looks this much more like it
+    doubt_ncc: float = 0.65          # a tracked sample that looks less like its dot: doubtful
+    carry_share: float = 0.25        # ...unless its neighbours carry it there (share of spacing)
+    wide: np.ndarray | None = None  # (K, n_wide) nearest dots at the start, for big steps
+    wide_step_share: float = 0.4     # the wide check when the face moved this much of a spacing
+    _last_look: np.ndarray | None = None
 
     @classmethod
-    def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, **kw
-                   ) -> IdentityChecker:
+    def from_start(cls, p0: np.ndarray, nbrs: np.ndarray, radius_px: float, n_wide: int = 16,
+                   **kw) -> IdentityChecker:
         p0 = np.asarray(p0, dtype=np.float64)
         K = len(p0)
         ok = np.isfinite(p0).all(1)
@@ -78,7 +101,12 @@ class IdentityChecker:
             # the skin just foreshortens
             keep = (e.max(1) < 2.5 * med) & (np.abs(area2) > 0.25 * e.max(1) ** 2)
             tris, sign = tri[keep], np.sign(area2[keep])
-        return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), p0.copy(), **kw)
+        wide = None
+        if idx.size > n_wide:
+            q = np.where(ok[:, None], p0, 1e9)
+            wide = idx[cKDTree(p0[idx]).query(q, k=n_wide + 1)[1][:, 1:]]
+        return cls(np.asarray(nbrs), spacing, tris, sign, float(radius_px), p0.copy(), wide=wide,
+                   **kw)
 
     def compression(self, now: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """(K,) area ratio of each dot's neighbourhood now against the start frame (the
@@ -92,14 +120,17 @@ class IdentityChecker:
 
     # ------------------------------------------------------------------ the checks
     def residuals(self, prev: np.ndarray, new: np.ndarray, have: np.ndarray,
-                  trusted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  trusted: np.ndarray | None = None, nbrs: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """(K,) move of each dot against the median move of its neighbours (px; NaN without
         two moving neighbours) and (K, 2) that median move. ``have`` (K,) dots with a position
-        at both frames; ``trusted`` (K,) restricts the neighbours used (default ``have``)."""
+        at both frames; ``trusted`` (K,) restricts the neighbours used (default ``have``);
+        ``nbrs`` (K, n) other neighbours than the layout's nearest."""
+        nb = self.nbrs if nbrs is None else nbrs
         disp = np.where(have[:, None], new - prev, np.nan)
         use = have if trusted is None else (have & trusted)
-        nd = np.where(use[self.nbrs][..., None], disp[self.nbrs], np.nan)      # (K, n, 2)
-        cnt = use[self.nbrs].sum(1)
+        nd = np.where(use[nb][..., None], disp[nb], np.nan)                    # (K, n, 2)
+        cnt = use[nb].sum(1)
         med = np.full((len(prev), 2), np.nan)
         ok = cnt >= 2
         if ok.any():
@@ -138,6 +169,16 @@ class IdentityChecker:
                 res, _ = self.residuals(prev, new, have)
             r = np.nan_to_num(res, nan=0.0)
             jump = have & (r > self.jump_share * self.spacing)
+            if self.wide is not None and have.sum() >= 3:
+                # the whole face moved far in one frame (a quick head movement): a small group
+                # of dots can land one dot over together, each agreeing with its nearest
+                # neighbours; against a wider neighbourhood they stand out
+                step = np.nanmedian(np.linalg.norm(new[have] - prev[have], axis=1))
+                if step > self.wide_step_share * float(np.median(self.spacing)):
+                    rw, _ = self.residuals(prev, new, have, nbrs=self.wide)
+                    wide_jump = have & (np.nan_to_num(rw, nan=0.0) > self.jump_share * self.spacing)
+                    r = np.maximum(r, np.nan_to_num(rw, nan=0.0))
+                    jump |= wide_jump
         else:
             r = np.where(blame, np.inf, 0.0)
             jump = np.zeros(K, bool)
@@ -173,6 +214,96 @@ class IdentityChecker:
             slide = have & (dr > self.drift_share * self.spacing)
         return jump | fold | merge | slide, {"jump": jump, "fold": fold, "merge": merge,
                                              "slide": slide}
+
+    # ------------------------------------------------------------------ appearance
+    def rescue(self, meas, prev: np.ndarray, new: np.ndarray, good: np.ndarray,
+               idx: np.ndarray, nc: np.ndarray, appearance, ref_patch: np.ndarray,
+               lost: np.ndarray | None = None) -> np.ndarray:
+        """Dots that Lucas-Kanade followed onto something that no longer looks like their dot
+        (NCC against the start patch below ``rescue_ncc``: a lip or teeth edge pulled the
+        window while the dot moved on with the skin) are looked for where their neighbours'
+        median move puts them: the place within ``gate_share`` of the dot spacing that looks
+        most like the dot's start patch replaces the position when it looks like the dot (NCC
+        at least ``rescue_ncc`` and ``rescue_gain`` better than where Lucas-Kanade went, after
+        the appearance checks), sits on no other dot (tracked, or lost and where ``ghosts``
+        puts it) and is nearer this dot's prediction than any other dot's place.
+        ``nc`` (n,) NCC of the dots ``idx`` at ``new`` (the others count as looking right);
+        ``appearance(idx, q) -> (q_refined, ok, ncc)``; ``lost`` (K,) the dots lost at t-1
+        (predicted at ``prev``). Returns the (K,) bool mask of the dots moved (``new`` is
+        updated)."""
+        moved = np.zeros(len(new), bool)
+        nc_all = np.ones(len(new))
+        nc_all[idx] = nc
+        nc = nc_all
+        ci = np.flatnonzero(good & (nc < self.rescue_ncc))
+        if ci.size == 0:
+            return moved
+        _, med = self.residuals(prev, new, good)
+        ghosts = None
+        if lost is not None:
+            gl = lost & np.isfinite(prev).all(1)
+            ghosts = np.where(gl[:, None], prev + np.nan_to_num(med), np.nan)
+        pred = prev[ci] + med[ci]
+        # only a dot that went elsewhere than its neighbours say can be put back
+        d_lk = np.linalg.norm(new[ci] - pred, axis=1)
+        has = np.isfinite(pred).all(1) & (d_lk >= 1.0)
+        ci, pred, d_lk = ci[has], pred[has], d_lk[has]
+        if ci.size == 0:
+            return moved
+        cand, score = meas.best_match(pred, self.gate_share * self.spacing[ci], ref_patch[ci])
+        got = np.isfinite(cand).all(1) & (score >= self.rescue_ncc)
+        if not got.any():
+            return moved
+        ci, cand, pred, d_lk = ci[got], cand[got], pred[got], d_lk[got]
+        q, ok, ncq = appearance(ci, cand)
+        ok &= np.isfinite(q).all(1) & (ncq >= self.rescue_ncc) & (ncq >= nc[ci] + self.rescue_gain)
+        # every other dot's place now: the followed ones where they went, the lost ones where
+        # their neighbours carry them
+        place = np.where(good[:, None], new, np.nan)
+        if ghosts is not None:
+            place = np.where(np.isfinite(place), place, ghosts)
+        # the new place must agree better with the neighbours' motion than Lucas-Kanade's
+        ok &= np.linalg.norm(q - pred, axis=1) + 0.5 <= d_lk
+        for j in np.flatnonzero(ok):
+            i = ci[j]
+            d = np.linalg.norm(place - q[j], axis=1)
+            d[i] = np.inf
+            d = np.nan_to_num(d, nan=np.inf)
+            if d.min() < max(self.merge_radii * self.radius_px, np.linalg.norm(q[j] - pred[j])):
+                ok[j] = False
+        new[ci[ok]] = q[ok]
+        moved[ci[ok]] = True
+        return moved
+
+    def looks_doubtful(self, meas, pos: np.ndarray, flags: np.ndarray, t: int,
+                       ref_patch: np.ndarray, tracked: int = 1) -> np.ndarray:
+        """(K,) bool: the dots tracked at frame ``t`` (``flags[t] == tracked``; ``pos`` (T, K,
+        2), ``flags`` (T, K) the tracks so far) whose patch looks less like their start patch
+        than ``doubt_ncc`` (NCC: a lip or teeth edge, the gap of the mouth, a dot half rolled
+        in), unless the dot is where its neighbours' affine motion since the last frame it
+        looked like itself carries it (within ``carry_share`` of the dot spacing: the skin
+        around it changed, not its identity). They are shown doubtful while the tracker goes
+        on following them. Call once per frame, in order (it remembers when each dot last
+        looked like itself)."""
+        K = pos.shape[1]
+        if self._last_look is None or len(self._last_look) != K:
+            self._last_look = np.zeros(K, np.int64)
+        out = np.zeros(K, bool)
+        now = flags[t] == tracked
+        ti = np.flatnonzero(now)
+        if ti.size == 0:
+            return out
+        nc = ncc(meas.patches(pos[t, ti]), ref_patch[ti])
+        li = ti[nc < self.doubt_ncc]
+        self._last_look[ti[nc >= self.rescue_ncc]] = t
+        if li.size:
+            a = self._last_look[li]
+            nb = self.nbrs[li]
+            w = (flags[a[:, None], nb] == tracked) & now[nb]
+            pred = affine_carry(pos[a[:, None], nb], pos[t, nb], w, pos[a, li])
+            dev = np.linalg.norm(pos[t, li] - pred, axis=1)
+            out[li] = ~(dev <= self.carry_share * self.spacing[li])
+        return out
 
     # ------------------------------------------------------------------ the repair
     def repair(self, meas, predicted: np.ndarray, new: np.ndarray, have: np.ndarray,
