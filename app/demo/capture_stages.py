@@ -320,8 +320,14 @@ def stage_viseme_space(ctx: Context, progress=None):
               "min_frames": cfg.min_frames, "use_filled": cfg.use_filled}
     t = lib.template
 
+    from app.model.viseme_space.training import library_lip_corrections
+
     def build(kind: str, we, reps):
         data = []
+        # the inner-lip correction of each person's dot layout, fitted on the library's other
+        # reference persons (as ``viseme-space build --takes`` does)
+        lips = library_lip_corrections(lib, {pid: person_dot_layout(lib, pid)
+                                             for pid in cfg.persons})
         for pid in cfg.persons:
             takes = []
             for r in recs:
@@ -333,7 +339,8 @@ def stage_viseme_space(ctx: Context, progress=None):
             data.append(tracked_person_frames(pid, t, lib.person(pid).shape,
                                               person_dot_layout(lib, pid), takes,
                                               warp_errors=we, reports=reps,
-                                              use_filled=cfg.use_filled and kind == "tracked"))
+                                              use_filled=cfg.use_filled and kind == "tracked",
+                                              lip_correction=lips.get(pid)))
         return data
 
     def make(tmp: Path) -> dict:
