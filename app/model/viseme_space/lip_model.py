@@ -25,12 +25,15 @@ lips and the mouth cavity) as a linear function of the warped displacement of th
     d[targets] += (d[features].reshape(3 f) @ weights).reshape(t, 3)
 
 Linear and without a constant term, it is zero at rest and scales with the motion, so persons of
-different sizes share it; it is fitted by ridge regression (``LAMBDA`` times the frame count on
-the diagonal). It is fitted **for one dot layout**: the layout's dots are painted (by their
-barycentric anchors) on the other reference persons' true skin, warped with their warp, and the
-warped lips are compared with the truth. So a person whose beard leaves the middle of the upper
-lip without dots gets a correction for exactly that gap. Because it reads the *warped* lips, it
-also applies to tracked frames with lost dots (after the reduced warp of the dots kept).
+different sizes share it. It is fitted **for one dot layout**: the layout's dots are painted (by
+their barycentric anchors) on the other reference persons' true skin, warped with their warp,
+and the warped lips are compared with the truth. So a person whose beard leaves the middle of the
+upper lip without dots gets a correction for exactly that gap (fitted instead on the pooled
+persons' own layouts, the worst person reached 0.94x). The fit minimises the expected error
+under the tracking noise of the dots (``NOISE_MM`` per axis; :meth:`LipStatistics.fit`), which
+on tracked takes doubled what the correction gains over a plain ridge fit. Because it reads the
+*warped* lips, it also applies to tracked frames with lost dots (after the reduced warp of the
+dots kept). Measured: README, Viseme Space, "The inner lips".
 
 A reference person is never corrected by a fit on its own ground truth: its correction is fitted
 on the *other* reference persons, as for a new actor (:class:`LipTrainer` leaves a person out of
