@@ -91,7 +91,9 @@ class Setting:
     seal: bool = True
     aligner_style: bool = False
     shrink: float | str | None = "default"   # personalisation towards uniform weights
-    articulation: float = 1.0
+    articulation: float = 1.0                # the lips' gain (and the jaw's, without jaw_gain)
+    jaw_gain: float | None = None            # the gain along the jaw axis (None: articulation)
+    opening_gain: float | None = None        # along the lips' opening axis (None: articulation)
 
 
 class Evaluator:
@@ -170,10 +172,17 @@ class Evaluator:
         else:
             c = speech_curves(trn.visemes, vis, times, method=st.method, variant=st.variant,
                               lam=st.lam, hold=st.hold)
-        if st.articulation != 1.0:
+        gains = [st.articulation if g is None else g for g in (st.jaw_gain, st.opening_gain)]
+        if st.articulation != 1.0 or gains != [1.0, 1.0]:
             from app.model.animation.animate import apply_articulation, rest_coordinates
 
-            c = apply_articulation(c, rest_coordinates(fold.space), st.articulation)
+            try:
+                from app.model.animation.animate import articulation_axes
+                axes = articulation_axes(fold.space, self.lib.template)
+            except ImportError:                   # the code before the separate gains
+                axes = None
+            c = apply_articulation(c, rest_coordinates(fold.space), st.articulation,
+                                   *((axes, gains) if axes is not None else ()))
         return c, trn
 
     def visemes_of(self, fold: Fold, st: Setting):
@@ -356,26 +365,57 @@ def pick(results: list[tuple[tuple, dict]]) -> tuple:
     return min(results, key=lambda kr: _ratio_miss(kr[1]))[0]
 
 
-def gain_band(r: dict) -> tuple[float, float] | None:
-    """The articulation gains that bring every range ratio of ``r`` (measured at gain 1) into
-    RATIO_BAND (the spans scale with the gain), or None when no gain does."""
-    lo = max(RATIO_BAND[0] / max(v, 1e-9) for v in r["ratio"].values())
-    hi = min(RATIO_BAND[1] / max(v, 1e-9) for v in r["ratio"].values())
-    return (lo, hi) if lo <= hi else None
+GAIN_LIMITS = (0.7, 2.0)
+#: each natural gain and the range ratio it sets: the jaw gain (jaw axis) the jaw drop, the
+#: opening gain (the lips' own opening axis) the inner-lip aperture, the lips' gain (the rest
+#: of the motion) the protrusion
+GAIN_MEASURES = (("articulation", "protrusion"), ("jaw_gain", "jaw"),
+                 ("opening_gain", "aperture"))
+
+
+def next_gains(history: list[tuple[tuple[float, float, float], dict]]
+               ) -> tuple[float, float, float]:
+    """The (lips, jaw, opening) gains that should put every range ratio at 1, the middle of
+    the band, from the ratios measured so far at the gains tried (``history``, oldest first):
+    per gain, the secant through its last two trials (the aperture also rides on the jaw, so it
+    is not proportional to its own gain), else proportional (exact for the jaw); within
+    GAIN_LIMITS."""
+    out = []
+    for k, (_, measure) in enumerate(GAIN_MEASURES):
+        g1, r1 = history[-1][0][k], history[-1][1]["ratio"][measure]
+        g = g1 / max(r1, 1e-9)
+        if len(history) > 1:
+            g0, r0 = history[-2][0][k], history[-2][1]["ratio"][measure]
+            if abs(g1 - g0) > 1e-6 and (r1 - r0) / (g1 - g0) > 1e-3:
+                g = g1 + (1.0 - r1) * (g1 - g0) / (r1 - r0)
+        out.append(float(np.clip(g, *GAIN_LIMITS)))
+    return tuple(out)
+
+
+def _centred(r: dict) -> bool:
+    """All ratios within a quarter of the band of 1 (no further correction needed)."""
+    quarter = 0.25 * (RATIO_BAND[1] - RATIO_BAND[0])
+    return all(abs(v - 1.0) <= quarter for v in r["ratio"].values())
+
+
+def _gained(st: Setting, g: tuple[float, float, float]) -> Setting:
+    return replace(st, articulation=g[0], jaw_gain=g[1], opening_gain=g[2])
 
 
 def choose(ev: Evaluator, persons, log=print) -> dict:
     """Defaults from the TRAIN sentences only.
 
-    1. Every (lambda, hold, personalisation shrink) of the grid at gain 1.
-    2. Each setting's articulation gain: the one nearest to 1 that puts all three range ratios
-       (median over the sentences) in RATIO_BAND, a tenth of the band inside its edge (a gain
-       scales every deformation about the rest face, so every span by nearly the same factor;
-       the lip contact makes it not exactly so); settings no gain brings into the band are out.
-    3. The five with the least lip vertex error at gain 1 are scored again at their gain (up to
-       three times, the gain corrected by the measured ratios); of those, the least lip vertex
-       error among the ones in the band wins (:func:`pick`). When no setting can be brought
-       into the band, the one whose worst ratio is nearest to 1 (at gain 1).
+    1. Every (lambda, hold, personalisation shrink) of the grid at all gains 1.
+    2. Each setting's three natural gains (issue 20: one gain on every deformation left the jaw
+       at the band's top edge before the lips reached its bottom): the jaw gain on the part of
+       the motion along the jaw axis of Viseme Space, the opening gain along the lips' own
+       opening axis, the lips' gain on the rest (``app.model.animation.animate.
+       articulation_axes``); chosen to put the jaw, aperture and protrusion ratios (median
+       over the sentences) at 1, the middle of RATIO_BAND (:func:`next_gains`, corrected by
+       the measured ratios up to three times).
+    3. The five with the least lip vertex error at gain 1 are scored at their gains; of those,
+       the least lip vertex error among the ones in the band wins (:func:`pick`); when none is
+       in the band, the one whose worst ratio is nearest to 1.
     """
     grid = []
     for shrink in SHRINKS:
@@ -383,37 +423,33 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
             for lam in LAM_GRID:
                 r = ev.score(Setting(variant="full", lam=lam, hold=hold, shrink=shrink),
                              persons, "train")
-                grid.append(((lam, hold, shrink, 1.0), r))
-                band = gain_band(r)
+                grid.append(((lam, hold, shrink, 1.0, 1.0, 1.0), r))
                 log(f"  full lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
                     f"{r['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
-                                                             r["ratio"].items())
-                    + (f", gain {band[0]:.2f}-{band[1]:.2f}" if band else ""))
-    candidates = sorted([(k, r) for k, r in grid if gain_band(r)], key=lambda kr: kr[1]["lip"])
+                                                             r["ratio"].items()))
+    candidates = sorted(grid, key=lambda kr: kr[1]["lip"])
     rescored = []
-    for (lam, hold, shrink, _), r in candidates[:5]:
-        band = gain_band(r)
-        for _ in range(3):                 # the spans are nearly, not exactly, linear in it
-            lo, hi = band
-            gain = float(np.clip(1.0, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
-            r2 = ev.score(Setting(variant="full", lam=lam, hold=hold, shrink=shrink,
-                                  articulation=gain), persons, "train")
-            log(f"  at gain {gain:.3f}: lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
-                f"{r2['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
-                                                         r2["ratio"].items()))
-            if _feasible(r2):
+    for (lam, hold, shrink, *_), r in candidates[:5]:
+        base = Setting(variant="full", lam=lam, hold=hold, shrink=shrink)
+        history = [((1.0, 1.0, 1.0), r)]
+        for _ in range(4):                 # the spans are nearly, not exactly, linear in them
+            g = next_gains(history)
+            r2 = ev.score(_gained(base, g), persons, "train")
+            history.append((g, r2))
+            log(f"  at gains lips {g[0]:.3f} jaw {g[1]:.3f} opening {g[2]:.3f}: lambda "
+                f"{lam:.0e} hold {hold:g} shrink {shrink:g}: lip {r2['lip']:.3f} mm, ratios "
+                + " ".join(f"{m} {v:.2f}" for m, v in r2["ratio"].items()))
+            if _centred(r2):
                 break
-            band = gain_band({"ratio": {m: v / gain for m, v in r2["ratio"].items()}})
-            if band is None:
-                break
-        rescored.append(((lam, hold, shrink, gain), r2))
-    lam_f, hold, shrink, gain = pick(rescored) if rescored else pick(grid)
+        rescored.append(((lam, hold, shrink, *g), r2))
+    lam_f, hold, shrink, *gains = pick(rescored) if rescored else pick(grid)
+    gains = tuple(gains)
     best = {"full": lam_f}
     table = {"full": [[k[0], k[1], k[2], r["lip"], r["ratio"]] for k, r in grid],
              "rescored": [[*k, r["lip"], r["ratio"]] for k, r in rescored]}
     for variant in ("radius", "equal"):
-        rs = [((lam,), ev.score(Setting(variant=variant, lam=lam, hold=hold, shrink=shrink,
-                                        articulation=gain), persons, "train"))
+        rs = [((lam,), ev.score(_gained(Setting(variant=variant, lam=lam, hold=hold,
+                                                shrink=shrink), gains), persons, "train"))
               for lam in LAM_GRID]
         best[variant] = pick(rs)[0]
         table[variant] = [[k[0], r["lip"], r["ratio"]] for k, r in rs]
@@ -422,19 +458,23 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
             + f"  -> {best[variant]:.0e}")
     variant = "full"
     pauses = [0.0, 0.04, 0.08, 0.12, 0.16, 0.25]
-    ps = [ev.score(Setting(variant=variant, lam=best[variant], hold=hold, shrink=shrink,
-                           articulation=gain, min_pause=m, aligner_style=True), persons,
-                   "train", amplitude=False)["lip"] for m in pauses]
+    ps = [ev.score(_gained(Setting(variant=variant, lam=best[variant], hold=hold, shrink=shrink,
+                                   min_pause=m, aligner_style=True), gains), persons,
+                   "train", amplitude=False)["lip"]
+          for m in pauses]
     min_pause = pauses[int(np.argmin(ps))]
     log("  min-pause (aligner-style tracks) " + " ".join(f"{m:g}:{s:.3f}"
                                                         for m, s in zip(pauses, ps))
         + f"  -> {min_pause:g}")
-    log(f"  chosen: lambda {lam_f:.0e}, hold {hold:g} s, shrink {shrink:g}, gain {gain:.3f}, "
-        f"min-pause {min_pause:g} s")
+    log(f"  chosen: lambda {lam_f:.0e}, hold {hold:g} s, shrink {shrink:g}, gains lips "
+        f"{gains[0]:.3f} jaw {gains[1]:.3f} opening {gains[2]:.3f}, min-pause {min_pause:g} s")
     return {"variant": variant, "lam": best, "hold": hold, "min_pause": min_pause,
-            "personal_shrink": shrink, "articulation_gain": gain,
+            "personal_shrink": shrink, "articulation_gain": gains[0], "jaw_gain": gains[1],
+            "opening_gain": gains[2],
             "train_lip_mm": {"rule": "least lip vertex error with all range ratios in "
-                                     f"{RATIO_BAND} (gain nearest 1 that puts them there)",
+                                     f"{RATIO_BAND}; each setting at the gains (lips, jaw, "
+                                     "opening) that put the protrusion, jaw and aperture "
+                                     "ratios at 1",
                              **table, "min_pause": dict(zip(map(str, pauses), ps))}}
 
 
@@ -446,7 +486,8 @@ def write_defaults(chosen: dict, path: Path) -> None:
                    "the held-out sentences it reports)",
            "variant": chosen["variant"], "lam": chosen["lam"], "hold": chosen["hold"],
            "min_pause": chosen["min_pause"], "personal_shrink": chosen["personal_shrink"],
-           "articulation_gain": chosen["articulation_gain"],
+           "articulation_gain": chosen["articulation_gain"], "jaw_gain": chosen["jaw_gain"],
+           "opening_gain": chosen["opening_gain"],
            "train_lip_mm": chosen["train_lip_mm"]}
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
 
@@ -584,32 +625,29 @@ def _load() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def _g(d: dict) -> float:
-    return float(d.get("articulation_gain", 1.0))
+def _st(d: dict, **kw) -> Setting:
+    """A method's setting with the defaults' key hold, min-pause and natural gains."""
+    base = {"hold": d["hold"], "min_pause": d["min_pause"],
+            "articulation": float(d.get("articulation_gain", 1.0)),
+            "jaw_gain": float(d["jaw_gain"]) if "jaw_gain" in d else None,
+            "opening_gain": float(d["opening_gain"]) if "opening_gain" in d else None}
+    return Setting(**{**base, **kw})
+
+
+def _default(d: dict, **kw) -> Setting:
+    return _st(d, variant=d["variant"], lam=d["lam"][d["variant"]], **kw)
 
 
 METHODS = {
-    "(a) spline, full W=S^-1": lambda d: Setting(variant="full", lam=d["lam"]["full"],
-                                                 hold=d["hold"], min_pause=d["min_pause"], articulation=_g(d)),
-    "(a) spline, radius 1/r": lambda d: Setting(variant="radius", lam=d["lam"]["radius"],
-                                                hold=d["hold"], min_pause=d["min_pause"], articulation=_g(d)),
-    "(a) default, no lip seal": lambda d: Setting(variant=d["variant"],
-                                                  lam=d["lam"][d["variant"]], hold=d["hold"],
-                                                  min_pause=d["min_pause"], seal=False, articulation=_g(d)),
-    "(b) linear interpolation": lambda d: Setting(method="linear", hold=d["hold"],
-                                                  min_pause=d["min_pause"], articulation=_g(d)),
-    "(c) spline, equal weights": lambda d: Setting(variant="equal", lam=d["lam"]["equal"],
-                                                   hold=d["hold"], min_pause=d["min_pause"], articulation=_g(d)),
-    "(d) default, copied visemes": lambda d: Setting(variant=d["variant"],
-                                                     lam=d["lam"][d["variant"]], hold=d["hold"],
-                                                     min_pause=d["min_pause"], visemes="copied", articulation=_g(d)),
-    "(e) OpenFaceFX curves": lambda d: Setting(method="ofx", min_pause=d["min_pause"], articulation=_g(d)),
-    "(f) default, copied from the least similar": lambda d: Setting(
-        variant=d["variant"], lam=d["lam"][d["variant"]], hold=d["hold"],
-        min_pause=d["min_pause"], visemes="farthest", articulation=_g(d)),
-    "(g) default, the 20 viseme points only": lambda d: Setting(
-        variant=d["variant"], lam=d["lam"][d["variant"]], hold=d["hold"],
-        min_pause=d["min_pause"], visemes="visemes-only", articulation=_g(d)),
+    "(a) spline, full W=S^-1": lambda d: _st(d, variant="full", lam=d["lam"]["full"]),
+    "(a) spline, radius 1/r": lambda d: _st(d, variant="radius", lam=d["lam"]["radius"]),
+    "(a) default, no lip seal": lambda d: _default(d, seal=False),
+    "(b) linear interpolation": lambda d: _st(d, method="linear"),
+    "(c) spline, equal weights": lambda d: _st(d, variant="equal", lam=d["lam"]["equal"]),
+    "(d) default, copied visemes": lambda d: _default(d, visemes="copied"),
+    "(e) OpenFaceFX curves": lambda d: _st(d, method="ofx", hold=0.0),
+    "(f) default, copied from the least similar": lambda d: _default(d, visemes="farthest"),
+    "(g) default, the 20 viseme points only": lambda d: _default(d, visemes="visemes-only"),
 }
 
 
@@ -663,7 +701,9 @@ def main(argv=None) -> int:
         print(f"  wrote {DEFAULTS_PATH}", flush=True)
     d = animation_defaults()
     print(f"defaults: variant {d['variant']}, lambda {d['lam']}, hold {d['hold']} s, "
-          f"min-pause {d['min_pause']} s, personal shrink {d.get('personal_shrink', '-')}",
+          f"min-pause {d['min_pause']} s, personal shrink {d.get('personal_shrink', '-')}, gains "
+          f"lips {d.get('articulation_gain', 1.0):.3f} jaw {d.get('jaw_gain', '-')} opening "
+          f"{d.get('opening_gain', '-')}",
           flush=True)
     print(f"\nheld-out sentences, leave one person out ({len(persons)} folds):", flush=True)
     print(f"  {'method':<30} {'lip vertex error':>17} {'face vertex error':>18}")

@@ -100,20 +100,14 @@ class PerformanceRig:
 
     def generated_curves(self, doc) -> np.ndarray:
         """(T, 16) the curves as generated, without the animator's viseme edits."""
-        from app.model.animation.animate import (
-            apply_articulation,
-            natural_gain,
-            rest_coordinates,
-            speech_curves,
-        )
+        from app.model.animation.animate import articulate, speech_curves
         from app.model.animation.trajectory import frame_times
 
         times = frame_times(doc.start, doc.end, doc.fps)
         c = speech_curves(doc.generated_instances, self.visemes, times, variant=doc.variant,
                           lam=doc.lam, hold=doc.hold)
-        strength = natural_gain() * self.articulation * float(doc.articulation)
-        return c if strength == 1.0 else apply_articulation(c, rest_coordinates(self.space),
-                                                            strength)
+        return articulate(c, self.space, self.template,
+                          self.articulation * float(doc.articulation))
 
 
 def load_rig(project=None, character: str = "", *, progress: ProgressFn | None = None

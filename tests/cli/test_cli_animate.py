@@ -140,10 +140,14 @@ def test_animate_uses_the_projects_viseme_space(tmp_path, tsv, fake_model, templ
                "--project", str(path), "--save-as", "own"])
     assert rc == 0, capsys.readouterr().err
     doc = load_performance(Project.load(path), "own")
-    from app.model.animation.animate import natural_gain
+    from app.model.animation.animate import natural_gains
 
-    # every viseme sits at 2.0; the rest face at 0 (mean 0): the natural gain scales about it
-    assert np.allclose(doc.curves, 2.0 * natural_gain(), atol=1e-6)
+    # every viseme sits at 2.0; the rest face at 0 (mean 0): the natural gains scale about it,
+    # the jaw gain along the one mode that moves the chin, the lips' gain the others (no mode
+    # parts the inner lips, so the opening gain has no axis here)
+    lips, jaw, _ = natural_gains()
+    assert np.allclose(doc.curves[:, 0], 2.0 * jaw, atol=1e-4)
+    assert np.allclose(doc.curves[:, 1:], 2.0 * lips, atol=1e-4)
 
 
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng not installed")

@@ -43,6 +43,7 @@ SEAL_RAMP = 0.03       # s, how far outside a p b m viseme the lip seal fades
 VELARS = frozenset({"K", "G", "NG"})
 UPPER_SHARE = 0.35     # share of the lip gap the upper lip travels (as the simulator)
 ARTICULATION_RANGE = (0.5, 1.5)   # the articulation strength an animator may set (1: natural)
+AXIS_MIN_MM = 1e-4     # mm per unit coordinate: less than this along an axis is no such axis
 
 
 def check_articulation(value, what: str = "articulation strength") -> float:
@@ -59,13 +60,59 @@ def check_articulation(value, what: str = "articulation strength") -> float:
 
 
 def natural_gain() -> float:
-    """The articulation gain that strength 1 stands for: measured on the train sentences of the
-    reference library (``articulation_gain`` of ``resources/animation/defaults.json``, chosen by
-    ``benchmarks/bench_animate.py --choose`` so that the synthesis moves over the same range as
-    the speakers; a mean target per phoneme alone moves less than the tokens it averages)."""
+    """The articulation gain of the lips' motion other than opening that strength 1 stands for
+    (``articulation_gain`` of ``resources/animation/defaults.json``); see
+    :func:`natural_gains`."""
+    return natural_gains()[0]
+
+
+def natural_gains() -> tuple[float, float, float]:
+    """(lips, jaw, opening): the natural articulation gains that strength 1 stands for,
+    measured on the train sentences of the reference library (``articulation_gain``,
+    ``jaw_gain`` and ``opening_gain`` of ``resources/animation/defaults.json``, chosen by
+    ``benchmarks/bench_animate.py --choose`` so that the synthesis moves over the same range
+    of jaw drop, lip opening and protrusion as the speakers: a mean target per phoneme moves
+    less than the tokens it averages, and the dot warp loses more of the inner lips' opening
+    than of the rest). The jaw gain scales the part of the motion along the jaw axis, the
+    opening gain the part along the lips' own opening axis, the lips' gain the rest
+    (:func:`articulation_axes`). A missing gain is the lips' gain."""
     from app.model.animation.trajectory import animation_defaults
 
-    return float(animation_defaults().get("articulation_gain", 1.0))
+    d = animation_defaults()
+    lips = float(d.get("articulation_gain", 1.0))
+    return lips, float(d.get("jaw_gain", lips)), float(d.get("opening_gain", lips))
+
+
+def chin_index(template) -> int:
+    """Vertex index of the chin feature point (FP 2.10, else 2.1) of ``template``."""
+    fps = template.feature_points
+    return int(fps["2.10"] if "2.10" in fps else fps["2.1"])
+
+
+def articulation_axes(space, template) -> np.ndarray:
+    """(2, d) orthonormal Viseme Space directions: the jaw axis, along which the chin
+    (FP 2.10) drops (``-components[:, chin, 1]``, normalised), and the lips' own opening axis,
+    along which the inner lips (FP 2.2 above 2.3) part with the chin still (the gradient of
+    the inner-lip gap, orthogonal to the jaw axis). A zero row where no direction moves them
+    by more than :data:`AXIS_MIN_MM` per unit coordinate.
+
+    The coordinates are whitened (unit variance, uncorrelated over the training frames), so
+    the jaw axis is also the regression of the coordinates on the jaw drop: the part of a
+    motion along it is what goes with the jaw (the chin, and the lower lip riding on it). The
+    part orthogonal to both axes moves neither the chin nor the inner-lip gap: rounding,
+    protrusion, spreading, the lips' shape."""
+    comp = np.asarray(space.components, dtype=np.float64)
+    fps = template.feature_points
+    jaw = -comp[:, chin_index(template), 1]
+    gap = comp[:, fps["2.2"], 1] - comp[:, fps["2.3"], 1] if "2.2" in fps and "2.3" in fps \
+        else np.zeros(comp.shape[0])
+    out = np.zeros((2, comp.shape[0]))
+    for k, v in enumerate((jaw, gap)):
+        v = v - out[:k].T @ (out[:k] @ v)
+        n = float(np.linalg.norm(v))
+        if n > AXIS_MIN_MM:
+            out[k] = v / n
+    return out
 
 
 def rest_coordinates(space) -> np.ndarray:
@@ -79,15 +126,40 @@ def rest_coordinates(space) -> np.ndarray:
                            rcond=None)[0]
 
 
-def apply_articulation(curves: np.ndarray, rest: np.ndarray, strength: float) -> np.ndarray:
+def apply_articulation(curves: np.ndarray, rest: np.ndarray, strength: float,
+                       axes: np.ndarray | None = None,
+                       axis_strengths: Sequence[float] | None = None) -> np.ndarray:
     """Curves (T, d) with every deformation scaled by ``strength`` about the rest face:
     ``rest + strength * (curves - rest)`` (decoding is linear, so the skin's motion away from
-    the neutral face -- jaw drop, lip opening, rounding -- scales by exactly that factor)."""
+    the neutral face -- jaw drop, lip opening, rounding -- scales by exactly that factor).
+    With orthonormal ``axes`` (k, d) (:func:`articulation_axes`) and ``axis_strengths`` (k,),
+    the part of the motion along each axis scales by its own strength instead (the jaw drop by
+    exactly the jaw axis's)."""
     c = np.asarray(curves, dtype=np.float64)
-    if strength == 1.0:
+    if axes is None or axis_strengths is None:
+        axes, axis_strengths = np.zeros((0, c.shape[-1])), ()
+    u = np.asarray(axes, dtype=np.float64).reshape(-1, c.shape[-1])
+    gains = np.asarray(axis_strengths, dtype=np.float64).reshape(-1)
+    s = float(strength)
+    if s == 1.0 and np.all(gains == 1.0):
         return c
     r = np.asarray(rest, dtype=np.float64)
-    return r + float(strength) * (c - r)
+    out = r + s * (c - r)
+    if u.size:
+        out = out + (((c - r) @ u.T) * (gains - s)) @ u
+    return out
+
+
+def articulate(curves: np.ndarray, space, template, strength: float = 1.0) -> np.ndarray:
+    """Curves (T, d) at the natural amplitude (:func:`natural_gains`: the jaw gain along the
+    jaw axis, the opening gain along the lips' opening axis, the lips' gain elsewhere;
+    :func:`articulation_axes` of ``template``) times the animator's ``strength`` (the
+    character's times the performance's; 1 = natural), about the rest face."""
+    lips, jaw, opening = (float(strength) * g for g in natural_gains())
+    if lips == 1.0 and jaw == 1.0 and opening == 1.0:
+        return np.asarray(curves, dtype=np.float64)
+    return apply_articulation(curves, rest_coordinates(space), lips,
+                              articulation_axes(space, template), (jaw, opening))
 
 
 def speech_curves(instances: Sequence, visemes: Mapping[str, object], times: np.ndarray, *,
@@ -316,14 +388,13 @@ def animate_performance(doc, character, space, visemes: Mapping[str, object], *,
     times = frame_times(doc.start, doc.end, doc.fps)
     curves = speech_curves(instances, visemes, times, variant=doc.variant, lam=doc.lam,
                            hold=doc.hold, offsets=doc.offsets(), weights=doc.weights())
-    strength = natural_gain() * float(articulation) * float(getattr(doc, "articulation", 1.0))
-    if strength != 1.0:
-        curves = apply_articulation(curves, rest_coordinates(space), strength)
+    strength = float(articulation) * float(getattr(doc, "articulation", 1.0))
+    curves = articulate(curves, space, character, strength)
     doc.curves = curves
     meta = {"visemes": [(v.viseme, v.start, v.end) for v in instances],
             "words": [(w.text, w.start, w.end) for w in tr.phonemes.words],
             "variant": doc.variant or animation_defaults()["variant"], "performance": doc.name,
-            "articulation": strength / natural_gain()}
+            "articulation": strength}
     return build_clip(character, space, curves, times, doc.fps, tongue=tongue_curves(tr, times),
                       closure=bilabial_closure(instances, times) if seal else None,
                       emotions=doc.emotions, emotion_fields=emotion_fields,

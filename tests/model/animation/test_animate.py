@@ -128,3 +128,45 @@ def test_bad_input(template, speech):
     small = replace(template, vertices=template.vertices[:100])
     with pytest.raises(UserError, match="not on the same template"):
         build_clip(small, space, np.zeros((3, 16)), np.arange(3) / 25, 25.0)
+
+
+def test_separate_gains_scale_jaw_drop_opening_and_the_rest_on_their_own(template, speech):
+    """The jaw gain scales the chin's drop exactly, the opening gain the inner lips' parting
+    beyond what the jaw does, the lips' gain the motion that moves neither (issue 20)."""
+    from app.model.animation.animate import (
+        apply_articulation,
+        articulation_axes,
+        chin_index,
+        decode,
+        rest_coordinates,
+    )
+
+    space, vis = speech
+    axes = articulation_axes(space, template)
+    assert np.allclose(axes @ axes.T, np.eye(2), atol=1e-9)
+    tr = transcribe(_track())
+    times = np.arange(0, 1.6, 1 / 30)
+    c = speech_curves(tr.visemes, vis, times, variant="full", lam=1e-5, hold=0.0)
+    rest = rest_coordinates(space)
+    fp = template.feature_points
+    ch, iu, il = chin_index(template), fp["2.2"], fp["2.3"]
+
+    def parts(curves):
+        d = decode(space, curves) - decode(space, rest[None])
+        return d[:, ch, 1], d[:, iu, 1] - d[:, il, 1], d
+
+    chin, gap, d = parts(c)
+    assert np.ptp(chin) > 1.0 and np.ptp(gap) > 1.0
+    chin2, gap2, d2 = parts(apply_articulation(c, rest, 1.0, axes, (1.5, 1.0)))
+    assert np.allclose(chin2, 1.5 * chin, atol=1e-3)
+    # the lips' gain alone moves neither the chin nor the inner-lip gap
+    chin3, gap3, d3 = parts(apply_articulation(c, rest, 1.4, axes, (1.0, 1.0)))
+    assert np.allclose(chin3, chin, atol=1e-3) and np.allclose(gap3, gap, atol=1e-3)
+    assert np.abs(d3 - d).max() > 0.1
+    # the opening gain parts the lips further without moving the chin
+    chin4, gap4, _ = parts(apply_articulation(c, rest, 1.0, axes, (1.0, 1.3)))
+    assert np.allclose(chin4, chin, atol=1e-3)
+    assert np.ptp(gap4) > np.ptp(gap) + 0.05
+    # one strength for all is the plain scaling about the rest face
+    assert np.allclose(apply_articulation(c, rest, 1.2, axes, (1.2, 1.2)),
+                       rest + 1.2 * (c - rest))
