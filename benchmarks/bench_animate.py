@@ -246,6 +246,7 @@ class Evaluator:
 
         lips, face, per_person = [], [], {}
         ratios = {m: [] for m in sm.MEASURES}
+        spreads = {m: [] for m in sm.MEASURES}
         r_ap = []
         classes = {c: {m: [] for m in sm.MEASURES} for c in sm.CLASSES}
         truth_classes = {c: {m: [] for m in sm.MEASURES} for c in sm.CLASSES}
@@ -267,6 +268,7 @@ class Evaluator:
                 mt = self.truth_measures(p, s.id, rest)
                 for m in sm.MEASURES:
                     ratios[m].append(sm.range_ratio(ms[m], mt[m]))
+                    spreads[m].append(sm.spread_ratio(times, ms[m], mt[m], s.phones))
                 r_ap.append(sm.correlation(ms["aperture"], mt["aperture"]))
                 for c_, d in sm.class_means(times, ms, s.phones).items():
                     for m in sm.MEASURES:
@@ -286,6 +288,7 @@ class Evaluator:
                         "ratio_p10_p90": {m: [float(np.percentile(v, 10)),
                                               float(np.percentile(v, 90))]
                                           for m, v in ratios.items()},
+                        "spread": {m: float(np.median(v)) for m, v in spreads.items()},
                         "r_aperture": float(np.median(r_ap)), "classes": avg(classes),
                         "truth_classes": avg(truth_classes)})
         return out
@@ -354,15 +357,25 @@ def _ratio_miss(r: dict) -> float:
     return max(abs(np.log(max(v, 1e-6))) for v in r["ratio"].values())
 
 
-def pick(results: list[tuple[tuple, dict]]) -> tuple:
-    """The rule that combines the lip vertex error with the range ratio (issue 20): the setting
-    with the smallest lip vertex error among those whose aperture, jaw and protrusion range
-    ratios (median over the train sentences) all lie in RATIO_BAND; when none does, the one
-    whose worst ratio is nearest to 1. The error alone rewards a mouth that barely moves."""
+LIP_TIE = 0.01     # lip vertex errors within 1 % of the least are not told apart
+
+
+def pick(results: list[tuple[tuple, dict]], shrink_at: int | None = None) -> tuple:
+    """The rule that combines the lip vertex error with the range ratio (issue 20): among the
+    settings whose aperture, jaw and protrusion range ratios (median over the train sentences)
+    all lie in RATIO_BAND, those within LIP_TIE of the least lip vertex error; of those the one
+    whose personalisation is nearest to uniform weights (the least shrink, key element
+    ``shrink_at``: keep the population's articulation amplitude unless the face predicts
+    otherwise), then the least error. When none is in the band, the one whose worst ratio is
+    nearest to 1. The error alone rewards a mouth that barely moves."""
     ok = [(k, r) for k, r in results if _feasible(r)]
-    if ok:
-        return min(ok, key=lambda kr: kr[1]["lip"])[0]
-    return min(results, key=lambda kr: _ratio_miss(kr[1]))[0]
+    if not ok:
+        return min(results, key=lambda kr: _ratio_miss(kr[1]))[0]
+    least = min(r["lip"] for _, r in ok)
+    near = [(k, r) for k, r in ok if r["lip"] <= least * (1.0 + LIP_TIE)]
+    if shrink_at is None:
+        return min(near, key=lambda kr: kr[1]["lip"])[0]
+    return min(near, key=lambda kr: (kr[0][shrink_at], kr[1]["lip"]))[0]
 
 
 GAIN_LIMITS = (0.7, 2.0)
@@ -412,10 +425,14 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
        opening axis, the lips' gain on the rest (``app.model.animation.animate.
        articulation_axes``); chosen to put the jaw, aperture and protrusion ratios (median
        over the sentences) at 1, the middle of RATIO_BAND (:func:`next_gains`, corrected by
-       the measured ratios up to three times).
-    3. The five with the least lip vertex error at gain 1 are scored at their gains; of those,
-       the least lip vertex error among the ones in the band wins (:func:`pick`); when none is
-       in the band, the one whose worst ratio is nearest to 1.
+       the measured ratios).
+       Every setting is scored at the gains its ratios at gain 1 predict (ranking the settings
+       at gain 1 would favour the smoothest again, whose small motion the lip vertex error
+       rewards); the five with the least lip vertex error there are corrected further.
+    3. Of those in the band, the ones within 1 % of the least lip vertex error; among them the
+       one nearest to uniform personalisation weights (the least shrink), then the least
+       error (:func:`pick`); when none is in the band, the one whose worst ratio is nearest
+       to 1.
     """
     grid = []
     for shrink in SHRINKS:
@@ -427,22 +444,31 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
                 log(f"  full lambda {lam:.0e} hold {hold:g} shrink {shrink:g}: lip "
                     f"{r['lip']:.3f} mm, ratios " + " ".join(f"{m} {v:.2f}" for m, v in
                                                              r["ratio"].items()))
-    candidates = sorted(grid, key=lambda kr: kr[1]["lip"])
-    rescored = []
-    for (lam, hold, shrink, *_), r in candidates[:5]:
+    # every setting at the gains its ratios at gain 1 predict (ranking them at gain 1 would
+    # favour the smoothest ones again, whose small motion the lip vertex error rewards)
+    first = []
+    for (lam, hold, shrink, *_), r in grid:
         base = Setting(variant="full", lam=lam, hold=hold, shrink=shrink)
-        history = [((1.0, 1.0, 1.0), r)]
-        for _ in range(4):                 # the spans are nearly, not exactly, linear in them
+        g = next_gains([((1.0, 1.0, 1.0), r)])
+        r1 = ev.score(_gained(base, g), persons, "train")
+        first.append(((lam, hold, shrink), base, [((1.0, 1.0, 1.0), r), (g, r1)]))
+        log(f"  at gains lips {g[0]:.3f} jaw {g[1]:.3f} opening {g[2]:.3f}: lambda {lam:.0e} "
+            f"hold {hold:g} shrink {shrink:g}: lip {r1['lip']:.3f} mm, ratios "
+            + " ".join(f"{m} {v:.2f}" for m, v in r1["ratio"].items()))
+    rescored = []
+    for key, base, history in sorted(first, key=lambda x: x[2][-1][1]["lip"])[:5]:
+        for _ in range(3):                 # the spans are nearly, not exactly, linear in them
+            if _centred(history[-1][1]):
+                break
             g = next_gains(history)
             r2 = ev.score(_gained(base, g), persons, "train")
             history.append((g, r2))
-            log(f"  at gains lips {g[0]:.3f} jaw {g[1]:.3f} opening {g[2]:.3f}: lambda "
-                f"{lam:.0e} hold {hold:g} shrink {shrink:g}: lip {r2['lip']:.3f} mm, ratios "
-                + " ".join(f"{m} {v:.2f}" for m, v in r2["ratio"].items()))
-            if _centred(r2):
-                break
-        rescored.append(((lam, hold, shrink, *g), r2))
-    lam_f, hold, shrink, *gains = pick(rescored) if rescored else pick(grid)
+            log(f"  again at gains lips {g[0]:.3f} jaw {g[1]:.3f} opening {g[2]:.3f}: lambda "
+                f"{key[0]:.0e} hold {key[1]:g} shrink {key[2]:g}: lip {r2['lip']:.3f} mm, "
+                "ratios " + " ".join(f"{m} {v:.2f}" for m, v in r2["ratio"].items()))
+        g, r2 = history[-1]
+        rescored.append(((*key, *g), r2))
+    lam_f, hold, shrink, *gains = pick(rescored or grid, shrink_at=2)
     gains = tuple(gains)
     best = {"full": lam_f}
     table = {"full": [[k[0], k[1], k[2], r["lip"], r["ratio"]] for k, r in grid],
@@ -471,10 +497,10 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
     return {"variant": variant, "lam": best, "hold": hold, "min_pause": min_pause,
             "personal_shrink": shrink, "articulation_gain": gains[0], "jaw_gain": gains[1],
             "opening_gain": gains[2],
-            "train_lip_mm": {"rule": "least lip vertex error with all range ratios in "
-                                     f"{RATIO_BAND}; each setting at the gains (lips, jaw, "
-                                     "opening) that put the protrusion, jaw and aperture "
-                                     "ratios at 1",
+            "train_lip_mm": {"rule": f"all range ratios in {RATIO_BAND}, each setting at the "
+                                     "gains (lips, jaw, opening) that put the protrusion, jaw "
+                                     "and aperture ratios at 1; within 1 % of the least lip "
+                                     "vertex error, the least personalisation shrink",
                              **table, "min_pause": dict(zip(map(str, pauses), ps))}}
 
 
@@ -713,6 +739,7 @@ def main(argv=None) -> int:
         table[name] = r
         print(f"  {name:<44} {r['lip']:7.3f} mm {r['face']:7.3f} mm   range ratio "
               + " ".join(f"{m} {v:.2f}" for m, v in r["ratio"].items())
+              + "   phone spread " + " ".join(f"{v:.2f}" for v in r["spread"].values())
               + f"   r(aperture) {r['r_aperture']:.2f}", flush=True)
     print_classes(table)
     default = "(a) spline, full W=S^-1" if d["variant"] == "full" else "(a) spline, radius 1/r"

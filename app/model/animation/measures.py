@@ -15,7 +15,8 @@ From skins (T, n, 3) mm on a template with the MPEG-4 feature points:
 :func:`phone_class` sorts ARPAbet phones into the classes the issue reports (bilabial, open,
 rounded, labiodental, other); :func:`class_means` averages a measure over the middle third of
 every phone of a class; :func:`range_ratio` compares the 5th-95th percentile spans of two
-curves. Units: mm, s.
+curves, :func:`spread_ratio` the spreads of the phones' middle-third means (how distinctly
+neighbouring phones differ). Units: mm, s.
 """
 
 from __future__ import annotations
@@ -110,6 +111,22 @@ def class_means(times: np.ndarray, measures: Mapping[str, np.ndarray],
         for name, curve in measures.items():
             out[c][name].append(float(np.mean(np.asarray(curve)[m])))
     return out
+
+
+def phone_spread(times: np.ndarray, curve: np.ndarray,
+                 phones: Iterable[tuple[str, float, float]]) -> float:
+    """The standard deviation, over the non-silent phones, of the curve's mean in the middle
+    third of each phone: how distinctly the phones differ from each other (a curve that keeps
+    the sentence's span but blurs neighbouring phones into each other scores less)."""
+    v = [x for _, x in phone_values(times, curve, phones)]
+    return float(np.std(v)) if len(v) > 1 else float("nan")
+
+
+def spread_ratio(times: np.ndarray, synth: np.ndarray, truth: np.ndarray,
+                 phones: Sequence[tuple[str, float, float]]) -> float:
+    """phone_spread(synth) / phone_spread(truth) (see :func:`phone_spread`)."""
+    t = phone_spread(times, truth, phones)
+    return phone_spread(times, synth, phones) / t if t > 1e-9 else float("nan")
 
 
 def span(x: np.ndarray) -> float:
