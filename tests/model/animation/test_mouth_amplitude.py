@@ -69,14 +69,15 @@ def animate(face, track, articulation=1.0):
 def _missed(text, measure, measured):
     return pytest.param(text, measure, marks=pytest.mark.xfail(
         strict=True, reason=f"issue 20 target missed: {measure} contrasts {measured} mm (the "
-                            "library's own speakers coarticulate /l/ /k/ /s/ with the vowel)"))
+                            "library's own speakers coarticulate /l/ /k/ /s/ with the vowel: "
+                            "the default face's own simulated speech makes 0.2-1.7 mm there)"))
 
 
-CASES = [("sa sa sa sa", "jaw"), _missed("sa sa sa sa", "aperture", "3.2-4.4"),
+CASES = [("sa sa sa sa", "jaw"), _missed("sa sa sa sa", "aperture", "2.0-4.4"),
          ("ba ba ba ba", "jaw"), ("ba ba ba ba", "aperture"),
-         _missed("la la la la", "jaw", "2.4-4.3"), _missed("la la la la", "aperture", "2.5-5.6"),
-         _missed("pa ta ka pa ta ka", "jaw", "2.7-5.2"),
-         _missed("pa ta ka pa ta ka", "aperture", "1.3-3.5")]
+         _missed("la la la la", "jaw", "1.5-3.5"), _missed("la la la la", "aperture", "1.6-6.1"),
+         _missed("pa ta ka pa ta ka", "jaw", "1.4-3.8"),
+         _missed("pa ta ka pa ta ka", "aperture", "-0.1-2.3")]
 
 
 @pytest.mark.parametrize("text,measure", CASES)
