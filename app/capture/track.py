@@ -18,7 +18,10 @@ Per frame t (K dots, positions in px, (u, v)):
    jump against the neighbours' motion, a turned-over triangle of the layout, two dots on one
    blob); a dot that fails is *doubtful*, and stays so while it is followed from a doubtful
    sample. With ``repair`` on too, the doubtful dots are re-assigned to the frame's blobs under
-   their neighbours' motion (nearest first, one blob each); the ones without a blob are lost.
+   their neighbours' motion (nearest first, one blob each); the ones without a blob are lost;
+   before the checks, a dot that Lucas-Kanade pulled onto an edge is put back on its blob
+   (``IdentityChecker.rescue``), and a tracked sample whose patch no longer looks like its start
+   patch is shown doubtful (``IdentityChecker.looks_doubtful``).
    With ``check`` off, of two dots closer than a radius the one that moved more fails;
 4. with neighbour help on, a failed dot is *predicted*: the affine map that carries its
    neighbours (the ``n_neighbours`` nearest dots on the neutral face, tracked both at the dot's
@@ -140,6 +143,7 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
     pos = np.full((T, k, 2), np.nan)
     flags = np.zeros((T, k), np.uint8)
     doubt_log = np.zeros((T, k), bool)            # check without repair: flags set at the end
+    doubt_look = np.zeros((T, k), bool)           # tracked, but not looking like the dot
     graph_pts = neutral if neutral is not None else np.where(np.isfinite(p0), p0, 0.0)
     nbrs = neighbour_graph(graph_pts, min(st.n_neighbours, k - 1))
     lk = _lk_settings(st)
@@ -169,11 +173,15 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
         _predict(pos, flags, 0, ~found & (last_good < 0), nbrs, last_good)
     prev_g = g
 
-    def accept(ix, q):
-        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok."""
+    def appearance(ix, q):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok, NCC."""
         qq, con, okq = meas.refine(q)
         nc = ncc(meas.patches(qq), ref_patch[ix])
-        return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc)
+        return qq, okq & (con >= st.min_contrast_share * ref_contrast[ix]) & (nc >= st.min_ncc), nc
+
+    def accept(ix, q):
+        """Appearance checks of candidate positions q (n, 2) for dots ix: refined, ok."""
+        return appearance(ix, q)[:2]
 
     for t in range(1, T):
         if cancelled is not None and cancelled():
@@ -191,10 +199,13 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
             good[idx] = ok_lk
         if good.any():
             gi = np.flatnonzero(good)
-            q, passed = accept(gi, new[gi])
+            q, passed, nc = appearance(gi, new[gi])
             passed &= np.linalg.norm(q - new[gi], axis=1) < 1.5 * r
             new[gi] = q
             good[gi] = passed
+            if st.check and st.repair:      # a dot pulled off by an edge: back onto its blob
+                checker.rescue(meas, pos[t - 1], new, good, gi, nc, appearance, ref_patch,
+                               lost=fl == PREDICTED)
         unsure = np.zeros(k, bool)
         if st.check:
             # where the dots lost at t-1 should be now: moved with their neighbours
@@ -245,10 +256,12 @@ def track_dots(source, start_positions: np.ndarray, names, *, neutral: np.ndarra
                     flags[t, bad] = PREDICTED
                     pos[t, bad] = guess[bad]
                     last_good[bad] = last_before[bad]
+        if st.check:                        # tracked, but no longer looking like its dot
+            doubt_look[t] = checker.looks_doubtful(meas, pos, flags, t, ref_patch, TRACKED)
         prev_g = g
         if progress is not None and (t % 10 == 0 or t == T - 1):
             progress(t / max(T - 1, 1), f"frame {start + t} of {stop}")
-    flags[doubt_log & (flags == TRACKED)] = DOUBTFUL
+    flags[(doubt_log | doubt_look) & (flags == TRACKED)] = DOUBTFUL
     fps = float(getattr(source, "fps", 25.0)) if source is not None else 25.0
     return Tracks(pos, flags, np.asarray(names).astype(str), fps, start)
 
