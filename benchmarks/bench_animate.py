@@ -305,13 +305,19 @@ RATIO_BAND = (0.9, 1.1)
 
 
 def _feasible(r: dict) -> bool:
-    """All three range ratios (median over the sentences) inside RATIO_BAND."""
-    return all(RATIO_BAND[0] <= v <= RATIO_BAND[1] for v in r["ratio"].values())
+    """All three range ratios (median over the sentences) inside RATIO_BAND, and no phone
+    spread ratio below it (where measured): the phones told apart at least as well as the
+    band allows (the smoothest settings keep the sentence's span but blur neighbouring phones,
+    which the lip vertex error rewards)."""
+    return all(RATIO_BAND[0] <= v <= RATIO_BAND[1] for v in r["ratio"].values()) and \
+        all(v >= RATIO_BAND[0] for v in r.get("spread", {}).values())
 
 
 def _ratio_miss(r: dict) -> float:
-    """How far the worst range ratio is from 1 (in log terms)."""
-    return max(abs(np.log(max(v, 1e-6))) for v in r["ratio"].values())
+    """How far the worst range ratio (or phone spread ratio below 1) is from 1 (in log
+    terms)."""
+    low = [min(v, 1.0) for v in r.get("spread", {}).values()]
+    return max(abs(np.log(max(v, 1e-6))) for v in list(r["ratio"].values()) + low)
 
 
 LIP_TIE = 0.01     # lip vertex errors within 1 % of the least are not told apart
@@ -385,8 +391,10 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
        the measured ratios).
        Every setting is scored at the gains its ratios at gain 1 predict (ranking the settings
        at gain 1 would favour the smoothest again, whose small motion the lip vertex error
-       rewards); the five with the least lip vertex error there are corrected further.
-    3. Of those in the band, the ones within 1 % of the least lip vertex error; among them the
+       rewards); the five with the least lip vertex error there among those whose phone spread
+       ratios are at least 0.9 of their range ratios are corrected further.
+    3. Of those in the band (range ratios in it, phone spread ratios not below it), the ones
+       within 1 % of the least lip vertex error; among them the
        one nearest to uniform personalisation weights (the least shrink), then the least
        error (:func:`pick`); when none is in the band, the one whose worst ratio is nearest
        to 1.
@@ -411,9 +419,14 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
         first.append(((lam, hold, shrink), base, [((1.0, 1.0, 1.0), r), (g, r1)]))
         log(f"  at gains lips {g[0]:.3f} jaw {g[1]:.3f} opening {g[2]:.3f}: lambda {lam:.0e} "
             f"hold {hold:g} shrink {shrink:g}: lip {r1['lip']:.3f} mm, ratios "
-            + " ".join(f"{m} {v:.2f}" for m, v in r1["ratio"].items()))
+            + " ".join(f"{m} {v:.2f}" for m, v in r1["ratio"].items())
+            + ", spread " + " ".join(f"{v:.2f}" for v in r1["spread"].values()))
     rescored = []
-    for key, base, history in sorted(first, key=lambda x: x[2][-1][1]["lip"])[:5]:
+    def promising(r):      # phones told apart well enough once the spans are at 1
+        return all(r["spread"][m] >= RATIO_BAND[0] * r["ratio"][m] for m in r["ratio"])
+
+    ranked = sorted(first, key=lambda x: (not promising(x[2][-1][1]), x[2][-1][1]["lip"]))
+    for key, base, history in ranked[:5]:
         for _ in range(3):                 # the spans are nearly, not exactly, linear in them
             if _centred(history[-1][1]):
                 break
@@ -422,7 +435,8 @@ def choose(ev: Evaluator, persons, log=print) -> dict:
             history.append((g, r2))
             log(f"  again at gains lips {g[0]:.3f} jaw {g[1]:.3f} opening {g[2]:.3f}: lambda "
                 f"{key[0]:.0e} hold {key[1]:g} shrink {key[2]:g}: lip {r2['lip']:.3f} mm, "
-                "ratios " + " ".join(f"{m} {v:.2f}" for m, v in r2["ratio"].items()))
+                "ratios " + " ".join(f"{m} {v:.2f}" for m, v in r2["ratio"].items())
+                + ", spread " + " ".join(f"{v:.2f}" for v in r2["spread"].values()))
         g, r2 = history[-1]
         rescored.append(((*key, *g), r2))
     lam_f, hold, shrink, *gains = pick(rescored or grid, shrink_at=2)
