@@ -8,8 +8,11 @@ the curves follow the pointer -- and pushes one undo step on release; a slider d
 commands that merge into one step.
 
 One :class:`~app.model.animation.playback.Playback` owns the current time; the viewer, the timeline and
-the inspector follow it. Playback runs on the wall clock (a timer polls it), so frames are
-dropped rather than the performance slowed down when drawing is late.
+the inspector follow it. Playback runs on the wall clock: a timer fires when the next frame is
+due, and the frame is drawn there and then (one render, and one window update together with the
+timeline's playhead), so a frame is dropped -- the latest one shown instead -- only when drawing
+took longer than a frame. ``frames_shown`` (drawn while playing) against ``playback.frames_due``
+(the frames the clock passed) counts the dropped ones.
 
 Shortcuts (also in the Shortcuts dialog): Space play/pause, Left/Right one frame, Shift+Left/
 Right ten frames, Home/End, L loop the selected visemes, Delete (emotion keys; visemes back to
@@ -19,7 +22,6 @@ as generated), Ctrl+C / Ctrl+V copy and paste a viseme's edit, F fit the timelin
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -40,12 +42,13 @@ from app.model.animation.playback import Playback
 from app.model.common.commands import SetValue
 from app.views.animate_jobs import SHORTCUTS, export_job, generate_job, load_rig_job
 from app.views.animate_layout import SLIDER_RANGE, SLIDER_STEPS, build_ui
+from app.views.animate_playback import PlaybackDriver
 from app.views.animate_sound import SoundFollower
 from app.views.undo import push
 from app.views.workers import run_with_progress
 
 
-class AnimateTab(SoundFollower, QWidget):
+class AnimateTab(PlaybackDriver, SoundFollower, QWidget):
     """The Animate tab of ``window`` (a MainWindow: ``viewer``, ``project``, ``undo_stack``)."""
 
     def __init__(self, window):
@@ -71,10 +74,10 @@ class AnimateTab(SoundFollower, QWidget):
         self._drag_id = 0
         self._clipboard = None
         self.frame_times_ms: list[float] = []         # draw time per shown frame (benchmarks)
-        self._timer = QTimer(self)
+        self._timer = QTimer(self)                   # fires when the next frame is due
         self._timer.setTimerType(Qt.PreciseTimer)
-        self._timer.setInterval(4)
-        self._timer.timeout.connect(self.playback.tick)
+        self._timer.setSingleShot(True)
+        self._timer.timeout.connect(self._tick)
         self._redraw = QTimer(self)                  # coalesces redraws of edits and drags
         self._redraw.setSingleShot(True)
         self._redraw.setInterval(0)
@@ -373,51 +376,6 @@ class AnimateTab(SoundFollower, QWidget):
         self.timeline.edited_curves = doc.curves
         self._shown_frame = -1
         self._redraw.start()
-
-    def _show_frame(self, frame: int) -> None:
-        """The face of ``frame`` in the viewer (now; edits ask for it through ``_redraw``, so
-        that a burst of them draws once)."""
-        self._redraw.stop()
-        if self.clip is None or frame == self._shown_frame or not self.window.owns_view(self):
-            return
-        t0 = time.perf_counter()
-        frame = min(frame, self.clip.n_frames - 1)
-        viewer = self.window.viewer
-        if viewer.template is not self.clip.character:
-            viewer.set_template(self.clip.character)
-        set_frame = getattr(viewer, "set_frame", None)
-        if set_frame is not None:
-            set_frame(self.clip.frame(frame))
-        else:
-            viewer.set_skin(self.clip.skin(frame))
-        self._shown_frame = frame
-        self.frame_times_ms.append(1000 * (time.perf_counter() - t0))
-
-    def enter_view(self) -> None:
-        """This tab became current: the performance's face at the playhead comes back."""
-        self._shown_frame = -1
-        self._show_frame(self.playback.frame)
-
-    def leave_view(self) -> None:
-        """Another tab takes the view: playback stops (it would draw nowhere)."""
-        self.playback.pause()
-        self._shown_frame = -1
-
-    def _on_time_change(self, t: float, frame: int) -> None:
-        n = self.playback.n_frames
-        self.time_label.setText(f"{t:6.3f} s · frame {frame + 1} / {n}")
-        self._show_frame(frame)
-        self._follow_with_sound(t)
-
-    def _on_play_state(self, playing: bool) -> None:
-        self.play_button.setText("Pause" if playing else "Play")
-        if playing:
-            self._timer.start()
-            self._start_sound(self.playback.time)
-        else:
-            self._timer.stop()
-            if self.sound is not None:
-                self.sound.stop()
 
     def _on_snap_change(self, on: bool) -> None:
         self.timeline.snap = on

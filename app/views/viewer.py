@@ -9,8 +9,10 @@ The Parts menu toggles each separate object (eyes, lashes, teeth, gums, tongue).
 Drawing is in place (:class:`app.render.head.HeadActor`): a new shape rewrites the point arrays of
 the existing actors, a toggle flips an actor property, a template seen before is shown from a
 cache; every change asks for one render, made when the event loop next runs (so several changes
-made together cost one render). Keys typed in the 3D view go to the application's shortcuts only,
-never to VTK's built-in key bindings.
+made together cost one render) or at once by :meth:`HeadViewer.flush` -- the jaw slider and the
+Animate tab's frames do that, so that the face and the widgets changed with it reach the screen
+in one window update. Keys typed in the 3D view go to the application's shortcuts only, never to
+VTK's built-in key bindings.
 """
 
 from __future__ import annotations
@@ -216,14 +218,19 @@ class HeadViewer(QWidget):
         return (self.plotter.render_window is not None
                 and not getattr(self.plotter, "_closed", False) and self.plotter.isVisible())
 
-    def flush(self) -> None:
-        """Render a pending change now (otherwise it is rendered when the event loop runs)."""
+    def flush(self) -> bool:
+        """Render a pending change now (otherwise it is rendered when the event loop runs).
+        Returns True when it rendered (False: nothing was pending, or the view is hidden or
+        closed)."""
+        if not self._render_timer.isActive():
+            return False
         self._render_timer.stop()
         if not self._can_render():
-            return
+            return False
         self.render_count += 1
         self.plotter._render()
         self._refine_timer.start()
+        return True
 
     def _render_refined(self) -> None:
         """Draw the unchanged view once more, anti-aliased."""
@@ -354,6 +361,9 @@ class HeadViewer(QWidget):
     def _on_jaw_change(self, value: int) -> None:
         self.jaw_label.setText(f"Jaw {value / 10.0:.1f}°")
         self._apply_pose()
+        # drawn now: the new face and the new label reach the screen in one window update
+        # (a render left to the event loop comes after Qt has shown the label: two updates)
+        self.flush()
         self.jaw_changed.emit(self.jaw_angle())
 
     # ------------------------------------------------------------------ camera

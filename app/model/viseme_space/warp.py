@@ -22,6 +22,11 @@ The dots' centres are the same for every frame of a person, so the warp is one l
 ``(n, K)`` from dot displacements to vertex displacements, computed once per person
 (:class:`DotWarp`); warping a frame is a matrix product.
 
+No dot sits on the inner lip, so the warp alone misses how it rolls out as the mouth opens and
+folds into the contact as the lips press (the open-vowel aperture comes out 0.68-0.90x the true
+skin's); :attr:`DotWarp.lips` adds the inner-lip correction learned from the reference library
+(:mod:`app.model.viseme_space.lip_model`) to every warped frame.
+
 :func:`remove_head_motion` takes dots in the studio (or camera) frame to the head frame of the
 neutral face by a robust rigid alignment (iteratively reweighted Kabsch on the dots far from the
 mouth first, then on every dot with Geman-McClure weights).
@@ -31,7 +36,7 @@ Units: mm. Axes: x to the person's left, y up, z forward.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -113,6 +118,13 @@ class DotWarp:
     #: for :meth:`without` and :meth:`loo_residuals` (None on a warp made elsewhere)
     system_inverse: np.ndarray | None = None
     evaluation: np.ndarray | None = None
+    #: the inner-lip correction added to every warped frame
+    #: (:class:`app.model.viseme_space.lip_model.LipCorrection`), or None: the plain RBF warp
+    lips: object | None = None
+
+    def with_lips(self, correction) -> DotWarp:
+        """The same warp with the inner-lip ``correction`` (None: the plain RBF warp)."""
+        return replace(self, lips=correction)
 
     @property
     def n_dots(self) -> int:
@@ -141,7 +153,7 @@ class DotWarp:
         k = int(keep.sum())
         return DotWarp(neutral=self.neutral, neutral_dots=self.neutral_dots[keep],
                        matrix=ev @ red[:, :k], anchors=self.anchors, system_inverse=red,
-                       evaluation=ev)
+                       evaluation=ev, lips=self.lips)
 
     def loo_residuals(self, dots: np.ndarray) -> np.ndarray:
         """(..., K, 3) mm: each dot's displacement minus what the warp of all the other dots
@@ -172,8 +184,10 @@ class DotWarp:
         lead = disp.shape[:-2]
         flat = np.moveaxis(disp.reshape((-1,) + self.neutral_dots.shape), 0, 1)  # (K, F, 3)
         out = self.matrix @ flat.reshape(self.n_dots, -1)                 # one product
-        return np.moveaxis(out.reshape(len(self.matrix), -1, 3), 1, 0).reshape(
-            lead + (len(self.matrix), 3))
+        out = np.moveaxis(out.reshape(len(self.matrix), -1, 3), 1, 0)
+        if self.lips is not None:
+            out = self.lips.apply(out)
+        return out.reshape(lead + (len(self.matrix), 3))
 
     def skin(self, dots: np.ndarray) -> np.ndarray:
         """(..., K, 3) dots -> (..., n, 3) mm warped skin."""
@@ -203,17 +217,19 @@ def make_dot_warp(template, neutral: np.ndarray, neutral_dots: np.ndarray,
         raise UserError(f"need at least 5 neutral dots with a side value each (got {c.shape})")
     if not (np.all(np.isfinite(v)) and np.all(np.isfinite(c))):
         raise UserError("the neutral face or its dots contain NaN or infinite coordinates")
+    from scipy.spatial.distance import cdist
+
     side = lip_side(template)
     K = c.shape[0]
     # fixed anchors: vertices far from every dot, spread out by farthest-point sampling
-    dist = np.sqrt(((v[:, None, :] - c[None, :, :]) ** 2).sum(-1)).min(axis=1)
+    dist = cdist(v, c).min(axis=1)
     far = np.nonzero(dist > anchor_distance_mm)[0]
     anchors = far[_farthest_points(v[far], n_anchors)] if len(far) and n_anchors > 0 else \
         np.zeros(0, dtype=np.int64)
     centres = np.vstack([np.column_stack([c, lip_gap_mm * s_dot]),
                          np.column_stack([v[anchors], lip_gap_mm * side[anchors]])])
     m = len(centres)
-    phi = _kernel(np.sqrt(((centres[:, None, :] - centres[None, :, :]) ** 2).sum(-1)), kernel)
+    phi = _kernel(cdist(centres, centres), kernel)
     phi[np.arange(K), np.arange(K)] += float(smoothing)
     poly = np.column_stack([np.ones(m), centres[:, :3]])             # (m, 4)
     q = poly.shape[1]
@@ -222,20 +238,18 @@ def make_dot_warp(template, neutral: np.ndarray, neutral_dots: np.ndarray,
     system[:m, m:] = poly
     system[m:, :m] = poly.T
     pts = np.column_stack([v, lip_gap_mm * side])
-    e = _kernel(np.sqrt(((pts[:, None, :] - centres[None, :, :]) ** 2).sum(-1)), kernel)  # (n, m)
+    e = _kernel(cdist(pts, centres), kernel)                                 # (n, m)
     evaluation = np.hstack([e, np.column_stack([np.ones(len(v)), v])])     # (n, m + q)
-    # matrix = evaluation @ inv(system)[:, :K]; solve the transposed system (system symmetric)
-    rhs = np.zeros((m + q, K))
-    rhs[np.arange(K), np.arange(K)] = 1.0
+    # matrix = evaluation @ inv(system)[:, :K]; the whole inverse is kept for leaving dots out
     try:
-        coef = np.linalg.solve(system, rhs)                             # (m + q, K)
+        inverse = np.linalg.inv(system)
     except np.linalg.LinAlgError as err:
         raise UserError(f"the dots do not define a warp ({err}); are several dots at the same "
                         "place?") from None
-    # the whole inverse (the first K columns are coef) for leaving dots out later
-    inverse = np.linalg.inv(system)
-    return DotWarp(neutral=v, neutral_dots=c, matrix=evaluation @ coef, anchors=anchors,
-                   system_inverse=inverse, evaluation=evaluation)
+    if not np.all(np.isfinite(inverse)):
+        raise UserError("the dots do not define a warp; are several dots at the same place?")
+    return DotWarp(neutral=v, neutral_dots=c, matrix=evaluation @ inverse[:, :K],
+                   anchors=anchors, system_inverse=inverse, evaluation=evaluation)
 
 
 # ----------------------------------------------------------------------------- head motion
