@@ -70,14 +70,14 @@ def _missed(text, measure, measured):
     return pytest.param(text, measure, marks=pytest.mark.xfail(
         strict=True, reason=f"issue 20 target missed: {measure} contrasts {measured} mm (the "
                             "library's own speakers coarticulate /l/ /k/ /s/ with the vowel: "
-                            "the default face's own simulated speech makes 0.2-1.7 mm there)"))
+                            "the default face's own simulated speech makes 0.2-0.7 mm there)"))
 
 
 CASES = [("sa sa sa sa", "jaw"), ("sa sa sa sa", "aperture"),
          ("ba ba ba ba", "jaw"), ("ba ba ba ba", "aperture"),
-         _missed("la la la la", "jaw", "2.4-4.3"), _missed("la la la la", "aperture", "2.9-6.0"),
-         _missed("pa ta ka pa ta ka", "jaw", "2.7-5.2"),
-         _missed("pa ta ka pa ta ka", "aperture", "2.2-4.5")]
+         _missed("la la la la", "jaw", "2.1-3.9"), _missed("la la la la", "aperture", "2.6-5.7"),
+         _missed("pa ta ka pa ta ka", "jaw", "2.4-4.7"),
+         _missed("pa ta ka pa ta ka", "aperture", "2.0-4.0")]
 
 
 @pytest.mark.parametrize("text,measure", CASES)
