@@ -102,3 +102,17 @@ def small_space():
     lib = build_library(load_builtin_template(), n_faces=10, n_reference=4,
                         texture_size=(32, 32))
     return build_face_space(population_from_library(lib, texture_size=32))
+
+
+def open_head_viewer(qapp, template):
+    """A shown 640 x 560 3D viewer with ``template`` in it, closed afterwards (for fixtures)."""
+    from app.views.viewer import HeadViewer
+
+    v = HeadViewer()
+    v.resize(640, 560)
+    v.show()
+    qapp.processEvents()
+    v.set_template(template)
+    yield v
+    v.close()
+    v.deleteLater()

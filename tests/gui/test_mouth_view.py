@@ -7,19 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.views.viewer import HeadViewer
+from tests.gui.conftest import open_head_viewer
 
 
 @pytest.fixture
 def viewer(qapp, template):
-    v = HeadViewer()
-    v.resize(640, 560)
-    v.show()
-    qapp.processEvents()
-    v.set_template(template)
-    yield v
-    v.close()
-    v.deleteLater()
+    yield from open_head_viewer(qapp, template)
 
 
 def _pixel(v, point) -> tuple[int, int]:

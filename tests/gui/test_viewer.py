@@ -10,19 +10,12 @@ import numpy as np
 import pytest
 from PySide6.QtCore import Qt
 
-from app.views.viewer import HeadViewer
+from tests.gui.conftest import open_head_viewer
 
 
 @pytest.fixture(scope="module")
 def shared_viewer(qapp, template):
-    v = HeadViewer()
-    v.resize(640, 560)
-    v.show()
-    qapp.processEvents()
-    v.set_template(template)
-    yield v
-    v.close()
-    v.deleteLater()
+    yield from open_head_viewer(qapp, template)
 
 
 @pytest.fixture
