@@ -180,8 +180,8 @@ class HeadActor:
         # the inside of the mouth: per-vertex colours (the cavity darkening towards the throat,
         # the teeth off-white with a gum band) that multiply the texture or the plain colour
         shading = interior_shading(template, SKIN_COLOR)
-        self.skin.point_data["shade_texture"] = _rgb8(shading.skin_shade)
-        self.skin.point_data["shade_plain"] = _rgb8(shading.skin_plain * np.asarray(SKIN_COLOR))
+        self.skin.point_data["shade_texture"] = rgb8(shading.skin_shade)
+        self.skin.point_data["shade_plain"] = rgb8(shading.skin_plain * np.asarray(SKIN_COLOR))
         p = self._skin.prop
         p.SetSpecular(0.08)
         p.SetAmbient(0.12)
@@ -216,16 +216,10 @@ class HeadActor:
                 # no pupil part (the ICT model: its iris lies behind an opaque-drawn cornea):
                 # pupil and iris painted on the eyeball, as the capture studio does
                 surf.mesh.point_data["rgb"] = eyeball_colors(surf.mesh.points).astype(np.uint8)
-                surf.mapper.SetScalarModeToUsePointFieldData()
-                surf.mapper.SelectColorArray("rgb")
-                surf.mapper.SetColorModeToDirectScalars()
-                surf.mapper.ScalarVisibilityOn()
+                use_point_colors(surf.mapper, "rgb")
             elif name in shading.parts:
-                surf.mesh.point_data["rgb"] = _rgb8(shading.parts[name] * np.asarray(part.color))
-                surf.mapper.SetScalarModeToUsePointFieldData()
-                surf.mapper.SelectColorArray("rgb")
-                surf.mapper.SetColorModeToDirectScalars()
-                surf.mapper.ScalarVisibilityOn()
+                surf.mesh.point_data["rgb"] = rgb8(shading.parts[name] * np.asarray(part.color))
+                use_point_colors(surf.mapper, "rgb")
             else:
                 prop.SetColor(part.color)
             prop.SetSpecular(0.3 if "eye" in name else 0.1)
@@ -234,10 +228,7 @@ class HeadActor:
             material = TEETH_MATERIAL if name.endswith("teeth") else (
                 SOFT_MATERIAL if name in shading.parts else None)
             if material is not None:
-                prop.SetAmbient(material["ambient"])
-                prop.SetDiffuse(material["diffuse"])
-                prop.SetSpecular(material["specular"])
-                prop.SetSpecularPower(material["specular_power"])
+                apply_material(prop, material)
             if part.opacity < 1.0:
                 # see-through cards (eyelashes) must not hide what lies behind them in depth
                 prop.BackfaceCullingOff()
@@ -309,9 +300,7 @@ class HeadActor:
         sp_.SetEdgeVisibility(self._wireframe)
         m = self._skin.mapper
         if not self._scalars_on:  # the mouth's colours (a heat map sets its own array)
-            m.SetScalarModeToUsePointFieldData()
-            m.SelectColorArray("shade_texture" if tex else "shade_plain")
-            m.SetColorModeToDirectScalars()
+            use_point_colors(m, "shade_texture" if tex else "shade_plain")
         m.SetScalarVisibility(True)
         self.scalar_bar.SetVisibility(vis and self._scalars_on)
         for name, surf in self._parts.items():
@@ -456,9 +445,27 @@ class HeadActor:
                 surf.set_points(new)
 
 
-def _rgb8(colors: np.ndarray) -> np.ndarray:
+def rgb8(colors: np.ndarray) -> np.ndarray:
     """(n, 3) colours 0..1 -> uint8 0..255 (a VTK direct-colour array)."""
     return np.clip(np.round(np.asarray(colors) * 255.0), 0, 255).astype(np.uint8)
+
+
+def use_point_colors(mapper, array: str) -> None:
+    """Draw ``mapper``'s mesh in its uint8 point array ``array`` as they are (no lookup table;
+    a texture multiplies them)."""
+    mapper.SetScalarModeToUsePointFieldData()
+    mapper.SelectColorArray(array)
+    mapper.SetColorModeToDirectScalars()
+    mapper.ScalarVisibilityOn()
+
+
+def apply_material(prop, material: dict) -> None:
+    """Set ``prop``'s ambient, diffuse and specular terms from ``material``
+    (:data:`TEETH_MATERIAL`, :data:`SOFT_MATERIAL`)."""
+    prop.SetAmbient(material["ambient"])
+    prop.SetDiffuse(material["diffuse"])
+    prop.SetSpecular(material["specular"])
+    prop.SetSpecularPower(material["specular_power"])
 
 
 def _fp_key(name: str):

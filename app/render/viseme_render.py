@@ -13,7 +13,16 @@ import numpy as np
 import pyvista as pv
 
 from app.model.head.interior import interior_shading
-from app.render.head import SKIN_COLOR, SOFT_MATERIAL, TEETH_MATERIAL, VIEWS, quad_polydata
+from app.render.head import (
+    SKIN_COLOR,
+    SOFT_MATERIAL,
+    TEETH_MATERIAL,
+    VIEWS,
+    apply_material,
+    quad_polydata,
+    rgb8,
+    use_point_colors,
+)
 
 HEAT_CMAP = "YlOrRd"   # light (no motion) to dark red (most motion)
 
@@ -59,24 +68,15 @@ def add_face(plotter, template, skin: np.ndarray, *, neutral: np.ndarray | None 
                                       opacity=part.opacity)
             if name in shading.parts:
                 _direct_colors(pactor, pmesh, shading.parts[name] * np.asarray(part.color))
-                material = TEETH_MATERIAL if name.endswith("teeth") else SOFT_MATERIAL
-                prop = pactor.GetProperty()
-                prop.SetAmbient(material["ambient"])
-                prop.SetDiffuse(material["diffuse"])
-                prop.SetSpecular(material["specular"])
-                prop.SetSpecularPower(material["specular_power"])
+                apply_material(pactor.GetProperty(),
+                               TEETH_MATERIAL if name.endswith("teeth") else SOFT_MATERIAL)
     return {"skin": actor, "mesh": mesh}
 
 
 def _direct_colors(actor, mesh, colors: np.ndarray) -> None:
     """Draw ``mesh`` in the (n, 3) per-vertex ``colors`` (0..1; a texture multiplies them)."""
-    mesh.point_data["mouth_rgb"] = np.clip(np.round(np.asarray(colors) * 255.0), 0,
-                                           255).astype(np.uint8)
-    m = actor.GetMapper()
-    m.SetScalarModeToUsePointFieldData()
-    m.SelectColorArray("mouth_rgb")
-    m.SetColorModeToDirectScalars()
-    m.ScalarVisibilityOn()
+    mesh.point_data["mouth_rgb"] = rgb8(colors)
+    use_point_colors(actor.GetMapper(), "mouth_rgb")
 
 
 def face_view(plotter, template, view: str = "front", height_mm: float = 170.0) -> None:
