@@ -54,10 +54,6 @@ class FrameMeasure:
         return self._flat.take(base + offs, mode="clip" if clip else "raise"
                                ).astype(np.float32)
 
-    def _gather(self, c: np.ndarray, R: int) -> np.ndarray:
-        """(n, 2) int centres -> (n, 2R+1, 2R+1) float32 grey patches."""
-        return self._at(c, self._square(R))
-
     def background(self, c: np.ndarray) -> np.ndarray:
         """(n, 2) int centres -> (n, 3) plane ``a + b du + c dv`` of the skin's shading around
         them, fitted to the ring of 1.8-2.6 radii (least squares, refitted on the brighter

@@ -59,13 +59,6 @@ def check_articulation(value, what: str = "articulation strength") -> float:
     return v
 
 
-def natural_gain() -> float:
-    """The articulation gain of the lips' motion other than opening that strength 1 stands for
-    (``articulation_gain`` of ``resources/animation/defaults.json``); see
-    :func:`natural_gains`."""
-    return natural_gains()[0]
-
-
 def natural_gains() -> tuple[float, float, float]:
     """(lips, jaw, opening): the natural articulation gains that strength 1 stands for,
     measured on the train sentences of the reference library (``articulation_gain``,
